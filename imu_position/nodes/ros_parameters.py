@@ -1,0 +1,82 @@
+"""Glue between ROS-free ParameterSpecs and rclpy parameters.
+
+declare_parameters() declares every spec with a description and range, reads
+the start-up values, validates them as a set, and installs a callback that
+validates each run-time change as a whole before anything is applied.
+"""
+from __future__ import annotations
+
+from typing import Callable, Iterable, Optional
+
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                SetParametersResult)
+from rclpy.node import Node
+
+from imu_position.parameters import ParameterError, ParameterSpec, validate
+
+
+def _descriptor(spec: ParameterSpec) -> ParameterDescriptor:
+    desc = ParameterDescriptor()
+    desc.description = spec.description
+    extra = spec.range_text()
+    if extra:
+        desc.additional_constraints = extra
+    desc.read_only = spec.read_only
+    kind = spec.kind
+    if kind is float:
+        # Accept YAML integers for doubles; our own validation coerces and checks ranges.
+        desc.dynamic_typing = True
+        if spec.min is not None or spec.max is not None:
+            lo = float(spec.min) if spec.min is not None else -1e308
+            hi = float(spec.max) if spec.max is not None else 1e308
+            desc.floating_point_range = [FloatingPointRange(from_value=lo, to_value=hi, step=0.0)]
+    elif kind is int and (spec.min is not None or spec.max is not None) and spec.choices is None:
+        lo = int(spec.min) if spec.min is not None else -(2 ** 31)
+        hi = int(spec.max) if spec.max is not None else 2 ** 31 - 1
+        desc.integer_range = [IntegerRange(from_value=lo, to_value=hi, step=0)]
+    return desc
+
+
+def declare_parameters(node: Node, specs: Iterable[ParameterSpec],
+                       on_change: Optional[Callable[[dict, dict], None]] = None,
+                       cross_check: Optional[Callable[[dict], Optional[str]]] = None) -> dict:
+    """Declare, validate and return the start-up parameter set of `node`.
+
+    on_change(new_values, changed) is called after a run-time change was validated
+    as a whole; if it raises ParameterError the change is refused and nothing changes.
+    Raises ParameterError at start-up when a given value is invalid.
+    """
+    specs = list(specs)
+    by_name = {s.name: s for s in specs}
+    for spec in specs:
+        node.declare_parameter(spec.name, spec.default, _descriptor(spec))
+    given = {s.name: node.get_parameter(s.name).value for s in specs}
+    current = validate(specs, given, cross_check=cross_check)
+    state = {'values': current}
+
+    def callback(params) -> SetParametersResult:
+        changes = {}
+        for p in params:
+            if p.name not in by_name:
+                continue  # e.g. use_sim_time, handled by rclpy
+            spec = by_name[p.name]
+            if spec.read_only:
+                return SetParametersResult(successful=False,
+                                           reason=f'{p.name} can only be set at start-up')
+            changes[p.name] = p.value
+        if not changes:
+            return SetParametersResult(successful=True)
+        try:
+            new = validate(specs, changes, base=state['values'], cross_check=cross_check)
+            if on_change is not None:
+                on_change(new, changes)
+        except ParameterError as exc:
+            node.get_logger().warning(f'parameter change rejected: {exc}')
+            return SetParametersResult(successful=False, reason=str(exc))
+        state['values'] = new
+        node.get_logger().info('parameters changed: ' + ', '.join(
+            f'{k}={new[k]!r}' for k in changes))
+        return SetParametersResult(successful=True)
+
+    node.add_on_set_parameters_callback(callback)
+    return current

@@ -1,0 +1,160 @@
+"""Declarative, ROS-free parameter specifications.
+
+Each node (and the offline command line) describes its parameters once, as a
+tuple of ParameterSpec. The same specs drive:
+  * ROS declaration with description and range (imu_position.nodes.ros_parameters),
+  * validation at start-up and on every run-time change, all-or-nothing,
+  * loading a `ros__parameters` YAML file for the offline command line,
+  * the defaults mirrored in config/*.yaml (a test checks they agree).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Callable, Iterable, Mapping, Optional, Sequence
+
+import yaml
+
+from imu_position.errors import InputError
+
+
+class ParameterError(InputError):
+    """A parameter value was rejected; the message names the parameter and why."""
+
+
+@dataclass(frozen=True)
+class ParameterSpec:
+    name: str
+    default: Any
+    description: str
+    min: Optional[float] = None
+    max: Optional[float] = None
+    choices: Optional[Sequence[Any]] = None
+    read_only: bool = False            # only settable at start-up
+    # Extra check returning a reason string when the value is bad, else None.
+    check: Optional[Callable[[Any], Optional[str]]] = None
+
+    @property
+    def kind(self) -> type:
+        if isinstance(self.default, bool):
+            return bool
+        if isinstance(self.default, int):
+            return int
+        if isinstance(self.default, float):
+            return float
+        if isinstance(self.default, str):
+            return str
+        if isinstance(self.default, (list, tuple)):
+            return list
+        raise TypeError(f'unsupported default type for {self.name}')
+
+    def coerce(self, value: Any) -> Any:
+        """Return the value in this spec's type, or raise ParameterError with a reason."""
+        kind = self.kind
+        if kind is bool:
+            if not isinstance(value, bool):
+                raise ParameterError(f'{self.name}: expected true/false, got {value!r}')
+            out = value
+        elif kind is int:
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise ParameterError(f'{self.name}: expected an integer, got {value!r}')
+            out = value
+        elif kind is float:
+            # Accept YAML integers for doubles: `5` and `5.0` mean the same to a user.
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ParameterError(f'{self.name}: expected a number, got {value!r}')
+            out = float(value)
+            if not math.isfinite(out):
+                raise ParameterError(f'{self.name}: must be finite, got {value!r}')
+        elif kind is str:
+            if not isinstance(value, str):
+                raise ParameterError(f'{self.name}: expected a string, got {value!r}')
+            out = value
+        else:
+            if not isinstance(value, (list, tuple)):
+                raise ParameterError(f'{self.name}: expected a list, got {value!r}')
+            out = [float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else v
+                   for v in value]
+        if self.choices is not None and out not in self.choices:
+            raise ParameterError(f'{self.name}: {out!r} is not one of {list(self.choices)}')
+        if kind in (int, float):
+            if self.min is not None and out < self.min:
+                raise ParameterError(f'{self.name}: {out} is below the minimum {self.min}')
+            if self.max is not None and out > self.max:
+                raise ParameterError(f'{self.name}: {out} is above the maximum {self.max}')
+        if self.check is not None:
+            reason = self.check(out)
+            if reason:
+                raise ParameterError(f'{self.name}: {reason}')
+        return out
+
+    def range_text(self) -> str:
+        if self.choices is not None:
+            return 'one of ' + ', '.join(str(c) for c in self.choices)
+        if self.min is not None or self.max is not None:
+            lo = '-inf' if self.min is None else f'{self.min:g}'
+            hi = 'inf' if self.max is None else f'{self.max:g}'
+            return f'[{lo}, {hi}]'
+        return ''
+
+
+def defaults(specs: Iterable[ParameterSpec]) -> dict:
+    return {s.name: s.default for s in specs}
+
+
+def validate(specs: Iterable[ParameterSpec], values: Mapping[str, Any],
+             base: Optional[Mapping[str, Any]] = None,
+             cross_check: Optional[Callable[[dict], Optional[str]]] = None) -> dict:
+    """Validate `values` on top of `base` (or the defaults) and return the full, typed set.
+
+    Unknown names are rejected. Nothing is applied unless everything passes,
+    which is what makes run-time changes all-or-nothing.
+    """
+    specs = list(specs)
+    by_name = {s.name: s for s in specs}
+    out = dict(base) if base is not None else defaults(specs)
+    for name, value in values.items():
+        spec = by_name.get(name)
+        if spec is None:
+            raise ParameterError(f'unknown parameter {name!r}')
+        out[name] = spec.coerce(value)
+    if cross_check is not None:
+        reason = cross_check(out)
+        if reason:
+            raise ParameterError(reason)
+    return out
+
+
+def load_ros_parameters_yaml(path: str, node_name: str) -> dict:
+    """Read the `ros__parameters` of one node from a ROS 2 params file.
+
+    Accepts the node's own name (with or without a leading slash or namespace)
+    and the `/**` wildcard, merged in that order of increasing precedence.
+    Raises ParameterError with a clear reason on a malformed file.
+    """
+    try:
+        with open(path, 'r', encoding='utf-8') as f:
+            doc = yaml.safe_load(f)
+    except OSError as exc:
+        raise ParameterError(f'cannot read parameter file {path}: {exc.strerror}') from None
+    except yaml.YAMLError as exc:
+        raise ParameterError(f'{path} is not valid YAML: {exc}') from None
+    if not isinstance(doc, dict):
+        raise ParameterError(f'{path}: expected a mapping of node names to ros__parameters')
+    merged: dict = {}
+    for key in ('/**', '**'):
+        merged.update(_section(doc, key, path))
+    for key, _ in doc.items():
+        short = str(key).strip('/').split('/')[-1]
+        if short == node_name:
+            merged.update(_section(doc, key, path))
+    return merged
+
+
+def _section(doc: dict, key: str, path: str) -> dict:
+    if key not in doc:
+        return {}
+    sec = doc[key]
+    if not isinstance(sec, dict) or not isinstance(sec.get('ros__parameters', {}), dict):
+        raise ParameterError(f'{path}: section {key!r} must hold a ros__parameters mapping')
+    return dict(sec.get('ros__parameters') or {})

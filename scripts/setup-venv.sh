@@ -1,0 +1,47 @@
+#!/usr/bin/env bash
+# Create ./.venv with ROS 2 Jazzy (PyPI wheels, Python 3.11) and this package, once.
+# Re-running is cheap: it reinstalls only when a requirements file changed.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+find_python() {
+  for py in "${PYTHON:-}" python3.11 python3; do
+    [ -n "$py" ] || continue
+    if command -v "$py" >/dev/null 2>&1 &&
+       "$py" -c 'import sys; sys.exit(sys.version_info[:2] != (3, 11))' 2>/dev/null; then
+      echo "$py"; return 0
+    fi
+  done
+  return 1
+}
+
+if ! PY=$(find_python); then
+  if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+    echo "[setup] installing python3.11 with apt" >&2
+    apt-get update -qq && apt-get install -y -qq python3.11 python3.11-venv >/dev/null
+    PY=$(find_python) || { echo "[setup] Python 3.11 is required (ROS 2 Jazzy wheels)" >&2; exit 1; }
+  else
+    echo "[setup] Python 3.11 is required (ROS 2 Jazzy wheels are built for it)" >&2; exit 1
+  fi
+fi
+
+stamp=.venv/.requirements.sha
+want=$(cat requirements.txt requirements-dev.txt setup.py | sha256sum | cut -d' ' -f1)
+if [ -x .venv/bin/python ] && [ -f "$stamp" ] && [ "$(cat "$stamp")" = "$want" ]; then
+  exit 0
+fi
+if [ ! -x .venv/bin/python ]; then
+  "$PY" -m venv .venv 2>/dev/null || {
+    if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+      apt-get update -qq && apt-get install -y -qq python3.11-venv >/dev/null
+      rm -rf .venv; "$PY" -m venv .venv
+    else
+      echo "[setup] '$PY -m venv' failed: install python3.11-venv" >&2; exit 1
+    fi
+  }
+fi
+echo "[setup] installing requirements into .venv (about a minute, once)" >&2
+.venv/bin/python -m pip install -q --upgrade pip >/dev/null
+.venv/bin/python -m pip install -q -r requirements-dev.txt
+.venv/bin/python -m pip install -q --no-deps -e .
+echo "$want" > "$stamp"

@@ -1,0 +1,72 @@
+"""Helpers for tests with real rclpy nodes: spin in a background thread, wait for
+conditions (never a fixed sleep), and collect messages."""
+from __future__ import annotations
+
+import threading
+import time
+
+import rclpy
+from rclpy.executors import MultiThreadedExecutor
+
+
+class Spinner:
+    """Spin nodes of one context in a background thread."""
+
+    def __init__(self, context, *nodes):
+        self.executor = MultiThreadedExecutor(num_threads=2, context=context)
+        for n in nodes:
+            self.executor.add_node(n)
+        self._stop = False
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def add(self, node):
+        self.executor.add_node(node)
+
+    def _run(self):
+        while not self._stop and self.executor.context.ok():
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def __enter__(self):
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self._stop = True
+        self._thread.join(timeout=5)
+        self.executor.shutdown(timeout_sec=1)
+
+
+def wait_for(predicate, timeout=10.0, interval=0.01) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(interval)
+    return predicate()
+
+
+class Collector:
+    """Subscribe to a topic and keep every message."""
+
+    def __init__(self, node, msg_type, topic, qos=None):
+        from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy
+        qos = qos or QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                                history=HistoryPolicy.KEEP_LAST)
+        self.messages = []
+        self._lock = threading.Lock()
+        self.sub = node.create_subscription(msg_type, topic, self._cb, qos)
+
+    def _cb(self, msg):
+        with self._lock:
+            self.messages.append(msg)
+
+    def __len__(self):
+        with self._lock:
+            return len(self.messages)
+
+
+def wait_for_match(publisher_or_subscription, count=1, timeout=10.0) -> bool:
+    """Wait until DDS discovery matched `count` peers (publisher or subscription)."""
+    if hasattr(publisher_or_subscription, 'get_subscription_count'):
+        return wait_for(lambda: publisher_or_subscription.get_subscription_count() >= count, timeout)
+    return wait_for(lambda: publisher_or_subscription.get_publisher_count() >= count, timeout)

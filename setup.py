@@ -25,7 +25,7 @@ setup(
     maintainer_email='imu_position@example.com',
     description='x-IMU driver, calibration and position estimation for ROS 2 Jazzy',
     license='Apache-2.0',
-    tests_require=['pytest'],
+    extras_require={'test': ['pytest']},
     entry_points={
         'console_scripts': [
             'driver = imu_position.nodes.driver:main',

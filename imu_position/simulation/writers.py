@@ -1,0 +1,196 @@
+"""Write a simulation to disk: truth CSV (+ steps), x-io CalInertialAndMag CSV and x-IMU .BIN.
+
+The .BIN goes through the protocol encoder: the device's start-up date/time packet, then
+one calibrated inertial/magnetic (0x09) packet per sample with a 1 Hz date/time packet
+after every `rate` inertial packets, as a real log is laid out (spec A11/A13), so a reader
+can infer the sample rate from the packet counts. The magnetometer repeats its last
+reading between its own updates, as the x-IMU does.
+"""
+from __future__ import annotations
+
+import csv
+import datetime as _dt
+import json
+import math
+from decimal import ROUND_HALF_UP, Decimal
+from pathlib import Path
+from typing import List, Optional
+
+import numpy as np
+
+from imu_position.data import ImuLog
+from imu_position.errors import InputError
+from imu_position.simulation.simulate import SimulationResult, Truth
+from imu_position.simulation.trajectory import Step
+
+TRUTH_HEADER = ['t', 'x', 'y', 'z', 'qw', 'qx', 'qy', 'qz', 'vx', 'vy', 'vz', 'stationary']
+STEPS_HEADER = ['t_start', 't_end', 'x0', 'y0', 'z0', 'x1', 'y1', 'z1']
+XIO_CSV_HEADER = ('Packet number,Gyroscope X (deg/s),Gyroscope Y (deg/s),Gyroscope Z (deg/s),'
+                  'Accelerometer X (g),Accelerometer Y (g),Accelerometer Z (g),'
+                  'Magnetometer X (G),Magnetometer Y (G),Magnetometer Z (G)')
+LOG_START = _dt.datetime(2000, 1, 1, 0, 0, 0)   # an x-IMU whose clock was never set
+
+
+# --------------------------------------------------------------------------- truth
+
+def write_truth_csv(path, truth: Truth) -> None:
+    """One row per sample: t,x,y,z,qw,qx,qy,qz,vx,vy,vz,stationary (SI, world ENU)."""
+    data = np.column_stack([truth.t, truth.position, truth.orientation, truth.velocity])
+    with open(path, 'w', newline='', encoding='ascii') as f:
+        f.write(','.join(TRUTH_HEADER) + '\n')
+        for row, still in zip(data, truth.stationary):
+            f.write('%.6f,' % row[0] + ','.join('%.9g' % v for v in row[1:])
+                    + (',1\n' if still else ',0\n'))
+
+
+def write_steps_csv(path, steps: List[Step]) -> None:
+    with open(path, 'w', newline='', encoding='ascii') as f:
+        f.write(','.join(STEPS_HEADER) + '\n')
+        for s in steps:
+            f.write(','.join('%.9g' % v for v in (s.t_start, s.t_end, *s.start_position,
+                                                     *s.end_position)) + '\n')
+
+
+def read_steps_csv(path) -> List[Step]:
+    arr = _read_numeric_csv(path, STEPS_HEADER)
+    return [Step(float(r[0]), float(r[1]), r[2:5].copy(), r[5:8].copy()) for r in arr]
+
+
+def read_truth_csv(path, steps_path=None) -> Truth:
+    """Read a truth CSV (and optionally its steps CSV; default: <stem>_steps.csv beside it)."""
+    arr = _read_numeric_csv(path, TRUTH_HEADER)
+    if steps_path is None:
+        candidate = Path(path).with_name(Path(path).stem + '_steps.csv')
+        steps_path = candidate if candidate.exists() else None
+    steps = read_steps_csv(steps_path) if steps_path else []
+    return Truth(arr[:, 0], arr[:, 1:4], arr[:, 8:11], arr[:, 4:8], steps, arr[:, 11] > 0.5)
+
+
+def _read_numeric_csv(path, expected_header) -> np.ndarray:
+    with open(path, 'r', encoding='ascii', errors='replace') as f:
+        header = [h.strip() for h in f.readline().strip().split(',')]
+        if header[:len(expected_header)] != list(expected_header):
+            raise InputError(f'{path}: expected header {",".join(expected_header)}')
+        try:
+            arr = np.loadtxt(f, delimiter=',', ndmin=2, usecols=range(len(expected_header)))
+        except ValueError as exc:
+            raise InputError(f'{path}: not numeric CSV ({exc})') from None
+    if arr.size == 0:
+        arr = arr.reshape(0, len(expected_header))
+    return arr
+
+
+# --------------------------------------------------------------------------- x-io formats
+
+def format_xio_number(value: float) -> str:
+    """x-io's number format (spec A12): 7 significant digits, ties away from zero,
+    trailing zeros trimmed, scientific `d.ddddddE-05` only for exponents < -4 or > 6."""
+    if value == 0:
+        return '0'
+    d = Decimal(float(np.float32(value)))
+    exp = d.adjusted()
+    r = d.quantize(Decimal(1).scaleb(exp - 6), rounding=ROUND_HALF_UP)
+    if r.adjusted() != exp:                        # 9.9999995 -> 10.00000
+        exp = r.adjusted()
+        r = d.quantize(Decimal(1).scaleb(exp - 6), rounding=ROUND_HALF_UP)
+    if -4 <= exp <= 6:
+        text = format(r, 'f')
+        if '.' in text:
+            text = text.rstrip('0').rstrip('.')
+        return text
+    mant = (r.scaleb(-exp)).quantize(Decimal('1.000000'), rounding=ROUND_HALF_UP)
+    mtext = format(mant, 'f').rstrip('0').rstrip('.')
+    return f'{mtext}E{"-" if exp < 0 else "+"}{abs(exp):02d}'
+
+
+def _forward_filled_mag(log: ImuLog) -> np.ndarray:
+    """The x-IMU repeats the last magnetometer reading: fill NaN rows from the previous one."""
+    mag = log.mag.copy()
+    valid = ~np.isnan(mag).any(axis=1)
+    idx = np.where(valid, np.arange(len(mag)), -1)
+    idx = np.maximum.accumulate(idx)
+    out = np.zeros_like(mag)
+    have = idx >= 0
+    out[have] = mag[idx[have]]
+    return out
+
+
+def _check_rate(log: ImuLog) -> int:
+    rate = log.sample_rate
+    if abs(rate - round(rate)) > 1e-9 or rate < 1:
+        raise InputError(f'.BIN needs an integer sample rate (got {rate} Hz)')
+    return int(round(rate))
+
+
+def bin_records(log: ImuLog, start: _dt.datetime = LOG_START):
+    """The packet records of a log laid out like an x-IMU SD-card file."""
+    from imu_position.protocol.packets import DateTimePacket, InertialMagPacket
+    rate = _check_rate(log)
+    mag = _forward_filled_mag(log)
+    number = 0
+    # Start-up date/time packet, then the first periodic one (spec A11).
+    yield DateTimePacket.from_datetime(start, number)
+    number += 1
+    yield DateTimePacket.from_datetime(start, number)
+    number += 1
+    for i in range(len(log)):
+        if i and i % rate == 0:
+            yield DateTimePacket.from_datetime(start + _dt.timedelta(seconds=i // rate), number)
+            number += 1
+        yield InertialMagPacket.from_si(log.gyro[i], log.accel[i], mag[i], number)
+        number += 1
+
+
+def write_bin(path, log: ImuLog, start: _dt.datetime = LOG_START) -> int:
+    """Encode the log as an x-IMU .BIN through the protocol encoder; returns bytes written."""
+    from imu_position.protocol.encoder import encode_packet
+    chunks = [encode_packet(r) for r in bin_records(log, start)]
+    data = b''.join(chunks)
+    with open(path, 'wb') as f:
+        f.write(data)
+    return len(data)
+
+
+def write_xio_csv(path, log: ImuLog, start: _dt.datetime = LOG_START) -> int:
+    """x-io's `<base>_CalInertialAndMag.csv` export of the same packets as write_bin."""
+    from imu_position.protocol.packets import InertialMagPacket
+    rows = 0
+    with open(path, 'w', newline='', encoding='ascii') as f:
+        f.write(XIO_CSV_HEADER + '\n')
+        for rec in bin_records(log, start):
+            if not isinstance(rec, InertialMagPacket):
+                continue
+            values = rec.gyro_device + rec.accel_device + rec.mag_device
+            f.write(str(rec.number) + ',' + ','.join(format_xio_number(v) for v in values) + '\n')
+            rows += 1
+    return rows
+
+
+def write_simulation(result: SimulationResult, out_dir, base: Optional[str] = None) -> dict:
+    """Write <base>.BIN, <base>_CalInertialAndMag.csv, <base>_truth.csv, <base>_truth_steps.csv
+    and <base>_meta.json into out_dir; returns {kind: path}."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    base = base or f'{result.meta.get("scenario", "sim")}_seed{result.meta.get("seed", 0)}'
+    paths = {
+        'bin': out / f'{base}.BIN',
+        'csv': out / f'{base}_CalInertialAndMag.csv',
+        'truth': out / f'{base}_truth.csv',
+        'steps': out / f'{base}_truth_steps.csv',
+        'meta': out / f'{base}_meta.json',
+    }
+    write_bin(paths['bin'], result.log)
+    write_xio_csv(paths['csv'], result.log)
+    write_truth_csv(paths['truth'], result.truth)
+    write_steps_csv(paths['steps'], result.truth.steps)
+    with open(paths['meta'], 'w', encoding='utf-8') as f:
+        json.dump(result.meta, f, indent=1, default=_json_default)
+    return {k: str(v) for k, v in paths.items()}
+
+
+def _json_default(obj):
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, (np.floating, np.integer)):
+        return obj.item()
+    raise TypeError(f'not JSON serialisable: {type(obj)}')

@@ -1,0 +1,79 @@
+"""Parameters of the `estimator` node that are not part of the estimation core.
+
+ROS-free on purpose: the node declares ESTIMATOR_PARAMETERS (the core's) plus
+these, the offline command line ignores them, and config/estimator.yaml mirrors
+both (a test checks that the YAML and the specs agree).
+"""
+from __future__ import annotations
+
+from typing import Optional
+
+from imu_position.parameters import ParameterSpec
+
+
+def _frame_name(value: str) -> Optional[str]:
+    # tf2 rejects frame ids with a leading slash or with whitespace.
+    if value.startswith('/'):
+        return 'frame ids must not start with "/" (tf2 rejects them)'
+    if any(ch.isspace() for ch in value):
+        return 'frame ids must not contain whitespace'
+    return None
+
+
+def _world_frame_name(value: str) -> Optional[str]:
+    if not value:
+        return 'the world frame id must not be empty'
+    return _frame_name(value)
+
+
+NODE_PARAMETERS: tuple[ParameterSpec, ...] = (
+    ParameterSpec(
+        'world_frame_id', 'odom',
+        'Frame of pose, odom and path (header.frame_id): the fixed world frame the '
+        'position is integrated in (ENU or NED, as the core parameter selects).',
+        check=_world_frame_name),
+    ParameterSpec(
+        'child_frame_id', '',
+        "Sensor/base frame: odom.child_frame_id and the TF child. Empty = take the incoming "
+        "Imu message's header.frame_id ('imu_link' when that is empty too).",
+        check=_frame_name),
+    ParameterSpec(
+        'publish_tf', False,
+        'Broadcast world_frame_id -> child frame on /tf for every estimate. Needs tf2_ros; '
+        'without it the node logs one warning and publishes no TF.'),
+    ParameterSpec(
+        'path_max_length', 5000,
+        'Most poses kept in the published nav_msgs/Path (oldest dropped first).',
+        min=1, max=1_000_000),
+    ParameterSpec(
+        'path_stride', 8,
+        'Keep every N-th estimate in the path (8 at 512 Hz = 64 poses/s), so a long path '
+        'stays cheap to republish.',
+        min=1, max=100_000),
+    ParameterSpec(
+        'path_publish_period', 1.0,
+        'Seconds between routine republications of the path; it is also republished at once '
+        'whenever a motion segment is corrected. 0 = only on corrections.',
+        min=0.0, max=3600.0),
+    ParameterSpec(
+        'constant_dt', 0.0,
+        'Sample period (s) used when an Imu header stamp is zero (unset). 0 = infer it: from '
+        'the spacing of earlier valid stamps, else from the message arrival times.',
+        min=0.0, max=10.0),
+    ParameterSpec(
+        'diagnostics_period', 1.0,
+        'Seconds between /diagnostics messages (pipeline counters, input rate, rejections).',
+        min=0.05, max=3600.0),
+    ParameterSpec(
+        'input_timeout', 1.0,
+        'Diagnostics turn WARN when no Imu message arrived for this many seconds after the '
+        'first one.',
+        min=0.0, max=3600.0),
+    ParameterSpec(
+        'executor', 'single_threaded',
+        "rclpy executor the console script spins with: 'single_threaded' or 'events' "
+        '(rclpy.experimental.EventsExecutor, lower CPU per message).',
+        choices=('single_threaded', 'events'), read_only=True),
+)
+
+NODE_PARAMETER_NAMES = frozenset(s.name for s in NODE_PARAMETERS)

@@ -1,0 +1,72 @@
+"""Scoring helpers (imu_position.evaluation) against constructed estimates with known errors."""
+import math
+
+import numpy as np
+import pytest
+
+from imu_position.evaluation import (Estimate, orientation_errors, read_output_csv, score,
+                                     step_noise_floor)
+from imu_position.simulation import simulate
+from imu_position.simulation import rotations as rot
+
+
+@pytest.fixture(scope='module')
+def bench():
+    return simulate('paper_bench', seed=0, rate_hz=128.0, noise_free=True).truth
+
+
+def test_perfect_estimate_scores_zero(bench):
+    sc = score(Estimate(bench.t, bench.position, bench.orientation), bench, accel_noise_density=0.0098)
+    assert len(sc.steps) == 10
+    assert sc.mean_abs_step_error_pct == pytest.approx(0.0, abs=1e-9)
+    assert sc.return_to_start_m == pytest.approx(0.0, abs=1e-12)
+    assert sc.end_error_m == pytest.approx(0.0, abs=1e-12)
+    assert sc.tilt_rms_deg == pytest.approx(0.0, abs=1e-5)
+    assert sc.heading_rms_deg == pytest.approx(0.0, abs=1e-5)
+    # floor of a 10 cm move at 0.1 m/s with 1 mg/√Hz: ~3.7 %, of the whole bench ~3.5 cm
+    assert 3.0 < sc.steps[0].floor_pct < 4.5
+    assert 0.030 < sc.floor_end_m < 0.040
+
+
+def test_known_errors_are_reported(bench):
+    pos = bench.position * 1.05                      # every move 5 % too long
+    pos = pos + np.column_stack([0.002 * bench.t, np.zeros_like(bench.t), -0.001 * bench.t])
+    yaw_err = rot.from_axis_angle([0, 0, 1], math.radians(3.0))
+    tilt_err = rot.from_axis_angle([1, 0, 0], math.radians(2.0))
+    q = rot.multiply(yaw_err, rot.multiply(bench.orientation, tilt_err))
+    sc = score(Estimate(bench.t, pos, q), bench)
+    along = [s.along_error_pct for s in sc.steps]
+    np.testing.assert_allclose(along, 5.0, atol=1e-6)
+    assert sc.worst_step_error_pct == pytest.approx(5.0, abs=1e-6)
+    T = bench.t[-1]
+    assert sc.end_error_m == pytest.approx(math.hypot(0.002 * T, 0.001 * T), rel=1e-3)
+    assert sc.lateral_drift_m == pytest.approx(0.002 * T, rel=1e-3)   # x is lateral to a y rail
+    assert sc.vertical_drift_m == pytest.approx(0.001 * T, rel=1e-3)
+    assert sc.tilt_rms_deg == pytest.approx(2.0, abs=0.05)
+    assert sc.heading_rms_deg == pytest.approx(3.0, abs=0.1)
+
+
+def test_orientation_error_sign_and_wrap():
+    q_true = np.tile([1.0, 0, 0, 0], (3, 1))
+    q_est = np.array([rot.from_axis_angle([0, 0, 1], math.radians(a)) for a in (10, -170, 190)])
+    tilt, heading = orientation_errors(q_est, q_true)
+    np.testing.assert_allclose(tilt, 0.0, atol=1e-6)
+    np.testing.assert_allclose(heading, [10, -170, -170], atol=1e-6)
+    _, heading = orientation_errors(-q_est, q_true)          # double cover
+    np.testing.assert_allclose(heading, [10, -170, -170], atol=1e-6)
+
+
+def test_output_csv_round_trip(tmp_path, bench):
+    path = tmp_path / 'out.csv'
+    with open(path, 'w') as f:
+        f.write('t,x,y,z,qw,qx,qy,qz,vx,vy,vz,stationary\n')
+        for i in range(len(bench.t)):
+            f.write(','.join('%.9g' % v for v in (bench.t[i], *bench.position[i], *bench.orientation[i],
+                                                  *bench.velocity[i])) + ',%d\n' % bench.stationary[i])
+    est = read_output_csv(path)
+    sc = score(est, bench)
+    assert sc.mean_abs_step_error_pct < 1e-5
+
+
+def test_floor_formula():
+    assert step_noise_floor(1.0, 0.01) == pytest.approx(0.01 / math.sqrt(12))

@@ -1,0 +1,68 @@
+"""`imu-position decode LOG.BIN --out-dir DIR`: x-io's CSV export, on any platform.
+
+Writes `<DIR>/<base>_<Suffix>.csv`, one file per packet kind present, with x-io's file
+names, header lines, packet numbering and number format (spec A12). Without --out-dir the
+files go beside the .BIN, as x-io's converter does.
+"""
+from __future__ import annotations
+
+import os
+
+from imu_position.errors import InputError
+
+
+def add_arguments(parser):
+    parser.add_argument('log', metavar='LOG.BIN', help='x-IMU SD-card log or serial capture')
+    parser.add_argument('--out-dir', metavar='DIR', default=None,
+                        help='folder for the CSV files (created if needed; default: beside LOG)')
+    parser.add_argument('--sample-rate', metavar='HZ', type=float, default=None,
+                        help='accepted for uniformity with other LOG commands; x-io CSV files '
+                             'carry packet numbers, not times, so it does not change the output')
+    parser.add_argument('--line-ending', choices=('lf', 'crlf'), default='lf',
+                        help="line ending of the CSV files (x-io's Windows software: crlf)")
+    parser.add_argument('--force', action='store_true', help='overwrite existing CSV files')
+
+
+def run(args) -> int:
+    from imu_position.io.logs import decode_file
+    from imu_position.protocol.xio_csv import SUFFIX_ORDER, csv_path, csv_rows, write_csv_files
+
+    path = args.log
+    if args.sample_rate is not None and not args.sample_rate > 0:
+        raise InputError(f'--sample-rate must be positive, got {args.sample_rate:g}')
+    if os.path.isdir(path):
+        raise InputError(f'{path}: is a directory; decode takes an x-IMU .BIN file')
+    if not os.path.exists(path):
+        raise InputError(f'{path}: no such file')
+    if path.lower().endswith(('.csv', '.mcap', '.db3', '.yaml')):
+        raise InputError(f'{path}: decode takes an x-IMU .BIN file, not a CSV export or bag')
+    records, decoder = decode_file(path)
+    out_dir = args.out_dir if args.out_dir is not None else (os.path.dirname(path) or '.')
+    if os.path.exists(out_dir) and not os.path.isdir(out_dir):
+        raise InputError(f'{out_dir}: exists and is not a directory')
+    os.makedirs(out_dir, exist_ok=True)
+    base = os.path.join(out_dir, os.path.splitext(os.path.basename(path))[0])
+    if not args.force:
+        kinds_present = {suffix for r in _first_of_each_kind(records) for suffix, _ in csv_rows(r)}
+        existing = [csv_path(base, s) for s in SUFFIX_ORDER
+                    if s in kinds_present and os.path.exists(csv_path(base, s))]
+        if existing:
+            raise InputError(f'{existing[0]}: exists (use --force to overwrite)')
+    newline = '\r\n' if args.line_ending == 'crlf' else '\n'
+    written = write_csv_files(records, base, newline=newline)
+    stats = decoder.stats
+    print(f'{path}: {stats.bytes_in} bytes, {stats.packets} packets, '
+          f'{stats.rejected_frames} frames rejected'
+          + (' (' + ', '.join(f'{k} {v}' for k, v in sorted(stats.rejected.items())) + ')'
+             if stats.rejected else ''))
+    for file_path, rows in written.items():
+        print(f'  {file_path}: {rows} rows')
+    return 0
+
+
+def _first_of_each_kind(records):
+    seen = set()
+    for r in records:
+        if r.kind not in seen:
+            seen.add(r.kind)
+            yield r

@@ -1,0 +1,257 @@
+"""Load any supported log into an ImuLog (SI units, sensor frame, t from 0).
+
+    load_log(path, sample_rate=None) -> ImuLog
+
+* x-IMU `.BIN` (SD-card log or serial capture): decoded with the protocol decoder. The
+  sample rate comes from the 1 Hz date/time packets (median number of inertial packets per
+  date/time interval), else from register 69, else from `sample_rate`, else 256 Hz.
+* x-io `*_CalInertialAndMag.csv` export (no time column): `sample_rate` or 256 Hz.
+  A `*_Quaternion.csv` beside it supplies the device orientation, matched by packet number.
+* rosbag2 bags (a directory with metadata.yaml, or a .mcap file): imu_position.bag.
+
+Magnetometer rows are NaN where the reading repeats the previous sample's (the x-IMU
+repeats its last, slower magnetometer reading) or where any axis is saturated; both are
+counted in `log.meta` ('mag_repeated', 'mag_saturated'). `orientation`, when the log has
+device quaternions, is the latest one at each inertial sample as a ROS quaternion
+(w, x, y, z, sensor -> ENU), NaN before the first.
+"""
+from __future__ import annotations
+
+import math
+import os
+from typing import List, Optional, Sequence, Tuple
+
+import numpy as np
+
+from imu_position.data import ImuLog
+from imu_position.errors import InputError
+from imu_position.protocol.decoder import XimuDecoder
+from imu_position.protocol.packets import (
+    CAL_SATURATED, DateTimePacket, InertialMagPacket, Packet, QuaternionPacket, RawScaling)
+from imu_position.protocol.registers import (
+    REG_DATE_TIME_RATE, REG_INERTIAL_RATE, rate_code_to_hz)
+from imu_position.protocol.xio_csv import (
+    companion_quaternion_csv, is_inertial_csv_name, read_inertial_csv, read_quaternion_csv)
+from imu_position.units import DEG_TO_RAD, GAUSS_TO_TESLA, STANDARD_GRAVITY
+
+DEFAULT_SAMPLE_RATE = 256.0      # Hz, the rate of x-io's x-IMU logs (spec A11)
+_H = math.sqrt(0.5)
+
+
+def load_log(path, sample_rate: Optional[float] = None,
+             scaling: Optional[RawScaling] = None) -> ImuLog:
+    """Load a .BIN, a CalInertialAndMag CSV or a rosbag2 bag. Bad files raise InputError."""
+    path = os.fspath(path)
+    if sample_rate is not None:
+        sample_rate = float(sample_rate)
+        if not (math.isfinite(sample_rate) and sample_rate > 0):
+            raise InputError(f'sample rate must be a positive number of Hz, got {sample_rate}')
+    if not os.path.exists(path):
+        raise InputError(f'{path}: no such file or directory')
+    if os.path.isdir(path):
+        if os.path.isfile(os.path.join(path, 'metadata.yaml')):
+            return _load_bag(path)
+        raise InputError(f'{path}: is a directory but not a rosbag2 bag (no metadata.yaml)')
+    lower = path.lower()
+    if lower.endswith('.mcap') or lower.endswith('.db3'):
+        return _load_bag(path)
+    if os.path.getsize(path) == 0:
+        raise InputError(f'{path}: empty file')
+    with open(path, 'rb') as f:
+        head = f.read(64)
+    if lower.endswith('.csv') or head.lstrip(b'\xef\xbb\xbf').lower().startswith(b'packet number'):
+        return load_xio_csv(path, sample_rate)
+    return load_bin(path, sample_rate, scaling)
+
+
+def _load_bag(path: str) -> ImuLog:
+    try:
+        from imu_position.bag import read_imu_bag
+    except ImportError as exc:
+        raise InputError(f'{path}: rosbag2 bags cannot be read here ({exc})') from None
+    return read_imu_bag(path)
+
+
+# ------------------------------------------------------------------ orientation
+def device_to_ros_orientation(q: np.ndarray) -> np.ndarray:
+    """(N, 4) device quaternions (element 0 scalar, Earth relative to sensor, NWU; spec A10)
+    -> (N, 4) ROS orientation (w, x, y, z) rotating sensor vectors into ENU."""
+    q = np.asarray(q, dtype=float)
+    with np.errstate(invalid='ignore', divide='ignore'):
+        q = q / np.linalg.norm(q, axis=1, keepdims=True)
+    w, x, y, z = q[:, 0], -q[:, 1], -q[:, 2], -q[:, 3]      # conjugate: sensor -> NWU
+    # (cos45, 0, 0, sin45) (x) (w, x, y, z): +90 deg about z, NWU -> ENU
+    return np.column_stack((_H * (w - z), _H * (x - y), _H * (y + x), _H * (z + w)))
+
+
+def _latest_before(sample_numbers: np.ndarray, q_numbers: np.ndarray,
+                   q_values: np.ndarray) -> np.ndarray:
+    """For each sample, the row of the latest quaternion packet numbered before it (NaN if none)."""
+    idx = np.searchsorted(q_numbers, sample_numbers, side='left') - 1
+    out = np.full((len(sample_numbers), 4), np.nan)
+    ok = idx >= 0
+    out[ok] = q_values[idx[ok]]
+    return out
+
+
+# ------------------------------------------------------------------ magnetometer
+def _mag_new_mask(counts: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+    """(repeated, saturated) boolean masks per sample from magnetometer counts (N, 3)."""
+    repeated = np.zeros(len(counts), dtype=bool)
+    if len(counts) > 1:
+        repeated[1:] = np.all(counts[1:] == counts[:-1], axis=1)
+    return repeated, np.zeros(len(counts), dtype=bool)
+
+
+def _finish_mag(mag: np.ndarray, repeated: np.ndarray, saturated: np.ndarray, meta: dict):
+    mag = mag.copy()
+    mag[repeated | saturated] = np.nan
+    meta['mag_repeated'] = int(np.count_nonzero(repeated & ~saturated))
+    meta['mag_saturated'] = int(np.count_nonzero(saturated))
+    meta['mag_new'] = int(len(mag) - np.count_nonzero(repeated | saturated))
+    return mag
+
+
+# ------------------------------------------------------------------ .BIN
+def decode_file(path: str, scaling: Optional[RawScaling] = None):
+    """Decode a whole .BIN file -> (records, decoder). InputError if it is not an x-IMU log."""
+    try:
+        with open(path, 'rb') as f:
+            data = f.read()
+    except FileNotFoundError:
+        raise InputError(f'{path}: no such file') from None
+    except IsADirectoryError:
+        raise InputError(f'{path}: is a directory, not an x-IMU .BIN log') from None
+    if not data:
+        raise InputError(f'{path}: empty file')
+    decoder = XimuDecoder(scaling)
+    records = decoder.feed(data)
+    decoder.finish()
+    stats = decoder.stats
+    if not records:
+        raise InputError(f'{path}: not an x-IMU log (no valid packet in {len(data)} bytes)')
+    if stats.bytes_rejected > stats.bytes_accepted:
+        raise InputError(f'{path}: not an x-IMU log ({stats.bytes_rejected} of {len(data)} bytes '
+                         'are in invalid frames)')
+    return records, decoder
+
+
+def infer_sample_rate(records: Sequence[Packet], registers: dict) -> Tuple[Optional[float], str]:
+    """Inertial sample rate of a decoded stream and where it came from (None if unknown).
+
+    Date/time packets come from the same on-board scheduler as the inertial packets, so the
+    number of inertial packets per date/time interval times the date/time rate is the
+    inertial rate (spec A11). The date/time rate is register 67 when present, else the
+    number of intervals per elapsed RTC second, rounded to a power of two (x-IMU rates are
+    1..512 Hz), else 1 Hz. The start-up date/time packet (directly followed by the first
+    periodic one) gives an empty interval and is skipped.
+    """
+    counts: List[int] = []
+    times = []
+    inertial_since = None
+    for r in records:
+        if isinstance(r, DateTimePacket):
+            if inertial_since is not None and inertial_since > 0:
+                counts.append(inertial_since)
+            if inertial_since is None or inertial_since > 0:
+                times.append(r.datetime)
+            else:
+                times[-1] = r.datetime       # empty interval: the start-up duplicate
+            inertial_since = 0
+        elif isinstance(r, InertialMagPacket) and inertial_since is not None:
+            inertial_since += 1
+    if counts:
+        dt_rate, how = None, ''
+        code = registers.get(REG_DATE_TIME_RATE)
+        if code is not None and rate_code_to_hz(code) > 0:
+            dt_rate, how = rate_code_to_hz(code), 'register 67'
+        elif len(times) >= 2 and None not in (times[0], times[-1]):
+            elapsed = (times[-1] - times[0]).total_seconds()
+            if elapsed >= 2:
+                dt_rate = float(2 ** min(9, max(0, round(math.log2(len(counts) / elapsed)))))
+                how = 'RTC'
+        if dt_rate is None:
+            dt_rate, how = 1.0, 'assumed 1 Hz'
+        return (float(np.median(counts)) * dt_rate,
+                f'date/time packets ({len(counts)} intervals, date/time rate {dt_rate:g} Hz '
+                f'from {how})')
+    code = registers.get(REG_INERTIAL_RATE)
+    if code is not None and rate_code_to_hz(code) > 0:
+        return rate_code_to_hz(code), 'register 69'
+    return None, ''
+
+
+def load_bin(path: str, sample_rate: Optional[float] = None,
+             scaling: Optional[RawScaling] = None) -> ImuLog:
+    records, decoder = decode_file(path, scaling)
+    inertial = [r for r in records if isinstance(r, InertialMagPacket)]
+    if not inertial:
+        kinds = ', '.join(f'{k} {v}' for k, v in sorted(decoder.stats.accepted.items()))
+        raise InputError(f'{path}: x-IMU log without inertial/magnetic packets ({kinds})')
+    rate, rate_source = infer_sample_rate(records, decoder.registers)
+    meta = {'format': 'ximu_bin', 'decoder': decoder.stats.as_dict(),
+            'registers': dict(decoder.registers)}
+    if rate is None:
+        rate, rate_source = ((sample_rate, 'sample_rate argument') if sample_rate
+                             else (DEFAULT_SAMPLE_RATE, 'default 256 Hz'))
+    elif sample_rate and abs(sample_rate - rate) > 1e-9:
+        meta['sample_rate_ignored'] = sample_rate     # the stream's own rate wins
+    meta['sample_rate_source'] = rate_source
+    n = len(inertial)
+    numbers = np.fromiter((r.number for r in inertial), dtype=np.int64, count=n)
+    gyro = np.array([r.gyro for r in inertial], dtype=float)
+    accel = np.array([r.accel for r in inertial], dtype=float)
+    mag = np.array([r.mag for r in inertial], dtype=float)
+    raw_mag = np.array([r.raw[6:9] for r in inertial], dtype=np.int64)
+    repeated, _ = _mag_new_mask(raw_mag)
+    saturated = np.fromiter((r.any_mag_saturated for r in inertial), dtype=bool, count=n)
+    meta['packet_number'] = numbers
+    meta['calibrated'] = bool(all(r.calibrated for r in inertial))
+    mag = _finish_mag(mag, repeated, saturated, meta)
+    quats = [r for r in records if isinstance(r, QuaternionPacket)]
+    orientation = None
+    if quats:
+        q_numbers = np.fromiter((r.number for r in quats), dtype=np.int64, count=len(quats))
+        q_ros = device_to_ros_orientation(np.array([r.raw for r in quats], dtype=float))
+        orientation = _latest_before(numbers, q_numbers, q_ros)
+    return ImuLog(t=np.arange(n) / rate, gyro=gyro, accel=accel, mag=mag, sample_rate=rate,
+                  orientation=orientation, source=path, meta=meta)
+
+
+# ------------------------------------------------------------------ x-io CSV
+def load_xio_csv(path: str, sample_rate: Optional[float] = None) -> ImuLog:
+    if not is_inertial_csv_name(path):
+        lower = os.path.basename(path).lower()
+        if '_' in lower and not lower.endswith('calinertialandmag.csv'):
+            # any other x-io export (Quaternion, DateTime, ...) has no inertial samples
+            try:
+                with open(path, 'r', encoding='ascii', errors='replace') as f:
+                    header = f.readline().lower()
+            except OSError:
+                header = ''
+            if 'gyroscope' not in header:
+                raise InputError(f'{path}: not a CalInertialAndMag export (pass the '
+                                 '<base>_CalInertialAndMag.csv file)')
+    data = read_inertial_csv(path)
+    rate = sample_rate if sample_rate else DEFAULT_SAMPLE_RATE
+    meta = {'format': 'xio_csv', 'packet_number': data.packet_number,
+            'sample_rate_source': 'sample_rate argument' if sample_rate else 'default 256 Hz'}
+    if np.any(np.diff(data.packet_number) <= 0):
+        bad = int(np.flatnonzero(np.diff(data.packet_number) <= 0)[0]) + 3
+        raise InputError(f'{path}: line {bad}: packet numbers do not increase')
+    counts = np.rint(data.mag_gauss * 2048).astype(np.int64)
+    repeated, _ = _mag_new_mask(counts)
+    saturated = np.any(np.isin(counts, CAL_SATURATED), axis=1)
+    mag = _finish_mag(data.mag_gauss * GAUSS_TO_TESLA, repeated, saturated, meta)
+    orientation = None
+    q_path = companion_quaternion_csv(path)
+    if q_path is not None:
+        q = read_quaternion_csv(q_path)
+        order = np.argsort(q.packet_number, kind='stable')
+        orientation = _latest_before(data.packet_number, q.packet_number[order],
+                                     device_to_ros_orientation(q.quaternion[order]))
+        meta['quaternion_csv'] = q_path
+    n = len(data.packet_number)
+    return ImuLog(t=np.arange(n) / rate, gyro=data.gyro_dps * DEG_TO_RAD,
+                  accel=data.accel_g * STANDARD_GRAVITY, mag=mag, sample_rate=rate,
+                  orientation=orientation, source=path, meta=meta)

@@ -1,0 +1,354 @@
+"""x-io's CSV export format for the original x-IMU (spec A12): writers and readers.
+
+Writers reproduce x-io's converter: file `<base>_<Suffix>.csv` per packet kind, its exact
+header line, the running packet number in the first column, and non-integers printed as
+single-precision values with 7 significant digits (`format_number`).
+
+Readers accept `*_CalInertialAndMag.csv` (and the older `_CalInertialMagnetic.csv`),
+LF or CRLF line endings, header names matched case-insensitively, and `*_Quaternion.csv`.
+Malformed files are an error, not a skipped row: the row index is the sample clock of a
+CSV log (no time column), so dropping a row would silently shift every later sample in
+time. The InputError names the file, the line and the column. Blank lines are ignored.
+"""
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+from decimal import ROUND_HALF_UP, Context, Decimal
+from typing import Dict, Iterable, List, Optional, Sequence, TextIO, Tuple
+
+import numpy as np
+
+from imu_position.errors import InputError
+from imu_position.protocol.packets import (
+    CalADXL345Packet, CalAnalogueInputPacket, CalBatteryThermPacket, CommandPacket,
+    DateTimePacket, DigitalIOPacket, ErrorPacket, InertialMagPacket, Packet, PWMPacket,
+    QuaternionPacket, RawADXL345Packet, RawAnalogueInputPacket, RawBatteryThermPacket,
+    RegisterPacket)
+
+# ------------------------------------------------------------------ number format
+_CONTEXT = Context(prec=7, rounding=ROUND_HALF_UP)      # ROUND_HALF_UP = ties away from zero
+_FORMAT_CACHE: Dict[float, str] = {}
+
+
+def format_number(value: float) -> str:
+    """A number as x-io prints it: the single-precision value, 7 significant digits, ties
+    away from zero, trailing zeros trimmed; E-notation (`3.051758E-05`) only when the decimal
+    exponent is below -4 or above 6. NaN -> `NaN`, zero (also -0) -> `0`."""
+    v = float(np.float32(value))
+    cached = _FORMAT_CACHE.get(v)
+    if cached is not None:
+        return cached
+    if math.isnan(v):
+        text = 'NaN'
+    elif math.isinf(v):
+        text = 'Infinity' if v > 0 else '-Infinity'
+    elif v == 0.0:
+        text = '0'
+    else:
+        text = _format_nonzero(v)
+    if len(_FORMAT_CACHE) < 1_000_000:
+        _FORMAT_CACHE[v] = text
+    return text
+
+
+def _format_nonzero(v: float) -> str:
+    sign, digits, exp = _CONTEXT.plus(Decimal(v)).as_tuple()
+    digits = list(digits)
+    while len(digits) > 1 and digits[-1] == 0:      # trim trailing zeros
+        digits.pop()
+        exp += 1
+    exponent = exp + len(digits) - 1                # decimal exponent of the first digit
+    text_digits = ''.join(map(str, digits))
+    if exponent < -4 or exponent > 6:
+        mantissa = text_digits[0] + ('.' + text_digits[1:] if len(text_digits) > 1 else '')
+        body = f'{mantissa}E{"-" if exponent < 0 else "+"}{abs(exponent):02d}'
+    elif exponent < 0:
+        body = '0.' + '0' * (-exponent - 1) + text_digits
+    elif len(text_digits) <= exponent + 1:
+        body = text_digits + '0' * (exponent + 1 - len(text_digits))
+    else:
+        body = text_digits[:exponent + 1] + '.' + text_digits[exponent + 1:]
+    return ('-' if sign else '') + body
+
+
+# ------------------------------------------------------------------ orientation (A10)
+def normalised_quaternion_f32(raw: Sequence[int]) -> Tuple[np.float32, ...]:
+    """The packet quaternion normalised in single precision, as x-io's software prints it."""
+    q = [np.float32(v) / np.float32(32768.0) for v in raw]
+    norm = np.sqrt(np.float32(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]))
+    if norm == 0:
+        return tuple(np.float32('nan') for _ in q)
+    return tuple(np.float32(v / norm) for v in q)
+
+
+def rotation_matrix_f32(q) -> Tuple[float, ...]:
+    """Row-major R11..R33 of A10 from the normalised quaternion (x-io's formulas)."""
+    q0, q1, q2, q3 = (float(v) for v in q)
+    return (2 * q0 * q0 - 1 + 2 * q1 * q1, 2 * (q1 * q2 + q0 * q3), 2 * (q1 * q3 - q0 * q2),
+            2 * (q1 * q2 - q0 * q3), 2 * q0 * q0 - 1 + 2 * q2 * q2, 2 * (q2 * q3 + q0 * q1),
+            2 * (q1 * q3 + q0 * q2), 2 * (q2 * q3 - q0 * q1), 2 * q0 * q0 - 1 + 2 * q3 * q3)
+
+
+def euler_angles_deg(q) -> Tuple[float, float, float]:
+    """Roll, pitch, yaw in degrees per A10 (pitch as x-io evaluates it, via atan)."""
+    q0, q1, q2, q3 = (float(v) for v in q)
+    roll = math.atan2(2 * (q2 * q3 - q0 * q1), 2 * q0 * q0 - 1 + 2 * q3 * q3)
+    s = 2 * (q1 * q3 + q0 * q2)
+    s = max(-1.0, min(1.0, s))
+    pitch = -math.atan(s / math.sqrt(1 - s * s)) if abs(s) < 1 else -math.copysign(math.pi / 2, s)
+    yaw = math.atan2(2 * (q1 * q2 - q0 * q3), 2 * q0 * q0 - 1 + 2 * q1 * q1)
+    return math.degrees(roll), math.degrees(pitch), math.degrees(yaw)
+
+
+# ------------------------------------------------------------------ writers
+_AX = [f'AX{i}' for i in range(8)]
+_ADXL_G = ('ADXL345 A X (g), ADXL345 A Y (g), ADXL345 A Z (g),ADXL345 B X (g), ADXL345 B Y (g), '
+           'ADXL345 B Z (g),ADXL345 C X (g), ADXL345 C Y (g), ADXL345 C Z (g),ADXL345 D X (g), '
+           'ADXL345 D Y (g), ADXL345 D Z (g)')
+
+# suffix -> header line (A12, exact text)
+HEADERS: Dict[str, str] = {
+    'Errors': 'Packet number,Error code,Error message',
+    'Commands': 'Packet number,Command code,Command message',
+    'Registers': 'Packet number,Address,Value,Fixed-point value,Name',
+    'DateTime': 'Packet number,Year,Month,Day,Hours,Minutes,Seconds',
+    'RawBattAndTherm': 'Packet number,Battery voltage (lsb),Thermometer (lsb)',
+    'CalBattAndTherm': 'Packet number,Battery voltage (V),Thermometer (degrees C)',
+    'RawInertialAndMag': ('Packet number,Gyroscope X (lsb),Gyroscope Y (lsb),Gyroscope Z (lsb),'
+                          'Accelerometer X (lsb),Accelerometer Y (lsb),Accelerometer Z (lsb),'
+                          'Magnetometer X (lsb),Magnetometer Y (lsb),Magnetometer Z (lsb)'),
+    'CalInertialAndMag': ('Packet number,Gyroscope X (deg/s),Gyroscope Y (deg/s),'
+                          'Gyroscope Z (deg/s),Accelerometer X (g),Accelerometer Y (g),'
+                          'Accelerometer Z (g),Magnetometer X (G),Magnetometer Y (G),'
+                          'Magnetometer Z (G)'),
+    'Quaternion': 'Packet number,Element 1, Element 2, Element 3, Element 4',
+    'RotationMatrix': ('Packet number,Element 11, Element 12, Element 13, Element 21, '
+                       'Element 22, Element 23, Element 31, Element 32, Element 33'),
+    'EulerAngles': ('Packet number,Roll | Phi | X (degrees), Pitch | Theta | Y (degrees), '
+                    'Yaw | Psi | Z (degrees)'),
+    'DigitalIO': ('Packet number,' + ', '.join(f'{a} direction' for a in _AX) + ', '
+                  + ', '.join(f'{a} state' for a in _AX) + ','),
+    'RawAnalogueInput': 'Packet number,' + ','.join(f'{a} (lsb)' for a in _AX),
+    'CalAnalogueInput': 'Packet number,' + ','.join(f'{a} (V)' for a in _AX),
+    'PWMoutput': 'Packet number,AX0,AX2,AX4,AX6',
+    'RawADXL345bus': 'Packet number,' + _ADXL_G.replace('(g)', '(lsb)'),
+    'CalADXL345bus': 'Packet number,' + _ADXL_G,
+}
+
+# Order in which the decode command writes files (and lists them)
+SUFFIX_ORDER = tuple(HEADERS)
+
+
+def _ints(values) -> str:
+    return ','.join(str(int(v)) for v in values)
+
+
+def _nums(values) -> str:
+    return ','.join(format_number(v) for v in values)
+
+
+def csv_rows(record: Packet) -> List[Tuple[str, str]]:
+    """(suffix, row text without line ending) for one record; a quaternion gives three."""
+    n = record.number
+    if isinstance(record, InertialMagPacket):
+        if record.calibrated:
+            r = record.raw
+            return [('CalInertialAndMag', f'{n},' + _nums((r[0] / 16, r[1] / 16, r[2] / 16)) + ','
+                     + _nums([v / 2048 for v in r[3:9]]))]
+        return [('RawInertialAndMag', f'{n},' + _ints(record.raw))]
+    if isinstance(record, QuaternionPacket):
+        q = normalised_quaternion_f32(record.raw)
+        return [('Quaternion', f'{n},' + _nums(q)),
+                ('RotationMatrix', f'{n},' + _nums(rotation_matrix_f32(q))),
+                ('EulerAngles', f'{n},' + _nums(euler_angles_deg(q)))]
+    if isinstance(record, CalBatteryThermPacket):
+        return [('CalBattAndTherm', f'{n},{format_number(record.voltage)},'
+                 f'{format_number(record.temperature)}')]
+    if isinstance(record, DateTimePacket):
+        return [('DateTime', f'{n},{record.year},{record.month},{record.day},{record.hours},'
+                 f'{record.minutes},{record.seconds}')]
+    if isinstance(record, ErrorPacket):
+        return [('Errors', f'{n},{record.code},{record.message}')]
+    if isinstance(record, CommandPacket):
+        return [('Commands', f'{n},{record.code},{record.message}')]
+    if isinstance(record, RegisterPacket):
+        fixed = record.fixed_point_value
+        return [('Registers', f'{n},{record.address},{record.value},'
+                 f'{"NaN" if fixed is None else format_number(fixed)},{record.name}')]
+    if isinstance(record, RawBatteryThermPacket):
+        return [('RawBattAndTherm', f'{n},{record.battery_raw},{record.thermometer_raw}')]
+    if isinstance(record, DigitalIOPacket):
+        return [('DigitalIO', f'{n},' + _ints(record.direction_bits + record.state_bits) + ',')]
+    if isinstance(record, RawAnalogueInputPacket):
+        return [('RawAnalogueInput', f'{n},' + _ints(record.raw))]
+    if isinstance(record, CalAnalogueInputPacket):
+        return [('CalAnalogueInput', f'{n},' + _nums(record.voltages))]
+    if isinstance(record, PWMPacket):
+        return [('PWMoutput', f'{n},' + _ints(record.duty))]
+    if isinstance(record, RawADXL345Packet):
+        return [('RawADXL345bus', f'{n},' + _ints(record.raw))]
+    if isinstance(record, CalADXL345Packet):
+        return [('CalADXL345bus', f'{n},' + _nums(record.accel_device))]
+    raise TypeError(f'no CSV export for {type(record).__name__}')
+
+
+def csv_path(base: str, suffix: str) -> str:
+    return f'{base}_{suffix}.csv'
+
+
+def write_csv_files(records: Iterable[Packet], base: str, newline: str = '\n') -> Dict[str, int]:
+    """Write one x-io CSV per packet kind present, `<base>_<Suffix>.csv`.
+
+    Returns {path: data rows}. Files are opened lazily: a kind that never occurs gets no file.
+    """
+    files: Dict[str, TextIO] = {}
+    counts: Dict[str, int] = {}
+    try:
+        for record in records:
+            for suffix, row in csv_rows(record):
+                f = files.get(suffix)
+                if f is None:
+                    f = files[suffix] = open(csv_path(base, suffix), 'w', encoding='ascii',
+                                             newline='')
+                    f.write(HEADERS[suffix] + newline)
+                    counts[suffix] = 0
+                f.write(row + newline)
+                counts[suffix] += 1
+    finally:
+        for f in files.values():
+            f.close()
+    return {csv_path(base, s): counts[s] for s in SUFFIX_ORDER if s in counts}
+
+
+# ------------------------------------------------------------------ readers
+INERTIAL_SUFFIXES = ('_CalInertialAndMag.csv', '_CalInertialMagnetic.csv')
+QUATERNION_SUFFIX = '_Quaternion.csv'
+
+
+@dataclass
+class InertialCsv:
+    """A CalInertialAndMag export in the device's units (deg/s, g, gauss)."""
+
+    path: str
+    packet_number: np.ndarray        # (N,) int64
+    gyro_dps: np.ndarray             # (N, 3)
+    accel_g: np.ndarray              # (N, 3)
+    mag_gauss: np.ndarray            # (N, 3)
+
+
+@dataclass
+class QuaternionCsv:
+    path: str
+    packet_number: np.ndarray        # (N,) int64
+    quaternion: np.ndarray           # (N, 4) normalised device quaternion, element 1 scalar
+
+
+def _norm_header(cell: str) -> str:
+    return ' '.join(cell.strip().lower().split())
+
+
+def _read_table(path: str, columns: int, check_header) -> Tuple[np.ndarray, np.ndarray]:
+    """Packet numbers and float values of a CSV with `columns` columns, strictly checked."""
+    try:
+        with open(path, 'rb') as f:
+            raw = f.read()
+    except FileNotFoundError:
+        raise InputError(f'{path}: no such file') from None
+    except IsADirectoryError:
+        raise InputError(f'{path}: is a directory, not a CSV file') from None
+    if not raw.strip():
+        raise InputError(f'{path}: empty file, not an x-io CSV export')
+    try:
+        text = raw.decode('ascii')
+    except UnicodeDecodeError as exc:
+        raise InputError(f'{path}: not a text CSV file (byte {exc.start} is not ASCII)') from None
+    lines = text.splitlines()
+    if lines[0].startswith('\ufeff'):
+        lines[0] = lines[0][1:]
+    header = [_norm_header(c) for c in lines[0].split(',')]
+    problem = check_header(header)
+    if problem:
+        raise InputError(f'{path}: line 1: {problem}')
+    numbers: List[int] = []
+    values: List[List[float]] = []
+    for line_no, line in enumerate(lines[1:], start=2):
+        if not line.strip():
+            continue
+        cells = line.split(',')
+        if len(cells) != columns:
+            raise InputError(f'{path}: line {line_no}: {len(cells)} columns, expected {columns}')
+        try:
+            numbers.append(int(cells[0]))
+        except ValueError:
+            raise InputError(f'{path}: line {line_no}, column 1: packet number '
+                             f'{cells[0].strip()!r} is not an integer') from None
+        row = []
+        for col, cell in enumerate(cells[1:], start=2):
+            try:
+                v = float(cell)
+            except ValueError:
+                raise InputError(f'{path}: line {line_no}, column {col}: {cell.strip()!r} '
+                                 'is not a number') from None
+            if not math.isfinite(v):
+                raise InputError(f'{path}: line {line_no}, column {col}: {cell.strip()!r} '
+                                 'is not a finite number')
+            row.append(v)
+        values.append(row)
+    if not numbers:
+        raise InputError(f'{path}: header only, no data rows')
+    return (np.asarray(numbers, dtype=np.int64),
+            np.asarray(values, dtype=float).reshape(len(numbers), columns - 1))
+
+
+def _inertial_header_problem(header: List[str]) -> Optional[str]:
+    if len(header) != 10:
+        return (f'header has {len(header)} columns, expected 10 '
+                '(packet number, gyroscope XYZ, accelerometer XYZ, magnetometer XYZ)')
+    if header[0] != 'packet number':
+        return f'first column is {header[0]!r}, expected "Packet number"'
+    for cols, word in ((header[1:4], 'gyr'), (header[4:7], 'acc'), (header[7:10], 'mag')):
+        for c in cols:
+            if word not in c:
+                return f'column {c!r} is not a {word}... column; not a CalInertialAndMag export'
+    if any('lsb' in c for c in header):
+        return 'a raw (lsb) export; expected the calibrated CalInertialAndMag file'
+    return None
+
+
+def _quaternion_header_problem(header: List[str]) -> Optional[str]:
+    if len(header) != 5 or header[0] != 'packet number':
+        return 'not a Quaternion export (expected "Packet number" and four elements)'
+    return None
+
+
+def read_inertial_csv(path: str) -> InertialCsv:
+    numbers, values = _read_table(path, 10, _inertial_header_problem)
+    return InertialCsv(path, numbers, values[:, 0:3], values[:, 3:6], values[:, 6:9])
+
+
+def read_quaternion_csv(path: str) -> QuaternionCsv:
+    numbers, values = _read_table(path, 5, _quaternion_header_problem)
+    return QuaternionCsv(path, numbers, values)
+
+
+def is_inertial_csv_name(path: str) -> bool:
+    lower = os.path.basename(path).lower()
+    return any(lower.endswith(s.lower()) for s in INERTIAL_SUFFIXES)
+
+
+def companion_quaternion_csv(inertial_path: str) -> Optional[str]:
+    """`<base>_Quaternion.csv` beside an inertial export (name matched case-insensitively)."""
+    folder = os.path.dirname(inertial_path) or '.'
+    name = os.path.basename(inertial_path)
+    for suffix in INERTIAL_SUFFIXES:
+        if name.lower().endswith(suffix.lower()):
+            wanted = (name[:-len(suffix)] + QUATERNION_SUFFIX).lower()
+            try:
+                for entry in os.listdir(folder):
+                    if entry.lower() == wanted:
+                        return os.path.join(folder, entry)
+            except OSError:
+                return None
+    return None

@@ -30,20 +30,23 @@ def _f(default, unit: str, source: str):
     return field(default=default, metadata={'unit': unit, 'source': source})
 
 
-MEASURED = 'measured on the real x-IMU log straightLine.BIN at rest (docs/sensor_model.md)'
+MEASURED = 'the real x-IMU log straightLine.BIN at rest (docs/sensor_model.md)'
 
 
 @dataclass(frozen=True)
 class XimuSensorModel:
     # ---- gyroscope
     gyro_noise_density: float = _f(
-        0.0125, '°/s/√Hz', 'Allan deviation at τ = 1/256 s..0.5 s of ' + MEASURED
-        + '; the issue states 0.01-0.015 °/s/√Hz')
+        0.0165, '°/s/√Hz', 'flat PSD level 30-128 Hz of ' + MEASURED
+        + ' (0.0144-0.0194 per axis; Allan at τ = 1/256 s: 0.016-0.020); the issue quotes '
+        '0.01-0.015 °/s/√Hz')
     gyro_bias_sigma: float = _f(
         0.2, '°/s (1σ per axis, turn-on)',
-        'residual bias of the device-calibrated gyro; ' + MEASURED + ' (mean of rest periods)')
+        'residual bias of the device-calibrated gyro: rest-period means of ' + MEASURED
+        + ' are -0.36..+0.24 °/s (rms 0.21)')
     gyro_bias_instability: float = _f(
-        0.01, '°/s (1σ, Gauss-Markov)', 'Allan deviation floor of ' + MEASURED)
+        0.05, '°/s (1σ, Gauss-Markov)', 'below the Allan minima (0.04-0.1 °/s at 1-2 s, sway-'
+        'dominated, an upper bound) of ' + MEASURED)
     gyro_bias_correlation_time: float = _f(
         30.0, 's', 'assumed: Allan minimum lies beyond the ~8 s rest periods of the log')
     gyro_rate_random_walk: float = _f(
@@ -56,14 +59,16 @@ class XimuSensorModel:
     gyro_bits: int = _f(16, 'bits', 'x-IMU gyro ADC (paper: 16-bit)')
     # ---- accelerometer
     accel_noise_density: float = _f(
-        0.001, 'g/√Hz', 'Allan deviation at short τ of ' + MEASURED
-        + '; the issue states ≈ 1 mg/√Hz')
+        0.00075, 'g/√Hz', 'flat PSD level 10-128 Hz and Allan -1/2 slope (τ ≤ 0.1 s) of '
+        + MEASURED + ': 0.66-0.80 mg/√Hz per axis, mean 0.74-0.76 (11.6-12.2 mg rms per '
+        'sample at 256 Hz); the issue quotes ≈ 1 mg/√Hz, the benchmark also runs that')
     accel_bias_sigma: float = _f(
         0.015, 'g (1σ per axis, turn-on)',
         'the real log reads |a| = 0.972 g at rest (bias/scale error of a few %); '
         'a horizontal bias of ~20 mg floors the tilt near 1.2°')
     accel_bias_instability: float = _f(
-        0.0002, 'g (1σ, Gauss-Markov)', 'Allan deviation floor of ' + MEASURED)
+        0.0005, 'g (1σ, Gauss-Markov)', 'at the Allan minima (0.5-1.4 mg at 0.5-2 s, an '
+        'upper bound with body sway) of ' + MEASURED)
     accel_bias_correlation_time: float = _f(
         30.0, 's', 'assumed (see gyro)')
     accel_random_walk: float = _f(
@@ -86,10 +91,11 @@ class XimuSensorModel:
         (1.04, 0.02, -0.01, 0.02, 0.97, 0.015, -0.01, 0.015, 1.01), '1 (3x3 row-major, symmetric)',
         'assumed: a few % axis gain mismatch and cross-coupling, to exercise the calibration')
     mag_noise: float = _f(
-        0.002, 'G (1σ per reading)', MEASURED + ' (HMC5883L datasheet noise floor: 2 mG)')
+        0.004, 'G (1σ per reading)', 'detrended rms of new readings (3.7-4.9 mG per axis) of '
+        + MEASURED)
     mag_rate_hz: float = _f(
-        75.0, 'Hz', 'new readings per second in ' + MEASURED
-        + ' (the log repeats each mag value in ~3.4 inertial packets)')
+        66.5, 'Hz', 'new readings per second (66.4-66.6) of ' + MEASURED
+        + ': each value repeats in ~3.85 inertial packets at 256 Hz')
     mag_full_scale: float = _f(4.0, 'G', 'paper: magnetometer ±4 G')
     mag_bits: int = _f(12, 'bits', 'paper: 12-bit magnetometer ADC')
     # ---- output

@@ -1,0 +1,327 @@
+#!/usr/bin/env python3
+"""Speed of the `estimator` node: sustained input rate and Imu-in -> pose-out latency.
+
+    cd /work/main && export ROS_DOMAIN_ID=<yours> && source scripts/ros-env.sh
+    .venv/bin/python benchmarks/bench_estimator_node.py [--duration 5] [--rates 512,2048,max]
+                                                        [--executors single_threaded,events]
+
+Three processes per measurement, all on loopback DDS:
+  source  publishes sensor_msgs/Imu on imu/data_raw (reliable, like the driver) at a paced
+          rate, or as fast as it can ("max"); header.stamp = wall-clock send time.
+  target  the node under test: the real EstimatorNode, or the baseline, an echo node that
+          turns each Imu into a PoseStamped with the same stamp and does nothing else.
+  sink    subscribes to pose (reliable, depth 10), latency = receive wall time - stamp.
+Both nodes subscribe with the same sensor-data QoS (best effort, depth 5), so an overloaded
+target drops input instead of queueing it: "delivered" is poses received / Imu sent, and
+the output rate at "max" is the most the target sustains. Ratios estimator / echo come
+from the same run, which cancels most of the noise of a shared 2-core machine.
+The source replays a synthetic bench-like profile (rests and 10 cm moves) so the pipeline
+does its real work, including stationary detection and segment corrections.
+Wall-clock stamps make the estimator's dt the real send spacing, which is what a live
+driver gives it.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import subprocess
+import sys
+import tempfile
+import time
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+REPO = os.path.dirname(HERE)
+sys.path.insert(0, REPO)
+
+
+def _ros_environment() -> None:
+    # Same rules as the tests: loopback only, own domain, temp log dir.
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    os.environ['RMW_IMPLEMENTATION'] = 'rmw_fastrtps_cpp'
+    os.environ.setdefault('ROS_DOMAIN_ID', str(10 + os.getpid() % 200))
+    os.environ.setdefault('ROS_LOG_DIR', tempfile.mkdtemp(prefix='bench_estimator_roslog_'))
+    os.environ.pop('ROS_LOCALHOST_ONLY', None)
+
+
+G = 9.80665
+
+
+def bench_profile(rate_hz: float, seconds: float = 8.0):
+    """Specific force (sensor = world, level) of rests and 10 cm moves along x, as a table
+    the source cycles through. a(t) = A sin(2 pi t / T) over T gives A T^2 / (2 pi)."""
+    import numpy as np
+    n = int(rate_hz * seconds)
+    t = np.arange(n) / rate_hz
+    ax = np.zeros(n)
+    period = seconds / 2.0          # one move forward, one back per table
+    pulse = 1.0                     # s, accelerate + decelerate in one sine period
+    amp = 0.1 * 2 * math.pi / pulse ** 2
+    for k, sign in enumerate((1.0, -1.0)):
+        start = k * period + 1.5
+        inside = (t >= start) & (t < start + pulse)
+        ax[inside] = sign * amp * np.sin(2 * math.pi * (t[inside] - start) / pulse)
+    rng = np.random.default_rng(1)
+    accel = np.column_stack([ax, np.zeros(n), np.full(n, G)]) + rng.normal(0, 0.015, (n, 3))
+    gyro = rng.normal(0, 0.0015, (n, 3))
+    return gyro, accel
+
+
+# ---------------------------------------------------------------- roles (child processes)
+def _output_qos():
+    # The estimator's pose QoS (reliable, keep last 10), so echo and estimator match alike.
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                      reliability=ReliabilityPolicy.RELIABLE)
+
+
+def role_target(args) -> int:
+    import rclpy
+    from geometry_msgs.msg import PoseStamped
+    from rclpy.node import Node
+    from sensor_msgs.msg import Imu
+    from imu_position.nodes.common import SENSOR_QOS
+
+    rclpy.init()
+    if args.kind == 'estimator':
+        from imu_position.nodes.estimator import EstimatorNode
+        node = EstimatorNode()
+    else:
+        node = Node('echo')
+        pub = node.create_publisher(PoseStamped, 'pose', _output_qos())
+        out = PoseStamped()
+        out.header.frame_id = 'odom'
+
+        def echo(msg: Imu) -> None:
+            out.header.stamp = msg.header.stamp
+            out.pose.orientation = msg.orientation
+            pub.publish(out)
+        node.create_subscription(Imu, 'imu/data_raw', echo, SENSOR_QOS)
+    if args.executor == 'events':
+        from rclpy.experimental import EventsExecutor
+        executor = EventsExecutor()
+    else:
+        executor = rclpy.executors.SingleThreadedExecutor()
+    executor.add_node(node)
+    print('READY', flush=True)
+    try:
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
+    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
+        pass
+    finally:
+        rclpy.try_shutdown()
+    return 0
+
+
+def role_sink(args) -> int:
+    import rclpy
+    from geometry_msgs.msg import PoseStamped
+    from rclpy.experimental import EventsExecutor
+
+    rclpy.init()
+    node = rclpy.create_node('bench_sink')
+    latencies = []
+    first_last = [None, None]
+
+    def on_pose(msg) -> None:
+        now = time.time_ns()
+        latencies.append(now - (msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec))
+        if first_last[0] is None:
+            first_last[0] = now
+        first_last[1] = now
+    sub = node.create_subscription(PoseStamped, 'pose', on_pose, _output_qos())
+    executor = EventsExecutor()  # cheapest receiver, so the sink is not the bottleneck
+    executor.add_node(node)
+    deadline = time.monotonic() + 30
+    while sub.get_publisher_count() < 1 and time.monotonic() < deadline:
+        executor.spin_once(timeout_sec=0.05)
+    print('READY', flush=True)
+    quiet_since = time.monotonic()
+    count = 0
+    hard_stop = time.monotonic() + args.timeout
+    while time.monotonic() < hard_stop:
+        executor.spin_once(timeout_sec=0.05)
+        if len(latencies) != count:
+            count = len(latencies)
+            quiet_since = time.monotonic()
+        elif count and time.monotonic() - quiet_since > 1.5:
+            break
+    span = (first_last[1] - first_last[0]) * 1e-9 if count > 1 else float('nan')
+    print(json.dumps({'received': count, 'span_s': span, 'latency_ns': latencies}), flush=True)
+    rclpy.try_shutdown()
+    return 0
+
+
+def role_source(args) -> int:
+    import rclpy
+    from rclpy.experimental import EventsExecutor
+    from sensor_msgs.msg import Imu
+    from imu_position.nodes.common import RELIABLE_SENSOR_QOS
+
+    rclpy.init()
+    node = rclpy.create_node('bench_source')
+    pub = node.create_publisher(Imu, 'imu/data_raw', RELIABLE_SENSOR_QOS)
+    executor = EventsExecutor()
+    executor.add_node(node)
+    deadline = time.monotonic() + 30
+    while pub.get_subscription_count() < 1 and time.monotonic() < deadline:
+        executor.spin_once(timeout_sec=0.05)
+    time.sleep(0.5)  # let the target's side of the match settle too (not a measurement)
+    paced = args.rate > 0
+    gyro, accel = bench_profile(args.rate if paced else 512.0)
+    msg = Imu()
+    msg.header.frame_id = 'imu_link'
+    msg.orientation_covariance[0] = -1.0
+    for i in (0, 4, 8):
+        msg.angular_velocity_covariance[i] = 0.0015 ** 2
+        msg.linear_acceleration_covariance[i] = 0.015 ** 2
+    n_total = int((args.rate if paced else 1e9) * args.duration)
+    start = time.monotonic()
+    sent = 0
+    period = 1.0 / args.rate if paced else 0.0
+    rows = len(gyro)
+    while sent < n_total:
+        now = time.monotonic()
+        if now - start > args.duration:
+            break
+        if paced:
+            due = start + sent * period
+            if due > now:
+                time.sleep(due - now)
+        i = sent % rows
+        g, a = gyro[i], accel[i]
+        ns = time.time_ns()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(ns, 1_000_000_000)
+        w = msg.angular_velocity
+        w.x, w.y, w.z = float(g[0]), float(g[1]), float(g[2])
+        la = msg.linear_acceleration
+        la.x, la.y, la.z = float(a[0]), float(a[1]), float(a[2])
+        pub.publish(msg)
+        sent += 1
+    elapsed = time.monotonic() - start
+    print(json.dumps({'sent': sent, 'elapsed_s': elapsed}), flush=True)
+    time.sleep(0.5)  # let reliable traffic drain before the participant goes away
+    rclpy.try_shutdown()
+    return 0
+
+
+# ---------------------------------------------------------------- orchestration
+def _cpu_seconds(pid: int) -> float:
+    try:
+        with open(f'/proc/{pid}/stat') as f:
+            fields = f.read().rsplit(')', 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+    except (OSError, IndexError, ValueError):
+        return float('nan')
+
+
+def _child(role: str, *extra: str) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, os.path.abspath(__file__), '--role', role, *extra],
+                            stdout=subprocess.PIPE, text=True, cwd=REPO)
+
+
+def _wait_ready(proc: subprocess.Popen, what: str) -> None:
+    line = proc.stdout.readline()
+    if line.strip() != 'READY':
+        raise RuntimeError(f'{what} did not start (said {line!r})')
+
+
+def _percentile(values, q):
+    import numpy as np
+    return float(np.percentile(values, q)) if len(values) else float('nan')
+
+
+def measure(kind: str, executor: str, rate: float, duration: float) -> dict:
+    target = _child('target', '--kind', kind, '--executor', executor)
+    try:
+        _wait_ready(target, 'target')
+        sink = _child('sink', '--timeout', str(duration + 40))
+        _wait_ready(sink, 'sink')
+        cpu0, t0 = _cpu_seconds(target.pid), time.monotonic()
+        source = _child('source', '--rate', str(rate), '--duration', str(duration))
+        src = json.loads(source.stdout.readline())
+        source.wait(timeout=30)
+        cpu1, t1 = _cpu_seconds(target.pid), time.monotonic()
+        out = json.loads(sink.stdout.readline())
+        sink.wait(timeout=30)
+    finally:
+        target.terminate()
+        try:
+            target.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            target.kill()
+    lat = [v * 1e-3 for v in out['latency_ns']]  # µs
+    sent_rate = src['sent'] / src['elapsed_s']
+    received = out['received']
+    return {
+        'target': kind, 'executor': executor, 'rate': 'max' if rate <= 0 else rate,
+        'sent': src['sent'], 'sent_rate_hz': sent_rate, 'received': received,
+        'delivered': received / src['sent'] if src['sent'] else float('nan'),
+        'output_rate_hz': received / out['span_s'] if received > 1 else float('nan'),
+        'latency_p50_us': _percentile(lat, 50), 'latency_p99_us': _percentile(lat, 99),
+        'target_cpu_percent': 100.0 * (cpu1 - cpu0) / (t1 - t0),
+    }
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--role', choices=('target', 'sink', 'source'), help=argparse.SUPPRESS)
+    parser.add_argument('--kind', default='estimator', help=argparse.SUPPRESS)
+    parser.add_argument('--executor', default='single_threaded', help=argparse.SUPPRESS)
+    parser.add_argument('--rate', type=float, default=512.0, help=argparse.SUPPRESS)
+    parser.add_argument('--timeout', type=float, default=60.0, help=argparse.SUPPRESS)
+    parser.add_argument('--duration', type=float, default=5.0, help='seconds per measurement')
+    parser.add_argument('--rates', default='512,2048,max',
+                        help='comma-separated input rates in Hz, "max" = as fast as possible')
+    parser.add_argument('--executors', default='single_threaded,events')
+    parser.add_argument('--targets', default='echo,estimator',
+                        help='nodes to measure: echo (baseline) and/or estimator')
+    parser.add_argument('--json', help='also write the results to this file')
+    args = parser.parse_args(argv)
+    _ros_environment()
+    if args.role == 'target':
+        return role_target(args)
+    if args.role == 'sink':
+        return role_sink(args)
+    if args.role == 'source':
+        return role_source(args)
+
+    rates = [0.0 if r.strip() == 'max' else float(r) for r in args.rates.split(',')]
+    results = []
+    print(f'ROS_DOMAIN_ID={os.environ["ROS_DOMAIN_ID"]}, {args.duration:g} s per run, '
+          f'{os.cpu_count()} cores, load {os.getloadavg()[0]:.2f}', flush=True)
+    header = (f'{"target":9} {"executor":15} {"rate":>6} {"sent Hz":>8} {"deliv":>6} '
+              f'{"out Hz":>8} {"p50 us":>8} {"p99 us":>8} {"cpu %":>6}')
+    print(header)
+    for executor in args.executors.split(','):
+        for rate in rates:
+            for kind in args.targets.split(','):
+                r = measure(kind, executor, rate, args.duration)
+                results.append(r)
+                print(f'{kind:9} {executor:15} {str(r["rate"]):>6} {r["sent_rate_hz"]:8.0f} '
+                      f'{r["delivered"]:6.3f} {r["output_rate_hz"]:8.0f} '
+                      f'{r["latency_p50_us"]:8.0f} {r["latency_p99_us"]:8.0f} '
+                      f'{r["target_cpu_percent"]:6.1f}', flush=True)
+    print('\nratios estimator / echo (same run):')
+    for executor in args.executors.split(','):
+        for rate in rates:
+            key = 'max' if rate <= 0 else rate
+            pair = {r['target']: r for r in results if r['executor'] == executor and r['rate'] == key}
+            if len(pair) < 2:
+                continue
+            e, b = pair['estimator'], pair['echo']
+            print(f'  {executor:15} rate {str(key):>6}: output rate x{e["output_rate_hz"] / b["output_rate_hz"]:.2f}, '
+                  f'delivered {e["delivered"]:.3f} vs {b["delivered"]:.3f}, '
+                  f'p50 latency x{e["latency_p50_us"] / b["latency_p50_us"]:.2f}, '
+                  f'p99 latency x{e["latency_p99_us"] / b["latency_p99_us"]:.2f}, '
+                  f'cpu x{e["target_cpu_percent"] / b["target_cpu_percent"]:.2f}')
+    if args.json:
+        with open(args.json, 'w') as f:
+            json.dump(results, f, indent=1)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

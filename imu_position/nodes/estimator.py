@@ -1,0 +1,532 @@
+"""The `estimator` node: live orientation and position from imu/data_raw (+ imu/mag).
+
+Thin by design: every number comes from the ROS-free PositionPipeline
+(imu_position.estimation.pipeline); this module converts messages, keeps the
+bounded path, and publishes.
+
+Subscribes (sensor-data QoS, so reliable and best-effort publishers both connect):
+  imu/data_raw   sensor_msgs/Imu            gyro + accelerometer, sensor frame
+  imu/mag        sensor_msgs/MagneticField  tesla; the latest NEW reading is attached,
+                                            once, to the next Imu sample
+Publishes:
+  imu/data       sensor_msgs/Imu     orientation (sensor -> world) + its covariance;
+                                     angular_velocity and linear_acceleration are the
+                                     input's, passed through with their covariances
+  pose           geometry_msgs/PoseStamped   frame = world_frame_id
+  odom           nav_msgs/Odometry   pose in world_frame_id; twist in child_frame_id
+                                     (nav_msgs convention): linear velocity rotated into
+                                     the sensor frame, bias-corrected angular velocity
+  path           nav_msgs/Path       corrected history (bounded, every path_stride-th
+                                     estimate), latched; republished at once when a
+                                     motion segment is corrected, and every
+                                     path_publish_period seconds
+  stationary     std_msgs/Bool       latched, published when the state changes
+  /diagnostics   diagnostic_msgs/DiagnosticArray
+  /tf            only if publish_tf and tf2_ros is importable
+Service:
+  ~/reset        std_srvs/Trigger    zero position and velocity, re-align
+
+Time: each sample's time is its header stamp (integer nanoseconds relative to the
+first stamp, so no precision is lost to the epoch). A zero stamp means "unset":
+the node then advances time by constant_dt, or by the inferred sample period
+when constant_dt is 0. Stamps that go backwards or repeat are passed on as they
+are; the pipeline resets itself on them and counts it.
+
+Covariances: orientation from the pipeline. Position and velocity variances are a
+grown estimate: the input's linear_acceleration_covariance (per-sample variance)
+is integrated by the same rectangle rule as the position (var_v += sigma^2 dt^2,
+then into position), velocity variance drops to 0 in stationary periods (ZUPT),
+and everything restarts at 0 on reset. It models white accelerometer noise only,
+no bias. When the input covariance is unknown (all zeros) those blocks stay 0.
+"""
+from __future__ import annotations
+
+import math
+import sys
+import threading
+import time
+from collections import deque
+from typing import Optional
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PoseStamped, TransformStamped
+from nav_msgs.msg import Odometry, Path
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, HistoryPolicy, ReliabilityPolicy
+from sensor_msgs.msg import Imu, MagneticField
+from std_msgs.msg import Bool
+from std_srvs.srv import Trigger
+
+from imu_position.data import ImuSample
+from imu_position.estimation.config import ESTIMATOR_PARAMETERS, cross_check
+from imu_position.estimation.node_config import NODE_PARAMETER_NAMES, NODE_PARAMETERS
+from imu_position.estimation.pipeline import PositionPipeline
+from imu_position.nodes.common import LATCHED_QOS, RELIABLE_SENSOR_QOS, SENSOR_QOS, spin_node
+from imu_position.nodes.ros_parameters import declare_parameters
+from imu_position.parameters import ParameterError
+
+NODE_NAME = 'estimator'
+DEFAULT_CHILD_FRAME = 'imu_link'
+CORE_PARAMETER_NAMES = frozenset(s.name for s in ESTIMATOR_PARAMETERS)
+OUTPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                        reliability=ReliabilityPolicy.RELIABLE)
+
+
+def rotate_into_sensor(q, v):
+    """v_sensor = q* ⊗ v_world ⊗ q for q = (w, x, y, z) rotating sensor -> world.
+
+    Plain floats: for one 3-vector per sample this is several times faster than numpy.
+    """
+    w, x, y, z = float(q[0]), -float(q[1]), -float(q[2]), -float(q[3])
+    vx, vy, vz = float(v[0]), float(v[1]), float(v[2])
+    # t = 2 u × v ; v' = v + w t + u × t
+    tx = 2.0 * (y * vz - z * vy)
+    ty = 2.0 * (z * vx - x * vz)
+    tz = 2.0 * (x * vy - y * vx)
+    return (vx + w * tx + (y * tz - z * ty),
+            vy + w * ty + (z * tx - x * tz),
+            vz + w * tz + (x * ty - y * tx))
+
+
+class SampleClock:
+    """Turns header stamps into pipeline times (s), with a fallback for unset stamps.
+
+    Valid stamps map to (stamp_ns - epoch_ns) * 1e-9, exactly, so a stream stamped
+    1.7e9 s after the Unix epoch loses no resolution. A zero stamp advances the
+    time by constant_dt, else by the period inferred from earlier stamps, else by
+    the mean spacing of arrival times.
+    """
+
+    def __init__(self, constant_dt: float = 0.0):
+        self.constant_dt = constant_dt
+        self.epoch_ns: Optional[int] = None
+        self.last_t: Optional[float] = None
+        self.fallbacks = 0
+        self._stamp_period: Optional[float] = None    # EMA of valid stamp spacing
+        self._arrival_period: Optional[float] = None  # EMA of arrival spacing
+        self._last_arrival: Optional[float] = None
+        self._last_valid_t: Optional[float] = None
+
+    def fallback_dt(self) -> float:
+        if self.constant_dt > 0.0:
+            return self.constant_dt
+        if self._stamp_period is not None:
+            return self._stamp_period
+        if self._arrival_period is not None:
+            return self._arrival_period
+        return 0.0
+
+    def time_of(self, stamp_ns: int, arrival: float) -> float:
+        if self._last_arrival is not None:
+            gap = arrival - self._last_arrival
+            if gap > 0.0:
+                self._arrival_period = (gap if self._arrival_period is None
+                                        else self._arrival_period + 0.02 * (gap - self._arrival_period))
+        self._last_arrival = arrival
+        if stamp_ns > 0:
+            if self.epoch_ns is None:
+                # Continue seamlessly from any fallback-timed samples before this one.
+                ahead = 0.0 if self.last_t is None else self.last_t + self.fallback_dt()
+                self.epoch_ns = stamp_ns - int(round(ahead * 1e9))
+            t = (stamp_ns - self.epoch_ns) * 1e-9
+            if self._last_valid_t is not None:
+                step = t - self._last_valid_t
+                if 0.0 < step < 1.0:
+                    self._stamp_period = (step if self._stamp_period is None
+                                          else self._stamp_period + 0.02 * (step - self._stamp_period))
+            self._last_valid_t = t
+        else:
+            self.fallbacks += 1
+            t = 0.0 if self.last_t is None else self.last_t + self.fallback_dt()
+        self.last_t = t
+        return t
+
+    def reset_inference(self) -> None:
+        self._last_valid_t = None
+
+
+class EstimatorNode(Node):
+    def __init__(self, node_name: str = NODE_NAME, **kwargs):
+        super().__init__(node_name, **kwargs)
+        self._lock = threading.RLock()
+        specs = tuple(ESTIMATOR_PARAMETERS) + tuple(NODE_PARAMETERS)
+        values = declare_parameters(self, specs, on_change=self._on_parameters_changed,
+                                    cross_check=cross_check)
+        self._values = dict(values)
+        self._pipeline = PositionPipeline(self._core_values(values))
+        self._sample_clock = SampleClock(values['constant_dt'])
+
+        # Counters of this node (the pipeline keeps its own in .stats).
+        self.counters = {
+            'imu_messages': 0, 'mag_messages': 0, 'estimates': 0, 'not_estimated': 0,
+            'mag_rejected_nonfinite': 0, 'mag_attached': 0, 'stamp_fallbacks': 0,
+            'corrections_applied': 0, 'resets_requested': 0,
+        }
+        self._pending_mag: Optional[np.ndarray] = None
+        self._path: deque = deque(maxlen=values['path_max_length'])
+        self._since_path_sample = 0
+        self._stationary: Optional[bool] = None
+        self._last_estimate = None
+        self._last_input_arrival: Optional[float] = None
+        self._rate_window_start = time.monotonic()
+        self._rate_window_count = 0
+        self._input_rate = 0.0
+        self._last_stats_snapshot: dict = {}
+        self._child_from_message = DEFAULT_CHILD_FRAME
+        self._reset_covariance()
+
+        self._imu_out = self.create_publisher(Imu, 'imu/data', RELIABLE_SENSOR_QOS)
+        self._pose_out = self.create_publisher(PoseStamped, 'pose', OUTPUT_QOS)
+        self._odom_out = self.create_publisher(Odometry, 'odom', OUTPUT_QOS)
+        self._path_out = self.create_publisher(Path, 'path', LATCHED_QOS)
+        self._stationary_out = self.create_publisher(Bool, 'stationary', LATCHED_QOS)
+        self._diag_out = self.create_publisher(DiagnosticArray, '/diagnostics', OUTPUT_QOS)
+        self._tf_broadcaster = None
+        self._tf_warned = False
+        self._configure_tf()
+
+        # Reused messages: publish() serialises at once, so refilling one object is safe
+        # and saves several allocations per sample.
+        self._imu_msg = Imu()
+        self._pose_msg = PoseStamped()
+        self._odom_msg = Odometry()
+        self._tf_msg = TransformStamped()
+
+        self.create_subscription(Imu, 'imu/data_raw', self._on_imu, SENSOR_QOS)
+        self.create_subscription(MagneticField, 'imu/mag', self._on_mag, SENSOR_QOS)
+        self.create_service(Trigger, '~/reset', self._on_reset)
+        self._diag_timer = None
+        self._path_timer = None
+        self._make_timers()
+        self.get_logger().info(
+            f"estimating in world frame '{values['world_frame_id']}' "
+            f"(publish_tf={values['publish_tf']}, executor={values['executor']})")
+
+    # ------------------------------------------------------------------ parameters
+    @staticmethod
+    def _core_values(values: dict) -> dict:
+        return {k: v for k, v in values.items() if k in CORE_PARAMETER_NAMES}
+
+    @property
+    def executor_kind(self) -> str:
+        return self._values['executor']
+
+    def _on_parameters_changed(self, new: dict, changed: dict) -> None:
+        core_changes = {k: v for k, v in changed.items() if k in CORE_PARAMETER_NAMES}
+        with self._lock:
+            if core_changes:
+                try:
+                    self._pipeline.set_parameters(core_changes)
+                except ParameterError:
+                    raise
+                except Exception as exc:  # a core bug must refuse the change, not kill the node
+                    raise ParameterError(f'pipeline refused the change: {exc}') from exc
+            old = self._values
+            self._values = dict(new)
+            if 'constant_dt' in changed:
+                self._sample_clock.constant_dt = new['constant_dt']
+            if new['path_max_length'] != old['path_max_length']:
+                self._path = deque(self._path, maxlen=new['path_max_length'])
+            if 'publish_tf' in changed:
+                self._configure_tf()
+            if ('diagnostics_period' in changed or 'path_publish_period' in changed):
+                self._make_timers()
+
+    def _configure_tf(self) -> None:
+        if not self._values['publish_tf']:
+            self._tf_broadcaster = None
+            return
+        if self._tf_broadcaster is not None:
+            return
+        try:
+            from tf2_ros import TransformBroadcaster
+        except ImportError:
+            if not self._tf_warned:
+                self.get_logger().warning('publish_tf is true but tf2_ros is not importable: '
+                                          'publishing no TF (pose and odom still carry the pose)')
+                self._tf_warned = True
+            return
+        self._tf_broadcaster = TransformBroadcaster(self)
+
+    def _make_timers(self) -> None:
+        for timer in (self._diag_timer, self._path_timer):
+            if timer is not None:
+                self.destroy_timer(timer)
+        self._diag_timer = self.create_timer(self._values['diagnostics_period'],
+                                             self._publish_diagnostics)
+        period = self._values['path_publish_period']
+        self._path_timer = self.create_timer(period, self._publish_path) if period > 0 else None
+
+    # ------------------------------------------------------------------ inputs
+    def _on_mag(self, msg: MagneticField) -> None:
+        f = msg.magnetic_field
+        field = np.array((f.x, f.y, f.z), dtype=float)
+        with self._lock:
+            self.counters['mag_messages'] += 1
+            if not np.isfinite(field).all():
+                self.counters['mag_rejected_nonfinite'] += 1
+                self.get_logger().warning('rejected a non-finite imu/mag message',
+                                          throttle_duration_sec=5.0)
+                return
+            self._pending_mag = field
+
+    def _on_imu(self, msg: Imu) -> None:
+        arrival = time.monotonic()
+        stamp = msg.header.stamp
+        stamp_ns = stamp.sec * 1_000_000_000 + stamp.nanosec
+        w = msg.angular_velocity
+        a = msg.linear_acceleration
+        with self._lock:
+            self.counters['imu_messages'] += 1
+            self._rate_window_count += 1
+            self._last_input_arrival = arrival
+            if msg.header.frame_id:
+                self._child_from_message = msg.header.frame_id
+            t = self._sample_clock.time_of(stamp_ns, arrival)
+            if stamp_ns <= 0:
+                self.counters['stamp_fallbacks'] += 1
+                out_stamp = self.get_clock().now().to_msg()
+            else:
+                out_stamp = stamp
+            sample = ImuSample(t, np.array((w.x, w.y, w.z), dtype=float),
+                               np.array((a.x, a.y, a.z), dtype=float), self._pending_mag)
+            if self._pending_mag is not None:
+                self.counters['mag_attached'] += 1
+                self._pending_mag = None
+            estimate = self._pipeline.update(sample)
+            if estimate is None:
+                self.counters['not_estimated'] += 1
+                return
+            self.counters['estimates'] += 1
+            self._last_estimate = estimate
+            self._publish_estimate(msg, estimate, out_stamp)
+
+    # ------------------------------------------------------------------ outputs
+    def _child_frame(self) -> str:
+        return self._values['child_frame_id'] or self._child_from_message
+
+    def _reset_covariance(self) -> None:
+        self._var_p = 0.0    # position variance per axis, m^2
+        self._cov_pv = 0.0   # position-velocity covariance per axis
+        self._var_v = 0.0    # velocity variance per axis, (m/s)^2
+        self._last_cov_t: Optional[float] = None
+
+    def _grow_covariance(self, msg: Imu, estimate) -> None:
+        t = estimate.t
+        dt = 0.0 if self._last_cov_t is None else t - self._last_cov_t
+        self._last_cov_t = t
+        if estimate.stationary:
+            self._var_v = 0.0
+            self._cov_pv = 0.0
+            return
+        if not (0.0 < dt < 1.0):
+            return
+        c = msg.linear_acceleration_covariance
+        accel_var = (c[0] + c[4] + c[8]) / 3.0  # isotropic, so the world rotation keeps it
+        if not accel_var > 0.0:
+            return
+        # Rectangle rule, like the position: v += a dt, p += v dt.
+        self._var_v += accel_var * dt * dt
+        self._cov_pv += self._var_v * dt
+        self._var_p += 2.0 * self._cov_pv * dt - self._var_v * dt * dt
+
+    def _publish_estimate(self, msg: Imu, e, stamp) -> None:
+        world = self._values['world_frame_id']
+        child = self._child_frame()
+        qw, qx, qy, qz = (float(v) for v in e.orientation)
+        px, py, pz = (float(v) for v in e.position)
+        orientation_cov = np.asarray(e.orientation_covariance, dtype=float).reshape(9)
+
+        imu = self._imu_msg
+        imu.header.stamp = stamp
+        imu.header.frame_id = msg.header.frame_id or child
+        o = imu.orientation
+        o.w, o.x, o.y, o.z = qw, qx, qy, qz
+        imu.orientation_covariance = orientation_cov
+        imu.angular_velocity = msg.angular_velocity
+        imu.angular_velocity_covariance = msg.angular_velocity_covariance
+        imu.linear_acceleration = msg.linear_acceleration
+        imu.linear_acceleration_covariance = msg.linear_acceleration_covariance
+        self._imu_out.publish(imu)
+
+        pose = self._pose_msg
+        pose.header.stamp = stamp
+        pose.header.frame_id = world
+        p = pose.pose.position
+        p.x, p.y, p.z = px, py, pz
+        o = pose.pose.orientation
+        o.w, o.x, o.y, o.z = qw, qx, qy, qz
+        self._pose_out.publish(pose)
+
+        self._grow_covariance(msg, e)
+        odom = self._odom_msg
+        odom.header.stamp = stamp
+        odom.header.frame_id = world
+        odom.child_frame_id = child
+        odom.pose.pose = pose.pose
+        pose_cov = np.zeros((6, 6))
+        pose_cov[0, 0] = pose_cov[1, 1] = pose_cov[2, 2] = self._var_p
+        pose_cov[3:, 3:] = orientation_cov.reshape(3, 3)
+        odom.pose.covariance = pose_cov.reshape(36)
+        vx, vy, vz = rotate_into_sensor(e.orientation, e.velocity)
+        tw = odom.twist.twist
+        tw.linear.x, tw.linear.y, tw.linear.z = vx, vy, vz
+        wx, wy, wz = (float(v) for v in e.angular_velocity)
+        tw.angular.x, tw.angular.y, tw.angular.z = wx, wy, wz
+        twist_cov = np.zeros((6, 6))
+        twist_cov[0, 0] = twist_cov[1, 1] = twist_cov[2, 2] = self._var_v
+        twist_cov[3:, 3:] = np.asarray(msg.angular_velocity_covariance, dtype=float).reshape(3, 3)
+        odom.twist.covariance = twist_cov.reshape(36)
+        self._odom_out.publish(odom)
+
+        if self._tf_broadcaster is not None:
+            tf = self._tf_msg
+            tf.header.stamp = stamp
+            tf.header.frame_id = world
+            tf.child_frame_id = child
+            tr = tf.transform.translation
+            tr.x, tr.y, tr.z = px, py, pz
+            tf.transform.rotation = pose.pose.orientation
+            self._tf_broadcaster.sendTransform(tf)
+
+        stationary = bool(e.stationary)
+        if stationary != self._stationary:
+            self._stationary = stationary
+            self._stationary_out.publish(Bool(data=stationary))
+
+        self._since_path_sample += 1
+        if self._since_path_sample >= self._values['path_stride'] or not self._path:
+            self._since_path_sample = 0
+            entry = PoseStamped()
+            entry.header.stamp = stamp
+            entry.header.frame_id = world
+            ep = entry.pose.position
+            ep.x, ep.y, ep.z = px, py, pz
+            eo = entry.pose.orientation
+            eo.w, eo.x, eo.y, eo.z = qw, qx, qy, qz
+            self._path.append((e.t, entry))
+        if e.correction is not None:
+            self._apply_correction(e.correction)
+            self._publish_path()
+
+    def _apply_correction(self, correction) -> None:
+        """Move the kept path poses that the correction covers to their corrected positions."""
+        ts = np.asarray(correction.t, dtype=float)
+        positions = np.asarray(correction.position, dtype=float)
+        if ts.size == 0:
+            return
+        self.counters['corrections_applied'] += 1
+        first, last = ts[0], ts[-1]
+        tol = 1e-9 + 1e-12 * abs(last)
+        for t, entry in reversed(self._path):
+            if t > last + tol:
+                continue
+            if t < first - tol:
+                break
+            i = int(np.searchsorted(ts, t - tol))
+            if i < ts.size and abs(ts[i] - t) <= tol:
+                ep = entry.pose.position
+                ep.x, ep.y, ep.z = (float(v) for v in positions[i])
+
+    def _publish_path(self) -> None:
+        with self._lock:
+            path = Path()
+            path.header.frame_id = self._values['world_frame_id']
+            if self._path:
+                path.header.stamp = self._path[-1][1].header.stamp
+            else:
+                path.header.stamp = self.get_clock().now().to_msg()
+            path.poses = [entry for _, entry in self._path]
+        self._path_out.publish(path)
+
+    # ------------------------------------------------------------------ reset service
+    def _on_reset(self, request, response):
+        with self._lock:
+            self.counters['resets_requested'] += 1
+            self._pipeline.reset()
+            self._path.clear()
+            self._since_path_sample = 0
+            self._stationary = None
+            self._last_estimate = None
+            self._pending_mag = None
+            self._reset_covariance()
+        self._publish_path()
+        self.get_logger().info('reset: position and velocity zeroed, re-aligning')
+        response.success = True
+        response.message = 'position and velocity zeroed; orientation re-aligns on the next samples'
+        return response
+
+    # ------------------------------------------------------------------ diagnostics
+    def diagnostics_status(self) -> DiagnosticStatus:
+        now = time.monotonic()
+        with self._lock:
+            window = now - self._rate_window_start
+            if window > 0:
+                self._input_rate = self._rate_window_count / window
+            self._rate_window_start = now
+            self._rate_window_count = 0
+            stats = dict(getattr(self._pipeline, 'stats', {}) or {})
+            counters = dict(self.counters)
+            path_length = len(self._path)
+            last = self._last_input_arrival
+            previous = self._last_stats_snapshot
+            self._last_stats_snapshot = dict(
+                stats, **{'node.mag_rejected_nonfinite': counters['mag_rejected_nonfinite']})
+
+        status = DiagnosticStatus()
+        status.name = f'{self.get_name()}: position pipeline'
+        status.hardware_id = self._child_frame()
+        problems = []
+        if last is None:
+            problems.append('no imu/data_raw received yet')
+        elif self._values['input_timeout'] > 0 and now - last > self._values['input_timeout']:
+            problems.append(f'no imu/data_raw for {now - last:.1f} s')
+        grown = [k for k, v in stats.items()
+                 if k.startswith('rejected') and isinstance(v, (int, float))
+                 and v > previous.get(k, 0)]
+        if counters['mag_rejected_nonfinite'] > previous.get('node.mag_rejected_nonfinite', 0):
+            grown.append('mag_rejected_nonfinite')
+        if grown:
+            problems.append('rejected input since the last report: ' + ', '.join(grown))
+        status.level = DiagnosticStatus.WARN if problems else DiagnosticStatus.OK
+        status.message = '; '.join(problems) if problems else 'estimating'
+        values = [('input_rate_hz', f'{self._input_rate:.1f}'), ('path_length', str(path_length)),
+                  ('stationary', str(self._stationary)),
+                  ('stamp_fallbacks', str(self._sample_clock.fallbacks))]
+        values += [(k, str(v)) for k, v in counters.items() if k != 'stamp_fallbacks']
+        values += [(f'pipeline.{k}', str(v)) for k, v in stats.items()]
+        status.values = [KeyValue(key=k, value=v) for k, v in values]
+        return status
+
+    def _publish_diagnostics(self) -> None:
+        array = DiagnosticArray()
+        array.header.stamp = self.get_clock().now().to_msg()
+        array.status = [self.diagnostics_status()]
+        self._diag_out.publish(array)
+
+
+def make_executor(kind: str, context=None):
+    if kind == 'events':
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor(context=context)
+    return rclpy.executors.SingleThreadedExecutor(context=context)
+
+
+def main(args=None) -> int:
+    rclpy.init(args=args)
+    try:
+        node = EstimatorNode()
+    except ParameterError as exc:
+        print(f'estimator: error: {exc}', file=sys.stderr)
+        rclpy.try_shutdown()
+        return 2
+    # spin_node loops on spin_once(timeout), which also keeps the EventsExecutor
+    # responsive to Ctrl-C (its spin() ignores signals in rclpy 7.1.6).
+    spin_node(node, make_executor(node.executor_kind))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,470 @@
+"""The `estimator` node with real rclpy: stationary tilt, a known move, reset, run-time
+parameters, bad input, zero stamps, and sample-for-sample agreement with run_batch and
+with `imu-position process`.
+
+Samples are fed in small bursts (at most the sensor-data QoS depth) and the test waits
+until the node has taken each burst, so best-effort delivery loses nothing and no test
+depends on timing.
+"""
+from __future__ import annotations
+
+import math
+import os
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+
+rclpy = pytest.importorskip('rclpy')
+
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+from geometry_msgs.msg import PoseStamped  # noqa: E402
+from nav_msgs.msg import Odometry, Path  # noqa: E402
+from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterType, ParameterValue  # noqa: E402
+from rcl_interfaces.srv import SetParameters, SetParametersAtomically  # noqa: E402
+from sensor_msgs.msg import Imu, MagneticField  # noqa: E402
+from std_msgs.msg import Bool  # noqa: E402
+from std_srvs.srv import Trigger  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+
+from ros_helpers import wait_for, wait_for_match  # noqa: E402
+
+from imu_position.data import ImuLog  # noqa: E402
+from imu_position.estimation.pipeline import PositionPipeline, run_batch  # noqa: E402
+from imu_position.nodes.common import RELIABLE_SENSOR_QOS, LATCHED_QOS  # noqa: E402
+from imu_position.nodes.estimator import (EstimatorNode, SampleClock, make_executor,  # noqa: E402
+                                          rotate_into_sensor)
+
+G = 9.80665
+RATE = 256.0
+STAMP0_NS = 1_700_000_000 * 1_000_000_000   # a wall-clock-like first stamp
+BURST = 4                                  # < sensor-data QoS depth (5)
+
+
+# ----------------------------------------------------------------------------- truth
+def quat_from_euler_zyx(roll, pitch, yaw):
+    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
+    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
+    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
+    return np.array([cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
+                     cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy])
+
+
+def quat_angle(p, q):
+    """Angle (rad) of the rotation between two unit quaternions."""
+    d = abs(float(np.dot(p, q)))
+    return 2.0 * math.acos(min(1.0, d))
+
+
+def stationary_log(seconds, roll=0.0, pitch=0.0, noise=0.0, seed=0, rate=RATE):
+    """At rest at a tilt: specific force = R^T (0, 0, g)."""
+    n = int(seconds * rate)
+    q = quat_from_euler_zyx(roll, pitch, 0.0)
+    f_sensor = np.array(rotate_into_sensor(q, (0.0, 0.0, G)))
+    rng = np.random.default_rng(seed)
+    accel = np.tile(f_sensor, (n, 1)) + rng.normal(0, noise, (n, 3))
+    gyro = rng.normal(0, noise * 0.1, (n, 3))
+    return ImuLog(np.arange(n) / rate, gyro, accel, np.full((n, 3), np.nan), rate), q
+
+
+def linear_move_log(rest=2.0, pulse=1.6, amp=0.8, rest_after=3.0, noise=0.0, seed=0, rate=RATE):
+    """Level sensor; a(t) = amp sin(2 pi t / pulse) along x: ends at rest, moved amp pulse^2 / 2pi."""
+    t = np.arange(int((rest + pulse + rest_after) * rate)) / rate
+    ax = np.where((t >= rest) & (t < rest + pulse),
+                  amp * np.sin(2 * math.pi * (t - rest) / pulse), 0.0)
+    n = len(t)
+    rng = np.random.default_rng(seed)
+    accel = np.column_stack([ax, np.zeros(n), np.full(n, G)]) + rng.normal(0, noise, (n, 3))
+    gyro = rng.normal(0, noise * 0.1, (n, 3))
+    log = ImuLog(t, gyro, accel, np.full((n, 3), np.nan), rate)
+    return log, amp * pulse ** 2 / (2 * math.pi)
+
+
+# ----------------------------------------------------------------------------- harness
+class Spinner:
+    """Spin the nodes in one background thread with the node's own executor kind.
+
+    (ros_helpers.Spinner's MultiThreadedExecutor costs about a millisecond per callback
+    here, which made feeding a few thousand samples take tens of seconds.)
+    """
+
+    def __init__(self, context, *nodes, executor='single_threaded'):
+        self.executor = make_executor(executor, context=context)
+        for n in nodes:
+            self.executor.add_node(n)
+        self._stop = False
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def _run(self):
+        while not self._stop and self.executor.context.ok():
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def __enter__(self):
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self._stop = True
+        self._thread.join(timeout=5)
+        self.executor.shutdown(timeout_sec=1)
+
+
+class Collector:
+    """Every message of a topic, with a condition to wait on."""
+
+    def __init__(self, node, msg_type, topic, qos=None):
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        self.messages = []
+        self._cond = threading.Condition()
+        self.sub = node.create_subscription(
+            msg_type, topic, self._cb,
+            qos or QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+
+    def _cb(self, msg):
+        with self._cond:
+            self.messages.append(msg)
+            self._cond.notify_all()
+
+    def wait_count(self, n, timeout=20.0):
+        with self._cond:
+            return self._cond.wait_for(lambda: len(self.messages) >= n, timeout)
+
+    def __len__(self):
+        with self._cond:
+            return len(self.messages)
+
+
+def stamp_ns(msg):
+    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+
+
+def imu_message(t_ns, gyro, accel, frame='imu_link', accel_var=0.0):
+    msg = Imu()
+    msg.header.frame_id = frame
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(t_ns), 1_000_000_000)
+    msg.orientation_covariance[0] = -1.0
+    msg.angular_velocity.x, msg.angular_velocity.y, msg.angular_velocity.z = (float(v) for v in gyro)
+    msg.linear_acceleration.x, msg.linear_acceleration.y, msg.linear_acceleration.z = (
+        float(v) for v in accel)
+    for i in (0, 4, 8):
+        msg.linear_acceleration_covariance[i] = accel_var
+        msg.angular_velocity_covariance[i] = 1e-6
+    return msg
+
+
+class Rig:
+    """One estimator node plus a test node that feeds it and listens to everything."""
+
+    def __init__(self, context, overrides=None, executor='single_threaded'):
+        params = [Parameter(k, value=v) for k, v in (overrides or {}).items()]
+        self.node = EstimatorNode(context=context, parameter_overrides=params)
+        self.peer = rclpy.create_node('estimator_test_peer', context=context)
+        self.imu_pub = self.peer.create_publisher(Imu, 'imu/data_raw', RELIABLE_SENSOR_QOS)
+        self.mag_pub = self.peer.create_publisher(MagneticField, 'imu/mag', RELIABLE_SENSOR_QOS)
+        self.pose = Collector(self.peer, PoseStamped, 'pose')
+        self.odom = Collector(self.peer, Odometry, 'odom')
+        self.imu_data = Collector(self.peer, Imu, 'imu/data')
+        self.path = Collector(self.peer, Path, 'path', LATCHED_QOS)
+        self.stationary = Collector(self.peer, Bool, 'stationary', LATCHED_QOS)
+        self.diagnostics = Collector(self.peer, DiagnosticArray, '/diagnostics')
+        self.spinner = Spinner(context, self.node, self.peer, executor=executor)
+        self.sent = 0
+
+    def __enter__(self):
+        self.spinner.__enter__()
+        assert wait_for_match(self.imu_pub, 1), 'estimator never subscribed to imu/data_raw'
+        assert wait_for_match(self.pose.sub, 1), 'pose publisher never matched'
+        assert wait_for_match(self.imu_data.sub, 1)
+        assert wait_for_match(self.odom.sub, 1)
+        return self
+
+    def __exit__(self, *exc):
+        self.spinner.__exit__(*exc)
+        self.node.destroy_node()
+        self.peer.destroy_node()
+
+    def taken(self):
+        return self.node.counters['imu_messages']
+
+    def publish(self, msg):
+        self.imu_pub.publish(msg)
+        self.sent += 1
+        if self.sent % BURST == 0:
+            assert wait_for(lambda: self.taken() >= self.sent, timeout=10, interval=0.0005), \
+                f'estimator took {self.taken()} of {self.sent} messages'
+
+    def feed(self, log, stamp0_ns=STAMP0_NS, accel_var=0.0, zero_stamps=False):
+        for i in range(len(log)):
+            t_ns = 0 if zero_stamps else stamp0_ns + int(round(log.t[i] * 1e9))
+            if not np.isnan(log.mag[i]).any():
+                m = MagneticField()
+                m.header.stamp.sec, m.header.stamp.nanosec = divmod(t_ns, 1_000_000_000)
+                m.magnetic_field.x, m.magnetic_field.y, m.magnetic_field.z = (
+                    float(v) for v in log.mag[i])
+                self.mag_pub.publish(m)
+            self.publish(imu_message(t_ns, log.gyro[i], log.accel[i], accel_var=accel_var))
+        self.settle()
+
+    def settle(self):
+        """Wait until the node took everything and every estimate reached us."""
+        assert wait_for(lambda: self.taken() >= self.sent, timeout=10, interval=0.001)
+        estimates = self.node.counters['estimates']
+        assert self.pose.wait_count(estimates), f'{len(self.pose)} poses of {estimates}'
+        assert self.odom.wait_count(estimates)
+        assert self.imu_data.wait_count(estimates)
+
+    def call(self, srv_type, name, request, timeout=10.0):
+        client = self.peer.create_client(srv_type, name)
+        assert client.wait_for_service(timeout_sec=timeout), f'{name} not offered'
+        future = client.call_async(request)
+        done = threading.Event()
+        future.add_done_callback(lambda _: done.set())
+        assert done.wait(timeout), f'{name} did not answer'
+        self.peer.destroy_client(client)
+        return future.result()
+
+    def set_parameters(self, values: dict, atomically=False):
+        msgs = [Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]
+        if atomically:
+            req = SetParametersAtomically.Request(parameters=msgs)
+            return [self.call(SetParametersAtomically, '/estimator/set_parameters_atomically',
+                              req).result]
+        req = SetParameters.Request(parameters=msgs)
+        return self.call(SetParameters, '/estimator/set_parameters', req).results
+
+
+def poses_by_stamp(collector):
+    return {stamp_ns(m): m for m in collector.messages}
+
+
+def position_of(pose):
+    p = pose.position
+    return np.array([p.x, p.y, p.z])
+
+
+def orientation_of(msg):
+    o = msg.orientation
+    return np.array([o.w, o.x, o.y, o.z])
+
+
+# ----------------------------------------------------------------------------- tests
+def test_stationary_tilt_pose_stays_at_zero_and_orientation_matches(rclpy_context):
+    roll, pitch = math.radians(20.0), math.radians(-12.0)
+    log, q_true = stationary_log(4.0, roll, pitch, noise=0.01)
+    with Rig(rclpy_context) as rig:
+        rig.feed(log, accel_var=0.01 ** 2)
+        assert rig.node.counters['estimates'] > 0.8 * len(log)
+        last_pose = rig.pose.messages[-1]
+        assert np.linalg.norm(position_of(last_pose.pose)) < 0.01
+        assert last_pose.header.frame_id == 'odom'
+        assert stamp_ns(last_pose) == STAMP0_NS + int(round(log.t[-1] * 1e9))
+        errors = [math.degrees(quat_angle(orientation_of(m), q_true))
+                  for m in rig.imu_data.messages[len(rig.imu_data.messages) // 2:]]
+        assert max(errors) < 1.0, f'tilt error up to {max(errors):.2f} deg'
+        imu = rig.imu_data.messages[-1]
+        assert imu.header.frame_id == 'imu_link'
+        assert imu.orientation_covariance[0] > 0, 'orientation covariance must be given'
+        assert imu.linear_acceleration.z == pytest.approx(log.accel[-1, 2])
+        assert imu.linear_acceleration_covariance[0] == pytest.approx(0.01 ** 2)
+        odom = rig.odom.messages[-1]
+        assert odom.child_frame_id == 'imu_link' and odom.header.frame_id == 'odom'
+        assert abs(odom.twist.twist.linear.x) < 0.01
+        assert rig.stationary.wait_count(1) and rig.stationary.messages[-1].data is True
+
+
+def test_known_linear_move_ends_near_truth_and_path_is_corrected(rclpy_context):
+    log, distance = linear_move_log(noise=0.005)
+    with Rig(rclpy_context, {'path_stride': 1, 'path_publish_period': 0.0}) as rig:
+        rig.feed(log, accel_var=0.005 ** 2)
+        end = position_of(rig.pose.messages[-1].pose)
+        assert end[0] == pytest.approx(distance, rel=0.03), f'{end} vs {distance:.3f} m'
+        assert abs(end[1]) < 0.005 and abs(end[2]) < 0.005
+        # Velocity in the sensor frame (level, so = world) back to 0 after the move.
+        assert abs(rig.odom.messages[-1].twist.twist.linear.x) < 0.01
+        # The position variance grew during the move and is reported; velocity's is 0 at rest.
+        assert rig.odom.messages[-1].pose.covariance[0] > 0.0
+        assert rig.odom.messages[-1].twist.covariance[0] == 0.0
+        # The move ended in a rest: one correction, and the path was republished at once
+        # (path_publish_period 0 = only then) with the corrected positions.
+        assert rig.node.counters['corrections_applied'] == 1
+        assert rig.path.wait_count(1)
+        path = rig.path.messages[0]
+        assert path.header.frame_id == 'odom' and len(path.poses) > 0.3 * len(log)
+        t_hist, p_hist = rig.node._pipeline.corrected_history()
+        for pose in path.poses:
+            t = (stamp_ns(pose) - STAMP0_NS) * 1e-9
+            i = int(np.argmin(np.abs(t_hist - t)))
+            assert abs(t_hist[i] - t) < 1e-9
+            np.testing.assert_allclose(position_of(pose.pose), p_hist[i], atol=1e-9)
+        assert position_of(path.poses[-1].pose)[0] == pytest.approx(distance, rel=0.03)
+
+
+def test_reset_service_zeroes_position(rclpy_context):
+    log, distance = linear_move_log()
+    rest, _ = stationary_log(2.0)
+    with Rig(rclpy_context) as rig:
+        rig.feed(log)
+        assert abs(position_of(rig.pose.messages[-1].pose)[0]) > 0.5 * distance
+        response = rig.call(Trigger, '/estimator/reset', Trigger.Request())
+        assert response.success and 'zeroed' in response.message
+        before = len(rig.pose)
+        rig.feed(rest, stamp0_ns=STAMP0_NS + int(round((log.t[-1] + 1 / RATE) * 1e9)))
+        after = rig.pose.messages[before:]
+        assert after, 'no pose after the reset'
+        assert np.linalg.norm(position_of(after[-1].pose)) < 0.005
+        assert rig.node.counters['resets_requested'] == 1
+
+
+def test_parameter_changes_are_validated_and_applied_at_run_time(rclpy_context):
+    log, _ = stationary_log(1.0)
+    with Rig(rclpy_context) as rig:
+        rig.feed(log)
+        [bad] = rig.set_parameters({'alpha': 1.5})
+        assert not bad.successful and 'alpha' in bad.reason
+        assert rig.node.get_parameter('alpha').value == pytest.approx(0.98)
+        # All or nothing: one bad value refuses the whole set.
+        [both] = rig.set_parameters({'world_frame_id': 'map', 'alpha': -1.0}, atomically=True)
+        assert not both.successful
+        assert rig.node.get_parameter('world_frame_id').value == 'odom'
+        [ok_alpha, ok_frame] = rig.set_parameters({'alpha': 0.9, 'world_frame_id': 'map'})
+        assert ok_alpha.successful and ok_frame.successful
+        assert rig.node.get_parameter('alpha').value == pytest.approx(0.9)
+        before = len(rig.pose)
+        rig.feed(stationary_log(0.5)[0], stamp0_ns=STAMP0_NS + 2 * 10 ** 9)
+        assert rig.pose.messages[before].header.frame_id == 'map'
+        [read_only] = rig.set_parameters({'executor': 'events'})
+        assert not read_only.successful
+
+
+def test_nan_messages_are_counted_not_fatal(rclpy_context):
+    log, _ = stationary_log(2.0, noise=0.005)
+    with Rig(rclpy_context) as rig:
+        half = len(log) // 2
+        for i in range(len(log)):
+            accel = log.accel[i].copy()
+            if i in (half, half + 7):
+                accel[1] = float('nan')
+            if i == half + 20:
+                accel[0] = float('inf')
+            rig.publish(imu_message(STAMP0_NS + int(round(log.t[i] * 1e9)), log.gyro[i], accel))
+        bad_mag = MagneticField()
+        bad_mag.magnetic_field.x = float('nan')
+        rig.mag_pub.publish(bad_mag)
+        assert wait_for(lambda: rig.node.counters['mag_rejected_nonfinite'] == 1, timeout=10)
+        rig.settle()
+        stats = rig.node._pipeline.stats
+        rejected = sum(v for k, v in stats.items() if 'nonfinite' in k or 'nan' in k)
+        assert rejected == 3, stats
+        assert rig.node.counters['estimates'] >= len(log) - 3 - 0.2 * len(log)
+        last = rig.pose.messages[-1]
+        assert stamp_ns(last) == STAMP0_NS + int(round(log.t[-1] * 1e9))
+        assert np.all(np.isfinite(position_of(last.pose)))
+        status = rig.node.diagnostics_status()
+        values = {kv.key: kv.value for kv in status.values}
+        assert values['mag_rejected_nonfinite'] == '1'
+        assert any(k.startswith('pipeline.') and v == '3' for k, v in values.items()), values
+
+
+def _compare_with_batch(rig, log, batch_t, batch_position, batch_orientation, stamp0_ns=STAMP0_NS):
+    poses = poses_by_stamp(rig.pose)
+    assert len(poses) == rig.node.counters['estimates'] > 0.8 * len(log)
+    compared = 0
+    for i in range(len(log)):
+        key = stamp0_ns + int(round(batch_t[i] * 1e9))
+        msg = poses.get(key)
+        if msg is None:
+            continue
+        compared += 1
+        np.testing.assert_allclose(position_of(msg.pose), batch_position[i], atol=1e-6)
+        q = orientation_of(msg.pose)
+        assert quat_angle(q, batch_orientation[i]) < 1e-6
+    assert compared == len(poses)
+
+
+@pytest.mark.parametrize('executor', ['single_threaded', 'events'])
+def test_node_matches_run_batch_sample_for_sample(rclpy_context, executor):
+    log, _ = linear_move_log(noise=0.01, seed=3)
+    result = run_batch(log, mode='live')
+    with Rig(rclpy_context, executor=executor) as rig:
+        rig.feed(log)
+        _compare_with_batch(rig, log, log.t, result.position, result.orientation)
+
+
+def test_zero_stamps_use_constant_dt(rclpy_context):
+    log, _ = linear_move_log(noise=0.01, seed=4, rest_after=1.5)
+    result = run_batch(log, mode='live')
+    with Rig(rclpy_context, {'constant_dt': 1.0 / RATE}) as rig:
+        rig.feed(log, zero_stamps=True)
+        assert rig.node.counters['stamp_fallbacks'] == len(log)
+        end = position_of(rig.pose.messages[-1].pose)
+        np.testing.assert_allclose(end, result.position[-1], atol=1e-6)
+
+
+def test_mag_reading_is_attached_once(rclpy_context):
+    log, _ = stationary_log(1.0)
+    with Rig(rclpy_context) as rig:
+        m = MagneticField()
+        m.magnetic_field.x, m.magnetic_field.y, m.magnetic_field.z = 2e-5, 0.0, -4e-5
+        rig.mag_pub.publish(m)
+        assert wait_for(lambda: rig.node.counters['mag_messages'] == 1, timeout=10)
+        rig.feed(log)
+        assert rig.node.counters['mag_attached'] == 1
+
+
+def test_publish_tf_without_tf2_warns_and_keeps_running(rclpy_context):
+    log, _ = stationary_log(1.0)
+    with Rig(rclpy_context, {'publish_tf': True, 'path_max_length': 10,
+                             'path_stride': 1, 'path_publish_period': 0.05}) as rig:
+        rig.feed(log)
+        try:
+            import tf2_ros  # noqa: F401
+            assert rig.node._tf_broadcaster is not None
+        except ImportError:
+            assert rig.node._tf_broadcaster is None and rig.node._tf_warned
+        # The path is bounded.
+        n = len(rig.path)
+        assert rig.path.wait_count(n + 1)
+        assert 0 < len(rig.path.messages[-1].poses) <= 10
+
+
+def test_diagnostics_are_published(rclpy_context):
+    log, _ = stationary_log(1.0)
+    with Rig(rclpy_context, {'diagnostics_period': 0.1}) as rig:
+        rig.feed(log)
+        n = len(rig.diagnostics)
+        assert rig.diagnostics.wait_count(n + 1)
+        status = rig.diagnostics.messages[-1].status[0]
+        values = {kv.key: kv.value for kv in status.values}
+        assert status.name.startswith('estimator')
+        assert int(values['imu_messages']) == len(log)
+        assert 'input_rate_hz' in values
+
+
+# ----------------------------------------------------------------------------- ROS-free parts
+def test_sample_clock_uses_stamps_exactly_and_falls_back():
+    clock = SampleClock()
+    base = STAMP0_NS
+    assert clock.time_of(base, 0.0) == 0.0
+    assert clock.time_of(base + 3_906_250, 0.004) == pytest.approx(1 / 256, abs=1e-15)
+    # An unset stamp advances by the period seen in the stamps.
+    assert clock.time_of(0, 0.008) == pytest.approx(2 / 256, abs=1e-12)
+    fixed = SampleClock(constant_dt=0.01)
+    assert [fixed.time_of(0, 0.0), fixed.time_of(0, 5.0)] == [0.0, 0.01]
+    arrival = SampleClock()
+    times = [arrival.time_of(0, k * 0.002) for k in range(5)]
+    assert times[-1] == pytest.approx(4 * 0.002)
+
+
+def test_rotate_into_sensor_inverts_the_orientation():
+    q = quat_from_euler_zyx(0.3, -0.2, 1.1)
+    v_world = np.array([0.0, 0.0, 1.0])
+    v_sensor = np.array(rotate_into_sensor(q, v_world))
+    # Rotating back into the world with q must give v_world.
+    w, x, y, z = q
+    r = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                  [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                  [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+    np.testing.assert_allclose(r @ v_sensor, v_world, atol=1e-12)

@@ -10,8 +10,7 @@ from imu_position.simulation import (SCENARIOS, XimuSensorModel, build_trajector
 from imu_position.simulation import rotations as rot
 from imu_position.simulation import sensor_model as sm
 from imu_position.simulation.allan import allan_deviation, psd_density, white_noise_density
-from imu_position.simulation.writers import (format_xio_number, read_truth_csv, write_simulation,
-                                             write_truth_csv)
+from imu_position.simulation.writers import read_truth_csv, write_simulation, write_truth_csv
 
 G = 9.80665
 
@@ -216,13 +215,6 @@ def test_truth_csv_round_trip(tmp_path):
     np.testing.assert_array_equal(back.stationary, res.truth.stationary)
 
 
-@pytest.mark.parametrize('value, text', [(-31 / 2048, '-0.01513672'), (1 / 2048, '0.0004882813'),
-                                         (24323 / 16, '1520.188'), (1 / 32768, '3.051758E-05'),
-                                         (0.0, '0'), (-0.0625, '-0.0625'), (1989 / 2048, '0.9711914')])
-def test_xio_number_format(value, text):
-    assert format_xio_number(value) == text
-
-
 def test_bin_decodes_to_the_same_samples(tmp_path):
     pytest.importorskip('imu_position.protocol.decoder')
     from imu_position.protocol.decoder import XimuDecoder
@@ -247,3 +239,28 @@ def test_bin_decodes_to_the_same_samples(tmp_path):
     np.testing.assert_array_equal(np.round(csv[:, 1:4] * 16), np.round(np.degrees(res.log.gyro) * 16))
     np.testing.assert_array_equal(np.round(csv[:, 4:7] * 2048), np.round(res.log.accel / G * 2048))
     assert csv[0, 0] == 2 and csv[256, 0] == 2 + 256 + 1    # packet numbers include date/time
+
+
+def test_written_logs_load_back_with_the_rate_inferred(tmp_path):
+    pytest.importorskip('imu_position.io.logs')
+    from imu_position.io.logs import load_log
+    res = simulate('square_2d', seed=4)                      # 512 Hz
+    paths = write_simulation(res, tmp_path)
+    for path, rate in ((paths['bin'], None), (paths['csv'], 512.0)):
+        log = load_log(path, sample_rate=rate)
+        assert log.sample_rate == pytest.approx(512.0)
+        assert len(log) == len(res.log)
+        np.testing.assert_allclose(log.t, res.log.t, atol=1e-12)
+        np.testing.assert_allclose(log.gyro, res.log.gyro, atol=1e-9)
+        np.testing.assert_allclose(log.accel, res.log.accel, atol=2e-5)   # CSV: 7 digits
+        # The loader finds new readings from changed values. A new reading identical to the
+        # last on all three axes (12-bit step 1.95 mG vs 4 mG noise) is indistinguishable
+        # from a repeat, on the real device too: allow those few, nothing else.
+        sim_new = ~np.isnan(res.log.mag).any(axis=1)
+        log_new = ~np.isnan(log.mag).any(axis=1)
+        assert not (log_new & ~sim_new).any()
+        assert (sim_new & ~log_new).sum() <= 0.01 * sim_new.sum()
+        np.testing.assert_allclose(log.mag[log_new], res.log.mag[log_new], atol=1e-10)
+    truth = read_truth_csv(paths['truth'])
+    assert len(truth.steps) == len(res.truth.steps) == 4
+    np.testing.assert_allclose(truth.steps[2].end_position, res.truth.steps[2].end_position)

@@ -137,5 +137,6 @@ SCENARIOS: Dict[str, Callable[[float], Trajectory]] = {
 
 
 def describe(name: str) -> str:
-    doc = (SCENARIOS[name].__doc__ or '').strip().splitlines()
-    return doc[0] if doc else ''
+    """First paragraph of the scenario's docstring, on one line."""
+    doc = (SCENARIOS[name].__doc__ or '').strip().split('\n\n')[0]
+    return ' '.join(line.strip() for line in doc.splitlines())

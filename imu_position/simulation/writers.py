@@ -8,11 +8,8 @@ reading between its own updates, as the x-IMU does.
 """
 from __future__ import annotations
 
-import csv
 import datetime as _dt
 import json
-import math
-from decimal import ROUND_HALF_UP, Decimal
 from pathlib import Path
 from typing import List, Optional
 
@@ -25,9 +22,6 @@ from imu_position.simulation.trajectory import Step
 
 TRUTH_HEADER = ['t', 'x', 'y', 'z', 'qw', 'qx', 'qy', 'qz', 'vx', 'vy', 'vz', 'stationary']
 STEPS_HEADER = ['t_start', 't_end', 'x0', 'y0', 'z0', 'x1', 'y1', 'z1']
-XIO_CSV_HEADER = ('Packet number,Gyroscope X (deg/s),Gyroscope Y (deg/s),Gyroscope Z (deg/s),'
-                  'Accelerometer X (g),Accelerometer Y (g),Accelerometer Z (g),'
-                  'Magnetometer X (G),Magnetometer Y (G),Magnetometer Z (G)')
 LOG_START = _dt.datetime(2000, 1, 1, 0, 0, 0)   # an x-IMU whose clock was never set
 
 
@@ -82,27 +76,6 @@ def _read_numeric_csv(path, expected_header) -> np.ndarray:
 
 # --------------------------------------------------------------------------- x-io formats
 
-def format_xio_number(value: float) -> str:
-    """x-io's number format (spec A12): 7 significant digits, ties away from zero,
-    trailing zeros trimmed, scientific `d.ddddddE-05` only for exponents < -4 or > 6."""
-    if value == 0:
-        return '0'
-    d = Decimal(float(np.float32(value)))
-    exp = d.adjusted()
-    r = d.quantize(Decimal(1).scaleb(exp - 6), rounding=ROUND_HALF_UP)
-    if r.adjusted() != exp:                        # 9.9999995 -> 10.00000
-        exp = r.adjusted()
-        r = d.quantize(Decimal(1).scaleb(exp - 6), rounding=ROUND_HALF_UP)
-    if -4 <= exp <= 6:
-        text = format(r, 'f')
-        if '.' in text:
-            text = text.rstrip('0').rstrip('.')
-        return text
-    mant = (r.scaleb(-exp)).quantize(Decimal('1.000000'), rounding=ROUND_HALF_UP)
-    mtext = format(mant, 'f').rstrip('0').rstrip('.')
-    return f'{mtext}E{"-" if exp < 0 else "+"}{abs(exp):02d}'
-
-
 def _forward_filled_mag(log: ImuLog) -> np.ndarray:
     """The x-IMU repeats the last magnetometer reading: fill NaN rows from the previous one."""
     mag = log.mag.copy()
@@ -151,24 +124,16 @@ def write_bin(path, log: ImuLog, start: _dt.datetime = LOG_START) -> int:
     return len(data)
 
 
-def write_xio_csv(path, log: ImuLog, start: _dt.datetime = LOG_START) -> int:
-    """x-io's `<base>_CalInertialAndMag.csv` export of the same packets as write_bin."""
-    from imu_position.protocol.packets import InertialMagPacket
-    rows = 0
-    with open(path, 'w', newline='', encoding='ascii') as f:
-        f.write(XIO_CSV_HEADER + '\n')
-        for rec in bin_records(log, start):
-            if not isinstance(rec, InertialMagPacket):
-                continue
-            values = rec.gyro_device + rec.accel_device + rec.mag_device
-            f.write(str(rec.number) + ',' + ','.join(format_xio_number(v) for v in values) + '\n')
-            rows += 1
-    return rows
+def write_xio_csv(base, log: ImuLog, start: _dt.datetime = LOG_START) -> dict:
+    """x-io's CSV export of the same packets as write_bin, through the protocol package's
+    writer: `<base>_CalInertialAndMag.csv` and `<base>_DateTime.csv`. Returns {path: rows}."""
+    from imu_position.protocol.xio_csv import write_csv_files
+    return write_csv_files(bin_records(log, start), str(base))
 
 
 def write_simulation(result: SimulationResult, out_dir, base: Optional[str] = None) -> dict:
-    """Write <base>.BIN, <base>_CalInertialAndMag.csv, <base>_truth.csv, <base>_truth_steps.csv
-    and <base>_meta.json into out_dir; returns {kind: path}."""
+    """Write <base>.BIN, <base>_CalInertialAndMag.csv (+ _DateTime.csv), <base>_truth.csv,
+    <base>_truth_steps.csv and <base>_meta.json into out_dir; returns {kind: path}."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     base = base or f'{result.meta.get("scenario", "sim")}_seed{result.meta.get("seed", 0)}'
@@ -180,7 +145,9 @@ def write_simulation(result: SimulationResult, out_dir, base: Optional[str] = No
         'meta': out / f'{base}_meta.json',
     }
     write_bin(paths['bin'], result.log)
-    write_xio_csv(paths['csv'], result.log)
+    for csv_path in write_xio_csv(out / base, result.log):
+        if csv_path.endswith('_DateTime.csv'):
+            paths['datetime'] = Path(csv_path)
     write_truth_csv(paths['truth'], result.truth)
     write_steps_csv(paths['steps'], result.truth.steps)
     with open(paths['meta'], 'w', encoding='utf-8') as f:

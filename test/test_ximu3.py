@@ -19,6 +19,14 @@ U4 = bytes.fromhex('D4 DB DC 00 00 00 00 00 00 00 00 00 C8 41 0A')
 U6 = b'{"ping":null}\n'
 
 
+def rotate(q, v):
+    w, x, y, z = q
+    m = ((1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)),
+         (2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)),
+         (2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)))
+    return tuple(sum(m[i][j] * v[j] for j in range(3)) for i in range(3))
+
+
 def decode(data):
     dec = Ximu3Decoder()
     out = dec.feed(data)
@@ -107,9 +115,11 @@ def test_magnetometer_quaternion_and_text_messages():
     w, x, y, z = q.ros_orientation('NWU')
     assert 2 * math.atan2(z, w) == pytest.approx(0.6 + math.pi / 2, abs=1e-6)
     assert q.ros_orientation('ENU') == pytest.approx(q.quaternion)
-    # NED -> ENU: a vector rotated into NED (n, e, d) reads (e, n, -u) in ENU
-    w, x, y, z = q.ros_orientation('NED')
-    assert (w * w + x * x + y * y + z * z) == pytest.approx(1.0)
+    # device aligned with NED: sensor x points north, z down -> in ENU (0,1,0) and (0,0,-1)
+    aligned = Ximu3Quaternion('quaternion', 0, (1.0, 0.0, 0.0, 0.0))
+    r = aligned.ros_orientation('NED')
+    assert rotate(r, (1, 0, 0)) == pytest.approx((0, 1, 0), abs=1e-12)
+    assert rotate(r, (0, 0, 1)) == pytest.approx((0, 0, -1), abs=1e-12)
     assert out[3].text == 'hello, world' and out[4].text == 'oops, no'
     assert dec.stats.rejected == {}
 

@@ -1,0 +1,92 @@
+# Parameters of the estimator node and of `imu-position process --params`.
+# Core keys first (imu_position/estimation/config.py; test/test_estimation_config.py
+# checks they agree): the paper's values for alpha, deadband, lowpass_hz and g.
+# Node-only keys (frames, TF, path length, constant_dt, topics) follow below them.
+estimator:
+  ros__parameters:
+    # --- estimation core
+    # world frame of the outputs: enu (REP 103) or ned one of enu, ned
+    world_frame: "enu"
+    # orientation filter: complementary (the paper, on quaternions), mahony or madgwick one of
+    # complementary, mahony, madgwick
+    filter_type: "complementary"
+    # complementary filter weight of the gyro path per sample (the paper: 0.98); used when
+    # time_constant is 0 [0, 1]
+    alpha: 0.98
+    # complementary filter time constant in s; > 0 overrides alpha with alpha = tau / (tau + dt),
+    # so it does not depend on the rate [0, 1000]
+    time_constant: 0.0
+    # Mahony proportional gain (rad/s per unit error) [0, 100]
+    mahony_kp: 1.0
+    # Mahony integral gain [0, 100]
+    mahony_ki: 0.0
+    # Madgwick gradient step (rad/s) [0, 100]
+    madgwick_beta: 0.1
+    # correct heading with the magnetometer (needs a calibrated field); off: heading starts at yaw
+    # 0 and follows the gyro
+    use_magnetometer: false
+    # ignore the accelerometer for tilt when | |a| - g | exceeds this fraction of g [0, 10]
+    accel_rejection: 0.1
+    # weight of the accelerometer tilt correction while moving (1 = the paper, every sample; 0 =
+    # only when stationary) [0, 1]
+    moving_accel_weight: 0.0
+    # estimate the gyro bias while stationary
+    gyro_bias_estimation: true
+    # averaging horizon of the gyro bias (s of stationary data) [0.01, 1e+06]
+    gyro_bias_time_constant: 10.0
+    # gravity removed from the world-frame acceleration (m/s^2) [1, 20]
+    g: 9.80665
+    # estimate the world-frame acceleration offset (accelerometer bias, tilt leakage) while
+    # stationary and remove it in motion
+    acc_offset_estimation: true
+    # averaging horizon (s) of the at-rest accelerometer mean that gives the tilt reference and
+    # that offset [0.01, 1e+06]
+    acc_offset_time_constant: 10.0
+    # initial (and re-)alignment: average this long (s), assumed at rest, for the first attitude,
+    # gyro bias and offset [0, 100]
+    alignment_time: 0.25
+    # deadband on each world acceleration axis (m/s^2) [0, 100]
+    deadband: 0.1
+    # causal Butterworth low-pass cutoff (Hz; 0 = off) of the published acceleration (and of the
+    # integrated one if integrate_filtered) [0, 10000]
+    lowpass_hz: 1.0
+    # order of that low-pass [1, 8]
+    lowpass_order: 2
+    # integrate the low-passed acceleration (the paper); false integrates the deadbanded one,
+    # because the causal low-pass delays the signal and the zero-velocity update would cut its
+    # tail
+    integrate_filtered: false
+    # detector window (s) [0.001, 100]
+    stationary_window: 0.1
+    # detector: max |window mean linear acceleration| (m/s^2) [0, 100]
+    stationary_acc_threshold: 0.15
+    # detector: max rms angular rate over the window (rad/s) [0, 100]
+    stationary_gyro_threshold: 0.05
+    # detector: quiet this long (s) before stationary is declared [0, 100]
+    stationary_min_duration: 0.15
+    # detector: stationary needs the speed estimate below this (m/s) or below zupt_speed_ratio
+    # times the speed before the last acceleration pulse; this tells a pause from a cruise. 0 = no
+    # test [0, 100]
+    zupt_velocity_threshold: 0.04
+    # detector: see zupt_velocity_threshold (a stop pulse removes most of the speed; drift adds
+    # about equally to both sides) [0, 1]
+    zupt_speed_ratio: 0.5
+    # keep averaging the at-rest accelerometer mean across a motion when the sensor turned less
+    # than this (deg) in between [0, 180]
+    rest_memory_angle: 2.0
+    # detector: quiet this long (s) counts as stationary whatever the speed estimate; 0 = never
+    # [0, 1e+06]
+    stationary_timeout: 10.0
+    # zero the velocity while stationary
+    zupt: true
+    # when a motion ends, remove its residual velocity over the segment and correct the segment
+    # positions
+    drift_correction: true
+    # free: integrate all motion; cruise: between acceleration pulses hold the velocity (a linear
+    # unit or gantry cruises) one of free, cruise
+    motion_model: "free"
+    # a step longer than this many nominal sample periods is a gap (counted; integrated with the
+    # nominal period) [1.5, 1e+06]
+    gap_factor: 5.0
+    # a gap longer than this (s) re-aligns the orientation and zeroes the velocity [0, 1e+06]
+    realign_gap: 1.0

@@ -1,0 +1,111 @@
+"""Every parameter of the estimation core, once, as ParameterSpecs.
+
+Defaults: the paper's values where the paper gives one (α = 0.98, deadband
+0.1 m/s², 1 Hz low-pass, g), and for the rest the values that the accuracy
+benchmark supports (see docs/estimator.md for the reasons). The node declares
+these with their descriptions and ranges; config/estimator.yaml mirrors them.
+"""
+from __future__ import annotations
+
+from typing import Optional
+
+from imu_position.parameters import ParameterSpec
+from imu_position.units import STANDARD_GRAVITY
+
+FILTER_TYPES = ('complementary', 'mahony', 'madgwick')
+MOTION_MODELS = ('free', 'cruise')
+
+ESTIMATOR_PARAMETERS: tuple[ParameterSpec, ...] = (
+    # --- orientation ---
+    ParameterSpec('world_frame', 'enu', 'world frame of the outputs: enu (REP 103) or ned',
+                  choices=('enu', 'ned')),
+    ParameterSpec('filter_type', 'complementary',
+                  'orientation filter: complementary (the paper, on quaternions), mahony or madgwick',
+                  choices=FILTER_TYPES),
+    ParameterSpec('alpha', 0.98, 'complementary filter weight of the gyro path per sample '
+                  '(the paper: 0.98); used when time_constant is 0', min=0.0, max=1.0),
+    ParameterSpec('time_constant', 0.0, 'complementary filter time constant in s; > 0 overrides '
+                  'alpha with alpha = tau / (tau + dt), so it does not depend on the rate',
+                  min=0.0, max=1000.0),
+    ParameterSpec('mahony_kp', 1.0, 'Mahony proportional gain (rad/s per unit error)',
+                  min=0.0, max=100.0),
+    ParameterSpec('mahony_ki', 0.0, 'Mahony integral gain', min=0.0, max=100.0),
+    ParameterSpec('madgwick_beta', 0.1, 'Madgwick gradient step (rad/s)', min=0.0, max=100.0),
+    ParameterSpec('use_magnetometer', False, 'correct heading with the magnetometer (needs a '
+                  'calibrated field); off: heading starts at yaw 0 and follows the gyro'),
+    ParameterSpec('accel_rejection', 0.1, 'ignore the accelerometer for tilt when | |a| - g | '
+                  'exceeds this fraction of g', min=0.0, max=10.0),
+    ParameterSpec('moving_accel_weight', 0.0, 'weight of the accelerometer tilt correction while '
+                  'moving (1 = the paper, every sample; 0 = only when stationary)',
+                  min=0.0, max=1.0),
+    ParameterSpec('gyro_bias_estimation', True, 'estimate the gyro bias while stationary'),
+    ParameterSpec('gyro_bias_time_constant', 10.0, 'averaging horizon of the gyro bias (s of '
+                  'stationary data)', min=0.01, max=1.0e6),
+    # --- linear acceleration and position ---
+    ParameterSpec('g', STANDARD_GRAVITY, 'gravity removed from the world-frame acceleration (m/s^2)',
+                  min=1.0, max=20.0),
+    ParameterSpec('acc_offset_estimation', True, 'estimate the world-frame acceleration offset '
+                  '(accelerometer bias, tilt leakage) while stationary and remove it in motion'),
+    ParameterSpec('acc_offset_time_constant', 10.0, 'averaging horizon (s) of the at-rest '
+                  'accelerometer mean that gives the tilt reference and that offset',
+                  min=0.01, max=1.0e6),
+    ParameterSpec('alignment_time', 0.25, 'initial (and re-)alignment: average this long (s), '
+                  'assumed at rest, for the first attitude, gyro bias and offset',
+                  min=0.0, max=100.0),
+    ParameterSpec('deadband', 0.1, 'deadband on each world acceleration axis (m/s^2)',
+                  min=0.0, max=100.0),
+    ParameterSpec('lowpass_hz', 1.0, 'causal Butterworth low-pass cutoff (Hz; 0 = off) of the '
+                  'published acceleration (and of the integrated one if integrate_filtered)',
+                  min=0.0, max=10000.0),
+    ParameterSpec('lowpass_order', 2, 'order of that low-pass', min=1, max=8),
+    ParameterSpec('integrate_filtered', False, 'integrate the low-passed acceleration (the paper); '
+                  'false integrates the deadbanded one, because the causal low-pass delays the '
+                  'signal and the zero-velocity update would cut its tail'),
+    ParameterSpec('stationary_window', 0.1, 'detector window (s)', min=0.001, max=100.0),
+    ParameterSpec('stationary_acc_threshold', 0.15, 'detector: max |window mean linear '
+                  'acceleration| (m/s^2)', min=0.0, max=100.0),
+    ParameterSpec('stationary_gyro_threshold', 0.05, 'detector: max rms angular rate over the '
+                  'window (rad/s)', min=0.0, max=100.0),
+    ParameterSpec('stationary_min_duration', 0.15, 'detector: quiet this long (s) before '
+                  'stationary is declared', min=0.0, max=100.0),
+    ParameterSpec('zupt_velocity_threshold', 0.04, 'detector: stationary needs the speed '
+                  'estimate below this (m/s) or below zupt_speed_ratio times the speed before '
+                  'the last acceleration pulse; this tells a pause from a cruise. 0 = no test',
+                  min=0.0, max=100.0),
+    ParameterSpec('zupt_speed_ratio', 0.5, 'detector: see zupt_velocity_threshold (a stop '
+                  'pulse removes most of the speed; drift adds about equally to both sides)',
+                  min=0.0, max=1.0),
+    ParameterSpec('rest_memory_angle', 2.0, 'keep averaging the at-rest accelerometer mean '
+                  'across a motion when the sensor turned less than this (deg) in between',
+                  min=0.0, max=180.0),
+    ParameterSpec('stationary_timeout', 10.0, 'detector: quiet this long (s) counts as stationary '
+                  'whatever the speed estimate; 0 = never', min=0.0, max=1.0e6),
+    ParameterSpec('zupt', True, 'zero the velocity while stationary'),
+    ParameterSpec('drift_correction', True, 'when a motion ends, remove its residual velocity '
+                  'over the segment and correct the segment positions'),
+    ParameterSpec('motion_model', 'free', 'free: integrate all motion; cruise: between '
+                  'acceleration pulses hold the velocity (a linear unit or gantry cruises)',
+                  choices=MOTION_MODELS),
+    # --- input checks ---
+    ParameterSpec('gap_factor', 5.0, 'a step longer than this many nominal sample periods is '
+                  'a gap (counted; integrated with the nominal period)', min=1.5, max=1.0e6),
+    ParameterSpec('realign_gap', 1.0, 'a gap longer than this (s) re-aligns the orientation and '
+                  'zeroes the velocity', min=0.0, max=1.0e6),
+)
+
+PARAMETER_NAMES = tuple(s.name for s in ESTIMATOR_PARAMETERS)
+
+
+def cross_check(values: dict) -> Optional[str]:
+    """Reasons why a full parameter set is inconsistent, or None."""
+    get = values.get
+    if get('drift_correction', True) and not get('zupt', True):
+        return 'drift_correction needs zupt (the residual velocity is measured at rest)'
+    if get('motion_model', 'free') == 'cruise' and not get('zupt', True):
+        return 'motion_model cruise needs zupt (the held velocity is only re-anchored at rest)'
+    timeout = get('stationary_timeout', 0.0)
+    if 0.0 < timeout < get('stationary_min_duration', 0.0):
+        return 'stationary_timeout must be 0 or at least stationary_min_duration'
+    if get('integrate_filtered', False) and get('lowpass_hz', 1.0) <= 0.0:
+        return 'integrate_filtered needs lowpass_hz > 0'
+    return None

@@ -1,0 +1,589 @@
+"""The streaming estimator: one ImuSample in, one Estimate out, causally.
+
+Per sample (all in ENU internally; NED is applied on output):
+  1. input checks: non-finite samples are rejected and counted; a zero/negative
+     Δt or time going back re-aligns (logged); a gap is counted and integrated
+     with the nominal period, a long one re-aligns.
+  2. orientation: the selected filter with the gyro minus its estimated bias;
+     the accelerometer corrects tilt only when it can be trusted (stationary, or
+     weighted by moving_accel_weight; never when | |a| - g | is large). While
+     stationary the tilt reference is the accelerometer one detector window
+     ago, so that the onset of a move (not yet detected) cannot tilt the estimate.
+  3. linear acceleration: R·a − g·up − offset, where offset is the mean
+     world-frame residual seen while stationary (accelerometer bias and tilt
+     leakage): the causal counterpart of the paper's offset removal.
+  4. stationary detector (stationary.py), with the speed estimate as a test.
+  5. conditioning: deadband per axis, causal low-pass (published; integrated
+     only if integrate_filtered).
+  6. position: rectangle double integration in motion; zero velocity while
+     stationary; at the end of each motion segment the residual velocity is
+     removed over the segment (drift.py) and the live pose jumps to the
+     corrected one, reported once in Estimate.correction.
+  With motion_model 'cruise' the velocity is held between acceleration pulses.
+
+run_batch in live mode is this object's update() over log.samples().
+"""
+from __future__ import annotations
+
+import logging
+import math
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Callable, Optional
+
+import numpy as np
+
+from imu_position.data import ImuLog, ImuSample
+from imu_position.estimation import quaternion as Q
+from imu_position.estimation.conditioning import StreamingLowPass
+from imu_position.estimation.config import ESTIMATOR_PARAMETERS, cross_check
+from imu_position.estimation.drift import correct_segment
+from imu_position.estimation.orientation import (WorldFrame, initial_attitude, make_filter,
+                                                 orientation_to_frame, vector_to_frame)
+from imu_position.estimation.stationary import StationaryDetector
+from imu_position.parameters import ParameterError, validate
+
+LOG = logging.getLogger('imu_position.estimation')
+
+DEFAULT_HISTORY_LIMIT = 100_000          # samples kept for corrected_history()
+MAX_SEGMENT_SAMPLES = 2_000_000          # a motion longer than this is corrected only in part
+# Orientation uncertainty model (documented in docs/estimator.md).
+TILT_STD_FLOOR = math.radians(1.3)       # unobservable accelerometer bias: ~1.2-1.4 deg
+YAW_STD_MAG = math.radians(5.0)
+YAW_STD_START = math.radians(0.5)
+YAW_DRIFT_RATE = math.radians(0.01)      # rad/s residual gyro bias after estimation
+
+
+@dataclass
+class SegmentCorrection:
+    """Made when a motion segment ends in a stationary period."""
+    t: np.ndarray                 # (K,) stamps of the corrected samples
+    position: np.ndarray          # (K, 3) corrected positions (world)
+
+
+@dataclass
+class Estimate:
+    t: float
+    orientation: np.ndarray       # (4,) w, x, y, z sensor -> world
+    orientation_covariance: np.ndarray  # (3, 3) rad^2 (roll, pitch, yaw about world axes)
+    angular_velocity: np.ndarray  # (3,) rad/s sensor frame, bias-corrected
+    linear_acceleration: np.ndarray  # (3,) m/s^2 world frame, gravity removed
+    position: np.ndarray          # (3,) m world, starts at 0
+    velocity: np.ndarray          # (3,) m/s world
+    stationary: bool
+    correction: Optional[SegmentCorrection] = None
+
+
+@dataclass
+class BatchResult:
+    t: np.ndarray                 # (N,) s
+    position: np.ndarray          # (N, 3) m world
+    orientation: np.ndarray       # (N, 4) w, x, y, z
+    velocity: np.ndarray          # (N, 3) m/s world
+    stationary: np.ndarray        # (N,) bool
+    linear_acceleration: np.ndarray  # (N, 3) m/s^2 world, conditioned (for plots)
+    mode: str = 'live'
+    stats: dict = field(default_factory=dict)
+    corrections: int = 0
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+
+def _finite3(v) -> bool:
+    return (v is not None and len(v) == 3 and math.isfinite(v[0]) and math.isfinite(v[1])
+            and math.isfinite(v[2]))
+
+
+class PositionPipeline:
+    """Streaming orientation and position. See the module docstring for the chain."""
+
+    def __init__(self, params: Optional[dict] = None,
+                 history_limit: Optional[int] = DEFAULT_HISTORY_LIMIT):
+        self.params = validate(ESTIMATOR_PARAMETERS, params or {}, cross_check=cross_check)
+        self.history_limit = history_limit
+        self.stats = {'samples': 0, 'accepted': 0, 'rejected_nonfinite': 0,
+                      'rejected_mag_nonfinite': 0, 'dt_resets': 0, 'gaps': 0, 'realigns': 0,
+                      'corrections': 0, 'stationary_periods': 0}
+        self.gyro_bias = [0.0, 0.0, 0.0]
+        self._bias_weight = 0.0
+        self.acc_offset = [0.0, 0.0, 0.0]
+        self.history: deque = deque(maxlen=history_limit)
+        self._dt_nominal = 0.0
+        self._configure(self.params, initial=True)
+        self._start()
+
+    # ---- configuration -------------------------------------------------------------------
+    def _configure(self, p: dict, initial: bool = False) -> None:
+        self.frame = WorldFrame(p['world_frame'])
+        if initial or p['filter_type'] != self.filter.name:
+            q_keep = None if initial else self.filter.q
+            self.filter = make_filter(p['filter_type'], p)
+            if q_keep is not None:
+                self.filter.reset(q_keep)
+        else:
+            f = self.filter
+            if f.name == 'complementary':
+                f.alpha, f.time_constant = p['alpha'], p['time_constant']
+            elif f.name == 'mahony':
+                f.kp, f.ki = p['mahony_kp'], p['mahony_ki']
+            else:
+                f.beta = p['madgwick_beta']
+        rate = 1.0 / self._dt_nominal if self._dt_nominal else 0.0
+        if initial or (p['lowpass_hz'], p['lowpass_order']) != (self.lowpass.cutoff_hz,
+                                                                 self.lowpass.order):
+            self.lowpass = StreamingLowPass(p['lowpass_hz'], p['lowpass_order'], rate)
+        det_args = (p['stationary_window'], p['stationary_acc_threshold'],
+                    p['stationary_gyro_threshold'], p['stationary_min_duration'],
+                    p['stationary_timeout'])
+        if initial:
+            self.detector = StationaryDetector(*det_args)
+        else:
+            d = self.detector
+            d.window, d.acc_threshold, d.gyro_threshold, d.min_duration, d.timeout = det_args
+        self.params = p
+        self._cruise = p['motion_model'] == 'cruise'
+
+    def set_parameters(self, changes: dict) -> None:
+        """Validate the whole new set, then apply it without a restart (or raise ParameterError)."""
+        new = validate(ESTIMATOR_PARAMETERS, changes, base=self.params, cross_check=cross_check)
+        self._configure(new)
+
+    # ---- state ---------------------------------------------------------------------------
+    def _start(self) -> None:
+        """Fresh motion state; the orientation re-aligns on the next sample."""
+        self.aligned = False
+        self._t_prev = None
+        self.position = [0.0, 0.0, 0.0]
+        self.velocity = [0.0, 0.0, 0.0]
+        self.stationary = True
+        self.detector.reset()
+        self.lowpass.reset()
+        self._pending: deque = deque()    # stationary samples younger than one window
+        self._lookback: deque = deque()   # (t, dt, ax, ay, az) held back, last window
+        self._rest_acc = None             # at-rest accelerometer mean (sensor frame)
+        self._rest_weight = 0.0
+        self._q_rest = None               # attitude when the last rest ended
+        self._clear_segment()
+        self._integrating = False
+        self._t_aligned = 0.0
+        self._aligning_until = -math.inf
+        self._align_sum = None
+        self._last_accelerating_t = -math.inf
+        self._was_accelerating = False
+        self._speed_before_pulse = 0.0
+
+    def reset(self) -> None:
+        """Zero position and velocity and re-align from the next samples (biases are kept)."""
+        self._start()
+        self.history.clear()
+
+    def _clear_segment(self) -> None:
+        self._segment_t: list = []
+        self._segment_dt: list = []
+        self._segment_tau: list = []
+        self._segment_p: list = []
+        self._tau = 0.0
+
+    def _align(self, accel, mag, t) -> None:
+        """Start an alignment: attitude from this sample now, refined by the mean later."""
+        use_mag = mag if self.params['use_magnetometer'] else None
+        self.filter.reset(initial_attitude(accel, use_mag))
+        self.aligned = True
+        self._t_aligned = t
+        self._t_prev = t
+        self.velocity = [0.0, 0.0, 0.0]
+        self.stationary = True
+        self.detector.reset()
+        self._pending.clear()
+        self._lookback.clear()
+        self._clear_segment()
+        self._integrating = False
+        self._aligning_until = t + self.params['alignment_time']
+        self._align_sum = [1, list(accel), [0.0, 0.0, 0.0], list(mag) if mag else [0.0] * 3,
+                           1 if mag else 0]
+        self._rest_acc = None
+        self._rest_weight = 0.0
+
+    def _accumulate_alignment(self, gx, gy, gz, ax, ay, az, mag) -> None:
+        s = self._align_sum
+        s[0] += 1
+        s[1] = [s[1][0] + ax, s[1][1] + ay, s[1][2] + az]
+        s[2] = [s[2][0] + gx, s[2][1] + gy, s[2][2] + gz]
+        if mag is not None:
+            s[3] = [s[3][0] + mag[0], s[3][1] + mag[1], s[3][2] + mag[2]]
+            s[4] += 1
+
+    def _finish_alignment(self, t) -> None:
+        """The sensor was at rest: mean accel gives tilt, mean gyro the bias, |a| − g the offset."""
+        n, sa, sg, sm, nm = self._align_sum
+        p = self.params
+        acc = [v / n for v in sa]
+        mag = [v / nm for v in sm] if nm and p['use_magnetometer'] else None
+        self.filter.reset(initial_attitude(acc, mag))
+        duration = max(t - self._t_aligned, 1e-9)
+        if p['gyro_bias_estimation'] and n > 1:
+            # the first sample's gyro was not summed
+            mean_g = [v / (n - 1) for v in sg]
+            w = min(self._bias_weight + duration, p['gyro_bias_time_constant'])
+            k = duration / w
+            b = self.gyro_bias
+            self.gyro_bias = [b[i] + k * (mean_g[i] - b[i]) for i in range(3)]
+            self._bias_weight = w
+        self._rest_acc = acc
+        self._rest_weight = duration
+        self._update_offset()
+        self._align_sum = None
+        self._aligning_until = -math.inf
+
+    def _update_offset(self) -> None:
+        """Offset = what the at-rest mean accelerometer leaves after rotation and gravity."""
+        if not self.params['acc_offset_estimation'] or self._rest_acc is None:
+            return
+        fx, fy, fz = Q.rotate(self.filter.q, self._rest_acc)
+        self.acc_offset = [fx, fy, fz - self.params['g']]
+
+    # ---- the per-sample step -------------------------------------------------------------
+    def update(self, sample: ImuSample) -> Optional[Estimate]:
+        """Process one sample; None when it was rejected (counted in stats)."""
+        out = self._step(sample.t, sample.gyro, sample.accel, sample.mag)
+        if out is None:
+            return None
+        t, q, w, a_pub, stationary, correction = out
+        return Estimate(
+            t=t,
+            orientation=np.array(q),
+            orientation_covariance=self._orientation_covariance(t),
+            angular_velocity=np.array(w),
+            linear_acceleration=np.array(vector_to_frame(a_pub, self.frame)),
+            position=np.array(vector_to_frame(self.position, self.frame)),
+            velocity=np.array(vector_to_frame(self.velocity, self.frame)),
+            stationary=stationary,
+            correction=correction)
+
+    def _step(self, t, gyro, accel, mag):
+        st = self.stats
+        st['samples'] += 1
+        t = float(t)
+        if not (math.isfinite(t) and _finite3(gyro) and _finite3(accel)):
+            st['rejected_nonfinite'] += 1
+            if st['rejected_nonfinite'] == 1 or st['rejected_nonfinite'] % 1000 == 0:
+                LOG.warning('rejected a non-finite sample at t=%s (%d so far)', t,
+                            st['rejected_nonfinite'])
+            return None
+        gx, gy, gz = float(gyro[0]), float(gyro[1]), float(gyro[2])
+        ax, ay, az = float(accel[0]), float(accel[1]), float(accel[2])
+        if mag is not None:
+            if _finite3(mag):
+                mag = (float(mag[0]), float(mag[1]), float(mag[2]))
+            else:
+                st['rejected_mag_nonfinite'] += 1
+                mag = None
+        st['accepted'] += 1
+        p = self.params
+        zero = (0.0, 0.0, 0.0)
+
+        if not self.aligned:
+            self._align((ax, ay, az), mag, t)
+            return self._output(t, gx, gy, gz, zero, None)
+        dt = t - self._t_prev
+        if dt <= 0.0:
+            st['dt_resets'] += 1
+            LOG.warning('time did not advance (dt = %.6f s at t = %.6f s): re-aligning', dt, t)
+            self._realign((ax, ay, az), mag, t)
+            return self._output(t, gx, gy, gz, zero, None)
+        if self._dt_nominal == 0.0:
+            self._dt_nominal = dt
+            self.lowpass.retune(1.0 / dt, force=True)
+        elif dt > p['gap_factor'] * self._dt_nominal:
+            st['gaps'] += 1
+            LOG.warning('gap of %.3f s before t = %.3f s (nominal step %.4f s)', dt, t,
+                        self._dt_nominal)
+            if dt > p['realign_gap']:
+                self._realign((ax, ay, az), mag, t)
+                return self._output(t, gx, gy, gz, zero, None)
+            dt = self._dt_nominal
+        else:
+            self._dt_nominal += 0.01 * (dt - self._dt_nominal)
+            if self.lowpass.sections:
+                self.lowpass.retune(1.0 / self._dt_nominal)
+        self._t_prev = t
+        g = p['g']
+        use_mag = mag if p['use_magnetometer'] else None
+
+        # -- alignment: assumed at rest; average, then set attitude, bias and offset --
+        if self._align_sum is not None:
+            self._accumulate_alignment(gx, gy, gz, ax, ay, az, mag)
+            if t >= self._aligning_until:
+                self._finish_alignment(t)
+            else:
+                b = self.gyro_bias
+                self.filter.update(gx - b[0], gy - b[1], gz - b[2], ax, ay, az, use_mag, dt)
+            return self._output(t, gx - self.gyro_bias[0], gy - self.gyro_bias[1],
+                                gz - self.gyro_bias[2], zero, None)
+
+        # -- orientation --
+        b = self.gyro_bias
+        wx, wy, wz = gx - b[0], gy - b[1], gz - b[2]
+        if self.stationary:
+            tilt = self._rest_acc                 # at-rest mean, samples ≥ one window old
+            weight = 1.0 if tilt is not None else 0.0
+        else:
+            tilt = None
+            weight = p['moving_accel_weight']
+        if tilt is None:
+            tilt = (ax, ay, az)
+        if weight > 0.0:
+            na = math.sqrt(tilt[0] * tilt[0] + tilt[1] * tilt[1] + tilt[2] * tilt[2])
+            if abs(na - g) > p['accel_rejection'] * g:
+                weight = 0.0
+        q = self.filter.update(wx, wy, wz, tilt[0], tilt[1], tilt[2], use_mag, dt,
+                               accel_weight=weight, mag_weight=1.0)
+        if self.stationary:
+            self._update_offset()
+
+        # -- linear acceleration in the world (ENU) --
+        fx, fy, fz = Q.rotate(q, (ax, ay, az))
+        o = self.acc_offset if p['acc_offset_estimation'] else zero
+        if not p['acc_offset_estimation']:
+            o = (0.0, 0.0, 0.0)
+        cx, cy, cz = fx - o[0], fy - o[1], fz - g - o[2]
+
+        # -- stationary detector, with the speed test --
+        was_stationary = self.stationary
+        v = self.velocity
+        speed = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+        may_stop = True
+        v_thr = p['zupt_velocity_threshold']
+        if p['zupt'] and v_thr > 0.0:
+            may_stop = speed <= v_thr or (self._speed_before_pulse > v_thr and
+                                          speed <= p['zupt_speed_ratio'] * self._speed_before_pulse)
+        stationary = self.detector.update(t, dt, cx, cy, cz, wx, wy, wz, may_stop)
+        accelerating = self.detector.accelerating
+        if accelerating and not self._was_accelerating:
+            self._speed_before_pulse = speed
+        self._was_accelerating = accelerating
+
+        # -- conditioning --
+        db = p['deadband']
+        dx = 0.0 if -db < cx < db else cx
+        dy = 0.0 if -db < cy < db else cy
+        dz = 0.0 if -db < cz < db else cz
+        a_pub = self.lowpass.step((dx, dy, dz))
+        a_int = a_pub if p['integrate_filtered'] else (dx, dy, dz)
+
+        # -- position --
+        window = p['stationary_window']
+        correction = None
+        if stationary:
+            if not was_stationary:
+                correction = self._finish_motion()
+            self._pending.append((t, dt, gx, gy, gz, ax, ay, az))
+            while self._pending and self._pending[0][0] <= t - window:
+                self._trust_stationary_sample(self._pending.popleft())
+            if p['zupt']:
+                self.velocity = [0.0, 0.0, 0.0]
+                self._hold_back(t, dt, a_int, window)
+            else:
+                self._integrate(a_int, dt, t)
+        else:
+            if was_stationary:
+                self._pending.clear()          # may hold the onset of this motion
+                self._q_rest = self.filter.q
+                self._last_accelerating_t = t
+                if self._speed_before_pulse > speed:
+                    self._speed_before_pulse = speed
+            elif accelerating:
+                self._last_accelerating_t = t
+            if self._cruise and t - self._last_accelerating_t >= window:
+                # between pulses a linear unit cruises: hold the velocity
+                self._hold(dt, t)
+                self._hold_back(t, dt, a_int, window)
+            else:
+                if not self._integrating:
+                    self._replay_lookback()
+                self._integrate(a_int, dt, t)
+        self.stationary = stationary
+        return self._output(t, wx, wy, wz, a_pub, correction)
+
+    # ---- helpers of _step ----------------------------------------------------------------
+    def _hold_back(self, t, dt, a, window) -> None:
+        """Keep the last window of samples that were not integrated, for a late motion onset."""
+        self._integrating = False
+        lb = self._lookback
+        lb.append((t, dt, a[0], a[1], a[2]))
+        while lb and lb[0][0] <= t - window:
+            lb.popleft()
+
+    def _replay_lookback(self) -> None:
+        """Motion is detected up to a window late: integrate what was held back."""
+        dvx = dvy = dvz = dpx = dpy = dpz = 0.0
+        for (_, dt, ax, ay, az) in self._lookback:
+            dvx += ax * dt
+            dvy += ay * dt
+            dvz += az * dt
+            dpx += dvx * dt
+            dpy += dvy * dt
+            dpz += dvz * dt
+            self._tau += dt
+        self._lookback.clear()
+        v, pos = self.velocity, self.position
+        self.velocity = [v[0] + dvx, v[1] + dvy, v[2] + dvz]
+        self.position = [pos[0] + dpx, pos[1] + dpy, pos[2] + dpz]
+        self._integrating = True
+
+    def _integrate(self, a, dt, t) -> None:
+        v, pos = self.velocity, self.position
+        vx, vy, vz = v[0] + a[0] * dt, v[1] + a[1] * dt, v[2] + a[2] * dt
+        self.velocity = [vx, vy, vz]
+        self.position = [pos[0] + vx * dt, pos[1] + vy * dt, pos[2] + vz * dt]
+        self._tau += dt
+        self._integrating = True
+        self._record_segment(t, dt)
+
+    def _hold(self, dt, t) -> None:
+        v, pos = self.velocity, self.position
+        self.position = [pos[0] + v[0] * dt, pos[1] + v[1] * dt, pos[2] + v[2] * dt]
+        self._record_segment(t, dt)
+
+    def _record_segment(self, t, dt) -> None:
+        if not self.params['drift_correction'] or len(self._segment_t) >= MAX_SEGMENT_SAMPLES:
+            return
+        self._segment_t.append(t)
+        self._segment_dt.append(dt)
+        self._segment_tau.append(self._tau)
+        self._segment_p.append(tuple(self.position))
+
+    def _finish_motion(self) -> Optional[SegmentCorrection]:
+        """A motion segment ended at rest: remove its residual velocity (drift.py)."""
+        self.stats['stationary_periods'] += 1
+        out = None
+        if self._segment_t and self.params['drift_correction']:
+            pos = np.array(self._segment_p)
+            fixed = correct_segment(pos, np.array(self._segment_dt), np.array(self._segment_tau),
+                                    np.array(self.velocity))
+            shift = fixed[-1] - pos[-1]
+            self.position = [float(x) for x in (np.array(self.position) + shift)]
+            t_arr = np.array(self._segment_t)
+            self._apply_to_history(t_arr, fixed)
+            out = SegmentCorrection(t=t_arr, position=np.array(
+                [vector_to_frame(row, self.frame) for row in fixed]).reshape(-1, 3))
+            self.stats['corrections'] += 1
+        self._clear_segment()
+        self._integrating = False
+        self._lookback.clear()
+        # A new rest: keep the at-rest mean only if the sensor has not turned since the last one.
+        if self._q_rest is None or math.degrees(Q.angle_between(self._q_rest, self.filter.q)) \
+                > self.params['rest_memory_angle']:
+            self._rest_acc = None
+            self._rest_weight = 0.0
+        self._speed_before_pulse = 0.0
+        return out
+
+    def _trust_stationary_sample(self, s) -> None:
+        """A stationary sample one window old: feed the gyro bias and the at-rest mean."""
+        _, dt, gx, gy, gz, ax, ay, az = s
+        p = self.params
+        if p['gyro_bias_estimation']:
+            w = min(self._bias_weight + dt, p['gyro_bias_time_constant'])
+            self._bias_weight = w
+            k = dt / w
+            b = self.gyro_bias
+            self.gyro_bias = [b[0] + k * (gx - b[0]), b[1] + k * (gy - b[1]),
+                              b[2] + k * (gz - b[2])]
+        w = min(self._rest_weight + dt, p['acc_offset_time_constant'])
+        self._rest_weight = w
+        k = dt / w
+        r = self._rest_acc
+        if r is None:
+            self._rest_acc = [ax, ay, az]
+        else:
+            self._rest_acc = [r[0] + k * (ax - r[0]), r[1] + k * (ay - r[1]), r[2] + k * (az - r[2])]
+
+    def _realign(self, accel, mag, t) -> None:
+        self.stats['realigns'] += 1
+        self.lowpass.reset()
+        self._align(accel, mag, t)
+
+    def _output(self, t, wx, wy, wz, a_pub, correction):
+        q = orientation_to_frame(self.filter.q, self.frame)
+        pos = self.position
+        self.history.append((t, pos[0], pos[1], pos[2]))
+        return (t, q, (wx, wy, wz), a_pub, self.stationary, correction)
+
+    def _apply_to_history(self, t_arr, fixed) -> None:
+        """Replace the segment's entries of the bounded history by their corrected positions."""
+        h = self.history
+        if not h or len(t_arr) == 0:
+            return
+        t0 = t_arr[0]
+        idx = len(h) - 1
+        while idx > 0 and h[idx][0] > t0:
+            idx -= 1
+        lookup = {float(tt): i for i, tt in enumerate(t_arr)}
+        for j in range(idx, len(h)):
+            i = lookup.get(h[j][0])
+            if i is not None:
+                h[j] = (h[j][0], float(fixed[i, 0]), float(fixed[i, 1]), float(fixed[i, 2]))
+
+    def _orientation_covariance(self, t) -> np.ndarray:
+        if self.params['use_magnetometer']:
+            yaw_std = YAW_STD_MAG
+        else:
+            yaw_std = YAW_STD_START + YAW_DRIFT_RATE * max(t - self._t_aligned, 0.0)
+        return np.diag([TILT_STD_FLOOR ** 2, TILT_STD_FLOOR ** 2, yaw_std ** 2])
+
+    def corrected_history(self) -> tuple[np.ndarray, np.ndarray]:
+        """(t, position) of the last samples (bounded), every correction applied, world frame."""
+        if not self.history:
+            return np.zeros(0), np.zeros((0, 3))
+        arr = np.array(self.history, dtype=float)
+        pos = arr[:, 1:4]
+        if self.frame is WorldFrame.NED:
+            pos = np.column_stack([pos[:, 1], pos[:, 0], -pos[:, 2]])
+        return arr[:, 0], pos
+
+
+def run_batch(log: ImuLog, params: Optional[dict] = None, mode: str = 'live',
+              corrected: bool = False, progress: Optional[Callable[[int, int], None]] = None
+              ) -> BatchResult:
+    """Process a whole log. 'live': PositionPipeline.update over log.samples(), row for row
+    (rows of rejected samples repeat the previous estimate); corrected=True returns the
+    corrected history instead of what was live at each sample. 'paper': the paper's offline chain."""
+    if mode == 'paper':
+        from imu_position.estimation.paper import run_paper
+        return run_paper(log, params, progress=progress)
+    if mode != 'live':
+        raise ParameterError(f"mode must be 'live' or 'paper', got {mode!r}")
+    n = len(log)
+    pipe = PositionPipeline(params, history_limit=n + 1 if corrected else 0)
+    t_out = np.asarray(log.t, float).copy()
+    pos = np.full((n, 3), np.nan)
+    quat = np.full((n, 4), np.nan)
+    vel = np.full((n, 3), np.nan)
+    acc = np.full((n, 3), np.nan)
+    stat = np.zeros(n, dtype=bool)
+    step = max(1, n // 100)
+    last = None
+    for i, sample in enumerate(log.samples()):
+        est = pipe.update(sample)
+        if est is not None:
+            last = est
+        if last is not None:
+            pos[i] = last.position
+            quat[i] = last.orientation
+            vel[i] = last.velocity
+            acc[i] = last.linear_acceleration
+            stat[i] = last.stationary
+        if progress is not None and (i % step == 0 or i == n - 1):
+            progress(i + 1, n)
+    if corrected:
+        th, ph = pipe.corrected_history()
+        # one history row per accepted sample, in time order: map them back by stamp
+        idx = np.searchsorted(t_out, th)
+        ok = idx < n
+        pos = pos.copy()
+        pos[idx[ok]] = ph[ok]
+    return BatchResult(t=t_out, position=pos, orientation=quat, velocity=vel, stationary=stat,
+                       linear_acceleration=acc, mode='live', stats=dict(pipe.stats),
+                       corrections=pipe.stats['corrections'])

@@ -175,6 +175,11 @@ def load_calibration(path: str) -> Calibration:
     for name in values:
         if name not in _SPECS:
             raise CalibrationError(f'{path}: unknown key {name!r}')
+    for name, value in values.items():     # present keys first: the most specific message
+        try:
+            _SPECS[name].coerce(value)
+        except ParameterError as exc:
+            raise CalibrationError(f'{path}: bad key {exc}') from None
     for name in REQUIRED_KEYS:
         if name not in values:
             raise CalibrationError(f'{path}: missing key {name!r}')

@@ -1,0 +1,319 @@
+"""The `calibrator` node: applies a sensor calibration to the raw streams, and collects and
+fits a new one on request.
+
+Subscribes (sensor-data QoS, so reliable and best-effort publishers both connect):
+  imu/data_raw               sensor_msgs/Imu            raw gyro (rad/s) + accel (m/s^2)
+  imu/mag                    sensor_msgs/MagneticField  raw field (T)
+Publishes (reliable, keep last 100; best-effort subscribers match too):
+  imu/calibrated/data_raw    sensor_msgs/Imu            w - b_gyro, M (a - b_acc); header,
+                                                        orientation and its covariance passed on,
+                                                        accel covariance rotated as M C M^T
+  imu/calibrated/mag         sensor_msgs/MagneticField  A (m - b_mag); covariance A C A^T
+  ~/coverage                 std_msgs/Float32           while collecting, every coverage_period s:
+                                                        share of field directions seen so far (0..1)
+Services (std_srvs/Trigger):
+  ~/start_collection   forget earlier readings and start collecting raw readings
+  ~/stop_collection    stop collecting (the readings are kept for ~/fit_and_save)
+  ~/fit_and_save       fit the magnetometer (required), the gyro bias (when the collection holds
+                       a stationary period) and the accelerometer (when it holds rests on all six
+                       faces; other parts are kept), write calibration_file, apply at once
+Parameters: imu_position/calibration/config.py (config/calibrator.yaml). The calibration
+values are parameters too: `ros2 param set` applies a change at once, and a calibration file
+can be given with --params-file. At start-up a calibration_file that exists overrides them;
+a missing one leaves them (identity by default) with a warning; a malformed one is an error.
+"""
+from __future__ import annotations
+
+import math
+import os
+import sys
+import threading
+import time
+from typing import Optional
+
+import numpy as np
+import rclpy
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import Imu, MagneticField
+from std_msgs.msg import Float32
+from std_srvs.srv import Trigger
+
+from imu_position.calibration.apply import fit_calibration
+from imu_position.calibration.calibration_file import (calibration_from_parameters, calibration_summary,
+                                                       calibration_to_parameters, load_calibration,
+                                                       save_calibration)
+from imu_position.calibration.config import CALIBRATION_PARAMETERS, CALIBRATOR_PARAMETERS
+from imu_position.calibration.magnetometer import estimate_coverage
+from imu_position.calibration.model import Calibration, CalibrationError
+from imu_position.errors import InputError
+from imu_position.nodes.common import RELIABLE_SENSOR_QOS, SENSOR_QOS, spin_node, stamp_to_seconds
+from imu_position.nodes.ros_parameters import declare_parameters
+from imu_position.parameters import ParameterError
+
+NODE_NAME = 'calibrator'
+_CALIBRATION_KEYS = {s.name for s in CALIBRATION_PARAMETERS}
+# Live coverage uses at most this many readings (evenly spread) to stay cheap.
+_COVERAGE_SAMPLE = 20000
+
+
+def _transform_covariance(cov, matrix: np.ndarray):
+    """M C M^T for a 3x3 covariance, leaving 'unknown' (all zeros) and 'absent' (-1) alone."""
+    c = np.asarray(cov, dtype=float).reshape(3, 3)
+    if c[0, 0] < 0 or not c.any():
+        return cov
+    return (matrix @ c @ matrix.T).ravel()
+
+
+class _Collection:
+    """Raw readings gathered between start and fit, bounded by max_points per stream."""
+
+    def __init__(self, max_points: int):
+        self.max_points = max_points
+        self.mag: list = []
+        self.inertial: list = []      # (t, gx, gy, gz, ax, ay, az)
+        self.full_warned = False
+
+    def full(self) -> bool:
+        return len(self.mag) >= self.max_points or len(self.inertial) >= self.max_points
+
+
+class CalibratorNode(Node):
+    def __init__(self, node_name: str = NODE_NAME, **kwargs):
+        super().__init__(node_name, **kwargs)
+        self._lock = threading.RLock()
+        self._params = declare_parameters(self, CALIBRATOR_PARAMETERS, on_change=self._on_parameters)
+        self._calibration = calibration_from_parameters(self._params, where='parameters')
+        self._collecting = False
+        self._collection = _Collection(self._params['max_points'])
+        self.received_imu = 0
+        self.received_mag = 0
+        self._load_at_startup()
+
+        self._imu_pub = self.create_publisher(Imu, 'imu/calibrated/data_raw', RELIABLE_SENSOR_QOS)
+        self._mag_pub = self.create_publisher(MagneticField, 'imu/calibrated/mag', RELIABLE_SENSOR_QOS)
+        self._coverage_pub = self.create_publisher(Float32, '~/coverage', 10)
+        self.create_subscription(Imu, 'imu/data_raw', self._on_imu, SENSOR_QOS)
+        self.create_subscription(MagneticField, 'imu/mag', self._on_mag, SENSOR_QOS)
+        self.create_service(Trigger, '~/start_collection', self._start_collection)
+        self.create_service(Trigger, '~/stop_collection', self._stop_collection)
+        self.create_service(Trigger, '~/fit_and_save', self._fit_and_save)
+        self._coverage_timer = self.create_timer(self._params['coverage_period'], self._report_coverage)
+
+    # ------------------------------------------------------------------ calibration state
+    @property
+    def calibration(self) -> Calibration:
+        with self._lock:
+            return self._calibration
+
+    @property
+    def collecting(self) -> bool:
+        return self._collecting
+
+    def _load_at_startup(self) -> None:
+        path = self._params['calibration_file']
+        if not path:
+            self.get_logger().info('no calibration_file: using the calibration parameters'
+                                   + (' (identity)' if self._calibration.is_identity() else ''))
+            return
+        try:
+            cal = load_calibration(path)
+        except FileNotFoundError:
+            self.get_logger().warning(
+                f'calibration file {path} not found: using '
+                + ('the identity calibration' if self._calibration.is_identity()
+                   else 'the calibration parameters')
+                + '; call ~/start_collection, rotate the sensor, then ~/fit_and_save')
+            return
+        except OSError as exc:
+            raise CalibrationError(f'cannot read calibration file {path}: {exc.strerror}') from None
+        self._apply(cal, source=path)
+
+    def _apply(self, cal: Calibration, source: str) -> None:
+        """Make `cal` current, and mirror it in the parameters so that it can be inspected."""
+        values = calibration_to_parameters(cal)
+        result = self.set_parameters_atomically(
+            [Parameter(name, value=value) for name, value in values.items()])
+        if not result.successful:
+            # Cannot happen for a fitted/loaded calibration (validated already); keep going.
+            self.get_logger().warning(f'calibration parameters not updated: {result.reason}')
+        with self._lock:
+            self._calibration = cal
+        self.get_logger().info(f'calibration from {source}:\n' + calibration_summary(cal))
+
+    def _on_parameters(self, new: dict, changed: dict) -> None:
+        if 'coverage_period' in changed and hasattr(self, '_coverage_timer'):
+            self._coverage_timer.cancel()
+            self.destroy_timer(self._coverage_timer)
+            self._coverage_timer = self.create_timer(new['coverage_period'], self._report_coverage)
+        if 'max_points' in changed:
+            self._collection.max_points = new['max_points']
+        if _CALIBRATION_KEYS & set(changed):
+            try:
+                cal = calibration_from_parameters(new, where='parameters')
+            except InputError as exc:
+                raise ParameterError(str(exc)) from None
+            with self._lock:
+                self._calibration = cal
+        self._params = new
+
+    # ------------------------------------------------------------------ streams
+    def _on_imu(self, msg: Imu) -> None:
+        self.received_imu += 1
+        gyro = np.array([msg.angular_velocity.x, msg.angular_velocity.y, msg.angular_velocity.z])
+        accel = np.array([msg.linear_acceleration.x, msg.linear_acceleration.y, msg.linear_acceleration.z])
+        with self._lock:
+            cal = self._calibration
+            if self._collecting:
+                self._collect(self._collection.inertial,
+                              (self._stamp_or_now(msg.header.stamp), *gyro, *accel))
+        w = cal.correct_gyro(gyro)
+        a = cal.correct_accel(accel)
+        out = Imu()
+        out.header = msg.header
+        out.orientation = msg.orientation
+        out.orientation_covariance = msg.orientation_covariance
+        out.angular_velocity.x, out.angular_velocity.y, out.angular_velocity.z = (float(v) for v in w)
+        out.angular_velocity_covariance = msg.angular_velocity_covariance
+        out.linear_acceleration.x, out.linear_acceleration.y, out.linear_acceleration.z = (float(v) for v in a)
+        out.linear_acceleration_covariance = _transform_covariance(msg.linear_acceleration_covariance,
+                                                                   cal.accel_matrix)
+        self._imu_pub.publish(out)
+
+    def _on_mag(self, msg: MagneticField) -> None:
+        self.received_mag += 1
+        m = np.array([msg.magnetic_field.x, msg.magnetic_field.y, msg.magnetic_field.z])
+        with self._lock:
+            cal = self._calibration
+            if self._collecting and np.isfinite(m).all():
+                self._collect(self._collection.mag, m)
+        c = cal.correct_mag(m)
+        out = MagneticField()
+        out.header = msg.header
+        out.magnetic_field.x, out.magnetic_field.y, out.magnetic_field.z = (float(v) for v in c)
+        out.magnetic_field_covariance = _transform_covariance(msg.magnetic_field_covariance,
+                                                              cal.mag_soft_iron)
+        self._mag_pub.publish(out)
+
+    def _stamp_or_now(self, stamp) -> float:
+        t = stamp_to_seconds(stamp)
+        return t if t > 0 else time.monotonic()
+
+    def _collect(self, buffer: list, item) -> None:
+        if self._collection.full():
+            if not self._collection.full_warned:
+                self._collection.full_warned = True
+                self.get_logger().warning(f'collection holds max_points={self._collection.max_points} '
+                                          'readings: further readings are ignored; call ~/fit_and_save')
+            return
+        buffer.append(item)
+
+    # ------------------------------------------------------------------ coverage
+    def coverage_so_far(self) -> float:
+        with self._lock:
+            mag = np.array(self._collection.mag) if self._collection.mag else np.zeros((0, 3))
+        if len(mag) > _COVERAGE_SAMPLE:
+            mag = mag[np.linspace(0, len(mag) - 1, _COVERAGE_SAMPLE).astype(int)]
+        return estimate_coverage(mag)
+
+    def _report_coverage(self) -> None:
+        if not self._collecting:
+            return
+        coverage = self.coverage_so_far()
+        self._coverage_pub.publish(Float32(data=float(coverage)))
+        need = self._params['min_coverage']
+        self.get_logger().info(
+            f'collecting: {len(self._collection.mag)} magnetometer readings, coverage {coverage:.0%} '
+            f'(need {need:.0%})' + ('' if coverage >= need else ': keep rotating'))
+
+    # ------------------------------------------------------------------ services
+    def _start_collection(self, request, response):
+        with self._lock:
+            restarted = self._collecting
+            self._collection = _Collection(self._params['max_points'])
+            self._collecting = True
+        response.success = True
+        response.message = (('restarted' if restarted else 'started') + ' collecting: rotate the sensor '
+                            'slowly through all orientations; for the gyro bias keep it still a few '
+                            'seconds, for the accelerometer rest it on each of its six faces')
+        self.get_logger().info(response.message)
+        return response
+
+    def _stop_collection(self, request, response):
+        with self._lock:
+            was = self._collecting
+            self._collecting = False
+            counts = (len(self._collection.mag), len(self._collection.inertial))
+        response.success = was
+        response.message = (f'stopped: {counts[0]} magnetometer and {counts[1]} inertial readings, '
+                            f'coverage {self.coverage_so_far():.0%}' if was else 'not collecting')
+        self.get_logger().info(response.message)
+        return response
+
+    def _fit_and_save(self, request, response):
+        with self._lock:
+            self._collecting = False
+            mag = np.array(self._collection.mag, dtype=float).reshape(-1, 3)
+            inertial = np.array(self._collection.inertial, dtype=float).reshape(-1, 7)
+            previous = self._calibration
+        params = self._params
+        response.success = False
+        if len(mag) == 0:
+            response.message = 'no magnetometer readings collected: call ~/start_collection first'
+            self.get_logger().error(response.message)
+            return response
+        rate = _sample_rate(inertial[:, 0]) if len(inertial) > 1 else 0.0
+        try:
+            result = fit_calibration(mag, inertial[:, 1:4], inertial[:, 4:7], rate,
+                                     field_magnitude=params['field_magnitude'] or None,
+                                     min_coverage=params['min_coverage'], min_points=params['min_points'],
+                                     previous=previous)
+        except CalibrationError as exc:
+            response.message = f'fit failed, calibration unchanged: {exc}'
+            self.get_logger().error(response.message)
+            return response
+        path = params['calibration_file']
+        if not path:
+            response.message = 'calibration_file is empty: set it to where the calibration should be saved'
+            self.get_logger().error(response.message)
+            return response
+        try:
+            full = save_calibration(path, result.calibration,
+                                    comment=f'written by the calibrator node from {len(mag)} magnetometer '
+                                            f'and {len(inertial)} inertial readings')
+        except (OSError, CalibrationError) as exc:
+            reason = getattr(exc, 'strerror', None) or str(exc)
+            response.message = f'cannot write {path}: {reason}; calibration unchanged'
+            self.get_logger().error(response.message)
+            return response
+        self._apply(result.calibration, source=full)
+        response.success = True
+        response.message = (f'saved {full} and applied. ' + calibration_summary(result.calibration).replace('\n', '; ')
+                            + ''.join(f'; note: {n}' for n in result.notes))
+        return response
+
+
+def _sample_rate(stamps: np.ndarray) -> float:
+    """Rate from the median positive stamp step; 0 when stamps say nothing."""
+    steps = np.diff(stamps)
+    steps = steps[steps > 0]
+    if len(steps) == 0:
+        return 0.0
+    step = float(np.median(steps))
+    return 1.0 / step if step > 0 and math.isfinite(step) else 0.0
+
+
+def main(args=None) -> int:
+    rclpy.init(args=args)
+    try:
+        node = CalibratorNode()
+    except InputError as exc:     # ParameterError or CalibrationError: one clear line
+        print(f'calibrator: error: {exc}', file=sys.stderr)
+        rclpy.try_shutdown()
+        return 2
+    spin_node(node)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

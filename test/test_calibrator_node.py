@@ -1,0 +1,210 @@
+"""The calibrator node with real rclpy: collect through the services on published synthetic
+data, fit and save, and check the file and the corrected output against the known truth."""
+import math
+
+import numpy as np
+import pytest
+from rclpy.parameter import Parameter
+
+from imu_position.calibration import CalibrationError, load_calibration, save_calibration
+from imu_position.calibration import synthetic as sim
+from imu_position.calibration.model import Calibration
+
+pytest.importorskip('rclpy')
+from sensor_msgs.msg import Imu, MagneticField  # noqa: E402
+from std_msgs.msg import Float32  # noqa: E402
+from std_srvs.srv import Trigger  # noqa: E402
+
+from imu_position.nodes.calibrator import CalibratorNode  # noqa: E402
+from imu_position.nodes.common import seconds_to_stamp  # noqa: E402
+from ros_helpers import Collector, Spinner, wait_for, wait_for_match  # noqa: E402
+
+F = sim.FIELD_MAGNITUDE
+RATE = 50.0
+
+
+class Bench:
+    """A test node that plays raw imu/data_raw + imu/mag and listens to the calibrator."""
+
+    def __init__(self, context, calibrator):
+        from rclpy.node import Node
+        self.node = Node('calibrator_test_bench', context=context)
+        self.calibrator = calibrator
+        self.imu_pub = self.node.create_publisher(Imu, 'imu/data_raw', 100)
+        self.mag_pub = self.node.create_publisher(MagneticField, 'imu/mag', 100)
+        self.imu_out = Collector(self.node, Imu, 'imu/calibrated/data_raw')
+        self.mag_out = Collector(self.node, MagneticField, 'imu/calibrated/mag')
+        self.coverage = Collector(self.node, Float32, '/calibrator/coverage')
+        self.clients = {name: self.node.create_client(Trigger, f'/calibrator/{name}')
+                        for name in ('start_collection', 'stop_collection', 'fit_and_save')}
+
+    def ready(self):
+        assert wait_for_match(self.imu_pub) and wait_for_match(self.mag_pub)
+        assert wait_for_match(self.mag_out.sub) and wait_for_match(self.imu_out.sub)
+        assert all(c.wait_for_service(timeout_sec=10.0) for c in self.clients.values())
+
+    def call(self, name):
+        future = self.clients[name].call_async(Trigger.Request())
+        assert wait_for(future.done, timeout=20.0), name
+        return future.result()
+
+    def play(self, log, batch=4):
+        """Publish a log sample by sample, letting the calibrator keep up batch by batch
+        (its subscriptions are best effort with a queue of 5, as for a real driver)."""
+        sent_imu = self.calibrator.received_imu
+        sent_mag = self.calibrator.received_mag
+        dropped = 0
+        for i in range(len(log)):
+            stamp = seconds_to_stamp(1000.0 + log.t[i])
+            imu = Imu()
+            imu.header.stamp = stamp
+            imu.header.frame_id = 'imu_link'
+            imu.orientation_covariance[0] = -1.0
+            imu.angular_velocity.x, imu.angular_velocity.y, imu.angular_velocity.z = map(float, log.gyro[i])
+            (imu.linear_acceleration.x, imu.linear_acceleration.y,
+             imu.linear_acceleration.z) = map(float, log.accel[i])
+            self.imu_pub.publish(imu)
+            sent_imu += 1
+            if np.isfinite(log.mag[i]).all():
+                mag = MagneticField()
+                mag.header = imu.header
+                mag.magnetic_field.x, mag.magnetic_field.y, mag.magnetic_field.z = map(float, log.mag[i])
+                self.mag_pub.publish(mag)
+                sent_mag += 1
+            if i % batch == batch - 1:
+                if not wait_for(lambda: self.calibrator.received_imu >= sent_imu
+                                and self.calibrator.received_mag >= sent_mag, timeout=0.5):
+                    dropped += sent_mag - self.calibrator.received_mag
+                    sent_imu, sent_mag = self.calibrator.received_imu, self.calibrator.received_mag
+        wait_for(lambda: self.calibrator.received_mag >= sent_mag, timeout=2.0)
+        return dropped
+
+
+@pytest.fixture
+def make_calibrator(rclpy_context, tmp_path):
+    nodes = []
+
+    def make(**overrides):
+        params = {'calibration_file': str(tmp_path / 'calibration.yaml'), 'coverage_period': 0.3,
+                  **overrides}
+        node = CalibratorNode(context=rclpy_context,
+                              parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
+        nodes.append(node)
+        return node
+
+    yield make
+    for n in nodes:
+        n.destroy_node()
+
+
+def test_collect_fit_save_and_apply(rclpy_context, make_calibrator, tmp_path):
+    calibrator = make_calibrator(field_magnitude=F)
+    assert calibrator.calibration.is_identity()        # missing file at start-up: identity
+    bench = Bench(rclpy_context, calibrator)
+    rng = np.random.default_rng(5)
+    log, truth = sim.calibration_session(rng, rate=RATE, mag_every=1, tumble=16.0, rest=3.0,
+                                         six_faces=False)
+    with Spinner(rclpy_context, calibrator, bench.node):
+        bench.ready()
+        reply = bench.call('fit_and_save')
+        assert not reply.success and 'start_collection' in reply.message
+        assert bench.call('start_collection').success
+        assert calibrator.collecting
+        dropped = bench.play(log)
+        print(f'dropped {dropped} of {len(log)} magnetometer messages')
+        # Coverage is reported while collecting and reaches the fit's threshold.
+        assert wait_for(lambda: len(bench.coverage) and bench.coverage.messages[-1].data > 0.4, timeout=5)
+        reply = bench.call('stop_collection')
+        assert reply.success and 'coverage' in reply.message
+        assert not calibrator.collecting
+        reply = bench.call('fit_and_save')
+        assert reply.success, reply.message
+        assert 'accelerometer' in reply.message and 'six orientations' in reply.message
+
+        saved = load_calibration(str(tmp_path / 'calibration.yaml'))
+        assert saved.mag_calibrated and saved.gyro_calibrated and not saved.accel_calibrated
+        assert np.linalg.norm(saved.mag_offset - truth.mag.offset) < 0.01 * F
+        assert (np.linalg.norm(saved.mag_soft_iron - truth.mag.true_soft_iron)
+                / np.linalg.norm(truth.mag.true_soft_iron)) < 0.01
+        assert np.abs(saved.gyro_bias - truth.gyro_bias).max() < 0.002
+        assert saved.mag_field_magnitude == pytest.approx(F)
+        # Applied at once, and visible as parameters.
+        assert np.allclose(calibrator.calibration.mag_offset, saved.mag_offset)
+        assert calibrator.get_parameter('mag_offset').value == pytest.approx(list(saved.mag_offset))
+
+        # Corrected output after the fit: |m| is the field magnitude, the gyro bias is gone.
+        bench.mag_out.messages.clear()
+        bench.imu_out.messages.clear()
+        check, _ = sim.calibration_session(np.random.default_rng(6), distortion=truth.mag, rate=RATE,
+                                           mag_every=1, tumble=3.0, rest=1.0, six_faces=False)
+        bench.play(check)
+        assert wait_for(lambda: len(bench.mag_out) > 100 and len(bench.imu_out) > 40, timeout=10)
+        lengths = [math.hypot(m.magnetic_field.x, m.magnetic_field.y, m.magnetic_field.z)
+                   for m in bench.mag_out.messages]
+        assert np.abs(np.array(lengths) / F - 1).max() < 0.03
+        still = [m for m in bench.imu_out.messages if m.header.stamp.sec == 1000][:40]
+        mean_rate = np.mean([[m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z]
+                             for m in still], axis=0)
+        assert np.abs(mean_rate).max() < 0.002
+        assert still[0].header.frame_id == 'imu_link' and still[0].orientation_covariance[0] == -1.0
+
+
+def test_degenerate_collection_fails_and_keeps_the_calibration(rclpy_context, make_calibrator, tmp_path):
+    calibrator = make_calibrator(min_points=50)
+    bench = Bench(rclpy_context, calibrator)
+    rng = np.random.default_rng(2)
+    truth = sim.random_distortion(rng)
+    # Turning a level sensor about the vertical only: the readings lie on a circle.
+    from scipy.spatial.transform import Rotation
+    rotations = Rotation.from_euler('z', np.linspace(0, 4 * np.pi, 400)[:, None]).as_matrix()
+    gyro, accel = sim.inertial_readings(rotations, np.zeros((400, 3)), rng)
+    from imu_position.data import ImuLog
+    log = ImuLog(t=np.arange(400) / RATE, gyro=gyro, accel=accel,
+                 mag=sim.mag_readings(rotations, truth, rng), sample_rate=RATE)
+    with Spinner(rclpy_context, calibrator, bench.node):
+        bench.ready()
+        assert bench.call('start_collection').success
+        bench.play(log)
+        reply = bench.call('fit_and_save')
+    assert not reply.success
+    assert 'plane' in reply.message and 'unchanged' in reply.message
+    assert not (tmp_path / 'calibration.yaml').exists()
+    assert calibrator.calibration.is_identity()
+
+
+def test_startup_file_parameters_and_runtime_changes(rclpy_context, make_calibrator, tmp_path):
+    cal = Calibration(mag_offset=[1e-5, -2e-5, 3e-5], mag_soft_iron=np.diag([1.1, 0.9, 1.0]),
+                      gyro_bias=[0.01, 0.02, -0.01], date='2026-01-01T00:00:00Z', mag_calibrated=True)
+    save_calibration(str(tmp_path / 'calibration.yaml'), cal)
+    calibrator = make_calibrator()
+    assert np.allclose(calibrator.calibration.mag_offset, cal.mag_offset)
+    assert calibrator.get_parameter('calibration_date').value == '2026-01-01T00:00:00Z'
+    # Declared with descriptions and ranges.
+    descriptor = calibrator.describe_parameter('field_magnitude')
+    assert 'field magnitude' in descriptor.description
+    assert descriptor.floating_point_range[0].to_value == pytest.approx(1e-3)
+    # A run-time change is validated, then applied at once.
+    bad = calibrator.set_parameters([Parameter('mag_soft_iron', value=[1.0, 0.0, 0.0])])[0]
+    assert not bad.successful and 'mag_soft_iron' in bad.reason
+    ok = calibrator.set_parameters([Parameter('gyro_bias', value=[0.0, 0.0, 0.5])])[0]
+    assert ok.successful
+    assert np.allclose(calibrator.calibration.gyro_bias, [0.0, 0.0, 0.5])
+
+    bench = Bench(rclpy_context, calibrator)
+    with Spinner(rclpy_context, calibrator, bench.node):
+        bench.ready()
+        msg = MagneticField()
+        msg.magnetic_field.x, msg.magnetic_field.y, msg.magnetic_field.z = 3e-5, 1e-5, 4e-5
+        msg.magnetic_field_covariance = [1e-12, 0, 0, 0, 1e-12, 0, 0, 0, 1e-12]
+        assert wait_for(lambda: bench.mag_pub.publish(msg) or len(bench.mag_out) > 0, timeout=10)
+        out = bench.mag_out.messages[0]
+    expected = cal.correct_mag([3e-5, 1e-5, 4e-5])
+    assert [out.magnetic_field.x, out.magnetic_field.y, out.magnetic_field.z] == pytest.approx(expected)
+    assert out.magnetic_field_covariance[0] == pytest.approx(1.21e-12)
+
+
+def test_malformed_file_at_startup_is_a_clear_error(make_calibrator, tmp_path):
+    (tmp_path / 'calibration.yaml').write_text(
+        'calibrator:\n  ros__parameters:\n    mag_offset: [0.0, 0.0]\n')
+    with pytest.raises(CalibrationError, match='mag_offset'):
+        make_calibrator()

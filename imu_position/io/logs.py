@@ -25,9 +25,9 @@ import numpy as np
 
 from imu_position.data import ImuLog
 from imu_position.errors import InputError
+from imu_position.protocol.bulk import decode_bulk
 from imu_position.protocol.decoder import XimuDecoder
-from imu_position.protocol.packets import (
-    CAL_SATURATED, DateTimePacket, InertialMagPacket, Packet, QuaternionPacket, RawScaling)
+from imu_position.protocol.packets import CAL_SATURATED, DateTimePacket, RawScaling
 from imu_position.protocol.registers import (
     REG_DATE_TIME_RATE, REG_INERTIAL_RATE, rate_code_to_hz)
 from imu_position.protocol.xio_csv import (
@@ -136,7 +136,8 @@ def decode_file(path: str, scaling: Optional[RawScaling] = None):
     return records, decoder
 
 
-def infer_sample_rate(records: Sequence[Packet], registers: dict) -> Tuple[Optional[float], str]:
+def infer_sample_rate(inertial_numbers: np.ndarray, date_times: Sequence[DateTimePacket],
+                      registers: dict) -> Tuple[Optional[float], str]:
     """Inertial sample rate of a decoded stream and where it came from (None if unknown).
 
     Date/time packets come from the same on-board scheduler as the inertial packets, so the
@@ -148,18 +149,16 @@ def infer_sample_rate(records: Sequence[Packet], registers: dict) -> Tuple[Optio
     """
     counts: List[int] = []
     times = []
-    inertial_since = None
-    for r in records:
-        if isinstance(r, DateTimePacket):
-            if inertial_since is not None and inertial_since > 0:
-                counts.append(inertial_since)
-            if inertial_since is None or inertial_since > 0:
-                times.append(r.datetime)
+    if len(date_times) >= 2:
+        dt_numbers = np.array([d.number for d in date_times])
+        between = np.diff(np.searchsorted(inertial_numbers, dt_numbers))
+        times.append(date_times[0].datetime)
+        for k, c in enumerate(between.tolist()):
+            if c > 0:
+                counts.append(c)
+                times.append(date_times[k + 1].datetime)
             else:
-                times[-1] = r.datetime       # empty interval: the start-up duplicate
-            inertial_since = 0
-        elif isinstance(r, InertialMagPacket) and inertial_since is not None:
-            inertial_since += 1
+                times[-1] = date_times[k + 1].datetime      # empty interval: start-up duplicate
     if counts:
         dt_rate, how = None, ''
         code = registers.get(REG_DATE_TIME_RATE)
@@ -181,39 +180,65 @@ def infer_sample_rate(records: Sequence[Packet], registers: dict) -> Tuple[Optio
     return None, ''
 
 
+def _read_bin(path: str) -> bytes:
+    try:
+        with open(path, 'rb') as f:
+            data = f.read()
+    except FileNotFoundError:
+        raise InputError(f'{path}: no such file') from None
+    except IsADirectoryError:
+        raise InputError(f'{path}: is a directory, not an x-IMU .BIN log') from None
+    if not data:
+        raise InputError(f'{path}: empty file')
+    return data
+
+
+def _check_is_log(path: str, stats, size: int) -> None:
+    if stats.packets == 0:
+        raise InputError(f'{path}: not an x-IMU log (no valid packet in {size} bytes)')
+    if stats.bytes_rejected > stats.bytes_accepted:
+        raise InputError(f'{path}: not an x-IMU log ({stats.bytes_rejected} of {size} bytes '
+                         'are in invalid frames)')
+
+
+def decode_file(path: str, scaling: Optional[RawScaling] = None):
+    """Decode a whole .BIN file -> (records, decoder). InputError if it is not an x-IMU log."""
+    data = _read_bin(path)
+    decoder = XimuDecoder(scaling)
+    records = decoder.feed(data)
+    decoder.finish()
+    _check_is_log(path, decoder.stats, len(data))
+    return records, decoder
+
+
 def load_bin(path: str, sample_rate: Optional[float] = None,
              scaling: Optional[RawScaling] = None) -> ImuLog:
-    records, decoder = decode_file(path, scaling)
-    inertial = [r for r in records if isinstance(r, InertialMagPacket)]
-    if not inertial:
-        kinds = ', '.join(f'{k} {v}' for k, v in sorted(decoder.stats.accepted.items()))
+    data = _read_bin(path)
+    bulk = decode_bulk(data, scaling)          # same result as XimuDecoder, vectorised
+    _check_is_log(path, bulk.stats, len(data))
+    n = len(bulk.inertial_number)
+    if n == 0:
+        kinds = ', '.join(f'{k} {v}' for k, v in sorted(bulk.stats.accepted.items()))
         raise InputError(f'{path}: x-IMU log without inertial/magnetic packets ({kinds})')
-    rate, rate_source = infer_sample_rate(records, decoder.registers)
-    meta = {'format': 'ximu_bin', 'decoder': decoder.stats.as_dict(),
-            'registers': dict(decoder.registers)}
+    date_times = [r for r in bulk.other if isinstance(r, DateTimePacket)]
+    rate, rate_source = infer_sample_rate(bulk.inertial_number, date_times, bulk.registers)
+    meta = {'format': 'ximu_bin', 'decoder': bulk.stats.as_dict(),
+            'registers': dict(bulk.registers)}
     if rate is None:
         rate, rate_source = ((sample_rate, 'sample_rate argument') if sample_rate
                              else (DEFAULT_SAMPLE_RATE, 'default 256 Hz'))
     elif sample_rate and abs(sample_rate - rate) > 1e-9:
         meta['sample_rate_ignored'] = sample_rate     # the stream's own rate wins
     meta['sample_rate_source'] = rate_source
-    n = len(inertial)
-    numbers = np.fromiter((r.number for r in inertial), dtype=np.int64, count=n)
-    gyro = np.array([r.gyro for r in inertial], dtype=float)
-    accel = np.array([r.accel for r in inertial], dtype=float)
-    mag = np.array([r.mag for r in inertial], dtype=float)
-    raw_mag = np.array([r.raw[6:9] for r in inertial], dtype=np.int64)
-    repeated, _ = _mag_new_mask(raw_mag)
-    saturated = np.fromiter((r.any_mag_saturated for r in inertial), dtype=bool, count=n)
-    meta['packet_number'] = numbers
-    meta['calibrated'] = bool(all(r.calibrated for r in inertial))
-    mag = _finish_mag(mag, repeated, saturated, meta)
-    quats = [r for r in records if isinstance(r, QuaternionPacket)]
+    gyro, accel, mag, saturated_axes = bulk.inertial_si()
+    repeated, _ = _mag_new_mask(bulk.inertial_raw[:, 6:9])
+    meta['packet_number'] = bulk.inertial_number
+    meta['calibrated'] = bool(bulk.inertial_calibrated.all())
+    mag = _finish_mag(mag, repeated, saturated_axes.any(axis=1), meta)
     orientation = None
-    if quats:
-        q_numbers = np.fromiter((r.number for r in quats), dtype=np.int64, count=len(quats))
-        q_ros = device_to_ros_orientation(np.array([r.raw for r in quats], dtype=float))
-        orientation = _latest_before(numbers, q_numbers, q_ros)
+    if len(bulk.quaternion_number):
+        q_ros = device_to_ros_orientation(bulk.quaternion_raw.astype(float))
+        orientation = _latest_before(bulk.inertial_number, bulk.quaternion_number, q_ros)
     return ImuLog(t=np.arange(n) / rate, gyro=gyro, accel=accel, mag=mag, sample_rate=rate,
                   orientation=orientation, source=path, meta=meta)
 

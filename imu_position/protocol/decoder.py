@@ -8,6 +8,7 @@ Any byte sequence is accepted without an exception; memory per partial frame is 
 """
 from __future__ import annotations
 
+import dataclasses
 import re
 from collections import Counter
 from dataclasses import dataclass, field
@@ -75,15 +76,17 @@ class XimuDecoder:
     >>> records = dec.feed(chunk)          # any chunking; partial frames carry over
     >>> dec.finish()                       # at end of file: count an unterminated tail
 
-    `scaling` converts raw (0x08) inertial packets; register packets 9-11, 18-20, 33-38,
-    46-54 in the stream update it automatically (unless register 0 shows firmware < 6, whose
+    `scaling` (copied) converts raw (0x08) inertial packets; register packets 9-11, 18-20,
+    33-38, 46-54 in the stream update the decoder's copy, `decoder.scaling`, automatically (unless register 0 shows firmware < 6, whose
     register map differs). `registers` holds the latest value of every register seen.
     `on_reject(reason, stream_offset, frame_prefix)` is called for every rejected frame.
     """
 
     def __init__(self, scaling: Optional[RawScaling] = None,
                  on_reject: Optional[RejectCallback] = None, first_number: int = 0):
-        self.scaling = scaling if scaling is not None else RawScaling()
+        # a copy: register packets update it, the caller's defaults stay as given
+        self.scaling = (dataclasses.replace(scaling, from_registers=set(scaling.from_registers))
+                        if scaling is not None else RawScaling())
         self.on_reject = on_reject
         self.stats = DecoderStats()
         self.registers: Dict[int, int] = {}

@@ -297,7 +297,8 @@ class InertialMagPacket(Packet):
     @classmethod
     def from_raw(cls, number: int, raw: Sequence[int], calibrated: bool = True,
                  scaling: Optional[RawScaling] = None) -> 'InertialMagPacket':
-        raw = tuple(int(v) for v in raw)
+        raw = tuple(raw) if type(raw) is tuple and type(raw[0]) is int else tuple(
+            int(v) for v in raw)
         if calibrated:
             g = (raw[0] * GYRO_SCALE, raw[1] * GYRO_SCALE, raw[2] * GYRO_SCALE)
             a = (raw[3] * ACCEL_SCALE, raw[4] * ACCEL_SCALE, raw[5] * ACCEL_SCALE)

@@ -1,0 +1,70 @@
+"""The numpy whole-buffer decoder gives exactly what the streaming decoder gives."""
+import os
+
+import numpy as np
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from imu_position.protocol import (
+    CommandPacket, DateTimePacket, ErrorPacket, InertialMagPacket, QuaternionPacket,
+    RawScaling, RegisterPacket, decode_bytes, encode_packets)
+from imu_position.protocol.bulk import decode_bulk
+
+BIN_PATH = os.path.join(os.path.dirname(__file__), 'data', 'ximu', 'straightLine.BIN')
+with open(BIN_PATH, 'rb') as _f:
+    REAL = _f.read()
+
+
+def assert_same(data, scaling=None):
+    records, dec = decode_bytes(data, scaling=scaling)
+    bulk = decode_bulk(data, scaling=scaling)
+    assert bulk.stats == dec.stats
+    assert bulk.records() == records
+    assert bulk.registers == dec.registers
+    inertial = [r for r in records if isinstance(r, InertialMagPacket)]
+    gyro, accel, mag, saturated = bulk.inertial_si()
+    if inertial:
+        np.testing.assert_allclose(gyro, [r.gyro for r in inertial], rtol=1e-12, atol=0)
+        np.testing.assert_allclose(accel, [r.accel for r in inertial], rtol=1e-12, atol=0)
+        np.testing.assert_allclose(mag, [r.mag for r in inertial], rtol=1e-12, atol=1e-300)
+        np.testing.assert_array_equal(saturated, [r.mag_saturated for r in inertial])
+    return bulk
+
+
+def test_real_log_identical():
+    bulk = assert_same(REAL)
+    assert len(bulk.inertial_number) == 9963 and len(bulk.quaternion_number) == 4982
+    assert bulk.inertial_raw[0].tolist() == [-1, -4, -1, -31, 63, 1989, 55, 53, -663]
+
+
+def test_real_log_cut_and_spliced():
+    assert_same(REAL[1000:50_003] + b'\xff\x12' + REAL[60_001:70_000])
+
+
+def test_raw_packets_follow_register_updates_in_order():
+    sample = (164, 0, -4096, 0, 0, 266, -4096, 400, 3)
+    records = [InertialMagPacket.from_raw(0, sample, calibrated=False),
+               RegisterPacket(1, 9, 2099), InertialMagPacket.from_raw(2, sample, calibrated=False),
+               RegisterPacket(3, 35, 4096), RegisterPacket(4, 0, 5),
+               RegisterPacket(5, 36, 999), InertialMagPacket.from_raw(6, sample, calibrated=False),
+               InertialMagPacket.from_raw(7, (1,) * 9), QuaternionPacket(8, (1, 2, 3, 4)),
+               ErrorPacket(9, 99), CommandPacket(10, 1), DateTimePacket(11, 2001, 2, 3, 4, 5, 6)]
+    bulk = assert_same(encode_packets(records), scaling=RawScaling(gyro_bias=(1.0, 2.0, 3.0)))
+    assert bulk.stats.rejected == {'invalid_content': 1}        # error code 99
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.binary(max_size=3000))
+def test_random_bytes_identical(data):
+    assert_same(data)
+
+
+@settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.integers(min_value=0, max_value=len(REAL) - 2000),
+       st.lists(st.tuples(st.integers(min_value=0, max_value=1999), st.integers(0, 255)),
+                max_size=20))
+def test_mutated_real_stream_identical(start, changes):
+    data = bytearray(REAL[start:start + 2000])
+    for pos, value in changes:
+        data[pos] = value
+    assert_same(bytes(data))

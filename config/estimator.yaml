@@ -90,3 +90,28 @@ estimator:
     gap_factor: 5.0
     # a gap longer than this (s) re-aligns the orientation and zeroes the velocity [0, 1e+06]
     realign_gap: 1.0
+    # --- node only (imu_position/estimation/node_config.py; test/test_estimator_node_config.py
+    # checks they agree; the offline command line ignores them)
+    # frame of pose, odom and path: the fixed world frame
+    world_frame_id: "odom"
+    # sensor frame (odom child_frame_id, TF child); empty = the Imu message's frame_id
+    # ('imu_link' when that is empty too)
+    child_frame_id: ""
+    # broadcast world_frame_id -> child frame on /tf (needs tf2_ros; else one warning)
+    publish_tf: false
+    # most poses kept in the published path [1, 1e+06]
+    path_max_length: 5000
+    # keep every N-th estimate in the path [1, 100000]
+    path_stride: 8
+    # s between routine path republications (also at once after each correction); 0 = only
+    # on corrections [0, 3600]
+    path_publish_period: 1.0
+    # sample period (s) used when an Imu header stamp is zero; 0 = infer from earlier stamps,
+    # else from arrival times [0, 10]
+    constant_dt: 0.0
+    # s between /diagnostics messages [0.05, 3600]
+    diagnostics_period: 1.0
+    # diagnostics turn WARN after this many s without imu/data_raw [0, 3600]
+    input_timeout: 1.0
+    # executor of the console script: single_threaded or events (read-only)
+    executor: "single_threaded"

@@ -41,7 +41,7 @@ no bias. When the input covariance is unknown (all zeros) those blocks stay 0.
 """
 from __future__ import annotations
 
-import math
+import logging
 import sys
 import threading
 import time
@@ -68,8 +68,12 @@ from imu_position.nodes.ros_parameters import declare_parameters
 from imu_position.parameters import ParameterError
 
 NODE_NAME = 'estimator'
+CORE_LOGGER = 'imu_position.estimation'
 DEFAULT_CHILD_FRAME = 'imu_link'
 CORE_PARAMETER_NAMES = frozenset(s.name for s in ESTIMATOR_PARAMETERS)
+# Indices into a row-major 6x6 covariance (x, y, z, rot x, rot y, rot z).
+_POSITION_DIAGONAL = np.array([0, 7, 14])
+_ROTATION_BLOCK = np.array([21, 22, 23, 27, 28, 29, 33, 34, 35])
 OUTPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                         reliability=ReliabilityPolicy.RELIABLE)
 
@@ -147,6 +151,41 @@ class SampleClock:
         self._last_valid_t = None
 
 
+class CoreLogBridge(logging.Handler):
+    """Forwards the core's `logging` records (logger 'imu_position.estimation') to the ROS
+    logger, at most one line per message template every `throttle_s` seconds, so a
+    stream full of gaps cannot flood the log; suppressed lines are counted in the next one."""
+
+    def __init__(self, ros_logger, throttle_s: float = 5.0):
+        super().__init__(level=logging.INFO)
+        self.ros_logger = ros_logger
+        self.throttle_s = throttle_s
+        self._last: dict = {}
+        self.suppressed = 0
+
+    def emit(self, record: logging.LogRecord) -> None:
+        now = time.monotonic()
+        key = (record.levelno, record.msg)
+        last, skipped = self._last.get(key, (None, 0))
+        if last is not None and now - last < self.throttle_s:
+            self._last[key] = (last, skipped + 1)
+            self.suppressed += 1
+            return
+        self._last[key] = (now, 0)
+        try:
+            text = record.getMessage()
+        except Exception:  # a malformed record must not take the node down
+            text = str(record.msg)
+        if skipped:
+            text += f' ({skipped} similar lines suppressed)'
+        if record.levelno >= logging.ERROR:
+            self.ros_logger.error(text)
+        elif record.levelno >= logging.WARNING:
+            self.ros_logger.warning(text)
+        else:
+            self.ros_logger.info(text)
+
+
 class EstimatorNode(Node):
     def __init__(self, node_name: str = NODE_NAME, **kwargs):
         super().__init__(node_name, **kwargs)
@@ -155,6 +194,8 @@ class EstimatorNode(Node):
         values = declare_parameters(self, specs, on_change=self._on_parameters_changed,
                                     cross_check=cross_check)
         self._values = dict(values)
+        self._log_bridge = CoreLogBridge(self.get_logger())
+        logging.getLogger(CORE_LOGGER).addHandler(self._log_bridge)
         self._pipeline = PositionPipeline(self._core_values(values))
         self._sample_clock = SampleClock(values['constant_dt'])
 
@@ -203,6 +244,10 @@ class EstimatorNode(Node):
         self.get_logger().info(
             f"estimating in world frame '{values['world_frame_id']}' "
             f"(publish_tf={values['publish_tf']}, executor={values['executor']})")
+
+    def destroy_node(self):
+        logging.getLogger(CORE_LOGGER).removeHandler(self._log_bridge)
+        return super().destroy_node()
 
     # ------------------------------------------------------------------ parameters
     @staticmethod
@@ -339,16 +384,17 @@ class EstimatorNode(Node):
         px, py, pz = (float(v) for v in e.position)
         orientation_cov = np.asarray(e.orientation_covariance, dtype=float).reshape(9)
 
+        # The messages' fixed-size arrays are numpy arrays: fill them in place.
         imu = self._imu_msg
         imu.header.stamp = stamp
         imu.header.frame_id = msg.header.frame_id or child
         o = imu.orientation
         o.w, o.x, o.y, o.z = qw, qx, qy, qz
-        imu.orientation_covariance = orientation_cov
+        imu.orientation_covariance[:] = orientation_cov
         imu.angular_velocity = msg.angular_velocity
-        imu.angular_velocity_covariance = msg.angular_velocity_covariance
+        imu.angular_velocity_covariance[:] = msg.angular_velocity_covariance
         imu.linear_acceleration = msg.linear_acceleration
-        imu.linear_acceleration_covariance = msg.linear_acceleration_covariance
+        imu.linear_acceleration_covariance[:] = msg.linear_acceleration_covariance
         self._imu_out.publish(imu)
 
         pose = self._pose_msg
@@ -366,19 +412,17 @@ class EstimatorNode(Node):
         odom.header.frame_id = world
         odom.child_frame_id = child
         odom.pose.pose = pose.pose
-        pose_cov = np.zeros((6, 6))
-        pose_cov[0, 0] = pose_cov[1, 1] = pose_cov[2, 2] = self._var_p
-        pose_cov[3:, 3:] = orientation_cov.reshape(3, 3)
-        odom.pose.covariance = pose_cov.reshape(36)
+        pose_cov = odom.pose.covariance
+        pose_cov[_POSITION_DIAGONAL] = self._var_p
+        pose_cov[_ROTATION_BLOCK] = orientation_cov
         vx, vy, vz = rotate_into_sensor(e.orientation, e.velocity)
         tw = odom.twist.twist
         tw.linear.x, tw.linear.y, tw.linear.z = vx, vy, vz
         wx, wy, wz = (float(v) for v in e.angular_velocity)
         tw.angular.x, tw.angular.y, tw.angular.z = wx, wy, wz
-        twist_cov = np.zeros((6, 6))
-        twist_cov[0, 0] = twist_cov[1, 1] = twist_cov[2, 2] = self._var_v
-        twist_cov[3:, 3:] = np.asarray(msg.angular_velocity_covariance, dtype=float).reshape(3, 3)
-        odom.twist.covariance = twist_cov.reshape(36)
+        twist_cov = odom.twist.covariance
+        twist_cov[_POSITION_DIAGONAL] = self._var_v
+        twist_cov[_ROTATION_BLOCK] = msg.angular_velocity_covariance
         self._odom_out.publish(odom)
 
         if self._tf_broadcaster is not None:

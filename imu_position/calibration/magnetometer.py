@@ -88,15 +88,36 @@ def fit_sphere(points: np.ndarray) -> tuple[np.ndarray, float]:
 
 
 def estimate_coverage(points: np.ndarray) -> float:
-    """Coverage of collected raw readings around their sphere-fit centre (for live feedback)."""
+    return coverage_estimate(points)[0]
+
+
+def coverage_estimate(points: np.ndarray) -> tuple[float, bool]:
+    """(coverage, shape_known): coverage of raw readings before a full fit (live feedback, early rejection).
+
+    Directions are taken in the frame of a quick algebraic ellipsoid fit when that
+    gives a plausible ellipsoid (shape_known), else around the least-squares sphere
+    centre. Both centres are unreliable for readings from a small cap of
+    orientations, so the fit checks coverage again on the calibrated readings.
+    """
     p = _finite(points)
     if len(p) < 10:
-        return 0.0
+        return 0.0, False
+    mean = p.mean(axis=0)
+    scale = float(np.sqrt(np.mean(np.sum((p - mean) ** 2, axis=1))))
+    if scale > 0 and len(p) >= 20:
+        try:
+            centre, shape = _algebraic_ellipsoid((p - mean) / scale)
+            eigval, eigvec = np.linalg.eigh(shape)
+            if eigval.min() > 0 and np.sqrt(eigval.max() / eigval.min()) <= MAX_AXIS_RATIO:
+                root = eigvec @ np.diag(np.sqrt(eigval)) @ eigvec.T
+                return direction_coverage(((p - mean) / scale - centre) @ root), True
+        except (CalibrationError, np.linalg.LinAlgError):
+            pass
     try:
         centre, _ = fit_sphere(p)
     except (CalibrationError, np.linalg.LinAlgError):
-        return 0.0
-    return direction_coverage(p - centre)
+        return 0.0, False
+    return direction_coverage(p - centre), False
 
 
 def sphere_baseline(points: np.ndarray, field_magnitude: Optional[float] = None) -> MagnetometerFit:
@@ -167,11 +188,15 @@ def fit_ellipsoid(points: np.ndarray, field_magnitude: Optional[float] = None,
         raise CalibrationError(f'readings do not lie on an ellipsoid (residual {residual_rms:.1%} of '
                                f'the radius, limit {max_residual:.0%}): the field changed while '
                                'collecting (nearby iron, moving magnets?)')
+    coverage = direction_coverage(calibrated)
+    if coverage < min_coverage:
+        raise CalibrationError(f'poor coverage: readings span {coverage:.0%} of directions '
+                               f'(need {min_coverage:.0%}); rotate the sensor through more orientations')
     # Conditioning of the scaled problem: large when the readings barely constrain the fit.
     sv = np.linalg.svd(jac, compute_uv=False)
     condition = float(sv[0] / sv[-1]) if sv[-1] > 0 else float('inf')
-    return MagnetometerFit(offset, soft_iron, radius, len(p), residual_rms,
-                           direction_coverage(calibrated), condition, axis_ratio)
+    return MagnetometerFit(offset, soft_iron, radius, len(p), residual_rms, coverage, condition,
+                           axis_ratio)
 
 
 def _finite(points: np.ndarray) -> np.ndarray:
@@ -197,7 +222,8 @@ def _algebraic_ellipsoid(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         eig = -eig[::-1]
     if eig.min() <= 0:
         raise CalibrationError('magnetometer readings do not form an ellipsoid (the fitted quadric '
-                               'is open): rotate the sensor through more orientations')
+                               'is open): they cover too few orientations; rotate the sensor '
+                               'through more of them')
     centre = -np.linalg.solve(quad, lin)
     k = centre @ quad @ centre - d
     if not k > 0:

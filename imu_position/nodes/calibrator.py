@@ -44,7 +44,7 @@ from imu_position.calibration.calibration_file import (calibration_from_paramete
                                                        calibration_to_parameters, load_calibration,
                                                        save_calibration)
 from imu_position.calibration.config import CALIBRATION_PARAMETERS, CALIBRATOR_PARAMETERS
-from imu_position.calibration.magnetometer import estimate_coverage
+from imu_position.calibration.magnetometer import coverage_estimate
 from imu_position.calibration.model import Calibration, CalibrationError
 from imu_position.errors import InputError
 from imu_position.nodes.common import RELIABLE_SENSOR_QOS, SENSOR_QOS, spin_node, stamp_to_seconds
@@ -210,21 +210,25 @@ class CalibratorNode(Node):
 
     # ------------------------------------------------------------------ coverage
     def coverage_so_far(self) -> float:
+        return self._coverage_detail()[0]
+
+    def _coverage_detail(self) -> tuple[float, bool]:
         with self._lock:
             mag = np.array(self._collection.mag) if self._collection.mag else np.zeros((0, 3))
         if len(mag) > _COVERAGE_SAMPLE:
             mag = mag[np.linspace(0, len(mag) - 1, _COVERAGE_SAMPLE).astype(int)]
-        return estimate_coverage(mag)
+        return coverage_estimate(mag)
 
     def _report_coverage(self) -> None:
         if not self._collecting:
             return
-        coverage = self.coverage_so_far()
+        coverage, shape_known = self._coverage_detail()
         self._coverage_pub.publish(Float32(data=float(coverage)))
         need = self._params['min_coverage']
         self.get_logger().info(
             f'collecting: {len(self._collection.mag)} magnetometer readings, coverage {coverage:.0%} '
-            f'(need {need:.0%})' + ('' if coverage >= need else ': keep rotating'))
+            f'(need {need:.0%})' + ('' if shape_known else ', rough: the ellipsoid is not determined yet')
+            + ('' if coverage >= need and shape_known else ': keep rotating'))
 
     # ------------------------------------------------------------------ services
     def _start_collection(self, request, response):

@@ -140,13 +140,16 @@ def test_rate_from_2_hz_date_time_packets(tmp_path):
 
 
 def test_saturated_mag_is_nan_and_counted(tmp_path):
-    raws = [(0,) * 6 + (10, 20, 30), (0,) * 6 + (32767, 20, 31), (0,) * 6 + (11, 21, 31),
-            (0,) * 6 + (11, 21, 31)]
+    raws = [(0,) * 6 + (10, 20, 30), (0,) * 6 + (32767, 20, 31), (0,) * 6 + (32767, 20, 31),
+            (0,) * 6 + (11, 21, 31), (0,) * 6 + (11, 21, 31), (0,) * 6 + (5, -32768, 1)]
     path = tmp_path / 'sat.BIN'
     path.write_bytes(bin_with([InertialMagPacket.from_raw(i, r) for i, r in enumerate(raws)]))
     log = load_log(path)
-    np.testing.assert_array_equal(np.isnan(log.mag[:, 0]), [False, True, False, True])
-    assert log.meta['mag_saturated'] == 1 and log.meta['mag_repeated'] == 1
+    np.testing.assert_array_equal(np.isnan(log.mag[:, 0]),
+                                  [False, True, True, False, True, True])
+    assert log.meta['mag_saturated'] == 2 and log.meta['mag_repeated'] == 2
+    assert log.meta['mag_new'] == 2
+    assert log.mag[3] == pytest.approx(np.array([11, 21, 31]) / 2048 * 1e-4)
 
 
 def test_truncated_bin_keeps_the_good_packets(tmp_path):

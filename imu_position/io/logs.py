@@ -10,8 +10,9 @@
 * rosbag2 bags (a directory with metadata.yaml, or a .mcap file): imu_position.bag.
 
 Magnetometer rows are NaN where the reading repeats the previous sample's (the x-IMU
-repeats its last, slower magnetometer reading) or where any axis is saturated; both are
-counted in `log.meta` ('mag_repeated', 'mag_saturated'). `orientation`, when the log has
+repeats its last, slower magnetometer reading) or where any axis is saturated. `log.meta`
+counts 'mag_repeated' (repeats), 'mag_saturated' (new readings that are saturated) and
+'mag_new' (valid new readings), the same counts the driver node reports. `orientation`, when the log has
 device quaternions, is the latest one at each inertial sample as a ROS quaternion
 (w, x, y, z, sensor -> ENU), NaN before the first.
 """
@@ -106,8 +107,10 @@ def _mag_new_mask(counts: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
 def _finish_mag(mag: np.ndarray, repeated: np.ndarray, saturated: np.ndarray, meta: dict):
     mag = mag.copy()
     mag[repeated | saturated] = np.nan
-    meta['mag_repeated'] = int(np.count_nonzero(repeated & ~saturated))
-    meta['mag_saturated'] = int(np.count_nonzero(saturated))
+    # counted per reading, like the driver: a repeat is not a new reading (even of a
+    # saturated one); a saturated count is a new reading that is not a valid field
+    meta['mag_repeated'] = int(np.count_nonzero(repeated))
+    meta['mag_saturated'] = int(np.count_nonzero(saturated & ~repeated))
     meta['mag_new'] = int(len(mag) - np.count_nonzero(repeated | saturated))
     return mag
 

@@ -237,6 +237,11 @@ class RawBatteryThermPacket(Packet):
     kind: ClassVar[str] = 'raw_battery_therm'
     header: ClassVar[int] = H_RAW_BATT_THERM
 
+    @property
+    def battery_voltage_nominal(self) -> float:
+        """V, from the nominal ADC range only (the device's calibration is registers 4-5)."""
+        return self.battery_raw * 6.6 / 4095
+
     def payload(self):
         return _pack_s16((self.battery_raw, self.thermometer_raw))
 
@@ -383,6 +388,24 @@ class QuaternionPacket(Packet):
     def ros_orientation(self) -> Tuple[float, float, float, float]:
         return self.world_orientation('ENU')
 
+    @property
+    def rotation_matrix(self) -> Tuple[Tuple[float, float, float], ...]:
+        """x-io's rotation matrix (A10; there is no such packet, x-io derives it from the
+        quaternion): rows R1, R2, R3; maps sensor vectors into x-io's Earth frame."""
+        q0, q1, q2, q3 = self.quaternion
+        return ((2 * q0 * q0 - 1 + 2 * q1 * q1, 2 * (q1 * q2 + q0 * q3), 2 * (q1 * q3 - q0 * q2)),
+                (2 * (q1 * q2 - q0 * q3), 2 * q0 * q0 - 1 + 2 * q2 * q2, 2 * (q2 * q3 + q0 * q1)),
+                (2 * (q1 * q3 + q0 * q2), 2 * (q2 * q3 - q0 * q1), 2 * q0 * q0 - 1 + 2 * q3 * q3))
+
+    @property
+    def euler_angles(self) -> Tuple[float, float, float]:
+        """x-io's (roll, pitch, yaw) in radians (A10), derived from the quaternion."""
+        q0, q1, q2, q3 = self.quaternion
+        s = max(-1.0, min(1.0, 2 * (q1 * q3 + q0 * q2)))
+        return (math.atan2(2 * (q2 * q3 - q0 * q1), 2 * q0 * q0 - 1 + 2 * q3 * q3),
+                -math.asin(s),
+                math.atan2(2 * (q1 * q2 - q0 * q3), 2 * q0 * q0 - 1 + 2 * q1 * q1))
+
     @classmethod
     def from_orientation(cls, ros_orientation: Sequence[float], number: int = 0,
                          world: str = 'ENU') -> 'QuaternionPacket':
@@ -427,6 +450,11 @@ class RawAnalogueInputPacket(Packet):
     raw: Tuple[int, ...] = (0,) * 8
     kind: ClassVar[str] = 'raw_analogue_input'
     header: ClassVar[int] = H_RAW_ANALOGUE
+
+    @property
+    def voltages_nominal(self) -> Tuple[float, ...]:
+        """V, from the nominal ADC range (calibration: registers 81-82)."""
+        return tuple(v * 3.3 / 4095 for v in self.raw)
 
     def payload(self):
         return _pack_s16(self.raw)

@@ -5,7 +5,8 @@
                                                  [--repeats 7] [--copies 4]
 
 The log is repeated `--copies` times (a longer stream, same content) so each timing is well
-above timer resolution. Every row is the median of `--repeats` runs. Rows:
+above timer resolution. Every row is the best (and the median) of `--repeats` runs; the
+machine is shared, so the best run is the least disturbed one. Rows:
 
   baseline: split (python)   bytes split into frames at every byte >= 0x80 with re.finditer
                              and a slice per frame: the least a pure-Python streaming
@@ -83,7 +84,8 @@ def timed(fn, arg, repeats):
         t0 = time.perf_counter()
         result = fn(arg)
         times.append(time.perf_counter() - t0)
-    return statistics.median(times), result
+    # best of N: on a shared machine the minimum is the least disturbed measurement
+    return min(times), statistics.median(times), result
 
 
 def main(argv=None):
@@ -111,24 +113,25 @@ def main(argv=None):
         ]
         results = []
         for name, fn, arg, family in rows:
-            seconds, result = timed(fn, arg, args.repeats)
-            results.append((name, family, seconds))
-    base = {f: s for n, f, s in results if n.startswith('baseline')}
+            seconds, median, result = timed(fn, arg, args.repeats)
+            results.append((name, family, seconds, median))
+    base = {f: s for n, f, s, _ in results if n.startswith('baseline')}
     mb = len(data) / 1e6
     print(f'input: {os.path.basename(args.bin)} x {args.copies} = {len(data)} bytes, '
-          f'{packets} packets; median of {args.repeats} runs; python {sys.version.split()[0]}, '
+          f'{packets} packets; best of {args.repeats} runs; python {sys.version.split()[0]}, '
           f'numpy {np.__version__}')
-    print(f'| {"method":<27} | {"time (ms)":>9} | {"packets/s":>11} | {"MB/s":>7} | '
-          f'{"x baseline":>10} |')
-    print(f'|{"-" * 29}|{"-" * 10}:|{"-" * 12}:|{"-" * 8}:|{"-" * 11}:|')
-    for name, family, seconds in results:
-        print(f'| {name:<27} | {seconds * 1e3:9.2f} | {packets / seconds:11,.0f} | '
-              f'{mb / seconds:7.1f} | {seconds / base[family]:10.2f} |')
-    py_stream = next(s for n, f, s in results if 'chunks' in n)
-    np_bulk = next(s for n, f, s in results if n.startswith('decode_bulk'))
+    print(f'| {"method":<27} | {"time (ms)":>9} | {"median ms":>9} | {"packets/s":>11} | '
+          f'{"MB/s":>7} | {"x baseline":>10} |')
+    print(f'|{"-" * 29}|{"-" * 10}:|{"-" * 10}:|{"-" * 12}:|{"-" * 8}:|{"-" * 11}:|')
+    for name, family, seconds, median in results:
+        print(f'| {name:<27} | {seconds * 1e3:9.2f} | {median * 1e3:9.2f} | '
+              f'{packets / seconds:11,.0f} | {mb / seconds:7.1f} | '
+              f'{seconds / base[family]:10.2f} |')
+    py_stream = next(s for n, f, s, _ in results if 'chunks' in n)
+    np_bulk = next(s for n, f, s, _ in results if n.startswith('decode_bulk'))
     print(f'decode_bulk is {py_stream / np_bulk:.1f}x faster than the streaming decoder (4 KiB chunks); '
           f'a live 256 Hz x-IMU (~7.5 kB/s) needs '
-          f'{7.5e3 / (len(data) / next(s for n, f, s in results if "chunks" in n)) * 100:.3f} % '
+          f'{7.5e3 / (len(data) / py_stream) * 100:.3f} % '
           'of one core for decoding')
     return 0
 

@@ -12,7 +12,6 @@ Sources are context managers and have `close()`. `write(data)` sends bytes to a 
 from __future__ import annotations
 
 import os
-from typing import Optional
 
 from imu_position.errors import InputError
 

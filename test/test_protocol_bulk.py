@@ -68,3 +68,9 @@ def test_mutated_real_stream_identical(start, changes):
     for pos, value in changes:
         data[pos] = value
     assert_same(bytes(data))
+
+
+def test_batched_unpacking_gives_the_same_result(monkeypatch):
+    import imu_position.protocol.bulk as bulk_module
+    monkeypatch.setattr(bulk_module, '_BATCH', 997)
+    assert_same(REAL)

@@ -119,8 +119,18 @@ def _apply_scaling(raw: np.ndarray, s: RawScaling):
     return g, a, m
 
 
+_BATCH = 1 << 16        # frames unpacked at once: bounds the uint64 work arrays (~16 MB)
+
+
 def _unpack(arr: np.ndarray, starts: np.ndarray, m: int) -> np.ndarray:
     """(k,) frame starts of encoded length m -> (k, floor(7m/8)) decoded bytes."""
+    if len(starts) > _BATCH:
+        return np.concatenate([_unpack_batch(arr, starts[i:i + _BATCH], m)
+                               for i in range(0, len(starts), _BATCH)])
+    return _unpack_batch(arr, starts, m)
+
+
+def _unpack_batch(arr: np.ndarray, starts: np.ndarray, m: int) -> np.ndarray:
     # Every 8 encoded bytes carry exactly 7 decoded bytes; pad the frame with zero bytes
     # (= zero padding bits at the end) to whole groups and unpack group-wise in uint64.
     k = len(starts)

@@ -45,7 +45,9 @@ estimator:
     # initial (and re-)alignment: average this long (s), assumed at rest, for the first attitude,
     # gyro bias and offset [0, 100]
     alignment_time: 0.25
-    # deadband on each world acceleration axis (m/s^2) [0, 100]
+    # acceleration (m/s^2) below which it counts as zero: cruise model: on the detector-window
+    # mean |a| (velocity held below it); free model and paper mode: on each sample and axis, as in
+    # the paper [0, 100]
     deadband: 0.1
     # causal Butterworth low-pass cutoff (Hz; 0 = off) of the published acceleration (and of the
     # integrated one if integrate_filtered) [0, 10000]
@@ -82,9 +84,12 @@ estimator:
     # when a motion ends, remove its residual velocity over the segment and correct the segment
     # positions
     drift_correction: true
-    # free: integrate all motion; cruise: between acceleration pulses hold the velocity (a linear
-    # unit or gantry cruises) one of free, cruise
-    motion_model: "free"
+    # cruise: where the acceleration is inside the deadband hold the velocity (a linear unit or
+    # gantry cruises between pulses); free: integrate every sample one of free, cruise
+    motion_model: "cruise"
+    # cruise model: a pulse that changes the velocity by less than this (m/s) is noise or drift
+    # crossing the deadband and is undone [0, 100]
+    cruise_min_pulse: 0.02
     # a step longer than this many nominal sample periods is a gap (counted; integrated with the
     # nominal period) [1.5, 1e+06]
     gap_factor: 5.0

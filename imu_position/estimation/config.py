@@ -52,7 +52,9 @@ ESTIMATOR_PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec('alignment_time', 0.25, 'initial (and re-)alignment: average this long (s), '
                   'assumed at rest, for the first attitude, gyro bias and offset',
                   min=0.0, max=100.0),
-    ParameterSpec('deadband', 0.1, 'deadband on each world acceleration axis (m/s^2)',
+    ParameterSpec('deadband', 0.1, 'acceleration (m/s^2) below which it counts as zero: '
+                  'cruise model: on the detector-window mean |a| (velocity held below it); free '
+                  'model and paper mode: on each sample and axis, as in the paper',
                   min=0.0, max=100.0),
     ParameterSpec('lowpass_hz', 1.0, 'causal Butterworth low-pass cutoff (Hz; 0 = off) of the '
                   'published acceleration (and of the integrated one if integrate_filtered)',
@@ -83,9 +85,12 @@ ESTIMATOR_PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec('zupt', True, 'zero the velocity while stationary'),
     ParameterSpec('drift_correction', True, 'when a motion ends, remove its residual velocity '
                   'over the segment and correct the segment positions'),
-    ParameterSpec('motion_model', 'free', 'free: integrate all motion; cruise: between '
-                  'acceleration pulses hold the velocity (a linear unit or gantry cruises)',
-                  choices=MOTION_MODELS),
+    ParameterSpec('motion_model', 'cruise', 'cruise: where the acceleration is inside the '
+                  'deadband hold the velocity (a linear unit or gantry cruises between pulses); '
+                  'free: integrate every sample', choices=MOTION_MODELS),
+    ParameterSpec('cruise_min_pulse', 0.02, 'cruise model: a pulse that changes the velocity by '
+                  'less than this (m/s) is noise or drift crossing the deadband and is undone',
+                  min=0.0, max=100.0),
     # --- input checks ---
     ParameterSpec('gap_factor', 5.0, 'a step longer than this many nominal sample periods is '
                   'a gap (counted; integrated with the nominal period)', min=1.5, max=1.0e6),

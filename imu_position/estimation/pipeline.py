@@ -37,7 +37,7 @@ from imu_position.data import ImuLog, ImuSample
 from imu_position.estimation import quaternion as Q
 from imu_position.estimation.conditioning import StreamingLowPass
 from imu_position.estimation.config import ESTIMATOR_PARAMETERS, cross_check
-from imu_position.estimation.drift import correct_segment
+from imu_position.estimation.drift import correct_segment, tilt_drift_errors
 from imu_position.estimation.orientation import (WorldFrame, initial_attitude, make_filter,
                                                  orientation_to_frame, vector_to_frame)
 from imu_position.estimation.stationary import StationaryDetector
@@ -172,6 +172,8 @@ class PositionPipeline:
         self._last_accelerating_t = -math.inf
         self._was_accelerating = False
         self._speed_before_pulse = 0.0
+        self._pulse_velocity = [0.0, 0.0, 0.0]
+        self._pulse = None
 
     def reset(self) -> None:
         """Zero position and velocity and re-align from the next samples (biases are kept)."""
@@ -184,6 +186,7 @@ class PositionPipeline:
         self._segment_tau: list = []
         self._segment_p: list = []
         self._tau = 0.0
+        self._segment_t0 = 0.0
 
     def _align(self, accel, mag, t) -> None:
         """Start an alignment: attitude from this sample now, refined by the mean later."""
@@ -199,6 +202,7 @@ class PositionPipeline:
         self._lookback.clear()
         self._clear_segment()
         self._integrating = False
+        self._pulse = None
         self._aligning_until = t + self.params['alignment_time']
         self._align_sum = [1, list(accel), [0.0, 0.0, 0.0], list(mag) if mag else [0.0] * 3,
                            1 if mag else 0]
@@ -351,7 +355,9 @@ class PositionPipeline:
 
         # -- stationary detector, with the speed test --
         was_stationary = self.stationary
-        v = self.velocity
+        # The speed test uses the velocity gained in acceleration pulses only: between
+        # pulses a cruise adds nothing but drift, which must not hide a stop.
+        v = self._pulse_velocity
         speed = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
         may_stop = True
         v_thr = p['zupt_velocity_threshold']
@@ -359,16 +365,23 @@ class PositionPipeline:
             may_stop = speed <= v_thr or (self._speed_before_pulse > v_thr and
                                           speed <= p['zupt_speed_ratio'] * self._speed_before_pulse)
         stationary = self.detector.update(t, dt, cx, cy, cz, wx, wy, wz, may_stop)
-        accelerating = self.detector.accelerating
+        # "Accelerating": the window-mean |linear acceleration| is above the deadband. Below
+        # it the acceleration counts as zero (the paper's deadband, applied where the noise
+        # is averaged down instead of on single noisy samples, where it would bias pulses).
+        gate = p['deadband'] if p['deadband'] > 0.0 else p['stationary_acc_threshold']
+        accelerating = self.detector.acc_stat > gate
         if accelerating and not self._was_accelerating:
             self._speed_before_pulse = speed
         self._was_accelerating = accelerating
 
         # -- conditioning --
-        db = p['deadband']
-        dx = 0.0 if -db < cx < db else cx
-        dy = 0.0 if -db < cy < db else cy
-        dz = 0.0 if -db < cz < db else cz
+        if self._cruise:
+            dx, dy, dz = cx, cy, cz
+        else:   # the paper's per-sample, per-axis deadband
+            db = p['deadband']
+            dx = 0.0 if -db < cx < db else cx
+            dy = 0.0 if -db < cy < db else cy
+            dz = 0.0 if -db < cz < db else cz
         a_pub = self.lowpass.step((dx, dy, dz))
         a_int = a_pub if p['integrate_filtered'] else (dx, dy, dz)
 
@@ -383,6 +396,7 @@ class PositionPipeline:
                 self._trust_stationary_sample(self._pending.popleft())
             if p['zupt']:
                 self.velocity = [0.0, 0.0, 0.0]
+                self._pulse_velocity = [0.0, 0.0, 0.0]
                 self._hold_back(t, dt, a_int, window)
             else:
                 self._integrate(a_int, dt, t)
@@ -390,17 +404,27 @@ class PositionPipeline:
             if was_stationary:
                 self._pending.clear()          # may hold the onset of this motion
                 self._q_rest = self.filter.q
+                self._segment_t0 = t - sum(e[1] for e in self._lookback)
                 self._last_accelerating_t = t
                 if self._speed_before_pulse > speed:
                     self._speed_before_pulse = speed
             elif accelerating:
                 self._last_accelerating_t = t
-            if self._cruise and t - self._last_accelerating_t >= window:
+            in_pulse = t - self._last_accelerating_t < window
+            if in_pulse:
+                pv = self._pulse_velocity
+                self._pulse_velocity = [pv[0] + a_int[0] * dt, pv[1] + a_int[1] * dt,
+                                        pv[2] + a_int[2] * dt]
+            if self._cruise and not in_pulse:
                 # between pulses a linear unit cruises: hold the velocity
+                if self._pulse is not None:
+                    self._end_pulse()
                 self._hold(dt, t)
                 self._hold_back(t, dt, a_int, window)
             else:
                 if not self._integrating:
+                    if self._cruise:
+                        self._start_pulse()
                     self._replay_lookback()
                 self._integrate(a_int, dt, t)
         self.stationary = stationary
@@ -415,6 +439,34 @@ class PositionPipeline:
         while lb and lb[0][0] <= t - window:
             lb.popleft()
 
+    def _start_pulse(self) -> None:
+        self._pulse = {'v0': list(self.velocity), 'tau0': self._tau,
+                       'seg0': len(self._segment_t), 'dp': [0.0, 0.0, 0.0], 'dp_hist': []}
+
+    def _end_pulse(self) -> None:
+        """A pulse ended. One that changed the velocity by less than cruise_min_pulse was
+        noise or drift crossing the deadband, not a real acceleration: undo it."""
+        pulse, self._pulse = self._pulse, None
+        v, v0 = self.velocity, pulse['v0']
+        dv = [v[0] - v0[0], v[1] - v0[1], v[2] - v0[2]]
+        if math.sqrt(dv[0] ** 2 + dv[1] ** 2 + dv[2] ** 2) >= self.params['cruise_min_pulse']:
+            return
+        self.stats['pulses_undone'] = self.stats.get('pulses_undone', 0) + 1
+        dp = pulse['dp']
+        self.velocity = list(v0)
+        self.position = [self.position[i] - dp[i] for i in range(3)]
+        pv = self._pulse_velocity
+        self._pulse_velocity = [pv[i] - dv[i] for i in range(3)]
+        self._tau = pulse['tau0']
+        k0 = pulse['seg0']
+        for j, hist in enumerate(pulse['dp_hist']):
+            k = k0 + j
+            if k >= len(self._segment_p):
+                break
+            row = self._segment_p[k]
+            self._segment_p[k] = (row[0] - hist[0], row[1] - hist[1], row[2] - hist[2])
+            self._segment_tau[k] = pulse['tau0']
+
     def _replay_lookback(self) -> None:
         """Motion is detected up to a window late: integrate what was held back."""
         dvx = dvy = dvz = dpx = dpy = dpz = 0.0
@@ -428,7 +480,12 @@ class PositionPipeline:
             self._tau += dt
         self._lookback.clear()
         v, pos = self.velocity, self.position
+        if self._pulse is not None:
+            d = self._pulse['dp']
+            self._pulse['dp'] = [d[0] + dpx, d[1] + dpy, d[2] + dpz]
         self.velocity = [v[0] + dvx, v[1] + dvy, v[2] + dvz]
+        pv = self._pulse_velocity
+        self._pulse_velocity = [pv[0] + dvx, pv[1] + dvy, pv[2] + dvz]
         self.position = [pos[0] + dpx, pos[1] + dpy, pos[2] + dpz]
         self._integrating = True
 
@@ -439,6 +496,13 @@ class PositionPipeline:
         self.position = [pos[0] + vx * dt, pos[1] + vy * dt, pos[2] + vz * dt]
         self._tau += dt
         self._integrating = True
+        pulse = self._pulse
+        if pulse is not None:
+            v0, d = pulse['v0'], pulse['dp']
+            pulse['dp'] = d = [d[0] + (vx - v0[0]) * dt, d[1] + (vy - v0[1]) * dt,
+                               d[2] + (vz - v0[2]) * dt]
+            if self.params['drift_correction']:
+                pulse['dp_hist'].append(d)
         self._record_segment(t, dt)
 
     def _hold(self, dt, t) -> None:
@@ -455,30 +519,73 @@ class PositionPipeline:
         self._segment_p.append(tuple(self.position))
 
     def _finish_motion(self) -> Optional[SegmentCorrection]:
-        """A motion segment ended at rest: remove its residual velocity (drift.py)."""
+        """A motion segment ended at rest: remove its drift (drift.py).
+
+        When the at-rest accelerometer mean of the previous rest still applies (the
+        sensor's gravity direction turned by less than rest_memory_angle), it shows at
+        once how far the tilt drifted while moving; that part of the drift (gravity
+        leaking through a linearly growing tilt error) is removed first, and its rate
+        refines the gyro bias. The residual velocity left is removed in proportion to
+        the integration time.
+        """
         self.stats['stationary_periods'] += 1
+        p = self.params
         out = None
-        if self._segment_t and self.params['drift_correction']:
+        keep_rest = False
+        if self._rest_acc is not None and self._q_rest is not None:
+            up_then = Q.rotate_inverse(self._q_rest, (0.0, 0.0, 1.0))
+            up_now = Q.rotate_inverse(self.filter.q, (0.0, 0.0, 1.0))
+            cos_a = max(-1.0, min(1.0, sum(a * b for a, b in zip(up_then, up_now))))
+            keep_rest = math.degrees(math.acos(cos_a)) <= p['rest_memory_angle']
+        if not keep_rest:
+            self._rest_acc = None
+            self._rest_weight = 0.0
+        if self._segment_t and p['drift_correction']:
             pos = np.array(self._segment_p)
-            fixed = correct_segment(pos, np.array(self._segment_dt), np.array(self._segment_tau),
-                                    np.array(self.velocity))
-            shift = fixed[-1] - pos[-1]
-            self.position = [float(x) for x in (np.array(self.position) + shift)]
             t_arr = np.array(self._segment_t)
+            dt_arr = np.array(self._segment_dt)
+            tau_arr = np.array(self._segment_tau)
+            residual = np.array(self.velocity)
+            if keep_rest:
+                phi = self._tilt_error()
+                d_tau = np.diff(np.concatenate([[tau_arr[0] - dt_arr[0]], tau_arr]))
+                v_err, p_err = tilt_drift_errors(t_arr, dt_arr, d_tau, self._segment_t0, phi,
+                                                 p['g'])
+                pos = pos - p_err
+                residual = residual - v_err[-1]
+                self._refine_gyro_bias(phi, t_arr[-1] - self._segment_t0)
+            fixed = correct_segment(pos, dt_arr, tau_arr, residual)
+            shift = fixed[-1] - np.array(self._segment_p[-1])
+            self.position = [float(x) for x in (np.array(self.position) + shift)]
             self._apply_to_history(t_arr, fixed)
             out = SegmentCorrection(t=t_arr, position=np.array(
                 [vector_to_frame(row, self.frame) for row in fixed]).reshape(-1, 3))
             self.stats['corrections'] += 1
         self._clear_segment()
         self._integrating = False
+        self._pulse = None
         self._lookback.clear()
-        # A new rest: keep the at-rest mean only if the sensor has not turned since the last one.
-        if self._q_rest is None or math.degrees(Q.angle_between(self._q_rest, self.filter.q)) \
-                > self.params['rest_memory_angle']:
-            self._rest_acc = None
-            self._rest_weight = 0.0
         self._speed_before_pulse = 0.0
         return out
+
+    def _tilt_error(self) -> np.ndarray:
+        """World rotation vector (horizontal) that takes the estimate's up to the at-rest mean's."""
+        vx, vy, vz = Q.rotate(self.filter.q, self._rest_acc)
+        s = math.hypot(vx, vy)
+        if s < 1e-12:
+            return np.zeros(3)
+        angle = math.atan2(s, vz)
+        return np.array([vy / s * angle, -vx / s * angle, 0.0])
+
+    def _refine_gyro_bias(self, phi, duration) -> None:
+        """A tilt drift φ over `duration` means a bias error of φ/duration about those axes."""
+        if not self.params['gyro_bias_estimation'] or duration <= 0.0:
+            return
+        # estimate = E⁻¹·truth with E = exp(φ): the gyro read too little by φ/T (world frame)
+        bx, by, bz = Q.rotate_inverse(self.filter.q, tuple(phi / duration))
+        k = 0.5   # blend: the rest periods keep estimating it too
+        b = self.gyro_bias
+        self.gyro_bias = [b[0] - k * bx, b[1] - k * by, b[2] - k * bz]
 
     def _trust_stationary_sample(self, s) -> None:
         """A stationary sample one window old: feed the gyro bias and the at-rest mean."""

@@ -1,0 +1,219 @@
+"""Read rosbag2 bags (a directory with metadata.yaml, MCAP or sqlite3 storage) or a
+bare .mcap file, without rosbag2, and turn x-IMU topics back into an ImuLog.
+
+Messages are decoded with the rosbags Jazzy typestore; types the typestore lacks
+are registered from the definitions stored in the bag.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Dict, Iterable, Iterator, Optional, Sequence, Tuple
+
+import numpy as np
+
+from imu_position.bag.writer import jazzy_typestore, normalise_msgtype, register_msgdef
+from imu_position.data import ImuLog
+from imu_position.errors import InputError
+
+
+@dataclass(frozen=True)
+class TopicInfo:
+    topic: str            # with leading slash
+    msgtype: str          # e.g. sensor_msgs/msg/Imu
+    count: int
+    msgdef: str           # ros2msg text ('' when the bag stores none)
+
+
+def is_bag_path(path) -> bool:
+    p = Path(path)
+    return (p.is_dir() and (p / 'metadata.yaml').is_file()) or (p.is_file() and p.suffix == '.mcap')
+
+
+def _check_path(path) -> Path:
+    p = Path(path)
+    if not p.exists():
+        raise InputError(f'{p}: no such bag')
+    if p.is_dir():
+        if not (p / 'metadata.yaml').is_file():
+            raise InputError(f'{p}: not a rosbag2 bag (no metadata.yaml)')
+    elif p.suffix != '.mcap':
+        raise InputError(f'{p}: not a bag (expected a rosbag2 directory or a .mcap file)')
+    return p
+
+
+def _norm_topic(topic: str) -> str:
+    return topic if topic.startswith('/') else '/' + topic
+
+
+# -- raw access -------------------------------------------------------------------------
+def _iter_directory(path: Path, topics: Optional[set]):
+    from rosbags.rosbag2 import Reader
+    from rosbags.rosbag2.errors import ReaderError
+    try:
+        with Reader(path) as reader:
+            infos = {c.topic: TopicInfo(c.topic, c.msgtype, c.msgcount,
+                                        getattr(c.msgdef, 'data', '') or '')
+                     for c in reader.connections}
+            yield infos
+            conns = [c for c in reader.connections if topics is None or c.topic in topics]
+            for conn, t_ns, data in reader.messages(connections=conns):
+                yield conn.topic, t_ns, conn.msgtype, data
+    except ReaderError as exc:
+        raise InputError(f'{path}: unreadable bag: {exc}') from None
+
+
+def _iter_mcap_file(path: Path, topics: Optional[set]):
+    from mcap.exceptions import McapError
+    from mcap.reader import make_reader
+    try:
+        with open(path, 'rb') as f:
+            reader = make_reader(f)
+            summary = reader.get_summary()
+            infos: Dict[str, TopicInfo] = {}
+            if summary is not None:
+                counts = summary.statistics.channel_message_counts if summary.statistics else {}
+                for cid, ch in summary.channels.items():
+                    schema = summary.schemas.get(ch.schema_id)
+                    infos[ch.topic] = TopicInfo(
+                        ch.topic, normalise_msgtype(schema.name) if schema else '',
+                        counts.get(cid, 0), schema.data.decode() if schema else '')
+            yield infos
+            for schema, channel, message in reader.iter_messages(
+                    topics=None if topics is None else list(topics), log_time_order=True):
+                if schema is None:
+                    continue
+                if channel.topic not in infos:
+                    infos[channel.topic] = TopicInfo(channel.topic, normalise_msgtype(schema.name),
+                                                     0, schema.data.decode())
+                yield channel.topic, message.log_time, normalise_msgtype(schema.name), message.data
+    except (McapError, ValueError, EOFError) as exc:
+        raise InputError(f'{path}: unreadable MCAP file: {exc}') from None
+
+
+def _raw(path, topics: Optional[Iterable[str]]):
+    p = _check_path(path)
+    wanted = None if topics is None else {_norm_topic(t) for t in topics}
+    gen = _iter_directory(p, wanted) if p.is_dir() else _iter_mcap_file(p, wanted)
+    infos = next(gen)
+    return infos, gen
+
+
+def bag_topics(path) -> Dict[str, TopicInfo]:
+    """Topics of a bag: name -> TopicInfo (type, message count, stored definition)."""
+    infos, gen = _raw(path, topics=[])
+    gen.close()
+    return infos
+
+
+def iter_serialized(path, topics: Optional[Iterable[str]] = None
+                    ) -> Iterator[Tuple[str, int, str, bytes]]:
+    """Yield (topic, t_ns, msgtype, cdr_bytes) in recorded-time order."""
+    _, gen = _raw(path, topics)
+    yield from gen
+
+
+def iter_messages(path, topics: Optional[Iterable[str]] = None) -> Iterator[Tuple[str, int, str, object]]:
+    """Yield (topic, t_ns, msgtype, message) with messages decoded (rosbags objects)."""
+    typestore = jazzy_typestore()
+    infos, gen = _raw(path, topics)
+    for topic, t_ns, msgtype, data in gen:
+        if msgtype not in typestore.types:
+            msgdef = infos.get(topic).msgdef if topic in infos else ''
+            if not msgdef:
+                raise InputError(f'{path}: {topic} has type {msgtype} without a definition')
+            register_msgdef(typestore, msgtype, msgdef)
+        try:
+            msg = typestore.deserialize_cdr(data, msgtype)
+        except Exception as exc:  # noqa: BLE001 - any decode failure is a bad bag, one line
+            raise InputError(f'{path}: cannot decode a {msgtype} message on {topic}: {exc}') from None
+        yield topic, t_ns, msgtype, msg
+
+
+# -- ImuLog ------------------------------------------------------------------------------
+def stamp_ns(header) -> int:
+    return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
+
+
+def read_imu_bag(path, imu_topic: str = 'imu/data_raw', mag_topic: str = 'imu/mag',
+                 orientation_topic: str = 'imu/device_orientation',
+                 sample_rate: Optional[float] = None) -> ImuLog:
+    """Read x-IMU topics of a bag as an ImuLog (SI, sensor frame, t from 0).
+
+    Times are the header stamps (the sample clock); bag receive times are used only
+    when a stamp is zero. Each magnetometer message is attached to the first inertial
+    sample stamped at or after it (NaN rows elsewhere), the device orientation is the
+    latest one at each sample. sample_rate defaults to 1 / median stamp spacing.
+    """
+    imu_t, gyro, accel = [], [], []
+    mag_t, mag = [], []
+    ori_t, ori = [], []
+    topics = [_norm_topic(t) for t in (imu_topic, mag_topic, orientation_topic)]
+    infos = bag_topics(path)
+    imu_name = topics[0]
+    if imu_name not in infos:
+        have = ', '.join(sorted(infos)) or 'none'
+        raise InputError(f'{path}: no topic {imu_name} (topics: {have})')
+    for topic, t_ns, msgtype, msg in iter_messages(path, topics):
+        stamp = stamp_ns(msg.header) if hasattr(msg, 'header') else 0
+        t = stamp if stamp > 0 else t_ns
+        if topic == topics[0] and msgtype.endswith('/Imu'):
+            imu_t.append(t)
+            gyro.append((msg.angular_velocity.x, msg.angular_velocity.y, msg.angular_velocity.z))
+            accel.append((msg.linear_acceleration.x, msg.linear_acceleration.y,
+                          msg.linear_acceleration.z))
+        elif topic == topics[1] and msgtype.endswith('/MagneticField'):
+            f = msg.magnetic_field
+            mag_t.append(t)
+            mag.append((f.x, f.y, f.z))
+        elif topic == topics[2] and msgtype.endswith('/QuaternionStamped'):
+            q = msg.quaternion
+            ori_t.append(t)
+            ori.append((q.w, q.x, q.y, q.z))
+    if not imu_t:
+        raise InputError(f'{path}: topic {imu_name} holds no sensor_msgs/Imu messages')
+    order = np.argsort(np.asarray(imu_t), kind='stable')
+    t_ns = np.asarray(imu_t, dtype=np.int64)[order]
+    gyro_a = np.asarray(gyro, dtype=float)[order]
+    accel_a = np.asarray(accel, dtype=float)[order]
+    n = len(t_ns)
+
+    mag_a = np.full((n, 3), np.nan)
+    if mag_t:
+        idx = np.searchsorted(t_ns, np.asarray(mag_t, dtype=np.int64), side='left')
+        for i, row in zip(idx, mag):
+            if i < n:
+                mag_a[i] = row  # a later reading for the same sample wins (it is newer)
+
+    orientation = None
+    if ori_t:
+        o_t = np.asarray(ori_t, dtype=np.int64)
+        o_order = np.argsort(o_t, kind='stable')
+        o_t, o_v = o_t[o_order], np.asarray(ori, dtype=float)[o_order]
+        idx = np.searchsorted(o_t, t_ns, side='right') - 1
+        orientation = np.full((n, 4), np.nan)
+        ok = idx >= 0
+        orientation[ok] = o_v[idx[ok]]
+
+    t = (t_ns - t_ns[0]) * 1e-9
+    if sample_rate is None:
+        dt = np.diff(t)
+        dt = dt[dt > 0]
+        sample_rate = float(1.0 / np.median(dt)) if len(dt) else 0.0
+    return ImuLog(t=t, gyro=gyro_a, accel=accel_a, mag=mag_a, sample_rate=float(sample_rate),
+                  orientation=orientation, source=str(path),
+                  meta={'format': 'rosbag2', 'start_time_ns': int(t_ns[0]),
+                        'mag_messages': len(mag_t), 'orientation_messages': len(ori_t)})
+
+
+def read_pose_topic(path, topic: str = '/ground_truth/pose') -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(t_ns stamps, positions (N,3), orientations (N,4) w,x,y,z) of a PoseStamped topic."""
+    ts, pos, quat = [], [], []
+    for _, t_ns, msgtype, msg in iter_messages(path, [topic]):
+        p, q = msg.pose.position, msg.pose.orientation
+        stamp = stamp_ns(msg.header)
+        ts.append(stamp if stamp > 0 else t_ns)
+        pos.append((p.x, p.y, p.z))
+        quat.append((q.w, q.x, q.y, q.z))
+    return (np.asarray(ts, dtype=np.int64), np.asarray(pos, dtype=float).reshape(-1, 3),
+            np.asarray(quat, dtype=float).reshape(-1, 4))

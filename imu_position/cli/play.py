@@ -1,0 +1,191 @@
+"""`imu-position play BAG [--rate R] [--clock] [--loop] [--topics ...]`: publish a bag's topics
+with their recorded timing, without rosbag2.
+
+Each topic gets a real rclpy publisher of its recorded type (reliable, volatile, keep
+last 100) and the stored CDR bytes are published as they are. Message i goes out at
+start + (t_i - t_0) / rate on the monotonic clock, t_i being the recorded (bag) time.
+--rate 0 plays as fast as possible with flow control: after every few messages the
+player waits until every reliable subscriber has acknowledged them, so a reliable
+subscriber that keeps up with DDS loses nothing (see BagPlayer for the limits).
+--clock also publishes /clock (rosgraph_msgs/Clock) with the bag time, for
+use_sim_time nodes. rclpy is imported only when the command runs.
+"""
+from __future__ import annotations
+
+import importlib
+import threading
+import time
+from typing import Callable, Dict, Iterable, Optional
+
+from imu_position.errors import InputError
+
+
+def message_class(msgtype: str):
+    """'sensor_msgs/msg/Imu' -> the rclpy message class (rosidl type lookup by import)."""
+    parts = msgtype.split('/')
+    if len(parts) == 2:
+        parts = [parts[0], 'msg', parts[1]]
+    if len(parts) != 3:
+        raise InputError(f'malformed message type {msgtype!r}')
+    package, kind, name = parts
+    try:
+        return getattr(importlib.import_module(f'{package}.{kind}'), name)
+    except (ImportError, AttributeError):
+        raise InputError(f'message type {msgtype} is not installed here') from None
+
+
+class BagPlayer:
+    """Publish a bag through a node's publishers. Blocking: call play() from any thread;
+    publishing needs no spinning.
+
+    Flow control at rate 0: wait_for_all_acked every `ack_every` messages. Acknowledged
+    means the subscriber's DDS history holds the sample, not that its callback ran: a
+    subscriber much slower than DDS can still overflow its own queue. Callers that
+    know their consumer (the demo, the tests) pass `flow(published_count)` which blocks
+    until the consumer has caught up.
+    """
+
+    def __init__(self, node, bag_path, rate: float = 1.0, topics: Optional[Iterable[str]] = None,
+                 clock: bool = False, clock_rate: float = 100.0, loop: bool = False,
+                 qos_depth: int = 100, ack_every: int = 5, ack_timeout: float = 2.0,
+                 flow: Optional[Callable[[int], None]] = None):
+        from imu_position.bag.reader import bag_topics
+        from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+        if rate < 0:
+            raise InputError('--rate must be >= 0 (0 = as fast as possible)')
+        if clock and not clock_rate > 0:
+            raise InputError('--clock-rate must be positive')
+        self.node = node
+        self.bag_path = bag_path
+        self.rate = float(rate)
+        self.loop = loop
+        self.ack_every = max(1, int(ack_every))
+        self.ack_timeout = ack_timeout
+        self.flow = flow
+        self.clock_period_ns = int(1e9 / clock_rate)
+        infos = bag_topics(bag_path)
+        wanted = None if topics is None else {t if t.startswith('/') else '/' + t for t in topics}
+        if wanted is not None:
+            unknown = wanted - set(infos)
+            if unknown:
+                raise InputError(f'{bag_path}: no topic {", ".join(sorted(unknown))} '
+                                 f'(topics: {", ".join(sorted(infos))})')
+        self.topics = sorted(t for t in infos if wanted is None or t in wanted)
+        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=qos_depth,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.VOLATILE)
+        self.publishers = {}
+        for topic in self.topics:
+            cls = message_class(infos[topic].msgtype)
+            self.publishers[topic] = node.create_publisher(cls, topic, qos)
+        self.clock_publisher = None
+        if clock:
+            from rosgraph_msgs.msg import Clock
+            self.clock_publisher = node.create_publisher(Clock, '/clock', qos)
+        self.counts: Dict[str, int] = {t: 0 for t in self.topics}
+        self.published = 0
+        self._stop = threading.Event()
+
+    def stop(self) -> None:
+        self._stop.set()
+
+    def wait_for_subscribers(self, topics: Optional[Iterable[str]] = None, count: int = 1,
+                             timeout: float = 10.0) -> bool:
+        """Wait (polling discovery) until each given topic has `count` subscribers."""
+        names = [t if t.startswith('/') else '/' + t for t in (topics or self.topics)]
+        deadline = time.monotonic() + timeout
+        while not self._stop.is_set():
+            if all(self.publishers[t].get_subscription_count() >= count for t in names):
+                return True
+            if time.monotonic() > deadline:
+                return False
+            time.sleep(0.01)
+        return False
+
+    def _publish_clock(self, t_ns: int) -> None:
+        from rosgraph_msgs.msg import Clock
+        from builtin_interfaces.msg import Time
+        msg = Clock()
+        msg.clock = Time(sec=t_ns // 1_000_000_000, nanosec=t_ns % 1_000_000_000)
+        self.clock_publisher.publish(msg)
+
+    def _ack(self) -> None:
+        from rclpy.duration import Duration
+        for pub in self.publishers.values():
+            if pub.get_subscription_count() > 0:
+                pub.wait_for_all_acked(Duration(seconds=self.ack_timeout))
+
+    def play(self) -> Dict[str, int]:
+        """Play once (or until stop() when looping); returns messages published per topic."""
+        from imu_position.bag.reader import iter_serialized
+        while True:
+            self._play_once(iter_serialized(self.bag_path, self.topics))
+            if not self.loop or self._stop.is_set():
+                break
+        if self.rate == 0:
+            self._ack()
+        return dict(self.counts)
+
+    def _play_once(self, messages) -> None:
+        t0 = None
+        wall0 = time.monotonic()
+        last_clock = None
+        for topic, t_ns, _msgtype, data in messages:
+            if self._stop.is_set():
+                break
+            if t0 is None:
+                t0 = t_ns
+            if self.rate > 0:
+                delay = wall0 + (t_ns - t0) * 1e-9 / self.rate - time.monotonic()
+                if delay > 0 and self._stop.wait(delay):
+                    break
+            if self.clock_publisher is not None and (
+                    last_clock is None or t_ns - last_clock >= self.clock_period_ns):
+                self._publish_clock(t_ns)
+                last_clock = t_ns
+            self.publishers[topic].publish(data)
+            self.counts[topic] += 1
+            self.published += 1
+            if self.rate == 0:
+                if self.flow is not None:
+                    self.flow(self.published)
+                elif self.published % self.ack_every == 0:
+                    self._ack()
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument('bag', metavar='BAG', help='rosbag2 directory or .mcap file')
+    parser.add_argument('--rate', type=float, default=1.0, metavar='R',
+                        help='speed factor (default 1 = recorded timing; 0 = as fast as '
+                             'possible with flow control)')
+    parser.add_argument('--clock', action='store_true', help='also publish /clock (bag time)')
+    parser.add_argument('--clock-rate', type=float, default=100.0, metavar='HZ',
+                        help='/clock messages per second of bag time (default 100)')
+    parser.add_argument('--loop', action='store_true', help='play again and again until Ctrl-C')
+    parser.add_argument('--topics', nargs='+', metavar='TOPIC', default=None,
+                        help='play only these topics')
+    parser.add_argument('--wait-for-subscribers', type=float, default=0.0, metavar='S',
+                        help='wait up to S seconds for a subscriber on every topic first')
+
+
+def run(args) -> int:
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+
+    rclpy.init()
+    node = rclpy.create_node('bag_player')
+    try:
+        player = BagPlayer(node, args.bag, rate=args.rate, topics=args.topics, clock=args.clock,
+                           clock_rate=args.clock_rate, loop=args.loop)
+        if args.wait_for_subscribers > 0 and not player.wait_for_subscribers(
+                timeout=args.wait_for_subscribers):
+            node.get_logger().warning('not every topic has a subscriber; playing anyway')
+        counts = player.play()
+        print('played ' + ', '.join(f'{t} {n}' for t, n in counts.items()))
+    except (KeyboardInterrupt, ExternalShutdownException):
+        return 130
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0

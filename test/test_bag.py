@@ -1,0 +1,191 @@
+"""rosbag2 MCAP bags written and read without rosbag2 (ROS-free part)."""
+import os
+
+import numpy as np
+import pytest
+import yaml
+
+from imu_position.bag import bag_topics, iter_messages, read_imu_bag, read_pose_topic
+from imu_position.bag.conversions import (DEFAULT_START_NS, read_truth_csv, write_log_bag)
+from imu_position.bag.writer import BagWriter, jazzy_typestore
+from imu_position.cli import main as cli_main
+from imu_position.data import ImuLog
+from imu_position.errors import InputError
+
+
+def synthetic_log(n=600, rate=256.0, seed=1):
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) / rate
+    gyro = rng.normal(0, 0.5, (n, 3))
+    accel = rng.normal(0, 1.0, (n, 3)) + [0, 0, 9.81]
+    mag = np.full((n, 3), np.nan)
+    mag[::3] = rng.normal(0, 3e-5, (len(mag[::3]), 3))   # mag arrives at a third of the rate
+    q = rng.normal(size=(n, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    q[1::2] = q[0::2][:len(q[1::2])]                     # quaternion at half the rate
+    return ImuLog(t=t, gyro=gyro, accel=accel, mag=mag, sample_rate=rate, orientation=q)
+
+
+@pytest.fixture(params=['dir', 'file'])
+def bag_path(request, tmp_path):
+    return str(tmp_path / ('bag' if request.param == 'dir' else 'bag.mcap'))
+
+
+def test_round_trip_decoded_fields(bag_path):
+    log = synthetic_log()
+    counts = write_log_bag(log, bag_path)
+    assert counts == {'/imu/data_raw': 600, '/imu/mag': 200, '/imu/device_orientation': 300}
+    back = read_imu_bag(bag_path)
+    assert len(back) == len(log)
+    np.testing.assert_allclose(back.t, log.t, atol=1e-9)          # ns rounding only
+    np.testing.assert_array_equal(back.gyro, log.gyro)
+    np.testing.assert_array_equal(back.accel, log.accel)
+    np.testing.assert_array_equal(np.isnan(back.mag), np.isnan(log.mag))
+    np.testing.assert_array_equal(back.mag[::3], log.mag[::3])
+    np.testing.assert_array_equal(back.orientation, log.orientation)
+    assert back.sample_rate == pytest.approx(256.0)
+    assert back.meta['start_time_ns'] == DEFAULT_START_NS
+
+
+def test_messages_follow_rep145(bag_path):
+    write_log_bag(synthetic_log(n=10), bag_path, gyro_stddev=0.01)
+    msgs = list(iter_messages(bag_path))
+    imu = [m for topic, _, _, m in msgs if topic == '/imu/data_raw']
+    mag = [m for topic, _, _, m in msgs if topic == '/imu/mag']
+    assert imu[0].orientation_covariance[0] == -1.0                  # no orientation
+    np.testing.assert_allclose(imu[0].angular_velocity_covariance, np.diag([1e-4] * 3).ravel())
+    assert not np.any(imu[0].linear_acceleration_covariance)          # unknown: all zeros
+    assert imu[0].header.frame_id == 'imu_link'
+    assert imu[1].header.stamp.nanosec == round(1e9 / 256)
+    # bag time equals the header stamp (the sample clock)
+    for topic, t_ns, _, m in msgs:
+        assert t_ns == m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
+    assert len(mag) == 4 and mag[0].header.stamp == imu[0].header.stamp
+
+
+def test_metadata_as_jazzy_expects(tmp_path):
+    path = tmp_path / 'bag'
+    write_log_bag(synthetic_log(), str(path))
+    info = yaml.safe_load((path / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert info['version'] == 9
+    assert info['storage_identifier'] == 'mcap'
+    assert info['ros_distro'] == 'jazzy'
+    assert info['relative_file_paths'] == ['bag.mcap']
+    assert info['message_count'] == 1100
+    assert info['starting_time']['nanoseconds_since_epoch'] == DEFAULT_START_NS
+    assert info['duration']['nanoseconds'] == round(599 / 256 * 1e9)
+    topics = {t['topic_metadata']['name']: t for t in info['topics_with_message_count']}
+    imu = topics['/imu/data_raw']
+    assert imu['message_count'] == 600
+    meta = imu['topic_metadata']
+    assert meta['type'] == 'sensor_msgs/msg/Imu'
+    assert meta['serialization_format'] == 'cdr'
+    assert meta['type_description_hash'].startswith('RIHS01_')
+    qos = meta['offered_qos_profiles'][0]                 # v9: a list of mappings, names as text
+    assert qos['reliability'] == 'reliable' and qos['durability'] == 'volatile'
+    assert info['files'][0]['message_count'] == 1100
+
+
+def test_mcap_library_reads_our_bags(bag_path):
+    """A reader that is not rosbags (mcap + mcap-ros2-support) decodes the same fields."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    log = synthetic_log(n=50)
+    write_log_bag(log, bag_path)
+    mcap_file = bag_path if bag_path.endswith('.mcap') else os.path.join(bag_path, 'bag.mcap')
+    with open(mcap_file, 'rb') as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        assert reader.get_header().profile == 'ros2'
+        summary = reader.get_summary()
+        assert {s.encoding for s in summary.schemas.values()} == {'ros2msg'}
+        assert {c.message_encoding for c in summary.channels.values()} == {'cdr'}
+        gyro = [(m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z)
+                for _, ch, _, m in reader.iter_decoded_messages(topics=['/imu/data_raw'])]
+    np.testing.assert_array_equal(np.array(gyro), log.gyro)
+
+
+def test_real_log_to_bag_matches_load_log(tmp_path, data_dir):
+    from imu_position.io.logs import load_log
+    src = os.path.join(data_dir, 'ximu', 'straightLine.BIN')
+    out = str(tmp_path / 'real')
+    assert cli_main(['to-bag', src, '-o', out]) == 0
+    log = load_log(src)
+    back = read_imu_bag(out)
+    assert len(back) == len(log) == 9963
+    np.testing.assert_allclose(back.t, log.t, atol=1e-9)
+    np.testing.assert_array_equal(back.gyro, log.gyro)
+    np.testing.assert_array_equal(back.accel, log.accel)
+    np.testing.assert_array_equal(np.isnan(back.mag), np.isnan(log.mag))
+    np.testing.assert_array_equal(back.mag[~np.isnan(log.mag)], log.mag[~np.isnan(log.mag)])
+    assert log.orientation is not None
+    both = ~np.isnan(log.orientation).any(axis=1)
+    np.testing.assert_array_equal(back.orientation[both], log.orientation[both])
+    assert back.sample_rate == pytest.approx(256.0)
+    # load_log dispatches bags to read_imu_bag
+    assert len(load_log(out)) == 9963
+
+
+def test_truth_topic(tmp_path):
+    from imu_position.simulation.simulate import simulate
+    from imu_position.simulation.writers import write_simulation
+    result = simulate('paper_bench', seed=3, rate_hz=256.0)
+    paths = write_simulation(result, tmp_path / 'sim', base='bench')
+    out = str(tmp_path / 'bench.mcap')
+    assert cli_main(['to-bag', paths['bin'], '-o', out, '--truth', paths['truth']]) == 0
+    stamps, pos, quat = read_pose_topic(out)
+    truth = read_truth_csv(paths['truth'])
+    assert len(pos) == len(truth['t'])
+    np.testing.assert_allclose(pos, truth['position'], atol=1e-9)
+    np.testing.assert_allclose(quat, truth['orientation'], atol=1e-9)
+    np.testing.assert_allclose((stamps - stamps[0]) * 1e-9, truth['t'] - truth['t'][0], atol=1e-9)
+    # the final truth position is back at the start (forward 40 cm, back 40 cm, twice)
+    assert np.linalg.norm(pos[-1] - pos[0]) < 1e-6
+    assert np.ptp(pos, axis=0).max() == pytest.approx(0.4, abs=1e-3)
+    assert set(bag_topics(out)) == {'/imu/data_raw', '/imu/mag', '/ground_truth/pose'}
+
+
+def test_bad_inputs_are_clear_errors(tmp_path, capsys):
+    with pytest.raises(InputError, match='no such bag'):
+        read_imu_bag(str(tmp_path / 'missing'))
+    (tmp_path / 'plain').mkdir()
+    with pytest.raises(InputError, match='no metadata.yaml'):
+        read_imu_bag(str(tmp_path / 'plain'))
+    junk = tmp_path / 'junk.mcap'
+    junk.write_bytes(b'\x89MCAP0\r\n' + os.urandom(200))
+    with pytest.raises(InputError):
+        list(iter_messages(str(junk)))
+    empty = tmp_path / 'empty.mcap'
+    empty.write_bytes(b'')
+    with pytest.raises(InputError):
+        read_imu_bag(str(empty))
+    out = str(tmp_path / 'b.mcap')
+    write_log_bag(synthetic_log(n=5), out)
+    with pytest.raises(InputError, match='no topic /imu/other'):
+        read_imu_bag(out, imu_topic='imu/other')
+    with pytest.raises(InputError, match='exists already'):
+        write_log_bag(synthetic_log(n=5), out)
+    assert cli_main(['to-bag', str(tmp_path / 'nope.BIN'), '-o', str(tmp_path / 'x')]) == 2
+    assert cli_main(['to-bag', out, '-o', out]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 2 and all(line.startswith('imu-position to-bag: error:') for line in err)
+    assert cli_main(['to-bag', out, '-o', out, '--force', '--start-time', '5']) == 0
+    assert read_imu_bag(out).meta['start_time_ns'] == 5_000_000_000
+
+
+def test_unknown_type_registered_from_definition(tmp_path):
+    """A type the Jazzy typestore lacks is written with its definition and read back."""
+    from rosbags.typesys import Stores, get_typestore
+    msgdef = 'float64 value\nstring label\n'
+    out = str(tmp_path / 'custom.mcap')
+    with BagWriter(out) as bag:
+        bag.add_topic('/custom', 'my_pkg/msg/Reading', msgdef=msgdef)
+        cls = bag.typestore.types['my_pkg/msg/Reading']
+        bag.write('/custom', 10, cls(value=1.5, label='a'))
+    # a fresh typestore (as another process would have) learns the type from the bag
+    jazzy_typestore.cache_clear()
+    try:
+        assert 'my_pkg/msg/Reading' not in get_typestore(Stores.ROS2_JAZZY).types
+        (_, t_ns, msgtype, msg), = list(iter_messages(out))
+        assert (t_ns, msgtype, msg.value, msg.label) == (10, 'my_pkg/msg/Reading', 1.5, 'a')
+    finally:
+        jazzy_typestore.cache_clear()

@@ -2,13 +2,17 @@
 
 Writes `<DIR>/<base>_<Suffix>.csv`, one file per packet kind present, with x-io's file
 names, header lines, packet numbering and number format (spec A12). Without --out-dir the
-files go beside the .BIN, as x-io's converter does.
+files go beside the .BIN, as x-io's converter does. The log is streamed through the
+decoder in 64 KiB chunks, so memory stays flat for long logs.
 """
 from __future__ import annotations
 
 import os
 
 from imu_position.errors import InputError
+
+CHUNK = 1 << 16
+SNIFF = 1 << 16      # bytes decoded up front to tell an x-IMU log from another file
 
 
 def add_arguments(parser):
@@ -24,8 +28,10 @@ def add_arguments(parser):
 
 
 def run(args) -> int:
-    from imu_position.io.logs import decode_file
-    from imu_position.protocol.xio_csv import SUFFIX_ORDER, csv_path, csv_rows, write_csv_files
+    from imu_position.io.logs import check_is_log
+    from imu_position.io.sources import BinFileSource, SourceClosed
+    from imu_position.protocol.decoder import XimuDecoder
+    from imu_position.protocol.xio_csv import SUFFIX_ORDER, csv_path, write_csv_files
 
     path = args.log
     if args.sample_rate is not None and not args.sample_rate > 0:
@@ -36,20 +42,39 @@ def run(args) -> int:
         raise InputError(f'{path}: no such file')
     if path.lower().endswith(('.csv', '.mcap', '.db3', '.yaml')):
         raise InputError(f'{path}: decode takes an x-IMU .BIN file, not a CSV export or bag')
-    records, decoder = decode_file(path)
+    if os.path.getsize(path) == 0:
+        raise InputError(f'{path}: empty file')
+    with open(path, 'rb') as f:
+        head = f.read(SNIFF)
+    sniff = XimuDecoder()
+    sniff.feed(head)
+    if len(head) < SNIFF:
+        sniff.finish()
+    check_is_log(path, sniff.stats, len(head))
+
     out_dir = args.out_dir if args.out_dir is not None else (os.path.dirname(path) or '.')
     if os.path.exists(out_dir) and not os.path.isdir(out_dir):
         raise InputError(f'{out_dir}: exists and is not a directory')
     os.makedirs(out_dir, exist_ok=True)
     base = os.path.join(out_dir, os.path.splitext(os.path.basename(path))[0])
-    if not args.force:
-        kinds_present = {suffix for r in _first_of_each_kind(records) for suffix, _ in csv_rows(r)}
-        existing = [csv_path(base, s) for s in SUFFIX_ORDER
-                    if s in kinds_present and os.path.exists(csv_path(base, s))]
-        if existing:
-            raise InputError(f'{existing[0]}: exists (use --force to overwrite)')
+    existing = [csv_path(base, s) for s in SUFFIX_ORDER if os.path.exists(csv_path(base, s))]
+    if existing and not args.force:
+        raise InputError(f'{existing[0]}: exists (use --force to overwrite)')
+
+    decoder = XimuDecoder()
+
+    def records():
+        with BinFileSource(path, chunk=CHUNK) as source:
+            while True:
+                try:
+                    data = source.read(CHUNK)
+                except SourceClosed:
+                    break
+                yield from decoder.feed(data)
+        decoder.finish()
+
     newline = '\r\n' if args.line_ending == 'crlf' else '\n'
-    written = write_csv_files(records, base, newline=newline)
+    written = write_csv_files(records(), base, newline=newline)
     stats = decoder.stats
     print(f'{path}: {stats.bytes_in} bytes, {stats.packets} packets, '
           f'{stats.rejected_frames} frames rejected'
@@ -58,11 +83,3 @@ def run(args) -> int:
     for file_path, rows in written.items():
         print(f'  {file_path}: {rows} rows')
     return 0
-
-
-def _first_of_each_kind(records):
-    seen = set()
-    for r in records:
-        if r.kind not in seen:
-            seen.add(r.kind)
-            yield r

@@ -196,7 +196,7 @@ def _read_bin(path: str) -> bytes:
     return data
 
 
-def _check_is_log(path: str, stats, size: int) -> None:
+def check_is_log(path: str, stats, size: int) -> None:
     if stats.packets == 0:
         raise InputError(f'{path}: not an x-IMU log (no valid packet in {size} bytes)')
     if stats.bytes_rejected > stats.bytes_accepted:
@@ -210,7 +210,7 @@ def decode_file(path: str, scaling: Optional[RawScaling] = None):
     decoder = XimuDecoder(scaling)
     records = decoder.feed(data)
     decoder.finish()
-    _check_is_log(path, decoder.stats, len(data))
+    check_is_log(path, decoder.stats, len(data))
     return records, decoder
 
 
@@ -218,7 +218,7 @@ def load_bin(path: str, sample_rate: Optional[float] = None,
              scaling: Optional[RawScaling] = None) -> ImuLog:
     data = _read_bin(path)
     bulk = decode_bulk(data, scaling)          # same result as XimuDecoder, vectorised
-    _check_is_log(path, bulk.stats, len(data))
+    check_is_log(path, bulk.stats, len(data))
     n = len(bulk.inertial_number)
     if n == 0:
         kinds = ', '.join(f'{k} {v}' for k, v in sorted(bulk.stats.accepted.items()))

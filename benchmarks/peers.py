@@ -4,7 +4,8 @@ Each peer returns orientation (N, 4) as w, x, y, z rotating sensor vectors into 
 initial heading removed (ZYX yaw 0 at the first sample, the package's convention), so every
 method is scored against the same truth without alignment.
 
-All peers run without the magnetometer (the simulated one carries uncalibrated hard and
+Every peer first runs on 3 s of the log's initial rest (with_warmup) so that it starts
+converged. All peers run without the magnetometer (the simulated one carries uncalibrated hard and
 soft iron, and the package's live mode defaults to no magnetometer as well), on gyro readings
 minus the mean of the first `bias_window_s` (at rest in every scenario), in their own units.
 
@@ -36,6 +37,29 @@ def _remove_initial_yaw(q: np.ndarray) -> np.ndarray:
 def _gyro_debiased(log: ImuLog, bias_window_s: float) -> np.ndarray:
     n0 = max(1, int(bias_window_s * log.sample_rate))
     return log.gyro - log.gyro[:n0].mean(axis=0)
+
+
+WARMUP_S = 3.0      # Fusion's start-up ramp lasts 3 s; the scenarios rest 1.5-2 s
+
+
+def with_warmup(fn):
+    """Run a peer on `WARMUP_S` of at-rest data (the log's first second, repeated) followed by
+    the log, and return the outputs of the log's samples only: the filter starts converged, as
+    a user who initialises at rest would have it, instead of tracking the first moves as tilt
+    during its start-up phase."""
+    def run(log: ImuLog, *args, **kw) -> np.ndarray:
+        rate = float(log.sample_rate)
+        n1 = max(1, int(rate))
+        reps = int(math.ceil(WARMUP_S * rate / n1))
+        pre = np.arange(reps * n1) % n1
+        idx = np.concatenate([pre, np.arange(len(log))])
+        t = np.arange(len(idx)) / rate
+        warm = ImuLog(t, log.gyro[idx], log.accel[idx], log.mag[idx], rate)
+        q = fn(warm, *args, **kw)
+        return _remove_initial_yaw(q[len(pre):])
+    run.__doc__ = fn.__doc__
+    run.__name__ = fn.__name__
+    return run
 
 
 def imufusion_fusion(log: ImuLog, bias_window_s: float = 1.0) -> np.ndarray:
@@ -110,11 +134,11 @@ def ahrs_ekf(log: ImuLog, bias_window_s: float = 1.0) -> np.ndarray:
 
 
 PEERS: Dict[str, Callable[[ImuLog], np.ndarray]] = {
-    'imufusion': imufusion_fusion,
-    'ahrs Complementary': ahrs_complementary,
-    'ahrs Mahony': ahrs_mahony,
-    'ahrs Madgwick': ahrs_madgwick,
-    'ahrs EKF': ahrs_ekf,
+    'imufusion': with_warmup(imufusion_fusion),
+    'ahrs Complementary': with_warmup(ahrs_complementary),
+    'ahrs Mahony': with_warmup(ahrs_mahony),
+    'ahrs Madgwick': with_warmup(ahrs_madgwick),
+    'ahrs EKF': with_warmup(ahrs_ekf),
 }
 
 

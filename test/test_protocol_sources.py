@@ -82,3 +82,15 @@ def test_serial_source_on_a_pty_reads_writes_and_reports_unplug():
 def test_serial_source_missing_port_is_a_disconnect():
     with pytest.raises(SourceDisconnected, match='cannot open'):
         SerialSource('/dev/does-not-exist-imu', timeout=0.01)
+
+
+def test_serial_source_accepts_pyserial_urls():
+    src = SerialSource('loop://', rtscts=False, timeout=0.01)
+    try:
+        src.write(command(0))
+        assert read_until(src, len(command(0))) == command(0)
+        assert src.read(10) == b''
+    finally:
+        src.close()
+    with pytest.raises(SourceDisconnected):
+        SerialSource('nosuchscheme://x', timeout=0.01)

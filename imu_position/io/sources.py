@@ -90,6 +90,7 @@ class BinFileSource(ByteSource):
 class SerialSource(ByteSource):
     """A serial port through pyserial (x-IMU: 115200 baud, 8N1, RTS/CTS; A1).
 
+    `port` is a device path (/dev/ttyUSB0, COM3) or a pyserial URL (loop://, socket://...).
     Opening failures and any error while reading or writing raise SourceDisconnected.
     `read` blocks at most `timeout` seconds and returns b'' if nothing arrived.
     """
@@ -99,10 +100,13 @@ class SerialSource(ByteSource):
         import serial     # pyserial; imported here so the rest of the package does not need it
         self._serial_mod = serial
         self.port_name = str(port)
+        options = dict(baudrate=int(baudrate), rtscts=bool(rtscts), xonxoff=bool(xonxoff),
+                       timeout=float(timeout), write_timeout=max(float(timeout), 0.5))
         try:
-            self._port = serial.Serial(self.port_name, baudrate=int(baudrate), rtscts=bool(rtscts),
-                                       xonxoff=bool(xonxoff), timeout=float(timeout),
-                                       write_timeout=max(float(timeout), 0.5))
+            if '://' in self.port_name:         # pyserial URLs, e.g. loop:// or socket://
+                self._port = serial.serial_for_url(self.port_name, **options)
+            else:
+                self._port = serial.Serial(self.port_name, **options)
         except (serial.SerialException, OSError, ValueError) as exc:
             raise SourceDisconnected(f'{self.port_name}: cannot open ({exc})') from None
 

@@ -74,3 +74,17 @@ def test_batched_unpacking_gives_the_same_result(monkeypatch):
     import imu_position.protocol.bulk as bulk_module
     monkeypatch.setattr(bulk_module, '_BATCH', 997)
     assert_same(REAL)
+
+
+def test_spec_corruption_vectors_identical():
+    a = bytes.fromhex('04 7f 7f 7f 7f 73 7f 7f 7f 78 20 03 78 1f 0a 00 1b 40 06 5f 6b 26 fa')
+    b = bytes.fromhex('05 1f 58 3e 75 34 07 24 00 43 33 b0')
+    x2 = bytearray(a)
+    x2[5] = 0x72
+    streams = [a + b + a, bytes(x2) + b + a, a[:-5] + b + a, a[:-1] + b'\x7a' + b + a,
+               a[7:] + b + a, a + b + a[:10],
+               bytes.fromhex('08 7f 7f 7f 7f 73 7f 7f 7f 78 20 03 78 1f 0a 00 1b 40 06 5f 6b 27 8a')
+               + b, bytes.fromhex('04 5f 58 3e 75 34 07 24 00 43 33 a0') + a, b'\xff' + a, b'',
+               a[:10]]
+    for stream in streams:
+        assert_same(stream)

@@ -105,6 +105,22 @@ def test_degenerate_inputs_are_rejected_with_a_reason(make, needle):
         fit_ellipsoid(make(rng, truth), field_magnitude=F)
 
 
+def test_conditioning_decides_not_coverage_alone():
+    rng = np.random.default_rng(12)
+    truth = sim.random_distortion(rng)
+    # Three full turns about x, y and z: only ~43 % of directions, but well determined.
+    turn = np.linspace(0, 2 * np.pi, 400)[:, None]
+    circles = np.concatenate([Rotation.from_euler(axis, turn).as_matrix() for axis in 'xyz'])
+    fit = fit_ellipsoid(sim.mag_readings(circles, truth, rng), field_magnitude=F)
+    assert fit.coverage < 0.5 and fit.condition_number < 20
+    assert np.linalg.norm(fit.offset - truth.offset) < 0.005 * F
+    # Tilts up to 45 deg only: a cap of 40 % that leaves the fit poorly determined (errors of
+    # several % when accepted), refused by the condition number.
+    with pytest.raises(CalibrationError, match='determine the ellipsoid poorly'):
+        fit_ellipsoid(sim.mag_readings(sim.limited_tilt_rotations(rng, 1000, 45.0), truth, rng),
+                      field_magnitude=F)
+
+
 def test_readings_off_any_ellipsoid_are_rejected():
     rng = np.random.default_rng(5)
     v = rng.normal(size=(3000, 3))

@@ -10,7 +10,8 @@ import numpy as np
 
 from imu_position.calibration.accelerometer import calibrate_accelerometer
 from imu_position.calibration.gyroscope import estimate_gyro_bias
-from imu_position.calibration.magnetometer import MIN_COVERAGE, MIN_POINTS, MagnetometerFit, fit_ellipsoid
+from imu_position.calibration.magnetometer import (MAX_CONDITION, MIN_COVERAGE, MIN_POINTS, MagnetometerFit,
+                                                   fit_ellipsoid)
 from imu_position.calibration.model import Calibration, CalibrationError
 from imu_position.data import ImuLog, ImuSample
 
@@ -42,6 +43,7 @@ def utc_now() -> str:
 def fit_calibration(mag: np.ndarray, gyro: Optional[np.ndarray] = None, accel: Optional[np.ndarray] = None,
                     sample_rate: float = 0.0, field_magnitude: Optional[float] = None,
                     min_coverage: float = MIN_COVERAGE, min_points: int = MIN_POINTS,
+                    max_condition: float = MAX_CONDITION,
                     previous: Optional[Calibration] = None) -> FitResult:
     """Fit everything a recording allows.
 
@@ -51,7 +53,8 @@ def fit_calibration(mag: np.ndarray, gyro: Optional[np.ndarray] = None, accel: O
     and a note says why.
     """
     mag_fit = fit_ellipsoid(mag, field_magnitude=field_magnitude or None,
-                            min_coverage=min_coverage, min_points=min_points)
+                            min_coverage=min_coverage, min_points=min_points,
+                            max_condition=max_condition)
     base = previous if previous is not None else Calibration()
     cal = dataclasses.replace(
         base, mag_offset=mag_fit.offset, mag_soft_iron=mag_fit.soft_iron, date=utc_now(),

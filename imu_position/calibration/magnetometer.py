@@ -30,6 +30,10 @@ COVERAGE_CELLS = 100
 PLANAR_RATIO = 0.05
 MAX_RESIDUAL = 0.1
 MAX_AXIS_RATIO = 10.0
+# The fit's error grows with this; in the benchmark's partial-coverage sweep 40-50 meant about
+# 1 % offset error and 115-170 meant 3-5 %, while three full turns about x, y and z (only 43 %
+# coverage) gave 9 and 0.1 %. So conditioning, not coverage alone, decides acceptance.
+MAX_CONDITION = 100.0
 
 
 @dataclass
@@ -133,12 +137,14 @@ def sphere_baseline(points: np.ndarray, field_magnitude: Optional[float] = None)
 
 def fit_ellipsoid(points: np.ndarray, field_magnitude: Optional[float] = None,
                   min_points: int = MIN_POINTS, min_coverage: float = MIN_COVERAGE,
-                  max_residual: float = MAX_RESIDUAL) -> MagnetometerFit:
+                  max_residual: float = MAX_RESIDUAL,
+                  max_condition: float = MAX_CONDITION) -> MagnetometerFit:
     """Fit hard iron b and symmetric soft iron A to raw readings (N, 3); NaN rows are ignored.
 
     Raises CalibrationError, naming the reason, for too few points, points on a
     plane or a line, poor coverage of directions, a quadric that is not an
-    ellipsoid, or readings that do not lie on one.
+    ellipsoid, readings that do not lie on one, or a fit that the readings
+    determine too poorly (condition number above max_condition).
     """
     p = _finite(points)
     if len(p) < min_points:
@@ -195,6 +201,10 @@ def fit_ellipsoid(points: np.ndarray, field_magnitude: Optional[float] = None,
     # Conditioning of the scaled problem: large when the readings barely constrain the fit.
     sv = np.linalg.svd(jac, compute_uv=False)
     condition = float(sv[0] / sv[-1]) if sv[-1] > 0 else float('inf')
+    if not condition <= max_condition:
+        raise CalibrationError(f'the readings determine the ellipsoid poorly (condition number '
+                               f'{condition:.0f}, limit {max_condition:g}; coverage {coverage:.0%}): '
+                               'rotate the sensor through more orientations')
     return MagnetometerFit(offset, soft_iron, radius, len(p), residual_rms, coverage, condition,
                            axis_ratio)
 

@@ -86,6 +86,16 @@ def uniform_rotations(rng: np.random.Generator, count: int) -> np.ndarray:
     return Rotation.random(count, random_state=np.random.RandomState(rng.integers(2 ** 31))).as_matrix()
 
 
+def limited_tilt_rotations(rng: np.random.Generator, count: int, max_tilt_deg: float) -> np.ndarray:
+    """Any heading, with the tilt (angle of sensor z from up) uniform in solid angle up to
+    max_tilt_deg: a user who never turns the sensor further over than that."""
+    yaw = rng.uniform(0, 2 * np.pi, count)
+    tilt = np.arccos(rng.uniform(np.cos(np.radians(max_tilt_deg)), 1.0, count))
+    azimuth = rng.uniform(0, 2 * np.pi, count)
+    axes = np.column_stack([np.cos(azimuth), np.sin(azimuth), np.zeros(count)])
+    return (Rotation.from_rotvec(axes * tilt[:, None]) * Rotation.from_euler('z', yaw[:, None])).as_matrix()
+
+
 def mag_readings(rotations: np.ndarray, distortion: MagDistortion, rng: np.random.Generator,
                  inclination: float = INCLINATION, noise: float = MAG_NOISE,
                  lsb: float = MAG_LSB, full_scale: float = MAG_RANGE) -> np.ndarray:

@@ -44,12 +44,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='local field magnitude in tesla (e.g. 4.9e-5); default: the mean radius')
     parser.add_argument('--min-coverage', type=_share, default=None, metavar='SHARE',
                         help='share of field directions the log must cover (default 0.3)')
+    parser.add_argument('--max-condition', type=_positive, default=None, metavar='N',
+                        help='refuse a fit whose condition number is above N (default 100)')
 
 
 def run(args) -> int:
     from imu_position.calibration import fit_calibration, save_calibration
     from imu_position.calibration.calibration_file import calibration_summary
-    from imu_position.calibration.magnetometer import MIN_COVERAGE
+    from imu_position.calibration.magnetometer import MAX_CONDITION, MIN_COVERAGE
     from imu_position.io.logs import load_log
 
     if args.field_magnitude is not None and not 1e-6 <= args.field_magnitude <= 1e-3:
@@ -62,7 +64,8 @@ def run(args) -> int:
         raise InputError(f'{args.log}: no samples')
     result = fit_calibration(log.mag, log.gyro, log.accel, log.sample_rate,
                              field_magnitude=args.field_magnitude,
-                             min_coverage=MIN_COVERAGE if args.min_coverage is None else args.min_coverage)
+                             min_coverage=MIN_COVERAGE if args.min_coverage is None else args.min_coverage,
+                             max_condition=MAX_CONDITION if args.max_condition is None else args.max_condition)
     path = save_calibration(args.output, result.calibration,
                             comment=f'written by imu-position calibrate from {args.log} '
                                     f'({len(log)} samples at {log.sample_rate:g} Hz, '

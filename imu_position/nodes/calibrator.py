@@ -271,6 +271,7 @@ class CalibratorNode(Node):
             result = fit_calibration(mag, inertial[:, 1:4], inertial[:, 4:7], rate,
                                      field_magnitude=params['field_magnitude'] or None,
                                      min_coverage=params['min_coverage'], min_points=params['min_points'],
+                                     max_condition=params['max_condition_number'],
                                      previous=previous)
         except CalibrationError as exc:
             response.message = f'fit failed, calibration unchanged: {exc}'

@@ -97,3 +97,33 @@ def test_decode_does_not_import_rclpy():
         result = subprocess.run([sys.executable, '-c', code, d], capture_output=True, text=True,
                                 timeout=60)
     assert result.returncode == 0, result.stderr
+
+
+def test_mostly_garbage_file_is_rejected_and_leaves_no_csv(tmp_path):
+    import random
+    with open(BIN, 'rb') as f:
+        good = f.read(70_000)
+    rng = random.Random(1)
+    path = tmp_path / 'junk.BIN'
+    path.write_bytes(good + bytes(rng.randrange(256) for _ in range(200_000)))
+    result = run_cli('decode', str(path), '--out-dir', str(tmp_path / 'out'))
+    assert result.returncode != 0 and 'not an x-IMU log' in result.stderr
+    assert not (tmp_path / 'out').exists() or os.listdir(tmp_path / 'out') == []
+
+
+def test_corrupted_log_still_decodes_with_rejections_reported(tmp_path, capsys):
+    with open(BIN, 'rb') as f:
+        data = bytearray(f.read())
+    data[1000] ^= 0x01                  # a bit error in one frame
+    path = tmp_path / 'hit.BIN'
+    path.write_bytes(bytes(data))
+    assert main(['decode', str(path), '--out-dir', str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert '1 frames rejected (checksum 1)' in out
+    # the damaged frame (the one holding byte 1000) is the only packet missing
+    ends = [i for i, b in enumerate(data) if b & 0x80]
+    end = next(e for e in ends if e >= 1000)
+    start = max(e for e in ends if e < 1000) + 1
+    hit_is_inertial = end - start + 1 == 23
+    rows = (tmp_path / 'hit_CalInertialAndMag.csv').read_text().splitlines()
+    assert len(rows) - 1 == 9963 - hit_is_inertial

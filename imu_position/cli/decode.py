@@ -12,7 +12,6 @@ import os
 from imu_position.errors import InputError
 
 CHUNK = 1 << 16
-SNIFF = 1 << 16      # bytes decoded up front to tell an x-IMU log from another file
 
 
 def add_arguments(parser):
@@ -29,7 +28,6 @@ def add_arguments(parser):
 
 def run(args) -> int:
     from imu_position.io.logs import check_is_log
-    from imu_position.io.sources import BinFileSource, SourceClosed
     from imu_position.protocol.decoder import XimuDecoder
     from imu_position.protocol.xio_csv import SUFFIX_ORDER, csv_path, write_csv_files
 
@@ -44,13 +42,13 @@ def run(args) -> int:
         raise InputError(f'{path}: decode takes an x-IMU .BIN file, not a CSV export or bag')
     if os.path.getsize(path) == 0:
         raise InputError(f'{path}: empty file')
-    with open(path, 'rb') as f:
-        head = f.read(SNIFF)
-    sniff = XimuDecoder()
-    sniff.feed(head)
-    if len(head) < SNIFF:
-        sniff.finish()
-    check_is_log(path, sniff.stats, len(head))
+    # A statistics-only pass first, so a file that is not an x-IMU log (by the same rule
+    # as load_log) leaves no CSV files behind.
+    check = XimuDecoder()
+    for data in _chunks(path):
+        check.feed(data)
+    check.finish()
+    check_is_log(path, check.stats, check.stats.bytes_in)
 
     out_dir = args.out_dir if args.out_dir is not None else (os.path.dirname(path) or '.')
     if os.path.exists(out_dir) and not os.path.isdir(out_dir):
@@ -64,13 +62,8 @@ def run(args) -> int:
     decoder = XimuDecoder()
 
     def records():
-        with BinFileSource(path, chunk=CHUNK) as source:
-            while True:
-                try:
-                    data = source.read(CHUNK)
-                except SourceClosed:
-                    break
-                yield from decoder.feed(data)
+        for data in _chunks(path):
+            yield from decoder.feed(data)
         decoder.finish()
 
     newline = '\r\n' if args.line_ending == 'crlf' else '\n'
@@ -83,3 +76,13 @@ def run(args) -> int:
     for file_path, rows in written.items():
         print(f'  {file_path}: {rows} rows')
     return 0
+
+
+def _chunks(path):
+    from imu_position.io.sources import BinFileSource, SourceClosed
+    with BinFileSource(path, chunk=CHUNK) as source:
+        while True:
+            try:
+                yield source.read(CHUNK)
+            except SourceClosed:
+                return

@@ -11,8 +11,8 @@ Three processes per measurement, all on loopback DDS:
   target  the node under test: the real EstimatorNode, or the baseline, an echo node that
           turns each Imu into a PoseStamped with the same stamp and does nothing else.
   sink    subscribes to pose (reliable, depth 10), latency = receive wall time - stamp.
-Both nodes subscribe with the same sensor-data QoS (best effort, depth 5), so an overloaded
-target drops input instead of queueing it: "delivered" is poses received / Imu sent, and
+Both nodes subscribe with the estimator's input QoS (sensor-data: best effort, depth
+input_queue_depth), so an overloaded target drops input instead of queueing it without bound: "delivered" is poses received / Imu sent, and
 the output rate at "max" is the most the target sustains. Ratios estimator / echo come
 from the same run, which cancels most of the noise of a shared 2-core machine.
 The source replays a synthetic bench-like profile (rests and 10 cm moves) so the pipeline
@@ -81,8 +81,6 @@ def role_target(args) -> int:
     from geometry_msgs.msg import PoseStamped
     from rclpy.node import Node
     from sensor_msgs.msg import Imu
-    from imu_position.nodes.common import SENSOR_QOS
-
     rclpy.init()
     if args.kind == 'estimator':
         from imu_position.nodes.estimator import EstimatorNode
@@ -97,7 +95,10 @@ def role_target(args) -> int:
             out.header.stamp = msg.header.stamp
             out.pose.orientation = msg.orientation
             pub.publish(out)
-        node.create_subscription(Imu, 'imu/data_raw', echo, SENSOR_QOS)
+        from imu_position.estimation.node_config import NODE_PARAMETERS
+        from imu_position.nodes.estimator import input_qos
+        depth = {p.name: p.default for p in NODE_PARAMETERS}['input_queue_depth']
+        node.create_subscription(Imu, 'imu/data_raw', echo, input_qos(depth))
     if args.executor == 'events':
         from rclpy.experimental import EventsExecutor
         executor = EventsExecutor()
@@ -262,6 +263,8 @@ def measure(kind: str, executor: str, rate: float, duration: float) -> dict:
         'output_rate_hz': received / out['span_s'] if received > 1 else float('nan'),
         'latency_p50_us': _percentile(lat, 50), 'latency_p99_us': _percentile(lat, 99),
         'target_cpu_percent': 100.0 * (cpu1 - cpu0) / (t1 - t0),
+        # CPU per delivered message: far less sensitive to other load than rates are.
+        'cpu_us_per_message': 1e6 * (cpu1 - cpu0) / received if received else float('nan'),
     }
 
 
@@ -293,7 +296,7 @@ def main(argv=None) -> int:
     print(f'ROS_DOMAIN_ID={os.environ["ROS_DOMAIN_ID"]}, {args.duration:g} s per run, '
           f'{os.cpu_count()} cores, load {os.getloadavg()[0]:.2f}', flush=True)
     header = (f'{"target":9} {"executor":15} {"rate":>6} {"sent Hz":>8} {"deliv":>6} '
-              f'{"out Hz":>8} {"p50 us":>8} {"p99 us":>8} {"cpu %":>6}')
+              f'{"out Hz":>8} {"p50 us":>8} {"p99 us":>8} {"cpu %":>6} {"cpu us/msg":>10}')
     print(header)
     for executor in args.executors.split(','):
         for rate in rates:
@@ -303,7 +306,7 @@ def main(argv=None) -> int:
                 print(f'{kind:9} {executor:15} {str(r["rate"]):>6} {r["sent_rate_hz"]:8.0f} '
                       f'{r["delivered"]:6.3f} {r["output_rate_hz"]:8.0f} '
                       f'{r["latency_p50_us"]:8.0f} {r["latency_p99_us"]:8.0f} '
-                      f'{r["target_cpu_percent"]:6.1f}', flush=True)
+                      f'{r["target_cpu_percent"]:6.1f} {r["cpu_us_per_message"]:10.0f}', flush=True)
     print('\nratios estimator / echo (same run):')
     for executor in args.executors.split(','):
         for rate in rates:
@@ -316,7 +319,7 @@ def main(argv=None) -> int:
                   f'delivered {e["delivered"]:.3f} vs {b["delivered"]:.3f}, '
                   f'p50 latency x{e["latency_p50_us"] / b["latency_p50_us"]:.2f}, '
                   f'p99 latency x{e["latency_p99_us"] / b["latency_p99_us"]:.2f}, '
-                  f'cpu x{e["target_cpu_percent"] / b["target_cpu_percent"]:.2f}')
+                  f'cpu per message x{e["cpu_us_per_message"] / b["cpu_us_per_message"]:.2f}')
     if args.json:
         with open(args.json, 'w') as f:
             json.dump(results, f, indent=1)

@@ -118,5 +118,8 @@ estimator:
     diagnostics_period: 1.0
     # diagnostics turn WARN after this many s without imu/data_raw [0, 3600]
     input_timeout: 1.0
+    # history depth of the imu/data_raw and imu/mag subscriptions (best effort); start-up
+    # only [1, 100000]
+    input_queue_depth: 50
     # executor of the console script: single_threaded or events (read-only)
     executor: "single_threaded"

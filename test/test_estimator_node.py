@@ -70,17 +70,24 @@ def stationary_log(seconds, roll=0.0, pitch=0.0, noise=0.0, seed=0, rate=RATE):
     return ImuLog(np.arange(n) / rate, gyro, accel, np.full((n, 3), np.nan), rate), q
 
 
-def linear_move_log(rest=2.0, pulse=1.6, amp=0.8, rest_after=3.0, noise=0.0, seed=0, rate=RATE):
-    """Level sensor; a(t) = amp sin(2 pi t / pulse) along x: ends at rest, moved amp pulse^2 / 2pi."""
-    t = np.arange(int((rest + pulse + rest_after) * rate)) / rate
-    ax = np.where((t >= rest) & (t < rest + pulse),
-                  amp * np.sin(2 * math.pi * (t - rest) / pulse), 0.0)
+def linear_move_log(rest=2.0, speed=0.1, ramp=0.4, cruise=1.6, rest_after=2.5, noise=0.0,
+                    seed=0, rate=RATE):
+    """Level sensor moved along x like a linear unit: a half-sine acceleration pulse up to
+    `speed`, a cruise, a mirrored stop pulse, then rest. Moves speed * (ramp + cruise) m."""
+    t = np.arange(int((rest + 2 * ramp + cruise + rest_after) * rate)) / rate
+    peak = speed * math.pi / (2 * ramp)          # half-sine area = speed
+    ax = np.zeros_like(t)
+    up = (t >= rest) & (t < rest + ramp)
+    ax[up] = peak * np.sin(math.pi * (t[up] - rest) / ramp)
+    t_stop = rest + ramp + cruise
+    down = (t >= t_stop) & (t < t_stop + ramp)
+    ax[down] = -peak * np.sin(math.pi * (t[down] - t_stop) / ramp)
     n = len(t)
     rng = np.random.default_rng(seed)
     accel = np.column_stack([ax, np.zeros(n), np.full(n, G)]) + rng.normal(0, noise, (n, 3))
     gyro = rng.normal(0, noise * 0.1, (n, 3))
     log = ImuLog(t, gyro, accel, np.full((n, 3), np.nan), rate)
-    return log, amp * pulse ** 2 / (2 * math.pi)
+    return log, speed * (ramp + cruise)
 
 
 # ----------------------------------------------------------------------------- harness
@@ -204,7 +211,12 @@ class Rig:
                 m.header.stamp.sec, m.header.stamp.nanosec = divmod(t_ns, 1_000_000_000)
                 m.magnetic_field.x, m.magnetic_field.y, m.magnetic_field.z = (
                     float(v) for v in log.mag[i])
+                expected = self.node.counters['mag_messages'] + 1
                 self.mag_pub.publish(m)
+                # Two topics have no mutual order: wait, so the reading joins this sample
+                # as it does in the log (and in run_batch).
+                assert wait_for(lambda: self.node.counters['mag_messages'] >= expected,
+                                timeout=10, interval=0.0005)
             self.publish(imu_message(t_ns, log.gyro[i], log.accel[i], accel_var=accel_var))
         self.settle()
 
@@ -337,6 +349,13 @@ def test_parameter_changes_are_validated_and_applied_at_run_time(rclpy_context):
         assert rig.pose.messages[before].header.frame_id == 'map'
         [read_only] = rig.set_parameters({'executor': 'events'})
         assert not read_only.successful
+        [read_only] = rig.set_parameters({'input_queue_depth': 7})
+        assert not read_only.successful
+        # Sensor-data QoS, with the configured history depth.
+        from rclpy.qos import ReliabilityPolicy
+        [sub] = [s for s in rig.node.subscriptions if s.topic_name == '/imu/data_raw']
+        assert sub.qos_profile.depth == 50
+        assert sub.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT
 
 
 def test_nan_messages_are_counted_not_fatal(rclpy_context):

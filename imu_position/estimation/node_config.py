@@ -70,6 +70,12 @@ NODE_PARAMETERS: tuple[ParameterSpec, ...] = (
         'first one.',
         min=0.0, max=3600.0),
     ParameterSpec(
+        'input_queue_depth', 50,
+        'History depth of the imu/data_raw and imu/mag subscriptions (sensor-data QoS: best '
+        'effort, volatile). The usual depth 5 is 10 ms at 512 Hz, so one scheduling hiccup '
+        'drops samples; 50 rides out 0.1 s. Start-up only.',
+        min=1, max=100_000, read_only=True),
+    ParameterSpec(
         'executor', 'single_threaded',
         "rclpy executor the console script spins with: 'single_threaded' or 'events' "
         '(rclpy.experimental.EventsExecutor, lower CPU per message).',

@@ -4,7 +4,8 @@ Thin by design: every number comes from the ROS-free PositionPipeline
 (imu_position.estimation.pipeline); this module converts messages, keeps the
 bounded path, and publishes.
 
-Subscribes (sensor-data QoS, so reliable and best-effort publishers both connect):
+Subscribes (sensor-data QoS, best effort, with history depth input_queue_depth, so
+reliable and best-effort publishers both connect):
   imu/data_raw   sensor_msgs/Imu            gyro + accelerometer, sensor frame
   imu/mag        sensor_msgs/MagneticField  tesla; the latest NEW reading is attached,
                                             once, to the next Imu sample
@@ -54,7 +55,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, TransformStamped
 from nav_msgs.msg import Odometry, Path
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, HistoryPolicy, ReliabilityPolicy
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu, MagneticField
 from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
@@ -76,6 +77,14 @@ _POSITION_DIAGONAL = np.array([0, 7, 14])
 _ROTATION_BLOCK = np.array([21, 22, 23, 27, 28, 29, 33, 34, 35])
 OUTPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                         reliability=ReliabilityPolicy.RELIABLE)
+
+
+def input_qos(depth: int) -> QoSProfile:
+    """Sensor-data QoS (nodes/common.SENSOR_QOS: best effort, volatile, keep last) with a
+    deeper history, so that both reliable and best-effort publishers connect and a short
+    stall of this process does not drop samples."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
+                      reliability=SENSOR_QOS.reliability, durability=SENSOR_QOS.durability)
 
 
 def rotate_into_sensor(q, v):
@@ -235,8 +244,9 @@ class EstimatorNode(Node):
         self._odom_msg = Odometry()
         self._tf_msg = TransformStamped()
 
-        self.create_subscription(Imu, 'imu/data_raw', self._on_imu, SENSOR_QOS)
-        self.create_subscription(MagneticField, 'imu/mag', self._on_mag, SENSOR_QOS)
+        qos_in = input_qos(values['input_queue_depth'])
+        self.create_subscription(Imu, 'imu/data_raw', self._on_imu, qos_in)
+        self.create_subscription(MagneticField, 'imu/mag', self._on_mag, qos_in)
         self.create_service(Trigger, '~/reset', self._on_reset)
         self._diag_timer = None
         self._path_timer = None

@@ -256,3 +256,21 @@ def test_format_number_examples():
     assert format_number(0.15625) == '0.15625'
     assert format_number(1520.1875) == '1520.188' and format_number(-1520.1875) == '-1520.188'
     assert format_number(1519.8125) == '1519.813'      # half-even would give 1519.812
+
+
+def test_rate_uses_register_67_for_the_date_time_rate(tmp_path):
+    # date/time at 4 Hz (register 67 = 3) with 32 inertial packets each -> 128 Hz; the RTC
+    # alone (one-second resolution, only 1 s elapsed) could not tell
+    start = dt.datetime(2020, 5, 1, 12, 0, 0)
+    records, number = [RegisterPacket(0, 67, 3), DateTimePacket.from_datetime(start, 1)], 2
+    for k in range(5):
+        records.append(DateTimePacket.from_datetime(start + dt.timedelta(seconds=k // 4),
+                                                    number))
+        number += 1
+        for _ in range(32):
+            records.append(InertialMagPacket.from_raw(number, (1,) * 9))
+            number += 1
+    path = tmp_path / 'dt4.BIN'
+    path.write_bytes(bin_with(records))
+    log = load_log(path)
+    assert log.sample_rate == 128 and 'register 67' in log.meta['sample_rate_source']

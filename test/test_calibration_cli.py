@@ -96,3 +96,29 @@ def test_missing_and_garbage_files(tmp_path, capsys):
     garbage.write_text('Packet number,Gyroscope X (deg/s)\n1,abc\n')
     assert main(['calibrate', str(garbage), '-o', str(tmp_path / 'c.yaml')]) == 2
     _one_line_error(capsys)
+
+
+def test_no_mag_fits_gyro_and_accelerometer_only(tmp_path, capsys):
+    log, truth = sim.calibration_session(np.random.default_rng(9), rate=128.0, tumble=2.0)
+    log.mag[:] = np.nan                       # e.g. a bag recorded without imu/mag
+    writers.write_bin(tmp_path / 'nomag.BIN', log)
+    args = ['calibrate', str(tmp_path / 'nomag.BIN'), '-o', str(tmp_path / 'c.yaml')]
+    assert main(args) == 2
+    _one_line_error(capsys, 'magnetometer readings', '--no-mag')
+    assert main(args + ['--no-mag']) == 0
+    assert 'magnetometer: not fitted' in capsys.readouterr().out
+    cal = load_calibration(str(tmp_path / 'c.yaml'))
+    assert not cal.mag_calibrated and cal.gyro_calibrated and cal.accel_calibrated
+    assert np.array_equal(cal.mag_soft_iron, np.eye(3))
+    assert np.abs(cal.gyro_bias - truth.gyro_bias).max() < 0.002
+
+
+def test_no_mag_with_nothing_to_fit_is_an_error(tmp_path, capsys):
+    n = 2000
+    rot = Rotation.from_euler('z', np.linspace(0, 20 * np.pi, n)[:, None]).as_matrix()
+    rng = np.random.default_rng(1)
+    gyro, accel = sim.inertial_readings(rot, sim.body_rates(rot, 256.0), rng)
+    writers.write_bin(tmp_path / 'spin.BIN', ImuLog(np.arange(n) / 256.0, gyro, accel,
+                                                    np.full((n, 3), np.nan), 256.0))
+    assert main(['calibrate', str(tmp_path / 'spin.BIN'), '-o', str(tmp_path / 'c.yaml'), '--no-mag']) == 2
+    _one_line_error(capsys, 'nothing to calibrate', 'stationary')

@@ -32,7 +32,7 @@ def apply_to_log(cal: Calibration, log: ImuLog) -> ImuLog:
 @dataclass
 class FitResult:
     calibration: Calibration
-    mag_fit: MagnetometerFit
+    mag_fit: Optional[MagnetometerFit]      # None when the magnetometer was not fitted
     notes: list = field(default_factory=list)    # why a part was not fitted
 
 
@@ -40,43 +40,58 @@ def utc_now() -> str:
     return datetime.datetime.now(datetime.timezone.utc).strftime('%Y-%m-%dT%H:%M:%SZ')
 
 
-def fit_calibration(mag: np.ndarray, gyro: Optional[np.ndarray] = None, accel: Optional[np.ndarray] = None,
-                    sample_rate: float = 0.0, field_magnitude: Optional[float] = None,
-                    min_coverage: float = MIN_COVERAGE, min_points: int = MIN_POINTS,
-                    max_condition: float = MAX_CONDITION,
-                    previous: Optional[Calibration] = None) -> FitResult:
+def fit_calibration(mag: Optional[np.ndarray], gyro: Optional[np.ndarray] = None,
+                    accel: Optional[np.ndarray] = None, sample_rate: float = 0.0,
+                    field_magnitude: Optional[float] = None, min_coverage: float = MIN_COVERAGE,
+                    min_points: int = MIN_POINTS, max_condition: float = MAX_CONDITION,
+                    previous: Optional[Calibration] = None, fit_mag: bool = True) -> FitResult:
     """Fit everything a recording allows.
 
-    The magnetometer fit is required (CalibrationError when it fails). The gyro bias
-    needs a stationary period and the accelerometer all six orientations at rest;
-    when a recording lacks them, those parts are kept from `previous` (or identity)
-    and a note says why.
+    The magnetometer fit is required unless fit_mag is False (CalibrationError when it
+    fails). The gyro bias needs a stationary period and the accelerometer all six
+    orientations at rest; when a recording lacks them, those parts are kept from
+    `previous` (or identity) and a note says why. With fit_mag False at least one of
+    them must succeed.
     """
-    mag_fit = fit_ellipsoid(mag, field_magnitude=field_magnitude or None,
-                            min_coverage=min_coverage, min_points=min_points,
-                            max_condition=max_condition)
     base = previous if previous is not None else Calibration()
-    cal = dataclasses.replace(
-        base, mag_offset=mag_fit.offset, mag_soft_iron=mag_fit.soft_iron, date=utc_now(),
-        mag_calibrated=True, mag_field_magnitude=mag_fit.radius, mag_residual_rms=mag_fit.residual_rms,
-        mag_coverage=mag_fit.coverage, mag_condition_number=mag_fit.condition_number)
+    kept = 'kept the previous values' if previous is not None else 'left at identity'
     notes = []
-    have_inertial = gyro is not None and accel is not None and len(gyro) and sample_rate > 0
+    mag_fit = None
+    cal = dataclasses.replace(base, date=utc_now())
+    if fit_mag:
+        try:
+            mag_fit = fit_ellipsoid(mag, field_magnitude=field_magnitude or None,
+                                    min_coverage=min_coverage, min_points=min_points,
+                                    max_condition=max_condition)
+        except CalibrationError as exc:
+            raise CalibrationError(f'magnetometer: {exc}') from None
+        cal = dataclasses.replace(
+            cal, mag_offset=mag_fit.offset, mag_soft_iron=mag_fit.soft_iron, mag_calibrated=True,
+            mag_field_magnitude=mag_fit.radius, mag_residual_rms=mag_fit.residual_rms,
+            mag_coverage=mag_fit.coverage, mag_condition_number=mag_fit.condition_number)
+    else:
+        notes.append(f'magnetometer: not fitted (as asked); {kept}')
+    fitted_inertial = False
+    have_inertial = (gyro is not None and accel is not None and len(gyro) > 0 and sample_rate > 0)
     if not have_inertial:
-        notes.append('gyroscope and accelerometer: no inertial data, kept as before')
-        return FitResult(cal, mag_fit, notes)
-    gyro = np.asarray(gyro, dtype=float)
-    accel = np.asarray(accel, dtype=float)
-    try:
-        bias = estimate_gyro_bias(gyro, accel, sample_rate)
-        cal = dataclasses.replace(cal, gyro_bias=bias.bias, gyro_calibrated=True,
-                                  gyro_noise_rms=bias.noise_rms)
-    except CalibrationError as exc:
-        notes.append(f'gyroscope: kept as before: {exc}')
-    try:
-        acc = calibrate_accelerometer(gyro, accel, sample_rate)
-        cal = dataclasses.replace(cal, accel_matrix=acc.matrix, accel_bias=acc.bias, accel_calibrated=True,
-                                  accel_residual_rms=acc.residual_rms)
-    except CalibrationError as exc:
-        notes.append(f'accelerometer: kept as before: {exc}')
+        notes.append(f'gyroscope and accelerometer: no inertial data; {kept}')
+    else:
+        gyro = np.asarray(gyro, dtype=float)
+        accel = np.asarray(accel, dtype=float)
+        try:
+            bias = estimate_gyro_bias(gyro, accel, sample_rate)
+            cal = dataclasses.replace(cal, gyro_bias=bias.bias, gyro_calibrated=True,
+                                      gyro_noise_rms=bias.noise_rms)
+            fitted_inertial = True
+        except CalibrationError as exc:
+            notes.append(f'gyroscope: not fitted ({exc}); {kept}')
+        try:
+            acc = calibrate_accelerometer(gyro, accel, sample_rate)
+            cal = dataclasses.replace(cal, accel_matrix=acc.matrix, accel_bias=acc.bias,
+                                      accel_calibrated=True, accel_residual_rms=acc.residual_rms)
+            fitted_inertial = True
+        except CalibrationError as exc:
+            notes.append(f'accelerometer: not fitted ({exc}); {kept}')
+    if not fit_mag and not fitted_inertial:
+        raise CalibrationError('nothing to calibrate: ' + '; '.join(notes[1:]))
     return FitResult(cal, mag_fit, notes)

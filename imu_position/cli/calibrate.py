@@ -1,6 +1,6 @@
 """`imu-position calibrate LOG -o calibration.yaml`: fit a calibration from a recorded log.
 
-The magnetometer ellipsoid fit is required; the gyro bias is fitted when the log holds a
+The magnetometer ellipsoid fit is required (unless --no-mag); the gyro bias is fitted when the log holds a
 stationary period, the accelerometer when it holds rests on all six faces (else they stay
 identity and a note says why). The output is a calibrator `ros__parameters` file.
 """
@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import argparse
 import math
+
+import numpy as np
 
 from imu_position.errors import InputError
 
@@ -44,6 +46,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='local field magnitude in tesla (e.g. 4.9e-5); default: the mean radius')
     parser.add_argument('--min-coverage', type=_share, default=None, metavar='SHARE',
                         help='share of field directions the log must cover (default 0.3)')
+    parser.add_argument('--no-mag', action='store_true',
+                        help='fit only the gyro bias and the accelerometer (magnetometer left at identity)')
     parser.add_argument('--max-condition', type=_positive, default=None, metavar='N',
                         help='refuse a fit whose condition number is above N (default 100)')
 
@@ -51,7 +55,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args) -> int:
     from imu_position.calibration import fit_calibration, save_calibration
     from imu_position.calibration.calibration_file import calibration_summary
-    from imu_position.calibration.magnetometer import MAX_CONDITION, MIN_COVERAGE
+    from imu_position.calibration.magnetometer import MAX_CONDITION, MIN_COVERAGE, MIN_POINTS
     from imu_position.io.logs import load_log
 
     if args.field_magnitude is not None and not 1e-6 <= args.field_magnitude <= 1e-3:
@@ -62,19 +66,26 @@ def run(args) -> int:
     log = load_log(args.log, args.sample_rate)
     if len(log) == 0:
         raise InputError(f'{args.log}: no samples')
-    result = fit_calibration(log.mag, log.gyro, log.accel, log.sample_rate,
+    readings = int(np.isfinite(log.mag).all(axis=1).sum())
+    if not args.no_mag and readings < MIN_POINTS:
+        raise InputError(f'{args.log}: only {readings} magnetometer readings (need {MIN_POINTS}); '
+                         'use --no-mag to fit only the gyro bias and the accelerometer')
+    result = fit_calibration(log.mag, log.gyro, log.accel, log.sample_rate, fit_mag=not args.no_mag,
                              field_magnitude=args.field_magnitude,
                              min_coverage=MIN_COVERAGE if args.min_coverage is None else args.min_coverage,
                              max_condition=MAX_CONDITION if args.max_condition is None else args.max_condition)
     path = save_calibration(args.output, result.calibration,
                             comment=f'written by imu-position calibrate from {args.log} '
                                     f'({len(log)} samples at {log.sample_rate:g} Hz, '
-                                    f'{result.mag_fit.points} magnetometer readings)')
+                                    + (f'{result.mag_fit.points} magnetometer readings)' if result.mag_fit
+                                       else 'magnetometer not fitted)'))
     print(f'wrote {path}')
     print(calibration_summary(result.calibration))
     for note in result.notes:
         print(f'note: {note}')
-    if args.plot:
+    if args.plot and result.mag_fit is None:
+        print('note: no plot: the magnetometer was not fitted')
+    elif args.plot:
         from imu_position.calibration.plot import plot_fit
         plot_fit(args.plot, log.mag, result.calibration, title=f'magnetometer calibration: {args.log}')
         print(f'wrote {args.plot}')

@@ -211,10 +211,12 @@ class Rig:
                 m.header.stamp.sec, m.header.stamp.nanosec = divmod(t_ns, 1_000_000_000)
                 m.magnetic_field.x, m.magnetic_field.y, m.magnetic_field.z = (
                     float(v) for v in log.mag[i])
+                # Two topics have no mutual order: let the node take every earlier Imu
+                # message, then this reading, so that it joins this sample as it does in
+                # the log (and in run_batch).
+                assert wait_for(lambda: self.taken() >= self.sent, timeout=10, interval=0.0005)
                 expected = self.node.counters['mag_messages'] + 1
                 self.mag_pub.publish(m)
-                # Two topics have no mutual order: wait, so the reading joins this sample
-                # as it does in the log (and in run_batch).
                 assert wait_for(lambda: self.node.counters['mag_messages'] >= expected,
                                 timeout=10, interval=0.0005)
             self.publish(imu_message(t_ns, log.gyro[i], log.accel[i], accel_var=accel_var))
@@ -487,3 +489,49 @@ def test_rotate_into_sensor_inverts_the_orientation():
                   [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
                   [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
     np.testing.assert_allclose(r @ v_sensor, v_world, atol=1e-12)
+
+
+def _read_process_csv(path):
+    with open(path) as f:
+        assert f.readline().strip() == 't,x,y,z,qw,qx,qy,qz,vx,vy,vz,stationary'
+        return np.loadtxt(f, delimiter=',', ndmin=2)
+
+
+def test_node_matches_process_cli_on_the_real_log(rclpy_context, tmp_path, data_dir):
+    """The real x-IMU log, magnetometer on (so the attachment of mag readings counts too):
+    `imu-position process` on the whole file, the node on its first 6 s (live mode is
+    causal, so those rows must agree), sample for sample."""
+    use_magnetometer = True
+    from imu_position.io.logs import load_log
+    bin_path = os.path.join(data_dir, 'ximu', 'straightLine.BIN')
+    params = tmp_path / 'estimator.yaml'
+    params.write_text('estimator:\n  ros__parameters:\n'
+                      f'    use_magnetometer: {str(use_magnetometer).lower()}\n'
+                      '    world_frame_id: "odom"\n')   # a node-only key, ignored offline
+    out = tmp_path / 'out.csv'
+    cli = subprocess.run([sys.executable, '-c',
+                          'import sys; from imu_position.cli import main; sys.exit(main())',
+                          'process', bin_path,
+                          '-o', str(out), '--params', str(params), '--no-progress'],
+                         capture_output=True, text=True, timeout=300)
+    assert cli.returncode == 0, cli.stderr
+    rows = _read_process_csv(out)
+    log = load_log(bin_path)
+    assert len(rows) == len(log)
+    n = int(6 * log.sample_rate)
+    head = ImuLog(log.t[:n], log.gyro[:n], log.accel[:n], log.mag[:n], log.sample_rate)
+    assert np.isfinite(head.mag[:, 0]).sum() > 100, 'the log should carry new mag readings'
+    with Rig(rclpy_context, {'use_magnetometer': use_magnetometer}) as rig:
+        rig.feed(head)
+        assert rig.node.counters['mag_attached'] == np.isfinite(head.mag[:, 0]).sum()
+        poses = poses_by_stamp(rig.pose)
+        assert len(poses) >= n - 5
+        for i in range(n):
+            msg = poses.get(STAMP0_NS + int(round(log.t[i] * 1e9)))
+            if msg is None:
+                continue
+            row = rows[i]
+            assert row[0] == pytest.approx(log.t[i], abs=1e-6)
+            # The CSV keeps 6 decimals for metres and 9 for the quaternion.
+            np.testing.assert_allclose(position_of(msg.pose), row[1:4], atol=1.5e-6)
+            np.testing.assert_allclose(orientation_of(msg.pose), row[4:8], atol=2e-9)

@@ -259,9 +259,24 @@ def _refine(x: np.ndarray, centre: np.ndarray, shape: np.ndarray):
         c, m = unpack(theta)
         return np.linalg.norm((x - c) @ m, axis=1) - 1.0
 
+    rows, cols = _UPPER
+
+    def jacobian(theta):
+        # r = |u| - 1, u = L d, d = x - c, L symmetric: dr/dc = -L u/|u|, dr/dL_jk = (u_j d_k + u_k d_j)/|u|
+        # for j < k and u_j d_j/|u| on the diagonal.
+        c, m = unpack(theta)
+        d = x - c
+        u = d @ m
+        norm = np.linalg.norm(u, axis=1)
+        norm[norm == 0] = 1e-12
+        unit = u / norm[:, None]
+        dl = unit[:, rows] * d[:, cols] + np.where(rows != cols, unit[:, cols] * d[:, rows], 0.0)
+        return np.column_stack([-unit @ m, dl])
+
     theta0 = np.concatenate([centre, root[_UPPER]])
     try:
-        sol = least_squares(residual, theta0, method='lm', x_scale=1.0)
+        # Bounded effort: a fit that needs more is ill-determined and the checks refuse it.
+        sol = least_squares(residual, theta0, jac=jacobian, method='lm', max_nfev=200)
         theta, jac = sol.x, sol.jac
         if not np.isfinite(theta).all():
             raise ValueError

@@ -62,6 +62,9 @@ class StationaryDetector:
         if self._count % 4096 == 0:      # bound the running sums' rounding drift
             self.sum = s = [sum(b[i] for b in self.buf) for i in range(1, 5)]
         n = len(self.buf)
+        if t - self.buf[0][0] < 0.5 * self.window:
+            # too few samples for a mean yet (start, re-alignment): keep the state
+            return self.stationary
         mx, my, mz = s[0] / n, s[1] / n, s[2] / n
         self.acc_stat = (mx * mx + my * my + mz * mz) ** 0.5
         self.gyro_stat = max(s[3] / n, 0.0)

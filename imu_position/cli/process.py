@@ -1,0 +1,148 @@
+"""`imu-position process LOG -o OUT.csv`: orientation and position from a log, offline.
+
+Live mode (default) runs the same PositionPipeline as the estimator node, sample by
+sample, so each row is what the node would have published at that sample's time (a
+drift correction counts from the moment it is made). --corrected writes the corrected
+history instead. Paper mode runs the paper's offline chain for comparison.
+"""
+from __future__ import annotations
+
+import os
+import sys
+import time
+
+import numpy as np
+
+from imu_position.errors import InputError
+
+OUTPUT_HEADER = 't,x,y,z,qw,qx,qy,qz,vx,vy,vz,stationary'
+PROGRESS_MIN_SAMPLES = 20_000     # shorter logs finish too fast to need a bar
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument('log', help='x-IMU .BIN, x-io *_CalInertialAndMag.csv, or a rosbag2 bag '
+                        '(directory with metadata.yaml, or .mcap)')
+    parser.add_argument('-o', '--output', required=True, metavar='OUT.csv',
+                        help='output CSV: ' + OUTPUT_HEADER)
+    parser.add_argument('--params', metavar='estimator.yaml',
+                        help='ROS 2 params file; the `estimator: ros__parameters:` section is '
+                        'used, node-only keys are ignored')
+    parser.add_argument('--mode', choices=('live', 'paper'), default='live',
+                        help='live: the causal pipeline of the node (default); paper: the '
+                        "paper's offline chain")
+    parser.add_argument('--sample-rate', type=float, metavar='HZ',
+                        help='sample rate of a CSV log (default 256 Hz); a .BIN infers its own')
+    parser.add_argument('--corrected', action='store_true',
+                        help='live mode: write the drift-corrected history instead of what was '
+                        'live at each sample')
+    parser.add_argument('--plot', metavar='OUT.png',
+                        help='also plot world acceleration and displacement against time')
+    parser.add_argument('--no-progress', action='store_true', help='no progress bar on stderr')
+
+
+def load_params(path: str | None) -> dict:
+    """Core parameters from a params file (node-only keys dropped), validated."""
+    from imu_position.estimation.config import ESTIMATOR_PARAMETERS, PARAMETER_NAMES, cross_check
+    from imu_position.parameters import load_ros_parameters_yaml, validate
+    if path is None:
+        return validate(ESTIMATOR_PARAMETERS, {}, cross_check=cross_check)
+    values = load_ros_parameters_yaml(path, 'estimator')
+    core = {k: v for k, v in values.items() if k in PARAMETER_NAMES}
+    return validate(ESTIMATOR_PARAMETERS, core, cross_check=cross_check)
+
+
+class ProgressBar:
+    """A plain-text bar on stderr, redrawn in place (no dependency)."""
+
+    def __init__(self, label: str, stream=None, width: int = 30):
+        self.label = label
+        self.stream = stream or sys.stderr
+        self.width = width
+        self.start = time.monotonic()
+        self.last_pct = -1
+
+    def __call__(self, done: int, total: int) -> None:
+        pct = int(100 * done / max(total, 1))
+        if pct == self.last_pct:
+            return
+        self.last_pct = pct
+        filled = self.width * pct // 100
+        elapsed = time.monotonic() - self.start
+        self.stream.write(f'\r{self.label} [{"#" * filled}{"." * (self.width - filled)}] '
+                          f'{pct:3d}% {done}/{total} samples {elapsed:5.1f} s')
+        if done >= total:
+            self.stream.write('\n')
+        self.stream.flush()
+
+
+def write_output_csv(path: str, result) -> None:
+    arr = np.column_stack([result.t, result.position, result.orientation, result.velocity,
+                           result.stationary.astype(float)])
+    keep = np.isfinite(arr[:, 1:11]).all(axis=1)   # rows before the first accepted sample
+    fmt = ['%.6f'] + ['%.6f'] * 3 + ['%.9f'] * 4 + ['%.6f'] * 3 + ['%d']
+    try:
+        np.savetxt(path, arr[keep], delimiter=',', header=OUTPUT_HEADER, comments='', fmt=fmt)
+    except OSError as exc:
+        raise InputError(f'cannot write {path}: {exc.strerror or exc}') from None
+
+
+def plot(path: str, result, title: str) -> None:
+    """World acceleration and displacement against time, like the paper's figures 4-5."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    fig, (ax_a, ax_p) = plt.subplots(2, 1, sharex=True, figsize=(9, 6))
+    labels = ('x', 'y', 'z')
+    for i in range(3):
+        ax_a.plot(result.t, result.linear_acceleration[:, i], lw=0.8, label=labels[i])
+        ax_p.plot(result.t, result.position[:, i] * 100.0, lw=1.0, label=labels[i])
+    still = result.stationary
+    if still.any():
+        ax_p.fill_between(result.t, 0, 1, where=still, transform=ax_p.get_xaxis_transform(),
+                          color='0.85', lw=0, label='stationary')
+    ax_a.set_ylabel('world acceleration (m/s²)')
+    ax_p.set_ylabel('displacement (cm)')
+    ax_p.set_xlabel('time (s)')
+    ax_a.legend(loc='upper right', fontsize=8)
+    ax_p.legend(loc='upper right', fontsize=8)
+    ax_a.grid(alpha=0.3)
+    ax_p.grid(alpha=0.3)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    try:
+        fig.savefig(path, dpi=110)
+    except OSError as exc:
+        raise InputError(f'cannot write {path}: {exc.strerror or exc}') from None
+    finally:
+        plt.close(fig)
+
+
+def run(args) -> int:
+    from imu_position.estimation.pipeline import run_batch
+    from imu_position.io.logs import load_log
+    if args.sample_rate is not None and not args.sample_rate > 0:
+        raise InputError(f'--sample-rate must be a positive number of Hz, got {args.sample_rate}')
+    if args.corrected and args.mode == 'paper':
+        raise InputError('--corrected applies to live mode only (paper mode is offline already)')
+    out_dir = os.path.dirname(os.path.abspath(args.output))
+    if not os.path.isdir(out_dir):
+        raise InputError(f'cannot write {args.output}: directory {out_dir} does not exist')
+    params = load_params(args.params)
+    log = load_log(args.log, sample_rate=args.sample_rate)
+    if len(log) < 2:
+        raise InputError(f'{args.log}: fewer than 2 inertial samples')
+    progress = None
+    if not args.no_progress and len(log) >= PROGRESS_MIN_SAMPLES:
+        progress = ProgressBar(f'{args.mode}')
+    result = run_batch(log, params, mode=args.mode, corrected=args.corrected, progress=progress)
+    write_output_csv(args.output, result)
+    if args.plot:
+        plot(args.plot, result, f'{os.path.basename(args.log)}: {args.mode} mode')
+    st = result.stats
+    rejected = st.get('rejected_nonfinite', 0)
+    print(f'{len(log)} samples, {len(log) / log.sample_rate:.1f} s at {log.sample_rate:g} Hz; '
+          f'{args.mode} mode; final position '
+          f'({result.position[-1, 0]:+.3f}, {result.position[-1, 1]:+.3f}, '
+          f'{result.position[-1, 2]:+.3f}) m; corrections {result.corrections}; '
+          f'rejected {rejected}; wrote {args.output}', file=sys.stderr)
+    return 0

@@ -1,0 +1,146 @@
+"""Conditioning units (deadband, streaming low-pass), the stationary detector, drift correction,
+and paper mode on a synthetic profile."""
+import math
+
+import numpy as np
+import pytest
+from scipy import signal
+
+from imu_position.estimation import quaternion as Q
+from imu_position.estimation.conditioning import (StreamingLowPass, deadband, deadband_array,
+                                                  design_lowpass, lowpass_array, settling_time)
+from imu_position.estimation.drift import correct_segment, tilt_drift_errors
+from imu_position.estimation.paper import detrend
+from imu_position.estimation.pipeline import run_batch
+from imu_position.estimation.stationary import StationaryDetector
+from test_estimation_synth import linear_moves
+
+
+def test_deadband_zeroes_inside_keeps_outside():
+    assert deadband(0.05, 0.1) == 0.0 and deadband(-0.099, 0.1) == 0.0
+    assert deadband(0.1, 0.1) == 0.1 and deadband(-0.5, 0.1) == -0.5
+    x = np.array([-0.2, -0.05, 0.0, 0.08, 0.3])
+    assert np.array_equal(deadband_array(x, 0.1), [-0.2, 0.0, 0.0, 0.0, 0.3])
+    assert np.array_equal(deadband_array(x, 0.0), x)
+
+
+@pytest.mark.parametrize('order', [1, 2, 4])
+def test_streaming_lowpass_equals_sosfilt(order):
+    rng = np.random.default_rng(0)
+    x = rng.standard_normal((2000, 3))
+    lp = StreamingLowPass(1.0, order, 512.0)
+    y = np.array([lp.step(row) for row in x])
+    assert np.allclose(y, lowpass_array(x, 1.0, 512.0, order), atol=1e-12)
+
+
+def test_lowpass_gain_at_dc_cutoff_and_above():
+    sos = design_lowpass(1.0, 512.0, 2)
+    w, h = signal.sosfreqz(sos, worN=[0.0, 1.0, 10.0], fs=512.0)
+    gain = np.abs(h)
+    assert gain[0] == pytest.approx(1.0, abs=1e-9)
+    assert gain[1] == pytest.approx(1 / math.sqrt(2), rel=1e-3)       # -3 dB at the cutoff
+    assert gain[2] < 0.011                                             # -40 dB/decade, 2nd order
+    assert design_lowpass(0.0, 512.0, 2) is None                      # 0 = off
+    assert design_lowpass(300.0, 512.0, 2) is None                    # above Nyquist: off
+    assert 0.5 < settling_time(1.0, 2, 512.0) < 1.5
+
+
+def test_lowpass_retunes_when_rate_changes():
+    lp = StreamingLowPass(1.0, 2, 512.0)
+    first = lp.sections
+    lp.retune(530.0)
+    assert lp.sections is first                 # within 10 %: kept
+    lp.retune(256.0)
+    assert lp.sections != first
+
+
+def test_detector_needs_min_duration_and_may_stop():
+    det = StationaryDetector(window=0.1, acc_threshold=0.1, gyro_threshold=0.05,
+                             min_duration=0.2, initially_stationary=False)
+    dt = 1 / 500
+    t = 0.0
+    states = []
+    for i in range(500):
+        t += dt
+        a = 1.0 if i < 100 else 0.0             # 0.2 s of acceleration, then quiet
+        states.append(det.update(t, dt, a, 0.0, 0.0, 0.0, 0.0, 0.0))
+    states = np.array(states)
+    first_still = np.argmax(states)
+    # quiet once the window mean drops below 0.1 (~0.09 s after), stationary 0.2 s later
+    assert 0.47 < first_still * dt < 0.52
+    det.reset()
+    det.stationary = False
+    for i in range(500):
+        det.update(i * dt, dt, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, may_stop=False)
+    assert not det.stationary                   # a quiet cruise is not a stop
+    # rotation alone breaks stationarity at once
+    assert not det.update(2.0, dt, 0.0, 0.0, 0.0, 0.5, 0.0, 0.0)
+
+
+def test_detector_timeout_declares_rest_whatever_the_speed():
+    det = StationaryDetector(0.1, 0.1, 0.05, 0.2, timeout=1.0, initially_stationary=False)
+    dt = 0.01
+    out = [det.update(i * dt, dt, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, may_stop=False) for i in range(150)]
+    assert not out[90] and out[110]
+
+
+def test_drift_correction_exact_for_constant_offset():
+    """A constant acceleration offset b gives v_err = b t; removing the residual linearly is exact."""
+    dt = np.full(500, 0.002)
+    t = np.cumsum(dt)
+    b = np.array([0.02, -0.01, 0.005])
+    v_err = np.cumsum(np.outer(dt, b), axis=0)
+    p_true = np.outer(np.sin(t), [0.1, 0.0, 0.0])
+    p_meas = p_true + np.cumsum(v_err * dt[:, None], axis=0)
+    fixed = correct_segment(p_meas, dt, t, v_err[-1])
+    assert np.abs(fixed - p_true).max() < 1e-12
+
+
+def test_tilt_drift_errors_match_direct_integration():
+    dt = np.full(1000, 0.002)
+    t = np.cumsum(dt)
+    phi = np.array([0.002, -0.001, 0.0])
+    v_err, p_err = tilt_drift_errors(t, dt, dt, 0.0, phi, 9.8)
+    frac = t / t[-1]
+    a = np.column_stack([-9.8 * phi[1] * frac, 9.8 * phi[0] * frac, 0 * frac])
+    assert np.allclose(v_err[-1], (a * dt[:, None]).sum(0))
+    assert v_err[-1, 1] == pytest.approx(9.8 * 0.002 * t[-1] / 2, rel=1e-2)
+
+
+def test_detrend_removes_mean_and_line():
+    t = np.linspace(0, 10, 1000)
+    x = np.column_stack([3 + 0.5 * t + np.sin(t), -1 - 0.1 * t, np.zeros_like(t)])
+    d = detrend(x, t)
+    assert np.abs(d[:, 1]).max() < 1e-9
+    assert abs(d[:, 0].mean()) < 1e-9
+
+
+def test_paper_mode_on_a_synthetic_profile():
+    """The paper's chain on a noise-free level profile: acceleration is zeroed (not the velocity)
+    in stationary periods, α = 0.98 on every sample lets the tilt follow the pulses, and the
+    result is far from the truth where the live chain is exact."""
+    log, truth = linear_moves([0.1, 0.1, -0.2], pause=1.0)
+    idx = [np.searchsorted(truth['t'], te + 0.9) for te in truth['move_ends']]
+    paper = run_batch(log, mode='paper')
+    assert paper.mode == 'paper' and paper.position.shape == (len(log), 3)
+    assert paper.stationary[:100].all()
+    assert np.all(paper.linear_acceleration[paper.stationary] == 0.0)
+    assert np.abs(paper.velocity[paper.stationary]).max() > 1e-3    # velocity never reset
+    # the tilt absorbs most of each pulse: the first step comes out far too short
+    assert paper.position[idx[0], 1] < 0.05
+    # without the tilt leak (α = 1), deadband and low-pass, only the stationary zeroing bites
+    bare = run_batch(log, {'alpha': 1.0, 'deadband': 0.0, 'lowpass_hz': 0.0}, mode='paper')
+    assert 0.07 < bare.position[idx[0], 1] < 0.1
+    live = run_batch(log, {'deadband': 0.0})
+    assert abs(live.position[idx[0], 1] - 0.1) < 1e-3
+
+
+def test_paper_mode_ned_and_bad_rows():
+    log, _ = linear_moves([0.1], direction=(1.0, 0.0, 0.0))
+    log.accel[200] = np.nan
+    enu = run_batch(log, mode='paper')
+    ned = run_batch(log, {'world_frame': 'ned'}, mode='paper')
+    assert enu.stats['rejected_nonfinite'] == 1
+    assert np.allclose(ned.position[:, 1], enu.position[:, 0])
+    assert np.allclose(ned.position[:, 2], -enu.position[:, 2])
+    assert np.all(np.isfinite(enu.position))

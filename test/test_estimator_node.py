@@ -535,3 +535,32 @@ def test_node_matches_process_cli_on_the_real_log(rclpy_context, tmp_path, data_
             # The CSV keeps 6 decimals for metres and 9 for the quaternion.
             np.testing.assert_allclose(position_of(msg.pose), row[1:4], atol=1.5e-6)
             np.testing.assert_allclose(orientation_of(msg.pose), row[4:8], atol=2e-9)
+
+
+def test_mag_reading_that_overtakes_its_imu_sample_still_joins_it(rclpy_context):
+    """A mag reading can arrive before the Imu message of its own sample (two topics): the
+    node holds it until that sample, so the result equals run_batch on the log."""
+    log, _ = linear_move_log(noise=0.01, seed=5, rest_after=1.5)
+    field_world = np.array([0.0, 2.2e-5, -4.1e-5])     # T, ENU, level sensor: sensor = world
+    has_mag = np.arange(len(log)) % 4 == 2
+    log.mag[has_mag] = field_world
+    result = run_batch(log, {'use_magnetometer': True})
+    with Rig(rclpy_context, {'use_magnetometer': True}) as rig:
+        ahead = 2
+        for i in range(len(log)):
+            j = i + ahead
+            if j < len(log) and has_mag[j]:
+                m = MagneticField()
+                m.header.stamp.sec, m.header.stamp.nanosec = divmod(
+                    STAMP0_NS + int(round(log.t[j] * 1e9)), 1_000_000_000)
+                m.magnetic_field.x, m.magnetic_field.y, m.magnetic_field.z = (
+                    float(v) for v in log.mag[j])
+                expected = rig.node.counters['mag_messages'] + 1
+                rig.mag_pub.publish(m)
+                assert wait_for(lambda: rig.node.counters['mag_messages'] >= expected,
+                                timeout=10, interval=0.0005)
+            rig.publish(imu_message(STAMP0_NS + int(round(log.t[i] * 1e9)),
+                                    log.gyro[i], log.accel[i]))
+        rig.settle()
+        assert rig.node.counters['mag_attached'] == has_mag.sum()
+        _compare_with_batch(rig, log, log.t, result.position, result.orientation)

@@ -8,7 +8,9 @@ Subscribes (sensor-data QoS, best effort, with history depth input_queue_depth, 
 reliable and best-effort publishers both connect):
   imu/data_raw   sensor_msgs/Imu            gyro + accelerometer, sensor frame
   imu/mag        sensor_msgs/MagneticField  tesla; the latest NEW reading is attached,
-                                            once, to the next Imu sample
+                                            once, to the next Imu sample whose stamp is not
+                                            older than the reading's (a reading can arrive
+                                            before the Imu message of its own sample)
 Publishes:
   imu/data       sensor_msgs/Imu     orientation (sensor -> world) + its covariance;
                                      angular_velocity and linear_acceleration are the
@@ -71,6 +73,7 @@ from imu_position.parameters import ParameterError
 NODE_NAME = 'estimator'
 CORE_LOGGER = 'imu_position.estimation'
 DEFAULT_CHILD_FRAME = 'imu_link'
+MAG_HOLD_NS = 500_000_000   # a mag reading stamped up to 0.5 s ahead waits for its Imu sample
 CORE_PARAMETER_NAMES = frozenset(s.name for s in ESTIMATOR_PARAMETERS)
 # Indices into a row-major 6x6 covariance (x, y, z, rot x, rot y, rot z).
 _POSITION_DIAGONAL = np.array([0, 7, 14])
@@ -215,6 +218,7 @@ class EstimatorNode(Node):
             'corrections_applied': 0, 'resets_requested': 0,
         }
         self._pending_mag: Optional[np.ndarray] = None
+        self._pending_mag_stamp_ns = 0
         self._path: deque = deque(maxlen=values['path_max_length'])
         self._since_path_sample = 0
         self._stationary: Optional[bool] = None
@@ -326,6 +330,7 @@ class EstimatorNode(Node):
                                           throttle_duration_sec=5.0)
                 return
             self._pending_mag = field
+            self._pending_mag_stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
 
     def _on_imu(self, msg: Imu) -> None:
         arrival = time.monotonic()
@@ -345,9 +350,15 @@ class EstimatorNode(Node):
                 out_stamp = self.get_clock().now().to_msg()
             else:
                 out_stamp = stamp
+            mag = self._pending_mag
+            if mag is not None and stamp_ns > 0 and \
+                    0 < self._pending_mag_stamp_ns - stamp_ns <= MAG_HOLD_NS:
+                # The reading belongs to a later sample whose Imu message is still on its
+                # way (two topics have no mutual order): keep it for that sample.
+                mag = None
             sample = ImuSample(t, np.array((w.x, w.y, w.z), dtype=float),
-                               np.array((a.x, a.y, a.z), dtype=float), self._pending_mag)
-            if self._pending_mag is not None:
+                               np.array((a.x, a.y, a.z), dtype=float), mag)
+            if mag is not None:
                 self.counters['mag_attached'] += 1
                 self._pending_mag = None
             estimate = self._pipeline.update(sample)

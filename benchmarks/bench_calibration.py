@@ -13,7 +13,7 @@ baseline, and scores:
 Then a partial-coverage sweep: the same, with the tilt of the sensor limited, and three
 single turns about x, y and z (the classic procedure, well determined at only ~43 % coverage).
 
-    .venv/bin/python benchmarks/bench_calibration.py [--seeds 10] [--json out.json]
+    .venv/bin/python benchmarks/bench_calibration.py [--seeds 10] [--json out.json] [--figure fit.png]
 
 Exits 1 when a target (offset < 1 %, soft iron < 1 %, heading < 1 deg RMS) is missed.
 """
@@ -79,6 +79,7 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--seeds', type=int, default=10)
     parser.add_argument('--json', help='also write the per-seed numbers here')
+    parser.add_argument('--figure', help="write seed 0's before/after scatter (the paper's figure 3) here")
     args = parser.parse_args(argv)
 
     rows, started = [], time.perf_counter()
@@ -95,6 +96,16 @@ def main(argv=None) -> int:
                      'ellipsoid': score(ellipsoid, truth, rng),
                      'sphere': score(sphere_baseline(raw, F), truth, rng),
                      'none': uncalibrated(truth, rng)})
+
+    if args.figure:
+        from imu_position.calibration.apply import fit_calibration
+        from imu_position.calibration.plot import plot_fit
+        rng = np.random.default_rng(0)
+        truth = sim.random_distortion(rng)
+        _, rot = sim.tumbling_rotations(rng, duration=60.0, rate=MAG_RATE)
+        raw = sim.mag_readings(rot, truth, rng)
+        plot_fit(args.figure, raw, fit_calibration(raw, field_magnitude=F).calibration,
+                 title='simulated 60 s calibration, seed 0: readings before and after calibration')
 
     def stat(method, key):
         v = np.array([r[method][key] for r in rows])

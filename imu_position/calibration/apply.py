@@ -64,7 +64,8 @@ def fit_calibration(mag: Optional[np.ndarray], gyro: Optional[np.ndarray] = None
                                     min_coverage=min_coverage, min_points=min_points,
                                     max_condition=max_condition)
         except CalibrationError as exc:
-            raise CalibrationError(f'magnetometer: {exc}') from None
+            text = str(exc)
+            raise CalibrationError(text if text.startswith('magnetometer') else f'magnetometer: {text}') from None
         cal = dataclasses.replace(
             cal, mag_offset=mag_fit.offset, mag_soft_iron=mag_fit.soft_iron, mag_calibrated=True,
             mag_field_magnitude=mag_fit.radius, mag_residual_rms=mag_fit.residual_rms,

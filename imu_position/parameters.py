@@ -137,8 +137,14 @@ def load_ros_parameters_yaml(path: str, node_name: str) -> dict:
             doc = yaml.safe_load(f)
     except OSError as exc:
         raise ParameterError(f'cannot read parameter file {path}: {exc.strerror}') from None
+    except UnicodeDecodeError:
+        raise ParameterError(f'{path} is not a YAML text file (not UTF-8)') from None
     except yaml.YAMLError as exc:
-        raise ParameterError(f'{path} is not valid YAML: {exc}') from None
+        # one line: PyYAML's own message spans several, with a source excerpt
+        mark = getattr(exc, 'problem_mark', None)
+        where = f' (line {mark.line + 1}, column {mark.column + 1})' if mark is not None else ''
+        problem = getattr(exc, 'problem', None) or type(exc).__name__
+        raise ParameterError(f'{path} is not valid YAML{where}: {problem}') from None
     if not isinstance(doc, dict):
         raise ParameterError(f'{path}: expected a mapping of node names to ros__parameters')
     merged: dict = {}

@@ -149,8 +149,12 @@ def load_calibration(path: str) -> Calibration:
     """Read a calibration file. Raises CalibrationError naming the file and the bad key;
     FileNotFoundError when the file does not exist (callers decide whether that is fine)."""
     full = os.path.expanduser(path)
-    with open(full, 'r', encoding='utf-8') as f:
-        text = f.read()
+    with open(full, 'rb') as f:
+        data = f.read()
+    try:
+        text = data.decode('utf-8')
+    except UnicodeDecodeError:
+        raise CalibrationError(f'{path}: not a calibration file (not UTF-8 text)') from None
     try:
         doc = yaml.safe_load(text)
     except yaml.YAMLError as exc:

@@ -1,0 +1,209 @@
+"""Fault injection on x-IMU byte streams and logs, with the bookkeeping of what stays good.
+
+A "good" packet is one whose frame bytes were not touched by the fault. Every helper
+returns the faulty bytes together with the indices of the original frames that were
+touched, so a test can demand that the decoder still returns every other frame.
+ROS-free and deterministic for a given numpy Generator.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import List, Sequence, Tuple
+
+import numpy as np
+
+
+def frame_spans(data: bytes) -> List[Tuple[int, int]]:
+    """(start, end) of every frame: the bytes up to and including each byte >= 0x80."""
+    arr = np.frombuffer(bytes(data), dtype=np.uint8)
+    ends = np.flatnonzero(arr & 0x80) + 1
+    starts = np.concatenate(([0], ends[:-1]))
+    return list(zip(starts.tolist(), ends.tolist()))
+
+
+@dataclass
+class Injected:
+    data: bytes                 # the faulty stream
+    touched: np.ndarray         # (F,) bool: original frame i was damaged by the fault
+    count: int                  # faults injected (flipped bytes, bursts, ...)
+    starts: np.ndarray          # (F,) where original frame i starts in `data` (-1: gone)
+
+    @property
+    def merged(self) -> np.ndarray:
+        """Intact frames that run on from damage before them: the byte before the frame
+        is not a terminator (a cleared framing bit, or garbage without one). The protocol
+        has no start delimiter, so spec A4 (vectors X3/X4, x-io's reader) drops such a frame
+        together with the damage: a loss the protocol imposes, counted separately."""
+        arr = np.frombuffer(self.data, dtype=np.uint8)
+        s = self.starts
+        ok = ~self.touched & (s > 0)
+        prev = np.zeros(s.size, dtype=bool)
+        prev[ok] = (arr[s[ok] - 1] & 0x80) == 0
+        return prev
+
+    @property
+    def good(self) -> np.ndarray:
+        """Frames a decoder following spec A4 must return: untouched and starting cleanly."""
+        return ~self.touched & ~self.merged
+
+    @property
+    def good_frames(self) -> int:
+        return int(np.count_nonzero(self.good))
+
+
+def _frame_of(spans: Sequence[Tuple[int, int]]) -> np.ndarray:
+    """Index of the frame each byte position belongs to."""
+    ends = np.array([e for _, e in spans], dtype=np.int64)
+    return ends
+
+
+def flip_bits(data: bytes, rate: float, rng: np.random.Generator) -> Injected:
+    """Flip one random bit in each byte with probability `rate`."""
+    spans = frame_spans(data)
+    arr = np.frombuffer(bytes(data), dtype=np.uint8).copy()
+    hit = np.flatnonzero(rng.random(arr.size) < rate)
+    bits = rng.integers(0, 8, hit.size).astype(np.uint8)
+    arr[hit] ^= (np.uint8(1) << bits)
+    ends = _frame_of(spans)
+    touched = np.zeros(len(spans), dtype=bool)
+    touched[np.searchsorted(ends, hit, side='right')] = True
+    starts = np.array([st for st, _ in spans], dtype=np.int64)
+    return Injected(arr.tobytes(), touched, int(hit.size), starts)
+
+
+def insert_garbage(data: bytes, bursts: int, max_length: int, rng: np.random.Generator,
+                   at_frame_boundaries: bool = False) -> Injected:
+    """Insert `bursts` bursts of 1..max_length random bytes at random positions.
+
+    A burst inside a frame damages that frame. A burst at a frame boundary damages no
+    original frame (the bytes of every frame are intact), although the garbage then runs
+    into the start of the next frame: a decoder must find that frame anyway.
+    """
+    spans = frame_spans(data)
+    data = bytes(data)
+    if at_frame_boundaries:
+        choices = np.array([s for s, _ in spans] + [len(data)])
+        positions = np.sort(rng.choice(choices, size=bursts))
+    else:
+        positions = np.sort(rng.integers(0, len(data) + 1, bursts))
+    ends = _frame_of(spans)
+    starts = np.array([s for s, _ in spans], dtype=np.int64)
+    touched = np.zeros(len(spans), dtype=bool)
+    shift = np.zeros(len(spans), dtype=np.int64)   # bytes inserted before frame i starts
+    pieces, last = [], 0
+    for p in positions.tolist():
+        i = int(np.searchsorted(ends, p, side='right'))
+        if i < len(spans) and starts[i] < p:
+            touched[i] = True          # inserted strictly inside frame i
+        garbage = rng.integers(0, 256, int(rng.integers(1, max_length + 1)),
+                               dtype=np.uint8).tobytes()
+        shift[starts >= p] += len(garbage)
+        pieces.append(data[last:p])
+        pieces.append(garbage)
+        last = p
+    pieces.append(data[last:])
+    return Injected(b''.join(pieces), touched, int(bursts), starts + shift)
+
+
+def truncate(data: bytes, keep: int) -> Injected:
+    """Cut the stream after `keep` bytes: frames past the cut are lost (touched)."""
+    spans = frame_spans(data)
+    touched = np.array([e > keep for _, e in spans], dtype=bool)
+    starts = np.array([st if e <= keep else -1 for st, e in spans], dtype=np.int64)
+    return Injected(bytes(data)[:keep], touched, 1, starts)
+
+
+def inertial_frames(data: bytes) -> List[Tuple[int, tuple]]:
+    """(frame index, raw values) of every inertial/magnetic frame of a clean stream."""
+    from imu_position.protocol.decoder import decode_bytes
+    from imu_position.protocol.packets import InertialMagPacket
+    out = []
+    for i, (s, e) in enumerate(frame_spans(data)):
+        records, _ = decode_bytes(data[s:e])
+        if records and type(records[0]) is InertialMagPacket:
+            out.append((i, tuple(records[0].raw)))
+    return out
+
+
+def count_lost(expected: Sequence[tuple], got: Sequence[tuple], window: int = 500) -> int:
+    """Expected items (in order) missing from `got`, matched as an ordered subsequence.
+
+    Each expected item is looked for among the next `window` items of `got` after the
+    previous match (faulty streams add few extra items, so a window keeps this linear).
+    """
+    got = list(got)
+    lost, pos = 0, 0
+    for want in expected:
+        for j in range(pos, min(len(got), pos + window)):
+            if got[j] == want:
+                pos = j + 1
+                break
+        else:
+            lost += 1
+    return lost
+
+
+# ---------------------------------------------------------------------------- bad files
+# A 1x1 PNG (signature, IHDR, IDAT, IEND): a real file of the wrong type.
+_PNG_1X1 = bytes.fromhex(
+    '89504e470d0a1a0a0000000d4948445200000001000000010806000000'
+    '1f15c4890000000d49444154789c6360000002000001e221bc330000000049454e44ae426082')
+
+
+def bad_log_files(directory, real_bin: bytes, real_csv: str) -> dict:
+    """Write one broken log per file fault into `directory`; name -> (path, what it is).
+
+    Every one of them must make decode/process/calibrate/to-bag exit with one clear
+    line, except the truncated .BIN, whose complete packets are all good data.
+    """
+    import os
+    os.makedirs(directory, exist_ok=True)
+    lines = real_csv.splitlines(True)
+    header, rows = lines[0], lines[1:]
+
+    def cells(line):
+        return line.rstrip('\r\n').split(',')
+
+    def replace_cell(row_index, column, value):
+        out = list(rows)
+        c = cells(out[row_index])
+        c[column] = value
+        out[row_index] = ','.join(c) + '\n'
+        return header + ''.join(out)
+
+    files = {
+        'zero_length.BIN': (b'', 'zero-length .BIN'),
+        'zero_length_CalInertialAndMag.csv': (b'', 'zero-length CSV'),
+        'truncated.BIN': (real_bin[:len(real_bin) // 2 + 7], '.BIN cut in the middle of a packet'),
+        'truncated_CalInertialAndMag.csv': (real_csv[:len(real_csv) // 2 + 13],
+                                            'CSV cut in the middle of a row'),
+        'png.BIN': (_PNG_1X1, 'a PNG image renamed .BIN'),
+        'png_CalInertialAndMag.csv': (_PNG_1X1, 'a PNG image renamed .csv'),
+        'text.BIN': ('This is not a log.\n' * 40, 'a text file renamed .BIN'),
+        'text_CalInertialAndMag.csv': ('This is not a log.\n' * 40, 'a text file renamed .csv'),
+        'header_only_CalInertialAndMag.csv': (header, 'CSV with the header and no rows'),
+        'missing_columns_CalInertialAndMag.csv': (
+            ''.join(','.join(cells(l)[:-2]) + '\n' for l in lines), 'CSV missing two columns'),
+        'missing_cell_CalInertialAndMag.csv': (
+            header + ''.join(rows[:500]) + ','.join(cells(rows[500])[:-1]) + '\n'
+            + ''.join(rows[501:]), 'CSV with one row short of a cell'),
+        'extra_columns_CalInertialAndMag.csv': (
+            ''.join(','.join(cells(l) + ['Extra' if i == 0 else '1.0']) + '\n'
+                    for i, l in enumerate(lines)), 'CSV with an extra column'),
+        'non_numeric_CalInertialAndMag.csv': (replace_cell(500, 2, 'abc'),
+                                              'CSV with a non-numeric cell'),
+        'nan_cell_CalInertialAndMag.csv': (replace_cell(500, 4, 'nan'), 'CSV with a NaN cell'),
+        'inf_cell_CalInertialAndMag.csv': (replace_cell(500, 7, 'inf'), 'CSV with an inf cell'),
+        'not_a_bag.mcap': ('hello\n' * 50, 'a text file renamed .mcap'),
+    }
+    out = {}
+    for name, (content, what) in files.items():
+        path = os.path.join(directory, name)
+        with open(path, 'wb') as f:
+            f.write(content if isinstance(content, bytes) else content.encode())
+        out[name] = (path, what)
+    d = os.path.join(directory, 'directory.BIN')
+    os.makedirs(d, exist_ok=True)
+    out['directory.BIN'] = (d, 'a directory named .BIN')
+    out['missing.BIN'] = (os.path.join(directory, 'does_not_exist.BIN'), 'a file that does not exist')
+    return out

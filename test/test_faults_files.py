@@ -1,0 +1,129 @@
+"""File faults: truncated, zero-length and wrong-type logs, broken CSVs, broken parameter
+files. Every command exits non-zero with ONE clear line (never a traceback), except on a
+truncated .BIN, where every complete packet is good data and must come through."""
+import csv
+import os
+
+import numpy as np
+import pytest
+
+from imu_position.cli import main
+from imu_position.testing import faults
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+BIN = os.path.join(HERE, 'data', 'ximu', 'straightLine.BIN')
+CSV = os.path.join(HERE, 'data', 'ximu', 'straightLine_CalInertialAndMag.csv')
+COMMANDS = ('decode', 'process', 'calibrate', 'to-bag')
+
+
+@pytest.fixture(scope='module')
+def bad_files(tmp_path_factory):
+    with open(BIN, 'rb') as f:
+        real_bin = f.read()
+    with open(CSV, 'r', encoding='ascii') as f:
+        real_csv = f.read()
+    return faults.bad_log_files(str(tmp_path_factory.mktemp('bad')), real_bin, real_csv)
+
+
+def _argv(command, log, out):
+    return {'decode': ['decode', log, '--out-dir', out],
+            'process': ['process', log, '-o', out + '.csv', '--no-progress'],
+            'calibrate': ['calibrate', log, '-o', out + '.yaml'],
+            'to-bag': ['to-bag', log, '-o', out + '.mcap']}[command]
+
+
+def _run(capsys, argv):
+    rc = main(argv)                       # an uncaught exception fails the test: a traceback
+    captured = capsys.readouterr()
+    return rc, [line for line in captured.err.splitlines() if line.strip()]
+
+
+REJECTED = ['zero_length.BIN', 'zero_length_CalInertialAndMag.csv',
+            'truncated_CalInertialAndMag.csv', 'png.BIN', 'png_CalInertialAndMag.csv',
+            'text.BIN', 'text_CalInertialAndMag.csv', 'header_only_CalInertialAndMag.csv',
+            'missing_columns_CalInertialAndMag.csv', 'missing_cell_CalInertialAndMag.csv',
+            'extra_columns_CalInertialAndMag.csv', 'non_numeric_CalInertialAndMag.csv',
+            'nan_cell_CalInertialAndMag.csv', 'inf_cell_CalInertialAndMag.csv',
+            'not_a_bag.mcap', 'directory.BIN', 'missing.BIN']
+
+
+@pytest.mark.parametrize('command', COMMANDS)
+@pytest.mark.parametrize('name', REJECTED)
+def test_bad_log_is_one_clear_line(bad_files, tmp_path, capsys, command, name):
+    path, _ = bad_files[name]
+    if command == 'decode' and not name.endswith('.BIN'):
+        pytest.skip('decode takes .BIN logs only')
+    out = str(tmp_path / 'out')
+    rc, err = _run(capsys, _argv(command, path, out))
+    assert rc == 2
+    assert len(err) == 1, err
+    assert err[0].startswith(f'imu-position {command}: error: ')
+    assert os.path.basename(path) in err[0]          # it names the file
+    # nothing half-written is left behind
+    leftovers = [p for p in os.listdir(tmp_path) if p.startswith('out')]
+    if command == 'decode' and leftovers:
+        assert os.listdir(tmp_path / 'out') == []
+    else:
+        assert leftovers == []
+
+
+def _complete_inertial_packets(data: bytes, keep: int) -> list:
+    injected = faults.truncate(data, keep)
+    return [raw for i, raw in faults.inertial_frames(data) if injected.good[i]]
+
+
+def test_truncated_bin_keeps_every_complete_packet(bad_files, tmp_path, capsys):
+    path, _ = bad_files['truncated.BIN']
+    with open(BIN, 'rb') as f:
+        full = f.read()
+    expected = len(_complete_inertial_packets(full, os.path.getsize(path)))
+    assert 0 < expected < 9963
+
+    rc, err = _run(capsys, _argv('decode', path, str(tmp_path / 'dec')))
+    assert rc == 0, err
+    exported = [p for p in os.listdir(tmp_path / 'dec') if p.endswith('_CalInertialAndMag.csv')]
+    with open(tmp_path / 'dec' / exported[0], newline='') as f:
+        rows = list(csv.reader(f))[1:]
+    assert len(rows) == expected                      # only the cut packet is missing
+
+    rc, err = _run(capsys, _argv('process', path, str(tmp_path / 'proc')))
+    assert rc == 0, err
+    out = np.genfromtxt(tmp_path / 'proc.csv', delimiter=',', names=True)
+    assert len(out) == expected and np.isfinite(out['x']).all()
+
+    rc, err = _run(capsys, _argv('to-bag', path, str(tmp_path / 'bag')))
+    assert rc == 0, err
+    from imu_position.bag.reader import read_imu_bag
+    assert len(read_imu_bag(str(tmp_path / 'bag.mcap'))) == expected
+
+
+def test_bad_parameter_files_are_one_clear_line(bad_files, tmp_path, capsys):
+    png, _ = bad_files['png.BIN']
+    broken = tmp_path / 'broken.yaml'
+    broken.write_text('estimator:\n  ros__parameters: [1, 2\n')
+    out_of_range = tmp_path / 'range.yaml'
+    out_of_range.write_text('estimator:\n  ros__parameters:\n    alpha: 5.0\n')
+    wrong_type = tmp_path / 'type.yaml'
+    wrong_type.write_text('estimator:\n  ros__parameters:\n    alpha: "high"\n')
+    for params, needle in ((png, 'not a YAML text file'), (str(broken), 'not valid YAML'),
+                           (str(out_of_range), 'alpha'), (str(wrong_type), 'alpha'),
+                           (str(tmp_path / 'none.yaml'), 'none.yaml')):
+        rc, err = _run(capsys, ['process', BIN, '-o', str(tmp_path / 'o.csv'), '--no-progress',
+                                '--params', params])
+        assert rc == 2 and len(err) == 1 and needle in err[0], err
+        assert not (tmp_path / 'o.csv').exists()
+
+
+def test_binary_calibration_file_is_a_calibration_error(bad_files):
+    from imu_position.calibration.calibration_file import load_calibration
+    from imu_position.calibration.model import CalibrationError
+    png, _ = bad_files['png.BIN']
+    with pytest.raises(CalibrationError, match='not UTF-8'):
+        load_calibration(png)
+
+
+@pytest.mark.parametrize('rate', ['0', '-5', 'nan', 'inf'])
+def test_bad_sample_rate_is_one_clear_line(tmp_path, capsys, rate):
+    rc, err = _run(capsys, ['process', CSV, '-o', str(tmp_path / 'o.csv'), '--no-progress',
+                            '--sample-rate', rate])
+    assert rc == 2 and len(err) == 1 and 'sample' in err[0] and rate in err[0], err

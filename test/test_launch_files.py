@@ -1,0 +1,183 @@
+"""The launch files: valid for `ros2 launch` on Jazzy, checked as far as this machine allows.
+
+launch/launch_ros are not installable here, so the files are parsed (ast) and their
+references checked against the package: executables, config files, sample bags,
+declared arguments, the parameters they set, remappings and the play command line.
+Where launch_ros is importable (a real Jazzy install) generate_launch_description()
+is also called.
+"""
+import ast
+import importlib.util
+import os
+
+import pytest
+
+from imu_position.calibration.config import CALIBRATOR_PARAMETERS
+from imu_position.cli import build_parser
+from imu_position.driver.config import DRIVER_PARAMETERS
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+LAUNCH_DIR = os.path.join(REPO, 'launch')
+PIPELINE = os.path.join(LAUNCH_DIR, 'pipeline.launch.py')
+REPLAY = os.path.join(LAUNCH_DIR, 'replay.launch.py')
+
+
+def parse(path):
+    with open(path, encoding='utf-8') as f:
+        return ast.parse(f.read(), filename=path)
+
+
+def calls(tree, name):
+    """Every call of `name(...)` (a plain name or an attribute)."""
+    out = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Call):
+            f = node.func
+            called = f.id if isinstance(f, ast.Name) else getattr(f, 'attr', None)
+            if called == name:
+                out.append(node)
+    return out
+
+
+def kwarg(call, name):
+    for kw in call.keywords:
+        if kw.arg == name:
+            return kw.value
+    return None
+
+
+def const(node):
+    return node.value if isinstance(node, ast.Constant) else None
+
+
+def console_scripts():
+    tree = parse(os.path.join(REPO, 'setup.py'))
+    names = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Constant) and isinstance(node.value, str) and ' = ' in node.value:
+            names.add(node.value.split(' = ')[0].strip())
+    return names
+
+
+def declared_arguments(tree):
+    out = {}
+    for call in calls(tree, 'DeclareLaunchArgument'):
+        name = const(call.args[0])
+        default = kwarg(call, 'default_value')
+        out[name] = const(default) if default is not None else None
+    return out
+
+
+def used_configurations(tree):
+    return {const(c.args[0]) for c in calls(tree, 'LaunchConfiguration')}
+
+
+def node_calls(tree):
+    return {const(kwarg(c, 'executable')): c for c in calls(tree, 'Node')}
+
+
+def parameter_dict_keys(node_call):
+    keys = set()
+    params = kwarg(node_call, 'parameters')
+    for element in getattr(params, 'elts', []):
+        if isinstance(element, ast.Dict):
+            keys |= {const(k) for k in element.keys}
+    return keys
+
+
+@pytest.mark.parametrize('path', [PIPELINE, REPLAY])
+def test_parses_and_is_standard(path):
+    tree = parse(path)
+    funcs = [n.name for n in tree.body if isinstance(n, ast.FunctionDef)]
+    assert 'generate_launch_description' in funcs
+    imported = {a.module.split('.')[0] for a in ast.walk(tree) if isinstance(a, ast.ImportFrom)}
+    assert imported <= {'launch', 'launch_ros', 'shutil', 'os'}   # nothing of our own
+    # every LaunchConfiguration refers to a declared argument
+    assert used_configurations(tree) <= set(declared_arguments(tree))
+    # installed by setup.py (glob launch/*.launch.py)
+    with open(os.path.join(REPO, 'setup.py'), encoding='utf-8') as f:
+        assert "glob('launch/*.launch.py')" in f.read()
+
+
+@pytest.mark.parametrize('path', [PIPELINE, REPLAY])
+def test_referenced_executables_and_files_exist(path):
+    tree = parse(path)
+    scripts = console_scripts()
+    for exe in node_calls(tree):
+        assert exe in scripts, f'{exe} is not a console script of setup.py'
+    for call in calls(tree, 'ExecutableInPackage'):
+        assert const(call.args[0]) in scripts
+    # config/<name>.yaml and bags/<name> named in PathJoinSubstitution([..., 'config', name])
+    for call in calls(tree, 'PathJoinSubstitution'):
+        parts = [const(e) for e in call.args[0].elts[1:]]
+        if None in parts:
+            continue
+        assert os.path.exists(os.path.join(REPO, *parts)), parts
+    for call in calls(tree, '_config'):
+        assert os.path.isfile(os.path.join(REPO, 'config', const(call.args[0])))
+
+
+def test_pipeline_arguments_parameters_and_remappings():
+    tree = parse(PIPELINE)
+    args = declared_arguments(tree)
+    for name in ('source', 'port', 'baudrate', 'log_file', 'rate_factor', 'calibration_file',
+                 'driver_params', 'calibrator_params', 'estimator_params'):
+        assert name in args
+    nodes = node_calls(tree)
+    assert set(nodes) == {'driver', 'calibrator', 'estimator'}
+    driver_specs = {s.name: s for s in DRIVER_PARAMETERS}
+    set_by_launch = parameter_dict_keys(nodes['driver'])
+    assert set_by_launch <= set(driver_specs)
+    # the launch defaults are the driver's own defaults
+    for name in ('source', 'port', 'log_file'):
+        assert args[name] == driver_specs[name].default
+    assert float(args['rate_factor']) == driver_specs['rate_factor'].default
+    assert int(args['baudrate']) == driver_specs['baudrate'].default
+    source_choices = [const(e) for e in kwarg(
+        [c for c in calls(tree, 'DeclareLaunchArgument') if const(c.args[0]) == 'source'][0],
+        'choices').elts]
+    assert sorted(source_choices) == sorted(driver_specs['source'].choices)
+    calibrator_specs = {s.name: s for s in CALIBRATOR_PARAMETERS}
+    assert parameter_dict_keys(nodes['calibrator']) <= set(calibrator_specs)
+    assert args['calibration_file'] == calibrator_specs['calibration_file'].default
+    # the estimator listens to what the calibrator publishes
+    remaps = {(const(t.elts[0]), const(t.elts[1]))
+              for t in kwarg(nodes['estimator'], 'remappings').elts}
+    assert remaps == {('imu/data_raw', 'imu/calibrated/data_raw'),
+                      ('imu/mag', 'imu/calibrated/mag')}
+    with open(os.path.join(REPO, 'imu_position', 'nodes', 'calibrator.py'), encoding='utf-8') as f:
+        calibrator_source = f.read()
+    for _, topic in remaps:
+        assert f"'{topic}'" in calibrator_source
+
+
+def test_replay_player_command_is_accepted_by_imu_position_play():
+    tree = parse(REPLAY)
+    args = declared_arguments(tree)
+    assert {'bag', 'rate', 'use_ros2_bag', 'estimator_params'} <= set(args)
+    processes = calls(tree, 'ExecuteProcess')
+    assert len(processes) == 2
+    conditions = {kwarg(p, 'condition').func.id for p in processes}
+    assert conditions == {'IfCondition', 'UnlessCondition'}    # exactly one player runs
+    ours = [p for p in processes if isinstance(kwarg(p, 'cmd').elts[0], ast.Call)][0]
+    sample = {'bag': os.path.join(REPO, 'bags', 'paper_bench'), 'rate': '1.0'}
+    argv = []
+    for element in kwarg(ours, 'cmd').elts[1:]:
+        argv.append(const(element) if isinstance(element, ast.Constant)
+                    else sample[element.id])
+    parsed = build_parser('play').parse_args(argv)
+    assert parsed.command == 'play' and parsed.topics == ['/imu/data_raw', '/imu/mag']
+    ros2 = [p for p in processes if p is not ours][0]
+    assert [const(e) for e in kwarg(ros2, 'cmd').elts[:3]] == ['ros2', 'bag', 'play']
+
+
+@pytest.mark.skipif(importlib.util.find_spec('launch_ros') is None,
+                    reason='launch_ros is not installable here (no ROS apt repository); '
+                           'the ast checks above stand in for it')
+@pytest.mark.parametrize('path', [PIPELINE, REPLAY])
+def test_generate_launch_description(path):
+    from launch import LaunchDescription
+    spec = importlib.util.spec_from_file_location('launch_file', path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    assert isinstance(module.generate_launch_description(), LaunchDescription)

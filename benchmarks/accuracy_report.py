@@ -9,7 +9,8 @@
 Methods, each on the same simulated logs (imu_position.simulation, x-IMU model measured on the
 real log) and scored with imu_position.evaluation:
   live          run_batch(mode='live'), default parameters: causal, what the node publishes
-  live cruise   the same with motion_model='cruise' (velocity held between acceleration pulses)
+  live <model>  the same with the other motion_model ('free' integrates everything, 'cruise'
+                holds the velocity between acceleration pulses), to show what the model gains
   paper         run_batch(mode='paper'): the paper's offline chain taken literally
   <peer>        a peer filter's orientation (imufusion, ahrs Complementary/Mahony/Madgwick/EKF)
                 replayed into the live position chain (benchmarks/peers.py), so that gravity
@@ -41,11 +42,19 @@ from imu_position.simulation.scenarios import describe  # noqa: E402
 
 import peers as peer_mod  # noqa: E402
 
-OWN_METHODS = {
-    'live': ('live', {}),
-    'live cruise': ('live', {'motion_model': 'cruise'}),
-    'paper': ('paper', {}),
-}
+def _own_methods():
+    """live with the defaults, live with the other motion model, and paper mode."""
+    from imu_position.estimation.config import ESTIMATOR_PARAMETERS, MOTION_MODELS
+    default = next(s.default for s in ESTIMATOR_PARAMETERS if s.name == 'motion_model')
+    out = {'live': ('live', {})}
+    for other in MOTION_MODELS:
+        if other != default:
+            out[f'live {other}'] = ('live', {'motion_model': other})
+    out['paper'] = ('paper', {})
+    return out, default
+
+
+OWN_METHODS, DEFAULT_MOTION_MODEL = _own_methods()
 ORIENTATION_PEERS = ('imufusion', 'ahrs Madgwick', 'ahrs Mahony', 'ahrs EKF')  # issue 3's list
 TARGETS = {'mean_abs_step_error_pct': 3.5, 'worst_step_error_pct': 9.0,
            'return_to_start_m': 0.045, 'end_error_m': 0.045,
@@ -180,7 +189,9 @@ def make_figures(examples, results, fig_dir, methods):
     # 1: position along the rail and its error
     fig, axes = plt.subplots(2, 1, figsize=(10, 6.5), sharex=True)
     axes[0].plot(truth.t, truth.position[:, 1], 'k', lw=2, label='truth')
-    for m, style in (('live', 'C0'), ('live cruise', 'C2'), ('paper', 'C3'), ('imufusion', 'C1')):
+    styles = ['C0', 'C2', 'C3', 'C1', 'C4']
+    for m, style in zip([m for m in methods if m.startswith('live') or m == 'paper'] + ['imufusion'],
+                        styles):
         if ('paper_bench', m) not in examples:
             continue
         est = examples[('paper_bench', m)]
@@ -270,7 +281,7 @@ def main(argv=None):
     # Stress: the issue's 1 mg/√Hz accelerometer on the paper bench.
     stress_model = replace(model, accel_noise_density=0.001)
     stress, _, _ = evaluate(['paper_bench'], seeds_for, stress_model,
-                            ['live', 'live cruise', 'imufusion'])
+                            [m for m in OWN_METHODS if m != 'paper'] + ['imufusion'])
     elapsed = time.time() - t_start
 
     figs = make_figures(examples, results, Path(args.figures), methods)
@@ -295,9 +306,11 @@ def main(argv=None):
              f'16-bit quantisation, magnetometer at {model.mag_rate_hz} Hz with hard/soft iron. '
              f'Sample rate 512 Hz. Seeds: {n_seeds} on paper_bench, '
              f'{len(seeds_for("tilted_steps"))} on each other scenario.\n')
+    others = [m for m in OWN_METHODS if m.startswith('live ')]
     w.append('Methods: **live** = `run_batch(mode="live")` with default parameters (causal, what '
-             'the node publishes at each sample); **live cruise** = the same with '
-             '`motion_model="cruise"`; **paper** = `mode="paper"`, the paper\'s offline chain taken '
+             f'the node publishes at each sample; default motion_model = {DEFAULT_MOTION_MODEL}); '
+             + ''.join(f'**{m}** = the same with `motion_model="{m.split()[1]}"`; ' for m in others)
+             + '**paper** = `mode="paper"`, the paper\'s offline chain taken '
              'literally. **Peers** (imufusion = x-io Fusion with x-io\'s recommended settings and its '
              'gyro Bias algorithm; ahrs 0.4 Complementary (gyro weight 0.98 = the paper\'s α), '
              'Mahony, Madgwick and EKF with their defaults) give orientation only: each peer\'s '
@@ -322,7 +335,7 @@ def main(argv=None):
     w.append(summary_table(pb))
     w.append('')
     w.append('### Targets of issue 3 (live mode)\n')
-    for m in ('live', 'live cruise'):
+    for m in [m for m in OWN_METHODS if m != 'paper']:
         w.append(f'**{m}**\n')
         w.append('| target | measured | met |')
         w.append('|---|---|---|')
@@ -380,10 +393,11 @@ def main(argv=None):
     for m, (n, sec) in timing.items():
         rate = n / sec
         what = {'live': 'live: whole pipeline (orientation + position), run_batch',
-                'live cruise': 'live cruise: whole pipeline', 'paper': 'paper: offline chain',
+                'paper': 'paper: offline chain',
                 'imufusion': 'imufusion: orientation, per-sample Python loop (reference)',
                 'position chain (replay)': 'position chain with a replayed orientation'
-                }.get(m, f'{m}: orientation only (batch call)')
+                }.get(m, f'{m}: whole pipeline' if m.startswith('live ')
+                      else f'{m}: orientation only (batch call)')
         w.append(f'| {what} | {rate:,.0f} | {rate / ref:.2f} |')
     w.append('')
     w.append('Notes: imufusion is C code called once per sample; the ahrs filters are pure '

@@ -264,3 +264,29 @@ def test_written_logs_load_back_with_the_rate_inferred(tmp_path):
     truth = read_truth_csv(paths['truth'])
     assert len(truth.steps) == len(res.truth.steps) == 4
     np.testing.assert_allclose(truth.steps[2].end_position, res.truth.steps[2].end_position)
+
+
+def test_realised_bias_and_scale_show_in_the_static_mean():
+    """At rest the mean reading is M·f_true + b (the drawn errors in meta), within the noise."""
+    res = simulate('long_static', seed=21)
+    err = res.meta['errors']
+    f_true = specific_force_of(res) / G
+    expected = f_true[0] @ np.array(err['accel_matrix']).T + np.array(err['accel_bias'])
+    measured = (res.log.accel / G).mean(axis=0)
+    # white noise of the 60 s mean is ~0.1 mg; the Gauss-Markov drift adds ~0.5 mg
+    np.testing.assert_allclose(measured, expected, atol=2.5e-3)
+    assert np.linalg.norm(np.array(err['accel_bias'])) > 1e-3      # errors really drawn
+    g_expected = np.array(err['gyro_bias'])
+    np.testing.assert_allclose(np.degrees(res.log.gyro).mean(axis=0), g_expected, atol=0.2)
+
+
+def specific_force_of(res):
+    return rot.rotate_inverse(res.truth.orientation, np.array([0.0, 0.0, G]))
+
+
+def test_saturated_magnetometer_readings_are_nan_in_the_log():
+    from dataclasses import replace
+    model = replace(XimuSensorModel(), mag_hard_iron=(4.5, 0.0, 0.0))   # beyond ±4 G
+    res = simulate('long_static', seed=0, model=model)
+    assert res.meta['clipped_samples']['mag'] > 0
+    assert np.isnan(res.log.mag).all()

@@ -223,3 +223,63 @@ def aggregate(scores: Sequence[Score]) -> dict:
         out[k] = float(np.nanmean(vals)) if np.isfinite(vals).any() else float('nan')
         out[k + '_max'] = float(np.nanmax(vals)) if np.isfinite(vals).any() else float('nan')
     return out
+
+
+# --------------------------------------------------------------------------- command line
+
+def format_summary(sc: Score) -> str:
+    """A short human-readable block: the headline numbers (and the floor when known)."""
+    lines = []
+    if sc.steps:
+        lines.append(f'steps: {len(sc.steps)}, mean |error| {sc.mean_abs_step_error_pct:.2f} %, '
+                     f'worst {sc.worst_step_error_pct:.2f} %'
+                     + (f' (1σ floor {sc.floor_mean_step_pct:.2f} %)'
+                        if math.isfinite(sc.floor_mean_step_pct) else ''))
+    if math.isfinite(sc.return_to_start_m):
+        lines.append(f'return to start: {sc.return_to_start_m * 100:.2f} cm')
+    lines.append(f'end error: {sc.end_error_m * 100:.2f} cm'
+                 + (f' (1σ floor {sc.floor_end_m * 100:.2f} cm)' if math.isfinite(sc.floor_end_m) else ''))
+    lines.append(f'drift: lateral {sc.lateral_drift_m * 100:.2f} cm, vertical '
+                 f'{sc.vertical_drift_m * 100:.2f} cm')
+    if math.isfinite(sc.tilt_rms_deg):
+        lines.append(f'orientation RMS after 1 s: tilt {sc.tilt_rms_deg:.2f}°, heading '
+                     f'{sc.heading_rms_deg:.2f}°')
+    return '\n'.join(lines)
+
+
+def main(argv=None) -> int:
+    """python -m imu_position.evaluation OUT.csv TRUTH.csv [--steps STEPS.csv] [--noise-density N]"""
+    import argparse
+    import json
+    import sys
+    ap = argparse.ArgumentParser(prog='python -m imu_position.evaluation',
+                                 description='score an estimator output CSV against a truth CSV')
+    ap.add_argument('output', help='estimator output CSV (t,x,y,z,qw,qx,qy,qz,vx,vy,vz,stationary)')
+    ap.add_argument('truth', help='truth CSV of the simulator (same header)')
+    ap.add_argument('--steps', help='steps CSV (default: <truth stem>_steps.csv beside it)')
+    ap.add_argument('--noise-density', type=float, default=None, metavar='N',
+                    help='accelerometer white noise (m/s^2/√Hz) for the floor; default: the '
+                         'simulator model\'s')
+    ap.add_argument('--json', action='store_true', help='print the full score as JSON')
+    args = ap.parse_args(argv)
+    try:
+        from imu_position.simulation.sensor_model import XimuSensorModel
+        from imu_position.simulation.writers import read_truth_csv
+        density = (args.noise_density if args.noise_density is not None
+                   else XimuSensorModel().accel_noise_density_si)
+        truth = read_truth_csv(args.truth, args.steps)
+        sc = score(read_output_csv(args.output), truth, accel_noise_density=density)
+    except (InputError, OSError) as exc:
+        print(f'evaluation: error: {exc}', file=sys.stderr)
+        return 2
+    if args.json:
+        print(json.dumps(sc.as_dict(), indent=1))
+    else:
+        print(format_summary(sc))
+        if sc.steps:
+            print(format_steps_table(sc))
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

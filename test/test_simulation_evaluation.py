@@ -70,3 +70,29 @@ def test_output_csv_round_trip(tmp_path, bench):
 
 def test_floor_formula():
     assert step_noise_floor(1.0, 0.01) == pytest.approx(0.01 / math.sqrt(12))
+
+
+def test_end_to_end_simulate_process_score(tmp_path, capsys):
+    """simulate -> .BIN -> imu-position process (live) -> output CSV scored against truth CSV."""
+    pytest.importorskip('imu_position.cli.process')
+    from imu_position.cli import main as cli
+    from imu_position.evaluation import main as evaluate_main
+    from imu_position.simulation.writers import read_truth_csv
+    assert cli(['simulate', 'paper_bench', '-o', str(tmp_path), '--seed', '1', '--rate', '256']) == 0
+    base = tmp_path / 'paper_bench_seed1'
+    out = tmp_path / 'out.csv'
+    assert cli(['process', str(base) + '.BIN', '-o', str(out), '--no-progress']) == 0
+    capsys.readouterr()
+    est = read_output_csv(out)
+    truth = read_truth_csv(str(base) + '_truth.csv')
+    assert len(est.t) == len(truth.t)
+    sc = score(est, truth, accel_noise_density=0.0074)
+    # The live estimate tracks the bench: well inside the paper's 25 % worst step.
+    assert len(sc.steps) == 10
+    assert sc.mean_abs_step_error_pct < 10.0
+    assert sc.end_error_m < 0.10
+    assert sc.tilt_rms_deg < 3.0
+    # and the command-line scorer reads the same files
+    assert evaluate_main([str(out), str(base) + '_truth.csv']) == 0
+    text = capsys.readouterr().out
+    assert 'steps: 10' in text and 'end error' in text

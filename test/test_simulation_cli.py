@@ -44,3 +44,34 @@ def test_simulate_bad_input_is_one_line(argv, needle, tmp_path):
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and needle in lines[0] and 'Traceback' not in proc.stderr
+
+
+def test_custom_linear_and_waypoints(tmp_path, capsys):
+    from imu_position.simulation.writers import read_truth_csv
+    assert main(['simulate', 'custom_linear', '-o', str(tmp_path), '--rate', '128', '--step', '0.2',
+                 '--forward-steps', '2', '--cycles', '1', '--speed', '0.2', '--mount', '10,5',
+                 '--direction', '0']) == 0
+    truth = read_truth_csv(tmp_path / 'custom_linear_seed0_truth.csv')
+    disp = [s.displacement for s in truth.steps]
+    np.testing.assert_allclose(disp, [[0.2, 0, 0], [0.2, 0, 0], [-0.4, 0, 0]], atol=1e-9)
+    assert np.abs(np.linalg.norm(truth.velocity, axis=1)).max() == pytest.approx(0.2, rel=1e-3)
+    assert main(['simulate', 'waypoints', '-o', str(tmp_path), '--rate', '128',
+                 '--waypoints', '1,1,0; 1.3,1,0; 1.3,1.2,0.1']) == 0
+    truth = read_truth_csv(tmp_path / 'waypoints_seed0_truth.csv')
+    np.testing.assert_allclose(truth.position[0], 0.0)
+    np.testing.assert_allclose(truth.position[-1], [0.3, 0.2, 0.1], atol=1e-9)
+    assert len(truth.steps) == 2
+
+
+@pytest.mark.parametrize('argv, needle', [
+    (['simulate', 'waypoints', '-o', 'x', '--waypoints', '0,0,0'], 'at least two'),
+    (['simulate', 'waypoints', '-o', 'x'], '--waypoints'),
+    (['simulate', 'waypoints', '-o', 'x', '--waypoints', '0,0;1,1'], '3 comma-separated'),
+    (['simulate', 'custom_linear', '-o', 'x', '--mount', 'a,b'], '--mount'),
+    (['simulate', 'custom_linear', '-o', 'x', '--accel', '0'], '--accel'),
+    (['simulate', 'custom_linear', '-o', 'x', '--step', 'nan'], '--step'),
+])
+def test_custom_scenario_bad_options(argv, needle, capsys):
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and needle in err[0]

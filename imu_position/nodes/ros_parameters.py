@@ -10,6 +10,7 @@ from typing import Callable, Iterable, Optional
 
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
+from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 
 from imu_position.parameters import ParameterError, ParameterSpec, validate
@@ -37,6 +38,16 @@ def _descriptor(spec: ParameterSpec) -> ParameterDescriptor:
     return desc
 
 
+def _startup_error(node: Node, spec: ParameterSpec, exc: Exception) -> ParameterError:
+    given = getattr(node, '_parameter_overrides', {}).get(spec.name)
+    if given is not None:
+        try:
+            spec.coerce(given.value)
+        except ParameterError as ours:
+            return ours
+    return ParameterError(f'{spec.name}: {exc}')
+
+
 def declare_parameters(node: Node, specs: Iterable[ParameterSpec],
                        on_change: Optional[Callable[[dict, dict], None]] = None,
                        cross_check: Optional[Callable[[dict], Optional[str]]] = None) -> dict:
@@ -49,7 +60,12 @@ def declare_parameters(node: Node, specs: Iterable[ParameterSpec],
     specs = list(specs)
     by_name = {s.name: s for s in specs}
     for spec in specs:
-        node.declare_parameter(spec.name, spec.default, _descriptor(spec))
+        try:
+            node.declare_parameter(spec.name, spec.default, _descriptor(spec))
+        except ParameterException as exc:
+            # A start-up value (--params-file, -p) that rclpy itself refuses (out of the
+            # declared range, wrong type): the same one-line ParameterError as ours.
+            raise _startup_error(node, spec, exc) from None
     given = {s.name: node.get_parameter(s.name).value for s in specs}
     current = validate(specs, given, cross_check=cross_check)
     state = {'values': current}

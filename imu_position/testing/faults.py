@@ -207,3 +207,39 @@ def bad_log_files(directory, real_bin: bytes, real_csv: str) -> dict:
     out['directory.BIN'] = (d, 'a directory named .BIN')
     out['missing.BIN'] = (os.path.join(directory, 'does_not_exist.BIN'), 'a file that does not exist')
     return out
+
+
+# ---------------------------------------------------------------------------- parameters
+def invalid_values(spec) -> list:
+    """Values of the wrong type, non-finite, out of range, not a choice, or failing the
+    spec's own check: every candidate that the spec's validation refuses (the reference
+    for "invalid"), so a node must refuse each of them too."""
+    from imu_position.parameters import ParameterError
+    kind = spec.kind
+    candidates: list = []
+    if kind is float:
+        candidates += ['abc', float('nan'), float('inf'), float('-inf'), True, [1.0]]
+    elif kind is int:
+        candidates += ['abc', 1.5, True]
+    elif kind is bool:
+        candidates += ['yes', 1]
+    elif kind is str:
+        candidates += [5, '', ' padded ', '/leading_slash', 'has space', 'not-a-choice']
+    else:
+        n = len(spec.default)
+        candidates += ['abc', [1.0] * (n + 1), [1.0] * max(n - 1, 1), ['a'] * n,
+                       [-1.0] * n, [0.0] * n]
+    if kind in (int, float):
+        if spec.min is not None:
+            candidates.append(kind(spec.min) - (1 if kind is int else 1.0 + abs(spec.min)))
+        if spec.max is not None:
+            candidates.append(kind(spec.max) + (1 if kind is int else 1.0 + abs(spec.max)))
+        if spec.choices is not None:
+            candidates.append(kind(max(spec.choices)) + kind(1))
+    out = []
+    for value in candidates:
+        try:
+            spec.coerce(value)
+        except ParameterError:
+            out.append(value)
+    return out

@@ -1,15 +1,18 @@
 """Magnetometer calibration benchmark against known hard and soft iron.
 
 Each seed draws a hard iron (tens of uT), a symmetric soft iron (axis scales +/-15 %,
-cross terms +/-6 %) and a 60 s hand-held 'calibration dance' sampled at the x-IMU's
-160 Hz magnetometer rate, with x-IMU-grade noise (0.2 uT) and 12-bit quantisation at
-+/-4 G. It fits the ellipsoid (field magnitude known, 49 uT) and the offset-only sphere
-baseline, and scores:
+cross terms +/-6 %) and a 60 s hand-held 'calibration dance' sampled at 66.5 Hz (the new
+magnetometer readings per second measured in the real x-IMU log; the data sheet's 160 Hz
+only helps), with x-IMU-grade noise (0.4 uT, measured) and 12-bit quantisation at +/-4 G.
+It fits the ellipsoid (field magnitude known, 49 uT) and the offset-only sphere baseline,
+and scores:
   offset error      |b_fit - b| / F
   soft-iron error   ||A_fit - A||_F / ||A||_F, A = D^-1 the symmetric truth
   heading error     RMS over 360 headings of a level sensor, tilt-compensated heading
                     vs truth; 'calibration' uses exact readings (the fit's own error),
-                    'per reading' adds the sensor noise and quantisation
+                    'per reading' adds the sensor noise and quantisation (its floor is
+                    noise / horizontal field), '16-average' averages 16 noisy readings
+                    per heading (a quarter second, as any filter does)
 Then a partial-coverage sweep: the same, with the tilt of the sensor limited, and three
 single turns about x, y and z (the classic procedure, well determined at only ~43 % coverage).
 
@@ -34,7 +37,7 @@ from imu_position.calibration.model import CalibrationError
 from imu_position.units import RAD_TO_DEG
 
 F = sim.FIELD_MAGNITUDE
-MAG_RATE = 160.0
+MAG_RATE = 66.5
 
 
 def heading(mag_sensor: np.ndarray, up_sensor: np.ndarray) -> np.ndarray:
@@ -46,11 +49,11 @@ def heading(mag_sensor: np.ndarray, up_sensor: np.ndarray) -> np.ndarray:
     return np.arctan2(north[:, 0], east[:, 0])
 
 
-def heading_rms(correct, distortion, rng, noisy: bool) -> float:
+def heading_rms(correct, distortion, rng, noisy: bool, average: int = 1) -> float:
     yaw = np.radians(np.arange(360.0))
     rot = Rotation.from_euler('z', yaw[:, None]).as_matrix()
     if noisy:
-        raw = sim.mag_readings(rot, distortion, rng)
+        raw = np.mean([sim.mag_readings(rot, distortion, rng) for _ in range(average)], axis=0)
     else:
         h = np.einsum('nji,j->ni', rot, sim.world_field(F))
         raw = h @ distortion.distortion.T + distortion.offset
@@ -66,6 +69,7 @@ def score(fit, truth, rng) -> dict:
         'soft_err': float(np.linalg.norm(fit.soft_iron - a) / np.linalg.norm(a)),
         'heading_cal': heading_rms(fit.correct, truth, rng, noisy=False),
         'heading_noisy': heading_rms(fit.correct, truth, rng, noisy=True),
+        'heading_avg16': heading_rms(fit.correct, truth, rng, noisy=True, average=16),
         'coverage': float(fit.coverage),
         'residual': float(fit.residual_rms),
     }
@@ -111,26 +115,28 @@ def main(argv=None) -> int:
         v = np.array([r[method][key] for r in rows])
         return v.mean(), v.max()
 
-    print(f'{args.seeds} seeds, 60 s tumbling at {MAG_RATE:g} Hz each '
+    print(f'{args.seeds} seeds, 60 s tumbling with {MAG_RATE:g} magnetometer readings/s each '
           f'(~{np.mean([r["points"] for r in rows]):.0f} readings), F = {F * 1e6:g} uT, '
           f'noise {sim.MAG_NOISE * 1e6:g} uT, LSB {sim.MAG_LSB * 1e6:.3f} uT; '
           f'fit {np.mean([r["fit_seconds"] for r in rows]) * 1e3:.0f} ms mean\n')
     print('| method | offset error (% of F) mean / max | soft-iron error (%) mean / max '
-          '| heading RMS, calibration (deg) mean / max | heading RMS, per reading (deg) mean / max |')
-    print('|---|---|---|---|---|')
+          '| heading RMS, calibration (deg) mean / max | heading RMS, per reading (deg) mean / max '
+          '| heading RMS, 16-average (deg) mean / max |')
+    print('|---|---|---|---|---|---|')
     for method, name in (('ellipsoid', 'ellipsoid fit'), ('sphere', 'offset-only sphere (baseline)')):
-        o, s, hc, hn = (stat(method, k) for k in ('offset_err', 'soft_err', 'heading_cal', 'heading_noisy'))
+        o, s, hc, hn, ha = (stat(method, k) for k in ('offset_err', 'soft_err', 'heading_cal',
+                                                       'heading_noisy', 'heading_avg16'))
         print(f'| {name} | {o[0]:.3%} / {o[1]:.3%} | {s[0]:.3%} / {s[1]:.3%} '
-              f'| {hc[0]:.3f} / {hc[1]:.3f} | {hn[0]:.3f} / {hn[1]:.3f} |')
+              f'| {hc[0]:.3f} / {hc[1]:.3f} | {hn[0]:.3f} / {hn[1]:.3f} | {ha[0]:.3f} / {ha[1]:.3f} |')
     hu = stat('none', 'heading_cal')
-    print(f'| no calibration | | | {hu[0]:.2f} / {hu[1]:.2f} | |')
+    print(f'| no calibration | | | {hu[0]:.2f} / {hu[1]:.2f} | | |')
     cov = stat('ellipsoid', 'coverage')
     print(f'\ncoverage of the collections: mean {cov[0]:.0%}, min '
           f'{min(r["ellipsoid"]["coverage"] for r in rows):.0%}')
 
     print('\nPartial coverage (any heading, tilt limited, 1000 readings; or 3 x 400 readings turning once '
           'about x, y and z; 10 seeds). Errors are those of the fit forced through with the checks off '
-          '(mean / max); "refused" counts seeds the default checks (coverage >= 30 %, condition <= 100) '
+          '(mean / max); "refused" counts seeds the default checks (coverage >= 30 %, condition <= 30) '
           'refuse:\n')
     print('| collection | coverage | condition number | offset error (% of F) | soft-iron error (%) '
           '| heading RMS, calibration (deg) | refused by default |')
@@ -175,10 +181,13 @@ def main(argv=None) -> int:
               + (f' ({"; ".join(sorted(reasons))})' if reasons else '') + ' |')
         sweep.append(line)
 
-    worst = {k: max(r['ellipsoid'][k] for r in rows) for k in ('offset_err', 'soft_err', 'heading_cal')}
-    passed = worst['offset_err'] < 0.01 and worst['soft_err'] < 0.01 and worst['heading_cal'] < 1.0
+    worst = {k: max(r['ellipsoid'][k] for r in rows)
+             for k in ('offset_err', 'soft_err', 'heading_cal', 'heading_avg16')}
+    passed = (worst['offset_err'] < 0.01 and worst['soft_err'] < 0.01 and worst['heading_cal'] < 1.0
+              and worst['heading_avg16'] < 1.0)
     print(f'\ntargets (worst seed): offset {worst["offset_err"]:.3%} < 1 %, soft iron '
-          f'{worst["soft_err"]:.3%} < 1 %, heading {worst["heading_cal"]:.3f} deg < 1 deg: '
+          f'{worst["soft_err"]:.3%} < 1 %, heading {worst["heading_cal"]:.3f} deg (calibration) and '
+          f'{worst["heading_avg16"]:.3f} deg (16-average) < 1 deg: '
           f'{"PASS" if passed else "FAIL"}  ({time.perf_counter() - started:.1f} s)')
     if args.json:
         with open(args.json, 'w', encoding='utf-8') as f:

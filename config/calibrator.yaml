@@ -13,7 +13,7 @@ calibrator:
     # share of field directions a collection must cover to be fitted [0, 1]
     min_coverage: 0.3
     # refuse fits whose scaled Jacobian's condition number is above this (poorly determined) [1, 1e+09]
-    max_condition_number: 100.0
+    max_condition_number: 30.0
     # magnetometer readings a collection needs to be fitted [10, 1e+07]
     min_points: 100
     # readings kept per stream while collecting (memory bound) [100, 1e+07]

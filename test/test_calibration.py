@@ -30,8 +30,8 @@ def test_ellipsoid_fit_recovers_known_hard_and_soft_iron(seed):
     assert rel_frobenius(fit.soft_iron, truth.true_soft_iron) < 0.005
     assert np.allclose(fit.soft_iron, fit.soft_iron.T)
     assert fit.radius == F
-    # Noise 0.2 uT on 49 uT: the radial residual is about 0.4 %.
-    assert 0.002 < fit.residual_rms < 0.01
+    # Noise 0.4 uT on 49 uT: the radial residual is about 0.8 %.
+    assert 0.004 < fit.residual_rms < 0.012
     assert fit.coverage > 0.6 and fit.condition_number < 20
 
 
@@ -114,10 +114,10 @@ def test_conditioning_decides_not_coverage_alone():
     fit = fit_ellipsoid(sim.mag_readings(circles, truth, rng), field_magnitude=F)
     assert fit.coverage < 0.5 and fit.condition_number < 20
     assert np.linalg.norm(fit.offset - truth.offset) < 0.005 * F
-    # Tilts up to 45 deg only: a cap of 40 % that leaves the fit poorly determined (errors of
-    # several % when accepted), refused by the condition number.
+    # Tilts up to 60 deg only: half the directions, but the fit is poorly determined (offset
+    # errors of 2-4 % when forced through), refused by the condition number.
     with pytest.raises(CalibrationError, match='determine the ellipsoid poorly'):
-        fit_ellipsoid(sim.mag_readings(sim.limited_tilt_rotations(rng, 1000, 45.0), truth, rng),
+        fit_ellipsoid(sim.mag_readings(sim.limited_tilt_rotations(rng, 1000, 60.0), truth, rng),
                       field_magnitude=F)
 
 
@@ -245,8 +245,9 @@ def test_fit_calibration_on_a_session_and_apply_to_log():
     corrected = apply_to_log(cal, log)
     has_mag = np.isfinite(log.mag).all(axis=1)
     assert np.array_equal(np.isfinite(corrected.mag).all(axis=1), has_mag)
-    lengths = np.linalg.norm(corrected.mag[has_mag], axis=1)
-    assert np.abs(lengths / F - 1).max() < 0.03
+    lengths = np.linalg.norm(corrected.mag[has_mag], axis=1) / F - 1
+    # Noise 0.4 uT = 0.8 % of F per axis: the lengths scatter by that much, and no more.
+    assert np.sqrt(np.mean(lengths ** 2)) < 0.012 and np.abs(lengths).max() < 0.05
     first_rest = slice(0, int(2.5 * log.sample_rate))
     assert np.abs(corrected.gyro[first_rest].mean(axis=0)).max() < 0.001
     assert np.linalg.norm(corrected.accel[first_rest].mean(axis=0)) == pytest.approx(STANDARD_GRAVITY,

@@ -141,7 +141,8 @@ def test_collect_fit_save_and_apply(rclpy_context, make_calibrator, tmp_path):
         assert wait_for(lambda: len(bench.mag_out) > 100 and len(bench.imu_out) > 40, timeout=10)
         lengths = [math.hypot(m.magnetic_field.x, m.magnetic_field.y, m.magnetic_field.z)
                    for m in bench.mag_out.messages]
-        assert np.abs(np.array(lengths) / F - 1).max() < 0.03
+        deviation = np.array(lengths) / F - 1        # noise: 0.8 % of F per axis
+        assert np.sqrt(np.mean(deviation ** 2)) < 0.012 and np.abs(deviation).max() < 0.05
         still = [m for m in bench.imu_out.messages if m.header.stamp.sec == 1000][:40]
         mean_rate = np.mean([[m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z]
                              for m in still], axis=0)

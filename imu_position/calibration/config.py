@@ -67,7 +67,7 @@ NODE_PARAMETERS = (
                   min=0.0, max=1e-3),
     ParameterSpec('min_coverage', 0.3, 'share of field directions a collection must cover to be fitted',
                   min=0.0, max=1.0),
-    ParameterSpec('max_condition_number', 100.0,
+    ParameterSpec('max_condition_number', 30.0,
                   "refuse fits whose scaled Jacobian's condition number is above this (poorly determined)",
                   min=1.0, max=1e9),
     ParameterSpec('min_points', 100, 'magnetometer readings a collection needs to be fitted',

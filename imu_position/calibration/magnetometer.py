@@ -30,10 +30,12 @@ COVERAGE_CELLS = 100
 PLANAR_RATIO = 0.05
 MAX_RESIDUAL = 0.1
 MAX_AXIS_RATIO = 10.0
-# The fit's error grows with this; in the benchmark's partial-coverage sweep 40-50 meant about
-# 1 % offset error and 115-170 meant 3-5 %, while three full turns about x, y and z (only 43 %
-# coverage) gave 9 and 0.1 %. So conditioning, not coverage alone, decides acceptance.
-MAX_CONDITION = 100.0
+# The fit's error grows with this (and, for a partial cap, with the square of the noise:
+# a bias, not only scatter). In the benchmark's sweep at the measured 0.4 uT noise, full and
+# hemisphere collections and three single turns about x, y, z (only 44 % coverage) gave 2-9
+# and offset errors <= 0.3 %; tilts limited to 60 deg gave ~39 and 2-4 %. So conditioning,
+# not coverage alone, decides acceptance.
+MAX_CONDITION = 30.0
 
 
 @dataclass

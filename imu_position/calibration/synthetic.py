@@ -1,7 +1,8 @@
 """Synthetic calibration data with known truth, for tests, the benchmark and demos.
 
 The sensor model is x-IMU grade: magnetometer +/-4 G at 12 bits (LSB 8 G / 4096 =
-0.195 uT) with 0.2 uT noise (the HMC5883L's 2 mG noise floor), gyroscope and
+0.195 uT) with 0.4 uT noise per axis (4 mG: what the simulation's sensor model measured on
+the real x-IMU log in test/data/ximu, twice the HMC5883L's 2 mG datasheet floor), gyroscope and
 accelerometer 16-bit at +/-2000 deg/s and +/-8 g. Rotations use the package's
 convention: R rotates sensor vectors into the world frame (ENU), so a world
 vector reads R^T v in the sensor frame.
@@ -18,7 +19,7 @@ from imu_position.units import DEG_TO_RAD, GAUSS_TO_TESLA, STANDARD_GRAVITY
 
 MAG_RANGE = 4.0 * GAUSS_TO_TESLA                  # T
 MAG_LSB = 2 * MAG_RANGE / 4096                    # T, 12-bit over +/-4 G
-MAG_NOISE = 0.2e-6                                # T, per axis, 1 sigma
+MAG_NOISE = 0.4e-6                                # T, per axis, 1 sigma (measured, see above)
 GYRO_LSB = 2 * 2000.0 * DEG_TO_RAD / 65536        # rad/s
 GYRO_NOISE = 0.1 * DEG_TO_RAD                     # rad/s
 ACCEL_LSB = 2 * 8.0 * STANDARD_GRAVITY / 65536    # m/s^2

@@ -49,7 +49,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--no-mag', action='store_true',
                         help='fit only the gyro bias and the accelerometer (magnetometer left at identity)')
     parser.add_argument('--max-condition', type=_positive, default=None, metavar='N',
-                        help='refuse a fit whose condition number is above N (default 100)')
+                        help='refuse a fit whose condition number is above N (default 30)')
 
 
 def run(args) -> int:

@@ -2,6 +2,7 @@
 accelerometer, and the rejections of degenerate data."""
 import numpy as np
 import pytest
+from hypothesis import given, settings, strategies as st
 from scipy.spatial.transform import Rotation
 
 from imu_position.calibration import CalibrationError, apply_to_log, fit_calibration
@@ -33,6 +34,25 @@ def test_ellipsoid_fit_recovers_known_hard_and_soft_iron(seed):
     # Noise 0.4 uT on 49 uT: the radial residual is about 0.8 %.
     assert 0.004 < fit.residual_rms < 0.012
     assert fit.coverage > 0.6 and fit.condition_number < 20
+
+
+@settings(max_examples=25, deadline=None)
+@given(offset=st.lists(st.floats(-80e-6, 80e-6), min_size=3, max_size=3),
+       scales=st.lists(st.floats(0.7, 1.4), min_size=3, max_size=3),
+       angles=st.lists(st.floats(-np.pi, np.pi), min_size=3, max_size=3),
+       seed=st.integers(0, 2 ** 16))
+def test_exact_readings_give_the_exact_calibration(offset, scales, angles, seed):
+    """Any hard iron and any symmetric positive-definite soft iron (axis ratio up to 2), readings
+    without noise: the fit is exact."""
+    basis = Rotation.from_euler('xyz', angles).as_matrix()
+    truth = sim.MagDistortion(np.array(offset), basis @ np.diag(scales) @ basis.T, F)
+    rng = np.random.default_rng(seed)
+    raw = sim.mag_readings(sim.uniform_rotations(rng, 300), truth, rng, noise=0.0, lsb=1e-15,
+                           full_scale=1.0)
+    fit = fit_ellipsoid(raw, field_magnitude=F)
+    assert np.linalg.norm(fit.offset - truth.offset) < 1e-6 * F
+    assert rel_frobenius(fit.soft_iron, truth.true_soft_iron) < 1e-6
+    assert fit.residual_rms < 1e-8
 
 
 @pytest.mark.parametrize('seed', range(3))

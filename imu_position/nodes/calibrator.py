@@ -25,12 +25,9 @@ a missing one leaves them (identity by default) with a warning; a malformed one 
 from __future__ import annotations
 
 import math
-import os
 import sys
 import threading
 import time
-from typing import Optional
-
 import numpy as np
 import rclpy
 from rclpy.node import Node

@@ -4,9 +4,10 @@ with their recorded timing, without rosbag2.
 Each topic gets a real rclpy publisher of its recorded type (reliable, volatile, keep
 last 100) and the stored CDR bytes are published as they are. Message i goes out at
 start + (t_i - t_0) / rate on the monotonic clock, t_i being the recorded (bag) time.
---rate 0 plays as fast as possible with flow control: after every few messages the
-player waits until every reliable subscriber has acknowledged them, so a reliable
-subscriber that keeps up with DDS loses nothing (see BagPlayer for the limits).
+--rate 0 plays as fast as possible with flow control: each publisher keeps the last
+10 messages (a default subscriber's depth) and, whenever those 10 are out, waits until
+every reliable subscriber has acknowledged them (waiting exactly when the history is
+full makes Fast DDS ask for the acknowledgement at once). See BagPlayer for the limits.
 --clock also publishes /clock (rosgraph_msgs/Clock) with the bag time, for
 use_sim_time nodes. rclpy is imported only when the command runs.
 """
@@ -38,16 +39,17 @@ class BagPlayer:
     """Publish a bag through a node's publishers. Blocking: call play() from any thread;
     publishing needs no spinning.
 
-    Flow control at rate 0: wait_for_all_acked every `ack_every` messages. Acknowledged
-    means the subscriber's DDS history holds the sample, not that its callback ran: a
-    subscriber much slower than DDS can still overflow its own queue. Callers that
-    know their consumer (the demo, the tests) pass `flow(published_count)` which blocks
-    until the consumer has caught up.
+    Flow control at rate 0: per publisher, wait_for_all_acked after every `flow_depth`
+    messages (its history depth then). Acknowledged means the subscriber's DDS history
+    holds the sample, not that its callback ran: a keep-last subscriber much slower
+    than DDS can still overwrite its own queue, and best-effort subscribers send no
+    acknowledgements at all. Callers that know their consumer (the demo, the end-to-end
+    test) pass `flow(published_count)`, which blocks until the consumer has caught up.
     """
 
     def __init__(self, node, bag_path, rate: float = 1.0, topics: Optional[Iterable[str]] = None,
                  clock: bool = False, clock_rate: float = 100.0, loop: bool = False,
-                 qos_depth: int = 100, ack_every: int = 5, ack_timeout: float = 2.0,
+                 qos_depth: int = 100, flow_depth: int = 10, ack_timeout: float = 2.0,
                  flow: Optional[Callable[[int], None]] = None):
         from imu_position.bag.reader import bag_topics
         from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -60,7 +62,7 @@ class BagPlayer:
         self.bag_path = bag_path
         self.rate = float(rate)
         self.loop = loop
-        self.ack_every = max(1, int(ack_every))
+        self.flow_depth = max(1, int(flow_depth))
         self.ack_timeout = ack_timeout
         self.flow = flow
         self.clock_period_ns = int(1e9 / clock_rate)
@@ -72,6 +74,8 @@ class BagPlayer:
                 raise InputError(f'{bag_path}: no topic {", ".join(sorted(unknown))} '
                                  f'(topics: {", ".join(sorted(infos))})')
         self.topics = sorted(t for t in infos if wanted is None or t in wanted)
+        if self.rate == 0 and flow is None:
+            qos_depth = self.flow_depth
         qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=qos_depth,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.VOLATILE)
@@ -85,6 +89,8 @@ class BagPlayer:
             self.clock_publisher = node.create_publisher(Clock, '/clock', qos)
         self.counts: Dict[str, int] = {t: 0 for t in self.topics}
         self.published = 0
+        self.ack_timeouts = 0
+        self._unacked: Dict[str, int] = {t: 0 for t in self.topics}
         self._stop = threading.Event()
 
     def stop(self) -> None:
@@ -110,11 +116,14 @@ class BagPlayer:
         msg.clock = Time(sec=t_ns // 1_000_000_000, nanosec=t_ns % 1_000_000_000)
         self.clock_publisher.publish(msg)
 
-    def _ack(self) -> None:
+    def _ack(self, topics: Iterable[str]) -> None:
         from rclpy.duration import Duration
-        for pub in self.publishers.values():
-            if pub.get_subscription_count() > 0:
-                pub.wait_for_all_acked(Duration(seconds=self.ack_timeout))
+        for topic in topics:
+            pub = self.publishers[topic]
+            self._unacked[topic] = 0
+            if pub.get_subscription_count() > 0 and not pub.wait_for_all_acked(
+                    Duration(seconds=self.ack_timeout)):
+                self.ack_timeouts += 1
 
     def play(self) -> Dict[str, int]:
         """Play once (or until stop() when looping); returns messages published per topic."""
@@ -123,35 +132,46 @@ class BagPlayer:
             self._play_once(iter_serialized(self.bag_path, self.topics))
             if not self.loop or self._stop.is_set():
                 break
-        if self.rate == 0:
-            self._ack()
+        if self.rate == 0 and self.flow is None:
+            self._ack([t for t, n in self._unacked.items() if n])
         return dict(self.counts)
+
+    def _wait_until(self, wall0: float, t_ns: int, t0: int) -> bool:
+        """Sleep until bag time t_ns is due (rate > 0); False if stopped meanwhile."""
+        if self.rate > 0:
+            delay = wall0 + (t_ns - t0) * 1e-9 / self.rate - time.monotonic()
+            if delay > 0 and self._stop.wait(delay):
+                return False
+        return not self._stop.is_set()
 
     def _play_once(self, messages) -> None:
         t0 = None
         wall0 = time.monotonic()
-        last_clock = None
+        next_clock = None
         for topic, t_ns, _msgtype, data in messages:
             if self._stop.is_set():
                 break
             if t0 is None:
-                t0 = t_ns
-            if self.rate > 0:
-                delay = wall0 + (t_ns - t0) * 1e-9 / self.rate - time.monotonic()
-                if delay > 0 and self._stop.wait(delay):
-                    break
-            if self.clock_publisher is not None and (
-                    last_clock is None or t_ns - last_clock >= self.clock_period_ns):
-                self._publish_clock(t_ns)
-                last_clock = t_ns
+                t0 = next_clock = t_ns
+            if self.clock_publisher is not None:
+                # /clock ticks every clock period of bag time, also between messages
+                while next_clock <= t_ns:
+                    if not self._wait_until(wall0, next_clock, t0):
+                        return
+                    self._publish_clock(next_clock)
+                    next_clock += self.clock_period_ns
+            if not self._wait_until(wall0, t_ns, t0):
+                return
             self.publishers[topic].publish(data)
             self.counts[topic] += 1
             self.published += 1
             if self.rate == 0:
                 if self.flow is not None:
                     self.flow(self.published)
-                elif self.published % self.ack_every == 0:
-                    self._ack()
+                else:
+                    self._unacked[topic] += 1
+                    if self._unacked[topic] >= self.flow_depth:
+                        self._ack([topic])
 
 
 def add_arguments(parser) -> None:

@@ -79,6 +79,7 @@ class Recorder:
         self.qos_depth = qos_depth
         self.subscriptions: Dict[str, object] = {}
         self.counts: Dict[str, int] = {}
+        self.total = 0
         self._lock = threading.Lock()
         self._warned = set()
 
@@ -128,6 +129,7 @@ class Recorder:
         with self._lock:
             self.bag.write_serialized(topic, t_ns, data)
             self.counts[topic] += 1
+            self.total += 1
 
 
 def add_arguments(parser) -> None:
@@ -138,6 +140,8 @@ def add_arguments(parser) -> None:
                              '/parameter_events)')
     parser.add_argument('--duration', type=float, default=None, metavar='S',
                         help='stop after S seconds (default: until Ctrl-C)')
+    parser.add_argument('--max-messages', type=int, default=None, metavar='N',
+                        help='stop after N messages in all (default: no limit)')
     parser.add_argument('--force', action='store_true', help='overwrite an existing output')
 
 
@@ -146,6 +150,8 @@ def run(args) -> int:
 
     if args.duration is not None and not args.duration > 0:
         raise InputError('--duration must be positive')
+    if args.max_messages is not None and args.max_messages < 1:
+        raise InputError('--max-messages must be at least 1')
     import rclpy
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
@@ -161,6 +167,8 @@ def run(args) -> int:
         while rclpy.ok():
             now = time.monotonic()
             if args.duration is not None and now - start >= args.duration:
+                break
+            if args.max_messages is not None and recorder.total >= args.max_messages:
                 break
             if now >= next_poll:
                 recorder.poll_topics()

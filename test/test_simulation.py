@@ -238,7 +238,9 @@ def test_bin_decodes_to_the_same_samples(tmp_path):
     # 7 significant digits always recover the transmitted counts (spec A12)
     np.testing.assert_array_equal(np.round(csv[:, 1:4] * 16), np.round(np.degrees(res.log.gyro) * 16))
     np.testing.assert_array_equal(np.round(csv[:, 4:7] * 2048), np.round(res.log.accel / G * 2048))
-    assert csv[0, 0] == 2 and csv[256, 0] == 2 + 256 + 1    # packet numbers include date/time
+    # packet numbers count every packet (date/time, battery, quaternion), as x-io's export does:
+    # 0, 1 date/time, 2 battery, then the first inertial packet, like the real log
+    np.testing.assert_array_equal(csv[:4, 0], [3, 5, 6, 8])      # as in straightLine.csv
 
 
 def test_written_logs_load_back_with_the_rate_inferred(tmp_path):
@@ -290,3 +292,26 @@ def test_saturated_magnetometer_readings_are_nan_in_the_log():
     res = simulate('long_static', seed=0, model=model)
     assert res.meta['clipped_samples']['mag'] > 0
     assert np.isnan(res.log.mag).all()
+
+
+def test_device_orientation_round_trips_through_the_bin(tmp_path):
+    pytest.importorskip('imu_position.io.logs')
+    from imu_position.io.logs import load_log
+    res = simulate('rotation_sweep', seed=3, rate_hz=256.0)
+    q = res.log.orientation
+    assert np.isnan(q[0]).all() and not np.isnan(q[1:]).any()
+    # the on-board AHRS reference: close to the truth, not equal (its own error model)
+    err = np.degrees(rot.angle_between(q[1:], res.truth.orientation[1:]))
+    assert 0.05 < np.median(err) < 6.0
+    paths = write_simulation(res, tmp_path)
+    log = load_log(paths['bin'])
+    np.testing.assert_allclose(log.orientation[1:], q[1:], atol=2 / 32768)   # Q15 re-rounding
+    assert {'Quaternion', 'CalBattAndTherm', 'DateTime'} <= set(paths)
+    # layout like the real log: ~half as many quaternion packets as inertial, battery at 4 Hz
+    from imu_position.protocol.decoder import XimuDecoder
+    from imu_position.protocol.packets import CalBatteryThermPacket, QuaternionPacket
+    recs = XimuDecoder().feed(open(paths['bin'], 'rb').read())
+    n_q = sum(isinstance(r, QuaternionPacket) for r in recs)
+    n_b = sum(isinstance(r, CalBatteryThermPacket) for r in recs)
+    assert n_q == (len(res.log) - 1) // 2 + 1 - (1 if (len(res.log) - 1) % 2 == 0 else 0)
+    assert n_b == pytest.approx(res.log.t[-1] * 4, abs=2)

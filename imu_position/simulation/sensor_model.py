@@ -98,6 +98,17 @@ class XimuSensorModel:
         + ': each value repeats in ~3.85 inertial packets at 256 Hz')
     mag_full_scale: float = _f(4.0, 'G', 'paper: magnetometer ±4 G')
     mag_bits: int = _f(12, 'bits', 'paper: 12-bit magnetometer ADC')
+    # ---- on-board AHRS (the x-IMU's own orientation estimate, a reference channel)
+    ahrs_error_sigma: Tuple[float, float, float] = _f(
+        (0.5, 0.5, 2.0), '° (1σ, Gauss-Markov; roll, pitch, heading about world x, y, z)',
+        'assumed: a typical small-AHRS accuracy; only the quaternion packets carry it')
+    ahrs_error_correlation_time: float = _f(10.0, 's', 'assumed')
+    ahrs_rate_divisor: int = _f(
+        2, 'inertial samples per quaternion packet',
+        'the real log: quaternion 128 Hz at 256 Hz inertial, interleaved I Q I I Q (spec A13)')
+    battery_voltage: float = _f(3.99, 'V', 'the real log: 3.985-3.998 V (spec A13)')
+    temperature: float = _f(27.0, '°C', 'the real log: ≈ 27 °C (spec A13)')
+    battery_rate_hz: float = _f(4.0, 'Hz', 'the real log: battery/thermometer at 4 Hz (spec A13)')
     # ---- output
     packet_quantisation: bool = _f(
         True, '-', 'calibrated 0x09 packet fixed point: Q4 °/s, Q11 g, Q11 G (protocol spec A9)')
@@ -111,7 +122,7 @@ class XimuSensorModel:
                        accel_random_walk=0.0, accel_scale_sigma=0.0, accel_misalignment_sigma=0.0,
                        mag_hard_iron=(0.0, 0.0, 0.0),
                        mag_soft_iron=(1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0),
-                       mag_noise=0.0, packet_quantisation=False)
+                       mag_noise=0.0, packet_quantisation=False, ahrs_error_sigma=(0.0, 0.0, 0.0))
 
     # Convenience SI values
     @property

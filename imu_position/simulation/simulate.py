@@ -112,9 +112,11 @@ def simulate(scenario: Union[str, Trajectory], seed: int = 0, rate_hz: float = 5
     mag_rows[mag_clipped.any(axis=1)] = np.nan       # saturated readings are not a field
     mag[new_mag] = mag_rows
 
+    orientation = device_orientation(traj, model, rng)
+
     name = scenario if isinstance(scenario, str) else (traj.name or 'trajectory')
     log = ImuLog(t=traj.t.copy(), gyro=gyro * DEG_TO_RAD, accel=accel * model.g, mag=mag,
-                 sample_rate=rate, orientation=None,
+                 sample_rate=rate, orientation=orientation,
                  source=f'simulation:{name} seed={seed}' + (' noise-free' if noise_free else ''))
     meta = {
         'scenario': name, 'seed': int(seed), 'rate_hz': rate, 'noise_free': bool(noise_free),
@@ -127,3 +129,56 @@ def simulate(scenario: Union[str, Trajectory], seed: int = 0, rate_hz: float = 5
     }
     log.meta.update({'simulation': meta})
     return SimulationResult(log=log, truth=Truth.from_trajectory(traj), meta=meta)
+
+
+def device_orientation(traj: Trajectory, model: sm.XimuSensorModel,
+                       rng: np.random.Generator) -> np.ndarray:
+    """The x-IMU's on-board AHRS estimate as ImuLog.orientation (ROS convention, ENU).
+
+    Truth with a slowly varying world-frame rotation error (Gauss-Markov per axis), sent every
+    `ahrs_rate_divisor` inertial samples after the sample it belongs to and quantised to Q15,
+    so each sample holds the latest packet before it (NaN before the first), what io.load_log
+    reads back from the .BIN (to within a Q15 step: the writer re-rounds the normalised value).
+    """
+    n = len(traj.t)
+    rate = traj.rate_hz if n > 1 else 1.0
+    sigma = np.radians(np.asarray(model.ahrs_error_sigma, dtype=float))
+    err = np.zeros((n, 3))
+    if np.any(sigma > 0):
+        from scipy.signal import lfilter
+        phi = math.exp(-1.0 / (rate * model.ahrs_error_correlation_time))
+        drive = rng.normal(0.0, 1.0, (n, 3)) * sigma * math.sqrt(1.0 - phi * phi)
+        start = rng.normal(0.0, 1.0, 3) * sigma
+        err = lfilter([1.0], [1.0, -phi], drive, axis=0, zi=(phi * start)[None, :])[0]
+    angle = np.linalg.norm(err, axis=1)
+    axis = np.where(angle[:, None] > 0, err / np.maximum(angle, 1e-300)[:, None], [0.0, 0.0, 1.0])
+    dq = np.column_stack([np.cos(angle / 2), np.sin(angle / 2)[:, None] * axis])
+    q = rot.normalize(rot.multiply(dq, traj.orientation))
+    # what the packet carries: device quaternion (Q15), back to ROS the way a reader does
+    q = ros_from_device(quantise_device(device_from_ros(q)))
+    div = max(1, int(model.ahrs_rate_divisor))
+    out = np.full((n, 4), np.nan)
+    sent = np.arange(0, n, div)                 # a packet follows each of these samples
+    for k, i in enumerate(sent):
+        stop = sent[k + 1] + 1 if k + 1 < len(sent) else n
+        out[i + 1:stop] = q[i]
+    return out
+
+
+_H = math.sqrt(0.5)
+_NWU_TO_ENU = np.array([_H, 0.0, 0.0, _H])
+
+
+def device_from_ros(q_ros: np.ndarray) -> np.ndarray:
+    """ROS orientation (sensor -> ENU) -> x-IMU quaternion (Earth NWU relative to sensor, A10)."""
+    return rot.multiply(rot.conjugate(q_ros), _NWU_TO_ENU)
+
+
+def ros_from_device(q_dev: np.ndarray) -> np.ndarray:
+    q = rot.normalize(q_dev)
+    return rot.multiply(_NWU_TO_ENU, rot.conjugate(q))
+
+
+def quantise_device(q_dev: np.ndarray) -> np.ndarray:
+    """Q15 elements as the 0x0A packet sends them (the reader normalises)."""
+    return np.clip(np.round(np.asarray(q_dev) * 32768.0), -32768, 32767) / 32768.0

@@ -95,40 +95,67 @@ def _check_rate(log: ImuLog) -> int:
     return int(round(rate))
 
 
-def bin_records(log: ImuLog, start: _dt.datetime = LOG_START):
-    """The packet records of a log laid out like an x-IMU SD-card file."""
-    from imu_position.protocol.packets import DateTimePacket, InertialMagPacket
+def bin_records(log: ImuLog, start: _dt.datetime = LOG_START, battery_voltage: float = 3.99,
+                temperature: float = 27.0, battery_rate_hz: float = 4.0,
+                quaternion_divisor: int = 2):
+    """The packet records of a log laid out like an x-IMU SD-card file (spec A13):
+    two date/time packets, one battery/thermometer packet, then the inertial packets, with a
+    date/time packet every second, a battery/thermometer packet every rate/battery_rate_hz
+    samples, and, when the log has an orientation, a quaternion packet after every
+    `quaternion_divisor`-th sample (I Q I I Q ..., the real log's 128 Hz at 256 Hz)."""
+    from imu_position.protocol.packets import (CalBatteryThermPacket, DateTimePacket,
+                                               InertialMagPacket, QuaternionPacket)
+    from imu_position.simulation.simulate import device_from_ros
     rate = _check_rate(log)
     mag = _forward_filled_mag(log)
+    batt_every = max(1, int(round(rate / battery_rate_hz))) if battery_rate_hz > 0 else 0
+    quat_raw = None
+    if log.orientation is not None and quaternion_divisor > 0:
+        # the packet after sample i carries what samples i+1 .. hold (see simulate.device_orientation)
+        q = np.asarray(log.orientation, dtype=float)
+        nxt = np.vstack([q[1:], np.full((1, 4), np.nan)])
+        send_quat = (np.arange(len(q)) % quaternion_divisor == 0) & ~np.isnan(nxt).any(axis=1)
+        dev = device_from_ros(np.where(np.isnan(nxt), 1.0, nxt))
+        quat_raw = np.clip(np.round(dev * 32768.0), -32768, 32767).astype(int)
     number = 0
     # Start-up date/time packet, then the first periodic one (spec A11).
     yield DateTimePacket.from_datetime(start, number)
     number += 1
     yield DateTimePacket.from_datetime(start, number)
     number += 1
+    if batt_every:
+        yield CalBatteryThermPacket.from_values(battery_voltage, temperature, number)
+        number += 1
     for i in range(len(log)):
         if i and i % rate == 0:
             yield DateTimePacket.from_datetime(start + _dt.timedelta(seconds=i // rate), number)
             number += 1
+        if batt_every and i and i % batt_every == 0:
+            yield CalBatteryThermPacket.from_values(battery_voltage, temperature, number)
+            number += 1
         yield InertialMagPacket.from_si(log.gyro[i], log.accel[i], mag[i], number)
         number += 1
+        if quat_raw is not None and send_quat[i]:
+            yield QuaternionPacket(number, tuple(int(v) for v in quat_raw[i]))
+            number += 1
 
 
-def write_bin(path, log: ImuLog, start: _dt.datetime = LOG_START) -> int:
+def write_bin(path, log: ImuLog, start: _dt.datetime = LOG_START, **layout) -> int:
     """Encode the log as an x-IMU .BIN through the protocol encoder; returns bytes written."""
     from imu_position.protocol.encoder import encode_packet
-    chunks = [encode_packet(r) for r in bin_records(log, start)]
+    chunks = [encode_packet(r) for r in bin_records(log, start, **layout)]
     data = b''.join(chunks)
     with open(path, 'wb') as f:
         f.write(data)
     return len(data)
 
 
-def write_xio_csv(base, log: ImuLog, start: _dt.datetime = LOG_START) -> dict:
-    """x-io's CSV export of the same packets as write_bin, through the protocol package's
-    writer: `<base>_CalInertialAndMag.csv` and `<base>_DateTime.csv`. Returns {path: rows}."""
+def write_xio_csv(base, log: ImuLog, start: _dt.datetime = LOG_START, **layout) -> dict:
+    """x-io's CSV exports of the same packets as write_bin, through the protocol package's
+    writer (`<base>_CalInertialAndMag.csv`, `_DateTime.csv`, `_CalBattAndTherm.csv`,
+    `_Quaternion.csv`, `_RotationMatrix.csv`, `_EulerAngles.csv`). Returns {path: rows}."""
     from imu_position.protocol.xio_csv import write_csv_files
-    return write_csv_files(bin_records(log, start), str(base))
+    return write_csv_files(bin_records(log, start, **layout), str(base))
 
 
 def write_simulation(result: SimulationResult, out_dir, base: Optional[str] = None) -> dict:
@@ -144,10 +171,15 @@ def write_simulation(result: SimulationResult, out_dir, base: Optional[str] = No
         'steps': out / f'{base}_truth_steps.csv',
         'meta': out / f'{base}_meta.json',
     }
-    write_bin(paths['bin'], result.log)
-    for csv_path in write_xio_csv(out / base, result.log):
-        if csv_path.endswith('_DateTime.csv'):
-            paths['datetime'] = Path(csv_path)
+    model = result.meta.get('model', {})
+    layout = {k: model[k] for k in ('battery_voltage', 'temperature', 'battery_rate_hz') if k in model}
+    if 'ahrs_rate_divisor' in model:
+        layout['quaternion_divisor'] = int(model['ahrs_rate_divisor'])
+    write_bin(paths['bin'], result.log, **layout)
+    for csv_path in write_xio_csv(out / base, result.log, **layout):
+        kind = csv_path[len(str(out / base)) + 1:-4]      # e.g. DateTime, Quaternion
+        if kind != 'CalInertialAndMag':
+            paths[kind] = Path(csv_path)
     write_truth_csv(paths['truth'], result.truth)
     write_steps_csv(paths['steps'], result.truth.steps)
     with open(paths['meta'], 'w', encoding='utf-8') as f:

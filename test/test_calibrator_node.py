@@ -209,3 +209,35 @@ def test_malformed_file_at_startup_is_a_clear_error(make_calibrator, tmp_path):
         'calibrator:\n  ros__parameters:\n    mag_offset: [0.0, 0.0]\n')
     with pytest.raises(CalibrationError, match='mag_offset'):
         make_calibrator()
+
+
+def test_console_script_exits_with_one_line_on_a_malformed_file(tmp_path):
+    import os
+    import subprocess
+    import sys
+    bad = tmp_path / 'calibration.yaml'
+    bad.write_text('calibrator:\n  ros__parameters:\n    mag_offset: [0.0, 0.0, 0.0]\n'
+                   '    mag_soft_iron: [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]\n')
+    proc = subprocess.run([sys.executable, '-m', 'imu_position.nodes.calibrator', '--ros-args',
+                           '-p', f'calibration_file:={bad}'], capture_output=True, text=True,
+                          timeout=60, env=dict(os.environ))
+    assert proc.returncode == 2
+    err = proc.stderr.strip().splitlines()
+    assert len(err) == 1 and 'Traceback' not in proc.stderr, proc.stderr
+    assert 'mag_soft_iron' in err[0] and 'determinant' in err[0]
+
+
+def test_collection_is_bounded_by_max_points(make_calibrator):
+    calibrator = make_calibrator(max_points=100)
+    assert calibrator._start_collection(Trigger.Request(), Trigger.Response()).success
+    msg = MagneticField()
+    for i in range(150):
+        msg.magnetic_field.x = 1e-6 * i
+        calibrator._on_mag(msg)
+    nan = MagneticField()
+    nan.magnetic_field.x = float('nan')
+    calibrator._on_mag(nan)
+    assert calibrator.received_mag == 151
+    assert len(calibrator._collection.mag) == 100     # bounded; NaN readings never collected
+    reply = calibrator._stop_collection(Trigger.Request(), Trigger.Response())
+    assert reply.success and '100 magnetometer' in reply.message

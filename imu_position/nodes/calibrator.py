@@ -62,13 +62,33 @@ def _transform_covariance(cov, matrix: np.ndarray):
     return (matrix @ c @ matrix.T).ravel()
 
 
+class _Rows:
+    """A growable float array of fixed width (amortised O(1) append, 8 bytes per value)."""
+
+    def __init__(self, width: int):
+        self._data = np.empty((1024, width))
+        self._count = 0
+
+    def append(self, row) -> None:
+        if self._count == len(self._data):
+            self._data = np.concatenate([self._data, np.empty_like(self._data)])
+        self._data[self._count] = row
+        self._count += 1
+
+    def __len__(self) -> int:
+        return self._count
+
+    def array(self) -> np.ndarray:
+        return self._data[:self._count].copy()
+
+
 class _Collection:
     """Raw readings gathered between start and fit, bounded by max_points per stream."""
 
     def __init__(self, max_points: int):
         self.max_points = max_points
-        self.mag: list = []
-        self.inertial: list = []      # (t, gx, gy, gz, ax, ay, az)
+        self.mag = _Rows(3)
+        self.inertial = _Rows(7)      # t, gx, gy, gz, ax, ay, az
         self.full_warned = False
 
     def full(self) -> bool:
@@ -163,7 +183,7 @@ class CalibratorNode(Node):
             cal = self._calibration
             if self._collecting:
                 self._collect(self._collection.inertial,
-                              (self._stamp_or_now(msg.header.stamp), *gyro, *accel))
+                              np.concatenate([[self._stamp_or_now(msg.header.stamp)], gyro, accel]))
         w = cal.correct_gyro(gyro)
         a = cal.correct_accel(accel)
         out = Imu()
@@ -211,7 +231,7 @@ class CalibratorNode(Node):
 
     def _coverage_detail(self) -> tuple[float, bool]:
         with self._lock:
-            mag = np.array(self._collection.mag) if self._collection.mag else np.zeros((0, 3))
+            mag = self._collection.mag.array()
         if len(mag) > _COVERAGE_SAMPLE:
             mag = mag[np.linspace(0, len(mag) - 1, _COVERAGE_SAMPLE).astype(int)]
         return coverage_estimate(mag)
@@ -254,8 +274,8 @@ class CalibratorNode(Node):
     def _fit_and_save(self, request, response):
         with self._lock:
             self._collecting = False
-            mag = np.array(self._collection.mag, dtype=float).reshape(-1, 3)
-            inertial = np.array(self._collection.inertial, dtype=float).reshape(-1, 7)
+            mag = self._collection.mag.array()
+            inertial = self._collection.inertial.array()
             previous = self._calibration
         params = self._params
         response.success = False

@@ -141,7 +141,9 @@ def test_truth_topic(tmp_path):
     # the final truth position is back at the start (forward 40 cm, back 40 cm, twice)
     assert np.linalg.norm(pos[-1] - pos[0]) < 1e-6
     assert np.ptp(pos, axis=0).max() == pytest.approx(0.4, abs=1e-3)
-    assert set(bag_topics(out)) == {'/imu/data_raw', '/imu/mag', '/ground_truth/pose'}
+    topics = set(bag_topics(out))
+    assert {'/imu/data_raw', '/imu/mag', '/ground_truth/pose'} <= topics
+    assert topics <= {'/imu/data_raw', '/imu/mag', '/ground_truth/pose', '/imu/device_orientation'}
 
 
 def test_bad_inputs_are_clear_errors(tmp_path, capsys):

@@ -51,6 +51,19 @@ def test_calibrate_simulated_log(session, capsys, name):
     assert png.startswith(b'\x89PNG') and len(png) > 20000
 
 
+def test_calibrate_from_a_rosbag2_bag(tmp_path, capsys):
+    bag = pytest.importorskip('imu_position.bag.conversions')
+    log, truth = sim.calibration_session(np.random.default_rng(10), rate=100.0, mag_every=1,
+                                         tumble=20.0, six_faces=False)
+    bag.write_log_bag(log, tmp_path / 'session_bag')
+    assert main(['calibrate', str(tmp_path / 'session_bag'), '-o', str(tmp_path / 'c.yaml'),
+                 '--field-magnitude', '4.9e-5']) == 0
+    cal = load_calibration(str(tmp_path / 'c.yaml'))
+    assert np.linalg.norm(cal.mag_offset - truth.mag.offset) < 0.01 * F
+    assert np.abs(cal.gyro_bias - truth.gyro_bias).max() < 0.002
+    assert 'six orientations' in capsys.readouterr().out    # the note on the accelerometer
+
+
 def test_without_field_magnitude_uses_mean_radius(session, capsys):
     out, truth = session
     assert main(['calibrate', str(out / 'cal.BIN'), '-o', str(out / 'r.yaml')]) == 0

@@ -306,7 +306,7 @@ def test_device_orientation_round_trips_through_the_bin(tmp_path):
     paths = write_simulation(res, tmp_path)
     log = load_log(paths['bin'])
     np.testing.assert_allclose(log.orientation[1:], q[1:], atol=2 / 32768)   # Q15 re-rounding
-    assert {'Quaternion', 'CalBattAndTherm', 'DateTime'} <= set(paths)
+    assert {'quaternion', 'battery', 'datetime', 'rotation_matrix', 'euler_angles'} <= set(paths)
     # layout like the real log: ~half as many quaternion packets as inertial, battery at 4 Hz
     from imu_position.protocol.decoder import XimuDecoder
     from imu_position.protocol.packets import CalBatteryThermPacket, QuaternionPacket

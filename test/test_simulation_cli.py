@@ -75,3 +75,15 @@ def test_custom_scenario_bad_options(argv, needle, capsys):
     assert main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and needle in err[0]
+
+
+def test_csv_exports_equal_decoding_the_bin(tmp_path, capsys):
+    """The simulator's x-io CSVs are byte-identical to `imu-position decode` of its .BIN."""
+    pytest.importorskip('imu_position.cli.decode')
+    sim_dir, dec_dir = tmp_path / 'sim', tmp_path / 'dec'
+    assert main(['simulate', 'square_2d', '-o', str(sim_dir), '--rate', '128']) == 0
+    assert main(['decode', str(sim_dir / 'square_2d_seed0.BIN'), '--out-dir', str(dec_dir)]) == 0
+    decoded = sorted(p.name for p in dec_dir.glob('*.csv'))
+    assert 'square_2d_seed0_CalInertialAndMag.csv' in decoded and len(decoded) == 6
+    for name in decoded:
+        assert (dec_dir / name).read_bytes() == (sim_dir / name).read_bytes(), name

@@ -23,6 +23,9 @@ from imu_position.simulation.trajectory import Step
 TRUTH_HEADER = ['t', 'x', 'y', 'z', 'qw', 'qx', 'qy', 'qz', 'vx', 'vy', 'vz', 'stationary']
 STEPS_HEADER = ['t_start', 't_end', 'x0', 'y0', 'z0', 'x1', 'y1', 'z1']
 LOG_START = _dt.datetime(2000, 1, 1, 0, 0, 0)   # an x-IMU whose clock was never set
+# write_simulation's keys for the x-io CSV exports besides 'csv' (_CalInertialAndMag.csv)
+CSV_KINDS = {'DateTime': 'datetime', 'CalBattAndTherm': 'battery', 'Quaternion': 'quaternion',
+             'RotationMatrix': 'rotation_matrix', 'EulerAngles': 'euler_angles'}
 
 
 # --------------------------------------------------------------------------- truth
@@ -159,8 +162,9 @@ def write_xio_csv(base, log: ImuLog, start: _dt.datetime = LOG_START, **layout) 
 
 
 def write_simulation(result: SimulationResult, out_dir, base: Optional[str] = None) -> dict:
-    """Write <base>.BIN, <base>_CalInertialAndMag.csv (+ _DateTime.csv), <base>_truth.csv,
-    <base>_truth_steps.csv and <base>_meta.json into out_dir; returns {kind: path}."""
+    """Write <base>.BIN, the x-io CSV exports of it (<base>_CalInertialAndMag.csv: key 'csv';
+    the others keyed as in CSV_KINDS), <base>_truth.csv, <base>_truth_steps.csv and
+    <base>_meta.json into out_dir; returns {kind: path}."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     base = base or f'{result.meta.get("scenario", "sim")}_seed{result.meta.get("seed", 0)}'
@@ -177,9 +181,9 @@ def write_simulation(result: SimulationResult, out_dir, base: Optional[str] = No
         layout['quaternion_divisor'] = int(model['ahrs_rate_divisor'])
     write_bin(paths['bin'], result.log, **layout)
     for csv_path in write_xio_csv(out / base, result.log, **layout):
-        kind = csv_path[len(str(out / base)) + 1:-4]      # e.g. DateTime, Quaternion
-        if kind != 'CalInertialAndMag':
-            paths[kind] = Path(csv_path)
+        suffix = csv_path[len(str(out / base)) + 1:-4]      # e.g. DateTime, Quaternion
+        if suffix in CSV_KINDS:
+            paths[CSV_KINDS[suffix]] = Path(csv_path)
     write_truth_csv(paths['truth'], result.truth)
     write_steps_csv(paths['steps'], result.truth.steps)
     with open(paths['meta'], 'w', encoding='utf-8') as f:

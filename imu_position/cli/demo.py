@@ -496,6 +496,8 @@ def add_arguments(parser) -> None:
                         help='samples in flight in the closed loop (default 3; the estimator '
                              'queue holds 5)')
     parser.add_argument('--no-plot', action='store_true', help='do not write demo.png')
+    parser.add_argument('--verbose', action='store_true',
+                        help="show the nodes' INFO log lines (default: warnings and errors)")
     parser.add_argument('--timeout', type=float, default=120.0, metavar='S',
                         help='give up on a replay after S seconds (default 120)')
 
@@ -516,7 +518,8 @@ def run(args) -> int:
         if os.environ.get(var) != want:
             print(f'note: {var} is not {want}; run ./scripts/demo.sh (it sources '
                   f'scripts/ros-env.sh) to keep DDS on loopback')
-    rclpy.init()
+    rclpy.init(args=['imu-position-demo', '--ros-args', '--log-level',
+                     'info' if args.verbose else 'warn'])
     started = time.monotonic()
     bench = real = None
     try:

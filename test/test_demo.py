@@ -1,0 +1,79 @@
+"""The main job, run as a user runs it: `imu-position demo` in its own process."""
+import os
+import re
+import subprocess
+import sys
+
+import pytest
+
+VENV_BIN = os.path.dirname(sys.executable)
+
+
+def metric(text, label):
+    """(live, corrected) numbers of a row of the bench metrics table."""
+    m = re.search(r'\| ' + re.escape(label) + r' \| ([-+\d.]+) \| ([-+\d.]+) \|', text)
+    assert m, f'no row {label!r} in:\n{text}'
+    return float(m.group(1)), float(m.group(2))
+
+
+@pytest.fixture(scope='module')
+def demo_output(tmp_path_factory):
+    out_dir = tmp_path_factory.mktemp('demo')
+    proc = subprocess.run([os.path.join(VENV_BIN, 'imu-position'), 'demo', '--out-dir',
+                           str(out_dir)], capture_output=True, text=True, timeout=240)
+    return proc, out_dir
+
+
+def test_demo_runs_and_loses_nothing(demo_output):
+    proc, out_dir = demo_output
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    text = proc.stdout
+    assert '== 1. Simulated paper bench' in text and '== 2. Real x-IMU log' in text
+    sent = re.findall(r'(\d+) samples sent, (\d+) taken by the estimator, (\d+) lost', text)
+    assert sent == [('6592', '6592', '0'), ('9963', '9963', '0')]
+    assert 'samples lost between the nodes: 0' in text
+    assert 'Traceback' not in proc.stderr
+
+
+def test_demo_bench_table_against_truth(demo_output):
+    text = demo_output[0].stdout
+    steps = re.findall(r'^\| (\d+) \| (0\.\d+) \| (-?\d\.\d+) \| ([-+]\d+\.\d) \| (\d+\.\d) \|$',
+                       text, re.M)
+    assert [s[0] for s in steps] == [str(i) for i in range(1, 11)]
+    assert [float(s[1]) for s in steps] == [0.1] * 4 + [0.4] + [0.1] * 4 + [0.4]
+    # a working chain gets each step within a few centimetres of its length
+    for _, true, est, _, _ in steps:
+        assert abs(float(est) - float(true)) < 0.03
+    assert metric(text, 'end error (m)')[1] < 0.05
+    assert metric(text, 'return-to-start error (m)')[1] < 0.05
+    assert metric(text, 'tilt RMS (deg)')[0] < 2.0
+
+
+def test_demo_walk_summary(demo_output):
+    text = demo_output[0].stdout
+    walked = float(re.search(r'distance walked, horizontal path length \(m\) \| ([\d.]+)',
+                             text).group(1))
+    straightness = float(re.search(r'straightness \(net / walked\) \| ([\d.]+)', text).group(1))
+    stops = int(re.search(r'stationary periods detected \| (\d+)', text).group(1))
+    # a walk in a straight line: the path is nearly straight, the foot rests at every step
+    assert straightness > 0.9
+    assert 5.0 < walked < 50.0
+    assert stops >= 10
+
+
+def test_demo_plot(demo_output):
+    import matplotlib.image as mpimg
+    _, out_dir = demo_output
+    path = os.path.join(out_dir, 'demo.png')
+    image = mpimg.imread(path)
+    height, width = image.shape[:2]
+    assert width > 2 * height > 600            # three panels side by side
+    assert image[..., :3].std() > 0.05         # not blank
+
+
+def test_demo_bad_arguments_are_one_line():
+    proc = subprocess.run([os.path.join(VENV_BIN, 'imu-position'), 'demo', '--window', '9'],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines() == [
+        'imu-position demo: error: --window must be 1..4 (the estimator keeps 5 messages)']

@@ -47,11 +47,12 @@ def main(argv=None) -> int:
     shutil.rmtree(source_dir, ignore_errors=True)
     result = simulate('paper_bench', seed=BENCH_SEED, rate_hz=BENCH_RATE_HZ)
     paths = write_simulation(result, source_dir, base='paper_bench')
-    # Only the .BIN, the truth and the meta are shipped; the x-io CSV exports can be made
-    # again from the .BIN with `imu-position decode`.
-    for kind in ('csv', 'datetime'):
-        if kind in paths and os.path.exists(paths[kind]):
-            os.remove(paths[kind])
+    # Only the .BIN, the truth (with its steps) and the meta are shipped; the x-io CSV
+    # exports can be made again from the .BIN with `imu-position decode`.
+    keep = {os.path.abspath(paths[k]) for k in ('bin', 'truth', 'steps', 'meta')}
+    for name in os.listdir(source_dir):
+        if os.path.abspath(os.path.join(source_dir, name)) not in keep:
+            os.remove(os.path.join(source_dir, name))
     made.append(source_dir)
 
     # The bag holds what the .BIN holds (decoded, so packet quantisation is the same).

@@ -32,8 +32,11 @@ estimator:
     moving_accel_weight: 0.0
     # estimate the gyro bias while stationary
     gyro_bias_estimation: true
+    # also average the gyro bias while moving without turning (rms angular rate below 1.1 deg/s
+    # for 0.5 s)
+    gyro_bias_while_moving: true
     # averaging horizon of the gyro bias (s of stationary data) [0.01, 1e+06]
-    gyro_bias_time_constant: 10.0
+    gyro_bias_time_constant: 3.0
     # gravity removed from the world-frame acceleration (m/s^2) [1, 20]
     g: 9.80665
     # estimate the world-frame acceleration offset (accelerometer bias, tilt leakage) while
@@ -66,10 +69,10 @@ estimator:
     stationary_gyro_threshold: 0.05
     # detector: quiet this long (s) before stationary is declared [0, 100]
     stationary_min_duration: 0.15
-    # detector: stationary needs the speed estimate below this (m/s) or below zupt_speed_ratio
-    # times the speed before the last acceleration pulse; this tells a pause from a cruise. 0 = no
-    # test [0, 100]
-    zupt_velocity_threshold: 0.04
+    # detector: stationary needs the speed gained in acceleration pulses below this (m/s), or
+    # below zupt_speed_ratio times the highest such speed of this motion; this tells a pause from
+    # a cruise. 0 = no test [0, 100]
+    zupt_velocity_threshold: 0.025
     # detector: see zupt_velocity_threshold (a stop pulse removes most of the speed; drift adds
     # about equally to both sides) [0, 1]
     zupt_speed_ratio: 0.5

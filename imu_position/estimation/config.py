@@ -39,7 +39,9 @@ ESTIMATOR_PARAMETERS: tuple[ParameterSpec, ...] = (
                   'moving (1 = the paper, every sample; 0 = only when stationary)',
                   min=0.0, max=1.0),
     ParameterSpec('gyro_bias_estimation', True, 'estimate the gyro bias while stationary'),
-    ParameterSpec('gyro_bias_time_constant', 10.0, 'averaging horizon of the gyro bias (s of '
+    ParameterSpec('gyro_bias_while_moving', True, 'also average the gyro bias while moving '
+                  'without turning (rms angular rate below 1.1 deg/s for 0.5 s)'),
+    ParameterSpec('gyro_bias_time_constant', 3.0, 'averaging horizon of the gyro bias (s of '
                   'stationary data)', min=0.01, max=1.0e6),
     # --- linear acceleration and position ---
     ParameterSpec('g', STANDARD_GRAVITY, 'gravity removed from the world-frame acceleration (m/s^2)',
@@ -70,9 +72,10 @@ ESTIMATOR_PARAMETERS: tuple[ParameterSpec, ...] = (
                   'window (rad/s)', min=0.0, max=100.0),
     ParameterSpec('stationary_min_duration', 0.15, 'detector: quiet this long (s) before '
                   'stationary is declared', min=0.0, max=100.0),
-    ParameterSpec('zupt_velocity_threshold', 0.04, 'detector: stationary needs the speed '
-                  'estimate below this (m/s) or below zupt_speed_ratio times the speed before '
-                  'the last acceleration pulse; this tells a pause from a cruise. 0 = no test',
+    ParameterSpec('zupt_velocity_threshold', 0.025, 'detector: stationary needs the speed '
+                  'gained in acceleration pulses below this (m/s), or below zupt_speed_ratio '
+                  'times the highest such speed of this motion; this tells a pause from a '
+                  'cruise. 0 = no test',
                   min=0.0, max=100.0),
     ParameterSpec('zupt_speed_ratio', 0.5, 'detector: see zupt_velocity_threshold (a stop '
                   'pulse removes most of the speed; drift adds about equally to both sides)',

@@ -52,6 +52,8 @@ TILT_STD_FLOOR = math.radians(1.3)       # unobservable accelerometer bias: ~1.2
 YAW_STD_MAG = math.radians(5.0)
 YAW_STD_START = math.radians(0.5)
 YAW_DRIFT_RATE = math.radians(0.01)      # rad/s residual gyro bias after estimation
+GYRO_QUIET_S = 0.5                       # angular-rate quiet this long before bias-in-motion
+GYRO_QUIET_RATE = 0.02                   # rad/s (1.1 °/s) rms: "not turning" for bias-in-motion
 
 
 @dataclass
@@ -174,6 +176,10 @@ class PositionPipeline:
         self._speed_before_pulse = 0.0
         self._pulse_velocity = [0.0, 0.0, 0.0]
         self._pulse = None
+        self._gyro_pending: deque = deque()
+        self._gyro_quiet_time = 0.0
+        self._turned_at = -math.inf
+        self._relevel_at = None
 
     def reset(self) -> None:
         """Zero position and velocity and re-align from the next samples (biases are kept)."""
@@ -187,6 +193,7 @@ class PositionPipeline:
         self._segment_p: list = []
         self._tau = 0.0
         self._segment_t0 = 0.0
+        self._segment_turned = False
 
     def _align(self, accel, mag, t) -> None:
         """Start an alignment: attitude from this sample now, refined by the mean later."""
@@ -362,16 +369,21 @@ class PositionPipeline:
         may_stop = True
         v_thr = p['zupt_velocity_threshold']
         if p['zupt'] and v_thr > 0.0:
+            # a stop removes most of the highest speed this motion reached
             may_stop = speed <= v_thr or (self._speed_before_pulse > v_thr and
                                           speed <= p['zupt_speed_ratio'] * self._speed_before_pulse)
         stationary = self.detector.update(t, dt, cx, cy, cz, wx, wy, wz, may_stop)
+        if not stationary:
+            relevel = self._relevel_after_turn(t, p)
+            if relevel is not None:
+                cx, cy, cz = cx - relevel[0], cy - relevel[1], cz - relevel[2]
         # "Accelerating": the window-mean |linear acceleration| is above the deadband. Below
         # it the acceleration counts as zero (the paper's deadband, applied where the noise
         # is averaged down instead of on single noisy samples, where it would bias pulses).
         gate = p['deadband'] if p['deadband'] > 0.0 else p['stationary_acc_threshold']
         accelerating = self.detector.acc_stat > gate
-        if accelerating and not self._was_accelerating:
-            self._speed_before_pulse = speed
+        if speed > self._speed_before_pulse:
+            self._speed_before_pulse = speed          # the peak pulse speed of this motion
         self._was_accelerating = accelerating
 
         # -- conditioning --
@@ -388,6 +400,8 @@ class PositionPipeline:
         # -- position --
         window = p['stationary_window']
         correction = None
+        if not stationary and p['gyro_bias_estimation'] and p['gyro_bias_while_moving']:
+            self._gyro_bias_in_motion(t, dt, gx, gy, gz, window)
         if stationary:
             if not was_stationary:
                 correction = self._finish_motion()
@@ -411,7 +425,13 @@ class PositionPipeline:
             elif accelerating:
                 self._last_accelerating_t = t
             in_pulse = t - self._last_accelerating_t < window
-            if in_pulse:
+            # Only pulses without rotation count for the stop test: while the sensor turns the
+            # accelerometer bias (absorbed into tilt at rest) leaks and looks like acceleration.
+            turning = self.detector.gyro_stat > p['stationary_gyro_threshold'] ** 2
+            if turning:
+                self._turned_at = t
+                self._segment_turned = True
+            if in_pulse and t - self._turned_at >= window:
                 pv = self._pulse_velocity
                 self._pulse_velocity = [pv[0] + a_int[0] * dt, pv[1] + a_int[1] * dt,
                                         pv[2] + a_int[2] * dt]
@@ -546,7 +566,9 @@ class PositionPipeline:
             dt_arr = np.array(self._segment_dt)
             tau_arr = np.array(self._segment_tau)
             residual = np.array(self.velocity)
-            if keep_rest:
+            if keep_rest and not self._segment_turned:
+                # (a turn's tilt error comes from gyro scale/misalignment, not from a bias
+                # drifting linearly in time: only the linear correction below applies then)
                 phi = self._tilt_error()
                 d_tau = np.diff(np.concatenate([[tau_arr[0] - dt_arr[0]], tau_arr]))
                 v_err, p_err = tilt_drift_errors(t_arr, dt_arr, d_tau, self._segment_t0, phi,
@@ -587,17 +609,61 @@ class PositionPipeline:
         b = self.gyro_bias
         self.gyro_bias = [b[0] - k * bx, b[1] - k * by, b[2] - k * bz]
 
+    def _relevel_after_turn(self, t, p):
+        """One window after a turn ends, take the window-mean acceleration as the new offset.
+
+        Turning moves the accelerometer bias that was absorbed into the tilt at rest to other
+        world axes, where it looks like a constant acceleration until the next rest. A turn
+        ends with the sensor at rest or cruising, so the acceleration right after it is zero:
+        what the window shows then is that leak. Returns the shift applied, or None.
+        """
+        d = self.detector
+        if d.gyro_stat > p['stationary_gyro_threshold'] ** 2:
+            self._relevel_at = t + p['stationary_window']
+            return None
+        if self._relevel_at is None or t < self._relevel_at:
+            return None
+        self._relevel_at = None
+        if not p['acc_offset_estimation']:
+            return None
+        mx, my, mz = d.window_mean()
+        o = self.acc_offset
+        self.acc_offset = [o[0] + mx, o[1] + my, o[2] + mz]
+        d.shift(mx, my, mz)
+        self.stats['relevels'] = self.stats.get('relevels', 0) + 1
+        return (mx, my, mz)
+
+    def _gyro_bias_in_motion(self, t, dt, gx, gy, gz, window) -> None:
+        """A linear unit does not turn: while the angular rate stays quiet the gyro bias can
+        be averaged in motion too (like Fusion's offset algorithm), samples ≥ one window old
+        after ≥ GYRO_QUIET_S of quiet, so that the start of a turn never enters the mean."""
+        d = self.detector
+        limit = min(d.gyro_threshold, GYRO_QUIET_RATE)
+        if d.gyro_stat > limit * limit:
+            self._gyro_quiet_time = 0.0
+            self._gyro_pending.clear()
+            return
+        self._gyro_quiet_time += dt
+        self._gyro_pending.append((t, dt, gx, gy, gz))
+        if self._gyro_quiet_time < GYRO_QUIET_S:
+            return
+        while self._gyro_pending and self._gyro_pending[0][0] <= t - window:
+            _, sdt, sx, sy, sz = self._gyro_pending.popleft()
+            self._feed_gyro_bias(sdt, sx, sy, sz)
+
+    def _feed_gyro_bias(self, dt, gx, gy, gz) -> None:
+        w = min(self._bias_weight + dt, self.params['gyro_bias_time_constant'])
+        self._bias_weight = w
+        k = dt / w
+        b = self.gyro_bias
+        self.gyro_bias = [b[0] + k * (gx - b[0]), b[1] + k * (gy - b[1]), b[2] + k * (gz - b[2])]
+
     def _trust_stationary_sample(self, s) -> None:
         """A stationary sample one window old: feed the gyro bias and the at-rest mean."""
         _, dt, gx, gy, gz, ax, ay, az = s
         p = self.params
         if p['gyro_bias_estimation']:
-            w = min(self._bias_weight + dt, p['gyro_bias_time_constant'])
-            self._bias_weight = w
-            k = dt / w
-            b = self.gyro_bias
-            self.gyro_bias = [b[0] + k * (gx - b[0]), b[1] + k * (gy - b[1]),
-                              b[2] + k * (gz - b[2])]
+            self._feed_gyro_bias(dt, gx, gy, gz)
         w = min(self._rest_weight + dt, p['acc_offset_time_constant'])
         self._rest_weight = w
         k = dt / w

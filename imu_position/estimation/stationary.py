@@ -81,6 +81,22 @@ class StationaryDetector:
                 self.stationary = True
         return self.stationary
 
+    def window_mean(self):
+        n = len(self.buf)
+        if n == 0:
+            return (0.0, 0.0, 0.0)
+        return (self.sum[0] / n, self.sum[1] / n, self.sum[2] / n)
+
+    def shift(self, dx: float, dy: float, dz: float) -> None:
+        """Subtract a constant from the buffered accelerations (the offset was re-estimated)."""
+        self.buf = deque((t, ax - dx, ay - dy, az - dz, w2) for (t, ax, ay, az, w2) in self.buf)
+        n = len(self.buf)
+        self.sum[0] -= n * dx
+        self.sum[1] -= n * dy
+        self.sum[2] -= n * dz
+        mx, my, mz = self.window_mean()
+        self.acc_stat = (mx * mx + my * my + mz * mz) ** 0.5
+
     @property
     def accelerating(self) -> bool:
         """The window's mean acceleration is above threshold (used by the cruise model)."""

@@ -191,3 +191,45 @@ def test_unknown_type_registered_from_definition(tmp_path):
         assert (t_ns, msgtype, msg.value, msg.label) == (10, 'my_pkg/msg/Reading', 1.5, 'a')
     finally:
         jazzy_typestore.cache_clear()
+
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+@pytest.mark.parametrize('name', ['paper_bench', 'ximu_straight_line'])
+def test_shipped_bags_are_jazzy_bags_under_5_mb(name):
+    path = os.path.join(REPO, 'bags', name)
+    size = sum(os.path.getsize(os.path.join(path, f)) for f in os.listdir(path))
+    assert size < 5 * 1024 * 1024
+    info = yaml.safe_load(open(os.path.join(path, 'metadata.yaml')))['rosbag2_bagfile_information']
+    assert (info['version'], info['storage_identifier'], info['ros_distro']) == (9, 'mcap', 'jazzy')
+    assert info['relative_file_paths'] == [f'{name}.mcap']
+    for entry in info['topics_with_message_count']:
+        assert entry['topic_metadata']['type_description_hash'] == \
+            jazzy_typestore().hash_rihs01(entry['topic_metadata']['type'])
+
+
+def test_shipped_bench_bag_holds_its_source():
+    """bags/paper_bench = decoded bags/paper_bench_source/paper_bench.BIN + the truth CSV."""
+    from imu_position.io.logs import load_log
+    source = os.path.join(REPO, 'bags', 'paper_bench_source')
+    bag = os.path.join(REPO, 'bags', 'paper_bench')
+    log = load_log(os.path.join(source, 'paper_bench.BIN'))
+    back = read_imu_bag(bag)
+    np.testing.assert_allclose(back.t, log.t, atol=1e-9)
+    np.testing.assert_array_equal(back.gyro, log.gyro)
+    np.testing.assert_array_equal(back.accel, log.accel)
+    np.testing.assert_array_equal(np.isnan(back.mag), np.isnan(log.mag))
+    truth = read_truth_csv(os.path.join(source, 'paper_bench_truth.csv'))
+    _, pos, quat = read_pose_topic(bag)
+    np.testing.assert_allclose(pos, truth['position'], atol=1e-12)
+    np.testing.assert_allclose(quat, truth['orientation'], atol=1e-12)
+
+
+def test_process_accepts_a_bag(tmp_path):
+    out = tmp_path / 'walk.csv'
+    bag = os.path.join(REPO, 'bags', 'ximu_straight_line')
+    assert cli_main(['process', bag, '-o', str(out), '--no-progress']) == 0
+    rows = out.read_text().strip().splitlines()
+    assert rows[0].startswith('t,x,y,z,qw,qx,qy,qz')
+    assert len(rows) - 1 == 9963

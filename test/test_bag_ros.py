@@ -174,3 +174,25 @@ def test_record_describes_types_outside_the_typestore():
     assert 'byte level' in text
     types = get_types_from_msg(main, 'diagnostic_msgs/msg/DiagnosticArray')
     assert 'diagnostic_msgs/msg/DiagnosticArray' in types
+
+
+def test_play_cli_subprocess(rclpy_context, source_bag):
+    """`imu-position play` in its own process: every message arrives, fields as in the bag."""
+    import rclpy
+    import rclpy.qos
+    from sensor_msgs.msg import Imu
+    node = rclpy.create_node('listener', context=rclpy_context)
+    imu = Collector(node, Imu, '/imu/data_raw', qos=rclpy.qos.QoSProfile(depth=1000))
+    with Spinner(rclpy_context, node):
+        proc = subprocess.run([os.path.join(VENV_BIN, 'imu-position'), 'play', source_bag,
+                               '--rate', '0', '--topics', '/imu/data_raw',
+                               '--wait-for-subscribers', '30'],
+                              capture_output=True, text=True, timeout=90)
+        assert proc.returncode == 0, proc.stderr
+        assert wait_for(lambda: len(imu) == 400, timeout=10)
+    assert 'played /imu/data_raw 400' in proc.stdout
+    got = [(m.header.stamp.sec, m.header.stamp.nanosec, m.angular_velocity.x,
+            m.linear_acceleration.z) for m in imu.messages]
+    want = [(f[0], f[1], f[3], f[8]) for f in fields(source_bag, '/imu/data_raw')]
+    assert got == want
+    node.destroy_node()

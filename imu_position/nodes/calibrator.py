@@ -50,8 +50,12 @@ from imu_position.parameters import ParameterError
 
 NODE_NAME = 'calibrator'
 _CALIBRATION_KEYS = {s.name for s in CALIBRATION_PARAMETERS}
-# Live coverage uses at most this many readings (evenly spread) to stay cheap.
+# Live coverage and the fit use at most this many magnetometer readings (evenly spread in
+# time): the fit runs in the service callback, which holds up the streams while it runs
+# (about 0.2 s for 20 000 readings, seconds for 200 000), and more readings than this no
+# longer change the result measurably (its scatter falls as 1/sqrt(N)).
 _COVERAGE_SAMPLE = 20000
+_FIT_SAMPLE = 20000
 
 
 def _transform_covariance(cov, matrix: np.ndarray):
@@ -283,6 +287,8 @@ class CalibratorNode(Node):
             response.message = 'no magnetometer readings collected: call ~/start_collection first'
             self.get_logger().error(response.message)
             return response
+        if len(mag) > _FIT_SAMPLE:
+            mag = mag[np.linspace(0, len(mag) - 1, _FIT_SAMPLE).astype(int)]
         rate = _sample_rate(inertial[:, 0]) if len(inertial) > 1 else 0.0
         try:
             result = fit_calibration(mag, inertial[:, 1:4], inertial[:, 4:7], rate,

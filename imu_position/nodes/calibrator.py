@@ -52,7 +52,7 @@ NODE_NAME = 'calibrator'
 _CALIBRATION_KEYS = {s.name for s in CALIBRATION_PARAMETERS}
 # Live coverage and the fit use at most this many magnetometer readings (evenly spread in
 # time): the fit runs in the service callback, which holds up the streams while it runs
-# (about 0.2 s for 20 000 readings, seconds for 200 000), and more readings than this no
+# (measured here: ~0.2 s for 20 000 readings, ~5 s for 200 000), and more readings than this no
 # longer change the result measurably (its scatter falls as 1/sqrt(N)).
 _COVERAGE_SAMPLE = 20000
 _FIT_SAMPLE = 20000

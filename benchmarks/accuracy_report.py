@@ -359,6 +359,19 @@ def main(argv=None):
                  f'{a_live["mean_abs_step_error_pct"]:.2f} % '
                  f'(ratio {a_paper["mean_abs_step_error_pct"] / a_live["mean_abs_step_error_pct"]:.1f}×); '
                  f'end error {a_paper["end_error_m"] * 100:.1f} cm vs {a_live["end_error_m"] * 100:.2f} cm.\n')
+    for m in [m for m in OWN_METHODS if m.startswith('live ')]:
+        a_other = aggregate([s for _, s in pb[m]])
+        w.append(f'Motion model: default ({DEFAULT_MOTION_MODEL}) vs {m}: mean step error '
+                 f'{a_live["mean_abs_step_error_pct"]:.2f} % vs {a_other["mean_abs_step_error_pct"]:.2f} %, '
+                 f'worst {a_live["worst_step_error_pct"]:.2f} % vs {a_other["worst_step_error_pct"]:.2f} %, '
+                 f'end error {a_live["end_error_m"] * 100:.2f} cm vs {a_other["end_error_m"] * 100:.2f} cm, '
+                 f'lateral drift {a_live["lateral_drift_m"] * 100:.2f} vs {a_other["lateral_drift_m"] * 100:.2f} cm.\n')
+    w.append(f'Against the noise floor: live mean step error {a_live["mean_abs_step_error_pct"]:.2f} % = '
+             f'{a_live["mean_abs_step_error_pct"] / floor_pb.floor_mean_step_pct:.2f} × the mean 1σ '
+             f'floor; end error {a_live["end_error_m"] * 100:.2f} cm = '
+             f'{a_live["end_error_m"] / floor_pb.floor_end_m:.2f} × the whole-run floor. (A mean '
+             '|error| of a Gaussian is 0.8 σ; below 1 × needs more than zero-velocity updates, '
+             'e.g. the cruise model.)\n')
     w.append('### Per-step error (mean |error| over seeds, %)\n')
     w.append(per_step_table(pb, methods))
     w.append('')
@@ -386,6 +399,18 @@ def main(argv=None):
         w.append(summary_table(results[scen]))
         w.append('')
 
+    w.append('## Orientation on every scenario (RMS after the first second, mean over seeds)\n')
+    w.append('| scenario | live tilt ° | best peer tilt ° | live heading ° | best peer heading ° |')
+    w.append('|---|---:|---:|---:|---:|')
+    for scen in scenarios:
+        per = results[scen]
+        al = aggregate([s for _, s in per['live']])
+        peers_a = {p: aggregate([s for _, s in per[p]]) for p in ORIENTATION_PEERS}
+        bt = min(peers_a, key=lambda p: peers_a[p]['tilt_rms_deg'])
+        bh = min(peers_a, key=lambda p: peers_a[p]['heading_rms_deg'])
+        w.append(f'| {scen} | {al["tilt_rms_deg"]:.2f} | {peers_a[bt]["tilt_rms_deg"]:.2f} ({bt}) | '
+                 f'{al["heading_rms_deg"]:.2f} | {peers_a[bh]["heading_rms_deg"]:.2f} ({bh}) |')
+    w.append('')
     w.append('## Throughput (same run, same logs)\n')
     ref = timing['imufusion'][0] / timing['imufusion'][1]
     w.append('| what | samples/s | ratio to imufusion\'s per-sample loop |')

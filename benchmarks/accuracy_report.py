@@ -348,17 +348,18 @@ def main(argv=None):
     a_best = aggregate([s for _, s in pb[best]])
     best_h = min(ORIENTATION_PEERS, key=lambda p: aggregate([s for _, s in pb[p]])['heading_rms_deg'])
     a_best_h = aggregate([s for _, s in pb[best_h]])
+    tilt_ok = a_live['tilt_rms_deg'] <= a_best['tilt_rms_deg']
+    head_ok = a_live['heading_rms_deg'] <= a_best_h['heading_rms_deg']
     w.append(f'Orientation (target: no worse than the best of {", ".join(ORIENTATION_PEERS)}): '
              f'live tilt RMS {a_live["tilt_rms_deg"]:.2f}° vs best peer {best} '
-             f'{a_best["tilt_rms_deg"]:.2f}° ({"met" if a_live["tilt_rms_deg"] <= a_best["tilt_rms_deg"] else "**not met**"}); '
+             f'{a_best["tilt_rms_deg"]:.2f}° ({"met" if tilt_ok else "**not met**"}); '
              f'live heading RMS {a_live["heading_rms_deg"]:.2f}° vs best peer {best_h} '
-             f'{a_best_h["heading_rms_deg"]:.2f}° '
-             f'({"met" if a_live["heading_rms_deg"] <= a_best_h["heading_rms_deg"] else "**not met**"}).\n')
+             f'{a_best_h["heading_rms_deg"]:.2f}° ({"met" if head_ok else "**not met**"}).\n')
     if np.isfinite(a_paper['mean_abs_step_error_pct']) and a_live['mean_abs_step_error_pct'] > 0:
+        ratio = a_paper['mean_abs_step_error_pct'] / a_live['mean_abs_step_error_pct']
         w.append(f'Paper mode vs live: mean step error {a_paper["mean_abs_step_error_pct"]:.1f} % vs '
-                 f'{a_live["mean_abs_step_error_pct"]:.2f} % '
-                 f'(ratio {a_paper["mean_abs_step_error_pct"] / a_live["mean_abs_step_error_pct"]:.1f}×); '
-                 f'end error {a_paper["end_error_m"] * 100:.1f} cm vs {a_live["end_error_m"] * 100:.2f} cm.\n')
+                 f'{a_live["mean_abs_step_error_pct"]:.2f} % (ratio {ratio:.1f}×); end error '
+                 f'{a_paper["end_error_m"] * 100:.1f} cm vs {a_live["end_error_m"] * 100:.2f} cm.\n')
     for m in [m for m in OWN_METHODS if m.startswith('live ')]:
         a_other = aggregate([s for _, s in pb[m]])
         w.append(f'Motion model: default ({DEFAULT_MOTION_MODEL}) vs {m}: mean step error '

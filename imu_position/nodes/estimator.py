@@ -32,8 +32,12 @@ Service:
 Time: each sample's time is its header stamp (integer nanoseconds relative to the
 first stamp, so no precision is lost to the epoch). A zero stamp means "unset":
 the node then advances time by constant_dt, or by the inferred sample period
-when constant_dt is 0. Stamps that go backwards or repeat are passed on as they
-are; the pipeline resets itself on them and counts it.
+when constant_dt is 0. A stamp that repeats or goes back by less than realign_gap
+(a duplicated or out-of-order message) is dropped and counted (stale_stamps_dropped):
+passed on, it would make the pipeline re-align and zero the velocity mid-move. A
+larger step back is a new time base (a bag played again): the pipeline re-aligns on
+it and counts it. Stamp steps of more than 1.5 periods count the samples missed
+(input_samples_missed: best-effort losses upstream, gaps).
 
 Covariances: orientation from the pipeline. Position and velocity variances are a
 grown estimate: the input's linear_acceleration_covariance (per-sample variance)
@@ -78,6 +82,8 @@ CORE_PARAMETER_NAMES = frozenset(s.name for s in ESTIMATOR_PARAMETERS)
 # Indices into a row-major 6x6 covariance (x, y, z, rot x, rot y, rot z).
 _POSITION_DIAGONAL = np.array([0, 7, 14])
 _ROTATION_BLOCK = np.array([21, 22, 23, 27, 28, 29, 33, 34, 35])
+# Node counters of refused or missing input: diagnostics WARN when one grows.
+_NODE_REJECTIONS = ('mag_rejected_nonfinite', 'stale_stamps_dropped', 'input_samples_missed')
 OUTPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                         reliability=ReliabilityPolicy.RELIABLE)
 
@@ -216,7 +222,10 @@ class EstimatorNode(Node):
             'imu_messages': 0, 'mag_messages': 0, 'estimates': 0, 'not_estimated': 0,
             'mag_rejected_nonfinite': 0, 'mag_attached': 0, 'stamp_fallbacks': 0,
             'corrections_applied': 0, 'resets_requested': 0,
+            'stale_stamps_dropped': 0, 'input_samples_missed': 0,
         }
+        self._last_stamp_ns: Optional[int] = None
+        self._recent_steps_ns: deque = deque(maxlen=1024)  # the smallest is the period
         self._pending_mag: Optional[np.ndarray] = None
         self._pending_mag_stamp_ns = 0
         self._path: deque = deque(maxlen=values['path_max_length'])
@@ -344,6 +353,8 @@ class EstimatorNode(Node):
             self._last_input_arrival = arrival
             if msg.header.frame_id:
                 self._child_from_message = msg.header.frame_id
+            if stamp_ns > 0 and self._stale_or_missed(stamp_ns):
+                return
             t = self._sample_clock.time_of(stamp_ns, arrival)
             if stamp_ns <= 0:
                 self.counters['stamp_fallbacks'] += 1
@@ -368,6 +379,32 @@ class EstimatorNode(Node):
             self.counters['estimates'] += 1
             self._last_estimate = estimate
             self._publish_estimate(msg, estimate, out_stamp)
+
+    def _stale_or_missed(self, stamp_ns: int) -> bool:
+        """True for a repeated or late stamp (at or before the previous one, by less than
+        realign_gap): a duplicate or out-of-order message, dropped and counted. The pipeline
+        would re-align on it and zero the velocity mid-move; a larger step back is a new
+        time base (e.g. a bag played again) and goes on to re-align. Forward steps of more
+        than 1.5 stamp periods count the samples missed (best-effort losses, gaps)."""
+        last = self._last_stamp_ns
+        if last is not None:
+            back = last - stamp_ns
+            if 0 <= back < self._values['realign_gap'] * 1e9:
+                self.counters['stale_stamps_dropped'] += 1
+                self.get_logger().warning(
+                    'dropped an imu/data_raw message stamped at or before the previous one '
+                    f"({self.counters['stale_stamps_dropped']} so far)",
+                    throttle_duration_sec=5.0)
+                return True
+            # the period is the smallest recent step: losses only ever make steps longer
+            step = -back
+            period = min(self._recent_steps_ns) if self._recent_steps_ns else 0
+            if period and step > 1.5 * period:
+                self.counters['input_samples_missed'] += int(round(step / period)) - 1
+            if step > 0:
+                self._recent_steps_ns.append(step)
+        self._last_stamp_ns = stamp_ns
+        return False
 
     # ------------------------------------------------------------------ outputs
     def _child_frame(self) -> str:
@@ -516,6 +553,8 @@ class EstimatorNode(Node):
             self._stationary = None
             self._last_estimate = None
             self._pending_mag = None
+            self._last_stamp_ns = None
+            self._recent_steps_ns.clear()
             self._reset_covariance()
         self._publish_path()
         self.get_logger().info('reset: position and velocity zeroed, re-aligning')
@@ -538,7 +577,7 @@ class EstimatorNode(Node):
             last = self._last_input_arrival
             previous = self._last_stats_snapshot
             self._last_stats_snapshot = dict(
-                stats, **{'node.mag_rejected_nonfinite': counters['mag_rejected_nonfinite']})
+                stats, **{f'node.{k}': counters[k] for k in _NODE_REJECTIONS})
 
         status = DiagnosticStatus()
         status.name = f'{self.get_name()}: position pipeline'
@@ -551,8 +590,7 @@ class EstimatorNode(Node):
         grown = [k for k, v in stats.items()
                  if k.startswith('rejected') and isinstance(v, (int, float))
                  and v > previous.get(k, 0)]
-        if counters['mag_rejected_nonfinite'] > previous.get('node.mag_rejected_nonfinite', 0):
-            grown.append('mag_rejected_nonfinite')
+        grown += [k for k in _NODE_REJECTIONS if counters[k] > previous.get(f'node.{k}', 0)]
         if grown:
             problems.append('rejected input since the last report: ' + ', '.join(grown))
         status.level = DiagnosticStatus.WARN if problems else DiagnosticStatus.OK

@@ -5,9 +5,14 @@ Each topic gets a real rclpy publisher of its recorded type (reliable, volatile,
 last 100) and the stored CDR bytes are published as they are. Message i goes out at
 start + (t_i - t_0) / rate on the monotonic clock, t_i being the recorded (bag) time.
 --rate 0 plays as fast as possible with flow control: each publisher keeps the last
-10 messages (a default subscriber's depth) and, whenever those 10 are out, waits until
-every reliable subscriber has acknowledged them (waiting exactly when the history is
-full makes Fast DDS ask for the acknowledgement at once). See BagPlayer for the limits.
+5 messages (half a default subscriber's depth of 10) and, whenever those 5 are out,
+waits until every reliable subscriber has acknowledged them (waiting exactly when the
+history is full makes Fast DDS ask for the acknowledgement at once). Measured on a
+busy 2-core machine, 9963 Imu messages to a default (depth 10, SingleThreadedExecutor)
+subscriber in another process at about 650 messages/s: 3 runs of 4 lost nothing, one
+lost 40 (0.4 %); with 10 in flight 0.1-1.6 % were lost. Acknowledgements cannot tell
+when a subscriber's callback falls behind (see BagPlayer): for a guarantee, use a
+deeper subscriber queue or --rate > 0.
 --clock also publishes /clock (rosgraph_msgs/Clock) with the bag time, for
 use_sim_time nodes. rclpy is imported only when the command runs.
 """
@@ -49,7 +54,7 @@ class BagPlayer:
 
     def __init__(self, node, bag_path, rate: float = 1.0, topics: Optional[Iterable[str]] = None,
                  clock: bool = False, clock_rate: float = 100.0, loop: bool = False,
-                 qos_depth: int = 100, flow_depth: int = 10, ack_timeout: float = 2.0,
+                 qos_depth: int = 100, flow_depth: int = 5, ack_timeout: float = 2.0,
                  flow: Optional[Callable[[int], None]] = None):
         from imu_position.bag.reader import bag_topics
         from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy

@@ -564,3 +564,64 @@ def test_mag_reading_that_overtakes_its_imu_sample_still_joins_it(rclpy_context)
         rig.settle()
         assert rig.node.counters['mag_attached'] == has_mag.sum()
         _compare_with_batch(rig, log, log.t, result.position, result.orientation)
+
+
+# ----------------------------------------------------------------------------- console script
+def _estimator_command():
+    script = os.path.join(os.path.dirname(sys.executable), 'estimator')
+    if os.path.exists(script):
+        return [script]
+    return [sys.executable, '-c', 'import sys; from imu_position.nodes.estimator import main; '
+            'sys.exit(main())']
+
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+@pytest.mark.parametrize('executor', ['single_threaded', 'events'])
+def test_console_script_runs_with_the_params_file_and_stops_on_sigint(rclpy_context, executor):
+    import signal
+    cmd = _estimator_command() + ['--ros-args', '--params-file',
+                                  os.path.join(REPO, 'config', 'estimator.yaml'),
+                                  '-p', f'executor:={executor}']
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        peer = rclpy.create_node('console_script_peer', context=rclpy_context)
+        pub = peer.create_publisher(Imu, 'imu/data_raw', RELIABLE_SENSOR_QOS)
+        poses = Collector(peer, PoseStamped, 'pose')
+        with Spinner(rclpy_context, peer):
+            assert wait_for_match(pub, 1, timeout=30), proc.stderr.read() if proc.poll() else ''
+            assert wait_for_match(poses.sub, 1, timeout=30)
+            # Discovery may still be settling on the node's side: keep publishing (paced)
+            # until poses come back, instead of counting on the first messages.
+            log, _ = stationary_log(30.0)
+            deadline = time.monotonic() + 30
+            i = 0
+            while len(poses) < 50 and time.monotonic() < deadline and i < len(log):
+                pub.publish(imu_message(STAMP0_NS + int(round(log.t[i] * 1e9)),
+                                        log.gyro[i], log.accel[i]))
+                i += 1
+                time.sleep(1.0 / RATE)  # pacing only; the loop ends on a condition
+            assert len(poses) >= 50, f'{len(poses)} poses after {i} Imu messages'
+            assert poses.messages[-1].header.frame_id == 'odom'
+        peer.destroy_node()
+    finally:
+        proc.send_signal(signal.SIGINT)
+        try:
+            out, err = proc.communicate(timeout=20)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            out, err = proc.communicate()
+    assert proc.returncode == 0, err
+    assert 'Traceback' not in err
+
+
+@pytest.mark.parametrize('override, needle', [
+    ('alpha:=1.5', 'alpha'), ('alpha:=abc', 'alpha'), ('world_frame_id:=/odom', 'world_frame_id')])
+def test_console_script_rejects_a_bad_parameter_in_one_line(override, needle):
+    proc = subprocess.run(_estimator_command() + ['--ros-args', '-p', override],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2
+    lines = [line for line in proc.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and needle in lines[0] and lines[0].startswith('estimator: error:'), \
+        proc.stderr

@@ -60,6 +60,7 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, TransformStamped
 from nav_msgs.msg import Odometry, Path
+from rclpy.exceptions import NameValidationException, ParameterException
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu, MagneticField
@@ -621,8 +622,9 @@ def main(args=None) -> int:
     rclpy.init(args=args)
     try:
         node = EstimatorNode()
-    except ParameterError as exc:
-        print(f'estimator: error: {exc}', file=sys.stderr)
+    except (ParameterError, ParameterException, NameValidationException) as exc:
+        # One clear line, no traceback: rclpy's own range/type checks raise these.
+        print(f'estimator: error: {" ".join(str(exc).split())}', file=sys.stderr)
         rclpy.try_shutdown()
         return 2
     # spin_node loops on spin_once(timeout), which also keeps the EventsExecutor

@@ -90,6 +90,9 @@ estimator:
     # cruise: where the acceleration is inside the deadband hold the velocity (a linear unit or
     # gantry cruises between pulses); free: integrate every sample one of free, cruise
     motion_model: "cruise"
+    # cruise model: once the pulses agree on a line (a linear unit), keep only the component along
+    # it of a pulse within 10 deg of it
+    rail_constraint: true
     # cruise model: a pulse that changes the velocity by less than this (m/s) is noise or drift
     # crossing the deadband and is undone [0, 100]
     cruise_min_pulse: 0.02

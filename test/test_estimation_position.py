@@ -81,7 +81,7 @@ def test_run_batch_equals_streaming_sample_for_sample():
 def test_corrections_are_reported_once_and_history_is_corrected():
     log, truth = linear_moves([0.1, 0.1], q_sensor=TILT, accel_noise=0.1, gyro_noise=0.004,
                               accel_bias=(0.0, 0.05, 0.1), seed=2)
-    pipe = PositionPipeline()
+    pipe = PositionPipeline({'motion_model': 'free'})   # free integration: drift to correct
     corrections = []
     live = []
     for s in log.samples():
@@ -100,7 +100,12 @@ def test_corrections_are_reported_once_and_history_is_corrected():
     err_live = np.abs(np.array(live) - truth['position']).mean()
     err_hist = np.abs(p_h - truth['position']).mean()
     assert err_hist < err_live
-    corr = run_batch(log, corrected=True)
+    # the history holds exactly what the corrections said, at their stamps
+    idx = np.searchsorted(t_h, c.t)
+    assert np.allclose(p_h[idx], c.position) or len(moves) > 1
+    last = moves[-1].correction
+    assert np.allclose(p_h[np.searchsorted(t_h, last.t)], last.position)
+    corr = run_batch(log, {'motion_model': 'free'}, corrected=True)
     assert np.allclose(corr.position, p_h)
 
 

@@ -91,6 +91,9 @@ ESTIMATOR_PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec('motion_model', 'cruise', 'cruise: where the acceleration is inside the '
                   'deadband hold the velocity (a linear unit or gantry cruises between pulses); '
                   'free: integrate every sample', choices=MOTION_MODELS),
+    ParameterSpec('rail_constraint', True, 'cruise model: once the pulses agree on a line '
+                  '(a linear unit), keep only the component along it of a pulse within 10 deg '
+                  'of it'),
     ParameterSpec('cruise_min_pulse', 0.02, 'cruise model: a pulse that changes the velocity by '
                   'less than this (m/s) is noise or drift crossing the deadband and is undone',
                   min=0.0, max=100.0),

@@ -53,6 +53,8 @@ YAW_STD_MAG = math.radians(5.0)
 YAW_STD_START = math.radians(0.5)
 YAW_DRIFT_RATE = math.radians(0.01)      # rad/s residual gyro bias after estimation
 GYRO_QUIET_S = 0.5                       # angular-rate quiet this long before bias-in-motion
+RAIL_COS = math.cos(math.radians(10.0))  # a pulse this close to the learned rail is on it
+RAIL_MIN_PULSE = 0.05                    # m/s: pulses that teach the rail direction
 GYRO_QUIET_RATE = 0.02                   # rad/s (1.1 °/s) rms: "not turning" for bias-in-motion
 
 
@@ -180,6 +182,8 @@ class PositionPipeline:
         self._gyro_quiet_time = 0.0
         self._turned_at = -math.inf
         self._relevel_at = None
+        self._rail_m = np.zeros((3, 3))
+        self._rail_count = 0
 
     def reset(self) -> None:
         """Zero position and velocity and re-align from the next samples (biases are kept)."""
@@ -435,7 +439,11 @@ class PositionPipeline:
                 pv = self._pulse_velocity
                 self._pulse_velocity = [pv[0] + a_int[0] * dt, pv[1] + a_int[1] * dt,
                                         pv[2] + a_int[2] * dt]
-            if self._cruise and not in_pulse:
+            settling = self._relevel_at is not None   # a turn just ended: offset not re-levelled
+            if self._cruise and (not in_pulse or turning or settling):
+                # (a gantry turns on the spot or at constant velocity; while it turns, and until
+                # the offset is re-levelled after the turn, the accelerometer shows mostly its
+                # own bias moving to other axes)
                 # between pulses a linear unit cruises: hold the velocity
                 if self._pulse is not None:
                     self._end_pulse()
@@ -460,7 +468,7 @@ class PositionPipeline:
             lb.popleft()
 
     def _start_pulse(self) -> None:
-        self._pulse = {'v0': list(self.velocity), 'tau0': self._tau,
+        self._pulse = {'v0': list(self.velocity), 'tau0': self._tau, 't0': self._t_prev,
                        'seg0': len(self._segment_t), 'dp': [0.0, 0.0, 0.0], 'dp_hist': []}
 
     def _end_pulse(self) -> None:
@@ -470,6 +478,13 @@ class PositionPipeline:
         v, v0 = self.velocity, pulse['v0']
         dv = [v[0] - v0[0], v[1] - v0[1], v[2] - v0[2]]
         if math.sqrt(dv[0] ** 2 + dv[1] ** 2 + dv[2] ** 2) >= self.params['cruise_min_pulse']:
+            if self.params['rail_constraint']:
+                if pulse['t0'] <= self._turned_at:
+                    # it turned since the pulse began: the rail (if any) is not known any more
+                    self._rail_m = np.zeros((3, 3))
+                    self._rail_count = 0
+                else:
+                    self._project_on_rail(pulse, dv)
             return
         self.stats['pulses_undone'] = self.stats.get('pulses_undone', 0) + 1
         dp = pulse['dp']
@@ -486,6 +501,35 @@ class PositionPipeline:
             row = self._segment_p[k]
             self._segment_p[k] = (row[0] - hist[0], row[1] - hist[1], row[2] - hist[2])
             self._segment_tau[k] = pulse['tau0']
+
+    def _project_on_rail(self, pulse, dv) -> None:
+        """A linear unit moves along one line: once the pulses so far agree on a direction u,
+        a pulse within RAIL_ANGLE of ±u keeps only its component along u (the rest is noise)."""
+        dv_arr = np.array(dv)
+        norm = float(np.linalg.norm(dv_arr))
+        if self._rail_count >= 2:
+            w, vecs = np.linalg.eigh(self._rail_m)
+            u = vecs[:, -1]
+            if w[-1] > 0 and abs(dv_arr @ u) >= RAIL_COS * norm:
+                self.stats['pulses_on_rail'] = self.stats.get('pulses_on_rail', 0) + 1
+                along = (dv_arr @ u) * u - dv_arr
+                dp = np.array(pulse['dp'])
+                dp_fix = (dp @ u) * u - dp
+                self.velocity = [self.velocity[i] + float(along[i]) for i in range(3)]
+                self._pulse_velocity = [self._pulse_velocity[i] + float(along[i]) for i in range(3)]
+                self.position = [self.position[i] + float(dp_fix[i]) for i in range(3)]
+                k0 = pulse['seg0']
+                for j, hist in enumerate(pulse['dp_hist']):
+                    k = k0 + j
+                    if k >= len(self._segment_p):
+                        break
+                    h = np.array(hist)
+                    fix = (h @ u) * u - h
+                    row = self._segment_p[k]
+                    self._segment_p[k] = (row[0] + fix[0], row[1] + fix[1], row[2] + fix[2])
+        if norm >= RAIL_MIN_PULSE:
+            self._rail_m += np.outer(dv_arr, dv_arr)
+            self._rail_count += 1
 
     def _replay_lookback(self) -> None:
         """Motion is detected up to a window late: integrate what was held back."""
@@ -630,6 +674,9 @@ class PositionPipeline:
         o = self.acc_offset
         self.acc_offset = [o[0] + mx, o[1] + my, o[2] + mz]
         d.shift(mx, my, mz)
+        # the samples held back for a late motion onset carry the same leak
+        self._lookback = deque((lt, ldt, ax - mx, ay - my, az - mz)
+                               for (lt, ldt, ax, ay, az) in self._lookback)
         self.stats['relevels'] = self.stats.get('relevels', 0) + 1
         return (mx, my, mz)
 

@@ -461,7 +461,11 @@ def test_diagnostics_are_published(rclpy_context):
         values = {kv.key: kv.value for kv in status.values}
         assert status.name.startswith('estimator')
         assert int(values['imu_messages']) == len(log)
-        assert 'input_rate_hz' in values
+        assert int(values['pipeline.accepted']) == len(log)
+        assert 'input_rate_hz' in values and 'processing_us_mean' in values
+        # A report covering the feed measured the processing time of its samples.
+        assert any(int({kv.key: kv.value for kv in m.status[0].values}['processing_us_mean']) > 0
+                   for m in rig.diagnostics.messages)
 
 
 # ----------------------------------------------------------------------------- ROS-free parts
@@ -625,3 +629,35 @@ def test_console_script_rejects_a_bad_parameter_in_one_line(override, needle):
     lines = [line for line in proc.stderr.splitlines() if line.strip()]
     assert len(lines) == 1 and needle in lines[0] and lines[0].startswith('estimator: error:'), \
         proc.stderr
+
+
+def _rotate(q, v):
+    """v_world = q ⊗ v ⊗ q* for q = (w, x, y, z)."""
+    w, x, y, z = q
+    r = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                  [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                  [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+    return r @ np.asarray(v)
+
+
+def test_world_frame_switch_to_ned_at_run_time(rclpy_context):
+    """At rest the specific force points up: +z in ENU, -z in NED. Switching world_frame
+    at run time changes the published orientation accordingly and restarts the path."""
+    log, _ = stationary_log(1.5, math.radians(15), math.radians(25), noise=0.005)
+    with Rig(rclpy_context, {'path_stride': 1}) as rig:
+        rig.feed(log)
+        enu = rig.imu_data.messages[-1]
+        up = _rotate(orientation_of(enu), log.accel[-1])
+        assert up[2] == pytest.approx(G, abs=0.05) and np.hypot(up[0], up[1]) < 0.2
+        assert len(rig.node._path) > 10
+        [ok] = rig.set_parameters({'world_frame': 'ned'})
+        assert ok.successful, ok.reason
+        assert len(rig.node._path) == 0
+        before = len(rig.imu_data)
+        rig.feed(stationary_log(1.0, math.radians(15), math.radians(25), noise=0.005)[0],
+                 stamp0_ns=STAMP0_NS + 2 * 10 ** 9)
+        ned = rig.imu_data.messages[-1]
+        assert len(rig.imu_data) > before
+        down = _rotate(orientation_of(ned), log.accel[-1])
+        assert down[2] == pytest.approx(-G, abs=0.05) and np.hypot(down[0], down[1]) < 0.2
+        assert np.linalg.norm(position_of(rig.pose.messages[-1].pose)) < 0.01

@@ -237,6 +237,9 @@ class EstimatorNode(Node):
         self._rate_window_start = time.monotonic()
         self._rate_window_count = 0
         self._input_rate = 0.0
+        self._busy_sum = 0.0       # s spent in _on_imu for estimates, this diagnostics period
+        self._busy_count = 0
+        self._busy_max = 0.0
         self._last_stats_snapshot: dict = {}
         self._child_from_message = DEFAULT_CHILD_FRAME
         self._reset_covariance()
@@ -294,6 +297,10 @@ class EstimatorNode(Node):
                     raise ParameterError(f'pipeline refused the change: {exc}') from exc
             old = self._values
             self._values = dict(new)
+            if new.get('world_frame') != old.get('world_frame'):
+                # Kept poses are in the old axes: start the path afresh.
+                self._path.clear()
+                self._since_path_sample = 0
             if 'constant_dt' in changed:
                 self._sample_clock.constant_dt = new['constant_dt']
             if new['path_max_length'] != old['path_max_length']:
@@ -380,6 +387,11 @@ class EstimatorNode(Node):
             self.counters['estimates'] += 1
             self._last_estimate = estimate
             self._publish_estimate(msg, estimate, out_stamp)
+            busy = time.monotonic() - arrival
+            self._busy_sum += busy
+            self._busy_count += 1
+            if busy > self._busy_max:
+                self._busy_max = busy
 
     def _stale_or_missed(self, stamp_ns: int) -> bool:
         """True for a repeated or late stamp (at or before the previous one, by less than
@@ -572,6 +584,9 @@ class EstimatorNode(Node):
                 self._input_rate = self._rate_window_count / window
             self._rate_window_start = now
             self._rate_window_count = 0
+            busy_mean = self._busy_sum / self._busy_count if self._busy_count else 0.0
+            busy_max = self._busy_max
+            self._busy_sum, self._busy_count, self._busy_max = 0.0, 0, 0.0
             stats = dict(getattr(self._pipeline, 'stats', {}) or {})
             counters = dict(self.counters)
             path_length = len(self._path)
@@ -598,7 +613,10 @@ class EstimatorNode(Node):
         status.message = '; '.join(problems) if problems else 'estimating'
         values = [('input_rate_hz', f'{self._input_rate:.1f}'), ('path_length', str(path_length)),
                   ('stationary', str(self._stationary)),
-                  ('stamp_fallbacks', str(self._sample_clock.fallbacks))]
+                  ('stamp_fallbacks', str(self._sample_clock.fallbacks)),
+                  ('processing_us_mean', f'{busy_mean * 1e6:.0f}'),
+                  ('processing_us_max', f'{busy_max * 1e6:.0f}'),
+                  ('core_log_lines_suppressed', str(self._log_bridge.suppressed))]
         values += [(k, str(v)) for k, v in counters.items() if k != 'stamp_fallbacks']
         values += [(f'pipeline.{k}', str(v)) for k, v in stats.items()]
         status.values = [KeyValue(key=k, value=v) for k, v in values]

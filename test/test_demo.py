@@ -72,8 +72,8 @@ def test_demo_plot(demo_output):
 
 
 def test_demo_bad_arguments_are_one_line():
-    proc = subprocess.run([os.path.join(VENV_BIN, 'imu-position'), 'demo', '--window', '9'],
+    proc = subprocess.run([os.path.join(VENV_BIN, 'imu-position'), 'demo', '--window', '0'],
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2
     assert proc.stderr.strip().splitlines() == [
-        'imu-position demo: error: --window must be 1..4 (the estimator keeps 5 messages)']
+        'imu-position demo: error: --window must be at least 1']

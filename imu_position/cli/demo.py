@@ -13,9 +13,10 @@ A plot of both goes to <out-dir>/demo.png (default out/demo.png).
 
 All nodes run in this process on one executor (DDS on loopback: scripts/demo.sh sources
 scripts/ros-env.sh). "As fast as possible" is closed-loop: the driver publishes the next
-sample as soon as the estimator has taken all but `--window` of the earlier ones, so the
-estimator's best-effort sensor-data subscription never overflows, however busy the
-machine is; the number of lost samples is counted and printed (it must be 0).
+sample as soon as the estimator has taken all but `--window` of the earlier ones (default
+half its input queue, input_queue_depth), so the estimator's best-effort sensor-data
+subscription never overflows, however busy the machine is; the number of lost samples
+is counted and printed (it must be 0).
 rclpy is imported only when the command runs.
 """
 from __future__ import annotations
@@ -88,6 +89,7 @@ class NodeRun:
     path_orientation: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
     stationary_changes: List[tuple] = field(default_factory=list)   # (t, bool)
     gate_timeouts: int = 0
+    window: int = 0
 
     @property
     def lost(self) -> int:
@@ -164,7 +166,7 @@ def _wait_gate(consumed: Callable[[], int], target: int, stop: threading.Event,
 
 
 def run_pipeline(source: str, kind: str = 'driver', params_file: Optional[str] = None,
-                 estimator_params: Optional[dict] = None, window: int = 3,
+                 estimator_params: Optional[dict] = None, window: Optional[int] = None,
                  rate_factor: float = 0.0, timeout: float = 120.0, context=None,
                  executor_kind: str = 'events',
                  log: Callable[[str], None] = lambda s: None) -> NodeRun:
@@ -172,7 +174,8 @@ def run_pipeline(source: str, kind: str = 'driver', params_file: Optional[str] =
 
     kind='driver': the driver node replays a log file (.BIN, x-io CSV, bag).
     kind='bag': imu-position play's BagPlayer publishes the bag's imu/data_raw and imu/mag.
-    rate_factor 0 = as fast as the estimator takes them (closed loop, `window` in flight);
+    rate_factor 0 = as fast as the estimator takes them (closed loop, `window` in flight;
+    default and upper bound: half the estimator's input queue, input_queue_depth);
     > 0 = that many times real time, open loop (samples may then be lost on a busy machine).
     rclpy must be initialised (the given context, or the default one).
     """
@@ -187,6 +190,10 @@ def run_pipeline(source: str, kind: str = 'driver', params_file: Optional[str] =
         params_file, estimator_params))
     collector_node = rclpy.create_node('demo_collector', context=context)
     collector = _Collector(collector_node)
+    queue = (estimator.get_parameter('input_queue_depth').value
+             if estimator.has_parameter('input_queue_depth') else 5)  # 5: sensor-data QoS
+    window = max(1, min(window or queue // 2, queue - 1))
+    run.window = window
     executor = _make_executor(executor_kind, context)
     executor.add_node(estimator)
     executor.add_node(collector_node)
@@ -301,7 +308,7 @@ def run_pipeline(source: str, kind: str = 'driver', params_file: Optional[str] =
         run.sample_rate = float(1.0 / np.median(dt)) if len(dt) else 0.0
     log(f'{os.path.basename(source.rstrip("/"))}: {run.sent} samples sent, {run.received} taken '
         f'by the estimator, {run.lost} lost, {run.wall_s:.1f} s wall '
-        f'({run.sent / max(run.wall_s, 1e-9):.0f} samples/s)')
+        f'({run.sent / max(run.wall_s, 1e-9):.0f} samples/s, {run.window} in flight)')
     return run
 
 
@@ -338,7 +345,8 @@ def _make_paced_driver(log_file, context, consumed, window, rate_factor, stop, g
 
     values = load_ros_parameters_yaml(package_file(DRIVER_YAML), 'driver')
     values.update({'source': 'file', 'log_file': log_file, 'rate_factor': float(rate_factor),
-                   'wait_for_subscribers': 2, 'loop': False, 'flow_control': False})
+                   'wait_for_subscribers': 2, 'loop': False, 'flow_control': False,
+                   'queue_depth': 100})
     overrides = [Parameter(k, value=v) for k, v in values.items()]
     return PacedDriver(context=context, parameter_overrides=overrides)
 
@@ -492,9 +500,9 @@ def add_arguments(parser) -> None:
     parser.add_argument('--rate-factor', type=float, default=0.0, metavar='K',
                         help='0 (default): as fast as the estimator takes the samples, '
                              'nothing lost; K > 0: K times real time, open loop')
-    parser.add_argument('--window', type=int, default=3, metavar='N',
-                        help='samples in flight in the closed loop (default 3; the estimator '
-                             'queue holds 5)')
+    parser.add_argument('--window', type=int, default=None, metavar='N',
+                        help="samples in flight in the closed loop (default: half the "
+                             "estimator's input_queue_depth; at most that depth - 1)")
     parser.add_argument('--no-plot', action='store_true', help='do not write demo.png')
     parser.add_argument('--verbose', action='store_true',
                         help="show the nodes' INFO log lines (default: warnings and errors)")
@@ -505,8 +513,8 @@ def add_arguments(parser) -> None:
 def run(args) -> int:
     if args.rate_factor < 0:
         raise InputError('--rate-factor must be >= 0')
-    if not 1 <= args.window <= 4:
-        raise InputError('--window must be 1..4 (the estimator keeps 5 messages)')
+    if args.window is not None and args.window < 1:
+        raise InputError('--window must be at least 1')
     if args.params and not os.path.isfile(args.params):
         raise InputError(f'{args.params}: no such parameter file')
     bench_bin = package_file(BENCH_BIN)

@@ -1,0 +1,246 @@
+"""Soak: hours of bench-simulator data through driver -> calibrator -> estimator.
+
+Generates `--minutes` of 512 Hz data by repeating the paper's bench (imu_position.simulation,
+a new seed per repetition, time continuous), writes it as an x-IMU .BIN, and replays it
+through the three real nodes, each its own process (console scripts), the estimator
+remapped onto the calibrator's output:
+
+    driver (source file, rate_factor R) -> calibrator -> estimator -> imu/data
+
+It reports, per process, RSS near the start and at the end (flat memory), CPU time per
+message, and the messages lost along the chain (driver published vs estimator received,
+and the estimator's own count of samples missing from the stamp sequence).
+
+    python benchmarks/soak.py --minutes 60            # the full hour (long)
+    python benchmarks/soak.py --minutes 2 --json out.json
+
+DDS stays on loopback (scripts/ros-env.sh variables are set here if missing).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+BIN_DIR = os.path.dirname(sys.executable)
+RATE = 512
+
+
+def ros_environment(domain: int) -> dict:
+    env = dict(os.environ)
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    env['RMW_IMPLEMENTATION'] = 'rmw_fastrtps_cpp'
+    env.setdefault('ROS_DOMAIN_ID', str(domain))
+    env.setdefault('ROS_LOG_DIR', tempfile.mkdtemp(prefix='soak_roslog_'))
+    env.pop('ROS_LOCALHOST_ONLY', None)
+    return env
+
+
+def generate(path: str, minutes: float, seed: int = 0) -> int:
+    """Repeat paper_bench (new seed each time) up to `minutes`; write a .BIN; return samples."""
+    from imu_position.data import ImuLog
+    from imu_position.simulation import simulate
+    from imu_position.simulation.writers import write_bin
+    target = int(round(minutes * 60 * RATE))
+    parts, n = [], 0
+    k = 0
+    while n < target:
+        log = simulate('paper_bench', seed=seed + k, rate_hz=RATE).log
+        parts.append(log)
+        n += len(log)
+        k += 1
+    gyro = np.concatenate([p.gyro for p in parts])[:target]
+    accel = np.concatenate([p.accel for p in parts])[:target]
+    mag = np.concatenate([p.mag for p in parts])[:target]
+    log = ImuLog(t=np.arange(target) / RATE, gyro=gyro, accel=accel, mag=mag, sample_rate=RATE)
+    write_bin(path, log)
+    return target
+
+
+def proc_sample(pid: int) -> tuple:
+    """(RSS in MiB, CPU seconds user+system) of a process, from /proc."""
+    with open(f'/proc/{pid}/status') as f:
+        rss_kib = next(int(line.split()[1]) for line in f if line.startswith('VmRSS:'))
+    with open(f'/proc/{pid}/stat') as f:
+        fields = f.read().rsplit(')', 1)[1].split()
+    ticks = os.sysconf('SC_CLK_TCK')
+    return rss_kib / 1024.0, (int(fields[11]) + int(fields[12])) / ticks
+
+
+class Watcher:
+    """A node in this process: counts estimator outputs, keeps its latest diagnostics."""
+
+    def __init__(self):
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+        from sensor_msgs.msg import Imu
+        rclpy.init()
+        self.rclpy = rclpy
+        self.node = rclpy.create_node('soak_watcher')
+        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                         reliability=ReliabilityPolicy.RELIABLE)
+        self.outputs = 0
+        self.estimator_status: dict = {}
+        self.driver_status: dict = {}
+        self.sub = self.node.create_subscription(Imu, 'imu/data', self._on_output, qos)
+        self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 50)
+        self._stop = False
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _on_output(self, msg):
+        self.outputs += 1
+
+    def _on_diag(self, msg):
+        for s in msg.status:
+            values = {kv.key: kv.value for kv in s.values}
+            if 'position pipeline' in s.name:
+                self.estimator_status = values
+            elif 'x-IMU' in s.name:
+                self.driver_status = values
+
+    def _spin(self):
+        ex = self.rclpy.executors.SingleThreadedExecutor()
+        ex.add_node(self.node)
+        while not self._stop:
+            ex.spin_once(timeout_sec=0.05)
+
+    def close(self):
+        self._stop = True
+        self._thread.join(timeout=5)
+        self.node.destroy_node()
+        self.rclpy.try_shutdown()
+
+
+def wait(predicate, timeout, interval=0.05) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(interval)
+    return predicate()
+
+
+def run(minutes: float, rate_factor: float = 0.0, domain: int = 28, workdir: str = None,
+        verbose: bool = True) -> dict:
+    env = ros_environment(domain)
+    os.environ.update({k: env[k] for k in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'RMW_IMPLEMENTATION',
+                                           'ROS_DOMAIN_ID', 'ROS_LOG_DIR')})
+    own_dir = workdir is None
+    workdir = workdir or tempfile.mkdtemp(prefix='soak_')
+    log_path = os.path.join(workdir, 'soak.BIN')
+    t0 = time.monotonic()
+    n = generate(log_path, minutes)
+    gen_s = time.monotonic() - t0
+    if verbose:
+        print(f'generated {n} samples ({n / RATE / 60:.1f} min at {RATE} Hz, '
+              f'{os.path.getsize(log_path) / 1e6:.1f} MB) in {gen_s:.1f} s', flush=True)
+    watcher = Watcher()
+    procs = {}
+    logs = {}
+    try:
+        def start(name, args):
+            logs[name] = open(os.path.join(workdir, f'{name}.log'), 'w')
+            procs[name] = subprocess.Popen([os.path.join(BIN_DIR, name), '--ros-args'] + args,
+                                           env=env, stdout=logs[name], stderr=subprocess.STDOUT)
+        start('calibrator', ['-p', 'calibration_file:=""'])
+        start('estimator', ['-r', 'imu/data_raw:=imu/calibrated/data_raw',
+                            '-r', 'imu/mag:=imu/calibrated/mag', '-p', 'path_publish_period:=0.0'])
+        if not wait(lambda: watcher.sub.get_publisher_count() >= 1, 30):
+            raise RuntimeError('the estimator did not come up')
+        start('driver', ['-p', 'source:=file', '-p', f'log_file:={log_path}',
+                         '-p', f'rate_factor:={float(rate_factor)}',
+                         '-p', 'wait_for_subscribers:=1', '-p', 'shutdown_when_done:=true'])
+        pids = {k: p.pid for k, p in procs.items()}
+        first = {}
+        start_time = time.monotonic()
+        # "start": once a few thousand messages went through (imports and discovery done)
+        wait(lambda: watcher.outputs >= min(5000, n // 10), 120, 0.01)
+        first = {k: proc_sample(pid) for k, pid in pids.items()}
+        first_outputs = watcher.outputs
+        last = dict(first)
+        while procs['driver'].poll() is None:
+            time.sleep(0.5)
+            last = {k: proc_sample(pid) for k, pid in pids.items() if k != 'driver'} | \
+                   ({'driver': proc_sample(pids['driver'])} if procs['driver'].poll() is None
+                    else {'driver': last['driver']})
+            if verbose and int(time.monotonic() - start_time) % 30 == 0:
+                print(f'  {watcher.outputs} estimates so far', flush=True)
+        # the chain drains: estimator outputs stop growing
+        previous = -1
+        while watcher.outputs != previous:
+            previous = watcher.outputs
+            time.sleep(1.0)
+        last.update({k: proc_sample(pids[k]) for k in ('calibrator', 'estimator')})
+        wall = time.monotonic() - start_time
+        time.sleep(1.5)                        # one more estimator diagnostics report
+        est = dict(watcher.estimator_status)
+    finally:
+        for name in ('driver', 'estimator', 'calibrator'):
+            p = procs.get(name)
+            if p is not None and p.poll() is None:
+                p.send_signal(signal.SIGINT)
+                try:
+                    p.wait(timeout=10)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+        for f in logs.values():
+            f.close()
+        watcher.close()
+    driver_log = open(os.path.join(workdir, 'driver.log')).read()
+    published = None
+    for line in driver_log.splitlines():
+        if 'replay finished:' in line:
+            published = int(line.split('replay finished:')[1].split()[0])
+    received = int(est.get('imu_messages', -1))
+    result = {
+        'minutes': minutes, 'samples': n, 'rate_factor': rate_factor,
+        'driver_published': published, 'estimator_received': received,
+        'estimator_estimates': int(est.get('estimates', -1)),
+        'estimator_counted_missing': int(est.get('input_samples_missed', -1)),
+        'outputs_received_here': watcher.outputs,
+        'lost_messages': (published - received) if published is not None else None,
+        'wall_s': wall, 'messages_per_s': n / wall if wall > 0 else None,
+        'processes': {},
+    }
+    span = max(1, n - first_outputs)
+    for name in ('driver', 'calibrator', 'estimator'):
+        (rss0, cpu0), (rss1, cpu1) = first[name], last[name]
+        result['processes'][name] = {
+            'rss_start_mib': round(rss0, 1), 'rss_end_mib': round(rss1, 1),
+            'rss_growth_mib': round(rss1 - rss0, 1),
+            'cpu_us_per_message': round((cpu1 - cpu0) / span * 1e6, 1)}
+    if own_dir:
+        shutil.rmtree(workdir, ignore_errors=True)
+    return result
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument('--minutes', type=float, default=60.0, help='data to generate (default 60)')
+    ap.add_argument('--rate-factor', type=float, default=0.0,
+                    help='driver replay speed (0 = as fast as possible, the default)')
+    ap.add_argument('--domain', type=int, default=28, help='ROS_DOMAIN_ID if not set')
+    ap.add_argument('--json', help='also write the result as JSON here')
+    args = ap.parse_args(argv)
+    result = run(args.minutes, args.rate_factor, args.domain)
+    print(json.dumps(result, indent=2))
+    if args.json:
+        with open(args.json, 'w') as f:
+            json.dump(result, f, indent=2)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -196,3 +196,64 @@ def test_play_cli_subprocess(rclpy_context, source_bag):
     want = [(f[0], f[1], f[3], f[8]) for f in fields(source_bag, '/imu/data_raw')]
     assert got == want
     node.destroy_node()
+
+
+def test_record_estimator_outputs(rclpy_context, tmp_path):
+    """The estimator's outputs (nav_msgs, geometry_msgs, diagnostics, latched topics) are
+    recorded with correct schemas: every message decodes, poses equal what a subscriber saw."""
+    import rclpy
+    import rclpy.qos
+    from geometry_msgs.msg import PoseStamped
+    from imu_position.cli.play import BagPlayer
+    from imu_position.cli.record import Recorder
+    from imu_position.nodes.estimator import EstimatorNode
+    n = 512                                        # 2 s at rest, tilted, at 256 Hz
+    g = np.array([0.0, 0.5, 9.79])
+    log = ImuLog(t=np.arange(n) / 256.0, gyro=np.zeros((n, 3)), accel=np.tile(g, (n, 1)),
+                 mag=np.full((n, 3), np.nan), sample_rate=256.0)
+    source = str(tmp_path / 'rest.mcap')
+    write_log_bag(log, source)
+    estimator = EstimatorNode(context=rclpy_context)
+    listener = rclpy.create_node('listener', context=rclpy_context)
+    poses = Collector(listener, PoseStamped, 'pose', qos=rclpy.qos.QoSProfile(depth=1000))
+    recorder_node = rclpy.create_node('recorder', context=rclpy_context)
+    player_node = rclpy.create_node('player', context=rclpy_context)
+    out = str(tmp_path / 'outputs.mcap')
+    bag = BagWriter(out).open()
+    recorder = Recorder(recorder_node, bag, topics=None, qos_depth=5000)
+    wanted = {'/pose', '/odom', '/imu/data', '/path', '/stationary', '/diagnostics'}
+
+    def flow(_):
+        wait_for(lambda: estimator.counters['imu_messages'] >= player.counts['/imu/data_raw'] - 2,
+                 timeout=5, interval=0.0005)
+    player = BagPlayer(player_node, source, rate=0.0, topics=['/imu/data_raw'], flow=flow)
+    with Spinner(rclpy_context, estimator, listener, recorder_node):
+        assert wait_for(lambda: (recorder.poll_topics(),
+                                 wanted <= set(recorder.subscriptions))[1], timeout=20)
+        assert player.wait_for_subscribers(count=2)          # estimator + recorder
+        assert wait_for(lambda: poses.sub.get_publisher_count() >= 1)
+        player.play()
+        assert wait_for(lambda: estimator.counters['imu_messages'] == n, timeout=20)
+        estimates = estimator.counters['estimates']
+        assert wait_for(lambda: len(poses) == estimates
+                        and recorder.counts['/pose'] == estimates, timeout=20)
+    bag.close()
+    topics = bag_topics(out)
+    assert wanted <= set(topics)
+    assert topics['/odom'].msgtype == 'nav_msgs/msg/Odometry'
+    assert 'MSG: geometry_msgs/TwistWithCovariance' in topics['/odom'].msgdef
+    assert topics['/diagnostics'].msgtype == 'diagnostic_msgs/msg/DiagnosticArray'
+    decoded = {}
+    for topic, _, _, msg in iter_messages(out):            # every message decodes
+        decoded.setdefault(topic, []).append(msg)
+    recorded = [(m.header.stamp.sec, m.header.stamp.nanosec, m.pose.position.x,
+                 m.pose.position.y, m.pose.orientation.w, m.pose.orientation.x)
+                for m in decoded['/pose']]
+    heard = [(m.header.stamp.sec, m.header.stamp.nanosec, m.pose.position.x, m.pose.position.y,
+              m.pose.orientation.w, m.pose.orientation.x) for m in poses.messages]
+    assert recorded == heard and len(recorded) == estimates > 0
+    # at rest: the recorded pose stays at the origin; stationary was latched True
+    assert max(abs(r[2]) + abs(r[3]) for r in recorded) < 0.01
+    assert decoded['/stationary'][-1].data is True
+    for node in (estimator, listener, recorder_node, player_node):
+        node.destroy_node()

@@ -1,0 +1,106 @@
+# Parameters of the x-IMU driver node (imu_position/driver/config.py holds the
+# specs; test/test_driver_config.py checks that this file mirrors every default).
+# Replay a log instead of a device: source: "file", log_file: "<path>".
+driver:
+  ros__parameters:
+    # byte source: serial (a live x-IMU) or file (replay a .BIN, an x-io *_CalInertialAndMag.csv
+    # or a rosbag2 bag) (one of serial, file) [start-up only]
+    source: "serial"
+    # serial port of the x-IMU (a run-time change reconnects)
+    port: "/dev/ttyUSB0"
+    # serial baud rate (x-IMU USB: 115200) (one of 2400, 4800, 7200, 9600, 14400, 19200, 38400,
+    # 57600, 115200, 230400, 460800, 921600)
+    baudrate: 115200
+    # RTS/CTS hardware flow control (x-IMU USB: on)
+    rtscts: true
+    # XON/XOFF software flow control (x-IMU: off)
+    xonxoff: false
+    # on every (re)connect ask the device for its inertial data-rate and sensitivity registers
+    # (register reads)
+    query_device: true
+    # log to replay when source is file [start-up only]
+    log_file: ""
+    # inertial sample rate in Hz when the stream cannot tell (a .BIN infers it from its
+    # date/time or register packets; CSV logs and a serial stream without a register 69 answer
+    # use this) ([1, 1000]) [start-up only]
+    sample_rate: 256.0
+    # replay speed: 1 real time, k k times faster, 0 as fast as subscribers acknowledge ([0,
+    # 1000])
+    rate_factor: 1.0
+    # replay with rate_factor 0: send at most this many samples per second, evenly spaced (0 =
+    # no limit). Publishers cannot see how fast a subscriber takes messages; this keeps a
+    # default-depth (10) reliable subscriber lossless (see docs/driver.md) ([0, 1e+06])
+    max_fast_rate: 1024.0
+    # replay: start again at start_offset after the end; stamps keep increasing
+    loop: false
+    # replay: skip this many seconds of the log ([0, 1e+06]) [start-up only]
+    start_offset: 0.0
+    # replay: stop at this time of the log in s (0 = the end) ([0, 1e+06]) [start-up only]
+    stop_offset: 0.0
+    # replay: wait until this many subscribers match imu/data_raw before the first message (0 =
+    # start at once) ([0, 100]) [start-up only]
+    wait_for_subscribers: 0
+    # replay: give up waiting for subscribers after this many seconds and start anyway ([0,
+    # 3600]) [start-up only]
+    wait_for_subscribers_timeout: 10.0
+    # also wait (at most ack_timeout) every queue_depth imu messages until reliable subscribers
+    # acknowledged them. Measured: this does not stop a slow subscriber from losing messages
+    # (DDS acknowledges receipt into the keep-last cache, not the take) and costs throughput, so
+    # it is off; max_fast_rate is the flow control
+    flow_control: false
+    # publisher keep-last depth of the data topics (flow control waits once per this many
+    # messages) ([1, 10000]) [start-up only]
+    queue_depth: 10
+    # longest wait (s) for acknowledgements in flow control ([0.001, 60])
+    ack_timeout: 1.0
+    # replay: shut the node down after the last sample (when not looping) [start-up only]
+    shutdown_when_done: false
+    # frame of imu/data_raw and imu/mag
+    frame_id: "imu_link"
+    # frame of imu/device_orientation (the device's own ENU earth frame)
+    orientation_frame_id: "odom"
+    # publish the device's on-board AHRS quaternion on imu/device_orientation when the stream
+    # carries it
+    publish_device_orientation: true
+    # angular velocity noise (rad/s, 1 sigma) for the covariance diagonal; 0 = unknown (all-zero
+    # covariance) ([0, 10])
+    gyro_stddev: 0.0035
+    # linear acceleration noise (m/s^2, 1 sigma) for the covariance diagonal; 0 = unknown ([0,
+    # 100])
+    accel_stddev: 0.115
+    # magnetic field noise (T, 1 sigma) for the covariance diagonal; 0 = unknown ([0, 0.01])
+    mag_stddev: 4.0e-07
+    # raw packets: gyroscope sensitivity X, Y, Z in lsb per deg/s [start-up only]
+    gyro_sensitivity: [16.4, 16.4, 16.4]
+    # raw packets: gyroscope bias X, Y, Z in lsb [start-up only]
+    gyro_bias: [0.0, 0.0, 0.0]
+    # raw packets: accelerometer sensitivity X, Y, Z in lsb per g [start-up only]
+    accel_sensitivity: [512.0, 512.0, 512.0]
+    # raw packets: accelerometer bias X, Y, Z in lsb [start-up only]
+    accel_bias: [0.0, 0.0, 0.0]
+    # raw packets: magnetometer sensitivity X, Y, Z in lsb per gauss [start-up only]
+    mag_sensitivity: [512.0, 512.0, 512.0]
+    # raw packets: magnetometer bias X, Y, Z in lsb [start-up only]
+    mag_bias: [0.0, 0.0, 0.0]
+    # serial: added to every stamp (s); a negative value compensates a known transport latency
+    # ([-10, 10])
+    time_offset: 0.0
+    # serial: the device clock may run this fraction faster or slower than the nominal sample
+    # rate ([0, 0.5])
+    max_rate_error: 0.05
+    # serial: stamps are steered toward the host clock by at most this fraction of a sample
+    # period per sample ([0, 0.5])
+    max_clock_slew: 0.01
+    # serial: when stamps lag the host clock by more than this (s; a pause, lost data) they step
+    # forward at once and a gap is counted ([0.01, 60])
+    max_clock_lag: 0.5
+    # serial: first wait (s) before reopening a vanished port; doubles after every failure
+    # ([0.001, 3600])
+    reconnect_backoff_min: 0.5
+    # serial: longest wait (s) between reopen attempts ([0.001, 3600])
+    reconnect_backoff_max: 10.0
+    # serial: no valid packet for this long (s) counts as a silent device in diagnostics ([0.01,
+    # 3600])
+    data_timeout: 2.0
+    # period of /diagnostics (s) ([0.05, 3600])
+    diagnostics_period: 1.0

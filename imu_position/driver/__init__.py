@@ -1,0 +1,3 @@
+"""ROS-free parts of the x-IMU driver node: parameters (config), the device-clock to
+host-clock mapper (clock), replay timing (replay), reconnect backoff (backoff), live
+record handling (stream) and the diagnostic counters (status)."""

@@ -1,0 +1,160 @@
+"""Stamps from the sample clock, mapped onto the host (ROS) clock. ROS-free.
+
+The x-IMU sends no timestamps: sample k of a stream was taken at t0 + k / f_device,
+where f_device is the nominal rate (256 Hz) give or take the tolerance of the device
+clock. A serial port delivers the samples in bursts (USB frames, FTDI latency timer)
+with a delay that is never negative but varies. So the arrival time of each sample is
+an upper bound of its true time, and the earliest arrivals (the lower envelope) lie
+closest to the truth.
+
+DeviceClockMapper turns (sample index, arrival time) into a stamp with these rules:
+
+* The period is estimated by a least-squares line through the arrival times of the
+  last `rate_window` seconds, clamped to nominal * (1 +- max_rate_error). It starts
+  at the nominal period and is trusted only after `min_rate_span` seconds.
+* The target for sample k is the lower envelope of the last `envelope_window`
+  seconds: min_j(a_j - j * P) + k * P. That is "the earliest the sample could have
+  been seen", so the stamp lies no later than the arrival, up to the jitter.
+* Stamps advance by one period per sample, plus a correction toward the target of
+  at most `max_slew` periods per sample (spread over `horizon` seconds). Hence the
+  spacing of consecutive stamps stays within P * (1 +- max_slew): never backwards,
+  never a jump, and the offset to the host clock is bounded instead of drifting.
+* When the stamps lag the target by more than `max_lag` seconds (the device paused,
+  samples were lost, the host stalled), they step forward to it at once and the gap
+  is counted. A forward step is the only discontinuity.
+* After a reconnect (`restart()`), indices start again at 0 but stamps continue to be
+  at least one period after the last stamp given out.
+"""
+from __future__ import annotations
+
+import math
+from typing import Optional
+
+import numpy as np
+
+
+class DeviceClockMapper:
+    def __init__(self, nominal_rate: float, max_rate_error: float = 0.05,
+                 max_slew: float = 0.01, max_lag: float = 0.5, horizon: float = 1.0,
+                 envelope_window: float = 2.0, rate_window: float = 30.0,
+                 min_rate_span: float = 5.0):
+        if not nominal_rate > 0:
+            raise ValueError('nominal_rate must be positive')
+        self.nominal_period = 1.0 / float(nominal_rate)
+        self.max_rate_error = float(max_rate_error)
+        self.max_slew = float(max_slew)
+        self.max_lag = float(max_lag)
+        self.horizon = float(horizon)
+        self.envelope_window = float(envelope_window)
+        self.rate_window = float(rate_window)
+        self.min_rate_span = float(min_rate_span)
+        self.period = self.nominal_period
+        self.gaps = 0                       # forward steps (pauses / lost data)
+        self.last_stamp: Optional[float] = None
+        self._cap = max(16, int(math.ceil(rate_window * nominal_rate * (1 + max_rate_error))) + 1)
+        self._k = np.zeros(self._cap)
+        self._a = np.zeros(self._cap)
+        self._n = 0                         # pairs stored (ring buffer)
+        self._head = 0
+        self._epoch_samples = 0
+        self._envelope: Optional[float] = None
+        self._since_envelope = 0
+        self._since_rate = 0
+
+    # ------------------------------------------------------------------ public
+    def restart(self) -> None:
+        """A new stream (reconnect): indices start at 0 again; stamps stay monotonic."""
+        self._n = 0
+        self._head = 0
+        self._epoch_samples = 0
+        self._envelope = None
+
+    def set_nominal_rate(self, rate: float) -> None:
+        """The device told its rate (register 69): restart the estimate from it."""
+        if rate > 0 and abs(1.0 / rate - self.nominal_period) > 1e-12:
+            self.nominal_period = 1.0 / rate
+            self.period = self.nominal_period
+            self._n = 0
+            self._head = 0
+            self._envelope = None
+
+    @property
+    def rate(self) -> float:
+        return 1.0 / self.period
+
+    def stamp(self, index: int, arrival: float) -> float:
+        """Stamp of sample `index` (0-based in this stream) that arrived at host time `arrival`."""
+        return self.stamps(index, 1, arrival)[0]
+
+    def stamps(self, first_index: int, count: int, arrival: float) -> list:
+        """Stamps of `count` consecutive samples from `first_index` that arrived together
+        (one read from the port) at host time `arrival`. Seeing the whole burst at once
+        puts its earlier samples before the arrival instead of at it."""
+        if count <= 0:
+            return []
+        for i in range(count):
+            self._push(first_index + i, arrival)
+        last_index = first_index + count - 1
+        if self._envelope is None or self._since_envelope >= 32:
+            self._update_envelope()
+        else:
+            self._envelope = min(self._envelope, arrival - last_index * self.period)
+        self._since_envelope += count
+        out = []
+        for i in range(count):
+            out.append(self._next(self._envelope + (first_index + i) * self.period))
+        return out
+
+    def _next(self, target: float) -> float:
+        self._epoch_samples += 1
+        last = self.last_stamp
+        if last is None:
+            stamp = target
+        elif self._epoch_samples == 1:
+            # first sample after a reconnect: the host clock decides, but never backwards
+            stamp = max(target, last + self.period)
+        else:
+            predicted = last + self.period
+            error = target - predicted
+            if error > self.max_lag:
+                self.gaps += 1
+                stamp = target
+            else:
+                limit = self.max_slew * self.period
+                step = error * self.period / self.horizon
+                stamp = predicted + min(limit, max(-limit, step))
+        self.last_stamp = stamp
+        return stamp
+
+    # ------------------------------------------------------------------ internals
+    def _push(self, index: int, arrival: float) -> None:
+        self._k[self._head] = index
+        self._a[self._head] = arrival
+        self._head = (self._head + 1) % self._cap
+        self._n = min(self._n + 1, self._cap)
+        self._since_rate += 1
+        if self._since_rate >= 256:
+            self._since_rate = 0
+            self._update_rate()
+
+    def _window(self, seconds: float):
+        n = min(self._n, int(math.ceil(seconds / self.period)) + 1)
+        idx = (self._head - 1 - np.arange(n)) % self._cap
+        return self._k[idx], self._a[idx]
+
+    def _update_envelope(self) -> None:
+        k, a = self._window(self.envelope_window)
+        self._envelope = float(np.min(a - k * self.period))
+        self._since_envelope = 0
+
+    def _update_rate(self) -> None:
+        k, a = self._window(self.rate_window)
+        if len(k) < 2 or (k.max() - k.min()) * self.period < self.min_rate_span:
+            return
+        k0 = k.mean()
+        kc = k - k0
+        slope = float(np.dot(kc, a - a.mean()) / np.dot(kc, kc))
+        lo = self.nominal_period / (1.0 + self.max_rate_error)
+        hi = self.nominal_period / (1.0 - self.max_rate_error) if self.max_rate_error < 1 else math.inf
+        self.period = min(hi, max(lo, slope))
+        self._envelope = None           # recompute with the new period

@@ -1,0 +1,154 @@
+"""Every parameter of the driver node, once, as ROS-free ParameterSpecs.
+
+The node (imu_position.nodes.driver) declares these with their descriptions and
+ranges; config/driver.yaml mirrors the defaults (test/test_driver_config.py checks).
+Serial defaults are what x-io's own software uses on the x-IMU's FTDI port:
+115200 baud, 8N1, RTS/CTS (spec A1). Noise defaults come from the rest periods of
+the real log test/data/ximu/straightLine.BIN (docs/sensor_model.md).
+"""
+from __future__ import annotations
+
+from typing import Optional
+
+from imu_position.parameters import ParameterSpec
+
+SOURCES = ('serial', 'file')
+BAUD_RATES = (2400, 4800, 7200, 9600, 14400, 19200, 38400, 57600, 115200, 230400, 460800,
+              921600)
+
+
+def _positive_triple(value) -> Optional[str]:
+    if len(value) != 3:
+        return f'expected 3 values (X, Y, Z), got {len(value)}'
+    if any(not isinstance(v, float) or not v > 0 for v in value):
+        return f'every value must be a positive number, got {value!r}'
+    return None
+
+
+def _triple(value) -> Optional[str]:
+    if len(value) != 3 or any(not isinstance(v, float) for v in value):
+        return f'expected 3 numbers (X, Y, Z), got {value!r}'
+    return None
+
+
+def _frame_id(value: str) -> Optional[str]:
+    if not value or value.strip() != value or '/' == value[:1]:
+        return 'must be a non-empty frame name without surrounding spaces or a leading /'
+    return None
+
+
+DRIVER_PARAMETERS: tuple[ParameterSpec, ...] = (
+    # --- where the bytes come from
+    ParameterSpec('source', 'serial', 'byte source: serial (a live x-IMU) or file (replay a '
+                  '.BIN, an x-io *_CalInertialAndMag.csv or a rosbag2 bag)', choices=SOURCES,
+                  read_only=True),
+    ParameterSpec('port', '/dev/ttyUSB0', 'serial port of the x-IMU (a run-time change '
+                  'reconnects)'),
+    ParameterSpec('baudrate', 115200, 'serial baud rate (x-IMU USB: 115200)', choices=BAUD_RATES),
+    ParameterSpec('rtscts', True, 'RTS/CTS hardware flow control (x-IMU USB: on)'),
+    ParameterSpec('xonxoff', False, 'XON/XOFF software flow control (x-IMU: off)'),
+    ParameterSpec('query_device', True, 'on every (re)connect ask the device for its '
+                  'inertial data-rate and sensitivity registers (register reads)'),
+    ParameterSpec('log_file', '', 'log to replay when source is file', read_only=True),
+    ParameterSpec('sample_rate', 256.0, 'inertial sample rate in Hz when the stream cannot '
+                  'tell (a .BIN infers it from its date/time or register packets; CSV logs '
+                  'and a serial stream without a register 69 answer use this)',
+                  min=1.0, max=1000.0, read_only=True),
+    # --- replay
+    ParameterSpec('rate_factor', 1.0, 'replay speed: 1 real time, k k times faster, 0 as fast '
+                  'as subscribers acknowledge', min=0.0, max=1000.0),
+    ParameterSpec('max_fast_rate', 1024.0, 'replay with rate_factor 0: send at most this many '
+                  'samples per second, evenly spaced, one per executor cycle (0 = no limit). A '
+                  'subscriber on the same executor is served between samples and never falls '
+                  'behind; one in another process must keep up with this rate, because a '
+                  'publisher cannot see when it takes a message (docs/driver.md)',
+                  min=0.0, max=1.0e6),
+    ParameterSpec('loop', False, 'replay: start again at start_offset after the end; stamps '
+                  'keep increasing'),
+    ParameterSpec('start_offset', 0.0, 'replay: skip this many seconds of the log',
+                  min=0.0, max=1.0e6, read_only=True),
+    ParameterSpec('stop_offset', 0.0, 'replay: stop at this time of the log in s (0 = the end)',
+                  min=0.0, max=1.0e6, read_only=True),
+    ParameterSpec('wait_for_subscribers', 0, 'replay: wait until this many subscribers match '
+                  'imu/data_raw before the first message (0 = start at once)', min=0, max=100,
+                  read_only=True),
+    ParameterSpec('wait_for_subscribers_timeout', 10.0, 'replay: give up waiting for '
+                  'subscribers after this many seconds and start anyway', min=0.0, max=3600.0,
+                  read_only=True),
+    ParameterSpec('flow_control', False, 'also wait (at most ack_timeout) every queue_depth '
+                  'imu messages until reliable subscribers acknowledged them. Measured: this '
+                  'does not stop a slow subscriber from losing messages (DDS acknowledges '
+                  'receipt into the keep-last cache, not the take) and costs throughput, so it '
+                  'is off; max_fast_rate is the flow control'),
+    ParameterSpec('queue_depth', 10, 'publisher keep-last depth of the data topics (flow '
+                  'control waits once per this many messages)', min=1, max=10000, read_only=True),
+    ParameterSpec('ack_timeout', 1.0, 'longest wait (s) for acknowledgements in flow control',
+                  min=0.001, max=60.0),
+    ParameterSpec('shutdown_when_done', False, 'replay: shut the node down after the last '
+                  'sample (when not looping)', read_only=True),
+    # --- messages
+    ParameterSpec('frame_id', 'imu_link', 'frame of imu/data_raw and imu/mag', check=_frame_id),
+    ParameterSpec('orientation_frame_id', 'odom', 'frame of imu/device_orientation (the '
+                  "device's own ENU earth frame)", check=_frame_id),
+    ParameterSpec('publish_device_orientation', True, "publish the device's on-board AHRS "
+                  'quaternion on imu/device_orientation when the stream carries it'),
+    ParameterSpec('gyro_stddev', 0.0035, 'angular velocity noise (rad/s, 1 sigma) for the '
+                  'covariance diagonal; 0 = unknown (all-zero covariance)', min=0.0, max=10.0),
+    ParameterSpec('accel_stddev', 0.115, 'linear acceleration noise (m/s^2, 1 sigma) for the '
+                  'covariance diagonal; 0 = unknown', min=0.0, max=100.0),
+    ParameterSpec('mag_stddev', 4.0e-7, 'magnetic field noise (T, 1 sigma) for the covariance '
+                  'diagonal; 0 = unknown', min=0.0, max=1.0e-2),
+    # --- raw (0x08) packets: used until the stream's own register packets replace them
+    ParameterSpec('gyro_sensitivity', [16.4, 16.4, 16.4], 'raw packets: gyroscope sensitivity '
+                  'X, Y, Z in lsb per deg/s', check=_positive_triple, read_only=True),
+    ParameterSpec('gyro_bias', [0.0, 0.0, 0.0], 'raw packets: gyroscope bias X, Y, Z in lsb',
+                  check=_triple, read_only=True),
+    ParameterSpec('accel_sensitivity', [512.0, 512.0, 512.0], 'raw packets: accelerometer '
+                  'sensitivity X, Y, Z in lsb per g', check=_positive_triple, read_only=True),
+    ParameterSpec('accel_bias', [0.0, 0.0, 0.0], 'raw packets: accelerometer bias X, Y, Z in lsb',
+                  check=_triple, read_only=True),
+    ParameterSpec('mag_sensitivity', [512.0, 512.0, 512.0], 'raw packets: magnetometer '
+                  'sensitivity X, Y, Z in lsb per gauss', check=_positive_triple, read_only=True),
+    ParameterSpec('mag_bias', [0.0, 0.0, 0.0], 'raw packets: magnetometer bias X, Y, Z in lsb',
+                  check=_triple, read_only=True),
+    # --- live clock and connection
+    ParameterSpec('time_offset', 0.0, 'serial: added to every stamp (s); a negative value '
+                  'compensates a known transport latency', min=-10.0, max=10.0),
+    ParameterSpec('max_rate_error', 0.05, 'serial: the device clock may run this fraction '
+                  'faster or slower than the nominal sample rate', min=0.0, max=0.5),
+    ParameterSpec('max_clock_slew', 0.01, 'serial: stamps are steered toward the host clock by '
+                  'at most this fraction of a sample period per sample', min=0.0, max=0.5),
+    ParameterSpec('max_clock_lag', 0.5, 'serial: when stamps lag the host clock by more than '
+                  'this (s; a pause, lost data) they step forward at once and a gap is counted',
+                  min=0.01, max=60.0),
+    ParameterSpec('reconnect_backoff_min', 0.5, 'serial: first wait (s) before reopening a '
+                  'vanished port; doubles after every failure', min=0.001, max=3600.0),
+    ParameterSpec('reconnect_backoff_max', 10.0, 'serial: longest wait (s) between reopen '
+                  'attempts', min=0.001, max=3600.0),
+    ParameterSpec('data_timeout', 2.0, 'serial: no valid packet for this long (s) counts as '
+                  'a silent device in diagnostics', min=0.01, max=3600.0),
+    ParameterSpec('diagnostics_period', 1.0, 'period of /diagnostics (s)', min=0.05, max=3600.0),
+)
+
+
+def cross_check(values: dict) -> Optional[str]:
+    if values['reconnect_backoff_max'] < values['reconnect_backoff_min']:
+        return 'reconnect_backoff_max must not be below reconnect_backoff_min'
+    if values['stop_offset'] and values['stop_offset'] <= values['start_offset']:
+        return 'stop_offset must be 0 (the end) or above start_offset'
+    if values['source'] == 'file' and not values['log_file']:
+        return 'source is file but log_file is empty'
+    if values['source'] == 'serial' and not values['port']:
+        return 'source is serial but port is empty'
+    return None
+
+
+def raw_scaling(values: dict):
+    """The RawScaling the parameters describe (the stream's registers override it)."""
+    from imu_position.protocol.packets import RawScaling
+    return RawScaling(gyro_sensitivity=tuple(values['gyro_sensitivity']),
+                      gyro_bias=tuple(values['gyro_bias']),
+                      accel_sensitivity=tuple(values['accel_sensitivity']),
+                      accel_bias=tuple(values['accel_bias']),
+                      mag_sensitivity=tuple(values['mag_sensitivity']),
+                      mag_bias=tuple(values['mag_bias']))

@@ -1,0 +1,105 @@
+"""Replay timing of a recorded log. ROS-free.
+
+Stamps come from the sample clock: the n-th published sample (counting across
+loops) is stamped start + n / sample_rate, whatever the replay speed. The wall
+time at which a sample is *sent* follows the log's time divided by rate_factor
+(0 = as fast as possible: the node then sends one sample per executor cycle, at most
+max_fast_rate per second). A
+run-time change of rate_factor re-anchors the schedule at the next sample, so the
+replay neither jumps nor races to catch up.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Iterator, Optional
+
+import numpy as np
+
+from imu_position.data import ImuLog
+
+
+@dataclass(frozen=True)
+class ReplayItem:
+    count: int            # samples sent before this one (across loops): the stamp index
+    row: int              # row of the log
+    loop: int             # 0 for the first pass
+
+
+def select_rows(log: ImuLog, start_offset: float = 0.0, stop_offset: float = 0.0) -> range:
+    """Rows with start_offset <= t < stop_offset (0 = to the end). Empty range if none."""
+    t = np.asarray(log.t)
+    first = int(np.searchsorted(t, start_offset - 1e-9, side='left'))
+    last = len(t) if not stop_offset else int(np.searchsorted(t, stop_offset - 1e-9, side='left'))
+    return range(first, max(first, last))
+
+
+def iterate(rows: range, loop: bool, loop_enabled=None) -> Iterator[ReplayItem]:
+    """Items in send order. `loop_enabled()` (if given) is asked at every end of the log,
+    so a run-time change of the loop parameter takes effect at the next wrap."""
+    if len(rows) == 0:
+        return
+    count = 0
+    n_loop = 0
+    while True:
+        for row in rows:
+            yield ReplayItem(count, row, n_loop)
+            count += 1
+        keep = loop_enabled() if loop_enabled is not None else loop
+        if not keep:
+            return
+        n_loop += 1
+
+
+class ReplayClock:
+    """When to send sample `count` (log time count / rate) at a given rate factor."""
+
+    def __init__(self, sample_rate: float, rate_factor: float, wall_start: float):
+        self.period = 1.0 / float(sample_rate)
+        self.rate_factor = float(rate_factor)
+        self._anchor_wall = float(wall_start)
+        self._anchor_count = 0
+
+    def set_rate_factor(self, rate_factor: float, count: int, now: float) -> None:
+        """Change speed from sample `count` on; it is due at `now` (no jump, no catch-up)."""
+        self.rate_factor = float(rate_factor)
+        self._anchor_wall = float(now)
+        self._anchor_count = int(count)
+
+    def due(self, count: int) -> Optional[float]:
+        """Wall time at which sample `count` is due, or None when not paced (rate 0)."""
+        if self.rate_factor <= 0:
+            return None
+        return self._anchor_wall + (count - self._anchor_count) * self.period / self.rate_factor
+
+    def rebase_if_late(self, count: int, now: float, max_late: float = 0.5) -> bool:
+        """If sending fell more than max_late s behind (host stall), restart the schedule at
+        `now` instead of bursting to catch up. True when it did."""
+        due = self.due(count)
+        if due is not None and now - due > max_late:
+            self._anchor_wall = now
+            self._anchor_count = count
+            return True
+        return False
+
+
+def orientation_changes(orientation: Optional[np.ndarray]) -> np.ndarray:
+    """Boolean per row: the device quaternion in this row is a new one (differs from the
+    previous row and is not NaN). Replays publish device orientation only then."""
+    if orientation is None:
+        return np.zeros(0, dtype=bool)
+    q = np.asarray(orientation, dtype=float)
+    valid = ~np.isnan(q).any(axis=1)
+    new = valid.copy()
+    if len(q) > 1:
+        same = np.all(q[1:] == q[:-1], axis=1)
+        new[1:] &= ~same
+    return new
+
+
+def log_period(log: ImuLog) -> float:
+    rate = float(log.sample_rate)
+    if not (math.isfinite(rate) and rate > 0):
+        raise ValueError('log has no valid sample rate')
+    return 1.0 / rate
+

@@ -1,0 +1,93 @@
+"""From decoded x-IMU packet records to the samples the driver publishes. ROS-free.
+
+LiveStream consumes the records of one connection in stream order and yields
+events: an InertialSample per inertial packet (index = inertial packets seen in this
+connection, the basis of its stamp), a DeviceOrientation per quaternion packet
+(attached to the inertial sample before it: both come from the same on-board
+scheduler tick) and the device's sample rate when a register 69 answer arrives.
+
+Magnetometer: the x-IMU repeats its last (slower) magnetometer reading in every
+inertial packet, so a reading is new only when its counts differ from the previous
+packet's (the same rule as imu_position.io.logs). Saturated readings are never
+passed on as valid; they are counted.
+"""
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass
+from typing import List, Optional, Tuple, Union
+
+from imu_position.protocol.packets import InertialMagPacket, QuaternionPacket, RegisterPacket
+from imu_position.protocol.registers import REG_INERTIAL_RATE, rate_code_to_hz
+
+Vec3 = Tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class InertialSample:
+    index: int                     # 0-based in this connection / replay pass
+    gyro: Vec3                     # rad/s, sensor frame
+    accel: Vec3                    # m/s^2
+    mag: Optional[Vec3]            # T, only when a new, unsaturated reading arrived
+    mag_saturated: bool = False
+    number: int = -1               # x-io packet number (stream order)
+
+
+@dataclass(frozen=True)
+class DeviceOrientation:
+    after_index: int               # the inertial sample it belongs to (-1: none yet)
+    orientation: Tuple[float, float, float, float]   # (w, x, y, z), sensor -> ENU
+
+
+@dataclass(frozen=True)
+class DeviceRate:
+    rate: float                    # Hz, from register 69
+
+
+Event = Union[InertialSample, DeviceOrientation, DeviceRate]
+
+
+class LiveStream:
+    def __init__(self):
+        self.counts = Counter()        # mag_new, mag_repeated, mag_saturated, orientation_invalid
+        self.index = 0
+        self._previous_mag: Optional[tuple] = None
+
+    def restart(self) -> None:
+        """A new connection: indices start again; the next magnetometer reading counts as new."""
+        self.index = 0
+        self._previous_mag = None
+
+    def process(self, records) -> List[Event]:
+        out: List[Event] = []
+        for r in records:
+            kind = type(r)
+            if kind is InertialMagPacket:
+                out.append(self._inertial(r))
+            elif kind is QuaternionPacket:
+                q = r.ros_orientation
+                if any(v != v for v in q):          # NaN: an all-zero quaternion
+                    self.counts['orientation_invalid'] += 1
+                else:
+                    out.append(DeviceOrientation(self.index - 1, q))
+            elif kind is RegisterPacket and r.address == REG_INERTIAL_RATE:
+                rate = rate_code_to_hz(r.value)
+                if rate > 0:
+                    out.append(DeviceRate(rate))
+        return out
+
+    def _inertial(self, r: InertialMagPacket) -> InertialSample:
+        raw_mag = r.raw[6:9]
+        mag = None
+        saturated = r.any_mag_saturated
+        if raw_mag == self._previous_mag:
+            self.counts['mag_repeated'] += 1        # the same reading again: not a new sample
+        elif saturated:
+            self.counts['mag_saturated'] += 1       # a new reading, but not a valid field
+        else:
+            self.counts['mag_new'] += 1
+            mag = r.mag
+        self._previous_mag = raw_mag
+        sample = InertialSample(self.index, r.gyro, r.accel, mag, saturated, r.number)
+        self.index += 1
+        return sample

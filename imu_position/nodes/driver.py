@@ -1,0 +1,481 @@
+"""The `driver` node: an x-IMU on a serial port, or a recorded log, as REP 145 topics.
+
+Publishes (reliable, keep last `queue_depth`; best-effort subscribers match too):
+  imu/data_raw            sensor_msgs/Imu                 gyro (rad/s), accel (m/s^2);
+                                                          orientation_covariance[0] = -1
+  imu/mag                 sensor_msgs/MagneticField       field (T), only NEW readings;
+                                                          saturated readings are counted, not sent
+  imu/device_orientation  geometry_msgs/QuaternionStamped the device's on-board AHRS (sensor ->
+                                                          ENU), when the stream carries it
+  /diagnostics            diagnostic_msgs/DiagnosticArray packet rates and counts, rejected frames
+                                                          by reason, gaps, reconnects, saturations
+Stamps come from the sample clock, never from arrival time:
+  * file: ROS time at the start + n / sample_rate for the n-th sample sent (across loops);
+  * serial: the device clock mapped onto the ROS clock by imu_position.driver.clock
+    (rate estimated, offset steered by a bounded slew, monotonic; see that module).
+Serial: the port is reopened with exponential backoff whenever it fails or vanishes; the
+node never restarts, and logs once per change of state. Replay: rate_factor, loop,
+start/stop offsets; rate_factor 0 sends one sample per executor cycle (at most
+max_fast_rate per second), so a default-depth subscriber on the same executor loses
+nothing, and one in another process gets evenly spaced messages (docs/driver.md).
+Parameters: imu_position/driver/config.py (config/driver.yaml).
+"""
+from __future__ import annotations
+
+import math
+import os
+import sys
+import threading
+import time
+from typing import Optional
+
+import rclpy
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import QuaternionStamped
+from rclpy.duration import Duration
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import Imu, MagneticField
+
+from imu_position.driver import status as st
+from imu_position.driver.backoff import ReconnectBackoff
+from imu_position.driver.clock import DeviceClockMapper
+from imu_position.driver.config import DRIVER_PARAMETERS, cross_check, raw_scaling
+from imu_position.driver.replay import ReplayClock, iterate, orientation_changes, select_rows
+from imu_position.driver.status import DriverStatus
+from imu_position.driver.stream import DeviceOrientation, DeviceRate, InertialSample, LiveStream
+from imu_position.errors import InputError
+from imu_position.nodes.ros_parameters import declare_parameters
+
+NODE_NAME = 'driver'
+_SERIAL_KEYS = ('port', 'baudrate', 'rtscts', 'xonxoff')
+# Registers asked for on every connect: inertial data rate, then the raw-packet scaling
+# (gyro sensitivity 9-11, bias 18-20; accel 33-38; mag 46-54; spec A8).
+_QUERY_REGISTERS = (69,) + tuple(range(9, 12)) + tuple(range(18, 21)) + tuple(range(33, 39)) \
+    + tuple(range(46, 55))
+
+
+def _stamp(ns: int) -> Time:
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def _diagonal(stddev: float) -> list:
+    """Covariance diagonal from a standard deviation; 0 means unknown: all zeros (REP 145)."""
+    v = float(stddev) ** 2
+    return [v, 0.0, 0.0, 0.0, v, 0.0, 0.0, 0.0, v]
+
+
+class DriverNode(Node):
+    def __init__(self, node_name: str = NODE_NAME, **kwargs):
+        super().__init__(node_name, **kwargs)
+        self._values = declare_parameters(self, DRIVER_PARAMETERS, on_change=self._on_change,
+                                          cross_check=cross_check)
+        v = self._values
+        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=v['queue_depth'],
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.VOLATILE)
+        self.imu_pub = self.create_publisher(Imu, 'imu/data_raw', qos)
+        self.mag_pub = self.create_publisher(MagneticField, 'imu/mag', qos)
+        self.orientation_pub = self.create_publisher(QuaternionStamped, 'imu/device_orientation',
+                                                     qos)
+        self.diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self._imu_msg = Imu()
+        self._imu_msg.orientation_covariance[0] = -1.0     # no orientation in data_raw (REP 145)
+        self._mag_msg = MagneticField()
+        self._orientation_msg = QuaternionStamped()
+        self._stamp_msg = Time()
+        self._covariances()
+        self.done = threading.Event()           # replay finished (not looping)
+        self._stop = threading.Event()
+        self._reconnect = threading.Event()
+        self._rate_changed = threading.Event()
+        self._unacked = {}                      # publisher -> messages since the last ack wait
+        self._log = None
+        if v['source'] == 'file':
+            self._log = self._load_log()
+            hardware_id = os.path.basename(v['log_file'])
+            self.status = DriverStatus(hardware_id, self._log.sample_rate, v['data_timeout'])
+            decoder = self._log.meta.get('decoder') or {}
+            self.status.set_packets(decoder.get('accepted', {'samples': len(self._log)}),
+                                    decoder.get('rejected', {}), decoder.get('bytes_in', 0))
+            self.status.set_counts({key: int(self._log.meta.get(key, 0))
+                                    for key in ('mag_repeated', 'mag_saturated')})
+        else:
+            self.status = DriverStatus(v['port'], v['sample_rate'], v['data_timeout'])
+        self._diagnostics_timer = self.create_timer(v['diagnostics_period'],
+                                                    self._publish_diagnostics)
+        self._worker = None
+        self._replay_timer = None
+        if self._log is not None:
+            self._start_replay()
+        else:
+            self._worker = threading.Thread(target=self._guarded, args=(self._run_serial,),
+                                            name='driver-serial', daemon=True)
+            self._worker.start()
+
+    # ------------------------------------------------------------------ parameters
+    def _load_log(self):
+        from imu_position.io.logs import load_log
+        v = self._values
+        log = load_log(v['log_file'], sample_rate=v['sample_rate'])
+        if len(select_rows(log, v['start_offset'], v['stop_offset'])) == 0:
+            raise InputError(f"{v['log_file']}: no samples between start_offset "
+                             f"{v['start_offset']:g} s and stop_offset {v['stop_offset']:g} s "
+                             f'(the log lasts {len(log) / log.sample_rate:.3f} s)')
+        self.get_logger().info(
+            f"replaying {v['log_file']}: {len(log)} samples at {log.sample_rate:g} Hz "
+            f"({log.meta.get('sample_rate_source', 'rate given')}), rate_factor "
+            f"{v['rate_factor']:g}{', looping' if v['loop'] else ''}")
+        return log
+
+    def _on_change(self, new: dict, changes: dict) -> None:
+        old = self._values
+        self._values = new
+        self._covariances()
+        if 'rate_factor' in changes and changes['rate_factor'] != old['rate_factor']:
+            self._rate_changed.set()
+        if self._replay_timer is not None and any(
+                k in changes and new[k] != old[k] for k in ('rate_factor', 'max_fast_rate')):
+            self._retime_replay()
+        if any(k in changes and new[k] != old[k] for k in _SERIAL_KEYS):
+            self._reconnect.set()
+        if 'diagnostics_period' in changes and new['diagnostics_period'] != old['diagnostics_period']:
+            self._diagnostics_timer.cancel()
+            self.destroy_timer(self._diagnostics_timer)
+            self._diagnostics_timer = self.create_timer(new['diagnostics_period'],
+                                                        self._publish_diagnostics)
+        if 'data_timeout' in changes:
+            self.status.data_timeout = new['data_timeout']
+
+    def _covariances(self) -> None:
+        v = self._values
+        self._gyro_cov = _diagonal(v['gyro_stddev'])
+        self._accel_cov = _diagonal(v['accel_stddev'])
+        self._mag_cov = _diagonal(v['mag_stddev'])
+        # set once on the reused messages (a run-time change applies from the next sample)
+        self._imu_msg.angular_velocity_covariance = self._gyro_cov
+        self._imu_msg.linear_acceleration_covariance = self._accel_cov
+        self._mag_msg.magnetic_field_covariance = self._mag_cov
+
+    # ------------------------------------------------------------------ publishing
+    def _publish_sample(self, sample, stamp_ns: int) -> None:
+        # One message object per topic, refilled for every sample: publish() serializes at
+        # once, and not allocating ~10 objects per sample keeps the garbage collector (and
+        # its pauses, which starve in-process subscribers) out of the fast replay.
+        v = self._values
+        stamp = self._stamp_of(stamp_ns)
+        msg = self._imu_msg
+        msg.header.stamp = stamp
+        msg.header.frame_id = v['frame_id']
+        g, a = sample.gyro, sample.accel
+        w, acc = msg.angular_velocity, msg.linear_acceleration
+        w.x, w.y, w.z = g[0], g[1], g[2]
+        acc.x, acc.y, acc.z = a[0], a[1], a[2]
+        self.imu_pub.publish(msg)
+        self.status.count('published_imu')
+        self._flow(self.imu_pub)
+        m = sample.mag
+        if m is not None:
+            mag = self._mag_msg
+            mag.header.stamp = stamp
+            mag.header.frame_id = v['frame_id']
+            f = mag.magnetic_field
+            f.x, f.y, f.z = m[0], m[1], m[2]
+            self.mag_pub.publish(mag)
+            self.status.count('published_mag')
+
+    def _stamp_of(self, ns: int) -> Time:
+        stamp = self._stamp_msg
+        stamp.sec, stamp.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
+        return stamp
+
+    def _publish_orientation(self, q, stamp_ns: int) -> None:
+        if not self._values['publish_device_orientation']:
+            return
+        msg = self._orientation_msg
+        msg.header.stamp = self._stamp_of(stamp_ns)
+        msg.header.frame_id = self._values['orientation_frame_id']
+        o = msg.quaternion
+        o.w, o.x, o.y, o.z = float(q[0]), float(q[1]), float(q[2]), float(q[3])
+        self.orientation_pub.publish(msg)
+        self.status.count('published_orientation')
+
+    def _flow(self, publisher) -> None:
+        """Flow control: every queue_depth messages, wait until reliable subscribers have them.
+
+        Waiting exactly when the keep-last history is full matters: Fast DDS then asks the
+        readers for an acknowledgement at once (measured: ~5 ms), while a wait on a partly
+        filled history can sit until the periodic heartbeat (seconds)."""
+        v = self._values
+        if not v['flow_control']:
+            return
+        n = self._unacked.get(publisher, 0) + 1
+        if n < v['queue_depth']:
+            self._unacked[publisher] = n
+            return
+        self._unacked[publisher] = 0
+        if not publisher.wait_for_all_acked(Duration(seconds=v['ack_timeout'])):
+            self.status.count('ack_timeouts')
+
+    def _publish_diagnostics(self) -> None:
+        report = self.status.report(time.monotonic())
+        msg = DiagnosticArray()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        s = DiagnosticStatus()
+        s.level = bytes([report.level])
+        s.name = f'{self.get_name()}: x-IMU {self._values["source"]}'
+        s.message = report.message
+        s.hardware_id = self.status.hardware_id
+        s.values = [KeyValue(key=k, value=val) for k, val in report.values]
+        msg.status = [s]
+        self.diagnostics_pub.publish(msg)
+
+    # ------------------------------------------------------------------ workers
+    def _guarded(self, target) -> None:
+        try:
+            target()
+        except Exception as exc:        # a bug must not leave a silent, half-dead node
+            if self._stop.is_set() or not self.context.ok():
+                return
+            self.status.set_state(st.FAILED, f'{type(exc).__name__}: {exc}')
+            self.get_logger().error(f'driver worker stopped: {type(exc).__name__}: {exc}')
+            raise
+
+    # Replay runs in the executor, one sample per timer tick, not in a thread of its own.
+    # A subscriber in the same process on the same executor is then served between two
+    # samples, so it never falls behind however loaded the host is; subscribers elsewhere
+    # get evenly spaced messages at max_fast_rate (see imu_position.driver.replay).
+    def _start_replay(self) -> None:
+        log, v = self._log, self._values
+        self._rows = select_rows(log, v['start_offset'], v['stop_offset'])
+        self._items = iterate(self._rows, v['loop'], lambda: self._values['loop'])
+        self._new_orientation = orientation_changes(log.orientation)
+        self._have_orientation = bool(self._new_orientation.any())
+        self._period_ns = 1e9 / log.sample_rate
+        self._pending_item = None
+        self._previous_ns = None
+        self._replay_clock = None
+        self._start_ns = None
+        self._wait_deadline = time.monotonic() + v['wait_for_subscribers_timeout']
+        if v['wait_for_subscribers'] > 0:
+            self.status.set_state(st.WAITING)
+        self._replay_timer = self.create_timer(self._tick_period(), self._replay_tick)
+
+    def _tick_period(self) -> float:
+        v = self._values
+        if v['rate_factor'] > 0:        # ticks at twice the send rate: room to catch up
+            return 0.5 / (self._log.sample_rate * v['rate_factor'])
+        return 1.0 / v['max_fast_rate'] if v['max_fast_rate'] > 0 else 0.0
+
+    def _retime_replay(self) -> None:
+        self._replay_timer.cancel()
+        self.destroy_timer(self._replay_timer)
+        self._replay_timer = self.create_timer(self._tick_period(), self._replay_tick)
+
+    def _replay_tick(self) -> None:
+        v = self._values
+        if self._start_ns is None:
+            wanted = v['wait_for_subscribers']
+            if wanted > 0 and self.imu_pub.get_subscription_count() < wanted:
+                if time.monotonic() < self._wait_deadline:
+                    return
+                self.get_logger().warning(
+                    f'only {self.imu_pub.get_subscription_count()} of {wanted} subscribers '
+                    f"after {v['wait_for_subscribers_timeout']:g} s; starting anyway")
+            self._start_ns = self.get_clock().now().nanoseconds
+            self._replay_clock = ReplayClock(self._log.sample_rate, v['rate_factor'],
+                                             time.monotonic())
+            self.status.set_state(st.REPLAYING)
+        clock = self._replay_clock
+        item = self._pending_item
+        if item is None:
+            item = next(self._items, None)
+            if item is None:
+                self._finish_replay()
+                return
+        now = time.monotonic()
+        if self._rate_changed.is_set():
+            self._rate_changed.clear()
+            clock.set_rate_factor(v['rate_factor'], item.count, now)
+        due = clock.due(item.count)
+        if due is not None:
+            if now < due:
+                self._pending_item = item
+                return
+            clock.rebase_if_late(item.count, now)
+        self._pending_item = None
+        self._send_row(item)
+
+    def _send_row(self, item) -> None:
+        log, r = self._log, item.row
+        stamp_ns = self._start_ns + int(round(item.count * self._period_ns))
+        g, a, m = log.gyro[r], log.accel[r], log.mag[r]
+        mag = None if (m[0] != m[0] or m[1] != m[1] or m[2] != m[2]) else \
+            (float(m[0]), float(m[1]), float(m[2]))
+        sample = InertialSample(item.count, (float(g[0]), float(g[1]), float(g[2])),
+                                (float(a[0]), float(a[1]), float(a[2])), mag)
+        if self._have_orientation and self._new_orientation[r]:
+            # the quaternion packet follows the inertial packet of the previous tick
+            self._publish_orientation(log.orientation[r], self._previous_ns
+                                      if self._previous_ns is not None else stamp_ns)
+        self._publish_sample(sample, stamp_ns)
+        self._previous_ns = stamp_ns
+        self.status.data_seen(time.monotonic())
+
+    def _finish_replay(self) -> None:
+        self._replay_timer.cancel()
+        self._drain()
+        self.status.set_state(st.FINISHED)
+        self.get_logger().info(f"replay finished: {self.status.counts['published_imu']} "
+                               f"inertial samples published")
+        self.done.set()
+
+    def _drain(self) -> None:
+        """Wait until the last messages are acknowledged (bounded), then reset the counters."""
+        if not self._values['flow_control']:
+            return
+        for pub in (self.imu_pub, self.mag_pub, self.orientation_pub):
+            if self._unacked.get(pub):
+                pub.wait_for_all_acked(Duration(seconds=self._values['ack_timeout']))
+                self._unacked[pub] = 0
+
+    def _run_serial(self) -> None:
+        from imu_position.io.sources import SerialSource, SourceDisconnected
+        from imu_position.protocol.decoder import XimuDecoder
+        from imu_position.protocol.encoder import read_register
+
+        log = self.get_logger()
+        v = self._values
+        backoff = ReconnectBackoff(v['reconnect_backoff_min'], v['reconnect_backoff_max'])
+        mapper = DeviceClockMapper(v['sample_rate'], max_rate_error=v['max_rate_error'],
+                                   max_slew=v['max_clock_slew'], max_lag=v['max_clock_lag'])
+        stream = LiveStream()
+        base_ns = self.get_clock().now().nanoseconds       # mapper works in s since here
+        connected_before = False
+        while not self._stop.is_set():
+            v = self._values
+            port = v['port']
+            self._reconnect.clear()
+            self.status.hardware_id = port
+            try:
+                source = SerialSource(port, baudrate=v['baudrate'], rtscts=v['rtscts'],
+                                      xonxoff=v['xonxoff'], timeout=0.05)
+            except SourceDisconnected as exc:
+                self.status.count('open_failures')
+                backoff.configure(v['reconnect_backoff_min'], v['reconnect_backoff_max'])
+                delay = backoff.next_delay()
+                if self.status.set_state(st.DISCONNECTED, str(exc)):
+                    log.warning(f'{exc}; retrying with backoff {v["reconnect_backoff_min"]:g}'
+                                f'..{v["reconnect_backoff_max"]:g} s')
+                self._reconnect.wait(delay)          # a port change retries at once
+                continue
+            backoff.reset()
+            if connected_before:
+                self.status.count('reconnects')
+            connected_before = True
+            decoder = XimuDecoder(scaling=raw_scaling(v))
+            self.status.attach_decoder(decoder.stats)
+            stream.restart()
+            mapper.restart()
+            self.status.set_state(st.STREAMING, '')
+            self.status.data_seen(time.monotonic())
+            log.info(f'connected to {port} ({v["baudrate"]} baud, rtscts '
+                     f'{"on" if v["rtscts"] else "off"})')
+            try:
+                if v['query_device']:
+                    source.write(b''.join(read_register(a) for a in _QUERY_REGISTERS))
+                self._stream(source, decoder, stream, mapper, base_ns)
+            except SourceDisconnected as exc:
+                if self.status.set_state(st.DISCONNECTED, str(exc)):
+                    log.warning(f'device disconnected ({exc}); reconnecting')
+            finally:
+                if decoder.stats.bytes_pending:
+                    self.status.count('disconnect_partial_frames')
+                decoder.reset_stream()
+                source.close()
+                self.status.sync()
+            if self._reconnect.is_set() and not self._stop.is_set():
+                log.info('serial settings changed; reconnecting')
+
+    def _stream(self, source, decoder, stream: LiveStream, mapper: DeviceClockMapper,
+                base_ns: int) -> None:
+        stamps = {}                 # index -> stamp_ns of the samples of the current chunk
+        last_index, last_ns = -1, None
+        while not self._stop.is_set() and not self._reconnect.is_set():
+            data = source.read(4096)
+            arrival_ns = self.get_clock().now().nanoseconds
+            now = time.monotonic()
+            if not data:
+                continue                # silence is reported by diagnostics (data_timeout)
+            records = decoder.feed(data)
+            if not records:
+                continue
+            self.status.data_seen(now)
+            events = stream.process(records)
+            samples = [e for e in events if type(e) is InertialSample]
+            if samples:
+                offset_ns = int(round(self._values['time_offset'] * 1e9))
+                arrival = (arrival_ns - base_ns) * 1e-9
+                gaps = mapper.gaps
+                times = mapper.stamps(samples[0].index, len(samples), arrival)
+                if mapper.gaps != gaps:
+                    self.status.count('sample_gaps', mapper.gaps - gaps)
+                stamps = {s.index: base_ns + int(round(t * 1e9)) + offset_ns
+                          for s, t in zip(samples, times)}
+            for e in events:
+                kind = type(e)
+                if kind is InertialSample:
+                    stamp_ns = stamps[e.index]
+                    self._publish_sample(e, stamp_ns)
+                    last_index, last_ns = e.index, stamp_ns
+                elif kind is DeviceOrientation:
+                    ns = stamps.get(e.after_index, last_ns if e.after_index == last_index else None)
+                    if ns is not None:
+                        self._publish_orientation(e.orientation, ns)
+                elif kind is DeviceRate:
+                    if self.status.expected_rate != e.rate:
+                        self.get_logger().info(f'device reports an inertial rate of {e.rate:g} Hz')
+                    self.status.expected_rate = e.rate
+                    mapper.set_nominal_rate(e.rate)
+            self.status.set_counts({key: stream.counts[key]
+                                    for key in ('mag_repeated', 'mag_saturated')})
+
+    # ------------------------------------------------------------------ shutdown
+    def destroy_node(self):
+        self._stop.set()
+        self._reconnect.set()
+        if self._replay_timer is not None:
+            self._replay_timer.cancel()
+        if self._worker is not None and self._worker.is_alive() and \
+                threading.current_thread() is not self._worker:
+            self._worker.join(timeout=5.0)
+        return super().destroy_node()
+
+
+def main(args=None) -> int:
+    rclpy.init(args=args)
+    try:
+        node = DriverNode()
+    except InputError as exc:       # ParameterError, unreadable log: one clear line
+        print(f'driver: error: {exc}', file=sys.stderr)
+        rclpy.try_shutdown()
+        return 2
+    executor = rclpy.executors.SingleThreadedExecutor()
+    executor.add_node(node)
+    try:
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
+            if node.done.is_set() and node._values['shutdown_when_done']:
+                break
+    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
+        pass
+    finally:
+        executor.remove_node(node)
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,242 @@
+"""Driver node replaying the real x-IMU log, with real rclpy nodes and a reliable
+default-depth (10) subscriber: nothing is lost, SI units, sample-clock stamps."""
+import math
+import os
+import threading
+import time
+
+import numpy as np
+import pytest
+import rclpy
+from geometry_msgs.msg import QuaternionStamped
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import Imu, MagneticField
+
+from ros_helpers import wait_for
+
+from imu_position.io.logs import load_log
+from imu_position.nodes.driver import DriverNode
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+BIN = os.path.join(HERE, 'data', 'ximu', 'straightLine.BIN')
+CSV = os.path.join(HERE, 'data', 'ximu', 'straightLine_CalInertialAndMag.csv')
+N_SAMPLES = 9963
+
+
+def _ns(stamp) -> int:
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+def _driver(ctx, **params):
+    overrides = [Parameter(k, value=v) for k, v in params.items()]
+    return DriverNode(context=ctx, parameter_overrides=overrides)
+
+
+class NodeThreads:
+    """Spin the nodes on one SingleThreadedExecutor in a background thread: the way nodes
+    are composed in one process. The driver's replay ticks on that executor, so the listener
+    (any default-depth subscriber) is served between two samples."""
+
+    def __init__(self, ctx, *nodes):
+        from rclpy.executors import SingleThreadedExecutor
+        self.executor = SingleThreadedExecutor(context=ctx)
+        for node in nodes:
+            self.executor.add_node(node)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+
+    def _spin(self):
+        while not self._stop.is_set() and self.executor.context.ok():
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def __enter__(self):
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self._stop.set()
+        self._thread.join(timeout=5)
+        self.executor.shutdown(timeout_sec=1)
+
+
+class Lean:
+    """A default-depth (10) reliable subscriber that keeps only plain tuples: Collector keeps
+    whole messages, and ten thousand of them make the garbage collector pause the process
+    for tens of ms, longer than a depth-10 queue lasts at 1 kHz."""
+
+    FIELDS = {
+        Imu: lambda m: (_ns(m.header.stamp), m.header.frame_id,
+                        m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z,
+                        m.linear_acceleration.x, m.linear_acceleration.y, m.linear_acceleration.z,
+                        m.orientation_covariance[0], m.angular_velocity_covariance[0],
+                        m.linear_acceleration_covariance[4]),
+        MagneticField: lambda m: (_ns(m.header.stamp), m.magnetic_field.x, m.magnetic_field.y,
+                                  m.magnetic_field.z, m.magnetic_field_covariance[8]),
+        QuaternionStamped: lambda m: (_ns(m.header.stamp), m.header.frame_id, m.quaternion.w,
+                                      m.quaternion.x, m.quaternion.y, m.quaternion.z),
+    }
+
+    def __init__(self, node, msg_type, topic):
+        from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+        self.rows = []
+        convert = self.FIELDS[msg_type]
+        self.sub = node.create_subscription(
+            msg_type, topic, lambda m: self.rows.append(convert(m)),
+            QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                       history=HistoryPolicy.KEEP_LAST))
+
+    def __len__(self):
+        return len(self.rows)
+
+
+def _replay(ctx, topics=('imu',), **params):
+    """Start collectors, then a driver that waits for them; return (listener, driver, collectors)."""
+    listener = Node('listener', context=ctx, start_parameter_services=False, enable_rosout=False)
+    collectors = {}
+    if 'imu' in topics:
+        collectors['imu'] = Lean(listener, Imu, 'imu/data_raw')
+    if 'mag' in topics:
+        collectors['mag'] = Lean(listener, MagneticField, 'imu/mag')
+    if 'orientation' in topics:
+        collectors['orientation'] = Lean(listener, QuaternionStamped, 'imu/device_orientation')
+    params.setdefault('source', 'file')
+    params.setdefault('log_file', BIN)
+    params.setdefault('rate_factor', 0.0)
+    params.setdefault('wait_for_subscribers', 1)
+    driver = _driver(ctx, **params)
+    return listener, driver, collectors
+
+
+def test_fast_replay_loses_nothing_units_and_stamps(rclpy_context):
+    """rate_factor 0 with the default pacing: a reliable depth-10 subscriber gets all 9963."""
+    listener, driver, c = _replay(rclpy_context, topics=('imu',))
+    log = load_log(BIN)
+    with NodeThreads(rclpy_context, listener, driver):
+        assert wait_for(driver.done.is_set, timeout=120)
+        wait_for(lambda: len(c['imu']) >= N_SAMPLES, timeout=5)
+    imu = np.array([r[:1] + r[2:] for r in c['imu'].rows])
+    assert len(imu) == N_SAMPLES                 # a reliable depth-10 subscriber lost nothing
+    ns = imu[:, 0].astype(np.int64)
+    ns = np.array([r[0] for r in c['imu'].rows], dtype=np.int64)
+    assert np.all(np.abs(np.diff(ns) - 1e9 / 256) <= 1)   # 1/256 s from the sample clock, in order
+    assert {r[1] for r in c['imu'].rows} == {'imu_link'}
+    gyro, accel = imu[:, 1:4], imu[:, 4:7]
+    first_second = np.linalg.norm(accel[:256], axis=1)
+    assert abs(np.median(first_second) - 9.81) < 0.35      # at rest: |a| = g in m/s^2
+    np.testing.assert_allclose(accel, log.accel, atol=1e-12)   # every sample, in order
+    np.testing.assert_allclose(gyro, log.gyro, atol=1e-12)
+    assert np.all(imu[:, 7] == -1.0)                          # orientation_covariance[0]
+    assert np.allclose(imu[:, 8], 0.0035 ** 2) and np.allclose(imu[:, 9], 0.115 ** 2)
+    assert driver.status.counts['published_imu'] == N_SAMPLES
+    listener.destroy_node()
+    driver.destroy_node()
+
+
+def test_mag_only_new_readings_and_device_orientation(rclpy_context):
+    """First 4 s in real time: imu/mag carries exactly the new readings (tesla), at the
+    stamp of their inertial sample; device orientation quaternions are unit and on the
+    sample clock."""
+    listener, driver, c = _replay(rclpy_context, topics=('imu', 'mag', 'orientation'),
+                                  stop_offset=4.0, rate_factor=1.0)
+    log = load_log(BIN)
+    n = 4 * 256
+    with NodeThreads(rclpy_context, listener, driver):
+        assert wait_for(driver.done.is_set, timeout=60)
+        wait_for(lambda: len(c['imu']) >= n, timeout=5)
+    imu, mag, q = c['imu'].rows, c['mag'].rows, c['orientation'].rows
+    assert len(imu) == n
+    ns = np.array([r[0] for r in imu], dtype=np.int64)
+    row_of_stamp = {int(s): i for i, s in enumerate(ns)}
+    new_rows = np.flatnonzero(~np.isnan(log.mag[:n]).any(axis=1))
+    assert 0 < len(new_rows) < n                  # the x-IMU repeats readings: fewer than samples
+    rows = [row_of_stamp[r[0]] for r in mag]
+    assert rows == list(new_rows)
+    fields = np.array([r[1:4] for r in mag])
+    np.testing.assert_allclose(fields, log.mag[new_rows], atol=1e-15)
+    assert 1e-5 < np.median(np.linalg.norm(fields, axis=1)) < 1e-4    # tesla, Earth's field
+    assert mag[0][4] == pytest.approx(4e-7 ** 2)
+    # the device AHRS runs at 128 Hz in this log: one quaternion per two samples
+    assert abs(len(q) - n / 2) <= 2
+    norms = np.linalg.norm(np.array([r[2:6] for r in q]), axis=1)
+    assert np.max(np.abs(norms - 1)) < 1e-6
+    assert all(r[0] in row_of_stamp for r in q)
+    assert {r[1] for r in q} == {'odom'}
+    listener.destroy_node()
+    driver.destroy_node()
+
+
+def test_offsets_loop_and_csv(rclpy_context):
+    # 1.0 s .. 1.5 s of the CSV export, twice: 128 samples per pass, stamps keep going
+    listener, driver, c = _replay(rclpy_context, log_file=CSV, start_offset=1.0,
+                                  stop_offset=1.5, loop=True)
+    log = load_log(CSV)
+    with NodeThreads(rclpy_context, listener, driver):
+        assert wait_for(lambda: len(c['imu']) >= 300, timeout=60)
+        driver.set_parameters([Parameter('loop', value=False)])
+        assert wait_for(driver.done.is_set, timeout=60)
+    imu = c['imu'].rows
+    assert len(imu) % 128 == 0 and len(imu) >= 384
+    accel = np.array([r[7] for r in imu])
+    np.testing.assert_allclose(accel[:128], log.accel[256:384, 2], atol=1e-12)
+    np.testing.assert_allclose(accel[128:256], log.accel[256:384, 2], atol=1e-12)
+    ns = np.array([r[0] for r in imu], dtype=np.int64)
+    assert np.all(np.abs(np.diff(ns) - 1e9 / 256) <= 1)     # monotonic across the wrap
+    listener.destroy_node()
+    driver.destroy_node()
+
+
+def test_rate_factor_paces_sending_not_stamps(rclpy_context):
+    # 0.5 s of log at rate_factor 2: sending takes about 0.25 s of wall time (checked only
+    # as a lower bound), stamps stay 1/256 s apart
+    listener, driver, c = _replay(rclpy_context, stop_offset=0.5, rate_factor=2.0)
+    with NodeThreads(rclpy_context, listener, driver):
+        assert wait_for(lambda: driver.status.state != 'waiting for subscribers', timeout=20)
+        start = time.monotonic()
+        assert wait_for(driver.done.is_set, timeout=30)
+        elapsed = time.monotonic() - start
+        wait_for(lambda: len(c['imu']) >= 128, timeout=5)
+    ns = np.array([r[0] for r in c['imu'].rows], dtype=np.int64)
+    assert len(ns) == 128
+    assert np.all(np.abs(np.diff(ns) - 1e9 / 256) <= 1)
+    assert elapsed >= 127 / 256 / 2 * 0.9
+    listener.destroy_node()
+    driver.destroy_node()
+
+
+def test_runtime_parameter_validation(rclpy_context):
+    driver = _driver(rclpy_context, source='file', log_file=BIN, rate_factor=1.0,
+                     stop_offset=0.2)
+    bad = [
+        (Parameter('rate_factor', value=-1.0), 'rate_factor'),
+        (Parameter('gyro_stddev', value=float('nan')), 'gyro_stddev'),
+        (Parameter('gyro_stddev', value='high'), 'gyro_stddev'),
+        (Parameter('frame_id', value=''), 'frame_id'),
+        (Parameter('baudrate', value=12345), 'not one of'),
+        (Parameter('source', value='serial'), 'read-only'),
+        (Parameter('reconnect_backoff_min', value=100.0), 'reconnect_backoff_max'),
+    ]
+    for param, needle in bad:
+        result = driver.set_parameters([param])[0]
+        assert not result.successful and needle in result.reason, (param.name, result.reason)
+    # all-or-nothing: one bad value in a set refuses the good one too
+    results = driver.set_parameters_atomically([Parameter('accel_stddev', value=0.5),
+                                                Parameter('mag_stddev', value=-1.0)])
+    assert not results.successful
+    assert driver.get_parameter('accel_stddev').value == pytest.approx(0.115)
+    ok = driver.set_parameters([Parameter('gyro_stddev', value=0.01)])[0]
+    assert ok.successful and driver._gyro_cov[0] == pytest.approx(1e-4)
+    driver.destroy_node()
+
+
+@pytest.mark.parametrize('params, needle', [
+    ({'source': 'file', 'log_file': '/nonexistent/x.BIN'}, 'no such file'),
+    ({'source': 'file', 'log_file': ''}, 'log_file is empty'),
+    ({'source': 'file', 'log_file': BIN, 'start_offset': 100.0}, 'no samples'),
+    ({'source': 'usb'}, 'not one of'),
+    ({'gyro_sensitivity': [1.0, 2.0]}, 'expected 3 values'),
+])
+def test_bad_startup_parameters_are_one_clear_error(rclpy_context, params, needle):
+    from imu_position.errors import InputError
+    with pytest.raises(InputError, match=needle):
+        _driver(rclpy_context, **params)

@@ -106,11 +106,15 @@ def role_target(args) -> int:
         executor = rclpy.executors.SingleThreadedExecutor()
     executor.add_node(node)
     print('READY', flush=True)
+    from rclpy._rclpy_pybind11 import RCLError
     try:
         while rclpy.ok():
             executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
         pass
+    except RCLError:
+        if rclpy.ok():   # else: SIGTERM shut the context down between two spins
+            raise
     finally:
         rclpy.try_shutdown()
     return 0
@@ -320,6 +324,17 @@ def main(argv=None) -> int:
                   f'p50 latency x{e["latency_p50_us"] / b["latency_p50_us"]:.2f}, '
                   f'p99 latency x{e["latency_p99_us"] / b["latency_p99_us"]:.2f}, '
                   f'cpu per message x{e["cpu_us_per_message"] / b["cpu_us_per_message"]:.2f}')
+    print('\nsustained input rate (highest paced rate with >= 99% of poses delivered):')
+    for executor in args.executors.split(','):
+        for kind in args.targets.split(','):
+            ok = [r['rate'] for r in results if r['executor'] == executor and r['target'] == kind
+                  and r['rate'] != 'max' and r['delivered'] >= 0.99]
+            flood = [r for r in results if r['executor'] == executor and r['target'] == kind
+                     and r['rate'] == 'max']
+            best = f'{max(ok):.0f} Hz' if ok else 'none of the rates tried'
+            extra = (f'; flooded at {flood[0]["sent_rate_hz"]:.0f} Hz it still outputs '
+                     f'{flood[0]["output_rate_hz"]:.0f} Hz') if flood else ''
+            print(f'  {kind:9} {executor:15} {best}{extra}')
     if args.json:
         with open(args.json, 'w') as f:
             json.dump(results, f, indent=1)

@@ -60,6 +60,7 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, TransformStamped
 from nav_msgs.msg import Odometry, Path
+from rclpy._rclpy_pybind11 import RCLError
 from rclpy.exceptions import NameValidationException, ParameterException
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -647,7 +648,12 @@ def main(args=None) -> int:
         return 2
     # spin_node loops on spin_once(timeout), which also keeps the EventsExecutor
     # responsive to Ctrl-C (its spin() ignores signals in rclpy 7.1.6).
-    spin_node(node, make_executor(node.executor_kind))
+    try:
+        spin_node(node, make_executor(node.executor_kind))
+    except RCLError:
+        # A signal can shut the context down between two spins; that is a normal stop.
+        if rclpy.ok():
+            raise
     return 0
 
 

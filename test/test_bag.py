@@ -156,6 +156,20 @@ def test_bad_inputs_are_clear_errors(tmp_path, capsys):
     junk.write_bytes(b'\x89MCAP0\r\n' + os.urandom(200))
     with pytest.raises(InputError):
         list(iter_messages(str(junk)))
+    good = tmp_path / 'good.mcap'
+    write_log_bag(synthetic_log(n=2000), str(good))
+    data = good.read_bytes()
+    for name, corrupt in (('cut.mcap', data[:len(data) // 2]), ('tiny.mcap', data[:30]),
+                          ('flipped.mcap', data[:5000] + bytes(b ^ 0xFF for b in data[5000:5100])
+                           + data[5100:])):
+        (tmp_path / name).write_bytes(corrupt)
+        with pytest.raises(InputError, match='unreadable'):
+            read_imu_bag(str(tmp_path / name))
+    bad_meta = tmp_path / 'badmeta'
+    write_log_bag(synthetic_log(n=5), str(bad_meta))
+    (bad_meta / 'metadata.yaml').write_text('rosbag2_bagfile_information: [')
+    with pytest.raises(InputError, match='unreadable bag'):
+        read_imu_bag(str(bad_meta))
     empty = tmp_path / 'empty.mcap'
     empty.write_bytes(b'')
     with pytest.raises(InputError):

@@ -59,8 +59,12 @@ def _iter_directory(path: Path, topics: Optional[set]):
             conns = [c for c in reader.connections if topics is None or c.topic in topics]
             for conn, t_ns, data in reader.messages(connections=conns):
                 yield conn.topic, t_ns, conn.msgtype, data
+    except InputError:
+        raise
     except ReaderError as exc:
         raise InputError(f'{path}: unreadable bag: {exc}') from None
+    except Exception as exc:  # noqa: BLE001 - a corrupt file may fail anywhere in the parser
+        raise InputError(f'{path}: unreadable bag ({type(exc).__name__}: {exc})') from None
 
 
 def _iter_mcap_file(path: Path, topics: Optional[set]):
@@ -68,7 +72,7 @@ def _iter_mcap_file(path: Path, topics: Optional[set]):
     from mcap.reader import make_reader
     try:
         with open(path, 'rb') as f:
-            reader = make_reader(f)
+            reader = make_reader(f, validate_crcs=True)
             summary = reader.get_summary()
             infos: Dict[str, TopicInfo] = {}
             if summary is not None:
@@ -87,8 +91,12 @@ def _iter_mcap_file(path: Path, topics: Optional[set]):
                     infos[channel.topic] = TopicInfo(channel.topic, normalise_msgtype(schema.name),
                                                      0, schema.data.decode())
                 yield channel.topic, message.log_time, normalise_msgtype(schema.name), message.data
+    except InputError:
+        raise
     except (McapError, ValueError, EOFError) as exc:
         raise InputError(f'{path}: unreadable MCAP file: {exc}') from None
+    except Exception as exc:  # noqa: BLE001 - a corrupt file may fail anywhere in the parser
+        raise InputError(f'{path}: unreadable MCAP file ({type(exc).__name__}: {exc})') from None
 
 
 def _raw(path, topics: Optional[Iterable[str]]):

@@ -133,7 +133,7 @@ def wait(predicate, timeout, interval=0.05) -> bool:
 
 
 def run(minutes: float, rate_factor: float = 0.0, domain: int = 28, workdir: str = None,
-        verbose: bool = True) -> dict:
+        verbose: bool = True, estimator_depth: int = 50) -> dict:
     env = ros_environment(domain)
     os.environ.update({k: env[k] for k in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'RMW_IMPLEMENTATION',
                                            'ROS_DOMAIN_ID', 'ROS_LOG_DIR')})
@@ -156,7 +156,8 @@ def run(minutes: float, rate_factor: float = 0.0, domain: int = 28, workdir: str
                                            env=env, stdout=logs[name], stderr=subprocess.STDOUT)
         start('calibrator', ['-p', 'calibration_file:=""'])
         start('estimator', ['-r', 'imu/data_raw:=imu/calibrated/data_raw',
-                            '-r', 'imu/mag:=imu/calibrated/mag', '-p', 'path_publish_period:=0.0'])
+                            '-r', 'imu/mag:=imu/calibrated/mag', '-p', 'path_publish_period:=0.0',
+                            '-p', f'input_queue_depth:={int(estimator_depth)}'])
         if not wait(lambda: watcher.sub.get_publisher_count() >= 1, 30):
             raise RuntimeError('the estimator did not come up')
         start('driver', ['-p', 'source:=file', '-p', f'log_file:={log_path}',
@@ -206,6 +207,7 @@ def run(minutes: float, rate_factor: float = 0.0, domain: int = 28, workdir: str
     received = int(est.get('imu_messages', -1))
     result = {
         'minutes': minutes, 'samples': n, 'rate_factor': rate_factor,
+        'estimator_input_queue_depth': estimator_depth,
         'driver_published': published, 'estimator_received': received,
         'estimator_estimates': int(est.get('estimates', -1)),
         'estimator_counted_missing': int(est.get('input_samples_missed', -1)),
@@ -231,10 +233,13 @@ def main(argv=None) -> int:
     ap.add_argument('--minutes', type=float, default=60.0, help='data to generate (default 60)')
     ap.add_argument('--rate-factor', type=float, default=0.0,
                     help='driver replay speed (0 = as fast as possible, the default)')
+    ap.add_argument('--estimator-depth', type=int, default=50,
+                    help="the estimator's input_queue_depth (default 50, the node's default)")
     ap.add_argument('--domain', type=int, default=28, help='ROS_DOMAIN_ID if not set')
     ap.add_argument('--json', help='also write the result as JSON here')
     args = ap.parse_args(argv)
-    result = run(args.minutes, args.rate_factor, args.domain)
+    result = run(args.minutes, args.rate_factor, args.domain,
+                 estimator_depth=args.estimator_depth)
     print(json.dumps(result, indent=2))
     if args.json:
         with open(args.json, 'w') as f:

@@ -32,6 +32,7 @@ import numpy as np
 import rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.qos import HistoryPolicy, QoSProfile
 from sensor_msgs.msg import Imu, MagneticField
 from std_msgs.msg import Float32
 from std_srvs.srv import Trigger
@@ -50,6 +51,11 @@ from imu_position.parameters import ParameterError
 
 NODE_NAME = 'calibrator'
 _CALIBRATION_KEYS = {s.name for s in CALIBRATION_PARAMETERS}
+# Sensor-data QoS (best effort, volatile) with a deeper history: depth 5 is 10 ms at 512 Hz,
+# and one scheduling hiccup of this process dropped samples at the nominal rate (soak on a
+# loaded 2-core machine); 200 rides out 0.4 s and then catches up.
+_INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200,
+                        reliability=SENSOR_QOS.reliability, durability=SENSOR_QOS.durability)
 # Live coverage and the fit use at most this many magnetometer readings (evenly spread in
 # time): the fit runs in the service callback, which holds up the streams while it runs
 # (measured here: ~0.2 s for 20 000 readings, ~5 s for 200 000), and more readings than this no
@@ -114,8 +120,8 @@ class CalibratorNode(Node):
         self._imu_pub = self.create_publisher(Imu, 'imu/calibrated/data_raw', RELIABLE_SENSOR_QOS)
         self._mag_pub = self.create_publisher(MagneticField, 'imu/calibrated/mag', RELIABLE_SENSOR_QOS)
         self._coverage_pub = self.create_publisher(Float32, '~/coverage', 10)
-        self.create_subscription(Imu, 'imu/data_raw', self._on_imu, SENSOR_QOS)
-        self.create_subscription(MagneticField, 'imu/mag', self._on_mag, SENSOR_QOS)
+        self.create_subscription(Imu, 'imu/data_raw', self._on_imu, _INPUT_QOS)
+        self.create_subscription(MagneticField, 'imu/mag', self._on_mag, _INPUT_QOS)
         self.create_service(Trigger, '~/start_collection', self._start_collection)
         self.create_service(Trigger, '~/stop_collection', self._stop_collection)
         self.create_service(Trigger, '~/fit_and_save', self._fit_and_save)

@@ -247,3 +247,36 @@ def test_process_accepts_a_bag(tmp_path):
     rows = out.read_text().strip().splitlines()
     assert rows[0].startswith('t,x,y,z,qw,qx,qy,qz')
     assert len(rows) - 1 == 9963
+
+
+def test_to_bag_from_xio_csv_with_sample_rate(tmp_path, data_dir):
+    csv = os.path.join(data_dir, 'ximu', 'straightLine_CalInertialAndMag.csv')
+    out = str(tmp_path / 'csv.mcap')
+    assert cli_main(['to-bag', csv, '-o', out, '--sample-rate', '128']) == 0
+    back = read_imu_bag(out)
+    assert len(back) == 9963
+    assert back.sample_rate == pytest.approx(128.0)
+    np.testing.assert_allclose(np.diff(back.t), 1 / 128, atol=1e-9)
+    # |a| at rest in the first second is gravity (the log starts with the foot still)
+    assert np.linalg.norm(back.accel[:100], axis=1).mean() == pytest.approx(9.5, abs=0.5)
+    assert cli_main(['to-bag', csv, '-o', str(tmp_path / 'y.mcap'), '--sample-rate', '0']) == 2
+
+
+def test_reads_sqlite3_bags_too(tmp_path):
+    """Older rosbag2 recordings (sqlite3 storage) are read like MCAP ones."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from imu_position.bag.conversions import log_messages
+    log = synthetic_log(n=50)
+    path = tmp_path / 'sqlite_bag'
+    store = jazzy_typestore()
+    with Writer(path, version=9, storage_plugin=StoragePlugin.SQLITE3) as writer:
+        conns = {}
+        for topic, t_ns, msgtype, msg in log_messages(log):
+            if topic not in conns:
+                conns[topic] = writer.add_connection(topic, msgtype, typestore=store)
+            writer.write(conns[topic], t_ns, store.serialize_cdr(msg, msgtype))
+    assert (yaml.safe_load((path / 'metadata.yaml').read_text())
+            ['rosbag2_bagfile_information']['storage_identifier']) == 'sqlite3'
+    back = read_imu_bag(str(path))
+    np.testing.assert_array_equal(back.gyro, log.gyro)
+    np.testing.assert_array_equal(np.isnan(back.mag), np.isnan(log.mag))

@@ -257,3 +257,30 @@ def test_record_estimator_outputs(rclpy_context, tmp_path):
     assert decoded['/stationary'][-1].data is True
     for node in (estimator, listener, recorder_node, player_node):
         node.destroy_node()
+
+
+def test_play_loop_until_stopped(rclpy_context, source_bag):
+    import threading
+    import rclpy
+    import rclpy.qos
+    from sensor_msgs.msg import Imu
+    from imu_position.cli.play import BagPlayer
+    node = rclpy.create_node('listener', context=rclpy_context)
+    player_node = rclpy.create_node('player', context=rclpy_context)
+    imu = Collector(node, Imu, '/imu/data_raw', qos=rclpy.qos.QoSProfile(depth=5000))
+    player = BagPlayer(player_node, source_bag, rate=10.0, topics=['/imu/data_raw'], loop=True)
+    with Spinner(rclpy_context, node):
+        assert player.wait_for_subscribers(count=1)
+        thread = threading.Thread(target=player.play, daemon=True)
+        thread.start()
+        assert wait_for(lambda: len(imu) >= 1000, timeout=30)   # more than two passes
+        player.stop()
+        thread.join(timeout=10)
+        assert not thread.is_alive()
+    stamps = [m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
+              for m in imu.messages]
+    # each pass replays the recorded stamps (as ros2 bag play --loop does)
+    recorded = [f[0] * 1_000_000_000 + f[1] for f in fields(source_bag, '/imu/data_raw')]
+    assert stamps[:400] == recorded and stamps[400:800] == recorded
+    node.destroy_node()
+    player_node.destroy_node()

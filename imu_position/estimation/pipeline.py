@@ -469,6 +469,7 @@ class PositionPipeline:
 
     def _start_pulse(self) -> None:
         self._pulse = {'v0': list(self.velocity), 'tau0': self._tau, 't0': self._t_prev,
+                       'peak': 0.0,
                        'seg0': len(self._segment_t), 'dp': [0.0, 0.0, 0.0], 'dp_hist': []}
 
     def _end_pulse(self) -> None:
@@ -477,7 +478,9 @@ class PositionPipeline:
         pulse, self._pulse = self._pulse, None
         v, v0 = self.velocity, pulse['v0']
         dv = [v[0] - v0[0], v[1] - v0[1], v[2] - v0[2]]
-        if math.sqrt(dv[0] ** 2 + dv[1] ** 2 + dv[2] ** 2) >= self.params['cruise_min_pulse']:
+        # the largest velocity change during the pulse: a whole move without cruise (speed up,
+        # slow down) nets ~0 but is no blip
+        if pulse['peak'] >= self.params['cruise_min_pulse']:
             if self.params['rail_constraint']:
                 if pulse['t0'] <= self._turned_at:
                     # it turned since the pulse began: the rail (if any) is not known any more
@@ -565,6 +568,9 @@ class PositionPipeline:
             v0, d = pulse['v0'], pulse['dp']
             pulse['dp'] = d = [d[0] + (vx - v0[0]) * dt, d[1] + (vy - v0[1]) * dt,
                                d[2] + (vz - v0[2]) * dt]
+            change = math.sqrt((vx - v0[0]) ** 2 + (vy - v0[1]) ** 2 + (vz - v0[2]) ** 2)
+            if change > pulse['peak']:
+                pulse['peak'] = change
             if self.params['drift_correction']:
                 pulse['dp_hist'].append(d)
         self._record_segment(t, dt)

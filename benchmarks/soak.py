@@ -91,6 +91,7 @@ class Watcher:
         qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                          reliability=ReliabilityPolicy.RELIABLE)
         self.outputs = 0
+        self.first_stamp_ns = self.last_stamp_ns = None
         self.estimator_status: dict = {}
         self.driver_status: dict = {}
         self.sub = self.node.create_subscription(Imu, 'imu/data', self._on_output, qos)
@@ -100,6 +101,10 @@ class Watcher:
         self._thread.start()
 
     def _on_output(self, msg):
+        ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        if self.outputs == 0:
+            self.first_stamp_ns = ns
+        self.last_stamp_ns = ns
         self.outputs += 1
 
     def _on_diag(self, msg):
@@ -164,20 +169,27 @@ def run(minutes: float, rate_factor: float = 0.0, domain: int = 28, workdir: str
                          '-p', f'rate_factor:={float(rate_factor)}',
                          '-p', 'wait_for_subscribers:=1', '-p', 'shutdown_when_done:=true'])
         pids = {k: p.pid for k, p in procs.items()}
-        first = {}
         start_time = time.monotonic()
         # "start": once a few thousand messages went through (imports and discovery done)
         wait(lambda: watcher.outputs >= min(5000, n // 10), 120, 0.01)
         first = {k: proc_sample(pid) for k, pid in pids.items()}
         first_outputs = watcher.outputs
         last = dict(first)
+        peak = {k: v[0] for k, v in first.items()}
+        next_report = time.monotonic() + 60
         while procs['driver'].poll() is None:
             time.sleep(0.5)
-            last = {k: proc_sample(pid) for k, pid in pids.items() if k != 'driver'} | \
-                   ({'driver': proc_sample(pids['driver'])} if procs['driver'].poll() is None
-                    else {'driver': last['driver']})
-            if verbose and int(time.monotonic() - start_time) % 30 == 0:
-                print(f'  {watcher.outputs} estimates so far', flush=True)
+            for k, pid in pids.items():
+                if procs[k].poll() is None:
+                    try:
+                        last[k] = proc_sample(pid)
+                    except (OSError, StopIteration):     # exited between poll and read
+                        continue
+                    peak[k] = max(peak[k], last[k][0])
+            if verbose and time.monotonic() >= next_report:
+                next_report += 60
+                print(f'  {time.monotonic() - start_time:.0f} s: {watcher.outputs} estimates; '
+                      + ', '.join(f'{k} {v[0]:.1f} MiB' for k, v in last.items()), flush=True)
         # the chain drains: estimator outputs stop growing
         previous = -1
         while watcher.outputs != previous:
@@ -212,17 +224,25 @@ def run(minutes: float, rate_factor: float = 0.0, domain: int = 28, workdir: str
         'estimator_estimates': int(est.get('estimates', -1)),
         'estimator_counted_missing': int(est.get('input_samples_missed', -1)),
         'outputs_received_here': watcher.outputs,
+        # samples between the first and the last estimate: the rest was lost at the ends
+        'output_span_samples': (int(round((watcher.last_stamp_ns - watcher.first_stamp_ns)
+                                          * 1e-9 * RATE)) + 1 if watcher.outputs else 0),
         'lost_messages': (published - received) if published is not None else None,
         'wall_s': wall, 'messages_per_s': n / wall if wall > 0 else None,
         'processes': {},
     }
-    span = max(1, n - first_outputs)
+    # messages each process handled after the "start" sample (the calibrator passes on all
+    # it gets; what the estimator received is its count, the driver published every one)
+    handled = {'driver': n - first_outputs,
+               'calibrator': received + result['estimator_counted_missing'] - first_outputs,
+               'estimator': received - first_outputs}
     for name in ('driver', 'calibrator', 'estimator'):
         (rss0, cpu0), (rss1, cpu1) = first[name], last[name]
         result['processes'][name] = {
             'rss_start_mib': round(rss0, 1), 'rss_end_mib': round(rss1, 1),
+            'rss_peak_mib': round(max(peak.get(name, rss1), rss1), 1),
             'rss_growth_mib': round(rss1 - rss0, 1),
-            'cpu_us_per_message': round((cpu1 - cpu0) / span * 1e6, 1)}
+            'cpu_us_per_message': round((cpu1 - cpu0) / max(1, handled[name]) * 1e6, 1)}
     if own_dir:
         shutil.rmtree(workdir, ignore_errors=True)
     return result

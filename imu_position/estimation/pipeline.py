@@ -54,6 +54,7 @@ YAW_STD_START = math.radians(0.5)
 YAW_DRIFT_RATE = math.radians(0.01)      # rad/s residual gyro bias after estimation
 GYRO_QUIET_S = 0.5                       # angular-rate quiet this long before bias-in-motion
 RAIL_COS = math.cos(math.radians(10.0))  # a pulse this close to the learned rail is on it
+RAIL_COLLINEAR = 0.97                    # share of pulse energy on the first axis for a rail
 RAIL_MIN_PULSE = 0.05                    # m/s: pulses that teach the rail direction
 GYRO_QUIET_RATE = 0.02                   # rad/s (1.1 °/s) rms: "not turning" for bias-in-motion
 
@@ -513,7 +514,9 @@ class PositionPipeline:
         if self._rail_count >= 2:
             w, vecs = np.linalg.eigh(self._rail_m)
             u = vecs[:, -1]
-            if w[-1] > 0 and abs(dv_arr @ u) >= RAIL_COS * norm:
+            # only a rail if all pulses so far lie on one line (first eigenvalue dominates)
+            collinear = w[-1] >= RAIL_COLLINEAR * max(float(w.sum()), 1e-12)
+            if collinear and abs(dv_arr @ u) >= RAIL_COS * norm:
                 self.stats['pulses_on_rail'] = self.stats.get('pulses_on_rail', 0) + 1
                 along = (dv_arr @ u) * u - dv_arr
                 dp = np.array(pulse['dp'])

@@ -200,7 +200,9 @@ def run_pipeline(source: str, kind: str = 'driver', params_file: Optional[str] =
     consumed = lambda: estimator.counters['imu_messages']  # noqa: E731
     gate_timeouts = [0]
     producer = None
+    player = None
     player_thread = None
+    no_subscribers = threading.Event()
     try:
         # Outputs first: the collector must hear the estimator before any data flows.
         deadline = time.monotonic() + 10.0
@@ -231,6 +233,8 @@ def run_pipeline(source: str, kind: str = 'driver', params_file: Optional[str] =
                 try:
                     if player.wait_for_subscribers(['/imu/data_raw'], count=2, timeout=10.0):
                         player.play()
+                    else:
+                        no_subscribers.set()
                 finally:
                     finished.set()
             player_thread = threading.Thread(target=play, name='demo-player', daemon=True)
@@ -249,6 +253,8 @@ def run_pipeline(source: str, kind: str = 'driver', params_file: Optional[str] =
             if time.monotonic() > deadline:
                 raise InputError(f'{source}: replay did not finish within {timeout:g} s')
             executor.spin_once(timeout_sec=0.02)
+        if no_subscribers.is_set():
+            raise InputError(f'{source}: the estimator never subscribed to /imu/data_raw')
         run.wall_s = time.monotonic() - started
         run.sent = sent()
         # Let the last messages land: the estimator takes the rest, the collector gets
@@ -270,9 +276,7 @@ def run_pipeline(source: str, kind: str = 'driver', params_file: Optional[str] =
     finally:
         stop.set()
         if player_thread is not None and player_thread.is_alive():
-            counts_player = locals().get('player')
-            if counts_player is not None:
-                counts_player.stop()
+            player.stop()
             player_thread.join(timeout=5)
         for node in (producer, collector_node, estimator):
             if node is None:

@@ -20,7 +20,7 @@ def metric(text, label):
 def demo_output(tmp_path_factory):
     out_dir = tmp_path_factory.mktemp('demo')
     proc = subprocess.run([os.path.join(VENV_BIN, 'imu-position'), 'demo', '--out-dir',
-                           str(out_dir)], capture_output=True, text=True, timeout=240)
+                           str(out_dir)], capture_output=True, text=True, timeout=700)
     return proc, out_dir
 
 

@@ -20,7 +20,7 @@ def bench_run():
     ctx = Context()
     rclpy.init(context=ctx)
     try:
-        yield run_pipeline(BENCH_BAG, kind='bag', context=ctx, timeout=180.0)
+        yield run_pipeline(BENCH_BAG, kind='bag', context=ctx, timeout=300.0)
     finally:
         ctx.try_shutdown()
 

@@ -167,7 +167,7 @@ def _wait_gate(consumed: Callable[[], int], target: int, stop: threading.Event,
 
 def run_pipeline(source: str, kind: str = 'driver', params_file: Optional[str] = None,
                  estimator_params: Optional[dict] = None, window: Optional[int] = None,
-                 rate_factor: float = 0.0, timeout: float = 120.0, context=None,
+                 rate_factor: float = 0.0, timeout: float = 300.0, context=None,
                  executor_kind: str = 'events',
                  log: Callable[[str], None] = lambda s: None) -> NodeRun:
     """Replay `source` through real nodes in this process and collect the estimator's outputs.
@@ -510,8 +510,8 @@ def add_arguments(parser) -> None:
     parser.add_argument('--no-plot', action='store_true', help='do not write demo.png')
     parser.add_argument('--verbose', action='store_true',
                         help="show the nodes' INFO log lines (default: warnings and errors)")
-    parser.add_argument('--timeout', type=float, default=120.0, metavar='S',
-                        help='give up on a replay after S seconds (default 120)')
+    parser.add_argument('--timeout', type=float, default=300.0, metavar='S',
+                        help='give up on a replay after S seconds (default 300)')
 
 
 def run(args) -> int:

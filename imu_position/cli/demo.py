@@ -260,7 +260,7 @@ def run_pipeline(source: str, kind: str = 'driver', params_file: Optional[str] =
         # Let the last messages land: the estimator takes the rest, the collector gets
         # every pose and a path republished after the last estimate (the estimator
         # republishes it every path_publish_period).
-        settle = time.monotonic() + 5.0
+        settle = time.monotonic() + 15.0   # ends as soon as everything is in
         paths_before = None
         while time.monotonic() < settle:
             executor.spin_once(timeout_sec=0.02)

@@ -19,6 +19,8 @@ DeviceClockMapper turns (sample index, arrival time) into a stamp with these rul
   at most `max_slew` periods per sample (spread over `horizon` seconds). Hence the
   spacing of consecutive stamps stays within P * (1 +- max_slew): never backwards,
   never a jump, and the offset to the host clock is bounded instead of drifting.
+  Exception: a stamp later than its sample's arrival is impossible, so then the stamps
+  come back toward the arrival time at up to half a period per sample (FAST_SLEW).
 * When the stamps lag the target by more than `max_lag` seconds (the device paused,
   samples were lost, the host stalled), they step forward to it at once and the gap
   is counted. A forward step is the only discontinuity.
@@ -34,6 +36,8 @@ import numpy as np
 
 
 class DeviceClockMapper:
+    FAST_SLEW = 0.5          # fraction of a period: correction when stamps run ahead of arrival
+
     def __init__(self, nominal_rate: float, max_rate_error: float = 0.05,
                  max_slew: float = 0.01, max_lag: float = 0.5, horizon: float = 1.0,
                  envelope_window: float = 2.0, rate_window: float = 30.0,
@@ -102,10 +106,10 @@ class DeviceClockMapper:
         self._since_envelope += count
         out = []
         for i in range(count):
-            out.append(self._next(self._envelope + (first_index + i) * self.period))
+            out.append(self._next(self._envelope + (first_index + i) * self.period, arrival))
         return out
 
-    def _next(self, target: float) -> float:
+    def _next(self, target: float, arrival: float) -> float:
         self._epoch_samples += 1
         last = self.last_stamp
         if last is None:
@@ -119,6 +123,10 @@ class DeviceClockMapper:
             if error > self.max_lag:
                 self.gaps += 1
                 stamp = target
+            elif predicted > arrival:
+                # ahead of the host clock (impossible for a real sample: it arrived already):
+                # come back quickly, but keep at least half a period between stamps
+                stamp = max(last + (1.0 - self.FAST_SLEW) * self.period, arrival)
             else:
                 limit = self.max_slew * self.period
                 step = error * self.period / self.horizon

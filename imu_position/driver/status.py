@@ -146,7 +146,7 @@ class DriverStatus:
         values.append(('rejected total', str(total_rejected)))
         for key in ('published_imu', 'published_mag', 'published_orientation', 'mag_repeated',
                     'mag_saturated', 'sample_gaps', 'reconnects', 'open_failures',
-                    'disconnect_partial_frames', 'ack_timeouts'):
+                    'disconnect_partial_frames', 'ack_timeouts', 'dropped_backlog'):
             values.append((key, str(counts[key])))
         values.append(('bytes in', str(self.bytes_in)))
         if self.expected_rate:

@@ -22,7 +22,7 @@ Parameters: imu_position/driver/config.py (config/driver.yaml).
 """
 from __future__ import annotations
 
-import math
+import collections
 import os
 import sys
 import threading
@@ -52,6 +52,7 @@ NODE_NAME = 'driver'
 _SERIAL_KEYS = ('port', 'baudrate', 'rtscts', 'xonxoff')
 # Registers asked for on every connect: inertial data rate, then the raw-packet scaling
 # (gyro sensitivity 9-11, bias 18-20; accel 33-38; mag 46-54; spec A8).
+_MAX_BACKLOG = 100_000      # samples waiting for the executor (~6 min at 256 Hz)
 _QUERY_REGISTERS = (69,) + tuple(range(9, 12)) + tuple(range(18, 21)) + tuple(range(33, 39)) \
     + tuple(range(46, 55))
 
@@ -110,6 +111,8 @@ class DriverNode(Node):
         if self._log is not None:
             self._start_replay()
         else:
+            self._queue = collections.deque()
+            self._wake = self.create_guard_condition(self._publish_queued)
             self._worker = threading.Thread(target=self._guarded, args=(self._run_serial,),
                                             name='driver-serial', daemon=True)
             self._worker.start()
@@ -392,6 +395,8 @@ class DriverNode(Node):
             finally:
                 if decoder.stats.bytes_pending:
                     self.status.count('disconnect_partial_frames')
+                    log.warning(f'an incomplete packet ({decoder.stats.bytes_pending} bytes) '
+                                'was cut off by the disconnect')
                 decoder.reset_stream()
                 source.close()
                 self.status.sync()
@@ -423,16 +428,19 @@ class DriverNode(Node):
                     self.status.count('sample_gaps', mapper.gaps - gaps)
                 stamps = {s.index: base_ns + int(round(t * 1e9)) + offset_ns
                           for s, t in zip(samples, times)}
+            queued = 0
             for e in events:
                 kind = type(e)
                 if kind is InertialSample:
                     stamp_ns = stamps[e.index]
-                    self._publish_sample(e, stamp_ns)
+                    self._enqueue((e, stamp_ns))
+                    queued += 1
                     last_index, last_ns = e.index, stamp_ns
                 elif kind is DeviceOrientation:
                     ns = stamps.get(e.after_index, last_ns if e.after_index == last_index else None)
                     if ns is not None:
-                        self._publish_orientation(e.orientation, ns)
+                        self._enqueue((e.orientation, ns))
+                        queued += 1
                 elif kind is DeviceRate:
                     if self.status.expected_rate != e.rate:
                         self.get_logger().info(f'device reports an inertial rate of {e.rate:g} Hz')
@@ -440,6 +448,31 @@ class DriverNode(Node):
                     mapper.set_nominal_rate(e.rate)
             self.status.set_counts({key: stream.counts[key]
                                     for key in ('mag_repeated', 'mag_saturated')})
+            if queued:
+                self._wake.trigger()
+
+    # The serial thread only reads, decodes and stamps; the executor publishes, one sample
+    # per cycle (like the replay), so a burst read after a host stall reaches subscribers
+    # on the same executor one by one instead of overflowing their depth-10 queues.
+    def _enqueue(self, item) -> None:
+        queue = self._queue
+        if len(queue) >= _MAX_BACKLOG:
+            queue.popleft()
+            self.status.count('dropped_backlog')
+        queue.append(item)
+
+    def _publish_queued(self) -> None:
+        queue = self._queue
+        try:
+            item, stamp_ns = queue.popleft()
+        except IndexError:
+            return
+        if type(item) is InertialSample:
+            self._publish_sample(item, stamp_ns)
+        else:
+            self._publish_orientation(item, stamp_ns)
+        if queue:
+            self._wake.trigger()          # the rest after the executor's next cycle
 
     # ------------------------------------------------------------------ shutdown
     def destroy_node(self):

@@ -19,8 +19,9 @@ DeviceClockMapper turns (sample index, arrival time) into a stamp with these rul
   at most `max_slew` periods per sample (spread over `horizon` seconds). Hence the
   spacing of consecutive stamps stays within P * (1 +- max_slew): never backwards,
   never a jump, and the offset to the host clock is bounded instead of drifting.
-  Exception: a stamp later than its sample's arrival is impossible, so then the stamps
-  come back toward the arrival time at up to half a period per sample (FAST_SLEW).
+  Exception: a stamp later than its sample's arrival is impossible, so when the stamps
+  run more than AHEAD_TOLERANCE periods ahead of the arrival they come back toward it at
+  up to half a period per sample (FAST_SLEW).
 * When the stamps lag the target by more than `max_lag` seconds (the device paused,
   samples were lost, the host stalled), they step forward to it at once and the gap
   is counted. A forward step is the only discontinuity.
@@ -37,6 +38,7 @@ import numpy as np
 
 class DeviceClockMapper:
     FAST_SLEW = 0.5          # fraction of a period: correction when stamps run ahead of arrival
+    AHEAD_TOLERANCE = 2.0    # periods ahead of arrival tolerated before that correction
 
     def __init__(self, nominal_rate: float, max_rate_error: float = 0.05,
                  max_slew: float = 0.01, max_lag: float = 0.5, horizon: float = 1.0,
@@ -123,7 +125,7 @@ class DeviceClockMapper:
             if error > self.max_lag:
                 self.gaps += 1
                 stamp = target
-            elif predicted > arrival:
+            elif predicted > arrival + self.AHEAD_TOLERANCE * self.period:
                 # ahead of the host clock (impossible for a real sample: it arrived already):
                 # come back quickly, but keep at least half a period between stamps
                 stamp = max(last + (1.0 - self.FAST_SLEW) * self.period, arrival)

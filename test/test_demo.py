@@ -20,7 +20,7 @@ def metric(text, label):
 def demo_output(tmp_path_factory):
     out_dir = tmp_path_factory.mktemp('demo')
     proc = subprocess.run([os.path.join(VENV_BIN, 'imu-position'), 'demo', '--out-dir',
-                           str(out_dir)], capture_output=True, text=True, timeout=700)
+                           str(out_dir), '--record'], capture_output=True, text=True, timeout=700)
     return proc, out_dir
 
 
@@ -77,3 +77,23 @@ def test_demo_bad_arguments_are_one_line():
     assert proc.returncode == 2
     assert proc.stderr.strip().splitlines() == [
         'imu-position demo: error: --window must be at least 1']
+
+
+def test_demo_records_the_outputs(demo_output):
+    """--record: the estimator's outputs of each run land in an MCAP bag, decodable."""
+    from imu_position.bag import bag_topics, iter_messages
+    proc, out_dir = demo_output
+    for name, samples in (('demo_bench.mcap', 6592), ('demo_walk.mcap', 9963)):
+        topics = bag_topics(os.path.join(out_dir, name))
+        assert {'/pose', '/odom', '/path', '/stationary', '/imu/data'} <= set(topics)
+        assert topics['/odom'].msgtype == 'nav_msgs/msg/Odometry'
+        # one pose per estimate: every sample but the few of the initial alignment
+        assert samples - 300 < topics['/pose'].count <= samples
+        assert topics['/odom'].count == topics['/pose'].count
+    last = None
+    for _, _, _, msg in iter_messages(os.path.join(out_dir, 'demo_bench.mcap'), ['/pose']):
+        last = msg
+    final = re.search(r'final position \(corrected\): x ([-+\d.]+) y ([-+\d.]+)', proc.stdout)
+    # the live pose ends near the corrected one (both near the start of the bench)
+    assert abs(last.pose.position.x - float(final.group(1))) < 0.03
+    assert abs(last.pose.position.y - float(final.group(2))) < 0.03

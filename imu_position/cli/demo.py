@@ -38,6 +38,7 @@ BENCH_TRUTH = os.path.join('bags', 'paper_bench_source', 'paper_bench_truth.csv'
 BENCH_BAG = os.path.join('bags', 'paper_bench')
 REAL_BAG = os.path.join('bags', 'ximu_straight_line')
 ESTIMATOR_YAML = os.path.join('config', 'estimator.yaml')
+OUTPUT_TOPICS = ('/pose', '/odom', '/path', '/stationary', '/imu/data')
 
 # The real log is a foot-mounted walk, not a linear unit: the foot rests only ~0.1-0.3 s per
 # step and the sensor is never quiet by bench standards, so the stationary detector gets
@@ -90,6 +91,7 @@ class NodeRun:
     stationary_changes: List[tuple] = field(default_factory=list)   # (t, bool)
     gate_timeouts: int = 0
     window: int = 0
+    recorded: dict = field(default_factory=dict)   # topic -> messages, with record=
 
     @property
     def lost(self) -> int:
@@ -168,7 +170,7 @@ def _wait_gate(consumed: Callable[[], int], target: int, stop: threading.Event,
 def run_pipeline(source: str, kind: str = 'driver', params_file: Optional[str] = None,
                  estimator_params: Optional[dict] = None, window: Optional[int] = None,
                  rate_factor: float = 0.0, timeout: float = 300.0, context=None,
-                 executor_kind: str = 'events',
+                 executor_kind: str = 'events', record: Optional[str] = None,
                  log: Callable[[str], None] = lambda s: None) -> NodeRun:
     """Replay `source` through real nodes in this process and collect the estimator's outputs.
 
@@ -177,7 +179,8 @@ def run_pipeline(source: str, kind: str = 'driver', params_file: Optional[str] =
     rate_factor 0 = as fast as the estimator takes them (closed loop, `window` in flight;
     default and upper bound: half the estimator's input queue, input_queue_depth);
     > 0 = that many times real time, open loop (samples may then be lost on a busy machine).
-    rclpy must be initialised (the given context, or the default one).
+    record: also write the estimator's outputs into this MCAP bag (imu-position record's
+    Recorder). rclpy must be initialised (the given context, or the default one).
     """
     import rclpy
     from imu_position.nodes.estimator import EstimatorNode
@@ -190,6 +193,12 @@ def run_pipeline(source: str, kind: str = 'driver', params_file: Optional[str] =
         params_file, estimator_params))
     collector_node = rclpy.create_node('demo_collector', context=context)
     collector = _Collector(collector_node)
+    recorder = bag = None
+    if record:
+        from imu_position.bag.writer import BagWriter
+        from imu_position.cli.record import Recorder
+        bag = BagWriter(record, overwrite=True).open()
+        recorder = Recorder(collector_node, bag, topics=OUTPUT_TOPICS, qos_depth=100000)
     queue = (estimator.get_parameter('input_queue_depth').value
              if estimator.has_parameter('input_queue_depth') else 5)  # 5: sensor-data QoS
     window = max(1, min(window or queue // 2, queue - 1))
@@ -206,7 +215,12 @@ def run_pipeline(source: str, kind: str = 'driver', params_file: Optional[str] =
     try:
         # Outputs first: the collector must hear the estimator before any data flows.
         deadline = time.monotonic() + 10.0
-        while collector.pose_sub.get_publisher_count() < 1 and time.monotonic() < deadline:
+        while time.monotonic() < deadline:
+            if recorder is not None:
+                recorder.poll_topics()
+            if collector.pose_sub.get_publisher_count() >= 1 and (
+                    recorder is None or len(recorder.subscriptions) == len(OUTPUT_TOPICS)):
+                break
             executor.spin_once(timeout_sec=0.01)
         if kind == 'driver':
             producer = _make_paced_driver(source, context, consumed, window, rate_factor, stop,
@@ -268,7 +282,8 @@ def run_pipeline(source: str, kind: str = 'driver', params_file: Optional[str] =
                 if (consumed() >= run.sent
                         and len(collector.poses) >= estimator.counters['estimates']):
                     paths_before = collector.path_count
-            elif collector.path_count > paths_before:
+            elif collector.path_count > paths_before and (
+                    recorder is None or recorder.counts.get('/pose', 0) >= len(collector.poses)):
                 break       # a path published after the last estimate: complete
         run.received = consumed()
         run.estimates = estimator.counters['estimates']
@@ -287,6 +302,9 @@ def run_pipeline(source: str, kind: str = 'driver', params_file: Optional[str] =
                 pass
             node.destroy_node()
         executor.shutdown(timeout_sec=1.0)
+        if bag is not None:
+            bag.close()
+            run.recorded = dict(recorder.counts)
 
     first = collector.first_raw_ns
     if first is None and collector.poses:
@@ -310,6 +328,8 @@ def run_pipeline(source: str, kind: str = 'driver', params_file: Optional[str] =
         dt = np.diff(run.pose_t)
         dt = dt[dt > 0]
         run.sample_rate = float(1.0 / np.median(dt)) if len(dt) else 0.0
+    if record:
+        log(f'recorded {record}: ' + ', '.join(f'{t} {n}' for t, n in run.recorded.items()))
     log(f'{os.path.basename(source.rstrip("/"))}: {run.sent} samples sent, {run.received} taken '
         f'by the estimator, {run.lost} lost, {run.wall_s:.1f} s wall '
         f'({run.sent / max(run.wall_s, 1e-9):.0f} samples/s, {run.window} in flight)')
@@ -508,6 +528,9 @@ def add_arguments(parser) -> None:
                         help="samples in flight in the closed loop (default: half the "
                              "estimator's input_queue_depth; at most that depth - 1)")
     parser.add_argument('--no-plot', action='store_true', help='do not write demo.png')
+    parser.add_argument('--record', action='store_true',
+                        help="also record the estimator's outputs (pose, odom, path, stationary, "
+                             'imu/data) into <out-dir>/demo_bench.mcap and demo_walk.mcap')
     parser.add_argument('--verbose', action='store_true',
                         help="show the nodes' INFO log lines (default: warnings and errors)")
     parser.add_argument('--timeout', type=float, default=300.0, metavar='S',
@@ -525,6 +548,11 @@ def run(args) -> int:
     truth_csv = package_file(BENCH_TRUTH)
     real_bag = package_file(REAL_BAG)
 
+    def recording(name):
+        return os.path.join(args.out_dir, name) if args.record else None
+    if args.record:
+        os.makedirs(args.out_dir, exist_ok=True)
+
     import rclpy
     for var, want in (('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST'),):
         if os.environ.get(var) != want:
@@ -538,7 +566,8 @@ def run(args) -> int:
         if args.only in ('bench', 'both'):
             print('== 1. Simulated paper bench (driver -> estimator, real nodes) ==')
             bench = run_pipeline(bench_bin, 'driver', args.params, window=args.window,
-                                 rate_factor=args.rate_factor, timeout=args.timeout, log=print)
+                                 rate_factor=args.rate_factor, timeout=args.timeout,
+                                 record=recording('demo_bench.mcap'), log=print)
             text, _ = bench_report(bench, truth_csv)
             print(text)
             print()
@@ -548,7 +577,8 @@ def run(args) -> int:
                   + ', '.join(f'{k}={v}' for k, v in WALKING_OVERRIDES.items()))
             real = run_pipeline(real_bag, 'driver', args.params, WALKING_OVERRIDES,
                                 window=args.window,
-                                rate_factor=args.rate_factor, timeout=args.timeout, log=print)
+                                rate_factor=args.rate_factor, timeout=args.timeout,
+                                record=recording('demo_walk.mcap'), log=print)
             print(real_report(real))
             print()
     finally:

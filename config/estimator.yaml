@@ -35,6 +35,10 @@ estimator:
     # also average the gyro bias while moving without turning (rms angular rate below 1.1 deg/s
     # for 0.5 s)
     gyro_bias_while_moving: true
+    # after 0.5 s of a quiet angular rate (rms below 1.1 deg/s) do not integrate the gyro at all,
+    # so its residual bias cannot turn the estimate; the held-back rate is applied when a turn
+    # starts
+    zero_rate_update: true
     # averaging horizon of the gyro bias (s of stationary data) [0.01, 1e+06]
     gyro_bias_time_constant: 3.0
     # gravity removed from the world-frame acceleration (m/s^2) [1, 20]

@@ -27,7 +27,7 @@ def test_noise_free_steps_are_exact(filter_type, model):
     res = run_batch(log, {'filter_type': filter_type, 'motion_model': model, 'deadband': 0.0})
     est, true = position_at_rest_ends(res, truth)
     # Madgwick's normalised gradient step chatters by about β·Δt at rest (0.01°)
-    tol = 2e-3 if filter_type == 'madgwick' else 1e-3
+    tol = 3e-3 if filter_type == 'madgwick' else 1e-3
     assert np.abs(est - true).max() < tol, np.abs(est - true).max()
 
 

@@ -41,6 +41,9 @@ ESTIMATOR_PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec('gyro_bias_estimation', True, 'estimate the gyro bias while stationary'),
     ParameterSpec('gyro_bias_while_moving', True, 'also average the gyro bias while moving '
                   'without turning (rms angular rate below 1.1 deg/s for 0.5 s)'),
+    ParameterSpec('zero_rate_update', True, 'after 0.5 s of a quiet angular rate (rms below '
+                  '1.1 deg/s) do not integrate the gyro at all, so its residual bias cannot turn '
+                  'the estimate; the held-back rate is applied when a turn starts'),
     ParameterSpec('gyro_bias_time_constant', 3.0, 'averaging horizon of the gyro bias (s of '
                   'stationary data)', min=0.01, max=1.0e6),
     # --- linear acceleration and position ---

@@ -185,6 +185,8 @@ class PositionPipeline:
         self._relevel_at = None
         self._rail_m = np.zeros((3, 3))
         self._rail_count = 0
+        self._rate_quiet_time = 0.0
+        self._zaru_held: deque = deque()
 
     def reset(self) -> None:
         """Zero position and velocity and re-align from the next samples (biases are kept)."""
@@ -353,7 +355,10 @@ class PositionPipeline:
             na = math.sqrt(tilt[0] * tilt[0] + tilt[1] * tilt[1] + tilt[2] * tilt[2])
             if abs(na - g) > p['accel_rejection'] * g:
                 weight = 0.0
-        q = self.filter.update(wx, wy, wz, tilt[0], tilt[1], tilt[2], use_mag, dt,
+        iw = (wx, wy, wz)
+        if p['zero_rate_update']:
+            iw = self._zero_rate_update(t, dt, wx, wy, wz, p)
+        q = self.filter.update(iw[0], iw[1], iw[2], tilt[0], tilt[1], tilt[2], use_mag, dt,
                                accel_weight=weight, mag_weight=1.0)
         if self.stationary:
             self._update_offset()
@@ -661,6 +666,37 @@ class PositionPipeline:
         k = 0.5   # blend: the rest periods keep estimating it too
         b = self.gyro_bias
         self.gyro_bias = [b[0] - k * bx, b[1] - k * by, b[2] - k * bz]
+
+    def _zero_rate_update(self, t, dt, wx, wy, wz, p):
+        """Zero angular-rate update: after GYRO_QUIET_S of a quiet angular rate (rms below
+        GYRO_QUIET_RATE over the detector window) the sensor is taken as not turning and the
+        gyro is not integrated, so the residual bias cannot turn the estimate. The held-back
+        rate of the last window is applied at once when a turn starts, so nothing of the turn
+        is lost. Returns the rate to integrate."""
+        d = self.detector
+        limit = min(d.gyro_threshold, GYRO_QUIET_RATE)
+        # the window statistic lags by a sample: the current rate must be small too
+        quiet = (d.gyro_stat <= limit * limit and t >= self._aligning_until
+                 and wx * wx + wy * wy + wz * wz <= 25.0 * limit * limit)
+        if quiet:
+            self._rate_quiet_time += dt
+        else:
+            self._rate_quiet_time = 0.0
+        held = self._zaru_held
+        if quiet and self._rate_quiet_time >= GYRO_QUIET_S:
+            held.append((t, wx * dt, wy * dt, wz * dt))
+            window = p['stationary_window']
+            while held and held[0][0] <= t - window:
+                held.popleft()
+            self.stats['zero_rate_samples'] = self.stats.get('zero_rate_samples', 0) + 1
+            return (0.0, 0.0, 0.0)
+        if held:
+            rx = sum(h[1] for h in held)
+            ry = sum(h[2] for h in held)
+            rz = sum(h[3] for h in held)
+            held.clear()
+            self.filter.q = Q.normalize(Q.multiply(self.filter.q, Q.from_rotation_vector(rx, ry, rz)))
+        return (wx, wy, wz)
 
     def _relevel_after_turn(self, t, p):
         """One window after a turn ends, take the window-mean acceleration as the new offset.

@@ -256,6 +256,19 @@ def make_figures(examples, results, fig_dir, methods):
 
 # --------------------------------------------------------------------------- report
 
+def code_version() -> str:
+    """HEAD commit and whether the estimation core differs from it (the run uses the tree)."""
+    import subprocess
+    try:
+        head = subprocess.run(['git', 'rev-parse', '--short', 'HEAD'], cwd=ROOT, text=True,
+                              capture_output=True, timeout=10).stdout.strip()
+        dirty = subprocess.run(['git', 'status', '--porcelain', '--', 'imu_position'], cwd=ROOT,
+                               text=True, capture_output=True, timeout=10).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return 'unknown'
+    return head + (' with uncommitted changes under imu_position/' if dirty else '')
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--seeds', type=int, default=5, help='seeds of paper_bench (default 5)')
@@ -296,8 +309,8 @@ def main(argv=None):
     w.append('# Accuracy on the simulated bench\n')
     w.append('Regenerate (about 5 minutes on 2 cores): `.venv/bin/python benchmarks/accuracy_report.py` '
              '— writes this file, `docs/accuracy_results.json` and `docs/figures/accuracy_*.png`.\n')
-    w.append(f'Run: {time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())}, Python '
-             f'{platform.python_version()}, {elapsed:.0f} s. Simulator: `imu_position.simulation` '
+    w.append(f'Run: {time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())}, code {code_version()}, '
+             f'Python {platform.python_version()}, {elapsed:.0f} s. Simulator: `imu_position.simulation` '
              f'with the x-IMU model measured on the real log (docs/sensor_model.md): accelerometer '
              f'white noise {model.accel_noise_density * 1000:.2f} mg/√Hz, gyro '
              f'{model.gyro_noise_density:.4f} °/s/√Hz, accelerometer turn-on bias '
@@ -327,6 +340,24 @@ def main(argv=None):
              'after the first second. Noise floor of a step = N·√(T³/12) for white acceleration '
              f'noise N = {model.accel_noise_density_si * 1000:.2f} mm/s²/√Hz and step duration T.\n')
 
+    w.append('## Headline (paper_bench, mean over seeds)\n')
+    w.append('| | live (default) | ' + ' | '.join(m for m in OWN_METHODS if m != 'live')
+             + ' | imufusion + same chain | 1σ noise floor |')
+    w.append('|---|---:|' + '---:|' * (len(OWN_METHODS) - 1) + '---:|---:|')
+    heads = [('mean step error %', 'mean_abs_step_error_pct', f_pct, 'floor_mean_step_pct'),
+             ('worst step % (max over seeds)', 'worst_step_error_pct_max', f_pct, None),
+             ('end error cm (max over seeds)', 'end_error_m_max', f_cm, 'floor_end_m'),
+             ('lateral drift cm', 'lateral_drift_m', f_cm, None),
+             ('vertical drift cm', 'vertical_drift_m', f_cm, None),
+             ('tilt RMS °', 'tilt_rms_deg', f_deg, None),
+             ('heading RMS °', 'heading_rms_deg', f_deg, None)]
+    aggs = {m: aggregate([s for _, s in results['paper_bench'][m]])
+            for m in list(OWN_METHODS) + ['imufusion']}
+    for label, key, fmt, floor_key in heads:
+        cells = [fmt(aggs[m][key]) for m in list(OWN_METHODS) + ['imufusion']]
+        floor = fmt(aggs['live'][floor_key]) if floor_key else ''
+        w.append(f'| {label} | ' + ' | '.join(cells) + f' | {floor} |')
+    w.append('')
     w.append('## paper_bench (4 × 10 cm forward, 40 cm back, twice; 0.1 m/s; 25.7 s)\n')
     w.append(f'Noise floor (1σ): mean over steps **{floor_pb.floor_mean_step_pct:.2f} %** '
              f'(10 cm steps {floor_pb.steps[0].floor_pct:.2f} %, 40 cm returns '
@@ -359,7 +390,11 @@ def main(argv=None):
         ratio = a_paper['mean_abs_step_error_pct'] / a_live['mean_abs_step_error_pct']
         w.append(f'Paper mode vs live: mean step error {a_paper["mean_abs_step_error_pct"]:.1f} % vs '
                  f'{a_live["mean_abs_step_error_pct"]:.2f} % (ratio {ratio:.1f}×); end error '
-                 f'{a_paper["end_error_m"] * 100:.1f} cm vs {a_live["end_error_m"] * 100:.2f} cm.\n')
+                 f'{a_paper["end_error_m"] * 100:.1f} cm vs {a_live["end_error_m"] * 100:.2f} cm. '
+                 f'The paper itself reported 25 % on its worst step; its chain taken literally gives '
+                 f'{a_paper["worst_step_error_pct"]:.0f} % (mean of the worst step over seeds) on this '
+                 'twin: α = 0.98 at 512 Hz is a 0.1 s time constant, so the tilt follows every '
+                 'acceleration pulse, and zeroing the acceleration never resets the velocity.\n')
     for m in [m for m in OWN_METHODS if m.startswith('live ')]:
         a_other = aggregate([s for _, s in pb[m]])
         w.append(f'Motion model: default ({DEFAULT_MOTION_MODEL}) vs {m}: mean step error '

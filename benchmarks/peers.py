@@ -147,22 +147,41 @@ PEERS: Dict[str, Callable[[ImuLog], np.ndarray]] = {
 class ReplayOrientation:
     """Stands in for PositionPipeline's filter: whatever the pipeline calls (reset at alignment,
     update per sample), the orientation is the precomputed one of the current sample, whose
-    index the caller sets before each PositionPipeline.update()."""
+    index the caller sets before each PositionPipeline.update(). If the pipeline writes the
+    attitude (a re-levelling of its own filter), the written value holds for that sample only:
+    the peer keeps its own orientation, so the comparison stays one of orientation filters."""
 
     name = 'replay'
 
     def __init__(self, quaternions: np.ndarray):
         self._q = [tuple(float(v) for v in row) for row in np.asarray(quaternions)]
-        self.index = 0
+        self._index = 0
+        self._override = None
+        self.writes = 0
+
+    @property
+    def index(self) -> int:
+        return self._index
+
+    @index.setter
+    def index(self, i: int) -> None:
+        self._index = i
+        self._override = None
 
     @property
     def q(self):
-        return self._q[self.index]
+        return self._override if self._override is not None else self._q[self._index]
+
+    @q.setter
+    def q(self, value) -> None:
+        self._override = tuple(float(v) for v in value)
+        self.writes += 1
 
     def reset(self, q=None):
         pass
 
     def update(self, wx, wy, wz, ax, ay, az, mag, dt, accel_weight=1.0, mag_weight=1.0):
+        self._override = None
         return self.q
 
 

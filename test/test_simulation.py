@@ -246,7 +246,11 @@ def test_bin_decodes_to_the_same_samples(tmp_path):
 def test_written_logs_load_back_with_the_rate_inferred(tmp_path):
     pytest.importorskip('imu_position.io.logs')
     from imu_position.io.logs import load_log
-    res = simulate('square_2d', seed=4)                      # 512 Hz
+    from imu_position.simulation import from_waypoints
+    # a short 2D path with 4 moves at 512 Hz (the .BIN must give its rate away by itself)
+    traj = from_waypoints([(0, 0, 0), (0.1, 0, 0), (0.1, 0.1, 0), (0, 0.1, 0), (0, 0, 0)], 512.0,
+                          speed=0.2, accel=1.5, pause=0.3, initial_rest=1.0, final_rest=0.5)
+    res = simulate(traj, seed=4)
     paths = write_simulation(res, tmp_path)
     for path, rate in ((paths['bin'], None), (paths['csv'], 512.0)):
         log = load_log(path, sample_rate=rate)

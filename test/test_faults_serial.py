@@ -9,8 +9,10 @@ damaged terminator (or after garbage without one) runs on from the damage, and s
 (vectors X3/X4, x-io's own reader) drops it with the damage. Those are counted as
 `merged`, and the decoder must lose nothing beyond them.
 
-Serial faults that need the driver node on a pseudo-terminal (unplug/replug, a silent
-device) belong with the driver's x-IMU simulator (test/ximu_simulator.py).
+The driver node itself is tested on a pseudo-terminal with the driver's x-IMU simulator
+(test/ximu_simulator.py, used unchanged): a bit-flipped stream, then a device that stops
+sending (diagnostics ERROR "no valid packet", the node keeps waiting), then unplug and
+replug. Garbage bursts and unplug/replug mid-frame are in test/test_driver_serial.py.
 """
 import os
 
@@ -99,3 +101,88 @@ def test_helpers_know_the_clean_stream():
     clean = faults.flip_bits(REAL, 0.0, np.random.default_rng(0))
     assert clean.count == 0 and clean.good.all() and clean.data == REAL
     assert len(INERTIAL) == 9963
+
+
+# ------------------------------------------------------------------ the driver node on a pty
+def _corrupted_frames(seconds, seed=5):
+    """The first `seconds` of the real stream, bit-flipped at 1e-4, 1e-3 then 1e-2 per byte
+    (a third each), cut into frames as a device would send them."""
+    from ximu_simulator import split_frames
+    spans = faults.frame_spans(REAL)
+    end = spans[int(len(spans) * seconds / 38.9)][1]
+    data = REAL[:end]
+    thirds = [0, len(data) // 3, 2 * len(data) // 3, len(data)]
+    rng = np.random.default_rng(seed)
+    pieces, flips = [], 0
+    for rate, a, b in zip((1e-4, 1e-3, 1e-2), thirds[:-1], thirds[1:]):
+        injected = faults.flip_bits(data[a:b], rate, rng)
+        pieces.append(injected.data)
+        flips += injected.count
+    return split_frames(b''.join(pieces)), flips
+
+
+def test_driver_on_a_pty_survives_bit_flips_and_a_silent_device(rclpy_context, tmp_path):
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import Imu
+
+    from ros_helpers import Spinner, wait_for, wait_for_match
+    from ximu_simulator import SimulatedXimu
+
+    from imu_position.nodes.driver import DriverNode
+
+    frames, flips = _corrupted_frames(3.0)
+    listener = Node('fault_listener', context=rclpy_context)
+    # a deep reliable queue: this measures the driver, not the listener's executor
+    qos = QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE,
+                     history=HistoryPolicy.KEEP_LAST)
+    imu, diagnostics = [], []
+    listener.create_subscription(Imu, 'imu/data_raw', lambda m: imu.append(
+        (m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z,
+         m.linear_acceleration.x, m.linear_acceleration.y, m.linear_acceleration.z)), qos)
+    listener.create_subscription(DiagnosticArray, '/diagnostics',
+                                 lambda m: diagnostics.append(m.status[0]), 50)
+    first = SimulatedXimu(frames, directory=str(tmp_path))
+    driver = DriverNode(context=rclpy_context, parameter_overrides=[
+        Parameter('source', value='serial'), Parameter('port', value=first.port),
+        Parameter('reconnect_backoff_min', value=0.02), Parameter('reconnect_backoff_max', value=0.1),
+        Parameter('diagnostics_period', value=0.1), Parameter('data_timeout', value=0.3)])
+    try:
+        with Spinner(rclpy_context, listener, driver):
+            assert wait_for_match(driver.imu_pub, 1)
+            first.start()
+            assert first.finished.wait(timeout=60)
+            assert wait_for(lambda: len(imu) >= len(first.sent), timeout=20), (
+                len(imu), len(first.sent), str(dict(driver.status.counts)))
+            # the device stops sending but stays plugged: diagnostics say so, the node waits
+            assert wait_for(lambda: diagnostics and diagnostics[-1].level == b'\x02'
+                            and 'no valid packet' in diagnostics[-1].message, timeout=10)
+            assert driver._worker.is_alive()
+            silent_published = driver.status.counts['published_imu']
+            first.stop()                      # ... then vanishes and comes back
+            second = SimulatedXimu(split_frames_clean(1.0), directory=str(tmp_path))
+            with second:
+                assert second.finished.wait(timeout=60)
+                assert wait_for(lambda: len(imu) >= len(first.sent) + len(second.sent),
+                                timeout=20)
+            assert wait_for(lambda: diagnostics[-1].level != b'\x02' or
+                            'no valid packet' in diagnostics[-1].message, timeout=5)
+            counts, rejected = dict(driver.status.counts), dict(driver.status.rejected)
+    finally:
+        driver.destroy_node()
+        listener.destroy_node()
+    expected = [r.gyro + r.accel for r in first.sent + second.sent]
+    assert imu == expected                               # every good sample, in order
+    assert silent_published == len(first.sent)
+    assert counts['reconnects'] == 1
+    reference = XimuDecoder()
+    reference.feed(b''.join(frames))
+    assert sum(rejected.values()) == sum(reference.stats.rejected.values()) > flips // 3
+
+
+def split_frames_clean(seconds):
+    from ximu_simulator import split_frames
+    spans = faults.frame_spans(REAL)
+    return split_frames(REAL[:spans[int(len(spans) * seconds / 38.9)][1]])

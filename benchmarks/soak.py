@@ -1,7 +1,7 @@
 """Soak: hours of bench-simulator data through driver -> calibrator -> estimator.
 
-Generates `--minutes` of 512 Hz data by repeating the paper's bench (imu_position.simulation,
-a new seed per repetition, time continuous), writes it as an x-IMU .BIN, and replays it
+Generates `--minutes` of 512 Hz data by repeating the paper's bench moves on one long
+trajectory (imu_position.simulation, one simulated sensor throughout), writes it as an x-IMU .BIN, and replays it
 through the three real nodes, each its own process (console scripts), the estimator
 remapped onto the calibrator's output:
 
@@ -47,24 +47,23 @@ def ros_environment(domain: int) -> dict:
 
 
 def generate(path: str, minutes: float, seed: int = 0) -> int:
-    """Repeat paper_bench (new seed each time) up to `minutes`; write a .BIN; return samples."""
-    from imu_position.data import ImuLog
+    """The paper's bench run (4 x 10 cm forward, 40 cm back) repeated up to `minutes`, one
+    simulated sensor throughout; written as a .BIN; returns the number of samples.
+
+    One simulate() call on one long trajectory: concatenating separate simulations would
+    swap the sensor (its biases) every 25 s, which a real device never does."""
     from imu_position.simulation import simulate
+    from imu_position.simulation.scenarios import linear_bench
     from imu_position.simulation.writers import write_bin
     target = int(round(minutes * 60 * RATE))
-    parts, n = [], 0
-    k = 0
-    while n < target:
-        log = simulate('paper_bench', seed=seed + k, rate_hz=RATE).log
-        parts.append(log)
-        n += len(log)
-        k += 1
-    gyro = np.concatenate([p.gyro for p in parts])[:target]
-    accel = np.concatenate([p.accel for p in parts])[:target]
-    mag = np.concatenate([p.mag for p in parts])[:target]
-    log = ImuLog(t=np.arange(target) / RATE, gyro=gyro, accel=accel, mag=mag, sample_rate=RATE)
+    one = len(linear_bench(RATE, cycles=1).t) / RATE          # seconds per cycle
+    cycles = max(1, int(np.ceil(minutes * 60 / max(one - 2.0, 1.0))) + 1)
+    log = simulate(linear_bench(RATE, cycles=cycles, name='soak_bench'), seed=seed).log
+    from imu_position.data import ImuLog
+    log = ImuLog(t=log.t[:target], gyro=log.gyro[:target], accel=log.accel[:target],
+                 mag=log.mag[:target], sample_rate=RATE)
     write_bin(path, log)
-    return target
+    return len(log)
 
 
 def proc_sample(pid: int) -> tuple:

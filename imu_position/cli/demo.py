@@ -355,6 +355,11 @@ def _make_paced_driver(log_file, context, consumed, window, rate_factor, stop, g
     from imu_position.nodes.driver import DriverNode
     from imu_position.parameters import load_ros_parameters_yaml
 
+    if not callable(getattr(DriverNode, '_flow', None)):
+        # the hook below is the driver's per-message flow-control step; without it the
+        # closed loop would silently be open
+        raise RuntimeError('DriverNode has no _flow(publisher) step to pace the replay on')
+
     class PacedDriver(DriverNode):
         # The driver's own flow control waits for DDS acknowledgements, which a best-effort
         # subscriber (the estimator's sensor-data QoS) never sends; here the demo knows the

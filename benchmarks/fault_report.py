@@ -1,0 +1,265 @@
+"""Run the fault scenarios and write docs/reliability.md (the table of issue 6).
+
+Each row: the fault, how many were injected, whether the pipeline survived (kept running,
+or the command exited with one clear line), the good samples lost, and the command that
+reproduces the row. Rows come from two kinds of runs:
+
+  * measured here, ROS-free: byte-stream faults through both decoders (bit flips, garbage,
+    cuts), every broken file through every command (in process, like the console script),
+    every invalid parameter value against the specs;
+  * node-level faults (real rclpy nodes): the fault tests are run with pytest and the row
+    says whether they passed; their figures (counts injected and lost) are the tests'.
+
+    python benchmarks/fault_report.py                         # all rows, writes the doc
+    python benchmarks/fault_report.py --soak-json soak.json   # also the soak figures
+    python benchmarks/fault_report.py --no-nodes              # ROS-free rows only (fast)
+"""
+from __future__ import annotations
+
+import argparse
+import contextlib
+import io
+import json
+import os
+import re
+import subprocess
+import sys
+import tempfile
+
+import numpy as np
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+BIN = os.path.join(ROOT, 'test', 'data', 'ximu', 'straightLine.BIN')
+CSV = os.path.join(ROOT, 'test', 'data', 'ximu', 'straightLine_CalInertialAndMag.csv')
+DOC = os.path.join(ROOT, 'docs', 'reliability.md')
+PYTEST = f'{os.path.relpath(sys.executable, ROOT)} -m pytest -q'
+
+
+def serial_rows() -> list:
+    from imu_position.protocol.bulk import decode_bulk
+    from imu_position.protocol.decoder import XimuDecoder
+    from imu_position.protocol.packets import InertialMagPacket
+    from imu_position.testing import faults
+    real = open(BIN, 'rb').read()
+    inertial = faults.inertial_frames(real)
+    originals = [raw for _, raw in inertial]
+
+    def measure(what, injected, unit, command):
+        dec = XimuDecoder()
+        got = []
+        for pos in range(0, len(injected.data), 4096):           # serial-sized reads
+            got += [tuple(r.raw) for r in dec.feed(injected.data[pos:pos + 4096])
+                    if type(r) is InertialMagPacket]
+        dec.finish()
+        bulk = decode_bulk(injected.data)
+        same = ([tuple(int(v) for v in row) for row in bulk.inertial_raw] == got
+                and bulk.stats == dec.stats)
+        good = [raw for i, raw in inertial if injected.good[i]]
+        merged = sum(1 for i, _ in inertial if injected.merged[i])
+        lost = faults.count_lost(good, got)
+        corrupted = faults.count_lost(got, originals)
+        rejected = sum(dec.stats.rejected.values())
+        return dict(fault=what, injected=f'{injected.count} {unit}',
+                    survived='yes' if same else 'NO (decoders disagree)',
+                    lost=f'{lost} of {len(good)}',
+                    note=(f'{rejected} frames rejected and counted; {merged} intact frames '
+                          f'lost to a damaged terminator before them (protocol, A4 X3/X4); '
+                          f'{corrupted} corrupted samples passed the 8-bit checksum'),
+                    command=command)
+
+    rows = []
+    for rate in (1e-4, 1e-3, 1e-2):
+        rows.append(measure(f'bit flips {rate:g}/byte (decoders)',
+                            faults.flip_bits(real, rate, np.random.default_rng(int(rate * 1e6))),
+                            'bytes flipped',
+                            f'{PYTEST} test/test_faults_serial.py -k "bit_flips and {rate:g}"'))
+    rows.append(measure('garbage bursts, anywhere (decoders)',
+                        faults.insert_garbage(real, 300, 64, np.random.default_rng(7)),
+                        'bursts of 1-64 B',
+                        f'{PYTEST} test/test_faults_serial.py -k "garbage and False"'))
+    rows.append(measure('garbage bursts between packets (decoders)',
+                        faults.insert_garbage(real, 300, 64, np.random.default_rng(7), True),
+                        'bursts of 1-64 B',
+                        f'{PYTEST} test/test_faults_serial.py -k "garbage and True"'))
+    rows.append(measure('stream cut mid-packet (decoders)',
+                        faults.truncate(real, len(real) // 3 + 5), 'cut',
+                        f'{PYTEST} test/test_faults_serial.py -k cut'))
+    return rows
+
+
+def file_rows(workdir: str) -> list:
+    from imu_position.cli import main
+    from imu_position.testing import faults
+    files = faults.bad_log_files(os.path.join(workdir, 'bad'), open(BIN, 'rb').read(),
+                                 open(CSV, encoding='ascii').read())
+    rows = []
+    for name, (path, what) in files.items():
+        results, lines = [], []
+        for command in ('decode', 'process', 'calibrate', 'to-bag'):
+            if command == 'decode' and not name.endswith('.BIN'):
+                continue
+            out = os.path.join(workdir, f'out_{command}_{name}')
+            argv = {'decode': ['decode', path, '--out-dir', out],
+                    'process': ['process', path, '-o', out + '.csv', '--no-progress'],
+                    'calibrate': ['calibrate', path, '-o', out + '.yaml'],
+                    'to-bag': ['to-bag', path, '-o', out + '.mcap']}[command]
+            err = io.StringIO()
+            try:
+                with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+                    rc = main(argv)
+            except BaseException as exc:                  # a traceback: not survived
+                rc = f'{type(exc).__name__}'
+            errors = [ln for ln in err.getvalue().splitlines() if ln.strip()]
+            results.append((command, rc, errors))
+            if errors:
+                lines.append(errors[-1].replace(os.path.dirname(path) + '/', ''))
+        if name == 'truncated.BIN':
+            ok = all(rc == 0 for c, rc, _ in results if c != 'calibrate')
+            lost = '0 beyond the cut packet'
+        else:
+            ok = all(rc == 2 and len(e) == 1 for _, rc, e in results)
+            lost = 'n/a (refused)'
+        rows.append(dict(fault=f'file: {what}', injected=f'{len(results)} commands',
+                         survived='yes' if ok else 'NO', lost=lost,
+                         note=(lines[0] if lines and name != 'truncated.BIN'
+                               else 'decode/process/to-bag use every complete packet'),
+                         command=f'imu-position process DIR/bad/{name} -o out.csv'))
+    return rows
+
+
+def parameter_rows() -> list:
+    from imu_position.calibration.config import CALIBRATOR_PARAMETERS
+    from imu_position.driver.config import DRIVER_PARAMETERS
+    from imu_position.estimation.config import ESTIMATOR_PARAMETERS
+    from imu_position.estimation.node_config import NODE_PARAMETERS
+    from imu_position.testing.faults import invalid_values
+    rows = []
+    for node, specs in (('driver', DRIVER_PARAMETERS), ('calibrator', CALIBRATOR_PARAMETERS),
+                        ('estimator', tuple(ESTIMATOR_PARAMETERS) + tuple(NODE_PARAMETERS))):
+        n = sum(len(invalid_values(s)) for s in specs)
+        rows.append(dict(fault=f'parameters: every invalid value, {node}',
+                         injected=f'{n} values x2 (start-up, run time) over {len(specs)} '
+                                  'parameters', survived=None, lost='n/a',
+                         note='test decides', command=f'{PYTEST} test/test_faults_parameters.py '
+                                                      f'-k {node}'))
+    return rows
+
+
+NODE_TESTS = [
+    ('serial: bit flips 1e-4/1e-3/1e-2 through the driver on a pty, then a silent device, '
+     'then unplug + replug', '1 stream, 1 silence, 1 replug',
+     'test/test_faults_serial.py::test_driver_on_a_pty_survives_bit_flips_and_a_silent_device'),
+    ('serial: garbage bursts + unplug/replug (one mid-frame) through the driver',
+     '3 bursts, 2 unplugs', 'test/test_driver_serial.py::test_serial_garbage_unplug_replug'),
+    ('estimator: NaN/inf in Imu (12) and in MagneticField (1)', '13 messages',
+     'test/test_faults_messages.py::test_nan_and_inf_are_rejected_counted_and_every_good_sample_published'),
+    ('estimator: duplicated stamps mid-move', '6 messages',
+     'test/test_faults_messages.py::test_stale_stamps_are_dropped_not_a_reset_mid_move[duplicated]'),
+    ('estimator: out-of-order stamps mid-move (swapped pairs)', '6 swaps',
+     'test/test_faults_messages.py::test_stale_stamps_are_dropped_not_a_reset_mid_move[out_of_order]'),
+    ('estimator: zero stamps', '8 messages',
+     'test/test_faults_messages.py::test_zero_stamps_are_good_samples_with_a_fallback_time'),
+    ('estimator: time jump +5 s, then -10 s', '2 jumps',
+     'test/test_faults_messages.py::test_time_jumps_forward_and_back_are_survived_and_counted'),
+    ('estimator: bursts of 256 messages back to back (>10x rate), best effort', '3 bursts',
+     'test/test_faults_messages.py::test_bursts_at_ten_times_the_rate_lose_nothing_uncounted'),
+    ('calibrator: NaN, zero and duplicated stamps', '36 messages',
+     'test/test_faults_messages.py::test_calibrator_passes_faulty_messages_on_unchanged_and_keeps_running'),
+    ('parameters: every invalid value, all nodes (start-up, run time, atomic sets, read-only, '
+     'cross checks, console scripts)', 'see the rows above', 'test/test_faults_parameters.py'),
+]
+NODE_LOST = {
+    'test_bursts': 'the dropped ones, every one counted (input_samples_missed)',
+    'out_of_order': '1 per swap (the late one; counted)',
+}
+
+
+def node_rows(env) -> tuple:
+    rows, figures = [], {}
+    for what, injected, test in NODE_TESTS:
+        proc = subprocess.run([sys.executable, '-m', 'pytest', '-q', '-s', '-p', 'no:cacheprovider',
+                               test], cwd=ROOT, env=env, capture_output=True, text=True,
+                              timeout=900)
+        passed = proc.returncode == 0
+        m = re.search(r'burst: sent (\d+), received (\d+), missed (\d+)', proc.stdout)
+        note = ''
+        if m:
+            figures['burst'] = tuple(int(v) for v in m.groups())
+            note = (f'sent {m.group(1)}, received {m.group(2)}, counted missing {m.group(3)}')
+        lost = next((v for k, v in NODE_LOST.items() if k in test), '0')
+        rows.append(dict(fault=what, injected=injected, survived='yes' if passed else 'NO',
+                         lost=lost if passed else 'see test', note=note or
+                         ('passed' if passed else proc.stdout.strip().splitlines()[-1][:120]),
+                         command=f'{PYTEST} {test}'))
+    return rows, figures
+
+
+def table(rows) -> str:
+    out = ['| fault | injected | survived | good samples lost | notes | reproduce |',
+           '|---|---|---|---|---|---|']
+    for r in rows:
+        out.append('| ' + ' | '.join(str(r[k]).replace('|', '/') for k in
+                                    ('fault', 'injected', 'survived', 'lost', 'note')) +
+                   f' | `{r["command"]}` |')
+    return '\n'.join(out)
+
+
+def soak_section(path) -> str:
+    if not path or not os.path.exists(path):
+        return '_No soak result given (run benchmarks/soak.py --json FILE, then this with --soak-json FILE)._\n'
+    r = json.load(open(path))
+    lines = [f"{r['minutes']:g} min of 512 Hz data ({r['samples']} samples), rate_factor "
+             f"{r['rate_factor']:g}, estimator input_queue_depth "
+             f"{r.get('estimator_input_queue_depth', 50)}: driver published "
+             f"{r['driver_published']}, estimator received {r['estimator_received']}, lost "
+             f"{r['lost_messages']} (counted by the estimator: {r['estimator_counted_missing']}); "
+             f"wall {r['wall_s']:.0f} s.", '',
+             '| process | RSS start (MiB) | RSS end (MiB) | RSS peak (MiB) | CPU per message (µs) |',
+             '|---|---|---|---|---|']
+    for name, p in r['processes'].items():
+        lines.append(f"| {name} | {p['rss_start_mib']} | {p['rss_end_mib']} | "
+                     f"{p.get('rss_peak_mib', '')} | {p['cpu_us_per_message']} |")
+    return '\n'.join(lines) + '\n'
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument('--no-nodes', action='store_true', help='skip the node-level tests')
+    ap.add_argument('--soak-json', help='soak result (benchmarks/soak.py --json)')
+    ap.add_argument('--out', default=DOC)
+    ap.add_argument('--keep-files', metavar='DIR',
+                    help='write the broken files here and keep them (to rerun a row by hand)')
+    ap.add_argument('--template', default=os.path.join(ROOT, 'docs', 'reliability_notes.md'),
+                    help='hand-written text placed after the generated table')
+    args = ap.parse_args(argv)
+    env = dict(os.environ)
+    env.setdefault('ROS_DOMAIN_ID', '28')
+    if args.keep_files:
+        os.makedirs(args.keep_files, exist_ok=True)
+        rows = serial_rows() + file_rows(args.keep_files)
+    else:
+        with tempfile.TemporaryDirectory() as work:
+            rows = serial_rows() + file_rows(work)
+    params = parameter_rows()
+    if not args.no_nodes:
+        nodes, _ = node_rows(env)
+        passed = next(r for r in nodes if r['fault'].startswith('parameters'))['survived']
+        for r in params:
+            r['survived'] = passed
+            r['note'] = 'each refused with a reason naming it; nothing half-applied'
+        rows += [r for r in nodes if not r['fault'].startswith('parameters')]
+    rows += params
+    notes = open(args.template).read() if os.path.exists(args.template) else ''
+    doc = ['# Reliability: faults, bad input and long runs', '',
+           'Generated by `python benchmarks/fault_report.py` (the table and the soak figures); '
+           'the text after them is docs/reliability_notes.md.', '',
+           '## Fault table', '', table(rows), '', '## Soak', '', soak_section(args.soak_json),
+           notes]
+    with open(args.out, 'w') as f:
+        f.write('\n'.join(doc))
+    print(f'wrote {args.out}: {len(rows)} rows')
+    return 0 if all(r['survived'] in ('yes', None) for r in rows) else 1
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -41,7 +41,8 @@ def ros_environment(domain: int) -> dict:
     env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     env['RMW_IMPLEMENTATION'] = 'rmw_fastrtps_cpp'
     env.setdefault('ROS_DOMAIN_ID', str(domain))
-    env.setdefault('ROS_LOG_DIR', tempfile.mkdtemp(prefix='soak_roslog_'))
+    if not env.get('ROS_LOG_DIR'):
+        env['ROS_LOG_DIR'] = tempfile.mkdtemp(prefix='soak_roslog_')
     env.pop('ROS_LOCALHOST_ONLY', None)
     return env
 
@@ -56,9 +57,14 @@ def generate(path: str, minutes: float, seed: int = 0) -> int:
     from imu_position.simulation.scenarios import linear_bench
     from imu_position.simulation.writers import write_bin
     target = int(round(minutes * 60 * RATE))
-    one = len(linear_bench(RATE, cycles=1).t) / RATE          # seconds per cycle
-    cycles = max(1, int(np.ceil(minutes * 60 / max(one - 2.0, 1.0))) + 1)
-    log = simulate(linear_bench(RATE, cycles=cycles, name='soak_bench'), seed=seed).log
+    one = len(linear_bench(RATE, cycles=1).t) / RATE          # seconds of one cycle
+    cycles = max(1, int(np.ceil(minutes * 60 / max(one - 3.0, 1.0))) + 1)
+    while True:
+        trajectory = linear_bench(RATE, cycles=cycles, name='soak_bench')
+        if len(trajectory.t) >= target:
+            break
+        cycles = int(cycles * 1.1) + 1
+    log = simulate(trajectory, seed=seed).log
     from imu_position.data import ImuLog
     log = ImuLog(t=log.t[:target], gyro=log.gyro[:target], accel=log.accel[:target],
                  mag=log.mag[:target], sample_rate=RATE)

@@ -14,6 +14,8 @@ import json
 import sys
 import time
 
+import numpy as np
+
 from imu_position import evaluation as ev
 from imu_position.estimation.pipeline import run_batch
 from imu_position.simulation import XimuSensorModel, simulate
@@ -49,7 +51,7 @@ def evaluate(scenario, params, mode, seeds, show_steps=False):
 
 def row(label, agg):
     return (f"| {label} | {agg['mean_abs_step_error_pct']:.2f} | {agg['worst_step_error_pct_max']:.2f} | "
-            f"{max(agg['return_to_start_m_max'], agg['end_error_m_max']) * 100:.2f} | "
+            f"{np.nanmax([agg['return_to_start_m_max'], agg['end_error_m_max']]) * 100:.2f} | "
             f"{agg['lateral_drift_m_max'] * 100:.2f} / {agg['vertical_drift_m_max'] * 100:.2f} | "
             f"{agg['tilt_rms_deg']:.2f} | {agg['heading_rms_deg']:.2f} |")
 

@@ -59,6 +59,9 @@ RAIL_MIN_PULSE = 0.05                    # m/s: pulses that teach the rail direc
 GYRO_QUIET_RATE = 0.02                   # rad/s (1.1 °/s) rms: "not turning" for bias-in-motion
 
 
+_COV_TEMPLATE = np.diag([TILT_STD_FLOOR ** 2, TILT_STD_FLOOR ** 2, 0.0])
+
+
 @dataclass
 class SegmentCorrection:
     """Made when a motion segment ends in a stationary period."""
@@ -283,7 +286,13 @@ class PositionPipeline:
         st = self.stats
         st['samples'] += 1
         t = float(t)
-        if not (math.isfinite(t) and _finite3(gyro) and _finite3(accel)):
+        # one sum: NaN and ±inf propagate (inf - inf is NaN)
+        try:
+            finite = (len(gyro) == 3 and len(accel) == 3 and
+                      math.isfinite(t + gyro[0] + gyro[1] + gyro[2] + accel[0] + accel[1] + accel[2]))
+        except TypeError:
+            finite = False
+        if not finite:
             st['rejected_nonfinite'] += 1
             if st['rejected_nonfinite'] == 1 or st['rejected_nonfinite'] % 1000 == 0:
                 LOG.warning('rejected a non-finite sample at t=%s (%d so far)', t,
@@ -796,7 +805,9 @@ class PositionPipeline:
             yaw_std = YAW_STD_MAG
         else:
             yaw_std = YAW_STD_START + YAW_DRIFT_RATE * max(t - self._t_aligned, 0.0)
-        return np.diag([TILT_STD_FLOOR ** 2, TILT_STD_FLOOR ** 2, yaw_std ** 2])
+        cov = _COV_TEMPLATE.copy()
+        cov[2, 2] = yaw_std * yaw_std
+        return cov
 
     def corrected_history(self) -> tuple[np.ndarray, np.ndarray]:
         """(t, position) of the last samples (bounded), every correction applied, world frame."""

@@ -127,3 +127,15 @@ def test_bad_sample_rate_is_one_clear_line(tmp_path, capsys, rate):
     rc, err = _run(capsys, ['process', CSV, '-o', str(tmp_path / 'o.csv'), '--no-progress',
                             '--sample-rate', rate])
     assert rc == 2 and len(err) == 1 and 'sample' in err[0] and rate in err[0], err
+
+
+def test_cut_and_empty_bags_are_one_clear_line_with_a_reason(tmp_path, capsys):
+    assert main(['to-bag', BIN, '-o', str(tmp_path / 'good.mcap')]) == 0
+    capsys.readouterr()
+    data = (tmp_path / 'good.mcap').read_bytes()
+    (tmp_path / 'cut.mcap').write_bytes(data[:len(data) // 2])
+    (tmp_path / 'empty.mcap').write_bytes(b'')
+    for name, reason in (('cut.mcap', 'ends early'), ('empty.mcap', 'empty file')):
+        for command in ('process', 'calibrate', 'to-bag'):
+            rc, err = _run(capsys, _argv(command, str(tmp_path / name), str(tmp_path / 'o')))
+            assert rc == 2 and len(err) == 1 and reason in err[0], err

@@ -70,6 +70,8 @@ def _iter_directory(path: Path, topics: Optional[set]):
 def _iter_mcap_file(path: Path, topics: Optional[set]):
     from mcap.exceptions import McapError
     from mcap.reader import make_reader
+    if path.stat().st_size == 0:
+        raise InputError(f'{path}: empty file')
     try:
         with open(path, 'rb') as f:
             reader = make_reader(f, validate_crcs=True)
@@ -94,7 +96,11 @@ def _iter_mcap_file(path: Path, topics: Optional[set]):
     except InputError:
         raise
     except (McapError, ValueError, EOFError) as exc:
-        raise InputError(f'{path}: unreadable MCAP file: {exc}') from None
+        # mcap's EndOfFile has no message: say what it means (a cut file, e.g. a killed recorder)
+        reason = str(exc) or ('the file ends early (cut short, e.g. a recorder that was killed)'
+                              if type(exc).__name__ in ('EndOfFile', 'EOFError')
+                              else type(exc).__name__)
+        raise InputError(f'{path}: unreadable MCAP file: {reason}') from None
     except Exception as exc:  # noqa: BLE001 - a corrupt file may fail anywhere in the parser
         raise InputError(f'{path}: unreadable MCAP file ({type(exc).__name__}: {exc})') from None
 

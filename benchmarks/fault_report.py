@@ -151,6 +151,8 @@ NODE_TESTS = [
      'test/test_faults_serial.py::test_driver_on_a_pty_survives_bit_flips_and_a_silent_device'),
     ('serial: garbage bursts + unplug/replug (one mid-frame) through the driver',
      '3 bursts, 2 unplugs', 'test/test_driver_serial.py::test_serial_garbage_unplug_replug'),
+    ('driver: replay at 10x and more (rate_factor 0), reliable depth-10 subscriber',
+     '9963 samples', 'test/test_driver_replay.py::test_fast_replay_loses_nothing_units_and_stamps'),
     ('estimator: NaN/inf in Imu (12) and in MagneticField (1)', '13 messages',
      'test/test_faults_messages.py::test_nan_and_inf_are_rejected_counted_and_every_good_sample_published'),
     ('estimator: duplicated stamps mid-move', '6 messages',

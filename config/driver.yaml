@@ -1,5 +1,5 @@
 # Parameters of the x-IMU driver node (imu_position/driver/config.py holds the
-# specs; test/test_driver_config.py checks that this file mirrors every default).
+# specs; test/test_driver_core.py checks that this file mirrors every default).
 # Replay a log instead of a device: source: "file", log_file: "<path>".
 driver:
   ros__parameters:
@@ -24,13 +24,14 @@ driver:
     # date/time or register packets; CSV logs and a serial stream without a register 69 answer
     # use this) ([1, 1000]) [start-up only]
     sample_rate: 256.0
-    # replay speed: 1 real time, k k times faster, 0 as fast as subscribers acknowledge ([0,
-    # 1000])
+    # replay speed: 1 real time, k k times faster, 0 as fast as possible (see max_fast_rate)
+    # ([0, 1000])
     rate_factor: 1.0
-    # replay with rate_factor 0: send at most this many samples per second, evenly spaced (0 =
-    # no limit). Publishers cannot see how fast a subscriber takes messages; this keeps a
-    # default-depth (10) reliable subscriber lossless (see docs/driver.md) ([0, 1e+06])
-    max_fast_rate: 1024.0
+    # replay with rate_factor 0: one sample per executor cycle, at most this many per second (0
+    # = no limit). A subscriber on the same executor is served between two samples and never
+    # falls behind; one in another process must keep up by itself, because a publisher cannot
+    # see when it takes a message: limit the rate for those (docs/driver.md) ([0, 1e+06])
+    max_fast_rate: 0.0
     # replay: start again at start_offset after the end; stamps keep increasing
     loop: false
     # replay: skip this many seconds of the log ([0, 1e+06]) [start-up only]
@@ -46,7 +47,7 @@ driver:
     # also wait (at most ack_timeout) every queue_depth imu messages until reliable subscribers
     # acknowledged them. Measured: this does not stop a slow subscriber from losing messages
     # (DDS acknowledges receipt into the keep-last cache, not the take) and costs throughput, so
-    # it is off; max_fast_rate is the flow control
+    # it is off; one sample per executor cycle is the flow control
     flow_control: false
     # publisher keep-last depth of the data topics (flow control waits once per this many
     # messages) ([1, 10000]) [start-up only]

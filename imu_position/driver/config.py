@@ -56,12 +56,12 @@ DRIVER_PARAMETERS: tuple[ParameterSpec, ...] = (
                   min=1.0, max=1000.0, read_only=True),
     # --- replay
     ParameterSpec('rate_factor', 1.0, 'replay speed: 1 real time, k k times faster, 0 as fast '
-                  'as subscribers acknowledge', min=0.0, max=1000.0),
-    ParameterSpec('max_fast_rate', 1024.0, 'replay with rate_factor 0: send at most this many '
-                  'samples per second, evenly spaced, one per executor cycle (0 = no limit). A '
-                  'subscriber on the same executor is served between samples and never falls '
-                  'behind; one in another process must keep up with this rate, because a '
-                  'publisher cannot see when it takes a message (docs/driver.md)',
+                  'as possible (see max_fast_rate)', min=0.0, max=1000.0),
+    ParameterSpec('max_fast_rate', 0.0, 'replay with rate_factor 0: one sample per executor '
+                  'cycle, at most this many per second (0 = no limit). A subscriber on the '
+                  'same executor is served between two samples and never falls behind; one '
+                  'in another process must keep up by itself, because a publisher cannot see '
+                  'when it takes a message: limit the rate for those (docs/driver.md)',
                   min=0.0, max=1.0e6),
     ParameterSpec('loop', False, 'replay: start again at start_offset after the end; stamps '
                   'keep increasing'),
@@ -79,7 +79,7 @@ DRIVER_PARAMETERS: tuple[ParameterSpec, ...] = (
                   'imu messages until reliable subscribers acknowledged them. Measured: this '
                   'does not stop a slow subscriber from losing messages (DDS acknowledges '
                   'receipt into the keep-last cache, not the take) and costs throughput, so it '
-                  'is off; max_fast_rate is the flow control'),
+                  'is off; one sample per executor cycle is the flow control'),
     ParameterSpec('queue_depth', 10, 'publisher keep-last depth of the data topics (flow '
                   'control waits once per this many messages)', min=1, max=10000, read_only=True),
     ParameterSpec('ack_timeout', 1.0, 'longest wait (s) for acknowledgements in flow control',

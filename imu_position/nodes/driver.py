@@ -269,6 +269,8 @@ class DriverNode(Node):
         v = self._values
         if v['rate_factor'] > 0:        # ticks at twice the send rate: room to catch up
             return 0.5 / (self._log.sample_rate * v['rate_factor'])
+        # As fast as possible: one sample per tick. With no limit the timer is always ready,
+        # so a sample and a subscriber's callback on the same executor share one cycle.
         return 1.0 / v['max_fast_rate'] if v['max_fast_rate'] > 0 else 0.0
 
     def _retime_replay(self) -> None:

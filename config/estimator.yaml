@@ -97,7 +97,7 @@ estimator:
     # cruise model: once the pulses agree on a line (a linear unit), keep only the component along
     # it of a pulse within 10 deg of it
     rail_constraint: true
-    # cruise model: a pulse that changes the velocity by less than this (m/s) is noise or drift
+    # cruise model: a pulse whose largest velocity change stays below this (m/s) is noise or drift
     # crossing the deadband and is undone [0, 100]
     cruise_min_pulse: 0.02
     # a step longer than this many nominal sample periods is a gap (counted; integrated with the

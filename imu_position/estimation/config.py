@@ -97,8 +97,9 @@ ESTIMATOR_PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec('rail_constraint', True, 'cruise model: once the pulses agree on a line '
                   '(a linear unit), keep only the component along it of a pulse within 10 deg '
                   'of it'),
-    ParameterSpec('cruise_min_pulse', 0.02, 'cruise model: a pulse that changes the velocity by '
-                  'less than this (m/s) is noise or drift crossing the deadband and is undone',
+    ParameterSpec('cruise_min_pulse', 0.02, 'cruise model: a pulse whose largest velocity '
+                  'change stays below this (m/s) is noise or drift crossing the deadband and is '
+                  'undone',
                   min=0.0, max=100.0),
     # --- input checks ---
     ParameterSpec('gap_factor', 5.0, 'a step longer than this many nominal sample periods is '

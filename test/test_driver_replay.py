@@ -240,3 +240,31 @@ def test_bad_startup_parameters_are_one_clear_error(rclpy_context, params, needl
     from imu_position.errors import InputError
     with pytest.raises(InputError, match=needle):
         _driver(rclpy_context, **params)
+
+
+def _driver_script():
+    import shutil
+    import sys
+    script = os.path.join(os.path.dirname(sys.executable), 'driver')
+    return script if os.path.exists(script) else shutil.which('driver')
+
+
+def test_console_script_params_file_and_one_line_errors():
+    """`ros2 run imu_position driver` path: the installed script with config/driver.yaml."""
+    import subprocess
+    script = _driver_script()
+    if script is None:
+        pytest.skip('the driver console script is not installed (pip install -e .)')
+    yaml_file = os.path.join(HERE, '..', 'config', 'driver.yaml')
+    ok = subprocess.run([script, '--ros-args', '--params-file', yaml_file, '-p', 'source:=file',
+                         '-p', f'log_file:={CSV}', '-p', 'rate_factor:=0', '-p', 'stop_offset:=1',
+                         '-p', 'shutdown_when_done:=true'],
+                        capture_output=True, text=True, timeout=60)
+    assert ok.returncode == 0, ok.stderr
+    assert 'replay finished: 256 inertial samples published' in ok.stderr
+    bad = subprocess.run([script, '--ros-args', '-p', 'source:=file', '-p',
+                          'log_file:=/nonexistent/x.BIN'], capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2
+    assert bad.stderr.strip().splitlines() == ['driver: error: /nonexistent/x.BIN: no such file '
+                                               'or directory']
+    assert 'Traceback' not in bad.stderr

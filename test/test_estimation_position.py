@@ -181,3 +181,30 @@ def test_estimate_fields_have_contract_shapes():
     assert est.angular_velocity.shape == (3,) and est.linear_acceleration.shape == (3,)
     assert est.position.shape == (3,) and est.velocity.shape == (3,)
     assert np.all(np.diag(est.orientation_covariance) > 0)
+
+
+def test_parameter_changes_mid_run_apply_without_restart():
+    log, truth = linear_moves([0.1, 0.1, -0.2], q_sensor=TILT, accel_noise=0.05, seed=4)
+    pipe = PositionPipeline()
+    half = len(log) // 2
+    outs = []
+    for i, s in enumerate(log.samples()):
+        if i == half:
+            before = pipe.update(s)
+            pipe.set_parameters({'world_frame': 'ned', 'filter_type': 'madgwick',
+                                 'lowpass_order': 4, 'motion_model': 'free',
+                                 'stationary_window': 0.08})
+            outs.append(before)
+            continue
+        outs.append(pipe.update(s))
+    assert pipe.params['world_frame'] == 'ned' and pipe.filter.name == 'madgwick'
+    assert pipe.lowpass.order == 4 and pipe.detector.window == 0.08
+    last = outs[-1]
+    assert np.all(np.isfinite(last.position))
+    # NED output of an ENU truth: x and y swap, z flips
+    expect = truth['position'][-1][[1, 0, 2]] * np.array([1, 1, -1])
+    assert np.linalg.norm(last.position - expect) < 0.02
+    # the orientation did not jump when the filter type changed (compare in ENU)
+    from imu_position.estimation.orientation import orientation_from_frame, WorldFrame
+    q_after = orientation_from_frame(tuple(outs[half + 1].orientation), WorldFrame.NED)
+    assert math.degrees(Q.angle_between(q_after, tuple(outs[half].orientation))) < 0.1

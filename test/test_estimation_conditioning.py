@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from imu_position.estimation import quaternion as Q
 from imu_position.estimation.conditioning import (StreamingLowPass, deadband, deadband_array,
                                                   design_lowpass, lowpass_array, settling_time)
 from imu_position.estimation.drift import correct_segment, tilt_drift_errors

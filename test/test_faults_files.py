@@ -139,3 +139,21 @@ def test_cut_and_empty_bags_are_one_clear_line_with_a_reason(tmp_path, capsys):
         for command in ('process', 'calibrate', 'to-bag'):
             rc, err = _run(capsys, _argv(command, str(tmp_path / name), str(tmp_path / 'o')))
             assert rc == 2 and len(err) == 1 and reason in err[0], err
+
+
+@pytest.mark.parametrize('script, parameter, name', [
+    ('driver', 'log_file', 'png.BIN'), ('driver', 'log_file', 'zero_length.BIN'),
+    ('driver', 'log_file', 'truncated_CalInertialAndMag.csv'),
+    ('calibrator', 'calibration_file', 'png.BIN')])
+def test_node_given_a_bad_file_prints_one_line(bad_files, script, parameter, name):
+    import subprocess
+    import sys
+    path, _ = bad_files[name]
+    exe = os.path.join(os.path.dirname(sys.executable), script)
+    args = [exe, '--ros-args', '-p', f'{parameter}:={path}']
+    if script == 'driver':
+        args += ['-p', 'source:=file']
+    proc = subprocess.run(args, capture_output=True, text=True, timeout=60)
+    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+    assert proc.returncode == 2, proc.stderr
+    assert len(lines) == 1 and lines[0].startswith(f'{script}: error: ') and name in lines[0]

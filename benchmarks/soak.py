@@ -83,9 +83,12 @@ def proc_sample(pid: int) -> tuple:
 
 
 class Watcher:
-    """A node in this process: counts estimator outputs, keeps its latest diagnostics."""
+    """A node in this process: keeps the latest diagnostics of the estimator and the driver.
+    With count_outputs it also subscribes to imu/data and counts every estimate (an end-to-end
+    check; it costs this process about a quarter of a core at 512 Hz, so the long soak
+    leaves it off and reads the estimator's own `estimates` counter)."""
 
-    def __init__(self):
+    def __init__(self, count_outputs: bool = True):
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -99,7 +102,8 @@ class Watcher:
         self.first_stamp_ns = self.last_stamp_ns = None
         self.estimator_status: dict = {}
         self.driver_status: dict = {}
-        self.sub = self.node.create_subscription(Imu, 'imu/data', self._on_output, qos)
+        self.sub = (self.node.create_subscription(Imu, 'imu/data', self._on_output, qos)
+                    if count_outputs else None)
         self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 50)
         self._stop = False
         self._thread = threading.Thread(target=self._spin, daemon=True)
@@ -143,7 +147,7 @@ def wait(predicate, timeout, interval=0.05) -> bool:
 
 
 def run(minutes: float, rate_factor: float = 0.0, domain: int = 28, workdir: str = None,
-        verbose: bool = True, estimator_depth: int = 50) -> dict:
+        verbose: bool = True, estimator_depth: int = 50, count_outputs: bool = True) -> dict:
     env = ros_environment(domain)
     os.environ.update({k: env[k] for k in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'RMW_IMPLEMENTATION',
                                            'ROS_DOMAIN_ID', 'ROS_LOG_DIR')})
@@ -156,7 +160,7 @@ def run(minutes: float, rate_factor: float = 0.0, domain: int = 28, workdir: str
     if verbose:
         print(f'generated {n} samples ({n / RATE / 60:.1f} min at {RATE} Hz, '
               f'{os.path.getsize(log_path) / 1e6:.1f} MB) in {gen_s:.1f} s', flush=True)
-    watcher = Watcher()
+    watcher = Watcher(count_outputs)
     procs = {}
     logs = {}
     try:
@@ -168,17 +172,25 @@ def run(minutes: float, rate_factor: float = 0.0, domain: int = 28, workdir: str
         start('estimator', ['-r', 'imu/data_raw:=imu/calibrated/data_raw',
                             '-r', 'imu/mag:=imu/calibrated/mag', '-p', 'path_publish_period:=0.0',
                             '-p', f'input_queue_depth:={int(estimator_depth)}'])
-        if not wait(lambda: watcher.sub.get_publisher_count() >= 1, 30):
-            raise RuntimeError('the estimator did not come up')
+        graph = watcher.node
+        if not wait(lambda: graph.count_publishers('/imu/data') >= 1
+                    and graph.count_publishers('/imu/calibrated/data_raw') >= 1
+                    and graph.count_subscribers('/imu/calibrated/data_raw') >= 1, 30):
+            raise RuntimeError('the calibrator and the estimator did not come up')
         start('driver', ['-p', 'source:=file', '-p', f'log_file:={log_path}',
                          '-p', f'rate_factor:={float(rate_factor)}',
                          '-p', 'wait_for_subscribers:=1', '-p', 'shutdown_when_done:=true'])
         pids = {k: p.pid for k, p in procs.items()}
+
+        def estimates():
+            if count_outputs:
+                return watcher.outputs
+            return int(watcher.estimator_status.get('estimates', 0))
         start_time = time.monotonic()
         # "start": once a few thousand messages went through (imports and discovery done)
-        wait(lambda: watcher.outputs >= min(5000, n // 10), 120, 0.01)
+        wait(lambda: estimates() >= min(5000, n // 10), 120, 0.01)
         first = {k: proc_sample(pid) for k, pid in pids.items()}
-        first_outputs = watcher.outputs
+        first_outputs = estimates()
         last = dict(first)
         peak = {k: v[0] for k, v in first.items()}
         next_report = time.monotonic() + 60
@@ -193,13 +205,13 @@ def run(minutes: float, rate_factor: float = 0.0, domain: int = 28, workdir: str
                     peak[k] = max(peak[k], last[k][0])
             if verbose and time.monotonic() >= next_report:
                 next_report += 60
-                print(f'  {time.monotonic() - start_time:.0f} s: {watcher.outputs} estimates; '
+                print(f'  {time.monotonic() - start_time:.0f} s: {estimates()} estimates; '
                       + ', '.join(f'{k} {v[0]:.1f} MiB' for k, v in last.items()), flush=True)
         # the chain drains: estimator outputs stop growing
         previous = -1
-        while watcher.outputs != previous:
-            previous = watcher.outputs
-            time.sleep(1.0)
+        while estimates() != previous:
+            previous = estimates()
+            time.sleep(1.5)                    # > the estimator's diagnostics period
         last.update({k: proc_sample(pids[k]) for k in ('calibrator', 'estimator')})
         wall = time.monotonic() - start_time
         time.sleep(1.5)                        # one more estimator diagnostics report
@@ -231,7 +243,8 @@ def run(minutes: float, rate_factor: float = 0.0, domain: int = 28, workdir: str
         'outputs_received_here': watcher.outputs,
         # samples between the first and the last estimate: the rest was lost at the ends
         'output_span_samples': (int(round((watcher.last_stamp_ns - watcher.first_stamp_ns)
-                                          * 1e-9 * RATE)) + 1 if watcher.outputs else 0),
+                                          * 1e-9 * RATE)) + 1 if watcher.outputs else None),
+        'load_average_end': os.getloadavg(),
         'lost_messages': (published - received) if published is not None else None,
         'wall_s': wall, 'messages_per_s': n / wall if wall > 0 else None,
         'processes': {},
@@ -260,11 +273,13 @@ def main(argv=None) -> int:
                     help='driver replay speed (0 = as fast as possible, the default)')
     ap.add_argument('--estimator-depth', type=int, default=50,
                     help="the estimator's input_queue_depth (default 50, the node's default)")
+    ap.add_argument('--count-outputs', action='store_true',
+                    help='also subscribe to imu/data and count every estimate here (costs CPU)')
     ap.add_argument('--domain', type=int, default=28, help='ROS_DOMAIN_ID if not set')
     ap.add_argument('--json', help='also write the result as JSON here')
     args = ap.parse_args(argv)
     result = run(args.minutes, args.rate_factor, args.domain,
-                 estimator_depth=args.estimator_depth)
+                 estimator_depth=args.estimator_depth, count_outputs=args.count_outputs)
     print(json.dumps(result, indent=2))
     if args.json:
         with open(args.json, 'w') as f:

@@ -88,7 +88,7 @@ class Watcher:
     check; it costs this process about a quarter of a core at 512 Hz, so the long soak
     leaves it off and reads the estimator's own `estimates` counter)."""
 
-    def __init__(self, count_outputs: bool = True):
+    def __init__(self, tag: str, count_outputs: bool = True):
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -102,7 +102,8 @@ class Watcher:
         self.first_stamp_ns = self.last_stamp_ns = None
         self.estimator_status: dict = {}
         self.driver_status: dict = {}
-        self.sub = (self.node.create_subscription(Imu, 'imu/data', self._on_output, qos)
+        self.tag = tag
+        self.sub = (self.node.create_subscription(Imu, f'/{tag}/imu/data', self._on_output, qos)
                     if count_outputs else None)
         self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 50)
         self._stop = False
@@ -119,6 +120,8 @@ class Watcher:
     def _on_diag(self, msg):
         for s in msg.status:
             values = {kv.key: kv.value for kv in s.values}
+            if not s.name.startswith(self.tag):
+                continue                        # other nodes on this domain (tests)
             if 'position pipeline' in s.name:
                 self.estimator_status = values
             elif 'x-IMU' in s.name:
@@ -160,22 +163,25 @@ def run(minutes: float, rate_factor: float = 0.0, domain: int = 28, workdir: str
     if verbose:
         print(f'generated {n} samples ({n / RATE / 60:.1f} min at {RATE} Hz, '
               f'{os.path.getsize(log_path) / 1e6:.1f} MB) in {gen_s:.1f} s', flush=True)
-    watcher = Watcher(count_outputs)
+    # A namespace and node names of this run's own: tests may run nodes on the same domain.
+    tag = f'soak{os.getpid()}'
+    watcher = Watcher(tag, count_outputs)
     procs = {}
     logs = {}
     try:
         def start(name, args):
             logs[name] = open(os.path.join(workdir, f'{name}.log'), 'w')
-            procs[name] = subprocess.Popen([os.path.join(BIN_DIR, name), '--ros-args'] + args,
+            own = ['-r', f'__ns:=/{tag}', '-r', f'__node:={tag}_{name}']
+            procs[name] = subprocess.Popen([os.path.join(BIN_DIR, name), '--ros-args'] + own + args,
                                            env=env, stdout=logs[name], stderr=subprocess.STDOUT)
         start('calibrator', ['-p', 'calibration_file:=""'])
         start('estimator', ['-r', 'imu/data_raw:=imu/calibrated/data_raw',
                             '-r', 'imu/mag:=imu/calibrated/mag', '-p', 'path_publish_period:=0.0',
                             '-p', f'input_queue_depth:={int(estimator_depth)}'])
         graph = watcher.node
-        if not wait(lambda: graph.count_publishers('/imu/data') >= 1
-                    and graph.count_publishers('/imu/calibrated/data_raw') >= 1
-                    and graph.count_subscribers('/imu/calibrated/data_raw') >= 1, 30):
+        if not wait(lambda: graph.count_publishers(f'/{tag}/imu/data') >= 1
+                    and graph.count_publishers(f'/{tag}/imu/calibrated/data_raw') >= 1
+                    and graph.count_subscribers(f'/{tag}/imu/calibrated/data_raw') >= 1, 30):
             raise RuntimeError('the calibrator and the estimator did not come up')
         start('driver', ['-p', 'source:=file', '-p', f'log_file:={log_path}',
                          '-p', f'rate_factor:={float(rate_factor)}',

@@ -279,6 +279,14 @@ class DriverNode(Node):
         self._replay_timer = self.create_timer(self._tick_period(), self._replay_tick)
 
     def _replay_tick(self) -> None:
+        try:
+            self._replay_step()
+        except Exception as exc:        # a bug must not take the executor (and its nodes) down
+            self._replay_timer.cancel()
+            self.status.set_state(st.FAILED, f'{type(exc).__name__}: {exc}')
+            self.get_logger().error(f'replay stopped: {type(exc).__name__}: {exc}')
+
+    def _replay_step(self) -> None:
         v = self._values
         if self._start_ns is None:
             wanted = v['wait_for_subscribers']

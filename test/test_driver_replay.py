@@ -1,13 +1,11 @@
 """Driver node replaying the real x-IMU log, with real rclpy nodes and a reliable
 default-depth (10) subscriber: nothing is lost, SI units, sample-clock stamps."""
-import math
 import os
 import threading
 import time
 
 import numpy as np
 import pytest
-import rclpy
 from geometry_msgs.msg import QuaternionStamped
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -200,6 +198,23 @@ def test_rate_factor_paces_sending_not_stamps(rclpy_context):
     assert len(ns) == 128
     assert np.all(np.abs(np.diff(ns) - 1e9 / 256) <= 1)
     assert elapsed >= 127 / 256 / 2 * 0.9
+    listener.destroy_node()
+    driver.destroy_node()
+
+
+def test_rate_factor_change_at_run_time(rclpy_context):
+    # 2 s of log at a tenth of real time would take 20 s; switching to 0 finishes at once,
+    # and the stamps run on without a jump
+    listener, driver, c = _replay(rclpy_context, stop_offset=2.0, rate_factor=0.1)
+    with NodeThreads(rclpy_context, listener, driver):
+        assert wait_for(lambda: len(c['imu']) >= 3, timeout=20)
+        assert not driver.done.is_set()
+        assert driver.set_parameters([Parameter('rate_factor', value=0.0)])[0].successful
+        assert wait_for(driver.done.is_set, timeout=20)
+        wait_for(lambda: len(c['imu']) >= 512, timeout=5)
+    ns = np.array([r[0] for r in c['imu'].rows], dtype=np.int64)
+    assert len(ns) == 512
+    assert np.all(np.abs(np.diff(ns) - 1e9 / 256) <= 1)
     listener.destroy_node()
     driver.destroy_node()
 

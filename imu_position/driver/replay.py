@@ -10,7 +10,6 @@ replay neither jumps nor races to catch up.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Iterator, Optional
 
@@ -95,11 +94,4 @@ def orientation_changes(orientation: Optional[np.ndarray]) -> np.ndarray:
         same = np.all(q[1:] == q[:-1], axis=1)
         new[1:] &= ~same
     return new
-
-
-def log_period(log: ImuLog) -> float:
-    rate = float(log.sample_rate)
-    if not (math.isfinite(rate) and rate > 0):
-        raise ValueError('log has no valid sample rate')
-    return 1.0 / rate
 

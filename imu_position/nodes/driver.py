@@ -27,7 +27,6 @@ import os
 import sys
 import threading
 import time
-from typing import Optional
 
 import rclpy
 from builtin_interfaces.msg import Time

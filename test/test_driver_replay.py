@@ -13,6 +13,7 @@ from sensor_msgs.msg import Imu, MagneticField
 
 from ros_helpers import wait_for
 
+from imu_position.driver.replay import orientation_changes
 from imu_position.io.logs import load_log
 from imu_position.nodes.driver import DriverNode
 
@@ -106,16 +107,20 @@ def _replay(ctx, topics=('imu',), **params):
     return listener, driver, collectors
 
 
-def test_fast_replay_loses_nothing_units_and_stamps(rclpy_context):
-    """rate_factor 0 with the default pacing: a reliable depth-10 subscriber gets all 9963."""
-    listener, driver, c = _replay(rclpy_context, topics=('imu',))
+def test_fast_replay_loses_nothing_units_stamps_and_new_mag_only(rclpy_context):
+    """rate_factor 0: reliable depth-10 subscribers of all three data topics get everything:
+    9963 samples 1/256 s apart in SI units, exactly the new magnetometer readings (tesla) at
+    the stamps of their inertial samples, and every new device quaternion."""
+    listener, driver, c = _replay(rclpy_context, topics=('imu', 'mag', 'orientation'))
     log = load_log(BIN)
+    new_rows = np.flatnonzero(~np.isnan(log.mag).any(axis=1))
+    n_orientation = int(orientation_changes(log.orientation).sum())
     with NodeThreads(rclpy_context, listener, driver):
-        assert wait_for(driver.done.is_set, timeout=120)
-        wait_for(lambda: len(c['imu']) >= N_SAMPLES, timeout=5)
+        assert wait_for(driver.done.is_set, timeout=180)
+        wait_for(lambda: len(c['imu']) >= N_SAMPLES and len(c['mag']) >= len(new_rows)
+                 and len(c['orientation']) >= n_orientation, timeout=5)
     imu = np.array([r[:1] + r[2:] for r in c['imu'].rows])
     assert len(imu) == N_SAMPLES                 # a reliable depth-10 subscriber lost nothing
-    ns = imu[:, 0].astype(np.int64)
     ns = np.array([r[0] for r in c['imu'].rows], dtype=np.int64)
     assert np.all(np.abs(np.diff(ns) - 1e9 / 256) <= 1)   # 1/256 s from the sample clock, in order
     assert {r[1] for r in c['imu'].rows} == {'imu_link'}
@@ -126,15 +131,29 @@ def test_fast_replay_loses_nothing_units_and_stamps(rclpy_context):
     np.testing.assert_allclose(gyro, log.gyro, atol=1e-12)
     assert np.all(imu[:, 7] == -1.0)                          # orientation_covariance[0]
     assert np.allclose(imu[:, 8], 0.0035 ** 2) and np.allclose(imu[:, 9], 0.115 ** 2)
-    assert driver.status.counts['published_imu'] == N_SAMPLES
+    # magnetometer: only the new readings (the x-IMU repeats them), at their sample's stamp
+    mag = c['mag'].rows
+    assert 0 < len(new_rows) < N_SAMPLES and len(mag) == len(new_rows)
+    row_of_stamp = {int(t): i for i, t in enumerate(ns)}
+    assert [row_of_stamp[r[0]] for r in mag] == list(new_rows)
+    fields = np.array([r[1:4] for r in mag])
+    np.testing.assert_allclose(fields, log.mag[new_rows], atol=1e-15)
+    assert 1e-5 < np.median(np.linalg.norm(fields, axis=1)) < 1e-4    # tesla, Earth's field
+    assert mag[0][4] == pytest.approx(4e-7 ** 2)
+    # device orientation (128 Hz in this log): unit quaternions on the sample clock
+    q = c['orientation'].rows
+    assert len(q) == n_orientation and abs(n_orientation - N_SAMPLES / 2) < 30
+    norms = np.linalg.norm(np.array([r[2:6] for r in q]), axis=1)
+    assert np.max(np.abs(norms - 1)) < 1e-6
+    assert all(r[0] in row_of_stamp for r in q) and {r[1] for r in q} == {'odom'}
+    counts = driver.status.counts
+    assert counts['published_imu'] == N_SAMPLES and counts['published_mag'] == len(new_rows)
     listener.destroy_node()
     driver.destroy_node()
 
 
-def test_mag_only_new_readings_and_device_orientation(rclpy_context):
-    """First 4 s in real time: imu/mag carries exactly the new readings (tesla), at the
-    stamp of their inertial sample; device orientation quaternions are unit and on the
-    sample clock."""
+def test_real_time_replay_mag_and_orientation(rclpy_context):
+    """First 4 s in real time: the same content rules at rate_factor 1."""
     listener, driver, c = _replay(rclpy_context, topics=('imu', 'mag', 'orientation'),
                                   stop_offset=4.0, rate_factor=1.0)
     log = load_log(BIN)
@@ -145,21 +164,10 @@ def test_mag_only_new_readings_and_device_orientation(rclpy_context):
     imu, mag, q = c['imu'].rows, c['mag'].rows, c['orientation'].rows
     assert len(imu) == n
     ns = np.array([r[0] for r in imu], dtype=np.int64)
-    row_of_stamp = {int(s): i for i, s in enumerate(ns)}
+    row_of_stamp = {int(t): i for i, t in enumerate(ns)}
     new_rows = np.flatnonzero(~np.isnan(log.mag[:n]).any(axis=1))
-    assert 0 < len(new_rows) < n                  # the x-IMU repeats readings: fewer than samples
-    rows = [row_of_stamp[r[0]] for r in mag]
-    assert rows == list(new_rows)
-    fields = np.array([r[1:4] for r in mag])
-    np.testing.assert_allclose(fields, log.mag[new_rows], atol=1e-15)
-    assert 1e-5 < np.median(np.linalg.norm(fields, axis=1)) < 1e-4    # tesla, Earth's field
-    assert mag[0][4] == pytest.approx(4e-7 ** 2)
-    # the device AHRS runs at 128 Hz in this log: one quaternion per two samples
-    assert abs(len(q) - n / 2) <= 2
-    norms = np.linalg.norm(np.array([r[2:6] for r in q]), axis=1)
-    assert np.max(np.abs(norms - 1)) < 1e-6
-    assert all(r[0] in row_of_stamp for r in q)
-    assert {r[1] for r in q} == {'odom'}
+    assert [row_of_stamp[r[0]] for r in mag] == list(new_rows)
+    assert len(q) == int(orientation_changes(log.orientation[:n]).sum())
     listener.destroy_node()
     driver.destroy_node()
 

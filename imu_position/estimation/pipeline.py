@@ -54,6 +54,8 @@ YAW_STD_START = math.radians(0.5)
 YAW_DRIFT_RATE = math.radians(0.01)      # rad/s residual gyro bias after estimation
 GYRO_QUIET_S = 0.5                       # angular-rate quiet this long before bias-in-motion
 RAIL_COS = math.cos(math.radians(10.0))  # a pulse this close to the learned rail is on it
+TURN_ACCEL_WEIGHT = 0.5                  # tilt correction weight while turning with |a| = rest
+TURN_ACCEL_TOLERANCE = 0.01              # ... within 1 % of the at-rest magnitude
 RAIL_COLLINEAR = 0.97                    # share of pulse energy on the first axis for a rail
 RAIL_MIN_PULSE = 0.05                    # m/s: pulses that teach the rail direction
 GYRO_QUIET_RATE = 0.02                   # rad/s (1.1 °/s) rms: "not turning" for bias-in-motion
@@ -172,6 +174,7 @@ class PositionPipeline:
         self._rest_acc = None             # at-rest accelerometer mean (sensor frame)
         self._rest_weight = 0.0
         self._q_rest = None               # attitude when the last rest ended
+        self._rest_norm = 0.0             # |at-rest mean| (kept across rests: the bias scale)
         self._clear_segment()
         self._integrating = False
         self._t_aligned = 0.0
@@ -253,6 +256,7 @@ class PositionPipeline:
             self._bias_weight = w
         self._rest_acc = acc
         self._rest_weight = duration
+        self._rest_norm = math.sqrt(sum(v * v for v in acc))
         self._update_offset()
         self._align_sum = None
         self._aligning_until = -math.inf
@@ -358,6 +362,14 @@ class PositionPipeline:
         else:
             tilt = None
             weight = p['moving_accel_weight']
+            d = self.detector
+            if (TURN_ACCEL_WEIGHT > weight and d.gyro_stat > p['stationary_gyro_threshold'] ** 2
+                    and self._rest_norm > 0.0):
+                # Turning on the spot (a gantry): |a| equal to its at-rest value means no linear
+                # acceleration, so the accelerometer can hold the tilt against gyro scale errors.
+                na = math.sqrt(ax * ax + ay * ay + az * az)
+                if abs(na - self._rest_norm) < TURN_ACCEL_TOLERANCE * self._rest_norm:
+                    weight = TURN_ACCEL_WEIGHT
         if tilt is None:
             tilt = (ax, ay, az)
         if weight > 0.0:
@@ -770,9 +782,11 @@ class PositionPipeline:
         k = dt / w
         r = self._rest_acc
         if r is None:
-            self._rest_acc = [ax, ay, az]
+            self._rest_acc = r = [ax, ay, az]
         else:
-            self._rest_acc = [r[0] + k * (ax - r[0]), r[1] + k * (ay - r[1]), r[2] + k * (az - r[2])]
+            self._rest_acc = r = [r[0] + k * (ax - r[0]), r[1] + k * (ay - r[1]),
+                                  r[2] + k * (az - r[2])]
+        self._rest_norm = math.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2])
 
     def _realign(self, accel, mag, t) -> None:
         self.stats['realigns'] += 1

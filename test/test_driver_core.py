@@ -13,11 +13,13 @@ from imu_position.driver.clock import DeviceClockMapper
 from imu_position.driver.config import DRIVER_PARAMETERS, cross_check, raw_scaling
 from imu_position.driver.replay import ReplayClock, iterate, orientation_changes, select_rows
 from imu_position.driver.status import ERROR, OK, WARN, DriverStatus
-from imu_position.driver.stream import DeviceOrientation, DeviceRate, InertialSample, LiveStream
+from imu_position.driver.stream import (DeviceError, DeviceOrientation, DeviceRate,
+                                       InertialSample, LiveStream)
 from imu_position.parameters import ParameterError, load_ros_parameters_yaml, validate
 from imu_position.protocol.decoder import XimuDecoder
 from imu_position.protocol.encoder import encode_packets
-from imu_position.protocol.packets import InertialMagPacket, QuaternionPacket, RegisterPacket
+from imu_position.protocol.packets import (ErrorPacket, InertialMagPacket, QuaternionPacket,
+                                           RegisterPacket)
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 YAML = os.path.join(HERE, '..', 'config', 'driver.yaml')
@@ -220,6 +222,7 @@ def test_live_stream_new_mag_saturation_orientation_and_rate():
         InertialMagPacket.from_raw(5, [4] * 6 + [32767, 200, 300]),    # new but saturated
         InertialMagPacket.from_raw(6, [5] * 6 + [32767, 200, 300]),    # repeated saturated
         QuaternionPacket(7, (0, 0, 0, 0)),                              # invalid
+        ErrorPacket(8, 3), ErrorPacket(9, 3),
     ]))
     stream = LiveStream()
     events = stream.process(records)
@@ -233,6 +236,9 @@ def test_live_stream_new_mag_saturation_orientation_and_rate():
     assert len(orientation) == 1 and orientation[0].after_index == 0
     assert stream.counts == {'mag_new': 2, 'mag_repeated': 2, 'mag_saturated': 1,
                              'orientation_invalid': 1}
+    errors = [e for e in events if isinstance(e, DeviceError)]
+    assert [(e.code, e.first) for e in errors] == [(3, True), (3, False)]
+    assert stream.device_errors == {3: 2}
     stream.restart()
     again = stream.process(XimuDecoder().feed(encode_packets(
         [InertialMagPacket.from_raw(8, [1] * 6 + [101, 200, 300])])))

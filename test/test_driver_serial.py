@@ -16,6 +16,7 @@ from ximu_simulator import Event, SimulatedXimu, split_frames
 
 from imu_position.nodes.driver import DriverNode
 from imu_position.protocol.decoder import XimuDecoder
+from imu_position.protocol.packets import ErrorPacket
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 BIN = os.path.join(HERE, 'data', 'ximu', 'straightLine.BIN')
@@ -146,6 +147,10 @@ def test_serial_garbage_unplug_replug(rclpy_context, listener, tmp_path):
     # magnetometer: only new readings, each at the stamp of an inertial sample
     stamp_set = set(stamps.tolist())
     assert 0 < len(mag) < len(imu) and all(m[0] in stamp_set for m in mag)
+    # the log's own error packets (code 2, 45 of them in its first seconds) are counted
+    n_errors = sum(isinstance(r, ErrorPacket)
+                   for r in XimuDecoder().feed(b''.join(_frames(SECONDS))))
+    assert n_errors > 0 and last['device error code 2'] == str(n_errors)
     # diagnostics name the rejections and reconnects
     assert last['reconnects'] == '2' and int(last['rejected total']) == sum(expected_rejected.values())
 

@@ -148,6 +148,8 @@ class DriverStatus:
                     'mag_saturated', 'sample_gaps', 'reconnects', 'open_failures',
                     'disconnect_partial_frames', 'ack_timeouts', 'dropped_backlog'):
             values.append((key, str(counts[key])))
+        for key in sorted(k for k in counts if k.startswith('device error code')):
+            values.append((key, str(counts[key])))
         values.append(('bytes in', str(self.bytes_in)))
         if self.expected_rate:
             values.append(('expected inertial rate (Hz)', f'{self.expected_rate:g}'))

@@ -4,7 +4,8 @@ LiveStream consumes the records of one connection in stream order and yields
 events: an InertialSample per inertial packet (index = inertial packets seen in this
 connection, the basis of its stamp), a DeviceOrientation per quaternion packet
 (attached to the inertial sample before it: both come from the same on-board
-scheduler tick) and the device's sample rate when a register 69 answer arrives.
+scheduler tick), a DeviceError per error packet (counted by code) and the device's
+sample rate when a register 69 answer arrives.
 
 Magnetometer: the x-IMU repeats its last (slower) magnetometer reading in every
 inertial packet, so a reading is new only when its counts differ from the previous
@@ -17,7 +18,8 @@ from collections import Counter
 from dataclasses import dataclass
 from typing import List, Optional, Tuple, Union
 
-from imu_position.protocol.packets import InertialMagPacket, QuaternionPacket, RegisterPacket
+from imu_position.protocol.packets import (ErrorPacket, InertialMagPacket, QuaternionPacket,
+                                           RegisterPacket)
 from imu_position.protocol.registers import REG_INERTIAL_RATE, rate_code_to_hz
 
 Vec3 = Tuple[float, float, float]
@@ -40,16 +42,24 @@ class DeviceOrientation:
 
 
 @dataclass(frozen=True)
+class DeviceError:
+    code: int                      # numeric; its name depends on the firmware (spec A7)
+    message: str                   # the firmware >= 6 name
+    first: bool                    # the first packet with this code in this stream
+
+
+@dataclass(frozen=True)
 class DeviceRate:
     rate: float                    # Hz, from register 69
 
 
-Event = Union[InertialSample, DeviceOrientation, DeviceRate]
+Event = Union[InertialSample, DeviceOrientation, DeviceRate, DeviceError]
 
 
 class LiveStream:
     def __init__(self):
         self.counts = Counter()        # mag_new, mag_repeated, mag_saturated, orientation_invalid
+        self.device_errors = Counter()  # error packets sent by the device, by code (all time)
         self.index = 0
         self._previous_mag: Optional[tuple] = None
 
@@ -70,6 +80,10 @@ class LiveStream:
                     self.counts['orientation_invalid'] += 1
                 else:
                     out.append(DeviceOrientation(self.index - 1, q))
+            elif kind is ErrorPacket:
+                # e.g. a buffer overrun on the device: the only in-band sign of lost samples
+                self.device_errors[r.code] += 1
+                out.append(DeviceError(r.code, r.message, self.device_errors[r.code] == 1))
             elif kind is RegisterPacket and r.address == REG_INERTIAL_RATE:
                 rate = rate_code_to_hz(r.value)
                 if rate > 0:

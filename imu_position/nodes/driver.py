@@ -43,7 +43,8 @@ from imu_position.driver.clock import DeviceClockMapper
 from imu_position.driver.config import DRIVER_PARAMETERS, cross_check, raw_scaling
 from imu_position.driver.replay import ReplayClock, iterate, orientation_changes, select_rows
 from imu_position.driver.status import DriverStatus
-from imu_position.driver.stream import DeviceOrientation, DeviceRate, InertialSample, LiveStream
+from imu_position.driver.stream import (DeviceError, DeviceOrientation, DeviceRate, InertialSample,
+                                       LiveStream)
 from imu_position.errors import InputError
 from imu_position.nodes.ros_parameters import declare_parameters
 
@@ -450,13 +451,20 @@ class DriverNode(Node):
                     if ns is not None:
                         self._enqueue((e.orientation, ns))
                         queued += 1
+                elif kind is DeviceError:
+                    if e.first:
+                        self.get_logger().warning(
+                            f'the device reports error code {e.code} ("{e.message}" in firmware '
+                            '>= 6; older firmware numbers differ); counted in diagnostics')
                 elif kind is DeviceRate:
                     if self.status.expected_rate != e.rate:
                         self.get_logger().info(f'device reports an inertial rate of {e.rate:g} Hz')
                     self.status.expected_rate = e.rate
                     mapper.set_nominal_rate(e.rate)
-            self.status.set_counts({key: stream.counts[key]
-                                    for key in ('mag_repeated', 'mag_saturated')})
+            counts = {key: stream.counts[key] for key in ('mag_repeated', 'mag_saturated')}
+            counts.update({f'device error code {code}': n
+                           for code, n in stream.device_errors.items()})
+            self.status.set_counts(counts)
             if queued:
                 self._wake.trigger()
 

@@ -95,7 +95,7 @@ estimator:
     # gantry cruises between pulses); free: integrate every sample one of free, cruise
     motion_model: "cruise"
     # cruise model: once the pulses agree on a line (a linear unit), keep only the component along
-    # it of a pulse within 10 deg of it
+    # it of a pulse within 20 deg of it
     rail_constraint: true
     # cruise model: a pulse whose largest velocity change stays below this (m/s) is noise or drift
     # crossing the deadband and is undone [0, 100]

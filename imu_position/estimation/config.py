@@ -95,7 +95,7 @@ ESTIMATOR_PARAMETERS: tuple[ParameterSpec, ...] = (
                   'deadband hold the velocity (a linear unit or gantry cruises between pulses); '
                   'free: integrate every sample', choices=MOTION_MODELS),
     ParameterSpec('rail_constraint', True, 'cruise model: once the pulses agree on a line '
-                  '(a linear unit), keep only the component along it of a pulse within 10 deg '
+                  '(a linear unit), keep only the component along it of a pulse within 20 deg '
                   'of it'),
     ParameterSpec('cruise_min_pulse', 0.02, 'cruise model: a pulse whose largest velocity '
                   'change stays below this (m/s) is noise or drift crossing the deadband and is '

@@ -53,11 +53,11 @@ YAW_STD_MAG = math.radians(5.0)
 YAW_STD_START = math.radians(0.5)
 YAW_DRIFT_RATE = math.radians(0.01)      # rad/s residual gyro bias after estimation
 GYRO_QUIET_S = 0.5                       # angular-rate quiet this long before bias-in-motion
-RAIL_COS = math.cos(math.radians(10.0))  # a pulse this close to the learned rail is on it
+RAIL_COS = math.cos(math.radians(20.0))  # a pulse this close to the learned rail is on it
 TURN_ACCEL_WEIGHT = 0.5                  # tilt correction weight while turning with |a| = rest
 TURN_ACCEL_TOLERANCE = 0.01              # ... within 1 % of the at-rest magnitude
 RAIL_COLLINEAR = 0.97                    # share of pulse energy on the first axis for a rail
-RAIL_MIN_PULSE = 0.05                    # m/s: pulses that teach the rail direction
+RAIL_MIN_PULSE = 0.03                    # m/s: pulses that teach the rail direction
 GYRO_QUIET_RATE = 0.02                   # rad/s (1.1 °/s) rms: "not turning" for bias-in-motion
 
 

@@ -2,8 +2,8 @@
 """Speed of the `estimator` node: sustained input rate and Imu-in -> pose-out latency.
 
     cd /work/main && export ROS_DOMAIN_ID=<yours> && source scripts/ros-env.sh
-    .venv/bin/python benchmarks/bench_estimator_node.py [--duration 5] [--rates 512,2048,max]
-                                                        [--executors single_threaded,events]
+    .venv/bin/python benchmarks/bench_estimator_node.py [--duration 5] [--repeat 3]
+        [--rates 512,1024,2048,4096,max] [--executors single_threaded,events]
 
 Three processes per measurement, all on loopback DDS:
   source  publishes sensor_msgs/Imu on imu/data_raw (reliable, like the driver) at a paced
@@ -12,8 +12,10 @@ Three processes per measurement, all on loopback DDS:
           turns each Imu into a PoseStamped with the same stamp and does nothing else.
   sink    subscribes to pose (reliable, depth 10), latency = receive wall time - stamp.
 Both nodes subscribe with the estimator's input QoS (sensor-data: best effort, depth
-input_queue_depth), so an overloaded target drops input instead of queueing it without bound: "delivered" is poses received / Imu sent, and
-the output rate at "max" is the most the target sustains. Ratios estimator / echo come
+input_queue_depth), so an overloaded target drops input instead of queueing it without
+bound: "delivered" is poses received / Imu sent, and the output rate at "max" is the
+most the target sustains while flooded. "cpu us/msg" is the target's CPU time per
+delivered message, the figure least disturbed by other load. Ratios estimator / echo come
 from the same run, which cancels most of the noise of a shared 2-core machine.
 The source replays a synthetic bench-like profile (rests and 10 cm moves) so the pipeline
 does its real work, including stationary detection and segment corrections.
@@ -49,19 +51,20 @@ G = 9.80665
 
 
 def bench_profile(rate_hz: float, seconds: float = 8.0):
-    """Specific force (sensor = world, level) of rests and 10 cm moves along x, as a table
-    the source cycles through. a(t) = A sin(2 pi t / T) over T gives A T^2 / (2 pi)."""
+    """Specific force (level sensor) of rests and 10 cm moves along x, forward then back,
+    each a linear-unit move: a 0.4 s half-sine ramp to 0.1 m/s, a 0.6 s cruise, a mirrored
+    stop. The source cycles through this table."""
     import numpy as np
     n = int(rate_hz * seconds)
     t = np.arange(n) / rate_hz
     ax = np.zeros(n)
-    period = seconds / 2.0          # one move forward, one back per table
-    pulse = 1.0                     # s, accelerate + decelerate in one sine period
-    amp = 0.1 * 2 * math.pi / pulse ** 2
+    speed, ramp, cruise = 0.1, 0.4, 0.6
+    peak = speed * math.pi / (2 * ramp)
     for k, sign in enumerate((1.0, -1.0)):
-        start = k * period + 1.5
-        inside = (t >= start) & (t < start + pulse)
-        ax[inside] = sign * amp * np.sin(2 * math.pi * (t[inside] - start) / pulse)
+        start = k * seconds / 2.0 + 1.5
+        for t0, direction in ((start, 1.0), (start + ramp + cruise, -1.0)):
+            inside = (t >= t0) & (t < t0 + ramp)
+            ax[inside] = sign * direction * peak * np.sin(math.pi * (t[inside] - t0) / ramp)
     rng = np.random.default_rng(1)
     accel = np.column_stack([ax, np.zeros(n), np.full(n, G)]) + rng.normal(0, 0.015, (n, 3))
     gyro = rng.normal(0, 0.0015, (n, 3))
@@ -272,6 +275,17 @@ def measure(kind: str, executor: str, rate: float, duration: float) -> dict:
     }
 
 
+def _median_run(runs: list) -> dict:
+    """Each numeric field's median over repeated runs (a shared machine has outliers)."""
+    import numpy as np
+    out = dict(runs[0])
+    for key, value in runs[0].items():
+        if isinstance(value, float) and key != 'rate':
+            out[key] = float(np.nanmedian([r[key] for r in runs]))
+    out['repeats'] = len(runs)
+    return out
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--role', choices=('target', 'sink', 'source'), help=argparse.SUPPRESS)
@@ -285,6 +299,8 @@ def main(argv=None) -> int:
     parser.add_argument('--executors', default='single_threaded,events')
     parser.add_argument('--targets', default='echo,estimator',
                         help='nodes to measure: echo (baseline) and/or estimator')
+    parser.add_argument('--repeat', type=int, default=1,
+                        help='runs per measurement; the table shows their medians')
     parser.add_argument('--json', help='also write the results to this file')
     args = parser.parse_args(argv)
     _ros_environment()
@@ -298,6 +314,7 @@ def main(argv=None) -> int:
     rates = [0.0 if r.strip() == 'max' else float(r) for r in args.rates.split(',')]
     results = []
     print(f'ROS_DOMAIN_ID={os.environ["ROS_DOMAIN_ID"]}, {args.duration:g} s per run, '
+          f'median of {args.repeat}, '
           f'{os.cpu_count()} cores, load {os.getloadavg()[0]:.2f}', flush=True)
     header = (f'{"target":9} {"executor":15} {"rate":>6} {"sent Hz":>8} {"deliv":>6} '
               f'{"out Hz":>8} {"p50 us":>8} {"p99 us":>8} {"cpu %":>6} {"cpu us/msg":>10}')
@@ -305,7 +322,8 @@ def main(argv=None) -> int:
     for executor in args.executors.split(','):
         for rate in rates:
             for kind in args.targets.split(','):
-                r = measure(kind, executor, rate, args.duration)
+                runs = [measure(kind, executor, rate, args.duration) for _ in range(args.repeat)]
+                r = _median_run(runs)
                 results.append(r)
                 print(f'{kind:9} {executor:15} {str(r["rate"]):>6} {r["sent_rate_hz"]:8.0f} '
                       f'{r["delivered"]:6.3f} {r["output_rate_hz"]:8.0f} '
@@ -334,7 +352,11 @@ def main(argv=None) -> int:
             best = f'{max(ok):.0f} Hz' if ok else 'none of the rates tried'
             extra = (f'; flooded at {flood[0]["sent_rate_hz"]:.0f} Hz it still outputs '
                      f'{flood[0]["output_rate_hz"]:.0f} Hz') if flood else ''
-            print(f'  {kind:9} {executor:15} {best}{extra}')
+            cpu = [r['cpu_us_per_message'] for r in results if r['executor'] == executor
+                   and r['target'] == kind and r['rate'] != 'max']
+            capacity = (f'; CPU-bound capacity on one free core ~{1e6 / min(cpu):.0f} Hz '
+                        f'({min(cpu):.0f} us/msg)') if cpu else ''
+            print(f'  {kind:9} {executor:15} {best}{extra}{capacity}')
     if args.json:
         with open(args.json, 'w') as f:
             json.dump(results, f, indent=1)

@@ -23,7 +23,6 @@ rclpy = pytest.importorskip('rclpy')
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from geometry_msgs.msg import PoseStamped  # noqa: E402
 from nav_msgs.msg import Odometry, Path  # noqa: E402
-from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterType, ParameterValue  # noqa: E402
 from rcl_interfaces.srv import SetParameters, SetParametersAtomically  # noqa: E402
 from sensor_msgs.msg import Imu, MagneticField  # noqa: E402
 from std_msgs.msg import Bool  # noqa: E402
@@ -33,7 +32,7 @@ from rclpy.parameter import Parameter  # noqa: E402
 from ros_helpers import wait_for, wait_for_match  # noqa: E402
 
 from imu_position.data import ImuLog  # noqa: E402
-from imu_position.estimation.pipeline import PositionPipeline, run_batch  # noqa: E402
+from imu_position.estimation.pipeline import run_batch  # noqa: E402
 from imu_position.nodes.common import RELIABLE_SENSOR_QOS, LATCHED_QOS  # noqa: E402
 from imu_position.nodes.estimator import (EstimatorNode, SampleClock, make_executor,  # noqa: E402
                                           rotate_into_sensor)

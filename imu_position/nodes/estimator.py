@@ -70,7 +70,7 @@ from std_srvs.srv import Trigger
 
 from imu_position.data import ImuSample
 from imu_position.estimation.config import ESTIMATOR_PARAMETERS, cross_check
-from imu_position.estimation.node_config import NODE_PARAMETER_NAMES, NODE_PARAMETERS
+from imu_position.estimation.node_config import NODE_PARAMETERS
 from imu_position.estimation.pipeline import PositionPipeline
 from imu_position.nodes.common import LATCHED_QOS, RELIABLE_SENSOR_QOS, SENSOR_QOS, spin_node
 from imu_position.nodes.ros_parameters import declare_parameters
@@ -166,9 +166,6 @@ class SampleClock:
             t = 0.0 if self.last_t is None else self.last_t + self.fallback_dt()
         self.last_t = t
         return t
-
-    def reset_inference(self) -> None:
-        self._last_valid_t = None
 
 
 class CoreLogBridge(logging.Handler):

@@ -117,3 +117,14 @@ def test_unwritable_output(bin_path, tmp_path, capsys):
     rc = main(['process', bin_path, '-o', str(tmp_path / 'missing' / 'o.csv'), '--no-progress'])
     assert rc == 2
     assert 'does not exist' in capsys.readouterr().err
+
+
+def test_unknown_parameter_is_noted_not_fatal(bin_path, tmp_path, capsys):
+    params = tmp_path / 'p.yaml'
+    params.write_text('estimator:\n  ros__parameters:\n    alpah: 0.5\n    world_frame_id: odom\n')
+    out = tmp_path / 'o.csv'
+    assert main(['process', bin_path, '-o', str(out), '--params', str(params),
+                 '--no-progress']) == 0
+    err = capsys.readouterr().err
+    assert 'ignoring unknown parameters' in err and 'alpah' in err
+    assert 'world_frame_id' not in err.split('ignoring unknown parameters')[1].split('\n')[0]

@@ -48,6 +48,16 @@ def load_params(path: str | None) -> dict:
         return validate(ESTIMATOR_PARAMETERS, {}, cross_check=cross_check)
     values = load_ros_parameters_yaml(path, 'estimator')
     core = {k: v for k, v in values.items() if k in PARAMETER_NAMES}
+    try:
+        from imu_position.estimation.node_config import NODE_PARAMETER_NAMES
+    except ImportError:          # the node's specs are optional here
+        NODE_PARAMETER_NAMES = frozenset()
+    unknown = sorted(k for k in values if k not in PARAMETER_NAMES
+                     and k not in NODE_PARAMETER_NAMES and k != 'use_sim_time')
+    if unknown:
+        # not fatal (other nodes' wildcard keys may be there), but a typo should not pass silently
+        print(f'imu-position process: note: ignoring unknown parameters in {path}: '
+              + ', '.join(unknown), file=sys.stderr)
     return validate(ESTIMATOR_PARAMETERS, core, cross_check=cross_check)
 
 

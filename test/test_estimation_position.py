@@ -208,3 +208,29 @@ def test_parameter_changes_mid_run_apply_without_restart():
     from imu_position.estimation.orientation import orientation_from_frame, WorldFrame
     q_after = orientation_from_frame(tuple(outs[half + 1].orientation), WorldFrame.NED)
     assert math.degrees(Q.angle_between(q_after, tuple(outs[half].orientation))) < 0.1
+
+
+@pytest.mark.parametrize('seed', [0, 1, 2])
+def test_random_garbage_never_crashes(seed):
+    """Jittered, repeated and backward stamps, huge and non-finite values, missing mag:
+    every sample gives an Estimate with finite numbers or is rejected and counted."""
+    rng = np.random.default_rng(seed)
+    pipe = PositionPipeline({'use_magnetometer': bool(seed % 2)})
+    t = 0.0
+    rejected = 0
+    for i in range(2000):
+        t += float(rng.choice([1 / 512, 1 / 512, 1 / 512, 0.0, -0.01, 0.2, 2.0],
+                              p=[0.9, 0.02, 0.02, 0.02, 0.01, 0.02, 0.01]))
+        gyro = rng.normal(0, 0.5 if i % 500 < 250 else 0.01, 3)
+        accel = np.array([0.0, 0.0, 9.81]) + rng.normal(0, 2.0 if i % 300 < 50 else 0.1, 3)
+        if rng.random() < 0.01:
+            accel[rng.integers(3)] = rng.choice([np.nan, np.inf, -np.inf, 1e6])
+        mag = rng.normal(0, 3e-5, 3) if rng.random() < 0.3 else None
+        est = pipe.update(ImuSample(t, gyro, accel, mag))
+        if est is None:
+            rejected += 1
+            continue
+        for arr in (est.orientation, est.position, est.velocity, est.linear_acceleration):
+            assert np.all(np.isfinite(arr))
+        assert abs(np.linalg.norm(est.orientation) - 1.0) < 1e-9
+    assert pipe.stats['rejected_nonfinite'] == rejected

@@ -286,6 +286,52 @@ def _median_run(runs: list) -> dict:
     return out
 
 
+def in_process_costs(samples: int = 4096) -> dict:
+    """CPU time per sample without DDS delivery: PositionPipeline.update alone, and the node's
+    whole Imu callback (conversion, update, three publishes with no subscriber). Run in a
+    child process so this process never starts rclpy."""
+    code = f'''
+import json, time, sys
+sys.path.insert(0, {HERE!r})
+import rclpy
+from rclpy.context import Context
+from sensor_msgs.msg import Imu
+from bench_estimator_node import bench_profile
+from imu_position.data import ImuSample
+from imu_position.estimation.pipeline import PositionPipeline
+from imu_position.nodes.estimator import EstimatorNode
+gyro, accel = bench_profile(512.0)
+n = min({samples}, len(gyro))
+pipe = PositionPipeline()
+items = [ImuSample(i / 512.0, gyro[i], accel[i]) for i in range(n)]
+t0 = time.process_time()   # CPU time: what other load on the machine cannot inflate
+for s in items:
+    pipe.update(s)
+pipeline_us = (time.process_time() - t0) / n * 1e6
+ctx = Context(); rclpy.init(context=ctx)
+node = EstimatorNode(context=ctx)
+msgs = []
+for i in range(n):
+    m = Imu(); ns = 1_700_000_000_000_000_000 + int(i * 1e9 / 512)
+    m.header.stamp.sec, m.header.stamp.nanosec = divmod(ns, 1_000_000_000)
+    m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z = map(float, gyro[i])
+    m.linear_acceleration.x, m.linear_acceleration.y, m.linear_acceleration.z = map(float, accel[i])
+    msgs.append(m)
+t0 = time.process_time()
+for m in msgs:
+    node._on_imu(m)
+node_us = (time.process_time() - t0) / n * 1e6
+print(json.dumps({{'pipeline_us': pipeline_us, 'node_callback_us': node_us}}))
+ctx.try_shutdown()
+'''
+    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                         cwd=REPO, timeout=300)
+    lines = [line for line in out.stdout.splitlines() if line.startswith('{')]
+    if not lines:
+        raise RuntimeError('in-process measurement failed: ' + out.stderr[-500:])
+    return json.loads(lines[-1])
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--role', choices=('target', 'sink', 'source'), help=argparse.SUPPRESS)
@@ -316,6 +362,9 @@ def main(argv=None) -> int:
     print(f'ROS_DOMAIN_ID={os.environ["ROS_DOMAIN_ID"]}, {args.duration:g} s per run, '
           f'median of {args.repeat}, '
           f'{os.cpu_count()} cores, load {os.getloadavg()[0]:.2f}', flush=True)
+    costs = in_process_costs()
+    print(f'in-process, no DDS: PositionPipeline.update {costs["pipeline_us"]:.0f} us/sample; '
+          f'the node\'s whole Imu callback {costs["node_callback_us"]:.0f} us/sample')
     header = (f'{"target":9} {"executor":15} {"rate":>6} {"sent Hz":>8} {"deliv":>6} '
               f'{"out Hz":>8} {"p50 us":>8} {"p99 us":>8} {"cpu %":>6} {"cpu us/msg":>10}')
     print(header)
@@ -359,7 +408,7 @@ def main(argv=None) -> int:
             print(f'  {kind:9} {executor:15} {best}{extra}{capacity}')
     if args.json:
         with open(args.json, 'w') as f:
-            json.dump(results, f, indent=1)
+            json.dump({'in_process': costs, 'runs': results}, f, indent=1)
     return 0
 
 

@@ -150,9 +150,9 @@ NODE_TESTS = [
      'then unplug + replug', '1 stream, 1 silence, 1 replug',
      'test/test_faults_serial.py::test_driver_on_a_pty_survives_bit_flips_and_a_silent_device'),
     ('serial: garbage bursts + unplug/replug (one mid-frame) through the driver',
-     '3 bursts, 2 unplugs', 'test/test_driver_serial.py::test_serial_garbage_unplug_replug'),
+     '3 bursts, 2 unplugs', 'test/test_driver_serial.py -k garbage_unplug'),
     ('driver: replay at 10x and more (rate_factor 0), reliable depth-10 subscriber',
-     '9963 samples', 'test/test_driver_replay.py::test_fast_replay_loses_nothing_units_and_stamps'),
+     '9963 samples', 'test/test_driver_replay.py -k fast_replay'),
     ('estimator: NaN/inf in Imu (12) and in MagneticField (1)', '13 messages',
      'test/test_faults_messages.py::test_nan_and_inf_are_rejected_counted_and_every_good_sample_published'),
     ('estimator: duplicated stamps mid-move', '6 messages',
@@ -179,16 +179,18 @@ NODE_LOST = {
 def node_rows(env) -> tuple:
     rows, figures = [], {}
     for what, injected, test in NODE_TESTS:
-        proc = subprocess.run([sys.executable, '-m', 'pytest', '-q', '-s', '-p', 'no:cacheprovider',
-                               test], cwd=ROOT, env=env, capture_output=True, text=True,
+        proc = subprocess.run([sys.executable, '-m', 'pytest', '-q', '-s', '-p', 'no:cacheprovider']
+                              + test.split(), cwd=ROOT, env=env, capture_output=True, text=True,
                               timeout=900)
-        passed = proc.returncode == 0
+        passed = proc.returncode == 0 and ' passed' in proc.stdout
         m = re.search(r'burst: sent (\d+), received (\d+), missed (\d+)', proc.stdout)
         note = ''
         if m:
             figures['burst'] = tuple(int(v) for v in m.groups())
             note = (f'sent {m.group(1)}, received {m.group(2)}, counted missing {m.group(3)}')
         lost = next((v for k, v in NODE_LOST.items() if k in test), '0')
+        if m:
+            lost = f'{m.group(3)} dropped by the best-effort input, all counted'
         rows.append(dict(fault=what, injected=injected, survived='yes' if passed else 'NO',
                          lost=lost if passed else 'see test', note=note or
                          ('passed' if passed else proc.stdout.strip().splitlines()[-1][:120]),

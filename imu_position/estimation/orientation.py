@@ -33,7 +33,7 @@ def vector_to_frame(v, frame: WorldFrame):
     """An ENU vector (tuple of 3) expressed in `frame`."""
     if frame is WorldFrame.NED:
         return (v[1], v[0], -v[2])
-    return v
+    return (v[0], v[1], v[2])
 
 
 def orientation_to_frame(q, frame: WorldFrame):

@@ -837,9 +837,10 @@ class PositionPipeline:
 def run_batch(log: ImuLog, params: Optional[dict] = None, mode: str = 'live',
               corrected: bool = False, progress: Optional[Callable[[int, int], None]] = None
               ) -> BatchResult:
-    """Process a whole log. 'live': PositionPipeline.update over log.samples(), row for row
-    (rows of rejected samples repeat the previous estimate); corrected=True returns the
-    corrected history instead of what was live at each sample. 'paper': the paper's offline chain."""
+    """Process a whole log. 'live': PositionPipeline's per-sample step over log.samples(), row
+    for row, the same numbers update() returns (rows of rejected samples repeat the previous
+    estimate); corrected=True returns the corrected history instead of what was live at each
+    sample. 'paper': the paper's offline chain."""
     if mode == 'paper':
         from imu_position.estimation.paper import run_paper
         return run_paper(log, params, progress=progress)
@@ -848,25 +849,29 @@ def run_batch(log: ImuLog, params: Optional[dict] = None, mode: str = 'live',
     n = len(log)
     pipe = PositionPipeline(params, history_limit=n + 1 if corrected else 0)
     t_out = np.asarray(log.t, float).copy()
-    pos = np.full((n, 3), np.nan)
-    quat = np.full((n, 4), np.nan)
-    vel = np.full((n, 3), np.nan)
-    acc = np.full((n, 3), np.nan)
-    stat = np.zeros(n, dtype=bool)
+    nan_row = (math.nan,) * 13 + (False,)
+    rows = []
     step = max(1, n // 100)
-    last = None
+    last = nan_row
+    frame = pipe.frame
+    # The same per-sample step as update(); the numbers go straight into rows instead of
+    # through Estimate's arrays (identical values: test_run_batch_equals_streaming...).
     for i, sample in enumerate(log.samples()):
-        est = pipe.update(sample)
-        if est is not None:
-            last = est
-        if last is not None:
-            pos[i] = last.position
-            quat[i] = last.orientation
-            vel[i] = last.velocity
-            acc[i] = last.linear_acceleration
-            stat[i] = last.stationary
+        out = pipe._step(sample.t, sample.gyro, sample.accel, sample.mag)
+        if out is not None:
+            _, q, _, a_pub, still, _ = out
+            last = (vector_to_frame(pipe.position, frame) + tuple(q)
+                    + vector_to_frame(pipe.velocity, frame) + vector_to_frame(a_pub, frame)
+                    + (still,))
+        rows.append(last)
         if progress is not None and (i % step == 0 or i == n - 1):
             progress(i + 1, n)
+    arr = np.array([r[:13] for r in rows], dtype=float).reshape(-1, 13)
+    pos = arr[:, 0:3]
+    quat = arr[:, 3:7]
+    vel = arr[:, 7:10]
+    acc = arr[:, 10:13]
+    stat = np.array([bool(r[13]) for r in rows], dtype=bool)
     if corrected:
         th, ph = pipe.corrected_history()
         # one history row per accepted sample, in time order: map them back by stamp

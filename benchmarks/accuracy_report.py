@@ -289,17 +289,21 @@ def make_figures(examples, results, fig_dir, methods):
 
 # --------------------------------------------------------------------------- report
 
+CODE_PATHS = ('imu_position/estimation', 'imu_position/simulation', 'imu_position/evaluation.py',
+              'benchmarks/peers.py', 'benchmarks/accuracy_report.py')
+
+
 def code_version() -> str:
-    """HEAD commit and whether the estimation core differs from it (the run uses the tree)."""
+    """HEAD commit and whether the code this report runs differs from it (it runs the tree)."""
     import subprocess
     try:
         head = subprocess.run(['git', 'rev-parse', '--short', 'HEAD'], cwd=ROOT, text=True,
                               capture_output=True, timeout=10).stdout.strip()
-        dirty = subprocess.run(['git', 'status', '--porcelain', '--', 'imu_position'], cwd=ROOT,
+        dirty = subprocess.run(['git', 'status', '--porcelain', '--', *CODE_PATHS], cwd=ROOT,
                                text=True, capture_output=True, timeout=10).stdout.strip()
     except (OSError, subprocess.SubprocessError):
         return 'unknown'
-    return head + (' with uncommitted changes under imu_position/' if dirty else '')
+    return head + (' with uncommitted changes to the estimation/simulation code' if dirty else '')
 
 
 def main(argv=None):
@@ -324,6 +328,7 @@ def main(argv=None):
         return list(range(args.seeds if scen == 'paper_bench' else args.other_seeds))
 
     t_start = time.time()
+    version = code_version()            # at the start: the code that produced the numbers
     print(f'running {len(methods)} methods on {len(scenarios)} scenarios ...')
     results, timing, examples = evaluate(scenarios, seeds_for, model, methods)
     # Stress: the issue's 1 mg/√Hz accelerometer on the paper bench.
@@ -354,7 +359,7 @@ def main(argv=None):
     w.append('# Accuracy on the simulated bench\n')
     w.append('Regenerate (about 5 minutes on 2 cores): `.venv/bin/python benchmarks/accuracy_report.py` '
              '— writes this file, `docs/accuracy_results.json` and `docs/figures/accuracy_*.png`.\n')
-    w.append(f'Run: {time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())}, code {code_version()}, '
+    w.append(f'Run: {time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())}, code {version}, '
              f'Python {platform.python_version()}, {elapsed:.0f} s. Simulator: `imu_position.simulation` '
              f'with the x-IMU model measured on the real log (docs/sensor_model.md): accelerometer '
              f'white noise {model.accel_noise_density * 1000:.2f} mg/√Hz, gyro '

@@ -357,7 +357,7 @@ def main(argv=None):
     floor_pb = pb['live'][0][1]
     w = []
     w.append('# Accuracy on the simulated bench\n')
-    w.append('Regenerate (about 5 minutes on 2 cores): `.venv/bin/python benchmarks/accuracy_report.py` '
+    w.append('Regenerate (5-10 minutes on 2 shared cores): `.venv/bin/python benchmarks/accuracy_report.py` '
              '— writes this file, `docs/accuracy_results.json` and `docs/figures/accuracy_*.png`.\n')
     w.append(f'Run: {time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())}, code {version}, '
              f'Python {platform.python_version()}, {elapsed:.0f} s. Simulator: `imu_position.simulation` '

@@ -453,18 +453,21 @@ class EstimatorNode(Node):
         px, py, pz = (float(v) for v in e.position)
         orientation_cov = np.asarray(e.orientation_covariance, dtype=float).reshape(9)
 
-        # The messages' fixed-size arrays are numpy arrays: fill them in place.
-        imu = self._imu_msg
-        imu.header.stamp = stamp
-        imu.header.frame_id = msg.header.frame_id or child
-        o = imu.orientation
-        o.w, o.x, o.y, o.z = qw, qx, qy, qz
-        imu.orientation_covariance[:] = orientation_cov
-        imu.angular_velocity = msg.angular_velocity
-        imu.angular_velocity_covariance[:] = msg.angular_velocity_covariance
-        imu.linear_acceleration = msg.linear_acceleration
-        imu.linear_acceleration_covariance[:] = msg.linear_acceleration_covariance
-        self._imu_out.publish(imu)
+        # A topic nobody subscribes to costs nothing: serialising a message is most of
+        # the node's time per sample. The messages' fixed-size arrays are numpy arrays:
+        # fill them in place.
+        if self._imu_out.get_subscription_count():
+            imu = self._imu_msg
+            imu.header.stamp = stamp
+            imu.header.frame_id = msg.header.frame_id or child
+            o = imu.orientation
+            o.w, o.x, o.y, o.z = qw, qx, qy, qz
+            imu.orientation_covariance[:] = orientation_cov
+            imu.angular_velocity = msg.angular_velocity
+            imu.angular_velocity_covariance[:] = msg.angular_velocity_covariance
+            imu.linear_acceleration = msg.linear_acceleration
+            imu.linear_acceleration_covariance[:] = msg.linear_acceleration_covariance
+            self._imu_out.publish(imu)
 
         pose = self._pose_msg
         pose.header.stamp = stamp
@@ -473,9 +476,15 @@ class EstimatorNode(Node):
         p.x, p.y, p.z = px, py, pz
         o = pose.pose.orientation
         o.w, o.x, o.y, o.z = qw, qx, qy, qz
-        self._pose_out.publish(pose)
+        if self._pose_out.get_subscription_count():
+            self._pose_out.publish(pose)
 
         self._grow_covariance(msg, e)
+        if self._odom_out.get_subscription_count():
+            self._publish_odom(msg, e, stamp, world, child, pose, orientation_cov)
+        self._publish_tf_and_path(e, stamp, world, child, pose, px, py, pz, qw, qx, qy, qz)
+
+    def _publish_odom(self, msg: Imu, e, stamp, world, child, pose, orientation_cov) -> None:
         odom = self._odom_msg
         odom.header.stamp = stamp
         odom.header.frame_id = world
@@ -494,6 +503,8 @@ class EstimatorNode(Node):
         twist_cov[_ROTATION_BLOCK] = msg.angular_velocity_covariance
         self._odom_out.publish(odom)
 
+    def _publish_tf_and_path(self, e, stamp, world, child, pose, px, py, pz, qw, qx, qy, qz
+                             ) -> None:
         if self._tf_broadcaster is not None:
             tf = self._tf_msg
             tf.header.stamp = stamp

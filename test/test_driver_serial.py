@@ -170,3 +170,41 @@ def test_port_change_at_run_time_reconnects(rclpy_context, listener, tmp_path):
         assert wait_for(lambda: driver.status.state == 'streaming', timeout=3)
         assert wait_for(lambda: len(imu) > 50, timeout=10)
     driver.destroy_node()
+
+
+def test_device_clock_slower_than_nominal_does_not_drift(rclpy_context, listener, tmp_path):
+    """The device says 256 Hz (register 69) but its clock runs at about 240 Hz (6 % slow).
+    Stamped at the nominal rate, the stamps would fall behind the host clock by 62 ms per
+    second, 0.6 s in 10 s; the driver estimates the device's rate and keeps its stamps on
+    the host clock. The true rate is the one the simulator achieved, from the times it wrote
+    each sample (on a loaded host it is bursty), so the tolerances are loose, but far
+    tighter than the drift they rule out."""
+    stamps = []
+    listener.create_subscription(Imu, 'imu/data_raw',
+                                 lambda m: stamps.append(_ns(m.header.stamp)), 100)
+    sim = SimulatedXimu(_frames(10), rate=240.0, directory=str(tmp_path))
+    driver = DriverNode(context=rclpy_context, parameter_overrides=[
+        Parameter('source', value='serial'), Parameter('port', value=sim.port),
+        Parameter('max_rate_error', value=0.1), Parameter('max_clock_lag', value=2.0),
+        Parameter('reconnect_backoff_min', value=0.02), Parameter('diagnostics_period', value=0.5)])
+    sim.host_progress = lambda: driver.status.packets['cal_inertial_mag']
+    with Spin(rclpy_context, listener, driver):
+        assert wait_for_match(driver.imu_pub, 1)
+        with sim:
+            assert sim.finished.wait(timeout=60)
+            assert wait_for(lambda: len(stamps) >= len(sim.sent), timeout=20)
+        rate = driver.status.clock_rate
+    driver.destroy_node()
+    written = np.array(sim.write_times)
+    true_rate = 1.0 / np.polyfit(np.arange(len(written)), written, 1)[0]
+    assert true_rate < 246.0                                    # well off the nominal 256
+    assert rate == pytest.approx(true_rate, rel=0.015)          # the device's rate, not 256
+    stamps = np.array(stamps, dtype=np.int64)
+    assert np.all(np.diff(stamps) > 0)
+    # stamps against the time each sample left the device, over the last 4 s: a band, and
+    # no trend behind (nominal stamping: -0.062 s per s)
+    offset_to_truth = (stamps - np.round(written * 1e9).astype(np.int64)) * 1e-9
+    last = offset_to_truth[-960:]
+    trend = np.polyfit(np.arange(len(last)) / true_rate, last, 1)[0]
+    assert trend > -0.015, trend
+    assert np.abs(np.median(last)) < 0.3

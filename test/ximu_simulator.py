@@ -90,6 +90,7 @@ class SimulatedXimu:
         self.port = os.path.join(self.dir, 'ttyXIMU0')
         self.records = [self._decode(f) for f in self.frames]
         self.sent: List[InertialMagPacket] = []     # intact inertial packets, in order
+        self.write_times: List[float] = []          # time.time() (the ROS clock) of each write
         self.garbage = bytearray()                  # every garbage byte written
         self.unplugs = 0
         self.requests: List[int] = []               # register addresses asked for
@@ -262,5 +263,6 @@ class SimulatedXimu:
         if chunk:
             self._write(bytes(chunk))
             self.sent.extend(samples)
+            self.write_times.extend([time.time()] * len(samples))
             chunk.clear()
             samples.clear()

@@ -43,7 +43,7 @@ class DeviceClockMapper:
     def __init__(self, nominal_rate: float, max_rate_error: float = 0.05,
                  max_slew: float = 0.01, max_lag: float = 0.5, horizon: float = 1.0,
                  envelope_window: float = 2.0, rate_window: float = 30.0,
-                 min_rate_span: float = 5.0):
+                 min_rate_span: float = 2.0):
         if not nominal_rate > 0:
             raise ValueError('nominal_rate must be positive')
         self.nominal_period = 1.0 / float(nominal_rate)

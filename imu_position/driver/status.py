@@ -48,6 +48,8 @@ class DriverStatus:
         self.rejected = Counter()        # rejected frames by reason (all connections)
         self.bytes_in = 0
         self.last_data: Optional[float] = None     # monotonic time of the last valid packet
+        self.clock_rate: Optional[float] = None    # live: the device clock's estimated rate
+        self.clock_offset: Optional[float] = None  # live: arrival minus stamp of the last read
         self._lock = threading.Lock()
         self._retired_packets = Counter()
         self._retired_rejected = Counter()
@@ -153,6 +155,10 @@ class DriverStatus:
         values.append(('bytes in', str(self.bytes_in)))
         if self.expected_rate:
             values.append(('expected inertial rate (Hz)', f'{self.expected_rate:g}'))
+        if self.clock_rate is not None:
+            values.append(('device clock rate (Hz)', f'{self.clock_rate:.3f}'))
+        if self.clock_offset is not None:
+            values.append(('arrival minus stamp (ms)', f'{self.clock_offset * 1e3:.1f}'))
 
         level, message = OK, state
         if state in (DISCONNECTED, FAILED, CONNECTING):

@@ -361,8 +361,9 @@ class DriverNode(Node):
         log = self.get_logger()
         v = self._values
         backoff = ReconnectBackoff(v['reconnect_backoff_min'], v['reconnect_backoff_max'])
-        mapper = DeviceClockMapper(v['sample_rate'], max_rate_error=v['max_rate_error'],
-                                   max_slew=v['max_clock_slew'], max_lag=v['max_clock_lag'])
+        self._mapper = mapper = DeviceClockMapper(
+            v['sample_rate'], max_rate_error=v['max_rate_error'], max_slew=v['max_clock_slew'],
+            max_lag=v['max_clock_lag'])
         stream = LiveStream()
         base_ns = self.get_clock().now().nanoseconds       # mapper works in s since here
         connected_before = False
@@ -438,6 +439,8 @@ class DriverNode(Node):
                     self.status.count('sample_gaps', mapper.gaps - gaps)
                 stamps = {s.index: base_ns + int(round(t * 1e9)) + offset_ns
                           for s, t in zip(samples, times)}
+                self.status.clock_rate = mapper.rate
+                self.status.clock_offset = arrival - times[-1]
             queued = 0
             for e in events:
                 kind = type(e)

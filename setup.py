@@ -17,7 +17,7 @@ setup(
         ('share/' + PACKAGE + '/bags', glob('bags/*.md')),
     ] + [
         ('share/' + PACKAGE + '/' + d, glob(d + '/*'))
-        for d in sorted(glob('bags/*/'))
+        for d in sorted(p.rstrip('/') for p in glob('bags/*/'))
     ],
     install_requires=['setuptools', 'numpy', 'scipy', 'pyyaml'],
     zip_safe=True,

@@ -176,9 +176,8 @@ def test_device_clock_slower_than_nominal_does_not_drift(rclpy_context, listener
     """The device says 256 Hz (register 69) but its clock runs at about 240 Hz (6 % slow).
     Stamped at the nominal rate, the stamps would fall behind the host clock by 62 ms per
     second, 0.6 s in 10 s; the driver estimates the device's rate and keeps its stamps on
-    the host clock. The true rate is the one the simulator achieved, from the times it wrote
-    each sample (on a loaded host it is bursty), so the tolerances are loose, but far
-    tighter than the drift they rule out."""
+    the host clock. The truth is the time was due (the simulator's schedule; on a loaded host its writes are late and
+    bursty), so the tolerances are loose, but far tighter than the drift they rule out."""
     stamps = []
     listener.create_subscription(Imu, 'imu/data_raw',
                                  lambda m: stamps.append(_ns(m.header.stamp)), 100)
@@ -195,16 +194,15 @@ def test_device_clock_slower_than_nominal_does_not_drift(rclpy_context, listener
             assert wait_for(lambda: len(stamps) >= len(sim.sent), timeout=20)
         rate = driver.status.clock_rate
     driver.destroy_node()
-    written = np.array(sim.write_times)
-    true_rate = 1.0 / np.polyfit(np.arange(len(written)), written, 1)[0]
-    assert true_rate < 246.0                                    # well off the nominal 256
-    assert rate == pytest.approx(true_rate, rel=0.015)          # the device's rate, not 256
+    assert len(sim.schedule) == 1
+    due = sim.schedule[0][1] + np.arange(len(sim.sent)) / 240.0   # when each was taken
+    assert rate == pytest.approx(240.0, rel=0.02)               # the device's rate, not 256
     stamps = np.array(stamps, dtype=np.int64)
     assert np.all(np.diff(stamps) > 0)
-    # stamps against the time each sample left the device, over the last 4 s: a band, and
-    # no trend behind (nominal stamping: -0.062 s per s)
-    offset_to_truth = (stamps - np.round(written * 1e9).astype(np.int64)) * 1e-9
+    # stamps against the time each sample was taken, over the last 4 s: a band, and no
+    # trend behind (nominal stamping: -0.062 s per s)
+    offset_to_truth = (stamps - np.round(due * 1e9).astype(np.int64)) * 1e-9
     last = offset_to_truth[-960:]
-    trend = np.polyfit(np.arange(len(last)) / true_rate, last, 1)[0]
+    trend = np.polyfit(np.arange(len(last)) / 240.0, last, 1)[0]
     assert trend > -0.015, trend
     assert np.abs(np.median(last)) < 0.3

@@ -91,6 +91,9 @@ class SimulatedXimu:
         self.records = [self._decode(f) for f in self.frames]
         self.sent: List[InertialMagPacket] = []     # intact inertial packets, in order
         self.write_times: List[float] = []          # time.time() (the ROS clock) of each write
+        # (first sample, time.time() it was due): sample k of a segment is due, i.e. taken
+        # by the device, at start + (k - first) / rate; a new segment after every replug
+        self.schedule: List[tuple] = []
         self.garbage = bytearray()                  # every garbage byte written
         self.unplugs = 0
         self.requests: List[int] = []               # register addresses asked for
@@ -218,6 +221,7 @@ class SimulatedXimu:
         events = list(self.events)
         sample = 0
         t0 = time.monotonic()
+        self.schedule.append((0, time.time()))
         chunk = bytearray()
         chunk_samples: List[InertialMagPacket] = []
         last_flush = t0
@@ -242,6 +246,7 @@ class SimulatedXimu:
                     self.plug()
                     self.wait_for_host()
                     t0 = time.monotonic() - sample / self.rate
+                    self.schedule.append((len(self.sent), time.time()))
                 continue
             chunk += frame
             if is_sample:

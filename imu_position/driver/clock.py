@@ -9,9 +9,10 @@ closest to the truth.
 
 DeviceClockMapper turns (sample index, arrival time) into a stamp with these rules:
 
-* The period is estimated by a least-squares line through the arrival times of the
-  last `rate_window` seconds, clamped to nominal * (1 +- max_rate_error). It starts
-  at the nominal period and is trusted only after `min_rate_span` seconds.
+* The period is estimated by a least-squares line through the lower envelope (the
+  earliest arrival of each second) of the last `rate_window` seconds, clamped to
+  nominal * (1 +- max_rate_error). It starts at the nominal period and is trusted after
+  `min_rate_span` (2) seconds of data; a pause (below) starts the estimate afresh.
 * The target for sample k is the lower envelope of the last `envelope_window`
   seconds: min_j(a_j - j * P) + k * P. That is "the earliest the sample could have
   been seen", so the stamp lies no later than the arrival, up to the jitter.
@@ -125,6 +126,7 @@ class DeviceClockMapper:
             if error > self.max_lag:
                 self.gaps += 1
                 stamp = target
+                self._forget_before_gap()
             elif predicted > arrival + self.AHEAD_TOLERANCE * self.period:
                 # ahead of the host clock (impossible for a real sample: it arrived already):
                 # come back quickly, but keep at least half a period between stamps
@@ -137,6 +139,15 @@ class DeviceClockMapper:
         return stamp
 
     # ------------------------------------------------------------------ internals
+    def _forget_before_gap(self) -> None:
+        """After a pause the arrivals before it lie on another line: keep only the newest
+        pair, so neither the envelope nor the rate mixes the two."""
+        last = (self._head - 1) % self._cap
+        self._k[0], self._a[0] = self._k[last], self._a[last]
+        self._head, self._n = 1 % self._cap, 1
+        self._envelope = float(self._a[0] - self._k[0] * self.period)
+        self._since_envelope = 0
+
     def _push(self, index: int, arrival: float) -> None:
         self._k[self._head] = index
         self._a[self._head] = arrival
@@ -158,13 +169,28 @@ class DeviceClockMapper:
         self._since_envelope = 0
 
     def _update_rate(self) -> None:
+        """Period from a line through the lower envelope: the earliest arrival of every
+        second of data. Late deliveries (a stalled host, USB bursts) only raise the other
+        arrivals, so unlike a plain fit through all of them they do not tilt the line."""
         k, a = self._window(self.rate_window)
         if len(k) < 2 or (k.max() - k.min()) * self.period < self.min_rate_span:
             return
-        k0 = k.mean()
-        kc = k - k0
-        slope = float(np.dot(kc, a - a.mean()) / np.dot(kc, kc))
-        lo = self.nominal_period / (1.0 + self.max_rate_error)
-        hi = self.nominal_period / (1.0 - self.max_rate_error) if self.max_rate_error < 1 else math.inf
+        p0 = self.nominal_period
+        residual = a - k * p0
+        bins = np.floor((k - k.min()) * p0).astype(np.int64)        # 1 s bins of samples
+        n_bins = int(bins.max()) + 1
+        if n_bins < 2:
+            return
+        order = np.lexsort((residual, bins))
+        first = np.ones(len(order), dtype=bool)
+        first[1:] = bins[order][1:] != bins[order][:-1]
+        pick = order[first]                                          # the minimum of each bin
+        if len(pick) < 2:
+            return
+        kk, rr = k[pick], residual[pick]
+        kc = kk - kk.mean()
+        slope = float(np.dot(kc, rr - rr.mean()) / np.dot(kc, kc)) + p0
+        lo = p0 / (1.0 + self.max_rate_error)
+        hi = p0 / (1.0 - self.max_rate_error) if self.max_rate_error < 1 else math.inf
         self.period = min(hi, max(lo, slope))
         self._envelope = None           # recompute with the new period

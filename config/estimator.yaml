@@ -131,5 +131,6 @@ estimator:
     # history depth of the imu/data_raw and imu/mag subscriptions (best effort); start-up
     # only [1, 100000]
     input_queue_depth: 50
-    # executor of the console script: single_threaded or events (read-only)
-    executor: "single_threaded"
+    # executor of the console script: events (EventsExecutor, about half the CPU per
+    # message) or single_threaded (read-only)
+    executor: "events"

@@ -91,13 +91,14 @@ def linear_move_log(rest=2.0, speed=0.1, ramp=0.4, cruise=1.6, rest_after=2.5, n
 
 # ----------------------------------------------------------------------------- harness
 class Spinner:
-    """Spin the nodes in one background thread with the node's own executor kind.
+    """Spin the nodes in one background thread with an executor the node's console
+    script offers (events by default, like the script).
 
     (ros_helpers.Spinner's MultiThreadedExecutor costs about a millisecond per callback
     here, which made feeding a few thousand samples take tens of seconds.)
     """
 
-    def __init__(self, context, *nodes, executor='single_threaded'):
+    def __init__(self, context, *nodes, executor='events'):
         self.executor = make_executor(executor, context=context)
         for n in nodes:
             self.executor.add_node(n)
@@ -164,7 +165,7 @@ def imu_message(t_ns, gyro, accel, frame='imu_link', accel_var=0.0):
 class Rig:
     """One estimator node plus a test node that feeds it and listens to everything."""
 
-    def __init__(self, context, overrides=None, executor='single_threaded'):
+    def __init__(self, context, overrides=None, executor='events'):
         params = [Parameter(k, value=v) for k, v in (overrides or {}).items()]
         self.node = EstimatorNode(context=context, parameter_overrides=params)
         self.peer = rclpy.create_node('estimator_test_peer', context=context)
@@ -348,7 +349,7 @@ def test_parameter_changes_are_validated_and_applied_at_run_time(rclpy_context):
         before = len(rig.pose)
         rig.feed(stationary_log(0.5)[0], stamp0_ns=STAMP0_NS + 2 * 10 ** 9)
         assert rig.pose.messages[before].header.frame_id == 'map'
-        [read_only] = rig.set_parameters({'executor': 'events'})
+        [read_only] = rig.set_parameters({'executor': 'single_threaded'})
         assert not read_only.successful
         [read_only] = rig.set_parameters({'input_queue_depth': 7})
         assert not read_only.successful

@@ -76,9 +76,11 @@ NODE_PARAMETERS: tuple[ParameterSpec, ...] = (
         'drops samples; 50 rides out 0.1 s. Start-up only.',
         min=1, max=100_000, read_only=True),
     ParameterSpec(
-        'executor', 'single_threaded',
-        "rclpy executor the console script spins with: 'single_threaded' or 'events' "
-        '(rclpy.experimental.EventsExecutor, lower CPU per message).',
+        'executor', 'events',
+        "rclpy executor the console script spins with: 'events' "
+        '(rclpy.experimental.EventsExecutor) or the classic single_threaded. events takes '
+        'about half the CPU per message here, which decides whether a busy machine keeps '
+        'up with 512 Hz (benchmarks/bench_estimator_node.py).',
         choices=('single_threaded', 'events'), read_only=True),
 )
 

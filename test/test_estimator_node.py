@@ -322,8 +322,12 @@ def test_reset_service_zeroes_position(rclpy_context):
     with Rig(rclpy_context) as rig:
         rig.feed(log)
         assert abs(position_of(rig.pose.messages[-1].pose)[0]) > 0.5 * distance
+        paths_before = len(rig.path)
         response = rig.call(Trigger, '/estimator/reset', Trigger.Request())
         assert response.success and 'zeroed' in response.message
+        # The reset republishes the path, emptied.
+        assert rig.path.wait_count(paths_before + 1)
+        assert any(len(m.poses) == 0 for m in rig.path.messages[paths_before:])
         before = len(rig.pose)
         rig.feed(rest, stamp0_ns=STAMP0_NS + int(round((log.t[-1] + 1 / RATE) * 1e9)))
         after = rig.pose.messages[before:]

@@ -6,24 +6,33 @@ import threading
 import time
 
 import rclpy
-from rclpy.executors import MultiThreadedExecutor
+from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
 
 
 class Spinner:
-    """Spin nodes of one context in a background thread."""
+    """Spin nodes of one context in a background thread.
 
-    def __init__(self, context, *nodes):
-        self.executor = MultiThreadedExecutor(num_threads=2, context=context)
+    executor: 'multi' (MultiThreadedExecutor, 2 threads; the default), 'single'
+    (SingleThreadedExecutor: how nodes composed in one process are served, e.g. a
+    driver replay ticking between a listener's callbacks), or an executor instance.
+    """
+
+    def __init__(self, context, *nodes, executor='multi'):
+        if executor == 'multi':
+            executor = MultiThreadedExecutor(num_threads=2, context=context)
+        elif executor == 'single':
+            executor = SingleThreadedExecutor(context=context)
+        self.executor = executor
         for n in nodes:
             self.executor.add_node(n)
-        self._stop = False
+        self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
 
     def add(self, node):
         self.executor.add_node(node)
 
     def _run(self):
-        while not self._stop and self.executor.context.ok():
+        while not self._stop.is_set() and self.executor.context.ok():
             self.executor.spin_once(timeout_sec=0.05)
 
     def __enter__(self):
@@ -31,7 +40,7 @@ class Spinner:
         return self
 
     def __exit__(self, *exc):
-        self._stop = True
+        self._stop.set()
         self._thread.join(timeout=5)
         self.executor.shutdown(timeout_sec=1)
 

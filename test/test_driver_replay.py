@@ -1,7 +1,6 @@
 """Driver node replaying the real x-IMU log, with real rclpy nodes and a reliable
 default-depth (10) subscriber: nothing is lost, SI units, sample-clock stamps."""
 import os
-import threading
 import time
 
 import numpy as np
@@ -11,7 +10,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import Imu, MagneticField
 
-from ros_helpers import wait_for
+from ros_helpers import Spinner, wait_for
 
 from imu_position.driver.replay import orientation_changes
 from imu_position.io.logs import load_log
@@ -30,33 +29,6 @@ def _ns(stamp) -> int:
 def _driver(ctx, **params):
     overrides = [Parameter(k, value=v) for k, v in params.items()]
     return DriverNode(context=ctx, parameter_overrides=overrides)
-
-
-class NodeThreads:
-    """Spin the nodes on one SingleThreadedExecutor in a background thread: the way nodes
-    are composed in one process. The driver's replay ticks on that executor, so the listener
-    (any default-depth subscriber) is served between two samples."""
-
-    def __init__(self, ctx, *nodes):
-        from rclpy.executors import SingleThreadedExecutor
-        self.executor = SingleThreadedExecutor(context=ctx)
-        for node in nodes:
-            self.executor.add_node(node)
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._spin, daemon=True)
-
-    def _spin(self):
-        while not self._stop.is_set() and self.executor.context.ok():
-            self.executor.spin_once(timeout_sec=0.05)
-
-    def __enter__(self):
-        self._thread.start()
-        return self
-
-    def __exit__(self, *exc):
-        self._stop.set()
-        self._thread.join(timeout=5)
-        self.executor.shutdown(timeout_sec=1)
 
 
 class Lean:
@@ -115,7 +87,7 @@ def test_fast_replay_loses_nothing_units_stamps_and_new_mag_only(rclpy_context):
     log = load_log(BIN)
     new_rows = np.flatnonzero(~np.isnan(log.mag).any(axis=1))
     n_orientation = int(orientation_changes(log.orientation).sum())
-    with NodeThreads(rclpy_context, listener, driver):
+    with Spinner(rclpy_context, listener, driver, executor='single'):
         assert wait_for(driver.done.is_set, timeout=180)
         wait_for(lambda: len(c['imu']) >= N_SAMPLES and len(c['mag']) >= len(new_rows)
                  and len(c['orientation']) >= n_orientation, timeout=5)
@@ -158,7 +130,7 @@ def test_real_time_replay_mag_and_orientation(rclpy_context):
                                   stop_offset=4.0, rate_factor=1.0)
     log = load_log(BIN)
     n = 4 * 256
-    with NodeThreads(rclpy_context, listener, driver):
+    with Spinner(rclpy_context, listener, driver, executor='single'):
         assert wait_for(driver.done.is_set, timeout=60)
         wait_for(lambda: len(c['imu']) >= n, timeout=5)
     imu, mag, q = c['imu'].rows, c['mag'].rows, c['orientation'].rows
@@ -177,7 +149,7 @@ def test_offsets_loop_and_csv(rclpy_context):
     listener, driver, c = _replay(rclpy_context, log_file=CSV, start_offset=1.0,
                                   stop_offset=1.5, loop=True)
     log = load_log(CSV)
-    with NodeThreads(rclpy_context, listener, driver):
+    with Spinner(rclpy_context, listener, driver, executor='single'):
         assert wait_for(lambda: len(c['imu']) >= 300, timeout=60)
         driver.set_parameters([Parameter('loop', value=False)])
         assert wait_for(driver.done.is_set, timeout=60)
@@ -196,7 +168,7 @@ def test_rate_factor_paces_sending_not_stamps(rclpy_context):
     # 0.5 s of log at rate_factor 2: sending takes about 0.25 s of wall time (checked only
     # as a lower bound), stamps stay 1/256 s apart
     listener, driver, c = _replay(rclpy_context, stop_offset=0.5, rate_factor=2.0)
-    with NodeThreads(rclpy_context, listener, driver):
+    with Spinner(rclpy_context, listener, driver, executor='single'):
         assert wait_for(lambda: driver.status.state != 'waiting for subscribers', timeout=20)
         start = time.monotonic()
         assert wait_for(driver.done.is_set, timeout=30)
@@ -214,7 +186,7 @@ def test_rate_factor_change_at_run_time(rclpy_context):
     # 2 s of log at a tenth of real time would take 20 s; switching to 0 finishes at once,
     # and the stamps run on without a jump
     listener, driver, c = _replay(rclpy_context, stop_offset=2.0, rate_factor=0.1)
-    with NodeThreads(rclpy_context, listener, driver):
+    with Spinner(rclpy_context, listener, driver, executor='single'):
         assert wait_for(lambda: len(c['imu']) >= 3, timeout=20)
         assert not driver.done.is_set()
         assert driver.set_parameters([Parameter('rate_factor', value=0.0)])[0].successful

@@ -2,7 +2,6 @@
 good sample is published in order with monotonic stamps, through garbage bursts, a port
 that does not exist yet, and two unplug/replug cycles (one in the middle of a packet)."""
 import os
-import threading
 
 import numpy as np
 import pytest
@@ -11,7 +10,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import Imu, MagneticField
 
-from ros_helpers import wait_for, wait_for_match
+from ros_helpers import Spinner, wait_for, wait_for_match
 from ximu_simulator import Event, SimulatedXimu, split_frames
 
 from imu_position.nodes.driver import DriverNode
@@ -25,31 +24,6 @@ SECONDS = 5
 
 def _ns(stamp) -> int:
     return stamp.sec * 1_000_000_000 + stamp.nanosec
-
-
-class Spin:
-    """Driver and listener on one SingleThreadedExecutor in a background thread."""
-
-    def __init__(self, ctx, *nodes):
-        from rclpy.executors import SingleThreadedExecutor
-        self.executor = SingleThreadedExecutor(context=ctx)
-        for n in nodes:
-            self.executor.add_node(n)
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, daemon=True)
-
-    def _run(self):
-        while not self._stop.is_set() and self.executor.context.ok():
-            self.executor.spin_once(timeout_sec=0.05)
-
-    def __enter__(self):
-        self._thread.start()
-        return self
-
-    def __exit__(self, *exc):
-        self._stop.set()
-        self._thread.join(timeout=5)
-        self.executor.shutdown(timeout_sec=1)
 
 
 def _frames(seconds: float):
@@ -98,7 +72,7 @@ def test_serial_garbage_unplug_replug(rclpy_context, listener, tmp_path):
         Parameter('reconnect_backoff_min', value=0.02), Parameter('reconnect_backoff_max', value=0.2),
         Parameter('diagnostics_period', value=0.2)])
     sim.host_progress = lambda: driver.status.packets['cal_inertial_mag']
-    with Spin(rclpy_context, listener, driver):
+    with Spinner(rclpy_context, listener, driver, executor='single'):
         assert wait_for(lambda: driver.status.counts['open_failures'] >= 2, timeout=10)
         assert wait_for_match(driver.imu_pub, 1) and wait_for_match(driver.mag_pub, 1)
         with sim:
@@ -163,7 +137,7 @@ def test_port_change_at_run_time_reconnects(rclpy_context, listener, tmp_path):
         Parameter('source', value='serial'), Parameter('port', value=str(tmp_path / 'nothing')),
         Parameter('reconnect_backoff_min', value=5.0), Parameter('reconnect_backoff_max', value=5.0)])
     sim = SimulatedXimu(_frames(1), directory=str(tmp_path))
-    with Spin(rclpy_context, listener, driver), sim:
+    with Spinner(rclpy_context, listener, driver, executor='single'), sim:
         assert wait_for(lambda: driver.status.counts['open_failures'] >= 1, timeout=10)
         # a long backoff is pending; a new port is tried at once
         assert driver.set_parameters([Parameter('port', value=sim.port)])[0].successful
@@ -187,7 +161,7 @@ def test_device_clock_slower_than_nominal_does_not_drift(rclpy_context, listener
         Parameter('max_rate_error', value=0.1), Parameter('max_clock_lag', value=2.0),
         Parameter('reconnect_backoff_min', value=0.02), Parameter('diagnostics_period', value=0.5)])
     sim.host_progress = lambda: driver.status.packets['cal_inertial_mag']
-    with Spin(rclpy_context, listener, driver):
+    with Spinner(rclpy_context, listener, driver, executor='single'):
         assert wait_for_match(driver.imu_pub, 1)
         with sim:
             assert sim.finished.wait(timeout=60)

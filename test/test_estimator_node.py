@@ -29,6 +29,7 @@ from std_msgs.msg import Bool  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 
+import ros_helpers  # noqa: E402
 from ros_helpers import wait_for, wait_for_match  # noqa: E402
 
 from imu_position.data import ImuLog  # noqa: E402
@@ -90,34 +91,11 @@ def linear_move_log(rest=2.0, speed=0.1, ramp=0.4, cruise=1.6, rest_after=2.5, n
 
 
 # ----------------------------------------------------------------------------- harness
-class Spinner:
-    """Spin the nodes in one background thread with an executor the node's console
-    script offers (events by default, like the script).
-
-    (ros_helpers.Spinner's MultiThreadedExecutor costs about a millisecond per callback
-    here, which made feeding a few thousand samples take tens of seconds.)
-    """
-
-    def __init__(self, context, *nodes, executor='events'):
-        self.executor = make_executor(executor, context=context)
-        for n in nodes:
-            self.executor.add_node(n)
-        self._stop = False
-        self._thread = threading.Thread(target=self._run, daemon=True)
-
-    def _run(self):
-        while not self._stop and self.executor.context.ok():
-            self.executor.spin_once(timeout_sec=0.05)
-
-    def __enter__(self):
-        self._thread.start()
-        return self
-
-    def __exit__(self, *exc):
-        self._stop = True
-        self._thread.join(timeout=5)
-        self.executor.shutdown(timeout_sec=1)
-
+def Spinner(context, *nodes, executor='events'):
+    """ros_helpers.Spinner with an executor the node's console script offers (events by
+    default, like the script): a MultiThreadedExecutor costs about a millisecond per
+    callback here, which made feeding a few thousand samples take tens of seconds."""
+    return ros_helpers.Spinner(context, *nodes, executor=make_executor(executor, context=context))
 
 class Collector:
     """Every message of a topic, with a condition to wait on."""

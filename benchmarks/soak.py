@@ -150,7 +150,10 @@ def wait(predicate, timeout, interval=0.05) -> bool:
 
 
 def run(minutes: float, rate_factor: float = 0.0, domain: int = 28, workdir: str = None,
-        verbose: bool = True, estimator_depth: int = 50, count_outputs: bool = True) -> dict:
+        verbose: bool = True, estimator_depth: int = 50, count_outputs: bool = True,
+        pace_window: int = 25) -> dict:
+    """pace_window > 0: the driver runs at most that many samples ahead of the estimator's
+    imu/data (its pace_topic), the lossless "as fast as possible" across processes."""
     env = ros_environment(domain)
     os.environ.update({k: env[k] for k in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'RMW_IMPLEMENTATION',
                                            'ROS_DOMAIN_ID', 'ROS_LOG_DIR')})
@@ -185,7 +188,9 @@ def run(minutes: float, rate_factor: float = 0.0, domain: int = 28, workdir: str
             raise RuntimeError('the calibrator and the estimator did not come up')
         start('driver', ['-p', 'source:=file', '-p', f'log_file:={log_path}',
                          '-p', f'rate_factor:={float(rate_factor)}',
-                         '-p', 'wait_for_subscribers:=1', '-p', 'shutdown_when_done:=true'])
+                         '-p', 'wait_for_subscribers:=1', '-p', 'shutdown_when_done:=true']
+              + (['-p', 'pace_topic:=imu/data', '-p', f'pace_window:={int(pace_window)}']
+                 if pace_window > 0 else []))
         pids = {k: p.pid for k, p in procs.items()}
 
         def estimates():
@@ -243,6 +248,7 @@ def run(minutes: float, rate_factor: float = 0.0, domain: int = 28, workdir: str
     result = {
         'minutes': minutes, 'samples': n, 'rate_factor': rate_factor,
         'estimator_input_queue_depth': estimator_depth,
+        'driver_pace_window': pace_window,
         'driver_published': published, 'estimator_received': received,
         'estimator_estimates': int(est.get('estimates', -1)),
         'estimator_counted_missing': int(est.get('input_samples_missed', -1)),
@@ -281,11 +287,15 @@ def main(argv=None) -> int:
                     help="the estimator's input_queue_depth (default 50, the node's default)")
     ap.add_argument('--count-outputs', action='store_true',
                     help='also subscribe to imu/data and count every estimate here (costs CPU)')
+    ap.add_argument('--pace-window', type=int, default=25,
+                    help="driver paced on the estimator's imu/data, this many samples ahead "
+                         '(0 = open loop, as fast as the driver can publish)')
     ap.add_argument('--domain', type=int, default=28, help='ROS_DOMAIN_ID if not set')
     ap.add_argument('--json', help='also write the result as JSON here')
     args = ap.parse_args(argv)
     result = run(args.minutes, args.rate_factor, args.domain,
-                 estimator_depth=args.estimator_depth, count_outputs=args.count_outputs)
+                 estimator_depth=args.estimator_depth, count_outputs=args.count_outputs,
+                 pace_window=args.pace_window)
     print(json.dumps(result, indent=2))
     if args.json:
         with open(args.json, 'w') as f:

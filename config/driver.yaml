@@ -44,6 +44,20 @@ driver:
     # replay: give up waiting for subscribers after this many seconds and start anyway ([0,
     # 3600]) [start-up only]
     wait_for_subscribers_timeout: 10.0
+    # replay: close the loop on a consumer. The replay runs at most pace_window samples ahead
+    # of the newest output seen on this topic (e.g. imu/data of the estimator, or
+    # imu/calibrated/data_raw), matched by header stamp, so a slow subscriber in another process
+    # loses nothing at rate_factor 0. Empty = off [start-up only]
+    pace_topic: ''
+    # message type of pace_topic (one of sensor_msgs/msg/Imu, geometry_msgs/msg/PoseStamped,
+    # nav_msgs/msg/Odometry) [start-up only]
+    pace_topic_type: sensor_msgs/msg/Imu
+    # replay: samples in flight ahead of the consumer (keep it below the consumer's input queue
+    # depth) ([1, 100000])
+    pace_window: 25
+    # replay: with no progress on pace_topic for this long (s), send one sample anyway (counted
+    # as pace_timeouts) ([0.01, 3600])
+    pace_timeout: 2.0
     # also wait (at most ack_timeout) every queue_depth imu messages until reliable subscribers
     # acknowledged them. Measured: this does not stop a slow subscriber from losing messages
     # (DDS acknowledges receipt into the keep-last cache, not the take) and costs throughput, so

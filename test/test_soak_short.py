@@ -1,13 +1,10 @@
 """Short soak: 8 s (and 5 s) of bench-simulator data through driver -> calibrator -> estimator, three
 real processes (benchmarks/soak.py; the full hour is `python benchmarks/soak.py`).
 
-Asserted, at real time and as fast as possible (rate_factor 0): the driver publishes every
-sample, the estimator publishes an estimate for every sample it receives, every sample the
-best-effort inputs drop is counted by the estimator from the stamps (except before its
-first sample, where nothing can tell), and memory stays bounded. Whether samples are
-dropped at all depends on how much CPU the machine leaves the nodes (on a quiet machine
-none are at real time; docs/reliability.md), so zero loss is measured by the benchmark,
-not asserted here. No timing is asserted."""
+The driver is paced on the estimator's imu/data (pace_topic, 25 samples in flight), so at real
+time and as fast as possible (rate_factor 0) every sample reaches the estimator across the
+three processes: asserted. Also asserted: the estimator publishes an estimate for every sample
+it receives, nothing goes uncounted, and memory stays bounded. No timing is asserted."""
 import os
 import sys
 
@@ -31,7 +28,7 @@ def test_short_soak_counts_every_loss_and_memory_stays_flat(result):
     n = result['samples']
     assert result['driver_published'] == n
     received = result['estimator_received']
-    assert received > 0.5 * n
+    assert received == n, result                  # paced: nothing lost between the processes
     assert received == result['estimator_estimates'] == result['outputs_received_here']
     uncounted = n - received - result['estimator_counted_missing']
     assert 0 <= uncounted <= START_UP_SLACK, result

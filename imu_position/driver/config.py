@@ -75,6 +75,18 @@ DRIVER_PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec('wait_for_subscribers_timeout', 10.0, 'replay: give up waiting for '
                   'subscribers after this many seconds and start anyway', min=0.0, max=3600.0,
                   read_only=True),
+    ParameterSpec('pace_topic', '', 'replay: close the loop on a consumer. The replay runs '
+                  'at most pace_window samples ahead of the newest output seen on this topic '
+                  '(e.g. imu/data of the estimator, or imu/calibrated/data_raw), matched by '
+                  'header stamp, so a slow subscriber in another process loses nothing at '
+                  'rate_factor 0. Empty = off', read_only=True),
+    ParameterSpec('pace_topic_type', 'sensor_msgs/msg/Imu', 'message type of pace_topic',
+                  choices=('sensor_msgs/msg/Imu', 'geometry_msgs/msg/PoseStamped',
+                           'nav_msgs/msg/Odometry'), read_only=True),
+    ParameterSpec('pace_window', 25, 'replay: samples in flight ahead of the consumer (keep it '
+                  "below the consumer's input queue depth)", min=1, max=100000),
+    ParameterSpec('pace_timeout', 2.0, 'replay: with no progress on pace_topic for this long '
+                  '(s), send one sample anyway (counted as pace_timeouts)', min=0.01, max=3600.0),
     ParameterSpec('flow_control', False, 'also wait (at most ack_timeout) every queue_depth '
                   'imu messages until reliable subscribers acknowledged them. Measured: this '
                   'does not stop a slow subscriber from losing messages (DDS acknowledges '

@@ -95,3 +95,50 @@ def orientation_changes(orientation: Optional[np.ndarray]) -> np.ndarray:
         new[1:] &= ~same
     return new
 
+
+
+class ConsumerGate:
+    """Closed-loop pacing of a replay on a consumer's progress. ROS-free.
+
+    A publisher cannot see when a subscriber in another process *takes* a message (DDS
+    acknowledges receipt into the reader's keep-last cache), so "as fast as possible"
+    across processes is paced on the consumer's own output instead: the replay may run
+    at most `window` samples ahead of the newest sample the consumer has reported done.
+    Progress is given as the consumer's output stamp, so samples the consumer drops or
+    skips never stall the gate. With no progress for `timeout` s the gate opens once
+    (counted), so a dead consumer cannot hang the replay forever.
+    """
+
+    def __init__(self, window: int, timeout: float):
+        if window < 1:
+            raise ValueError('window must be at least 1')
+        self.window = int(window)
+        self.timeout = float(timeout)
+        self.done_count = -1            # newest sample count the consumer reported done
+        self.timeouts = 0
+        self._last_progress = None
+
+    def progress(self, start_ns: int, period_ns: float, stamp_ns: int, now: float) -> None:
+        """The consumer published the output for the sample stamped stamp_ns."""
+        count = int(round((stamp_ns - start_ns) / period_ns))
+        if count > self.done_count:
+            self.done_count = count
+        self._last_progress = now
+
+    def ready(self, count: int, now: float) -> bool:
+        """Would sample number `count` be let through now? (No side effects.)"""
+        if count - self.done_count <= self.window:
+            return True
+        return self._last_progress is not None and now - self._last_progress >= self.timeout
+
+    def may_send(self, count: int, now: float) -> bool:
+        """True when sample number `count` may be sent now (a timeout is counted here)."""
+        if count - self.done_count <= self.window:
+            return True
+        if self._last_progress is None:
+            self._last_progress = now       # the timeout runs from the first wait
+        if now - self._last_progress >= self.timeout:
+            self.timeouts += 1
+            self._last_progress = now       # open once per timeout, then wait again
+            return True
+        return False

@@ -34,14 +34,16 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import QuaternionStamped
 from rclpy.duration import Duration
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy,
+                       qos_profile_sensor_data)
 from sensor_msgs.msg import Imu, MagneticField
 
 from imu_position.driver import status as st
 from imu_position.driver.backoff import ReconnectBackoff
 from imu_position.driver.clock import DeviceClockMapper
 from imu_position.driver.config import DRIVER_PARAMETERS, cross_check, raw_scaling
-from imu_position.driver.replay import ReplayClock, iterate, orientation_changes, select_rows
+from imu_position.driver.replay import (ConsumerGate, ReplayClock, iterate, orientation_changes,
+                                        select_rows)
 from imu_position.driver.status import DriverStatus
 from imu_position.driver.stream import (DeviceError, DeviceOrientation, DeviceRate, InertialSample,
                                        LiveStream)
@@ -65,6 +67,13 @@ def _diagonal(stddev: float) -> list:
     """Covariance diagonal from a standard deviation; 0 means unknown: all zeros (REP 145)."""
     v = float(stddev) ** 2
     return [v, 0.0, 0.0, 0.0, v, 0.0, 0.0, 0.0, v]
+
+
+def _message_class(type_name: str):
+    """The rclpy class of 'pkg/msg/Name'."""
+    import importlib
+    package, _, name = type_name.split('/')
+    return getattr(importlib.import_module(f'{package}.msg'), name)
 
 
 class DriverNode(Node):
@@ -261,6 +270,15 @@ class DriverNode(Node):
         self._replay_clock = None
         self._start_ns = None
         self._wait_deadline = time.monotonic() + v['wait_for_subscribers_timeout']
+        self._gate = None
+        if v['pace_topic']:
+            self._gate = ConsumerGate(v['pace_window'], v['pace_timeout'])
+            self._pace_sub = self.create_subscription(
+                _message_class(v['pace_topic_type']), v['pace_topic'], self._on_consumer_output,
+                qos_profile_sensor_data)
+            # wakes a replay that the gate parked, and enforces pace_timeout
+            self._pace_timer = self.create_timer(0.05, self._wake_paced_replay)
+            self._parked = False
         if v['wait_for_subscribers'] > 0:
             self.status.set_state(st.WAITING)
         self._replay_timer = self.create_timer(self._tick_period(), self._replay_tick)
@@ -317,8 +335,35 @@ class DriverNode(Node):
                 self._pending_item = item
                 return
             clock.rebase_if_late(item.count, now)
+        gate = self._gate
+        if gate is not None:
+            gate.window = v['pace_window']
+            if not gate.may_send(item.count, now):
+                # park the replay timer (it may tick every cycle) until the consumer moves
+                self._pending_item = item
+                self._replay_timer.cancel()
+                self._parked = True
+                return
+            if gate.timeouts != self.status.counts.get('pace_timeouts', 0):
+                self.status.set_counts({'pace_timeouts': gate.timeouts})
         self._pending_item = None
         self._send_row(item)
+
+    def _on_consumer_output(self, msg) -> None:
+        if self._start_ns is None:
+            return
+        stamp = msg.header.stamp
+        self._gate.progress(self._start_ns, self._period_ns,
+                            stamp.sec * 1_000_000_000 + stamp.nanosec, time.monotonic())
+        self._wake_paced_replay()
+
+    def _wake_paced_replay(self) -> None:
+        if not self._parked or self.done.is_set():
+            return
+        item = self._pending_item
+        if item is None or self._gate.ready(item.count, time.monotonic()):
+            self._parked = False
+            self._replay_timer.reset()
 
     def _send_row(self, item) -> None:
         log, r = self._log, item.row

@@ -13,7 +13,8 @@ A plot of both goes to <out-dir>/demo.png (default out/demo.png).
 
 All nodes run in this process on one executor (DDS on loopback: scripts/demo.sh sources
 scripts/ros-env.sh). "As fast as possible" is closed-loop: the driver publishes the next
-sample as soon as the estimator has taken all but `--window` of the earlier ones (default
+sample as soon as the estimator has published all but `--window` of the earlier ones on
+imu/data (the driver's pace_topic; default
 half its input queue, input_queue_depth), so the estimator's best-effort sensor-data
 subscription never overflows, however busy the machine is; the number of lost samples
 is counted and printed (it must be 0).
@@ -223,8 +224,7 @@ def run_pipeline(source: str, kind: str = 'driver', params_file: Optional[str] =
                 break
             executor.spin_once(timeout_sec=0.01)
         if kind == 'driver':
-            producer = _make_paced_driver(source, context, consumed, window, rate_factor, stop,
-                                          gate_timeouts)
+            producer = _make_paced_driver(source, context, window, rate_factor)
             sent = lambda: producer.status.counts.get('published_imu', 0)  # noqa: E731
             done = producer.done.is_set
         elif kind == 'bag':
@@ -287,7 +287,8 @@ def run_pipeline(source: str, kind: str = 'driver', params_file: Optional[str] =
                 break       # a path published after the last estimate: complete
         run.received = consumed()
         run.estimates = estimator.counters['estimates']
-        run.gate_timeouts = gate_timeouts[0]
+        run.gate_timeouts = gate_timeouts[0] + (
+            producer.status.counts.get('pace_timeouts', 0) if kind == 'driver' else 0)
     finally:
         stop.set()
         if player_thread is not None and player_thread.is_alive():
@@ -349,35 +350,18 @@ def _make_executor(kind: str, context):
     return SingleThreadedExecutor(context=context)
 
 
-def _make_paced_driver(log_file, context, consumed, window, rate_factor, stop, gate_timeouts):
-    """The real driver node, with its flow control closed on the estimator's progress."""
+def _make_paced_driver(log_file, context, window, rate_factor):
+    """The real driver node, its replay paced on the estimator's imu/data (pace_topic)."""
     from rclpy.parameter import Parameter
     from imu_position.nodes.driver import DriverNode
     from imu_position.parameters import load_ros_parameters_yaml
 
-    if not callable(getattr(DriverNode, '_flow', None)):
-        # the hook below is the driver's per-message flow-control step; without it the
-        # closed loop would silently be open
-        raise RuntimeError('DriverNode has no _flow(publisher) step to pace the replay on')
-
-    class PacedDriver(DriverNode):
-        # The driver's own flow control waits for DDS acknowledgements, which a best-effort
-        # subscriber (the estimator's sensor-data QoS) never sends; here the demo knows the
-        # consumer, so after each inertial message it waits until the estimator has taken
-        # all but `window` of them.
-        def _flow(self, publisher) -> None:
-            if rate_factor > 0 or publisher is not self.imu_pub:
-                return
-            target = self.status.counts.get('published_imu', 0) - window
-            if not _wait_gate(consumed, target, stop, 2.0):
-                gate_timeouts[0] += 1
-
     values = load_ros_parameters_yaml(package_file(DRIVER_YAML), 'driver')
     values.update({'source': 'file', 'log_file': log_file, 'rate_factor': float(rate_factor),
                    'wait_for_subscribers': 2, 'loop': False, 'flow_control': False,
-                   'queue_depth': 100})
+                   'queue_depth': 100, 'pace_topic': 'imu/data', 'pace_window': int(window)})
     overrides = [Parameter(k, value=v) for k, v in values.items()]
-    return PacedDriver(context=context, parameter_overrides=overrides)
+    return DriverNode(context=context, parameter_overrides=overrides)
 
 
 # --------------------------------------------------------------------------- reports

@@ -235,7 +235,17 @@ def main(argv=None) -> int:
                     help='write the broken files here and keep them (to rerun a row by hand)')
     ap.add_argument('--template', default=os.path.join(ROOT, 'docs', 'reliability_notes.md'),
                     help='hand-written text placed after the generated table')
+    ap.add_argument('--soak-only', action='store_true',
+                    help='only replace the soak section of an existing report')
     args = ap.parse_args(argv)
+    if args.soak_only:
+        text = open(args.out).read()
+        head, _, rest = text.partition('## Soak\n')
+        notes = open(args.template).read() if os.path.exists(args.template) else ''
+        with open(args.out, 'w') as f:
+            f.write(head + '## Soak\n\n' + soak_section(args.soak_json) + '\n' + notes)
+        print(f'updated the soak section of {args.out}')
+        return 0
     env = dict(os.environ)
     env.setdefault('ROS_DOMAIN_ID', '28')
     if args.keep_files:

@@ -217,7 +217,13 @@ def soak_section(path) -> str:
              f"{r.get('estimator_input_queue_depth', 50)}: driver published "
              f"{r['driver_published']}, estimator received {r['estimator_received']}, lost "
              f"{r['lost_messages']} (counted by the estimator: {r['estimator_counted_missing']}); "
-             f"wall {r['wall_s']:.0f} s.", '',
+             f"wall {r['wall_s']:.0f} s"
+             + (f", load average at the end {r['load_average_end'][0]:.1f} on 2 cores shared "
+                'with other work' if r.get('load_average_end') else '') + '.', '',
+             f"Reproduce: `python benchmarks/soak.py --minutes {r['minutes']:g} --rate-factor "
+             f"{r['rate_factor']:g} --estimator-depth {r.get('estimator_input_queue_depth', 50)} "
+             "--json soak.json`, then `python benchmarks/fault_report.py --soak-only "
+             "--soak-json soak.json`.", '',
              '| process | RSS start (MiB) | RSS end (MiB) | RSS peak (MiB) | CPU per message (µs) |',
              '|---|---|---|---|---|']
     for name, p in r['processes'].items():

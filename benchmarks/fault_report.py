@@ -214,7 +214,8 @@ def soak_section(path) -> str:
     r = json.load(open(path))
     lines = [f"{r['minutes']:g} min of 512 Hz data ({r['samples']} samples), rate_factor "
              f"{r['rate_factor']:g}, estimator input_queue_depth "
-             f"{r.get('estimator_input_queue_depth', 50)}: driver published "
+             f"{r.get('estimator_input_queue_depth', 50)}, driver pace_window "
+             f"{r.get('driver_pace_window', 0)} (0 = open loop): driver published "
              f"{r['driver_published']}, estimator received {r['estimator_received']}, lost "
              f"{r['lost_messages']} (counted by the estimator: {r['estimator_counted_missing']}); "
              f"wall {r['wall_s']:.0f} s"
@@ -222,6 +223,7 @@ def soak_section(path) -> str:
                 'with other work' if r.get('load_average_end') else '') + '.', '',
              f"Reproduce: `python benchmarks/soak.py --minutes {r['minutes']:g} --rate-factor "
              f"{r['rate_factor']:g} --estimator-depth {r.get('estimator_input_queue_depth', 50)} "
+             f"--pace-window {r.get('driver_pace_window', 0)} "
              "--json soak.json`, then `python benchmarks/fault_report.py --soak-only "
              "--soak-json soak.json`.", '',
              '| process | RSS start (MiB) | RSS end (MiB) | RSS peak (MiB) | CPU per message (µs) |',

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Speed of the `estimator` node: sustained input rate and Imu-in -> pose-out latency.
 
-    cd /work/main && export ROS_DOMAIN_ID=<yours> && source scripts/ros-env.sh
+    cd <repo> && export ROS_DOMAIN_ID=<yours> && source scripts/ros-env.sh
     .venv/bin/python benchmarks/bench_estimator_node.py [--duration 5] [--repeat 3]
         [--rates 512,1024,2048,4096,max] [--executors single_threaded,events]
 

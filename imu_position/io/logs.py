@@ -118,15 +118,7 @@ def _finish_mag(mag: np.ndarray, repeated: np.ndarray, saturated: np.ndarray, me
 # ------------------------------------------------------------------ .BIN
 def decode_file(path: str, scaling: Optional[RawScaling] = None):
     """Decode a whole .BIN file -> (records, decoder). InputError if it is not an x-IMU log."""
-    try:
-        with open(path, 'rb') as f:
-            data = f.read()
-    except FileNotFoundError:
-        raise InputError(f'{path}: no such file') from None
-    except IsADirectoryError:
-        raise InputError(f'{path}: is a directory, not an x-IMU .BIN log') from None
-    if not data:
-        raise InputError(f'{path}: empty file')
+    data = _read_bin(path)
     decoder = XimuDecoder(scaling)
     records = decoder.feed(data)
     decoder.finish()

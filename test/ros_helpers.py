@@ -12,12 +12,14 @@ from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
 class Spinner:
     """Spin nodes of one context in a background thread.
 
-    executor: 'multi' (MultiThreadedExecutor, 2 threads; the default), 'single'
-    (SingleThreadedExecutor: how nodes composed in one process are served, e.g. a
-    driver replay ticking between a listener's callbacks), or an executor instance.
+    executor: 'single' (SingleThreadedExecutor, the default, as the nodes' own main()
+    uses), 'multi' (MultiThreadedExecutor, 2 threads), or an executor instance.
+    rclpy 7.1.6's MultiThreadedExecutor is not the default: feeding a node in bursts of
+    40 it took 5 to 180 s for 1536 messages with stalls of seconds, against about 1 s
+    single-threaded (measured here; it made node tests fail on a slow CI machine).
     """
 
-    def __init__(self, context, *nodes, executor='multi'):
+    def __init__(self, context, *nodes, executor='single'):
         if executor == 'multi':
             executor = MultiThreadedExecutor(num_threads=2, context=context)
         elif executor == 'single':

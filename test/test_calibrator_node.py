@@ -49,8 +49,9 @@ class Bench:
         return future.result()
 
     def play(self, log, batch=4):
-        """Publish a log sample by sample, letting the calibrator keep up batch by batch
-        (its subscriptions are best effort with a queue of 5, as for a real driver)."""
+        """Publish a log sample by sample, letting the calibrator keep up batch by batch.
+        Its input is made reliable (qos_overrides, as make_calibrator sets), so a drop is
+        only counted when the node fell more than 10 s behind."""
         sent_imu = self.calibrator.received_imu
         sent_mag = self.calibrator.received_mag
         dropped = 0
@@ -73,10 +74,10 @@ class Bench:
                 sent_mag += 1
             if i % batch == batch - 1:
                 if not wait_for(lambda: self.calibrator.received_imu >= sent_imu
-                                and self.calibrator.received_mag >= sent_mag, timeout=0.5):
+                                and self.calibrator.received_mag >= sent_mag, timeout=10.0):
                     dropped += sent_mag - self.calibrator.received_mag
                     sent_imu, sent_mag = self.calibrator.received_imu, self.calibrator.received_mag
-        wait_for(lambda: self.calibrator.received_mag >= sent_mag, timeout=2.0)
+        wait_for(lambda: self.calibrator.received_mag >= sent_mag, timeout=10.0)
         return dropped
 
 
@@ -85,7 +86,10 @@ def make_calibrator(rclpy_context, tmp_path):
     nodes = []
 
     def make(**overrides):
+        # reliable input: these tests check the fit, not best-effort delivery on a busy machine
         params = {'calibration_file': str(tmp_path / 'calibration.yaml'), 'coverage_period': 0.3,
+                  'qos_overrides./imu/data_raw.subscription.reliability': 'reliable',
+                  'qos_overrides./imu/mag.subscription.reliability': 'reliable',
                   **overrides}
         node = CalibratorNode(context=rclpy_context,
                               parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
@@ -111,9 +115,9 @@ def test_collect_fit_save_and_apply(rclpy_context, make_calibrator, tmp_path):
         assert bench.call('start_collection').success
         assert calibrator.collecting
         dropped = bench.play(log)
-        print(f'dropped {dropped} of {len(log)} magnetometer messages')
+        assert dropped == 0, f'dropped {dropped} of {len(log)} magnetometer messages'
         # Coverage is reported while collecting and reaches the fit's threshold.
-        assert wait_for(lambda: len(bench.coverage) and bench.coverage.messages[-1].data > 0.4, timeout=5)
+        assert wait_for(lambda: len(bench.coverage) and bench.coverage.messages[-1].data > 0.4, timeout=20)
         reply = bench.call('stop_collection')
         assert reply.success and 'coverage' in reply.message
         assert not calibrator.collecting

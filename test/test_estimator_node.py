@@ -342,6 +342,29 @@ def test_parameter_changes_are_validated_and_applied_at_run_time(rclpy_context):
         assert sub.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT
 
 
+def test_input_qos_is_overridden_per_topic_by_the_standard_parameters(rclpy_context):
+    from rclpy.qos import ReliabilityPolicy
+    from imu_position.nodes.common import RELIABLE_SENSOR_QOS
+    node = EstimatorNode(context=rclpy_context, parameter_overrides=[
+        Parameter('qos_overrides./imu/data_raw.subscription.reliability', value='reliable'),
+        Parameter('qos_overrides./imu/data_raw.subscription.depth', value=500),
+        Parameter('qos_overrides./imu/data.publisher.reliability', value='best_effort')])
+    try:
+        subs = {s.topic_name: s.qos_profile for s in node.subscriptions}
+        pubs = {p.topic_name: p.qos_profile for p in node.publishers}
+        assert subs['/imu/data_raw'].reliability == ReliabilityPolicy.RELIABLE
+        assert subs['/imu/data_raw'].depth == 500
+        # only the named topic changes: the others keep their defaults
+        assert subs['/imu/mag'].reliability == ReliabilityPolicy.BEST_EFFORT
+        assert subs['/imu/mag'].depth == 50
+        assert pubs['/imu/data'].reliability == ReliabilityPolicy.BEST_EFFORT
+        assert RELIABLE_SENSOR_QOS.reliability == ReliabilityPolicy.RELIABLE   # not mutated
+        assert node.describe_parameter(
+            'qos_overrides./imu/data_raw.subscription.reliability').read_only
+    finally:
+        node.destroy_node()
+
+
 def test_nan_messages_are_counted_not_fatal(rclpy_context):
     log, _ = stationary_log(2.0, noise=0.005)
     with Rig(rclpy_context) as rig:

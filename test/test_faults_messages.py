@@ -4,8 +4,10 @@ nominal rate. Each node keeps running, counts the fault, and publishes every goo
 best-effort losses are counted (never silent).
 
 Samples come from the bench simulator (paper_bench, 512 Hz): its first 3 s, a rest and
-the first 10 cm step. Except in the burst tests, samples are fed in bursts below the input
-queue depth and the test waits until the node took each one, so delivery loses nothing.
+the first 10 cm step. Except in the burst test, the node's input is made reliable through
+the standard qos_overrides parameters and samples are fed in bursts below the input queue
+depth, waiting until the node took each one, so delivery loses nothing even on a loaded
+machine (best effort dropped a few in CI); the burst test keeps the default best effort.
 """
 from __future__ import annotations
 
@@ -97,7 +99,12 @@ class Rig:
         assert wait_for(lambda: len(self.out) >= n, timeout=10), f'{len(self.out)} of {n}'
 
 
-def estimator_rig(ctx, **params):
+RELIABLE_INPUT = {'qos_overrides./imu/data_raw.subscription.reliability': 'reliable',
+                  'qos_overrides./imu/mag.subscription.reliability': 'reliable'}
+
+
+def estimator_rig(ctx, reliable_input=True, **params):
+    params = {**(RELIABLE_INPUT if reliable_input else {}), **params}
     node = EstimatorNode(context=ctx, parameter_overrides=[Parameter(k, value=v)
                                                            for k, v in params.items()])
     return Rig(ctx, node, 'imu/data', lambda: node.counters['imu_messages'])
@@ -211,7 +218,7 @@ def test_bursts_at_ten_times_the_rate_lose_nothing_uncounted(rclpy_context, benc
     at least 10x the rate), repeated. The best-effort input (depth 50) may drop part of a
     burst; every dropped sample must be counted from the stamps."""
     log, moving, clean = bench
-    with estimator_rig(rclpy_context) as rig:
+    with estimator_rig(rclpy_context, reliable_input=False) as rig:
         i = 0
         while i < N - 1:
             for _ in range(256):                       # nominal: the node takes each one
@@ -246,7 +253,8 @@ def _quiet(rig, window=0.3):
 def test_calibrator_passes_faulty_messages_on_unchanged_and_keeps_running(rclpy_context, bench):
     log, moving, clean = bench
     node = CalibratorNode(context=rclpy_context,
-                          parameter_overrides=[Parameter('calibration_file', value='')])
+                          parameter_overrides=[Parameter('calibration_file', value='')]
+                          + [Parameter(k, value=v) for k, v in RELIABLE_INPUT.items()])
     rig = Rig(rclpy_context, node, 'imu/calibrated/data_raw', lambda: node.received_imu)
     with rig:
         stamps = []
@@ -262,7 +270,7 @@ def test_calibrator_passes_faulty_messages_on_unchanged_and_keeps_running(rclpy_
             stamps.append(ns)
             rig.imu_pub.publish(imu_message(ns, g, a))
             rig.sent += 1
-            if rig.sent % 4 == 0:        # below the calibrator's sensor-data depth (5)
+            if rig.sent % 4 == 0:        # well below the calibrator's input depth
                 rig.settle()
         rig.settle()
         rig.wait_outputs(600)

@@ -45,7 +45,8 @@ from imu_position.calibration.config import CALIBRATION_PARAMETERS, CALIBRATOR_P
 from imu_position.calibration.magnetometer import coverage_estimate
 from imu_position.calibration.model import Calibration, CalibrationError
 from imu_position.errors import InputError
-from imu_position.nodes.common import RELIABLE_SENSOR_QOS, SENSOR_QOS, spin_node, stamp_to_seconds
+from imu_position.nodes.common import (RELIABLE_SENSOR_QOS, SENSOR_QOS, own_qos, qos_overrides,
+                                       spin_node, stamp_to_seconds)
 from imu_position.nodes.ros_parameters import declare_parameters
 from imu_position.parameters import ParameterError
 
@@ -117,11 +118,17 @@ class CalibratorNode(Node):
         self.received_mag = 0
         self._load_at_startup()
 
-        self._imu_pub = self.create_publisher(Imu, 'imu/calibrated/data_raw', RELIABLE_SENSOR_QOS)
-        self._mag_pub = self.create_publisher(MagneticField, 'imu/calibrated/mag', RELIABLE_SENSOR_QOS)
+        self._imu_pub = self.create_publisher(Imu, 'imu/calibrated/data_raw',
+                                              own_qos(RELIABLE_SENSOR_QOS),
+                                              qos_overriding_options=qos_overrides())
+        self._mag_pub = self.create_publisher(MagneticField, 'imu/calibrated/mag',
+                                              own_qos(RELIABLE_SENSOR_QOS),
+                                              qos_overriding_options=qos_overrides())
         self._coverage_pub = self.create_publisher(Float32, '~/coverage', 10)
-        self.create_subscription(Imu, 'imu/data_raw', self._on_imu, _INPUT_QOS)
-        self.create_subscription(MagneticField, 'imu/mag', self._on_mag, _INPUT_QOS)
+        self.create_subscription(Imu, 'imu/data_raw', self._on_imu, own_qos(_INPUT_QOS),
+                                 qos_overriding_options=qos_overrides())
+        self.create_subscription(MagneticField, 'imu/mag', self._on_mag, own_qos(_INPUT_QOS),
+                                 qos_overriding_options=qos_overrides())
         self.create_service(Trigger, '~/start_collection', self._start_collection)
         self.create_service(Trigger, '~/stop_collection', self._stop_collection)
         self.create_service(Trigger, '~/fit_and_save', self._fit_and_save)

@@ -7,6 +7,7 @@ import rclpy
 from builtin_interfaces.msg import Time
 from rclpy.qos import (HistoryPolicy, QoSProfile, ReliabilityPolicy, DurabilityPolicy,
                        qos_profile_sensor_data)
+from rclpy.qos_overriding_options import QoSOverridingOptions
 
 # REP 145 / sensor drivers: best effort, keep last. Subscribers use this so that both
 # reliable and best-effort publishers (bags, other drivers) connect.
@@ -17,6 +18,23 @@ SENSOR_QOS = qos_profile_sensor_data
 RELIABLE_SENSOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                                  reliability=ReliabilityPolicy.RELIABLE,
                                  durability=DurabilityPolicy.VOLATILE)
+
+# The ROS 2 standard way to change a topic's QoS at start-up without code: parameters
+# qos_overrides./<topic>.<publisher|subscription>.<reliability|depth|history|durability>
+# (read only, e.g. a reliable input for a lossless replay into a slow process).
+# rclpy writes the overridden policies into the profile object it is given, so every
+# entity with overrides gets a copy of its own (else one override leaks into the next).
+def qos_overrides():
+    return QoSOverridingOptions.with_default_policies()
+
+
+def own_qos(profile: QoSProfile) -> QoSProfile:
+    return QoSProfile(history=profile.history, depth=profile.depth,
+                      reliability=profile.reliability, durability=profile.durability,
+                      deadline=profile.deadline, lifespan=profile.lifespan,
+                      liveliness=profile.liveliness,
+                      liveliness_lease_duration=profile.liveliness_lease_duration)
+
 
 LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                          reliability=ReliabilityPolicy.RELIABLE,

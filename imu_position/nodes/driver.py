@@ -48,6 +48,7 @@ from imu_position.driver.status import DriverStatus
 from imu_position.driver.stream import (DeviceError, DeviceOrientation, DeviceRate, InertialSample,
                                        LiveStream)
 from imu_position.errors import InputError
+from imu_position.nodes.common import own_qos, qos_overrides
 from imu_position.nodes.ros_parameters import declare_parameters
 
 NODE_NAME = 'driver'
@@ -85,8 +86,10 @@ class DriverNode(Node):
         qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=v['queue_depth'],
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.VOLATILE)
-        self.imu_pub = self.create_publisher(Imu, 'imu/data_raw', qos)
-        self.mag_pub = self.create_publisher(MagneticField, 'imu/mag', qos)
+        self.imu_pub = self.create_publisher(Imu, 'imu/data_raw', own_qos(qos),
+                                             qos_overriding_options=qos_overrides())
+        self.mag_pub = self.create_publisher(MagneticField, 'imu/mag', own_qos(qos),
+                                             qos_overriding_options=qos_overrides())
         self.orientation_pub = self.create_publisher(QuaternionStamped, 'imu/device_orientation',
                                                      qos)
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)

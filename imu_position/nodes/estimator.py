@@ -72,7 +72,8 @@ from imu_position.data import ImuSample
 from imu_position.estimation.config import ESTIMATOR_PARAMETERS, cross_check
 from imu_position.estimation.node_config import NODE_PARAMETERS
 from imu_position.estimation.pipeline import PositionPipeline
-from imu_position.nodes.common import LATCHED_QOS, RELIABLE_SENSOR_QOS, SENSOR_QOS, spin_node
+from imu_position.nodes.common import (LATCHED_QOS, RELIABLE_SENSOR_QOS, SENSOR_QOS, own_qos,
+                                       qos_overrides, spin_node)
 from imu_position.nodes.ros_parameters import declare_parameters
 from imu_position.parameters import ParameterError
 
@@ -242,7 +243,8 @@ class EstimatorNode(Node):
         self._child_from_message = DEFAULT_CHILD_FRAME
         self._reset_covariance()
 
-        self._imu_out = self.create_publisher(Imu, 'imu/data', RELIABLE_SENSOR_QOS)
+        self._imu_out = self.create_publisher(Imu, 'imu/data', own_qos(RELIABLE_SENSOR_QOS),
+                                              qos_overriding_options=qos_overrides())
         self._pose_out = self.create_publisher(PoseStamped, 'pose', OUTPUT_QOS)
         self._odom_out = self.create_publisher(Odometry, 'odom', OUTPUT_QOS)
         self._path_out = self.create_publisher(Path, 'path', LATCHED_QOS)
@@ -260,8 +262,10 @@ class EstimatorNode(Node):
         self._tf_msg = TransformStamped()
 
         qos_in = input_qos(values['input_queue_depth'])
-        self.create_subscription(Imu, 'imu/data_raw', self._on_imu, qos_in)
-        self.create_subscription(MagneticField, 'imu/mag', self._on_mag, qos_in)
+        self.create_subscription(Imu, 'imu/data_raw', self._on_imu, own_qos(qos_in),
+                                 qos_overriding_options=qos_overrides())
+        self.create_subscription(MagneticField, 'imu/mag', self._on_mag, own_qos(qos_in),
+                                 qos_overriding_options=qos_overrides())
         self.create_service(Trigger, '~/reset', self._on_reset)
         self._diag_timer = None
         self._path_timer = None

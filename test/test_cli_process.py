@@ -96,6 +96,8 @@ def test_progress_bar_on_long_logs(tmp_path, capsys):
     (['{bin}', '--params', '{bad_params}'], 'alpha'),
     (['{bin}', '--params', '/nonexistent.yaml'], 'cannot read parameter file'),
     (['{empty}'], 'empty file'),
+    (['{bin}', '--calibration', '/nonexistent/calibration.yaml'], 'cannot read calibration file'),
+    (['{bin}', '--calibration', '{bad_params}'], 'calibrator'),
 ])
 def test_bad_input_exits_nonzero_with_one_line(argv, needle, bin_path, tmp_path):
     bad = tmp_path / 'bad.yaml'
@@ -128,3 +130,34 @@ def test_unknown_parameter_is_noted_not_fatal(bin_path, tmp_path, capsys):
     err = capsys.readouterr().err
     assert 'ignoring unknown parameters' in err and 'alpah' in err
     assert 'world_frame_id' not in err.split('ignoring unknown parameters')[1].split('\n')[0]
+
+
+
+def test_calibration_file_is_applied_before_the_pipeline(tmp_path):
+    """A log distorted by a known sensor error, processed with the calibration that undoes
+    it, gives the clean log's result; without it, the result is visibly off."""
+    from imu_position.bag.conversions import write_log_bag
+    from imu_position.calibration import save_calibration
+    from imu_position.calibration.model import Calibration
+    from imu_position.simulation import simulate
+    clean = simulate('paper_bench', seed=3, rate_hz=256).log
+    cal = Calibration(gyro_bias=[0.02, -0.01, 0.015], accel_bias=[0.15, -0.1, 0.2],
+                      accel_matrix=[[1.03, 0.01, 0.0], [0.0, 0.98, -0.02], [0.0, 0.0, 1.02]],
+                      date='2026-12-13T00:00:00Z', gyro_calibrated=True, accel_calibrated=True)
+    # raw = M^-1 a + b, so that the calibration's M (raw - b) gives the clean reading back
+    raw_accel = clean.accel @ np.linalg.inv(cal.accel_matrix).T + cal.accel_bias
+    raw = ImuLog(clean.t, clean.gyro + cal.gyro_bias, raw_accel, clean.mag, clean.sample_rate)
+    write_log_bag(raw, tmp_path / 'raw.mcap')
+    write_log_bag(clean, tmp_path / 'clean.mcap')
+    cal_path = save_calibration(str(tmp_path / 'calibration.yaml'), cal)
+    outs = {}
+    for name, log_name, extra in (('with', 'raw.mcap', ['--calibration', cal_path]),
+                                  ('without', 'raw.mcap', []), ('clean', 'clean.mcap', [])):
+        outs[name] = tmp_path / f'{name}.csv'
+        assert main(['process', str(tmp_path / log_name), '-o', str(outs[name]),
+                     '--no-progress', *extra]) == 0
+    got, off, ref = (read_out(outs[k]) for k in ('with', 'without', 'clean'))
+    np.testing.assert_allclose(got[:, 1:8], ref[:, 1:8], atol=1e-5)
+    # uncorrected, the accelerometer error tilts the estimate (~0.9 degrees) and moves the path
+    assert np.abs(off[:, 4:8] - ref[:, 4:8]).max() > 0.003
+    assert np.abs(off[:, 1:4] - ref[:, 1:4]).max() > 0.005

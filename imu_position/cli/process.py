@@ -27,6 +27,10 @@ def add_arguments(parser) -> None:
     parser.add_argument('--params', metavar='estimator.yaml',
                         help='ROS 2 params file; the `estimator: ros__parameters:` section is '
                         'used, node-only keys are ignored')
+    parser.add_argument('--calibration', metavar='calibration.yaml',
+                        help='apply this calibration (a calibrator file, as written by the '
+                        'calibrator node or `imu-position calibrate`) to the raw log first, '
+                        'as the calibrator node does before the estimator')
     parser.add_argument('--mode', choices=('live', 'paper'), default='live',
                         help='live: the causal pipeline of the node (default); paper: the '
                         "paper's offline chain")
@@ -138,9 +142,20 @@ def run(args) -> int:
     if not os.path.isdir(out_dir):
         raise InputError(f'cannot write {args.output}: directory {out_dir} does not exist')
     params = load_params(args.params)
+    calibration = None
+    if args.calibration:
+        from imu_position.calibration.calibration_file import load_calibration
+        try:
+            calibration = load_calibration(args.calibration)  # CalibrationError: one line
+        except OSError as exc:
+            raise InputError(f'cannot read calibration file {args.calibration}: '
+                             f'{exc.strerror or exc}') from None
     log = load_log(args.log, sample_rate=args.sample_rate)
     if len(log) < 2:
         raise InputError(f'{args.log}: fewer than 2 inertial samples')
+    if calibration is not None:
+        from imu_position.calibration.apply import apply_to_log
+        log = apply_to_log(calibration, log)
     progress = None
     if not args.no_progress and len(log) >= PROGRESS_MIN_SAMPLES:
         progress = ProgressBar(f'{args.mode}')
@@ -154,5 +169,7 @@ def run(args) -> int:
           f'{args.mode} mode; final position '
           f'({result.position[-1, 0]:+.3f}, {result.position[-1, 1]:+.3f}, '
           f'{result.position[-1, 2]:+.3f}) m; corrections {result.corrections}; '
-          f'rejected {rejected}; wrote {args.output}', file=sys.stderr)
+          f'rejected {rejected}; '
+          + (f'calibration {args.calibration}; ' if calibration is not None else '')
+          + f'wrote {args.output}', file=sys.stderr)
     return 0

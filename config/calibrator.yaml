@@ -20,6 +20,8 @@ calibrator:
     max_points: 200000
     # seconds between coverage reports while collecting [0.1, 60]
     coverage_period: 2.0
+    # period of /diagnostics (s) [0.05, 3600]
+    diagnostics_period: 1.0
     # --- calibration (identity)
     # UTC date and time of the fit (ISO 8601), empty for identity
     calibration_date: ""

@@ -12,6 +12,7 @@ from imu_position.calibration.model import Calibration
 
 pytest.importorskip('rclpy')
 from sensor_msgs.msg import Imu, MagneticField  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from std_msgs.msg import Float32  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 
@@ -35,6 +36,7 @@ class Bench:
         self.imu_out = Collector(self.node, Imu, 'imu/calibrated/data_raw')
         self.mag_out = Collector(self.node, MagneticField, 'imu/calibrated/mag')
         self.coverage = Collector(self.node, Float32, '/calibrator/coverage')
+        self.diagnostics = Collector(self.node, DiagnosticArray, '/diagnostics')
         self.clients = {name: self.node.create_client(Trigger, f'/calibrator/{name}')
                         for name in ('start_collection', 'stop_collection', 'fit_and_save')}
 
@@ -121,9 +123,22 @@ def test_collect_fit_save_and_apply(rclpy_context, make_calibrator, tmp_path):
         reply = bench.call('stop_collection')
         assert reply.success and 'coverage' in reply.message
         assert not calibrator.collecting
+        # /diagnostics before the fit: WARN, nothing calibrated yet
+        assert wait_for(lambda: len(bench.diagnostics) > 0, timeout=10)
+        before = bench.diagnostics.messages[-1].status[0]
+        assert before.name == 'calibrator: calibration' and before.level == before.WARN
+        assert 'identity calibration' in before.message
         reply = bench.call('fit_and_save')
         assert reply.success, reply.message
         assert 'accelerometer' in reply.message and 'six orientations' in reply.message
+        # ... and after it: OK, naming what was fitted
+        n = len(bench.diagnostics)
+        assert wait_for(lambda: len(bench.diagnostics) > n, timeout=10)
+        after = bench.diagnostics.messages[-1].status[0]
+        values = {kv.key: kv.value for kv in after.values}
+        assert after.level == after.OK, after.message
+        assert 'calibrated: magnetometer, gyro' in after.message
+        assert values['last_fit'] == 'ok' and values['mag_calibrated'] == 'true'
 
         saved = load_calibration(str(tmp_path / 'calibration.yaml'))
         assert saved.mag_calibrated and saved.gyro_calibrated and not saved.accel_calibrated
@@ -173,6 +188,9 @@ def test_degenerate_collection_fails_and_keeps_the_calibration(rclpy_context, ma
         reply = bench.call('fit_and_save')
     assert not reply.success
     assert 'plane' in reply.message and 'unchanged' in reply.message
+    status = calibrator.diagnostics_status()
+    assert status.level == status.WARN and 'last fit failed' in status.message
+    assert {kv.key: kv.value for kv in status.values}['last_fit_message'] == reply.message
     assert not (tmp_path / 'calibration.yaml').exists()
     assert calibrator.calibration.is_identity()
 

@@ -286,3 +286,11 @@ def test_calibrator_passes_faulty_messages_on_unchanged_and_keeps_running(rclpy_
         bad_mag.magnetic_field.x = float('nan')
         rig.mag_pub.publish(bad_mag)
         assert wait_for(lambda: node.received_mag == 1)
+        assert node.nonfinite_imu == len(nan_rows) and node.nonfinite_mag == 1
+        status = node.diagnostics_status()
+        values = {kv.key: kv.value for kv in status.values}
+        assert status.level == status.WARN and f'{len(nan_rows) + 1} non-finite' in status.message
+        assert values['imu_nonfinite'] == str(len(nan_rows)) and values['mag_nonfinite'] == '1'
+        assert values['imu_messages'] == '600'
+        # counted once: the next report has nothing new (identity is the only warning left)
+        assert 'non-finite' not in node.diagnostics_status().message

@@ -76,6 +76,7 @@ NODE_PARAMETERS = (
                   min=100, max=10_000_000),
     ParameterSpec('coverage_period', 2.0, 'seconds between coverage reports while collecting',
                   min=0.1, max=60.0),
+    ParameterSpec('diagnostics_period', 1.0, 'period of /diagnostics (s)', min=0.05, max=3600.0),
 )
 
 CALIBRATOR_PARAMETERS = NODE_PARAMETERS + CALIBRATION_PARAMETERS

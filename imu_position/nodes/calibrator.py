@@ -11,6 +11,9 @@ Publishes (reliable, keep last 100; best-effort subscribers match too):
   imu/calibrated/mag         sensor_msgs/MagneticField  A (m - b_mag); covariance A C A^T
   ~/coverage                 std_msgs/Float32           while collecting, every coverage_period s:
                                                         share of field directions seen so far (0..1)
+  /diagnostics               diagnostic_msgs/DiagnosticArray  every diagnostics_period s: which parts
+                                                        are calibrated, message counts, non-finite
+                                                        readings, collection state, the last fit
 Services (std_srvs/Trigger):
   ~/start_collection   forget earlier readings and start collecting raw readings
   ~/stop_collection    stop collecting (the readings are kept for ~/fit_and_save)
@@ -36,6 +39,8 @@ from rclpy.qos import HistoryPolicy, QoSProfile
 from sensor_msgs.msg import Imu, MagneticField
 from std_msgs.msg import Float32
 from std_srvs.srv import Trigger
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
 from imu_position.calibration.apply import fit_calibration
 from imu_position.calibration.calibration_file import (calibration_from_parameters, calibration_summary,
@@ -116,6 +121,10 @@ class CalibratorNode(Node):
         self._collection = _Collection(self._params['max_points'])
         self.received_imu = 0
         self.received_mag = 0
+        self.nonfinite_imu = 0       # passed on unchanged (NaN stays NaN), and counted
+        self.nonfinite_mag = 0
+        self._nonfinite_reported = 0
+        self._last_fit = ('none', 'no fit in this run')
         self._load_at_startup()
 
         self._imu_pub = self.create_publisher(Imu, 'imu/calibrated/data_raw',
@@ -133,6 +142,9 @@ class CalibratorNode(Node):
         self.create_service(Trigger, '~/stop_collection', self._stop_collection)
         self.create_service(Trigger, '~/fit_and_save', self._fit_and_save)
         self._coverage_timer = self.create_timer(self._params['coverage_period'], self._report_coverage)
+        self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self._diagnostics_timer = self.create_timer(self._params['diagnostics_period'],
+                                                    self._publish_diagnostics)
 
     # ------------------------------------------------------------------ calibration state
     @property
@@ -180,6 +192,11 @@ class CalibratorNode(Node):
             self._coverage_timer.cancel()
             self.destroy_timer(self._coverage_timer)
             self._coverage_timer = self.create_timer(new['coverage_period'], self._report_coverage)
+        if 'diagnostics_period' in changed and hasattr(self, '_diagnostics_timer'):
+            self._diagnostics_timer.cancel()
+            self.destroy_timer(self._diagnostics_timer)
+            self._diagnostics_timer = self.create_timer(new['diagnostics_period'],
+                                                        self._publish_diagnostics)
         if 'max_points' in changed:
             self._collection.max_points = new['max_points']
         if _CALIBRATION_KEYS & set(changed):
@@ -196,6 +213,8 @@ class CalibratorNode(Node):
         self.received_imu += 1
         gyro = np.array([msg.angular_velocity.x, msg.angular_velocity.y, msg.angular_velocity.z])
         accel = np.array([msg.linear_acceleration.x, msg.linear_acceleration.y, msg.linear_acceleration.z])
+        if not (np.isfinite(gyro).all() and np.isfinite(accel).all()):
+            self.nonfinite_imu += 1
         with self._lock:
             cal = self._calibration
             if self._collecting:
@@ -217,6 +236,8 @@ class CalibratorNode(Node):
     def _on_mag(self, msg: MagneticField) -> None:
         self.received_mag += 1
         m = np.array([msg.magnetic_field.x, msg.magnetic_field.y, msg.magnetic_field.z])
+        if not np.isfinite(m).all():
+            self.nonfinite_mag += 1
         with self._lock:
             cal = self._calibration
             if self._collecting and np.isfinite(m).all():
@@ -264,6 +285,55 @@ class CalibratorNode(Node):
             f'(need {need:.0%})' + ('' if shape_known else ', rough: the ellipsoid is not determined yet')
             + ('' if coverage >= need and shape_known else ': keep rotating'))
 
+    # ------------------------------------------------------------------ diagnostics
+    def diagnostics_status(self) -> DiagnosticStatus:
+        """WARN while nothing is calibrated, after a failed fit, or when non-finite readings
+        arrived since the last report; OK otherwise."""
+        cal = self.calibration
+        parts = [name for name, done in (('magnetometer', cal.mag_calibrated),
+                                         ('gyro', cal.gyro_calibrated),
+                                         ('accelerometer', cal.accel_calibrated)) if done]
+        nonfinite = self.nonfinite_imu + self.nonfinite_mag
+        new_nonfinite = nonfinite - self._nonfinite_reported
+        self._nonfinite_reported = nonfinite
+        problems = []
+        if cal.is_identity():
+            problems.append('identity calibration (nothing fitted or loaded)')
+        if self._last_fit[0] == 'failed':
+            problems.append('last fit failed')
+        if new_nonfinite:
+            problems.append(f'{new_nonfinite} non-finite readings passed on')
+        status = DiagnosticStatus()
+        status.name = f'{self.get_name()}: calibration'
+        status.hardware_id = ''
+        status.level = DiagnosticStatus.WARN if problems else DiagnosticStatus.OK
+        state = 'collecting' if self._collecting else 'applying'
+        status.message = f'{state}; calibrated: {", ".join(parts) or "none"}' + (
+            '; ' + '; '.join(problems) if problems else '')
+        values = [
+            ('state', state),
+            ('calibration_date', cal.date or ''),
+            ('mag_calibrated', str(cal.mag_calibrated).lower()),
+            ('gyro_calibrated', str(cal.gyro_calibrated).lower()),
+            ('accel_calibrated', str(cal.accel_calibrated).lower()),
+            ('imu_messages', str(self.received_imu)),
+            ('mag_messages', str(self.received_mag)),
+            ('imu_nonfinite', str(self.nonfinite_imu)),
+            ('mag_nonfinite', str(self.nonfinite_mag)),
+            ('collected_mag', str(len(self._collection.mag))),
+            ('collected_inertial', str(len(self._collection.inertial))),
+            ('last_fit', self._last_fit[0]),
+            ('last_fit_message', self._last_fit[1]),
+        ]
+        status.values = [KeyValue(key=k, value=v) for k, v in values]
+        return status
+
+    def _publish_diagnostics(self) -> None:
+        array = DiagnosticArray()
+        array.header.stamp = self.get_clock().now().to_msg()
+        array.status = [self.diagnostics_status()]
+        self._diagnostics_pub.publish(array)
+
     # ------------------------------------------------------------------ services
     def _start_collection(self, request, response):
         with self._lock:
@@ -289,6 +359,11 @@ class CalibratorNode(Node):
         return response
 
     def _fit_and_save(self, request, response):
+        response = self._fit_and_save_now(response)
+        self._last_fit = ('ok' if response.success else 'failed', response.message)
+        return response
+
+    def _fit_and_save_now(self, response):
         with self._lock:
             self._collecting = False
             mag = self._collection.mag.array()

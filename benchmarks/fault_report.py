@@ -116,13 +116,16 @@ def file_rows(workdir: str) -> list:
         if name == 'truncated.BIN':
             ok = all(rc == 0 for c, rc, _ in results if c != 'calibrate')
             lost = '0 beyond the cut packet'
+        elif name == 'truncated_CalInertialAndMag.csv':
+            ok = all(rc == 0 for c, rc, _ in results if c != 'calibrate')
+            lost = '0 beyond the cut row'
         else:
             ok = all(rc == 2 and len(e) == 1 for _, rc, e in results)
             lost = 'n/a (refused)'
         rows.append(dict(fault=f'file: {what}', injected=f'{len(results)} commands',
                          survived='yes' if ok else 'NO', lost=lost,
-                         note=(lines[0] if lines and name != 'truncated.BIN'
-                               else 'decode/process/to-bag use every complete packet'),
+                         note=('decode/process/to-bag use every complete packet'
+                               if name == 'truncated.BIN' else lines[0] if lines else ''),
                          command=f'imu-position process DIR/bad/{name} -o out.csv'))
     return rows
 

@@ -151,9 +151,11 @@ def wait(predicate, timeout, interval=0.05) -> bool:
 
 def run(minutes: float, rate_factor: float = 0.0, domain: int = 28, workdir: str = None,
         verbose: bool = True, estimator_depth: int = 50, count_outputs: bool = True,
-        pace_window: int = 25) -> dict:
+        pace_window: int = 25, reliable_inputs: bool = False) -> dict:
     """pace_window > 0: the driver runs at most that many samples ahead of the estimator's
-    imu/data (its pace_topic), the lossless "as fast as possible" across processes."""
+    imu/data (its pace_topic), the lossless "as fast as possible" across processes.
+    reliable_inputs: the calibrator's and the estimator's inputs are made reliable through
+    the standard qos_overrides parameters (the default is best effort, sensor-data QoS)."""
     env = ros_environment(domain)
     os.environ.update({k: env[k] for k in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'RMW_IMPLEMENTATION',
                                            'ROS_DOMAIN_ID', 'ROS_LOG_DIR')})
@@ -177,8 +179,12 @@ def run(minutes: float, rate_factor: float = 0.0, domain: int = 28, workdir: str
             own = ['-r', f'__ns:=/{tag}', '-r', f'__node:={tag}_{name}']
             procs[name] = subprocess.Popen([os.path.join(BIN_DIR, name), '--ros-args'] + own + args,
                                            env=env, stdout=logs[name], stderr=subprocess.STDOUT)
-        start('calibrator', ['-p', 'calibration_file:=""'])
-        start('estimator', ['-r', 'imu/data_raw:=imu/calibrated/data_raw',
+        reliable = []
+        if reliable_inputs:
+            for topic in ('imu/data_raw', 'imu/mag', 'imu/calibrated/data_raw', 'imu/calibrated/mag'):
+                reliable += ['-p', f'qos_overrides./{tag}/{topic}.subscription.reliability:=reliable']
+        start('calibrator', ['-p', 'calibration_file:=""'] + reliable)
+        start('estimator', reliable + ['-r', 'imu/data_raw:=imu/calibrated/data_raw',
                             '-r', 'imu/mag:=imu/calibrated/mag', '-p', 'path_publish_period:=0.0',
                             '-p', f'input_queue_depth:={int(estimator_depth)}'])
         graph = watcher.node
@@ -249,6 +255,7 @@ def run(minutes: float, rate_factor: float = 0.0, domain: int = 28, workdir: str
         'minutes': minutes, 'samples': n, 'rate_factor': rate_factor,
         'estimator_input_queue_depth': estimator_depth,
         'driver_pace_window': pace_window,
+        'reliable_inputs': reliable_inputs,
         'driver_published': published, 'estimator_received': received,
         'estimator_estimates': int(est.get('estimates', -1)),
         'estimator_counted_missing': int(est.get('input_samples_missed', -1)),
@@ -290,12 +297,14 @@ def main(argv=None) -> int:
     ap.add_argument('--pace-window', type=int, default=25,
                     help="driver paced on the estimator's imu/data, this many samples ahead "
                          '(0 = open loop, as fast as the driver can publish)')
+    ap.add_argument('--reliable-inputs', action='store_true',
+                    help="make the calibrator's and estimator's inputs reliable (qos_overrides)")
     ap.add_argument('--domain', type=int, default=28, help='ROS_DOMAIN_ID if not set')
     ap.add_argument('--json', help='also write the result as JSON here')
     args = ap.parse_args(argv)
     result = run(args.minutes, args.rate_factor, args.domain,
                  estimator_depth=args.estimator_depth, count_outputs=args.count_outputs,
-                 pace_window=args.pace_window)
+                 pace_window=args.pace_window, reliable_inputs=args.reliable_inputs)
     print(json.dumps(result, indent=2))
     if args.json:
         with open(args.json, 'w') as f:

@@ -1,6 +1,7 @@
 """File faults: truncated, zero-length and wrong-type logs, broken CSVs, broken parameter
 files. Every command exits non-zero with ONE clear line (never a traceback), except on a
-truncated .BIN, where every complete packet is good data and must come through."""
+file cut short (.BIN, CSV, MCAP), where every complete packet, row or message is good data
+and must come through, with a warning line for a cut CSV or MCAP."""
 import csv
 import os
 
@@ -39,7 +40,7 @@ def _run(capsys, argv):
 
 
 REJECTED = ['zero_length.BIN', 'zero_length_CalInertialAndMag.csv',
-            'truncated_CalInertialAndMag.csv', 'png.BIN', 'png_CalInertialAndMag.csv',
+            'png.BIN', 'png_CalInertialAndMag.csv',
             'text.BIN', 'text_CalInertialAndMag.csv', 'header_only_CalInertialAndMag.csv',
             'missing_columns_CalInertialAndMag.csv', 'missing_cell_CalInertialAndMag.csv',
             'extra_columns_CalInertialAndMag.csv', 'non_numeric_CalInertialAndMag.csv',
@@ -129,13 +130,44 @@ def test_bad_sample_rate_is_one_clear_line(tmp_path, capsys, rate):
     assert rc == 2 and len(err) == 1 and 'sample' in err[0] and rate in err[0], err
 
 
-def test_cut_and_empty_bags_are_one_clear_line_with_a_reason(tmp_path, capsys):
+def _process_rows(capsys, log, out):
+    rc, err = _run(capsys, _argv('process', log, out))
+    assert rc == 0, err
+    return np.loadtxt(out + '.csv', delimiter=',', skiprows=1), err
+
+
+def test_cut_csv_keeps_every_complete_row_with_one_warning(bad_files, tmp_path, capsys):
+    path, _ = bad_files['truncated_CalInertialAndMag.csv']
+    with open(path, 'rb') as f:
+        complete_rows = f.read().count(b'\n') - 1      # lines ended by a break, minus the header
+    full, _ = _process_rows(capsys, CSV, str(tmp_path / 'full'))
+    cut, err = _process_rows(capsys, path, str(tmp_path / 'cut'))
+    warnings = [ln for ln in err if ': warning: ' in ln]
+    assert len(warnings) == 1 and 'ends in the middle of line' in warnings[0], err
+    assert f'{complete_rows} complete rows kept' in warnings[0]
+    # live mode is causal: the cut log's result is the full log's, up to the cut
+    assert len(cut) == complete_rows
+    np.testing.assert_array_equal(cut, full[:complete_rows])
+
+
+def test_cut_bags_keep_every_complete_message_and_empty_ones_are_one_line(tmp_path, capsys):
+    from imu_position.bag.reader import read_imu_bag
     assert main(['to-bag', BIN, '-o', str(tmp_path / 'good.mcap')]) == 0
     capsys.readouterr()
     data = (tmp_path / 'good.mcap').read_bytes()
     (tmp_path / 'cut.mcap').write_bytes(data[:len(data) // 2])
     (tmp_path / 'empty.mcap').write_bytes(b'')
-    for name, reason in (('cut.mcap', 'ends early'), ('empty.mcap', 'empty file')):
+    (tmp_path / 'header.mcap').write_bytes(data[:100])       # cut before any message
+    full, _ = _process_rows(capsys, str(tmp_path / 'good.mcap'), str(tmp_path / 'full'))
+    cut, err = _process_rows(capsys, str(tmp_path / 'cut.mcap'), str(tmp_path / 'cut'))
+    warnings = [ln for ln in err if ': warning: ' in ln]
+    assert len(warnings) == 1 and 'ends early' in warnings[0] and 'kept' in warnings[0], err
+    assert 0 < len(cut) < len(full)
+    np.testing.assert_array_equal(cut, full[:len(cut)])     # causal: the same rows up to the cut
+    rc, err = _run(capsys, _argv('to-bag', str(tmp_path / 'cut.mcap'), str(tmp_path / 'again')))
+    assert rc == 0 and any('ends early' in ln for ln in err), err
+    assert len(read_imu_bag(str(tmp_path / 'again.mcap'))) == len(cut)
+    for name, reason in (('empty.mcap', 'empty file'), ('header.mcap', 'no complete message')):
         for command in ('process', 'calibrate', 'to-bag'):
             rc, err = _run(capsys, _argv(command, str(tmp_path / name), str(tmp_path / 'o')))
             assert rc == 2 and len(err) == 1 and reason in err[0], err
@@ -143,7 +175,7 @@ def test_cut_and_empty_bags_are_one_clear_line_with_a_reason(tmp_path, capsys):
 
 @pytest.mark.parametrize('script, parameter, name', [
     ('driver', 'log_file', 'png.BIN'), ('driver', 'log_file', 'zero_length.BIN'),
-    ('driver', 'log_file', 'truncated_CalInertialAndMag.csv'),
+    ('driver', 'log_file', 'missing_cell_CalInertialAndMag.csv'),
     ('calibrator', 'calibration_file', 'png.BIN')])
 def test_node_given_a_bad_file_prints_one_line(bad_files, script, parameter, name):
     import subprocess

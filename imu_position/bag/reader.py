@@ -6,6 +6,7 @@ are registered from the definitions stored in the bag.
 """
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Dict, Iterable, Iterator, Optional, Tuple
@@ -16,6 +17,8 @@ from imu_position.bag.writer import jazzy_typestore, normalise_msgtype, register
 from imu_position.data import ImuLog
 from imu_position.errors import InputError
 
+LOG = logging.getLogger('imu_position.io')
+
 
 @dataclass(frozen=True)
 class TopicInfo:
@@ -23,6 +26,12 @@ class TopicInfo:
     msgtype: str          # e.g. sensor_msgs/msg/Imu
     count: int
     msgdef: str           # ros2msg text ('' when the bag stores none)
+
+
+class BagContents(dict):
+    """Topic name -> TopicInfo, and `cut_short`: a note when the file ended early and only
+    the messages before the cut could be read ('' otherwise)."""
+    cut_short = ''
 
 
 def is_bag_path(path) -> bool:
@@ -52,9 +61,9 @@ def _iter_directory(path: Path, topics: Optional[set]):
     from rosbags.rosbag2.errors import ReaderError
     try:
         with Reader(path) as reader:
-            infos = {c.topic: TopicInfo(c.topic, c.msgtype, c.msgcount,
-                                        getattr(c.msgdef, 'data', '') or '')
-                     for c in reader.connections}
+            infos = BagContents((c.topic, TopicInfo(c.topic, c.msgtype, c.msgcount,
+                                                    getattr(c.msgdef, 'data', '') or ''))
+                                for c in reader.connections)
             yield infos
             conns = [c for c in reader.connections if topics is None or c.topic in topics]
             for conn, t_ns, data in reader.messages(connections=conns):
@@ -67,16 +76,75 @@ def _iter_directory(path: Path, topics: Optional[set]):
         raise InputError(f'{path}: unreadable bag ({type(exc).__name__}: {exc})') from None
 
 
+def _salvage_cut_mcap(path: Path, topics: Optional[set]):
+    """Read a cut MCAP file (no summary: a recorder killed or a copy stopped) record by
+    record up to the cut. Every complete chunk's messages are kept; the chunk the cut
+    falls in is lost (it is compressed as a whole)."""
+    from mcap.records import Channel, Message, Schema
+    from mcap.stream_reader import StreamReader
+    schemas, channels, messages = {}, {}, []
+    with open(path, 'rb') as f:
+        try:
+            for record in StreamReader(f, validate_crcs=True).records:
+                kind = type(record)
+                if kind is Schema:
+                    schemas[record.id] = record
+                elif kind is Channel:
+                    channels[record.id] = record
+                elif kind is Message:
+                    messages.append(record)
+        except Exception:  # noqa: BLE001 - the cut (or damage) ends the readable part
+            pass
+    infos = BagContents()
+    counts: Dict[int, int] = {}
+    for m in messages:
+        counts[m.channel_id] = counts.get(m.channel_id, 0) + 1
+    for cid, ch in channels.items():
+        schema = schemas.get(ch.schema_id)
+        if schema is not None:
+            infos[ch.topic] = TopicInfo(ch.topic, normalise_msgtype(schema.name),
+                                        counts.get(cid, 0), schema.data.decode())
+    if not messages:
+        raise InputError(f'{path}: unreadable MCAP file: the file ends early (cut short, e.g. a '
+                         'recorder that was killed) and no complete message precedes the cut')
+    infos.cut_short = (f'{path}: the file ends early (cut short at {path.stat().st_size} bytes, '
+                       f'e.g. a recorder that was killed): {len(messages)} complete messages '
+                       'kept, the rest is lost')
+    yield infos
+    messages.sort(key=lambda m: m.log_time)
+    for m in messages:
+        ch = channels.get(m.channel_id)
+        if ch is None or ch.topic not in infos or (topics is not None and ch.topic not in topics):
+            continue
+        yield ch.topic, m.log_time, infos[ch.topic].msgtype, m.data
+
+
+def _has_summary(path: Path) -> bool:
+    from mcap.reader import make_reader
+    try:
+        with open(path, 'rb') as f:
+            make_reader(f).get_summary()
+        return True
+    except Exception:  # noqa: BLE001 - EndOfFile or a damaged footer: no usable summary
+        return False
+
+
 def _iter_mcap_file(path: Path, topics: Optional[set]):
     from mcap.exceptions import McapError
     from mcap.reader import make_reader
     if path.stat().st_size == 0:
         raise InputError(f'{path}: empty file')
+    if not _has_summary(path):
+        with open(path, 'rb') as f:
+            magic = f.read(8)
+        if magic == b'\x89MCAP0\r\n':
+            yield from _salvage_cut_mcap(path, topics)
+            return
     try:
         with open(path, 'rb') as f:
             reader = make_reader(f, validate_crcs=True)
             summary = reader.get_summary()
-            infos: Dict[str, TopicInfo] = {}
+            infos = BagContents()
             if summary is not None:
                 counts = summary.statistics.channel_message_counts if summary.statistics else {}
                 for cid, ch in summary.channels.items():
@@ -108,6 +176,10 @@ def _iter_mcap_file(path: Path, topics: Optional[set]):
 def _raw(path, topics: Optional[Iterable[str]]):
     p = _check_path(path)
     wanted = None if topics is None else {_norm_topic(t) for t in topics}
+    if p.is_dir():
+        stored = sorted(p.glob('*.mcap'))
+        if len(stored) == 1 and not _has_summary(stored[0]):
+            p = stored[0]          # a cut recording: salvage its file (metadata.yaml is stale)
     gen = _iter_directory(p, wanted) if p.is_dir() else _iter_mcap_file(p, wanted)
     infos = next(gen)
     return infos, gen
@@ -214,10 +286,13 @@ def read_imu_bag(path, imu_topic: str = 'imu/data_raw', mag_topic: str = 'imu/ma
         dt = np.diff(t)
         dt = dt[dt > 0]
         sample_rate = float(1.0 / np.median(dt)) if len(dt) else 0.0
+    meta = {'format': 'rosbag2', 'start_time_ns': int(t_ns[0]),
+            'mag_messages': len(mag_t), 'orientation_messages': len(ori_t)}
+    if infos.cut_short:
+        meta['cut_short'] = infos.cut_short
+        LOG.warning(infos.cut_short)
     return ImuLog(t=t, gyro=gyro_a, accel=accel_a, mag=mag_a, sample_rate=float(sample_rate),
-                  orientation=orientation, source=str(path),
-                  meta={'format': 'rosbag2', 'start_time_ns': int(t_ns[0]),
-                        'mag_messages': len(mag_t), 'orientation_messages': len(ori_t)})
+                  orientation=orientation, source=str(path), meta=meta)
 
 
 def read_pose_topic(path, topic: str = '/ground_truth/pose') -> Tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import logging
 import sys
 
 from imu_position.errors import InputError
@@ -54,6 +55,13 @@ def main(argv=None) -> int:
     if args.command is None or not hasattr(args, '_module'):
         parser.print_help()
         return 2 if args.command is None else 1
+    # The core reports what it salvaged or skipped (a cut file, a gap) through logging:
+    # one line each, in the same form as the errors.
+    warnings = logging.StreamHandler(sys.stderr)
+    warnings.setLevel(logging.WARNING)
+    warnings.setFormatter(logging.Formatter(f'imu-position {args.command}: warning: %(message)s'))
+    core_logger = logging.getLogger('imu_position')
+    core_logger.addHandler(warnings)
     try:
         return int(args._module.run(args) or 0)
     except InputError as exc:
@@ -65,6 +73,8 @@ def main(argv=None) -> int:
         return 2
     except KeyboardInterrupt:
         return 130
+    finally:
+        core_logger.removeHandler(warnings)
 
 
 if __name__ == '__main__':

@@ -18,6 +18,7 @@ device quaternions, is the latest one at each inertial sample as a ROS quaternio
 """
 from __future__ import annotations
 
+import logging
 import math
 import os
 from typing import List, Optional, Sequence, Tuple
@@ -34,6 +35,8 @@ from imu_position.protocol.registers import (
 from imu_position.protocol.xio_csv import (
     companion_quaternion_csv, is_inertial_csv_name, read_inertial_csv, read_quaternion_csv)
 from imu_position.units import DEG_TO_RAD, GAUSS_TO_TESLA, STANDARD_GRAVITY
+
+LOG = logging.getLogger('imu_position.io')
 
 DEFAULT_SAMPLE_RATE = 256.0      # Hz, the rate of x-io's x-IMU logs (spec A11)
 _H = math.sqrt(0.5)
@@ -259,6 +262,10 @@ def load_xio_csv(path: str, sample_rate: Optional[float] = None) -> ImuLog:
     if np.any(np.diff(data.packet_number) <= 0):
         bad = int(np.flatnonzero(np.diff(data.packet_number) <= 0)[0]) + 3
         raise InputError(f'{path}: line {bad}: packet numbers do not increase')
+    if data.cut_line:
+        meta['cut_short'] = (f'{path}: the file ends in the middle of line {data.cut_line}: '
+                             f'that row is ignored, {len(data.packet_number)} complete rows kept')
+        LOG.warning(meta['cut_short'])
     counts = np.rint(data.mag_gauss * 2048).astype(np.int64)
     repeated, _ = _mag_new_mask(counts)
     saturated = np.any(np.isin(counts, CAL_SATURATED), axis=1)

@@ -236,6 +236,7 @@ class InertialCsv:
     gyro_dps: np.ndarray             # (N, 3)
     accel_g: np.ndarray              # (N, 3)
     mag_gauss: np.ndarray            # (N, 3)
+    cut_line: int = 0                # the partial last line that was dropped, 0 if none
 
 
 @dataclass
@@ -249,8 +250,13 @@ def _norm_header(cell: str) -> str:
     return ' '.join(cell.strip().lower().split())
 
 
-def _read_table(path: str, columns: int, check_header) -> Tuple[np.ndarray, np.ndarray]:
-    """Packet numbers and float values of a CSV with `columns` columns, strictly checked."""
+def _read_table(path: str, columns: int, check_header) -> Tuple[np.ndarray, np.ndarray, int]:
+    """Packet numbers and float values of a CSV with `columns` columns, strictly checked,
+    and the number of a cut last line that was dropped (0 if none).
+
+    A file that does not end with a line break was cut short (a copy or logger that
+    stopped mid-row): its last line may be partial even if it parses (a number cut to
+    fewer digits), so it is dropped and reported, and every complete row is kept."""
     try:
         with open(path, 'rb') as f:
             raw = f.read()
@@ -265,6 +271,10 @@ def _read_table(path: str, columns: int, check_header) -> Tuple[np.ndarray, np.n
     except UnicodeDecodeError as exc:
         raise InputError(f'{path}: not a text CSV file (byte {exc.start} is not ASCII)') from None
     lines = text.splitlines()
+    cut_line = 0
+    if not text.endswith(('\n', '\r')) and len(lines) > 1:
+        cut_line = len(lines)
+        lines = lines[:-1]
     if lines[0].startswith('\ufeff'):
         lines[0] = lines[0][1:]
     header = [_norm_header(c) for c in lines[0].split(',')]
@@ -297,9 +307,11 @@ def _read_table(path: str, columns: int, check_header) -> Tuple[np.ndarray, np.n
             row.append(v)
         values.append(row)
     if not numbers:
-        raise InputError(f'{path}: header only, no data rows')
+        raise InputError(f'{path}: ' + ('no complete data row (the file ends in the middle of '
+                                        f'line {cut_line})' if cut_line else
+                                        'header only, no data rows'))
     return (np.asarray(numbers, dtype=np.int64),
-            np.asarray(values, dtype=float).reshape(len(numbers), columns - 1))
+            np.asarray(values, dtype=float).reshape(len(numbers), columns - 1), cut_line)
 
 
 def _inertial_header_problem(header: List[str]) -> Optional[str]:
@@ -324,12 +336,12 @@ def _quaternion_header_problem(header: List[str]) -> Optional[str]:
 
 
 def read_inertial_csv(path: str) -> InertialCsv:
-    numbers, values = _read_table(path, 10, _inertial_header_problem)
-    return InertialCsv(path, numbers, values[:, 0:3], values[:, 3:6], values[:, 6:9])
+    numbers, values, cut_line = _read_table(path, 10, _inertial_header_problem)
+    return InertialCsv(path, numbers, values[:, 0:3], values[:, 3:6], values[:, 6:9], cut_line)
 
 
 def read_quaternion_csv(path: str) -> QuaternionCsv:
-    numbers, values = _read_table(path, 5, _quaternion_header_problem)
+    numbers, values, _ = _read_table(path, 5, _quaternion_header_problem)
     return QuaternionCsv(path, numbers, values)
 
 

@@ -114,6 +114,13 @@ driver:
     reconnect_backoff_min: 0.5
     # serial: longest wait (s) between reopen attempts ([0.001, 3600])
     reconnect_backoff_max: 10.0
+    # serial: a sample with an angular rate component beyond this (rad/s; default 2100 deg/s,
+    # the +-2000 deg/s range plus 5 %) is a corrupted frame: counted (implausible_samples), not
+    # published; 0 = no check ([0, 1000])
+    max_plausible_rate: 36.65
+    # serial: likewise for an acceleration component (m/s^2; default 8.4 g, the +-8 g range
+    # plus 5 %); 0 = no check ([0, 10000])
+    max_plausible_accel: 82.38
     # serial: no valid packet for this long (s) counts as a silent device in diagnostics ([0.01,
     # 3600])
     data_timeout: 2.0

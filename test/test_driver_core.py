@@ -245,6 +245,59 @@ def test_live_stream_new_mag_saturation_orientation_and_rate():
     assert again[0].index == 0 and again[0].mag is not None   # new connection: counts as new
 
 
+def _defaults():
+    return validate(DRIVER_PARAMETERS, {}, cross_check=cross_check)
+
+
+def test_live_stream_marks_out_of_range_samples_implausible():
+    v = _defaults()
+    records = XimuDecoder().feed(encode_packets([
+        InertialMagPacket.from_raw(1, [10, 20, 30, 100, 200, 512, 0, 0, 0]),
+        InertialMagPacket.from_raw(2, [-32768, 20, 30, 100, 200, 512, 0, 0, 0]),  # -2048 deg/s
+        InertialMagPacket.from_raw(3, [10, 20, 30, 100, 200, 32767, 0, 0, 0]),   # 64 g
+        InertialMagPacket.from_raw(4, [10, 20, 30, 100, 200, 4096, 0, 0, 0]),    # 8 g: in range
+    ]))
+    stream = LiveStream(v['max_plausible_rate'], v['max_plausible_accel'])
+    samples = stream.process(records)
+    # calibrated packets carry at most 2048 deg/s (1/16 deg/s steps), inside 2100 deg/s: for
+    # them the acceleration (up to 64 g in 1/512 g steps) is what the gate can catch
+    assert [s.plausible for s in samples] == [True, True, False, True]
+    assert [s.index for s in samples] == [0, 1, 2, 3]          # the slots stay: stamps hold
+    assert stream.counts['implausible_samples'] == 1
+    tighter = LiveStream(math.radians(2000.0), v['max_plausible_accel'])
+    assert [s.plausible for s in tighter.process(records)] == [True, False, False, True]
+    unchecked = LiveStream()                                    # 0 = no check
+    assert all(s.plausible for s in unchecked.process(records))
+
+
+def test_plausibility_gate_on_the_real_walk_with_bit_flips():
+    """No real sample of the foot-mounted walk (heel strikes of several g) is rejected;
+    every corrupted sample the checksum let through that lies beyond the sensor range is."""
+    from imu_position.testing import faults
+    with open(os.path.join(HERE, 'data', 'ximu', 'straightLine.BIN'), 'rb') as f:
+        real = f.read()
+    v = _defaults()
+    originals = {raw for _, raw in faults.inertial_frames(real)}
+    caught = passed_in_range = 0
+    for seed in range(4):
+        injected = faults.flip_bits(real, 1e-2, np.random.default_rng(100 + seed))
+        stream = LiveStream(v['max_plausible_rate'], v['max_plausible_accel'])
+        records = [r for r in XimuDecoder().feed(injected.data) if type(r) is InertialMagPacket]
+        samples = stream.process(records)
+        for r, sample in zip(records, samples):
+            if tuple(r.raw) in originals:
+                assert sample.plausible, r                     # never a good sample
+            else:
+                out_of_range = (max(abs(x) for x in r.gyro) > v['max_plausible_rate']
+                                or max(abs(x) for x in r.accel) > v['max_plausible_accel'])
+                assert sample.plausible is not out_of_range
+                caught += out_of_range
+                passed_in_range += not out_of_range
+    assert caught > 0
+    print(f'corrupted samples past the checksum: {caught} caught by the range gate, '
+          f'{passed_in_range} in range and passed')
+
+
 # ---------------------------------------------------------------- status
 def test_status_report_levels_rates_and_totals_across_decoders():
     status = DriverStatus('/dev/ttyUSB0', expected_rate=256.0, data_timeout=1.0)

@@ -173,8 +173,15 @@ def test_driver_on_a_pty_survives_bit_flips_and_a_silent_device(rclpy_context, t
     finally:
         driver.destroy_node()
         listener.destroy_node()
-    expected = [r.gyro + r.accel for r in first.sent + second.sent]
-    assert imu == expected                               # every good sample, in order
+    # every sample in order, except corrupted frames beyond the sensor range (the checksum
+    # let them through; the driver's plausibility gate counts them and does not publish)
+    limits = driver._values['max_plausible_rate'], driver._values['max_plausible_accel']
+    sent = first.sent + second.sent
+    implausible = [r for r in sent if max(map(abs, r.gyro)) > limits[0]
+                   or max(map(abs, r.accel)) > limits[1]]
+    expected = [r.gyro + r.accel for r in sent if r not in implausible]
+    assert imu == expected
+    assert counts.get('implausible_samples', 0) == len(implausible)
     assert silent_published == len(first.sent)
     assert counts['reconnects'] == 1
     reference = XimuDecoder()

@@ -137,6 +137,13 @@ DRIVER_PARAMETERS: tuple[ParameterSpec, ...] = (
                   'vanished port; doubles after every failure', min=0.001, max=3600.0),
     ParameterSpec('reconnect_backoff_max', 10.0, 'serial: longest wait (s) between reopen '
                   'attempts', min=0.001, max=3600.0),
+    ParameterSpec('max_plausible_rate', 36.65, 'serial: a sample with an angular rate '
+                  'component beyond this (rad/s; default 2100 deg/s, the +-2000 deg/s range plus '
+                  '5 %) is a corrupted frame: counted (implausible_samples), not published; '
+                  '0 = no check', min=0.0, max=1000.0),
+    ParameterSpec('max_plausible_accel', 82.38, 'serial: likewise for an acceleration '
+                  'component (m/s^2; default 8.4 g, the +-8 g range plus 5 %); 0 = no check',
+                  min=0.0, max=10000.0),
     ParameterSpec('data_timeout', 2.0, 'serial: no valid packet for this long (s) counts as '
                   'a silent device in diagnostics', min=0.01, max=3600.0),
     ParameterSpec('diagnostics_period', 1.0, 'period of /diagnostics (s)', min=0.05, max=3600.0),

@@ -148,7 +148,8 @@ class DriverStatus:
         values.append(('rejected total', str(total_rejected)))
         for key in ('published_imu', 'published_mag', 'published_orientation', 'mag_repeated',
                     'mag_saturated', 'sample_gaps', 'reconnects', 'open_failures',
-                    'disconnect_partial_frames', 'ack_timeouts', 'dropped_backlog'):
+                    'disconnect_partial_frames', 'ack_timeouts', 'dropped_backlog',
+                    'implausible_samples'):
             values.append((key, str(counts[key])))
         for key in sorted(k for k in counts if k.startswith('device error code')):
             values.append((key, str(counts[key])))

@@ -11,6 +11,12 @@ Magnetometer: the x-IMU repeats its last (slower) magnetometer reading in every
 inertial packet, so a reading is new only when its counts differ from the previous
 packet's (the same rule as imu_position.io.logs). Saturated readings are never
 passed on as valid; they are counted.
+
+Plausibility: the 8-bit additive checksum lets some corrupted frames through (two bit
+flips that cancel). A sample whose angular rate or acceleration lies beyond what the
+sensor can measure (its full-scale range plus a margin) cannot be real; it is marked
+implausible and counted, and the driver does not publish it. Corruptions that stay in
+range cannot be told from data and pass.
 """
 from __future__ import annotations
 
@@ -33,6 +39,7 @@ class InertialSample:
     mag: Optional[Vec3]            # T, only when a new, unsaturated reading arrived
     mag_saturated: bool = False
     number: int = -1               # x-io packet number (stream order)
+    plausible: bool = True         # False: beyond the sensor's range (a corrupted frame)
 
 
 @dataclass(frozen=True)
@@ -57,8 +64,12 @@ Event = Union[InertialSample, DeviceOrientation, DeviceRate, DeviceError]
 
 
 class LiveStream:
-    def __init__(self):
-        self.counts = Counter()        # mag_new, mag_repeated, mag_saturated, orientation_invalid
+    def __init__(self, max_rate: float = 0.0, max_accel: float = 0.0):
+        """max_rate (rad/s) and max_accel (m/s^2): the largest plausible |component|; 0 = no check."""
+        self.max_rate = float(max_rate)
+        self.max_accel = float(max_accel)
+        # mag_new, mag_repeated, mag_saturated, orientation_invalid, implausible_samples
+        self.counts = Counter()
         self.device_errors = Counter()  # error packets sent by the device, by code (all time)
         self.index = 0
         self._previous_mag: Optional[tuple] = None
@@ -102,6 +113,16 @@ class LiveStream:
             self.counts['mag_new'] += 1
             mag = r.mag
         self._previous_mag = raw_mag
-        sample = InertialSample(self.index, r.gyro, r.accel, mag, saturated, r.number)
+        plausible = self._plausible(r.gyro, r.accel)
+        if not plausible:
+            self.counts['implausible_samples'] += 1
+        sample = InertialSample(self.index, r.gyro, r.accel, mag, saturated, r.number, plausible)
         self.index += 1
         return sample
+
+    def _plausible(self, gyro: Vec3, accel: Vec3) -> bool:
+        if self.max_rate > 0 and max(abs(v) for v in gyro) > self.max_rate:
+            return False
+        if self.max_accel > 0 and max(abs(v) for v in accel) > self.max_accel:
+            return False
+        return True

@@ -412,7 +412,7 @@ class DriverNode(Node):
         self._mapper = mapper = DeviceClockMapper(
             v['sample_rate'], max_rate_error=v['max_rate_error'], max_slew=v['max_clock_slew'],
             max_lag=v['max_clock_lag'])
-        stream = LiveStream()
+        stream = LiveStream(v['max_plausible_rate'], v['max_plausible_accel'])
         base_ns = self.get_clock().now().nanoseconds       # mapper works in s since here
         connected_before = False
         while not self._stop.is_set():
@@ -494,6 +494,14 @@ class DriverNode(Node):
                 kind = type(e)
                 if kind is InertialSample:
                     stamp_ns = stamps[e.index]
+                    if not e.plausible:       # a corrupted frame the checksum let through
+                        if stream.counts['implausible_samples'] == 1:
+                            self.get_logger().warning(
+                                f'sample {e.index} is beyond the sensor range (gyro {e.gyro}, '
+                                f'accel {e.accel}): a corrupted frame; not published, counted '
+                                'as implausible_samples (this warning is shown once)')
+                        last_index, last_ns = e.index, stamp_ns
+                        continue
                     self._enqueue((e, stamp_ns))
                     queued += 1
                     last_index, last_ns = e.index, stamp_ns
@@ -512,7 +520,8 @@ class DriverNode(Node):
                         self.get_logger().info(f'device reports an inertial rate of {e.rate:g} Hz')
                     self.status.expected_rate = e.rate
                     mapper.set_nominal_rate(e.rate)
-            counts = {key: stream.counts[key] for key in ('mag_repeated', 'mag_saturated')}
+            counts = {key: stream.counts[key]
+                      for key in ('mag_repeated', 'mag_saturated', 'implausible_samples')}
             counts.update({f'device error code {code}': n
                            for code, n in stream.device_errors.items()})
             self.status.set_counts(counts)

@@ -100,6 +100,13 @@ class BatchResult:
         return len(self.t)
 
 
+def _rows_to_frame(rows: np.ndarray, frame: WorldFrame) -> np.ndarray:
+    """(K, 3) ENU rows expressed in `frame` (vector_to_frame on every row), a new array."""
+    if frame is WorldFrame.NED:
+        return np.column_stack([rows[:, 1], rows[:, 0], -rows[:, 2]])
+    return rows.copy()
+
+
 def _finite3(v) -> bool:
     return (v is not None and len(v) == 3 and math.isfinite(v[0]) and math.isfinite(v[1])
             and math.isfinite(v[2]))
@@ -275,16 +282,13 @@ class PositionPipeline:
         if out is None:
             return None
         t, q, w, a_pub, stationary, correction = out
-        return Estimate(
-            t=t,
-            orientation=np.array(q),
-            orientation_covariance=self._orientation_covariance(t),
-            angular_velocity=np.array(w),
-            linear_acceleration=np.array(vector_to_frame(a_pub, self.frame)),
-            position=np.array(vector_to_frame(self.position, self.frame)),
-            velocity=np.array(vector_to_frame(self.velocity, self.frame)),
-            stationary=stationary,
-            correction=correction)
+        pos, vel = self.position, self.velocity
+        if self.frame is WorldFrame.NED:
+            a_pub, pos, vel = (vector_to_frame(v, WorldFrame.NED) for v in (a_pub, pos, vel))
+        # positional: Estimate's field order (t, orientation, covariance, angular velocity,
+        # linear acceleration, position, velocity, stationary, correction)
+        return Estimate(t, np.array(q), self._orientation_covariance(t), np.array(w),
+                        np.array(a_pub), np.array(pos), np.array(vel), stationary, correction)
 
     def _step(self, t, gyro, accel, mag):
         st = self.stats
@@ -659,8 +663,7 @@ class PositionPipeline:
             shift = fixed[-1] - np.array(self._segment_p[-1])
             self.position = [float(x) for x in (np.array(self.position) + shift)]
             self._apply_to_history(t_arr, fixed)
-            out = SegmentCorrection(t=t_arr, position=np.array(
-                [vector_to_frame(row, self.frame) for row in fixed]).reshape(-1, 3))
+            out = SegmentCorrection(t=t_arr, position=_rows_to_frame(fixed, self.frame))
             self.stats['corrections'] += 1
         self._clear_segment()
         self._integrating = False
@@ -808,11 +811,13 @@ class PositionPipeline:
         idx = len(h) - 1
         while idx > 0 and h[idx][0] > t0:
             idx -= 1
-        lookup = {float(tt): i for i, tt in enumerate(t_arr)}
+        lookup = {tt: i for i, tt in enumerate(t_arr.tolist())}
+        rows = fixed.tolist()
         for j in range(idx, len(h)):
             i = lookup.get(h[j][0])
             if i is not None:
-                h[j] = (h[j][0], float(fixed[i, 0]), float(fixed[i, 1]), float(fixed[i, 2]))
+                x, y, z = rows[i]
+                h[j] = (h[j][0], x, y, z)
 
     def _orientation_covariance(self, t) -> np.ndarray:
         if self.params['use_magnetometer']:
@@ -828,10 +833,7 @@ class PositionPipeline:
         if not self.history:
             return np.zeros(0), np.zeros((0, 3))
         arr = np.array(self.history, dtype=float)
-        pos = arr[:, 1:4]
-        if self.frame is WorldFrame.NED:
-            pos = np.column_stack([pos[:, 1], pos[:, 0], -pos[:, 2]])
-        return arr[:, 0], pos
+        return arr[:, 0], _rows_to_frame(arr[:, 1:4], self.frame)
 
 
 def run_batch(log: ImuLog, params: Optional[dict] = None, mode: str = 'live',

@@ -79,18 +79,18 @@ class StreamingLowPass:
 
     def step(self, values):
         """Filter one sample (a sequence of `channels` floats); returns a tuple."""
-        if not self.sections:
+        sections = self.sections
+        if not sections:
             return tuple(values)
         out = []
-        k = 0
+        states = iter(self.state)         # channel-major: each channel's sections in order
         for x in values:
-            for b0, b1, b2, a1, a2 in self.sections:
-                z = self.state[k]
+            for b0, b1, b2, a1, a2 in sections:
+                z = next(states)
                 y = b0 * x + z[0]
                 z[0] = b1 * x - a1 * y + z[1]
                 z[1] = b2 * x - a2 * y
                 x = y
-                k += 1
             out.append(x)
         return tuple(out)
 

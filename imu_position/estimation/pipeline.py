@@ -107,6 +107,17 @@ def _rows_to_frame(rows: np.ndarray, frame: WorldFrame) -> np.ndarray:
     return rows.copy()
 
 
+_FLOAT64 = np.dtype(np.float64)
+
+
+def _plain(v):
+    """A 1-D float64 array as a list of Python floats, anything else as it is: the same
+    values, but element access and arithmetic without numpy scalars (ImuSample holds arrays)."""
+    if type(v) is np.ndarray and v.dtype is _FLOAT64 and v.ndim == 1:
+        return v.tolist()
+    return v
+
+
 def _finite3(v) -> bool:
     return (v is not None and len(v) == 3 and math.isfinite(v[0]) and math.isfinite(v[1])
             and math.isfinite(v[2]))
@@ -294,6 +305,7 @@ class PositionPipeline:
         st = self.stats
         st['samples'] += 1
         t = float(t)
+        gyro, accel = _plain(gyro), _plain(accel)
         # one sum: NaN and ±inf propagate (inf - inf is NaN)
         try:
             finite = (len(gyro) == 3 and len(accel) == 3 and
@@ -309,6 +321,7 @@ class PositionPipeline:
         gx, gy, gz = float(gyro[0]), float(gyro[1]), float(gyro[2])
         ax, ay, az = float(accel[0]), float(accel[1]), float(accel[2])
         if mag is not None:
+            mag = _plain(mag)
             if _finite3(mag):
                 mag = (float(mag[0]), float(mag[1]), float(mag[2]))
             else:

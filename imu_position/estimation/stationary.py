@@ -45,31 +45,36 @@ class StationaryDetector:
     def update(self, t: float, dt: float, ax: float, ay: float, az: float,
                gx: float, gy: float, gz: float, may_stop: bool = True) -> bool:
         w2 = gx * gx + gy * gy + gz * gz
-        self.buf.append((t, ax, ay, az, w2))
-        s = self.sum
-        s[0] += ax
-        s[1] += ay
-        s[2] += az
-        s[3] += w2
+        buf = self.buf
+        buf.append((t, ax, ay, az, w2))
+        sx, sy, sz, sw = self.sum
+        sx += ax
+        sy += ay
+        sz += az
+        sw += w2
         # Keep samples with t_i > t - window (always at least the newest).
-        while len(self.buf) > 1 and self.buf[0][0] <= t - self.window:
-            _, ox, oy, oz, ow = self.buf.popleft()
-            s[0] -= ox
-            s[1] -= oy
-            s[2] -= oz
-            s[3] -= ow
+        window = self.window
+        too_old = t - window
+        while len(buf) > 1 and buf[0][0] <= too_old:
+            _, ox, oy, oz, ow = buf.popleft()
+            sx -= ox
+            sy -= oy
+            sz -= oz
+            sw -= ow
+        self.sum = [sx, sy, sz, sw]
         self._count += 1
         if self._count % 4096 == 0:      # bound the running sums' rounding drift
-            self.sum = s = [sum(b[i] for b in self.buf) for i in range(1, 5)]
-        n = len(self.buf)
-        if t - self.buf[0][0] < 0.5 * self.window:
+            self.sum = [sx, sy, sz, sw] = [sum(b[i] for b in buf) for i in range(1, 5)]
+        n = len(buf)
+        if t - buf[0][0] < 0.5 * window:
             # too few samples for a mean yet (start, re-alignment): keep the state
             return self.stationary
-        mx, my, mz = s[0] / n, s[1] / n, s[2] / n
-        self.acc_stat = (mx * mx + my * my + mz * mz) ** 0.5
-        self.gyro_stat = max(s[3] / n, 0.0)
-        self.quiet = (self.acc_stat <= self.acc_threshold
-                      and self.gyro_stat <= self.gyro_threshold * self.gyro_threshold)
+        mx, my, mz = sx / n, sy / n, sz / n
+        self.acc_stat = acc_stat = (mx * mx + my * my + mz * mz) ** 0.5
+        self.gyro_stat = gyro_stat = max(sw / n, 0.0)
+        gyro_threshold = self.gyro_threshold
+        self.quiet = (acc_stat <= self.acc_threshold
+                      and gyro_stat <= gyro_threshold * gyro_threshold)
         if not self.quiet:
             self.quiet_time = 0.0
             self.stationary = False

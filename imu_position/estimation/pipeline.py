@@ -25,6 +25,7 @@ run_batch in live mode is this object's update() over log.samples().
 """
 from __future__ import annotations
 
+import itertools
 import logging
 import math
 from collections import deque
@@ -116,6 +117,11 @@ def _plain(v):
     if type(v) is np.ndarray and v.dtype is _FLOAT64 and v.ndim == 1:
         return v.tolist()
     return v
+
+
+def _rows_array(rows: list) -> np.ndarray:
+    """(K, 3) float array of a list of 3-tuples (np.array(rows), without its per-row cost)."""
+    return np.fromiter(itertools.chain.from_iterable(rows), float, 3 * len(rows)).reshape(-1, 3)
 
 
 def _finite3(v) -> bool:
@@ -540,14 +546,11 @@ class PositionPipeline:
         pv = self._pulse_velocity
         self._pulse_velocity = [pv[i] - dv[i] for i in range(3)]
         self._tau = pulse['tau0']
-        k0 = pulse['seg0']
-        for j, hist in enumerate(pulse['dp_hist']):
-            k = k0 + j
-            if k >= len(self._segment_p):
-                break
-            row = self._segment_p[k]
-            self._segment_p[k] = (row[0] - hist[0], row[1] - hist[1], row[2] - hist[2])
-            self._segment_tau[k] = pulse['tau0']
+        seg_p, seg_tau, tau0 = self._segment_p, self._segment_tau, pulse['tau0']
+        for k, (hx, hy, hz) in zip(range(pulse['seg0'], len(seg_p)), pulse['dp_hist']):
+            row = seg_p[k]
+            seg_p[k] = (row[0] - hx, row[1] - hy, row[2] - hz)
+            seg_tau[k] = tau0
 
     def _project_on_rail(self, pulse, dv) -> None:
         """A linear unit moves along one line: once the pulses so far agree on a direction u,
@@ -567,15 +570,15 @@ class PositionPipeline:
                 self.velocity = [self.velocity[i] + float(along[i]) for i in range(3)]
                 self._pulse_velocity = [self._pulse_velocity[i] + float(along[i]) for i in range(3)]
                 self.position = [self.position[i] + float(dp_fix[i]) for i in range(3)]
-                k0 = pulse['seg0']
-                for j, hist in enumerate(pulse['dp_hist']):
-                    k = k0 + j
-                    if k >= len(self._segment_p):
-                        break
+                seg_p, k0 = self._segment_p, pulse['seg0']
+                hist = pulse['dp_hist'][:max(len(seg_p) - k0, 0)]
+                if hist:
+                    # every row at once; vecdot is the same per-row dot as h @ u
                     h = np.array(hist)
-                    fix = (h @ u) * u - h
-                    row = self._segment_p[k]
-                    self._segment_p[k] = (row[0] + fix[0], row[1] + fix[1], row[2] + fix[2])
+                    fixes = (np.vecdot(h, u)[:, None] * u - h).tolist()
+                    for k, (fx, fy, fz) in enumerate(fixes, start=k0):
+                        row = seg_p[k]
+                        seg_p[k] = (row[0] + fx, row[1] + fy, row[2] + fz)
         if norm >= RAIL_MIN_PULSE:
             self._rail_m += np.outer(dv_arr, dv_arr)
             self._rail_count += 1
@@ -657,7 +660,7 @@ class PositionPipeline:
             self._rest_acc = None
             self._rest_weight = 0.0
         if self._segment_t and p['drift_correction']:
-            pos = np.array(self._segment_p)
+            pos = _rows_array(self._segment_p)
             t_arr = np.array(self._segment_t)
             dt_arr = np.array(self._segment_dt)
             tau_arr = np.array(self._segment_tau)

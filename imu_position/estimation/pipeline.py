@@ -177,6 +177,12 @@ class PositionPipeline:
             d.window, d.acc_threshold, d.gyro_threshold, d.min_duration, d.timeout = det_args
         self.params = p
         self._cruise = p['motion_model'] == 'cruise'
+        # derived thresholds, computed once per parameter set (same expressions as before)
+        self._turning_stat = p['stationary_gyro_threshold'] ** 2     # gyro_stat above: turning
+        quiet_rate = min(p['stationary_gyro_threshold'], GYRO_QUIET_RATE)
+        self._quiet_stat = quiet_rate * quiet_rate                   # gyro_stat below: quiet
+        self._quiet_rate2 = 25.0 * quiet_rate * quiet_rate          # |ω|² now below: quiet
+        self._accel_gate = p['deadband'] if p['deadband'] > 0.0 else p['stationary_acc_threshold']
 
     def set_parameters(self, changes: dict) -> None:
         """Validate the whole new set, then apply it without a restart (or raise ParameterError)."""
@@ -386,7 +392,7 @@ class PositionPipeline:
             tilt = None
             weight = p['moving_accel_weight']
             d = self.detector
-            if (TURN_ACCEL_WEIGHT > weight and d.gyro_stat > p['stationary_gyro_threshold'] ** 2
+            if (TURN_ACCEL_WEIGHT > weight and d.gyro_stat > self._turning_stat
                     and self._rest_norm > 0.0):
                 # Turning on the spot (a gantry): |a| equal to its at-rest value means no linear
                 # acceleration, so the accelerometer can hold the tilt against gyro scale errors.
@@ -399,11 +405,12 @@ class PositionPipeline:
             na = math.sqrt(tilt[0] * tilt[0] + tilt[1] * tilt[1] + tilt[2] * tilt[2])
             if abs(na - g) > p['accel_rejection'] * g:
                 weight = 0.0
-        iw = (wx, wy, wz)
         if p['zero_rate_update']:
-            iw = self._zero_rate_update(t, dt, wx, wy, wz, p)
-        q = self.filter.update(iw[0], iw[1], iw[2], tilt[0], tilt[1], tilt[2], use_mag, dt,
-                               accel_weight=weight, mag_weight=1.0)
+            iwx, iwy, iwz = self._zero_rate_update(t, dt, wx, wy, wz, p)
+        else:
+            iwx, iwy, iwz = wx, wy, wz
+        # (positional: ..., dt, accel_weight, mag_weight)
+        q = self.filter.update(iwx, iwy, iwz, tilt[0], tilt[1], tilt[2], use_mag, dt, weight, 1.0)
         if self.stationary:
             self._update_offset()
 
@@ -434,8 +441,7 @@ class PositionPipeline:
         # "Accelerating": the window-mean |linear acceleration| is above the deadband. Below
         # it the acceleration counts as zero (the paper's deadband, applied where the noise
         # is averaged down instead of on single noisy samples, where it would bias pulses).
-        gate = p['deadband'] if p['deadband'] > 0.0 else p['stationary_acc_threshold']
-        accelerating = self.detector.acc_stat > gate
+        accelerating = self.detector.acc_stat > self._accel_gate
         if speed > self._speed_before_pulse:
             self._speed_before_pulse = speed          # the peak pulse speed of this motion
         self._was_accelerating = accelerating
@@ -481,7 +487,7 @@ class PositionPipeline:
             in_pulse = t - self._last_accelerating_t < window
             # Only pulses without rotation count for the stop test: while the sensor turns the
             # accelerometer bias (absorbed into tilt at rest) leaks and looks like acceleration.
-            turning = self.detector.gyro_stat > p['stationary_gyro_threshold'] ** 2
+            turning = self.detector.gyro_stat > self._turning_stat
             if turning:
                 self._turned_at = t
                 self._segment_turned = True
@@ -713,11 +719,9 @@ class PositionPipeline:
         gyro is not integrated, so the residual bias cannot turn the estimate. The held-back
         rate of the last window is applied at once when a turn starts, so nothing of the turn
         is lost. Returns the rate to integrate."""
-        d = self.detector
-        limit = min(d.gyro_threshold, GYRO_QUIET_RATE)
         # the window statistic lags by a sample: the current rate must be small too
-        quiet = (d.gyro_stat <= limit * limit and t >= self._aligning_until
-                 and wx * wx + wy * wy + wz * wz <= 25.0 * limit * limit)
+        quiet = (self.detector.gyro_stat <= self._quiet_stat and t >= self._aligning_until
+                 and wx * wx + wy * wy + wz * wz <= self._quiet_rate2)
         if quiet:
             self._rate_quiet_time += dt
         else:
@@ -747,7 +751,7 @@ class PositionPipeline:
         what the window shows then is that leak. Returns the shift applied, or None.
         """
         d = self.detector
-        if d.gyro_stat > p['stationary_gyro_threshold'] ** 2:
+        if d.gyro_stat > self._turning_stat:
             self._relevel_at = t + p['stationary_window']
             return None
         if self._relevel_at is None or t < self._relevel_at:
@@ -769,26 +773,26 @@ class PositionPipeline:
         """A linear unit does not turn: while the angular rate stays quiet the gyro bias can
         be averaged in motion too (like Fusion's offset algorithm), samples ≥ one window old
         after ≥ GYRO_QUIET_S of quiet, so that the start of a turn never enters the mean."""
-        d = self.detector
-        limit = min(d.gyro_threshold, GYRO_QUIET_RATE)
-        if d.gyro_stat > limit * limit:
+        if self.detector.gyro_stat > self._quiet_stat:
             self._gyro_quiet_time = 0.0
             self._gyro_pending.clear()
             return
         self._gyro_quiet_time += dt
-        self._gyro_pending.append((t, dt, gx, gy, gz))
+        pending = self._gyro_pending
+        pending.append((t, dt, gx, gy, gz))
         if self._gyro_quiet_time < GYRO_QUIET_S:
             return
-        while self._gyro_pending and self._gyro_pending[0][0] <= t - window:
-            _, sdt, sx, sy, sz = self._gyro_pending.popleft()
+        too_old = t - window
+        while pending and pending[0][0] <= too_old:
+            _, sdt, sx, sy, sz = pending.popleft()
             self._feed_gyro_bias(sdt, sx, sy, sz)
 
     def _feed_gyro_bias(self, dt, gx, gy, gz) -> None:
         w = min(self._bias_weight + dt, self.params['gyro_bias_time_constant'])
         self._bias_weight = w
         k = dt / w
-        b = self.gyro_bias
-        self.gyro_bias = [b[0] + k * (gx - b[0]), b[1] + k * (gy - b[1]), b[2] + k * (gz - b[2])]
+        bx, by, bz = self.gyro_bias
+        self.gyro_bias = [bx + k * (gx - bx), by + k * (gy - by), bz + k * (gz - bz)]
 
     def _trust_stationary_sample(self, s) -> None:
         """A stationary sample one window old: feed the gyro bias and the at-rest mean."""
@@ -813,7 +817,9 @@ class PositionPipeline:
         self._align(accel, mag, t)
 
     def _output(self, t, wx, wy, wz, a_pub, correction):
-        q = orientation_to_frame(self.filter.q, self.frame)
+        q = self.filter.q
+        if self.frame is WorldFrame.NED:
+            q = orientation_to_frame(q, WorldFrame.NED)
         pos = self.position
         self.history.append((t, pos[0], pos[1], pos[2]))
         return (t, q, (wx, wy, wz), a_pub, self.stationary, correction)
@@ -852,6 +858,18 @@ class PositionPipeline:
         return arr[:, 0], _rows_to_frame(arr[:, 1:4], self.frame)
 
 
+def _sample_fields(log: ImuLog):
+    """(t, gyro, accel, mag) of each sample, the fields of log.samples() (mag None where the
+    row has a NaN); float64 logs as plain floats converted once for the whole log."""
+    if not all(a.dtype == np.float64 for a in (log.gyro, log.accel, log.mag)):
+        for s in log.samples():
+            yield s.t, s.gyro, s.accel, s.mag
+        return
+    mag_new = (~np.isnan(log.mag).any(axis=1)).tolist()
+    mags = (m if new else None for m, new in zip(log.mag.tolist(), mag_new))
+    yield from zip(np.asarray(log.t, float).tolist(), log.gyro.tolist(), log.accel.tolist(), mags)
+
+
 def run_batch(log: ImuLog, params: Optional[dict] = None, mode: str = 'live',
               corrected: bool = False, progress: Optional[Callable[[int, int], None]] = None
               ) -> BatchResult:
@@ -874,8 +892,8 @@ def run_batch(log: ImuLog, params: Optional[dict] = None, mode: str = 'live',
     frame = pipe.frame
     # The same per-sample step as update(); the numbers go straight into rows instead of
     # through Estimate's arrays (identical values: test_run_batch_equals_streaming...).
-    for i, sample in enumerate(log.samples()):
-        out = pipe._step(sample.t, sample.gyro, sample.accel, sample.mag)
+    for i, (t, gyro, accel, mag) in enumerate(_sample_fields(log)):
+        out = pipe._step(t, gyro, accel, mag)
         if out is not None:
             _, q, _, a_pub, still, _ = out
             last = (vector_to_frame(pipe.position, frame) + tuple(q)

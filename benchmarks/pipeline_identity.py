@@ -1,0 +1,153 @@
+"""Does a change to the live pipeline keep its outputs? Save them before, compare after.
+
+    .venv/bin/python benchmarks/pipeline_identity.py save /tmp/before.pkl     # on the old code
+    .venv/bin/python benchmarks/pipeline_identity.py compare /tmp/before.pkl  # on the new code
+
+For speed work, where every output must stay the same bit for bit. Runs run_batch (live, and
+with corrected=True) on the simulated scenarios paper_bench, square_2d, rotation_sweep,
+long_static, fast_bench (seeds 0-1) with the default parameters, motion_model free, the
+magnetometer on, Mahony and Madgwick with the magnetometer, NED with a time constant and
+a moving accelerometer weight, and integrate_filtered; on the real log
+test/data/ximu/straightLine.BIN with config/estimator_gait.yaml; and on a simulated log with
+injected faults (NaN and inf samples, NaN and inf magnetometer rows, a gap, a long gap, a repeated
+stamp, time going back). For some cases it also streams PositionPipeline.update and keeps
+every Estimate field, the corrections, the corrected history, the stats and the biases.
+compare prints every array that differs (max abs difference) and exits 1 if any does.
+"""
+from __future__ import annotations
+
+import math
+import os
+import pickle
+import sys
+
+import numpy as np
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SCENARIOS = ('paper_bench', 'square_2d', 'rotation_sweep', 'long_static', 'fast_bench')
+STREAMED = {'paper_bench/0/default', 'square_2d/0/mag', 'rotation_sweep/0/ned_tc',
+            'straightLine/gait', 'faulty/default', 'fast_bench/0/madgwick_mag',
+            'long_static/0/mahony_mag'}
+
+
+def with_faults(log):
+    from imu_position.data import ImuLog
+    t, g, a, m = log.t.copy(), log.gyro.copy(), log.accel.copy(), log.mag.copy()
+    g[1000] = np.nan
+    a[2000, 1] = np.inf
+    m[3000:3005] = np.nan       # no new magnetometer reading
+    m[3100] = (np.inf, 0.0, 0.0)  # a bad reading: rejected
+    t[4000:] += 0.05            # a gap: integrated with the nominal step
+    t[6000:] += 2.0             # a long gap: re-aligns
+    t[8000] = t[7999]           # dt = 0
+    t[9000:] -= 0.5             # time goes back
+    return ImuLog(t, g, a, m, log.sample_rate)
+
+
+def cases():
+    from imu_position.cli.process import load_params
+    from imu_position.io.logs import load_log
+    from imu_position.simulation.simulate import simulate
+    for name in SCENARIOS:
+        for seed in (0, 1):
+            log = simulate(name, seed=seed).log
+            yield f'{name}/{seed}/default', log, {}
+            yield f'{name}/{seed}/free', log, {'motion_model': 'free'}
+            if seed == 0:
+                yield f'{name}/{seed}/mag', log, {'use_magnetometer': True}
+                yield f'{name}/{seed}/mahony_mag', log, {'filter_type': 'mahony',
+                                                         'use_magnetometer': True,
+                                                         'mahony_ki': 0.1}
+                yield f'{name}/{seed}/madgwick_mag', log, {'filter_type': 'madgwick',
+                                                           'use_magnetometer': True}
+                yield f'{name}/{seed}/ned_tc', log, {'world_frame': 'ned', 'time_constant': 0.5,
+                                                     'moving_accel_weight': 0.3}
+                yield f'{name}/{seed}/filtint', log, {'integrate_filtered': True,
+                                                      'motion_model': 'free',
+                                                      'zupt_velocity_threshold': 0.0}
+    gait = load_params(os.path.join(ROOT, 'config', 'estimator_gait.yaml'))
+    real = load_log(os.path.join(ROOT, 'test', 'data', 'ximu', 'straightLine.BIN'))
+    yield 'straightLine/gait', real, gait
+    yield 'straightLine/default', real, {}
+    yield 'straightLine/gait_mag', real, dict(gait, use_magnetometer=True)
+    bad = with_faults(simulate('paper_bench', seed=0).log)
+    yield 'faulty/default', bad, {}
+    yield 'faulty/free_mag', bad, {'motion_model': 'free', 'use_magnetometer': True}
+
+
+def run_case(name, log, params) -> dict:
+    from imu_position.estimation.pipeline import PositionPipeline, run_batch
+    out = {}
+    r = run_batch(log, params)
+    for k in ('position', 'orientation', 'velocity', 'stationary', 'linear_acceleration'):
+        out[f'{name}|batch|{k}'] = getattr(r, k)
+    out[f'{name}|batch|stats'] = sorted(r.stats.items())
+    out[f'{name}|corrected|position'] = run_batch(log, params, corrected=True).position
+    if name not in STREAMED:
+        return out
+    pipe = PositionPipeline(params)
+    rows, corrections = [], []
+    for sample in log.samples():
+        e = pipe.update(sample)
+        if e is None:
+            rows.append([math.nan] * 27)
+            continue
+        rows.append([e.t, *e.orientation, *e.orientation_covariance.ravel(), *e.angular_velocity,
+                     *e.linear_acceleration, *e.position, *e.velocity, float(e.stationary)])
+        if e.correction is not None:
+            corrections.append(np.column_stack([e.correction.t, e.correction.position]))
+    out[f'{name}|update|estimates'] = np.array(rows)
+    out[f'{name}|update|corrections'] = (np.concatenate(corrections) if corrections
+                                         else np.zeros((0, 4)))
+    th, ph = pipe.corrected_history()
+    out[f'{name}|update|history'] = np.column_stack([th, ph])
+    out[f'{name}|update|stats'] = sorted(pipe.stats.items())
+    out[f'{name}|update|biases'] = np.array(list(pipe.gyro_bias) + list(pipe.acc_offset))
+    return out
+
+
+def compare(ref: dict, new: dict) -> int:
+    if set(ref) != set(new):
+        print('different cases:', sorted(set(ref) ^ set(new)))
+        return 1
+    differ = 0
+    for key, a in ref.items():
+        b = new[key]
+        if isinstance(a, list):
+            if a != b:
+                print(f'DIFF {key}: {a} != {b}')
+                differ += 1
+            continue
+        if a.shape != b.shape:
+            print(f'DIFF {key}: shape {a.shape} != {b.shape}')
+            differ += 1
+        elif not np.array_equal(a, b, equal_nan=True):
+            a, b = a.astype(float), b.astype(float)
+            nan = ' (NaN in different places)' if (np.isnan(a) != np.isnan(b)).any() else ''
+            print(f'DIFF {key}: max abs {np.nanmax(np.abs(a - b)):g}{nan}')
+            differ += 1
+    print(f'{len(ref) - differ} of {len(ref)} outputs bit-identical, {differ} differ')
+    return 1 if differ else 0
+
+
+def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if len(argv) != 2 or argv[0] not in ('save', 'compare'):
+        print(__doc__.splitlines()[3].strip())
+        return 2
+    import logging
+    logging.getLogger('imu_position').setLevel(logging.ERROR)   # the fault case's warnings
+    results = {}
+    for name, log, params in cases():
+        results.update(run_case(name, log, params))
+    if argv[0] == 'save':
+        with open(argv[1], 'wb') as f:
+            pickle.dump(results, f)
+        print(f'saved {len(results)} outputs to {argv[1]}')
+        return 0
+    with open(argv[1], 'rb') as f:
+        return compare(pickle.load(f), results)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -889,25 +889,26 @@ def run_batch(log: ImuLog, params: Optional[dict] = None, mode: str = 'live',
     rows = []
     step = max(1, n // 100)
     last = nan_row
-    frame = pipe.frame
+    ned = pipe.frame is WorldFrame.NED
     # The same per-sample step as update(); the numbers go straight into rows instead of
     # through Estimate's arrays (identical values: test_run_batch_equals_streaming...).
     for i, (t, gyro, accel, mag) in enumerate(_sample_fields(log)):
         out = pipe._step(t, gyro, accel, mag)
         if out is not None:
             _, q, _, a_pub, still, _ = out
-            last = (vector_to_frame(pipe.position, frame) + tuple(q)
-                    + vector_to_frame(pipe.velocity, frame) + vector_to_frame(a_pub, frame)
-                    + (still,))
+            p, v = pipe.position, pipe.velocity
+            if ned:
+                p, v, a_pub = (vector_to_frame(x, WorldFrame.NED) for x in (p, v, a_pub))
+            last = (*p, *q, *v, *a_pub, still)
         rows.append(last)
         if progress is not None and (i % step == 0 or i == n - 1):
             progress(i + 1, n)
-    arr = np.array([r[:13] for r in rows], dtype=float).reshape(-1, 13)
+    arr = np.array(rows, dtype=float).reshape(-1, 14)   # the flag as 0.0 / 1.0
     pos = arr[:, 0:3]
     quat = arr[:, 3:7]
     vel = arr[:, 7:10]
     acc = arr[:, 10:13]
-    stat = np.array([bool(r[13]) for r in rows], dtype=bool)
+    stat = arr[:, 13] != 0.0
     if corrected:
         th, ph = pipe.corrected_history()
         # one history row per accepted sample, in time order: map them back by stamp

@@ -93,7 +93,7 @@ def main(argv=None) -> int:
     print('|---|---:|---:|---:|')
     for name, label in (('imufusion', 'imufusion Bias + Ahrs.update_no_magnetometer (orientation only)'),
                         ('pipeline', 'PositionPipeline.update (whole chain)'),
-                        ('run_batch', 'run_batch live (offline, incl. ImuSample creation)')):
+                        ('run_batch', 'run_batch live (offline, the whole log)')):
         r = best[name]
         print(f'| {label} | {r:,.0f} | {r / 512:,.0f} | {r / best["imufusion"]:.2f} |')
     return 0

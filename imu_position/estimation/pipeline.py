@@ -25,6 +25,7 @@ run_batch in live mode is this object's update() over log.samples().
 """
 from __future__ import annotations
 
+import itertools
 import logging
 import math
 from collections import deque
@@ -100,6 +101,29 @@ class BatchResult:
         return len(self.t)
 
 
+def _rows_to_frame(rows: np.ndarray, frame: WorldFrame) -> np.ndarray:
+    """(K, 3) ENU rows expressed in `frame` (vector_to_frame on every row), a new array."""
+    if frame is WorldFrame.NED:
+        return np.column_stack([rows[:, 1], rows[:, 0], -rows[:, 2]])
+    return rows.copy()
+
+
+_FLOAT64 = np.dtype(np.float64)
+
+
+def _plain(v):
+    """A 1-D float64 array as a list of Python floats, anything else as it is: the same
+    values, but element access and arithmetic without numpy scalars (ImuSample holds arrays)."""
+    if type(v) is np.ndarray and v.dtype is _FLOAT64 and v.ndim == 1:
+        return v.tolist()
+    return v
+
+
+def _rows_array(rows: list) -> np.ndarray:
+    """(K, 3) float array of a list of 3-tuples (np.array(rows), without its per-row cost)."""
+    return np.fromiter(itertools.chain.from_iterable(rows), float, 3 * len(rows)).reshape(-1, 3)
+
+
 def _finite3(v) -> bool:
     return (v is not None and len(v) == 3 and math.isfinite(v[0]) and math.isfinite(v[1])
             and math.isfinite(v[2]))
@@ -153,6 +177,12 @@ class PositionPipeline:
             d.window, d.acc_threshold, d.gyro_threshold, d.min_duration, d.timeout = det_args
         self.params = p
         self._cruise = p['motion_model'] == 'cruise'
+        # derived thresholds, computed once per parameter set (same expressions as before)
+        self._turning_stat = p['stationary_gyro_threshold'] ** 2     # gyro_stat above: turning
+        quiet_rate = min(p['stationary_gyro_threshold'], GYRO_QUIET_RATE)
+        self._quiet_stat = quiet_rate * quiet_rate                   # gyro_stat below: quiet
+        self._quiet_rate2 = 25.0 * quiet_rate * quiet_rate          # |ω|² now below: quiet
+        self._accel_gate = p['deadband'] if p['deadband'] > 0.0 else p['stationary_acc_threshold']
 
     def set_parameters(self, changes: dict) -> None:
         """Validate the whole new set, then apply it without a restart (or raise ParameterError)."""
@@ -275,21 +305,19 @@ class PositionPipeline:
         if out is None:
             return None
         t, q, w, a_pub, stationary, correction = out
-        return Estimate(
-            t=t,
-            orientation=np.array(q),
-            orientation_covariance=self._orientation_covariance(t),
-            angular_velocity=np.array(w),
-            linear_acceleration=np.array(vector_to_frame(a_pub, self.frame)),
-            position=np.array(vector_to_frame(self.position, self.frame)),
-            velocity=np.array(vector_to_frame(self.velocity, self.frame)),
-            stationary=stationary,
-            correction=correction)
+        pos, vel = self.position, self.velocity
+        if self.frame is WorldFrame.NED:
+            a_pub, pos, vel = (vector_to_frame(v, WorldFrame.NED) for v in (a_pub, pos, vel))
+        # positional: Estimate's field order (t, orientation, covariance, angular velocity,
+        # linear acceleration, position, velocity, stationary, correction)
+        return Estimate(t, np.array(q), self._orientation_covariance(t), np.array(w),
+                        np.array(a_pub), np.array(pos), np.array(vel), stationary, correction)
 
     def _step(self, t, gyro, accel, mag):
         st = self.stats
         st['samples'] += 1
         t = float(t)
+        gyro, accel = _plain(gyro), _plain(accel)
         # one sum: NaN and ±inf propagate (inf - inf is NaN)
         try:
             finite = (len(gyro) == 3 and len(accel) == 3 and
@@ -305,6 +333,7 @@ class PositionPipeline:
         gx, gy, gz = float(gyro[0]), float(gyro[1]), float(gyro[2])
         ax, ay, az = float(accel[0]), float(accel[1]), float(accel[2])
         if mag is not None:
+            mag = _plain(mag)
             if _finite3(mag):
                 mag = (float(mag[0]), float(mag[1]), float(mag[2]))
             else:
@@ -363,7 +392,7 @@ class PositionPipeline:
             tilt = None
             weight = p['moving_accel_weight']
             d = self.detector
-            if (TURN_ACCEL_WEIGHT > weight and d.gyro_stat > p['stationary_gyro_threshold'] ** 2
+            if (TURN_ACCEL_WEIGHT > weight and d.gyro_stat > self._turning_stat
                     and self._rest_norm > 0.0):
                 # Turning on the spot (a gantry): |a| equal to its at-rest value means no linear
                 # acceleration, so the accelerometer can hold the tilt against gyro scale errors.
@@ -376,11 +405,12 @@ class PositionPipeline:
             na = math.sqrt(tilt[0] * tilt[0] + tilt[1] * tilt[1] + tilt[2] * tilt[2])
             if abs(na - g) > p['accel_rejection'] * g:
                 weight = 0.0
-        iw = (wx, wy, wz)
         if p['zero_rate_update']:
-            iw = self._zero_rate_update(t, dt, wx, wy, wz, p)
-        q = self.filter.update(iw[0], iw[1], iw[2], tilt[0], tilt[1], tilt[2], use_mag, dt,
-                               accel_weight=weight, mag_weight=1.0)
+            iwx, iwy, iwz = self._zero_rate_update(t, dt, wx, wy, wz, p)
+        else:
+            iwx, iwy, iwz = wx, wy, wz
+        # (positional: ..., dt, accel_weight, mag_weight)
+        q = self.filter.update(iwx, iwy, iwz, tilt[0], tilt[1], tilt[2], use_mag, dt, weight, 1.0)
         if self.stationary:
             self._update_offset()
 
@@ -411,8 +441,7 @@ class PositionPipeline:
         # "Accelerating": the window-mean |linear acceleration| is above the deadband. Below
         # it the acceleration counts as zero (the paper's deadband, applied where the noise
         # is averaged down instead of on single noisy samples, where it would bias pulses).
-        gate = p['deadband'] if p['deadband'] > 0.0 else p['stationary_acc_threshold']
-        accelerating = self.detector.acc_stat > gate
+        accelerating = self.detector.acc_stat > self._accel_gate
         if speed > self._speed_before_pulse:
             self._speed_before_pulse = speed          # the peak pulse speed of this motion
         self._was_accelerating = accelerating
@@ -458,7 +487,7 @@ class PositionPipeline:
             in_pulse = t - self._last_accelerating_t < window
             # Only pulses without rotation count for the stop test: while the sensor turns the
             # accelerometer bias (absorbed into tilt at rest) leaks and looks like acceleration.
-            turning = self.detector.gyro_stat > p['stationary_gyro_threshold'] ** 2
+            turning = self.detector.gyro_stat > self._turning_stat
             if turning:
                 self._turned_at = t
                 self._segment_turned = True
@@ -523,14 +552,11 @@ class PositionPipeline:
         pv = self._pulse_velocity
         self._pulse_velocity = [pv[i] - dv[i] for i in range(3)]
         self._tau = pulse['tau0']
-        k0 = pulse['seg0']
-        for j, hist in enumerate(pulse['dp_hist']):
-            k = k0 + j
-            if k >= len(self._segment_p):
-                break
-            row = self._segment_p[k]
-            self._segment_p[k] = (row[0] - hist[0], row[1] - hist[1], row[2] - hist[2])
-            self._segment_tau[k] = pulse['tau0']
+        seg_p, seg_tau, tau0 = self._segment_p, self._segment_tau, pulse['tau0']
+        for k, (hx, hy, hz) in zip(range(pulse['seg0'], len(seg_p)), pulse['dp_hist']):
+            row = seg_p[k]
+            seg_p[k] = (row[0] - hx, row[1] - hy, row[2] - hz)
+            seg_tau[k] = tau0
 
     def _project_on_rail(self, pulse, dv) -> None:
         """A linear unit moves along one line: once the pulses so far agree on a direction u,
@@ -550,15 +576,15 @@ class PositionPipeline:
                 self.velocity = [self.velocity[i] + float(along[i]) for i in range(3)]
                 self._pulse_velocity = [self._pulse_velocity[i] + float(along[i]) for i in range(3)]
                 self.position = [self.position[i] + float(dp_fix[i]) for i in range(3)]
-                k0 = pulse['seg0']
-                for j, hist in enumerate(pulse['dp_hist']):
-                    k = k0 + j
-                    if k >= len(self._segment_p):
-                        break
+                seg_p, k0 = self._segment_p, pulse['seg0']
+                hist = pulse['dp_hist'][:max(len(seg_p) - k0, 0)]
+                if hist:
+                    # every row at once; vecdot is the same per-row dot as h @ u
                     h = np.array(hist)
-                    fix = (h @ u) * u - h
-                    row = self._segment_p[k]
-                    self._segment_p[k] = (row[0] + fix[0], row[1] + fix[1], row[2] + fix[2])
+                    fixes = (np.vecdot(h, u)[:, None] * u - h).tolist()
+                    for k, (fx, fy, fz) in enumerate(fixes, start=k0):
+                        row = seg_p[k]
+                        seg_p[k] = (row[0] + fx, row[1] + fy, row[2] + fz)
         if norm >= RAIL_MIN_PULSE:
             self._rail_m += np.outer(dv_arr, dv_arr)
             self._rail_count += 1
@@ -640,7 +666,7 @@ class PositionPipeline:
             self._rest_acc = None
             self._rest_weight = 0.0
         if self._segment_t and p['drift_correction']:
-            pos = np.array(self._segment_p)
+            pos = _rows_array(self._segment_p)
             t_arr = np.array(self._segment_t)
             dt_arr = np.array(self._segment_dt)
             tau_arr = np.array(self._segment_tau)
@@ -659,8 +685,7 @@ class PositionPipeline:
             shift = fixed[-1] - np.array(self._segment_p[-1])
             self.position = [float(x) for x in (np.array(self.position) + shift)]
             self._apply_to_history(t_arr, fixed)
-            out = SegmentCorrection(t=t_arr, position=np.array(
-                [vector_to_frame(row, self.frame) for row in fixed]).reshape(-1, 3))
+            out = SegmentCorrection(t=t_arr, position=_rows_to_frame(fixed, self.frame))
             self.stats['corrections'] += 1
         self._clear_segment()
         self._integrating = False
@@ -694,11 +719,9 @@ class PositionPipeline:
         gyro is not integrated, so the residual bias cannot turn the estimate. The held-back
         rate of the last window is applied at once when a turn starts, so nothing of the turn
         is lost. Returns the rate to integrate."""
-        d = self.detector
-        limit = min(d.gyro_threshold, GYRO_QUIET_RATE)
         # the window statistic lags by a sample: the current rate must be small too
-        quiet = (d.gyro_stat <= limit * limit and t >= self._aligning_until
-                 and wx * wx + wy * wy + wz * wz <= 25.0 * limit * limit)
+        quiet = (self.detector.gyro_stat <= self._quiet_stat and t >= self._aligning_until
+                 and wx * wx + wy * wy + wz * wz <= self._quiet_rate2)
         if quiet:
             self._rate_quiet_time += dt
         else:
@@ -728,7 +751,7 @@ class PositionPipeline:
         what the window shows then is that leak. Returns the shift applied, or None.
         """
         d = self.detector
-        if d.gyro_stat > p['stationary_gyro_threshold'] ** 2:
+        if d.gyro_stat > self._turning_stat:
             self._relevel_at = t + p['stationary_window']
             return None
         if self._relevel_at is None or t < self._relevel_at:
@@ -750,26 +773,26 @@ class PositionPipeline:
         """A linear unit does not turn: while the angular rate stays quiet the gyro bias can
         be averaged in motion too (like Fusion's offset algorithm), samples ≥ one window old
         after ≥ GYRO_QUIET_S of quiet, so that the start of a turn never enters the mean."""
-        d = self.detector
-        limit = min(d.gyro_threshold, GYRO_QUIET_RATE)
-        if d.gyro_stat > limit * limit:
+        if self.detector.gyro_stat > self._quiet_stat:
             self._gyro_quiet_time = 0.0
             self._gyro_pending.clear()
             return
         self._gyro_quiet_time += dt
-        self._gyro_pending.append((t, dt, gx, gy, gz))
+        pending = self._gyro_pending
+        pending.append((t, dt, gx, gy, gz))
         if self._gyro_quiet_time < GYRO_QUIET_S:
             return
-        while self._gyro_pending and self._gyro_pending[0][0] <= t - window:
-            _, sdt, sx, sy, sz = self._gyro_pending.popleft()
+        too_old = t - window
+        while pending and pending[0][0] <= too_old:
+            _, sdt, sx, sy, sz = pending.popleft()
             self._feed_gyro_bias(sdt, sx, sy, sz)
 
     def _feed_gyro_bias(self, dt, gx, gy, gz) -> None:
         w = min(self._bias_weight + dt, self.params['gyro_bias_time_constant'])
         self._bias_weight = w
         k = dt / w
-        b = self.gyro_bias
-        self.gyro_bias = [b[0] + k * (gx - b[0]), b[1] + k * (gy - b[1]), b[2] + k * (gz - b[2])]
+        bx, by, bz = self.gyro_bias
+        self.gyro_bias = [bx + k * (gx - bx), by + k * (gy - by), bz + k * (gz - bz)]
 
     def _trust_stationary_sample(self, s) -> None:
         """A stationary sample one window old: feed the gyro bias and the at-rest mean."""
@@ -794,7 +817,9 @@ class PositionPipeline:
         self._align(accel, mag, t)
 
     def _output(self, t, wx, wy, wz, a_pub, correction):
-        q = orientation_to_frame(self.filter.q, self.frame)
+        q = self.filter.q
+        if self.frame is WorldFrame.NED:
+            q = orientation_to_frame(q, WorldFrame.NED)
         pos = self.position
         self.history.append((t, pos[0], pos[1], pos[2]))
         return (t, q, (wx, wy, wz), a_pub, self.stationary, correction)
@@ -808,11 +833,13 @@ class PositionPipeline:
         idx = len(h) - 1
         while idx > 0 and h[idx][0] > t0:
             idx -= 1
-        lookup = {float(tt): i for i, tt in enumerate(t_arr)}
+        lookup = {tt: i for i, tt in enumerate(t_arr.tolist())}
+        rows = fixed.tolist()
         for j in range(idx, len(h)):
             i = lookup.get(h[j][0])
             if i is not None:
-                h[j] = (h[j][0], float(fixed[i, 0]), float(fixed[i, 1]), float(fixed[i, 2]))
+                x, y, z = rows[i]
+                h[j] = (h[j][0], x, y, z)
 
     def _orientation_covariance(self, t) -> np.ndarray:
         if self.params['use_magnetometer']:
@@ -828,10 +855,19 @@ class PositionPipeline:
         if not self.history:
             return np.zeros(0), np.zeros((0, 3))
         arr = np.array(self.history, dtype=float)
-        pos = arr[:, 1:4]
-        if self.frame is WorldFrame.NED:
-            pos = np.column_stack([pos[:, 1], pos[:, 0], -pos[:, 2]])
-        return arr[:, 0], pos
+        return arr[:, 0], _rows_to_frame(arr[:, 1:4], self.frame)
+
+
+def _sample_fields(log: ImuLog):
+    """(t, gyro, accel, mag) of each sample, the fields of log.samples() (mag None where the
+    row has a NaN); float64 logs as plain floats converted once for the whole log."""
+    if not all(a.dtype == np.float64 for a in (log.gyro, log.accel, log.mag)):
+        for s in log.samples():
+            yield s.t, s.gyro, s.accel, s.mag
+        return
+    mag_new = (~np.isnan(log.mag).any(axis=1)).tolist()
+    mags = (m if new else None for m, new in zip(log.mag.tolist(), mag_new))
+    yield from zip(np.asarray(log.t, float).tolist(), log.gyro.tolist(), log.accel.tolist(), mags)
 
 
 def run_batch(log: ImuLog, params: Optional[dict] = None, mode: str = 'live',
@@ -853,25 +889,26 @@ def run_batch(log: ImuLog, params: Optional[dict] = None, mode: str = 'live',
     rows = []
     step = max(1, n // 100)
     last = nan_row
-    frame = pipe.frame
+    ned = pipe.frame is WorldFrame.NED
     # The same per-sample step as update(); the numbers go straight into rows instead of
     # through Estimate's arrays (identical values: test_run_batch_equals_streaming...).
-    for i, sample in enumerate(log.samples()):
-        out = pipe._step(sample.t, sample.gyro, sample.accel, sample.mag)
+    for i, (t, gyro, accel, mag) in enumerate(_sample_fields(log)):
+        out = pipe._step(t, gyro, accel, mag)
         if out is not None:
             _, q, _, a_pub, still, _ = out
-            last = (vector_to_frame(pipe.position, frame) + tuple(q)
-                    + vector_to_frame(pipe.velocity, frame) + vector_to_frame(a_pub, frame)
-                    + (still,))
+            p, v = pipe.position, pipe.velocity
+            if ned:
+                p, v, a_pub = (vector_to_frame(x, WorldFrame.NED) for x in (p, v, a_pub))
+            last = (*p, *q, *v, *a_pub, still)
         rows.append(last)
         if progress is not None and (i % step == 0 or i == n - 1):
             progress(i + 1, n)
-    arr = np.array([r[:13] for r in rows], dtype=float).reshape(-1, 13)
+    arr = np.array(rows, dtype=float).reshape(-1, 14)   # the flag as 0.0 / 1.0
     pos = arr[:, 0:3]
     quat = arr[:, 3:7]
     vel = arr[:, 7:10]
     acc = arr[:, 10:13]
-    stat = np.array([bool(r[13]) for r in rows], dtype=bool)
+    stat = arr[:, 13] != 0.0
     if corrected:
         th, ph = pipe.corrected_history()
         # one history row per accepted sample, in time order: map them back by stamp

@@ -5,7 +5,6 @@ from __future__ import annotations
 import threading
 import time
 
-import rclpy
 from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
 
 

@@ -123,7 +123,6 @@ class DriverStatus:
             counts = Counter(self.counts)
             state, detail = self.state, self.detail
             previous = self._previous
-            total_packets = sum(packets.values())
             total_rejected = sum(rejected.values())
             self._previous = (now, Counter(packets), counts['published_imu'], total_rejected,
                               counts['sample_gaps'])

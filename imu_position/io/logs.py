@@ -119,21 +119,6 @@ def _finish_mag(mag: np.ndarray, repeated: np.ndarray, saturated: np.ndarray, me
 
 
 # ------------------------------------------------------------------ .BIN
-def decode_file(path: str, scaling: Optional[RawScaling] = None):
-    """Decode a whole .BIN file -> (records, decoder). InputError if it is not an x-IMU log."""
-    data = _read_bin(path)
-    decoder = XimuDecoder(scaling)
-    records = decoder.feed(data)
-    decoder.finish()
-    stats = decoder.stats
-    if not records:
-        raise InputError(f'{path}: not an x-IMU log (no valid packet in {len(data)} bytes)')
-    if stats.bytes_rejected > stats.bytes_accepted:
-        raise InputError(f'{path}: not an x-IMU log ({stats.bytes_rejected} of {len(data)} bytes '
-                         'are in invalid frames)')
-    return records, decoder
-
-
 def infer_sample_rate(inertial_numbers: np.ndarray, date_times: Sequence[DateTimePacket],
                       registers: dict) -> Tuple[Optional[float], str]:
     """Inertial sample rate of a decoded stream and where it came from (None if unknown).

@@ -40,7 +40,7 @@ from sensor_msgs.msg import Imu, MagneticField
 from std_msgs.msg import Float32
 from std_srvs.srv import Trigger
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 
 from imu_position.calibration.apply import fit_calibration
 from imu_position.calibration.calibration_file import (calibration_from_parameters, calibration_summary,
@@ -50,8 +50,9 @@ from imu_position.calibration.config import CALIBRATION_PARAMETERS, CALIBRATOR_P
 from imu_position.calibration.magnetometer import coverage_estimate
 from imu_position.calibration.model import Calibration, CalibrationError
 from imu_position.errors import InputError
-from imu_position.nodes.common import (RELIABLE_SENSOR_QOS, SENSOR_QOS, own_qos, qos_overrides,
-                                       spin_node, stamp_to_seconds)
+from imu_position.nodes.common import (RELIABLE_SENSOR_QOS, SENSOR_QOS, diagnostic_status,
+                                       own_qos, publish_diagnostics, qos_overrides, spin_node,
+                                       stamp_to_seconds)
 from imu_position.nodes.ros_parameters import declare_parameters
 from imu_position.parameters import ParameterError
 
@@ -303,12 +304,8 @@ class CalibratorNode(Node):
             problems.append('last fit failed')
         if new_nonfinite:
             problems.append(f'{new_nonfinite} non-finite readings passed on')
-        status = DiagnosticStatus()
-        status.name = f'{self.get_name()}: calibration'
-        status.hardware_id = ''
-        status.level = DiagnosticStatus.WARN if problems else DiagnosticStatus.OK
         state = 'collecting' if self._collecting else 'applying'
-        status.message = f'{state}; calibrated: {", ".join(parts) or "none"}' + (
+        message = f'{state}; calibrated: {", ".join(parts) or "none"}' + (
             '; ' + '; '.join(problems) if problems else '')
         values = [
             ('state', state),
@@ -325,14 +322,12 @@ class CalibratorNode(Node):
             ('last_fit', self._last_fit[0]),
             ('last_fit_message', self._last_fit[1]),
         ]
-        status.values = [KeyValue(key=k, value=v) for k, v in values]
-        return status
+        return diagnostic_status(f'{self.get_name()}: calibration',
+                                 DiagnosticStatus.WARN if problems else DiagnosticStatus.OK,
+                                 message, values)
 
     def _publish_diagnostics(self) -> None:
-        array = DiagnosticArray()
-        array.header.stamp = self.get_clock().now().to_msg()
-        array.status = [self.diagnostics_status()]
-        self._diagnostics_pub.publish(array)
+        publish_diagnostics(self, self._diagnostics_pub, self.diagnostics_status())
 
     # ------------------------------------------------------------------ services
     def _start_collection(self, request, response):

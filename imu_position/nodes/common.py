@@ -5,6 +5,7 @@ import math
 
 import rclpy
 from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.qos import (HistoryPolicy, QoSProfile, ReliabilityPolicy, DurabilityPolicy,
                        qos_profile_sensor_data)
 from rclpy.qos_overriding_options import QoSOverridingOptions
@@ -52,6 +53,20 @@ def seconds_to_stamp(t: float) -> Time:
 
 def stamp_to_seconds(stamp) -> float:
     return stamp.sec + stamp.nanosec * 1e-9
+
+
+def diagnostic_status(name: str, level: bytes, message: str, values, hardware_id: str = ''
+                      ) -> DiagnosticStatus:
+    """One DiagnosticStatus; values are (key, text) pairs."""
+    return DiagnosticStatus(level=level, name=name, message=message, hardware_id=hardware_id,
+                            values=[KeyValue(key=k, value=v) for k, v in values])
+
+
+def publish_diagnostics(node, publisher, *statuses: DiagnosticStatus) -> None:
+    """Publish the statuses as one DiagnosticArray stamped with the node's clock."""
+    array = DiagnosticArray(status=list(statuses))
+    array.header.stamp = node.get_clock().now().to_msg()
+    publisher.publish(array)
 
 
 def spin_node(node, executor=None) -> None:

@@ -30,7 +30,7 @@ import time
 
 import rclpy
 from builtin_interfaces.msg import Time
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import QuaternionStamped
 from rclpy.duration import Duration
 from rclpy.node import Node
@@ -48,7 +48,8 @@ from imu_position.driver.status import DriverStatus
 from imu_position.driver.stream import (DeviceError, DeviceOrientation, DeviceRate, InertialSample,
                                        LiveStream)
 from imu_position.errors import InputError
-from imu_position.nodes.common import own_qos, qos_overrides
+from imu_position.nodes.common import (diagnostic_status, own_qos, publish_diagnostics,
+                                       qos_overrides)
 from imu_position.nodes.ros_parameters import declare_parameters
 
 NODE_NAME = 'driver'
@@ -235,16 +236,9 @@ class DriverNode(Node):
 
     def _publish_diagnostics(self) -> None:
         report = self.status.report(time.monotonic())
-        msg = DiagnosticArray()
-        msg.header.stamp = self.get_clock().now().to_msg()
-        s = DiagnosticStatus()
-        s.level = bytes([report.level])
-        s.name = f'{self.get_name()}: x-IMU {self._values["source"]}'
-        s.message = report.message
-        s.hardware_id = self.status.hardware_id
-        s.values = [KeyValue(key=k, value=val) for k, val in report.values]
-        msg.status = [s]
-        self.diagnostics_pub.publish(msg)
+        publish_diagnostics(self, self.diagnostics_pub, diagnostic_status(
+            f'{self.get_name()}: x-IMU {self._values["source"]}', bytes([report.level]),
+            report.message, report.values, hardware_id=self.status.hardware_id))
 
     # ------------------------------------------------------------------ workers
     def _guarded(self, target) -> None:

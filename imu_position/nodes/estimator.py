@@ -57,7 +57,7 @@ from typing import Optional
 
 import numpy as np
 import rclpy
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped, TransformStamped
 from nav_msgs.msg import Odometry, Path
 from rclpy._rclpy_pybind11 import RCLError
@@ -73,7 +73,8 @@ from imu_position.estimation.config import ESTIMATOR_PARAMETERS, cross_check
 from imu_position.estimation.node_config import NODE_PARAMETERS
 from imu_position.estimation.pipeline import PositionPipeline
 from imu_position.nodes.common import (LATCHED_QOS, RELIABLE_SENSOR_QOS, SENSOR_QOS, own_qos,
-                                       qos_overrides, spin_node)
+                                       diagnostic_status, publish_diagnostics, qos_overrides,
+                                       spin_node)
 from imu_position.nodes.ros_parameters import declare_parameters
 from imu_position.parameters import ParameterError
 
@@ -608,9 +609,6 @@ class EstimatorNode(Node):
             self._last_stats_snapshot = dict(
                 stats, **{f'node.{k}': counters[k] for k in _NODE_REJECTIONS})
 
-        status = DiagnosticStatus()
-        status.name = f'{self.get_name()}: position pipeline'
-        status.hardware_id = self._child_frame()
         problems = []
         if last is None:
             problems.append('no imu/data_raw received yet')
@@ -622,8 +620,6 @@ class EstimatorNode(Node):
         grown += [k for k in _NODE_REJECTIONS if counters[k] > previous.get(f'node.{k}', 0)]
         if grown:
             problems.append('rejected input since the last report: ' + ', '.join(grown))
-        status.level = DiagnosticStatus.WARN if problems else DiagnosticStatus.OK
-        status.message = '; '.join(problems) if problems else 'estimating'
         values = [('input_rate_hz', f'{self._input_rate:.1f}'), ('path_length', str(path_length)),
                   ('stationary', str(self._stationary)),
                   ('stamp_fallbacks', str(self._sample_clock.fallbacks)),
@@ -632,14 +628,13 @@ class EstimatorNode(Node):
                   ('core_log_lines_suppressed', str(self._log_bridge.suppressed))]
         values += [(k, str(v)) for k, v in counters.items() if k != 'stamp_fallbacks']
         values += [(f'pipeline.{k}', str(v)) for k, v in stats.items()]
-        status.values = [KeyValue(key=k, value=v) for k, v in values]
-        return status
+        return diagnostic_status(f'{self.get_name()}: position pipeline',
+                                 DiagnosticStatus.WARN if problems else DiagnosticStatus.OK,
+                                 '; '.join(problems) if problems else 'estimating', values,
+                                 hardware_id=self._child_frame())
 
     def _publish_diagnostics(self) -> None:
-        array = DiagnosticArray()
-        array.header.stamp = self.get_clock().now().to_msg()
-        array.status = [self.diagnostics_status()]
-        self._diag_out.publish(array)
+        publish_diagnostics(self, self._diag_out, self.diagnostics_status())
 
 
 def make_executor(kind: str, context=None):

@@ -191,6 +191,7 @@ def position_chain(log: ImuLog, orientation: np.ndarray, params: Optional[dict] 
     from imu_position.estimation.pipeline import PositionPipeline
     pipe = PositionPipeline(params or {}, history_limit=0)
     pipe.filter = ReplayOrientation(orientation)
+    pipe.levelling = None     # part of the pipeline's orientation filter: the peer replaces it
     n = len(log)
     pos = np.zeros((n, 3))
     quat = np.zeros((n, 4))

@@ -30,6 +30,16 @@ estimator:
     # weight of the accelerometer tilt correction while moving (1 = the paper, every sample; 0 =
     # only when stationary) [0, 1]
     moving_accel_weight: 0.0
+    # level at rest with a small Kalman filter that also estimates the accelerometer bias, which
+    # becomes observable when the sensor turns between rests; false: level on the at-rest mean
+    # (the bias stays in the tilt)
+    accel_bias_estimation: true
+    # accelerometer bias expected before any turn, 1 sigma per axis (m/s^2) [0, 10]
+    accel_bias_prior: 0.2
+    # accelerometer errors a bias cannot describe (scale, cross-axis): how much the apparent bias
+    # may change per radian that gravity moves in the sensor frame, 1 sigma per axis (m/s^2/rad)
+    # [0, 10]
+    accel_model_error: 0.1
     # estimate the gyro bias while stationary
     gyro_bias_estimation: true
     # also average the gyro bias while moving without turning (rms angular rate below 1.1 deg/s

@@ -38,6 +38,15 @@ ESTIMATOR_PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec('moving_accel_weight', 0.0, 'weight of the accelerometer tilt correction while '
                   'moving (1 = the paper, every sample; 0 = only when stationary)',
                   min=0.0, max=1.0),
+    ParameterSpec('accel_bias_estimation', True, 'level at rest with a small Kalman filter that '
+                  'also estimates the accelerometer bias, which becomes observable when the '
+                  'sensor turns between rests; false: level on the at-rest mean (the bias stays '
+                  'in the tilt)'),
+    ParameterSpec('accel_bias_prior', 0.2, 'accelerometer bias expected before any turn, 1 sigma '
+                  'per axis (m/s^2)', min=0.0, max=10.0),
+    ParameterSpec('accel_model_error', 0.1, 'accelerometer errors a bias cannot describe (scale, '
+                  'cross-axis): how much the apparent bias may change per radian that gravity '
+                  'moves in the sensor frame, 1 sigma per axis (m/s^2/rad)', min=0.0, max=10.0),
     ParameterSpec('gyro_bias_estimation', True, 'estimate the gyro bias while stationary'),
     ParameterSpec('gyro_bias_while_moving', True, 'also average the gyro bias while moving '
                   'without turning (rms angular rate below 1.1 deg/s for 0.5 s)'),

@@ -35,6 +35,7 @@ import numpy as np
 
 from imu_position.data import ImuLog, ImuSample
 from imu_position.estimation import quaternion as Q
+from imu_position.estimation.accel_bias import RestLevelling
 from imu_position.estimation.conditioning import StreamingLowPass
 from imu_position.estimation.config import ESTIMATOR_PARAMETERS, cross_check
 from imu_position.estimation.drift import correct_segment, tilt_drift_errors
@@ -153,6 +154,17 @@ class PositionPipeline:
             d.window, d.acc_threshold, d.gyro_threshold, d.min_duration, d.timeout = det_args
         self.params = p
         self._cruise = p['motion_model'] == 'cruise'
+        self._configure_levelling(p)
+
+    def _configure_levelling(self, p: dict) -> None:
+        """The bias-aware levelling at rest (accel_bias.py), kept across resets like the gyro bias."""
+        args = (p['g'], p['accel_bias_prior'], p['accel_model_error'], p['acc_offset_time_constant'])
+        if not p['accel_bias_estimation']:
+            self.levelling = None
+        elif getattr(self, 'levelling', None) is None:
+            self.levelling = RestLevelling(*args)
+        else:
+            self.levelling.configure(*args)
 
     def set_parameters(self, changes: dict) -> None:
         """Validate the whole new set, then apply it without a restart (or raise ParameterError)."""
@@ -193,6 +205,7 @@ class PositionPipeline:
         self._rail_count = 0
         self._rate_quiet_time = 0.0
         self._zaru_held: deque = deque()
+        self._level_step = None           # levelling correction due at the next sample
 
     def reset(self) -> None:
         """Zero position and velocity and re-align from the next samples (biases are kept)."""
@@ -228,6 +241,7 @@ class PositionPipeline:
                            1 if mag else 0]
         self._rest_acc = None
         self._rest_weight = 0.0
+        self._level_step = None
 
     def _accumulate_alignment(self, gx, gy, gz, ax, ay, az, mag) -> None:
         s = self._align_sum
@@ -244,7 +258,10 @@ class PositionPipeline:
         p = self.params
         acc = [v / n for v in sa]
         mag = [v / nm for v in sm] if nm and p['use_magnetometer'] else None
-        self.filter.reset(initial_attitude(acc, mag))
+        lev = self.levelling
+        self.filter.reset(initial_attitude(lev.corrected(*acc) if lev else acc, mag))
+        if lev is not None:
+            lev.realign()
         duration = max(t - self._t_aligned, 1e-9)
         if p['gyro_bias_estimation'] and n > 1:
             # the first sample's gyro was not summed
@@ -356,9 +373,12 @@ class PositionPipeline:
         # -- orientation --
         b = self.gyro_bias
         wx, wy, wz = gx - b[0], gy - b[1], gz - b[2]
+        lev = self.levelling
         if self.stationary:
             tilt = self._rest_acc                 # at-rest mean, samples ≥ one window old
-            weight = 1.0 if tilt is not None else 0.0
+            # (with the levelling filter the at-rest correction is its update, in
+            # _trust_stationary_sample)
+            weight = 1.0 if tilt is not None and lev is None else 0.0
         else:
             tilt = None
             weight = p['moving_accel_weight']
@@ -371,7 +391,7 @@ class PositionPipeline:
                 if abs(na - self._rest_norm) < TURN_ACCEL_TOLERANCE * self._rest_norm:
                     weight = TURN_ACCEL_WEIGHT
         if tilt is None:
-            tilt = (ax, ay, az)
+            tilt = (ax, ay, az) if lev is None else lev.corrected(ax, ay, az)
         if weight > 0.0:
             na = math.sqrt(tilt[0] * tilt[0] + tilt[1] * tilt[1] + tilt[2] * tilt[2])
             if abs(na - g) > p['accel_rejection'] * g:
@@ -381,6 +401,12 @@ class PositionPipeline:
             iw = self._zero_rate_update(t, dt, wx, wy, wz, p)
         q = self.filter.update(iw[0], iw[1], iw[2], tilt[0], tilt[1], tilt[2], use_mag, dt,
                                accel_weight=weight, mag_weight=1.0)
+        if lev is not None:
+            if self._level_step is not None:      # the levelling update of the last sample
+                q = self.filter.q = lev.apply(q, self._level_step)
+                self._level_step = None
+            elif not self.stationary:
+                lev.moving(dt, math.sqrt(iw[0] * iw[0] + iw[1] * iw[1] + iw[2] * iw[2]) * dt)
         if self.stationary:
             self._update_offset()
 
@@ -448,6 +474,8 @@ class PositionPipeline:
         else:
             if was_stationary:
                 self._pending.clear()          # may hold the onset of this motion
+                if self.levelling is not None:
+                    self.levelling.end_rest(self.filter.q)
                 self._q_rest = self.filter.q
                 self._segment_t0 = t - sum(e[1] for e in self._lookback)
                 self._last_accelerating_t = t
@@ -670,8 +698,12 @@ class PositionPipeline:
         return out
 
     def _tilt_error(self) -> np.ndarray:
-        """World rotation vector (horizontal) that takes the estimate's up to the at-rest mean's."""
-        vx, vy, vz = Q.rotate(self.filter.q, self._rest_acc)
+        """World rotation vector (horizontal) that takes the estimate's up to the last rest's."""
+        # The estimate's own up when that rest ended: what it turned since is the drift. (The
+        # at-rest mean itself would add whatever the filter had not converged to, or, with the
+        # levelling filter, the accelerometer bias it found.)
+        ref = Q.rotate_inverse(self._q_rest, (0.0, 0.0, 1.0))
+        vx, vy, vz = Q.rotate(self.filter.q, ref)
         s = math.hypot(vx, vy)
         if s < 1e-12:
             return np.zeros(3)
@@ -787,6 +819,9 @@ class PositionPipeline:
             self._rest_acc = r = [r[0] + k * (ax - r[0]), r[1] + k * (ay - r[1]),
                                   r[2] + k * (az - r[2])]
         self._rest_norm = math.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2])
+        lev = self.levelling
+        if lev is not None:
+            self._level_step = lev.add_rest_sample(dt, ax, ay, az, self.filter.q)
 
     def _realign(self, accel, mag, t) -> None:
         self.stats['realigns'] += 1

@@ -383,10 +383,13 @@ class PositionPipeline:
             tilt = None
             weight = p['moving_accel_weight']
             d = self.detector
-            if (TURN_ACCEL_WEIGHT > weight and d.gyro_stat > p['stationary_gyro_threshold'] ** 2
-                    and self._rest_norm > 0.0):
+            if (lev is None and TURN_ACCEL_WEIGHT > weight
+                    and d.gyro_stat > p['stationary_gyro_threshold'] ** 2 and self._rest_norm > 0.0):
                 # Turning on the spot (a gantry): |a| equal to its at-rest value means no linear
                 # acceleration, so the accelerometer can hold the tilt against gyro scale errors.
+                # (Not with the levelling filter: it needs the attitude carried across a turn by
+                # the gyro alone, which is what makes the bias observable; it allows for the
+                # gyro's scale error itself.)
                 na = math.sqrt(ax * ax + ay * ay + az * az)
                 if abs(na - self._rest_norm) < TURN_ACCEL_TOLERANCE * self._rest_norm:
                     weight = TURN_ACCEL_WEIGHT

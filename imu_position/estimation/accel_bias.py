@@ -15,8 +15,10 @@ one attitude cannot resolve (u and b moving together) stays exactly unobservable
 error-state formulation around the corrected attitude would make it look slightly observable
 after every correction and let the bias wander. Between rests the gyro turns u (u ← C·u with
 C the rotation the orientation filter integrated, sensor frame); b stays. The uncertainty of
-u grows perpendicular to it with the residual gyro bias over time and with the gyro's scale
-and misalignment errors in proportion to the angle turned. After each update the
+u grows perpendicular to it with the residual gyro bias over time, with the gyro's
+cross-axis errors in proportion to the angle turned, and with its scale error in proportion
+to the angle turned about horizontal axes (about the vertical a scale error only turns the
+heading). After each update the
 orientation estimate is turned about a horizontal world axis so that its up is u.
 
 Accelerometer scale and cross-axis errors are not a bias, but at one attitude they act like
@@ -40,7 +42,9 @@ from imu_position.estimation import quaternion as Q
 
 # Prior and model errors (documented in docs/estimator.md).
 TILT_PRIOR_STD = math.radians(10.0)       # before the first rest: attitude essentially unknown
-GYRO_SCALE_UNCERTAINTY = 0.01             # tilt error per radian turned (scale + misalignment)
+GYRO_SCALE_UNCERTAINTY = 0.01             # gyro scale error: tilt error per rad turned about a
+                                          # horizontal axis (a yaw turn's goes into heading)
+GYRO_MISALIGNMENT = 0.005                 # cross-axis error: tilt error per rad turned, any axis
 GYRO_BIAS_RESIDUAL = math.radians(0.01)   # rad/s left after the at-rest gyro bias estimation
 UPDATE_INTERVAL = 0.05                    # s of trusted samples between updates within a rest
 ACCEL_BIAS_RANDOM_WALK = 0.001            # m/s²/√s: slow bias drift (temperature)
@@ -57,6 +61,7 @@ class RestLevelling:
         self.horizon = horizon
         self.bias = [0.0, 0.0, 0.0]
         self.updates = 0
+        self.tilt_var = None            # rad², per horizontal axis, after the last update
         self.P = np.zeros((6, 6))
         self.P[3:, 3:] = np.eye(3) * bias_prior_std ** 2
         self._q_last = None             # attitude estimate at the end of the last rest
@@ -85,7 +90,8 @@ class RestLevelling:
         self._up_start = None
         self._bias_start = None
         self._motion_time = 0.0
-        self._turned = 0.0
+        self._turned_level = 0.0        # rad turned about the vertical
+        self._turned_tilting = 0.0      # rad turned about horizontal axes
 
     # ---- between rests -----------------------------------------------------------------------
     def realign(self) -> None:
@@ -93,10 +99,17 @@ class RestLevelling:
         self._begin_rest_state()
         self._unknown_tilt = True
 
-    def moving(self, dt: float, turned: float) -> None:
-        """Between rests: `turned` is the angle (rad) the gyro integrated during dt."""
+    def moving(self, dt: float, q, wx: float, wy: float, wz: float) -> None:
+        """Between rests: the rate (rad/s, sensor frame) the gyro integrated during dt, q the
+        attitude estimate."""
         self._motion_time += dt
-        self._turned += turned
+        w, x, y, z = q
+        # rate about the vertical: sensor-frame up (third row of R) · ω
+        vertical = (2.0 * (x * z - w * y) * wx + 2.0 * (y * z + w * x) * wy
+                    + (1.0 - 2.0 * (x * x + y * y)) * wz)
+        total2 = wx * wx + wy * wy + wz * wz
+        self._turned_level += abs(vertical) * dt
+        self._turned_tilting += math.sqrt(max(total2 - vertical * vertical, 0.0)) * dt
 
     def end_rest(self, q) -> None:
         """Motion started (q: the attitude estimate now): this rest's measurement is final."""
@@ -142,8 +155,9 @@ class RestLevelling:
             F = np.eye(6)
             F[:3, :3] = C
             P = F @ P @ F.T
-            grow = (GYRO_BIAS_RESIDUAL * self._motion_time) ** 2 + (
-                GYRO_SCALE_UNCERTAINTY * self._turned) ** 2
+            grow = ((GYRO_BIAS_RESIDUAL * self._motion_time) ** 2
+                    + (GYRO_SCALE_UNCERTAINTY * self._turned_tilting) ** 2
+                    + (GYRO_MISALIGNMENT * (self._turned_tilting + self._turned_level)) ** 2)
             P[:3, :3] += across * grow
             up_last = np.array(Q.rotate_inverse(self._q_last, (0.0, 0.0, 1.0)))
             moved = math.acos(max(-1.0, min(1.0, float(up @ up_last))))
@@ -154,7 +168,8 @@ class RestLevelling:
         self._up_start = up
         self._bias_start = list(self.bias)
         self._motion_time = 0.0
-        self._turned = 0.0
+        self._turned_level = 0.0
+        self._turned_tilting = 0.0
 
     def _update(self, dt: float, q):
         g = self.g
@@ -171,6 +186,7 @@ class RestLevelling:
         x = K @ y
         self._P_post = P - K @ PHt.T
         self.updates += 1
+        self.tilt_var = float(np.trace(self._P_post[:3, :3])) / 2.0
         self.bias = [float(v) for v in b0 + x[3:]]
         u = u0 + x[:3]
         u /= np.linalg.norm(u)
@@ -181,11 +197,6 @@ class RestLevelling:
             return None
         angle = math.atan2(s, vz)
         return (vy / s * angle, -vx / s * angle, 0.0)
-
-    def tilt_std(self) -> float:
-        """1σ tilt uncertainty (rad) after the last rest, per horizontal axis."""
-        P = self._P_post if self._P_post is not None else self.P
-        return math.sqrt(max(float(np.trace(P[:3, :3])) / 2.0, 0.0))
 
     # ---- helpers -----------------------------------------------------------------------------
     def corrected(self, ax: float, ay: float, az: float):

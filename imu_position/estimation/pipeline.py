@@ -51,6 +51,7 @@ MAX_SEGMENT_SAMPLES = 2_000_000          # a motion longer than this is correcte
 # Orientation uncertainty model (documented in docs/estimator.md).
 TILT_STD_FLOOR = math.radians(1.3)       # unobservable accelerometer bias: ~1.2-1.4 deg
 YAW_STD_MAG = math.radians(5.0)
+TILT_STD_MIN = math.radians(0.2)         # accelerometer cross-axis errors stay unobserved
 YAW_STD_START = math.radians(0.5)
 YAW_DRIFT_RATE = math.radians(0.01)      # rad/s residual gyro bias after estimation
 GYRO_QUIET_S = 0.5                       # angular-rate quiet this long before bias-in-motion
@@ -409,7 +410,7 @@ class PositionPipeline:
                 q = self.filter.q = lev.apply(q, self._level_step)
                 self._level_step = None
             elif not self.stationary:
-                lev.moving(dt, math.sqrt(iw[0] * iw[0] + iw[1] * iw[1] + iw[2] * iw[2]) * dt)
+                lev.moving(dt, q, iw[0], iw[1], iw[2])
         if self.stationary:
             self._update_offset()
 
@@ -859,6 +860,11 @@ class PositionPipeline:
             yaw_std = YAW_STD_START + YAW_DRIFT_RATE * max(t - self._t_aligned, 0.0)
         cov = _COV_TEMPLATE.copy()
         cov[2, 2] = yaw_std * yaw_std
+        lev = self.levelling
+        if lev is not None and lev.tilt_var is not None:
+            # the levelling filter's tilt variance after the last rest (≈ the bias floor until
+            # turns have revealed the bias)
+            cov[0, 0] = cov[1, 1] = max(lev.tilt_var, TILT_STD_MIN ** 2)
         return cov
 
     def corrected_history(self) -> tuple[np.ndarray, np.ndarray]:

@@ -1,0 +1,134 @@
+"""Levelling at rest with accelerometer-bias estimation (estimation/accel_bias.py), on truth."""
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from imu_position.estimation import quaternion as Q
+from imu_position.estimation.accel_bias import RestLevelling
+from imu_position.estimation.pipeline import PositionPipeline, run_batch
+from imu_position.evaluation import orientation_errors
+from imu_position.simulation import XimuSensorModel, simulate
+from imu_position.simulation.trajectory import build_trajectory, hold, mount_orientation, turn
+
+G = 9.80665
+RATE = 128.0
+
+
+def _rest(lev, q, up_true, bias, seconds, rng, noise=0.05):
+    """Feed `seconds` of at-rest readings g·up + bias + noise; returns the corrected attitude."""
+    dt = 1.0 / RATE
+    for _ in range(int(seconds * RATE)):
+        a = G * up_true + bias + rng.normal(0.0, noise, 3)
+        step = lev.add_rest_sample(dt, *a, q)
+        if step is not None:
+            q = lev.apply(q, step)
+    return q
+
+
+def _tilt_deg(q, up_true):
+    up = np.array(Q.rotate_inverse(q, (0.0, 0.0, 1.0)))
+    return math.degrees(math.acos(min(1.0, float(up @ up_true))))
+
+
+def test_one_attitude_levels_on_the_accelerometer_and_leaves_the_bias_alone():
+    """At one attitude the horizontal bias is unobservable: the tilt follows the accelerometer
+    (error = the bias angle, as for any filter) and the bias estimate takes only the part along
+    gravity."""
+    rng = np.random.default_rng(1)
+    q_true = Q.from_euler_zyx(0.0, math.radians(4.0), math.radians(-3.0))
+    up = np.array(Q.rotate_inverse(q_true, (0.0, 0.0, 1.0)))
+    bias = np.array([0.15, -0.10, 0.08])
+    lev = RestLevelling(G, 0.2, 0.1, 10.0)
+    q = _rest(lev, q_true, up, bias, 2.0, rng)
+    expected = math.degrees(math.asin(np.linalg.norm(bias - (bias @ up) * up) / G))
+    assert _tilt_deg(q, up) == pytest.approx(expected, abs=0.05)
+    b = np.array(lev.bias)
+    assert abs(b @ up - bias @ up) < 0.02                  # along gravity: measured
+    assert np.linalg.norm(b - (b @ up) * up) < 0.01       # across: left at the prior (0)
+
+
+def test_a_yaw_turn_reveals_the_horizontal_bias():
+    """Rest, exact 90° yaw turns, rest: the bias fixed in the sensor frame moves in the world
+    frame, so it separates from the tilt; the tilt error drops well below the bias angle."""
+    rng = np.random.default_rng(2)
+    q_true = Q.from_euler_zyx(0.0, math.radians(2.0), math.radians(1.0))
+    up = np.array(Q.rotate_inverse(q_true, (0.0, 0.0, 1.0)))
+    bias = np.array([0.2, -0.15, 0.05])
+    lev = RestLevelling(G, 0.2, 0.1, 10.0)
+    q = _rest(lev, q_true, up, bias, 1.0, rng)
+    floor = _tilt_deg(q, up)
+    assert floor > 1.2
+    yaw90 = Q.from_rotation_vector(0.0, 0.0, math.pi / 2)
+    for _ in range(3):
+        lev.end_rest(q)
+        # a yaw about the world vertical; the gyro reads it exactly, as a body-frame turn
+        body_turn = Q.multiply(Q.conjugate(q_true), Q.multiply(yaw90, q_true))
+        q_true = Q.multiply(yaw90, q_true)
+        q = Q.normalize(Q.multiply(q, body_turn))
+        for _ in range(int(1.5 * RATE)):
+            lev.moving(1.0 / RATE, q, 0.0, 0.0, math.pi / 3)   # (attitude held for brevity)
+        q = _rest(lev, q_true, np.array(Q.rotate_inverse(q_true, (0.0, 0.0, 1.0))), bias, 1.0,
+                  rng)
+    up = np.array(Q.rotate_inverse(q_true, (0.0, 0.0, 1.0)))
+    # (each turn may itself have tilted the estimate by the gyro's cross-axis error, 0.5 % of
+    # the angle, so one turn does not settle it; three bring it to under half)
+    assert _tilt_deg(q, up) < 0.5 * floor
+    b = np.array(lev.bias)
+    across = lambda v: v - (v @ up) * up
+    assert np.linalg.norm(across(b - bias)) < 0.5 * np.linalg.norm(across(bias))
+
+
+def _square_of_turns(rate):
+    """A gantry turning 90° on the spot four times, with rests (no translation)."""
+    segs = [hold(2.0)]
+    for _ in range(4):
+        segs.append(turn((0, 0, 1), 90.0, rate_dps=60.0, accel_dps2=240.0, is_step=False))
+        segs.append(hold(1.5))
+    return build_trajectory(segs, rate, mount_orientation(2.0, 1.0, 0.0), name='turns')
+
+
+@pytest.mark.parametrize('seed', [0, 1, 2])
+def test_turning_on_the_spot_gets_below_the_accelerometer_bias_floor(seed):
+    """The x-IMU model with a 30 mg accelerometer bias: levelling on the accelerometer alone
+    (accel_bias_estimation false, the old behaviour) keeps a tilt error of about the bias angle;
+    the default learns the bias from the turns and ends well below it, and says so in the
+    published covariance."""
+    model = replace(XimuSensorModel(), accel_bias_sigma=0.03)
+    sim = simulate(_square_of_turns(RATE), seed=seed, model=model)
+    last_rest = sim.truth.t > sim.truth.t[-1] - 1.0
+    old = run_batch(sim.log, {'accel_bias_estimation': False})
+    new = run_batch(sim.log, {})
+    tilt_old, _ = orientation_errors(old.orientation[last_rest], sim.truth.orientation[last_rest])
+    tilt_new, _ = orientation_errors(new.orientation[last_rest], sim.truth.orientation[last_rest])
+    bias = np.asarray(sim.meta['errors']['accel_bias']) * G
+    up = np.array(Q.rotate_inverse(tuple(sim.truth.orientation[-1]), (0.0, 0.0, 1.0)))
+    floor = math.degrees(np.linalg.norm(bias - (bias @ up) * up) / G)
+    assert tilt_old.mean() > 0.6 * floor
+    assert tilt_new.mean() < max(0.4 * floor, 0.35)
+    assert tilt_new.mean() < 0.6 * tilt_old.mean()
+
+    pipe = PositionPipeline({})
+    covs = []
+    for s in sim.log.samples():
+        est = pipe.update(s)
+        covs.append(est.orientation_covariance[0, 0])
+    assert math.degrees(math.sqrt(covs[int(1.9 * RATE)])) > 0.9       # before any turn
+    assert math.degrees(math.sqrt(covs[-1])) < 0.7                     # after four
+
+
+def test_levelling_off_and_on_agree_where_nothing_turns():
+    """Without turns the bias is unobservable: the levelling filter gives the same tilt as
+    levelling on the at-rest mean (within noise), on a tilted static log."""
+    sim = simulate('long_static', seed=3, rate_hz=RATE)
+    n = int(20 * RATE)
+    from imu_position.data import ImuLog
+    log = ImuLog(sim.log.t[:n], sim.log.gyro[:n], sim.log.accel[:n], sim.log.mag[:n], RATE)
+    old = run_batch(log, {'accel_bias_estimation': False})
+    new = run_batch(log, {})
+    sel = slice(int(2 * RATE), n)
+    t_old, _ = orientation_errors(old.orientation[sel], sim.truth.orientation[:n][sel])
+    t_new, _ = orientation_errors(new.orientation[sel], sim.truth.orientation[:n][sel])
+    assert abs(t_new.mean() - t_old.mean()) < 0.05
+    assert np.allclose(new.position, 0.0, atol=1e-3)

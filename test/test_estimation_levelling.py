@@ -132,3 +132,28 @@ def test_levelling_off_and_on_agree_where_nothing_turns():
     t_new, _ = orientation_errors(new.orientation[sel], sim.truth.orientation[:n][sel])
     assert abs(t_new.mean() - t_old.mean()) < 0.05
     assert np.allclose(new.position, 0.0, atol=1e-3)
+
+
+def test_better_up_also_corrects_the_alignment_heading():
+    """Without a magnetometer, heading 0 is defined by the alignment (sensor x's horizontal
+    projection along world +x). At a steep mounting a biased up puts that reference off too;
+    once the turns reveal the bias, the heading gets corrected with the tilt. Gyro errors are off,
+    so what is left is that reference error."""
+    model = replace(XimuSensorModel(), accel_bias_sigma=0.03, gyro_scale_sigma=0.0,
+                    gyro_misalignment_sigma=0.0, gyro_bias_sigma=0.0, gyro_bias_instability=0.0)
+    segs = [hold(2.0)]
+    for _ in range(4):
+        segs.append(turn((0, 0, 1), 90.0, rate_dps=60.0, accel_dps2=240.0, is_step=False))
+        segs.append(hold(1.5))
+    traj = build_trajectory(segs, RATE, mount_orientation(20.0, -15.0, 0.0), name='steep turns')
+    errs_old, errs_new = [], []
+    for seed in range(3):
+        sim = simulate(traj, seed=seed, model=model)
+        last_rest = sim.truth.t > sim.truth.t[-1] - 1.0
+        for params, out in (({'accel_bias_estimation': False}, errs_old), ({}, errs_new)):
+            r = run_batch(sim.log, params)
+            _, heading = orientation_errors(r.orientation[last_rest],
+                                            sim.truth.orientation[last_rest])
+            out.append(np.sqrt(np.mean(heading ** 2)))
+    assert np.mean(errs_old) > 0.2
+    assert np.mean(errs_new) < 0.6 * np.mean(errs_old)

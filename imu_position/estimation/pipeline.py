@@ -207,6 +207,7 @@ class PositionPipeline:
         self._rate_quiet_time = 0.0
         self._zaru_held: deque = deque()
         self._level_step = None           # levelling correction due at the next sample
+        self._q_align = None              # attitude set by the last alignment (heading reference)
 
     def reset(self) -> None:
         """Zero position and velocity and re-align from the next samples (biases are kept)."""
@@ -261,6 +262,7 @@ class PositionPipeline:
         mag = [v / nm for v in sm] if nm and p['use_magnetometer'] else None
         lev = self.levelling
         self.filter.reset(initial_attitude(lev.corrected(*acc) if lev else acc, mag))
+        self._q_align = self.filter.q
         if lev is not None:
             lev.realign()
         duration = max(t - self._t_aligned, 1e-9)
@@ -407,7 +409,7 @@ class PositionPipeline:
                                accel_weight=weight, mag_weight=1.0)
         if lev is not None:
             if self._level_step is not None:      # the levelling update of the last sample
-                q = self.filter.q = lev.apply(q, self._level_step)
+                q = self.filter.q = self._apply_levelling(q, self._level_step)
                 self._level_step = None
             elif not self.stationary:
                 lev.moving(dt, q, iw[0], iw[1], iw[2])
@@ -700,6 +702,23 @@ class PositionPipeline:
         self._lookback.clear()
         self._speed_before_pulse = 0.0
         return out
+
+    def _apply_levelling(self, q, step):
+        """Apply a levelling update: tilt the estimate about a world horizontal axis by `step`.
+
+        Without a magnetometer the heading is defined by the alignment (yaw 0: sensor x's
+        horizontal projection along world +x), computed from the up the estimate had then.
+        When the levelling filter finds a better up, that reference moves too: the estimate is
+        rebuilt as the alignment attitude from the better up (carried back through what the
+        gyro turned since) followed by that same turn, which corrects the tilt the same way and
+        the heading the alignment got wrong with it."""
+        q_tilted = self.levelling.apply(q, step)
+        if self.params['use_magnetometer'] or self._q_align is None:
+            return q_tilted
+        turned = Q.multiply(Q.conjugate(self._q_align), q)        # q = q_align ⊗ turned
+        up_then = Q.rotate(turned, Q.rotate_inverse(q_tilted, (0.0, 0.0, 1.0)))
+        self._q_align = initial_attitude(up_then)
+        return Q.normalize(Q.multiply(self._q_align, turned))
 
     def _tilt_error(self) -> np.ndarray:
         """World rotation vector (horizontal) that takes the estimate's up to the last rest's."""

@@ -843,7 +843,8 @@ class PositionPipeline:
                                   r[2] + k * (az - r[2])]
         self._rest_norm = math.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2])
         lev = self.levelling
-        if lev is not None:
+        # (as for the at-rest correction without it: not when |at-rest mean| is far from g)
+        if lev is not None and abs(self._rest_norm - p['g']) <= p['accel_rejection'] * p['g']:
             self._level_step = lev.add_rest_sample(dt, ax, ay, az, self.filter.q)
 
     def _realign(self, accel, mag, t) -> None:

@@ -36,6 +36,7 @@ import numpy as np
 
 from imu_position.data import ImuLog, ImuSample
 from imu_position.estimation import quaternion as Q
+from imu_position.estimation.accel_bias import RestLevelling
 from imu_position.estimation.conditioning import StreamingLowPass
 from imu_position.estimation.config import ESTIMATOR_PARAMETERS, cross_check
 from imu_position.estimation.drift import correct_segment, tilt_drift_errors
@@ -51,6 +52,7 @@ MAX_SEGMENT_SAMPLES = 2_000_000          # a motion longer than this is correcte
 # Orientation uncertainty model (documented in docs/estimator.md).
 TILT_STD_FLOOR = math.radians(1.3)       # unobservable accelerometer bias: ~1.2-1.4 deg
 YAW_STD_MAG = math.radians(5.0)
+TILT_STD_MIN = math.radians(0.2)         # accelerometer cross-axis errors stay unobserved
 YAW_STD_START = math.radians(0.5)
 YAW_DRIFT_RATE = math.radians(0.01)      # rad/s residual gyro bias after estimation
 GYRO_QUIET_S = 0.5                       # angular-rate quiet this long before bias-in-motion
@@ -183,6 +185,17 @@ class PositionPipeline:
         self._quiet_stat = quiet_rate * quiet_rate                   # gyro_stat below: quiet
         self._quiet_rate2 = 25.0 * quiet_rate * quiet_rate          # |ω|² now below: quiet
         self._accel_gate = p['deadband'] if p['deadband'] > 0.0 else p['stationary_acc_threshold']
+        self._configure_levelling(p)
+
+    def _configure_levelling(self, p: dict) -> None:
+        """The bias-aware levelling at rest (accel_bias.py), kept across resets like the gyro bias."""
+        args = (p['g'], p['accel_bias_prior'], p['accel_model_error'], p['acc_offset_time_constant'])
+        if not p['accel_bias_estimation']:
+            self.levelling = None
+        elif getattr(self, 'levelling', None) is None:
+            self.levelling = RestLevelling(*args)
+        else:
+            self.levelling.configure(*args)
 
     def set_parameters(self, changes: dict) -> None:
         """Validate the whole new set, then apply it without a restart (or raise ParameterError)."""
@@ -223,6 +236,8 @@ class PositionPipeline:
         self._rail_count = 0
         self._rate_quiet_time = 0.0
         self._zaru_held: deque = deque()
+        self._level_step = None           # levelling correction due at the next sample
+        self._q_align = None              # attitude set by the last alignment (heading reference)
 
     def reset(self) -> None:
         """Zero position and velocity and re-align from the next samples (biases are kept)."""
@@ -258,6 +273,7 @@ class PositionPipeline:
                            1 if mag else 0]
         self._rest_acc = None
         self._rest_weight = 0.0
+        self._level_step = None
 
     def _accumulate_alignment(self, gx, gy, gz, ax, ay, az, mag) -> None:
         s = self._align_sum
@@ -274,7 +290,11 @@ class PositionPipeline:
         p = self.params
         acc = [v / n for v in sa]
         mag = [v / nm for v in sm] if nm and p['use_magnetometer'] else None
-        self.filter.reset(initial_attitude(acc, mag))
+        lev = self.levelling
+        self.filter.reset(initial_attitude(lev.corrected(*acc) if lev else acc, mag))
+        self._q_align = self.filter.q
+        if lev is not None:
+            lev.realign()
         duration = max(t - self._t_aligned, 1e-9)
         if p['gyro_bias_estimation'] and n > 1:
             # the first sample's gyro was not summed
@@ -385,22 +405,28 @@ class PositionPipeline:
         # -- orientation --
         b = self.gyro_bias
         wx, wy, wz = gx - b[0], gy - b[1], gz - b[2]
+        lev = self.levelling
         if self.stationary:
             tilt = self._rest_acc                 # at-rest mean, samples ≥ one window old
-            weight = 1.0 if tilt is not None else 0.0
+            # (with the levelling filter the at-rest correction is its update, in
+            # _trust_stationary_sample)
+            weight = 1.0 if tilt is not None and lev is None else 0.0
         else:
             tilt = None
             weight = p['moving_accel_weight']
             d = self.detector
-            if (TURN_ACCEL_WEIGHT > weight and d.gyro_stat > self._turning_stat
+            if (lev is None and TURN_ACCEL_WEIGHT > weight and d.gyro_stat > self._turning_stat
                     and self._rest_norm > 0.0):
                 # Turning on the spot (a gantry): |a| equal to its at-rest value means no linear
                 # acceleration, so the accelerometer can hold the tilt against gyro scale errors.
+                # (Not with the levelling filter: it needs the attitude carried across a turn by
+                # the gyro alone, which is what makes the bias observable; it allows for the
+                # gyro's scale error itself.)
                 na = math.sqrt(ax * ax + ay * ay + az * az)
                 if abs(na - self._rest_norm) < TURN_ACCEL_TOLERANCE * self._rest_norm:
                     weight = TURN_ACCEL_WEIGHT
         if tilt is None:
-            tilt = (ax, ay, az)
+            tilt = (ax, ay, az) if lev is None else lev.corrected(ax, ay, az)
         if weight > 0.0:
             na = math.sqrt(tilt[0] * tilt[0] + tilt[1] * tilt[1] + tilt[2] * tilt[2])
             if abs(na - g) > p['accel_rejection'] * g:
@@ -411,6 +437,12 @@ class PositionPipeline:
             iwx, iwy, iwz = wx, wy, wz
         # (positional: ..., dt, accel_weight, mag_weight)
         q = self.filter.update(iwx, iwy, iwz, tilt[0], tilt[1], tilt[2], use_mag, dt, weight, 1.0)
+        if lev is not None:
+            if self._level_step is not None:      # the levelling update of the last sample
+                q = self.filter.q = self._apply_levelling(q, self._level_step)
+                self._level_step = None
+            elif not self.stationary:
+                lev.moving(dt, q, iwx, iwy, iwz)
         if self.stationary:
             self._update_offset()
 
@@ -477,6 +509,8 @@ class PositionPipeline:
         else:
             if was_stationary:
                 self._pending.clear()          # may hold the onset of this motion
+                if self.levelling is not None:
+                    self.levelling.end_rest(self.filter.q)
                 self._q_rest = self.filter.q
                 self._segment_t0 = t - sum(e[1] for e in self._lookback)
                 self._last_accelerating_t = t
@@ -694,9 +728,30 @@ class PositionPipeline:
         self._speed_before_pulse = 0.0
         return out
 
+    def _apply_levelling(self, q, step):
+        """Apply a levelling update: tilt the estimate about a world horizontal axis by `step`.
+
+        Without a magnetometer the heading is defined by the alignment (yaw 0: sensor x's
+        horizontal projection along world +x), computed from the up the estimate had then.
+        When the levelling filter finds a better up, that reference moves too: the estimate is
+        rebuilt as the alignment attitude from the better up (carried back through what the
+        gyro turned since) followed by that same turn, which corrects the tilt the same way and
+        the heading the alignment got wrong with it."""
+        q_tilted = self.levelling.apply(q, step)
+        if self.params['use_magnetometer'] or self._q_align is None:
+            return q_tilted
+        turned = Q.multiply(Q.conjugate(self._q_align), q)        # q = q_align ⊗ turned
+        up_then = Q.rotate(turned, Q.rotate_inverse(q_tilted, (0.0, 0.0, 1.0)))
+        self._q_align = initial_attitude(up_then)
+        return Q.normalize(Q.multiply(self._q_align, turned))
+
     def _tilt_error(self) -> np.ndarray:
-        """World rotation vector (horizontal) that takes the estimate's up to the at-rest mean's."""
-        vx, vy, vz = Q.rotate(self.filter.q, self._rest_acc)
+        """World rotation vector (horizontal) that takes the estimate's up to the last rest's."""
+        # The estimate's own up when that rest ended: what it turned since is the drift. (The
+        # at-rest mean itself would add whatever the filter had not converged to, or, with the
+        # levelling filter, the accelerometer bias it found.)
+        ref = Q.rotate_inverse(self._q_rest, (0.0, 0.0, 1.0))
+        vx, vy, vz = Q.rotate(self.filter.q, ref)
         s = math.hypot(vx, vy)
         if s < 1e-12:
             return np.zeros(3)
@@ -810,6 +865,10 @@ class PositionPipeline:
             self._rest_acc = r = [r[0] + k * (ax - r[0]), r[1] + k * (ay - r[1]),
                                   r[2] + k * (az - r[2])]
         self._rest_norm = math.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2])
+        lev = self.levelling
+        # (as for the at-rest correction without it: not when |at-rest mean| is far from g)
+        if lev is not None and abs(self._rest_norm - p['g']) <= p['accel_rejection'] * p['g']:
+            self._level_step = lev.add_rest_sample(dt, ax, ay, az, self.filter.q)
 
     def _realign(self, accel, mag, t) -> None:
         self.stats['realigns'] += 1
@@ -848,6 +907,11 @@ class PositionPipeline:
             yaw_std = YAW_STD_START + YAW_DRIFT_RATE * max(t - self._t_aligned, 0.0)
         cov = _COV_TEMPLATE.copy()
         cov[2, 2] = yaw_std * yaw_std
+        lev = self.levelling
+        if lev is not None and lev.tilt_var is not None:
+            # the levelling filter's tilt variance after the last rest (≈ the bias floor until
+            # turns have revealed the bias)
+            cov[0, 0] = cov[1, 1] = max(lev.tilt_var, TILT_STD_MIN ** 2)
         return cov
 
     def corrected_history(self) -> tuple[np.ndarray, np.ndarray]:

@@ -101,6 +101,7 @@ class Watcher:
         self.outputs = 0
         self.first_stamp_ns = self.last_stamp_ns = None
         self.estimator_status: dict = {}
+        self.calibrator_status: dict = {}
         self.driver_status: dict = {}
         self.tag = tag
         self.sub = (self.node.create_subscription(Imu, f'/{tag}/imu/data', self._on_output, qos)
@@ -126,6 +127,8 @@ class Watcher:
                 self.estimator_status = values
             elif 'x-IMU' in s.name:
                 self.driver_status = values
+            elif 'calibration' in s.name:
+                self.calibrator_status = values
 
     def _spin(self):
         ex = self.rclpy.executors.SingleThreadedExecutor()
@@ -192,6 +195,12 @@ def run(minutes: float, rate_factor: float = 0.0, domain: int = 28, workdir: str
                     and graph.count_publishers(f'/{tag}/imu/calibrated/data_raw') >= 1
                     and graph.count_subscribers(f'/{tag}/imu/calibrated/data_raw') >= 1, 30):
             raise RuntimeError('the calibrator and the estimator did not come up')
+        # The graph knowing both ends is not the calibrator's writer matching the estimator's
+        # reader: until it does, the first samples are lost (the pace gate then times out
+        # and lets the next window through). Wait until the calibrator reports the match.
+        if not wait(lambda: int(watcher.calibrator_status.get('output_subscribers', 0)) >= 1
+                    and int(watcher.estimator_status.get('input_publishers', 0)) >= 1, 30):
+            raise RuntimeError('the calibrator -> estimator link did not connect')
         start('driver', ['-p', 'source:=file', '-p', f'log_file:={log_path}',
                          '-p', f'rate_factor:={float(rate_factor)}',
                          '-p', 'wait_for_subscribers:=1', '-p', 'shutdown_when_done:=true']

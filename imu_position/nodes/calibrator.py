@@ -135,8 +135,9 @@ class CalibratorNode(Node):
                                               own_qos(RELIABLE_SENSOR_QOS),
                                               qos_overriding_options=qos_overrides())
         self._coverage_pub = self.create_publisher(Float32, '~/coverage', 10)
-        self.create_subscription(Imu, 'imu/data_raw', self._on_imu, own_qos(_INPUT_QOS),
-                                 qos_overriding_options=qos_overrides())
+        self._imu_sub = self.create_subscription(Imu, 'imu/data_raw', self._on_imu,
+                                                 own_qos(_INPUT_QOS),
+                                                 qos_overriding_options=qos_overrides())
         self.create_subscription(MagneticField, 'imu/mag', self._on_mag, own_qos(_INPUT_QOS),
                                  qos_overriding_options=qos_overrides())
         self.create_service(Trigger, '~/start_collection', self._start_collection)
@@ -317,6 +318,9 @@ class CalibratorNode(Node):
             ('mag_messages', str(self.received_mag)),
             ('imu_nonfinite', str(self.nonfinite_imu)),
             ('mag_nonfinite', str(self.nonfinite_mag)),
+            # matched DDS peers: a chain whose links are not connected loses its first samples
+            ('input_publishers', str(self._imu_sub.get_publisher_count())),
+            ('output_subscribers', str(self._imu_pub.get_subscription_count())),
             ('collected_mag', str(len(self._collection.mag))),
             ('collected_inertial', str(len(self._collection.inertial))),
             ('last_fit', self._last_fit[0]),

@@ -263,8 +263,9 @@ class EstimatorNode(Node):
         self._tf_msg = TransformStamped()
 
         qos_in = input_qos(values['input_queue_depth'])
-        self.create_subscription(Imu, 'imu/data_raw', self._on_imu, own_qos(qos_in),
-                                 qos_overriding_options=qos_overrides())
+        self._imu_sub = self.create_subscription(Imu, 'imu/data_raw', self._on_imu,
+                                                 own_qos(qos_in),
+                                                 qos_overriding_options=qos_overrides())
         self.create_subscription(MagneticField, 'imu/mag', self._on_mag, own_qos(qos_in),
                                  qos_overriding_options=qos_overrides())
         self.create_service(Trigger, '~/reset', self._on_reset)
@@ -620,7 +621,9 @@ class EstimatorNode(Node):
         grown += [k for k in _NODE_REJECTIONS if counters[k] > previous.get(f'node.{k}', 0)]
         if grown:
             problems.append('rejected input since the last report: ' + ', '.join(grown))
-        values = [('input_rate_hz', f'{self._input_rate:.1f}'), ('path_length', str(path_length)),
+        values = [('input_rate_hz', f'{self._input_rate:.1f}'),
+                  ('input_publishers', str(self._imu_sub.get_publisher_count())),
+                  ('path_length', str(path_length)),
                   ('stationary', str(self._stationary)),
                   ('stamp_fallbacks', str(self._sample_clock.fallbacks)),
                   ('processing_us_mean', f'{busy_mean * 1e6:.0f}'),

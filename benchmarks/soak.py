@@ -186,6 +186,10 @@ def run(minutes: float, rate_factor: float = 0.0, domain: int = 28, workdir: str
         if reliable_inputs:
             for topic in ('imu/data_raw', 'imu/mag', 'imu/calibrated/data_raw', 'imu/calibrated/mag'):
                 reliable += ['-p', f'qos_overrides./{tag}/{topic}.subscription.reliability:=reliable']
+            # a sample lost in transport is re-sent after the writer's next heartbeat (up to
+            # 3 s in Fast DDS): the calibrator's keep-last output history must still hold it
+            for topic in ('imu/calibrated/data_raw', 'imu/calibrated/mag'):
+                reliable += ['-p', f'qos_overrides./{tag}/{topic}.publisher.depth:=4096']
         start('calibrator', ['-p', 'calibration_file:=""'] + reliable)
         start('estimator', reliable + ['-r', 'imu/data_raw:=imu/calibrated/data_raw',
                             '-r', 'imu/mag:=imu/calibrated/mag', '-p', 'path_publish_period:=0.0',

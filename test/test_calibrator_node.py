@@ -131,10 +131,14 @@ def test_collect_fit_save_and_apply(rclpy_context, make_calibrator, tmp_path):
         reply = bench.call('fit_and_save')
         assert reply.success, reply.message
         assert 'accelerometer' in reply.message and 'six orientations' in reply.message
-        # ... and after it: OK, naming what was fitted
-        n = len(bench.diagnostics)
-        assert wait_for(lambda: len(bench.diagnostics) > n, timeout=10)
-        after = bench.diagnostics.messages[-1].status[0]
+        # ... and after it: OK, naming what was fitted (the first report that knows the fit)
+        def after_fit():
+            for m in reversed(bench.diagnostics.messages):
+                if any(kv.key == 'last_fit' and kv.value == 'ok' for kv in m.status[0].values):
+                    return m.status[0]
+            return None
+        assert wait_for(lambda: after_fit() is not None, timeout=10)
+        after = after_fit()
         values = {kv.key: kv.value for kv in after.values}
         assert after.level == after.OK, after.message
         assert 'calibrated: magnetometer, gyro' in after.message

@@ -253,7 +253,9 @@ def _quiet(rig, window=0.3):
 def test_calibrator_passes_faulty_messages_on_unchanged_and_keeps_running(rclpy_context, bench):
     log, moving, clean = bench
     node = CalibratorNode(context=rclpy_context,
-                          parameter_overrides=[Parameter('calibration_file', value='')]
+                          # no periodic report: the one asked for below sees every fault
+                          parameter_overrides=[Parameter('calibration_file', value=''),
+                                               Parameter('diagnostics_period', value=3600.0)]
                           + [Parameter(k, value=v) for k, v in RELIABLE_INPUT.items()])
     rig = Rig(rclpy_context, node, 'imu/calibrated/data_raw', lambda: node.received_imu)
     with rig:

@@ -189,7 +189,8 @@ def position_chain(log: ImuLog, orientation: np.ndarray, params: Optional[dict] 
     """Live PositionPipeline with `orientation` replayed in place of its filter.
     Returns (position (N, 3), orientation actually used (N, 4), stationary (N,))."""
     from imu_position.estimation.pipeline import PositionPipeline
-    pipe = PositionPipeline(params or {}, history_limit=0)
+    # (the python engine: its filter object is what gets replaced)
+    pipe = PositionPipeline(dict(params or {}, engine='python'), history_limit=0)
     pipe.filter = ReplayOrientation(orientation)
     pipe.levelling = None     # part of the pipeline's orientation filter: the peer replaces it
     n = len(log)

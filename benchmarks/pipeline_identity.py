@@ -2,6 +2,10 @@
 
     .venv/bin/python benchmarks/pipeline_identity.py save /tmp/before.pkl     # on the old code
     .venv/bin/python benchmarks/pipeline_identity.py compare /tmp/before.pkl  # on the new code
+    ... compare /tmp/before.pkl --engine compiled   # python (default), compiled or both
+
+save always runs the python engine (the reference); compare runs the engine(s) asked for
+against it, each with its own report.
 
 For speed work, where every output must stay the same bit for bit. Runs run_batch (live, and
 with corrected=True) on the simulated scenarios paper_bench, square_2d, rotation_sweep,
@@ -75,8 +79,9 @@ def cases():
     yield 'faulty/free_mag', bad, {'motion_model': 'free', 'use_magnetometer': True}
 
 
-def run_case(name, log, params) -> dict:
+def run_case(name, log, params, engine='python') -> dict:
     from imu_position.estimation.pipeline import PositionPipeline, run_batch
+    params = dict(params, engine=engine)
     out = {}
     r = run_batch(log, params)
     for k in ('position', 'orientation', 'velocity', 'stationary', 'linear_acceleration'):
@@ -131,22 +136,31 @@ def compare(ref: dict, new: dict) -> int:
 
 
 def main(argv=None) -> int:
-    argv = sys.argv[1:] if argv is None else argv
-    if len(argv) != 2 or argv[0] not in ('save', 'compare'):
-        print(__doc__.splitlines()[3].strip())
-        return 2
+    import argparse
     import logging
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument('action', choices=('save', 'compare'))
+    ap.add_argument('file')
+    ap.add_argument('--engine', choices=('python', 'compiled', 'both'), default='python',
+                    help='engine(s) that compare runs (save: always python)')
+    args = ap.parse_args(sys.argv[1:] if argv is None else argv)
     logging.getLogger('imu_position').setLevel(logging.ERROR)   # the fault case's warnings
-    results = {}
-    for name, log, params in cases():
-        results.update(run_case(name, log, params))
-    if argv[0] == 'save':
-        with open(argv[1], 'wb') as f:
-            pickle.dump(results, f)
-        print(f'saved {len(results)} outputs to {argv[1]}')
-        return 0
-    with open(argv[1], 'rb') as f:
-        return compare(pickle.load(f), results)
+    engines = (['python'] if args.action == 'save' or args.engine == 'python' else
+               ['compiled'] if args.engine == 'compiled' else ['python', 'compiled'])
+    status = 0
+    for engine in engines:
+        results = {}
+        for name, log, params in cases():
+            results.update(run_case(name, log, params, engine))
+        if args.action == 'save':
+            with open(args.file, 'wb') as f:
+                pickle.dump(results, f)
+            print(f'saved {len(results)} outputs to {args.file}')
+            return 0
+        with open(args.file, 'rb') as f:
+            print(f'engine {engine}:')
+            status |= compare(pickle.load(f), results)
+    return status
 
 
 if __name__ == '__main__':

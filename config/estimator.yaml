@@ -5,6 +5,11 @@
 estimator:
   ros__parameters:
     # --- estimation core
+    # implementation of the per-sample pipeline: compiled (numba, estimation/kernel.py; the
+    # first process compiles it once into numba's cache), python (the reference), or auto
+    # (compiled when numba imports, else python; logged). Both give the same numbers; start-up
+    # only. One of auto, compiled, python
+    engine: "auto"
     # world frame of the outputs: enu (REP 103) or ned one of enu, ned
     world_frame: "enu"
     # orientation filter: complementary (the paper, on quaternions), mahony or madgwick one of

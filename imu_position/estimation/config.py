@@ -15,7 +15,15 @@ from imu_position.units import STANDARD_GRAVITY
 FILTER_TYPES = ('complementary', 'mahony', 'madgwick')
 MOTION_MODELS = ('free', 'cruise')
 
+ENGINES = ('auto', 'compiled', 'python')
+
 ESTIMATOR_PARAMETERS: tuple[ParameterSpec, ...] = (
+    # --- engine ---
+    ParameterSpec('engine', 'auto', 'implementation of the per-sample pipeline: compiled (numba, '
+                  'estimation/kernel.py, about 20x faster; the first process compiles it once '
+                  'into numba\'s cache), python (the reference), or auto (compiled when numba '
+                  'imports, else python; logged). Both give the same numbers; start-up only',
+                  choices=ENGINES, read_only=True),
     # --- orientation ---
     ParameterSpec('world_frame', 'enu', 'world frame of the outputs: enu (REP 103) or ned',
                   choices=('enu', 'ned')),

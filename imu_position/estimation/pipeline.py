@@ -131,8 +131,49 @@ def _finite3(v) -> bool:
             and math.isfinite(v[2]))
 
 
+_ENGINES_LOGGED: set = set()
+
+
+def resolve_engine(requested: str = 'auto') -> str:
+    """The engine a pipeline with parameter engine=`requested` runs on: 'compiled' (numba,
+    compiled_pipeline.py) or 'python' (this module). 'auto' is compiled when numba imports;
+    'compiled' without numba is a ParameterError. Logs the choice once per process."""
+    spec = next(s for s in ESTIMATOR_PARAMETERS if s.name == 'engine')
+    requested = spec.coerce(requested)
+    if requested == 'python':
+        return 'python'
+    try:
+        import numba  # noqa: F401  (the kernel itself compiles, or loads its cache, on first use)
+    except ImportError as exc:
+        if requested == 'compiled':
+            raise ParameterError(f"engine 'compiled' needs numba, which does not import here "
+                                 f"({exc}); install numba or use engine 'auto' or 'python'"
+                                 ) from None
+        if 'python' not in _ENGINES_LOGGED:
+            _ENGINES_LOGGED.add('python')
+            LOG.info('estimator engine: python (numba does not import: %s)', exc)
+        return 'python'
+    if 'compiled' not in _ENGINES_LOGGED:
+        _ENGINES_LOGGED.add('compiled')
+        LOG.info('estimator engine: compiled (numba %s)', numba.__version__)
+    return 'compiled'
+
+
 class PositionPipeline:
-    """Streaming orientation and position. See the module docstring for the chain."""
+    """Streaming orientation and position. See the module docstring for the chain.
+
+    PositionPipeline(params) is the compiled engine (compiled_pipeline.CompiledPositionPipeline,
+    a subclass with the same API and numbers) when params['engine'] resolves to 'compiled';
+    this class's own code is the 'python' engine, the reference."""
+
+    engine = 'python'
+
+    def __new__(cls, params: Optional[dict] = None, *args, **kwargs):
+        if cls is PositionPipeline and resolve_engine((params or {}).get('engine', 'auto')) \
+                == 'compiled':
+            from imu_position.estimation.compiled_pipeline import CompiledPositionPipeline
+            return super().__new__(CompiledPositionPipeline)
+        return super().__new__(cls)
 
     def __init__(self, params: Optional[dict] = None,
                  history_limit: Optional[int] = DEFAULT_HISTORY_LIMIT):
@@ -200,6 +241,8 @@ class PositionPipeline:
     def set_parameters(self, changes: dict) -> None:
         """Validate the whole new set, then apply it without a restart (or raise ParameterError)."""
         new = validate(ESTIMATOR_PARAMETERS, changes, base=self.params, cross_check=cross_check)
+        if new['engine'] != self.params['engine']:
+            raise ParameterError('engine is read-only: it is chosen when the pipeline starts')
         self._configure(new)
 
     # ---- state ---------------------------------------------------------------------------
@@ -946,6 +989,9 @@ def run_batch(log: ImuLog, params: Optional[dict] = None, mode: str = 'live',
         return run_paper(log, params, progress=progress)
     if mode != 'live':
         raise ParameterError(f"mode must be 'live' or 'paper', got {mode!r}")
+    if resolve_engine((params or {}).get('engine', 'auto')) == 'compiled':
+        from imu_position.estimation.compiled_pipeline import run_batch_compiled
+        return run_batch_compiled(log, params, corrected, progress)
     n = len(log)
     pipe = PositionPipeline(params, history_limit=n + 1 if corrected else 0)
     t_out = np.asarray(log.t, float).copy()

@@ -1,0 +1,396 @@
+"""The compiled engine: PositionPipeline's API over kernel.py's numba step.
+
+CompiledPositionPipeline is what PositionPipeline(params) returns when the `engine`
+parameter resolves to 'compiled' (see resolve_engine). It keeps the Python engine's
+public API (update, set_parameters, reset, stats, gyro_bias, acc_offset, params,
+corrected_history, filter.name / filter.q, lowpass, detector.window) and gives the same
+numbers sample for sample (test/test_estimation_compiled.py). The state lives in the
+kernel's arrays; Python only handles the rare events the kernel stops for: a full buffer
+(grown here), a low-pass redesign (scipy, here), log lines (the same texts as
+pipeline.py), and building the SegmentCorrection of an update().
+"""
+from __future__ import annotations
+
+import logging
+import math
+from typing import Callable, Optional
+
+import numpy as np
+
+from imu_position.data import ImuLog, ImuSample
+from imu_position.estimation import kernel as K
+from imu_position.estimation.conditioning import StreamingLowPass
+from imu_position.estimation.config import ESTIMATOR_PARAMETERS, cross_check
+from imu_position.estimation.pipeline import (DEFAULT_HISTORY_LIMIT, GYRO_QUIET_RATE, LOG,
+                                              BatchResult, Estimate, PositionPipeline,
+                                              SegmentCorrection, _finite3, _plain,
+                                              _rows_to_frame)
+from imu_position.estimation.orientation import WorldFrame
+from imu_position.parameters import ParameterError, validate
+
+FILTER_CODES = {'complementary': 0, 'mahony': 1, 'madgwick': 2}
+_GROWABLE = ('_DB', '_PB', '_LB', '_GB', '_ZB', '_HB', '_SEG', '_DPH')   # kernel B_* order
+_RINGS = {0: K.I_DB_HEAD, 1: K.I_PB_HEAD, 2: K.I_LB_HEAD, 3: K.I_GB_HEAD, 4: K.I_ZB_HEAD,
+          5: K.I_HB_HEAD}
+_LINEAR = {6: K.I_SEG_N, 7: K.I_DPH_N}
+_OPTIONAL_STATS = (('zero_rate_samples', K.I_ZERO_RATE_SAMPLES), ('relevels', K.I_RELEVELS),
+                   ('pulses_undone', K.I_PULSES_UNDONE), ('pulses_on_rail', K.I_PULSES_ON_RAIL))
+_STATS = (('samples', K.I_SAMPLES), ('accepted', K.I_ACCEPTED),
+          ('rejected_nonfinite', K.I_REJ_NONFINITE), ('rejected_mag_nonfinite', K.I_REJ_MAG),
+          ('dt_resets', K.I_DT_RESETS), ('gaps', K.I_GAPS), ('realigns', K.I_REALIGNS),
+          ('corrections', K.I_CORRECTIONS), ('stationary_periods', K.I_STATIONARY_PERIODS))
+
+
+class _FilterView:
+    """pipe.filter of the compiled engine: the selected filter's name and attitude."""
+
+    def __init__(self, pipe: 'CompiledPositionPipeline'):
+        self._pipe = pipe
+
+    @property
+    def name(self) -> str:
+        return self._pipe.params['filter_type']
+
+    @property
+    def q(self) -> tuple:
+        return tuple(self._pipe._F[K.S_Q:K.S_Q + 4].tolist())
+
+
+class _DetectorView:
+    """pipe.detector of the compiled engine: its parameters and window statistics."""
+
+    def __init__(self, pipe: 'CompiledPositionPipeline'):
+        self._pipe = pipe
+
+    window = property(lambda self: self._pipe.params['stationary_window'])
+    acc_threshold = property(lambda self: self._pipe.params['stationary_acc_threshold'])
+    gyro_threshold = property(lambda self: self._pipe.params['stationary_gyro_threshold'])
+    min_duration = property(lambda self: self._pipe.params['stationary_min_duration'])
+    timeout = property(lambda self: self._pipe.params['stationary_timeout'])
+    acc_stat = property(lambda self: float(self._pipe._F[K.S_DET_ACC_STAT]))
+    gyro_stat = property(lambda self: float(self._pipe._F[K.S_DET_GYRO_STAT]))
+
+
+class CompiledPositionPipeline(PositionPipeline):
+    """PositionPipeline on the compiled kernel (same API, same numbers)."""
+
+    engine = 'compiled'
+
+    def __init__(self, params: Optional[dict] = None,
+                 history_limit: Optional[int] = DEFAULT_HISTORY_LIMIT):
+        self.params = validate(ESTIMATOR_PARAMETERS, params or {}, cross_check=cross_check)
+        self.history_limit = history_limit
+        F = self._F = np.zeros(K.F_SIZE)
+        I = self._I = np.zeros(K.I_SIZE, dtype=np.int64)
+        self._DB = np.zeros((256, 5))
+        self._PB = np.zeros((256, 8))
+        self._LB = np.zeros((256, 5))
+        self._GB = np.zeros((256, 5))
+        self._ZB = np.zeros((256, 4))
+        if history_limit is None:
+            I[K.I_HIST_MAX] = -1
+            self._HB = np.zeros((1024, 4))
+        else:
+            I[K.I_HIST_MAX] = max(int(history_limit), 0)
+            self._HB = np.zeros((max(min(int(history_limit), 1024), 1), 4))
+        self._SEG = np.zeros((4096, 6))
+        self._DPH = np.zeros((4096, 3))
+        self.filter = _FilterView(self)
+        self.detector = _DetectorView(self)
+        F[K.O_LAST_ROW:K.O_LAST_ROW + 13] = math.nan
+        F[K.O_LAST_ROW + 13] = 0.0
+        self._configure(self.params, initial=True)
+        K.start_state(F, I)
+
+    # ---- configuration ---------------------------------------------------------------------
+    def _configure(self, p: dict, initial: bool = False) -> None:
+        F, I = self._F, self._I
+        old = None if initial else self.params
+        self.frame = WorldFrame(p['world_frame'])
+        if not initial and p['filter_type'] != old['filter_type']:
+            F[K.S_INTEGRAL:K.S_INTEGRAL + 3] = 0.0      # a new filter object: q kept
+        I[K.I_FILTER] = FILTER_CODES[p['filter_type']]
+        dt_nominal = float(F[K.S_DT_NOMINAL])
+        rate = 1.0 / dt_nominal if dt_nominal else 0.0
+        if initial or (p['lowpass_hz'], p['lowpass_order']) != (self.lowpass.cutoff_hz,
+                                                                 self.lowpass.order):
+            self.lowpass = StreamingLowPass(p['lowpass_hz'], p['lowpass_order'], rate)
+            self._load_lowpass(same_state=False)
+        for slot, name in ((K.P_ALPHA, 'alpha'), (K.P_TIME_CONSTANT, 'time_constant'),
+                           (K.P_KP, 'mahony_kp'), (K.P_KI, 'mahony_ki'),
+                           (K.P_BETA, 'madgwick_beta'), (K.P_ACCEL_REJECTION, 'accel_rejection'),
+                           (K.P_MOVING_WEIGHT, 'moving_accel_weight'),
+                           (K.P_MODEL_ERROR, 'accel_model_error'),
+                           (K.P_GYRO_BIAS_TC, 'gyro_bias_time_constant'), (K.P_G, 'g'),
+                           (K.P_ACC_OFFSET_TC, 'acc_offset_time_constant'),
+                           (K.P_ALIGNMENT_TIME, 'alignment_time'), (K.P_DEADBAND, 'deadband'),
+                           (K.P_WINDOW, 'stationary_window'),
+                           (K.P_ACC_THR, 'stationary_acc_threshold'),
+                           (K.P_GYRO_THR, 'stationary_gyro_threshold'),
+                           (K.P_MIN_DURATION, 'stationary_min_duration'),
+                           (K.P_ZUPT_V_THR, 'zupt_velocity_threshold'),
+                           (K.P_ZUPT_RATIO, 'zupt_speed_ratio'),
+                           (K.P_REST_MEMORY_ANGLE, 'rest_memory_angle'),
+                           (K.P_TIMEOUT, 'stationary_timeout'),
+                           (K.P_CRUISE_MIN_PULSE, 'cruise_min_pulse'),
+                           (K.P_GAP_FACTOR, 'gap_factor'), (K.P_REALIGN_GAP, 'realign_gap')):
+            F[slot] = p[name]
+        for slot, name in ((K.I_USE_MAG, 'use_magnetometer'),
+                           (K.I_GYRO_BIAS_EST, 'gyro_bias_estimation'),
+                           (K.I_GYRO_BIAS_MOVING, 'gyro_bias_while_moving'),
+                           (K.I_ZRU, 'zero_rate_update'),
+                           (K.I_ACC_OFFSET_EST, 'acc_offset_estimation'),
+                           (K.I_INTEGRATE_FILTERED, 'integrate_filtered'), (K.I_ZUPT, 'zupt'),
+                           (K.I_DRIFT, 'drift_correction'), (K.I_RAIL, 'rail_constraint')):
+            I[slot] = 1 if p[name] else 0
+        I[K.I_NED] = 1 if self.frame is WorldFrame.NED else 0
+        I[K.I_CRUISE] = 1 if p['motion_model'] == 'cruise' else 0
+        # derived thresholds (the same expressions as pipeline.py)
+        F[K.D_TURNING_STAT] = p['stationary_gyro_threshold'] ** 2
+        quiet_rate = min(p['stationary_gyro_threshold'], GYRO_QUIET_RATE)
+        F[K.D_QUIET_STAT] = quiet_rate * quiet_rate
+        F[K.D_QUIET_RATE2] = 25.0 * quiet_rate * quiet_rate
+        F[K.D_ACCEL_GATE] = p['deadband'] if p['deadband'] > 0.0 else p['stationary_acc_threshold']
+        # the levelling filter (kept across resets; a fresh one when switched on again)
+        if not p['accel_bias_estimation']:
+            I[K.I_LEVELLING] = 0
+            F[K.P_BIAS_PRIOR] = p['accel_bias_prior']
+        elif initial or not I[K.I_LEVELLING]:
+            F[K.P_BIAS_PRIOR] = p['accel_bias_prior']
+            K.lev_init(F, I)
+            I[K.I_LEVELLING] = 1
+        else:
+            new_prior = p['accel_bias_prior'] != F[K.P_BIAS_PRIOR]
+            F[K.P_BIAS_PRIOR] = p['accel_bias_prior']
+            if new_prior:
+                K.lev_new_prior(F, I)
+        self.params = p
+
+    def _load_lowpass(self, same_state: bool) -> None:
+        """Copy the low-pass design into the kernel; keep its state only if the number of
+        sections is unchanged and same_state (StreamingLowPass.retune's rule)."""
+        F, I = self._F, self._I
+        sections = self.lowpass.sections
+        n_old = int(I[K.I_LP_SECTIONS])
+        F[K.LP_SECTIONS:K.LP_SECTIONS + 20] = 0.0
+        for i, s in enumerate(sections):
+            F[K.LP_SECTIONS + 5 * i:K.LP_SECTIONS + 5 * i + 5] = s
+        if not (same_state and len(sections) == n_old):
+            F[K.LP_STATE:K.LP_STATE + 24] = 0.0
+        I[K.I_LP_SECTIONS] = len(sections)
+        F[K.LP_RATE] = self.lowpass.sample_rate
+
+    def set_parameters(self, changes: dict) -> None:
+        new = validate(ESTIMATOR_PARAMETERS, changes, base=self.params, cross_check=cross_check)
+        if new['engine'] != self.params['engine']:
+            raise ParameterError('engine is read-only: it is chosen when the pipeline starts')
+        self._configure(new)
+
+    # ---- state -------------------------------------------------------------------------------
+    def reset(self) -> None:
+        K.start_state(self._F, self._I)
+        self._I[K.I_HB_HEAD] = 0
+        self._I[K.I_HB_N] = 0
+
+    @property
+    def stats(self) -> dict:
+        I = self._I
+        out = {name: int(I[slot]) for name, slot in _STATS}
+        for name, slot in _OPTIONAL_STATS:
+            if I[slot]:
+                out[name] = int(I[slot])
+        return out
+
+    @property
+    def gyro_bias(self) -> list:
+        return self._F[K.S_GYRO_BIAS:K.S_GYRO_BIAS + 3].tolist()
+
+    @property
+    def acc_offset(self) -> list:
+        return self._F[K.S_ACC_OFFSET:K.S_ACC_OFFSET + 3].tolist()
+
+    @property
+    def position(self) -> list:
+        return self._F[K.S_POS:K.S_POS + 3].tolist()
+
+    @property
+    def velocity(self) -> list:
+        return self._F[K.S_VEL:K.S_VEL + 3].tolist()
+
+    @property
+    def stationary(self) -> bool:
+        return bool(self._I[K.I_STATIONARY])
+
+    @property
+    def aligned(self) -> bool:
+        return bool(self._I[K.I_ALIGNED])
+
+    @property
+    def _dt_nominal(self) -> float:
+        return float(self._F[K.S_DT_NOMINAL])
+
+    # ---- rare events -------------------------------------------------------------------------
+    def _grow(self) -> None:
+        which = int(self._I[K.I_GROW])
+        name = _GROWABLE[which]
+        buf = getattr(self, name)
+        cap = buf.shape[0]
+        new_cap = 2 * cap
+        if which == K.B_HB and self._I[K.I_HIST_MAX] > 0:
+            new_cap = min(new_cap, int(self._I[K.I_HIST_MAX]))
+        if which == K.B_SEG:
+            new_cap = min(new_cap, K.MAX_SEGMENT_SAMPLES)
+        new = np.zeros((new_cap, buf.shape[1]))
+        if which in _RINGS:
+            head_slot = _RINGS[which]
+            head, n = int(self._I[head_slot]), int(self._I[head_slot + 1])
+            new[:n] = np.roll(buf, -head, axis=0)[:n]
+            self._I[head_slot] = 0
+        else:
+            n = int(self._I[_LINEAR[which]])
+            new[:n] = buf[:n]
+        setattr(self, name, new)
+
+    def _retune(self) -> None:
+        F, I = self._F, self._I
+        force = bool(I[K.I_RETUNE_FORCE])
+        self.lowpass.retune(float(F[K.O_RETUNE_RATE]), force=force)
+        self._load_lowpass(same_state=True)
+        I[K.I_RETUNE_DONE] = 1
+
+    def _log_events(self, events: int, t: float) -> None:
+        F, I = self._F, self._I
+        if events & K.EV_LOG_NONFINITE:
+            LOG.warning('rejected a non-finite sample at t=%s (%d so far)', t,
+                        int(I[K.I_REJ_NONFINITE]))
+        if events & K.EV_LOG_DT:
+            LOG.warning('time did not advance (dt = %.6f s at t = %.6f s): re-aligning',
+                        float(F[K.O_DT]), t)
+        if events & K.EV_LOG_GAP:
+            LOG.warning('gap of %.3f s before t = %.3f s (nominal step %.4f s)',
+                        float(F[K.O_DT]), t, float(F[K.S_DT_NOMINAL]))
+
+    # ---- the per-sample step -----------------------------------------------------------------
+    def update(self, sample: ImuSample) -> Optional[Estimate]:
+        """Process one sample; None when it was rejected (counted in stats)."""
+        t = float(sample.t)
+        gyro, accel = _plain(sample.gyro), _plain(sample.accel)
+        try:
+            finite = (len(gyro) == 3 and len(accel) == 3 and
+                      math.isfinite(t + gyro[0] + gyro[1] + gyro[2] + accel[0] + accel[1]
+                                    + accel[2]))
+        except TypeError:
+            finite = False
+        if finite:
+            gx, gy, gz = float(gyro[0]), float(gyro[1]), float(gyro[2])
+            ax, ay, az = float(accel[0]), float(accel[1]), float(accel[2])
+        else:
+            gx = gy = gz = ax = ay = az = math.nan     # the kernel counts and rejects it
+        mag = sample.mag
+        mag_state, mx, my, mz = 0, 0.0, 0.0, 0.0
+        if mag is not None and finite:
+            mag = _plain(mag)
+            if _finite3(mag):
+                mag_state, mx, my, mz = 1, float(mag[0]), float(mag[1]), float(mag[2])
+            else:
+                mag_state = 2
+        F, I = self._F, self._I
+        while True:
+            st = K.update_one(F, I, self._DB, self._PB, self._LB, self._GB, self._ZB,
+                              self._HB, self._SEG, self._DPH, t, gx, gy, gz, ax, ay, az,
+                              mag_state, mx, my, mz)
+            if st == K.ST_GROW:
+                self._grow()
+            elif st == K.ST_RETUNE:
+                self._retune()
+            else:
+                break
+        events = int(I[K.I_EVENTS])
+        if events:
+            self._log_events(events, t)
+        if st == K.ST_REJECTED:
+            return None
+        correction = None
+        if events & K.EV_CORRECTION:
+            n = int(I[K.I_CORR_N])
+            seg = self._SEG[:n]
+            correction = SegmentCorrection(t=seg[:, 0].copy(),
+                                           position=_rows_to_frame(seg[:, 3:6], self.frame))
+        out = F[K.O_T:K.O_POS_FRAME + 3].copy()    # t, q, w, a, cov, dt, q', a', p'
+        cov = np.diag(out[K.O_COV - K.O_T:K.O_COV - K.O_T + 3])
+        o = K.O_T
+        return Estimate(t, out[K.O_Q_FRAME - o:K.O_Q_FRAME - o + 4], cov,
+                        out[K.O_W - o:K.O_W - o + 3], out[K.O_A_FRAME - o:K.O_A_FRAME - o + 3],
+                        out[K.O_POS_FRAME - o:K.O_POS_FRAME - o + 3],
+                        F[K.O_VEL_FRAME:K.O_VEL_FRAME + 3].copy(), bool(I[K.I_STATIONARY]),
+                        correction)
+
+    def _step(self, t, gyro, accel, mag):
+        raise NotImplementedError('the compiled engine has no Python _step; use update()')
+
+    def run_rows(self, t: np.ndarray, gyro: np.ndarray, accel: np.ndarray, mag: np.ndarray,
+                 progress: Optional[Callable[[int, int], None]] = None) -> np.ndarray:
+        """Every sample of a float64 log into (N, 14) rows (run_batch's), events handled."""
+        n = len(t)
+        rows = np.empty((n, 14))
+        F, I = self._F, self._I
+        step = max(1, n // 100)
+        i = 0
+        while i < n:
+            if progress is None:
+                stop = n
+            else:   # stop after each sample run_batch reports progress at
+                j = i if i % step == 0 else (i // step + 1) * step
+                stop = min(j, n - 1) + 1
+            st, i_next = K.run_rows(F, I, self._DB, self._PB, self._LB, self._GB, self._ZB,
+                                    self._HB, self._SEG, self._DPH, t, gyro, accel, mag, i,
+                                    stop, rows)
+            if st == K.ST_GROW:
+                self._grow()
+            elif st == K.ST_RETUNE:
+                self._retune()
+            elif st == K.ST_EVENT:
+                self._log_events(int(I[K.I_EVENTS]), float(t[i_next - 1]))
+            if progress is not None and i_next > i:
+                last = i_next - 1
+                if last % step == 0 or last == n - 1:
+                    progress(last + 1, n)
+            i = i_next
+        return rows
+
+    def corrected_history(self) -> tuple[np.ndarray, np.ndarray]:
+        n = int(self._I[K.I_HB_N])
+        if n == 0:
+            return np.zeros(0), np.zeros((0, 3))
+        head = int(self._I[K.I_HB_HEAD])
+        arr = np.roll(self._HB, -head, axis=0)[:n]
+        return arr[:, 0].copy(), _rows_to_frame(arr[:, 1:4], self.frame)
+
+
+def run_batch_compiled(log: ImuLog, params: Optional[dict], corrected: bool,
+                       progress: Optional[Callable[[int, int], None]]) -> BatchResult:
+    """run_batch(mode='live') on the compiled engine."""
+    n = len(log)
+    pipe = CompiledPositionPipeline(params, history_limit=n + 1 if corrected else 0)
+    t_out = np.asarray(log.t, float).copy()
+    gyro = np.ascontiguousarray(log.gyro, dtype=float)
+    accel = np.ascontiguousarray(log.accel, dtype=float)
+    mag = np.ascontiguousarray(log.mag, dtype=float)
+    if gyro.shape != (n, 3) or accel.shape != (n, 3) or mag.shape != (n, 3):
+        raise ValueError('log arrays must be (N, 3)')
+    arr = pipe.run_rows(np.ascontiguousarray(t_out), gyro, accel, mag, progress)
+    pos = arr[:, 0:3]
+    quat = arr[:, 3:7]
+    vel = arr[:, 7:10]
+    acc = arr[:, 10:13]
+    stat = arr[:, 13] != 0.0
+    if corrected:
+        th, ph = pipe.corrected_history()
+        idx = np.searchsorted(t_out, th)
+        ok = idx < n
+        pos = pos.copy()
+        pos[idx[ok]] = ph[ok]
+    stats = pipe.stats
+    return BatchResult(t=t_out, position=pos, orientation=quat, velocity=vel, stationary=stat,
+                       linear_acceleration=acc, mode='live', stats=stats,
+                       corrections=stats['corrections'])

@@ -8,7 +8,9 @@ gravity removal, conditioning, stationary detection, ZUPT, drift correction, pos
 imufusion's Bias.update + Ahrs.update_no_magnetometer + get_quaternion (orientation only,
 x-io's recommended loop). The ratio of the
 two throughputs, measured in the same run, is the figure to report; absolute samples/s depend
-on the machine. run_batch (the offline path of `imu-position process`) is timed too.
+on the machine. run_batch (the offline path of `imu-position process`) is timed too. Both
+engines (parameter `engine`: compiled = numba kernel, python = the reference) are timed when
+numba imports; the compiled one is warmed up first (its compile or cache load is printed).
 """
 from __future__ import annotations
 
@@ -31,10 +33,10 @@ def make_log(seconds: float):
     return ImuLog(t, log.gyro[idx], log.accel[idx], log.mag[idx], log.sample_rate)
 
 
-def time_pipeline(log) -> float:
+def time_pipeline(log, engine: str) -> float:
     from imu_position.estimation.pipeline import PositionPipeline
     samples = list(log.samples())          # message conversion is not the core's cost
-    pipe = PositionPipeline()
+    pipe = PositionPipeline({'engine': engine})
     update = pipe.update
     t0 = time.perf_counter()
     for s in samples:
@@ -42,10 +44,10 @@ def time_pipeline(log) -> float:
     return len(samples) / (time.perf_counter() - t0)
 
 
-def time_run_batch(log) -> float:
+def time_run_batch(log, engine: str) -> float:
     from imu_position.estimation.pipeline import run_batch
     t0 = time.perf_counter()
-    run_batch(log)
+    run_batch(log, {'engine': engine})
     return len(log) / (time.perf_counter() - t0)
 
 
@@ -81,19 +83,36 @@ def main(argv=None) -> int:
     ap.add_argument('--repeats', type=int, default=3, help='best of this many runs')
     args = ap.parse_args(argv)
     log = make_log(args.seconds)
-    best = {'pipeline': 0.0, 'run_batch': 0.0, 'imufusion': 0.0}
+    engines = ['python']
+    try:
+        import numba  # noqa: F401
+        engines.insert(0, 'compiled')
+        from imu_position.estimation.pipeline import run_batch
+        t0 = time.perf_counter()
+        run_batch(make_log(1.0), {'engine': 'compiled'})   # compile, or load numba's cache
+        warm = time.perf_counter() - t0
+    except ImportError:
+        warm = None
+    loops = ['imufusion'] + [f'{kind}/{e}' for e in engines for kind in ('update', 'run_batch')]
+    best = dict.fromkeys(loops, 0.0)
     for _ in range(args.repeats):
         best['imufusion'] = max(best['imufusion'], time_imufusion(log))
-        best['pipeline'] = max(best['pipeline'], time_pipeline(log))
-        best['run_batch'] = max(best['run_batch'], time_run_batch(log))
+        for e in engines:
+            best[f'update/{e}'] = max(best[f'update/{e}'], time_pipeline(log, e))
+            best[f'run_batch/{e}'] = max(best[f'run_batch/{e}'], time_run_batch(log, e))
     n = len(log)
     print(f'{n} samples ({n / log.sample_rate:.0f} s at {log.sample_rate:g} Hz), best of '
-          f'{args.repeats}, Python {sys.version.split()[0]}')
+          f'{args.repeats}, Python {sys.version.split()[0]}'
+          + (f'; compiled engine ready in {warm:.1f} s (compile or cache load, 1 s log)'
+             if warm is not None else '; numba not importable: python engine only'))
     print('| loop | samples/s | x real time at 512 Hz | ratio to imufusion |')
     print('|---|---:|---:|---:|')
-    for name, label in (('imufusion', 'imufusion Bias + Ahrs.update_no_magnetometer (orientation only)'),
-                        ('pipeline', 'PositionPipeline.update (whole chain)'),
-                        ('run_batch', 'run_batch live (offline, the whole log)')):
+    labels = {'imufusion': 'imufusion Bias + Ahrs.update_no_magnetometer (orientation only)',
+              'update': 'PositionPipeline.update (whole chain), engine',
+              'run_batch': 'run_batch live (offline, the whole log), engine'}
+    for name in loops:
+        kind, _, engine = name.partition('/')
+        label = labels[kind] + (f' {engine}' if engine else '')
         r = best[name]
         print(f'| {label} | {r:,.0f} | {r / 512:,.0f} | {r / best["imufusion"]:.2f} |')
     return 0

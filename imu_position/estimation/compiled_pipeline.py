@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import logging
 import math
+import time
 from typing import Callable, Optional
 
 import numpy as np
@@ -28,6 +29,7 @@ from imu_position.estimation.pipeline import (DEFAULT_HISTORY_LIMIT, GYRO_QUIET_
 from imu_position.estimation.orientation import WorldFrame
 from imu_position.parameters import ParameterError, validate
 
+_FLOAT64 = np.dtype(np.float64)
 FILTER_CODES = {'complementary': 0, 'mahony': 1, 'madgwick': 2}
 _GROWABLE = ('_DB', '_PB', '_LB', '_GB', '_ZB', '_HB', '_SEG', '_DPH')   # kernel B_* order
 _RINGS = {0: K.I_DB_HEAD, 1: K.I_PB_HEAD, 2: K.I_LB_HEAD, 3: K.I_GB_HEAD, 4: K.I_ZB_HEAD,
@@ -71,6 +73,25 @@ class _DetectorView:
     gyro_stat = property(lambda self: float(self._pipe._F[K.S_DET_GYRO_STAT]))
 
 
+_warm = [False]
+
+
+def _warm_up(pipe: 'CompiledPositionPipeline') -> None:
+    """Compile the kernel's entry points (the first process: tens of seconds) or load them
+    from numba's cache (well under a second) now, on copies of pipe's state, rather than at
+    the first sample: a node would otherwise block in its first message callback."""
+    _warm[0] = True
+    t0 = time.perf_counter()
+    bufs = [b.copy() for b in (pipe._DB, pipe._PB, pipe._LB, pipe._GB, pipe._ZB, pipe._HB,
+                               pipe._SEG, pipe._DPH)]
+    F, I = pipe._F.copy(), pipe._I.copy()
+    K.update_one(F, I, *bufs, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 9.8, 0, 0.0, 0.0, 0.0)
+    one = np.zeros((1, 3))
+    K.run_rows(F, I, *bufs, np.zeros(1), one, one, one, 0, 0, np.zeros((1, 14)))
+    LOG.info('compiled engine ready in %.2f s (numba cache: compiled once per installation)',
+             time.perf_counter() - t0)
+
+
 class CompiledPositionPipeline(PositionPipeline):
     """PositionPipeline on the compiled kernel (same API, same numbers)."""
 
@@ -96,11 +117,14 @@ class CompiledPositionPipeline(PositionPipeline):
         self._SEG = np.zeros((4096, 6))
         self._DPH = np.zeros((4096, 3))
         self.filter = _FilterView(self)
+        self._update_one = K.update_one
         self.detector = _DetectorView(self)
         F[K.O_LAST_ROW:K.O_LAST_ROW + 13] = math.nan
         F[K.O_LAST_ROW + 13] = 0.0
         self._configure(self.params, initial=True)
         K.start_state(F, I)
+        if not _warm[0]:
+            _warm_up(self)
 
     # ---- configuration ---------------------------------------------------------------------
     def _configure(self, p: dict, initial: bool = False) -> None:
@@ -274,7 +298,12 @@ class CompiledPositionPipeline(PositionPipeline):
     def update(self, sample: ImuSample) -> Optional[Estimate]:
         """Process one sample; None when it was rejected (counted in stats)."""
         t = float(sample.t)
-        gyro, accel = _plain(sample.gyro), _plain(sample.accel)
+        gyro, accel = sample.gyro, sample.accel
+        # (pipeline._plain inlined: this is the per-call overhead)
+        if type(gyro) is np.ndarray and gyro.dtype is _FLOAT64 and gyro.ndim == 1:
+            gyro = gyro.tolist()
+        if type(accel) is np.ndarray and accel.dtype is _FLOAT64 and accel.ndim == 1:
+            accel = accel.tolist()
         try:
             finite = (len(gyro) == 3 and len(accel) == 3 and
                       math.isfinite(t + gyro[0] + gyro[1] + gyro[2] + accel[0] + accel[1]
@@ -282,8 +311,12 @@ class CompiledPositionPipeline(PositionPipeline):
         except TypeError:
             finite = False
         if finite:
-            gx, gy, gz = float(gyro[0]), float(gyro[1]), float(gyro[2])
-            ax, ay, az = float(accel[0]), float(accel[1]), float(accel[2])
+            gx, gy, gz = gyro
+            ax, ay, az = accel
+            if type(gx) is not float or type(ay) is not float or type(az) is not float \
+                    or type(gy) is not float or type(gz) is not float or type(ax) is not float:
+                gx, gy, gz = float(gx), float(gy), float(gz)
+                ax, ay, az = float(ax), float(ay), float(az)
         else:
             gx = gy = gz = ax = ay = az = math.nan     # the kernel counts and rejects it
         mag = sample.mag
@@ -295,35 +328,33 @@ class CompiledPositionPipeline(PositionPipeline):
             else:
                 mag_state = 2
         F, I = self._F, self._I
-        while True:
-            st = K.update_one(F, I, self._DB, self._PB, self._LB, self._GB, self._ZB,
-                              self._HB, self._SEG, self._DPH, t, gx, gy, gz, ax, ay, az,
-                              mag_state, mx, my, mz)
+        st = self._update_one(F, I, self._DB, self._PB, self._LB, self._GB, self._ZB, self._HB,
+                              self._SEG, self._DPH, t, gx, gy, gz, ax, ay, az, mag_state, mx,
+                              my, mz)
+        while st == K.ST_GROW or st == K.ST_RETUNE:
             if st == K.ST_GROW:
                 self._grow()
-            elif st == K.ST_RETUNE:
-                self._retune()
             else:
-                break
-        events = int(I[K.I_EVENTS])
+                self._retune()
+            st = self._update_one(F, I, self._DB, self._PB, self._LB, self._GB, self._ZB,
+                                  self._HB, self._SEG, self._DPH, t, gx, gy, gz, ax, ay, az,
+                                  mag_state, mx, my, mz)
+        events = I[K.I_EVENTS]
+        correction = None
         if events:
+            events = int(events)
             self._log_events(events, t)
+            if events & K.EV_CORRECTION and st == K.ST_OK:
+                n = int(I[K.I_CORR_N])
+                seg = self._SEG[:n]
+                correction = SegmentCorrection(t=seg[:, 0].copy(),
+                                               position=_rows_to_frame(seg[:, 3:6], self.frame))
         if st == K.ST_REJECTED:
             return None
-        correction = None
-        if events & K.EV_CORRECTION:
-            n = int(I[K.I_CORR_N])
-            seg = self._SEG[:n]
-            correction = SegmentCorrection(t=seg[:, 0].copy(),
-                                           position=_rows_to_frame(seg[:, 3:6], self.frame))
-        out = F[K.O_T:K.O_POS_FRAME + 3].copy()    # t, q, w, a, cov, dt, q', a', p'
-        cov = np.diag(out[K.O_COV - K.O_T:K.O_COV - K.O_T + 3])
-        o = K.O_T
-        return Estimate(t, out[K.O_Q_FRAME - o:K.O_Q_FRAME - o + 4], cov,
-                        out[K.O_W - o:K.O_W - o + 3], out[K.O_A_FRAME - o:K.O_A_FRAME - o + 3],
-                        out[K.O_POS_FRAME - o:K.O_POS_FRAME - o + 3],
-                        F[K.O_VEL_FRAME:K.O_VEL_FRAME + 3].copy(), bool(I[K.I_STATIONARY]),
-                        correction)
+        # one copy of the output block, the Estimate's arrays are views of it
+        out = F[K.O_Q_FRAME:K.O_END].copy()
+        return Estimate(t, out[0:4], out[4:13].reshape(3, 3), out[13:16], out[16:19],
+                        out[19:22], out[22:25], bool(I[K.I_STATIONARY]), correction)
 
     def _step(self, t, gyro, accel, mag):
         raise NotImplementedError('the compiled engine has no Python _step; use update()')

@@ -286,8 +286,12 @@ L_BIAS_START = _f(3); L_MOTION_TIME = _f(); L_TURNED_LEVEL = _f(); L_TURNED_TILT
 # low-pass: up to 4 sections (b0, b1, b2, a1, a2), state channel-major (3 x 4 x 2)
 LP_SECTIONS = _f(20); LP_STATE = _f(24); LP_RATE = _f()
 # outputs of the last step (ENU unless noted) and the last batch row
-O_T = _f(); O_Q = _f(4); O_W = _f(3); O_A = _f(3); O_COV = _f(3); O_DT = _f()
-O_Q_FRAME = _f(4); O_A_FRAME = _f(3); O_POS_FRAME = _f(3); O_VEL_FRAME = _f(3)
+O_Q = _f(4); O_A = _f(3); O_DT = _f(); O_T = _f()
+# update()'s Estimate, one block: orientation, covariance (3 x 3), angular velocity, linear
+# acceleration, position, velocity (output frame)
+O_Q_FRAME = _f(4); O_COV = _f(9); O_W = _f(3); O_A_FRAME = _f(3); O_POS_FRAME = _f(3)
+O_VEL_FRAME = _f(3)
+O_END = _f.n
 O_RETUNE_RATE = _f()
 O_LAST_ROW = _f(14)
 F_SIZE = _f.n
@@ -738,23 +742,24 @@ def det_shift(F, I, DB, dx, dy, dz):
 
 # ---- low-pass (conditioning.StreamingLowPass.step) --------------------------------------------------
 @njit(cache=True)
+def _lowpass_channel(F, ns, c, x):
+    for s in range(ns):
+        cb = LP_SECTIONS + 5 * s
+        z = LP_STATE + 2 * (c * ns + s)
+        y = F[cb] * x + F[z]
+        F[z] = F[cb + 1] * x - F[cb + 3] * y + F[z + 1]
+        F[z + 1] = F[cb + 2] * x - F[cb + 4] * y
+        x = y
+    return x
+
+
+@njit(cache=True)
 def lowpass_step(F, I, x0, x1, x2):
     ns = I[I_LP_SECTIONS]
     if ns == 0:
         return x0, x1, x2
-    out = np.empty(3)
-    xs = (x0, x1, x2)
-    for c in range(3):
-        x = xs[c]
-        for s in range(ns):
-            cb = LP_SECTIONS + 5 * s
-            z = LP_STATE + 2 * (c * ns + s)
-            y = F[cb] * x + F[z]
-            F[z] = F[cb + 1] * x - F[cb + 3] * y + F[z + 1]
-            F[z + 1] = F[cb + 2] * x - F[cb + 4] * y
-            x = y
-        out[c] = x
-    return out[0], out[1], out[2]
+    return _lowpass_channel(F, ns, 0, x0), _lowpass_channel(F, ns, 1, x1), \
+        _lowpass_channel(F, ns, 2, x2)
 
 
 # ---- pipeline state ---------------------------------------------------------------------------------
@@ -1688,18 +1693,19 @@ def _output(F, I, HB, t, wx, wy, wz):
 
 @njit(cache=True)
 def covariance(F, I, t):
-    """PositionPipeline._orientation_covariance: the diagonal into F[O_COV:O_COV + 3]."""
+    """PositionPipeline._orientation_covariance, row-major into F[O_COV:O_COV + 9]."""
     if I[I_USE_MAG]:
         yaw_std = YAW_STD_MAG
     else:
         yaw_std = YAW_STD_START + YAW_DRIFT_RATE * py_max(t - F[S_T_ALIGNED], 0.0)
+    F[O_COV:O_COV + 9] = 0.0
     F[O_COV] = TILT_VAR_FLOOR
-    F[O_COV + 1] = TILT_VAR_FLOOR
-    F[O_COV + 2] = yaw_std * yaw_std
+    F[O_COV + 4] = TILT_VAR_FLOOR
+    F[O_COV + 8] = yaw_std * yaw_std
     if I[I_LEVELLING] and not math.isnan(F[L_TILT_VAR]):
         v = py_max(F[L_TILT_VAR], TILT_VAR_MIN)
         F[O_COV] = v
-        F[O_COV + 1] = v
+        F[O_COV + 4] = v
 
 
 @njit(cache=True)

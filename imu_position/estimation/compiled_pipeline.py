@@ -31,10 +31,9 @@ from imu_position.parameters import ParameterError, validate
 
 _FLOAT64 = np.dtype(np.float64)
 FILTER_CODES = {'complementary': 0, 'mahony': 1, 'madgwick': 2}
-_GROWABLE = ('_DB', '_PB', '_LB', '_GB', '_ZB', '_HB', '_SEG', '_DPH')   # kernel B_* order
-_RINGS = {0: K.I_DB_HEAD, 1: K.I_PB_HEAD, 2: K.I_LB_HEAD, 3: K.I_GB_HEAD, 4: K.I_ZB_HEAD,
-          5: K.I_HB_HEAD}
-_LINEAR = {6: K.I_SEG_N, 7: K.I_DPH_N}
+_RINGS = {K.B_DB: K.I_DB_HEAD, K.B_PB: K.I_PB_HEAD, K.B_LB: K.I_LB_HEAD, K.B_GB: K.I_GB_HEAD,
+          K.B_ZB: K.I_ZB_HEAD, K.B_HB: K.I_HB_HEAD}
+_LINEAR = {K.B_SEG: K.I_SEG_N, K.B_DPH: K.I_DPH_N}
 _OPTIONAL_STATS = (('zero_rate_samples', K.I_ZERO_RATE_SAMPLES), ('relevels', K.I_RELEVELS),
                    ('pulses_undone', K.I_PULSES_UNDONE), ('pulses_on_rail', K.I_PULSES_ON_RAIL))
 _STATS = (('samples', K.I_SAMPLES), ('accepted', K.I_ACCEPTED),
@@ -82,12 +81,10 @@ def _warm_up(pipe: 'CompiledPositionPipeline') -> None:
     the first sample: a node would otherwise block in its first message callback."""
     _warm[0] = True
     t0 = time.perf_counter()
-    bufs = [b.copy() for b in (pipe._DB, pipe._PB, pipe._LB, pipe._GB, pipe._ZB, pipe._HB,
-                               pipe._SEG, pipe._DPH)]
-    F, I = pipe._F.copy(), pipe._I.copy()
-    K.update_one(F, I, *bufs, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 9.8, 0, 0.0, 0.0, 0.0)
+    F, I, B = pipe._F.copy(), pipe._I.copy(), pipe._B.copy()
+    K.update_one(F, I, B, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 9.8, 0, 0.0, 0.0, 0.0)
     one = np.zeros((1, 3))
-    K.run_rows(F, I, *bufs, np.zeros(1), one, one, one, 0, 0, np.zeros((1, 14)))
+    K.run_rows(F, I, B, np.zeros(1), one, one, one, 0, 0, np.zeros((1, 14)))
     LOG.info('compiled engine ready in %.2f s (numba cache: compiled once per installation)',
              time.perf_counter() - t0)
 
@@ -103,19 +100,13 @@ class CompiledPositionPipeline(PositionPipeline):
         self.history_limit = history_limit
         F = self._F = np.zeros(K.F_SIZE)
         I = self._I = np.zeros(K.I_SIZE, dtype=np.int64)
-        self._DB = np.zeros((256, 5))
-        self._PB = np.zeros((256, 8))
-        self._LB = np.zeros((256, 5))
-        self._GB = np.zeros((256, 5))
-        self._ZB = np.zeros((256, 4))
         if history_limit is None:
             I[K.I_HIST_MAX] = -1
-            self._HB = np.zeros((1024, 4))
+            hist_rows = 1024
         else:
             I[K.I_HIST_MAX] = max(int(history_limit), 0)
-            self._HB = np.zeros((max(min(int(history_limit), 1024), 1), 4))
-        self._SEG = np.zeros((4096, 6))
-        self._DPH = np.zeros((4096, 3))
+            hist_rows = max(min(int(history_limit), 1024), 1)
+        self._B = self._allocate([256, 256, 256, 256, 256, hist_rows, 4096, 4096])
         self.filter = _FilterView(self)
         self._update_one = K.update_one
         self.detector = _DetectorView(self)
@@ -253,27 +244,48 @@ class CompiledPositionPipeline(PositionPipeline):
     def _dt_nominal(self) -> float:
         return float(self._F[K.S_DT_NOMINAL])
 
+    # ---- buffers ---------------------------------------------------------------------------
+    def _allocate(self, capacities) -> np.ndarray:
+        """A buffer array B with these row capacities (kernel B_* order); offsets into I."""
+        I = self._I
+        off = 0
+        for k, cap in enumerate(capacities):
+            I[K.I_BUF_OFF + k] = off
+            I[K.I_BUF_CAP + k] = cap
+            off += cap
+        return np.zeros((off, K.B_WIDTH))
+
+    def _buffer(self, k: int) -> np.ndarray:
+        """View of buffer k (its rows and columns) in B."""
+        o, c = int(self._I[K.I_BUF_OFF + k]), int(self._I[K.I_BUF_CAP + k])
+        return self._B[o:o + c, :K.BUF_COLS[k]]
+
+    _SEG = property(lambda self: self._buffer(K.B_SEG))
+    _HB = property(lambda self: self._buffer(K.B_HB))
+
     # ---- rare events -------------------------------------------------------------------------
     def _grow(self) -> None:
-        which = int(self._I[K.I_GROW])
-        name = _GROWABLE[which]
-        buf = getattr(self, name)
-        cap = buf.shape[0]
-        new_cap = 2 * cap
-        if which == K.B_HB and self._I[K.I_HIST_MAX] > 0:
-            new_cap = min(new_cap, int(self._I[K.I_HIST_MAX]))
+        """Double the full buffer (the kernel stopped before touching any state)."""
+        I = self._I
+        which = int(I[K.I_GROW])
+        caps = [int(c) for c in I[K.I_BUF_CAP:K.I_BUF_CAP + 8]]
+        new_cap = 2 * caps[which]
+        if which == K.B_HB and I[K.I_HIST_MAX] > 0:
+            new_cap = min(new_cap, int(I[K.I_HIST_MAX]))
         if which == K.B_SEG:
             new_cap = min(new_cap, K.MAX_SEGMENT_SAMPLES)
-        new = np.zeros((new_cap, buf.shape[1]))
-        if which in _RINGS:
-            head_slot = _RINGS[which]
-            head, n = int(self._I[head_slot]), int(self._I[head_slot + 1])
-            new[:n] = np.roll(buf, -head, axis=0)[:n]
-            self._I[head_slot] = 0
-        else:
-            n = int(self._I[_LINEAR[which]])
-            new[:n] = buf[:n]
-        setattr(self, name, new)
+        old = [self._buffer(k) for k in range(8)]
+        caps[which] = new_cap
+        self._B = self._allocate(caps)
+        for k, buf in enumerate(old):
+            if k in _RINGS:          # unrolled: the oldest row first
+                head_slot = _RINGS[k]
+                n = int(I[head_slot + 1])
+                self._buffer(k)[:n] = np.roll(buf, -int(I[head_slot]), axis=0)[:n]
+                I[head_slot] = 0
+            else:
+                n = int(I[_LINEAR[k]])
+                self._buffer(k)[:n] = buf[:n]
 
     def _retune(self) -> None:
         F, I = self._F, self._I
@@ -328,17 +340,14 @@ class CompiledPositionPipeline(PositionPipeline):
             else:
                 mag_state = 2
         F, I = self._F, self._I
-        st = self._update_one(F, I, self._DB, self._PB, self._LB, self._GB, self._ZB, self._HB,
-                              self._SEG, self._DPH, t, gx, gy, gz, ax, ay, az, mag_state, mx,
-                              my, mz)
+        st = self._update_one(F, I, self._B, t, gx, gy, gz, ax, ay, az, mag_state, mx, my, mz)
         while st == K.ST_GROW or st == K.ST_RETUNE:
             if st == K.ST_GROW:
                 self._grow()
             else:
                 self._retune()
-            st = self._update_one(F, I, self._DB, self._PB, self._LB, self._GB, self._ZB,
-                                  self._HB, self._SEG, self._DPH, t, gx, gy, gz, ax, ay, az,
-                                  mag_state, mx, my, mz)
+            st = self._update_one(F, I, self._B, t, gx, gy, gz, ax, ay, az, mag_state, mx, my,
+                                  mz)
         events = I[K.I_EVENTS]
         correction = None
         if events:
@@ -373,9 +382,7 @@ class CompiledPositionPipeline(PositionPipeline):
             else:   # stop after each sample run_batch reports progress at
                 j = i if i % step == 0 else (i // step + 1) * step
                 stop = min(j, n - 1) + 1
-            st, i_next = K.run_rows(F, I, self._DB, self._PB, self._LB, self._GB, self._ZB,
-                                    self._HB, self._SEG, self._DPH, t, gyro, accel, mag, i,
-                                    stop, rows)
+            st, i_next = K.run_rows(F, I, self._B, t, gyro, accel, mag, i, stop, rows)
             if st == K.ST_GROW:
                 self._grow()
             elif st == K.ST_RETUNE:

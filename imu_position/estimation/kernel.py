@@ -18,7 +18,9 @@ State layout (compiled_pipeline.py allocates it, kernel_state() here):
       None-able Python attributes have a has-flag in I, levelling.tilt_var None is NaN.
   I   int64 vector: integer parameters (flags), counters (the stats), ring-buffer heads
       and counts, event bits of the last step.
-  ring buffers (2-D float64, FIFO: head and count in I, capacity = rows):
+  B   float64 (rows, 8): every buffer below, each a block of rows (offset and capacity in
+      I[I_BUF_OFF + id], I[I_BUF_CAP + id]; the kernel works on views of it).
+  ring buffers (FIFO: head and count in I, capacity = rows):
       DB  detector window (t, ax, ay, az, |w|^2)       PB pending stationary samples (8)
       LB  look-back (t, dt, ax, ay, az)                GB gyro samples for bias-in-motion
       ZB  zero-rate-update held rotation (t, rx, ry, rz)
@@ -319,6 +321,8 @@ I_RETUNE_DONE = _i(); I_RETUNE_FORCE = _i()
 I_DB_HEAD = _i(); I_DB_N = _i(); I_PB_HEAD = _i(); I_PB_N = _i(); I_LB_HEAD = _i(); I_LB_N = _i()
 I_GB_HEAD = _i(); I_GB_N = _i(); I_ZB_HEAD = _i(); I_ZB_N = _i(); I_HB_HEAD = _i(); I_HB_N = _i()
 I_SEG_N = _i(); I_DPH_N = _i(); I_GROW = _i()
+# where each buffer lives in the one buffer array B (rows off..off+cap, its first cols columns)
+I_BUF_OFF = _i(8); I_BUF_CAP = _i(8)
 # events of the last step (bits of I_EVENTS) and the segment length of a correction
 I_EVENTS = _i(); I_CORR_N = _i()
 I_SIZE = _i.n
@@ -334,8 +338,10 @@ ST_GROW = 2        # buffer I[I_GROW] full: grow it, call again with the same sa
 ST_RETUNE = 3      # redesign the low-pass for F[O_RETUNE_RATE], call again
 ST_EVENT = 4       # batch: stopped after a sample with an event bit (a log line)
 
-# buffer ids for I_GROW
+# buffer ids (I_GROW, I_BUF_OFF + id) and their columns in B
 B_DB, B_PB, B_LB, B_GB, B_ZB, B_HB, B_SEG, B_DPH = range(8)
+BUF_COLS = (5, 8, 5, 5, 4, 4, 6, 3)
+B_WIDTH = 8
 
 # constants (computed by CPython, frozen into the machine code as they are)
 GYRO_QUIET_S = _PC.GYRO_QUIET_S
@@ -1709,23 +1715,32 @@ def covariance(F, I, t):
 
 
 @njit(cache=True)
-def update_one(F, I, DB, PB, LB, GB, ZB, HB, SEG, DPH, t, gx, gy, gz, ax, ay, az, mag_state,
-               mx, my, mz):
-    """update(): the step, then the covariance of an estimate."""
-    st = step(F, I, DB, PB, LB, GB, ZB, HB, SEG, DPH, t, gx, gy, gz, ax, ay, az, mag_state,
-              mx, my, mz)
+def _buf(B, I, k, cols):
+    o = I[I_BUF_OFF + k]
+    return B[o:o + I[I_BUF_CAP + k], :cols]
+
+
+@njit(cache=True)
+def update_one(F, I, B, t, gx, gy, gz, ax, ay, az, mag_state, mx, my, mz):
+    """update(): the step, then the covariance of an estimate. (Few arguments: the call's
+    own cost is most of update()'s.)"""
+    st = step(F, I, _buf(B, I, 0, 5), _buf(B, I, 1, 8), _buf(B, I, 2, 5), _buf(B, I, 3, 5),
+              _buf(B, I, 4, 4), _buf(B, I, 5, 4), _buf(B, I, 6, 6), _buf(B, I, 7, 3),
+              t, gx, gy, gz, ax, ay, az, mag_state, mx, my, mz)
     if st == ST_OK:
         covariance(F, I, t)
     return st
 
 
 @njit(cache=True)
-def run_rows(F, I, DB, PB, LB, GB, ZB, HB, SEG, DPH, t, gyro, accel, mag, start, stop, rows):
+def run_rows(F, I, B, t, gyro, accel, mag, start, stop, rows):
     """run_batch: samples start..stop-1 into rows (N, 14): position, q, velocity, linear
     acceleration (output frame), stationary 0/1; a rejected sample repeats the last row.
     Returns (status, next index): ST_OK at stop; ST_GROW / ST_RETUNE before sample i;
     ST_EVENT after sample i-1 had an event for Python (a log line)."""
     last = F[O_LAST_ROW:O_LAST_ROW + 14]
+    DB, PB, LB, GB = _buf(B, I, 0, 5), _buf(B, I, 1, 8), _buf(B, I, 2, 5), _buf(B, I, 3, 5)
+    ZB, HB, SEG, DPH = _buf(B, I, 4, 4), _buf(B, I, 5, 4), _buf(B, I, 6, 6), _buf(B, I, 7, 3)
     for i in range(start, stop):
         m0, m1, m2 = mag[i, 0], mag[i, 1], mag[i, 2]
         if math.isnan(m0) or math.isnan(m1) or math.isnan(m2):

@@ -274,7 +274,8 @@ class EstimatorNode(Node):
         self._make_timers()
         self.get_logger().info(
             f"estimating in world frame '{values['world_frame_id']}' "
-            f"(publish_tf={values['publish_tf']}, executor={values['executor']})")
+            f"(publish_tf={values['publish_tf']}, executor={values['executor']}, "
+            f"engine={self._pipeline.engine})")
 
     def destroy_node(self):
         logging.getLogger(CORE_LOGGER).removeHandler(self._log_bridge)

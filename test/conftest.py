@@ -32,3 +32,16 @@ def rclpy_context():
     rclpy.init(context=ctx)
     yield ctx
     ctx.try_shutdown()
+
+
+@pytest.fixture(scope='session', autouse=True)
+def compiled_estimator_ready():
+    """Compile the estimator's numba kernel, or load it from numba's cache (under a second),
+    once before any test: a cold compile takes about a minute, which a test that starts a node
+    as a subprocess and waits for it with a timeout must not pay."""
+    try:
+        import numba  # noqa: F401
+    except ImportError:
+        return
+    from imu_position.estimation.pipeline import PositionPipeline
+    PositionPipeline({'engine': 'compiled'})

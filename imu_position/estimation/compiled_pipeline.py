@@ -30,6 +30,32 @@ from imu_position.estimation.orientation import WorldFrame
 from imu_position.parameters import ParameterError, validate
 
 _FLOAT64 = np.dtype(np.float64)
+_NDARRAY = np.ndarray
+_SHAPE3 = (3,)
+_ST_GROW, _ST_RETUNE = K.ST_GROW, K.ST_RETUNE
+_CODE_SLOW = K.CODE_STATIONARY - 1
+_CODE_STAT = K.CODE_STATIONARY
+# update()'s output block and the Estimate fields in it
+_OUT = slice(K.O_Q_FRAME, K.O_END)
+_OQ, _OCOV, _OW, _OA, _OP, _OV = (slice(a - K.O_Q_FRAME, a - K.O_Q_FRAME + n) for a, n in (
+    (K.O_Q_FRAME, 4), (K.O_COV, 9), (K.O_W, 3), (K.O_A_FRAME, 3), (K.O_POS_FRAME, 3),
+    (K.O_VEL_FRAME, 3)))
+
+
+def _checked_inputs(t, gyro, accel):
+    """pipeline._step's input check for anything but float64 arrays of 3: (gx, gy, gz, ax,
+    ay, az, finite) as floats; NaN when not finite (the kernel then counts and rejects it)."""
+    gyro, accel = _plain(gyro), _plain(accel)
+    try:
+        finite = (len(gyro) == 3 and len(accel) == 3 and
+                  math.isfinite(t + gyro[0] + gyro[1] + gyro[2] + accel[0] + accel[1]
+                                + accel[2]))
+    except TypeError:
+        finite = False
+    if not finite:
+        return (math.nan,) * 6 + (False,)
+    return (float(gyro[0]), float(gyro[1]), float(gyro[2]), float(accel[0]), float(accel[1]),
+            float(accel[2]), True)
 FILTER_CODES = {'complementary': 0, 'mahony': 1, 'madgwick': 2}
 _RINGS = {K.B_DB: K.I_DB_HEAD, K.B_PB: K.I_PB_HEAD, K.B_LB: K.I_LB_HEAD, K.B_GB: K.I_GB_HEAD,
           K.B_ZB: K.I_ZB_HEAD, K.B_HB: K.I_HB_HEAD}
@@ -310,60 +336,63 @@ class CompiledPositionPipeline(PositionPipeline):
     def update(self, sample: ImuSample) -> Optional[Estimate]:
         """Process one sample; None when it was rejected (counted in stats)."""
         t = float(sample.t)
-        gyro, accel = sample.gyro, sample.accel
-        # (pipeline._plain inlined: this is the per-call overhead)
-        if type(gyro) is np.ndarray and gyro.dtype is _FLOAT64 and gyro.ndim == 1:
-            gyro = gyro.tolist()
-        if type(accel) is np.ndarray and accel.dtype is _FLOAT64 and accel.ndim == 1:
-            accel = accel.tolist()
-        try:
-            finite = (len(gyro) == 3 and len(accel) == 3 and
-                      math.isfinite(t + gyro[0] + gyro[1] + gyro[2] + accel[0] + accel[1]
-                                    + accel[2]))
-        except TypeError:
-            finite = False
-        if finite:
-            gx, gy, gz = gyro
-            ax, ay, az = accel
-            if type(gx) is not float or type(ay) is not float or type(az) is not float \
-                    or type(gy) is not float or type(gz) is not float or type(ax) is not float:
-                gx, gy, gz = float(gx), float(gy), float(gz)
-                ax, ay, az = float(ax), float(ay), float(az)
+        gyro, accel, mag = sample.gyro, sample.accel, sample.mag
+        if (type(gyro) is _NDARRAY and type(accel) is _NDARRAY and gyro.shape == _SHAPE3
+                and accel.shape == _SHAPE3 and gyro.dtype is _FLOAT64
+                and accel.dtype is _FLOAT64):
+            # the common case: the kernel makes pipeline._step's finiteness check itself
+            gx, gy, gz = gyro.tolist()
+            ax, ay, az = accel.tolist()
+            finite = True
         else:
-            gx = gy = gz = ax = ay = az = math.nan     # the kernel counts and rejects it
-        mag = sample.mag
-        mag_state, mx, my, mz = 0, 0.0, 0.0, 0.0
-        if mag is not None and finite:
+            gx, gy, gz, ax, ay, az, finite = _checked_inputs(t, gyro, accel)
+        if mag is None or not finite:
+            code = self._update_one(self._F, self._I, self._B, t, gx, gy, gz, ax, ay, az, 0,
+                                    0.0, 0.0, 0.0)
+        else:
             mag = _plain(mag)
             if _finite3(mag):
-                mag_state, mx, my, mz = 1, float(mag[0]), float(mag[1]), float(mag[2])
+                code = self._update_one(self._F, self._I, self._B, t, gx, gy, gz, ax, ay, az, 1,
+                                        float(mag[0]), float(mag[1]), float(mag[2]))
             else:
-                mag_state = 2
-        F, I = self._F, self._I
-        st = self._update_one(F, I, self._B, t, gx, gy, gz, ax, ay, az, mag_state, mx, my, mz)
-        while st == K.ST_GROW or st == K.ST_RETUNE:
-            if st == K.ST_GROW:
-                self._grow()
-            else:
-                self._retune()
-            st = self._update_one(F, I, self._B, t, gx, gy, gz, ax, ay, az, mag_state, mx, my,
-                                  mz)
-        events = I[K.I_EVENTS]
+                code = self._update_one(self._F, self._I, self._B, t, gx, gy, gz, ax, ay, az, 2,
+                                        0.0, 0.0, 0.0)
         correction = None
-        if events:
-            events = int(events)
-            self._log_events(events, t)
-            if events & K.EV_CORRECTION and st == K.ST_OK:
-                n = int(I[K.I_CORR_N])
-                seg = self._SEG[:n]
-                correction = SegmentCorrection(t=seg[:, 0].copy(),
-                                               position=_rows_to_frame(seg[:, 3:6], self.frame))
-        if st == K.ST_REJECTED:
-            return None
-        # one copy of the output block, the Estimate's arrays are views of it
-        out = F[K.O_Q_FRAME:K.O_END].copy()
-        return Estimate(t, out[0:4], out[4:13].reshape(3, 3), out[13:16], out[16:19],
-                        out[19:22], out[22:25], bool(I[K.I_STATIONARY]), correction)
+        if code & _CODE_SLOW:          # a status other than OK, or an event
+            st = code & 7
+            while st == _ST_GROW or st == _ST_RETUNE:
+                if st == _ST_GROW:
+                    self._grow()
+                else:
+                    self._retune()
+                m = self._last_mag(mag, finite)
+                code = self._update_one(self._F, self._I, self._B, t, gx, gy, gz, ax, ay, az,
+                                        *m)
+                st = code & 7
+            events = (code >> 3) & 31
+            if events:
+                self._log_events(events, t)
+                if events & K.EV_CORRECTION and st == K.ST_OK:
+                    n = int(self._I[K.I_CORR_N])
+                    seg = self._SEG[:n]
+                    correction = SegmentCorrection(t=seg[:, 0].copy(),
+                                                   position=_rows_to_frame(seg[:, 3:6],
+                                                                           self.frame))
+            if st == K.ST_REJECTED:
+                return None
+        # one copy of the output block; the Estimate's arrays are views of it
+        out = self._F[_OUT].copy()
+        return Estimate(t, out[_OQ], out[_OCOV].reshape(3, 3), out[_OW], out[_OA], out[_OP],
+                        out[_OV], code >= _CODE_STAT, correction)
+
+    @staticmethod
+    def _last_mag(mag, finite):
+        """The magnetometer arguments update() passed (for a repeated call)."""
+        if mag is None or not finite:
+            return 0, 0.0, 0.0, 0.0
+        if _finite3(mag):
+            return 1, float(mag[0]), float(mag[1]), float(mag[2])
+        return 2, 0.0, 0.0, 0.0
 
     def _step(self, t, gyro, accel, mag):
         raise NotImplementedError('the compiled engine has no Python _step; use update()')

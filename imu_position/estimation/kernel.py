@@ -337,6 +337,9 @@ ST_REJECTED = 1    # None (a non-finite sample)
 ST_GROW = 2        # buffer I[I_GROW] full: grow it, call again with the same sample
 ST_RETUNE = 3      # redesign the low-pass for F[O_RETUNE_RATE], call again
 ST_EVENT = 4       # batch: stopped after a sample with an event bit (a log line)
+# update_one returns status + 8 * events + 256 * stationary
+CODE_EVENTS = 8
+CODE_STATIONARY = 256
 
 # buffer ids (I_GROW, I_BUF_OFF + id) and their columns in B
 B_DB, B_PB, B_LB, B_GB, B_ZB, B_HB, B_SEG, B_DPH = range(8)
@@ -1729,7 +1732,8 @@ def update_one(F, I, B, t, gx, gy, gz, ax, ay, az, mag_state, mx, my, mz):
               t, gx, gy, gz, ax, ay, az, mag_state, mx, my, mz)
     if st == ST_OK:
         covariance(F, I, t)
-    return st
+    # one int for Python: status, the event bits, the stationary flag
+    return st + 8 * I[I_EVENTS] + 256 * I[I_STATIONARY]
 
 
 @njit(cache=True)

@@ -139,9 +139,60 @@ def test_paper_bench_full_length_batch_and_stream(paper_log):
     {'world_frame': 'ned', 'time_constant': 0.5, 'moving_accel_weight': 0.3},
     {'integrate_filtered': True, 'motion_model': 'free', 'zupt_velocity_threshold': 0.0},
     {'lowpass_hz': 0.0, 'deadband': 0.0, 'gyro_bias_while_moving': False},
+    {'rail_constraint': False},
+    {'acc_offset_estimation': False},
+    {'gyro_bias_estimation': False},
+    {'alignment_time': 0.0},
+    {'rest_memory_angle': 0.0, 'stationary_timeout': 0.0},
+    {'zupt_velocity_threshold': 0.0, 'cruise_min_pulse': 0.0},
+    {'lowpass_order': 8, 'lowpass_hz': 5.0},
+    {'accel_rejection': 0.0},
+    {'moving_accel_weight': 1.0, 'accel_bias_estimation': False},
+    {'time_constant': 0.2, 'use_magnetometer': True, 'accel_bias_estimation': False},
 ], ids=lambda p: ','.join(f'{k}={v}' for k, v in p.items()))
 def test_parameter_sets_on_turning_gantry(params):
     log = head(simulate('square_2d', seed=0).log, 14.0)
+    assert_batches_agree(log, params)
+
+
+# a few values of each parameter, drawn at random (seeded) into whole sets
+CHOICES = {
+    'world_frame': ['enu', 'ned'], 'filter_type': ['complementary', 'mahony', 'madgwick'],
+    'alpha': [0.98, 0.9, 1.0], 'time_constant': [0.0, 0.3], 'mahony_kp': [1.0, 0.3],
+    'mahony_ki': [0.0, 0.2], 'madgwick_beta': [0.1, 0.5], 'use_magnetometer': [False, True],
+    'accel_rejection': [0.1, 0.02], 'moving_accel_weight': [0.0, 0.2],
+    'accel_bias_estimation': [True, False], 'accel_bias_prior': [0.2, 0.05],
+    'accel_model_error': [0.1, 0.5], 'gyro_bias_estimation': [True, False],
+    'gyro_bias_while_moving': [True, False], 'zero_rate_update': [True, False],
+    'gyro_bias_time_constant': [3.0, 0.5], 'acc_offset_estimation': [True, False],
+    'acc_offset_time_constant': [10.0, 1.0], 'alignment_time': [0.25, 0.0, 1.0],
+    'deadband': [0.1, 0.0, 0.3], 'lowpass_hz': [1.0, 0.0, 4.0], 'lowpass_order': [2, 1, 5],
+    'stationary_window': [0.1, 0.05, 0.3], 'stationary_acc_threshold': [0.15, 0.4],
+    'stationary_gyro_threshold': [0.05, 0.2], 'stationary_min_duration': [0.15, 0.05],
+    'zupt_velocity_threshold': [0.025, 0.0], 'zupt_speed_ratio': [0.5, 0.9],
+    'rest_memory_angle': [2.0, 0.0, 30.0], 'stationary_timeout': [10.0, 0.0, 1.0],
+    'motion_model': ['cruise', 'free'], 'rail_constraint': [True, False],
+    'cruise_min_pulse': [0.02, 0.0], 'gap_factor': [5.0, 1.5], 'realign_gap': [1.0, 0.1],
+}
+
+
+@pytest.mark.parametrize('seed', range(8))
+def test_random_parameter_sets(seed):
+    from imu_position.estimation.config import ESTIMATOR_PARAMETERS, cross_check
+    from imu_position.parameters import validate
+    rng = np.random.default_rng(seed)
+    while True:
+        params = {k: v[rng.integers(len(v))] for k, v in CHOICES.items()}
+        params['integrate_filtered'] = bool(params['lowpass_hz'] > 0 and rng.integers(2))
+        try:
+            validate(ESTIMATOR_PARAMETERS, params, cross_check=cross_check)
+            break
+        except ParameterError:
+            continue
+    scenario = sorted(SCENARIOS)[seed % len(SCENARIOS)]
+    log = head(simulate(scenario, seed=seed).log, 20.0 if seed % 2 else 10.0)
+    if seed % 2:
+        log = with_faults(log)     # (its last fault is at sample 9000)
     assert_batches_agree(log, params)
 
 

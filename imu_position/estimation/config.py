@@ -20,9 +20,10 @@ ENGINES = ('auto', 'compiled', 'python')
 ESTIMATOR_PARAMETERS: tuple[ParameterSpec, ...] = (
     # --- engine ---
     ParameterSpec('engine', 'auto', 'implementation of the per-sample pipeline: compiled (numba, '
-                  'estimation/kernel.py, about 20x faster; the first process compiles it once '
-                  'into numba\'s cache), python (the reference), or auto (compiled when numba '
-                  'imports, else python; logged). Both give the same numbers; start-up only',
+                  'estimation/kernel.py; about 5x faster through update() and 30x through '
+                  'run_batch; the first process compiles it, about a minute, into numba\'s cache), '
+                  'python (the reference), or auto (compiled when numba imports, else python; '
+                  'logged). Both give the same numbers. Start-up only',
                   choices=ENGINES, read_only=True),
     # --- orientation ---
     ParameterSpec('world_frame', 'enu', 'world frame of the outputs: enu (REP 103) or ned',

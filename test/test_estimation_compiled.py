@@ -296,3 +296,13 @@ def test_engine_selection(monkeypatch):
     with pytest.raises(ParameterError, match="needs numba"):
         run_batch(head(simulate('paper_bench', seed=0).log, 1.0), {'engine': 'compiled'})
     assert type(PositionPipeline()) is PositionPipeline      # auto falls back to python
+
+
+def test_kernel_constants_are_the_python_engines(monkeypatch):
+    """kernel.py keeps its own copy of the constants (numba's cache would not see a change in
+    another module); a copy that differs makes the kernel refuse to load."""
+    from imu_position.estimation import kernel, pipeline
+    kernel._check_constants()
+    monkeypatch.setattr(pipeline, 'RAIL_COS', 0.5)
+    with pytest.raises(kernel.StaleKernelError, match='RAIL_COS'):
+        kernel._check_constants()

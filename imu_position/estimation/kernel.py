@@ -37,9 +37,6 @@ import math
 import numpy as np
 from numba import njit, types
 
-from imu_position.estimation import accel_bias as _AB
-from imu_position.estimation import pipeline as _PC
-from imu_position.estimation.orientation import Q_ENU_TO_NED as _Q_ENU_TO_NED
 
 # ---- libm calls that LLVM must not rewrite (CPython calls them as they are) ---------------
 # LLVM turns pow(x, 0.5) into sqrt and pow(x, 2) into x*x; glibc's pow is not always equal
@@ -346,29 +343,63 @@ B_DB, B_PB, B_LB, B_GB, B_ZB, B_HB, B_SEG, B_DPH = range(8)
 BUF_COLS = (5, 8, 5, 5, 4, 4, 6, 3)
 B_WIDTH = 8
 
-# constants (computed by CPython, frozen into the machine code as they are)
-GYRO_QUIET_S = _PC.GYRO_QUIET_S
-RAIL_COS = _PC.RAIL_COS
-TURN_ACCEL_WEIGHT = _PC.TURN_ACCEL_WEIGHT
-TURN_ACCEL_TOLERANCE = _PC.TURN_ACCEL_TOLERANCE
-RAIL_COLLINEAR = _PC.RAIL_COLLINEAR
-RAIL_MIN_PULSE = _PC.RAIL_MIN_PULSE
-GYRO_QUIET_RATE = _PC.GYRO_QUIET_RATE
-MAX_SEGMENT_SAMPLES = _PC.MAX_SEGMENT_SAMPLES
-TILT_VAR_FLOOR = _PC.TILT_STD_FLOOR ** 2
-TILT_VAR_MIN = _PC.TILT_STD_MIN ** 2
-YAW_STD_MAG = _PC.YAW_STD_MAG
-YAW_STD_START = _PC.YAW_STD_START
-YAW_DRIFT_RATE = _PC.YAW_DRIFT_RATE
-QN_W, QN_X, QN_Y, QN_Z = (float(v) for v in _Q_ENU_TO_NED)
+# Constants of pipeline.py, accel_bias.py and orientation.py, written out here: numba freezes
+# globals into the cached machine code and re-compiles only when THIS file changes, so a
+# constant read from another module could go stale in the cache. _check_constants() below
+# refuses to load the kernel when one of these no longer equals its original.
+MAX_SEGMENT_SAMPLES = 2_000_000
+TILT_STD_FLOOR = math.radians(1.3)
+YAW_STD_MAG = math.radians(5.0)
+TILT_STD_MIN = math.radians(0.2)
+YAW_STD_START = math.radians(0.5)
+YAW_DRIFT_RATE = math.radians(0.01)
+GYRO_QUIET_S = 0.5
+RAIL_COS = math.cos(math.radians(20.0))
+TURN_ACCEL_WEIGHT = 0.5
+TURN_ACCEL_TOLERANCE = 0.01
+RAIL_COLLINEAR = 0.97
+RAIL_MIN_PULSE = 0.03
+GYRO_QUIET_RATE = 0.02
+TILT_PRIOR_STD = math.radians(10.0)
+GYRO_SCALE_UNCERTAINTY = 0.01
+GYRO_MISALIGNMENT = 0.005
+GYRO_BIAS_RESIDUAL = math.radians(0.01)
+UPDATE_INTERVAL = 0.05
+ACCEL_BIAS_RANDOM_WALK = 0.001
+MEAN_NOISE_FLOOR = 0.002
+Q_ENU_TO_NED = (0.0, 0.7071067811865475, 0.7071067811865476, 0.0)
+# derived (by CPython, as the Python code derives them)
+TILT_VAR_FLOOR = TILT_STD_FLOOR ** 2
+TILT_VAR_MIN = TILT_STD_MIN ** 2
+TILT_PRIOR_VAR = TILT_PRIOR_STD ** 2
+QN_W, QN_X, QN_Y, QN_Z = Q_ENU_TO_NED
 RAD_TO_DEG = 180.0 / math.pi        # math.degrees(x) is x * (180 / pi)
-TILT_PRIOR_VAR = _AB.TILT_PRIOR_STD ** 2
-GYRO_SCALE_UNCERTAINTY = _AB.GYRO_SCALE_UNCERTAINTY
-GYRO_MISALIGNMENT = _AB.GYRO_MISALIGNMENT
-GYRO_BIAS_RESIDUAL = _AB.GYRO_BIAS_RESIDUAL
-UPDATE_INTERVAL = _AB.UPDATE_INTERVAL
-ACCEL_BIAS_RANDOM_WALK = _AB.ACCEL_BIAS_RANDOM_WALK
-MEAN_NOISE_FLOOR = _AB.MEAN_NOISE_FLOOR
+
+
+class StaleKernelError(ImportError):
+    """kernel.py's copy of a constant differs from the Python engine's."""
+
+
+def _check_constants():
+    from imu_position.estimation import accel_bias, orientation, pipeline
+    stale = [name for module, names in (
+        (pipeline, ('MAX_SEGMENT_SAMPLES', 'TILT_STD_FLOOR', 'YAW_STD_MAG', 'TILT_STD_MIN',
+                    'YAW_STD_START', 'YAW_DRIFT_RATE', 'GYRO_QUIET_S', 'RAIL_COS',
+                    'TURN_ACCEL_WEIGHT', 'TURN_ACCEL_TOLERANCE', 'RAIL_COLLINEAR',
+                    'RAIL_MIN_PULSE', 'GYRO_QUIET_RATE')),
+        (accel_bias, ('TILT_PRIOR_STD', 'GYRO_SCALE_UNCERTAINTY', 'GYRO_MISALIGNMENT',
+                      'GYRO_BIAS_RESIDUAL', 'UPDATE_INTERVAL', 'ACCEL_BIAS_RANDOM_WALK',
+                      'MEAN_NOISE_FLOOR')),
+        (orientation, ('Q_ENU_TO_NED',)))
+        for name in names
+        if tuple(np.atleast_1d(getattr(module, name)).tolist())
+        != tuple(np.atleast_1d(globals()[name]).tolist())]
+    if stale:
+        raise StaleKernelError('imu_position/estimation/kernel.py is out of date with the '
+                               f'python engine (constants {", ".join(stale)}): update it')
+
+
+_check_constants()
 
 
 # ---- ring buffers -----------------------------------------------------------------------------

@@ -143,15 +143,17 @@ def resolve_engine(requested: str = 'auto') -> str:
     if requested == 'python':
         return 'python'
     try:
-        import numba  # noqa: F401  (the kernel itself compiles, or loads its cache, on first use)
+        import numba
+        # (the kernel compiles, or loads numba's cache, when the first pipeline is made)
+        from imu_position.estimation import kernel  # noqa: F401
     except ImportError as exc:
         if requested == 'compiled':
-            raise ParameterError(f"engine 'compiled' needs numba, which does not import here "
-                                 f"({exc}); install numba or use engine 'auto' or 'python'"
-                                 ) from None
+            raise ParameterError(f"engine 'compiled' needs numba and the kernel, which do not "
+                                 f"import here ({exc}); install numba or use engine 'auto' or "
+                                 f"'python'") from None
         if 'python' not in _ENGINES_LOGGED:
             _ENGINES_LOGGED.add('python')
-            LOG.info('estimator engine: python (numba does not import: %s)', exc)
+            LOG.info('estimator engine: python (the compiled one does not import: %s)', exc)
         return 'python'
     if 'compiled' not in _ENGINES_LOGGED:
         _ENGINES_LOGGED.add('compiled')

@@ -10,9 +10,13 @@ and `math.hypot`, call the same functions CPython calls: `py_pow`, `py_hypot`). 
 Python code uses numpy's BLAS/LAPACK (the levelling filter's small matrices, the rail's
 eigen-decomposition, initial_attitude's norms) this code calls numba's np.dot /
 np.linalg, i.e. scipy's OpenBLAS: the same algorithms, equal to the last bit or within a
-few ulps.
+few ulps (they are equal on every case tested).
 
-State layout (compiled_pipeline.py allocates it, kernel_state() here):
+Any change to the Python engine's numbers must be made here too: test_estimation_compiled.py
+compares the engines sample for sample and fails otherwise; kernel.py's copy of the Python
+modules' constants is checked when it is imported.
+
+State layout (CompiledPositionPipeline in compiled_pipeline.py allocates it):
   F   float64 vector: parameters (P_* slots), filter, pipeline, detector, levelling and
       low-pass state and the outputs of the last step (named slot constants below);
       None-able Python attributes have a has-flag in I, levelling.tilt_var None is NaN.
@@ -79,9 +83,14 @@ def py_hypot(a, b):
     mx = a if a > b else b
     if mx == 0.0:
         return mx
+    factor = 1.0
     _, e = math.frexp(mx)
-    if e < -1021:                 # subnormal range: no lossless scaling (never here)
-        return math.hypot(a, b)
+    if e < -1023:                 # deep subnormal: CPython rescales by DBL_MIN first
+        factor = 2.2250738585072014e-308
+        a /= factor
+        b /= factor
+        mx /= factor
+        _, e = math.frexp(mx)
     scale = math.ldexp(1.0, -e)
     csum = 1.0
     frac1 = 0.0
@@ -101,6 +110,8 @@ def py_hypot(a, b):
     frac1 += pl
     x = csum - 1.0 + (frac1 + frac2)
     h += x / (2.0 * h)
+    if factor != 1.0:
+        return factor * (h / scale)
     return h / scale
 
 

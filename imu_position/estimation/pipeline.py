@@ -22,6 +22,10 @@ Per sample (all in ENU internally; NED is applied on output):
   With motion_model 'cruise' the velocity is held between acceleration pulses.
 
 run_batch in live mode is this object's update() over log.samples().
+
+This module is the 'python' engine, the reference. The 'compiled' engine (parameter engine;
+kernel.py in numba, compiled_pipeline.py for the same API) runs the same chain with the same
+numbers, about 5x faster through update() and 30x through run_batch.
 """
 from __future__ import annotations
 

@@ -288,6 +288,8 @@ def test_engine_selection(monkeypatch):
     assert pipe.engine == 'compiled' and pipe.params['engine'] == 'auto'
     with pytest.raises(ParameterError, match='engine'):
         pipe.set_parameters({'engine': 'python'})
+    with pytest.raises(AttributeError):
+        pipe.filter = None          # its filter is the kernel's: it cannot be swapped
     with pytest.raises(ParameterError, match='engine'):
         PositionPipeline({'engine': 'fast'})
     monkeypatch.setitem(sys.modules, 'numba', None)       # numba not importable

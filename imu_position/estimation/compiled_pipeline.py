@@ -3,7 +3,8 @@
 CompiledPositionPipeline is what PositionPipeline(params) returns when the `engine`
 parameter resolves to 'compiled' (see resolve_engine). It keeps the Python engine's
 public API (update, set_parameters, reset, stats, gyro_bias, acc_offset, params,
-corrected_history, filter.name / filter.q, lowpass, detector.window) and gives the same
+corrected_history, filter.name / filter.q, lowpass (its design: the filter state lives in the
+kernel), detector.window, position, velocity, stationary) and gives the same
 numbers sample for sample (test/test_estimation_compiled.py). The state lives in the
 kernel's arrays; Python only handles the rare events the kernel stops for: a full buffer
 (grown here), a low-pass redesign (scipy, here), log lines (the same texts as
@@ -120,6 +121,12 @@ class CompiledPositionPipeline(PositionPipeline):
 
     engine = 'compiled'
 
+    @property
+    def filter(self) -> _FilterView:
+        """The filter's name and attitude (read-only: the compiled engine cannot take another
+        filter object; benchmarks/peers.py, which swaps it, runs the python engine)."""
+        return self._filter_view
+
     def __init__(self, params: Optional[dict] = None,
                  history_limit: Optional[int] = DEFAULT_HISTORY_LIMIT):
         self.params = validate(ESTIMATOR_PARAMETERS, params or {}, cross_check=cross_check)
@@ -133,7 +140,7 @@ class CompiledPositionPipeline(PositionPipeline):
             I[K.I_HIST_MAX] = max(int(history_limit), 0)
             hist_rows = max(min(int(history_limit), 1024), 1)
         self._B = self._allocate([256, 256, 256, 256, 256, hist_rows, 4096, 4096])
-        self.filter = _FilterView(self)
+        self._filter_view = _FilterView(self)
         self._update_one = K.update_one
         self.detector = _DetectorView(self)
         F[K.O_LAST_ROW:K.O_LAST_ROW + 13] = math.nan

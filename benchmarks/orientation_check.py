@@ -5,6 +5,7 @@
     .venv/bin/python benchmarks/orientation_check.py --scenarios rotation_sweep,square_2d --seeds 8
     .venv/bin/python benchmarks/orientation_check.py --turning 6             # random gantry paths with turns
     .venv/bin/python benchmarks/orientation_check.py --params '{"accel_bias_estimation": false}'
+    .venv/bin/python benchmarks/orientation_check.py --scenarios rotation_sweep --seeds 16 --paired
 
 Tilt and heading RMS after the first second (imu_position.evaluation), mean over seeds, for
 `run_batch(mode='live')` with the given parameters and for the peers of issue 3 (imufusion,
@@ -12,6 +13,9 @@ ahrs Madgwick, Mahony, EKF; benchmarks/peers.py). `--turning N` adds N random tr
 docs/accuracy.md does not have: a gantry at a random mounting (roll, pitch within ±25°) doing 3-5
 moves of 5-30 cm, each followed by a yaw turn of 30-180° either way at 30-120 °/s; with
 `--compare` the row also shows the live estimator with accel_bias_estimation false.
+`--paired` adds, per named scenario, the mean over seeds of (live - peer) for each peer with its
+standard error and how many seeds the live estimator won: whether a gap is larger than the
+seed-to-seed noise.
 """
 from __future__ import annotations
 
@@ -65,7 +69,9 @@ def turning_gantry(k: int, rate_hz: float = 512.0):
                             name=f'turning_gantry_{k}')
 
 
-def evaluate(sims, params, compare):
+def evaluate(sims, params, compare, paired=None):
+    """Mean (tilt, heading) RMS over sims for live, live without levelling, and each peer.
+    With `paired` a list, the per-seed values are appended to it as (live, {peer: values})."""
     live, old, peer = [], [], {p: [] for p in PEERS}
     for sim in sims:
         live.append(rms_after(run_batch(sim.log, params).orientation, sim.truth))
@@ -74,6 +80,8 @@ def evaluate(sims, params, compare):
                                  .orientation, sim.truth))
         for p in PEERS:
             peer[p].append(rms_after(peer_mod.PEERS[p](sim.log), sim.truth))
+    if paired is not None:
+        paired.append((np.array(live), {p: np.array(v) for p, v in peer.items()}))
     return np.mean(live, axis=0), (np.mean(old, axis=0) if old else None), {
         p: np.mean(v, axis=0) for p, v in peer.items()}
 
@@ -86,6 +94,18 @@ def row(name, live, old, peer):
             f'{live[1]:.3f}{was(1)} | {peer[bh][1]:.3f} ({bh}) |')
 
 
+def paired_lines(name, live, peer) -> list:
+    """(live - peer) per seed: mean, standard error and seeds won, for tilt and heading."""
+    out = []
+    for k, what in ((0, 'tilt'), (1, 'heading')):
+        for p in PEERS:
+            d = live[:, k] - peer[p][:, k]
+            se = d.std(ddof=1) / math.sqrt(len(d)) if len(d) > 1 else math.nan
+            out.append(f'  {name} {what}: live - {p} = {d.mean():+.4f} ± {se:.4f}° (1 s.e.), '
+                       f'live lower on {int((d < 0).sum())} of {len(d)} seeds')
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--scenarios', default=','.join(SCENARIOS),
@@ -94,6 +114,8 @@ def main(argv=None) -> int:
     ap.add_argument('--turning', type=int, default=0, metavar='N',
                     help='also N random turning gantry paths (one seed each)')
     ap.add_argument('--params', default='{}', help='live parameters (JSON)')
+    ap.add_argument('--paired', action='store_true',
+                    help='also print paired live - peer differences with standard errors')
     ap.add_argument('--compare', action='store_true',
                     help='also show the live estimator with accel_bias_estimation false')
     args = ap.parse_args(argv)
@@ -102,8 +124,11 @@ def main(argv=None) -> int:
     print('|---|---:|---:|---:|---:|')
     for name in filter(None, args.scenarios.split(',')):
         sims = [simulate(name, seed=s) for s in range(args.seeds)]
-        print(row(f'{name} (seeds 0-{args.seeds - 1})', *evaluate(sims, params, args.compare)),
-              flush=True)
+        per_seed = [] if args.paired else None
+        print(row(f'{name} (seeds 0-{args.seeds - 1})',
+                  *evaluate(sims, params, args.compare, per_seed)), flush=True)
+        if per_seed:
+            print('\n'.join(paired_lines(name, *per_seed[0])), flush=True)
     for k in range(args.turning):
         traj = turning_gantry(k)
         sim = simulate(traj, seed=k)

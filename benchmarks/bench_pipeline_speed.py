@@ -8,7 +8,8 @@ gravity removal, conditioning, stationary detection, ZUPT, drift correction, pos
 imufusion's Bias.update + Ahrs.update_no_magnetometer + get_quaternion (orientation only,
 x-io's recommended loop). The ratio of the
 two throughputs, measured in the same run, is the figure to report; absolute samples/s depend
-on the machine. run_batch (the offline path of `imu-position process`) is timed too. Both
+on the machine. run_batch (the offline path of `imu-position process`) and streaming in
+blocks (PositionPipeline.run_rows, 64 samples a call, state carried over) are timed too. Both
 engines (parameter `engine`: compiled = numba kernel, python = the reference) are timed when
 numba imports; the compiled one is warmed up first (its compile or cache load is printed).
 """
@@ -49,6 +50,20 @@ def time_run_batch(log, engine: str) -> float:
     t0 = time.perf_counter()
     run_batch(log, {'engine': engine})
     return len(log) / (time.perf_counter() - t0)
+
+
+BLOCK = 64   # samples per run_rows call in the block-streaming loop (1/8 s at 512 Hz)
+
+
+def time_blocks(log, engine: str) -> float:
+    """Streaming in blocks: one pipeline, PositionPipeline.run_rows over successive blocks."""
+    from imu_position.estimation.pipeline import PositionPipeline
+    pipe = PositionPipeline({'engine': engine}, history_limit=0)
+    t, g, a, m = (np.ascontiguousarray(x, dtype=float) for x in (log.t, log.gyro, log.accel, log.mag))
+    t0 = time.perf_counter()
+    for i in range(0, len(t), BLOCK):
+        pipe.run_rows(t[i:i + BLOCK], g[i:i + BLOCK], a[i:i + BLOCK], m[i:i + BLOCK])
+    return len(t) / (time.perf_counter() - t0)
 
 
 def time_imufusion(log) -> float:
@@ -93,12 +108,13 @@ def main(argv=None) -> int:
         warm = time.perf_counter() - t0
     except ImportError:
         warm = None
-    loops = ['imufusion'] + [f'{kind}/{e}' for e in engines for kind in ('update', 'run_batch')]
+    loops = ['imufusion'] + [f'{kind}/{e}' for e in engines for kind in ('update', 'blocks', 'run_batch')]
     best = dict.fromkeys(loops, 0.0)
     for _ in range(args.repeats):
         best['imufusion'] = max(best['imufusion'], time_imufusion(log))
         for e in engines:
             best[f'update/{e}'] = max(best[f'update/{e}'], time_pipeline(log, e))
+            best[f'blocks/{e}'] = max(best[f'blocks/{e}'], time_blocks(log, e))
             best[f'run_batch/{e}'] = max(best[f'run_batch/{e}'], time_run_batch(log, e))
     n = len(log)
     print(f'{n} samples ({n / log.sample_rate:.0f} s at {log.sample_rate:g} Hz), best of '
@@ -109,6 +125,7 @@ def main(argv=None) -> int:
     print('|---|---:|---:|---:|')
     labels = {'imufusion': 'imufusion Bias + Ahrs.update_no_magnetometer (orientation only)',
               'update': 'PositionPipeline.update (whole chain), engine',
+              'blocks': f'PositionPipeline.run_rows, streaming in blocks of {BLOCK}, engine',
               'run_batch': 'run_batch live (offline, the whole log), engine'}
     for name in loops:
         kind, _, engine = name.partition('/')

@@ -115,6 +115,7 @@ def _rows_to_frame(rows: np.ndarray, frame: WorldFrame) -> np.ndarray:
 
 
 _FLOAT64 = np.dtype(np.float64)
+_NAN_ROW = (math.nan,) * 13 + (False,)   # a row before any accepted sample
 
 
 def _plain(v):
@@ -193,6 +194,7 @@ class PositionPipeline:
         self.acc_offset = [0.0, 0.0, 0.0]
         self.history: deque = deque(maxlen=history_limit)
         self._dt_nominal = 0.0
+        self._last_row = _NAN_ROW         # run_rows: what a rejected sample repeats
         self._configure(self.params, initial=True)
         self._start()
 
@@ -963,6 +965,17 @@ class PositionPipeline:
             cov[0, 0] = cov[1, 1] = max(lev.tilt_var, TILT_STD_MIN ** 2)
         return cov
 
+    def run_rows(self, t: np.ndarray, gyro: np.ndarray, accel: np.ndarray, mag: np.ndarray,
+                 progress: Optional[Callable[[int, int], None]] = None) -> np.ndarray:
+        """A block of samples (arrays: t (N,), gyro, accel, mag (N, 3), mag NaN where no new
+        reading) through the streaming pipeline: rows (N, 14) of position, q, velocity, linear
+        acceleration (output frame) and stationary 0/1, as run_batch computes them. State carries
+        over, so successive blocks give the same rows as one whole log (the streaming mode at
+        batch speed; update() gives the same numbers a sample at a time)."""
+        log = ImuLog(np.asarray(t, float), np.asarray(gyro, float), np.asarray(accel, float),
+                     np.asarray(mag, float), 0.0)
+        return _rows_loop(self, _sample_fields(log), len(log), progress)
+
     def corrected_history(self) -> tuple[np.ndarray, np.ndarray]:
         """(t, position) of the last samples (bounded), every correction applied, world frame."""
         if not self.history:
@@ -983,6 +996,32 @@ def _sample_fields(log: ImuLog):
     yield from zip(np.asarray(log.t, float).tolist(), log.gyro.tolist(), log.accel.tolist(), mags)
 
 
+def _rows_loop(pipe: 'PositionPipeline', fields, n: int,
+               progress: Optional[Callable[[int, int], None]]) -> np.ndarray:
+    """run_batch's rows (N, 14): position, q, velocity, linear acceleration (output frame),
+    stationary 0/1, one per sample; a rejected sample repeats the last row (kept on the pipeline,
+    so successive blocks chain)."""
+    rows = []
+    step = max(1, n // 100)
+    last = pipe._last_row
+    ned = pipe.frame is WorldFrame.NED
+    # The same per-sample step as update(); the numbers go straight into rows instead of
+    # through Estimate's arrays (identical values: test_run_batch_equals_streaming...).
+    for i, (t, gyro, accel, mag) in enumerate(fields):
+        out = pipe._step(t, gyro, accel, mag)
+        if out is not None:
+            _, q, _, a_pub, still, _ = out
+            p, v = pipe.position, pipe.velocity
+            if ned:
+                p, v, a_pub = (vector_to_frame(x, WorldFrame.NED) for x in (p, v, a_pub))
+            last = (*p, *q, *v, *a_pub, still)
+        rows.append(last)
+        if progress is not None and (i % step == 0 or i == n - 1):
+            progress(i + 1, n)
+    pipe._last_row = last
+    return np.array(rows, dtype=float).reshape(-1, 14)   # the flag as 0.0 / 1.0
+
+
 def run_batch(log: ImuLog, params: Optional[dict] = None, mode: str = 'live',
               corrected: bool = False, progress: Optional[Callable[[int, int], None]] = None
               ) -> BatchResult:
@@ -1001,25 +1040,7 @@ def run_batch(log: ImuLog, params: Optional[dict] = None, mode: str = 'live',
     n = len(log)
     pipe = PositionPipeline(params, history_limit=n + 1 if corrected else 0)
     t_out = np.asarray(log.t, float).copy()
-    nan_row = (math.nan,) * 13 + (False,)
-    rows = []
-    step = max(1, n // 100)
-    last = nan_row
-    ned = pipe.frame is WorldFrame.NED
-    # The same per-sample step as update(); the numbers go straight into rows instead of
-    # through Estimate's arrays (identical values: test_run_batch_equals_streaming...).
-    for i, (t, gyro, accel, mag) in enumerate(_sample_fields(log)):
-        out = pipe._step(t, gyro, accel, mag)
-        if out is not None:
-            _, q, _, a_pub, still, _ = out
-            p, v = pipe.position, pipe.velocity
-            if ned:
-                p, v, a_pub = (vector_to_frame(x, WorldFrame.NED) for x in (p, v, a_pub))
-            last = (*p, *q, *v, *a_pub, still)
-        rows.append(last)
-        if progress is not None and (i % step == 0 or i == n - 1):
-            progress(i + 1, n)
-    arr = np.array(rows, dtype=float).reshape(-1, 14)   # the flag as 0.0 / 1.0
+    arr = _rows_loop(pipe, _sample_fields(log), n, progress)
     pos = arr[:, 0:3]
     quat = arr[:, 3:7]
     vel = arr[:, 7:10]

@@ -161,3 +161,18 @@ def test_calibration_file_is_applied_before_the_pipeline(tmp_path):
     # uncorrected, the accelerometer error tilts the estimate (~0.9 degrees) and moves the path
     assert np.abs(off[:, 4:8] - ref[:, 4:8]).max() > 0.003
     assert np.abs(off[:, 1:4] - ref[:, 1:4]).max() > 0.005
+
+
+@pytest.mark.skipif(__import__('importlib').util.find_spec('numba') is None,
+                    reason='numba is not installed')
+def test_process_names_its_engine_and_both_engines_write_the_same_csv(bin_path, tmp_path,
+                                                                       capsys):
+    outs = {}
+    for engine in ('python', 'compiled'):
+        params = tmp_path / f'{engine}.yaml'
+        params.write_text(f'estimator:\n  ros__parameters:\n    engine: {engine}\n')
+        outs[engine] = tmp_path / f'{engine}.csv'
+        assert main(['process', bin_path, '-o', str(outs[engine]), '--no-progress',
+                     '--params', str(params)]) == 0
+        assert f'live mode ({engine} engine)' in capsys.readouterr().err
+    assert outs['python'].read_bytes() == outs['compiled'].read_bytes()

@@ -132,7 +132,7 @@ def plot(path: str, result, title: str) -> None:
 
 
 def run(args) -> int:
-    from imu_position.estimation.pipeline import run_batch
+    from imu_position.estimation.pipeline import resolve_engine, run_batch
     from imu_position.io.logs import load_log
     if args.sample_rate is not None and not args.sample_rate > 0:
         raise InputError(f'--sample-rate must be a positive number of Hz, got {args.sample_rate}')
@@ -165,8 +165,10 @@ def run(args) -> int:
         plot(args.plot, result, f'{os.path.basename(args.log)}: {args.mode} mode')
     st = result.stats
     rejected = st.get('rejected_nonfinite', 0)
+    engine = (f' ({resolve_engine(params.get("engine", "auto"))} engine)'
+              if args.mode == 'live' else '')
     print(f'{len(log)} samples, {len(log) / log.sample_rate:.1f} s at {log.sample_rate:g} Hz; '
-          f'{args.mode} mode; final position '
+          f'{args.mode} mode{engine}; final position '
           f'({result.position[-1, 0]:+.3f}, {result.position[-1, 1]:+.3f}, '
           f'{result.position[-1, 2]:+.3f}) m; corrections {result.corrections}; '
           f'rejected {rejected}; '

@@ -107,6 +107,8 @@ def _warm_up(pipe: 'CompiledPositionPipeline') -> None:
     from numba's cache (well under a second) now, on copies of pipe's state, rather than at
     the first sample: a node would otherwise block in its first message callback."""
     _warm[0] = True
+    LOG.info('loading the compiled engine (the first run after an install or a kernel change '
+             'compiles it: about a minute)')
     t0 = time.perf_counter()
     F, I, B = pipe._F.copy(), pipe._I.copy(), pipe._B.copy()
     K.update_one(F, I, B, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 9.8, 0, 0.0, 0.0, 0.0)

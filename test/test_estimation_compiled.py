@@ -241,6 +241,22 @@ def test_buffers_grow_history_unbounded_and_bounded(paper_log):
     assert_batches_agree(head(paper_log, 12.0), free, corrected=True)
 
 
+def test_pulse_history_buffer_grows_alike(paper_log):
+    # a detector that never finds a rest and a deadband far below the noise keep every sample
+    # in one pulse (about 7000 samples here): more than the 4096 rows of pulse history the
+    # compiled engine starts with
+    import imu_position.estimation.kernel as K
+    params = {'stationary_acc_threshold': 0.0, 'deadband': 1e-6}
+    log = head(paper_log, 14.0)
+    arrays = (log.t, log.gyro, log.accel, log.mag)
+    compiled = CompiledPositionPipeline(dict(params, engine='compiled'), history_limit=0)
+    rows_c = compiled.run_rows(*arrays)
+    assert compiled._I[K.I_BUF_CAP + K.B_DPH] > 4096       # it did grow
+    rows_p = PositionPipeline(dict(params, engine='python'), history_limit=0).run_rows(*arrays)
+    assert np.nanmax(np.abs(rows_c - rows_p)) <= TOL
+    assert np.array_equal(np.isnan(rows_c), np.isnan(rows_p))
+
+
 def test_rate_change_retunes_the_low_pass_alike(paper_log):
     log = head(paper_log, 14.0)
     t = log.t.copy()

@@ -12,7 +12,6 @@ pipeline.py), and building the SegmentCorrection of an update().
 """
 from __future__ import annotations
 
-import logging
 import math
 import time
 from typing import Callable, Optional
@@ -26,7 +25,7 @@ from imu_position.estimation.config import ESTIMATOR_PARAMETERS, cross_check
 from imu_position.estimation.pipeline import (DEFAULT_HISTORY_LIMIT, GYRO_QUIET_RATE, LOG,
                                               BatchResult, Estimate, PositionPipeline,
                                               SegmentCorrection, _finite3, _plain,
-                                              _rows_to_frame)
+                                              _rows_to_frame, batch_result)
 from imu_position.estimation.orientation import WorldFrame
 from imu_position.parameters import ParameterError, validate
 
@@ -455,18 +454,4 @@ def run_batch_compiled(log: ImuLog, params: Optional[dict], corrected: bool,
     if gyro.shape != (n, 3) or accel.shape != (n, 3) or mag.shape != (n, 3):
         raise ValueError('log arrays must be (N, 3)')
     arr = pipe.run_rows(np.ascontiguousarray(t_out), gyro, accel, mag, progress)
-    pos = arr[:, 0:3]
-    quat = arr[:, 3:7]
-    vel = arr[:, 7:10]
-    acc = arr[:, 10:13]
-    stat = arr[:, 13] != 0.0
-    if corrected:
-        th, ph = pipe.corrected_history()
-        idx = np.searchsorted(t_out, th)
-        ok = idx < n
-        pos = pos.copy()
-        pos[idx[ok]] = ph[ok]
-    stats = pipe.stats
-    return BatchResult(t=t_out, position=pos, orientation=quat, velocity=vel, stationary=stat,
-                       linear_acceleration=acc, mode='live', stats=stats,
-                       corrections=stats['corrections'])
+    return batch_result(pipe, t_out, arr, corrected)

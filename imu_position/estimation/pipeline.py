@@ -1041,6 +1041,12 @@ def run_batch(log: ImuLog, params: Optional[dict] = None, mode: str = 'live',
     pipe = PositionPipeline(params, history_limit=n + 1 if corrected else 0)
     t_out = np.asarray(log.t, float).copy()
     arr = _rows_loop(pipe, _sample_fields(log), n, progress)
+    return batch_result(pipe, t_out, arr, corrected)
+
+
+def batch_result(pipe: 'PositionPipeline', t_out: np.ndarray, arr: np.ndarray,
+                 corrected: bool) -> BatchResult:
+    """run_batch's result from the rows (N, 14) of the whole log (either engine)."""
     pos = arr[:, 0:3]
     quat = arr[:, 3:7]
     vel = arr[:, 7:10]
@@ -1050,9 +1056,10 @@ def run_batch(log: ImuLog, params: Optional[dict] = None, mode: str = 'live',
         th, ph = pipe.corrected_history()
         # one history row per accepted sample, in time order: map them back by stamp
         idx = np.searchsorted(t_out, th)
-        ok = idx < n
+        ok = idx < len(t_out)
         pos = pos.copy()
         pos[idx[ok]] = ph[ok]
+    stats = dict(pipe.stats)
     return BatchResult(t=t_out, position=pos, orientation=quat, velocity=vel, stationary=stat,
-                       linear_acceleration=acc, mode='live', stats=dict(pipe.stats),
-                       corrections=pipe.stats['corrections'])
+                       linear_acceleration=acc, mode='live', stats=stats,
+                       corrections=stats['corrections'])

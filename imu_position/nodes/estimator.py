@@ -69,6 +69,7 @@ from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 
 from imu_position.data import ImuSample
+from imu_position.estimation import quaternion as Q
 from imu_position.estimation.config import ESTIMATOR_PARAMETERS, cross_check
 from imu_position.estimation.node_config import NODE_PARAMETERS
 from imu_position.estimation.pipeline import PositionPipeline
@@ -103,17 +104,9 @@ def input_qos(depth: int) -> QoSProfile:
 def rotate_into_sensor(q, v):
     """v_sensor = q* ⊗ v_world ⊗ q for q = (w, x, y, z) rotating sensor -> world.
 
-    Plain floats: for one 3-vector per sample this is several times faster than numpy.
+    On plain floats: for one 3-vector per sample that is several times faster than numpy.
     """
-    w, x, y, z = float(q[0]), -float(q[1]), -float(q[2]), -float(q[3])
-    vx, vy, vz = float(v[0]), float(v[1]), float(v[2])
-    # t = 2 u × v ; v' = v + w t + u × t
-    tx = 2.0 * (y * vz - z * vy)
-    ty = 2.0 * (z * vx - x * vz)
-    tz = 2.0 * (x * vy - y * vx)
-    return (vx + w * tx + (y * tz - z * ty),
-            vy + w * ty + (z * tx - x * tz),
-            vz + w * tz + (x * ty - y * tx))
+    return Q.rotate_inverse([float(c) for c in q], [float(c) for c in v])
 
 
 class SampleClock:

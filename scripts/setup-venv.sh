@@ -25,9 +25,17 @@ if ! PY=$(find_python); then
   fi
 fi
 
+# The estimator's numba kernel compiles once into numba's cache (about a minute), here rather
+# than in the first run of a node or of `imu-position process`; later this only loads it.
+warm_kernel() {
+  .venv/bin/python -c 'from imu_position.estimation.pipeline import PositionPipeline; PositionPipeline()' ||
+    echo "[setup] warning: the estimator's compiled engine did not load; it will run on the python engine" >&2
+}
+
 stamp=.venv/.requirements.sha
 want=$(cat requirements.txt requirements-dev.txt setup.py | sha256sum | cut -d' ' -f1)
 if [ -x .venv/bin/python ] && [ -f "$stamp" ] && [ "$(cat "$stamp")" = "$want" ]; then
+  warm_kernel
   exit 0
 fi
 if [ ! -x .venv/bin/python ]; then
@@ -45,3 +53,5 @@ echo "[setup] installing requirements into .venv (about a minute, once)" >&2
 .venv/bin/python -m pip install -q -r requirements-dev.txt
 .venv/bin/python -m pip install -q --no-deps -e .
 echo "$want" > "$stamp"
+echo "[setup] compiling the estimator's kernel (about a minute, once)" >&2
+warm_kernel

@@ -23,9 +23,8 @@ from imu_position.estimation import kernel as K
 from imu_position.estimation.conditioning import StreamingLowPass
 from imu_position.estimation.config import ESTIMATOR_PARAMETERS, cross_check
 from imu_position.estimation.pipeline import (DEFAULT_HISTORY_LIMIT, GYRO_QUIET_RATE, LOG,
-                                              BatchResult, Estimate, PositionPipeline,
-                                              SegmentCorrection, _finite3, _plain,
-                                              _rows_to_frame, batch_result)
+                                              Estimate, PositionPipeline, SegmentCorrection,
+                                              _finite3, _rows_to_frame, checked_inputs)
 from imu_position.estimation.orientation import WorldFrame
 from imu_position.parameters import ParameterError, validate
 
@@ -42,20 +41,6 @@ _OQ, _OCOV, _OW, _OA, _OP, _OV = (slice(a - K.O_Q_FRAME, a - K.O_Q_FRAME + n) fo
     (K.O_VEL_FRAME, 3)))
 
 
-def _checked_inputs(t, gyro, accel):
-    """pipeline._step's input check for anything but float64 arrays of 3: (gx, gy, gz, ax,
-    ay, az, finite) as floats; NaN when not finite (the kernel then counts and rejects it)."""
-    gyro, accel = _plain(gyro), _plain(accel)
-    try:
-        finite = (len(gyro) == 3 and len(accel) == 3 and
-                  math.isfinite(t + gyro[0] + gyro[1] + gyro[2] + accel[0] + accel[1]
-                                + accel[2]))
-    except TypeError:
-        finite = False
-    if not finite:
-        return (math.nan,) * 6 + (False,)
-    return (float(gyro[0]), float(gyro[1]), float(gyro[2]), float(accel[0]), float(accel[1]),
-            float(accel[2]), True)
 FILTER_CODES = {'complementary': 0, 'mahony': 1, 'madgwick': 2}
 _RINGS = {K.B_DB: K.I_DB_HEAD, K.B_PB: K.I_PB_HEAD, K.B_LB: K.I_LB_HEAD, K.B_GB: K.I_GB_HEAD,
           K.B_ZB: K.I_ZB_HEAD, K.B_HB: K.I_HB_HEAD}
@@ -353,18 +338,9 @@ class CompiledPositionPipeline(PositionPipeline):
             ax, ay, az = accel.tolist()
             finite = True
         else:
-            gx, gy, gz, ax, ay, az, finite = _checked_inputs(t, gyro, accel)
-        if mag is None or not finite:
-            code = self._update_one(self._F, self._I, self._B, t, gx, gy, gz, ax, ay, az, 0,
-                                    0.0, 0.0, 0.0)
-        else:
-            mag = _plain(mag)
-            if _finite3(mag):
-                code = self._update_one(self._F, self._I, self._B, t, gx, gy, gz, ax, ay, az, 1,
-                                        float(mag[0]), float(mag[1]), float(mag[2]))
-            else:
-                code = self._update_one(self._F, self._I, self._B, t, gx, gy, gz, ax, ay, az, 2,
-                                        0.0, 0.0, 0.0)
+            gx, gy, gz, ax, ay, az, finite = checked_inputs(t, gyro, accel)
+        m = self._mag_arguments(mag, finite)
+        code = self._update_one(self._F, self._I, self._B, t, gx, gy, gz, ax, ay, az, *m)
         correction = None
         if code & _CODE_SLOW:          # a status other than OK, or an event
             st = code & 7
@@ -373,7 +349,6 @@ class CompiledPositionPipeline(PositionPipeline):
                     self._grow()
                 else:
                     self._retune()
-                m = self._last_mag(mag, finite)
                 code = self._update_one(self._F, self._I, self._B, t, gx, gy, gz, ax, ay, az,
                                         *m)
                 st = code & 7
@@ -394,8 +369,8 @@ class CompiledPositionPipeline(PositionPipeline):
                         out[_OV], code >= _CODE_STAT, correction)
 
     @staticmethod
-    def _last_mag(mag, finite):
-        """The magnetometer arguments update() passed (for a repeated call)."""
+    def _mag_arguments(mag, finite):
+        """The kernel's magnetometer arguments: (0 none / 1 a reading / 2 not finite, x, y, z)."""
         if mag is None or not finite:
             return 0, 0.0, 0.0, 0.0
         if _finite3(mag):
@@ -404,6 +379,15 @@ class CompiledPositionPipeline(PositionPipeline):
 
     def _step(self, t, gyro, accel, mag):
         raise NotImplementedError('the compiled engine has no Python _step; use update()')
+
+    def _log_rows(self, log: ImuLog, progress) -> np.ndarray:
+        """run_batch's rows of a whole log: its arrays as float64, straight into the kernel."""
+        n = len(log)
+        t, gyro, accel, mag = (np.ascontiguousarray(a, dtype=float)
+                               for a in (log.t, log.gyro, log.accel, log.mag))
+        if gyro.shape != (n, 3) or accel.shape != (n, 3) or mag.shape != (n, 3):
+            raise ValueError('log arrays must be (N, 3)')
+        return self.run_rows(t, gyro, accel, mag, progress)
 
     def run_rows(self, t: np.ndarray, gyro: np.ndarray, accel: np.ndarray, mag: np.ndarray,
                  progress: Optional[Callable[[int, int], None]] = None) -> np.ndarray:
@@ -440,18 +424,3 @@ class CompiledPositionPipeline(PositionPipeline):
         head = int(self._I[K.I_HB_HEAD])
         arr = np.roll(self._HB, -head, axis=0)[:n]
         return arr[:, 0].copy(), _rows_to_frame(arr[:, 1:4], self.frame)
-
-
-def run_batch_compiled(log: ImuLog, params: Optional[dict], corrected: bool,
-                       progress: Optional[Callable[[int, int], None]]) -> BatchResult:
-    """run_batch(mode='live') on the compiled engine."""
-    n = len(log)
-    pipe = CompiledPositionPipeline(params, history_limit=n + 1 if corrected else 0)
-    t_out = np.asarray(log.t, float).copy()
-    gyro = np.ascontiguousarray(log.gyro, dtype=float)
-    accel = np.ascontiguousarray(log.accel, dtype=float)
-    mag = np.ascontiguousarray(log.mag, dtype=float)
-    if gyro.shape != (n, 3) or accel.shape != (n, 3) or mag.shape != (n, 3):
-        raise ValueError('log arrays must be (N, 3)')
-    arr = pipe.run_rows(np.ascontiguousarray(t_out), gyro, accel, mag, progress)
-    return batch_result(pipe, t_out, arr, corrected)

@@ -136,6 +136,22 @@ def _finite3(v) -> bool:
             and math.isfinite(v[2]))
 
 
+def checked_inputs(t: float, gyro, accel) -> tuple:
+    """(gx, gy, gz, ax, ay, az, finite): the sample's readings as floats, finite False (and the
+    readings NaN) when gyro or accel is not 3 finite numbers or t is not finite."""
+    gyro, accel = _plain(gyro), _plain(accel)
+    # one sum: NaN and ±inf propagate (inf - inf is NaN)
+    try:
+        finite = (len(gyro) == 3 and len(accel) == 3 and
+                  math.isfinite(t + gyro[0] + gyro[1] + gyro[2] + accel[0] + accel[1] + accel[2]))
+    except TypeError:
+        finite = False
+    if not finite:
+        return (math.nan,) * 6 + (False,)
+    return (float(gyro[0]), float(gyro[1]), float(gyro[2]), float(accel[0]), float(accel[1]),
+            float(accel[2]), True)
+
+
 _ENGINES_LOGGED: set = set()
 
 
@@ -388,21 +404,13 @@ class PositionPipeline:
         st = self.stats
         st['samples'] += 1
         t = float(t)
-        gyro, accel = _plain(gyro), _plain(accel)
-        # one sum: NaN and ±inf propagate (inf - inf is NaN)
-        try:
-            finite = (len(gyro) == 3 and len(accel) == 3 and
-                      math.isfinite(t + gyro[0] + gyro[1] + gyro[2] + accel[0] + accel[1] + accel[2]))
-        except TypeError:
-            finite = False
+        gx, gy, gz, ax, ay, az, finite = checked_inputs(t, gyro, accel)
         if not finite:
             st['rejected_nonfinite'] += 1
             if st['rejected_nonfinite'] == 1 or st['rejected_nonfinite'] % 1000 == 0:
                 LOG.warning('rejected a non-finite sample at t=%s (%d so far)', t,
                             st['rejected_nonfinite'])
             return None
-        gx, gy, gz = float(gyro[0]), float(gyro[1]), float(gyro[2])
-        ax, ay, az = float(accel[0]), float(accel[1]), float(accel[2])
         if mag is not None:
             mag = _plain(mag)
             if _finite3(mag):
@@ -976,6 +984,10 @@ class PositionPipeline:
                      np.asarray(mag, float), 0.0)
         return _rows_loop(self, _sample_fields(log), len(log), progress)
 
+    def _log_rows(self, log: ImuLog, progress) -> np.ndarray:
+        """run_batch's rows of a whole log (the fields of log.samples(), whatever its dtype)."""
+        return _rows_loop(self, _sample_fields(log), len(log), progress)
+
     def corrected_history(self) -> tuple[np.ndarray, np.ndarray]:
         """(t, position) of the last samples (bounded), every correction applied, world frame."""
         if not self.history:
@@ -1034,19 +1046,10 @@ def run_batch(log: ImuLog, params: Optional[dict] = None, mode: str = 'live',
         return run_paper(log, params, progress=progress)
     if mode != 'live':
         raise ParameterError(f"mode must be 'live' or 'paper', got {mode!r}")
-    if resolve_engine((params or {}).get('engine', 'auto')) == 'compiled':
-        from imu_position.estimation.compiled_pipeline import run_batch_compiled
-        return run_batch_compiled(log, params, corrected, progress)
     n = len(log)
-    pipe = PositionPipeline(params, history_limit=n + 1 if corrected else 0)
+    pipe = PositionPipeline(params, history_limit=n + 1 if corrected else 0)  # either engine
     t_out = np.asarray(log.t, float).copy()
-    arr = _rows_loop(pipe, _sample_fields(log), n, progress)
-    return batch_result(pipe, t_out, arr, corrected)
-
-
-def batch_result(pipe: 'PositionPipeline', t_out: np.ndarray, arr: np.ndarray,
-                 corrected: bool) -> BatchResult:
-    """run_batch's result from the rows (N, 14) of the whole log (either engine)."""
+    arr = pipe._log_rows(log, progress)
     pos = arr[:, 0:3]
     quat = arr[:, 3:7]
     vel = arr[:, 7:10]

@@ -13,9 +13,13 @@ import math
 from dataclasses import dataclass
 from typing import Any, Callable, Iterable, Mapping, Optional, Sequence
 
-import yaml
-
 from imu_position.errors import InputError
+
+
+def short_repr(value: Any, limit: int = 80) -> str:
+    """repr() cut to one short line: an error message must not echo a 100 kB value."""
+    text = repr(value)
+    return text if len(text) <= limit else f'{text[:limit]}... ({len(text)} characters)'
 
 
 class ParameterError(InputError):
@@ -53,30 +57,30 @@ class ParameterSpec:
         kind = self.kind
         if kind is bool:
             if not isinstance(value, bool):
-                raise ParameterError(f'{self.name}: expected true/false, got {value!r}')
+                raise ParameterError(f'{self.name}: expected true/false, got {short_repr(value)}')
             out = value
         elif kind is int:
             if isinstance(value, bool) or not isinstance(value, int):
-                raise ParameterError(f'{self.name}: expected an integer, got {value!r}')
+                raise ParameterError(f'{self.name}: expected an integer, got {short_repr(value)}')
             out = value
         elif kind is float:
             # Accept YAML integers for doubles: `5` and `5.0` mean the same to a user.
             if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise ParameterError(f'{self.name}: expected a number, got {value!r}')
+                raise ParameterError(f'{self.name}: expected a number, got {short_repr(value)}')
             out = float(value)
             if not math.isfinite(out):
-                raise ParameterError(f'{self.name}: must be finite, got {value!r}')
+                raise ParameterError(f'{self.name}: must be finite, got {short_repr(value)}')
         elif kind is str:
             if not isinstance(value, str):
-                raise ParameterError(f'{self.name}: expected a string, got {value!r}')
+                raise ParameterError(f'{self.name}: expected a string, got {short_repr(value)}')
             out = value
         else:
             if not isinstance(value, (list, tuple)):
-                raise ParameterError(f'{self.name}: expected a list, got {value!r}')
+                raise ParameterError(f'{self.name}: expected a list, got {short_repr(value)}')
             out = [float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else v
                    for v in value]
         if self.choices is not None and out not in self.choices:
-            raise ParameterError(f'{self.name}: {out!r} is not one of {list(self.choices)}')
+            raise ParameterError(f'{self.name}: {short_repr(out)} is not one of {list(self.choices)}')
         if kind in (int, float):
             if self.min is not None and out < self.min:
                 raise ParameterError(f'{self.name}: {out} is below the minimum {self.min}')
@@ -132,19 +136,13 @@ def load_ros_parameters_yaml(path: str, node_name: str) -> dict:
     and the `/**` wildcard, merged in that order of increasing precedence.
     Raises ParameterError with a clear reason on a malformed file.
     """
+    from imu_position.safe_yaml import load_yaml_file
     try:
-        with open(path, 'r', encoding='utf-8') as f:
-            doc = yaml.safe_load(f)
+        doc = load_yaml_file(path, 'parameter file')
+    except InputError as exc:
+        raise ParameterError(str(exc)) from None
     except OSError as exc:
-        raise ParameterError(f'cannot read parameter file {path}: {exc.strerror}') from None
-    except UnicodeDecodeError:
-        raise ParameterError(f'{path} is not a YAML text file (not UTF-8)') from None
-    except yaml.YAMLError as exc:
-        # one line: PyYAML's own message spans several, with a source excerpt
-        mark = getattr(exc, 'problem_mark', None)
-        where = f' (line {mark.line + 1}, column {mark.column + 1})' if mark is not None else ''
-        problem = getattr(exc, 'problem', None) or type(exc).__name__
-        raise ParameterError(f'{path} is not valid YAML{where}: {problem}') from None
+        raise ParameterError(f'cannot read parameter file {path}: {exc.strerror or exc}') from None
     if not isinstance(doc, dict):
         raise ParameterError(f'{path}: expected a mapping of node names to ros__parameters')
     merged: dict = {}
@@ -162,5 +160,5 @@ def _section(doc: dict, key: str, path: str) -> dict:
         return {}
     sec = doc[key]
     if not isinstance(sec, dict) or not isinstance(sec.get('ros__parameters', {}), dict):
-        raise ParameterError(f'{path}: section {key!r} must hold a ros__parameters mapping')
+        raise ParameterError(f'{path}: section {short_repr(key)} must hold a ros__parameters mapping')
     return dict(sec.get('ros__parameters') or {})

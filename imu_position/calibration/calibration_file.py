@@ -15,15 +15,13 @@ from __future__ import annotations
 
 import math
 import os
-import tempfile
 from typing import Any
 
 import numpy as np
-import yaml
-
 from imu_position.calibration.config import CALIBRATION_PARAMETERS, CALIBRATOR_PARAMETERS
 from imu_position.calibration.model import Calibration, CalibrationError
-from imu_position.parameters import ParameterError
+from imu_position.errors import InputError
+from imu_position.parameters import ParameterError, short_repr
 
 NODE_NAME = 'calibrator'
 _SPECS = {s.name: s for s in CALIBRATOR_PARAMETERS}
@@ -127,40 +125,44 @@ def format_calibration(cal: Calibration, comment: str = '') -> str:
     return '\n'.join(lines) + '\n'
 
 
-def save_calibration(path: str, cal: Calibration, comment: str = '') -> str:
-    """Write the file atomically (never a half-written calibration); returns the full path."""
+def save_calibration(path: str, cal: Calibration, comment: str = '', outputs=None) -> str:
+    """Write the file atomically (never a half-written calibration); returns the full path.
+
+    The folder must exist (none is created). The file is written to a temporary file beside
+    the target, fsynced and renamed over it: through a symlink onto the file it points at, with
+    an existing file's permissions kept and a new one's from the umask, as any new file. With
+    `outputs` (an io.outputs.OutputSet) the rename waits for the set's commit.
+    """
+    from imu_position.errors import InputError
+    from imu_position.io.outputs import AtomicFile
     path = os.path.abspath(os.path.expanduser(path))
     text = format_calibration(cal, comment)
-    directory = os.path.dirname(path)
-    os.makedirs(directory, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix='.calibration-', suffix='.yaml', dir=directory)
+    directory = os.path.dirname(os.path.realpath(path))
+    if not os.path.isdir(directory):
+        raise CalibrationError(f'cannot write {path}: directory {directory} does not exist '
+                               '(it is not created)')
+    if os.path.isdir(path):
+        raise CalibrationError(f'cannot write {path}: is a directory')
     try:
-        with os.fdopen(fd, 'w', encoding='utf-8') as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+        if outputs is not None:
+            outputs.open(path, encoding='utf-8').write(text)
+        else:
+            with AtomicFile(path, encoding='utf-8') as f:
+                f.write(text)
+    except InputError as exc:
+        raise CalibrationError(str(exc)) from None
     return path
 
 
 def load_calibration(path: str) -> Calibration:
     """Read a calibration file. Raises CalibrationError naming the file and the bad key;
     FileNotFoundError when the file does not exist (callers decide whether that is fine)."""
+    from imu_position.safe_yaml import load_yaml_file
     full = os.path.expanduser(path)
-    with open(full, 'rb') as f:
-        data = f.read()
     try:
-        text = data.decode('utf-8')
-    except UnicodeDecodeError:
-        raise CalibrationError(f'{path}: not a calibration file (not UTF-8 text)') from None
-    try:
-        doc = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, 'problem_mark', None)
-        where = f' (line {mark.line + 1})' if mark is not None else ''
-        raise CalibrationError(f'{path}: not valid YAML{where}') from None
+        doc = load_yaml_file(full, 'calibration file')
+    except InputError as exc:
+        raise CalibrationError(str(exc)) from None
     if not isinstance(doc, dict):
         raise CalibrationError(f'{path}: expected a "{NODE_NAME}: ros__parameters:" mapping')
     values: dict[str, Any] = {}
@@ -171,14 +173,15 @@ def load_calibration(path: str) -> Calibration:
         section = doc[key]
         params = section.get('ros__parameters') if isinstance(section, dict) else None
         if not isinstance(params, dict):
-            raise CalibrationError(f'{path}: section {key!r} must hold a ros__parameters mapping')
+            raise CalibrationError(f'{path}: section {short_repr(key)} must hold a '
+                                   'ros__parameters mapping')
         values.update(params)
         found = True
     if not found:
         raise CalibrationError(f'{path}: no "{NODE_NAME}: ros__parameters:" section')
     for name in values:
         if name not in _SPECS:
-            raise CalibrationError(f'{path}: unknown key {name!r}')
+            raise CalibrationError(f'{path}: unknown key {short_repr(name)}')
     for name, value in values.items():     # present keys first: the most specific message
         try:
             _SPECS[name].coerce(value)

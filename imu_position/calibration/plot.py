@@ -9,7 +9,8 @@ from imu_position.errors import InputError
 _MAX_POINTS = 4000     # a scatter of more points only slows the plot down
 
 
-def plot_fit(path: str, raw_mag: np.ndarray, cal: Calibration, title: str = '') -> None:
+def plot_fit(path: str, raw_mag: np.ndarray, cal: Calibration, title: str = '',
+             outputs=None) -> None:
     """Write a 3D scatter of raw (left) and calibrated (right) readings in uT to `path`."""
     import matplotlib
     matplotlib.use('Agg')
@@ -46,8 +47,9 @@ def plot_fit(path: str, raw_mag: np.ndarray, cal: Calibration, title: str = '') 
     fig.text(0.5, 0.02, f'offset [{", ".join(f"{c * 1e6:.1f}" for c in cal.mag_offset)}] uT, '
                         f'sphere radius {radius * 1e6:.1f} uT, residual {cal.mag_residual_rms:.2%}, '
                         f'coverage {cal.mag_coverage:.0%}', ha='center')
+    from imu_position.io.outputs import savefig_atomic
     try:
-        fig.savefig(path, dpi=110)
+        savefig_atomic(fig, path, outputs, dpi=110)
     except ValueError as exc:       # e.g. an unsupported file extension
         raise InputError(f'cannot write plot {path}: {exc}') from None
     finally:

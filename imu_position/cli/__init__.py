@@ -10,6 +10,7 @@ import importlib
 import logging
 import sys
 
+from imu_position.cli.options import OneLineParser
 from imu_position.errors import InputError
 
 # name -> (module, one-line help)
@@ -30,7 +31,7 @@ class CliError(InputError):
 
 
 def build_parser(only: str | None = None) -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog='imu-position', description=__doc__.splitlines()[0])
+    parser = OneLineParser(prog='imu-position', description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest='command', metavar='COMMAND')
     for name, (module_name, help_text) in SUBCOMMANDS.items():
         p = sub.add_parser(name, help=help_text, description=help_text)
@@ -51,7 +52,10 @@ def main(argv=None) -> int:
     # Import only the module of the chosen subcommand (fast start, no rclpy).
     only = argv[0] if argv and argv[0] in SUBCOMMANDS else None
     parser = build_parser(only)
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:       # a usage error (one line, see OneLineParser) or --help
+        return exc.code if isinstance(exc.code, int) else 2
     if args.command is None or not hasattr(args, '_module'):
         parser.print_help()
         return 2 if args.command is None else 1

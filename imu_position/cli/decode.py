@@ -8,7 +8,9 @@ decoder in 64 KiB chunks, so memory stays flat for long logs.
 from __future__ import annotations
 
 import os
+import sys
 
+from imu_position.cli.options import sample_rate
 from imu_position.errors import InputError
 
 CHUNK = 1 << 16
@@ -17,10 +19,12 @@ CHUNK = 1 << 16
 def add_arguments(parser):
     parser.add_argument('log', metavar='LOG.BIN', help='x-IMU SD-card log or serial capture')
     parser.add_argument('--out-dir', metavar='DIR', default=None,
-                        help='folder for the CSV files (created if needed; default: beside LOG)')
-    parser.add_argument('--sample-rate', metavar='HZ', type=float, default=None,
-                        help='accepted for uniformity with other LOG commands; x-io CSV files '
-                             'carry packet numbers, not times, so it does not change the output')
+                        help='folder for the CSV files (created if missing, but not its '
+                             'parents; default: beside LOG)')
+    parser.add_argument('--sample-rate', metavar='HZ', type=sample_rate, default=None,
+                        help='accepted for uniformity with other LOG commands (1-10000); x-io '
+                             'CSV files carry packet numbers, not times, so it does not change '
+                             'the output (a note says so)')
     parser.add_argument('--line-ending', choices=('lf', 'crlf'), default='lf',
                         help="line ending of the CSV files (x-io's Windows software: crlf)")
     parser.add_argument('--force', action='store_true', help='overwrite existing CSV files')
@@ -31,9 +35,10 @@ def run(args) -> int:
     from imu_position.protocol.decoder import XimuDecoder
     from imu_position.protocol.xio_csv import SUFFIX_ORDER, csv_path, write_csv_files
 
+    from imu_position.io.outputs import (OutputSet, check_not_an_input, check_output_dir,
+                                         check_output_file, make_output_dir)
+
     path = args.log
-    if args.sample_rate is not None and not args.sample_rate > 0:
-        raise InputError(f'--sample-rate must be positive, got {args.sample_rate:g}')
     if os.path.isdir(path):
         raise InputError(f'{path}: is a directory; decode takes an x-IMU .BIN file')
     if not os.path.exists(path):
@@ -42,6 +47,17 @@ def run(args) -> int:
         raise InputError(f'{path}: decode takes an x-IMU .BIN file, not a CSV export or bag')
     if os.path.getsize(path) == 0:
         raise InputError(f'{path}: empty file')
+    out_dir = args.out_dir if args.out_dir is not None else (os.path.dirname(path) or '.')
+    check_output_dir(out_dir, option='--out-dir')
+    base = os.path.join(out_dir, os.path.splitext(os.path.basename(path))[0])
+    targets = [csv_path(base, s) for s in SUFFIX_ORDER]
+    for target in targets:            # a link named like an output must not reach the log
+        check_not_an_input(target, [path], '--out-dir')
+    existing = [t for t in targets if os.path.lexists(t)]
+    if existing and not args.force:
+        raise InputError(f'{existing[0]}: exists (use --force to overwrite)')
+    for target in existing:
+        check_output_file(target, [path], '--out-dir')
     # A statistics-only pass first, so a file that is not an x-IMU log (by the same rule
     # as load_log) leaves no CSV files behind.
     check = XimuDecoder()
@@ -49,15 +65,10 @@ def run(args) -> int:
         check.feed(data)
     check.finish()
     check_is_log(path, check.stats, check.stats.bytes_in)
-
-    out_dir = args.out_dir if args.out_dir is not None else (os.path.dirname(path) or '.')
-    if os.path.exists(out_dir) and not os.path.isdir(out_dir):
-        raise InputError(f'{out_dir}: exists and is not a directory')
-    os.makedirs(out_dir, exist_ok=True)
-    base = os.path.join(out_dir, os.path.splitext(os.path.basename(path))[0])
-    existing = [csv_path(base, s) for s in SUFFIX_ORDER if os.path.exists(csv_path(base, s))]
-    if existing and not args.force:
-        raise InputError(f'{existing[0]}: exists (use --force to overwrite)')
+    if args.sample_rate is not None:
+        print(f'imu-position decode: note: --sample-rate {args.sample_rate:g} does not change '
+              'the x-io CSV files '
+              '(they carry packet numbers, not times)', file=sys.stderr)
 
     decoder = XimuDecoder()
 
@@ -67,7 +78,18 @@ def run(args) -> int:
         decoder.finish()
 
     newline = '\r\n' if args.line_ending == 'crlf' else '\n'
-    written = write_csv_files(records(), base, newline=newline)
+    # Every CSV goes to a temporary file and is renamed into place at the end: an error
+    # or Ctrl-C halfway leaves no partial export (and a folder made here is removed).
+    with OutputSet() as outputs:
+        if make_output_dir(out_dir):
+            outputs.created_dirs.append(out_dir)
+        written = write_csv_files(records(), base, newline=newline,
+                                  opener=lambda p: outputs.open(p, encoding='ascii', newline=''))
+    # --force: an export of another kind left from an earlier decode would pass for part of
+    # this one (a stale _Quaternion.csv is read as this log's orientation): remove it.
+    stale = [t for t in existing if t not in written]
+    for t in stale:
+        os.unlink(t)
     stats = decoder.stats
     print(f'{path}: {stats.bytes_in} bytes, {stats.packets} packets, '
           f'{stats.rejected_frames} frames rejected'
@@ -75,6 +97,8 @@ def run(args) -> int:
              if stats.rejected else ''))
     for file_path, rows in written.items():
         print(f'  {file_path}: {rows} rows')
+    for file_path in stale:
+        print(f'  {file_path}: removed (left from an earlier decode; no such packets now)')
     return 0
 
 

@@ -13,6 +13,7 @@ import time
 
 import numpy as np
 
+from imu_position.cli.options import sample_rate
 from imu_position.errors import InputError
 
 OUTPUT_HEADER = 't,x,y,z,qw,qx,qy,qz,vx,vy,vz,stationary'
@@ -34,8 +35,9 @@ def add_arguments(parser) -> None:
     parser.add_argument('--mode', choices=('live', 'paper'), default='live',
                         help='live: the causal pipeline of the node (default); paper: the '
                         "paper's offline chain")
-    parser.add_argument('--sample-rate', type=float, metavar='HZ',
-                        help='sample rate of a CSV log (default 256 Hz); a .BIN infers its own')
+    parser.add_argument('--sample-rate', type=sample_rate, metavar='HZ',
+                        help='sample rate of a CSV log, 1-10000 (default 256 Hz); a .BIN or a '
+                        'bag states its own, and a different value is refused')
     parser.add_argument('--corrected', action='store_true',
                         help='live mode: write the drift-corrected history instead of what was '
                         'live at each sample')
@@ -89,22 +91,21 @@ class ProgressBar:
         self.stream.flush()
 
 
-def write_output_csv(path: str, result) -> None:
+def write_output_csv(f, result) -> None:
+    """The output rows into an open text file (an atomic output: see run)."""
     arr = np.column_stack([result.t, result.position, result.orientation, result.velocity,
                            result.stationary.astype(float)])
     keep = np.isfinite(arr[:, 1:11]).all(axis=1)   # rows before the first accepted sample
     fmt = ['%.6f'] + ['%.6f'] * 3 + ['%.9f'] * 4 + ['%.6f'] * 3 + ['%d']
-    try:
-        np.savetxt(path, arr[keep], delimiter=',', header=OUTPUT_HEADER, comments='', fmt=fmt)
-    except OSError as exc:
-        raise InputError(f'cannot write {path}: {exc.strerror or exc}') from None
+    np.savetxt(f, arr[keep], delimiter=',', header=OUTPUT_HEADER, comments='', fmt=fmt)
 
 
-def plot(path: str, result, title: str) -> None:
+def plot(path: str, result, title: str, outputs=None) -> None:
     """World acceleration and displacement against time, like the paper's figures 4-5."""
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
+    from imu_position.io.outputs import savefig_atomic
     fig, (ax_a, ax_p) = plt.subplots(2, 1, sharex=True, figsize=(9, 6))
     labels = ('x', 'y', 'z')
     for i in range(3):
@@ -124,9 +125,7 @@ def plot(path: str, result, title: str) -> None:
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     try:
-        fig.savefig(path, dpi=110)
-    except OSError as exc:
-        raise InputError(f'cannot write {path}: {exc.strerror or exc}') from None
+        savefig_atomic(fig, path, outputs, dpi=110)
     finally:
         plt.close(fig)
 
@@ -134,13 +133,18 @@ def plot(path: str, result, title: str) -> None:
 def run(args) -> int:
     from imu_position.estimation.pipeline import resolve_engine, run_batch
     from imu_position.io.logs import load_log
-    if args.sample_rate is not None and not args.sample_rate > 0:
-        raise InputError(f'--sample-rate must be a positive number of Hz, got {args.sample_rate}')
+    from imu_position.cli.options import check_sample_rate_applies, log_input_files
+    from imu_position.io.outputs import (OutputSet, check_distinct, check_output_file,
+                                         check_plot_path)
     if args.corrected and args.mode == 'paper':
         raise InputError('--corrected applies to live mode only (paper mode is offline already)')
-    out_dir = os.path.dirname(os.path.abspath(args.output))
-    if not os.path.isdir(out_dir):
-        raise InputError(f'cannot write {args.output}: directory {out_dir} does not exist')
+    # Every output is checked before any work: a run never ends in "cannot write" after
+    # minutes of processing, and never overwrites what it reads.
+    inputs = log_input_files(args.log) + [p for p in (args.params, args.calibration) if p]
+    check_output_file(args.output, inputs, '-o')
+    if args.plot:
+        check_plot_path(args.plot, inputs, '--plot')
+        check_distinct({'-o': args.output, '--plot': args.plot})
     params = load_params(args.params)
     calibration = None
     if args.calibration:
@@ -151,6 +155,7 @@ def run(args) -> int:
             raise InputError(f'cannot read calibration file {args.calibration}: '
                              f'{exc.strerror or exc}') from None
     log = load_log(args.log, sample_rate=args.sample_rate)
+    check_sample_rate_applies(args.sample_rate, log)
     if len(log) < 2:
         raise InputError(f'{args.log}: fewer than 2 inertial samples')
     if calibration is not None:
@@ -160,9 +165,10 @@ def run(args) -> int:
     if not args.no_progress and len(log) >= PROGRESS_MIN_SAMPLES:
         progress = ProgressBar(f'{args.mode}')
     result = run_batch(log, params, mode=args.mode, corrected=args.corrected, progress=progress)
-    write_output_csv(args.output, result)
-    if args.plot:
-        plot(args.plot, result, f'{os.path.basename(args.log)}: {args.mode} mode')
+    with OutputSet() as outputs:         # both files, or neither (atomic renames)
+        write_output_csv(outputs.open(args.output, encoding='ascii', newline=''), result)
+        if args.plot:
+            plot(args.plot, result, f'{os.path.basename(args.log)}: {args.mode} mode', outputs)
     st = result.stats
     rejected = st.get('rejected_nonfinite', 0)
     engine = (f' ({resolve_engine(params.get("engine", "auto"))} engine)'

@@ -15,32 +15,48 @@ from __future__ import annotations
 
 import math
 
+from imu_position.cli.options import bounded
 from imu_position.errors import InputError
+
+SEED = bounded(0, 2 ** 32 - 1, integer=True, why='a seed of the sensor errors')
+RATE = bounded(1, 4096, 'Hz', 'a whole number of Hz: the .BIN carries 1 Hz date/time packets; '
+               'an x-IMU logs at up to 512 Hz')
+COUNT = bounded(1, 10_000, integer=True, why='a count of moves')
+STEP = bounded(0.0, 100.0, 'm', 'a step along a bench rail', lo_open=True)
+SPEED = bounded(0.0, 10.0, 'm/s', 'a cruise speed of a bench or a walk', lo_open=True)
+ACCEL = bounded(0.0, 100.0, 'm/s^2', 'the x-IMU measures up to 8 g (78 m/s^2)', lo_open=True)
+DIRECTION = bounded(-360.0, 360.0, 'deg', 'a heading')
+SECONDS = bounded(0.0, 3600.0, 's', 'a rest or pause of up to an hour')
+MAX_MOUNT_DEG = 180.0
+MAX_WAYPOINTS = 10_000
 
 
 def add_arguments(parser) -> None:
     parser.add_argument('scenario', nargs='?', help='scenario name (see --list)')
-    parser.add_argument('-o', '--output', metavar='DIR', help='output directory (created)')
-    parser.add_argument('--seed', type=int, default=0, help='seed of the sensor errors (default 0)')
-    parser.add_argument('--rate', type=float, default=512.0, metavar='HZ',
-                        help='inertial sample rate, an integer number of Hz (default 512)')
+    parser.add_argument('-o', '--output', metavar='DIR',
+                        help='output directory (created if missing, but not its parents)')
+    parser.add_argument('--seed', type=SEED, default=0, help='seed of the sensor errors (default 0)')
+    parser.add_argument('--rate', type=RATE, default=512.0, metavar='HZ',
+                        help='inertial sample rate, an integer number of Hz, 1-4096 (default 512)')
     parser.add_argument('--noise-free', action='store_true',
                         help='ideal sensor: no noise, bias, scale, quantisation or iron')
     parser.add_argument('--name', metavar='BASE', help='file base name (default SCENARIO_seedN)')
     parser.add_argument('--list', action='store_true', help='list the scenarios and exit')
-    g = parser.add_argument_group('custom_linear / waypoints scenarios')
-    g.add_argument('--step', type=float, default=0.10, metavar='M', help='step length (m)')
-    g.add_argument('--forward-steps', type=int, default=4, metavar='N')
-    g.add_argument('--cycles', type=int, default=2, metavar='N')
-    g.add_argument('--speed', type=float, default=0.10, metavar='V', help='cruise speed (m/s)')
-    g.add_argument('--accel', type=float, default=1.0, metavar='A',
+    g = parser.add_argument_group('custom_linear / waypoints scenarios (the whole simulation is '
+                                  'bounded to one day and 10 million samples)')
+    g.add_argument('--step', type=STEP, default=0.10, metavar='M', help='step length (m)')
+    g.add_argument('--forward-steps', type=COUNT, default=4, metavar='N')
+    g.add_argument('--cycles', type=COUNT, default=2, metavar='N')
+    g.add_argument('--speed', type=SPEED, default=0.10, metavar='V', help='cruise speed (m/s)')
+    g.add_argument('--accel', type=ACCEL, default=1.0, metavar='A',
                    help='peak acceleration of the pulses (m/s^2)')
-    g.add_argument('--direction', type=float, default=90.0, metavar='DEG',
+    g.add_argument('--direction', type=DIRECTION, default=90.0, metavar='DEG',
                    help='rail heading from world +x (90 = +y, the sensor Y axis)')
     g.add_argument('--mount', default='2.5,-1.5', metavar='ROLL,PITCH',
-                   help='sensor mounting tilt in degrees (yaw is 0 by convention)')
-    g.add_argument('--pause', type=float, default=0.5, metavar='S', help='rest between moves (s)')
-    g.add_argument('--rest', type=float, default=1.5, metavar='S', help='rest at both ends (s)')
+                   help='sensor mounting tilt in degrees, each within +-180 (yaw is 0 by '
+                        'convention)')
+    g.add_argument('--pause', type=SECONDS, default=0.5, metavar='S', help='rest between moves (s)')
+    g.add_argument('--rest', type=SECONDS, default=1.5, metavar='S', help='rest at both ends (s)')
     g.add_argument('--waypoints', metavar='"x,y,z;..."', help='world-frame points (m)')
 
 
@@ -48,34 +64,36 @@ BUILT = {'custom_linear': "the paper's pattern with --step/--speed/--accel/--mou
          'waypoints': 'straight moves between the --waypoints points, resting in between'}
 
 
-def _floats(text: str, n: int, what: str):
+def _floats(text: str, n: int, what: str, bound: float):
     try:
         vals = [float(v) for v in text.split(',')]
     except ValueError:
         vals = []
     if len(vals) != n or not all(math.isfinite(v) for v in vals):
-        raise InputError(f'{what} needs {n} comma-separated numbers, got {text!r}')
+        raise InputError(f'{what} needs {n} comma-separated numbers, got {_short(text)}')
+    if any(abs(v) > bound for v in vals):
+        raise InputError(f'{what} {_short(text)}: each number must be within +-{bound:g}')
     return vals
 
 
-def _positive(value: float, name: str, allow_zero: bool = False) -> None:
-    if not math.isfinite(value) or value < 0 or (value == 0 and not allow_zero):
-        raise InputError(f'{name} must be {"non-negative" if allow_zero else "positive"}, got {value:g}')
+def _short(text: str, limit: int = 60) -> str:
+    return repr(text if len(text) <= limit else text[:limit] + '...')
+
+
+def _check_name(name: str) -> None:
+    """--name is a file base name: never a path that leads out of the output directory."""
+    if (not name or name in ('.', '..') or '/' in name or '\\' in name or '\0' in name
+            or name.strip() != name or len(name) > 200):
+        raise InputError(f'--name {_short(name)}: must be a plain file name (no folder, at '
+                         'most 200 characters)')
 
 
 def build_scenario(args, rate: float):
     """A Trajectory for custom_linear / waypoints from the options."""
     from imu_position.simulation.scenarios import linear_bench
     from imu_position.simulation.trajectory import from_waypoints
-    roll, pitch = _floats(args.mount, 2, '--mount')
-    for name in ('speed', 'accel'):
-        _positive(getattr(args, name), '--' + name)
-    for name in ('pause', 'rest'):
-        _positive(getattr(args, name), '--' + name, allow_zero=True)
+    roll, pitch = _floats(args.mount, 2, '--mount', MAX_MOUNT_DEG)
     if args.scenario == 'custom_linear':
-        _positive(args.step, '--step')
-        if args.forward_steps < 1 or args.cycles < 1:
-            raise InputError('--forward-steps and --cycles must be at least 1')
         if args.forward_steps * args.cycles > 10000:
             raise InputError('too many moves (forward-steps x cycles > 10000)')
         return linear_bench(rate, step_m=args.step, forward_steps=args.forward_steps,
@@ -85,9 +103,20 @@ def build_scenario(args, rate: float):
                             name='custom_linear')
     if not args.waypoints:
         raise InputError('waypoints needs --waypoints "x,y,z;x,y,z;..."')
-    points = [_floats(p, 3, 'each waypoint') for p in args.waypoints.split(';') if p.strip()]
+    texts = [p for p in args.waypoints.split(';') if p.strip()]
+    if len(texts) > MAX_WAYPOINTS:
+        raise InputError(f'--waypoints: {len(texts)} points, at most {MAX_WAYPOINTS}')
+    points = [_floats(p, 3, 'each waypoint', math.inf) for p in texts]
     if len(points) < 2:
         raise InputError('--waypoints needs at least two points')
+    # Bound the duration from the path length first, in plain floats (numpy would warn
+    # on overflow): the moves alone take length / speed.
+    from imu_position.simulation.trajectory import MAX_DURATION_S
+    length = math.fsum(math.dist(a, b) for a, b in zip(points, points[1:]))
+    if not length / args.speed <= MAX_DURATION_S:
+        raise InputError(f'--waypoints: the path is {length:.4g} m long, {length / args.speed:.4g} s '
+                         f'at --speed {args.speed:g} m/s: longer than the bound of the simulator, '
+                         f'one day ({MAX_DURATION_S:g} s)')
     # Truth positions start at 0 (the output convention): the path is relative to its first point.
     points = [[c - c0 for c, c0 in zip(p, points[0])] for p in points]
     return from_waypoints(points, rate, speed=args.speed, accel=args.accel, pause=args.pause,
@@ -112,17 +141,23 @@ def run(args) -> int:
     if not args.output:
         raise InputError('give an output directory with -o DIR')
     rate = args.rate
-    if not (math.isfinite(rate) and rate >= 1 and abs(rate - round(rate)) < 1e-9):
-        raise InputError(f'--rate must be a whole number of Hz >= 1 (the .BIN carries 1 Hz '
+    if abs(rate - round(rate)) > 1e-9:
+        raise InputError(f'--rate must be a whole number of Hz (the .BIN carries 1 Hz '
                          f'date/time packets), got {rate:g}')
-    if rate > 4096:
-        raise InputError(f'--rate {rate:g} Hz is beyond any x-IMU rate (max 512 Hz)')
+    if args.name is not None:
+        _check_name(args.name)
+    from imu_position.io.outputs import check_output_dir, check_output_file
     from imu_position.simulation.simulate import simulate
-    from imu_position.simulation.writers import write_simulation
+    from imu_position.simulation.writers import simulation_paths, write_simulation
+    check_output_dir(args.output, option='-o')
+    base = args.name or f'{args.scenario}_seed{args.seed}'
+    for path in simulation_paths(args.output, base).values():
+        if path.exists() or path.is_symlink():        # it is replaced: it must be replaceable
+            check_output_file(str(path), option='-o')
     rate = float(round(rate))
     scenario = build_scenario(args, rate) if args.scenario in BUILT else args.scenario
     result = simulate(scenario, seed=args.seed, rate_hz=rate, noise_free=args.noise_free)
-    paths = write_simulation(result, args.output, base=args.name)
+    paths = write_simulation(result, args.output, base=base)
     m = result.meta
     print(f'{args.scenario}: {m["samples"]} samples at {m["rate_hz"]:g} Hz, {m["duration_s"]:.2f} s, '
           f'{len(result.truth.steps)} steps, seed {args.seed}'

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from typing import Optional
 
+from imu_position.frames import frame_id_problem
 from imu_position.parameters import ParameterSpec
 
 SOURCES = ('serial', 'file')
@@ -32,9 +33,7 @@ def _triple(value) -> Optional[str]:
 
 
 def _frame_id(value: str) -> Optional[str]:
-    if not value or value.strip() != value or '/' == value[:1]:
-        return 'must be a non-empty frame name without surrounding spaces or a leading /'
-    return None
+    return frame_id_problem(value)
 
 
 DRIVER_PARAMETERS: tuple[ParameterSpec, ...] = (

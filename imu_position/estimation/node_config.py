@@ -8,22 +8,16 @@ from __future__ import annotations
 
 from typing import Optional
 
+from imu_position.frames import frame_id_problem
 from imu_position.parameters import ParameterSpec
 
 
 def _frame_name(value: str) -> Optional[str]:
-    # tf2 rejects frame ids with a leading slash or with whitespace.
-    if value.startswith('/'):
-        return 'frame ids must not start with "/" (tf2 rejects them)'
-    if any(ch.isspace() for ch in value):
-        return 'frame ids must not contain whitespace'
-    return None
+    return frame_id_problem(value, allow_empty=True)
 
 
 def _world_frame_name(value: str) -> Optional[str]:
-    if not value:
-        return 'the world frame id must not be empty'
-    return _frame_name(value)
+    return frame_id_problem(value)
 
 
 NODE_PARAMETERS: tuple[ParameterSpec, ...] = (

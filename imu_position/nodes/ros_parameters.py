@@ -13,7 +13,7 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
 from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 
-from imu_position.parameters import ParameterError, ParameterSpec, validate
+from imu_position.parameters import ParameterError, ParameterSpec, short_repr, validate
 
 
 def _descriptor(spec: ParameterSpec) -> ParameterDescriptor:
@@ -91,7 +91,7 @@ def declare_parameters(node: Node, specs: Iterable[ParameterSpec],
             return SetParametersResult(successful=False, reason=str(exc))
         state['values'] = new
         node.get_logger().info('parameters changed: ' + ', '.join(
-            f'{k}={new[k]!r}' for k in changes))
+            f'{k}={short_repr(new[k])}' for k in changes))
         return SetParametersResult(successful=True)
 
     node.add_on_set_parameters_callback(callback)

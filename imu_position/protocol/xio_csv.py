@@ -16,7 +16,7 @@ import math
 import os
 from dataclasses import dataclass
 from decimal import ROUND_HALF_UP, Context, Decimal
-from typing import Dict, Iterable, List, Optional, Sequence, TextIO, Tuple
+from typing import Callable, Dict, Iterable, List, Optional, Sequence, TextIO, Tuple
 
 import numpy as np
 
@@ -24,8 +24,8 @@ from imu_position.errors import InputError
 from imu_position.protocol.packets import (
     CalADXL345Packet, CalAnalogueInputPacket, CalBatteryThermPacket, CommandPacket,
     DateTimePacket, DigitalIOPacket, ErrorPacket, InertialMagPacket, Packet, PWMPacket,
-    QuaternionPacket, RawADXL345Packet, RawAnalogueInputPacket, RawBatteryThermPacket,
-    RegisterPacket)
+    Q_ACCEL, Q_GYRO, Q_MAG, QuaternionPacket, RawADXL345Packet, RawAnalogueInputPacket,
+    RawBatteryThermPacket, RegisterPacket)
 
 # ------------------------------------------------------------------ number format
 _CONTEXT = Context(prec=7, rounding=ROUND_HALF_UP)      # ROUND_HALF_UP = ties away from zero
@@ -198,10 +198,13 @@ def csv_path(base: str, suffix: str) -> str:
     return f'{base}_{suffix}.csv'
 
 
-def write_csv_files(records: Iterable[Packet], base: str, newline: str = '\n') -> Dict[str, int]:
+def write_csv_files(records: Iterable[Packet], base: str, newline: str = '\n',
+                    opener: Optional[Callable[[str], TextIO]] = None) -> Dict[str, int]:
     """Write one x-io CSV per packet kind present, `<base>_<Suffix>.csv`.
 
     Returns {path: data rows}. Files are opened lazily: a kind that never occurs gets no file.
+    `opener(path)` gives a text file opened with newline='' (e.g. an atomic output, which
+    the caller then commits or discards); without it the files are opened, and closed, here.
     """
     files: Dict[str, TextIO] = {}
     counts: Dict[str, int] = {}
@@ -210,15 +213,17 @@ def write_csv_files(records: Iterable[Packet], base: str, newline: str = '\n') -
             for suffix, row in csv_rows(record):
                 f = files.get(suffix)
                 if f is None:
-                    f = files[suffix] = open(csv_path(base, suffix), 'w', encoding='ascii',
-                                             newline='')
+                    path = csv_path(base, suffix)
+                    f = files[suffix] = (opener(path) if opener is not None else
+                                         open(path, 'w', encoding='ascii', newline=''))
                     f.write(HEADERS[suffix] + newline)
                     counts[suffix] = 0
                 f.write(row + newline)
                 counts[suffix] += 1
     finally:
-        for f in files.values():
-            f.close()
+        if opener is None:
+            for f in files.values():
+                f.close()
     return {csv_path(base, s): counts[s] for s in SUFFIX_ORDER if s in counts}
 
 
@@ -246,13 +251,34 @@ class QuaternionCsv:
     quaternion: np.ndarray           # (N, 4) normalised device quaternion, element 1 scalar
 
 
+MAX_PACKET_NUMBER = 2 ** 63 - 1
+# The x-IMU's calibrated values are signed 16-bit fixed point (packets.Q_*): gyroscope
+# 1/16 deg/s, accelerometer and magnetometer 1/2048 g and G; nothing in the format goes beyond.
+INERTIAL_LIMITS = (((32768 >> Q_GYRO), 'gyroscope, deg/s'),) * 3 \
+    + ((32768 / (1 << Q_ACCEL), 'accelerometer, g'),) * 3 \
+    + ((32768 / (1 << Q_MAG), 'magnetometer, G'),) * 3
+# a normalised quaternion, printed in single precision
+QUATERNION_LIMITS = ((1.001, 'normalised quaternion element'),) * 4
+
+
+def _cell(cell: str, limit: int = 40) -> str:
+    text = cell.strip()
+    return repr(text if len(text) <= limit else text[:limit] + '...')
+
+
 def _norm_header(cell: str) -> str:
     return ' '.join(cell.strip().lower().split())
 
 
-def _read_table(path: str, columns: int, check_header) -> Tuple[np.ndarray, np.ndarray, int]:
+def _read_table(path: str, columns: int, check_header,
+                limits: Optional[Sequence[Tuple[float, str]]] = None
+                ) -> Tuple[np.ndarray, np.ndarray, int]:
     """Packet numbers and float values of a CSV with `columns` columns, strictly checked,
     and the number of a cut last line that was dropped (0 if none).
+
+    Packet numbers are counters from 0 that fit the int64 they are kept in. `limits`, per
+    value column, is (largest magnitude, what it is): a value beyond what the format can
+    carry is refused with its line, not passed on to overflow later.
 
     A file that does not end with a line break was cut short (a copy or logger that
     stopped mid-row): its last line may be partial even if it parses (a number cut to
@@ -290,20 +316,29 @@ def _read_table(path: str, columns: int, check_header) -> Tuple[np.ndarray, np.n
         if len(cells) != columns:
             raise InputError(f'{path}: line {line_no}: {len(cells)} columns, expected {columns}')
         try:
-            numbers.append(int(cells[0]))
+            number = int(cells[0])
         except ValueError:
             raise InputError(f'{path}: line {line_no}, column 1: packet number '
-                             f'{cells[0].strip()!r} is not an integer') from None
+                             f'{_cell(cells[0])} is not an integer') from None
+        if not 0 <= number <= MAX_PACKET_NUMBER:
+            raise InputError(f'{path}: line {line_no}, column 1: packet number '
+                             f'{_cell(cells[0])} is out of range (0 to 2^63-1)')
+        numbers.append(number)
         row = []
         for col, cell in enumerate(cells[1:], start=2):
             try:
                 v = float(cell)
             except ValueError:
-                raise InputError(f'{path}: line {line_no}, column {col}: {cell.strip()!r} '
+                raise InputError(f'{path}: line {line_no}, column {col}: {_cell(cell)} '
                                  'is not a number') from None
             if not math.isfinite(v):
-                raise InputError(f'{path}: line {line_no}, column {col}: {cell.strip()!r} '
+                raise InputError(f'{path}: line {line_no}, column {col}: {_cell(cell)} '
                                  'is not a finite number')
+            if limits is not None and abs(v) > limits[col - 2][0]:
+                largest, what = limits[col - 2]
+                raise InputError(f'{path}: line {line_no}, column {col}: {_cell(cell)} is '
+                                 f'beyond the range of the format ({what}: at most '
+                                 f'{largest:g} in magnitude)')
             row.append(v)
         values.append(row)
     if not numbers:
@@ -336,12 +371,12 @@ def _quaternion_header_problem(header: List[str]) -> Optional[str]:
 
 
 def read_inertial_csv(path: str) -> InertialCsv:
-    numbers, values, cut_line = _read_table(path, 10, _inertial_header_problem)
+    numbers, values, cut_line = _read_table(path, 10, _inertial_header_problem, INERTIAL_LIMITS)
     return InertialCsv(path, numbers, values[:, 0:3], values[:, 3:6], values[:, 6:9], cut_line)
 
 
 def read_quaternion_csv(path: str) -> QuaternionCsv:
-    numbers, values, _ = _read_table(path, 5, _quaternion_header_problem)
+    numbers, values, _ = _read_table(path, 5, _quaternion_header_problem, QUATERNION_LIMITS)
     return QuaternionCsv(path, numbers, values)
 
 

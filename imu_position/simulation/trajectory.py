@@ -21,6 +21,7 @@ from typing import List, NamedTuple, Optional, Sequence
 
 import numpy as np
 
+from imu_position.errors import InputError
 from imu_position.simulation import rotations as rot
 
 
@@ -182,11 +183,32 @@ def turn(axis, angle_deg: float, rate_dps: float = 45.0, accel_dps2: float = 180
                    angular_accel=math.radians(accel_dps2), frame=frame, **kw)
 
 
+# Every sample of a simulation is held in memory (about 1 kB each, log and truth), so the
+# size is bounded before anything is allocated: a typo (a waypoint at 1e12 m, a speed of
+# 1e-9 m/s) is one clear line, not a MemoryError after minutes.
+MAX_DURATION_S = 86_400.0         # one day
+MAX_SAMPLES = 10_000_000          # about 10 GB; 5.4 h at 512 Hz
+
+
+def check_size(duration: float, rate_hz: float) -> None:
+    """InputError when a trajectory of `duration` s at `rate_hz` is too large to simulate."""
+    if not math.isfinite(duration) or duration > MAX_DURATION_S:
+        raise InputError(f'the trajectory would last {duration:.4g} s: longer than the '
+                         f'bound of the simulator, one day ({MAX_DURATION_S:g} s); check the '
+                         'distances, speed and pauses')
+    samples = duration * rate_hz
+    if samples > MAX_SAMPLES:
+        raise InputError(f'the trajectory would have {samples:.4g} samples ({duration:.4g} s '
+                         f'at {rate_hz:g} Hz): more than the simulator holds in memory '
+                         f'({MAX_SAMPLES:g} samples, about 1 kB each); simulate a shorter or '
+                         'slower-sampled piece')
+
+
 def build_trajectory(segments: Sequence[Segment], rate_hz: float,
                      initial_orientation: Optional[np.ndarray] = None,
                      initial_position=(0.0, 0.0, 0.0), name: str = '') -> Trajectory:
     """Sample the segments at rate_hz, from t = 0 to the end of the last segment."""
-    if rate_hz <= 0:
+    if not (rate_hz > 0 and math.isfinite(rate_hz)):
         raise ValueError('rate_hz must be positive')
     q0 = (np.array([1.0, 0.0, 0.0, 0.0]) if initial_orientation is None
           else rot.normalize(np.asarray(initial_orientation, dtype=float)))
@@ -200,6 +222,7 @@ def build_trajectory(segments: Sequence[Segment], rate_hz: float,
         total, lin, ang = seg.profiles()
         plan.append((t_cursor, total, seg, lin, ang))
         t_cursor += total
+    check_size(t_cursor, rate_hz)
     n = int(math.floor(t_cursor * rate_hz + 1e-9)) + 1
     t = np.arange(n) / rate_hz
 

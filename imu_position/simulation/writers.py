@@ -8,6 +8,7 @@ reading between its own updates, as the x-IMU does.
 """
 from __future__ import annotations
 
+import contextlib
 import datetime as _dt
 import json
 from pathlib import Path
@@ -30,10 +31,18 @@ CSV_KINDS = {'DateTime': 'datetime', 'CalBattAndTherm': 'battery', 'Quaternion':
 
 # --------------------------------------------------------------------------- truth
 
+def _text_output(path_or_file):
+    """An open text file: the caller's (left open), or the path opened here (closed after)."""
+    if hasattr(path_or_file, 'write'):
+        return contextlib.nullcontext(path_or_file)
+    return open(path_or_file, 'w', newline='', encoding='ascii')
+
+
 def write_truth_csv(path, truth: Truth) -> None:
-    """One row per sample: t,x,y,z,qw,qx,qy,qz,vx,vy,vz,stationary (SI, world ENU)."""
+    """One row per sample: t,x,y,z,qw,qx,qy,qz,vx,vy,vz,stationary (SI, world ENU).
+    `path` may also be an open text file."""
     data = np.column_stack([truth.t, truth.position, truth.orientation, truth.velocity])
-    with open(path, 'w', newline='', encoding='ascii') as f:
+    with _text_output(path) as f:
         f.write(','.join(TRUTH_HEADER) + '\n')
         for row, still in zip(data, truth.stationary):
             f.write('%.6f,' % row[0] + ','.join('%.9g' % v for v in row[1:])
@@ -41,7 +50,7 @@ def write_truth_csv(path, truth: Truth) -> None:
 
 
 def write_steps_csv(path, steps: List[Step]) -> None:
-    with open(path, 'w', newline='', encoding='ascii') as f:
+    with _text_output(path) as f:
         f.write(','.join(STEPS_HEADER) + '\n')
         for s in steps:
             f.write(','.join('%.9g' % v for v in (s.t_start, s.t_end, *s.start_position,
@@ -144,50 +153,74 @@ def bin_records(log: ImuLog, start: _dt.datetime = LOG_START, battery_voltage: f
 
 
 def write_bin(path, log: ImuLog, start: _dt.datetime = LOG_START, **layout) -> int:
-    """Encode the log as an x-IMU .BIN through the protocol encoder; returns bytes written."""
+    """Encode the log as an x-IMU .BIN through the protocol encoder; returns bytes written.
+    `path` may also be an open binary file."""
     from imu_position.protocol.encoder import encode_packet
     chunks = [encode_packet(r) for r in bin_records(log, start, **layout)]
     data = b''.join(chunks)
-    with open(path, 'wb') as f:
-        f.write(data)
+    if hasattr(path, 'write'):
+        path.write(data)
+    else:
+        with open(path, 'wb') as f:
+            f.write(data)
     return len(data)
 
 
-def write_xio_csv(base, log: ImuLog, start: _dt.datetime = LOG_START, **layout) -> dict:
+def write_xio_csv(base, log: ImuLog, start: _dt.datetime = LOG_START, opener=None,
+                  **layout) -> dict:
     """x-io's CSV exports of the same packets as write_bin, through the protocol package's
     writer (`<base>_CalInertialAndMag.csv`, `_DateTime.csv`, `_CalBattAndTherm.csv`,
     `_Quaternion.csv`, `_RotationMatrix.csv`, `_EulerAngles.csv`). Returns {path: rows}."""
     from imu_position.protocol.xio_csv import write_csv_files
-    return write_csv_files(bin_records(log, start, **layout), str(base))
+    return write_csv_files(bin_records(log, start, **layout), str(base), opener=opener)
+
+
+def simulation_paths(out_dir, base: str) -> dict:
+    """{kind: path} of the files write_simulation writes for every scenario (the x-io CSV
+    exports besides 'csv' depend on the packets present)."""
+    out = Path(out_dir)
+    return {'bin': out / f'{base}.BIN', 'csv': out / f'{base}_CalInertialAndMag.csv',
+            'truth': out / f'{base}_truth.csv', 'steps': out / f'{base}_truth_steps.csv',
+            'meta': out / f'{base}_meta.json'}
+
+
+def default_base(result: SimulationResult) -> str:
+    return f'{result.meta.get("scenario", "sim")}_seed{result.meta.get("seed", 0)}'
 
 
 def write_simulation(result: SimulationResult, out_dir, base: Optional[str] = None) -> dict:
     """Write <base>.BIN, the x-io CSV exports of it (<base>_CalInertialAndMag.csv: key 'csv';
     the others keyed as in CSV_KINDS), <base>_truth.csv, <base>_truth_steps.csv and
-    <base>_meta.json into out_dir; returns {kind: path}."""
+    <base>_meta.json into out_dir; returns {kind: path}.
+
+    out_dir is created if missing (not its parents). All files are written to temporary
+    files and renamed into place together at the end: a failure leaves none of them (and
+    removes a folder created here)."""
+    from imu_position.io.outputs import OutputSet, make_output_dir
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    base = base or f'{result.meta.get("scenario", "sim")}_seed{result.meta.get("seed", 0)}'
-    paths = {
-        'bin': out / f'{base}.BIN',
-        'csv': out / f'{base}_CalInertialAndMag.csv',
-        'truth': out / f'{base}_truth.csv',
-        'steps': out / f'{base}_truth_steps.csv',
-        'meta': out / f'{base}_meta.json',
-    }
+    base = base or default_base(result)
+    paths = simulation_paths(out, base)
     model = result.meta.get('model', {})
     layout = {k: model[k] for k in ('battery_voltage', 'temperature', 'battery_rate_hz') if k in model}
     if 'ahrs_rate_divisor' in model:
         layout['quaternion_divisor'] = int(model['ahrs_rate_divisor'])
-    write_bin(paths['bin'], result.log, **layout)
-    for csv_path in write_xio_csv(out / base, result.log, **layout):
-        suffix = csv_path[len(str(out / base)) + 1:-4]      # e.g. DateTime, Quaternion
-        if suffix in CSV_KINDS:
-            paths[CSV_KINDS[suffix]] = Path(csv_path)
-    write_truth_csv(paths['truth'], result.truth)
-    write_steps_csv(paths['steps'], result.truth.steps)
-    with open(paths['meta'], 'w', encoding='utf-8') as f:
-        json.dump(result.meta, f, indent=1, default=_json_default)
+    with OutputSet() as outputs:
+        if make_output_dir(str(out)):
+            outputs.created_dirs.append(str(out))
+        write_bin(outputs.open(str(paths['bin']), binary=True), result.log, **layout)
+        written = write_xio_csv(out / base, result.log,
+                                opener=lambda p: outputs.open(p, encoding='ascii', newline=''),
+                                **layout)
+        for csv_path in written:
+            suffix = csv_path[len(str(out / base)) + 1:-4]      # e.g. DateTime, Quaternion
+            if suffix in CSV_KINDS:
+                paths[CSV_KINDS[suffix]] = Path(csv_path)
+        write_truth_csv(outputs.open(str(paths['truth']), encoding='ascii', newline=''),
+                        result.truth)
+        write_steps_csv(outputs.open(str(paths['steps']), encoding='ascii', newline=''),
+                        result.truth.steps)
+        json.dump(result.meta, outputs.open(str(paths['meta']), encoding='utf-8'), indent=1,
+                  default=_json_default)
     return {k: str(v) for k, v in paths.items()}
 
 

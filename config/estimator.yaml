@@ -140,6 +140,9 @@ estimator:
     # sample period (s) used when an Imu header stamp is zero; 0 = infer from earlier stamps,
     # else from arrival times [0, 10]
     constant_dt: 0.0
+    # a stamp this many s away from the previous one (either way) is a time jump, counted
+    # once (time_jumps), not as missed samples [0.01, 1e+06]
+    max_stamp_jump: 5.0
     # s between /diagnostics messages [0.05, 3600]
     diagnostics_period: 1.0
     # diagnostics turn WARN after this many s without imu/data_raw [0, 3600]

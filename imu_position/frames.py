@@ -35,3 +35,18 @@ def frame_id_problem(value: str, allow_empty: bool = False) -> Optional[str]:
             return (f'a frame id may hold only letters, digits, "_" and "/" '
                     f'(like a ROS name), not {bad!r}')
     return None
+
+
+class FrameIdCheck:
+    """frame_id_problem for a stream of header frame ids: one check per distinct id in a
+    row (a stream repeats its frame id), so it costs a string compare per message."""
+
+    def __init__(self):
+        self._last: Optional[str] = None
+        self._last_problem: Optional[str] = None
+
+    def problem(self, frame_id: str) -> Optional[str]:
+        if frame_id != self._last:
+            self._last = frame_id
+            self._last_problem = frame_id_problem(frame_id)
+        return self._last_problem

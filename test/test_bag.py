@@ -184,8 +184,12 @@ def test_bad_inputs_are_clear_errors(tmp_path, capsys):
     assert cli_main(['to-bag', out, '-o', out]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 2 and all(line.startswith('imu-position to-bag: error:') for line in err)
-    assert cli_main(['to-bag', out, '-o', out, '--force', '--start-time', '5']) == 0
-    assert read_imu_bag(out).meta['start_time_ns'] == 5_000_000_000
+    # the input is never the output, --force or not (issue 13)
+    assert cli_main(['to-bag', out, '-o', out, '--force', '--start-time', '5']) == 2
+    assert 'is the input' in capsys.readouterr().err
+    again = str(tmp_path / 'again.mcap')
+    assert cli_main(['to-bag', out, '-o', again, '--start-time', '5']) == 0
+    assert read_imu_bag(again).meta['start_time_ns'] == 5_000_000_000
 
 
 def test_unknown_type_registered_from_definition(tmp_path):

@@ -27,7 +27,7 @@ def _calibration(rng):
 @pytest.mark.parametrize('seed', range(3))
 def test_round_trip(tmp_path, seed):
     cal = _calibration(np.random.default_rng(seed))
-    path = save_calibration(str(tmp_path / 'sub' / 'cal.yaml'), cal)
+    path = save_calibration(str(tmp_path / 'cal.yaml'), cal)
     back = load_calibration(path)
     for name in ('mag_offset', 'mag_soft_iron', 'gyro_bias', 'accel_bias', 'accel_matrix'):
         assert np.allclose(getattr(back, name), getattr(cal, name), rtol=1e-9, atol=1e-15), name

@@ -143,6 +143,8 @@ def read_truth_csv(path) -> dict:
     data = np.atleast_1d(data)
     if any(np.isnan(data[n]).any() for n in need):
         raise InputError(f'{path}: truth CSV has non-numeric or empty cells')
+    if not all(np.isfinite(data[n]).all() for n in need):
+        raise InputError(f'{path}: truth CSV has an infinite value')
     out = {n: np.asarray(data[n], dtype=float) for n in names}
     out['position'] = np.column_stack([out['x'], out['y'], out['z']])
     out['orientation'] = np.column_stack([out['qw'], out['qx'], out['qy'], out['qz']])

@@ -52,21 +52,18 @@ class BagWriter:
     def __init__(self, path, overwrite: bool = False):
         self.path = Path(path)
         self.single_file = self.path.suffix == '.mcap'
-        if self.path.exists():
+        if self.path.exists() or self.path.is_symlink():
             if not overwrite:
                 raise InputError(f'{self.path} exists already; choose another output or --force')
-            if self.path.is_dir():
-                shutil.rmtree(self.path)
-            else:
-                self.path.unlink()
+            if self.single_file and self.path.is_dir():
+                raise InputError(f'{self.path}: is a directory; a .mcap output is a file')
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        if self.single_file:
-            # rosbags only writes directories: write next to the target, then move the .mcap out.
-            self._tmpdir = Path(tempfile.mkdtemp(prefix='.bagtmp_', dir=self.path.parent))
-            self._bagdir = self._tmpdir / self.path.stem
-        else:
-            self._tmpdir = None
-            self._bagdir = self.path
+        # The bag is written beside the target and moved into place by close(): an existing
+        # bag is replaced only by a complete one, and a failed run leaves nothing.
+        beside = (Path(os.path.realpath(self.path)).parent if self.single_file
+                  else self.path.parent)
+        self._tmpdir = Path(tempfile.mkdtemp(prefix='.bagtmp_', dir=beside))
+        self._bagdir = self._tmpdir / (self.path.stem if self.single_file else self.path.name)
         self.typestore = jazzy_typestore()
         self._writer = None
         self._connections: Dict[str, object] = {}
@@ -88,10 +85,19 @@ class BagWriter:
         # rosbags stamps its own name as the distribution; these bags are made for Jazzy.
         meta = self._bagdir / 'metadata.yaml'
         meta.write_text(meta.read_text().replace('ros_distro: rosbags', 'ros_distro: jazzy'))
+        from imu_position.io.outputs import fsync_directory, replace_tree
+        for item in self._bagdir.iterdir():
+            with open(item, 'rb') as f:
+                os.fsync(f.fileno())
+        fsync_directory(str(self._bagdir))
         if self.single_file:
             mcaps = sorted(self._bagdir.glob('*.mcap'))
-            os.replace(mcaps[0], self.path)
-            shutil.rmtree(self._tmpdir, ignore_errors=True)
+            target = os.path.realpath(self.path)          # through a symlink to its target
+            os.replace(mcaps[0], target)
+            fsync_directory(os.path.dirname(target))
+        else:
+            replace_tree(str(self._bagdir), str(self.path))
+        shutil.rmtree(self._tmpdir, ignore_errors=True)
 
     def abort(self) -> None:
         """Close after an error and remove the partial output."""
@@ -101,7 +107,7 @@ class BagWriter:
         except Exception:  # noqa: BLE001 - already failing; leave nothing half-written
             pass
         self._writer = None
-        shutil.rmtree(self._tmpdir or self._bagdir, ignore_errors=True)
+        shutil.rmtree(self._tmpdir, ignore_errors=True)
 
     def __enter__(self) -> 'BagWriter':
         return self.open()

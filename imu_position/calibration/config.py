@@ -13,6 +13,7 @@ from imu_position.calibration.model import check_matrix
 from imu_position.parameters import ParameterSpec
 
 IDENTITY = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
+DEFAULT_CALIBRATION_FILE = '~/.ros/imu_position/calibration.yaml'
 
 
 def _vector_check(limit: float, unit: str):
@@ -60,8 +61,12 @@ CALIBRATION_PARAMETERS = (
 )
 
 NODE_PARAMETERS = (
-    ParameterSpec('calibration_file', '~/.ros/imu_position/calibration.yaml',
-                  'calibration YAML loaded at start-up (missing = identity) and written by ~/fit_and_save'),
+    ParameterSpec('calibration_file', DEFAULT_CALIBRATION_FILE,
+                  'calibration YAML loaded at start-up (missing = identity) and written by '
+                  '~/fit_and_save. Start-up only: a run-time path would let any parameter client '
+                  "overwrite any file the node can write. Its folder must exist (only the default's "
+                  'own folder is created).',
+                  read_only=True),
     ParameterSpec('field_magnitude', 0.0,
                   'local magnetic field magnitude (T) = radius of the calibrated sphere; 0 = mean radius',
                   min=0.0, max=1e-3),

@@ -30,7 +30,7 @@ def bounded(lo: Optional[float], hi: Optional[float], unit: str = '', why: str =
     suffix = f' {unit}' if unit else ''
 
     def show(v):
-        return str(int(v)) if integer else f'{v:g}'
+        return str(int(v)) if integer else f'{v:.10g}'
 
     def parse(text: str):
         value = _number(text, integer)
@@ -38,7 +38,8 @@ def bounded(lo: Optional[float], hi: Optional[float], unit: str = '', why: str =
         above = hi is not None and value > hi
         if below or above:
             if lo is not None and hi is not None:
-                span = f'{"above" if lo_open else "from"} {show(lo)} to {show(hi)}{suffix}'
+                span = (f'above {show(lo)} and at most {show(hi)}{suffix}' if lo_open
+                        else f'from {show(lo)} to {show(hi)}{suffix}')
             elif lo is not None:
                 span = f'{"above" if lo_open else "at least"} {show(lo)}{suffix}'
             else:

@@ -23,7 +23,13 @@ import threading
 import time
 from typing import Callable, Dict, Iterable, Optional
 
+from imu_position.cli.options import bounded
 from imu_position.errors import InputError
+
+RATE = bounded(0.0, 1000.0, why='a speed factor; 0 plays as fast as possible')
+CLOCK_RATE = bounded(0.0, 10_000.0, 'Hz', '/clock messages per second of bag time',
+                     lo_open=True)
+WAIT = bounded(0.0, 3600.0, 's', 'up to an hour')
 
 
 def message_class(msgtype: str):
@@ -59,9 +65,9 @@ class BagPlayer:
         from imu_position.bag.reader import bag_topics
         from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-        if rate < 0:
+        if not 0 <= rate < float('inf'):
             raise InputError('--rate must be >= 0 (0 = as fast as possible)')
-        if clock and not clock_rate > 0:
+        if clock and not 0 < clock_rate < float('inf'):
             raise InputError('--clock-rate must be positive')
         self.node = node
         self.bag_path = bag_path
@@ -181,20 +187,22 @@ class BagPlayer:
 
 def add_arguments(parser) -> None:
     parser.add_argument('bag', metavar='BAG', help='rosbag2 directory or .mcap file')
-    parser.add_argument('--rate', type=float, default=1.0, metavar='R',
+    parser.add_argument('--rate', type=RATE, default=1.0, metavar='R',
                         help='speed factor (default 1 = recorded timing; 0 = as fast as '
                              'possible with flow control)')
     parser.add_argument('--clock', action='store_true', help='also publish /clock (bag time)')
-    parser.add_argument('--clock-rate', type=float, default=100.0, metavar='HZ',
+    parser.add_argument('--clock-rate', type=CLOCK_RATE, default=100.0, metavar='HZ',
                         help='/clock messages per second of bag time (default 100)')
     parser.add_argument('--loop', action='store_true', help='play again and again until Ctrl-C')
     parser.add_argument('--topics', nargs='+', metavar='TOPIC', default=None,
                         help='play only these topics')
-    parser.add_argument('--wait-for-subscribers', type=float, default=0.0, metavar='S',
+    parser.add_argument('--wait-for-subscribers', type=WAIT, default=0.0, metavar='S',
                         help='wait up to S seconds for a subscriber on every topic first')
 
 
 def run(args) -> int:
+    from imu_position.bag.reader import bag_topics
+    bag_topics(args.bag)              # an unreadable bag is one line before rclpy starts
     import rclpy
     from rclpy.executors import ExternalShutdownException
 

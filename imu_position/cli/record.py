@@ -15,6 +15,7 @@ import threading
 import time
 from typing import Dict, Iterable, Optional
 
+from imu_position.cli.options import bounded
 from imu_position.errors import InputError
 
 # Not recorded unless asked for by name: graph housekeeping.
@@ -132,15 +133,20 @@ class Recorder:
             self.total += 1
 
 
+DURATION = bounded(0.0, 7 * 86400.0, 's', 'at most a week; without --duration it records '
+                   'until Ctrl-C', lo_open=True)
+MESSAGES = bounded(1, 10 ** 12, integer=True, why='a count of messages')
+
+
 def add_arguments(parser) -> None:
     parser.add_argument('-o', '--output', required=True, metavar='BAG.mcap',
                         help='output: a .mcap file, or a directory for a rosbag2 bag')
     parser.add_argument('--topics', nargs='+', metavar='TOPIC', default=None,
                         help='topics to record (default: every topic, except /rosout and '
                              '/parameter_events)')
-    parser.add_argument('--duration', type=float, default=None, metavar='S',
-                        help='stop after S seconds (default: until Ctrl-C)')
-    parser.add_argument('--max-messages', type=int, default=None, metavar='N',
+    parser.add_argument('--duration', type=DURATION, default=None, metavar='S',
+                        help='stop after S seconds, at most a week (default: until Ctrl-C)')
+    parser.add_argument('--max-messages', type=MESSAGES, default=None, metavar='N',
                         help='stop after N messages in all (default: no limit)')
     parser.add_argument('--force', action='store_true', help='overwrite an existing output')
 
@@ -148,10 +154,8 @@ def add_arguments(parser) -> None:
 def run(args) -> int:
     from imu_position.bag.writer import BagWriter
 
-    if args.duration is not None and not args.duration > 0:
-        raise InputError('--duration must be positive')
-    if args.max_messages is not None and args.max_messages < 1:
-        raise InputError('--max-messages must be at least 1')
+    from imu_position.cli.to_bag import _check_output
+    _check_output(args.output, (), args.force)        # before rclpy starts, not at the end
     import rclpy
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 

@@ -6,7 +6,13 @@ device's quaternion) and, with --truth, /ground_truth/pose (geometry_msgs/PoseSt
 """
 from __future__ import annotations
 
+from imu_position.cli.options import bounded, sample_rate
 from imu_position.errors import InputError
+
+# builtin_interfaces/Time.sec is an int32: no stamp beyond 2038-01-19.
+MAX_STAMP_S = 2 ** 31 - 1
+START_TIME = bounded(0.0, MAX_STAMP_S, 's', 'seconds since the epoch; zero means "no stamp" '
+                     'and a ROS stamp ends in 2038 (int32 seconds)', lo_open=True)
 
 
 def add_arguments(parser) -> None:
@@ -14,32 +20,70 @@ def add_arguments(parser) -> None:
     parser.add_argument('-o', '--output', required=True, metavar='BAG',
                         help='output bag: a directory (rosbag2 with metadata.yaml) '
                              'or a path ending in .mcap (a single MCAP file)')
-    parser.add_argument('--sample-rate', type=float, default=None, metavar='HZ',
-                        help='sample rate when the log cannot tell (CSV default 256 Hz)')
+    parser.add_argument('--sample-rate', type=sample_rate, default=None, metavar='HZ',
+                        help='sample rate when the log cannot tell, 1-10000 (CSV default '
+                             '256 Hz); a .BIN or bag states its own, and a different value is '
+                             'refused')
     parser.add_argument('--truth', metavar='TRUTH.csv', default=None,
                         help='truth CSV (t,x,y,z,qw,qx,qy,qz,...) written as /ground_truth/pose')
-    parser.add_argument('--start-time', type=float, default=None, metavar='S',
+    parser.add_argument('--start-time', type=START_TIME, default=None, metavar='S',
                         help='stamp of the first sample, seconds since the epoch '
                              '(default 2024-01-01T00:00:00Z, for reproducible bags)')
-    parser.add_argument('--frame-id', default='imu_link', help='sensor frame (default imu_link)')
+    parser.add_argument('--frame-id', type=frame_id, default='imu_link',
+                        help='sensor frame, a ROS name (default imu_link)')
     parser.add_argument('--force', action='store_true', help='overwrite an existing output')
+
+
+def frame_id(text: str) -> str:
+    import argparse
+    from imu_position.frames import frame_id_problem
+    problem = frame_id_problem(text)
+    if problem:
+        raise argparse.ArgumentTypeError(problem)
+    return text
 
 
 def run(args) -> int:
     from imu_position.bag.conversions import DEFAULT_START_NS, read_truth_csv, write_log_bag
+    from imu_position.cli.options import check_sample_rate_applies, log_input_files
     from imu_position.io.logs import load_log
 
-    if args.sample_rate is not None and not args.sample_rate > 0:
-        raise InputError('--sample-rate must be positive')
-    if args.start_time is not None and not args.start_time > 0:
-        raise InputError('--start-time must be positive (a zero stamp means "no stamp")')
+    inputs = log_input_files(args.log) + ([args.truth] if args.truth else [])
+    _check_output(args.output, inputs, args.force)
     log = load_log(args.log, sample_rate=args.sample_rate)
+    check_sample_rate_applies(args.sample_rate, log)
     if len(log) == 0:
         raise InputError(f'{args.log}: no inertial samples')
     truth = read_truth_csv(args.truth) if args.truth else None
     start_ns = DEFAULT_START_NS if args.start_time is None else int(round(args.start_time * 1e9))
+    last_s = start_ns * 1e-9 + max(float(log.t[-1]),
+                                   float(truth['t'].max()) if truth is not None else 0.0)
+    first_s = start_ns * 1e-9 + (float(truth['t'].min()) if truth is not None else 0.0)
+    if last_s > MAX_STAMP_S or first_s <= 0:
+        raise InputError(f'the stamps would run from {first_s:.0f} s to {last_s:.0f} s: a ROS '
+                         f'stamp lies in (0, {MAX_STAMP_S}] s (int32 seconds); choose another '
+                         '--start-time')
     counts = write_log_bag(log, args.output, truth=truth, start_ns=start_ns,
                            overwrite=args.force, frame_id=args.frame_id)
     summary = ', '.join(f'{topic} {n}' for topic, n in counts.items())
     print(f'wrote {args.output}: {summary}')
     return 0
+
+
+def _check_output(path: str, inputs, force: bool) -> None:
+    """A bag output (a .mcap file or a bag directory), before any work: never an input, nor a
+    directory holding one (--force replaces the whole directory)."""
+    import os
+    from imu_position.io.outputs import check_output_dir, check_output_file, same_file
+    if path.endswith('.mcap'):
+        check_output_file(path, inputs, '-o', overwrite=force)
+        return
+    check_output_dir(path, inputs, '-o')
+    if os.path.exists(path):
+        if not force:
+            raise InputError(f'-o {path}: exists already; choose another output or --force')
+        for source in inputs:
+            if os.path.exists(source) and (same_file(source, path) or os.path.realpath(
+                    source).startswith(os.path.realpath(path) + os.sep)):
+                raise InputError(f'-o {path}: holds the input {source}, and --force would '
+                                 'replace the whole directory; choose another output')

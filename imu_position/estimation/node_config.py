@@ -55,6 +55,12 @@ NODE_PARAMETERS: tuple[ParameterSpec, ...] = (
         'the spacing of earlier valid stamps, else from the message arrival times.',
         min=0.0, max=10.0),
     ParameterSpec(
+        'max_stamp_jump', 5.0,
+        'A header stamp more than this many seconds away from the previous one (ahead or '
+        'behind) is a time jump: counted once (time_jumps), the pipeline re-aligns, and it '
+        'is not counted as missed samples. Shorter forward steps count the samples missed.',
+        min=0.01, max=1.0e6),
+    ParameterSpec(
         'diagnostics_period', 1.0,
         'Seconds between /diagnostics messages (pipeline counters, input rate, rejections).',
         min=0.05, max=3600.0),

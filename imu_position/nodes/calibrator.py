@@ -107,6 +107,10 @@ class _Collection:
         self.mag = _Rows(3)
         self.inertial = _Rows(7)      # t, gx, gy, gz, ax, ay, az
         self.full_warned = False
+        # readings that arrived while collecting but were not kept (NaN/inf): a fit with
+        # nothing usable must say why, not "call ~/start_collection"
+        self.mag_nonfinite = 0
+        self.inertial_nonfinite = 0
 
     def full(self) -> bool:
         return len(self.mag) >= self.max_points or len(self.inertial) >= self.max_points
@@ -119,6 +123,7 @@ class CalibratorNode(Node):
         self._params = declare_parameters(self, CALIBRATOR_PARAMETERS, on_change=self._on_parameters)
         self._calibration = calibration_from_parameters(self._params, where='parameters')
         self._collecting = False
+        self._collection_started = False
         self._collection = _Collection(self._params['max_points'])
         self.received_imu = 0
         self.received_mag = 0
@@ -215,11 +220,14 @@ class CalibratorNode(Node):
         self.received_imu += 1
         gyro = np.array([msg.angular_velocity.x, msg.angular_velocity.y, msg.angular_velocity.z])
         accel = np.array([msg.linear_acceleration.x, msg.linear_acceleration.y, msg.linear_acceleration.z])
-        if not (np.isfinite(gyro).all() and np.isfinite(accel).all()):
+        finite = bool(np.isfinite(gyro).all() and np.isfinite(accel).all())
+        if not finite:
             self.nonfinite_imu += 1
         with self._lock:
             cal = self._calibration
-            if self._collecting:
+            if self._collecting and not finite:
+                self._collection.inertial_nonfinite += 1
+            elif self._collecting:
                 self._collect(self._collection.inertial,
                               np.concatenate([[self._stamp_or_now(msg.header.stamp)], gyro, accel]))
         w = cal.correct_gyro(gyro)
@@ -238,11 +246,14 @@ class CalibratorNode(Node):
     def _on_mag(self, msg: MagneticField) -> None:
         self.received_mag += 1
         m = np.array([msg.magnetic_field.x, msg.magnetic_field.y, msg.magnetic_field.z])
-        if not np.isfinite(m).all():
+        finite = bool(np.isfinite(m).all())
+        if not finite:
             self.nonfinite_mag += 1
         with self._lock:
             cal = self._calibration
-            if self._collecting and np.isfinite(m).all():
+            if self._collecting and not finite:
+                self._collection.mag_nonfinite += 1
+            elif self._collecting:
                 self._collect(self._collection.mag, m)
         c = cal.correct_mag(m)
         out = MagneticField()
@@ -323,6 +334,9 @@ class CalibratorNode(Node):
             ('output_subscribers', str(self._imu_pub.get_subscription_count())),
             ('collected_mag', str(len(self._collection.mag))),
             ('collected_inertial', str(len(self._collection.inertial))),
+            # readings not collected because they were NaN or infinite
+            ('collection_mag_nonfinite', str(self._collection.mag_nonfinite)),
+            ('collection_inertial_nonfinite', str(self._collection.inertial_nonfinite)),
             ('last_fit', self._last_fit[0]),
             ('last_fit_message', self._last_fit[1]),
         ]
@@ -339,6 +353,7 @@ class CalibratorNode(Node):
             restarted = self._collecting
             self._collection = _Collection(self._params['max_points'])
             self._collecting = True
+            self._collection_started = True
         response.success = True
         response.message = (('restarted' if restarted else 'started') + ' collecting: rotate the sensor '
                             'slowly through all orientations; for the gyro bias keep it still a few '
@@ -357,6 +372,19 @@ class CalibratorNode(Node):
         self.get_logger().info(response.message)
         return response
 
+    def _make_default_folder(self, path: str) -> None:
+        """The default calibration_file lives in a folder of this package under ~/.ros: that
+        one folder is created when missing. Any other path's folder must exist (a typo must
+        not grow a directory tree)."""
+        import os
+        from imu_position.calibration.config import DEFAULT_CALIBRATION_FILE
+        if path != DEFAULT_CALIBRATION_FILE:
+            return
+        folder = os.path.dirname(os.path.expanduser(path))
+        if not os.path.isdir(folder):
+            os.makedirs(folder, exist_ok=True)
+            self.get_logger().info(f'created {folder} for the default calibration_file')
+
     def _fit_and_save(self, request, response):
         response = self._fit_and_save_now(response)
         self._last_fit = ('ok' if response.success else 'failed', response.message)
@@ -367,11 +395,23 @@ class CalibratorNode(Node):
             self._collecting = False
             mag = self._collection.mag.array()
             inertial = self._collection.inertial.array()
+            mag_nonfinite = self._collection.mag_nonfinite
             previous = self._calibration
+            started = self._collection_started
         params = self._params
         response.success = False
         if len(mag) == 0:
-            response.message = 'no magnetometer readings collected: call ~/start_collection first'
+            if not started:
+                response.message = ('no magnetometer readings collected: call '
+                                    '~/start_collection first')
+            elif mag_nonfinite:
+                response.message = (f'no usable magnetometer readings: all {mag_nonfinite} '
+                                    'readings received since ~/start_collection were NaN or '
+                                    'infinite (check the sensor and the driver); calibration '
+                                    'unchanged')
+            else:
+                response.message = ('no magnetometer readings arrived since ~/start_collection '
+                                    '(is anything publishing imu/mag?); calibration unchanged')
             self.get_logger().error(response.message)
             return response
         if len(mag) > _FIT_SAMPLE:
@@ -389,10 +429,12 @@ class CalibratorNode(Node):
             return response
         path = params['calibration_file']
         if not path:
-            response.message = 'calibration_file is empty: set it to where the calibration should be saved'
+            response.message = ('calibration_file is empty: start the node with calibration_file '
+                                'set to where the calibration should be saved')
             self.get_logger().error(response.message)
             return response
         try:
+            self._make_default_folder(path)
             full = save_calibration(path, result.calibration,
                                     comment=f'written by the calibrator node from {len(mag)} magnetometer '
                                             f'and {len(inertial)} inertial readings')

@@ -37,7 +37,10 @@ when constant_dt is 0. A stamp that repeats or goes back by less than realign_ga
 passed on, it would make the pipeline re-align and zero the velocity mid-move. A
 larger step back is a new time base (a bag played again): the pipeline re-aligns on
 it and counts it. Stamp steps of more than 1.5 periods count the samples missed
-(input_samples_missed: best-effort losses upstream, gaps).
+(input_samples_missed: best-effort losses upstream, gaps); a step of more than
+max_stamp_jump either way is a time jump (time_jumps, imu_position.timing), not a loss.
+An incoming header.frame_id that is not a valid frame id is not used as the TF child
+(input_frame_ids_refused).
 
 Covariances: orientation from the pipeline. Position and velocity variances are a
 grown estimate: the input's linear_acceleration_covariance (per-sample variance)
@@ -73,11 +76,13 @@ from imu_position.estimation import quaternion as Q
 from imu_position.estimation.config import ESTIMATOR_PARAMETERS, cross_check
 from imu_position.estimation.node_config import NODE_PARAMETERS
 from imu_position.estimation.pipeline import PositionPipeline
+from imu_position.frames import FrameIdCheck
 from imu_position.nodes.common import (LATCHED_QOS, RELIABLE_SENSOR_QOS, SENSOR_QOS, own_qos,
                                        diagnostic_status, publish_diagnostics, qos_overrides,
                                        spin_node)
 from imu_position.nodes.ros_parameters import declare_parameters
 from imu_position.parameters import ParameterError
+from imu_position.timing import StampJumps
 
 NODE_NAME = 'estimator'
 CORE_LOGGER = 'imu_position.estimation'
@@ -88,7 +93,8 @@ CORE_PARAMETER_NAMES = frozenset(s.name for s in ESTIMATOR_PARAMETERS)
 _POSITION_DIAGONAL = np.array([0, 7, 14])
 _ROTATION_BLOCK = np.array([21, 22, 23, 27, 28, 29, 33, 34, 35])
 # Node counters of refused or missing input: diagnostics WARN when one grows.
-_NODE_REJECTIONS = ('mag_rejected_nonfinite', 'stale_stamps_dropped', 'input_samples_missed')
+_NODE_REJECTIONS = ('mag_rejected_nonfinite', 'stale_stamps_dropped', 'input_samples_missed',
+                    'time_jumps', 'input_frame_ids_refused')
 OUTPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                         reliability=ReliabilityPolicy.RELIABLE)
 
@@ -217,7 +223,10 @@ class EstimatorNode(Node):
             'mag_rejected_nonfinite': 0, 'mag_attached': 0, 'stamp_fallbacks': 0,
             'corrections_applied': 0, 'resets_requested': 0,
             'stale_stamps_dropped': 0, 'input_samples_missed': 0,
+            'time_jumps': 0, 'input_frame_ids_refused': 0,
         }
+        self._stamp_jumps = StampJumps()
+        self._frame_check = FrameIdCheck()
         self._last_stamp_ns: Optional[int] = None
         self._recent_steps_ns: deque = deque(maxlen=1024)  # the smallest is the period
         self._pending_mag: Optional[np.ndarray] = None
@@ -358,7 +367,7 @@ class EstimatorNode(Node):
             self._rate_window_count += 1
             self._last_input_arrival = arrival
             if msg.header.frame_id:
-                self._child_from_message = msg.header.frame_id
+                self._take_message_frame(msg.header.frame_id)
             if stamp_ns > 0 and self._stale_or_missed(stamp_ns):
                 return
             t = self._sample_clock.time_of(stamp_ns, arrival)
@@ -410,12 +419,27 @@ class EstimatorNode(Node):
             # the period is the smallest recent step: losses only ever make steps longer
             step = -back
             period = min(self._recent_steps_ns) if self._recent_steps_ns else 0
-            if period and step > 1.5 * period:
-                self.counters['input_samples_missed'] += int(round(step / period)) - 1
-            if step > 0:
+            max_jump_ns = int(self._values['max_stamp_jump'] * 1e9)
+            missed = self._stamp_jumps.missed(last, stamp_ns, period, max_jump_ns)
+            if missed is None:      # a time jump: counted once, not as lost samples
+                self.counters['time_jumps'] = self._stamp_jumps.jumps
+                self.get_logger().warning(f'imu/data_raw stamps jumped by {step * 1e-9:.6g} s: '
+                                          're-aligning', throttle_duration_sec=5.0)
+            else:
+                self.counters['input_samples_missed'] += missed
+            if 0 < step <= max_jump_ns:
                 self._recent_steps_ns.append(step)
         self._last_stamp_ns = stamp_ns
         return False
+
+    def _take_message_frame(self, frame_id: str) -> None:
+        problem = self._frame_check.problem(frame_id)
+        if problem is None:
+            self._child_from_message = frame_id
+            return
+        self.counters['input_frame_ids_refused'] += 1
+        self.get_logger().warning(f'not using the imu/data_raw frame_id as the child frame: '
+                                  f'{problem}', throttle_duration_sec=5.0)
 
     # ------------------------------------------------------------------ outputs
     def _child_frame(self) -> str:
@@ -577,6 +601,7 @@ class EstimatorNode(Node):
             self._pending_mag = None
             self._last_stamp_ns = None
             self._recent_steps_ns.clear()
+            self._stamp_jumps.reset()
             self._reset_covariance()
         self._publish_path()
         self.get_logger().info('reset: position and velocity zeroed, re-aligning')

@@ -243,3 +243,204 @@ def invalid_values(spec) -> list:
         except ParameterError:
             out.append(value)
     return out
+
+
+# ---------------------------------------------------------------------------- command lines
+def write_bad_input_files(directory, real_bin: bytes, real_csv: str) -> None:
+    """The files the cases of bad_input_cases() need, written into `directory`."""
+    import os
+    os.makedirs(directory, exist_ok=True)
+    header, *rows = real_csv.splitlines(True)
+
+    def with_cell(row, column, value):
+        cells = rows[row].rstrip('\r\n').split(',')
+        cells[column] = value
+        return header + ''.join(rows[:row]) + ','.join(cells) + '\n' + ''.join(rows[row + 1:])
+
+    q_rows = ''.join(f'{r.split(",")[0]},1,0,0,0\n' for r in rows[:50])
+    files = {
+        'X.BIN': real_bin,
+        'walk_CalInertialAndMag.csv': real_csv,
+        'walk_Quaternion.csv': 'Packet number,Element 1, Element 2, Element 3, Element 4\n' + q_rows,
+        'big_CalInertialAndMag.csv': with_cell(5, 0, str(2 ** 70)),
+        'negative_CalInertialAndMag.csv': with_cell(5, 0, '-3'),
+        'mag1e300_CalInertialAndMag.csv': with_cell(5, 8, '1e300'),
+        'bomb.yaml': alias_bomb(),
+        'duplicate.yaml': 'estimator:\n  ros__parameters:\n    alpha: 0.5\n    alpha: 0.9\n',
+        'good.yaml': 'estimator:\n  ros__parameters:\n    alpha: 0.5\n',
+    }
+    for name, content in files.items():
+        with open(os.path.join(directory, name), 'wb') as f:
+            f.write(content if isinstance(content, bytes) else content.encode())
+    for link, target in (('link_to_input.csv', 'X.BIN'), ('X_plot.png', 'X.BIN')):
+        if not os.path.lexists(os.path.join(directory, link)):
+            os.symlink(target, os.path.join(directory, link))
+    os.makedirs(os.path.join(directory, 'decoded'), exist_ok=True)
+    trap = os.path.join(directory, 'decoded', 'X_CalInertialAndMag.csv')
+    if not os.path.lexists(trap):
+        os.symlink(os.path.join('..', 'X.BIN'), trap)
+
+
+def bad_input_cases() -> list:
+    """The adversarial command lines of issue 13 (their files: write_bad_input_files).
+
+    Each case is a dict: name, group ('issue' for the rows of the issue, else the
+    subcommand), what (the row text), argv (run with the files' folder as the working
+    directory) and needle (a piece of the one error line). Every case must exit 2 with
+    one line, no traceback, nothing new left in the folder and no file in it changed.
+    """
+    csv = 'walk_CalInertialAndMag.csv'
+    cases = []
+
+    def case(group, name, what, argv, needle):
+        cases.append(dict(group=group, name=name, what=what, argv=argv, needle=needle))
+
+    # --- the rows of the issue
+    case('issue', 'output_is_input', '`process X.BIN -o X.BIN`',
+         ['process', 'X.BIN', '-o', 'X.BIN'], 'is the input')
+    case('issue', 'packet_number_over_64_bits', 'a CSV packet number of 2^70',
+         ['process', 'big_CalInertialAndMag.csv', '-o', 'out.csv'], 'out of range')
+    case('issue', 'waypoint_1e12', '`simulate waypoints --waypoints "0,0,0;1e12,0,0"`',
+         ['simulate', 'waypoints', '-o', 'sim', '--waypoints', '0,0,0;1e12,0,0'], 'one day')
+    for rate in ('0.001', '1e-300', '1e7', '1e300'):
+        case('issue', f'csv_sample_rate_{rate}', f'`--sample-rate {rate}` on a CSV',
+             ['process', csv, '-o', 'out.csv', '--sample-rate', rate], '1 to 10000 Hz')
+    case('issue', 'bin_sample_rate_999', '`--sample-rate 999` on a .BIN',
+         ['process', 'X.BIN', '-o', 'out.csv', '--sample-rate', '999'], 'does not apply')
+    case('issue', 'params_alias_bomb', '`--params` with a YAML alias bomb (9 levels of 9)',
+         ['process', 'X.BIN', '-o', 'out.csv', '--params', 'bomb.yaml'], 'anchor')
+    case('issue', 'params_duplicate_key', '`--params` with a duplicate key',
+         ['process', 'X.BIN', '-o', 'out.csv', '--params', 'duplicate.yaml'], 'duplicate key')
+    case('issue', 'plot_missing_folder', '`--plot` into a missing folder',
+         ['process', 'X.BIN', '-o', 'out.csv', '--plot', 'missing/plot.png'], 'does not exist')
+    case('issue', 'mag_1e300', 'a magnetometer cell of 1e300',
+         ['process', 'mag1e300_CalInertialAndMag.csv', '-o', 'out.csv'], 'beyond the range')
+
+    # --- process: every other output path and number
+    case('process', 'output_is_link_to_input', '-o a symlink to the input',
+         ['process', 'X.BIN', '-o', 'link_to_input.csv'], 'is the input')
+    case('process', 'plot_is_input', '--plot a symlink to the input',
+         ['process', 'X.BIN', '-o', 'out.csv', '--plot', 'X_plot.png'], 'is the input')
+    case('process', 'output_is_params', '-o the --params file',
+         ['process', 'X.BIN', '-o', 'good.yaml', '--params', 'good.yaml'], 'is the input')
+    case('process', 'output_is_quaternion_companion', '-o the _Quaternion.csv read with a CSV',
+         ['process', csv, '-o', 'walk_Quaternion.csv'], 'is the input')
+    case('process', 'output_is_plot', '-o and --plot on one file',
+         ['process', 'X.BIN', '-o', 'same.png', '--plot', 'same.png'], 'same file')
+    case('process', 'output_is_folder', '-o a folder',
+         ['process', 'X.BIN', '-o', 'decoded'], 'is a directory')
+    case('process', 'plot_type', '--plot of an unknown image type',
+         ['process', 'X.BIN', '-o', 'out.csv', '--plot', 'plot.xyz'], 'unsupported image type')
+    case('process', 'negative_packet_number', 'a CSV packet number of -3',
+         ['process', 'negative_CalInertialAndMag.csv', '-o', 'out.csv'], 'out of range')
+    for rate in ('0', '-256', 'nan', 'inf', 'abc'):
+        case('process', f'sample_rate_{rate}', f'--sample-rate {rate}',
+             ['process', csv, '-o', 'out.csv', '--sample-rate', rate], '--sample-rate')
+
+    # --- calibrate
+    case('calibrate', 'output_is_input', '-o the log', ['calibrate', 'X.BIN', '-o', 'X.BIN'],
+         'is the input')
+    case('calibrate', 'plot_missing_folder', '--plot into a missing folder',
+         ['calibrate', 'X.BIN', '-o', 'cal.yaml', '--plot', 'missing/fit.png'], 'does not exist')
+    case('calibrate', 'output_missing_folder', '-o into a missing folder',
+         ['calibrate', 'X.BIN', '-o', 'missing/cal.yaml'], 'does not exist')
+    case('calibrate', 'bin_sample_rate', '--sample-rate 999 on a .BIN',
+         ['calibrate', 'X.BIN', '-o', 'cal.yaml', '--sample-rate', '999'], 'does not apply')
+    for option, value in (('--sample-rate', '1e-300'), ('--field-magnitude', '49'),
+                          ('--field-magnitude', 'nan'), ('--min-coverage', '2'),
+                          ('--max-condition', '0.5'), ('--max-condition', 'inf')):
+        case('calibrate', f'{option}_{value}', f'{option} {value}',
+             ['calibrate', 'X.BIN', '-o', 'cal.yaml', option, value], option)
+
+    # --- decode
+    case('decode', 'out_dir_missing_parent', '--out-dir whose parent is missing',
+         ['decode', 'X.BIN', '--out-dir', 'missing/sub'], 'does not exist')
+    case('decode', 'out_dir_is_a_file', '--out-dir a file',
+         ['decode', 'X.BIN', '--out-dir', 'good.yaml'], 'not a directory')
+    case('decode', 'output_links_to_input', '--force onto a CSV name that links to the log',
+         ['decode', 'X.BIN', '--out-dir', 'decoded', '--force'], 'is the input')
+    case('decode', 'sample_rate', '--sample-rate 1e300',
+         ['decode', 'X.BIN', '--out-dir', 'out', '--sample-rate', '1e300'], '--sample-rate')
+
+    # --- simulate
+    for name, extra, needle in (
+            ('output_is_a_file', ['paper_bench', '-o', 'good.yaml'], 'not a directory'),
+            ('output_missing_parent', ['paper_bench', '-o', 'missing/sim'], 'does not exist'),
+            ('name_is_a_path', ['paper_bench', '-o', 'sim', '--name', '../escape'],
+             'plain file name'),
+            ('tiny_speed', ['custom_linear', '-o', 'sim', '--speed', '1e-9'], 'one day'),
+            ('too_many_samples', ['custom_linear', '-o', 'sim', '--cycles', '2000',
+                                  '--rate', '4096'], 'samples'),
+            ('rate_fraction', ['paper_bench', '-o', 'sim', '--rate', '100.5'], 'whole number'),
+            ('rate_huge', ['paper_bench', '-o', 'sim', '--rate', '1e300'], '--rate'),
+            ('seed_negative', ['paper_bench', '-o', 'sim', '--seed', '-1'], '--seed'),
+            ('cycles_zero', ['custom_linear', '-o', 'sim', '--cycles', '0'], '--cycles'),
+            ('step_zero', ['custom_linear', '-o', 'sim', '--step', '0'], '--step'),
+            ('accel_huge', ['custom_linear', '-o', 'sim', '--accel', '1e9'], '--accel'),
+            ('pause_negative', ['custom_linear', '-o', 'sim', '--pause', '-1'], '--pause'),
+            ('direction_nan', ['custom_linear', '-o', 'sim', '--direction', 'nan'],
+             '--direction'),
+            ('mount_huge', ['custom_linear', '-o', 'sim', '--mount', '1e9,0'], '--mount'),
+            ('waypoint_overflow', ['waypoints', '-o', 'sim', '--waypoints',
+                                   '0,0,0;1e308,0,0;-1e308,0,0'], 'one day')):
+        what = ' '.join(extra[:1] + (extra[3:] if extra[3:] else extra[1:3]))
+        case('simulate', name, what, ['simulate'] + extra, needle)
+
+    # --- to-bag, record, play
+    case('to-bag', 'output_holds_input', '-o the folder of the log, --force',
+         ['to-bag', 'X.BIN', '-o', '.', '--force'], 'holds the input')
+    case('to-bag', 'output_is_input', '-o the log',
+         ['to-bag', 'X.BIN', '-o', 'X.BIN'], 'not a directory')
+    case('to-bag', 'output_missing_folder', '-o into a missing folder',
+         ['to-bag', 'X.BIN', '-o', 'missing/out.mcap'], 'does not exist')
+    case('to-bag', 'bin_sample_rate', '--sample-rate 999 on a .BIN',
+         ['to-bag', 'X.BIN', '-o', 'out.mcap', '--sample-rate', '999'], 'does not apply')
+    case('to-bag', 'start_time_2038', '--start-time beyond int32 seconds',
+         ['to-bag', 'X.BIN', '-o', 'out.mcap', '--start-time', '3e9'], '--start-time')
+    case('to-bag', 'start_time_end', 'stamps that run past 2038',
+         ['to-bag', 'X.BIN', '-o', 'out.mcap', '--start-time', '2147483640'], 'int32')
+    case('to-bag', 'frame_id', '--frame-id "/imu link"',
+         ['to-bag', 'X.BIN', '-o', 'out.mcap', '--frame-id', '/imu link'], 'frame id')
+    case('to-bag', 'frame_id_long', '--frame-id of 100 kB',
+         ['to-bag', 'X.BIN', '-o', 'out.mcap', '--frame-id', 'x' * 100_000], 'too long')
+    case('record', 'output_missing_folder', '-o into a missing folder',
+         ['record', '-o', 'missing/out.mcap', '--duration', '1'], 'does not exist')
+    case('record', 'duration_zero', '--duration 0', ['record', '-o', 'r.mcap', '--duration', '0'],
+         '--duration')
+    case('record', 'duration_nan', '--duration nan',
+         ['record', '-o', 'r.mcap', '--duration', 'nan'], '--duration')
+    case('record', 'max_messages_zero', '--max-messages 0',
+         ['record', '-o', 'r.mcap', '--max-messages', '0'], '--max-messages')
+    for option, value in (('--rate', '-1'), ('--rate', 'nan'), ('--clock-rate', '0'),
+                          ('--wait-for-subscribers', 'inf')):
+        case('play', f'{option}_{value}', f'{option} {value}',
+             ['play', 'bag.mcap', option, value], option)
+    return cases
+
+
+def alias_bomb(levels: int = 9, width: int = 9) -> str:
+    """A "billion laughs" YAML under a known key: width ** levels strings from 600 bytes."""
+    lines = ['a0: &a0 "lol"']
+    for i in range(1, levels + 1):
+        lines.append(f'a{i}: &a{i} [' + ', '.join([f'*a{i - 1}'] * width) + ']')
+    lines.append(f'estimator:\n  ros__parameters:\n    alpha: *a{levels}')
+    return '\n'.join(lines) + '\n'
+
+
+def snapshot(directory) -> dict:
+    """{relative path: bytes or link target} of everything in `directory` (to prove that a
+    refused command changed nothing)."""
+    import os
+    out = {}
+    for root, dirs, names in os.walk(directory):
+        for name in dirs + names:
+            path = os.path.join(root, name)
+            rel = os.path.relpath(path, directory)
+            if os.path.islink(path):
+                out[rel] = 'link:' + os.readlink(path)
+            elif os.path.isfile(path):
+                with open(path, 'rb') as f:
+                    out[rel] = f.read()
+            else:
+                out[rel] = 'dir'
+    return out

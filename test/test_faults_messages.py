@@ -190,9 +190,12 @@ def test_zero_stamps_are_good_samples_with_a_fallback_time(rclpy_context, bench)
         assert np.linalg.norm(_end_position(rig.node) - clean.position[-1]) < 0.005
 
 
-def test_time_jumps_forward_and_back_are_survived_and_counted(rclpy_context, bench):
+@pytest.mark.parametrize('jump_s', [3, 5])
+def test_time_jumps_forward_and_back_are_survived_and_counted(rclpy_context, bench, jump_s):
+    """A forward step within max_stamp_jump (5 s) is a gap whose samples are counted
+    missing; beyond it, and every step back as far, it is a time jump, counted once."""
     log, moving, clean = bench
-    jump_ns = 5_000_000_000
+    jump_ns = jump_s * 1_000_000_000
     with estimator_rig(rclpy_context) as rig:
         # forward 5 s after 1/3 of the data, back by 10 s (behind the start) after 2/3
         def stamp(i):
@@ -209,7 +212,13 @@ def test_time_jumps_forward_and_back_are_survived_and_counted(rclpy_context, ben
         stats = rig.node._pipeline.stats
         assert stats['gaps'] >= 1 and stats['dt_resets'] == 1 and stats['realigns'] == 2
         assert rig.node.counters['estimates'] == N          # nothing dropped
-        assert rig.node.counters["input_samples_missed"] == round(jump_ns * 1e-9 * 512)
+        counters = rig.node.counters
+        if jump_s < 5:
+            assert counters['input_samples_missed'] == round(jump_ns * 1e-9 * 512)
+            assert counters['time_jumps'] == 1                     # the step back
+        else:
+            assert counters['input_samples_missed'] == 0
+            assert counters['time_jumps'] == 2
         assert np.isfinite(_end_position(rig.node)).all()
 
 

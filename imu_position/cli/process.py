@@ -62,8 +62,11 @@ def load_params(path: str | None) -> dict:
                      and k not in NODE_PARAMETER_NAMES and k != 'use_sim_time')
     if unknown:
         # not fatal (other nodes' wildcard keys may be there), but a typo should not pass silently
-        print(f'imu-position process: note: ignoring unknown parameters in {path}: '
-              + ', '.join(unknown), file=sys.stderr)
+        names = ', '.join(unknown)
+        if len(names) > 200:
+            names = names[:200] + f'... ({len(unknown)} names)'
+        print(f'imu-position process: note: ignoring unknown parameters in {path}: {names}',
+              file=sys.stderr)
     return validate(ESTIMATOR_PARAMETERS, core, cross_check=cross_check)
 
 

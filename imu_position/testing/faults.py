@@ -224,7 +224,8 @@ def invalid_values(spec) -> list:
     elif kind is bool:
         candidates += ['yes', 1]
     elif kind is str:
-        candidates += [5, '', ' padded ', '/leading_slash', 'has space', 'not-a-choice']
+        candidates += [5, '', ' padded ', '/leading_slash', 'has space', 'not-a-choice',
+                       'x' * 100_000, 'trailing/', 'a//b', 'tab\there']
     else:
         n = len(spec.default)
         candidates += ['abc', [1.0] * (n + 1), [1.0] * max(n - 1, 1), ['a'] * n,

@@ -7,6 +7,8 @@ reproduces the row. Rows come from two kinds of runs:
   * measured here, ROS-free: byte-stream faults through both decoders (bit flips, garbage,
     cuts), every broken file through every command (in process, like the console script),
     every invalid parameter value against the specs;
+  * bad command lines (issue 13: numbers out of range, outputs onto inputs or into missing
+    folders, YAML alias bombs and duplicate keys), in process, in a folder of their files;
   * node-level faults (real rclpy nodes): the fault tests are run with pytest and the row
     says whether they passed; their figures (counts injected and lost) are the tests'.
 
@@ -130,6 +132,59 @@ def file_rows(workdir: str) -> list:
     return rows
 
 
+def input_rows(workdir: str) -> list:
+    """Issue 13: bad numbers, outputs onto inputs, strict YAML. Each command line runs in
+    process (like the console script) in a folder of its files; survived = exit 2, one
+    line naming the reason, no warning, nothing created and no file changed."""
+    import shlex
+    import warnings
+    from imu_position.cli import main
+    from imu_position.testing import faults
+    folder = os.path.join(workdir, 'input')
+    faults.write_bad_input_files(folder, open(BIN, 'rb').read(), open(CSV, encoding='ascii').read())
+    results = []
+    here = os.getcwd()
+    for case in faults.bad_input_cases():
+        before = faults.snapshot(folder)
+        err = io.StringIO()
+        os.chdir(folder)
+        try:
+            with warnings.catch_warnings(record=True) as caught, \
+                    contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+                warnings.simplefilter('always')
+                rc = main(list(case['argv']))
+        except BaseException as exc:               # a traceback: not survived
+            rc, caught = type(exc).__name__, []
+        finally:
+            os.chdir(here)
+        lines = [ln for ln in err.getvalue().splitlines() if ln.strip()]
+        ok = (rc == 2 and len(lines) == 1 and case['needle'] in lines[0] and not caught
+              and faults.snapshot(folder) == before)
+        line = lines[-1].replace(folder + os.sep, '') if lines else f'exit {rc}'
+        results.append((case, ok, line))
+
+    def command(c):
+        return 'cd DIR/input && imu-position ' + ' '.join(
+            shlex.quote(a if len(a) < 40 else a[:12] + '...') for a in c['argv'])
+
+    rows = []
+    for case, ok, line in results:
+        if case['group'] != 'issue':
+            continue
+        rows.append(dict(fault=f"input: {case['what']}", injected='1 command line',
+                         survived='yes' if ok else 'NO', lost='n/a (refused)',
+                         note=line[:220], command=command(case)))
+    for group in sorted({c['group'] for c, _, _ in results} - {'issue'}):
+        mine = [(c, ok, line) for c, ok, line in results if c['group'] == group]
+        bad = [c['name'] for c, ok, _ in mine if not ok]
+        rows.append(dict(fault=f'input: {group}: ' + '; '.join(c['what'] for c, _, _ in mine),
+                         injected=f'{len(mine)} command lines',
+                         survived='yes' if not bad else 'NO (' + ', '.join(bad) + ')',
+                         lost='n/a (refused)', note=mine[0][2][:160],
+                         command=f'{PYTEST} test/test_faults_input.py -k {group}'))
+    return rows
+
+
 def parameter_rows() -> list:
     from imu_position.calibration.config import CALIBRATOR_PARAMETERS
     from imu_position.driver.config import DRIVER_PARAMETERS
@@ -170,6 +225,20 @@ NODE_TESTS = [
      'test/test_faults_messages.py::test_bursts_at_ten_times_the_rate_lose_nothing_uncounted'),
     ('calibrator: NaN, zero and duplicated stamps', '36 messages',
      'test/test_faults_messages.py::test_calibrator_passes_faulty_messages_on_unchanged_and_keeps_running'),
+    ('estimator: one Imu stamp +1e6 s ahead, or one at 1970 (input_samples_missed jumped by '
+     '5e8 / 8.7e11): now one time jump, 0 missed', '1 message each',
+     'test/test_faults_nodes_input.py -k "wild_stamp or max_stamp_jump"'),
+    ('frame ids of 100 kB, with spaces or a leading slash: estimator world_frame_id / '
+     'child_frame_id and driver frame_id at start-up (exit 2), at run time through the '
+     'parameter service (refused), and in incoming Imu messages (not used as TF child)',
+     '5 values x 6 places', 'test/test_faults_nodes_input.py -k frame'),
+    ('calibrator: calibration_file set at run time to an unrelated file, then fit_and_save',
+     '1 parameter set', 'test/test_faults_nodes_input.py -k cannot_be_changed'),
+    ('calibrator: fit_and_save through a symlink onto a 0644 file, into a new file (umask), '
+     'into a missing folder', '3 saves',
+     'test/test_faults_nodes_input.py -k "keeps_the_mode or umask_mode or creates_no_folder"'),
+    ('calibrator: 300 NaN-only magnetometer readings, then fit_and_save', '300 messages',
+     'test/test_faults_nodes_input.py -k nan_only'),
     ('parameters: every invalid value, all nodes (start-up, run time, atomic sets, read-only, '
      'cross checks, console scripts)', 'see the rows above', 'test/test_faults_parameters.py'),
 ]
@@ -261,10 +330,10 @@ def main(argv=None) -> int:
     env.setdefault('ROS_DOMAIN_ID', '28')
     if args.keep_files:
         os.makedirs(args.keep_files, exist_ok=True)
-        rows = serial_rows() + file_rows(args.keep_files)
+        rows = serial_rows() + file_rows(args.keep_files) + input_rows(args.keep_files)
     else:
         with tempfile.TemporaryDirectory() as work:
-            rows = serial_rows() + file_rows(work)
+            rows = serial_rows() + file_rows(work) + input_rows(work)
     params = parameter_rows()
     if not args.no_nodes:
         nodes, _ = node_rows(env)

@@ -129,12 +129,13 @@ def validate(specs: Iterable[ParameterSpec], values: Mapping[str, Any],
     return out
 
 
-def load_ros_parameters_yaml(path: str, node_name: str) -> dict:
+def load_ros_parameters_yaml(path: str, node_name: str, require_section: bool = False) -> dict:
     """Read the `ros__parameters` of one node from a ROS 2 params file.
 
-    Accepts the node's own name (with or without a leading slash or namespace)
-    and the `/**` wildcard, merged in that order of increasing precedence.
-    Raises ParameterError with a clear reason on a malformed file.
+    Accepts the `/**` wildcard and the node's own name (with or without a leading slash
+    or namespace), merged in that order (the node's own values win). Raises
+    ParameterError with a clear reason on a malformed file, and with require_section
+    when the file has neither section (another node's file would silently apply nothing).
     """
     from imu_position.safe_yaml import load_yaml_file
     try:
@@ -146,12 +147,19 @@ def load_ros_parameters_yaml(path: str, node_name: str) -> dict:
     if not isinstance(doc, dict):
         raise ParameterError(f'{path}: expected a mapping of node names to ros__parameters')
     merged: dict = {}
+    found = False
     for key in ('/**', '**'):
+        found = found or key in doc
         merged.update(_section(doc, key, path))
     for key, _ in doc.items():
         short = str(key).strip('/').split('/')[-1]
         if short == node_name:
+            found = True
             merged.update(_section(doc, key, path))
+    if require_section and not found:
+        sections = ', '.join(short_repr(k, 30) for k in list(doc)[:5])
+        raise ParameterError(f'{path}: no "{node_name}:" or "/**:" section (it has {sections}); '
+                             f'nothing in it would apply')
     return merged
 
 

@@ -52,7 +52,7 @@ def load_params(path: str | None) -> dict:
     from imu_position.parameters import load_ros_parameters_yaml, validate
     if path is None:
         return validate(ESTIMATOR_PARAMETERS, {}, cross_check=cross_check)
-    values = load_ros_parameters_yaml(path, 'estimator')
+    values = load_ros_parameters_yaml(path, 'estimator', require_section=True)
     core = {k: v for k, v in values.items() if k in PARAMETER_NAMES}
     try:
         from imu_position.estimation.node_config import NODE_PARAMETER_NAMES

@@ -74,8 +74,9 @@ def load_yaml_file(path: str, what: str = 'YAML file') -> Any:
         size = os.path.getsize(path)
     except FileNotFoundError:
         raise
-    except OSError as exc:
-        raise YamlFileError(f'cannot read {what} {path}: {exc.strerror or exc}') from None
+    except (OSError, ValueError) as exc:        # ValueError: a NUL in the path
+        raise YamlFileError(f'cannot read {what} {path!r}: '
+                            f'{getattr(exc, "strerror", None) or exc}') from None
     if os.path.isdir(path):
         raise YamlFileError(f'{path}: is a directory, not a {what}')
     if size > MAX_FILE_BYTES:

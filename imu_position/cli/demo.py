@@ -504,19 +504,16 @@ def save_plot(path: str, bench: Optional[NodeRun], truth_path: Optional[str],
 
 # --------------------------------------------------------------------------- CLI
 def add_arguments(parser) -> None:
-    from imu_position.cli.options import bounded
     parser.add_argument('--out-dir', default='out', metavar='DIR',
                         help='where demo.png goes (default out/)')
     parser.add_argument('--only', choices=('bench', 'real', 'both'), default='both',
                         help='run only the simulated bench or only the real log (default both)')
     parser.add_argument('--params', default=None, metavar='YAML',
                         help='estimator parameter file (default config/estimator.yaml)')
-    parser.add_argument('--rate-factor', type=bounded(0.0, 1000.0, why='a speed factor'),
-                        default=0.0, metavar='K',
+    parser.add_argument('--rate-factor', type=float, default=0.0, metavar='K',
                         help='0 (default): as fast as the estimator takes the samples, '
                              'nothing lost; K > 0: K times real time, open loop')
-    parser.add_argument('--window', type=bounded(1, 100_000, integer=True), default=None,
-                        metavar='N',
+    parser.add_argument('--window', type=int, default=None, metavar='N',
                         help="samples in flight in the closed loop (default: half the "
                              "estimator's input_queue_depth; at most that depth - 1)")
     parser.add_argument('--no-plot', action='store_true', help='do not write demo.png')
@@ -525,8 +522,7 @@ def add_arguments(parser) -> None:
                              'imu/data) into <out-dir>/demo_bench.mcap and demo_walk.mcap')
     parser.add_argument('--verbose', action='store_true',
                         help="show the nodes' INFO log lines (default: warnings and errors)")
-    parser.add_argument('--timeout', type=bounded(0.0, 86400.0, 's', lo_open=True),
-                        default=300.0, metavar='S',
+    parser.add_argument('--timeout', type=float, default=300.0, metavar='S',
                         help='give up on a replay after S seconds (default 300)')
 
 

@@ -45,8 +45,8 @@ def _describe(option: str, path: str) -> str:
 def check_not_an_input(path: str, inputs: Iterable[str], option: str = '') -> None:
     """Refuse an output that is one of the inputs, or an existing file of an input directory."""
     for source in inputs:
-        if not source:
-            continue
+        if not source or not os.path.lexists(source):
+            continue             # nothing there to protect; the reader says it is missing
         if os.path.isdir(source):
             if os.path.lexists(path) and _inside(path, source):
                 raise InputError(f'{_describe(option, path)}: would overwrite a file of the '
@@ -178,8 +178,9 @@ class AtomicFile:
             existing_mode = os.stat(self.target).st_mode & 0o7777
         except FileNotFoundError:
             existing_mode = None
-        except OSError as exc:
-            raise InputError(f'cannot write {self.path}: {exc.strerror or exc}') from None
+        except (OSError, ValueError) as exc:        # ValueError: a NUL in the path
+            raise InputError(f'cannot write {self.path}: '
+                             f'{getattr(exc, "strerror", None) or exc}') from None
         try:
             fd, self.tmp = _open_temp_beside(self.target)
         except FileNotFoundError:

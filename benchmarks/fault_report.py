@@ -24,6 +24,7 @@ import io
 import json
 import os
 import re
+import shlex
 import subprocess
 import sys
 import tempfile
@@ -113,8 +114,10 @@ def file_rows(workdir: str) -> list:
                 rc = f'{type(exc).__name__}'
             errors = [ln for ln in err.getvalue().splitlines() if ln.strip()]
             results.append((command, rc, errors))
-            if errors:
-                lines.append(errors[-1].replace(os.path.dirname(path) + '/', ''))
+            if errors:   # the warning or error line, not the summary of a salvaged run
+                line = next((e for e in errors if ': warning: ' in e or ': error: ' in e),
+                            errors[-1])
+                lines.append(line.replace(os.path.dirname(path) + '/', ''))
         if name == 'truncated.BIN':
             ok = all(rc == 0 for c, rc, _ in results if c != 'calibrate')
             lost = '0 beyond the cut packet'
@@ -136,7 +139,6 @@ def input_rows(workdir: str) -> list:
     """Issue 13: bad numbers, outputs onto inputs, strict YAML. Each command line runs in
     process (like the console script) in a folder of its files; survived = exit 2, one
     line naming the reason, no warning, nothing created and no file changed."""
-    import shlex
     import warnings
     from imu_position.cli import main
     from imu_position.testing import faults
@@ -252,7 +254,7 @@ def node_rows(env) -> tuple:
     rows, figures = [], {}
     for what, injected, test in NODE_TESTS:
         proc = subprocess.run([sys.executable, '-m', 'pytest', '-q', '-s', '-p', 'no:cacheprovider']
-                              + test.split(), cwd=ROOT, env=env, capture_output=True, text=True,
+                              + shlex.split(test), cwd=ROOT, env=env, capture_output=True, text=True,
                               timeout=900)
         passed = proc.returncode == 0 and ' passed' in proc.stdout
         m = re.search(r'burst: sent (\d+), received (\d+), missed (\d+)', proc.stdout)

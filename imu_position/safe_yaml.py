@@ -16,6 +16,7 @@ import yaml
 from imu_position.errors import InputError
 
 MAX_FILE_BYTES = 1 << 20     # a parameter or calibration file is a few kB
+MAX_DEPTH = 64               # nesting; ROS parameter files nest 3 or 4 levels deep
 
 
 class YamlFileError(InputError):
@@ -23,10 +24,14 @@ class YamlFileError(InputError):
 
 
 class _StrictLoader(yaml.SafeLoader):
-    """SafeLoader without anchors, aliases, merge keys or duplicate keys."""
+    """SafeLoader without anchors, aliases, merge keys, duplicate keys or deep nesting."""
+
+    _depth = 0
 
     def compose_node(self, parent, index):
         event = self.peek_event()
+        if self._depth >= MAX_DEPTH:        # PyYAML's composer recurses: stop well before
+            raise _Refused(event.start_mark, f'nested more than {MAX_DEPTH} levels deep')
         if isinstance(event, yaml.AliasEvent):
             raise _Refused(event.start_mark, f'YAML alias *{event.anchor} is not accepted '
                            '(write the value out)')
@@ -34,7 +39,11 @@ class _StrictLoader(yaml.SafeLoader):
         if anchor is not None:
             raise _Refused(event.start_mark, f'YAML anchor &{anchor} is not accepted '
                            '(write the value out)')
-        return super().compose_node(parent, index)
+        self._depth += 1
+        try:
+            return super().compose_node(parent, index)
+        finally:
+            self._depth -= 1
 
     def construct_mapping(self, node, deep=False):
         if isinstance(node, yaml.MappingNode):

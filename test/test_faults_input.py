@@ -86,6 +86,13 @@ def test_a_sample_rate_on_a_bag_that_disagrees_is_refused(tmp_path, capsys):
     err = capsys.readouterr().err
     assert 'does not apply' in err and 'stamps' in err
     assert not (tmp_path / 'o.csv').exists()
+    folder = str(tmp_path / 'bag')
+    assert main(['to-bag', BIN, '-o', folder]) == 0
+    capsys.readouterr()
+    before = sorted(os.listdir(folder))
+    assert main(['process', folder, '-o', os.path.join(folder, 'out.csv')]) == 2
+    assert 'inside the input folder' in capsys.readouterr().err
+    assert sorted(os.listdir(folder)) == before
 
 
 def test_process_writes_csv_and_plot_together_with_ordinary_permissions(tmp_path, capsys):

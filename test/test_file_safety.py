@@ -59,6 +59,11 @@ def test_merge_keys_are_refused():
         parse_yaml('a:\n  <<: {b: 1}\n', 'f.yaml')
 
 
+def test_deep_nesting_is_refused_not_a_recursion_error():
+    with pytest.raises(YamlFileError, match='nested more than'):
+        parse_yaml('[' * 100_000, 'deep.yaml')
+
+
 def test_plain_yaml_still_loads(tmp_path):
     path = tmp_path / 'ok.yaml'
     path.write_text('/**:\n  ros__parameters:\n    alpha: 0.1\nestimator:\n  ros__parameters:\n'

@@ -48,9 +48,9 @@ def check_not_an_input(path: str, inputs: Iterable[str], option: str = '') -> No
         if not source or not os.path.lexists(source):
             continue             # nothing there to protect; the reader says it is missing
         if os.path.isdir(source):
-            if os.path.lexists(path) and _inside(path, source):
-                raise InputError(f'{_describe(option, path)}: would overwrite a file of the '
-                                 f'input {source}; choose another output')
+            if _inside(path, source):     # a bag folder is read as a whole
+                raise InputError(f'{_describe(option, path)}: is inside the input folder '
+                                 f'{source}; choose another output')
             if os.path.exists(path) and same_file(path, source):
                 raise InputError(f'{_describe(option, path)}: is the input {source}; choose '
                                  'another output')

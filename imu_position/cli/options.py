@@ -57,6 +57,15 @@ sample_rate = bounded(SAMPLE_RATE_MIN, SAMPLE_RATE_MAX, 'Hz',
                       'would scale every time step')
 
 
+def frame_id(text: str) -> str:
+    """An argparse type: a frame id by the rule of imu_position.frames."""
+    from imu_position.frames import frame_id_problem
+    problem = frame_id_problem(text)
+    if problem:
+        raise argparse.ArgumentTypeError(problem)
+    return text
+
+
 class OneLineParser(argparse.ArgumentParser):
     """argparse, but a usage error is one line (prog: error: ...), exit status 2."""
 

@@ -154,8 +154,8 @@ def add_arguments(parser) -> None:
 def run(args) -> int:
     from imu_position.bag.writer import BagWriter
 
-    from imu_position.cli.to_bag import _check_output
-    _check_output(args.output, (), args.force)        # before rclpy starts, not at the end
+    from imu_position.io.outputs import check_bag_output
+    check_bag_output(args.output, (), args.force)     # before rclpy starts, not at the end
     import rclpy
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 

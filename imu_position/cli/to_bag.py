@@ -6,7 +6,7 @@ device's quaternion) and, with --truth, /ground_truth/pose (geometry_msgs/PoseSt
 """
 from __future__ import annotations
 
-from imu_position.cli.options import bounded, sample_rate
+from imu_position.cli.options import bounded, frame_id, sample_rate
 from imu_position.errors import InputError
 
 # builtin_interfaces/Time.sec is an int32: no stamp beyond 2038-01-19.
@@ -34,22 +34,14 @@ def add_arguments(parser) -> None:
     parser.add_argument('--force', action='store_true', help='overwrite an existing output')
 
 
-def frame_id(text: str) -> str:
-    import argparse
-    from imu_position.frames import frame_id_problem
-    problem = frame_id_problem(text)
-    if problem:
-        raise argparse.ArgumentTypeError(problem)
-    return text
-
-
 def run(args) -> int:
     from imu_position.bag.conversions import DEFAULT_START_NS, read_truth_csv, write_log_bag
     from imu_position.cli.options import check_sample_rate_applies, log_input_files
     from imu_position.io.logs import load_log
+    from imu_position.io.outputs import check_bag_output
 
     inputs = log_input_files(args.log) + ([args.truth] if args.truth else [])
-    _check_output(args.output, inputs, args.force)
+    check_bag_output(args.output, inputs, args.force)
     log = load_log(args.log, sample_rate=args.sample_rate)
     check_sample_rate_applies(args.sample_rate, log)
     if len(log) == 0:
@@ -68,22 +60,3 @@ def run(args) -> int:
     summary = ', '.join(f'{topic} {n}' for topic, n in counts.items())
     print(f'wrote {args.output}: {summary}')
     return 0
-
-
-def _check_output(path: str, inputs, force: bool) -> None:
-    """A bag output (a .mcap file or a bag directory), before any work: never an input, nor a
-    directory holding one (--force replaces the whole directory)."""
-    import os
-    from imu_position.io.outputs import check_output_dir, check_output_file, same_file
-    if path.endswith('.mcap'):
-        check_output_file(path, inputs, '-o', overwrite=force)
-        return
-    check_output_dir(path, inputs, '-o')
-    if os.path.exists(path):
-        if not force:
-            raise InputError(f'-o {path}: exists already; choose another output or --force')
-        for source in inputs:
-            if os.path.exists(source) and (same_file(source, path) or os.path.realpath(
-                    source).startswith(os.path.realpath(path) + os.sep)):
-                raise InputError(f'-o {path}: holds the input {source}, and --force would '
-                                 'replace the whole directory; choose another output')

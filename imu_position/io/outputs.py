@@ -107,6 +107,23 @@ def check_output_dir(path: str, inputs: Iterable[str] = (), option: str = '-o') 
     return path
 
 
+def check_bag_output(path: str, inputs: Iterable[str] = (), force: bool = False,
+                     option: str = '-o') -> str:
+    """A bag output (a .mcap file, else a bag folder) before any work: never an input, nor
+    a folder holding one (--force replaces the whole folder)."""
+    if path.endswith('.mcap'):
+        return check_output_file(path, inputs, option, overwrite=force)
+    check_output_dir(path, inputs, option)
+    if os.path.exists(path):
+        if not force:
+            raise InputError(f'{option} {path}: exists already; choose another output or --force')
+        for source in inputs:
+            if source and os.path.exists(source) and _inside(source, path):
+                raise InputError(f'{option} {path}: holds the input {source}, and --force '
+                                 'would replace the whole folder; choose another output')
+    return path
+
+
 def check_distinct(outputs: Dict[str, str]) -> None:
     """Refuse two outputs on one file (e.g. -o out.png --plot out.png)."""
     items = [(option, path) for option, path in outputs.items() if path]

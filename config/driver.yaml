@@ -3,9 +3,15 @@
 # Replay a log instead of a device: source: "file", log_file: "<path>".
 driver:
   ros__parameters:
-    # byte source: serial (a live x-IMU) or file (replay a .BIN, an x-io *_CalInertialAndMag.csv
-    # or a rosbag2 bag) (one of serial, file) [start-up only]
+    # byte source: serial (a live x-IMU or x-IMU3 on a USB or serial port), tcp or udp (an
+    # x-IMU3 over Wi-Fi), or file (replay a .BIN, an x-io *_CalInertialAndMag.csv, a rosbag2
+    # bag, an x-IMU3 .ximu3 file or CSV export folder) (one of serial, file, tcp, udp)
+    # [start-up only]
     source: "serial"
+    # ximu (the original x-IMU), ximu3, or auto: a file by its content; tcp/udp are x-IMU3
+    # only; on a serial port the first bytes decide (an x-IMU3 answers a ping within a second;
+    # else the x-IMU driver runs) (one of auto, ximu, ximu3) [start-up only]
+    device: "auto"
     # serial port of the x-IMU (a run-time change reconnects)
     port: "/dev/ttyUSB0"
     # serial baud rate (x-IMU USB: 115200) (one of 2400, 4800, 7200, 9600, 14400, 19200, 38400,
@@ -15,6 +21,19 @@ driver:
     rtscts: true
     # XON/XOFF software flow control (x-IMU: off)
     xonxoff: false
+    # tcp: the x-IMU3's address (its TCP server); udp: where commands go (empty: back to the
+    # sender of the data). A run-time change reconnects
+    host: ""
+    # tcp: the x-IMU3's TCP port (factory setting 7000) ([1, 65535])
+    tcp_port: 7000
+    # udp: local port the x-IMU3 sends its data to (its "UDP send port", factory setting 9000)
+    # ([1, 65535])
+    udp_port: 9000
+    # udp: local address to receive on (0.0.0.0: every interface)
+    udp_bind_address: "0.0.0.0"
+    # udp: the x-IMU3's command port (its "UDP receive port", factory setting 8000); used when
+    # host is set ([1, 65535])
+    udp_device_port: 8000
     # on every (re)connect ask the device for its inertial data-rate and sensitivity registers
     # (register reads)
     query_device: true
@@ -74,6 +93,20 @@ driver:
     frame_id: "imu_link"
     # frame of imu/device_orientation (the device's own ENU earth frame)
     orientation_frame_id: "odom"
+    # world axes of imu/device_orientation: enu (REP 103) or ned (one of enu, ned)
+    world_frame: "enu"
+    # x-IMU3: the device's Earth axes (setting ahrs_axes_convention) when the stream does not
+    # tell; the driver asks the device on connect and a logger file records it, and those win
+    # (one of NWU, ENU, NED)
+    ximu3_axes_convention: "NWU"
+    # x-IMU3: tesla per magnetometer unit. The x-IMU3 reports arbitrary units: 1 a.u. is the
+    # field magnitude during its magnetometer calibration, about 50 uT (x-IMU3 manual), hence
+    # 5e-5; set your local field to get tesla right ([1e-09, 1])
+    ximu3_mag_scale: 5.0e-05
+    # x-IMU3: an acceleration component beyond this (m/s^2; default 25.2 g, the +-24 g range
+    # plus 5 %) is a corrupted message (binary messages have no checksum): counted
+    # (implausible_samples), not published; 0 = no check ([0, 10000])
+    ximu3_max_plausible_accel: 247.1
     # publish the device's on-board AHRS quaternion on imu/device_orientation when the stream
     # carries it
     publish_device_orientation: true

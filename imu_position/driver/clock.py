@@ -67,10 +67,12 @@ class DeviceClockMapper:
         self._envelope: Optional[float] = None
         self._since_envelope = 0
         self._since_rate = 0
+        self._last_position = None          # stamps_at(): the previous sample's position
 
     # ------------------------------------------------------------------ public
     def restart(self) -> None:
         """A new stream (reconnect): indices start at 0 again; stamps stay monotonic."""
+        self._last_position = None
         self._n = 0
         self._head = 0
         self._epoch_samples = 0
@@ -81,6 +83,7 @@ class DeviceClockMapper:
         if rate > 0 and abs(1.0 / rate - self.nominal_period) > 1e-12:
             self.nominal_period = 1.0 / rate
             self.period = self.nominal_period
+            self._last_position = None      # stamps_at() positions change their unit
             self._n = 0
             self._head = 0
             self._envelope = None
@@ -112,7 +115,32 @@ class DeviceClockMapper:
             out.append(self._next(self._envelope + (first_index + i) * self.period, arrival))
         return out
 
-    def _next(self, target: float, arrival: float) -> float:
+    def stamps_at(self, positions, arrival: float) -> list:
+        """Like stamps(), for samples at known, not necessarily consecutive positions in
+        sample periods (a device that timestamps its samples: position = device time x
+        nominal rate). Positions must increase; a missing sample leaves a hole instead of
+        being taken for the next one, so the spacing of the stamps follows the device."""
+        if not len(positions):
+            return []
+        for k in positions:
+            self._push(k, arrival)
+        last_position = positions[-1]
+        if self._envelope is None or self._since_envelope >= 32:
+            self._update_envelope()
+        else:
+            self._envelope = min(self._envelope, arrival - last_position * self.period)
+        self._since_envelope += len(positions)
+        out = []
+        previous = self._last_position
+        for k in positions:
+            steps = 1.0 if previous is None else max(1e-6, k - previous)
+            out.append(self._next(self._envelope + k * self.period, arrival, steps))
+            previous = k
+        self._last_position = previous
+        return out
+
+    def _next(self, target: float, arrival: float, steps: float = 1.0) -> float:
+        # steps: sample periods since the previous sample (1 for consecutive samples)
         self._epoch_samples += 1
         last = self.last_stamp
         if last is None:
@@ -121,7 +149,7 @@ class DeviceClockMapper:
             # first sample after a reconnect: the host clock decides, but never backwards
             stamp = max(target, last + self.period)
         else:
-            predicted = last + self.period
+            predicted = last + steps * self.period
             error = target - predicted
             if error > self.max_lag:
                 self.gaps += 1
@@ -130,10 +158,10 @@ class DeviceClockMapper:
             elif predicted > arrival + self.AHEAD_TOLERANCE * self.period:
                 # ahead of the host clock (impossible for a real sample: it arrived already):
                 # come back quickly, but keep at least half a period between stamps
-                stamp = max(last + (1.0 - self.FAST_SLEW) * self.period, arrival)
+                stamp = max(last + (1.0 - self.FAST_SLEW) * steps * self.period, arrival)
             else:
-                limit = self.max_slew * self.period
-                step = error * self.period / self.horizon
+                limit = self.max_slew * self.period * steps
+                step = error * self.period * min(steps, self.horizon / self.period) / self.horizon
                 stamp = predicted + min(limit, max(-limit, step))
         self.last_stamp = stamp
         return stamp

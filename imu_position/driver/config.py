@@ -12,7 +12,10 @@ from typing import Optional
 
 from imu_position.parameters import ParameterSpec
 
-SOURCES = ('serial', 'file')
+SOURCES = ('serial', 'file', 'tcp', 'udp')
+DEVICES = ('auto', 'ximu', 'ximu3')
+AXES_CONVENTIONS = ('NWU', 'ENU', 'NED')        # the x-IMU3's ahrs_axes_convention 0, 1, 2
+WORLD_FRAMES = ('enu', 'ned')
 BAUD_RATES = (2400, 4800, 7200, 9600, 14400, 19200, 38400, 57600, 115200, 230400, 460800,
               921600)
 
@@ -39,14 +42,30 @@ def _frame_id(value: str) -> Optional[str]:
 
 DRIVER_PARAMETERS: tuple[ParameterSpec, ...] = (
     # --- where the bytes come from
-    ParameterSpec('source', 'serial', 'byte source: serial (a live x-IMU) or file (replay a '
-                  '.BIN, an x-io *_CalInertialAndMag.csv or a rosbag2 bag)', choices=SOURCES,
-                  read_only=True),
+    ParameterSpec('source', 'serial', 'byte source: serial (a live x-IMU or x-IMU3 on a USB or '
+                  'serial port), tcp or udp (an x-IMU3 over Wi-Fi), or file (replay a .BIN, an '
+                  'x-io *_CalInertialAndMag.csv, a rosbag2 bag, an x-IMU3 .ximu3 file or CSV '
+                  'export folder)', choices=SOURCES, read_only=True),
+    ParameterSpec('device', 'auto', 'ximu (the original x-IMU), ximu3, or auto: a file by its '
+                  'content; tcp/udp are x-IMU3 only; on a serial port the first bytes decide '
+                  '(an x-IMU3 answers a ping within a second; else the x-IMU driver runs)',
+                  choices=DEVICES, read_only=True),
     ParameterSpec('port', '/dev/ttyUSB0', 'serial port of the x-IMU (a run-time change '
                   'reconnects)'),
     ParameterSpec('baudrate', 115200, 'serial baud rate (x-IMU USB: 115200)', choices=BAUD_RATES),
     ParameterSpec('rtscts', True, 'RTS/CTS hardware flow control (x-IMU USB: on)'),
     ParameterSpec('xonxoff', False, 'XON/XOFF software flow control (x-IMU: off)'),
+    ParameterSpec('host', '', "tcp: the x-IMU3's address (its TCP server); udp: where "
+                  "commands go (empty: back to the sender of the data). A run-time change "
+                  'reconnects'),
+    ParameterSpec('tcp_port', 7000, "tcp: the x-IMU3's TCP port (factory setting 7000)",
+                  min=1, max=65535),
+    ParameterSpec('udp_port', 9000, 'udp: local port the x-IMU3 sends its data to (its '
+                  '"UDP send port", factory setting 9000)', min=1, max=65535),
+    ParameterSpec('udp_bind_address', '0.0.0.0', 'udp: local address to receive on '
+                  '(0.0.0.0: every interface)'),
+    ParameterSpec('udp_device_port', 8000, "udp: the x-IMU3's command port (its \"UDP receive "
+                  'port", factory setting 8000); used when host is set', min=1, max=65535),
     ParameterSpec('query_device', True, 'on every (re)connect ask the device for its '
                   'inertial data-rate and sensitivity registers (register reads)'),
     ParameterSpec('log_file', '', 'log to replay when source is file', read_only=True),
@@ -102,6 +121,20 @@ DRIVER_PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec('frame_id', 'imu_link', 'frame of imu/data_raw and imu/mag', check=_frame_id),
     ParameterSpec('orientation_frame_id', 'odom', 'frame of imu/device_orientation (the '
                   "device's own ENU earth frame)", check=_frame_id),
+    ParameterSpec('world_frame', 'enu', 'world axes of imu/device_orientation: enu (REP 103) '
+                  'or ned', choices=WORLD_FRAMES),
+    ParameterSpec('ximu3_axes_convention', 'NWU', "x-IMU3: the device's Earth axes "
+                  '(setting ahrs_axes_convention) when the stream does not tell; the driver '
+                  'asks the device on connect and a logger file records it, and those win',
+                  choices=AXES_CONVENTIONS),
+    ParameterSpec('ximu3_mag_scale', 5.0e-5, 'x-IMU3: tesla per magnetometer unit. The '
+                  'x-IMU3 reports arbitrary units: 1 a.u. is the field magnitude during its '
+                  'magnetometer calibration, about 50 uT (x-IMU3 manual), hence 5e-5; set your '
+                  'local field to get tesla right', min=1.0e-9, max=1.0),
+    ParameterSpec('ximu3_max_plausible_accel', 247.1, 'x-IMU3: an acceleration component '
+                  'beyond this (m/s^2; default 25.2 g, the +-24 g range plus 5 %) is a '
+                  'corrupted message (binary messages have no checksum): counted '
+                  '(implausible_samples), not published; 0 = no check', min=0.0, max=10000.0),
     ParameterSpec('publish_device_orientation', True, "publish the device's on-board AHRS "
                   'quaternion on imu/device_orientation when the stream carries it'),
     ParameterSpec('gyro_stddev', 0.0035, 'angular velocity noise (rad/s, 1 sigma) for the '
@@ -159,6 +192,12 @@ def cross_check(values: dict) -> Optional[str]:
         return 'source is file but log_file is empty'
     if values['source'] == 'serial' and not values['port']:
         return 'source is serial but port is empty'
+    if values['source'] == 'tcp' and not values['host']:
+        return "source is tcp but host (the x-IMU3's address) is empty"
+    if values['source'] in ('tcp', 'udp') and values['device'] == 'ximu':
+        return f"source {values['source']} is for the x-IMU3 (the x-IMU has no network interface)"
+    if values['source'] == 'udp' and not values['udp_bind_address']:
+        return 'source is udp but udp_bind_address is empty'
     return None
 
 

@@ -27,6 +27,12 @@ REPLAYING = 'replaying'
 FINISHED = 'replay finished'
 FAILED = 'failed'
 
+# counters only the x-IMU3 has (imu_position.driver.ximu3_live), shown when present
+XIMU3_COUNT_KEYS = ('device notifications', 'device error messages', 'device command errors',
+                    'timestamps_out_of_order', 'device_restarts', 'mag_not_finite',
+                    'orientation_invalid')
+INERTIAL_KINDS = ('cal_inertial_mag', 'raw_inertial_mag', 'inertial')   # x-IMU, x-IMU3
+
 
 @dataclass
 class Report:
@@ -50,6 +56,7 @@ class DriverStatus:
         self.last_data: Optional[float] = None     # monotonic time of the last valid packet
         self.clock_rate: Optional[float] = None    # live: the device clock's estimated rate
         self.clock_offset: Optional[float] = None  # live: arrival minus stamp of the last read
+        self.texts = {}                  # key -> text (e.g. the device's last notification)
         self._lock = threading.Lock()
         self._retired_packets = Counter()
         self._retired_rejected = Counter()
@@ -92,6 +99,10 @@ class DriverStatus:
             self._retired_rejected = Counter(rejected)
             self._retired_bytes = int(bytes_in)
             self._sync()
+
+    def set_text(self, key: str, text: str) -> None:
+        with self._lock:
+            self.texts[key] = str(text)
 
     def data_seen(self, now: float) -> None:
         self.last_data = now
@@ -144,6 +155,8 @@ class DriverStatus:
                 values.append((f'rate {kind} (Hz)', f'{rates[kind]:.1f}'))
         for reason in REJECTION_REASONS:
             values.append((f'rejected {reason}', str(rejected[reason])))
+        for reason in sorted(set(rejected) - set(REJECTION_REASONS)):   # x-IMU3 reasons
+            values.append((f'rejected {reason}', str(rejected[reason])))
         values.append(('rejected total', str(total_rejected)))
         for key in ('published_imu', 'published_mag', 'published_orientation', 'mag_repeated',
                     'mag_saturated', 'sample_gaps', 'reconnects', 'open_failures',
@@ -152,6 +165,11 @@ class DriverStatus:
             values.append((key, str(counts[key])))
         for key in sorted(k for k in counts if k.startswith('device error code')):
             values.append((key, str(counts[key])))
+        for key in XIMU3_COUNT_KEYS:
+            if key in counts:
+                values.append((key, str(counts[key])))
+        with self._lock:
+            values.extend(sorted(self.texts.items()))
         values.append(('bytes in', str(self.bytes_in)))
         if self.expected_rate:
             values.append(('expected inertial rate (Hz)', f'{self.expected_rate:g}'))
@@ -170,7 +188,7 @@ class DriverStatus:
             level = WARN
             message = f'{state}; {new_rejections} frames rejected, {new_gaps} sample gaps since last report'
         elif state == STREAMING and self.expected_rate:
-            inertial = sum(rates.get(k, 0.0) for k in ('cal_inertial_mag', 'raw_inertial_mag'))
+            inertial = sum(rates.get(k, 0.0) for k in INERTIAL_KINDS)
             if rates and abs(inertial - self.expected_rate) > 0.1 * self.expected_rate:
                 level = WARN
                 message = (f'inertial packets at {inertial:.1f} Hz, expected '

@@ -43,8 +43,11 @@ _H = math.sqrt(0.5)
 
 
 def load_log(path, sample_rate: Optional[float] = None,
-             scaling: Optional[RawScaling] = None) -> ImuLog:
-    """Load a .BIN, a CalInertialAndMag CSV or a rosbag2 bag. Bad files raise InputError."""
+             scaling: Optional[RawScaling] = None, mag_scale: Optional[float] = None,
+             axes_convention: Optional[str] = None) -> ImuLog:
+    """Load a .BIN, a CalInertialAndMag CSV, a rosbag2 bag, an x-IMU3 .ximu3 file or an
+    x-IMU3 CSV export folder (mag_scale, axes_convention: imu_position.io.ximu3_logs).
+    Bad files raise InputError."""
     path = os.fspath(path)
     if sample_rate is not None:
         sample_rate = float(sample_rate)
@@ -55,7 +58,12 @@ def load_log(path, sample_rate: Optional[float] = None,
     if os.path.isdir(path):
         if os.path.isfile(os.path.join(path, 'metadata.yaml')):
             return _load_bag(path)
-        raise InputError(f'{path}: is a directory but not a rosbag2 bag (no metadata.yaml)')
+        from imu_position.protocol.ximu3_files import device_folder
+        if device_folder(path) is not None:
+            from imu_position.io.ximu3_logs import load_ximu3_csv_folder
+            return load_ximu3_csv_folder(path, sample_rate, mag_scale, axes_convention)
+        raise InputError(f'{path}: is a directory but neither a rosbag2 bag (no metadata.yaml) '
+                         'nor an x-IMU3 CSV export (no Inertial.csv)')
     lower = path.lower()
     if lower.endswith('.mcap') or lower.endswith('.db3'):
         return _load_bag(path)
@@ -63,9 +71,21 @@ def load_log(path, sample_rate: Optional[float] = None,
         raise InputError(f'{path}: empty file')
     with open(path, 'rb') as f:
         head = f.read(64)
+    if lower.endswith('.ximu3') or _is_ximu3_stream(path):
+        from imu_position.io.ximu3_logs import load_ximu3_file
+        return load_ximu3_file(path, sample_rate, mag_scale, axes_convention)
     if lower.endswith('.csv') or head.lstrip(b'\xef\xbb\xbf').lower().startswith(b'packet number'):
         return load_xio_csv(path, sample_rate)
     return load_bin(path, sample_rate, scaling)
+
+
+def _is_ximu3_stream(path: str) -> bool:
+    """A capture of the x-IMU3's byte stream under another name (e.g. .bin): by content."""
+    if path.lower().endswith(('.csv', '.mcap', '.db3', '.yaml')):
+        return False
+    from imu_position.protocol.detect import XIMU3, detect_device
+    with open(path, 'rb') as f:
+        return detect_device(f.read(8192)) == XIMU3
 
 
 def _load_bag(path: str) -> ImuLog:

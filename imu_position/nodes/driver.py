@@ -53,7 +53,8 @@ from imu_position.nodes.common import (diagnostic_status, own_qos, publish_diagn
 from imu_position.nodes.ros_parameters import declare_parameters
 
 NODE_NAME = 'driver'
-_SERIAL_KEYS = ('port', 'baudrate', 'rtscts', 'xonxoff')
+_SERIAL_KEYS = ('port', 'baudrate', 'rtscts', 'xonxoff', 'host', 'tcp_port', 'udp_port',
+                'udp_bind_address', 'udp_device_port')
 # Registers asked for on every connect: inertial data rate, then the raw-packet scaling
 # (gyro sensitivity 9-11, bias 18-20; accel 33-38; mag 46-54; spec A8).
 _MAX_BACKLOG = 100_000      # samples waiting for the executor (~6 min at 256 Hz)
@@ -126,15 +127,17 @@ class DriverNode(Node):
         else:
             self._queue = collections.deque()
             self._wake = self.create_guard_condition(self._publish_queued)
-            self._worker = threading.Thread(target=self._guarded, args=(self._run_serial,),
-                                            name='driver-serial', daemon=True)
+            x_imu = v['source'] == 'serial' and v['device'] == 'ximu'
+            self._worker = threading.Thread(target=self._guarded, args=(
+                self._run_serial if x_imu else self._run_live,), name='driver-live', daemon=True)
             self._worker.start()
 
     # ------------------------------------------------------------------ parameters
     def _load_log(self):
         from imu_position.io.logs import load_log
         v = self._values
-        log = load_log(v['log_file'], sample_rate=v['sample_rate'])
+        log = load_log(v['log_file'], sample_rate=v['sample_rate'],
+                       mag_scale=v['ximu3_mag_scale'], axes_convention=v['ximu3_axes_convention'])
         if len(select_rows(log, v['start_offset'], v['stop_offset'])) == 0:
             raise InputError(f"{v['log_file']}: no samples between start_offset "
                              f"{v['start_offset']:g} s and stop_offset {v['stop_offset']:g} s "
@@ -209,6 +212,9 @@ class DriverNode(Node):
     def _publish_orientation(self, q, stamp_ns: int) -> None:
         if not self._values['publish_device_orientation']:
             return
+        if self._values['world_frame'] != 'enu':
+            from imu_position.driver.ximu3_live import to_world_frame
+            q = to_world_frame(q, self._values['world_frame'])
         msg = self._orientation_msg
         msg.header.stamp = self._stamp_of(stamp_ns)
         msg.header.frame_id = self._values['orientation_frame_id']
@@ -540,10 +546,61 @@ class DriverNode(Node):
             return
         if type(item) is InertialSample:
             self._publish_sample(item, stamp_ns)
+        elif hasattr(item, 'field'):            # an x-IMU3 magnetometer reading
+            self._publish_mag(item.field, stamp_ns)
         else:
             self._publish_orientation(item, stamp_ns)
         if queue:
             self._wake.trigger()          # the rest after the executor's next cycle
+
+    # x-IMU3 (serial, tcp, udp) and device auto-detection: imu_position.driver.session
+    def _run_live(self) -> None:
+        from imu_position.driver.session import run_session
+        from imu_position.driver.ximu3_live import Ximu3Device
+        from imu_position.io.network import TcpSource, UdpSource
+        from imu_position.io.sources import SerialSource
+
+        def connect():
+            v = self._values
+            if v['source'] == 'tcp':
+                return TcpSource(v['host'], v['tcp_port'])
+            if v['source'] == 'udp':
+                return UdpSource(v['udp_bind_address'], v['udp_port'], v['host'],
+                                 v['udp_device_port'])
+            return SerialSource(v['port'], baudrate=v['baudrate'], rtscts=v['rtscts'],
+                                xonxoff=v['xonxoff'], timeout=0.05)
+
+        def describe():
+            v = self._values
+            return {'tcp': f"tcp://{v['host']}:{v['tcp_port']}",
+                    'udp': f"udp://{v['udp_bind_address']}:{v['udp_port']}"}.get(
+                        v['source'], v['port'])
+
+        def make_device():
+            return Ximu3Device(lambda: self._values, self.status, self.get_logger(), base_ns)
+
+        def sink(items):
+            for item in items:
+                self._enqueue(item)
+            self._wake.trigger()
+
+        base_ns = self.get_clock().now().nanoseconds
+        auto = self._values['device'] == 'auto' and self._values['source'] == 'serial'
+        found = run_session(connect, None if auto else make_device(), sink, self.status,
+                            lambda: self._values, self._stop, self._reconnect,
+                            self.get_logger(), lambda: self.get_clock().now().nanoseconds,
+                            describe, make_device=make_device)
+        if found == 'ximu' and not self._stop.is_set():
+            self._run_serial()
+
+    def _publish_mag(self, field, stamp_ns: int) -> None:
+        mag = self._mag_msg
+        mag.header.stamp = self._stamp_of(stamp_ns)
+        mag.header.frame_id = self._values['frame_id']
+        f = mag.magnetic_field
+        f.x, f.y, f.z = field[0], field[1], field[2]
+        self.mag_pub.publish(mag)
+        self.status.count('published_mag')
 
     # ------------------------------------------------------------------ shutdown
     def destroy_node(self):

@@ -202,10 +202,20 @@ class Ximu3Stats:
     accepted: Counter = field(default_factory=Counter)   # kind -> messages ('command' too)
     rejected: Counter = field(default_factory=Counter)   # reason -> messages
     bytes_in: int = 0
+    bytes_accepted: int = 0                              # in accepted messages, LF included
+    bytes_pending: int = 0                               # of the current, unfinished message
+
+    @property
+    def messages(self) -> int:
+        return sum(self.accepted.values())
+
+    @property
+    def bytes_rejected(self) -> int:
+        return self.bytes_in - self.bytes_accepted - self.bytes_pending
 
     def as_dict(self):
         return {'accepted': dict(self.accepted), 'rejected': dict(self.rejected),
-                'bytes_in': self.bytes_in}
+                'bytes_in': self.bytes_in, 'bytes_accepted': self.bytes_accepted}
 
 
 class Ximu3Decoder:
@@ -230,7 +240,8 @@ class Ximu3Decoder:
                 self.stats.rejected[TOO_LONG] += 1
             else:
                 message = bytes(self._buffer) + data[start:end] if self._buffer else data[start:end]
-                self._message(message, out)
+                if self._message(message, out):
+                    self.stats.bytes_accepted += len(message) + 1
             self._buffer.clear()
             self._overflow = False
             start = end + 1
@@ -240,23 +251,33 @@ class Ximu3Decoder:
                 self._buffer.clear()
             else:
                 self._buffer += data[start:]
+        self.stats.bytes_pending = len(self._buffer)
         return out
 
     def finish(self) -> List[Any]:
+        """End of the stream (or of a datagram): an unfinished message is dropped, counted."""
         if self._buffer or self._overflow:
             self.stats.rejected[UNTERMINATED] += 1
         self._buffer.clear()
         self._overflow = False
+        self.stats.bytes_pending = 0
         return []
 
-    def _message(self, message: bytes, out: List[Any]) -> None:
+    def reset_stream(self) -> None:
+        """Forget an unfinished message without counting it (the caller counts the cut)."""
+        self._buffer.clear()
+        self._overflow = False
+        self.stats.bytes_pending = 0
+
+    def _message(self, message: bytes, out: List[Any]) -> bool:
         try:
             record = self._parse(message)
         except _Reject as rej:
             self.stats.rejected[rej.reason] += 1
-            return
+            return False
         self.stats.accepted['command' if isinstance(record, Ximu3Command) else record.kind] += 1
         out.append(record)
+        return True
 
     def _parse(self, message: bytes):
         if not message or message == b'\r':
@@ -345,3 +366,81 @@ def _parse_timestamp(text: str) -> int:
 def command_message(key: str, value: Any = None) -> bytes:
     """Host->device JSON command, e.g. command_message('ping') -> b'{"ping":null}\\n'."""
     return (json.dumps({key: value}, separators=(',', ':')) + '\n').encode('utf-8')
+
+
+# ------------------------------------------------------------------ AHRS outputs, settings
+AXES_CONVENTIONS = ('NWU', 'ENU', 'NED')        # ahrs_axes_convention 0, 1, 2 (spec B6)
+AHRS_KINDS = ('quaternion', 'rotation_matrix', 'euler_angles', 'linear_acceleration',
+              'earth_acceleration')
+
+
+def _matrix_to_quaternion(m):
+    """(w, x, y, z) of a rotation matrix given row-major (XX, XY, XZ, YX, ..., ZZ)."""
+    xx, xy, xz, yx, yy, yz, zx, zy, zz = m
+    trace = xx + yy + zz
+    if trace > 0:
+        s = 2.0 * math.sqrt(1.0 + trace)
+        return (0.25 * s, (zy - yz) / s, (xz - zx) / s, (yx - xy) / s)
+    if xx > yy and xx > zz:
+        s = 2.0 * math.sqrt(max(1e-300, 1.0 + xx - yy - zz))
+        return ((zy - yz) / s, 0.25 * s, (xy + yx) / s, (xz + zx) / s)
+    if yy > zz:
+        s = 2.0 * math.sqrt(max(1e-300, 1.0 + yy - xx - zz))
+        return ((xz - zx) / s, (xy + yx) / s, 0.25 * s, (yz + zy) / s)
+    s = 2.0 * math.sqrt(max(1e-300, 1.0 + zz - xx - yy))
+    return ((yx - xy) / s, (xz + zx) / s, (yz + zy) / s, 0.25 * s)
+
+
+def _euler_to_quaternion(roll_deg, pitch_deg, yaw_deg):
+    """Z-Y-X (yaw, then pitch, then roll) Euler angles in degrees -> (w, x, y, z)."""
+    hr, hp, hy = (math.radians(a) * 0.5 for a in (roll_deg, pitch_deg, yaw_deg))
+    cr, sr, cp, sp, cy, sy = (math.cos(hr), math.sin(hr), math.cos(hp), math.sin(hp),
+                              math.cos(hy), math.sin(hy))
+    return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy)
+
+
+def device_quaternion(message: Ximu3Message):
+    """The on-board AHRS orientation a message carries, (w, x, y, z) normalised, sensor
+    relative to the device's Earth axes; None for other kinds or a degenerate value.
+    Q, R, A, L and E are alternative AHRS outputs (setting ahrs_message_type, spec B6); R
+    maps sensor vectors into Earth axes row by row, A is roll, pitch, yaw (Z-Y-X)."""
+    kind, v = message.kind, message.values
+    if kind in ('quaternion', 'linear_acceleration', 'earth_acceleration'):
+        q = v[0:4]
+    elif kind == 'rotation_matrix':
+        q = _matrix_to_quaternion(v)
+    elif kind == 'euler_angles':
+        q = _euler_to_quaternion(*v)
+    else:
+        return None
+    n = math.sqrt(sum(c * c for c in q))
+    if not (math.isfinite(n) and n > 1e-6):
+        return None
+    return tuple(c / n for c in q)
+
+
+def to_enu(q, axes_convention: str = 'NWU'):
+    """A sensor -> device-Earth quaternion as sensor -> ENU (REP 103)."""
+    return _quat_multiply(_TO_ENU[axes_convention], q)
+
+
+def axes_convention_of(value) -> Optional[str]:
+    """The ahrs_axes_convention setting's value (0/1/2, or its name) as 'NWU'/'ENU'/'NED'."""
+    if isinstance(value, bool):
+        return None
+    if isinstance(value, (int, float)) and float(value).is_integer() and 0 <= value <= 2:
+        return AXES_CONVENTIONS[int(value)]
+    if isinstance(value, str):
+        text = normalise_key(value)
+        if text.isdigit():
+            return axes_convention_of(int(text))
+        for name in AXES_CONVENTIONS:
+            if text.startswith(name.lower()):
+                return name
+        words = {'northwestup': 'NWU', 'eastnorthup': 'ENU', 'northeastdown': 'NED'}
+        return words.get(text)
+    return None
+
+
+AXES_SETTING_KEY = 'ahrsaxesconvention'          # normalise_key('ahrs_axes_convention')

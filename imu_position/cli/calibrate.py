@@ -11,6 +11,7 @@ import math
 
 import numpy as np
 
+from imu_position.cli.ximu3_options import add_ximu3_arguments, ximu3_log_options
 from imu_position.errors import InputError
 
 
@@ -50,6 +51,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='fit only the gyro bias and the accelerometer (magnetometer left at identity)')
     parser.add_argument('--max-condition', type=_positive, default=None, metavar='N',
                         help='refuse a fit whose condition number is above N (default 30)')
+    add_ximu3_arguments(parser)
 
 
 def run(args) -> int:
@@ -63,7 +65,7 @@ def run(args) -> int:
                          '(the Earth field is 2.5e-5 to 6.5e-5 T)')
     if args.plot:
         _check_plot_path(args.plot)
-    log = load_log(args.log, args.sample_rate)
+    log = load_log(args.log, args.sample_rate, **ximu3_log_options(args))
     if len(log) == 0:
         raise InputError(f'{args.log}: no samples')
     readings = int(np.isfinite(log.mag).all(axis=1).sum())

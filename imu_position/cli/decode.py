@@ -15,7 +15,8 @@ CHUNK = 1 << 16
 
 
 def add_arguments(parser):
-    parser.add_argument('log', metavar='LOG.BIN', help='x-IMU SD-card log or serial capture')
+    parser.add_argument('log', metavar='LOG.BIN', help='x-IMU SD-card log or serial capture, '
+                        'or an x-IMU3 .ximu3 logger file (written as a CSV export folder)')
     parser.add_argument('--out-dir', metavar='DIR', default=None,
                         help='folder for the CSV files (created if needed; default: beside LOG)')
     parser.add_argument('--sample-rate', metavar='HZ', type=float, default=None,
@@ -35,6 +36,10 @@ def run(args) -> int:
     if args.sample_rate is not None and not args.sample_rate > 0:
         raise InputError(f'--sample-rate must be positive, got {args.sample_rate:g}')
     if os.path.isdir(path):
+        from imu_position.protocol.ximu3_files import is_ximu3_csv_folder
+        if is_ximu3_csv_folder(path):
+            raise InputError(f'{path}: is an x-IMU3 CSV export already (decode turns .BIN and '
+                             '.ximu3 files into CSV; process, calibrate and to-bag read it)')
         raise InputError(f'{path}: is a directory; decode takes an x-IMU .BIN file')
     if not os.path.exists(path):
         raise InputError(f'{path}: no such file')
@@ -42,6 +47,9 @@ def run(args) -> int:
         raise InputError(f'{path}: decode takes an x-IMU .BIN file, not a CSV export or bag')
     if os.path.getsize(path) == 0:
         raise InputError(f'{path}: empty file')
+    from imu_position.cli.decode_ximu3 import is_ximu3_input, run_ximu3
+    if is_ximu3_input(path):            # an x-IMU3 logger file: x-io's CSV folder
+        return run_ximu3(args)
     # A statistics-only pass first, so a file that is not an x-IMU log (by the same rule
     # as load_log) leaves no CSV files behind.
     check = XimuDecoder()

@@ -13,6 +13,7 @@ import time
 
 import numpy as np
 
+from imu_position.cli.ximu3_options import add_ximu3_arguments, ximu3_log_options
 from imu_position.errors import InputError
 
 OUTPUT_HEADER = 't,x,y,z,qw,qx,qy,qz,vx,vy,vz,stationary'
@@ -42,6 +43,7 @@ def add_arguments(parser) -> None:
     parser.add_argument('--plot', metavar='OUT.png',
                         help='also plot world acceleration and displacement against time')
     parser.add_argument('--no-progress', action='store_true', help='no progress bar on stderr')
+    add_ximu3_arguments(parser)
 
 
 def load_params(path: str | None) -> dict:
@@ -150,7 +152,7 @@ def run(args) -> int:
         except OSError as exc:
             raise InputError(f'cannot read calibration file {args.calibration}: '
                              f'{exc.strerror or exc}') from None
-    log = load_log(args.log, sample_rate=args.sample_rate)
+    log = load_log(args.log, sample_rate=args.sample_rate, **ximu3_log_options(args))
     if len(log) < 2:
         raise InputError(f'{args.log}: fewer than 2 inertial samples')
     if calibration is not None:

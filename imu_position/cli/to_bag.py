@@ -6,6 +6,7 @@ device's quaternion) and, with --truth, /ground_truth/pose (geometry_msgs/PoseSt
 """
 from __future__ import annotations
 
+from imu_position.cli.ximu3_options import add_ximu3_arguments, ximu3_log_options
 from imu_position.errors import InputError
 
 
@@ -23,6 +24,7 @@ def add_arguments(parser) -> None:
                              '(default 2024-01-01T00:00:00Z, for reproducible bags)')
     parser.add_argument('--frame-id', default='imu_link', help='sensor frame (default imu_link)')
     parser.add_argument('--force', action='store_true', help='overwrite an existing output')
+    add_ximu3_arguments(parser)
 
 
 def run(args) -> int:
@@ -33,7 +35,7 @@ def run(args) -> int:
         raise InputError('--sample-rate must be positive')
     if args.start_time is not None and not args.start_time > 0:
         raise InputError('--start-time must be positive (a zero stamp means "no stamp")')
-    log = load_log(args.log, sample_rate=args.sample_rate)
+    log = load_log(args.log, sample_rate=args.sample_rate, **ximu3_log_options(args))
     if len(log) == 0:
         raise InputError(f'{args.log}: no inertial samples')
     truth = read_truth_csv(args.truth) if args.truth else None

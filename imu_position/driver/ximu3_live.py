@@ -289,7 +289,12 @@ class Ximu3Device:
         n = self.counts[count_key]
         self.status.set_text(text_key, text or '')
         if n <= LOGGED_TEXTS or n % 100 == 0:
-            getattr(self.log, level)(f'x-IMU3 {count_key[:-1]} #{n}: {text}')
+            message = f'x-IMU3 {count_key[:-1]} #{n}: {text}'
+            # rclpy: one severity per call site
+            if level == 'info':
+                self.log.info(message)
+            else:
+                self.log.warning(message)
 
 
 _H = math.sqrt(0.5)

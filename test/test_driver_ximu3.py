@@ -86,7 +86,9 @@ def _run(rclpy_context, sim, overrides, before_start=None):
             status = driver.status
             result = dict(counts=dict(status.counts), rejected=dict(status.rejected),
                           packets=dict(status.packets), diag=listener.diag_values(),
-                          texts=dict(status.texts))
+                          texts=dict(status.texts),
+                          rates=[float(kv.value) for d in listener.diags
+                                 for kv in d.values if kv.key == 'rate inertial (Hz)'])
     driver.destroy_node()
     listener.node.destroy_node()
     return listener, result
@@ -151,7 +153,8 @@ def test_pty_garbage_unplug_replug(rclpy_context, tmp_path, binary):
     assert diag['device axes convention'] == 'NED'
     assert diag['device'] == 'x-IMU3 0123-4567 USB'
     assert diag['battery (%)'] == '87' and diag['temperature (degC)'] == '31.5'
-    assert float(diag['rate inertial (Hz)']) > 0
+    # diagnostics' message rate (median over the reports while streaming)
+    assert np.median([x for x in r['rates'] if x > 0]) == pytest.approx(RATE, rel=0.2)
     assert r['packets']['inertial'] == len(sim.sent)
 
 

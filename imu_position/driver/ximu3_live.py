@@ -27,6 +27,7 @@ Notifications (N), error messages (F) and error answers to commands go to diagno
 from __future__ import annotations
 
 import math
+import time
 from collections import Counter
 from dataclasses import dataclass
 from typing import Callable, List, Optional, Tuple
@@ -43,6 +44,7 @@ Vec3 = Tuple[float, float, float]
 RESTART_BACKWARDS_US = 1_000_000       # a timestamp this far back: the device restarted
 RATE_SAMPLES = 32                      # inertial intervals that measure the message rate
 LOGGED_TEXTS = 5                       # device texts logged in full before thinning out
+AXES_ANSWER_WAIT = 1.0                 # s: AHRS messages wait this long for the axes setting
 
 
 @dataclass(frozen=True)
@@ -162,6 +164,8 @@ class Ximu3Device:
         self.decoder: Optional[Ximu3Decoder] = None
         self._queries_pending = False
         self._source = None
+        self._held: List[tuple] = []            # (device quaternion, stamp_ns) awaiting the axes
+        self._hold_until: Optional[float] = None
 
     # ------------------------------------------------------------------ session hooks
     def new_decoder(self) -> Ximu3Decoder:
@@ -178,6 +182,10 @@ class Ximu3Device:
         self.clock.restart()
         if self._values()['query_device']:
             self._queries_pending = not source.write(self.queries())
+            if self.axes_convention is None:
+                # the orientation waits for the answer: converted with a wrong guess it
+                # would be published in the wrong frame
+                self._hold_until = time.monotonic() + AXES_ANSWER_WAIT
 
     def on_disconnect(self) -> None:
         self._source = None
@@ -197,10 +205,11 @@ class Ximu3Device:
             self.status.count('sample_gaps', self.clock.gaps - gaps)
         stamp_of = {id(r): s for r, s in zip(inertial, stamps)}
         items: List[tuple] = []
-        convention = self.axes_convention or v['ximu3_axes_convention']
         for r in records:
             if isinstance(r, Ximu3Command):
                 self._command(r)
+                if self._held and self.axes_convention is not None:
+                    items.extend(self._release(v))
                 continue
             kind = r.kind
             if kind == 'inertial':
@@ -225,8 +234,14 @@ class Ximu3Device:
                     self.counts['orientation_invalid'] += 1
                     continue
                 t = self.clock.stamp_of(r.timestamp_us, arrival)
-                items.append((to_enu(q, convention),
-                              self.base_ns + int(round(t * 1e9)) + offset_ns))
+                stamp_ns = self.base_ns + int(round(t * 1e9)) + offset_ns
+                if self._holding():
+                    self._held.append((q, stamp_ns))
+                else:
+                    if self._held:
+                        items.extend(self._release(v))      # in order, before this one
+                    items.append((to_enu(q, self.axes_convention or v['ximu3_axes_convention']),
+                                  stamp_ns))
             elif kind == 'notification':
                 self._text('device notifications', 'last device notification', r.text, 'info')
             elif kind == 'error':
@@ -235,6 +250,8 @@ class Ximu3Device:
                 self.status.set_text('battery (%)', f'{r.values[0]:.0f}')
             elif kind == 'temperature':
                 self.status.set_text('temperature (degC)', f'{r.values[0]:.1f}')
+        if self._held and not self._holding():
+            items.extend(self._release(v))
         self.counts['timestamps_out_of_order'] = self.clock.out_of_order
         self.counts['device_restarts'] = self.clock.restarts
         self.status.set_counts(dict(self.counts))
@@ -245,6 +262,22 @@ class Ximu3Device:
             if self.clock.last_stamp is not None:
                 self.status.clock_offset = arrival - self.clock.last_stamp
         return items
+
+    def _holding(self) -> bool:
+        if self._hold_until is None or self.axes_convention is not None:
+            return False
+        if time.monotonic() < self._hold_until:
+            return True
+        self._hold_until = None
+        self.log.warning('the x-IMU3 did not tell its Earth axes (ahrs_axes_convention) '
+                         f'within {AXES_ANSWER_WAIT:g} s; using ximu3_axes_convention '
+                         f"{self._values()['ximu3_axes_convention']}")
+        return False
+
+    def _release(self, v) -> List[tuple]:
+        convention = self.axes_convention or v['ximu3_axes_convention']
+        held, self._held = self._held, []
+        return [(to_enu(q, convention), stamp_ns) for q, stamp_ns in held]
 
     # ------------------------------------------------------------------ messages
     def _inertial(self, r, v) -> Optional[InertialSample]:

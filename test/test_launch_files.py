@@ -121,7 +121,8 @@ def test_pipeline_arguments_parameters_and_remappings():
     tree = parse(PIPELINE)
     args = declared_arguments(tree)
     for name in ('source', 'port', 'baudrate', 'log_file', 'rate_factor', 'calibration_file',
-                 'driver_params', 'calibrator_params', 'estimator_params'):
+                 'driver_params', 'calibrator_params', 'estimator_params', 'device', 'host',
+                 'tcp_port', 'udp_port'):
         assert name in args
     nodes = node_calls(tree)
     assert set(nodes) == {'driver', 'calibrator', 'estimator'}
@@ -129,8 +130,14 @@ def test_pipeline_arguments_parameters_and_remappings():
     set_by_launch = parameter_dict_keys(nodes['driver'])
     assert set_by_launch <= set(driver_specs)
     # the launch defaults are the driver's own defaults
-    for name in ('source', 'port', 'log_file'):
+    for name in ('source', 'port', 'log_file', 'device', 'host'):
         assert args[name] == driver_specs[name].default
+    for name in ('tcp_port', 'udp_port'):       # x-IMU3 Wi-Fi
+        assert int(args[name]) == driver_specs[name].default
+    device_choices = [const(e) for e in kwarg(
+        [c for c in calls(tree, 'DeclareLaunchArgument') if const(c.args[0]) == 'device'][0],
+        'choices').elts]
+    assert device_choices == list(driver_specs['device'].choices)
     assert float(args['rate_factor']) == driver_specs['rate_factor'].default
     assert int(args['baudrate']) == driver_specs['baudrate'].default
     source_choices = [const(e) for e in kwarg(

@@ -134,7 +134,7 @@ def test_older_export_header_wording_and_magnetometer_scale(tmp_path):
 
 
 @pytest.mark.parametrize('contents, needle', [
-    ({}, 'neither a rosbag2 bag'),
+    ({}, 'nor an x-IMU3 CSV export'),
     ({'Inertial.csv': 'Packet number,a,b\n1,2,3\n'}, 'Timestamp'),
     ({'Inertial.csv': 'Timestamp (us),Gyroscope X (deg/s)\n1,2\n'}, '2 columns, expected 7'),
     ({'Inertial.csv': 'Timestamp (us),A,B,C,D,E,F\n1,2,3,4,5,6,7\n'}, 'not a gyroscope'),

@@ -62,7 +62,7 @@ def load_log(path, sample_rate: Optional[float] = None,
         if device_folder(path) is not None:
             from imu_position.io.ximu3_logs import load_ximu3_csv_folder
             return load_ximu3_csv_folder(path, sample_rate, mag_scale, axes_convention)
-        raise InputError(f'{path}: is a directory but neither a rosbag2 bag (no metadata.yaml) '
+        raise InputError(f'{path}: is a directory but not a rosbag2 bag (no metadata.yaml) '
                          'nor an x-IMU3 CSV export (no Inertial.csv)')
     lower = path.lower()
     if lower.endswith('.mcap') or lower.endswith('.db3'):

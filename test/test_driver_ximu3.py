@@ -242,3 +242,40 @@ def _rotate(q, v):
          (2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)),
          (2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)))
     return tuple(sum(m[i][j] * v[j] for j in range(3)) for i in range(3))
+
+
+@pytest.mark.parametrize('form', ['ximu3_file', 'csv_folder'])
+def test_replay_of_ximu3_logs(rclpy_context, tmp_path, form):
+    """source:=file replays a .ximu3 logger file or an x-IMU3 CSV export folder: every
+    sample, values as load_log reads them, magnetometer readings and AHRS (NED in the
+    logger's settings) converted as for a live device, stamps 1/rate apart."""
+    from imu_position.io.logs import load_log
+    from imu_position.protocol.ximu3_files import write_ximu3_csv_folder
+    messages = make_stream(2.0, rate=RATE, binary=True)
+    path = tmp_path / 'Log_0001.ximu3'
+    path.write_bytes(b'{"ahrs_axes_convention":2}\n' + b''.join(m.data for m in messages))
+    if form == 'csv_folder':
+        folder = tmp_path / 'x-IMU3 0001 (USB)'
+        write_ximu3_csv_folder([m.record for m in messages], str(folder))
+        (folder / 'Command.json').write_text('[{"ahrs_axes_convention": 2}]')
+        path = folder
+    log = load_log(str(path))
+    listener = Listener(rclpy_context)
+    driver = DriverNode(context=rclpy_context, parameter_overrides=[
+        Parameter('source', value='file'), Parameter('log_file', value=str(path)),
+        Parameter('rate_factor', value=0.0), Parameter('wait_for_subscribers', value=1)])
+    with Spinner(rclpy_context, listener.node, driver, executor='single'):
+        assert wait_for(driver.done.is_set, timeout=60)
+        assert wait_for(lambda: len(listener.imu) >= len(log), timeout=10)
+        assert wait_for(lambda: len(listener.orientation) >= 100, timeout=10)
+    driver.destroy_node()
+    listener.node.destroy_node()
+    got = np.array([m[1:7] for m in listener.imu])
+    np.testing.assert_array_equal(got, np.hstack([log.gyro, log.accel]))
+    stamps = np.array([m[0] for m in listener.imu], dtype=np.int64)
+    assert np.diff(stamps) == pytest.approx(1e9 / RATE, abs=1)
+    assert len(listener.mag) == int(np.isfinite(log.mag).all(axis=1).sum()) == 40
+    assert len(listener.orientation) == 100
+    ahrs = [m.record for m in messages if m.record.kind == 'quaternion']
+    np.testing.assert_allclose([m[1:5] for m in listener.orientation][3],
+                               to_enu(ahrs[3].quaternion, 'NED'), atol=1e-6)

@@ -266,3 +266,63 @@ def test_process_folder_equals_the_same_samples_as_ximu_csv(tmp_path):
     # and the motion was seen: the estimate moved
     last = np.array(text_a.splitlines()[-1].split(','), dtype=float)
     assert abs(last[3]) + abs(last[7]) > 0
+
+
+def test_decode_writes_the_folder_that_reads_like_the_file(tmp_path, capsys):
+    from imu_position.cli import main
+    messages = make_stream(1.0, rate=100.0, binary=True)
+    path = tmp_path / 'Log_0002.ximu3'
+    path.write_bytes(PREAMBLE + b''.join(m.data for m in messages) + b'\xc9\x00\n')
+    assert main(['decode', str(path)]) == 0
+    out = capsys.readouterr().out
+    assert 'x-IMU3' in out and 'wrong_length 1' in out
+    folder = tmp_path / 'Log_0002'
+    assert (folder / 'Inertial.csv').is_file() and (folder / 'Command.json').is_file()
+    assert main(['decode', str(path)]) == 2                      # exists: --force needed
+    assert main(['decode', str(path), '--force', '--line-ending', 'crlf']) == 0
+    assert main(['decode', str(folder)]) == 2                    # a folder is decoded already
+    a, b = load_log(str(path)), load_log(str(folder))
+    assert b.meta['axes_convention'] == a.meta['axes_convention'] == 'NED'   # Command.json
+    np.testing.assert_array_equal(a.t, b.t)
+    np.testing.assert_allclose(a.gyro, b.gyro, rtol=0, atol=5e-7 * DEG_TO_RAD)
+    np.testing.assert_array_equal(np.isnan(a.mag), np.isnan(b.mag))
+    np.testing.assert_allclose(a.orientation, b.orientation, atol=1e-6)
+
+
+def test_to_bag_and_calibrate_read_ximu3_logs(tmp_path):
+    """to-bag writes every sample of a .ximu3 file; calibrate fits the magnetometer of an
+    x-IMU3 CSV folder whose readings lie on a sphere around a known offset."""
+    from imu_position.bag.reader import read_imu_bag
+    from imu_position.calibration.calibration_file import load_calibration
+    from imu_position.cli import main
+    messages = make_stream(1.0, rate=100.0)
+    path = tmp_path / 'Log_0003.ximu3'
+    path.write_bytes(PREAMBLE + b''.join(m.data for m in messages))
+    bag = tmp_path / 'bag.mcap'
+    assert main(['to-bag', str(path), '-o', str(bag)]) == 0
+    back = read_imu_bag(str(bag))
+    log = load_log(str(path))
+    assert len(back) == len(log) == 100
+    np.testing.assert_allclose(back.accel, log.accel)
+    # a folder with a magnetometer turned through every direction
+    rng = np.random.default_rng(3)
+    n = 3000
+    folder = tmp_path / 'x-IMU3 0002 (USB)'
+    folder.mkdir()
+    stamps = 1_000_000 + 10_000 * np.arange(n)
+    with open(folder / 'Inertial.csv', 'w') as f:
+        f.write('Timestamp (us),Gyroscope X (deg/s),Gyroscope Y (deg/s),Gyroscope Z (deg/s),'
+                'Accelerometer X (g),Accelerometer Y (g),Accelerometer Z (g)\n')
+        for s in stamps:
+            f.write(f'{s},0.010000,-0.020000,0.000000,0.000000,0.000000,1.000000\n')
+    directions = rng.normal(size=(n // 2, 3))
+    directions /= np.linalg.norm(directions, axis=1, keepdims=True)
+    offset_au = np.array([0.2, -0.1, 0.05])
+    with open(folder / 'Magnetometer.csv', 'w') as f:
+        f.write('Timestamp (us),X (a.u.),Y (a.u.),Z (a.u.)\n')
+        for s, d in zip(stamps[::2], directions):
+            f.write(f'{s},' + ','.join(f'{v:.6f}' for v in d + offset_au) + '\n')
+    out = tmp_path / 'calibration.yaml'
+    assert main(['calibrate', str(folder), '-o', str(out), '--mag-scale', '5e-5']) == 0
+    cal = load_calibration(str(out))
+    np.testing.assert_allclose(cal.mag_offset, offset_au * 5e-5, atol=5e-8)

@@ -21,6 +21,9 @@ driver:
     rtscts: true
     # XON/XOFF software flow control (x-IMU: off)
     xonxoff: false
+    # x-IMU3 on a serial port (and device auto): RTS/CTS flow control (the x-IMU3's default:
+    # off; rtscts is the x-IMU's)
+    ximu3_rtscts: false
     # tcp: the x-IMU3's address (its TCP server); udp: where commands go (empty: back to the
     # sender of the data). A run-time change reconnects
     host: ""

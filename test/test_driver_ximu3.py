@@ -193,14 +193,14 @@ def test_udp_garbage_truncated_datagram_and_device_restart(rclpy_context, binary
     events = [Event(100, 'garbage', size=200), Event(300, 'truncate'),
               Event(500, 'pause', downtime=0.5), Event(650, 'garbage', size=60)]
     sim = SimulatedXimu3(messages, 'udp', rate=RATE, events=events,
-                         udp_target=(LOOPBACK, port), axes_convention=0, interface='UDP')
+                         udp_target=(LOOPBACK, port), axes_convention=1, interface='UDP')
 
     def started(driver):
         assert wait_for(lambda: driver.status.state == 'streaming', timeout=10)
     listener, r = _run(rclpy_context, sim, [
         Parameter('source', value='udp'), Parameter('udp_bind_address', value=LOOPBACK),
         Parameter('udp_port', value=port)], before_start=started)
-    _check_published(listener, sim, axes='NWU')
+    _check_published(listener, sim, axes='ENU')          # asked once the device spoke
     assert len(sim.sent) == 4 * RATE - 1                  # the truncated message
     counts = r['counts']
     assert counts['device_restarts'] == 1
@@ -252,6 +252,9 @@ def test_replay_of_ximu3_logs(rclpy_context, tmp_path, form):
     from imu_position.io.logs import load_log
     from imu_position.protocol.ximu3_files import write_ximu3_csv_folder
     messages = make_stream(2.0, rate=RATE, binary=True)
+    inertial = [i for i, m in enumerate(messages) if m.is_sample]
+    lost = set(inertial[200:210])                      # the device lost ten messages
+    messages = [m for i, m in enumerate(messages) if i not in lost]
     path = tmp_path / 'Log_0001.ximu3'
     path.write_bytes(b'{"ahrs_axes_convention":2}\n' + b''.join(m.data for m in messages))
     if form == 'csv_folder':
@@ -268,12 +271,19 @@ def test_replay_of_ximu3_logs(rclpy_context, tmp_path, form):
         assert wait_for(driver.done.is_set, timeout=60)
         assert wait_for(lambda: len(listener.imu) >= len(log), timeout=10)
         assert wait_for(lambda: len(listener.orientation) >= 100, timeout=10)
+        counts, texts = dict(driver.status.counts), dict(driver.status.texts)
     driver.destroy_node()
+    # the log's notifications and error messages, and its Earth axes, in diagnostics
+    assert counts['device notifications'] == 2 and counts['device error messages'] == 1
+    assert texts['last device error'] == 'error 200: buffer overrun'
+    assert texts['device axes convention'] == 'NED (recording settings)'
     listener.node.destroy_node()
     got = np.array([m[1:7] for m in listener.imu])
     np.testing.assert_array_equal(got, np.hstack([log.gyro, log.accel]))
+    # stamped from the log's own times: the lost messages stay a hole, as in `process`
     stamps = np.array([m[0] for m in listener.imu], dtype=np.int64)
-    assert np.diff(stamps) == pytest.approx(1e9 / RATE, abs=1)
+    np.testing.assert_array_equal(stamps - stamps[0], np.round(log.t * 1e9).astype(np.int64))
+    assert np.max(np.diff(stamps)) == 11 * 1e9 / RATE and len(log) == 390
     assert len(listener.mag) == int(np.isfinite(log.mag).all(axis=1).sum()) == 40
     assert len(listener.orientation) == 100
     ahrs = [m.record for m in messages if m.record.kind == 'quaternion']

@@ -91,7 +91,8 @@ def test_ximu3_csv_folder_round_trip_and_units(tmp_path):
                       'Accelerometer Z (g)\r\n')
     (folder / 'Command.json').write_text(json.dumps([{'ping': {'sn': '0123-4567'}},
                                                      {'ahrs_axes_convention': 1}]))
-    for given in (folder, tmp_path):        # the device folder, or the export holding it
+    # the device folder, the export holding it, or the folder's Inertial.csv
+    for given in (folder, tmp_path, folder / 'Inertial.csv'):
         log = load_log(str(given))
         assert log.meta['format'] == 'ximu3_csv' and len(log) == 200
         assert log.meta['axes_convention'] == 'ENU'
@@ -126,6 +127,10 @@ def test_older_export_header_wording_and_magnetometer_scale(tmp_path):
         'Timestamp (us),Roll (deg),Pitch (deg),Yaw (deg)\n1000,0.000000,0.000000,90.000000\n')
     log = load_log(str(folder), mag_scale=4.8e-5, axes_convention='ENU')
     assert log.sample_rate == 400.0 and len(log) == 10
+    # the same with a trailing comma on every line
+    text = (folder / 'Inertial.csv').read_text()
+    (folder / 'Inertial.csv').write_text(text.replace('\n', ',\n'))
+    np.testing.assert_array_equal(load_log(str(folder)).gyro, log.gyro)
     assert np.array_equal(np.flatnonzero(np.isfinite(log.mag[:, 0])), [0, 2])
     assert log.mag[0, 0] == 4.8e-5 and log.meta['mag_scale_source'] == 'argument'
     # yaw 90 deg in ENU: sensor x points north

@@ -108,6 +108,24 @@ def test_stamps_at_consecutive_positions_equals_stamps():
         index += n
 
 
+def test_replay_stamps_follow_the_log_times_across_loops():
+    from imu_position.data import ImuLog
+    from imu_position.driver.replay import ReplayStamps, iterate
+    t = np.array([0.0, 0.01, 0.02, 0.05, 0.06])          # two samples lost after 0.02
+    z = np.zeros((5, 3))
+    log = ImuLog(t=t, gyro=z, accel=z, mag=z, sample_rate=100.0,
+                 meta={'timestamps_us': (t * 1e6).astype(np.int64)})
+    rows = range(1, 5)
+    stamps = ReplayStamps(log, rows)
+    items = iterate(rows, loop=True)
+    got = [stamps.offset_ns(next(items)) for _ in range(8)]
+    assert got == [0, 10_000_000, 40_000_000, 50_000_000,         # the hole kept
+                   60_000_000, 70_000_000, 100_000_000, 110_000_000]   # next pass
+    plain = ReplayStamps(ImuLog(t=t, gyro=z, accel=z, mag=z, sample_rate=100.0), rows)
+    assert [plain.offset_ns(i) for i in iterate(rows, loop=False)] == [
+        0, 10_000_000, 20_000_000, 30_000_000]                       # count / rate
+
+
 class _Log:
     def __init__(self):
         self.lines = []

@@ -55,6 +55,8 @@ DRIVER_PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec('baudrate', 115200, 'serial baud rate (x-IMU USB: 115200)', choices=BAUD_RATES),
     ParameterSpec('rtscts', True, 'RTS/CTS hardware flow control (x-IMU USB: on)'),
     ParameterSpec('xonxoff', False, 'XON/XOFF software flow control (x-IMU: off)'),
+    ParameterSpec('ximu3_rtscts', False, 'x-IMU3 on a serial port (and device auto): RTS/CTS '
+                  "flow control (the x-IMU3's default: off; rtscts is the x-IMU's)"),
     ParameterSpec('host', '', "tcp: the x-IMU3's address (its TCP server); udp: where "
                   "commands go (empty: back to the sender of the data). A run-time change "
                   'reconnects'),

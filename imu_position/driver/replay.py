@@ -142,3 +142,26 @@ class ConsumerGate:
             self._last_progress = now       # open once per timeout, then wait again
             return True
         return False
+
+
+class ReplayStamps:
+    """Stamp offsets (ns from the replay's start) of the items of a replay.
+
+    A log from a device that timestamps its samples (an x-IMU3: meta 'timestamps_us') is
+    stamped from its own times, so a message the device lost stays a hole, as it is in
+    `imu-position process`; a pass of a loop lasts the span of the rows plus one median
+    period. Other logs: count / sample_rate, as always."""
+
+    def __init__(self, log: ImuLog, rows: range):
+        self.period_ns = 1e9 / log.sample_rate
+        self._offsets = None
+        if log.meta.get('timestamps_us') is not None and len(rows):
+            t = np.asarray(log.t, dtype=float)[rows.start:rows.stop]
+            self._offsets = np.round((t - t[0]) * 1e9).astype(np.int64)
+            self._first = rows.start
+            self._pass_ns = int(self._offsets[-1] + round(self.period_ns))
+
+    def offset_ns(self, item: ReplayItem) -> int:
+        if self._offsets is None:
+            return int(round(item.count * self.period_ns))
+        return item.loop * self._pass_ns + int(self._offsets[item.row - self._first])

@@ -29,7 +29,7 @@ from typing import Callable, Optional
 
 from imu_position.driver import status as st
 from imu_position.driver.backoff import ReconnectBackoff
-from imu_position.io.sources import SourceDisconnected
+from imu_position.io.sources import SourceClosed, SourceDisconnected
 from imu_position.protocol.detect import XIMU, XIMU3, detect_device
 from imu_position.protocol.ximu3 import command_message
 
@@ -39,13 +39,35 @@ DETECT_BYTES = 1 << 16
 DETECT_QUERY = b'\n' + command_message('ping') + b'\x80'
 
 
+def source_from_parameters(v: dict):
+    """The byte source the driver's parameters describe (serial, tcp or udp)."""
+    if v['source'] == 'tcp':
+        from imu_position.io.network import TcpSource
+        return TcpSource(v['host'], v['tcp_port'])
+    if v['source'] == 'udp':
+        from imu_position.io.network import UdpSource
+        return UdpSource(v['udp_bind_address'], v['udp_port'], v['host'], v['udp_device_port'])
+    from imu_position.io.sources import SerialSource
+    # the x-IMU3's flow control (off by default): with RTS/CTS on and CTS not driven, the
+    # first command would block; an x-IMU found by auto-detection is reopened with its own
+    return SerialSource(v['port'], baudrate=v['baudrate'], rtscts=v['ximu3_rtscts'],
+                        xonxoff=v['xonxoff'], timeout=0.05)
+
+
+def source_name(v: dict) -> str:
+    """How diagnostics and the log name that source (its hardware_id)."""
+    if v['source'] == 'tcp':
+        return f"tcp://{v['host']}:{v['tcp_port']}"
+    if v['source'] == 'udp':
+        return f"udp://{v['udp_bind_address']}:{v['udp_port']}"
+    return v['port']
+
+
 def _detect(source, timeout: float, stop) -> tuple:
     """(device or None, bytes read) from the first bytes of a fresh connection."""
     try:
         source.write(DETECT_QUERY)
-    except SourceDisconnected:
-        raise
-    except Exception:                   # a source that cannot send (a file): just listen
+    except SourceClosed:                # a source that cannot send: just listen
         pass
     data = bytearray()
     deadline = time.monotonic() + timeout

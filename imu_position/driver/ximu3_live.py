@@ -180,20 +180,25 @@ class Ximu3Device:
     def on_connect(self, source) -> None:
         self._source = source
         self.clock.restart()
-        if self._values()['query_device']:
-            self._queries_pending = not source.write(self.queries())
-            if self.axes_convention is None:
-                # the orientation waits for the answer: converted with a wrong guess it
-                # would be published in the wrong frame
-                self._hold_until = time.monotonic() + AXES_ANSWER_WAIT
+        self._queries_pending = bool(self._values()['query_device'])
+        self._send_queries()
+
+    def _send_queries(self) -> None:
+        if not self._queries_pending or self._source is None:
+            return
+        if not self._source.write(self.queries()):
+            return                      # UDP: nowhere to send before the device has spoken
+        self._queries_pending = False
+        if self.axes_convention is None:
+            # the orientation waits for the answer: converted with a wrong guess it would
+            # be published in the wrong frame
+            self._hold_until = time.monotonic() + AXES_ANSWER_WAIT
 
     def on_disconnect(self) -> None:
         self._source = None
 
     def process(self, records, arrival_ns: int) -> List[tuple]:
-        if self._queries_pending and self._source is not None:
-            # UDP: the device's address is known once it has sent something
-            self._queries_pending = not self._source.write(self.queries())
+        self._send_queries()            # UDP: the device's address is known by now
         v = self._values()
         arrival = (arrival_ns - self.base_ns) * 1e-9
         offset_ns = int(round(v['time_offset'] * 1e9))
@@ -342,3 +347,16 @@ def to_world_frame(q_enu, world_frame: str):
         return (aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
                 aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw)
     return q_enu
+
+
+def replay_diagnostics(meta: dict, status) -> None:
+    """A replayed x-IMU3 log's notifications and error messages in diagnostics."""
+    for key, text_key, entries in (
+            ('device notifications', 'last device notification', meta.get('notifications')),
+            ('device error messages', 'last device error', meta.get('device_errors'))):
+        if entries:
+            status.set_counts({key: len(entries)})
+            status.set_text(text_key, entries[-1][1])
+    if meta.get('axes_convention'):
+        status.set_text('device axes convention', f"{meta['axes_convention']} "
+                        f"({meta.get('axes_convention_source', '')})")

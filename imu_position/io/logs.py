@@ -71,6 +71,11 @@ def load_log(path, sample_rate: Optional[float] = None,
         raise InputError(f'{path}: empty file')
     with open(path, 'rb') as f:
         head = f.read(64)
+    if os.path.basename(lower) == 'inertial.csv' and head.lstrip(b'\xef\xbb\xbf').lower(
+            ).startswith(b'timestamp'):       # a file of an x-IMU3 export: its folder
+        from imu_position.io.ximu3_logs import load_ximu3_csv_folder
+        return load_ximu3_csv_folder(os.path.dirname(path) or '.', sample_rate, mag_scale,
+                                     axes_convention)
     if lower.endswith('.ximu3') or _is_ximu3_stream(path):
         from imu_position.io.ximu3_logs import load_ximu3_file
         return load_ximu3_file(path, sample_rate, mag_scale, axes_convention)

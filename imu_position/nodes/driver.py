@@ -1,4 +1,5 @@
-"""The `driver` node: an x-IMU on a serial port, or a recorded log, as REP 145 topics.
+"""The `driver` node: an x-IMU on a serial port, an x-IMU3 (serial, TCP, UDP: the loop is
+imu_position.driver.session), or a recorded log, as REP 145 topics.
 
 Publishes (reliable, keep last `queue_depth`; best-effort subscribers match too):
   imu/data_raw            sensor_msgs/Imu                 gyro (rad/s), accel (m/s^2);
@@ -42,8 +43,8 @@ from imu_position.driver import status as st
 from imu_position.driver.backoff import ReconnectBackoff
 from imu_position.driver.clock import DeviceClockMapper
 from imu_position.driver.config import DRIVER_PARAMETERS, cross_check, raw_scaling
-from imu_position.driver.replay import (ConsumerGate, ReplayClock, iterate, orientation_changes,
-                                        select_rows)
+from imu_position.driver.replay import (ConsumerGate, ReplayClock, ReplayStamps, iterate,
+                                        orientation_changes, select_rows)
 from imu_position.driver.status import DriverStatus
 from imu_position.driver.stream import (DeviceError, DeviceOrientation, DeviceRate, InertialSample,
                                        LiveStream)
@@ -54,7 +55,7 @@ from imu_position.nodes.ros_parameters import declare_parameters
 
 NODE_NAME = 'driver'
 _SERIAL_KEYS = ('port', 'baudrate', 'rtscts', 'xonxoff', 'host', 'tcp_port', 'udp_port',
-                'udp_bind_address', 'udp_device_port')
+                'udp_bind_address', 'udp_device_port', 'ximu3_rtscts')
 # Registers asked for on every connect: inertial data rate, then the raw-packet scaling
 # (gyro sensitivity 9-11, bias 18-20; accel 33-38; mag 46-54; spec A8).
 _MAX_BACKLOG = 100_000      # samples waiting for the executor (~6 min at 256 Hz)
@@ -116,6 +117,8 @@ class DriverNode(Node):
                                     decoder.get('rejected', {}), decoder.get('bytes_in', 0))
             self.status.set_counts({key: int(self._log.meta.get(key, 0))
                                     for key in ('mag_repeated', 'mag_saturated')})
+            from imu_position.driver.ximu3_live import replay_diagnostics
+            replay_diagnostics(self._log.meta, self.status)
         else:
             self.status = DriverStatus(v['port'], v['sample_rate'], v['data_timeout'])
         self._diagnostics_timer = self.create_timer(v['diagnostics_period'],
@@ -268,6 +271,7 @@ class DriverNode(Node):
         self._new_orientation = orientation_changes(log.orientation)
         self._have_orientation = bool(self._new_orientation.any())
         self._period_ns = 1e9 / log.sample_rate
+        self._stamps = ReplayStamps(log, self._rows)      # x-IMU3 logs: their own times
         self._pending_item = None
         self._previous_ns = None
         self._replay_clock = None
@@ -370,7 +374,7 @@ class DriverNode(Node):
 
     def _send_row(self, item) -> None:
         log, r = self._log, item.row
-        stamp_ns = self._start_ns + int(round(item.count * self._period_ns))
+        stamp_ns = self._start_ns + self._stamps.offset_ns(item)
         g, a, m = log.gyro[r], log.accel[r], log.mag[r]
         mag = None if (m[0] != m[0] or m[1] != m[1] or m[2] != m[2]) else \
             (float(m[0]), float(m[1]), float(m[2]))
@@ -555,29 +559,8 @@ class DriverNode(Node):
 
     # x-IMU3 (serial, tcp, udp) and device auto-detection: imu_position.driver.session
     def _run_live(self) -> None:
-        from imu_position.driver.session import run_session
+        from imu_position.driver.session import run_session, source_from_parameters, source_name
         from imu_position.driver.ximu3_live import Ximu3Device
-        from imu_position.io.network import TcpSource, UdpSource
-        from imu_position.io.sources import SerialSource
-
-        def connect():
-            v = self._values
-            if v['source'] == 'tcp':
-                return TcpSource(v['host'], v['tcp_port'])
-            if v['source'] == 'udp':
-                return UdpSource(v['udp_bind_address'], v['udp_port'], v['host'],
-                                 v['udp_device_port'])
-            return SerialSource(v['port'], baudrate=v['baudrate'], rtscts=v['rtscts'],
-                                xonxoff=v['xonxoff'], timeout=0.05)
-
-        def describe():
-            v = self._values
-            return {'tcp': f"tcp://{v['host']}:{v['tcp_port']}",
-                    'udp': f"udp://{v['udp_bind_address']}:{v['udp_port']}"}.get(
-                        v['source'], v['port'])
-
-        def make_device():
-            return Ximu3Device(lambda: self._values, self.status, self.get_logger(), base_ns)
 
         def sink(items):
             for item in items:
@@ -585,13 +568,17 @@ class DriverNode(Node):
             self._wake.trigger()
 
         base_ns = self.get_clock().now().nanoseconds
+        values = lambda: self._values  # noqa: E731
+        make_device = lambda: Ximu3Device(values, self.status, self.get_logger(),  # noqa: E731
+                                          base_ns)
         auto = self._values['device'] == 'auto' and self._values['source'] == 'serial'
-        found = run_session(connect, None if auto else make_device(), sink, self.status,
-                            lambda: self._values, self._stop, self._reconnect,
-                            self.get_logger(), lambda: self.get_clock().now().nanoseconds,
-                            describe, make_device=make_device)
+        found = run_session(lambda: source_from_parameters(self._values),
+                            None if auto else make_device(), sink, self.status, values,
+                            self._stop, self._reconnect, self.get_logger(),
+                            lambda: self.get_clock().now().nanoseconds,
+                            lambda: source_name(self._values), make_device=make_device)
         if found == 'ximu' and not self._stop.is_set():
-            self._run_serial()
+            self._run_serial()          # auto-detection found an x-IMU
 
     def _publish_mag(self, field, stamp_ns: int) -> None:
         mag = self._mag_msg

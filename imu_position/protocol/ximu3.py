@@ -161,22 +161,18 @@ class _Reject(Exception):
 
 
 def unstuff(data: bytes) -> bytes:
-    """Undo the binary byte stuffing; raises ValueError on a bad escape sequence."""
+    """Undo the binary byte stuffing; raises ValueError on a bad escape sequence.
+
+    ESC is never the second byte of a pair, so every ESC starts one: the pairs can be
+    replaced with bytes.replace, and the message is valid exactly when every ESC is
+    followed by ESC_END or ESC_ESC."""
     if ESC not in data:
         return data
-    out = bytearray()
-    i, n = 0, len(data)
-    while i < n:
-        b = data[i]
-        if b == ESC:
-            if i + 1 >= n or data[i + 1] not in (ESC_END, ESC_ESC):
-                raise ValueError('bad escape')
-            out.append(LF if data[i + 1] == ESC_END else ESC)
-            i += 2
-        else:
-            out.append(b)
-            i += 1
-    return bytes(out)
+    end_pairs = data.count(b'\xdb\xdc')
+    esc_pairs = data.count(b'\xdb\xdd')
+    if data.count(b'\xdb') != end_pairs + esc_pairs:
+        raise ValueError('bad escape')
+    return data.replace(b'\xdb\xdc', b'\n').replace(b'\xdb\xdd', b'\xdb')
 
 
 def stuff(data: bytes) -> bytes:

@@ -278,6 +278,10 @@ def _numeric_table(path: str, columns: int, skipped: Dict[str, int]) -> Tuple[np
     Malformed rows are skipped and counted; more bad rows than good ones is an error."""
     lines, cut = _read_lines(path)
     header = _header(path, lines)
+    if len(header) == columns + 1 and header[-1] == '':
+        # a trailing comma on every line (some spreadsheet tools write one)
+        header = header[:-1]
+        lines = [ln.rstrip().rstrip(',') for ln in lines]
     if len(header) != columns:
         raise InputError(f'{path}: line 1: {len(header)} columns, expected {columns}')
     body = [ln for ln in lines[1:] if ln.strip()]

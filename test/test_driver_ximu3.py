@@ -263,6 +263,10 @@ def test_replay_of_ximu3_logs(rclpy_context, tmp_path, form):
         (folder / 'Command.json').write_text('[{"ahrs_axes_convention": 2}]')
         path = folder
     log = load_log(str(path))
+    from imu_position.driver.replay import orientation_changes
+    # the latest quaternion per sample: two inside the hole become one
+    n_orientation = int(orientation_changes(log.orientation).sum())
+    assert 95 < n_orientation < 100
     listener = Listener(rclpy_context)
     driver = DriverNode(context=rclpy_context, parameter_overrides=[
         Parameter('source', value='file'), Parameter('log_file', value=str(path)),
@@ -270,7 +274,7 @@ def test_replay_of_ximu3_logs(rclpy_context, tmp_path, form):
     with Spinner(rclpy_context, listener.node, driver, executor='single'):
         assert wait_for(driver.done.is_set, timeout=60)
         assert wait_for(lambda: len(listener.imu) >= len(log), timeout=10)
-        assert wait_for(lambda: len(listener.orientation) >= 100, timeout=10)
+        assert wait_for(lambda: len(listener.orientation) >= n_orientation, timeout=10)
         counts, texts = dict(driver.status.counts), dict(driver.status.texts)
     driver.destroy_node()
     # the log's notifications and error messages, and its Earth axes, in diagnostics
@@ -285,7 +289,7 @@ def test_replay_of_ximu3_logs(rclpy_context, tmp_path, form):
     np.testing.assert_array_equal(stamps - stamps[0], np.round(log.t * 1e9).astype(np.int64))
     assert np.max(np.diff(stamps)) == 11 * 1e9 / RATE and len(log) == 390
     assert len(listener.mag) == int(np.isfinite(log.mag).all(axis=1).sum()) == 40
-    assert len(listener.orientation) == 100
+    assert len(listener.orientation) == n_orientation
     ahrs = [m.record for m in messages if m.record.kind == 'quaternion']
     np.testing.assert_allclose([m[1:5] for m in listener.orientation][3],
                                to_enu(ahrs[3].quaternion, 'NED'), atol=1e-6)

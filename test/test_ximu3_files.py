@@ -331,3 +331,31 @@ def test_to_bag_and_calibrate_read_ximu3_logs(tmp_path):
     assert main(['calibrate', str(folder), '-o', str(out), '--mag-scale', '5e-5']) == 0
     cal = load_calibration(str(out))
     np.testing.assert_allclose(cal.mag_offset, offset_au * 5e-5, atol=5e-8)
+
+
+@pytest.mark.parametrize('seed', range(6))
+def test_bulk_file_decoding_equals_the_streaming_decoder(seed):
+    """decode_recording (numpy for the common binary messages) gives exactly what the
+    streaming decoder gives, on streams with escapes, garbage, NaNs, cuts and commands."""
+    import random
+    from ximu3_simulator import garbage
+    from imu_position.protocol.ximu3_files import decode_recording, records_to_recording
+    rng = random.Random(seed)
+    parts = [m.data for m in make_stream(1.0, rate=100.0, binary=bool(seed % 2), start_us=10)]
+    for _ in range(15):
+        i = rng.randrange(len(parts))
+        parts.insert(i, rng.choice([
+            garbage(rng, 30), PREAMBLE, parts[i][:rng.randrange(1, 20)],
+            encode_binary('I', 2570, (float('nan'),) + (1.0,) * 5),    # 0x0A in the stamp
+            encode_binary('Q', 0xDB, (0.0, 0.0, 0.0, 0.0)), encode_binary('M', 5, (1, 2, 3)),
+            encode_ascii('I', 7, (1, 2, 3, 4, 5, 6))]))
+    data = b''.join(parts) + parts[3][:5]
+    dec = Ximu3Decoder()
+    want = records_to_recording(dec.feed(data) + dec.finish(), 'x', 'ximu3_file')
+    got, stats = decode_recording(data, 'x')
+    assert stats == dec.stats
+    for name in ('inertial_us', 'gyro_dps', 'accel_g', 'mag_us', 'mag_values', 'ahrs_us',
+                 'ahrs_q'):
+        np.testing.assert_array_equal(getattr(got, name), getattr(want, name), err_msg=name)
+    assert (got.notifications, got.errors, got.commands, got.axes_convention, got.skipped) == \
+        (want.notifications, want.errors, want.commands, want.axes_convention, want.skipped)

@@ -48,6 +48,16 @@ def load_ximu3_csv_folder(path: str, sample_rate: Optional[float] = None,
                             axes_convention)
 
 
+def _to_enu_all(q: np.ndarray, convention: str) -> np.ndarray:
+    """to_enu() of every row of (N, 4) quaternions, vectorised (same arithmetic)."""
+    aw, ax, ay, az = to_enu((1.0, 0.0, 0.0, 0.0), convention)
+    bw, bx, by, bz = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    return np.column_stack((aw * bw - ax * bx - ay * by - az * bz,
+                            aw * bx + ax * bw + ay * bz - az * by,
+                            aw * by - ax * bz + ay * bw + az * bx,
+                            aw * bz + ax * by - ay * bx + az * bw))
+
+
 def _increasing(us: np.ndarray) -> np.ndarray:
     """Mask of samples whose timestamp is above every earlier one."""
     if len(us) == 0:
@@ -129,7 +139,7 @@ def recording_to_log(rec: Ximu3Recording, sample_rate: Optional[float] = None,
     if len(rec.ahrs_us):
         order = np.argsort(rec.ahrs_us, kind='stable')
         a_us, a_q = rec.ahrs_us[order], rec.ahrs_q[order]
-        q_enu = np.array([to_enu(tuple(q), convention) for q in a_q])
+        q_enu = _to_enu_all(a_q, convention)
         idx = np.searchsorted(a_us, us, side='right') - 1
         orientation = np.full((n, 4), np.nan)
         ok = idx >= 0

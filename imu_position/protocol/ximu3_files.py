@@ -169,34 +169,98 @@ def records_to_recording(records: Iterable, path: str, fmt: str) -> Ximu3Recordi
     return rec
 
 
-def read_ximu3_file(path: str, chunk: int = 1 << 16) -> Ximu3Recording:
+def read_ximu3_file(path: str) -> Ximu3Recording:
     """Decode a `.ximu3` logger file (or any capture of the x-IMU3 byte stream)."""
     try:
-        size = os.path.getsize(path)
-        f = open(path, 'rb')
+        with open(path, 'rb') as f:
+            data = f.read()
     except FileNotFoundError:
         raise InputError(f'{path}: no such file') from None
     except IsADirectoryError:
         raise InputError(f'{path}: is a directory, not an x-IMU3 .ximu3 file') from None
     except OSError as exc:
         raise InputError(f'{path}: cannot open ({exc.strerror or exc})') from None
-    if size == 0:
-        f.close()
+    if not data:
         raise InputError(f'{path}: empty file')
-    decoder = Ximu3Decoder()
-
-    def records():
-        with f:
-            while True:
-                data = f.read(chunk)
-                if not data:
-                    break
-                yield from decoder.feed(data)
-        decoder.finish()
-    rec = records_to_recording(records(), path, 'ximu3_file')
-    check_is_ximu3_stream(path, decoder.stats)
-    rec.decoder = decoder.stats.as_dict()
+    rec, stats = decode_recording(data, path)
+    check_is_ximu3_stream(path, stats)
+    rec.decoder = stats.as_dict()
     return rec
+
+
+# binary messages read in bulk (numpy) when they hold no escape sequence: id -> (kind, floats)
+_BULK = {0x80 + ord('I'): ('inertial', 6), 0x80 + ord('M'): ('magnetometer', 3),
+         0x80 + ord('Q'): ('quaternion', 4)}
+
+
+def decode_recording(data: bytes, path: str = '', fmt: str = 'ximu3_file'):
+    """(Ximu3Recording, Ximu3Stats) of a whole byte stream: the same result as feeding it to
+    Ximu3Decoder and records_to_recording, with the common binary messages (inertial,
+    magnetometer, quaternion without an escape sequence) decoded by numpy in bulk."""
+    arr = np.frombuffer(data, dtype=np.uint8)
+    lf = np.flatnonzero(arr == 0x0A)
+    starts = np.concatenate(([0], lf[:-1] + 1)).astype(np.int64) if len(lf) else \
+        np.zeros(0, np.int64)
+    lengths = lf - starts
+    esc = np.concatenate(([0], np.cumsum(arr == 0xDB, dtype=np.int64)))
+    clean = (esc[lf] - esc[starts]) == 0
+    first = np.where(lengths > 0, arr[np.minimum(starts, max(len(arr) - 1, 0))], 0)
+    bulk_of = {}
+    taken = np.zeros(len(lf), dtype=bool)
+    for ident, (kind, count) in _BULK.items():
+        mask = clean & (first == ident) & (lengths == 9 + 4 * count)
+        taken |= mask
+        where = np.flatnonzero(mask)
+        rows = arr[starts[where][:, None] + np.arange(1, 9 + 4 * count)]
+        stamps = rows[:, :8].copy().view('<u8').ravel().astype(np.int64)
+        values = rows[:, 8:].copy().view('<f4').reshape(len(where), count).astype(np.float64)
+        bulk_of[kind] = (where, stamps, values)
+    decoder = Ximu3Decoder()
+    rest = []                                   # (message index, record) of the others
+    for i in np.flatnonzero(~taken):
+        for r in decoder.feed(data[starts[i]:lf[i] + 1]):
+            rest.append((int(i), r))
+    tail = data[int(lf[-1]) + 1:] if len(lf) else data
+    if tail:
+        decoder.feed(tail)
+    decoder.finish()
+    stats = decoder.stats
+    for kind, (where, _, _) in bulk_of.items():
+        if len(where):
+            stats.accepted[kind] += len(where)
+            stats.bytes_accepted += int(lengths[where].sum()) + len(where)
+    stats.bytes_in = len(data)
+
+    rec = records_to_recording([r for _, r in rest], path, fmt)
+    # merge the bulk messages with the others of their kind, in stream order
+    for kind in ('inertial', 'magnetometer'):
+        where, stamps, values = bulk_of[kind]
+        finite = np.isfinite(values).all(axis=1)
+        if kind == 'inertial' and not finite.all():
+            rec.skipped['inertial_not_finite'] = (rec.skipped.get('inertial_not_finite', 0)
+                                                  + int((~finite).sum()))
+        slow = [i for i, r in rest if not isinstance(r, Ximu3Command) and r.kind == kind
+                and all(math.isfinite(v) for v in r.values)]
+        order = np.argsort(np.concatenate((where[finite], np.asarray(slow, dtype=np.int64))),
+                           kind='stable')
+        if kind == 'inertial':
+            merged = np.vstack((values[finite], np.hstack((rec.gyro_dps, rec.accel_g))))[order]
+            rec.inertial_us = np.concatenate((stamps[finite], rec.inertial_us))[order]
+            rec.gyro_dps, rec.accel_g = merged[:, 0:3], merged[:, 3:6]
+        else:
+            rec.mag_values = np.vstack((values[finite], rec.mag_values))[order]
+            rec.mag_us = np.concatenate((stamps[finite], rec.mag_us))[order]
+    where, stamps, values = bulk_of['quaternion']
+    q0, q1, q2, q3 = values.T
+    norm = np.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3)
+    ok = np.isfinite(norm) & (norm > 1e-6)
+    slow = [i for i, r in rest if not isinstance(r, Ximu3Command) and r.kind in AHRS_KINDS
+            and device_quaternion(r) is not None]
+    order = np.argsort(np.concatenate((where[ok], np.asarray(slow, dtype=np.int64))),
+                       kind='stable')
+    rec.ahrs_q = np.vstack((values[ok] / norm[ok, None], rec.ahrs_q))[order]
+    rec.ahrs_us = np.concatenate((stamps[ok], rec.ahrs_us))[order]
+    return rec, stats
 
 
 def check_is_ximu3_stream(path: str, stats) -> None:

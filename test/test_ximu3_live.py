@@ -238,3 +238,75 @@ def _wait(predicate, timeout=10.0):
             return True
         time.sleep(0.01)
     return predicate()
+
+
+def _pty_device(data: bytes, stop, chunk=256, period=0.002):
+    """A pty whose device side streams `data` in chunks until stopped (or done)."""
+    import os
+    import tty
+    master, slave = os.openpty()
+    tty.setraw(slave)
+
+    def run():
+        for i in range(0, len(data), chunk):
+            if stop.is_set():
+                break
+            os.write(master, data[i:i + chunk])
+            time.sleep(period)
+    thread = threading.Thread(target=run, daemon=True)
+    return os.ttyname(slave), (master, slave), thread
+
+
+@pytest.mark.parametrize('device', ['ximu', 'ximu3'])
+def test_auto_detection_from_the_first_bytes(device):
+    """device auto on a serial port: a streaming x-IMU is handed to the x-IMU driver at
+    once (no waiting for the timeout); an x-IMU3 is run on the same connection and the
+    bytes read while detecting are decoded, not lost."""
+    import os
+    from imu_position.io.sources import SerialSource
+    from imu_position.protocol.detect import detect_device
+    here = os.path.dirname(os.path.abspath(__file__))
+    if device == 'ximu':
+        data = open(os.path.join(here, 'data', 'ximu', 'straightLine.BIN'), 'rb').read(20000)
+    else:
+        data = b''.join(encode_binary('I', 1_000_000 + 10_000 * k, (k, 0, 0, 0, 0, 1))
+                        for k in range(300))
+    assert detect_device(data) == device
+    stop_device = threading.Event()
+    name, fds, writer = _pty_device(data, stop_device)
+    values = _session_values(ximu3_rtscts=False, port=name, baudrate=115200, xonxoff=False,
+                             source='serial')
+    status = DriverStatus(name)
+    stop, reconnect = threading.Event(), threading.Event()
+    items, log = [], _Log()
+    result = []
+    made = []
+
+    def make_device():
+        made.append(Ximu3Device(lambda: values, status, log, 0))
+        return made[-1]
+    session = threading.Thread(target=lambda: result.append(run_session(
+        lambda: SerialSource(name, rtscts=False, timeout=0.02), None, items.extend, status,
+        lambda: values, stop, reconnect, log, time.monotonic_ns, lambda: name,
+        detect_timeout=5.0, make_device=make_device)), daemon=True)
+    started = time.monotonic()
+    session.start()
+    time.sleep(0.05)                 # the port is open before the device talks
+    writer.start()
+    try:
+        if device == 'ximu':
+            session.join(10)
+            assert result == ['ximu'] and time.monotonic() - started < 3.0
+            assert not made
+        else:
+            assert _wait(lambda: len(items) >= 300)
+            got = [item.gyro[0] for item, _ in items]
+            assert got == pytest.approx([k * np.pi / 180 for k in range(300)])
+            assert status.rejected == {} and len(made) == 1
+    finally:
+        stop.set()
+        stop_device.set()
+        session.join(5)
+        writer.join(5)
+        for fd in fds:
+            os.close(fd)

@@ -11,6 +11,7 @@ import argparse
 import numpy as np
 
 from imu_position.cli.options import bounded, sample_rate
+from imu_position.cli.ximu3_options import add_ximu3_arguments, ximu3_log_options
 from imu_position.errors import InputError
 
 FIELD_MAGNITUDE = bounded(1e-6, 1e-3, 'T', 'outside it, not a field in tesla: the Earth field '
@@ -37,6 +38,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='fit only the gyro bias and the accelerometer (magnetometer left at identity)')
     parser.add_argument('--max-condition', type=CONDITION, default=None, metavar='N',
                         help='refuse a fit whose condition number is above N (default 30)')
+    add_ximu3_arguments(parser)
 
 
 def run(args) -> int:
@@ -53,7 +55,7 @@ def run(args) -> int:
     if args.plot:          # before the (slower) fit, not after it
         check_plot_path(args.plot, inputs, '--plot')
         check_distinct({'-o': args.output, '--plot': args.plot})
-    log = load_log(args.log, args.sample_rate)
+    log = load_log(args.log, args.sample_rate, **ximu3_log_options(args))
     check_sample_rate_applies(args.sample_rate, log)
     if len(log) == 0:
         raise InputError(f'{args.log}: no samples')

@@ -17,7 +17,8 @@ CHUNK = 1 << 16
 
 
 def add_arguments(parser):
-    parser.add_argument('log', metavar='LOG.BIN', help='x-IMU SD-card log or serial capture')
+    parser.add_argument('log', metavar='LOG.BIN', help='x-IMU SD-card log or serial capture, '
+                        'or an x-IMU3 .ximu3 logger file (written as a CSV export folder)')
     parser.add_argument('--out-dir', metavar='DIR', default=None,
                         help='folder for the CSV files (created if missing, but not its '
                              'parents; default: beside LOG)')
@@ -40,6 +41,10 @@ def run(args) -> int:
 
     path = args.log
     if os.path.isdir(path):
+        from imu_position.protocol.ximu3_files import is_ximu3_csv_folder
+        if is_ximu3_csv_folder(path):
+            raise InputError(f'{path}: is an x-IMU3 CSV export already (decode turns .BIN and '
+                             '.ximu3 files into CSV; process, calibrate and to-bag read it)')
         raise InputError(f'{path}: is a directory; decode takes an x-IMU .BIN file')
     if not os.path.exists(path):
         raise InputError(f'{path}: no such file')
@@ -47,6 +52,9 @@ def run(args) -> int:
         raise InputError(f'{path}: decode takes an x-IMU .BIN file, not a CSV export or bag')
     if os.path.getsize(path) == 0:
         raise InputError(f'{path}: empty file')
+    from imu_position.cli.decode_ximu3 import is_ximu3_input, run_ximu3
+    if is_ximu3_input(path):            # an x-IMU3 logger file: x-io's CSV folder
+        return run_ximu3(args)
     out_dir = args.out_dir if args.out_dir is not None else (os.path.dirname(path) or '.')
     check_output_dir(out_dir, option='--out-dir')
     base = os.path.join(out_dir, os.path.splitext(os.path.basename(path))[0])

@@ -7,6 +7,7 @@ device's quaternion) and, with --truth, /ground_truth/pose (geometry_msgs/PoseSt
 from __future__ import annotations
 
 from imu_position.cli.options import bounded, frame_id, sample_rate
+from imu_position.cli.ximu3_options import add_ximu3_arguments, ximu3_log_options
 from imu_position.errors import InputError
 
 # builtin_interfaces/Time.sec is an int32: no stamp beyond 2038-01-19.
@@ -32,6 +33,7 @@ def add_arguments(parser) -> None:
     parser.add_argument('--frame-id', type=frame_id, default='imu_link',
                         help='sensor frame, a ROS name (default imu_link)')
     parser.add_argument('--force', action='store_true', help='overwrite an existing output')
+    add_ximu3_arguments(parser)
 
 
 def run(args) -> int:
@@ -42,7 +44,7 @@ def run(args) -> int:
 
     inputs = log_input_files(args.log) + ([args.truth] if args.truth else [])
     check_bag_output(args.output, inputs, args.force)
-    log = load_log(args.log, sample_rate=args.sample_rate)
+    log = load_log(args.log, sample_rate=args.sample_rate, **ximu3_log_options(args))
     check_sample_rate_applies(args.sample_rate, log)
     if len(log) == 0:
         raise InputError(f'{args.log}: no inertial samples')

@@ -1,8 +1,6 @@
-"""Acceleration conditioning: the paper's deadband and a causal Butterworth low-pass.
-
-The low-pass is streaming: second-order sections in transposed direct form II
-with their state kept between samples, so the live pipeline and an offline
-scipy.signal.sosfilt over the same samples give the same numbers.
+"""Acceleration conditioning, offline and the low-pass's design: the paper's deadband on
+arrays, the causal Butterworth low-pass (scipy), whose second-order sections the kernel's
+streaming low-pass runs sample by sample (kernel/lowpass.py: the same numbers as sosfilt).
 """
 from __future__ import annotations
 
@@ -10,11 +8,6 @@ import math
 
 import numpy as np
 from scipy import signal
-
-
-def deadband(x: float, width: float) -> float:
-    """Zero inside ±width, unchanged outside (a hard deadband keeps pulses unbiased)."""
-    return 0.0 if -width < x < width else x
 
 
 def deadband_array(x: np.ndarray, width: float) -> np.ndarray:
@@ -38,61 +31,31 @@ def lowpass_array(x: np.ndarray, cutoff_hz: float, sample_rate: float, order: in
     return signal.sosfilt(sos, x, axis=0)
 
 
-class StreamingLowPass:
-    """A causal Butterworth low-pass over `channels` signals, one sample at a time.
+class LowPassDesign:
+    """The streaming low-pass's design (the kernel runs it: kernel/lowpass.py): sections for
+    `sample_rate`, redesigned by retune() when the measured rate drifts by 10 % or more."""
 
-    Designed for a nominal sample rate; `retune(rate)` redesigns it when the
-    measured rate drifts by more than 10 % (the state is kept, so no jump at rest).
-    """
-
-    def __init__(self, cutoff_hz: float, order: int, sample_rate: float, channels: int = 3):
+    def __init__(self, cutoff_hz: float, order: int, sample_rate: float):
         self.cutoff_hz = cutoff_hz
         self.order = order
-        self.channels = channels
         self.sample_rate = 0.0
         self.sections: list = []
-        self.state = [[0.0, 0.0] for _ in range(0)]
         self.retune(sample_rate, force=True)
 
     @property
     def active(self) -> bool:
         return bool(self.sections)
 
-    def retune(self, sample_rate: float, force: bool = False) -> None:
+    def retune(self, sample_rate: float, force: bool = False) -> bool:
+        """Redesign for `sample_rate` (unless within 10 % and not forced); whether it did."""
         if not force and self.sample_rate > 0 and abs(sample_rate / self.sample_rate - 1.0) < 0.1:
-            return
+            return False
         self.sample_rate = sample_rate
         sos = design_lowpass(self.cutoff_hz, sample_rate, self.order)
-        old = self.state
-        if sos is None:
-            self.sections = []
-            self.state = []
-            return
-        # Normalised so that a0 = 1: (b0, b1, b2, a1, a2).
-        self.sections = [(float(s[0]), float(s[1]), float(s[2]), float(s[4]), float(s[5]))
-                         for s in sos]
-        n = len(self.sections) * self.channels
-        self.state = old if len(old) == n else [[0.0, 0.0] for _ in range(n)]
-
-    def reset(self) -> None:
-        self.state = [[0.0, 0.0] for _ in range(len(self.state))]
-
-    def step(self, values):
-        """Filter one sample (a sequence of `channels` floats); returns a tuple."""
-        sections = self.sections
-        if not sections:
-            return tuple(values)
-        out = []
-        states = iter(self.state)         # channel-major: each channel's sections in order
-        for x in values:
-            for b0, b1, b2, a1, a2 in sections:
-                z = next(states)
-                y = b0 * x + z[0]
-                z[0] = b1 * x - a1 * y + z[1]
-                z[1] = b2 * x - a2 * y
-                x = y
-            out.append(x)
-        return tuple(out)
+        # normalised so that a0 = 1: (b0, b1, b2, a1, a2)
+        self.sections = [] if sos is None else [
+            (float(s[0]), float(s[1]), float(s[2]), float(s[4]), float(s[5])) for s in sos]
+        return True
 
 
 def settling_time(cutoff_hz: float, order: int, sample_rate: float, tolerance: float = 0.01) -> float:

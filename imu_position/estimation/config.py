@@ -9,25 +9,24 @@ from __future__ import annotations
 
 from typing import Optional
 
+from imu_position.estimation.kernel.choices import FILTER_TYPES, MOTION_MODELS, WORLD_FRAMES
 from imu_position.parameters import ParameterSpec
 from imu_position.units import STANDARD_GRAVITY
-
-FILTER_TYPES = ('complementary', 'mahony', 'madgwick')
-MOTION_MODELS = ('free', 'cruise')
 
 ENGINES = ('auto', 'compiled', 'python')
 
 ESTIMATOR_PARAMETERS: tuple[ParameterSpec, ...] = (
     # --- engine ---
-    ParameterSpec('engine', 'auto', 'implementation of the per-sample pipeline: compiled (numba, '
-                  'estimation/kernel.py; about 5x faster through update() and 30x through '
-                  'run_batch; the first process compiles it, about a minute, into numba\'s cache), '
-                  'python (the reference), or auto (compiled when numba imports, else python; '
-                  'logged). Both give the same numbers. Start-up only',
+    ParameterSpec('engine', 'auto', 'how the per-sample chain (estimation/kernel/) runs: compiled '
+                  '(numba; the first start after an install or a kernel change compiles it into '
+                  'numba\'s cache, about two minutes, and says so), python (the same functions '
+                  'interpreted by CPython, about 100x slower: installs without numba, or '
+                  'NUMBA_DISABLE_JIT=1), or auto (compiled when numba imports with JIT on, else '
+                  'python; logged). Both give the same numbers. Start-up only',
                   choices=ENGINES, read_only=True),
     # --- orientation ---
     ParameterSpec('world_frame', 'enu', 'world frame of the outputs: enu (REP 103) or ned',
-                  choices=('enu', 'ned')),
+                  choices=WORLD_FRAMES),
     ParameterSpec('filter_type', 'complementary',
                   'orientation filter: complementary (the paper, on quaternions), mahony or madgwick',
                   choices=FILTER_TYPES),

@@ -18,13 +18,15 @@ from __future__ import annotations
 import numpy as np
 
 from imu_position.data import ImuLog
+from imu_position.estimation import engine as engines
 from imu_position.estimation import quaternion as Q
 from imu_position.estimation.conditioning import deadband_array, lowpass_array
 from imu_position.estimation.config import ESTIMATOR_PARAMETERS, cross_check
 from imu_position.estimation.integration import double_integrate, sample_steps
-from imu_position.estimation.orientation import (ComplementaryFilter, WorldFrame,
-                                                 initial_attitude, orientation_to_frame)
-from imu_position.estimation.stationary import detect_stationary_array
+from imu_position.estimation.kernel.choices import NED, WORLD_FRAMES
+from imu_position.estimation.kernel.frames import C_ENU_TO_NED
+from imu_position.estimation.results import BatchResult
+from imu_position.estimation.state import KernelState, single_record
 from imu_position.parameters import validate
 
 
@@ -38,12 +40,14 @@ def detrend(x: np.ndarray, t: np.ndarray) -> np.ndarray:
     return x - a @ coef
 
 
-def run_paper(log: ImuLog, params=None, progress=None):
-    from imu_position.estimation.pipeline import BatchResult
+def run_paper(log: ImuLog, params=None, progress=None) -> BatchResult:
     p = validate(ESTIMATOR_PARAMETERS, params or {}, cross_check=cross_check)
-    frame = WorldFrame(p['world_frame'])
+    engine = engines.resolve_engine(p['engine'])
+    kernel = engines.kernel(engine)
+    compiled = engine == 'compiled'
+    frame = WORLD_FRAMES.index(p['world_frame'])
     n = len(log)
-    t = np.asarray(log.t, float)
+    t = np.ascontiguousarray(log.t, dtype=float)
     gyro = np.array(log.gyro, float)
     accel = np.array(log.accel, float)
     stats = {'samples': n, 'rejected_nonfinite': 0}
@@ -61,40 +65,41 @@ def run_paper(log: ImuLog, params=None, progress=None):
     dt = sample_steps(t)
     dt[dt < 0] = 0.0
 
-    # 1. complementary filter on every sample
-    filt = ComplementaryFilter(p['alpha'], p['time_constant'])
-    mag = log.mag
+    # 1. the complementary filter on every sample (the kernel's, without gating or bias)
+    mag = np.ascontiguousarray(log.mag, dtype=float)
     use_mag = p['use_magnetometer']
-    first_mag = None
+    has_mag, first_mag = False, (0.0, 0.0, 0.0)
     if use_mag:
         ok = np.isfinite(mag).all(axis=1)
         if ok.any():
-            first_mag = mag[np.argmax(ok)]
-    filt.reset(initial_attitude(accel[0], first_mag))
+            has_mag, first_mag = True, tuple(float(v) for v in mag[np.argmax(ok)])
+    packed = KernelState(compiled).packed_parameters(p)
+    filt = single_record('filter', compiled)      # kind 0: complementary
+    q0 = kernel.initial_attitude(float(accel[0, 0]), float(accel[0, 1]), float(accel[0, 2]),
+                                 has_mag, *first_mag)
     quat = np.empty((n, 4))
-    quat[0] = filt.q
-    g_list, a_list = gyro.tolist(), accel.tolist()
+    quat[0] = q0
+    _set_q(filt, compiled, q0)
     step = max(1, n // 100)
-    for i in range(1, n):
-        gx, gy, gz = g_list[i]
-        ax, ay, az = a_list[i]
-        m = None
-        if use_mag and np.isfinite(mag[i]).all():
-            m = tuple(mag[i])
-        d = dt[i] if dt[i] > 0 else 0.0
-        quat[i] = filt.update(gx, gy, gz, ax, ay, az, m, d)
-        if progress is not None and i % step == 0:
-            progress(i, n)
+    i = 1
+    while i < n:       # in blocks that end where progress is reported
+        last = min(-(-i // step) * step, n - 1)
+        kernel.run_filter(filt, packed, t, gyro, accel, mag, use_mag, i, last + 1, quat)
+        if progress is not None and last % step == 0:
+            progress(last, n)
+        i = last + 1
     # 2. world acceleration minus gravity (ENU)
     lin = Q.rotate_array(quat, accel)
     lin[:, 2] -= p['g']
     # 3. mean and trend removal over the whole record
-    lin = detrend(lin, t)
-    # stationary periods (from the detrended acceleration and the raw gyro)
-    stationary = detect_stationary_array(t, lin, gyro, p['stationary_window'],
-                                         p['stationary_acc_threshold'],
-                                         p['stationary_gyro_threshold'],
-                                         p['stationary_min_duration'])
+    lin = np.ascontiguousarray(detrend(lin, t))
+    # stationary periods (from the detrended acceleration and the raw gyro): the live
+    # detector without the speed test and without a timeout
+    detector_params = KernelState(compiled).packed_parameters(dict(p, stationary_timeout=0.0))
+    stationary = np.zeros(n, dtype=bool)
+    kernel.detect(single_record('detector', compiled), detector_params,
+                  single_record('buffers', compiled), np.zeros((n, 5)), t, lin,
+                  np.ascontiguousarray(gyro), stationary)
     # 4. deadband and 1 Hz low-pass
     rate = 1.0 / np.median(np.diff(t)) if n > 1 else log.sample_rate
     acc = lowpass_array(deadband_array(lin, p['deadband']), p['lowpass_hz'], rate,
@@ -105,10 +110,21 @@ def run_paper(log: ImuLog, params=None, progress=None):
     vel, pos = double_integrate(acc, dt)
     if progress is not None:
         progress(n, n)
-    if frame is WorldFrame.NED:
-        perm = np.array([[0, 1, 0], [1, 0, 0], [0, 0, -1.0]])
-        pos, vel, acc = pos @ perm.T, vel @ perm.T, acc @ perm.T
-        quat = np.array([orientation_to_frame(tuple(q), frame) for q in quat])
+    if frame == NED:
+        # (as a matrix product on the arrays: frames.vector_to_frame's numbers, but for the
+        # signs of exact zeros, which the paper mode's outputs have always had)
+        c = np.array(C_ENU_TO_NED)
+        pos, vel, acc = pos @ c.T, vel @ c.T, acc @ c.T
+        ned = np.empty_like(quat)
+        kernel.orientations_to_frame(frame, quat, ned)
+        quat = ned
     return BatchResult(t=t.copy(), position=pos, orientation=quat, velocity=vel,
                        stationary=stationary, linear_acceleration=acc, mode='paper',
                        stats=stats, corrections=0)
+
+
+def _set_q(filter_arg, compiled: bool, q) -> None:
+    if compiled:
+        filter_arg[0]['q'] = q
+    else:
+        filter_arg[0].q[:] = q

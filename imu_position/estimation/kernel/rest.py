@@ -1,0 +1,332 @@
+"""What rests teach: the alignment, the gyro bias, the at-rest accelerometer mean and the
+world-frame offset; and the two corrections that follow from a quiet angular rate.
+
+* Alignment (alignment_time, assumed at rest): the attitude from the first sample at once,
+  then from the mean accelerometer (magnetometer), the mean gyro for the bias, |a| − g and
+  tilt leakage for the offset. A realignment (time going back, a long gap) starts it again.
+* At-rest mean: stationary samples at least one window old (so that the onset of a move
+  cannot enter it) feed the gyro bias, the at-rest accelerometer mean (the tilt reference
+  without the levelling filter, and the offset R·mean − g·ẑ) and the levelling filter.
+* Gyro bias in motion: a linear unit does not turn, so while the angular rate stays quiet
+  (rms below GYRO_QUIET_RATE for GYRO_QUIET_S) it is averaged in motion too, on samples one
+  window old (the start of a turn never enters the mean), like Fusion's offset algorithm.
+* Zero angular-rate update: after GYRO_QUIET_S of a quiet rate the gyro is not integrated,
+  so the residual bias cannot turn the estimate; the rate held back over the last window is
+  applied at once when a turn starts, so nothing of the turn is lost.
+* Re-levelling after a turn: turning moves the accelerometer bias that was absorbed into the
+  tilt at rest onto other world axes, where it looks like a constant acceleration; a turn
+  ends at rest or cruising, so one window after it the window-mean acceleration is that leak
+  and becomes the offset.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from imu_position.estimation.kernel import levelling, lowpass, stationary
+from imu_position.estimation.kernel.buffers import (HELD_RATE, LOOKBACK, PENDING, GYRO_QUIET,
+                                                    clear, pop, push, row)
+from imu_position.estimation.kernel.integration import clear_segment
+from imu_position.estimation.kernel.jit import njit, py_max, py_min
+from imu_position.estimation.kernel.orientation import filter_reset, set_q
+from imu_position.estimation.kernel.quaternion import (initial_attitude, q_from_rotvec, q_mul,
+                                                       q_normalize, q_rotate)
+
+GYRO_QUIET_S = 0.5          # angular rate quiet this long before bias-in-motion and zero-rate
+GYRO_QUIET_RATE = 0.02      # rad/s (1.1 °/s) rms: "not turning"
+
+ALIGN_FIELDS = [
+    ('aligned', np.bool_),           # an attitude was set (False: the next sample aligns)
+    ('active', np.bool_),            # averaging until `until`
+    ('t_aligned', np.float64),
+    ('until', np.float64),
+    ('n', np.float64),
+    ('sum_acc', np.float64, 3),
+    ('sum_gyro', np.float64, 3),     # (the first sample's gyro is not summed)
+    ('sum_mag', np.float64, 3),
+    ('n_mag', np.float64),
+    ('q', np.float64, 4),            # the attitude the last alignment set: heading reference
+    ('has_q', np.bool_),
+]
+REST_FIELDS = [
+    ('acc', np.float64, 3),          # at-rest accelerometer mean (sensor frame)
+    ('has_acc', np.bool_),
+    ('weight', np.float64),
+    ('norm', np.float64),            # |at-rest mean|, kept across rests (the bias scale)
+    ('q', np.float64, 4),            # attitude when the last rest ended
+    ('has_q', np.bool_),
+]
+BIAS_FIELDS = [
+    ('gyro', np.float64, 3),         # gyro bias (rad/s), kept across resets
+    ('weight', np.float64),
+    ('acc_offset', np.float64, 3),   # world-frame acceleration offset (m/s²)
+    ('quiet_time', np.float64),      # bias in motion: quiet this long
+    ('rate_quiet_time', np.float64),  # zero-rate update: quiet this long
+    ('relevel_at', np.float64),
+    ('has_relevel_at', np.bool_),
+]
+THRESHOLD_FIELDS = [                 # derived from the parameters (step.configure)
+    ('turning', np.float64),         # gyro_stat above: turning
+    ('quiet', np.float64),           # gyro_stat below: a quiet rate
+    ('quiet_rate2', np.float64),     # |ω|² now below: quiet
+    ('accel_gate', np.float64),      # acc_stat above: accelerating
+]
+
+
+@njit
+def align(s, ax, ay, az, has_mag, mx, my, mz, t):
+    """Start an alignment: attitude from this sample now, refined by the mean later."""
+    use_mag = has_mag and s.params.use_magnetometer
+    filter_reset(s.filter, initial_attitude(ax, ay, az, use_mag, mx, my, mz))
+    a = s.align
+    a.aligned = True
+    a.t_aligned = t
+    s.input.t_prev = t
+    s.motion.vel[:] = 0.0
+    s.motion.stationary = True
+    stationary.reset(s.detector, s.buffers, True)
+    clear(s.buffers, PENDING)
+    clear(s.buffers, LOOKBACK)
+    clear_segment(s.motion, s.buffers)
+    s.motion.integrating = False
+    s.pulse.active = False
+    a.until = t + s.params.alignment_time
+    a.active = True
+    a.n = 1.0
+    a.sum_acc[0] = ax
+    a.sum_acc[1] = ay
+    a.sum_acc[2] = az
+    a.sum_gyro[:] = 0.0
+    if has_mag:
+        a.sum_mag[0] = mx
+        a.sum_mag[1] = my
+        a.sum_mag[2] = mz
+        a.n_mag = 1.0
+    else:
+        a.sum_mag[:] = 0.0
+        a.n_mag = 0.0
+    s.rest.has_acc = False
+    s.rest.weight = 0.0
+    s.levelling.has_step = False
+
+
+@njit
+def realign(s, ax, ay, az, has_mag, mx, my, mz, t):
+    s.stats.realigns += 1
+    lowpass.reset(s.lowpass)
+    align(s, ax, ay, az, has_mag, mx, my, mz, t)
+
+
+@njit
+def accumulate_alignment(a, gx, gy, gz, ax, ay, az, has_mag, mx, my, mz):
+    a.n += 1
+    a.sum_acc[0] = a.sum_acc[0] + ax
+    a.sum_acc[1] = a.sum_acc[1] + ay
+    a.sum_acc[2] = a.sum_acc[2] + az
+    a.sum_gyro[0] = a.sum_gyro[0] + gx
+    a.sum_gyro[1] = a.sum_gyro[1] + gy
+    a.sum_gyro[2] = a.sum_gyro[2] + gz
+    if has_mag:
+        a.sum_mag[0] = a.sum_mag[0] + mx
+        a.sum_mag[1] = a.sum_mag[1] + my
+        a.sum_mag[2] = a.sum_mag[2] + mz
+        a.n_mag += 1
+
+
+@njit
+def update_offset(s):
+    """Offset = what the at-rest mean accelerometer leaves after rotation and gravity."""
+    r = s.rest
+    if not s.params.acc_offset_estimation or not r.has_acc:
+        return
+    q = s.filter.q
+    fx, fy, fz = q_rotate(q[0], q[1], q[2], q[3], r.acc[0], r.acc[1], r.acc[2])
+    o = s.bias.acc_offset
+    o[0] = fx
+    o[1] = fy
+    o[2] = fz - s.params.g
+
+
+@njit
+def finish_alignment(s, t):
+    """The sensor was at rest: mean accel gives tilt, mean gyro the bias, |a| − g the offset."""
+    a, p, lev = s.align, s.params, s.levelling
+    n = a.n
+    nm = a.n_mag
+    acc = (a.sum_acc[0] / n, a.sum_acc[1] / n, a.sum_acc[2] / n)
+    use_mag = nm != 0.0 and p.use_magnetometer
+    mx = my = mz = 0.0
+    if use_mag:
+        mx, my, mz = a.sum_mag[0] / nm, a.sum_mag[1] / nm, a.sum_mag[2] / nm
+    if lev.active:
+        cx = acc[0] - lev.bias[0]
+        cy = acc[1] - lev.bias[1]
+        cz = acc[2] - lev.bias[2]
+    else:
+        cx, cy, cz = acc
+    filter_reset(s.filter, initial_attitude(cx, cy, cz, use_mag, mx, my, mz))
+    a.q[:] = s.filter.q
+    a.has_q = True
+    if lev.active:
+        levelling.realign(lev)
+    duration = py_max(t - a.t_aligned, 1e-9)
+    b = s.bias
+    if p.gyro_bias_estimation and n > 1:
+        w = py_min(b.weight + duration, p.gyro_bias_time_constant)
+        k = duration / w
+        for i in range(3):
+            mean_g = a.sum_gyro[i] / (n - 1)
+            b.gyro[i] = b.gyro[i] + k * (mean_g - b.gyro[i])
+        b.weight = w
+    r = s.rest
+    r.acc[0] = acc[0]
+    r.acc[1] = acc[1]
+    r.acc[2] = acc[2]
+    r.has_acc = True
+    r.weight = duration
+    r.norm = math.sqrt(acc[0] * acc[0] + acc[1] * acc[1] + acc[2] * acc[2])
+    update_offset(s)
+    a.active = False
+    a.until = -math.inf
+
+
+@njit
+def feed_gyro_bias(b, p, dt, gx, gy, gz):
+    w = py_min(b.weight + dt, p.gyro_bias_time_constant)
+    b.weight = w
+    k = dt / w
+    bx, by, bz = b.gyro[0], b.gyro[1], b.gyro[2]
+    b.gyro[0] = bx + k * (gx - bx)
+    b.gyro[1] = by + k * (gy - by)
+    b.gyro[2] = bz + k * (gz - bz)
+
+
+@njit
+def trust_stationary_sample(s, dt, gx, gy, gz, ax, ay, az):
+    """A stationary sample one window old: feed the gyro bias, the at-rest mean, levelling."""
+    p, r = s.params, s.rest
+    if p.gyro_bias_estimation:
+        feed_gyro_bias(s.bias, p, dt, gx, gy, gz)
+    w = py_min(r.weight + dt, p.acc_offset_time_constant)
+    r.weight = w
+    k = dt / w
+    if not r.has_acc:
+        r0, r1, r2 = ax, ay, az
+        r.has_acc = True
+    else:
+        r0 = r.acc[0] + k * (ax - r.acc[0])
+        r1 = r.acc[1] + k * (ay - r.acc[1])
+        r2 = r.acc[2] + k * (az - r.acc[2])
+    r.acc[0] = r0
+    r.acc[1] = r1
+    r.acc[2] = r2
+    r.norm = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
+    g = p.g
+    # (as for the at-rest correction without it: not when |at-rest mean| is far from g)
+    if s.levelling.active and abs(r.norm - g) <= p.accel_rejection * g:
+        q = s.filter.q
+        levelling.add_rest_sample(s.levelling, p, dt, ax, ay, az, q[0], q[1], q[2], q[3])
+
+
+@njit
+def trust_pending(s, pending, t, window):
+    """Stationary samples now one window old leave PENDING and are trusted."""
+    b = s.buffers
+    while b.count[PENDING] > 0 and pending[b.head[PENDING], 0] <= t - window:
+        o = pop(pending, b, PENDING)
+        trust_stationary_sample(s, pending[o, 1], pending[o, 2], pending[o, 3], pending[o, 4],
+                                pending[o, 5], pending[o, 6], pending[o, 7])
+
+
+@njit
+def gyro_bias_in_motion(s, quiet_buf, t, dt, gx, gy, gz, window):
+    b, buf = s.bias, s.buffers
+    if s.detector.gyro_stat > s.thresholds.quiet:
+        b.quiet_time = 0.0
+        clear(buf, GYRO_QUIET)
+        return
+    b.quiet_time += dt
+    r = push(quiet_buf, buf, GYRO_QUIET)
+    quiet_buf[r, 0] = t
+    quiet_buf[r, 1] = dt
+    quiet_buf[r, 2] = gx
+    quiet_buf[r, 3] = gy
+    quiet_buf[r, 4] = gz
+    if b.quiet_time < GYRO_QUIET_S:
+        return
+    too_old = t - window
+    while buf.count[GYRO_QUIET] > 0 and quiet_buf[buf.head[GYRO_QUIET], 0] <= too_old:
+        o = pop(quiet_buf, buf, GYRO_QUIET)
+        feed_gyro_bias(b, s.params, quiet_buf[o, 1], quiet_buf[o, 2], quiet_buf[o, 3],
+                       quiet_buf[o, 4])
+
+
+@njit
+def zero_rate_update(s, held, t, dt, wx, wy, wz):
+    """Returns the rate to integrate (see the module docstring)."""
+    b, buf, th = s.bias, s.buffers, s.thresholds
+    # the window statistic lags by a sample: the current rate must be small too
+    quiet = (s.detector.gyro_stat <= th.quiet and t >= s.align.until
+             and wx * wx + wy * wy + wz * wz <= th.quiet_rate2)
+    if quiet:
+        b.rate_quiet_time += dt
+    else:
+        b.rate_quiet_time = 0.0
+    if quiet and b.rate_quiet_time >= GYRO_QUIET_S:
+        r = push(held, buf, HELD_RATE)
+        held[r, 0] = t
+        held[r, 1] = wx * dt
+        held[r, 2] = wy * dt
+        held[r, 3] = wz * dt
+        window = s.params.stationary_window
+        while buf.count[HELD_RATE] > 0 and held[buf.head[HELD_RATE], 0] <= t - window:
+            pop(held, buf, HELD_RATE)
+        s.stats.zero_rate_samples += 1
+        return 0.0, 0.0, 0.0
+    n = buf.count[HELD_RATE]
+    if n > 0:
+        rx = 0.0
+        ry = 0.0
+        rz = 0.0
+        for k in range(n):
+            rx += held[row(held, buf, HELD_RATE, k), 1]
+        for k in range(n):
+            ry += held[row(held, buf, HELD_RATE, k), 2]
+        for k in range(n):
+            rz += held[row(held, buf, HELD_RATE, k), 3]
+        clear(buf, HELD_RATE)
+        c = q_from_rotvec(rx, ry, rz)
+        q = s.filter.q
+        m = q_mul(q[0], q[1], q[2], q[3], c[0], c[1], c[2], c[3])
+        set_q(s.filter, q_normalize(m[0], m[1], m[2], m[3]))
+    return wx, wy, wz
+
+
+@njit
+def relevel_after_turn(s, win, lookback, t):
+    """Returns (applied, mx, my, mz): the shift of the offset, one window after a turn."""
+    b, buf = s.bias, s.buffers
+    if s.detector.gyro_stat > s.thresholds.turning:
+        b.relevel_at = t + s.params.stationary_window
+        b.has_relevel_at = True
+        return False, 0.0, 0.0, 0.0
+    if not b.has_relevel_at or t < b.relevel_at:
+        return False, 0.0, 0.0, 0.0
+    b.has_relevel_at = False
+    if not s.params.acc_offset_estimation:
+        return False, 0.0, 0.0, 0.0
+    mx, my, mz = stationary.window_mean(s.detector, buf)
+    o = b.acc_offset
+    o[0] = o[0] + mx
+    o[1] = o[1] + my
+    o[2] = o[2] + mz
+    stationary.shift(s.detector, buf, win, mx, my, mz)
+    # the samples held back for a late motion onset carry the same leak
+    for k in range(buf.count[LOOKBACK]):
+        j = row(lookback, buf, LOOKBACK, k)
+        lookback[j, 2] = lookback[j, 2] - mx
+        lookback[j, 3] = lookback[j, 3] - my
+        lookback[j, 4] = lookback[j, 4] - mz
+    s.stats.relevels += 1
+    return True, mx, my, mz

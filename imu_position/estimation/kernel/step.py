@@ -1,0 +1,542 @@
+"""The per-sample step, composing the concerns; and the kernel's entry points.
+
+Per sample (ENU inside; frames.py converts the outputs):
+  1. input checks: a non-finite sample is rejected and counted; a zero or negative Δt (time
+     did not advance, or went back) re-aligns; a gap longer than gap_factor nominal periods
+     is counted and integrated with the nominal period, one longer than realign_gap re-aligns.
+  2. alignment (rest.py), then orientation: the filter (orientation.py) on the gyro minus its
+     bias; the accelerometer corrects the tilt only when it can be trusted (stationary, or
+     weighted by moving_accel_weight; never when | |a| − g | is large). While stationary the
+     tilt reference is the at-rest mean (samples one window old, so the onset of a move cannot
+     tilt the estimate), or the levelling filter's update (levelling.py).
+  3. linear acceleration: R·a − g·ẑ − offset (the offset: rest.py).
+  4. the stationary detector (stationary.py), with the speed test: the velocity gained in
+     acceleration pulses (between pulses a cruise adds only drift, which must not hide a stop).
+  5. conditioning: the deadband per axis (free model), the low-pass (published; integrated
+     only with integrate_filtered).
+  6. position (integration.py): zero velocity at rest, the drift correction when a motion ends
+     (drift.py), the cruise model's held velocity between pulses.
+
+Entry points (Python calls only these): configure, start_state, update_one, run_rows; a
+step stops and returns GROW (a buffer is full) or RETUNE (the low-pass needs a design for
+out.retune_rate) before it changes anything, and Python calls it again.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from imu_position.estimation.kernel import buffers as bf
+from imu_position.estimation.kernel import levelling, lowpass, rest
+from imu_position.estimation.kernel import stationary as detector
+from imu_position.estimation.kernel.buffers import (GYRO_QUIET, HELD_RATE, HISTORY, LOOKBACK,
+                                                    PENDING, PULSE_HISTORY, SEGMENT, WINDOW)
+from imu_position.estimation.kernel.choices import CRUISE, REPLAY
+from imu_position.estimation.kernel.drift import EV_CORRECTION, finish_motion
+from imu_position.estimation.kernel.frames import orientation_to_frame, vector_to_frame
+from imu_position.estimation.kernel.integration import (MAX_SEGMENT_SAMPLES, clear_segment,
+                                                        end_pulse, hold, hold_back, integrate,
+                                                        lookback_time, replay_lookback,
+                                                        start_pulse)
+from imu_position.estimation.kernel.jit import njit, py_max, py_min, py_pow
+from imu_position.estimation.kernel.orientation import filter_update, set_q
+from imu_position.estimation.kernel.quaternion import q_rotate
+
+# Orientation uncertainty model (documented in docs/estimator.md).
+TILT_STD_FLOOR = math.radians(1.3)       # unobservable accelerometer bias: ~1.2-1.4 deg
+YAW_STD_MAG = math.radians(5.0)
+TILT_STD_MIN = math.radians(0.2)         # accelerometer cross-axis errors stay unobserved
+YAW_STD_START = math.radians(0.5)
+YAW_DRIFT_RATE = math.radians(0.01)      # rad/s residual gyro bias after estimation
+TILT_VAR_FLOOR = TILT_STD_FLOOR ** 2
+TILT_VAR_MIN = TILT_STD_MIN ** 2
+TURN_ACCEL_WEIGHT = 0.5                  # tilt correction weight while turning with |a| = rest
+TURN_ACCEL_TOLERANCE = 0.01              # ... within 1 % of the at-rest magnitude
+
+# status of a step (update_one returns status + 8 * events + 256 * stationary)
+OK, REJECTED, GROW, RETUNE, EVENT = range(5)
+CODE_EVENTS = 8
+CODE_STATIONARY = 256
+# event bits of a step: log lines for Python, and a correction
+EV_LOG_NONFINITE, EV_LOG_DT, EV_LOG_GAP = 1, 2, 4
+EV_LOG = EV_LOG_NONFINITE | EV_LOG_DT | EV_LOG_GAP
+
+# update()'s Estimate, one block (output frame): orientation, covariance (3 x 3, row-major),
+# angular velocity (sensor), linear acceleration, position, velocity
+EST_Q, EST_COV, EST_W, EST_A, EST_POS, EST_VEL, EST_SIZE = 0, 4, 13, 16, 19, 22, 25
+ROW_SIZE = 14      # run_rows: position, q, velocity, linear acceleration, stationary 0/1
+
+INPUT_FIELDS = [
+    ('t_prev', np.float64),
+    ('dt_nominal', np.float64),      # EMA of the sample period (0: none yet)
+    ('dt', np.float64),              # of the last sample, for a log line
+]
+STATS_FIELDS = [(name, np.int64) for name in (
+    'samples', 'accepted', 'rejected_nonfinite', 'rejected_mag_nonfinite', 'dt_resets', 'gaps',
+    'realigns', 'corrections', 'stationary_periods',
+    # counted only when they happen (PositionPipeline.stats lists them once non-zero)
+    'zero_rate_samples', 'relevels', 'pulses_undone', 'pulses_on_rail')]
+OPTIONAL_STATS = ('zero_rate_samples', 'relevels', 'pulses_undone', 'pulses_on_rail')
+OUT_FIELDS = [
+    ('events', np.int64),            # EV_* bits of the last step
+    ('correction_n', np.int64),      # EV_CORRECTION: rows of the corrected segment
+    ('t', np.float64),
+    ('a', np.float64, 3),            # published linear acceleration (ENU)
+    ('estimate', np.float64, EST_SIZE),
+    ('last_row', np.float64, ROW_SIZE),   # run_rows: what a rejected sample repeats
+]
+
+
+@njit
+def configure(state, old_params, initial):
+    """s.params was just replaced (old_params[0]: the previous set): carry the state over."""
+    s = state[0]
+    p, old = s.params, old_params[0]
+    f = s.filter
+    if f.kind != REPLAY:
+        if not initial and p.filter_type != old.filter_type:
+            f.integral[:] = 0.0          # another filter: the attitude kept
+        f.kind = p.filter_type
+    lev = s.levelling                    # kept across resets; fresh when switched on again
+    if not p.accel_bias_estimation:
+        lev.active = False
+    elif initial or not lev.active:
+        levelling.init(lev, p)
+        lev.active = True
+    elif p.accel_bias_prior != old.accel_bias_prior:
+        levelling.new_prior(lev, p)
+    th = s.thresholds
+    th.turning = py_pow(p.stationary_gyro_threshold, 2.0)
+    quiet_rate = py_min(p.stationary_gyro_threshold, rest.GYRO_QUIET_RATE)
+    th.quiet = quiet_rate * quiet_rate
+    th.quiet_rate2 = 25.0 * quiet_rate * quiet_rate
+    th.accel_gate = p.deadband if p.deadband > 0.0 else p.stationary_acc_threshold
+
+
+@njit
+def start_state(state):
+    """Fresh motion state, re-aligning on the next sample; biases, the nominal period, the
+    levelling filter, stats and the history are kept."""
+    s = state[0]
+    b, m = s.buffers, s.motion
+    s.align.aligned = False
+    m.pos[:] = 0.0
+    m.vel[:] = 0.0
+    m.stationary = True
+    detector.reset(s.detector, b, True)
+    lowpass.reset(s.lowpass)
+    for k in (PENDING, LOOKBACK, GYRO_QUIET, HELD_RATE):
+        bf.clear(b, k)
+    r = s.rest
+    r.has_acc = False
+    r.weight = 0.0
+    r.has_q = False
+    r.norm = 0.0
+    clear_segment(m, b)
+    m.integrating = False
+    s.align.t_aligned = 0.0
+    s.align.until = -math.inf
+    s.align.active = False
+    m.last_accel_t = -math.inf
+    m.was_accelerating = False
+    m.speed_before = 0.0
+    m.pulse_vel[:] = 0.0
+    s.pulse.active = False
+    s.bias.quiet_time = 0.0
+    m.turned_at = -math.inf
+    s.bias.has_relevel_at = False
+    m.rail[:, :] = 0.0
+    m.rail_count = 0
+    s.bias.rate_quiet_time = 0.0
+    s.levelling.has_step = False
+    s.align.has_q = False
+
+
+@njit
+def growth_needed(s, win, pending, lookback, quiet_buf, held, hist, seg, dph):
+    """The buffer a step could overflow, or -1."""
+    b = s.buffers
+    if bf.full(win, b, WINDOW):
+        return WINDOW
+    if bf.full(pending, b, PENDING):
+        return PENDING
+    if bf.full(lookback, b, LOOKBACK):
+        return LOOKBACK
+    if bf.full(quiet_buf, b, GYRO_QUIET):
+        return GYRO_QUIET
+    if bf.full(held, b, HELD_RATE):
+        return HELD_RATE
+    if bf.full(dph, b, PULSE_HISTORY):
+        return PULSE_HISTORY
+    if bf.full(seg, b, SEGMENT) and b.count[SEGMENT] < MAX_SEGMENT_SAMPLES:
+        return SEGMENT
+    if bf.full(hist, b, HISTORY) and (b.history_max < 0 or hist.shape[0] < b.history_max):
+        return HISTORY
+    return -1
+
+
+@njit
+def retune_needed(s, t):
+    """Before the step: whether the low-pass needs a design for this sample's rate (into
+    lowpass.retune_rate; the first Δt forces one)."""
+    lp, inp = s.lowpass, s.input
+    dt = t - inp.t_prev
+    if not dt > 0.0:
+        return False
+    if inp.dt_nominal == 0.0:
+        lp.retune_rate = 1.0 / dt
+        lp.retune_force = True
+        return True
+    if not dt > s.params.gap_factor * inp.dt_nominal and lp.n_sections > 0:
+        rate = 1.0 / (inp.dt_nominal + 0.01 * (dt - inp.dt_nominal))
+        if lowpass.needs_design(lp, rate):
+            lp.retune_rate = rate
+            lp.retune_force = False
+            return True
+    return False
+
+
+@njit
+def step(s, win, pending, lookback, quiet_buf, held, hist, seg, dph, t, gx, gy, gz, ax, ay,
+         az, mag_state, mx, my, mz):
+    """One sample. mag_state: 0 none, 1 a reading, 2 a rejected (non-finite) reading.
+    Returns a status; the outputs in s.out, events in s.out.events."""
+    out, p, st = s.out, s.params, s.stats
+    out.events = 0
+    finite = math.isfinite(t + gx + gy + gz + ax + ay + az)
+    # -- what needs Python, before anything changes --
+    if finite:
+        k = growth_needed(s, win, pending, lookback, quiet_buf, held, hist, seg, dph)
+        if k >= 0:
+            s.buffers.grow = k
+            return GROW
+        if s.align.aligned and not s.lowpass.retune_done and retune_needed(s, t):
+            return RETUNE
+    s.lowpass.retune_done = False
+
+    st.samples += 1
+    if not finite:
+        st.rejected_nonfinite += 1
+        if st.rejected_nonfinite == 1 or st.rejected_nonfinite % 1000 == 0:
+            out.events |= EV_LOG_NONFINITE
+        out.t = t
+        return REJECTED
+    has_mag = mag_state == 1
+    if mag_state == 2:
+        st.rejected_mag_nonfinite += 1
+    st.accepted += 1
+    g = p.g
+    use_mag = has_mag and p.use_magnetometer
+    inp, m, b = s.input, s.motion, s.buffers
+
+    out.t = t
+    out.a[:] = 0.0
+    if not s.align.aligned:
+        rest.align(s, ax, ay, az, has_mag, mx, my, mz, t)
+        output(s, hist, t, gx, gy, gz)
+        return OK
+    dt = t - inp.t_prev
+    inp.dt = dt
+    if dt <= 0.0:
+        st.dt_resets += 1
+        out.events |= EV_LOG_DT
+        rest.realign(s, ax, ay, az, has_mag, mx, my, mz, t)
+        output(s, hist, t, gx, gy, gz)
+        return OK
+    if inp.dt_nominal == 0.0:
+        inp.dt_nominal = dt        # (the low-pass was designed by Python: RETUNE)
+    elif dt > p.gap_factor * inp.dt_nominal:
+        st.gaps += 1
+        out.events |= EV_LOG_GAP
+        if dt > p.realign_gap:
+            rest.realign(s, ax, ay, az, has_mag, mx, my, mz, t)
+            output(s, hist, t, gx, gy, gz)
+            return OK
+        dt = inp.dt_nominal
+    else:
+        inp.dt_nominal += 0.01 * (dt - inp.dt_nominal)
+    inp.t_prev = t
+    bias = s.bias.gyro
+
+    # -- alignment: assumed at rest; average, then set attitude, bias and offset --
+    if s.align.active:
+        rest.accumulate_alignment(s.align, gx, gy, gz, ax, ay, az, has_mag, mx, my, mz)
+        if t >= s.align.until:
+            rest.finish_alignment(s, t)
+        else:
+            filter_update(s.filter, p, gx - bias[0], gy - bias[1], gz - bias[2], ax, ay, az,
+                          use_mag, mx, my, mz, dt, 1.0, 1.0)
+        output(s, hist, t, gx - bias[0], gy - bias[1], gz - bias[2])
+        return OK
+
+    # -- orientation --
+    wx = gx - bias[0]
+    wy = gy - bias[1]
+    wz = gz - bias[2]
+    lev = s.levelling
+    stationary_now = m.stationary
+    have_tilt = False
+    tx = ty = tz = 0.0
+    if stationary_now:
+        if s.rest.has_acc:                # at-rest mean, samples ≥ one window old
+            have_tilt = True
+            tx, ty, tz = s.rest.acc[0], s.rest.acc[1], s.rest.acc[2]
+        # (with the levelling filter the at-rest correction is its update)
+        weight = 1.0 if have_tilt and not lev.active else 0.0
+    else:
+        weight = p.moving_accel_weight
+        rest_norm = s.rest.norm
+        if (not lev.active and TURN_ACCEL_WEIGHT > weight
+                and s.detector.gyro_stat > s.thresholds.turning and rest_norm > 0.0):
+            # Turning on the spot (a gantry): |a| equal to its at-rest value means no linear
+            # acceleration, so the accelerometer can hold the tilt against gyro scale errors.
+            # (Not with the levelling filter: it needs the attitude carried across a turn by
+            # the gyro alone, which makes the bias observable.)
+            na = math.sqrt(ax * ax + ay * ay + az * az)
+            if abs(na - rest_norm) < TURN_ACCEL_TOLERANCE * rest_norm:
+                weight = TURN_ACCEL_WEIGHT
+    if not have_tilt:
+        if lev.active:
+            tx, ty, tz = ax - lev.bias[0], ay - lev.bias[1], az - lev.bias[2]
+        else:
+            tx, ty, tz = ax, ay, az
+    if weight > 0.0:
+        na = math.sqrt(tx * tx + ty * ty + tz * tz)
+        if abs(na - g) > p.accel_rejection * g:
+            weight = 0.0
+    if p.zero_rate_update:
+        iwx, iwy, iwz = rest.zero_rate_update(s, held, t, dt, wx, wy, wz)
+    else:
+        iwx, iwy, iwz = wx, wy, wz
+    q = filter_update(s.filter, p, iwx, iwy, iwz, tx, ty, tz, use_mag, mx, my, mz, dt, weight,
+                      1.0)
+    if lev.active:
+        if lev.has_step:                  # the levelling update of the last sample
+            q = levelling.apply_step(lev, s.align, p.use_magnetometer, q[0], q[1], q[2], q[3])
+            set_q(s.filter, q)
+            lev.has_step = False
+        elif not stationary_now:
+            levelling.moving(lev, dt, q[0], q[1], q[2], q[3], iwx, iwy, iwz)
+    if stationary_now:
+        rest.update_offset(s)
+
+    # -- linear acceleration (ENU) --
+    fx, fy, fz = q_rotate(q[0], q[1], q[2], q[3], ax, ay, az)
+    if p.acc_offset_estimation:
+        o = s.bias.acc_offset
+        o0, o1, o2 = o[0], o[1], o[2]
+    else:
+        o0 = o1 = o2 = 0.0
+    cx, cy, cz = fx - o0, fy - o1, fz - g - o2
+
+    # -- stationary detector, with the speed test --
+    was_stationary = stationary_now
+    pv = m.pulse_vel
+    speed = math.sqrt(pv[0] * pv[0] + pv[1] * pv[1] + pv[2] * pv[2])
+    may_stop = True
+    v_thr = p.zupt_velocity_threshold
+    if p.zupt and v_thr > 0.0:
+        # a stop removes most of the highest speed this motion reached
+        may_stop = speed <= v_thr or (m.speed_before > v_thr and
+                                      speed <= p.zupt_speed_ratio * m.speed_before)
+    still = detector.update(s.detector, p, b, win, t, dt, cx, cy, cz, wx, wy, wz, may_stop)
+    if not still:
+        applied, rl0, rl1, rl2 = rest.relevel_after_turn(s, win, lookback, t)
+        if applied:
+            cx, cy, cz = cx - rl0, cy - rl1, cz - rl2
+    # "Accelerating": the window-mean |linear acceleration| above the deadband (the paper's
+    # deadband where the noise is averaged down, not on single noisy samples)
+    accelerating = s.detector.acc_stat > s.thresholds.accel_gate
+    if speed > m.speed_before:
+        m.speed_before = speed           # the peak pulse speed of this motion
+    m.was_accelerating = accelerating
+
+    # -- conditioning --
+    cruise = p.motion_model == CRUISE
+    if cruise:
+        dx, dy, dz = cx, cy, cz
+    else:     # the paper's per-sample, per-axis deadband
+        db = p.deadband
+        dx = lowpass.deadband(cx, db)
+        dy = lowpass.deadband(cy, db)
+        dz = lowpass.deadband(cz, db)
+    ap0, ap1, ap2 = lowpass.step(s.lowpass, dx, dy, dz)
+    if p.integrate_filtered:
+        ai0, ai1, ai2 = ap0, ap1, ap2
+    else:
+        ai0, ai1, ai2 = dx, dy, dz
+
+    # -- position --
+    window = p.stationary_window
+    if not still and p.gyro_bias_estimation and p.gyro_bias_while_moving:
+        rest.gyro_bias_in_motion(s, quiet_buf, t, dt, gx, gy, gz, window)
+    if still:
+        if not was_stationary:
+            finish_motion(s, seg, hist)
+        r = bf.push(pending, b, PENDING)
+        pending[r, 0] = t
+        pending[r, 1] = dt
+        pending[r, 2] = gx
+        pending[r, 3] = gy
+        pending[r, 4] = gz
+        pending[r, 5] = ax
+        pending[r, 6] = ay
+        pending[r, 7] = az
+        rest.trust_pending(s, pending, t, window)
+        if p.zupt:
+            m.vel[:] = 0.0
+            m.pulse_vel[:] = 0.0
+            hold_back(m, b, lookback, t, dt, ai0, ai1, ai2, window)
+        else:
+            integrate(s, seg, dph, ai0, ai1, ai2, dt, t)
+    else:
+        if was_stationary:
+            bf.clear(b, PENDING)               # may hold the onset of this motion
+            fq = s.filter.q
+            if lev.active:
+                levelling.end_rest(lev, fq[0], fq[1], fq[2], fq[3])
+            s.rest.q[:] = fq
+            s.rest.has_q = True
+            m.seg_t0 = t - lookback_time(b, lookback)
+            m.last_accel_t = t
+            if m.speed_before > speed:
+                m.speed_before = speed
+        elif accelerating:
+            m.last_accel_t = t
+        in_pulse = t - m.last_accel_t < window
+        # only pulses without rotation count for the stop test: while the sensor turns the
+        # accelerometer bias (absorbed into tilt at rest) leaks and looks like acceleration
+        turning = s.detector.gyro_stat > s.thresholds.turning
+        if turning:
+            m.turned_at = t
+            m.seg_turned = True
+        if in_pulse and t - m.turned_at >= window:
+            pv[0] = pv[0] + ai0 * dt
+            pv[1] = pv[1] + ai1 * dt
+            pv[2] = pv[2] + ai2 * dt
+        settling = s.bias.has_relevel_at      # a turn just ended: offset not re-levelled
+        if cruise and (not in_pulse or turning or settling):
+            # between pulses a linear unit cruises: hold the velocity (a gantry turns on the
+            # spot or at constant velocity; while it turns, and until the offset is re-levelled
+            # after the turn, the accelerometer shows mostly its own bias moving)
+            if s.pulse.active:
+                end_pulse(s, seg, dph)
+            hold(s, seg, dt, t)
+            hold_back(m, b, lookback, t, dt, ai0, ai1, ai2, window)
+        else:
+            if not m.integrating:
+                if cruise:
+                    start_pulse(s)
+                replay_lookback(s, lookback)
+            integrate(s, seg, dph, ai0, ai1, ai2, dt, t)
+    m.stationary = still
+    out.a[0] = ap0
+    out.a[1] = ap1
+    out.a[2] = ap2
+    output(s, hist, t, wx, wy, wz)
+    return OK
+
+
+@njit
+def output(s, hist, t, wx, wy, wz):
+    """The history row (ENU) and the estimate block in the output frame."""
+    b, m, e = s.buffers, s.motion, s.out.estimate
+    if b.history_max != 0:
+        if b.count[HISTORY] >= hist.shape[0]:      # bounded and full: drop the oldest
+            bf.pop(hist, b, HISTORY)
+        r = bf.push(hist, b, HISTORY)
+        hist[r, 0] = t
+        hist[r, 1] = m.pos[0]
+        hist[r, 2] = m.pos[1]
+        hist[r, 3] = m.pos[2]
+    frame = s.params.world_frame
+    q = s.filter.q
+    e[EST_Q], e[EST_Q + 1], e[EST_Q + 2], e[EST_Q + 3] = orientation_to_frame(
+        frame, q[0], q[1], q[2], q[3])
+    e[EST_W] = wx
+    e[EST_W + 1] = wy
+    e[EST_W + 2] = wz
+    a = s.out.a
+    e[EST_A], e[EST_A + 1], e[EST_A + 2] = vector_to_frame(frame, a[0], a[1], a[2])
+    e[EST_POS], e[EST_POS + 1], e[EST_POS + 2] = vector_to_frame(frame, m.pos[0], m.pos[1],
+                                                                 m.pos[2])
+    e[EST_VEL], e[EST_VEL + 1], e[EST_VEL + 2] = vector_to_frame(frame, m.vel[0], m.vel[1],
+                                                                 m.vel[2])
+
+
+@njit
+def covariance(s, t):
+    """Orientation covariance (rad², roll, pitch, yaw about world axes) into the estimate:
+    tilt from the levelling filter after the last rest (≈ the bias floor until turns have
+    revealed the bias; at least TILT_STD_MIN), else TILT_STD_FLOOR; yaw a model."""
+    if s.params.use_magnetometer:
+        yaw_std = YAW_STD_MAG
+    else:
+        yaw_std = YAW_STD_START + YAW_DRIFT_RATE * py_max(t - s.align.t_aligned, 0.0)
+    e = s.out.estimate
+    e[EST_COV:EST_COV + 9] = 0.0
+    e[EST_COV] = TILT_VAR_FLOOR
+    e[EST_COV + 4] = TILT_VAR_FLOOR
+    e[EST_COV + 8] = yaw_std * yaw_std
+    lev = s.levelling
+    if lev.active and not math.isnan(lev.tilt_var):
+        v = py_max(lev.tilt_var, TILT_VAR_MIN)
+        e[EST_COV] = v
+        e[EST_COV + 4] = v
+
+
+@njit
+def update_one(state, B, t, gx, gy, gz, ax, ay, az, mag_state, mx, my, mz):
+    """update(): the step, then the covariance of an estimate. Returns one int for Python:
+    status + 8 * events + 256 * stationary (few arguments: the call's cost is most of it)."""
+    s = state[0]
+    b = s.buffers
+    st = step(s, bf.block(B, b, WINDOW), bf.block(B, b, PENDING), bf.block(B, b, LOOKBACK),
+              bf.block(B, b, GYRO_QUIET), bf.block(B, b, HELD_RATE), bf.block(B, b, HISTORY),
+              bf.block(B, b, SEGMENT), bf.block(B, b, PULSE_HISTORY), t, gx, gy, gz, ax, ay, az,
+              mag_state, mx, my, mz)
+    if st == OK:
+        covariance(s, t)
+    return st + CODE_EVENTS * s.out.events + CODE_STATIONARY * (1 if s.motion.stationary else 0)
+
+
+@njit
+def run_rows(state, B, t, gyro, accel, mag, replay, start, stop, rows):
+    """Samples start..stop-1 into rows (N, 14): position, q, velocity, linear acceleration
+    (output frame), stationary 0/1; a rejected sample repeats the last row. replay (N, 4) or
+    (0, 4): with the REPLAY filter, each sample's orientation. Returns (status, next index):
+    OK at stop; GROW / RETUNE before sample i; EVENT after sample i-1 had a log line."""
+    s = state[0]
+    b = s.buffers
+    last, e = s.out.last_row, s.out.estimate
+    win, pending = bf.block(B, b, WINDOW), bf.block(B, b, PENDING)
+    lookback, quiet_buf = bf.block(B, b, LOOKBACK), bf.block(B, b, GYRO_QUIET)
+    held, hist = bf.block(B, b, HELD_RATE), bf.block(B, b, HISTORY)
+    seg, dph = bf.block(B, b, SEGMENT), bf.block(B, b, PULSE_HISTORY)
+    replaying = replay.shape[0] > 0
+    for i in range(start, stop):
+        if replaying:
+            s.filter.q[:] = replay[i]
+            s.filter.replayed_q[:] = replay[i]
+        m0, m1, m2 = mag[i, 0], mag[i, 1], mag[i, 2]
+        if math.isnan(m0) or math.isnan(m1) or math.isnan(m2):
+            ms = 0
+        elif math.isfinite(m0) and math.isfinite(m1) and math.isfinite(m2):
+            ms = 1
+        else:
+            ms = 2
+        st = step(s, win, pending, lookback, quiet_buf, held, hist, seg, dph, t[i], gyro[i, 0],
+                  gyro[i, 1], gyro[i, 2], accel[i, 0], accel[i, 1], accel[i, 2], ms, m0, m1, m2)
+        if st == GROW or st == RETUNE:
+            return st, i
+        if st == OK:
+            last[0:3] = e[EST_POS:EST_POS + 3]
+            last[3:7] = e[EST_Q:EST_Q + 4]
+            last[7:10] = e[EST_VEL:EST_VEL + 3]
+            last[10:13] = e[EST_A:EST_A + 3]
+            last[13] = 1.0 if s.motion.stationary else 0.0
+        rows[i] = last
+        if s.out.events & EV_LOG:
+            return EVENT, i + 1
+    return OK, stop

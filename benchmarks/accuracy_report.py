@@ -61,7 +61,7 @@ TARGETS = {'mean_abs_step_error_pct': 3.5, 'worst_step_error_pct': 9.0,
 
 
 def run_own(log, mode, params):
-    from imu_position.estimation.pipeline import run_batch
+    from imu_position.estimation.batch import run_batch
     t0 = time.perf_counter()
     b = run_batch(log, params, mode=mode)
     return Estimate(b.t, b.position, b.orientation), time.perf_counter() - t0, b

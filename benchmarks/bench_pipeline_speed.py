@@ -46,7 +46,7 @@ def time_pipeline(log, engine: str) -> float:
 
 
 def time_run_batch(log, engine: str) -> float:
-    from imu_position.estimation.pipeline import run_batch
+    from imu_position.estimation.batch import run_batch
     t0 = time.perf_counter()
     run_batch(log, {'engine': engine})
     return len(log) / (time.perf_counter() - t0)
@@ -102,7 +102,7 @@ def main(argv=None) -> int:
     try:
         import numba  # noqa: F401
         engines.insert(0, 'compiled')
-        from imu_position.estimation.pipeline import run_batch
+        from imu_position.estimation.batch import run_batch
         t0 = time.perf_counter()
         run_batch(make_log(1.0), {'engine': 'compiled'})   # compile, or load numba's cache
         warm = time.perf_counter() - t0

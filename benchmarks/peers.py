@@ -144,69 +144,16 @@ PEERS: Dict[str, Callable[[ImuLog], np.ndarray]] = {
 
 # --------------------------------------------------------------------------- position chain
 
-class ReplayOrientation:
-    """Stands in for PositionPipeline's filter: whatever the pipeline calls (reset at alignment,
-    update per sample), the orientation is the precomputed one of the current sample, whose
-    index the caller sets before each PositionPipeline.update(). If the pipeline writes the
-    attitude (a re-levelling of its own filter), the written value holds for that sample only:
-    the peer keeps its own orientation, so the comparison stays one of orientation filters."""
-
-    name = 'replay'
-
-    def __init__(self, quaternions: np.ndarray):
-        self._q = [tuple(float(v) for v in row) for row in np.asarray(quaternions)]
-        self._index = 0
-        self._override = None
-        self.writes = 0
-
-    @property
-    def index(self) -> int:
-        return self._index
-
-    @index.setter
-    def index(self, i: int) -> None:
-        self._index = i
-        self._override = None
-
-    @property
-    def q(self):
-        return self._override if self._override is not None else self._q[self._index]
-
-    @q.setter
-    def q(self, value) -> None:
-        self._override = tuple(float(v) for v in value)
-        self.writes += 1
-
-    def reset(self, q=None):
-        pass
-
-    def update(self, wx, wy, wz, ax, ay, az, mag, dt, accel_weight=1.0, mag_weight=1.0):
-        self._override = None
-        return self.q
-
-
 def position_chain(log: ImuLog, orientation: np.ndarray, params: Optional[dict] = None):
-    """Live PositionPipeline with `orientation` replayed in place of its filter.
+    """Live PositionPipeline with `orientation` replayed in place of its filter (replay_rows;
+    the levelling filter is part of the pipeline's orientation filter: off).
     Returns (position (N, 3), orientation actually used (N, 4), stationary (N,))."""
     from imu_position.estimation.pipeline import PositionPipeline
-    # (the python engine: its filter object is what gets replaced)
-    pipe = PositionPipeline(dict(params or {}, engine='python'), history_limit=0)
-    pipe.filter = ReplayOrientation(orientation)
-    pipe.levelling = None     # part of the pipeline's orientation filter: the peer replaces it
-    n = len(log)
-    pos = np.zeros((n, 3))
-    quat = np.zeros((n, 4))
-    still = np.zeros(n, dtype=bool)
-    last = None
-    replay = pipe.filter
-    for i, sample in enumerate(log.samples()):
-        replay.index = i
-        est = pipe.update(sample)
-        if est is not None:
-            last = est
-        if last is not None:
-            pos[i], quat[i], still[i] = last.position, last.orientation, last.stationary
-    return pos, quat, still
+    pipe = PositionPipeline(dict(params or {}, accel_bias_estimation=False), history_limit=0)
+    rows = pipe.replay_rows(log.t, log.gyro, log.accel, log.mag, orientation)
+    accepted = ~np.isnan(rows[:, 0])
+    rows[:np.argmax(accepted) if accepted.any() else len(rows)] = 0.0   # before the first one
+    return rows[:, 0:3].copy(), rows[:, 3:7].copy(), rows[:, 13] != 0.0
 
 
 def timed(fn, *args, **kw):

@@ -2,10 +2,11 @@
 
     .venv/bin/python benchmarks/pipeline_identity.py save /tmp/before.pkl     # on the old code
     .venv/bin/python benchmarks/pipeline_identity.py compare /tmp/before.pkl  # on the new code
-    ... compare /tmp/before.pkl --engine compiled   # python (default), compiled or both
+    ... compare /tmp/before.pkl --engine both   # compiled (default), python or both
 
-save always runs the python engine (the reference); compare runs the engine(s) asked for
-against it, each with its own report.
+Engines: compiled (numba) and python (the same kernel functions interpreted by CPython).
+save runs --engine (default compiled); compare runs the engine(s) asked for against the
+file, each with its own report.
 
 For speed work, where every output must stay the same bit for bit. Runs run_batch (live, and
 with corrected=True) on the simulated scenarios paper_bench, square_2d, rotation_sweep,
@@ -79,8 +80,9 @@ def cases():
     yield 'faulty/free_mag', bad, {'motion_model': 'free', 'use_magnetometer': True}
 
 
-def run_case(name, log, params, engine='python') -> dict:
-    from imu_position.estimation.pipeline import PositionPipeline, run_batch
+def run_case(name, log, params, engine='compiled') -> dict:
+    from imu_position.estimation.batch import run_batch
+    from imu_position.estimation.pipeline import PositionPipeline
     params = dict(params, engine=engine)
     out = {}
     r = run_batch(log, params)
@@ -141,12 +143,14 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('action', choices=('save', 'compare'))
     ap.add_argument('file')
-    ap.add_argument('--engine', choices=('python', 'compiled', 'both'), default='python',
-                    help='engine(s) that compare runs (save: always python)')
+    ap.add_argument('--engine', choices=('compiled', 'python', 'both'), default='compiled',
+                    help='engine(s) to run: compiled (numba), python (interpreted) or both '
+                    '(save: one of the first two)')
     args = ap.parse_args(sys.argv[1:] if argv is None else argv)
+    if args.action == 'save' and args.engine == 'both':
+        ap.error('save runs one engine')
     logging.getLogger('imu_position').setLevel(logging.ERROR)   # the fault case's warnings
-    engines = (['python'] if args.action == 'save' or args.engine == 'python' else
-               ['compiled'] if args.engine == 'compiled' else ['python', 'compiled'])
+    engines = ['compiled', 'python'] if args.engine == 'both' else [args.engine]
     status = 0
     for engine in engines:
         results = {}

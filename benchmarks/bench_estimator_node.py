@@ -98,7 +98,7 @@ def role_target(args) -> int:
             out.header.stamp = msg.header.stamp
             out.pose.orientation = msg.orientation
             pub.publish(out)
-        from imu_position.estimation.node_config import NODE_PARAMETERS
+        from imu_position.estimator.config import NODE_PARAMETERS
         from imu_position.nodes.estimator import input_qos
         depth = {p.name: p.default for p in NODE_PARAMETERS}['input_queue_depth']
         node.create_subscription(Imu, 'imu/data_raw', echo, input_qos(depth))

@@ -134,7 +134,7 @@ def parameter_rows() -> list:
     from imu_position.calibration.config import CALIBRATOR_PARAMETERS
     from imu_position.driver.config import DRIVER_PARAMETERS
     from imu_position.estimation.config import ESTIMATOR_PARAMETERS
-    from imu_position.estimation.node_config import NODE_PARAMETERS
+    from imu_position.estimator.config import NODE_PARAMETERS
     from imu_position.testing.faults import invalid_values
     rows = []
     for node, specs in (('driver', DRIVER_PARAMETERS), ('calibrator', CALIBRATOR_PARAMETERS),

@@ -121,7 +121,7 @@ estimator:
     gap_factor: 5.0
     # a gap longer than this (s) re-aligns the orientation and zeroes the velocity [0, 1e+06]
     realign_gap: 1.0
-    # --- node only (imu_position/estimation/node_config.py; test/test_estimator_node_config.py
+    # --- node only (imu_position/estimator/config.py; test/test_estimator_node_config.py
     # checks they agree; the offline command line ignores them)
     # frame of pose, odom and path: the fixed world frame
     world_frame_id: "odom"

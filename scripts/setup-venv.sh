@@ -25,11 +25,14 @@ if ! PY=$(find_python); then
   fi
 fi
 
-# The estimator's numba kernel compiles once into numba's cache (about a minute), here rather
-# than in the first run of a node or of `imu-position process`; later this only loads it.
+# The estimator's numba kernel: loaded from its cache, or compiled into it once per kernel
+# version (a few minutes; it says so), here rather than in the first run of a node or of
+# `imu-position process`. The cache is keyed by the kernel's sources, not their path, so this
+# also serves an install tree that `colcon build` makes of the same sources.
 warm_kernel() {
-  .venv/bin/python -c 'from imu_position.estimation.pipeline import PositionPipeline; PositionPipeline()' ||
-    echo "[setup] warning: the estimator's compiled engine did not load; it will run on the python engine" >&2
+  .venv/bin/python -c 'import logging; logging.basicConfig(level=logging.INFO, format="[setup] %(message)s")
+from imu_position.estimation.pipeline import PositionPipeline; PositionPipeline()' ||
+    echo "[setup] warning: the estimator's compiled engine did not load; it will run interpreted" >&2
 }
 
 stamp=.venv/.requirements.sha
@@ -53,5 +56,4 @@ echo "[setup] installing requirements into .venv (about a minute, once)" >&2
 .venv/bin/python -m pip install -q -r requirements-dev.txt
 .venv/bin/python -m pip install -q --no-deps -e .
 echo "$want" > "$stamp"
-echo "[setup] compiling the estimator's kernel (about a minute, once)" >&2
 warm_kernel

@@ -36,12 +36,10 @@ def rclpy_context():
 
 @pytest.fixture(scope='session', autouse=True)
 def compiled_estimator_ready():
-    """Compile the estimator's numba kernel, or load it from numba's cache (under a second),
-    once before any test: a cold compile takes about a minute, which a test that starts a node
-    as a subprocess and waits for it with a timeout must not pay."""
-    try:
-        import numba  # noqa: F401
-    except ImportError:
-        return
-    from imu_position.estimation.pipeline import PositionPipeline
-    PositionPipeline({'engine': 'compiled'})
+    """Compile the estimator's numba kernel, or load it from its cache (a second or two), once
+    before any test: a cold compile takes minutes, which a test that starts a node as a
+    subprocess and waits for it with a timeout must not pay."""
+    from imu_position.estimation.kernel import jit
+    if jit.JIT:
+        from imu_position.estimation.pipeline import PositionPipeline
+        PositionPipeline({'engine': 'compiled'})

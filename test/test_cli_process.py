@@ -8,7 +8,7 @@ import pytest
 
 from imu_position.cli import main
 from imu_position.data import ImuLog
-from imu_position.estimation.pipeline import run_batch
+from imu_position.estimation.batch import run_batch
 from imu_position.io.logs import load_log
 
 HEADER = 't,x,y,z,qw,qx,qy,qz,vx,vy,vz,stationary'

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from imu_position import evaluation as ev
-from imu_position.estimation.pipeline import run_batch
+from imu_position.estimation.batch import run_batch
 from imu_position.simulation import XimuSensorModel, simulate
 
 

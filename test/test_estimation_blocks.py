@@ -1,16 +1,13 @@
 """Streaming in blocks: PositionPipeline.run_rows over successive blocks of a log gives the
 same rows as run_batch over the whole log, on either engine, faults included."""
-import importlib.util
-
 import numpy as np
 import pytest
 
 from imu_position.data import ImuLog
-from imu_position.estimation.pipeline import PositionPipeline, run_batch
+from imu_position.estimation.batch import run_batch
+from imu_position.estimation.pipeline import PositionPipeline
 from imu_position.simulation.simulate import simulate
-
-ENGINES = ['python', pytest.param('compiled', marks=pytest.mark.skipif(
-    importlib.util.find_spec('numba') is None, reason='numba is not installed'))]
+from kernel_helpers import ENGINES
 
 
 def faulty_bench() -> ImuLog:

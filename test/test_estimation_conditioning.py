@@ -1,21 +1,24 @@
-"""Conditioning units (deadband, streaming low-pass), the stationary detector, drift correction,
-and paper mode on a synthetic profile."""
+"""Conditioning (the kernel's deadband and streaming low-pass, the low-pass design), the
+kernel's stationary detector, the kernel's drift correction, and paper mode on a synthetic
+profile."""
 import math
 
 import numpy as np
 import pytest
 from scipy import signal
 
-from imu_position.estimation.conditioning import (StreamingLowPass, deadband, deadband_array,
-                                                  design_lowpass, lowpass_array, settling_time)
-from imu_position.estimation.drift import correct_segment, tilt_drift_errors
+from imu_position.estimation.batch import run_batch
+from imu_position.estimation.conditioning import (LowPassDesign, deadband_array, design_lowpass,
+                                                  lowpass_array, settling_time)
+from imu_position.estimation.kernel import drift, lowpass, stationary
 from imu_position.estimation.paper import detrend
-from imu_position.estimation.pipeline import run_batch
-from imu_position.estimation.stationary import StationaryDetector
+from kernel_helpers import ENGINES, kernel_fn, ring, state_record
 from test_estimation_synth import linear_moves
 
 
-def test_deadband_zeroes_inside_keeps_outside():
+@pytest.mark.parametrize('engine', ENGINES)
+def test_deadband_zeroes_inside_keeps_outside(engine):
+    deadband = kernel_fn(lowpass.deadband, engine)
     assert deadband(0.05, 0.1) == 0.0 and deadband(-0.099, 0.1) == 0.0
     assert deadband(0.1, 0.1) == 0.1 and deadband(-0.5, 0.1) == -0.5
     x = np.array([-0.2, -0.05, 0.0, 0.08, 0.3])
@@ -23,12 +26,22 @@ def test_deadband_zeroes_inside_keeps_outside():
     assert np.array_equal(deadband_array(x, 0.0), x)
 
 
+def _load(lp, design):
+    for i, s in enumerate(design.sections):
+        lp.sections[i] = s
+    lp.n_sections = len(design.sections)
+    lp.sample_rate = design.sample_rate
+
+
+@pytest.mark.parametrize('engine', ENGINES)
 @pytest.mark.parametrize('order', [1, 2, 4])
-def test_streaming_lowpass_equals_sosfilt(order):
+def test_streaming_lowpass_equals_sosfilt(engine, order):
     rng = np.random.default_rng(0)
     x = rng.standard_normal((2000, 3))
-    lp = StreamingLowPass(1.0, order, 512.0)
-    y = np.array([lp.step(row) for row in x])
+    lp = state_record(engine).lowpass
+    _load(lp, LowPassDesign(1.0, order, 512.0))
+    step = kernel_fn(lowpass.step, engine)
+    y = np.array([step(lp, *row) for row in x])
     assert np.allclose(y, lowpass_array(x, 1.0, 512.0, order), atol=1e-12)
 
 
@@ -44,68 +57,97 @@ def test_lowpass_gain_at_dc_cutoff_and_above():
     assert 0.5 < settling_time(1.0, 2, 512.0) < 1.5
 
 
-def test_lowpass_retunes_when_rate_changes():
-    lp = StreamingLowPass(1.0, 2, 512.0)
-    first = lp.sections
-    lp.retune(530.0)
-    assert lp.sections is first                 # within 10 %: kept
-    lp.retune(256.0)
-    assert lp.sections != first
+@pytest.mark.parametrize('engine', ENGINES)
+def test_lowpass_redesigned_when_rate_changes(engine):
+    design = LowPassDesign(1.0, 2, 512.0)
+    lp = state_record(engine).lowpass
+    _load(lp, design)
+    needs_design = kernel_fn(lowpass.needs_design, engine)
+    first = design.sections
+    assert not needs_design(lp, 530.0) and not design.retune(530.0)     # within 10 %: kept
+    assert design.sections is first
+    assert needs_design(lp, 256.0) and design.retune(256.0)
+    assert design.sections != first
 
 
-def test_detector_needs_min_duration_and_may_stop():
-    det = StationaryDetector(window=0.1, acc_threshold=0.1, gyro_threshold=0.05,
-                             min_duration=0.2, initially_stationary=False)
+def _detector(engine, **params):
+    s = state_record(engine, params)
+    return s, kernel_fn(stationary.update, engine), kernel_fn(stationary.reset, engine)
+
+
+@pytest.mark.parametrize('engine', ENGINES)
+def test_detector_needs_min_duration_and_may_stop(engine):
+    s, update, reset = _detector(engine, stationary_window=0.1, stationary_acc_threshold=0.1,
+                                 stationary_gyro_threshold=0.05, stationary_min_duration=0.2,
+                                 stationary_timeout=0.0)
+    d, p, b, win = s.detector, s.params, s.buffers, ring()
+    reset(d, b, False)
     dt = 1 / 500
     t = 0.0
     states = []
     for i in range(500):
         t += dt
         a = 1.0 if i < 100 else 0.0             # 0.2 s of acceleration, then quiet
-        states.append(det.update(t, dt, a, 0.0, 0.0, 0.0, 0.0, 0.0))
+        states.append(update(d, p, b, win, t, dt, a, 0.0, 0.0, 0.0, 0.0, 0.0, True))
     states = np.array(states)
     first_still = np.argmax(states)
     # quiet once the window mean drops below 0.1 (~0.09 s after), stationary 0.2 s later
     assert 0.47 < first_still * dt < 0.52
-    det.reset()
-    det.stationary = False
+    reset(d, b, False)
     for i in range(500):
-        det.update(i * dt, dt, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, may_stop=False)
-    assert not det.stationary                   # a quiet cruise is not a stop
+        update(d, p, b, win, i * dt, dt, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False)
+    assert not d.stationary                     # a quiet cruise is not a stop
     # rotation alone breaks stationarity at once
-    assert not det.update(2.0, dt, 0.0, 0.0, 0.0, 0.5, 0.0, 0.0)
+    assert not update(d, p, b, win, 2.0, dt, 0.0, 0.0, 0.0, 0.5, 0.0, 0.0, True)
 
 
-def test_detector_timeout_declares_rest_whatever_the_speed():
-    det = StationaryDetector(0.1, 0.1, 0.05, 0.2, timeout=1.0, initially_stationary=False)
+@pytest.mark.parametrize('engine', ENGINES)
+def test_detector_timeout_declares_rest_whatever_the_speed(engine):
+    s, update, reset = _detector(engine, stationary_window=0.1, stationary_acc_threshold=0.1,
+                                 stationary_gyro_threshold=0.05, stationary_min_duration=0.2,
+                                 stationary_timeout=1.0)
+    d, p, b, win = s.detector, s.params, s.buffers, ring()
+    reset(d, b, False)
     dt = 0.01
-    out = [det.update(i * dt, dt, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, may_stop=False) for i in range(150)]
+    out = [update(d, p, b, win, i * dt, dt, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False)
+           for i in range(150)]
     assert not out[90] and out[110]
 
 
-def test_drift_correction_exact_for_constant_offset():
+def _segment(t, dt, tau, positions):
+    seg = np.zeros((len(t), 6))
+    seg[:, 0], seg[:, 1], seg[:, 2], seg[:, 3:6] = t, dt, tau, positions
+    return seg
+
+
+@pytest.mark.parametrize('engine', ENGINES)
+def test_drift_correction_exact_for_constant_offset(engine):
     """A constant acceleration offset b gives v_err = b t; removing the residual linearly is exact."""
     dt = np.full(500, 0.002)
     t = np.cumsum(dt)
     b = np.array([0.02, -0.01, 0.005])
     v_err = np.cumsum(np.outer(dt, b), axis=0)
     p_true = np.outer(np.sin(t), [0.1, 0.0, 0.0])
-    p_meas = p_true + np.cumsum(v_err * dt[:, None], axis=0)
-    fixed = correct_segment(p_meas, dt, t, v_err[-1])
-    assert np.abs(fixed - p_true).max() < 1e-12
+    seg = _segment(t, dt, t, p_true + np.cumsum(v_err * dt[:, None], axis=0))
+    kernel_fn(drift.remove_residual_velocity, engine)(seg, len(t), *v_err[-1])
+    assert np.abs(seg[:, 3:6] - p_true).max() < 1e-12
 
 
-def test_tilt_drift_errors_match_direct_integration():
+@pytest.mark.parametrize('engine', ENGINES)
+def test_tilt_drift_removal_matches_direct_integration(engine):
+    """A tilt error growing linearly to φ leaks g·(−φ_y, φ_x, 0)·t/T: its velocity at the end is
+    the integral of that, and the positions lose its double integral."""
     dt = np.full(1000, 0.002)
     t = np.cumsum(dt)
     phi = np.array([0.002, -0.001, 0.0])
-    v_err, p_err = tilt_drift_errors(t, dt, dt, 0.0, phi, 9.8)
+    seg = _segment(t, dt, t, np.zeros((len(t), 3)))
+    v0, v1 = kernel_fn(drift.remove_tilt_drift, engine)(seg, len(t), 0.0, 9.8, phi[0], phi[1])
     frac = t / t[-1]
     a = np.column_stack([-9.8 * phi[1] * frac, 9.8 * phi[0] * frac, 0 * frac])
-    assert np.allclose(v_err[-1], (a * dt[:, None]).sum(0))
-    assert v_err[-1, 1] == pytest.approx(9.8 * 0.002 * t[-1] / 2, rel=1e-2)
-
-
+    v = np.cumsum(a * dt[:, None], axis=0)
+    assert np.allclose((v0, v1), v[-1, :2])
+    assert v1 == pytest.approx(9.8 * 0.002 * t[-1] / 2, rel=1e-2)
+    assert np.allclose(seg[:, 3:6], -np.cumsum(v * dt[:, None], axis=0))
 def test_detrend_removes_mean_and_line():
     t = np.linspace(0, 10, 1000)
     x = np.column_stack([3 + 0.5 * t + np.sin(t), -1 - 0.1 * t, np.zeros_like(t)])

@@ -1,19 +1,51 @@
-"""Levelling at rest with accelerometer-bias estimation (estimation/accel_bias.py), on truth."""
+"""Levelling at rest with accelerometer-bias estimation (the kernel's levelling.py), on truth."""
 import math
 from dataclasses import replace
 
 import numpy as np
 import pytest
 
-from imu_position.estimation import quaternion as Q
-from imu_position.estimation.accel_bias import RestLevelling
-from imu_position.estimation.pipeline import PositionPipeline, run_batch
+from imu_position import quaternion as Q
+from imu_position.estimation.kernel import levelling
+from imu_position.estimation.batch import run_batch
+from imu_position.estimation.pipeline import PositionPipeline
 from imu_position.evaluation import orientation_errors
 from imu_position.simulation import XimuSensorModel, simulate
 from imu_position.simulation.trajectory import build_trajectory, hold, mount_orientation, turn
+from kernel_helpers import ENGINES, kernel_fn, state_record
 
 G = 9.80665
 RATE = 128.0
+
+
+class Levelling:
+    """The kernel's levelling filter on one engine, with the default parameters (g, prior
+    0.2 m/s², model error 0.1 m/s²/rad, horizon 10 s)."""
+
+    def __init__(self, engine):
+        s = state_record(engine)
+        self.lev, self.p, self.align = s.levelling, s.params, s.align
+        self._fn = {name: kernel_fn(getattr(levelling, name), engine)
+                    for name in ('init', 'add_rest_sample', 'apply_step', 'end_rest', 'moving')}
+        self._fn['init'](self.lev, self.p)
+
+    @property
+    def bias(self):
+        return np.array(self.lev.bias, dtype=float)
+
+    def add_rest_sample(self, dt, ax, ay, az, q):
+        """The rest sample; q with the update applied if one was due."""
+        self._fn['add_rest_sample'](self.lev, self.p, dt, ax, ay, az, *q)
+        if not self.lev.has_step:
+            return q
+        # (use_mag: the plain tilt exp(step) ⊗ q, no alignment heading reference here)
+        return self._fn['apply_step'](self.lev, self.align, True, *q)
+
+    def end_rest(self, q):
+        self._fn['end_rest'](self.lev, *q)
+
+    def moving(self, dt, q, wx, wy, wz):
+        self._fn['moving'](self.lev, dt, *q, wx, wy, wz)
 
 
 def _rest(lev, q, up_true, bias, seconds, rng, noise=0.05):
@@ -21,9 +53,7 @@ def _rest(lev, q, up_true, bias, seconds, rng, noise=0.05):
     dt = 1.0 / RATE
     for _ in range(int(seconds * RATE)):
         a = G * up_true + bias + rng.normal(0.0, noise, 3)
-        step = lev.add_rest_sample(dt, *a, q)
-        if step is not None:
-            q = lev.apply(q, step)
+        q = lev.add_rest_sample(dt, *a, q)
     return q
 
 
@@ -32,7 +62,8 @@ def _tilt_deg(q, up_true):
     return math.degrees(math.acos(min(1.0, float(up @ up_true))))
 
 
-def test_one_attitude_levels_on_the_accelerometer_and_leaves_the_bias_alone():
+@pytest.mark.parametrize('engine', ENGINES)
+def test_one_attitude_levels_on_the_accelerometer_and_leaves_the_bias_alone(engine):
     """At one attitude the horizontal bias is unobservable: the tilt follows the accelerometer
     (error = the bias angle, as for any filter) and the bias estimate takes only the part along
     gravity."""
@@ -40,23 +71,24 @@ def test_one_attitude_levels_on_the_accelerometer_and_leaves_the_bias_alone():
     q_true = Q.from_euler_zyx(0.0, math.radians(4.0), math.radians(-3.0))
     up = np.array(Q.rotate_inverse(q_true, (0.0, 0.0, 1.0)))
     bias = np.array([0.15, -0.10, 0.08])
-    lev = RestLevelling(G, 0.2, 0.1, 10.0)
+    lev = Levelling(engine)
     q = _rest(lev, q_true, up, bias, 2.0, rng)
     expected = math.degrees(math.asin(np.linalg.norm(bias - (bias @ up) * up) / G))
     assert _tilt_deg(q, up) == pytest.approx(expected, abs=0.05)
-    b = np.array(lev.bias)
+    b = lev.bias
     assert abs(b @ up - bias @ up) < 0.02                  # along gravity: measured
     assert np.linalg.norm(b - (b @ up) * up) < 0.01       # across: left at the prior (0)
 
 
-def test_a_yaw_turn_reveals_the_horizontal_bias():
+@pytest.mark.parametrize('engine', ENGINES)
+def test_a_yaw_turn_reveals_the_horizontal_bias(engine):
     """Rest, exact 90° yaw turns, rest: the bias fixed in the sensor frame moves in the world
     frame, so it separates from the tilt; the tilt error drops well below the bias angle."""
     rng = np.random.default_rng(2)
     q_true = Q.from_euler_zyx(0.0, math.radians(2.0), math.radians(1.0))
     up = np.array(Q.rotate_inverse(q_true, (0.0, 0.0, 1.0)))
     bias = np.array([0.2, -0.15, 0.05])
-    lev = RestLevelling(G, 0.2, 0.1, 10.0)
+    lev = Levelling(engine)
     q = _rest(lev, q_true, up, bias, 1.0, rng)
     floor = _tilt_deg(q, up)
     assert floor > 1.2
@@ -75,7 +107,7 @@ def test_a_yaw_turn_reveals_the_horizontal_bias():
     # (each turn may itself have tilted the estimate by the gyro's cross-axis error, 0.5 % of
     # the angle, so one turn does not settle it; three bring it to under half)
     assert _tilt_deg(q, up) < 0.5 * floor
-    b = np.array(lev.bias)
+    b = lev.bias
     across = lambda v: v - (v @ up) * up
     assert np.linalg.norm(across(b - bias)) < 0.5 * np.linalg.norm(across(bias))
 

@@ -5,10 +5,12 @@ import numpy as np
 import pytest
 
 from imu_position.data import ImuSample
-from imu_position.estimation import quaternion as Q
-from imu_position.estimation.orientation import (ComplementaryFilter, Q_ENU_TO_NED,
-                                                 initial_attitude, orientation_to_frame)
-from imu_position.estimation.pipeline import PositionPipeline, run_batch
+from imu_position import quaternion as Q
+from imu_position.estimation.batch import run_batch
+from imu_position.estimation.kernel import frames, orientation, quaternion as kq
+from imu_position.estimation.kernel.choices import COMPLEMENTARY, WORLD_FRAMES
+from imu_position.estimation.pipeline import PositionPipeline
+from kernel_helpers import ENGINES, kernel_fn, state_record
 from test_estimation_synth import G, constant_rotation, linear_moves
 
 ATTITUDES = [  # (yaw, pitch, roll) in degrees; yaw 0 = the project's initial-heading convention
@@ -36,11 +38,12 @@ def test_quaternion_basics():
     assert np.allclose(Q.rotate_array(qa, va)[1], Q.rotate(r, v))
 
 
+@pytest.mark.parametrize('engine', ENGINES)
 @pytest.mark.parametrize('att', ATTITUDES)
-def test_initial_attitude_matches_gravity_and_heading_convention(att):
+def test_initial_attitude_matches_gravity_and_heading_convention(engine, att):
     q_true = q_deg(*att)
     accel = Q.rotate_inverse(q_true, (0.0, 0.0, G))
-    q = initial_attitude(accel)
+    q = kernel_fn(kq.initial_attitude, engine)(*accel, False, 0.0, 0.0, 0.0)
     up_s = Q.rotate(q, accel)
     assert np.allclose(up_s, (0.0, 0.0, G), atol=1e-9)
     if abs(att[1]) < 85:   # yaw is defined: sensor x projects onto world +x
@@ -58,7 +61,8 @@ def test_stationary_attitudes_enu_and_ned(filter_type, frame, att):
     log, truth = linear_moves([], lead=3.0, q_sensor=q_true, accel_noise=0.1, gyro_noise=0.003,
                               gyro_bias=(0.004, -0.003, 0.002), seed=1)
     res = run_batch(log, {'filter_type': filter_type, 'world_frame': frame})
-    q_expect = orientation_to_frame(q_true, res_frame(frame))
+    to_frame = kernel_fn(frames.orientation_to_frame, 'python')
+    q_expect = to_frame(WORLD_FRAMES.index(frame), *q_true)
     err = Q.angle_between_array(res.orientation[len(log) // 2:], np.array(q_expect)[None, :])
     assert np.degrees(err).max() < 0.5, np.degrees(err).max()
     assert np.abs(res.position).max() < 1e-3
@@ -68,15 +72,12 @@ def test_stationary_attitudes_enu_and_ned(filter_type, frame, att):
     assert f_world[2] == pytest.approx(G if frame == 'enu' else -G, abs=0.3)
 
 
-def res_frame(frame):
-    from imu_position.estimation.orientation import WorldFrame
-    return WorldFrame(frame)
-
-
 def test_ned_is_enu_with_axes_swapped():
-    assert np.allclose(Q.rotate(Q_ENU_TO_NED, (1.0, 0.0, 0.0)), (0.0, 1.0, 0.0))   # East -> y
-    assert np.allclose(Q.rotate(Q_ENU_TO_NED, (0.0, 1.0, 0.0)), (1.0, 0.0, 0.0))   # North -> x
-    assert np.allclose(Q.rotate(Q_ENU_TO_NED, (0.0, 0.0, 1.0)), (0.0, 0.0, -1.0))  # Up -> -z
+    c = frames.Q_ENU_TO_NED
+    assert c == Q.from_matrix(frames.C_ENU_TO_NED)
+    assert np.allclose(Q.rotate(c, (1.0, 0.0, 0.0)), (0.0, 1.0, 0.0))   # East -> y
+    assert np.allclose(Q.rotate(c, (0.0, 1.0, 0.0)), (1.0, 0.0, 0.0))   # North -> x
+    assert np.allclose(Q.rotate(c, (0.0, 0.0, 1.0)), (0.0, 0.0, -1.0))  # Up -> -z
 
 
 @pytest.mark.parametrize('rate_vec', [(0.0, 0.0, 1.0), (0.7, -0.4, 0.2), (3.0, 0.0, 0.0)])
@@ -90,18 +91,23 @@ def test_constant_rotation_matches_analytic(rate_vec):
     assert err.max() < 0.1, err.max()
 
 
-def test_complementary_alpha_and_time_constant():
-    f = ComplementaryFilter(alpha=0.98)
-    assert f.gain(1 / 512) == pytest.approx(0.02)
-    f = ComplementaryFilter(alpha=0.98, time_constant=1.0)
-    assert f.gain(0.01) == pytest.approx(0.01 / 1.01)
+@pytest.mark.parametrize('engine', ENGINES)
+def test_complementary_alpha_and_time_constant(engine):
+    gain = kernel_fn(orientation.complementary_gain, engine)
+    assert gain(state_record(engine, {'alpha': 0.98}).params, 1 / 512) == pytest.approx(0.02)
+    p = state_record(engine, {'alpha': 0.98, 'time_constant': 1.0}).params
+    assert gain(p, 0.01) == pytest.approx(0.01 / 1.01)
     # tilt converges from a 10° error to the accelerometer with the expected time constant
-    f = ComplementaryFilter(alpha=0.98)
-    f.reset(q_deg(0, 10, 0))
+    s = state_record(engine, {'alpha': 0.98})
+    f = s.filter
+    f.kind = COMPLEMENTARY
+    kernel_fn(orientation.filter_reset, engine)(f, q_deg(0, 10, 0))
+    update = kernel_fn(orientation.filter_update, engine)
     accel = (0.0, 0.0, G)
     for _ in range(int(512 * 0.0957)):   # one time constant dt·α/(1-α) ≈ 0.0957 s
-        f.update(0.0, 0.0, 0.0, *accel, None, 1 / 512)
-    left = math.degrees(Q.angle_between(f.q, Q.IDENTITY))
+        q = update(f, s.params, 0.0, 0.0, 0.0, *accel, False, 0.0, 0.0, 0.0, 1 / 512, 1.0, 1.0)
+    assert tuple(f.q) == q
+    left = math.degrees(Q.angle_between(q, Q.IDENTITY))
     assert left == pytest.approx(10.0 * math.exp(-1.0), rel=0.05)
 
 

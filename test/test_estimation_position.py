@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 
 from imu_position.data import ImuLog, ImuSample
-from imu_position.estimation import quaternion as Q
-from imu_position.estimation.pipeline import PositionPipeline, run_batch
+from imu_position import quaternion as Q
+from imu_position.estimation.batch import run_batch
+from imu_position.estimation.pipeline import PositionPipeline
 from test_estimation_synth import G, linear_moves
 
 TILT = Q.from_euler_zyx(0.0, math.radians(2.0), math.radians(-3.0))
@@ -198,15 +199,17 @@ def test_parameter_changes_mid_run_apply_without_restart():
             continue
         outs.append(pipe.update(s))
     assert pipe.params['world_frame'] == 'ned' and pipe.filter.name == 'madgwick'
-    assert pipe.lowpass.order == 4 and pipe.detector.window == 0.08
+    assert pipe.lowpass.order == 4 and pipe.params['stationary_window'] == 0.08
     last = outs[-1]
     assert np.all(np.isfinite(last.position))
     # NED output of an ENU truth: x and y swap, z flips
     expect = truth['position'][-1][[1, 0, 2]] * np.array([1, 1, -1])
     assert np.linalg.norm(last.position - expect) < 0.02
     # the orientation did not jump when the filter type changed (compare in ENU)
-    from imu_position.estimation.orientation import orientation_from_frame, WorldFrame
-    q_after = orientation_from_frame(tuple(outs[half + 1].orientation), WorldFrame.NED)
+    from imu_position.estimation.kernel.choices import NED
+    from imu_position.estimation.kernel.frames import orientation_from_frame
+    from imu_position.estimation.kernel.jit import interpreted
+    q_after = interpreted(orientation_from_frame)(NED, *outs[half + 1].orientation)
     assert math.degrees(Q.angle_between(q_after, tuple(outs[half].orientation))) < 0.1
 
 

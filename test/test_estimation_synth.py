@@ -10,7 +10,7 @@ import math
 import numpy as np
 
 from imu_position.data import ImuLog
-from imu_position.estimation import quaternion as Q
+from imu_position import quaternion as Q
 
 G = 9.80665
 

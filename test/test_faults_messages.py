@@ -22,7 +22,7 @@ from sensor_msgs.msg import Imu, MagneticField
 
 from ros_helpers import Collector, Spinner, wait_for, wait_for_match
 
-from imu_position.estimation.pipeline import run_batch
+from imu_position.estimation.batch import run_batch
 from imu_position.nodes.calibrator import CalibratorNode
 from imu_position.nodes.estimator import EstimatorNode
 from imu_position.simulation import simulate
@@ -234,7 +234,7 @@ def test_bursts_at_ten_times_the_rate_lose_nothing_uncounted(rclpy_context, benc
             rig.sent = rig.taken()
         # the last sample after the node drained, so a loss at the end is visible too
         rig.send(imu_message(_ns(N - 1, log), log.gyro[N - 1], log.accel[N - 1]), paced=False)
-        assert wait_for(lambda: rig.node._last_stamp_ns == _ns(N - 1, log), timeout=10)
+        assert wait_for(lambda: rig.node._stamps.last_ns == _ns(N - 1, log), timeout=10)
         c = rig.node.counters
         received = c['imu_messages']
         print(f"burst: sent {N}, received {received}, missed {c['input_samples_missed']}")

@@ -53,7 +53,7 @@ def load_params(path: str | None) -> dict:
     values = load_ros_parameters_yaml(path, 'estimator')
     core = {k: v for k, v in values.items() if k in PARAMETER_NAMES}
     try:
-        from imu_position.estimation.node_config import NODE_PARAMETER_NAMES
+        from imu_position.estimator.config import NODE_PARAMETER_NAMES
     except ImportError:          # the node's specs are optional here
         NODE_PARAMETER_NAMES = frozenset()
     unknown = sorted(k for k in values if k not in PARAMETER_NAMES
@@ -132,7 +132,8 @@ def plot(path: str, result, title: str) -> None:
 
 
 def run(args) -> int:
-    from imu_position.estimation.pipeline import resolve_engine, run_batch
+    from imu_position.estimation.batch import run_batch
+    from imu_position.estimation.engine import resolve_engine
     from imu_position.io.logs import load_log
     if args.sample_rate is not None and not args.sample_rate > 0:
         raise InputError(f'--sample-rate must be a positive number of Hz, got {args.sample_rate}')

@@ -42,10 +42,6 @@ class LowPassDesign:
         self.sections: list = []
         self.retune(sample_rate, force=True)
 
-    @property
-    def active(self) -> bool:
-        return bool(self.sections)
-
     def retune(self, sample_rate: float, force: bool = False) -> bool:
         """Redesign for `sample_rate` (unless within 10 % and not forced); whether it did."""
         if not force and self.sample_rate > 0 and abs(sample_rate / self.sample_rate - 1.0) < 0.1:

@@ -1,11 +1,9 @@
 """Which engine runs the kernel (parameter `engine`), its entry points, and the warm-up.
 
-'compiled': the kernel's numba functions; 'python': the same functions interpreted by CPython
-(kernel/jit.py). 'auto' is compiled when numba imports with JIT on, else python; 'compiled'
-without that is a ParameterError. The first compiled pipeline of a process compiles the entry
-points, or loads them from the kernel's cache, before it takes a sample (a node would
-otherwise stall in its first message callback); a start that must compile says so first,
-with the time it is expected to take.
+'compiled': numba; 'python': the same functions interpreted (kernel/jit.py); 'auto': compiled
+when numba imports with JIT on. The first compiled pipeline of a process compiles the entry
+points, or loads them from the cache, before its first sample (a node would stall in its
+first callback); a start that must compile says so first, with the time it should take.
 """
 from __future__ import annotations
 

@@ -17,9 +17,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from imu_position import quaternion as Q
 from imu_position.data import ImuLog
 from imu_position.estimation import engine as engines
-from imu_position.estimation import quaternion as Q
 from imu_position.estimation.conditioning import deadband_array, lowpass_array
 from imu_position.estimation.config import ESTIMATOR_PARAMETERS, cross_check
 from imu_position.estimation.integration import double_integrate, sample_steps

@@ -21,6 +21,7 @@ from imu_position.estimation.config import ESTIMATOR_PARAMETERS, cross_check
 from imu_position.estimation.kernel import buffers as bf
 from imu_position.estimation.kernel import step as K
 from imu_position.estimation.kernel.choices import REPLAY, WORLD_FRAMES
+from imu_position.estimation.kernel.drift import EV_CORRECTION
 from imu_position.estimation.kernel.integration import MAX_SEGMENT_SAMPLES
 from imu_position.estimation.results import Estimate, SegmentCorrection
 from imu_position.estimation.state import KernelState
@@ -83,21 +84,6 @@ class _FilterView:
         return tuple(self._pipe._filter_q.tolist())
 
 
-class _DetectorView:
-    """pipe.detector: its parameters and window statistics."""
-
-    def __init__(self, pipe: 'PositionPipeline'):
-        self._pipe = pipe
-
-    window = property(lambda self: self._pipe.params['stationary_window'])
-    acc_threshold = property(lambda self: self._pipe.params['stationary_acc_threshold'])
-    gyro_threshold = property(lambda self: self._pipe.params['stationary_gyro_threshold'])
-    min_duration = property(lambda self: self._pipe.params['stationary_min_duration'])
-    timeout = property(lambda self: self._pipe.params['stationary_timeout'])
-    acc_stat = property(lambda self: float(self._pipe._rec.detector.acc_stat))
-    gyro_stat = property(lambda self: float(self._pipe._rec.detector.gyro_stat))
-
-
 class PositionPipeline:
     """Streaming orientation and position (kernel/step.py has the chain).
 
@@ -127,7 +113,6 @@ class PositionPipeline:
         self._estimate = self._rec.out.estimate      # views: update() reads them every sample
         self._filter_q = self._rec.filter.q
         self.filter = _FilterView(self)
-        self.detector = _DetectorView(self)
         self._configure(self.params, initial=True)
         self._kernel.start_state(self._state.arg)
 
@@ -269,7 +254,7 @@ class PositionPipeline:
             events = (code >> 3) & 31
             if events:
                 self._log_events(events, t)
-                if events & K.EV_CORRECTION and st == K.OK:
+                if events & EV_CORRECTION and st == K.OK:
                     seg = self._buffer(bf.SEGMENT)[:int(self._rec.out.correction_n)]
                     correction = SegmentCorrection(
                         t=seg[:, 0].copy(), position=self._kernel.to_frame(self._frame,

@@ -57,13 +57,8 @@ _CLASSES: dict = {}
 def _record_class(dtype: np.dtype) -> type:
     cls = _CLASSES.get(dtype)
     if cls is None:
-        cls = _CLASSES[dtype] = type('Record', (), {'__slots__': dtype.names,
-                                                     '__repr__': _record_repr})
+        cls = _CLASSES[dtype] = type('Record', (), {'__slots__': dtype.names})
     return cls
-
-
-def _record_repr(self):
-    return 'Record(' + ', '.join(f'{n}={getattr(self, n)!r}' for n in self.__slots__) + ')'
 
 
 def python_record(dtype: np.dtype):
@@ -126,16 +121,3 @@ class KernelState:
         if self.compiled:
             return self.arg['params'].copy()
         return [self.record.params]
-
-    def copy(self) -> 'KernelState':
-        """A deep copy (the warm-up runs on one)."""
-        import copy
-        other = KernelState.__new__(KernelState)
-        other.compiled = self.compiled
-        if self.compiled:
-            other.arg = self.arg.copy()
-            other.record = other.arg.view(np.recarray)[0]
-        else:
-            other.record = copy.deepcopy(self.record)
-            other.arg = [other.record]
-        return other

@@ -13,8 +13,8 @@ Stamps come from the sample clock, never from arrival time:
   * file: ROS time at the start + n / sample_rate for the n-th sample sent (across loops);
   * serial: the device clock mapped onto the ROS clock by imu_position.driver.clock
     (rate estimated, offset steered by a bounded slew, monotonic; see that module).
-Serial: the port is reopened with exponential backoff whenever it fails or vanishes; the
-node never restarts, and logs once per change of state. Replay: rate_factor, loop,
+Serial: imu_position.driver.serial_loop (the port is reopened with exponential backoff
+whenever it fails or vanishes; the node never restarts, and logs once per change of state). Replay: rate_factor, loop,
 start/stop offsets; rate_factor 0 sends one sample per executor cycle (at most
 max_fast_rate per second), so a default-depth subscriber on the same executor loses
 nothing, and one in another process gets evenly spaced messages (docs/driver.md).
@@ -39,14 +39,12 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityP
 from sensor_msgs.msg import Imu, MagneticField
 
 from imu_position.driver import status as st
-from imu_position.driver.backoff import ReconnectBackoff
-from imu_position.driver.clock import DeviceClockMapper
-from imu_position.driver.config import DRIVER_PARAMETERS, cross_check, raw_scaling
+from imu_position.driver.config import DRIVER_PARAMETERS, cross_check
 from imu_position.driver.replay import (ConsumerGate, ReplayClock, iterate, orientation_changes,
                                         select_rows)
 from imu_position.driver.status import DriverStatus
-from imu_position.driver.stream import (DeviceError, DeviceOrientation, DeviceRate, InertialSample,
-                                       LiveStream)
+from imu_position.driver.serial_loop import SerialReader
+from imu_position.driver.stream import InertialSample
 from imu_position.errors import InputError
 from imu_position.nodes.common import (diagnostic_status, own_qos, publish_diagnostics,
                                        qos_overrides)
@@ -54,11 +52,7 @@ from imu_position.nodes.ros_parameters import declare_parameters
 
 NODE_NAME = 'driver'
 _SERIAL_KEYS = ('port', 'baudrate', 'rtscts', 'xonxoff')
-# Registers asked for on every connect: inertial data rate, then the raw-packet scaling
-# (gyro sensitivity 9-11, bias 18-20; accel 33-38; mag 46-54; spec A8).
 _MAX_BACKLOG = 100_000      # samples waiting for the executor (~6 min at 256 Hz)
-_QUERY_REGISTERS = (69,) + tuple(range(9, 12)) + tuple(range(18, 21)) + tuple(range(33, 39)) \
-    + tuple(range(46, 55))
 
 
 def _stamp(ns: int) -> Time:
@@ -126,7 +120,11 @@ class DriverNode(Node):
         else:
             self._queue = collections.deque()
             self._wake = self.create_guard_condition(self._publish_queued)
-            self._worker = threading.Thread(target=self._guarded, args=(self._run_serial,),
+            self._serial = SerialReader(lambda: self._values, self.status, self.get_logger(),
+                                        lambda: self.get_clock().now().nanoseconds,
+                                        self._enqueue, self._wake.trigger, self._stop,
+                                        self._reconnect)
+            self._worker = threading.Thread(target=self._guarded, args=(self._serial.run,),
                                             name='driver-serial', daemon=True)
             self._worker.start()
 
@@ -394,133 +392,6 @@ class DriverNode(Node):
             if self._unacked.get(pub):
                 pub.wait_for_all_acked(Duration(seconds=self._values['ack_timeout']))
                 self._unacked[pub] = 0
-
-    def _run_serial(self) -> None:
-        from imu_position.io.sources import SerialSource, SourceDisconnected
-        from imu_position.protocol.decoder import XimuDecoder
-        from imu_position.protocol.encoder import read_register
-
-        log = self.get_logger()
-        v = self._values
-        backoff = ReconnectBackoff(v['reconnect_backoff_min'], v['reconnect_backoff_max'])
-        self._mapper = mapper = DeviceClockMapper(
-            v['sample_rate'], max_rate_error=v['max_rate_error'], max_slew=v['max_clock_slew'],
-            max_lag=v['max_clock_lag'])
-        stream = LiveStream(v['max_plausible_rate'], v['max_plausible_accel'])
-        base_ns = self.get_clock().now().nanoseconds       # mapper works in s since here
-        connected_before = False
-        while not self._stop.is_set():
-            v = self._values
-            port = v['port']
-            self._reconnect.clear()
-            self.status.hardware_id = port
-            try:
-                source = SerialSource(port, baudrate=v['baudrate'], rtscts=v['rtscts'],
-                                      xonxoff=v['xonxoff'], timeout=0.05)
-            except SourceDisconnected as exc:
-                self.status.count('open_failures')
-                backoff.configure(v['reconnect_backoff_min'], v['reconnect_backoff_max'])
-                delay = backoff.next_delay()
-                if self.status.set_state(st.DISCONNECTED, str(exc)):
-                    log.warning(f'{exc}; retrying with backoff {v["reconnect_backoff_min"]:g}'
-                                f'..{v["reconnect_backoff_max"]:g} s')
-                self._reconnect.wait(delay)          # a port change retries at once
-                continue
-            backoff.reset()
-            if connected_before:
-                self.status.count('reconnects')
-            connected_before = True
-            decoder = XimuDecoder(scaling=raw_scaling(v))
-            self.status.attach_decoder(decoder.stats)
-            stream.restart()
-            mapper.restart()
-            self.status.set_state(st.STREAMING, '')
-            self.status.data_seen(time.monotonic())
-            log.info(f'connected to {port} ({v["baudrate"]} baud, rtscts '
-                     f'{"on" if v["rtscts"] else "off"})')
-            try:
-                if v['query_device']:
-                    source.write(b''.join(read_register(a) for a in _QUERY_REGISTERS))
-                self._stream(source, decoder, stream, mapper, base_ns)
-            except SourceDisconnected as exc:
-                if self.status.set_state(st.DISCONNECTED, str(exc)):
-                    log.warning(f'device disconnected ({exc}); reconnecting')
-            finally:
-                if decoder.stats.bytes_pending:
-                    self.status.count('disconnect_partial_frames')
-                    log.warning(f'an incomplete packet ({decoder.stats.bytes_pending} bytes) '
-                                'was cut off by the disconnect')
-                decoder.reset_stream()
-                source.close()
-                self.status.sync()
-            if self._reconnect.is_set() and not self._stop.is_set():
-                log.info('serial settings changed; reconnecting')
-
-    def _stream(self, source, decoder, stream: LiveStream, mapper: DeviceClockMapper,
-                base_ns: int) -> None:
-        stamps = {}                 # index -> stamp_ns of the samples of the current chunk
-        last_index, last_ns = -1, None
-        while not self._stop.is_set() and not self._reconnect.is_set():
-            data = source.read(4096)
-            arrival_ns = self.get_clock().now().nanoseconds
-            now = time.monotonic()
-            if not data:
-                continue                # silence is reported by diagnostics (data_timeout)
-            records = decoder.feed(data)
-            if not records:
-                continue
-            self.status.data_seen(now)
-            events = stream.process(records)
-            samples = [e for e in events if type(e) is InertialSample]
-            if samples:
-                offset_ns = int(round(self._values['time_offset'] * 1e9))
-                arrival = (arrival_ns - base_ns) * 1e-9
-                gaps = mapper.gaps
-                times = mapper.stamps(samples[0].index, len(samples), arrival)
-                if mapper.gaps != gaps:
-                    self.status.count('sample_gaps', mapper.gaps - gaps)
-                stamps = {s.index: base_ns + int(round(t * 1e9)) + offset_ns
-                          for s, t in zip(samples, times)}
-                self.status.clock_rate = mapper.rate
-                self.status.clock_offset = arrival - times[-1]
-            queued = 0
-            for e in events:
-                kind = type(e)
-                if kind is InertialSample:
-                    stamp_ns = stamps[e.index]
-                    if not e.plausible:       # a corrupted frame the checksum let through
-                        if stream.counts['implausible_samples'] == 1:
-                            self.get_logger().warning(
-                                f'sample {e.index} is beyond the sensor range (gyro {e.gyro}, '
-                                f'accel {e.accel}): a corrupted frame; not published, counted '
-                                'as implausible_samples (this warning is shown once)')
-                        last_index, last_ns = e.index, stamp_ns
-                        continue
-                    self._enqueue((e, stamp_ns))
-                    queued += 1
-                    last_index, last_ns = e.index, stamp_ns
-                elif kind is DeviceOrientation:
-                    ns = stamps.get(e.after_index, last_ns if e.after_index == last_index else None)
-                    if ns is not None:
-                        self._enqueue((e.orientation, ns))
-                        queued += 1
-                elif kind is DeviceError:
-                    if e.first:
-                        self.get_logger().warning(
-                            f'the device reports error code {e.code} ("{e.message}" in firmware '
-                            '>= 6; older firmware numbers differ); counted in diagnostics')
-                elif kind is DeviceRate:
-                    if self.status.expected_rate != e.rate:
-                        self.get_logger().info(f'device reports an inertial rate of {e.rate:g} Hz')
-                    self.status.expected_rate = e.rate
-                    mapper.set_nominal_rate(e.rate)
-            counts = {key: stream.counts[key]
-                      for key in ('mag_repeated', 'mag_saturated', 'implausible_samples')}
-            counts.update({f'device error code {code}': n
-                           for code, n in stream.device_errors.items()})
-            self.status.set_counts(counts)
-            if queued:
-                self._wake.trigger()
 
     # The serial thread only reads, decodes and stamps; the executor publishes, one sample
     # per cycle (like the replay), so a burst read after a host stall reaches subscribers

@@ -1,8 +1,8 @@
 """The `estimator` node: live orientation and position from imu/data_raw (+ imu/mag).
 
 Thin by design: every number comes from the ROS-free PositionPipeline
-(imu_position.estimation.pipeline); this module converts messages, keeps the
-bounded path, and publishes.
+(imu_position.estimation.pipeline) and imu_position.estimator; this module declares the
+parameters, converts messages, keeps the bounded path, and publishes.
 
 Subscribes (sensor-data QoS, best effort, with history depth input_queue_depth, so
 reliable and best-effort publishers both connect):
@@ -29,22 +29,11 @@ Publishes:
 Service:
   ~/reset        std_srvs/Trigger    zero position and velocity, re-align
 
-Time: each sample's time is its header stamp (integer nanoseconds relative to the
-first stamp, so no precision is lost to the epoch). A zero stamp means "unset":
-the node then advances time by constant_dt, or by the inferred sample period
-when constant_dt is 0. A stamp that repeats or goes back by less than realign_gap
-(a duplicated or out-of-order message) is dropped and counted (stale_stamps_dropped):
-passed on, it would make the pipeline re-align and zero the velocity mid-move. A
-larger step back is a new time base (a bag played again): the pipeline re-aligns on
-it and counts it. Stamp steps of more than 1.5 periods count the samples missed
-(input_samples_missed: best-effort losses upstream, gaps).
-
-Covariances: orientation from the pipeline. Position and velocity variances are a
-grown estimate: the input's linear_acceleration_covariance (per-sample variance)
-is integrated by the same rectangle rule as the position (var_v += sigma^2 dt^2,
-then into position), velocity variance drops to 0 in stationary periods (ZUPT),
-and everything restarts at 0 on reset. It models white accelerometer noise only,
-no bias. When the input covariance is unknown (all zeros) those blocks stay 0.
+Time, stale stamps and the magnetometer pairing: imu_position/estimator/stream.py (a stamp
+that repeats or goes back by less than realign_gap is dropped and counted,
+stale_stamps_dropped; steps of more than 1.5 periods count input_samples_missed). Position
+and velocity covariances: a grown white-noise model (imu_position/estimator/outputs.py);
+orientation covariance from the pipeline.
 """
 from __future__ import annotations
 
@@ -69,10 +58,12 @@ from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 
 from imu_position.data import ImuSample
-from imu_position.estimation import quaternion as Q
 from imu_position.estimation.config import ESTIMATOR_PARAMETERS, cross_check
-from imu_position.estimation.node_config import NODE_PARAMETERS
 from imu_position.estimation.pipeline import PositionPipeline
+from imu_position.estimator.config import NODE_PARAMETERS
+from imu_position.estimator.outputs import PositionCovariance, apply_correction, rotate_into_sensor
+from imu_position.estimator.stream import (CoreLogBridge, MagnetometerPairing, SampleClock,
+                                           StampGate)
 from imu_position.nodes.common import (LATCHED_QOS, RELIABLE_SENSOR_QOS, SENSOR_QOS, own_qos,
                                        diagnostic_status, publish_diagnostics, qos_overrides,
                                        spin_node)
@@ -82,7 +73,6 @@ from imu_position.parameters import ParameterError
 NODE_NAME = 'estimator'
 CORE_LOGGER = 'imu_position.estimation'
 DEFAULT_CHILD_FRAME = 'imu_link'
-MAG_HOLD_NS = 500_000_000   # a mag reading stamped up to 0.5 s ahead waits for its Imu sample
 CORE_PARAMETER_NAMES = frozenset(s.name for s in ESTIMATOR_PARAMETERS)
 # Indices into a row-major 6x6 covariance (x, y, z, rot x, rot y, rot z).
 _POSITION_DIAGONAL = np.array([0, 7, 14])
@@ -101,103 +91,6 @@ def input_qos(depth: int) -> QoSProfile:
                       reliability=SENSOR_QOS.reliability, durability=SENSOR_QOS.durability)
 
 
-def rotate_into_sensor(q, v):
-    """v_sensor = q* ⊗ v_world ⊗ q for q = (w, x, y, z) rotating sensor -> world.
-
-    On plain floats: for one 3-vector per sample that is several times faster than numpy.
-    """
-    return Q.rotate_inverse([float(c) for c in q], [float(c) for c in v])
-
-
-class SampleClock:
-    """Turns header stamps into pipeline times (s), with a fallback for unset stamps.
-
-    Valid stamps map to (stamp_ns - epoch_ns) * 1e-9, exactly, so a stream stamped
-    1.7e9 s after the Unix epoch loses no resolution. A zero stamp advances the
-    time by constant_dt, else by the period inferred from earlier stamps, else by
-    the mean spacing of arrival times.
-    """
-
-    def __init__(self, constant_dt: float = 0.0):
-        self.constant_dt = constant_dt
-        self.epoch_ns: Optional[int] = None
-        self.last_t: Optional[float] = None
-        self.fallbacks = 0
-        self._stamp_period: Optional[float] = None    # EMA of valid stamp spacing
-        self._arrival_period: Optional[float] = None  # EMA of arrival spacing
-        self._last_arrival: Optional[float] = None
-        self._last_valid_t: Optional[float] = None
-
-    def fallback_dt(self) -> float:
-        if self.constant_dt > 0.0:
-            return self.constant_dt
-        if self._stamp_period is not None:
-            return self._stamp_period
-        if self._arrival_period is not None:
-            return self._arrival_period
-        return 0.0
-
-    def time_of(self, stamp_ns: int, arrival: float) -> float:
-        if self._last_arrival is not None:
-            gap = arrival - self._last_arrival
-            if gap > 0.0:
-                self._arrival_period = (gap if self._arrival_period is None
-                                        else self._arrival_period + 0.02 * (gap - self._arrival_period))
-        self._last_arrival = arrival
-        if stamp_ns > 0:
-            if self.epoch_ns is None:
-                # Continue seamlessly from any fallback-timed samples before this one.
-                ahead = 0.0 if self.last_t is None else self.last_t + self.fallback_dt()
-                self.epoch_ns = stamp_ns - int(round(ahead * 1e9))
-            t = (stamp_ns - self.epoch_ns) * 1e-9
-            if self._last_valid_t is not None:
-                step = t - self._last_valid_t
-                if 0.0 < step < 1.0:
-                    self._stamp_period = (step if self._stamp_period is None
-                                          else self._stamp_period + 0.02 * (step - self._stamp_period))
-            self._last_valid_t = t
-        else:
-            self.fallbacks += 1
-            t = 0.0 if self.last_t is None else self.last_t + self.fallback_dt()
-        self.last_t = t
-        return t
-
-
-class CoreLogBridge(logging.Handler):
-    """Forwards the core's `logging` records (logger 'imu_position.estimation') to the ROS
-    logger, at most one line per message template every `throttle_s` seconds, so a
-    stream full of gaps cannot flood the log; suppressed lines are counted in the next one."""
-
-    def __init__(self, ros_logger, throttle_s: float = 5.0):
-        super().__init__(level=logging.INFO)
-        self.ros_logger = ros_logger
-        self.throttle_s = throttle_s
-        self._last: dict = {}
-        self.suppressed = 0
-
-    def emit(self, record: logging.LogRecord) -> None:
-        now = time.monotonic()
-        key = (record.levelno, record.msg)
-        last, skipped = self._last.get(key, (None, 0))
-        if last is not None and now - last < self.throttle_s:
-            self._last[key] = (last, skipped + 1)
-            self.suppressed += 1
-            return
-        self._last[key] = (now, 0)
-        try:
-            text = record.getMessage()
-        except Exception:  # a malformed record must not take the node down
-            text = str(record.msg)
-        if skipped:
-            text += f' ({skipped} similar lines suppressed)'
-        if record.levelno >= logging.ERROR:
-            self.ros_logger.error(text)
-        elif record.levelno >= logging.WARNING:
-            self.ros_logger.warning(text)
-        else:
-            self.ros_logger.info(text)
-
-
 class EstimatorNode(Node):
     def __init__(self, node_name: str = NODE_NAME, **kwargs):
         super().__init__(node_name, **kwargs)
@@ -207,7 +100,10 @@ class EstimatorNode(Node):
                                     cross_check=cross_check)
         self._values = dict(values)
         self._log_bridge = CoreLogBridge(self.get_logger())
-        logging.getLogger(CORE_LOGGER).addHandler(self._log_bridge)
+        core_logger = logging.getLogger(CORE_LOGGER)
+        core_logger.addHandler(self._log_bridge)
+        if not core_logger.isEnabledFor(logging.INFO):    # the engine and its warm-up say so
+            core_logger.setLevel(logging.INFO)
         self._pipeline = PositionPipeline(self._core_values(values))
         self._sample_clock = SampleClock(values['constant_dt'])
 
@@ -218,10 +114,8 @@ class EstimatorNode(Node):
             'corrections_applied': 0, 'resets_requested': 0,
             'stale_stamps_dropped': 0, 'input_samples_missed': 0,
         }
-        self._last_stamp_ns: Optional[int] = None
-        self._recent_steps_ns: deque = deque(maxlen=1024)  # the smallest is the period
-        self._pending_mag: Optional[np.ndarray] = None
-        self._pending_mag_stamp_ns = 0
+        self._stamps = StampGate()
+        self._mag = MagnetometerPairing()
         self._path: deque = deque(maxlen=values['path_max_length'])
         self._since_path_sample = 0
         self._stationary: Optional[bool] = None
@@ -235,7 +129,7 @@ class EstimatorNode(Node):
         self._busy_max = 0.0
         self._last_stats_snapshot: dict = {}
         self._child_from_message = DEFAULT_CHILD_FRAME
-        self._reset_covariance()
+        self._covariance = PositionCovariance()
 
         self._imu_out = self.create_publisher(Imu, 'imu/data', own_qos(RELIABLE_SENSOR_QOS),
                                               qos_overriding_options=qos_overrides())
@@ -344,8 +238,7 @@ class EstimatorNode(Node):
                 self.get_logger().warning('rejected a non-finite imu/mag message',
                                           throttle_duration_sec=5.0)
                 return
-            self._pending_mag = field
-            self._pending_mag_stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+            self._mag.offer(field, msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
 
     def _on_imu(self, msg: Imu) -> None:
         arrival = time.monotonic()
@@ -367,17 +260,9 @@ class EstimatorNode(Node):
                 out_stamp = self.get_clock().now().to_msg()
             else:
                 out_stamp = stamp
-            mag = self._pending_mag
-            if mag is not None and stamp_ns > 0 and \
-                    0 < self._pending_mag_stamp_ns - stamp_ns <= MAG_HOLD_NS:
-                # The reading belongs to a later sample whose Imu message is still on its
-                # way (two topics have no mutual order): keep it for that sample.
-                mag = None
             sample = ImuSample(t, np.array((w.x, w.y, w.z), dtype=float),
-                               np.array((a.x, a.y, a.z), dtype=float), mag)
-            if mag is not None:
-                self.counters['mag_attached'] += 1
-                self._pending_mag = None
+                               np.array((a.x, a.y, a.z), dtype=float), self._mag.take(stamp_ns))
+            self.counters['mag_attached'] = self._mag.attached
             estimate = self._pipeline.update(sample)
             if estimate is None:
                 self.counters['not_estimated'] += 1
@@ -392,59 +277,20 @@ class EstimatorNode(Node):
                 self._busy_max = busy
 
     def _stale_or_missed(self, stamp_ns: int) -> bool:
-        """True for a repeated or late stamp (at or before the previous one, by less than
-        realign_gap): a duplicate or out-of-order message, dropped and counted. The pipeline
-        would re-align on it and zero the velocity mid-move; a larger step back is a new
-        time base (e.g. a bag played again) and goes on to re-align. Forward steps of more
-        than 1.5 stamp periods count the samples missed (best-effort losses, gaps)."""
-        last = self._last_stamp_ns
-        if last is not None:
-            back = last - stamp_ns
-            if 0 <= back < self._values['realign_gap'] * 1e9:
-                self.counters['stale_stamps_dropped'] += 1
-                self.get_logger().warning(
-                    'dropped an imu/data_raw message stamped at or before the previous one '
-                    f"({self.counters['stale_stamps_dropped']} so far)",
-                    throttle_duration_sec=5.0)
-                return True
-            # the period is the smallest recent step: losses only ever make steps longer
-            step = -back
-            period = min(self._recent_steps_ns) if self._recent_steps_ns else 0
-            if period and step > 1.5 * period:
-                self.counters['input_samples_missed'] += int(round(step / period)) - 1
-            if step > 0:
-                self._recent_steps_ns.append(step)
-        self._last_stamp_ns = stamp_ns
-        return False
+        """A repeated or late stamp is dropped (estimator/stream.StampGate), missed ones counted."""
+        gate = self._stamps
+        stale = gate.stale(stamp_ns, self._values['realign_gap'])
+        self.counters['stale_stamps_dropped'] = gate.dropped
+        self.counters['input_samples_missed'] = gate.missed
+        if stale:
+            self.get_logger().warning(
+                'dropped an imu/data_raw message stamped at or before the previous one '
+                f'({gate.dropped} so far)', throttle_duration_sec=5.0)
+        return stale
 
     # ------------------------------------------------------------------ outputs
     def _child_frame(self) -> str:
         return self._values['child_frame_id'] or self._child_from_message
-
-    def _reset_covariance(self) -> None:
-        self._var_p = 0.0    # position variance per axis, m^2
-        self._cov_pv = 0.0   # position-velocity covariance per axis
-        self._var_v = 0.0    # velocity variance per axis, (m/s)^2
-        self._last_cov_t: Optional[float] = None
-
-    def _grow_covariance(self, msg: Imu, estimate) -> None:
-        t = estimate.t
-        dt = 0.0 if self._last_cov_t is None else t - self._last_cov_t
-        self._last_cov_t = t
-        if estimate.stationary:
-            self._var_v = 0.0
-            self._cov_pv = 0.0
-            return
-        if not (0.0 < dt < 1.0):
-            return
-        c = msg.linear_acceleration_covariance
-        accel_var = (c[0] + c[4] + c[8]) / 3.0  # isotropic, so the world rotation keeps it
-        if not accel_var > 0.0:
-            return
-        # Rectangle rule, like the position: v += a dt, p += v dt.
-        self._var_v += accel_var * dt * dt
-        self._cov_pv += self._var_v * dt
-        self._var_p += 2.0 * self._cov_pv * dt - self._var_v * dt * dt
 
     def _publish_estimate(self, msg: Imu, e, stamp) -> None:
         world = self._values['world_frame_id']
@@ -479,7 +325,7 @@ class EstimatorNode(Node):
         if self._pose_out.get_subscription_count():
             self._pose_out.publish(pose)
 
-        self._grow_covariance(msg, e)
+        self._covariance.grow(e.t, e.stationary, msg.linear_acceleration_covariance)
         if self._odom_out.get_subscription_count():
             self._publish_odom(msg, e, stamp, world, child, pose, orientation_cov)
         self._publish_tf_and_path(e, stamp, world, child, pose, px, py, pz, qw, qx, qy, qz)
@@ -491,7 +337,7 @@ class EstimatorNode(Node):
         odom.child_frame_id = child
         odom.pose.pose = pose.pose
         pose_cov = odom.pose.covariance
-        pose_cov[_POSITION_DIAGONAL] = self._var_p
+        pose_cov[_POSITION_DIAGONAL] = self._covariance.var_p
         pose_cov[_ROTATION_BLOCK] = orientation_cov
         vx, vy, vz = rotate_into_sensor(e.orientation, e.velocity)
         tw = odom.twist.twist
@@ -499,7 +345,7 @@ class EstimatorNode(Node):
         wx, wy, wz = (float(v) for v in e.angular_velocity)
         tw.angular.x, tw.angular.y, tw.angular.z = wx, wy, wz
         twist_cov = odom.twist.covariance
-        twist_cov[_POSITION_DIAGONAL] = self._var_v
+        twist_cov[_POSITION_DIAGONAL] = self._covariance.var_v
         twist_cov[_ROTATION_BLOCK] = msg.angular_velocity_covariance
         self._odom_out.publish(odom)
 
@@ -537,22 +383,8 @@ class EstimatorNode(Node):
 
     def _apply_correction(self, correction) -> None:
         """Move the kept path poses that the correction covers to their corrected positions."""
-        ts = np.asarray(correction.t, dtype=float)
-        positions = np.asarray(correction.position, dtype=float)
-        if ts.size == 0:
-            return
-        self.counters['corrections_applied'] += 1
-        first, last = ts[0], ts[-1]
-        tol = 1e-9 + 1e-12 * abs(last)
-        for t, entry in reversed(self._path):
-            if t > last + tol:
-                continue
-            if t < first - tol:
-                break
-            i = int(np.searchsorted(ts, t - tol))
-            if i < ts.size and abs(ts[i] - t) <= tol:
-                ep = entry.pose.position
-                ep.x, ep.y, ep.z = (float(v) for v in positions[i])
+        if apply_correction(self._path, correction, _set_pose_position):
+            self.counters['corrections_applied'] += 1
 
     def _publish_path(self) -> None:
         with self._lock:
@@ -574,10 +406,9 @@ class EstimatorNode(Node):
             self._since_path_sample = 0
             self._stationary = None
             self._last_estimate = None
-            self._pending_mag = None
-            self._last_stamp_ns = None
-            self._recent_steps_ns.clear()
-            self._reset_covariance()
+            self._mag.clear()
+            self._stamps.reset()
+            self._covariance.reset()
         self._publish_path()
         self.get_logger().info('reset: position and velocity zeroed, re-aligning')
         response.success = True
@@ -632,6 +463,11 @@ class EstimatorNode(Node):
 
     def _publish_diagnostics(self) -> None:
         publish_diagnostics(self, self._diag_out, self.diagnostics_status())
+
+
+def _set_pose_position(entry: PoseStamped, x: float, y: float, z: float) -> None:
+    p = entry.pose.position
+    p.x, p.y, p.z = x, y, z
 
 
 def make_executor(kind: str, context=None):

@@ -1,20 +1,12 @@
-"""Per-segment drift correction, when a motion ends in a stationary period.
+"""Per-segment drift correction, when a motion ends at rest (the true velocity is zero).
 
-A motion segment runs from the end of one rest to the start of the next, where the true
-velocity is zero again; whatever velocity the integration reached there is drift.
-
-1. Tilt drift: when the at-rest mean of the previous rest still applies (the sensor's gravity
-   direction turned by less than rest_memory_angle) and the segment had no turn, the estimate's
-   up now against its up when that rest ended shows at once how far the tilt drifted while
-   moving. Assumed to grow linearly from the segment start (a gyro-bias error), the gravity it
-   leaked, a_err = −g·φ(t) × ẑ = g·(−φ_y, φ_x, 0), is integrated where acceleration was and
-   removed; its rate refines the gyro bias. (A turn's tilt error comes from gyro scale and
-   misalignment, not from a bias drifting linearly in time: then only step 2 applies.)
-2. The residual velocity r left is removed in proportion to the integration time τ:
-   v_err(t) = r·τ(t)/τ_end, p_err = Σ v_err Δt (rectangle rule). For a constant acceleration
-   offset this is exact; for white noise it is the best linear estimate (a Brownian bridge).
-   With the cruise model τ only advances while acceleration is integrated, so the drift lands
-   on the pulses, not on the cruise between them.
+1. Tilt drift: if the previous rest's mean still applies (gravity turned by less than
+   rest_memory_angle) and the segment had no turn, the estimate's up now against its up then
+   is the tilt drift; grown linearly (a gyro-bias error), the gravity it leaked,
+   g·(−φ_y, φ_x, 0)·t/T, is integrated and removed, and its rate refines the gyro bias.
+2. The residual velocity r is removed in proportion to the integration time τ:
+   v_err = r·τ/τ_end, p_err = Σ v_err Δt (exact for a constant offset, the Brownian bridge
+   for white noise; with the cruise model the drift lands on the pulses).
 The live position jumps to the corrected one; the history's rows of the segment are replaced.
 """
 from __future__ import annotations

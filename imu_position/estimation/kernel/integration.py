@@ -1,16 +1,13 @@
 """Position: rectangle double integration, v += a·Δt, p += v·Δt, and what shapes it.
 
-* Look-back: motion is detected up to a window late, so the samples not integrated during the
-  last window are kept (ring LOOKBACK) and integrated at once when integration starts.
-* Cruise (motion_model cruise): between acceleration pulses a linear unit cruises, so the
-  velocity is held. A pulse whose largest velocity change stays below cruise_min_pulse was
-  noise or drift crossing the deadband: it is undone (velocity, position, segment rows).
-* Rail (rail_constraint): a linear unit moves along one line; once the pulses so far agree on
-  a direction u (RAIL_COLLINEAR of their energy on it), a pulse within 20° of ±u keeps only its
-  component along u. A turn forgets the line.
-* The segment: every integrated or held sample of a motion (t, dt, τ, position) is kept for
-  the drift correction when it ends (drift.py); τ, the integration time, advances only while
-  acceleration is integrated.
+* Look-back: motion is detected up to a window late; what was held back (ring LOOKBACK) is
+  integrated when integration starts.
+* Cruise: between pulses the velocity is held; a pulse whose largest velocity change stays
+  below cruise_min_pulse was noise crossing the deadband and is undone.
+* Rail: once the pulses agree on a line (RAIL_COLLINEAR of their energy), a pulse within 20°
+  of it keeps only its component along it; a turn forgets the line.
+* The segment (t, dt, τ, position) of a motion, for drift.py; τ, the integration time,
+  advances only while acceleration is integrated.
 """
 from __future__ import annotations
 

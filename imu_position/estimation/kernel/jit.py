@@ -1,17 +1,14 @@
 """How the kernel runs: compiled by numba, or interpreted by CPython, the same functions.
 
-njit(fn): numba's njit with the kernel's cache when numba imports and JIT is on
-(NUMBA_DISABLE_JIT unset), otherwise fn itself. interpreted(fn): fn run by CPython even where
-numba compiles (engine 'python'): the same code, with globals naming the interpreted versions
-of the kernel functions it calls. A kernel function that must differ when interpreted names
-its pure-Python version: the four below.
+njit(fn): numba's njit with the kernel's cache when numba imports with JIT on, otherwise fn.
+interpreted(fn): fn run by CPython where numba compiles (engine 'python'): its code, with
+globals naming the interpreted kernel functions it calls. A function that must differ when
+interpreted names its pure-Python version (py_pow, py_hypot, py_min, py_max below).
 
-The cache. numba re-compiles a cached function when its own file changes, not when a callee's
-file does (numba/numba#1833), and keeps the cache next to the source or under a name of its
-path, so an install tree recompiled from scratch. The kernel's cache is one directory per
-hash of all kernel sources, the same for every copy of the package: editing any kernel module
-recompiles everything, and a copy of the same sources (colcon's install tree) loads what
-another copy compiled. numba's own key (signature, CPU, numba and Python version) still applies.
+The cache: numba recompiles a cached function when its own file changes, not a callee's
+(numba/numba#1833), and ties the cache to the source path. Here it is one directory per hash
+of all kernel sources, for every copy of the package: an edit of any kernel module
+recompiles, and a copy of the same sources (an install tree) loads what another compiled.
 """
 from __future__ import annotations
 
@@ -185,31 +182,25 @@ def expected_compile_seconds() -> float:
         return DEFAULT_COMPILE_SECONDS
 
 
+KEEP_VERSIONS = 8            # each edit of the kernel makes a version
+
+
 def mark_ready(seconds: float, compiled: bool) -> None:
-    """After a warm-up: note that the cache is ready (and how long a compile took)."""
+    """After a warm-up: the cache is ready (a compile's duration noted); only the most
+    recently readied KEEP_VERSIONS versions are kept."""
+    import shutil
     try:
         with open(_marker(), 'w') as f:
             json.dump({'seconds': seconds}, f)
         if compiled:
             with open(os.path.join(cache_root(), 'last-compile.json'), 'w') as f:
                 json.dump({'seconds': seconds, 'kernel': SOURCE_HASH}, f)
-        _prune_old_versions()
     except OSError:
-        pass
-
-
-KEEP_VERSIONS = 8
-
-
-def _prune_old_versions() -> None:
-    """Keep the caches of the most recently readied kernel versions (each edit makes one)."""
-    root = cache_root()
-    versions = [d for d in glob.glob(os.path.join(root, '*')) if os.path.isdir(d)]
-    versions.sort(key=os.path.getmtime, reverse=True)
-    import shutil
+        return
+    versions = sorted((d for d in glob.glob(os.path.join(cache_root(), '*')) if os.path.isdir(d)),
+                      key=os.path.getmtime, reverse=True)
     for old in versions[KEEP_VERSIONS:]:
-        if os.path.basename(old) != SOURCE_HASH:
-            shutil.rmtree(old, ignore_errors=True)
+        shutil.rmtree(old, ignore_errors=True)
 
 
 # ---- what compiled code must do as CPython does -----------------------------------------------

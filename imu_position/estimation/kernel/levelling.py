@@ -1,33 +1,17 @@
 """Levelling at rest that estimates the accelerometer bias: a small Kalman filter.
 
-At rest the accelerometer reads m = R^T·g·ẑ + b (sensor frame; R the true attitude, b the
-accelerometer bias). At one attitude only m is seen, so a tilt error and the bias part
-perpendicular to gravity cannot be told apart: every filter that levels on the accelerometer
-ends up with a tilt error equal to that bias angle (about 1° for 15 mg). When the sensor turns
-between two rests, the gyro carries the attitude across the turn while the bias stays fixed in
-the sensor frame, so its world-frame projection moves and it becomes observable (a yaw turn
-reveals the horizontal bias, a roll or pitch its other components). This filter keeps that.
-
-State: u, the direction of gravity ("up") in the sensor frame, and b, the bias (sensor frame,
-m/s²). The measurement is exactly linear, m̄ = g·u + b + v, so the direction that one attitude
-cannot resolve (u and b moving together) stays exactly unobservable; an error-state form
-around the corrected attitude would make it look slightly observable after every correction
-and let the bias wander. Between rests the gyro turns u (u ← C·u, C the rotation the
-orientation filter integrated, sensor frame); b stays. The uncertainty of u grows
-perpendicular to it with the residual gyro bias over time, with the gyro's cross-axis errors
-in proportion to the angle turned, and with its scale error in proportion to the angle turned
-about horizontal axes (about the vertical a scale error only turns the heading). After each
-update the orientation estimate is turned about a horizontal world axis so that its up is u.
-
-Accelerometer scale and cross-axis errors are not a bias, but at one attitude they act like
-one, and what they add changes with the attitude: b is the bias *at the current attitude*,
-exact while the sensor only turns about gravity, with a random-walk step of
-accel_model_error per radian that the sensor-frame gravity moved between two rests.
-
-The measurement is the mean of a rest's trusted accelerometer samples; its noise is the white
-noise of that mean, measured from the samples themselves. One rest is one measurement: while
-the rest goes on its mean is refined and the update is redone from the state at its start.
-Parameters: g, accel_bias_prior, accel_model_error, acc_offset_time_constant (the horizon).
+At one attitude a tilt error and the accelerometer bias across gravity look the same; when the
+sensor turns between two rests the gyro carries the attitude across the turn while the bias
+stays in the sensor frame, so the bias becomes observable. State: u, gravity's direction in
+the sensor frame, and b, the bias (m/s²); measurement m̄ = g·u + b (a rest's trusted mean,
+exactly linear, so what one attitude cannot resolve stays exactly unobservable). Between rests
+u turns with the gyro and its uncertainty grows with the residual gyro bias, the gyro's
+cross-axis and scale errors; b takes a random-walk step of accel_model_error per radian that
+gravity moved in the sensor frame (scale and cross-axis errors act as a bias at one attitude).
+One rest is one measurement, re-solved from its start as its mean is refined; after each
+update the estimate is turned about a horizontal world axis so that its up is u.
+docs/estimator.md explains it at length. Parameters: g, accel_bias_prior, accel_model_error,
+acc_offset_time_constant (the averaging horizon).
 """
 from __future__ import annotations
 

@@ -1,18 +1,12 @@
-"""Orientation filters on quaternions: the paper's complementary filter, Mahony, Madgwick.
+"""Orientation filters on quaternions (ENU), with per-sample accelerometer and magnetometer
+weights in [0, 1] by which the step gates them.
 
-Each gets bias-corrected body rates, the accelerometer (any scale) and an optional
-magnetometer, plus per-sample correction weights in [0, 1] that the step uses to gate the
-accelerometer while the sensor accelerates. All work in ENU (frames.py).
-
-complementary: θ = α(θ + ω·Δt) + (1 − α)·θ_acc, on quaternions. The gyro step is the
-rectangle rule; the accelerometer step rotates the estimate about a horizontal world axis by
-(1 − α)·weight of the angle between the measured and the expected up (for small angles
-exactly the paper's per-angle blend, without Euler wrap or gimbal lock); the magnetometer
-step does the same about world +z, for heading only. time_constant τ > 0 replaces 1 − α by
-Δt / (τ + Δt). mahony: explicit complementary filter (proportional + integral feedback).
-madgwick: gradient descent for gravity, heading by a decoupled yaw step limited by β.
-REPLAY: no filter; the orientation is the one given for the sample (replayed_q), whatever a
-correction wrote before the filter's update (benchmarks/peers.py compares filters so).
+complementary: the paper's θ = α(θ + ω·Δt) + (1 − α)·θ_acc: the rectangle-rule gyro step, then
+a rotation about a horizontal world axis by (1 − α)·weight of the angle between measured and
+expected up (no Euler angles), and the same about world +z for the magnetometer's heading;
+time_constant τ > 0 makes 1 − α = Δt / (τ + Δt). mahony: proportional + integral feedback.
+madgwick: gradient descent for gravity, a decoupled yaw step limited by β. REPLAY: the given
+orientation of the sample (replayed_q), for comparing filters (benchmarks/peers.py).
 """
 from __future__ import annotations
 

@@ -1,7 +1,7 @@
 """Hamilton quaternions (w, x, y, z) on scalars; q rotates sensor vectors into the world.
 
 Functions take and return plain tuples of floats (what numba keeps in registers).
-estimation/quaternion.py offers them with a tuple-argument API, plus vectorised helpers.
+imu_position/quaternion.py offers them with a tuple-argument API, plus vectorised helpers.
 """
 from __future__ import annotations
 

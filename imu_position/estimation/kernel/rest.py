@@ -1,22 +1,15 @@
-"""What rests teach: the alignment, the gyro bias, the at-rest accelerometer mean and the
-world-frame offset; and the two corrections that follow from a quiet angular rate.
+"""What rests teach, and the corrections that follow from a quiet angular rate.
 
-* Alignment (alignment_time, assumed at rest): the attitude from the first sample at once,
-  then from the mean accelerometer (magnetometer), the mean gyro for the bias, |a| − g and
-  tilt leakage for the offset. A realignment (time going back, a long gap) starts it again.
-* At-rest mean: stationary samples at least one window old (so that the onset of a move
-  cannot enter it) feed the gyro bias, the at-rest accelerometer mean (the tilt reference
-  without the levelling filter, and the offset R·mean − g·ẑ) and the levelling filter.
-* Gyro bias in motion: a linear unit does not turn, so while the angular rate stays quiet
-  (rms below GYRO_QUIET_RATE for GYRO_QUIET_S) it is averaged in motion too, on samples one
-  window old (the start of a turn never enters the mean), like Fusion's offset algorithm.
-* Zero angular-rate update: after GYRO_QUIET_S of a quiet rate the gyro is not integrated,
-  so the residual bias cannot turn the estimate; the rate held back over the last window is
-  applied at once when a turn starts, so nothing of the turn is lost.
-* Re-levelling after a turn: turning moves the accelerometer bias that was absorbed into the
-  tilt at rest onto other world axes, where it looks like a constant acceleration; a turn
-  ends at rest or cruising, so one window after it the window-mean acceleration is that leak
-  and becomes the offset.
+* Alignment (alignment_time, assumed at rest): attitude from the mean accelerometer (and
+  magnetometer), gyro bias from the mean gyro, the offset from the rest.
+* At rest, samples one window old (a move's onset cannot enter) feed the gyro bias, the
+  at-rest accelerometer mean (tilt reference, offset R·mean − g·ẑ) and the levelling filter.
+* Gyro bias in motion: while the rate stays quiet (rms below GYRO_QUIET_RATE for
+  GYRO_QUIET_S), averaged on samples one window old, like Fusion's offset algorithm.
+* Zero angular-rate update: after GYRO_QUIET_S of a quiet rate the gyro is not integrated;
+  the rate held back over the last window is applied when a turn starts.
+* Re-levelling after a turn: a turn moves the bias absorbed into the tilt onto other world
+  axes; one window after it the window-mean acceleration is that leak: the new offset.
 """
 from __future__ import annotations
 

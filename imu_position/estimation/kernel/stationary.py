@@ -1,20 +1,9 @@
-"""The stationary detector: windowed acceleration magnitude and angular-rate energy.
-
-Per sample it receives the world-frame linear acceleration (gravity and the estimated offset
-removed) and the bias-corrected body rate. Over a sliding window of stationary_window seconds
-it computes
-
-  * |mean linear acceleration|   (m/s², a box low-pass: noise shrinks as 1/√N), and
-  * mean |ω|²                    (rad²/s², the angular-rate energy).
-
-A sample is *quiet* when the first is ≤ stationary_acc_threshold and the second ≤
-stationary_gyro_threshold². The detector declares *stationary* once it has been quiet for at
-least stationary_min_duration AND the caller says the motion may have stopped (`may_stop`: the
-step's speed test, which tells a pause from a cruise at constant velocity that looks just as
-quiet to an IMU). A quiet spell longer than stationary_timeout counts as stationary whatever
-the speed (a way out when the speed estimate has drifted). It leaves the stationary state at
-the first sample that is not quiet, so motion onsets are caught within a fraction of a window.
-The window's samples are ring WINDOW of the buffers.
+"""The stationary detector: over a sliding window (stationary_window, ring WINDOW) of the
+world-frame linear acceleration and the bias-corrected rate, |mean acceleration| (a box
+low-pass) and mean |ω|². Quiet: the first ≤ stationary_acc_threshold and the second ≤
+stationary_gyro_threshold². Stationary: quiet for stationary_min_duration and `may_stop` (the
+step's speed test, which tells a pause from a cruise), or quiet for stationary_timeout. It
+leaves the state at the first sample that is not quiet.
 """
 from __future__ import annotations
 

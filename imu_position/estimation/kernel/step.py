@@ -1,25 +1,15 @@
 """The per-sample step, composing the concerns; and the kernel's entry points.
 
-Per sample (ENU inside; frames.py converts the outputs):
-  1. input checks: a non-finite sample is rejected and counted; a zero or negative Δt (time
-     did not advance, or went back) re-aligns; a gap longer than gap_factor nominal periods
-     is counted and integrated with the nominal period, one longer than realign_gap re-aligns.
-  2. alignment (rest.py), then orientation: the filter (orientation.py) on the gyro minus its
-     bias; the accelerometer corrects the tilt only when it can be trusted (stationary, or
-     weighted by moving_accel_weight; never when | |a| − g | is large). While stationary the
-     tilt reference is the at-rest mean (samples one window old, so the onset of a move cannot
-     tilt the estimate), or the levelling filter's update (levelling.py).
-  3. linear acceleration: R·a − g·ẑ − offset (the offset: rest.py).
-  4. the stationary detector (stationary.py), with the speed test: the velocity gained in
-     acceleration pulses (between pulses a cruise adds only drift, which must not hide a stop).
-  5. conditioning: the deadband per axis (free model), the low-pass (published; integrated
-     only with integrate_filtered).
-  6. position (integration.py): zero velocity at rest, the drift correction when a motion ends
-     (drift.py), the cruise model's held velocity between pulses.
+Per sample, in ENU (frames.py converts the outputs): input checks (non-finite samples
+rejected; time not advancing or a long gap re-aligns; a gap integrated with the nominal
+period), alignment (rest.py), orientation (orientation.py; the accelerometer trusted only when
+stationary or by moving_accel_weight; levelling.py at rest), linear acceleration R·a − g·ẑ −
+offset, the stationary detector with the speed test (stationary.py), conditioning
+(lowpass.py), position (integration.py; drift.py when a motion ends).
 
-Entry points (Python calls only these): configure, start_state, update_one, run_rows; a
-step stops and returns GROW (a buffer is full) or RETUNE (the low-pass needs a design for
-out.retune_rate) before it changes anything, and Python calls it again.
+Entry points (Python calls only these): configure, start_state, update_one, run_rows. A step
+stops and returns GROW (a buffer is full) or RETUNE (the low-pass needs a design for
+lowpass.retune_rate) before it changes anything, and Python calls it again.
 """
 from __future__ import annotations
 
@@ -33,7 +23,7 @@ from imu_position.estimation.kernel import stationary as detector
 from imu_position.estimation.kernel.buffers import (GYRO_QUIET, HELD_RATE, HISTORY, LOOKBACK,
                                                     PENDING, PULSE_HISTORY, SEGMENT, WINDOW)
 from imu_position.estimation.kernel.choices import CRUISE, REPLAY
-from imu_position.estimation.kernel.drift import EV_CORRECTION, finish_motion
+from imu_position.estimation.kernel.drift import finish_motion
 from imu_position.estimation.kernel.frames import orientation_to_frame, vector_to_frame
 from imu_position.estimation.kernel.integration import (MAX_SEGMENT_SAMPLES, clear_segment,
                                                         end_pulse, hold, hold_back, integrate,
@@ -58,7 +48,7 @@ TURN_ACCEL_TOLERANCE = 0.01              # ... within 1 % of the at-rest magnitu
 OK, REJECTED, GROW, RETUNE, EVENT = range(5)
 CODE_EVENTS = 8
 CODE_STATIONARY = 256
-# event bits of a step: log lines for Python, and a correction
+# event bits of a step: log lines for Python (and drift.EV_CORRECTION)
 EV_LOG_NONFINITE, EV_LOG_DT, EV_LOG_GAP = 1, 2, 4
 EV_LOG = EV_LOG_NONFINITE | EV_LOG_DT | EV_LOG_GAP
 

@@ -1,0 +1,168 @@
+"""From a message stream to pipeline samples: times, stale stamps, magnetometer pairing, logs.
+
+Time: each sample's time is its stamp (integer nanoseconds relative to the first stamp, so no
+precision is lost to the epoch). A zero stamp means "unset": time then advances by
+constant_dt, or by the period inferred from earlier stamps, or from the arrival times.
+"""
+from __future__ import annotations
+
+import logging
+import time
+from collections import deque
+from typing import Optional
+
+MAG_HOLD_NS = 500_000_000   # a mag reading stamped up to 0.5 s ahead waits for its Imu sample
+
+
+class SampleClock:
+    """Turns header stamps into pipeline times (s), with a fallback for unset stamps.
+
+    Valid stamps map to (stamp_ns - epoch_ns) * 1e-9, exactly, so a stream stamped
+    1.7e9 s after the Unix epoch loses no resolution. A zero stamp advances the
+    time by constant_dt, else by the period inferred from earlier stamps, else by
+    the mean spacing of arrival times.
+    """
+
+    def __init__(self, constant_dt: float = 0.0):
+        self.constant_dt = constant_dt
+        self.epoch_ns: Optional[int] = None
+        self.last_t: Optional[float] = None
+        self.fallbacks = 0
+        self._stamp_period: Optional[float] = None    # EMA of valid stamp spacing
+        self._arrival_period: Optional[float] = None  # EMA of arrival spacing
+        self._last_arrival: Optional[float] = None
+        self._last_valid_t: Optional[float] = None
+
+    def fallback_dt(self) -> float:
+        if self.constant_dt > 0.0:
+            return self.constant_dt
+        if self._stamp_period is not None:
+            return self._stamp_period
+        if self._arrival_period is not None:
+            return self._arrival_period
+        return 0.0
+
+    def time_of(self, stamp_ns: int, arrival: float) -> float:
+        if self._last_arrival is not None:
+            gap = arrival - self._last_arrival
+            if gap > 0.0:
+                self._arrival_period = (gap if self._arrival_period is None
+                                        else self._arrival_period + 0.02 * (gap - self._arrival_period))
+        self._last_arrival = arrival
+        if stamp_ns > 0:
+            if self.epoch_ns is None:
+                # Continue seamlessly from any fallback-timed samples before this one.
+                ahead = 0.0 if self.last_t is None else self.last_t + self.fallback_dt()
+                self.epoch_ns = stamp_ns - int(round(ahead * 1e9))
+            t = (stamp_ns - self.epoch_ns) * 1e-9
+            if self._last_valid_t is not None:
+                step = t - self._last_valid_t
+                if 0.0 < step < 1.0:
+                    self._stamp_period = (step if self._stamp_period is None
+                                          else self._stamp_period + 0.02 * (step - self._stamp_period))
+            self._last_valid_t = t
+        else:
+            self.fallbacks += 1
+            t = 0.0 if self.last_t is None else self.last_t + self.fallback_dt()
+        self.last_t = t
+        return t
+
+
+class StampGate:
+    """Repeated or late stamps, and missed samples.
+
+    A stamp at or before the previous one by less than realign_gap is a duplicate or
+    out-of-order message: dropped (passed on, it would make the pipeline re-align and zero the
+    velocity mid-move). A larger step back is a new time base (a bag played again) and goes on
+    to re-align. Forward steps of more than 1.5 periods (the smallest recent step: losses only
+    make steps longer) count the samples missed (best-effort losses, gaps)."""
+
+    def __init__(self, history: int = 1024):
+        self.last_ns: Optional[int] = None
+        self._steps_ns: deque = deque(maxlen=history)
+        self.dropped = 0
+        self.missed = 0
+
+    def reset(self) -> None:
+        self.last_ns = None
+        self._steps_ns.clear()
+
+    def stale(self, stamp_ns: int, realign_gap_s: float) -> bool:
+        """True for a stamp to drop (counted in .dropped); counts missed samples."""
+        last = self.last_ns
+        if last is not None:
+            back = last - stamp_ns
+            if 0 <= back < realign_gap_s * 1e9:
+                self.dropped += 1
+                return True
+            step = -back
+            period = min(self._steps_ns) if self._steps_ns else 0
+            if period and step > 1.5 * period:
+                self.missed += int(round(step / period)) - 1
+            if step > 0:
+                self._steps_ns.append(step)
+        self.last_ns = stamp_ns
+        return False
+
+
+class MagnetometerPairing:
+    """The latest NEW magnetometer reading goes, once, with the next Imu sample whose stamp is
+    not older than the reading's (two topics have no mutual order: a reading can arrive before
+    the Imu message of its own sample)."""
+
+    def __init__(self, hold_ns: int = MAG_HOLD_NS):
+        self.hold_ns = hold_ns
+        self.attached = 0
+        self.clear()
+
+    def clear(self) -> None:
+        self._field = None
+        self._stamp_ns = 0
+
+    def offer(self, field, stamp_ns: int) -> None:
+        self._field = field
+        self._stamp_ns = stamp_ns
+
+    def take(self, stamp_ns: int):
+        """The reading for the Imu sample stamped stamp_ns, or None."""
+        field = self._field
+        if field is None or (stamp_ns > 0 and 0 < self._stamp_ns - stamp_ns <= self.hold_ns):
+            return None      # (a reading of a later sample waits for it)
+        self._field = None
+        self.attached += 1
+        return field
+
+
+class CoreLogBridge(logging.Handler):
+    """Forwards the core's `logging` records to another logger (the node's: .error, .warning,
+    .info), at most one line per message template every `throttle_s` seconds, so a stream full
+    of gaps cannot flood the log; suppressed lines are counted in the next one."""
+
+    def __init__(self, target_logger, throttle_s: float = 5.0):
+        super().__init__(level=logging.INFO)
+        self.target = target_logger
+        self.throttle_s = throttle_s
+        self._last: dict = {}
+        self.suppressed = 0
+
+    def emit(self, record: logging.LogRecord) -> None:
+        now = time.monotonic()
+        key = (record.levelno, record.msg)
+        last, skipped = self._last.get(key, (None, 0))
+        if last is not None and now - last < self.throttle_s:
+            self._last[key] = (last, skipped + 1)
+            self.suppressed += 1
+            return
+        self._last[key] = (now, 0)
+        try:
+            text = record.getMessage()
+        except Exception:  # a malformed record must not take the node down
+            text = str(record.msg)
+        if skipped:
+            text += f' ({skipped} similar lines suppressed)'
+        if record.levelno >= logging.ERROR:
+            self.target.error(text)
+        elif record.levelno >= logging.WARNING:
+            self.target.warning(text)
+        else:
+            self.target.info(text)

@@ -49,13 +49,14 @@ def with_faults(log):
     return ImuLog(t, g, a, m, log.sample_rate)
 
 
-def cases():
+def cases(load: bool = True):
+    """(name, log, params) of every case (with load False: logs None, for the names)."""
     from imu_position.cli.process import load_params
     from imu_position.io.logs import load_log
     from imu_position.simulation.simulate import simulate
     for name in SCENARIOS:
         for seed in (0, 1):
-            log = simulate(name, seed=seed).log
+            log = simulate(name, seed=seed).log if load else None
             yield f'{name}/{seed}/default', log, {}
             yield f'{name}/{seed}/free', log, {'motion_model': 'free'}
             if seed == 0:
@@ -71,11 +72,12 @@ def cases():
                                                       'motion_model': 'free',
                                                       'zupt_velocity_threshold': 0.0}
     gait = load_params(os.path.join(ROOT, 'config', 'estimator_gait.yaml'))
-    real = load_log(os.path.join(ROOT, 'test', 'data', 'ximu', 'straightLine.BIN'))
+    real_log = os.path.join(ROOT, 'test', 'data', 'ximu', 'straightLine.BIN')
+    real = load_log(real_log) if load else None
     yield 'straightLine/gait', real, gait
     yield 'straightLine/default', real, {}
     yield 'straightLine/gait_mag', real, dict(gait, use_magnetometer=True)
-    bad = with_faults(simulate('paper_bench', seed=0).log)
+    bad = with_faults(simulate('paper_bench', seed=0).log) if load else None
     yield 'faulty/default', bad, {}
     yield 'faulty/free_mag', bad, {'motion_model': 'free', 'use_magnetometer': True}
 

@@ -5,9 +5,10 @@
 estimator:
   ros__parameters:
     # --- estimation core
-    # implementation of the per-sample pipeline: compiled (numba, estimation/kernel.py; about 5x
-    # faster through update() and 30x through run_batch; the first process compiles it, about a
-    # minute, into numba's cache), python (the reference), or auto (compiled when numba imports,
+    # how the per-sample chain (estimation/kernel/) runs: compiled (numba; the first start after
+    # an install or a kernel change compiles it into numba's cache, about two minutes, and says
+    # so), python (the same functions interpreted by CPython, about 100x slower: installs
+    # without numba, or NUMBA_DISABLE_JIT=1), or auto (compiled when numba imports with JIT on,
     # else python; logged). Both give the same numbers. Start-up only one of auto, compiled,
     # python
     engine: "auto"

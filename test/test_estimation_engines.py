@@ -57,13 +57,13 @@ def assert_same_bits(a: dict, b: dict) -> None:
 
 @pytest.fixture(scope='module')
 def identity_cases():
-    return [(name, head(log, 19.0 if name.startswith('faulty') else CASE_SECONDS), params)
-            for name, log, params in pipeline_identity.cases()]
+    return {name: (head(log, 19.0 if name.startswith('faulty') else CASE_SECONDS), params)
+            for name, log, params in pipeline_identity.cases()}
 
 
-@pytest.mark.parametrize('index', range(44))
-def test_every_identity_case_on_both_engines(identity_cases, index):
-    name, log, params = identity_cases[index]
+@pytest.mark.parametrize('name', [name for name, _, _ in pipeline_identity.cases(load=False)])
+def test_every_identity_case_on_both_engines(identity_cases, name):
+    log, params = identity_cases[name]
     logging.getLogger('imu_position').setLevel(logging.ERROR)
     try:
         compiled = pipeline_identity.run_case(name, log, params, 'compiled')
@@ -71,10 +71,6 @@ def test_every_identity_case_on_both_engines(identity_cases, index):
     finally:
         logging.getLogger('imu_position').setLevel(logging.NOTSET)
     assert_same_bits(compiled, interpreted)
-
-
-def test_the_identity_cases_are_all_covered(identity_cases):
-    assert len(identity_cases) == 44
 
 
 def batch_outputs(log, params, corrected=False) -> dict:

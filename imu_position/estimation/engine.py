@@ -63,6 +63,7 @@ class Kernel:
         self.run_filter = entry(orientation.run_filter)
         self.detect = entry(stationary.detect)
         self.initial_attitude = entry(quaternion.initial_attitude)
+        self.rotate_rows = entry(quaternion.rotate_rows)
 
     def to_frame(self, frame: int, rows: np.ndarray) -> np.ndarray:
         """(K, 3) ENU rows in the world frame `frame` (a code), a new array."""
@@ -111,6 +112,7 @@ def warm_up(k: Kernel) -> float:
     k.to_frame(0, one)
     k.orientations_to_frame(0, np.zeros((1, 4)), np.zeros((1, 4)))
     k.initial_attitude(0.0, 0.0, 9.8, False, 0.0, 0.0, 0.0)
+    k.rotate_rows(np.zeros((1, 4)), one, np.zeros((1, 3)))
     filt, det, bufs = (kstate.single_record(name, True) for name in ('filter', 'detector',
                                                                       'buffers'))
     k.run_filter(filt, packed, np.zeros(1), one, one, one, False, 0, 1, np.zeros((1, 4)))

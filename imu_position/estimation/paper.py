@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from imu_position import quaternion as Q
 from imu_position.data import ImuLog
 from imu_position.estimation import engine as engines
 from imu_position.estimation.conditioning import deadband_array, lowpass_array
@@ -89,7 +88,8 @@ def run_paper(log: ImuLog, params=None, progress=None) -> BatchResult:
             progress(last, n)
         i = last + 1
     # 2. world acceleration minus gravity (ENU)
-    lin = Q.rotate_array(quat, accel)
+    lin = np.empty_like(accel)
+    kernel.rotate_rows(quat, np.ascontiguousarray(accel), lin)
     lin[:, 2] -= p['g']
     # 3. mean and trend removal over the whole record
     lin = np.ascontiguousarray(detrend(lin, t))

@@ -51,6 +51,14 @@ def q_rotate_inverse(w, x, y, z, vx, vy, vz):
 
 
 @njit
+def rotate_rows(q, v, out):
+    """Rows of v (N, 3) rotated by the rows of q (N, 4) into out (N, 3)."""
+    for i in range(q.shape[0]):
+        out[i, 0], out[i, 1], out[i, 2] = q_rotate(q[i, 0], q[i, 1], q[i, 2], q[i, 3], v[i, 0],
+                                                   v[i, 1], v[i, 2])
+
+
+@njit
 def q_from_rotvec(rx, ry, rz):
     """Rotation by |r| about r/|r| (the exact exponential map)."""
     angle = math.sqrt(rx * rx + ry * ry + rz * rz)

@@ -1,6 +1,7 @@
 """The package builds with colcon (ament_python) in a scratch workspace, and the install
 tree is what `ros2 run` / `ros2 launch` need: executables under lib/imu_position and the
-ament index marker, plus the shared config and launch files."""
+ament index marker, plus the shared config and launch files; the install warmed the
+estimator's kernel, so a first start from the install tree does not compile it."""
 import os
 import shutil
 import subprocess
@@ -40,7 +41,8 @@ def test_colcon_build_installs_executables_and_ament_index(tmp_path):
     env.pop('COLCON_PREFIX_PATH', None)
     result = subprocess.run(
         [colcon, '--log-base', str(tmp_path / 'log'), 'build', '--base-paths', str(tmp_path / 'src'),
-         '--build-base', str(tmp_path / 'build'), '--install-base', str(tmp_path / 'install')],
+         '--build-base', str(tmp_path / 'build'), '--install-base', str(tmp_path / 'install'),
+         '--event-handlers', 'console_direct+'],
         cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     assert 'Finished <<< imu_position' in result.stdout, result.stdout[-2000:]
@@ -56,3 +58,23 @@ def test_colcon_build_installs_executables_and_ament_index(tmp_path):
     # the installed driver module is the package's own code, importable from the install tree
     site = list(install.glob('lib/python3*/site-packages/imu_position/nodes/driver.py'))
     assert site, 'imu_position package not installed into site-packages'
+    site_packages = site[0].parents[2]
+    build_log = result.stdout + result.stderr     # (console_direct+: the setup.py's output)
+    assert f'warming the estimator kernel of {site_packages}' in build_log, build_log[-2000:]
+    from imu_position.estimation.kernel import jit
+    if not jit.JIT:
+        return
+    assert 'estimator kernel ready' in build_log, build_log[-2000:]
+    # a process of the install tree (another path than this checkout) loads it, compiling nothing
+    code = ('import logging, imu_position; logging.basicConfig(level=logging.INFO)\n'
+            'from imu_position.estimation.kernel import jit, step\n'
+            'from imu_position.estimation.pipeline import PositionPipeline\n'
+            'PositionPipeline()\n'
+            'print(imu_position.__file__, jit.cache_is_ready(), '
+            'sum(step.update_one.stats.cache_misses.values()))')
+    run = subprocess.run([sys.executable, '-c', code], cwd=tmp_path, capture_output=True,
+                         text=True, timeout=120, env=dict(env, PYTHONPATH=str(site_packages)))
+    assert run.returncode == 0, run.stderr
+    where, ready, misses = run.stdout.split()
+    assert where.startswith(str(site_packages)) and ready == 'True' and misses == '0'
+    assert 'compiling' not in run.stderr and 'loading the compiled estimator kernel' in run.stderr

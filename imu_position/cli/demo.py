@@ -187,7 +187,6 @@ def run_pipeline(source: str, kind: str = 'driver', params_file: Optional[str] =
     from imu_position.nodes.estimator import EstimatorNode
 
     params_file = params_file or package_file(ESTIMATOR_YAML)
-    stop = threading.Event()
     run = NodeRun(source=source)
     t_created = time.monotonic()
     estimator = EstimatorNode(context=context, parameter_overrides=_estimator_overrides(
@@ -202,99 +201,37 @@ def run_pipeline(source: str, kind: str = 'driver', params_file: Optional[str] =
         recorder = Recorder(collector_node, bag, topics=OUTPUT_TOPICS, qos_depth=100000)
     queue = (estimator.get_parameter('input_queue_depth').value
              if estimator.has_parameter('input_queue_depth') else 5)  # 5: sensor-data QoS
-    window = max(1, min(window or queue // 2, queue - 1))
-    run.window = window
+    run.window = window = max(1, min(window or queue // 2, queue - 1))
     executor = _make_executor(executor_kind, context)
     executor.add_node(estimator)
     executor.add_node(collector_node)
     consumed = lambda: estimator.counters['imu_messages']  # noqa: E731
-    gate_timeouts = [0]
     producer = None
-    player = None
-    player_thread = None
-    no_subscribers = threading.Event()
     try:
         # Outputs first: the collector must hear the estimator before any data flows.
-        deadline = time.monotonic() + 10.0
-        while time.monotonic() < deadline:
-            if recorder is not None:
-                recorder.poll_topics()
-            if collector.pose_sub.get_publisher_count() >= 1 and (
-                    recorder is None or len(recorder.subscriptions) == len(OUTPUT_TOPICS)):
-                break
-            executor.spin_once(timeout_sec=0.01)
-        if kind == 'driver':
-            producer = _make_paced_driver(source, context, window, rate_factor)
-            sent = lambda: producer.status.counts.get('published_imu', 0)  # noqa: E731
-            done = producer.done.is_set
-        elif kind == 'bag':
-            from imu_position.cli.play import BagPlayer
-            producer = rclpy.create_node('demo_player', context=context)
-            topics = ['/imu/data_raw', '/imu/mag']
-            counts = {}
-
-            def flow(_published):
-                n = counts['player'].counts['/imu/data_raw']
-                if not _wait_gate(consumed, n - window, stop, 2.0):
-                    gate_timeouts[0] += 1
-            player = BagPlayer(producer, source, rate=rate_factor, topics=topics,
-                               flow=flow if rate_factor == 0 else None)
-            counts['player'] = player
-            sent = lambda: player.counts['/imu/data_raw']  # noqa: E731
-            finished = threading.Event()
-
-            def play():
-                try:
-                    if player.wait_for_subscribers(['/imu/data_raw'], count=2, timeout=10.0):
-                        player.play()
-                    else:
-                        no_subscribers.set()
-                finally:
-                    finished.set()
-            player_thread = threading.Thread(target=play, name='demo-player', daemon=True)
-            done = finished.is_set
-        else:
-            raise ValueError(kind)
-        if kind == 'driver':
-            executor.add_node(producer)
+        _wait_for_outputs(executor, collector, recorder)
+        producer = _Producer(kind, source, context, window, rate_factor, consumed)
+        producer.start(executor)
         started = time.monotonic()
         log(f'nodes up in {started - t_created:.1f} s')
+        producer.play()
         deadline = started + timeout
-        if player_thread is not None:
-            # the player waits for both subscribers (estimator, collector) itself
-            player_thread.start()
-        while not done():
+        while not producer.done():
             if time.monotonic() > deadline:
                 raise InputError(f'{source}: replay did not finish within {timeout:g} s')
             executor.spin_once(timeout_sec=0.02)
-        if no_subscribers.is_set():
+        if producer.no_subscribers.is_set():
             raise InputError(f'{source}: the estimator never subscribed to /imu/data_raw')
         run.wall_s = time.monotonic() - started
-        run.sent = sent()
-        # Let the last messages land: the estimator takes the rest, the collector gets
-        # every pose and a path republished after the last estimate (the estimator
-        # republishes it every path_publish_period).
-        settle = time.monotonic() + 15.0   # ends as soon as everything is in
-        paths_before = None
-        while time.monotonic() < settle:
-            executor.spin_once(timeout_sec=0.02)
-            if paths_before is None:
-                if (consumed() >= run.sent
-                        and len(collector.poses) >= estimator.counters['estimates']):
-                    paths_before = collector.path_count
-            elif collector.path_count > paths_before and (
-                    recorder is None or recorder.counts.get('/pose', 0) >= len(collector.poses)):
-                break       # a path published after the last estimate: complete
+        run.sent = producer.sent()
+        _settle(executor, run, consumed, estimator, collector, recorder)
         run.received = consumed()
         run.estimates = estimator.counters['estimates']
-        run.gate_timeouts = gate_timeouts[0] + (
-            producer.status.counts.get('pace_timeouts', 0) if kind == 'driver' else 0)
+        run.gate_timeouts = producer.gate_timeouts()
     finally:
-        stop.set()
-        if player_thread is not None and player_thread.is_alive():
-            player.stop()
-            player_thread.join(timeout=5)
-        for node in (producer, collector_node, estimator):
+        if producer is not None:
+            producer.stop()
+        for node in (producer and producer.node, collector_node, estimator):
             if node is None:
                 continue
             try:
@@ -306,7 +243,116 @@ def run_pipeline(source: str, kind: str = 'driver', params_file: Optional[str] =
         if bag is not None:
             bag.close()
             run.recorded = dict(recorder.counts)
+    _collected_into(run, collector)
+    if record:
+        log(f'recorded {record}: ' + ', '.join(f'{t} {n}' for t, n in run.recorded.items()))
+    log(f'{os.path.basename(source.rstrip("/"))}: {run.sent} samples sent, {run.received} taken '
+        f'by the estimator, {run.lost} lost, {run.wall_s:.1f} s wall '
+        f'({run.sent / max(run.wall_s, 1e-9):.0f} samples/s, {run.window} in flight)')
+    return run
 
+
+class _Producer:
+    """What publishes the samples: the driver node replaying a log (kind 'driver'), or
+    imu-position play's BagPlayer in a thread of its own (kind 'bag'); paced by the
+    estimator's consumption when rate_factor is 0."""
+
+    def __init__(self, kind: str, source: str, context, window: int, rate_factor: float,
+                 consumed: Callable[[], int]):
+        import rclpy
+        self.kind = kind
+        self.no_subscribers = threading.Event()
+        self._stop = threading.Event()
+        self._flow_timeouts = 0
+        self.player = self._thread = None
+        if kind == 'driver':
+            self.node = _make_paced_driver(source, context, window, rate_factor)
+            self.sent = lambda: self.node.status.counts.get('published_imu', 0)
+            self.done = self.node.done.is_set
+        elif kind == 'bag':
+            from imu_position.cli.play import BagPlayer
+            self.node = rclpy.create_node('demo_player', context=context)
+
+            def flow(_published):
+                n = self.player.counts['/imu/data_raw']
+                if not _wait_gate(consumed, n - window, self._stop, 2.0):
+                    self._flow_timeouts += 1
+            try:
+                self.player = BagPlayer(self.node, source, rate=rate_factor,
+                                        topics=['/imu/data_raw', '/imu/mag'],
+                                        flow=flow if rate_factor == 0 else None)
+            except BaseException:
+                self.node.destroy_node()
+                raise
+            self.sent = lambda: self.player.counts['/imu/data_raw']
+            finished = threading.Event()
+
+            def play():
+                try:
+                    if self.player.wait_for_subscribers(['/imu/data_raw'], count=2, timeout=10.0):
+                        self.player.play()
+                    else:
+                        self.no_subscribers.set()
+                finally:
+                    finished.set()
+            self._thread = threading.Thread(target=play, name='demo-player', daemon=True)
+            self.done = finished.is_set
+        else:
+            raise ValueError(kind)
+
+    def start(self, executor) -> None:
+        if self.kind == 'driver':
+            executor.add_node(self.node)
+
+    def play(self) -> None:
+        if self._thread is not None:
+            # the player waits for both subscribers (estimator, collector) itself
+            self._thread.start()
+
+    def gate_timeouts(self) -> int:
+        if self.kind == 'driver':
+            return self._flow_timeouts + self.node.status.counts.get('pace_timeouts', 0)
+        return self._flow_timeouts
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None and self._thread.is_alive():
+            self.player.stop()
+            self._thread.join(timeout=5)
+
+
+def _wait_for_outputs(executor, collector, recorder, seconds: float = 10.0) -> None:
+    """Until the collector (and the recorder, if any) hear the estimator's outputs."""
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        if recorder is not None:
+            recorder.poll_topics()
+        if collector.pose_sub.get_publisher_count() >= 1 and (
+                recorder is None or len(recorder.subscriptions) == len(OUTPUT_TOPICS)):
+            break
+        executor.spin_once(timeout_sec=0.01)
+
+
+def _settle(executor, run: NodeRun, consumed, estimator, collector, recorder,
+            seconds: float = 15.0) -> None:
+    """Let the last messages land: the estimator takes the rest, the collector gets every
+    pose and a path republished after the last estimate (the estimator republishes it every
+    path_publish_period). Ends as soon as everything is in."""
+    settle = time.monotonic() + seconds
+    paths_before = None
+    while time.monotonic() < settle:
+        executor.spin_once(timeout_sec=0.02)
+        if paths_before is None:
+            if (consumed() >= run.sent
+                    and len(collector.poses) >= estimator.counters['estimates']):
+                paths_before = collector.path_count
+        elif collector.path_count > paths_before and (
+                recorder is None or recorder.counts.get('/pose', 0) >= len(collector.poses)):
+            break       # a path published after the last estimate: complete
+
+
+def _collected_into(run: NodeRun, collector) -> None:
+    """The collected poses, path and stationary changes into run, times from the first stamp."""
     first = collector.first_raw_ns
     if first is None and collector.poses:
         first = collector.poses[0][0]
@@ -329,12 +375,6 @@ def run_pipeline(source: str, kind: str = 'driver', params_file: Optional[str] =
         dt = np.diff(run.pose_t)
         dt = dt[dt > 0]
         run.sample_rate = float(1.0 / np.median(dt)) if len(dt) else 0.0
-    if record:
-        log(f'recorded {record}: ' + ', '.join(f'{t} {n}' for t, n in run.recorded.items()))
-    log(f'{os.path.basename(source.rstrip("/"))}: {run.sent} samples sent, {run.received} taken '
-        f'by the estimator, {run.lost} lost, {run.wall_s:.1f} s wall '
-        f'({run.sent / max(run.wall_s, 1e-9):.0f} samples/s, {run.window} in flight)')
-    return run
 
 
 def _make_executor(kind: str, context):

@@ -206,10 +206,8 @@ def test_parameter_changes_mid_run_apply_without_restart():
     expect = truth['position'][-1][[1, 0, 2]] * np.array([1, 1, -1])
     assert np.linalg.norm(last.position - expect) < 0.02
     # the orientation did not jump when the filter type changed (compare in ENU)
-    from imu_position.estimation.kernel.choices import NED
-    from imu_position.estimation.kernel.frames import orientation_from_frame
-    from imu_position.estimation.kernel.jit import interpreted
-    q_after = interpreted(orientation_from_frame)(NED, *outs[half + 1].orientation)
+    from imu_position.estimation.kernel.frames import Q_ENU_TO_NED
+    q_after = Q.normalize(Q.multiply(Q.conjugate(Q_ENU_TO_NED), tuple(outs[half + 1].orientation)))
     assert math.degrees(Q.angle_between(q_after, tuple(outs[half].orientation))) < 0.1
 
 

@@ -21,7 +21,6 @@ from imu_position.data import ImuLog
 from imu_position.estimation import engine as engines
 from imu_position.estimation.conditioning import deadband_array, lowpass_array
 from imu_position.estimation.config import ESTIMATOR_PARAMETERS, cross_check
-from imu_position.estimation.integration import double_integrate, sample_steps
 from imu_position.estimation.kernel.choices import NED, WORLD_FRAMES
 from imu_position.estimation.kernel.frames import C_ENU_TO_NED
 from imu_position.estimation.results import BatchResult
@@ -61,7 +60,8 @@ def run_paper(log: ImuLog, params=None, progress=None) -> BatchResult:
         first_good = int(np.argmax(~bad))
         good_idx[:first_good] = first_good
         gyro, accel = gyro[good_idx], accel[good_idx]
-    dt = sample_steps(t)
+    dt = np.zeros_like(t)       # Δt per sample, the first one's 0 (nothing integrated yet)
+    dt[1:] = np.diff(t)
     dt[dt < 0] = 0.0
 
     # 1. the complementary filter on every sample (the kernel's, without gating or bias)
@@ -107,7 +107,8 @@ def run_paper(log: ImuLog, params=None, progress=None) -> BatchResult:
     # 5. zero the acceleration while stationary
     acc[stationary] = 0.0
     # 6. rectangle double integration
-    vel, pos = double_integrate(acc, dt)
+    vel = 0.0 + np.cumsum(acc * dt.reshape(-1, 1), axis=0)
+    pos = 0.0 + np.cumsum(vel * dt.reshape(-1, 1), axis=0)
     if progress is not None:
         progress(n, n)
     if frame == NED:

@@ -1,15 +1,14 @@
 """The streaming estimator: one ImuSample in, one Estimate out, causally.
 
-PositionPipeline holds one kernel state (estimation/state.py) and calls the kernel's entry
-points (kernel/step.py: the per-sample chain, in ENU, outputs in the selected frame) on the
-engine the parameter `engine` selects (estimation/engine.py). Python handles what the kernel
-stops for: a full buffer (grown here), a low-pass design (scipy), the log lines, building an
-update()'s SegmentCorrection. run_rows streams blocks of samples at batch speed;
-estimation/batch.py's run_batch is one run_rows over a whole log.
+PositionPipeline holds one kernel state (state.py) and calls the kernel's entry points
+(kernel/step.py) on the engine the parameter `engine` selects (engine.py). Python does what
+the kernel stops for: a full buffer, a low-pass design (scipy), log lines, building an
+update()'s SegmentCorrection. run_rows streams blocks at batch speed (run_batch: batch.py).
 """
 from __future__ import annotations
 
 import math
+from collections import namedtuple
 from typing import Callable, Optional
 
 import numpy as np
@@ -69,19 +68,7 @@ def mag_arguments(mag, finite: bool) -> tuple:
     return 2, 0.0, 0.0, 0.0
 
 
-class _FilterView:
-    """pipe.filter: the filter's name and attitude (ENU), read-only."""
-
-    def __init__(self, pipe: 'PositionPipeline'):
-        self._pipe = pipe
-
-    @property
-    def name(self) -> str:
-        return self._pipe.params['filter_type']
-
-    @property
-    def q(self) -> tuple:
-        return tuple(self._pipe._filter_q.tolist())
+FilterState = namedtuple('FilterState', 'name q')   # pipe.filter: filter_type, attitude (ENU)
 
 
 class PositionPipeline:
@@ -112,7 +99,6 @@ class PositionPipeline:
         last[13] = 0.0
         self._estimate = self._rec.out.estimate      # views: update() reads them every sample
         self._filter_q = self._rec.filter.q
-        self.filter = _FilterView(self)
         self._configure(self.params, initial=True)
         self._kernel.start_state(self._state.arg)
 
@@ -177,6 +163,8 @@ class PositionPipeline:
     position = property(lambda self: self._rec.motion.pos.tolist(), doc='m, world (ENU)')
     velocity = property(lambda self: self._rec.motion.vel.tolist(), doc='m/s, world (ENU)')
     stationary = property(lambda self: bool(self._rec.motion.stationary))
+    filter = property(lambda self: FilterState(self.params['filter_type'],
+                                               tuple(self._filter_q.tolist())))
     aligned = property(lambda self: bool(self._rec.align.aligned))
 
     # ---- buffers and redesigns -------------------------------------------------------------

@@ -1,5 +1,5 @@
-"""What the estimator returns: an Estimate per sample, a SegmentCorrection when a motion is
-corrected, a BatchResult for a whole log. Arrays in the world frame the parameters select."""
+"""What the estimator returns (world frame as the parameters select): an Estimate per sample,
+a SegmentCorrection when a motion is corrected, a BatchResult for a whole log."""
 from __future__ import annotations
 
 from dataclasses import dataclass, field

@@ -100,14 +100,12 @@ class KernelState:
     def packed_parameters(self, values: dict):
         """The parameters record of `values` (the validated set), as an entry point takes it
         (`[0]` is the record)."""
+        packed = [packed_value(spec, values[spec.name]) for spec in ESTIMATOR_PARAMETERS]
         if self.compiled:
-            arr = np.zeros(1, PARAMETERS)
-            for spec in ESTIMATOR_PARAMETERS:
-                arr[0][spec.name] = packed_value(spec, values[spec.name])
-            return arr
+            return np.array([tuple(packed)], PARAMETERS)
         rec = python_record(PARAMETERS)
-        for spec in ESTIMATOR_PARAMETERS:
-            setattr(rec, spec.name, packed_value(spec, values[spec.name]))
+        for name, value in zip(PARAMETERS.names, packed):
+            setattr(rec, name, value)
         return [rec]
 
     def set_parameters(self, packed) -> None:

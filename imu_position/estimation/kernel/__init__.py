@@ -10,13 +10,11 @@ One module per concern (the layout of x-io's Fusion), each with the record of it
   stationary   the windowed stationary detector
   lowpass      the streaming Butterworth sections, the deadband
   buffers      the rings and linear buffers (one float64 array, grown by Python)
-  rest         what rests teach: alignment, gyro bias, at-rest mean and offset, zero-rate
-               update, re-levelling after a turn
+  rest         alignment, gyro bias, at-rest mean and offset, zero-rate update, re-levelling
   integration  position: integration, look-back, cruise pulses, the rail, the segment
   drift        a segment's drift correction when a motion ends
   step         the step that composes them; update_one and run_rows, the entry points
 
-This package imports numba only in jit (and the modules that use it); choices imports nothing.
-The Python side (records allocated and parameters packed, buffers grown, the low-pass designed)
-is estimation/state.py and estimation/pipeline.py.
+The Python side (records allocated, parameters packed, buffers grown, the low-pass designed)
+is estimation/state.py and pipeline.py; choices.py imports nothing (config.py uses it).
 """

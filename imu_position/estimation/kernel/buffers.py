@@ -1,7 +1,6 @@
-"""The kernel's buffers: blocks of rows of one float64 array B (one argument for Python to
-pass), rings (FIFO) and linear ones, with their offsets, capacities, heads and counts in the
-BUFFERS record. A step never overflows one: when one is full it returns before touching any
-state, Python doubles it (estimation/pipeline.py) and calls again.
+"""The kernel's buffers, rings (FIFO) and linear ones: blocks of rows of one float64 array B
+(offsets, capacities, heads, counts in the BUFFERS record). A step never overflows one: when
+one is full it returns before touching any state, Python doubles it and calls again.
 """
 from __future__ import annotations
 

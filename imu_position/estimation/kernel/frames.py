@@ -1,9 +1,6 @@
-"""World frames: everything is computed in ENU (x East, y North, z Up: gravity's specific
-force along +z, magnetic north along +y); NED outputs are converted here, the only place.
-
-C_ENU_TO_NED maps East -> y, North -> x, Up -> -z and keeps the "sensor x projects onto world
-+x" heading convention, so both frames share the yaw-zero start: v_ned = C v_enu,
-q_ned = c ⊗ q_enu with c the quaternion of C.
+"""World frames: everything is computed in ENU (x East, y North, z Up); NED outputs are
+converted here, the only place: v_ned = C v_enu, q_ned = c ⊗ q_enu (c the quaternion of C),
+C mapping East -> y, North -> x, Up -> -z (both frames share the yaw-zero start).
 """
 from __future__ import annotations
 
@@ -29,16 +26,6 @@ def orientation_to_frame(frame, w, x, y, z):
     if frame == NED:
         c = Q_ENU_TO_NED
         m = q_mul(c[0], c[1], c[2], c[3], w, x, y, z)
-        return q_normalize(m[0], m[1], m[2], m[3])
-    return w, x, y, z
-
-
-@njit
-def orientation_from_frame(frame, w, x, y, z):
-    """Inverse of orientation_to_frame: a `frame` orientation back to ENU."""
-    if frame == NED:
-        c = Q_ENU_TO_NED
-        m = q_mul(c[0], -c[1], -c[2], -c[3], w, x, y, z)
         return q_normalize(m[0], m[1], m[2], m[3])
     return w, x, y, z
 

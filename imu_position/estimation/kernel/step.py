@@ -192,65 +192,18 @@ def step(s, win, pending, lookback, quiet_buf, held, hist, seg, dph, t, gx, gy, 
          az, mag_state, mx, my, mz):
     """One sample. mag_state: 0 none, 1 a reading, 2 a rejected (non-finite) reading.
     Returns a status; the outputs in s.out, events in s.out.events."""
-    out, p, st = s.out, s.params, s.stats
-    out.events = 0
-    finite = math.isfinite(t + gx + gy + gz + ax + ay + az)
-    # -- what needs Python, before anything changes --
-    if finite:
-        k = growth_needed(s, win, pending, lookback, quiet_buf, held, hist, seg, dph)
-        if k >= 0:
-            s.buffers.grow = k
-            return GROW
-        if s.align.aligned and not s.lowpass.retune_done and retune_needed(s, t):
-            return RETUNE
-    s.lowpass.retune_done = False
-
-    st.samples += 1
-    if not finite:
-        st.rejected_nonfinite += 1
-        if st.rejected_nonfinite == 1 or st.rejected_nonfinite % 1000 == 0:
-            out.events |= EV_LOG_NONFINITE
-        out.t = t
-        return REJECTED
+    status = admit(s, win, pending, lookback, quiet_buf, held, hist, seg, dph, t, gx, gy, gz,
+                   ax, ay, az, mag_state)
+    if status != OK:
+        return status
     has_mag = mag_state == 1
-    if mag_state == 2:
-        st.rejected_mag_nonfinite += 1
-    st.accepted += 1
-    g = p.g
+    p, m = s.params, s.motion
     use_mag = has_mag and p.use_magnetometer
-    inp, m, b = s.input, s.motion, s.buffers
-
-    out.t = t
-    out.a[:] = 0.0
-    if not s.align.aligned:
-        rest.align(s, ax, ay, az, has_mag, mx, my, mz, t)
-        output(s, hist, t, gx, gy, gz)
+    handled, dt = time_step(s, hist, t, gx, gy, gz, ax, ay, az, has_mag, mx, my, mz)
+    if handled:
         return OK
-    dt = t - inp.t_prev
-    inp.dt = dt
-    if dt <= 0.0:
-        st.dt_resets += 1
-        out.events |= EV_LOG_DT
-        rest.realign(s, ax, ay, az, has_mag, mx, my, mz, t)
-        output(s, hist, t, gx, gy, gz)
-        return OK
-    if inp.dt_nominal == 0.0:
-        inp.dt_nominal = dt        # (the low-pass was designed by Python: RETUNE)
-    elif dt > p.gap_factor * inp.dt_nominal:
-        st.gaps += 1
-        out.events |= EV_LOG_GAP
-        if dt > p.realign_gap:
-            rest.realign(s, ax, ay, az, has_mag, mx, my, mz, t)
-            output(s, hist, t, gx, gy, gz)
-            return OK
-        dt = inp.dt_nominal
-    else:
-        inp.dt_nominal += 0.01 * (dt - inp.dt_nominal)
-    inp.t_prev = t
     bias = s.bias.gyro
-
-    # -- alignment: assumed at rest; average, then set attitude, bias and offset --
-    if s.align.active:
+    if s.align.active:       # assumed at rest: average, then attitude, bias and offset
         rest.accumulate_alignment(s.align, gx, gy, gz, ax, ay, az, has_mag, mx, my, mz)
         if t >= s.align.until:
             rest.finish_alignment(s, t)
@@ -259,12 +212,107 @@ def step(s, win, pending, lookback, quiet_buf, held, hist, seg, dph, t, gx, gy, 
                           use_mag, mx, my, mz, dt, 1.0, 1.0)
         output(s, hist, t, gx - bias[0], gy - bias[1], gz - bias[2])
         return OK
-
-    # -- orientation --
     wx = gx - bias[0]
     wy = gy - bias[1]
     wz = gz - bias[2]
-    lev = s.levelling
+    was_stationary = m.stationary
+    q = orient(s, held, t, dt, wx, wy, wz, ax, ay, az, use_mag, mx, my, mz)
+    # linear acceleration (ENU)
+    fx, fy, fz = q_rotate(q[0], q[1], q[2], q[3], ax, ay, az)
+    if p.acc_offset_estimation:
+        o = s.bias.acc_offset
+        o0, o1, o2 = o[0], o[1], o[2]
+    else:
+        o0 = o1 = o2 = 0.0
+    cx, cy, cz = fx - o0, fy - o1, fz - p.g - o2
+    still, cx, cy, cz, speed, accelerating = detect_motion(s, win, lookback, t, dt, cx, cy, cz,
+                                                           wx, wy, wz)
+    ap0, ap1, ap2, ai0, ai1, ai2 = condition(s, cx, cy, cz)
+    if still:
+        at_rest(s, pending, lookback, seg, hist, dph, t, dt, gx, gy, gz, ax, ay, az, ai0, ai1,
+                ai2, was_stationary)
+    else:
+        in_motion(s, lookback, quiet_buf, seg, dph, t, dt, gx, gy, gz, ai0, ai1, ai2,
+                  was_stationary, speed, accelerating)
+    m.stationary = still
+    out = s.out.a
+    out[0] = ap0
+    out[1] = ap1
+    out[2] = ap2
+    output(s, hist, t, wx, wy, wz)
+    return OK
+
+
+@njit
+def admit(s, win, pending, lookback, quiet_buf, held, hist, seg, dph, t, gx, gy, gz, ax, ay, az,
+          mag_state):
+    """First what needs Python, before anything changes (GROW, RETUNE); then the sample is
+    counted, and REJECTED when not finite."""
+    out, st = s.out, s.stats
+    out.events = 0
+    finite = math.isfinite(t + gx + gy + gz + ax + ay + az)
+    if finite:
+        k = growth_needed(s, win, pending, lookback, quiet_buf, held, hist, seg, dph)
+        if k >= 0:
+            s.buffers.grow = k
+            return GROW
+        if s.align.aligned and not s.lowpass.retune_done and retune_needed(s, t):
+            return RETUNE
+    s.lowpass.retune_done = False
+    st.samples += 1
+    if not finite:
+        st.rejected_nonfinite += 1
+        if st.rejected_nonfinite == 1 or st.rejected_nonfinite % 1000 == 0:
+            out.events |= EV_LOG_NONFINITE
+        out.t = t
+        return REJECTED
+    if mag_state == 2:
+        st.rejected_mag_nonfinite += 1
+    st.accepted += 1
+    return OK
+
+
+@njit
+def time_step(s, hist, t, gx, gy, gz, ax, ay, az, has_mag, mx, my, mz):
+    """(handled, Δt): the sample's step, the nominal one over a gap; handled when the sample
+    (re-)aligned instead (the first one, time not advancing, a gap beyond realign_gap)."""
+    p, inp, st, out = s.params, s.input, s.stats, s.out
+    out.t = t
+    out.a[:] = 0.0
+    if not s.align.aligned:
+        rest.align(s, ax, ay, az, has_mag, mx, my, mz, t)
+        output(s, hist, t, gx, gy, gz)
+        return True, 0.0
+    dt = t - inp.t_prev
+    inp.dt = dt
+    if dt <= 0.0:
+        st.dt_resets += 1
+        out.events |= EV_LOG_DT
+        rest.realign(s, ax, ay, az, has_mag, mx, my, mz, t)
+        output(s, hist, t, gx, gy, gz)
+        return True, 0.0
+    if inp.dt_nominal == 0.0:
+        inp.dt_nominal = dt        # (the low-pass was designed by Python: RETUNE)
+    elif dt > p.gap_factor * inp.dt_nominal:
+        st.gaps += 1
+        out.events |= EV_LOG_GAP
+        if dt > p.realign_gap:
+            rest.realign(s, ax, ay, az, has_mag, mx, my, mz, t)
+            output(s, hist, t, gx, gy, gz)
+            return True, 0.0
+        dt = inp.dt_nominal
+    else:
+        inp.dt_nominal += 0.01 * (dt - inp.dt_nominal)
+    inp.t_prev = t
+    return False, dt
+
+
+@njit
+def orient(s, held, t, dt, wx, wy, wz, ax, ay, az, use_mag, mx, my, mz):
+    """The filter's update with the accelerometer as far as it is trusted, the zero-rate update
+    and the levelling filter's; returns the attitude."""
+    p, lev, m = s.params, s.levelling, s.motion
+    g = p.g
     stationary_now = m.stationary
     have_tilt = False
     tx = ty = tz = 0.0
@@ -310,18 +358,15 @@ def step(s, win, pending, lookback, quiet_buf, held, hist, seg, dph, t, gx, gy, 
             levelling.moving(lev, dt, q[0], q[1], q[2], q[3], iwx, iwy, iwz)
     if stationary_now:
         rest.update_offset(s)
+    return q
 
-    # -- linear acceleration (ENU) --
-    fx, fy, fz = q_rotate(q[0], q[1], q[2], q[3], ax, ay, az)
-    if p.acc_offset_estimation:
-        o = s.bias.acc_offset
-        o0, o1, o2 = o[0], o[1], o[2]
-    else:
-        o0 = o1 = o2 = 0.0
-    cx, cy, cz = fx - o0, fy - o1, fz - g - o2
 
-    # -- stationary detector, with the speed test --
-    was_stationary = stationary_now
+@njit
+def detect_motion(s, win, lookback, t, dt, cx, cy, cz, wx, wy, wz):
+    """The detector with the speed test (the velocity gained in pulses: between them a cruise
+    adds only drift, which must not hide a stop), then the re-levelling after a turn. Returns
+    (stationary, the linear acceleration (re-levelled), the speed, accelerating)."""
+    p, m = s.params, s.motion
     pv = m.pulse_vel
     speed = math.sqrt(pv[0] * pv[0] + pv[1] * pv[1] + pv[2] * pv[2])
     may_stop = True
@@ -330,7 +375,8 @@ def step(s, win, pending, lookback, quiet_buf, held, hist, seg, dph, t, gx, gy, 
         # a stop removes most of the highest speed this motion reached
         may_stop = speed <= v_thr or (m.speed_before > v_thr and
                                       speed <= p.zupt_speed_ratio * m.speed_before)
-    still = detector.update(s.detector, p, b, win, t, dt, cx, cy, cz, wx, wy, wz, may_stop)
+    still = detector.update(s.detector, p, s.buffers, win, t, dt, cx, cy, cz, wx, wy, wz,
+                            may_stop)
     if not still:
         applied, rl0, rl1, rl2 = rest.relevel_after_turn(s, win, lookback, t)
         if applied:
@@ -341,91 +387,103 @@ def step(s, win, pending, lookback, quiet_buf, held, hist, seg, dph, t, gx, gy, 
     if speed > m.speed_before:
         m.speed_before = speed           # the peak pulse speed of this motion
     m.was_accelerating = accelerating
+    return still, cx, cy, cz, speed, accelerating
 
-    # -- conditioning --
-    cruise = p.motion_model == CRUISE
-    if cruise:
+
+@njit
+def condition(s, cx, cy, cz):
+    """(published, integrated) acceleration: the paper's per-sample, per-axis deadband (free
+    model), the low-pass; integrated is the low-passed one only with integrate_filtered."""
+    p = s.params
+    if p.motion_model == CRUISE:
         dx, dy, dz = cx, cy, cz
-    else:     # the paper's per-sample, per-axis deadband
+    else:
         db = p.deadband
         dx = lowpass.deadband(cx, db)
         dy = lowpass.deadband(cy, db)
         dz = lowpass.deadband(cz, db)
     ap0, ap1, ap2 = lowpass.step(s.lowpass, dx, dy, dz)
     if p.integrate_filtered:
-        ai0, ai1, ai2 = ap0, ap1, ap2
-    else:
-        ai0, ai1, ai2 = dx, dy, dz
+        return ap0, ap1, ap2, ap0, ap1, ap2
+    return ap0, ap1, ap2, dx, dy, dz
 
-    # -- position --
+
+@njit
+def at_rest(s, pending, lookback, seg, hist, dph, t, dt, gx, gy, gz, ax, ay, az, ai0, ai1, ai2,
+            was_stationary):
+    """A stationary sample: a motion that just ended is corrected, samples one window old are
+    trusted (rest.py), and the velocity is zero (zupt) or integrated."""
+    p, m, b = s.params, s.motion, s.buffers
     window = p.stationary_window
-    if not still and p.gyro_bias_estimation and p.gyro_bias_while_moving:
-        rest.gyro_bias_in_motion(s, quiet_buf, t, dt, gx, gy, gz, window)
-    if still:
-        if not was_stationary:
-            finish_motion(s, seg, hist)
-        r = bf.push(pending, b, PENDING)
-        pending[r, 0] = t
-        pending[r, 1] = dt
-        pending[r, 2] = gx
-        pending[r, 3] = gy
-        pending[r, 4] = gz
-        pending[r, 5] = ax
-        pending[r, 6] = ay
-        pending[r, 7] = az
-        rest.trust_pending(s, pending, t, window)
-        if p.zupt:
-            m.vel[:] = 0.0
-            m.pulse_vel[:] = 0.0
-            hold_back(m, b, lookback, t, dt, ai0, ai1, ai2, window)
-        else:
-            integrate(s, seg, dph, ai0, ai1, ai2, dt, t)
+    if not was_stationary:
+        finish_motion(s, seg, hist)
+    r = bf.push(pending, b, PENDING)
+    pending[r, 0] = t
+    pending[r, 1] = dt
+    pending[r, 2] = gx
+    pending[r, 3] = gy
+    pending[r, 4] = gz
+    pending[r, 5] = ax
+    pending[r, 6] = ay
+    pending[r, 7] = az
+    rest.trust_pending(s, pending, t, window)
+    if p.zupt:
+        m.vel[:] = 0.0
+        m.pulse_vel[:] = 0.0
+        hold_back(m, b, lookback, t, dt, ai0, ai1, ai2, window)
     else:
-        if was_stationary:
-            bf.clear(b, PENDING)               # may hold the onset of this motion
-            fq = s.filter.q
-            if lev.active:
-                levelling.end_rest(lev, fq[0], fq[1], fq[2], fq[3])
-            s.rest.q[:] = fq
-            s.rest.has_q = True
-            m.seg_t0 = t - lookback_time(b, lookback)
-            m.last_accel_t = t
-            if m.speed_before > speed:
-                m.speed_before = speed
-        elif accelerating:
-            m.last_accel_t = t
-        in_pulse = t - m.last_accel_t < window
-        # only pulses without rotation count for the stop test: while the sensor turns the
-        # accelerometer bias (absorbed into tilt at rest) leaks and looks like acceleration
-        turning = s.detector.gyro_stat > s.thresholds.turning
-        if turning:
-            m.turned_at = t
-            m.seg_turned = True
-        if in_pulse and t - m.turned_at >= window:
-            pv[0] = pv[0] + ai0 * dt
-            pv[1] = pv[1] + ai1 * dt
-            pv[2] = pv[2] + ai2 * dt
-        settling = s.bias.has_relevel_at      # a turn just ended: offset not re-levelled
-        if cruise and (not in_pulse or turning or settling):
-            # between pulses a linear unit cruises: hold the velocity (a gantry turns on the
-            # spot or at constant velocity; while it turns, and until the offset is re-levelled
-            # after the turn, the accelerometer shows mostly its own bias moving)
-            if s.pulse.active:
-                end_pulse(s, seg, dph)
-            hold(s, seg, dt, t)
-            hold_back(m, b, lookback, t, dt, ai0, ai1, ai2, window)
-        else:
-            if not m.integrating:
-                if cruise:
-                    start_pulse(s)
-                replay_lookback(s, lookback)
-            integrate(s, seg, dph, ai0, ai1, ai2, dt, t)
-    m.stationary = still
-    out.a[0] = ap0
-    out.a[1] = ap1
-    out.a[2] = ap2
-    output(s, hist, t, wx, wy, wz)
-    return OK
+        integrate(s, seg, dph, ai0, ai1, ai2, dt, t)
+
+
+@njit
+def in_motion(s, lookback, quiet_buf, seg, dph, t, dt, gx, gy, gz, ai0, ai1, ai2,
+              was_stationary, speed, accelerating):
+    """A moving sample: integrated, or with the cruise model held between pulses."""
+    p, m, b = s.params, s.motion, s.buffers
+    window = p.stationary_window
+    if p.gyro_bias_estimation and p.gyro_bias_while_moving:
+        rest.gyro_bias_in_motion(s, quiet_buf, t, dt, gx, gy, gz, window)
+    if was_stationary:
+        bf.clear(b, PENDING)               # may hold the onset of this motion
+        fq = s.filter.q
+        if s.levelling.active:
+            levelling.end_rest(s.levelling, fq[0], fq[1], fq[2], fq[3])
+        s.rest.q[:] = fq
+        s.rest.has_q = True
+        m.seg_t0 = t - lookback_time(b, lookback)
+        m.last_accel_t = t
+        if m.speed_before > speed:
+            m.speed_before = speed
+    elif accelerating:
+        m.last_accel_t = t
+    in_pulse = t - m.last_accel_t < window
+    # only pulses without rotation count for the stop test: while the sensor turns the
+    # accelerometer bias (absorbed into tilt at rest) leaks and looks like acceleration
+    turning = s.detector.gyro_stat > s.thresholds.turning
+    if turning:
+        m.turned_at = t
+        m.seg_turned = True
+    pv = m.pulse_vel
+    if in_pulse and t - m.turned_at >= window:
+        pv[0] = pv[0] + ai0 * dt
+        pv[1] = pv[1] + ai1 * dt
+        pv[2] = pv[2] + ai2 * dt
+    settling = s.bias.has_relevel_at      # a turn just ended: offset not re-levelled
+    cruise = p.motion_model == CRUISE
+    if cruise and (not in_pulse or turning or settling):
+        # between pulses a linear unit cruises: hold the velocity (a gantry turns on the spot
+        # or at constant velocity; while it turns, and until the offset is re-levelled after
+        # the turn, the accelerometer shows mostly its own bias moving)
+        if s.pulse.active:
+            end_pulse(s, seg, dph)
+        hold(s, seg, dt, t)
+        hold_back(m, b, lookback, t, dt, ai0, ai1, ai2, window)
+    else:
+        if not m.integrating:
+            if cruise:
+                start_pulse(s)
+            replay_lookback(s, lookback)
+        integrate(s, seg, dph, ai0, ai1, ai2, dt, t)
 
 
 @njit

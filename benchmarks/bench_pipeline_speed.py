@@ -10,8 +10,9 @@ x-io's recommended loop). The ratio of the
 two throughputs, measured in the same run, is the figure to report; absolute samples/s depend
 on the machine. run_batch (the offline path of `imu-position process`) and streaming in
 blocks (PositionPipeline.run_rows, 64 samples a call, state carried over) are timed too. Both
-engines (parameter `engine`: compiled = numba kernel, python = the reference) are timed when
-numba imports; the compiled one is warmed up first (its compile or cache load is printed).
+engines (parameter `engine`: compiled = the numba kernel, python = the same kernel functions
+interpreted) are timed when numba imports with JIT on; the compiled one is warmed up first
+(its compile or cache load is printed).
 """
 from __future__ import annotations
 
@@ -99,14 +100,14 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     log = make_log(args.seconds)
     engines = ['python']
-    try:
-        import numba  # noqa: F401
+    from imu_position.estimation.kernel import jit
+    if jit.JIT:
         engines.insert(0, 'compiled')
         from imu_position.estimation.batch import run_batch
         t0 = time.perf_counter()
         run_batch(make_log(1.0), {'engine': 'compiled'})   # compile, or load numba's cache
         warm = time.perf_counter() - t0
-    except ImportError:
+    else:
         warm = None
     loops = ['imufusion'] + [f'{kind}/{e}' for e in engines for kind in ('update', 'blocks', 'run_batch')]
     best = dict.fromkeys(loops, 0.0)
@@ -120,7 +121,7 @@ def main(argv=None) -> int:
     print(f'{n} samples ({n / log.sample_rate:.0f} s at {log.sample_rate:g} Hz), best of '
           f'{args.repeats}, Python {sys.version.split()[0]}'
           + (f'; compiled engine ready in {warm:.1f} s (compile or cache load, 1 s log)'
-             if warm is not None else '; numba not importable: python engine only'))
+             if warm is not None else '; numba JIT off: the interpreted engine only'))
     print('| loop | samples/s | x real time at 512 Hz | ratio to imufusion |')
     print('|---|---:|---:|---:|')
     labels = {'imufusion': 'imufusion Bias + Ahrs.update_no_magnetometer (orientation only)',

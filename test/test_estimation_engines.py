@@ -314,9 +314,9 @@ print(jit.SOURCE_HASH, jit.cache_is_ready(), sum(step.update_one.stats.cache_hit
               'a') as f:
         f.write('\n# an edit\n')
     r = run_python('from imu_position.estimation.kernel import jit\n'
-                   'print(jit.SOURCE_HASH, jit.cache_is_ready(), jit.cache_dir())', {},
-                   pythonpath=edited)
+                   'print(jit.SOURCE_HASH, jit.cache_is_ready(), jit.cache_dir())',
+                   {'NUMBA_CACHE_DIR': str(tmp_path / 'cache')}, pythonpath=edited)
     assert r.returncode == 0, r.stderr
     other_hash, ready, other_dir = r.stdout.split()
     assert other_hash != jit.SOURCE_HASH and ready == 'False'
-    assert other_dir != jit.cache_dir() and other_dir.endswith(other_hash)
+    assert other_dir == str(tmp_path / 'cache' / 'imu_position-kernel' / other_hash)

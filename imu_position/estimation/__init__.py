@@ -1,12 +1,12 @@
-"""ROS-free orientation and position estimation (issue 3).
+"""ROS-free orientation and position estimation.
 
-quaternion    Hamilton quaternion helpers, (w, x, y, z), sensor -> world
-orientation   complementary (on quaternions), Mahony and Madgwick filters; ENU/NED
-stationary    windowed stationary detector with minimum duration
-conditioning  deadband and a causal, streaming Butterworth low-pass
-integration   rectangle-rule integration helpers
-drift         per-segment velocity-drift correction
+kernel/       the per-sample chain, once (numba modules per concern: kernel/__init__.py)
+pipeline      PositionPipeline: streaming, sample by sample or in blocks
+batch         run_batch: a whole log, live or paper mode
 paper         the paper's offline chain, for comparison
-pipeline      PositionPipeline (streaming) and run_batch
+engine        compiled or interpreted, the entry points, the warm-up
+state         the kernel's records; the parameters packed from config
+results       Estimate, SegmentCorrection, BatchResult
+conditioning  the low-pass design (scipy); offline deadband and low-pass
 config        every core parameter as a ParameterSpec
 """

@@ -1,0 +1,79 @@
+"""The estimator node's ROS-free part (imu_position/estimator/): stale and missed stamps, the
+magnetometer pairing, the position covariance model, path corrections."""
+import numpy as np
+import pytest
+
+from imu_position.estimation.results import SegmentCorrection
+from imu_position.estimator.outputs import PositionCovariance, apply_correction
+from imu_position.estimator.stream import MagnetometerPairing, StampGate
+
+MS = 1_000_000
+
+
+def test_stamp_gate_drops_repeats_and_late_stamps_and_counts_missed_samples():
+    gate = StampGate()
+    stamps = [0, 1 * MS, 2 * MS, 2 * MS, 1 * MS, 3 * MS, 8 * MS, 9 * MS]
+    dropped = [gate.stale(s, realign_gap_s=1.0) for s in stamps]
+    assert dropped == [False, False, False, True, True, False, False, False]
+    assert gate.dropped == 2
+    assert gate.missed == 4               # 3 ms -> 8 ms at a 1 ms period: 4, 5, 6, 7 missing
+    # a step back by more than realign_gap is a new time base: passed on
+    assert not gate.stale(9 * MS - 2_000 * MS, realign_gap_s=1.0)
+    gate.reset()
+    assert gate.last_ns is None and not gate.stale(5 * MS, realign_gap_s=1.0)
+    assert gate.dropped == 2              # the counts outlive a reset
+
+
+def test_magnetometer_reading_waits_for_its_own_sample_and_goes_once():
+    pairing = MagnetometerPairing()
+    field = np.array([2e-5, 0.0, -4e-5])
+    pairing.offer(field, 200 * MS)
+    assert pairing.take(100 * MS) is None          # an older Imu sample: the reading waits
+    assert pairing.take(200 * MS) is field         # its own sample takes it
+    assert pairing.take(201 * MS) is None and pairing.attached == 1
+    pairing.offer(field, 900 * MS)
+    assert pairing.take(0) is field                # an unstamped sample takes it at once
+    pairing.offer(field, 2_000 * MS)
+    assert pairing.take(1_000 * MS) is field       # more than 0.5 s ahead: no later sample
+    pairing.offer(field, 5 * MS)
+    pairing.clear()
+    assert pairing.take(5 * MS) is None and pairing.attached == 3
+
+
+def test_position_covariance_is_integrated_white_noise():
+    """v_n = Σ a_k dt, p_n = Σ v_j dt with white a_k (variance σ²): var v_n = n σ² dt² and
+    var p_n = σ² dt⁴ n(n+1)(2n+1)/6."""
+    sigma2, dt, n = 0.04, 0.01, 200
+    cov = PositionCovariance()
+    c = np.zeros(9)
+    c[[0, 4, 8]] = sigma2
+    cov.grow(0.0, False, c)                        # the first estimate: no step yet
+    for k in range(1, n + 1):
+        cov.grow(k * dt, False, c)
+    assert cov.var_v == pytest.approx(n * sigma2 * dt ** 2, rel=1e-12)
+    assert cov.var_p == pytest.approx(sigma2 * dt ** 4 * n * (n + 1) * (2 * n + 1) / 6,
+                                      rel=1e-12)
+    var_p = cov.var_p
+    cov.grow((n + 1) * dt, True, c)                # a rest: the velocity is known again
+    assert cov.var_v == 0.0 and cov.cov_pv == 0.0 and cov.var_p == var_p
+    cov.grow((n + 2) * dt, False, np.zeros(9))     # an unknown input covariance adds nothing
+    assert cov.var_v == 0.0 and cov.var_p == var_p
+    cov.reset()
+    assert cov.var_p == 0.0
+
+
+def test_a_correction_moves_the_path_poses_it_covers():
+    path = [(float(t), [t, 0.0, 0.0]) for t in range(10)]
+    moved = []
+
+    def set_position(entry, x, y, z):
+        entry[:] = [x, y, z]
+        moved.append((x, y, z))
+    correction = SegmentCorrection(t=np.array([3.0, 4.0, 5.0]),
+                                   position=np.array([[3.0, 1.0, 0.0], [4.0, 1.0, 0.0],
+                                                      [5.0, 1.0, 0.0]]))
+    assert apply_correction(path, correction, set_position)
+    assert [entry[1] for _, entry in path] == [0.0] * 3 + [1.0] * 3 + [0.0] * 4
+    assert len(moved) == 3
+    empty = SegmentCorrection(t=np.zeros(0), position=np.zeros((0, 3)))
+    assert not apply_correction(path, empty, set_position)

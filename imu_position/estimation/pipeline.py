@@ -34,6 +34,7 @@ _NDARRAY = np.ndarray
 _SHAPE3 = (3,)
 _CODE_SLOW = K.CODE_STATIONARY - 1       # a status other than OK, or an event
 _NO_REPLAY = np.zeros((0, 4))
+_NO_MAG = (0, 0.0, 0.0, 0.0)
 _OQ, _OCOV, _OW, _OA, _OP, _OV = (slice(a, b) for a, b in (
     (K.EST_Q, K.EST_COV), (K.EST_COV, K.EST_W), (K.EST_W, K.EST_A), (K.EST_A, K.EST_POS),
     (K.EST_POS, K.EST_VEL), (K.EST_VEL, K.EST_SIZE)))
@@ -99,6 +100,7 @@ class PositionPipeline:
         last[13] = 0.0
         self._estimate = self._rec.out.estimate      # views: update() reads them every sample
         self._filter_q = self._rec.filter.q
+        self._update_one, self._arg = self._kernel.update_one, self._state.arg
         self._configure(self.params, initial=True)
         self._kernel.start_state(self._state.arg)
 
@@ -226,8 +228,8 @@ class PositionPipeline:
             finite = True
         else:
             gx, gy, gz, ax, ay, az, finite = checked_inputs(t, gyro, accel)
-        m = mag_arguments(mag, finite)
-        update_one, arg = self._kernel.update_one, self._state.arg
+        m = _NO_MAG if mag is None else mag_arguments(mag, finite)
+        update_one, arg = self._update_one, self._arg
         code = update_one(arg, self._B, t, gx, gy, gz, ax, ay, az, *m)
         correction = None
         if code & _CODE_SLOW:

@@ -70,5 +70,5 @@ def clear(b, k):
 
 
 @njit
-def full(buf, b, k):
-    return b.count[k] >= buf.shape[0]
+def full(b, k):
+    return b.count[k] >= b.capacity[k]

@@ -144,24 +144,14 @@ def start_state(state):
 
 
 @njit
-def growth_needed(s, win, pending, lookback, quiet_buf, held, hist, seg, dph):
-    """The buffer a step could overflow, or -1."""
-    b = s.buffers
-    if bf.full(win, b, WINDOW):
-        return WINDOW
-    if bf.full(pending, b, PENDING):
-        return PENDING
-    if bf.full(lookback, b, LOOKBACK):
-        return LOOKBACK
-    if bf.full(quiet_buf, b, GYRO_QUIET):
-        return GYRO_QUIET
-    if bf.full(held, b, HELD_RATE):
-        return HELD_RATE
-    if bf.full(dph, b, PULSE_HISTORY):
-        return PULSE_HISTORY
-    if bf.full(seg, b, SEGMENT) and b.count[SEGMENT] < MAX_SEGMENT_SAMPLES:
+def growth_needed(b):
+    """The buffer a step could overflow, or -1 (b: the BUFFERS record)."""
+    for k in (WINDOW, PENDING, LOOKBACK, GYRO_QUIET, HELD_RATE, PULSE_HISTORY):
+        if bf.full(b, k):
+            return k
+    if bf.full(b, SEGMENT) and b.count[SEGMENT] < MAX_SEGMENT_SAMPLES:
         return SEGMENT
-    if bf.full(hist, b, HISTORY) and (b.history_max < 0 or hist.shape[0] < b.history_max):
+    if bf.full(b, HISTORY) and (b.history_max < 0 or b.capacity[HISTORY] < b.history_max):
         return HISTORY
     return -1
 
@@ -192,8 +182,7 @@ def step(s, win, pending, lookback, quiet_buf, held, hist, seg, dph, t, gx, gy, 
          az, mag_state, mx, my, mz):
     """One sample. mag_state: 0 none, 1 a reading, 2 a rejected (non-finite) reading.
     Returns a status; the outputs in s.out, events in s.out.events."""
-    status = admit(s, win, pending, lookback, quiet_buf, held, hist, seg, dph, t, gx, gy, gz,
-                   ax, ay, az, mag_state)
+    status = admit(s, t, gx, gy, gz, ax, ay, az, mag_state)
     if status != OK:
         return status
     has_mag = mag_state == 1
@@ -244,15 +233,14 @@ def step(s, win, pending, lookback, quiet_buf, held, hist, seg, dph, t, gx, gy, 
 
 
 @njit
-def admit(s, win, pending, lookback, quiet_buf, held, hist, seg, dph, t, gx, gy, gz, ax, ay, az,
-          mag_state):
+def admit(s, t, gx, gy, gz, ax, ay, az, mag_state):
     """First what needs Python, before anything changes (GROW, RETUNE); then the sample is
     counted, and REJECTED when not finite."""
     out, st = s.out, s.stats
     out.events = 0
     finite = math.isfinite(t + gx + gy + gz + ax + ay + az)
     if finite:
-        k = growth_needed(s, win, pending, lookback, quiet_buf, held, hist, seg, dph)
+        k = growth_needed(s.buffers)
         if k >= 0:
             s.buffers.grow = k
             return GROW

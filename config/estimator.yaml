@@ -5,9 +5,10 @@
 estimator:
   ros__parameters:
     # --- estimation core
-    # implementation of the per-sample pipeline: compiled (numba, estimation/kernel.py; about 5x
-    # faster through update() and 30x through run_batch; the first process compiles it, about a
-    # minute, into numba's cache), python (the reference), or auto (compiled when numba imports,
+    # how the per-sample chain (estimation/kernel/) runs: compiled (numba; the first start after
+    # an install or a kernel change compiles it into numba's cache, about two minutes, and says
+    # so), python (the same functions interpreted by CPython, about 100x slower: installs
+    # without numba, or NUMBA_DISABLE_JIT=1), or auto (compiled when numba imports with JIT on,
     # else python; logged). Both give the same numbers. Start-up only one of auto, compiled,
     # python
     engine: "auto"
@@ -121,7 +122,7 @@ estimator:
     gap_factor: 5.0
     # a gap longer than this (s) re-aligns the orientation and zeroes the velocity [0, 1e+06]
     realign_gap: 1.0
-    # --- node only (imu_position/estimation/node_config.py; test/test_estimator_node_config.py
+    # --- node only (imu_position/estimator/config.py; test/test_estimator_node_config.py
     # checks they agree; the offline command line ignores them)
     # frame of pose, odom and path: the fixed world frame
     world_frame_id: "odom"

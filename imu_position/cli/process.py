@@ -57,7 +57,7 @@ def load_params(path: str | None) -> dict:
     values = load_ros_parameters_yaml(path, 'estimator', require_section=True)
     core = {k: v for k, v in values.items() if k in PARAMETER_NAMES}
     try:
-        from imu_position.estimation.node_config import NODE_PARAMETER_NAMES
+        from imu_position.estimator.config import NODE_PARAMETER_NAMES
     except ImportError:          # the node's specs are optional here
         NODE_PARAMETER_NAMES = frozenset()
     unknown = sorted(k for k in values if k not in PARAMETER_NAMES
@@ -136,7 +136,8 @@ def plot(path: str, result, title: str, outputs=None) -> None:
 
 
 def run(args) -> int:
-    from imu_position.estimation.pipeline import resolve_engine, run_batch
+    from imu_position.estimation.batch import run_batch
+    from imu_position.estimation.engine import resolve_engine
     from imu_position.io.logs import load_log
     from imu_position.cli.options import check_sample_rate_applies, log_input_files
     from imu_position.io.outputs import (OutputSet, check_distinct, check_output_file,

@@ -12,6 +12,7 @@ from typing import Callable, Dict, Sequence
 
 import numpy as np
 
+from imu_position.simulation import motions
 from imu_position.simulation.trajectory import (Segment, Trajectory, build_trajectory, hold,
                                                 mount_orientation, turn)
 
@@ -125,6 +126,17 @@ def fast_bench(rate_hz: float = 512.0) -> Trajectory:
                         mount_rpy_deg=(-4.0, 3.0, 0.0), name='fast_bench')
 
 
+def walk_level(rate_hz: float = 512.0) -> Trajectory:
+    """A foot-mounted sensor: 12 strides of 1.35 m on the level, in a straight line."""
+    return motions.walk(rate_hz, kind='level')
+
+
+def walk_stairs(rate_hz: float = 512.0) -> Trajectory:
+    """A foot-mounted sensor: level, up a stair (five strides of two 0.17 m steps), a landing,
+    down again, level."""
+    return motions.walk(rate_hz, kind='stairs')
+
+
 SCENARIOS: Dict[str, Callable[[float], Trajectory]] = {
     'paper_bench': paper_bench,
     'tilted_steps': tilted_steps,
@@ -133,6 +145,11 @@ SCENARIOS: Dict[str, Callable[[float], Trajectory]] = {
     'vertical_steps': vertical_steps,
     'long_static': long_static,
     'rotation_sweep': rotation_sweep,
+    'calibration_dance': motions.calibration_dance,
+    'hand_held': motions.hand_held,
+    'oscillation': motions.oscillation,
+    'walk_level': walk_level,
+    'walk_stairs': walk_stairs,
 }
 
 

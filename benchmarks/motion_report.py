@@ -1,0 +1,282 @@
+"""The estimator on real logs and on motions unlike the bench, next to simple peers.
+
+    .venv/bin/python benchmarks/motion_report.py [--variants 6] [--json docs/motion_results.json]
+                                                 [--only walk,oscillatory,...]
+
+Cases (each prints a table; the figures in docs/accuracy.md "Real logs and other motions" come
+from here):
+  walk          test/data/ximu/straightLine.BIN (a real foot-mounted walk, no truth): defaults,
+                --profile foot and x-io's gait-tracking method, scored at the same stances
+                (imu_position.motion_scores.walk_score); and the same log with one checksum-valid
+                sample of 1e30 g in the middle of the walk.
+  oscillatory   x-io's oscillatory log (real, with the x-IMU's on-board AHRS): orientation against
+                the on-board quaternion for defaults, with the (saturated) magnetometer on,
+                --profile oscillating, imufusion and ahrs Madgwick; the final rest detected?
+  turns         simulated calibration dances and hand-held turns (hand sway and tremor), defaults
+                against imufusion and ahrs Madgwick on the same runs: tilt RMS and max.
+  oscillation   simulated continuous oscillation (±5 cm, 1-2 Hz): position error of --profile
+                oscillating, defaults and x-io's oscillatory method (offline, zero phase).
+  walks         simulated foot-mounted walks (level and stairs): --profile foot and x-io's method,
+                error of every stance position against the truth.
+  late_start    the paper bench from 1.6 s on (the carriage already moving): rests found after
+                the start, end against the start, defaults and --profile rail.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import math
+import os
+import sys
+
+import numpy as np
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+sys.path.insert(0, os.path.join(ROOT, 'benchmarks'))
+
+DATA = os.path.join(ROOT, 'test', 'data', 'ximu')
+G = 9.80665
+
+
+def _params(params):
+    from imu_position.estimation.config import PARAMETER_NAMES
+    from imu_position.estimation.profiles import with_profile
+    values = with_profile(params)
+    if 'motion_profile' not in PARAMETER_NAMES:      # before the profiles existed
+        values.pop('motion_profile', None)
+    return values
+
+
+def run(log, params):
+    from imu_position.estimation.pipeline import run_batch
+    return run_batch(log, _params(params), corrected=True)
+
+
+def run_live(log, params):
+    from imu_position.estimation.pipeline import run_batch
+    return run_batch(log, _params(params))
+
+
+def table(title, header, rows):
+    print(f'\n### {title}\n')
+    print('| ' + ' | '.join(header) + ' |')
+    print('|' + '|'.join('---' for _ in header) + '|')
+    for r in rows:
+        print('| ' + ' | '.join(str(c) for c in r) + ' |')
+
+
+# --------------------------------------------------------------------------- real walk
+def case_walk(args):
+    from imu_position.data import ImuLog
+    from imu_position.io.logs import load_log
+    from imu_position.motion_scores import reference_stances, walk_score
+    import xio_methods
+    log = load_log(os.path.join(DATA, 'straightLine.BIN'))
+    stances = reference_stances(log.gyro, log.accel, log.sample_rate)
+    out = {}
+    rows = []
+    for name, params in (('defaults', {}), ('profile foot', {'motion_profile': 'foot'})):
+        r = run(log, params)
+        out[name] = walk_score(r.position, stances, r.stationary)
+    pos, still = xio_methods.gait_tracking(log)
+    out["x-io gait tracking (offline)"] = walk_score(pos, stances, still)
+    # one checksum-valid sample of 1e30 g in mid-walk
+    spiked = ImuLog(log.t.copy(), log.gyro.copy(), log.accel.copy(), log.mag.copy(),
+                    log.sample_rate)
+    k = len(log) // 2
+    spiked.accel[k] = (1e30 * G, 0.0, 0.0)
+    for name, params in (('defaults', {}), ('profile foot', {'motion_profile': 'foot'})):
+        clean = run(log, params).position[-1]
+        dirty = run(spiked, params).position[-1]
+        out[name]['spike_end_shift_m'] = float(np.linalg.norm(dirty - clean))
+    for name, s in out.items():
+        rows.append([name, f'{s["detected"]}/{s["stances"]}' if 'detected' in s else '-',
+                     f'{s["path_m"]:.2f}', f'{s["height_m"]:+.2f}', f'{s["lateral_pct"]:.1f}',
+                     f'{s["end_angle_deg"]:+.1f}',
+                     f'{s["spike_end_shift_m"]:.3f}' if 'spike_end_shift_m' in s else '-'])
+    table('straightLine.BIN (real foot-mounted walk; 14 stances, about 18.8 m)',
+          ['method', 'stances detected', 'path m', 'height m', 'lateral %', 'end angle °',
+           '1e30 g spike: end moves m'], rows)
+    return out
+
+
+# --------------------------------------------------------------------------- real oscillatory
+def oscillatory_log():
+    from imu_position.io.logs import load_log
+    folder = os.path.join(DATA, 'oscillatory')
+    log = load_log(os.path.join(folder, 'LoggedData_CalInertialAndMag.csv'), 256.0)
+    q = np.genfromtxt(os.path.join(folder, 'LoggedData_Quaternion.csv'), delimiter=',',
+                      skip_header=1)[:, 1:]
+    return log, q * np.array([1.0, -1.0, -1.0, -1.0])     # earth->sensor to sensor->earth
+
+
+def case_oscillatory(args):
+    import peers
+    from imu_position.motion_scores import orientation_score
+    log, ref = oscillatory_log()
+    final = log.t > log.t[-1] - 3.0        # the last 3 s are still
+    out = {}
+    for name, params in (('defaults', {}), ('defaults, use_magnetometer', {'use_magnetometer': True}),
+                         ('profile oscillating', {'motion_profile': 'oscillating'}),
+                         ('profile free', {'motion_profile': 'free'})):
+        r = run_live(log, params)
+        s = orientation_score(r.orientation, ref)
+        s['final_rest_detected'] = bool(r.stationary[final].mean() > 0.5)
+        out[name] = s
+    for name in ('imufusion', 'ahrs Madgwick', 'ahrs Mahony'):
+        out[name] = orientation_score(peers.PEERS[name](log), ref)
+    rows = [[k, f'{s["tilt_rms_deg"]:.2f}', f'{s["tilt_max_deg"]:.2f}', f'{s["heading_rms_deg"]:.2f}',
+             f'{s["heading_max_deg"]:.2f}',
+             ('yes' if s['final_rest_detected'] else 'NO') if 'final_rest_detected' in s else '-']
+            for k, s in out.items()]
+    table('Oscillatory log (real, against the x-IMU on-board AHRS; magnetometer saturated)',
+          ['method', 'tilt RMS °', 'tilt max °', 'heading RMS °', 'heading max °',
+           'final rest seen'], rows)
+    return out
+
+
+# --------------------------------------------------------------------------- simulated turns
+def case_turns(args):
+    import peers
+    from imu_position.motion_scores import orientation_score
+    from imu_position.simulation import motions
+    from imu_position.simulation.simulate import simulate
+    out = {}
+    rows = []
+    for scenario in ('calibration_dance', 'hand_held'):
+        runs = []
+        for v in range(args.variants):
+            sim = simulate(getattr(motions, scenario)(args.rate, variant=v), seed=v,
+                           rate_hz=args.rate)
+            truth = sim.truth.orientation
+            ours = orientation_score(run_live(sim.log, {}).orientation, truth)
+            best = min(orientation_score(peers.PEERS[k](sim.log), truth)['tilt_rms_deg']
+                       for k in ('imufusion', 'ahrs Madgwick'))
+            runs.append({'variant': v, 'tilt_rms_deg': ours['tilt_rms_deg'],
+                         'tilt_max_deg': ours['tilt_max_deg'], 'best_peer_tilt_rms_deg': best,
+                         'ratio': ours['tilt_rms_deg'] / best})
+        ratios = np.array([r['ratio'] for r in runs])
+        out[scenario] = {'runs': runs, 'mean_ratio': float(ratios.mean()),
+                         'max_ratio': float(ratios.max()),
+                         'worst_tilt_deg': float(max(r['tilt_max_deg'] for r in runs))}
+        rows.append([scenario, args.variants,
+                     f'{np.mean([r["tilt_rms_deg"] for r in runs]):.2f}',
+                     f'{np.mean([r["best_peer_tilt_rms_deg"] for r in runs]):.2f}',
+                     f'{ratios.mean():.2f} ({ratios.min():.2f}-{ratios.max():.2f})',
+                     f'{out[scenario]["worst_tilt_deg"]:.1f}'])
+    table(f'Simulated turns by hand, defaults ({args.rate:g} Hz)',
+          ['scenario', 'runs', 'tilt RMS ° (ours)', 'best peer tilt RMS °',
+           'ratio to best peer, mean (range)', 'worst tilt °'], rows)
+    return out
+
+
+# --------------------------------------------------------------------------- simulated oscillation
+def case_oscillation(args):
+    import xio_methods
+    from imu_position.motion_scores import position_score
+    from imu_position.simulation import motions
+    from imu_position.simulation.simulate import simulate
+    out = {'profile oscillating': [], 'defaults': [], "x-io oscillatory (offline)": []}
+    for v in range(args.variants):
+        sim = simulate(motions.oscillation(args.rate, variant=v), seed=v, rate_hz=args.rate)
+        truth = sim.truth.position
+        out['profile oscillating'].append(position_score(
+            run_live(sim.log, {'motion_profile': 'oscillating'}).position, truth))
+        out['defaults'].append(position_score(run_live(sim.log, {}).position, truth))
+        out["x-io oscillatory (offline)"].append(
+            position_score(xio_methods.oscillatory(sim.log)[0], truth))
+    rows = [[k, f'{100 * np.mean([s["position_rms_m"] for s in v]):.1f}',
+             f'{100 * max(s["position_max_m"] for s in v):.1f}'] for k, v in out.items()]
+    table(f'Simulated oscillation ±5 cm, 1-2 Hz, 10 s ({args.variants} runs, live output)',
+          ['method', 'position RMS cm (mean)', 'position max cm (worst)'], rows)
+    return out
+
+
+# --------------------------------------------------------------------------- simulated walks
+def case_walks(args):
+    import xio_methods
+    from imu_position.simulation import motions
+    from imu_position.simulation.simulate import simulate
+    out = {}
+    rows = []
+    for kind in ('level', 'stairs'):
+        for name in ('profile foot', "x-io gait tracking (offline)"):
+            errs = []
+            for v in range(args.variants):
+                traj = motions.walk(args.rate, variant=v, kind=kind)
+                sim = simulate(traj, seed=v, rate_hz=args.rate)
+                if name == 'profile foot':
+                    pos = run(sim.log, {'motion_profile': 'foot'}).position
+                else:
+                    pos = xio_methods.gait_tracking(sim.log)[0]
+                # every stance: from the end of a swing to the start of the next
+                at = [int(round((s.t_end + 0.2) * args.rate)) for s in traj.steps]
+                e = pos[at] - traj.position[at]
+                errs.append({'height_max_m': float(np.abs(e[:, 2]).max()),
+                             'end_m': float(np.linalg.norm(e[-1])),
+                             'end_horizontal_pct': float(100 * np.linalg.norm(e[-1, :2]) / 19.5)})
+            out[f'{kind}/{name}'] = errs
+            rows.append([kind, name, f'{np.mean([x["height_max_m"] for x in errs]):.2f}',
+                         f'{max(x["height_max_m"] for x in errs):.2f}',
+                         f'{np.mean([x["end_m"] for x in errs]):.2f}'])
+    table(f'Simulated foot-mounted walks ({args.variants} runs each)',
+          ['walk', 'method', 'worst stance height error m (mean)', '(worst run)',
+           'end error m (mean)'], rows)
+    return out
+
+
+# --------------------------------------------------------------------------- late start
+def case_late_start(args):
+    from imu_position.data import ImuLog
+    from imu_position.motion_scores import intervals
+    from imu_position.simulation.simulate import simulate
+    out = {}
+    rows = []
+    for name, params in (('defaults', {}), ('profile rail', {'motion_profile': 'rail'})):
+        runs = []
+        for seed in range(args.variants):
+            sim = simulate('paper_bench', seed=seed, rate_hz=512.0)
+            log, truth = sim.log, sim.truth
+            k = int(1.6 * log.sample_rate)
+            cut = ImuLog(log.t[k:] - log.t[k], log.gyro[k:], log.accel[k:], log.mag[k:],
+                         log.sample_rate)
+            r = run(cut, params)
+            still = truth.stationary[k:]
+            true_rests = [iv for iv in intervals(still, int(0.3 * log.sample_rate))]
+            found = sum(r.stationary[a:b].mean() > 0.3 for a, b in true_rests)
+            end = float(np.linalg.norm(r.position[-1] - (truth.position[-1] - truth.position[k])))
+            runs.append({'rests': len(true_rests), 'found': int(found), 'end_error_m': end})
+        out[name] = runs
+        rows.append([name, f'{min(x["found"] for x in runs)}-{max(x["found"] for x in runs)} of '
+                     f'{runs[0]["rests"]}', f'{100 * max(x["end_error_m"] for x in runs):.1f}'])
+    table('Paper bench started 1.6 s in (carriage moving)',
+          ['parameters', 'rests found', 'end error cm (worst)'], rows)
+    return out
+
+
+CASES = {'walk': case_walk, 'oscillatory': case_oscillatory, 'turns': case_turns,
+         'oscillation': case_oscillation, 'walks': case_walks, 'late_start': case_late_start}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument('--variants', type=int, default=6, help='simulated runs per case')
+    ap.add_argument('--rate', type=float, default=256.0, help='simulated rate (Hz)')
+    ap.add_argument('--only', default='', help='comma-separated cases: ' + ', '.join(CASES))
+    ap.add_argument('--json', help='write every figure to this JSON file')
+    args = ap.parse_args(argv)
+    logging.getLogger('imu_position').setLevel(logging.ERROR)
+    chosen = [c for c in args.only.split(',') if c] or list(CASES)
+    results = {}
+    for name in chosen:
+        results[name] = CASES[name](args)
+    if args.json:
+        with open(args.json, 'w') as f:
+            json.dump(results, f, indent=1)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

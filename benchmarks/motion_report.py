@@ -50,12 +50,12 @@ def _params(params):
 
 
 def run(log, params):
-    from imu_position.estimation.pipeline import run_batch
+    from imu_position.estimation.batch import run_batch
     return run_batch(log, _params(params), corrected=True)
 
 
 def run_live(log, params):
-    from imu_position.estimation.pipeline import run_batch
+    from imu_position.estimation.batch import run_batch
     return run_batch(log, _params(params))
 
 

@@ -8,7 +8,8 @@
 
 Methods, each on the same simulated logs (imu_position.simulation, x-IMU model measured on the
 real log) and scored with imu_position.evaluation:
-  live          run_batch(mode='live'), default parameters: causal, what the node publishes
+  live          run_batch(mode='live'), motion_profile rail (the bench's preset): causal, what
+                the node publishes with that profile
   live <model>  the same with the other motion_model ('free' integrates everything, 'cruise'
                 holds the velocity between acceleration pulses), to show what the model gains
   paper         run_batch(mode='paper'): the paper's offline chain taken literally
@@ -41,14 +42,19 @@ from imu_position.simulation.scenarios import describe  # noqa: E402
 
 import peers as peer_mod  # noqa: E402
 
+RAIL = {'motion_profile': 'rail'}   # the bench's preset, for ours and the peers' chain
+
+
 def _own_methods():
-    """live with the defaults, live with the other motion model, and paper mode."""
-    from imu_position.estimation.config import ESTIMATOR_PARAMETERS, MOTION_MODELS
-    default = next(s.default for s in ESTIMATOR_PARAMETERS if s.name == 'motion_model')
-    out = {'live': ('live', {})}
+    """live with the bench's profile (rail), live with the other motion models, paper mode."""
+    from imu_position.estimation.config import MOTION_MODELS
+    from imu_position.estimation.profiles import with_profile
+    rail = RAIL
+    default = with_profile(rail)['motion_model']
+    out = {'live': ('live', rail)}
     for other in MOTION_MODELS:
-        if other != default:
-            out[f'live {other}'] = ('live', {'motion_model': other})
+        if other not in (default, 'highpass'):     # (highpass: motion about a point)
+            out[f'live {other}'] = ('live', dict(rail, motion_model=other))
     out['paper'] = ('paper', {})
     return out, default
 
@@ -69,7 +75,7 @@ def run_own(log, mode, params):
 
 def run_peer(log, name):
     q, t_orient = peer_mod.timed(peer_mod.PEERS[name], log)
-    (pos, quat, _), t_chain = peer_mod.timed(peer_mod.position_chain, log, q)
+    (pos, quat, _), t_chain = peer_mod.timed(peer_mod.position_chain, log, q, RAIL)
     return Estimate(log.t, pos, q), t_orient, t_chain
 
 
@@ -369,8 +375,9 @@ def main(argv=None):
              f'Sample rate 512 Hz. Seeds: {n_seeds} on paper_bench, '
              f'{len(seeds_for("tilted_steps"))} on each other scenario.\n')
     others = [m for m in OWN_METHODS if m.startswith('live ')]
-    w.append('Methods: **live** = `run_batch(mode="live")` with default parameters (causal, what '
-             f'the node publishes at each sample; default motion_model = {DEFAULT_MOTION_MODEL}); '
+    w.append('Methods: **live** = `run_batch(mode="live")` with `motion_profile: rail`, the '
+             'bench\'s preset (causal, what the node publishes at each sample with '
+             f'`--profile rail`; its motion_model = {DEFAULT_MOTION_MODEL}); '
              + ''.join(f'**{m}** = the same with `motion_model="{m.split()[1]}"`; ' for m in others)
              + '**paper** = `mode="paper"`, the paper\'s offline chain taken '
              'literally. **Peers** (imufusion = x-io Fusion with x-io\'s recommended settings and its '

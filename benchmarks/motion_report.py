@@ -40,10 +40,13 @@ DATA = os.path.join(ROOT, 'test', 'data', 'ximu')
 G = 9.80665
 
 
+BASE: dict = {}     # --set: as if these were the defaults (under a profile's preset)
+
+
 def _params(params):
     from imu_position.estimation.config import PARAMETER_NAMES
     from imu_position.estimation.profiles import with_profile
-    values = with_profile(params)
+    values = {**BASE, **with_profile(params)}
     if 'motion_profile' not in PARAMETER_NAMES:      # before the profiles existed
         values.pop('motion_profile', None)
     return values
@@ -266,7 +269,13 @@ def main(argv=None) -> int:
     ap.add_argument('--rate', type=float, default=256.0, help='simulated rate (Hz)')
     ap.add_argument('--only', default='', help='comma-separated cases: ' + ', '.join(CASES))
     ap.add_argument('--json', help='write every figure to this JSON file')
+    ap.add_argument('--set', action='append', default=[], metavar='NAME=YAML',
+                    help='run ours as if this were the default (a profile still overrides it)')
     args = ap.parse_args(argv)
+    import yaml
+    for item in args.set:
+        name, _, value = item.partition('=')
+        BASE[name] = yaml.safe_load(value)
     logging.getLogger('imu_position').setLevel(logging.ERROR)
     chosen = [c for c in args.only.split(',') if c] or list(CASES)
     results = {}

@@ -10,10 +10,11 @@ file, each with its own report.
 
 For speed work, where every output must stay the same bit for bit. Runs run_batch (live, and
 with corrected=True) on the simulated scenarios paper_bench, square_2d, rotation_sweep,
-long_static, fast_bench (seeds 0-1) with the default parameters, motion_model free, the
+long_static, fast_bench (seeds 0-1) with the default parameters, the profiles rail and
+oscillating, the
 magnetometer on, Mahony and Madgwick with the magnetometer, NED with a time constant and
 a moving accelerometer weight, and integrate_filtered; on the real log
-test/data/ximu/straightLine.BIN with config/estimator_gait.yaml; and on a simulated log with
+test/data/ximu/straightLine.BIN with motion_profile foot; and on a simulated log with
 injected faults (NaN and inf samples, NaN and inf magnetometer rows, a gap, a long gap, a repeated
 stamp, time going back). For some cases it also streams PositionPipeline.update and keeps
 every Estimate field, the corrections, the corrected history, the stats and the biases.
@@ -31,7 +32,7 @@ import numpy as np
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCENARIOS = ('paper_bench', 'square_2d', 'rotation_sweep', 'long_static', 'fast_bench')
 STREAMED = {'paper_bench/0/default', 'square_2d/0/mag', 'rotation_sweep/0/ned_tc',
-            'straightLine/gait', 'faulty/default', 'fast_bench/0/madgwick_mag',
+            'straightLine/foot', 'faulty/default', 'paper_bench/0/rail', 'fast_bench/0/madgwick_mag',
             'long_static/0/mahony_mag'}
 
 
@@ -58,7 +59,7 @@ def cases(load: bool = True):
         for seed in (0, 1):
             log = simulate(name, seed=seed).log if load else None
             yield f'{name}/{seed}/default', log, {}
-            yield f'{name}/{seed}/free', log, {'motion_model': 'free'}
+            yield f'{name}/{seed}/rail', log, {'motion_profile': 'rail'}
             if seed == 0:
                 yield f'{name}/{seed}/mag', log, {'use_magnetometer': True}
                 yield f'{name}/{seed}/mahony_mag', log, {'filter_type': 'mahony',
@@ -68,15 +69,16 @@ def cases(load: bool = True):
                                                            'use_magnetometer': True}
                 yield f'{name}/{seed}/ned_tc', log, {'world_frame': 'ned', 'time_constant': 0.5,
                                                      'moving_accel_weight': 0.3}
+                yield f'{name}/{seed}/oscillating', log, {'motion_profile': 'oscillating'}
                 yield f'{name}/{seed}/filtint', log, {'integrate_filtered': True,
                                                       'motion_model': 'free',
                                                       'zupt_velocity_threshold': 0.0}
-    gait = load_params(os.path.join(ROOT, 'config', 'estimator_gait.yaml'))
+    gait = {'motion_profile': 'foot'}
     real_log = os.path.join(ROOT, 'test', 'data', 'ximu', 'straightLine.BIN')
     real = load_log(real_log) if load else None
-    yield 'straightLine/gait', real, gait
+    yield 'straightLine/foot', real, gait
     yield 'straightLine/default', real, {}
-    yield 'straightLine/gait_mag', real, dict(gait, use_magnetometer=True)
+    yield 'straightLine/foot_mag', real, dict(gait, use_magnetometer=True)
     bad = with_faults(simulate('paper_bench', seed=0).log) if load else None
     yield 'faulty/default', bad, {}
     yield 'faulty/free_mag', bad, {'motion_model': 'free', 'use_magnetometer': True}

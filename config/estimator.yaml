@@ -7,11 +7,24 @@ estimator:
     # --- estimation core
     # how the per-sample chain (estimation/kernel/) runs: compiled (numba; the first start after
     # an install or a kernel change compiles it into numba's cache, about two minutes, and says
-    # so), python (the same functions interpreted by CPython, about 100x slower: installs
-    # without numba, or NUMBA_DISABLE_JIT=1), or auto (compiled when numba imports with JIT on,
-    # else python; logged). Both give the same numbers. Start-up only one of auto, compiled,
-    # python
+    # so), python (the same functions interpreted by CPython, about 100x slower: installs without
+    # numba, or NUMBA_DISABLE_JIT=1), or auto (compiled when numba imports with JIT on, else
+    # python; logged). Both give the same numbers. Start-up only one of auto, compiled, python
+    # (start-up only)
     engine: "auto"
+    # preset for one kind of motion (config/profiles/NAME.yaml; values given explicitly override
+    # it): rail (a linear unit or gantry: the paper's bench), foot (a sensor on a shoe),
+    # oscillating (continuous motion about a fixed centre), free (hand-held or on a robot); empty:
+    # the general defaults, which expect a rest now and then. Start-up only one of , rail, foot,
+    # oscillating, free (start-up only)
+    motion_profile: ""
+    # reject a sample with any gyro axis beyond this (rad/s; the x-IMU's ±2000 °/s plus 10 %): a
+    # reading no sensor of this range can give is a corrupt sample, never integrated. 0 = no check
+    # [0, 1e+06]
+    gyro_range: 38.4
+    # reject a sample with any accelerometer axis beyond this (m/s²; the x-IMU's ±8 g plus 10 %).
+    # 0 = no check [0, 1e+06]
+    accel_range: 86.3
     # world frame of the outputs: enu (REP 103) or ned one of enu, ned
     world_frame: "enu"
     # orientation filter: complementary (the paper, on quaternions), mahony or madgwick one of
@@ -37,6 +50,29 @@ estimator:
     # weight of the accelerometer tilt correction while moving (1 = the paper, every sample; 0 =
     # only when stationary) [0, 1]
     moving_accel_weight: 0.0
+    # while moving, the accelerometer corrects the tilt with this time constant (s) on the samples
+    # it can be trusted on (see accel_rejection_angle), so the tilt stays bounded when no rest is
+    # found, as Fusion does. 0 = off (only moving_accel_weight) [0, 1e+06]
+    moving_accel_time_constant: 2.0
+    # while moving, a sample whose gravity direction is more than this (deg) off the estimate's is
+    # not used for the tilt (linear acceleration) [0, 180]
+    accel_rejection_angle: 15.0
+    # after this long (s) with every moving sample rejected, the accelerometer is used again
+    # whatever the angle (the estimate itself may be what is off); counted in accel_recoveries [0,
+    # 1e+06]
+    accel_recovery_time: 5.0
+    # with use_magnetometer: ignore a reading whose magnitude is off the calibrated field by more
+    # than this fraction (a nearby magnet, iron, a saturated sensor) [0, 10]
+    mag_rejection: 0.15
+    # with use_magnetometer: ignore a reading whose dip (angle to gravity) is off the reference by
+    # more than this (deg) [0, 180]
+    mag_dip_rejection: 10.0
+    # after this long (s) with every plausible reading rejected, take the present field as the new
+    # reference (the environment changed); counted in mag_recoveries [0, 1e+06]
+    mag_recovery_time: 10.0
+    # the calibrated field's magnitude (T); 0 = the mean at the alignment. Readings outside 15-100
+    # µT (the Earth's field is 25-65 µT) are never used [0, 1]
+    mag_field_strength: 0.0
     # level at rest with a small Kalman filter that also estimates the accelerometer bias, which
     # becomes observable when the sensor turns between rests; false: level on the at-rest mean
     # (the bias stays in the tilt)
@@ -55,7 +91,7 @@ estimator:
     # after 0.5 s of a quiet angular rate (rms below 1.1 deg/s) do not integrate the gyro at all,
     # so its residual bias cannot turn the estimate; the held-back rate is applied when a turn
     # starts
-    zero_rate_update: true
+    zero_rate_update: false
     # averaging horizon of the gyro bias (s of stationary data) [0.01, 1e+06]
     gyro_bias_time_constant: 3.0
     # gravity removed from the world-frame acceleration (m/s^2) [1, 20]
@@ -86,37 +122,59 @@ estimator:
     stationary_window: 0.1
     # detector: max |window mean linear acceleration| (m/s^2) [0, 100]
     stationary_acc_threshold: 0.15
-    # detector: max rms angular rate over the window (rad/s) [0, 100]
-    stationary_gyro_threshold: 0.05
+    # detector: max rms angular rate over the window (rad/s); the gyro bias is learnt only below
+    # it [0, 100]
+    stationary_gyro_threshold: 0.02
     # detector: quiet this long (s) before stationary is declared [0, 100]
     stationary_min_duration: 0.15
     # detector: stationary needs the speed gained in acceleration pulses below this (m/s), or
     # below zupt_speed_ratio times the highest such speed of this motion; this tells a pause from
     # a cruise. 0 = no test [0, 100]
-    zupt_velocity_threshold: 0.025
+    zupt_velocity_threshold: 0.0
     # detector: see zupt_velocity_threshold (a stop pulse removes most of the speed; drift adds
     # about equally to both sides) [0, 1]
     zupt_speed_ratio: 0.5
     # keep averaging the at-rest accelerometer mean across a motion when the sensor turned less
     # than this (deg) in between [0, 180]
     rest_memory_angle: 2.0
-    # detector: quiet this long (s) counts as stationary whatever the speed estimate; 0 = never
-    # [0, 1e+06]
-    stationary_timeout: 10.0
+    # detector: a plain rest keeps the accelerometer within this rms (m/s², over the window, all
+    # axes) of its mean; about twice the x-IMU's noise [0, 100]
+    stationary_acc_spread: 0.4
+    # detector: a plain rest this long (s) is stationary whatever the speed estimate and the
+    # attitude: rate quiet, accelerometer steady (stationary_acc_spread) and |a| at its rest
+    # value. The cruise model needs it long (a cruise looks like a rest); 0 = never [0, 1e+06]
+    stationary_timeout: 1.5
     # zero the velocity while stationary
     zupt: true
     # when a motion ends, remove its residual velocity over the segment and correct the segment
     # positions
     drift_correction: true
-    # cruise: where the acceleration is inside the deadband hold the velocity (a linear unit or
-    # gantry cruises between pulses); free: integrate every sample one of free, cruise
-    motion_model: "cruise"
+    # free: integrate every sample, zero velocity at rest; cruise: where the acceleration is
+    # inside the deadband hold the velocity (a linear unit or gantry cruises between pulses);
+    # highpass: position by a causal high-pass chain (velocity and position high-passed at
+    # highpass_hz), for motion about a fixed centre one of free, cruise, highpass
+    motion_model: "free"
+    # motion_model highpass: cutoff (Hz) of the second-order Butterworth high-passes of velocity
+    # and position; motion slower than about 5x this is lost [0.001, 1000]
+    highpass_hz: 0.2
+    # when a motion ends, a height change smaller than this (m) is taken as drift and removed over
+    # the motion (a foot's stride on the level); a larger one (a stair) is kept. 0 = off [0, 100]
+    level_stride_height: 0.0
+    # a motion longer than this (s) without a rest is not drift-corrected at its end (logged): a
+    # linear correction does not fit dead reckoning that long, and its history is not kept [1,
+    # 100000]
+    max_correction_time: 120.0
     # cruise model: once the pulses agree on a line (a linear unit), keep only the component along
     # it of a pulse within 20 deg of it
     rail_constraint: true
     # cruise model: a pulse whose largest velocity change stays below this (m/s) is noise or drift
     # crossing the deadband and is undone [0, 100]
     cruise_min_pulse: 0.02
+    # warn (log and diagnostics) after this long (s) in motion without a rest: position is then
+    # dead reckoning. 0 = never (motion without rests is expected) [0, 1e+06]
+    max_time_without_rest: 30.0
+    # warn when the position is further than this (m) from the start [0, 1e+09]
+    max_plausible_distance: 1000.0
     # a step longer than this many nominal sample periods is a gap (counted; integrated with the
     # nominal period) [1.5, 1e+06]
     gap_factor: 5.0
@@ -124,12 +182,17 @@ estimator:
     realign_gap: 1.0
     # --- node only (imu_position/estimator/config.py; test/test_estimator_node_config.py
     # checks they agree; the offline command line ignores them)
-    # frame of pose, odom and path: the fixed world frame
+    # frame of odom and of the TF to the sensor (REP 105 odom: continuous, corrections never
+    # jump it): the world frame the position is integrated in
     world_frame_id: "odom"
+    # frame of pose and path, the corrected estimate (REP 105 map: it jumps at a correction);
+    # with publish_tf also map_frame_id -> world_frame_id, the corrections' sum
+    map_frame_id: "map"
     # sensor frame (odom child_frame_id, TF child); empty = the Imu message's frame_id
     # ('imu_link' when that is empty too)
     child_frame_id: ""
-    # broadcast world_frame_id -> child frame on /tf (needs tf2_ros; else one warning)
+    # broadcast world_frame_id -> child (continuous) and map_frame_id -> world_frame_id (the
+    # corrections) on /tf (needs tf2_ros; else one warning)
     publish_tf: false
     # most poses kept in the published path [1, 1e+06]
     path_max_length: 5000

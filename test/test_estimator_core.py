@@ -1,5 +1,7 @@
 """The estimator node's ROS-free part (imu_position/estimator/): stale and missed stamps, the
 magnetometer pairing, the position covariance model, path corrections."""
+import math
+
 import numpy as np
 import pytest
 
@@ -42,9 +44,9 @@ def test_magnetometer_reading_waits_for_its_own_sample_and_goes_once():
 
 def test_position_covariance_is_integrated_white_noise():
     """v_n = Σ a_k dt, p_n = Σ v_j dt with white a_k (variance σ²): var v_n = n σ² dt² and
-    var p_n = σ² dt⁴ n(n+1)(2n+1)/6."""
+    var p_n = σ² dt⁴ n(n+1)(2n+1)/6 (without the residual-acceleration part)."""
     sigma2, dt, n = 0.04, 0.01, 200
-    cov = PositionCovariance()
+    cov = PositionCovariance(residual_accel_std=0.0)
     c = np.zeros(9)
     c[[0, 4, 8]] = sigma2
     cov.grow(0.0, False, c)                        # the first estimate: no step yet
@@ -60,6 +62,27 @@ def test_position_covariance_is_integrated_white_noise():
     assert cov.var_v == 0.0 and cov.var_p == var_p
     cov.reset()
     assert cov.var_p == 0.0
+
+
+def test_position_covariance_grows_with_the_time_without_rest():
+    """A constant residual acceleration σ since the last rest: position 1σ = σT²/2, velocity σT;
+    a rest keeps the position variance and restarts the growth; it never shrinks in motion."""
+    s, dt = 0.05, 0.01
+    cov = PositionCovariance(residual_accel_std=s)
+    cov.grow(0.0, False, np.zeros(9))
+    seen = []
+    for k in range(1, 1001):                       # 10 s without a rest
+        cov.grow(k * dt, False, np.zeros(9))
+        seen.append(cov.var_p)
+    assert np.all(np.diff(seen) > 0.0)
+    assert math.sqrt(cov.var_p) == pytest.approx(0.5 * s * 10.0 ** 2, rel=1e-9)
+    assert math.sqrt(cov.var_v) == pytest.approx(s * 10.0, rel=1e-9)
+    after_walk = cov.var_p
+    cov.grow(10.01, True, np.zeros(9))             # a rest
+    assert cov.var_v == 0.0 and cov.var_p == after_walk
+    for t in (10.02, 10.52, 11.02):                # 1.01 s of the next motion
+        cov.grow(t, False, np.zeros(9))
+    assert cov.var_p == pytest.approx(after_walk + (0.5 * s * 1.01 ** 2) ** 2, rel=1e-9)
 
 
 def test_a_correction_moves_the_path_poses_it_covers():

@@ -252,7 +252,7 @@ def test_stationary_tilt_pose_stays_at_zero_and_orientation_matches(rclpy_contex
         assert rig.node.counters['estimates'] > 0.8 * len(log)
         last_pose = rig.pose.messages[-1]
         assert np.linalg.norm(position_of(last_pose.pose)) < 0.01
-        assert last_pose.header.frame_id == 'odom'
+        assert last_pose.header.frame_id == 'map'        # the corrected estimate (REP 105)
         assert stamp_ns(last_pose) == STAMP0_NS + int(round(log.t[-1] * 1e9))
         errors = [math.degrees(quat_angle(orientation_of(m), q_true))
                   for m in rig.imu_data.messages[len(rig.imu_data.messages) // 2:]]
@@ -270,7 +270,8 @@ def test_stationary_tilt_pose_stays_at_zero_and_orientation_matches(rclpy_contex
 
 def test_known_linear_move_ends_near_truth_and_path_is_corrected(rclpy_context):
     log, distance = linear_move_log(noise=0.005)
-    with Rig(rclpy_context, {'path_stride': 1, 'path_publish_period': 0.0}) as rig:
+    with Rig(rclpy_context, {'path_stride': 1, 'path_publish_period': 0.0,
+                             'motion_profile': 'rail'}) as rig:
         rig.feed(log, accel_var=0.005 ** 2)
         end = position_of(rig.pose.messages[-1].pose)
         assert end[0] == pytest.approx(distance, rel=0.03), f'{end} vs {distance:.3f} m'
@@ -285,7 +286,7 @@ def test_known_linear_move_ends_near_truth_and_path_is_corrected(rclpy_context):
         assert rig.node.counters['corrections_applied'] == 1
         assert rig.path.wait_count(1)
         path = rig.path.messages[0]
-        assert path.header.frame_id == 'odom' and len(path.poses) > 0.3 * len(log)
+        assert path.header.frame_id == 'map' and len(path.poses) > 0.3 * len(log)
         t_hist, p_hist = rig.node._pipeline.corrected_history()
         for pose in path.poses:
             t = (stamp_ns(pose) - STAMP0_NS) * 1e-9
@@ -295,10 +296,82 @@ def test_known_linear_move_ends_near_truth_and_path_is_corrected(rclpy_context):
         assert position_of(path.poses[-1].pose)[0] == pytest.approx(distance, rel=0.03)
 
 
+def test_odom_is_continuous_and_pose_takes_the_correction(rclpy_context):
+    """REP 105: a correction at the end of a move jumps pose (map) but never odom; pose − odom
+    is the corrections' sum, constant between corrections."""
+    log, distance = linear_move_log(noise=0.005, seed=2)
+    with Rig(rclpy_context, {'motion_profile': 'rail'}) as rig:
+        rig.feed(log)
+        assert rig.node.counters['corrections_applied'] == 1
+        poses, odoms = poses_by_stamp(rig.pose), poses_by_stamp(rig.odom)
+        stamps = sorted(set(poses) & set(odoms))
+        assert len(stamps) > 0.9 * len(log)
+        pose = np.array([position_of(poses[s].pose) for s in stamps])
+        odom = np.array([position_of(odoms[s].pose.pose) for s in stamps])
+        # the largest step between samples: a 0.1 m/s move is 0.2 mm a sample at 512 Hz
+        assert np.abs(np.diff(odom, axis=0)).max() < 1e-3
+        offset = pose - odom
+        steps = np.linalg.norm(np.diff(offset, axis=0), axis=1)
+        assert np.count_nonzero(steps > 1e-12) == 1          # one correction, one jump
+        assert steps.max() > 1e-4
+        assert pose[-1, 0] == pytest.approx(distance, rel=0.03)
+        # the orientation is the same estimate in both
+        np.testing.assert_allclose(orientation_of(poses[stamps[-1]].pose),
+                                   orientation_of(odoms[stamps[-1]].pose.pose))
+
+
+def test_motion_profile_sets_the_defaults_and_own_values_win(rclpy_context):
+    with Rig(rclpy_context, {'motion_profile': 'rail', 'zupt_velocity_threshold': 0.04}) as rig:
+        assert rig.node.get_parameter('motion_model').value == 'cruise'     # the preset
+        assert rig.node.get_parameter('rail_constraint').value is True
+        assert rig.node.get_parameter('zupt_velocity_threshold').value == 0.04  # own value
+        assert rig.node._pipeline.params['motion_model'] == 'cruise'
+        [change] = rig.set_parameters({'motion_profile': 'foot'})
+        assert not change.successful and 'read-only' in change.reason
+    with Rig(rclpy_context, {'motion_profile': 'foot'}) as rig:
+        assert rig.node.get_parameter('level_stride_height').value == 0.08
+        assert rig.node.get_parameter('motion_model').value == 'free'
+
+
+def test_diagnostics_warn_without_rest_and_error_beyond_plausible(rclpy_context):
+    """A motion that never rests: WARN once max_time_without_rest passed, with the hint; a
+    position beyond max_plausible_distance: ERROR."""
+    from diagnostic_msgs.msg import DiagnosticStatus
+    rest, _ = stationary_log(1.0)
+    n = int(4.0 * RATE)
+    t = rest.t[-1] + (1 + np.arange(n)) / RATE
+    spin = np.tile([0.0, 0.0, 1.0], (n, 1))                      # turning at 1 rad/s
+    accel = np.tile([0.0, 0.0, G], (n, 1)) + [0.3, 0.0, 0.0]      # and accelerating
+    moving = ImuLog(t, spin, accel, np.full((n, 3), np.nan), RATE)
+    with Rig(rclpy_context, {'max_time_without_rest': 2.0,
+                             'max_plausible_distance': 100.0}) as rig:
+        rig.feed(rest)
+        status = rig.node.diagnostics_status()
+        assert status.level == DiagnosticStatus.OK, status.message
+        rig.feed(ImuLog(t[:int(2.5 * RATE)], spin[:int(2.5 * RATE)], accel[:int(2.5 * RATE)],
+                        moving.mag[:int(2.5 * RATE)], RATE), stamp0_ns=STAMP0_NS)
+        status = rig.node.diagnostics_status()
+        assert status.level == DiagnosticStatus.WARN and 'no rest for' in status.message
+        assert 'oscillating' in status.message                    # the hint for no profile
+        values = {v.key: v.value for v in status.values}
+        assert float(values['time_without_rest_s']) > 2.0
+        assert float(values['position_std_m']) > 0.0
+        rig.feed(ImuLog(t[int(2.5 * RATE):], spin[int(2.5 * RATE):], accel[int(2.5 * RATE):],
+                        moving.mag[int(2.5 * RATE):], RATE), stamp0_ns=STAMP0_NS)
+        distance = np.linalg.norm(rig.node._pipeline.position)
+        assert 0.3 < distance < 100.0
+        assert rig.node.diagnostics_status().level == DiagnosticStatus.WARN
+        [ok] = rig.set_parameters({'max_plausible_distance': 0.3})
+        assert ok.successful, ok.reason
+        status = rig.node.diagnostics_status()
+        assert status.level == DiagnosticStatus.ERROR
+        assert 'max_plausible_distance' in status.message
+
+
 def test_reset_service_zeroes_position(rclpy_context):
     log, distance = linear_move_log()
     rest, _ = stationary_log(2.0)
-    with Rig(rclpy_context) as rig:
+    with Rig(rclpy_context, {'motion_profile': 'rail'}) as rig:
         rig.feed(log)
         assert abs(position_of(rig.pose.messages[-1].pose)[0]) > 0.5 * distance
         paths_before = len(rig.path)
@@ -323,15 +396,19 @@ def test_parameter_changes_are_validated_and_applied_at_run_time(rclpy_context):
         assert not bad.successful and 'alpha' in bad.reason
         assert rig.node.get_parameter('alpha').value == pytest.approx(0.98)
         # All or nothing: one bad value refuses the whole set.
-        [both] = rig.set_parameters({'world_frame_id': 'map', 'alpha': -1.0}, atomically=True)
+        [both] = rig.set_parameters({'map_frame_id': 'earth', 'alpha': -1.0}, atomically=True)
         assert not both.successful
-        assert rig.node.get_parameter('world_frame_id').value == 'odom'
-        [ok_alpha, ok_frame] = rig.set_parameters({'alpha': 0.9, 'world_frame_id': 'map'})
+        assert rig.node.get_parameter('map_frame_id').value == 'map'
+        # map and odom must stay two frames (the map -> odom transform)
+        [same] = rig.set_parameters({'world_frame_id': 'map'})
+        assert not same.successful and 'map_frame_id' in same.reason
+        [ok_alpha, ok_frame] = rig.set_parameters({'alpha': 0.9, 'map_frame_id': 'earth'})
         assert ok_alpha.successful and ok_frame.successful
         assert rig.node.get_parameter('alpha').value == pytest.approx(0.9)
         before = len(rig.pose)
         rig.feed(stationary_log(0.5)[0], stamp0_ns=STAMP0_NS + 2 * 10 ** 9)
-        assert rig.pose.messages[before].header.frame_id == 'map'
+        assert rig.pose.messages[before].header.frame_id == 'earth'
+        assert rig.odom.messages[-1].header.frame_id == 'odom'
         [read_only] = rig.set_parameters({'executor': 'single_threaded'})
         assert not read_only.successful
         [read_only] = rig.set_parameters({'input_queue_depth': 7})
@@ -613,7 +690,7 @@ def test_console_script_runs_with_the_params_file_and_stops_on_sigint(rclpy_cont
                 i += 1
                 time.sleep(1.0 / RATE)  # pacing only; the loop ends on a condition
             assert len(poses) >= 50, f'{len(poses)} poses after {i} Imu messages'
-            assert poses.messages[-1].header.frame_id == 'odom'
+            assert poses.messages[-1].header.frame_id == 'map'
         peer.destroy_node()
     finally:
         proc.send_signal(signal.SIGINT)

@@ -1,11 +1,14 @@
-# Motion profile "foot": a sensor on a shoe, walking, running or climbing stairs.
+# Motion profile "foot": a sensor on a shoe, walking, running or climbing stairs. Every stance
+# (the foot flat on the ground for a few tenths of a second, never as still as a bench) is a
+# zero-velocity update; each stride's drift is removed at the next stance, and a stride that
+# rises or falls less than level_stride_height is taken as level (a stair step is 15-20 cm).
+# No levelling filter: between stances the gyro carries the attitude through fast rotations,
+# whose scale errors it would take for accelerometer bias.
 estimator:
   ros__parameters:
     motion_profile: "foot"
-    motion_model: "free"
-    zupt_velocity_threshold: 0.0
     stationary_acc_threshold: 0.5
     stationary_gyro_threshold: 0.5
     stationary_min_duration: 0.05
     accel_bias_estimation: false
-    gyro_bias_estimation: false
+    level_stride_height: 0.08

@@ -38,21 +38,13 @@ BENCH_BIN = os.path.join('bags', 'paper_bench_source', 'paper_bench.BIN')
 BENCH_TRUTH = os.path.join('bags', 'paper_bench_source', 'paper_bench_truth.csv')
 BENCH_BAG = os.path.join('bags', 'paper_bench')
 REAL_BAG = os.path.join('bags', 'ximu_straight_line')
-ESTIMATOR_YAML = os.path.join('config', 'estimator.yaml')
 OUTPUT_TOPICS = ('/pose', '/odom', '/path', '/stationary', '/imu/data')
 
-# The real log is a foot-mounted walk, not a linear unit: the foot rests only ~0.1-0.3 s per
-# step and the sensor is never quiet by bench standards, so the stationary detector gets
-# gait thresholds (on top of config/estimator.yaml), and motion is free (no cruise phases).
-# With the bench thresholds it finds almost no stance phases and the position drifts away.
-WALKING_OVERRIDES = {
-    'motion_model': 'free',
-    'stationary_window': 0.05,
-    'stationary_acc_threshold': 1.0,
-    'stationary_gyro_threshold': 0.6,
-    'stationary_min_duration': 0.05,
-    'zupt_velocity_threshold': 0.0,
-}
+# Each part runs with the motion profile that fits it (config/profiles/): the simulated bench
+# is a linear unit (rail); the real log is a foot-mounted walk (foot: a stance on every step,
+# ZUPT per stance, level strides stay level).
+BENCH_PROFILE = {'motion_profile': 'rail'}
+WALKING_PROFILE = {'motion_profile': 'foot'}
 DRIVER_YAML = os.path.join('config', 'driver.yaml')
 
 
@@ -99,11 +91,14 @@ class NodeRun:
         return self.sent - self.received
 
 
-def _estimator_overrides(params_file: str, extra: Optional[dict] = None):
+def _estimator_overrides(params_file: Optional[str], extra: Optional[dict] = None):
+    """The estimator's start-up values: `extra` (the profile), then the user's file over it (as
+    --params-file after the profile would be)."""
     from rclpy.parameter import Parameter
     from imu_position.parameters import load_ros_parameters_yaml
-    values = load_ros_parameters_yaml(params_file, 'estimator')
-    values.update(extra or {})
+    values = dict(extra or {})
+    if params_file:
+        values.update(load_ros_parameters_yaml(params_file, 'estimator'))
     return [Parameter(k, value=v) for k, v in values.items()]
 
 
@@ -186,7 +181,6 @@ def run_pipeline(source: str, kind: str = 'driver', params_file: Optional[str] =
     import rclpy
     from imu_position.nodes.estimator import EstimatorNode
 
-    params_file = params_file or package_file(ESTIMATOR_YAML)
     run = NodeRun(source=source)
     t_created = time.monotonic()
     estimator = EstimatorNode(context=context, parameter_overrides=_estimator_overrides(
@@ -594,7 +588,8 @@ def run(args) -> int:
     try:
         if args.only in ('bench', 'both'):
             print('== 1. Simulated paper bench (driver -> estimator, real nodes) ==')
-            bench = run_pipeline(bench_bin, 'driver', args.params, window=args.window,
+            bench = run_pipeline(bench_bin, 'driver', args.params, BENCH_PROFILE,
+                                 window=args.window,
                                  rate_factor=args.rate_factor, timeout=args.timeout,
                                  record=recording('demo_bench.mcap'), log=print)
             text, _ = bench_report(bench, truth_csv)
@@ -602,9 +597,8 @@ def run(args) -> int:
             print()
         if args.only in ('real', 'both'):
             print('== 2. Real x-IMU log, foot-mounted, walking in a straight line ==')
-            print('estimator parameters for walking (on top of the parameter file): '
-                  + ', '.join(f'{k}={v}' for k, v in WALKING_OVERRIDES.items()))
-            real = run_pipeline(real_bag, 'driver', args.params, WALKING_OVERRIDES,
+            print('estimator: motion_profile foot (config/profiles/foot.yaml)')
+            real = run_pipeline(real_bag, 'driver', args.params, WALKING_PROFILE,
                                 window=args.window,
                                 rate_factor=args.rate_factor, timeout=args.timeout,
                                 record=recording('demo_walk.mcap'), log=print)

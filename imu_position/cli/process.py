@@ -16,6 +16,7 @@ import numpy as np
 from imu_position.cli.options import sample_rate
 from imu_position.cli.ximu3_options import add_ximu3_arguments, ximu3_log_options
 from imu_position.errors import InputError
+from imu_position.estimation.profiles import PROFILES
 
 OUTPUT_HEADER = 't,x,y,z,qw,qx,qy,qz,vx,vy,vz,stationary'
 PROGRESS_MIN_SAMPLES = 20_000     # shorter logs finish too fast to need a bar
@@ -29,6 +30,9 @@ def add_arguments(parser) -> None:
     parser.add_argument('--params', metavar='estimator.yaml',
                         help='ROS 2 params file; the `estimator: ros__parameters:` section is '
                         'used, node-only keys are ignored')
+    parser.add_argument('--profile', choices=PROFILES, metavar='NAME',
+                        help='motion profile preset (config/profiles/NAME.yaml): '
+                        + ', '.join(PROFILES) + '; values in --params still override it')
     parser.add_argument('--calibration', metavar='calibration.yaml',
                         help='apply this calibration (a calibrator file, as written by the '
                         'calibrator node or `imu-position calibrate`) to the raw log first, '
@@ -48,12 +52,15 @@ def add_arguments(parser) -> None:
     add_ximu3_arguments(parser)
 
 
-def load_params(path: str | None) -> dict:
-    """Core parameters from a params file (node-only keys dropped), validated."""
+def load_params(path: str | None, profile: str | None = None) -> dict:
+    """Core parameters from a params file (node-only keys dropped) over the preset of the motion
+    profile (`profile`, else the file's motion_profile), validated."""
     from imu_position.estimation.config import ESTIMATOR_PARAMETERS, PARAMETER_NAMES, cross_check
+    from imu_position.estimation.profiles import with_profile
     from imu_position.parameters import load_ros_parameters_yaml, validate
+    chosen = {'motion_profile': profile} if profile else {}
     if path is None:
-        return validate(ESTIMATOR_PARAMETERS, {}, cross_check=cross_check)
+        return validate(ESTIMATOR_PARAMETERS, with_profile(chosen), cross_check=cross_check)
     values = load_ros_parameters_yaml(path, 'estimator', require_section=True)
     core = {k: v for k, v in values.items() if k in PARAMETER_NAMES}
     try:
@@ -69,7 +76,8 @@ def load_params(path: str | None) -> dict:
             names = names[:200] + f'... ({len(unknown)} names)'
         print(f'imu-position process: note: ignoring unknown parameters in {path}: {names}',
               file=sys.stderr)
-    return validate(ESTIMATOR_PARAMETERS, core, cross_check=cross_check)
+    core.update(chosen)
+    return validate(ESTIMATOR_PARAMETERS, with_profile(core), cross_check=cross_check)
 
 
 class ProgressBar:
@@ -151,7 +159,7 @@ def run(args) -> int:
     if args.plot:
         check_plot_path(args.plot, inputs, '--plot')
         check_distinct({'-o': args.output, '--plot': args.plot})
-    params = load_params(args.params)
+    params = load_params(args.params, args.profile)
     calibration = None
     if args.calibration:
         from imu_position.calibration.calibration_file import load_calibration

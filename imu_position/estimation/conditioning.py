@@ -22,6 +22,13 @@ def design_lowpass(cutoff_hz: float, sample_rate: float, order: int):
     return signal.butter(order, cutoff_hz, btype='low', fs=sample_rate, output='sos')
 
 
+def design_highpass(cutoff_hz: float, sample_rate: float):
+    """Second-order Butterworth high-pass SOS (one section), or None when not designable."""
+    if cutoff_hz <= 0.0 or sample_rate <= 0.0 or cutoff_hz >= 0.45 * sample_rate:
+        return None
+    return signal.butter(2, cutoff_hz, btype='high', fs=sample_rate, output='sos')
+
+
 def lowpass_array(x: np.ndarray, cutoff_hz: float, sample_rate: float, order: int) -> np.ndarray:
     """Causal low-pass along axis 0, starting from rest (zero state)."""
     sos = design_lowpass(cutoff_hz, sample_rate, order)

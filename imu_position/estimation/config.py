@@ -9,7 +9,8 @@ from __future__ import annotations
 
 from typing import Optional
 
-from imu_position.estimation.kernel.choices import FILTER_TYPES, MOTION_MODELS, WORLD_FRAMES
+from imu_position.estimation.kernel.choices import (FILTER_TYPES, MOTION_MODELS, MOTION_PROFILES,
+                                                   WORLD_FRAMES)
 from imu_position.parameters import ParameterSpec
 from imu_position.units import STANDARD_GRAVITY
 
@@ -24,6 +25,18 @@ ESTIMATOR_PARAMETERS: tuple[ParameterSpec, ...] = (
                   'NUMBA_DISABLE_JIT=1), or auto (compiled when numba imports with JIT on, else '
                   'python; logged). Both give the same numbers. Start-up only',
                   choices=ENGINES, read_only=True),
+    ParameterSpec('motion_profile', '', 'preset for one kind of motion (config/profiles/NAME.yaml; '
+                  'values given explicitly override it): rail (a linear unit or gantry: the '
+                  'paper\'s bench), foot (a sensor on a shoe), oscillating (continuous motion about '
+                  'a fixed centre), free (hand-held or on a robot); empty: the general defaults, '
+                  'which expect a rest now and then. Start-up only',
+                  choices=MOTION_PROFILES, read_only=True),
+    # --- input checks ---
+    ParameterSpec('gyro_range', 38.4, 'reject a sample with any gyro axis beyond this (rad/s; the '
+                  'x-IMU\'s ±2000 °/s plus 10 %): a reading no sensor of this range can give is a '
+                  'corrupt sample, never integrated. 0 = no check', min=0.0, max=1.0e6),
+    ParameterSpec('accel_range', 86.3, 'reject a sample with any accelerometer axis beyond this '
+                  '(m/s²; the x-IMU\'s ±8 g plus 10 %). 0 = no check', min=0.0, max=1.0e6),
     # --- orientation ---
     ParameterSpec('world_frame', 'enu', 'world frame of the outputs: enu (REP 103) or ned',
                   choices=WORLD_FRAMES),
@@ -46,6 +59,28 @@ ESTIMATOR_PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec('moving_accel_weight', 0.0, 'weight of the accelerometer tilt correction while '
                   'moving (1 = the paper, every sample; 0 = only when stationary)',
                   min=0.0, max=1.0),
+    ParameterSpec('moving_accel_time_constant', 2.0, 'while moving, the accelerometer corrects '
+                  'the tilt with this time constant (s) on the samples it can be trusted on (see '
+                  'accel_rejection_angle), so the tilt stays bounded when no rest is found, as '
+                  'Fusion does. 0 = off (only moving_accel_weight)', min=0.0, max=1.0e6),
+    ParameterSpec('accel_rejection_angle', 15.0, 'while moving, a sample whose gravity direction '
+                  'is more than this (deg) off the estimate\'s is not used for the tilt (linear '
+                  'acceleration)', min=0.0, max=180.0),
+    ParameterSpec('accel_recovery_time', 5.0, 'after this long (s) with every moving sample '
+                  'rejected, the accelerometer is used again whatever the angle (the estimate '
+                  'itself may be what is off); counted in accel_recoveries', min=0.0, max=1.0e6),
+    ParameterSpec('mag_rejection', 0.15, 'with use_magnetometer: ignore a reading whose magnitude '
+                  'is off the calibrated field by more than this fraction (a nearby magnet, '
+                  'iron, a saturated sensor)', min=0.0, max=10.0),
+    ParameterSpec('mag_dip_rejection', 10.0, 'with use_magnetometer: ignore a reading whose dip '
+                  '(angle to gravity) is off the reference by more than this (deg)',
+                  min=0.0, max=180.0),
+    ParameterSpec('mag_recovery_time', 10.0, 'after this long (s) with every plausible reading '
+                  'rejected, take the present field as the new reference (the environment '
+                  'changed); counted in mag_recoveries', min=0.0, max=1.0e6),
+    ParameterSpec('mag_field_strength', 0.0, 'the calibrated field\'s magnitude (T); 0 = the '
+                  'mean at the alignment. Readings outside 15-100 µT (the Earth\'s field is '
+                  '25-65 µT) are never used', min=0.0, max=1.0),
     ParameterSpec('accel_bias_estimation', True, 'level at rest with a small Kalman filter that '
                   'also estimates the accelerometer bias, which becomes observable when the '
                   'sensor turns between rests; false: level on the at-rest mean (the bias stays '
@@ -58,7 +93,7 @@ ESTIMATOR_PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec('gyro_bias_estimation', True, 'estimate the gyro bias while stationary'),
     ParameterSpec('gyro_bias_while_moving', True, 'also average the gyro bias while moving '
                   'without turning (rms angular rate below 1.1 deg/s for 0.5 s)'),
-    ParameterSpec('zero_rate_update', True, 'after 0.5 s of a quiet angular rate (rms below '
+    ParameterSpec('zero_rate_update', False, 'after 0.5 s of a quiet angular rate (rms below '
                   '1.1 deg/s) do not integrate the gyro at all, so its residual bias cannot turn '
                   'the estimate; the held-back rate is applied when a turn starts'),
     ParameterSpec('gyro_bias_time_constant', 3.0, 'averaging horizon of the gyro bias (s of '
@@ -88,11 +123,11 @@ ESTIMATOR_PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec('stationary_window', 0.1, 'detector window (s)', min=0.001, max=100.0),
     ParameterSpec('stationary_acc_threshold', 0.15, 'detector: max |window mean linear '
                   'acceleration| (m/s^2)', min=0.0, max=100.0),
-    ParameterSpec('stationary_gyro_threshold', 0.05, 'detector: max rms angular rate over the '
-                  'window (rad/s)', min=0.0, max=100.0),
+    ParameterSpec('stationary_gyro_threshold', 0.02, 'detector: max rms angular rate over the '
+                  'window (rad/s); the gyro bias is learnt only below it', min=0.0, max=100.0),
     ParameterSpec('stationary_min_duration', 0.15, 'detector: quiet this long (s) before '
                   'stationary is declared', min=0.0, max=100.0),
-    ParameterSpec('zupt_velocity_threshold', 0.025, 'detector: stationary needs the speed '
+    ParameterSpec('zupt_velocity_threshold', 0.0, 'detector: stationary needs the speed '
                   'gained in acceleration pulses below this (m/s), or below zupt_speed_ratio '
                   'times the highest such speed of this motion; this tells a pause from a '
                   'cruise. 0 = no test',
@@ -103,14 +138,31 @@ ESTIMATOR_PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec('rest_memory_angle', 2.0, 'keep averaging the at-rest accelerometer mean '
                   'across a motion when the sensor turned less than this (deg) in between',
                   min=0.0, max=180.0),
-    ParameterSpec('stationary_timeout', 10.0, 'detector: quiet this long (s) counts as stationary '
-                  'whatever the speed estimate; 0 = never', min=0.0, max=1.0e6),
+    ParameterSpec('stationary_acc_spread', 0.4, 'detector: a plain rest keeps the accelerometer '
+                  'within this rms (m/s², over the window, all axes) of its mean; about twice '
+                  'the x-IMU\'s noise', min=0.0, max=100.0),
+    ParameterSpec('stationary_timeout', 1.5, 'detector: a plain rest this long (s) is '
+                  'stationary whatever the speed estimate and the attitude: rate quiet, '
+                  'accelerometer steady (stationary_acc_spread) and |a| at its rest value. The '
+                  'cruise model needs it long (a cruise looks like a rest); 0 = never',
+                  min=0.0, max=1.0e6),
     ParameterSpec('zupt', True, 'zero the velocity while stationary'),
     ParameterSpec('drift_correction', True, 'when a motion ends, remove its residual velocity '
                   'over the segment and correct the segment positions'),
-    ParameterSpec('motion_model', 'cruise', 'cruise: where the acceleration is inside the '
-                  'deadband hold the velocity (a linear unit or gantry cruises between pulses); '
-                  'free: integrate every sample', choices=MOTION_MODELS),
+    ParameterSpec('motion_model', 'free', 'free: integrate every sample, zero velocity at rest; '
+                  'cruise: where the acceleration is inside the deadband hold the velocity (a '
+                  'linear unit or gantry cruises between pulses); highpass: position by a causal '
+                  'high-pass chain (velocity and position high-passed at highpass_hz), for motion '
+                  'about a fixed centre', choices=MOTION_MODELS),
+    ParameterSpec('highpass_hz', 0.2, 'motion_model highpass: cutoff (Hz) of the second-order '
+                  'Butterworth high-passes of velocity and position; motion slower than about '
+                  '5x this is lost', min=0.001, max=1000.0),
+    ParameterSpec('level_stride_height', 0.0, 'when a motion ends, a height change smaller '
+                  'than this (m) is taken as drift and removed over the motion (a foot\'s stride '
+                  'on the level); a larger one (a stair) is kept. 0 = off', min=0.0, max=100.0),
+    ParameterSpec('max_correction_time', 120.0, 'a motion longer than this (s) without a rest '
+                  'is not drift-corrected at its end (logged): a linear correction does not fit '
+                  'dead reckoning that long, and its history is not kept', min=1.0, max=1.0e5),
     ParameterSpec('rail_constraint', True, 'cruise model: once the pulses agree on a line '
                   '(a linear unit), keep only the component along it of a pulse within 20 deg '
                   'of it'),
@@ -118,7 +170,13 @@ ESTIMATOR_PARAMETERS: tuple[ParameterSpec, ...] = (
                   'change stays below this (m/s) is noise or drift crossing the deadband and is '
                   'undone',
                   min=0.0, max=100.0),
-    # --- input checks ---
+    # --- health ---
+    ParameterSpec('max_time_without_rest', 30.0, 'warn (log and diagnostics) after this long (s) '
+                  'in motion without a rest: position is then dead reckoning. 0 = never (motion '
+                  'without rests is expected)', min=0.0, max=1.0e6),
+    ParameterSpec('max_plausible_distance', 1000.0, 'warn when the position is further than this '
+                  '(m) from the start', min=0.0, max=1.0e9),
+    # --- time ---
     ParameterSpec('gap_factor', 5.0, 'a step longer than this many nominal sample periods is '
                   'a gap (counted; integrated with the nominal period)', min=1.5, max=1.0e6),
     ParameterSpec('realign_gap', 1.0, 'a gap longer than this (s) re-aligns the orientation and '

@@ -116,7 +116,7 @@ def warm_up(k: Kernel) -> float:
     filt, det, bufs = (kstate.single_record(name, True) for name in ('filter', 'detector',
                                                                       'buffers'))
     k.run_filter(filt, packed, np.zeros(1), one, one, one, False, 0, 1, np.zeros((1, 4)))
-    k.detect(det, packed, bufs, np.zeros((1, 5)), np.zeros(1), one, one, np.zeros(1, np.bool_))
+    k.detect(det, packed, bufs, np.zeros((1, buffers.COLUMNS[buffers.WINDOW])), np.zeros(1), one, one, np.zeros(1, np.bool_))
     seconds = time.perf_counter() - t0
     jit.mark_ready(seconds, compiled=not ready)
     LOG.info('compiled estimator kernel ready in %.1f s', seconds)

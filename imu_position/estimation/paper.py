@@ -21,6 +21,7 @@ from imu_position.data import ImuLog
 from imu_position.estimation import engine as engines
 from imu_position.estimation.conditioning import deadband_array, lowpass_array
 from imu_position.estimation.config import ESTIMATOR_PARAMETERS, cross_check
+from imu_position.estimation.kernel import buffers
 from imu_position.estimation.kernel.choices import NED, WORLD_FRAMES
 from imu_position.estimation.kernel.frames import C_ENU_TO_NED
 from imu_position.estimation.results import BatchResult
@@ -97,8 +98,9 @@ def run_paper(log: ImuLog, params=None, progress=None) -> BatchResult:
     # detector without the speed test and without a timeout
     detector_params = KernelState(compiled).packed_parameters(dict(p, stationary_timeout=0.0))
     stationary = np.zeros(n, dtype=bool)
+    window = np.zeros((n, buffers.COLUMNS[buffers.WINDOW]))
     kernel.detect(single_record('detector', compiled), detector_params,
-                  single_record('buffers', compiled), np.zeros((n, 5)), t, lin,
+                  single_record('buffers', compiled), window, t, lin,
                   np.ascontiguousarray(gyro), stationary)
     # 4. deadband and 1 Hz low-pass
     rate = 1.0 / np.median(np.diff(t)) if n > 1 else log.sample_rate

@@ -15,13 +15,16 @@ import numpy as np
 
 from imu_position.data import ImuSample
 from imu_position.estimation import engine as engines
-from imu_position.estimation.conditioning import LowPassDesign
+from imu_position.estimation.conditioning import LowPassDesign, design_highpass
 from imu_position.estimation.config import ESTIMATOR_PARAMETERS, cross_check
 from imu_position.estimation.kernel import buffers as bf
 from imu_position.estimation.kernel import step as K
 from imu_position.estimation.kernel.choices import REPLAY, WORLD_FRAMES
+from imu_position.estimation.kernel import drift as drift_events
+from imu_position.estimation.kernel import rejection as rejection_events
+from imu_position.estimation.kernel import rest as rest_events
 from imu_position.estimation.kernel.drift import EV_CORRECTION
-from imu_position.estimation.kernel.integration import MAX_SEGMENT_SAMPLES
+from imu_position.estimation.profiles import with_profile
 from imu_position.estimation.results import Estimate, SegmentCorrection
 from imu_position.estimation.state import KernelState
 from imu_position.parameters import ParameterError, validate
@@ -35,9 +38,10 @@ _SHAPE3 = (3,)
 _CODE_SLOW = K.CODE_STATIONARY - 1       # a status other than OK, or an event
 _NO_REPLAY = np.zeros((0, 4))
 _NO_MAG = (0, 0.0, 0.0, 0.0)
-_OQ, _OCOV, _OW, _OA, _OP, _OV = (slice(a, b) for a, b in (
+_OQ, _OCOV, _OW, _OA, _OP, _OV, _OJ = (slice(a, b) for a, b in (
     (K.EST_Q, K.EST_COV), (K.EST_COV, K.EST_W), (K.EST_W, K.EST_A), (K.EST_A, K.EST_POS),
-    (K.EST_POS, K.EST_VEL), (K.EST_VEL, K.EST_SIZE)))
+    (K.EST_POS, K.EST_VEL), (K.EST_VEL, K.EST_JUMPS), (K.EST_JUMPS, K.EST_SIZE)))
+DEFAULT_RATE = 1024.0    # Hz assumed for buffer bounds until the rate is measured
 
 
 def _finite3(v) -> bool:
@@ -81,7 +85,7 @@ class PositionPipeline:
 
     def __init__(self, params: Optional[dict] = None,
                  history_limit: Optional[int] = DEFAULT_HISTORY_LIMIT):
-        self.params = validate(ESTIMATOR_PARAMETERS, params or {}, cross_check=cross_check)
+        self.params = validate(ESTIMATOR_PARAMETERS, with_profile(params), cross_check=cross_check)
         self.history_limit = history_limit
         self.engine = engines.resolve_engine(self.params['engine'])
         self._kernel = engines.kernel(self.engine)
@@ -89,9 +93,9 @@ class PositionPipeline:
         self._rec = self._state.record
         if history_limit is None:
             history_max, history_rows = -1, 1024
-        else:
+        else:       # allocated whole: no copy of the buffers later, however long the run
             history_max = max(int(history_limit), 0)
-            history_rows = max(min(int(history_limit), 1024), 1)
+            history_rows = max(history_max, 1)
         capacities = list(bf.INITIAL_ROWS)
         capacities[bf.HISTORY] = history_rows
         self._B = engines.allocate_buffers(self._rec.buffers, capacities, history_max)
@@ -111,6 +115,7 @@ class PositionPipeline:
         self._state.set_parameters(packed)
         self._kernel.configure(self._state.arg, packed if initial else old, initial)
         self._frame = WORLD_FRAMES.index(p['world_frame'])
+        self._rec.buffers.segment_max = self._segment_rows(p, self._rate())
         if initial or (p['lowpass_hz'], p['lowpass_order']) != (self.lowpass.cutoff_hz,
                                                                  self.lowpass.order):
             dt_nominal = float(self._rec.input.dt_nominal)
@@ -118,6 +123,26 @@ class PositionPipeline:
                                          1.0 / dt_nominal if dt_nominal else 0.0)
             self._load_lowpass(same_state=False)
         self.params = p
+        self._load_highpass(self._rate())
+
+    def _rate(self) -> float:
+        dt = float(self._rec.input.dt_nominal)
+        return 1.0 / dt if dt > 0 else 0.0
+
+    @staticmethod
+    def _segment_rows(p: dict, rate: float) -> int:
+        """Rows a motion may fill before it is too long to correct (max_correction_time)."""
+        rate = rate or DEFAULT_RATE
+        return int(math.ceil(p['max_correction_time'] * rate * 1.25)) + 64
+
+    def _load_highpass(self, rate: float) -> None:
+        """motion_model highpass: the chain's section for the sample rate."""
+        h = self._rec.highpass
+        sos = design_highpass(self.params['highpass_hz'], rate) if rate else None
+        h.designed = sos is not None
+        if sos is not None:
+            s = sos[0]
+            h.section[:] = (s[0], s[1], s[2], s[4], s[5])
 
     def _load_lowpass(self, same_state: bool) -> None:
         """The design into the kernel; its state kept only if same_state and the number of
@@ -136,8 +161,10 @@ class PositionPipeline:
     def set_parameters(self, changes: dict) -> None:
         """Validate the whole new set, then apply it without a restart (or raise ParameterError)."""
         new = validate(ESTIMATOR_PARAMETERS, changes, base=self.params, cross_check=cross_check)
-        if new['engine'] != self.params['engine']:
-            raise ParameterError('engine is read-only: it is chosen when the pipeline starts')
+        for name in ('engine', 'motion_profile'):
+            if new[name] != self.params[name]:
+                raise ParameterError(f'{name} is read-only: it is chosen when the pipeline '
+                                     'starts')
         self._configure(new)
 
     # ---- state ---------------------------------------------------------------------------
@@ -156,7 +183,29 @@ class PositionPipeline:
         for name in K.OPTIONAL_STATS:
             if getattr(st, name):
                 out[name] = int(getattr(st, name))
+        lev = self._rec.levelling
+        for name, value in (('levelling_rejected', lev.rejected),
+                            ('levelling_limited', lev.limited)):
+            if value:
+                out[name] = int(value)
         return out
+
+    @property
+    def time_without_rest(self) -> float:
+        """s since the last stationary sample (the alignment's, before any)."""
+        return max(float(self._rec.out.t) - float(self._rec.motion.last_rest_t), 0.0)
+
+    @property
+    def velocity_known(self) -> bool:
+        """False after an alignment in motion, until the first rest (the velocity there is
+        unknown: the position is dead reckoning from an assumed zero)."""
+        return bool(self._rec.motion.velocity_known)
+
+    @property
+    def magnetometer_usable(self) -> bool:
+        """With use_magnetometer: whether the last readings agreed with the Earth's field."""
+        g = self._rec.gate
+        return bool(g.mag_has_reference) and math.isnan(float(g.mag_rejected_since))
 
     gyro_bias = property(lambda self: self._rec.bias.gyro.tolist(),
                          doc='gyro bias (rad/s, sensor frame)')
@@ -183,8 +232,8 @@ class PositionPipeline:
         new_cap = 2 * caps[which]
         if which == bf.HISTORY and b.history_max > 0:
             new_cap = min(new_cap, int(b.history_max))
-        if which == bf.SEGMENT:
-            new_cap = min(new_cap, MAX_SEGMENT_SAMPLES)
+        if which in (bf.SEGMENT, bf.PULSE_HISTORY):    # at once to the bound: one copy
+            new_cap = max(int(b.segment_max), caps[which])
         old = [self._buffer(k) for k in range(bf.COUNT)]
         caps[which] = new_cap
         self._B = engines.allocate_buffers(b, caps, int(b.history_max))
@@ -200,6 +249,9 @@ class PositionPipeline:
         lp = self._rec.lowpass
         self.lowpass.retune(float(lp.retune_rate), force=bool(lp.retune_force))
         self._load_lowpass(same_state=True)
+        rate = float(lp.retune_rate)
+        self._rec.buffers.segment_max = self._segment_rows(self.params, rate)
+        self._load_highpass(rate)
         lp.retune_done = True
 
     def _log_events(self, events: int, t: float) -> None:
@@ -213,6 +265,47 @@ class PositionPipeline:
         if events & K.EV_LOG_GAP:
             LOG.warning('gap of %.3f s before t = %.3f s (nominal step %.4f s)',
                         float(rec.input.dt), t, float(rec.input.dt_nominal))
+        self._log_health_events(events, t)
+
+    def _log_health_events(self, events: int, t: float) -> None:
+        rec, p = self._rec, self.params
+        if events & K.EV_LOG_RANGE:
+            LOG.warning('rejected a sample beyond the sensor\'s range (gyro_range %g rad/s, '
+                        'accel_range %g m/s^2) at t=%s (%d so far)', p['gyro_range'],
+                        p['accel_range'], t, int(rec.stats.rejected_out_of_range))
+        if events & rest_events.EV_LOG_ALIGNMENT:
+            a = rec.align
+            LOG.warning('start-up alignment at t=%.3f s saw motion (rate %.3f rad/s rms, '
+                        'accelerometer spread %.3f m/s^2): the attitude is the accelerometer\'s, '
+                        'corrected as it goes; the gyro bias and the position wait for a rest',
+                        t, float(a.rate_rms), float(a.acc_spread))
+        if events & rejection_events.EV_LOG_MAG:
+            g = rec.gate
+            if g.mag_implausible and not g.mag_has_reference:
+                LOG.warning('the magnetometer reads %.1f uT, not an Earth field (15-100 uT): '
+                            'saturated or not calibrated; it is ignored and the heading follows '
+                            'the gyro', float(g.mag_implausible) * 1e6)
+            elif g.mag_has_reference:
+                LOG.warning('the magnetic field changed for %.0f s (now %.1f uT, dip %.1f deg): '
+                            'taken as the new reference', p['mag_recovery_time'],
+                            float(g.mag_reference) * 1e6, float(g.mag_dip))
+        if events & drift_events.EV_LOG_UNCORRECTED:
+            LOG.warning('a motion of more than max_correction_time (%g s) ended at t=%.1f s: not '
+                        'drift-corrected (position is dead reckoning)', p['max_correction_time'], t)
+        if events & rejection_events.EV_LOG_ACCEL:
+            LOG.warning('the accelerometer disagreed with the attitude for accel_recovery_time '
+                        '(%g s) at t=%.1f s: using it again to recover the tilt',
+                        p['accel_recovery_time'], t)
+        if events & K.EV_LOG_NO_REST:
+            hint = {'': 'motion_profile oscillating (motion about a point) or free fits',
+                    'rail': 'a linear unit should rest between moves',
+                    'foot': 'no stance seen: is the sensor on a foot?'}.get(
+                        p['motion_profile'], 'position is dead reckoning')
+            LOG.warning('no rest for %g s (max_time_without_rest) at t=%.1f s: position is dead '
+                        'reckoning; %s', p['max_time_without_rest'], t, hint)
+        if events & K.EV_LOG_FAR:
+            LOG.warning('the position is further than max_plausible_distance (%g m) from the '
+                        'start at t=%.1f s', p['max_plausible_distance'], t)
 
     # ---- the per-sample step -------------------------------------------------------------
     def update(self, sample: ImuSample) -> Optional[Estimate]:
@@ -241,7 +334,7 @@ class PositionPipeline:
                     self._retune()
                 code = update_one(arg, self._B, t, gx, gy, gz, ax, ay, az, *m)
                 st = code & 7
-            events = (code >> 3) & 31
+            events = (code >> 3) & K.EVENT_MASK
             if events:
                 self._log_events(events, t)
                 if events & EV_CORRECTION and st == K.OK:
@@ -254,7 +347,7 @@ class PositionPipeline:
         # one copy of the output block; the Estimate's arrays are views of it
         out = self._estimate.copy()
         return Estimate(t, out[_OQ], out[_OCOV].reshape(3, 3), out[_OW], out[_OA], out[_OP],
-                        out[_OV], code >= K.CODE_STATIONARY, correction)
+                        out[_OV], code >= K.CODE_STATIONARY, correction, out[_OJ])
 
     def run_rows(self, t: np.ndarray, gyro: np.ndarray, accel: np.ndarray, mag: np.ndarray,
                  progress: Optional[Callable[[int, int], None]] = None) -> np.ndarray:

@@ -7,6 +7,7 @@ defaults. A user's own values override the preset (`with_profile`).
 from __future__ import annotations
 
 import os
+import sys
 from typing import Optional
 
 PROFILES = ('rail', 'foot', 'oscillating', 'free')
@@ -15,7 +16,8 @@ _SOURCE_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(
 
 
 def profile_path(name: str) -> str:
-    """The preset file of profile `name`: in the source tree, else in the ament share dir."""
+    """The preset file of profile `name`: in the source tree, else in the ament share dir, else
+    where pip put setup.py's data files (<prefix>/share/imu_position)."""
     from imu_position.parameters import ParameterError
     if name not in PROFILES:
         raise ParameterError(f'unknown motion_profile {name!r}; one of: {", ".join(PROFILES)}')
@@ -28,8 +30,12 @@ def profile_path(name: str) -> str:
                               name + '.yaml')
         if os.path.isfile(shared):
             return shared
-    except Exception:  # noqa: BLE001 - no ament index (pip install): the source tree only
+    except Exception:  # noqa: BLE001 - no ament index (pip install)
         pass
+    installed = os.path.join(sys.prefix, 'share', 'imu_position', 'config', 'profiles',
+                             name + '.yaml')
+    if os.path.isfile(installed):
+        return installed
     raise ParameterError(f'the preset of motion_profile {name!r} is missing ({here})')
 
 

@@ -26,6 +26,13 @@ class Estimate:
     velocity: np.ndarray          # (3,) m/s world
     stationary: bool
     correction: Optional[SegmentCorrection] = None
+    jumps: Optional[np.ndarray] = None   # (3,) m: the sum of the corrections' jumps so far
+
+    @property
+    def odom_position(self) -> np.ndarray:
+        """The position without the corrections' jumps: continuous, as REP 105 wants odom
+        (the corrected one is `position`; their difference is the map -> odom offset)."""
+        return self.position if self.jumps is None else self.position - self.jumps
 
 
 @dataclass

@@ -13,8 +13,8 @@ from __future__ import annotations
 import numpy as np
 
 from imu_position.estimation.config import ESTIMATOR_PARAMETERS
-from imu_position.estimation.kernel import (buffers, integration, levelling, lowpass,
-                                            orientation, rest, stationary, step)
+from imu_position.estimation.kernel import (buffers, highpass, integration, levelling, lowpass,
+                                            orientation, rejection, rest, stationary, step)
 
 
 def _field_type(spec):
@@ -30,6 +30,8 @@ CONCERNS = (
     ('detector', stationary.DETECTOR_FIELDS),
     ('levelling', levelling.LEVELLING_FIELDS),
     ('lowpass', lowpass.LOWPASS_FIELDS),
+    ('highpass', highpass.HIGHPASS_FIELDS),
+    ('gate', rejection.GATE_FIELDS),
     ('motion', integration.MOTION_FIELDS),
     ('pulse', integration.PULSE_FIELDS),
     ('rest', rest.REST_FIELDS),

@@ -5,4 +5,5 @@ config   the node's own parameters (not the estimation core's)
 stream   input: stamps to pipeline times, repeated and missed stamps, magnetometer pairing,
          the core's log lines forwarded to another logger
 outputs  the position covariance model, path corrections, velocity in the sensor frame
+health   whether the estimate can be trusted now (the /diagnostics level and reasons)
 """

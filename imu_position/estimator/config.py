@@ -23,8 +23,16 @@ def _world_frame_name(value: str) -> Optional[str]:
 NODE_PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec(
         'world_frame_id', 'odom',
-        'Frame of pose, odom and path (header.frame_id): the fixed world frame the '
-        'position is integrated in (ENU or NED, as the core parameter selects).',
+        'Frame of odom and of the TF to the sensor (REP 105 odom: continuous, the corrections '
+        'never jump it): the world frame the position is integrated in (ENU or NED, as the '
+        'core parameter selects).',
+        check=_world_frame_name),
+    ParameterSpec(
+        'map_frame_id', 'map',
+        'Frame of pose and path, the corrected estimate (REP 105 map: it jumps when a motion is '
+        'corrected at a rest). With publish_tf the node also broadcasts map_frame_id -> '
+        'world_frame_id, the corrections\' sum, so that map -> odom -> sensor is the corrected '
+        'pose.',
         check=_world_frame_name),
     ParameterSpec(
         'child_frame_id', '',
@@ -33,8 +41,9 @@ NODE_PARAMETERS: tuple[ParameterSpec, ...] = (
         check=_frame_name),
     ParameterSpec(
         'publish_tf', False,
-        'Broadcast world_frame_id -> child frame on /tf for every estimate. Needs tf2_ros; '
-        'without it the node logs one warning and publishes no TF.'),
+        'Broadcast world_frame_id -> child frame (continuous) and map_frame_id -> '
+        'world_frame_id (the corrections) on /tf for every estimate. Needs tf2_ros; without it '
+        'the node logs one warning and publishes no TF.'),
     ParameterSpec(
         'path_max_length', 5000,
         'Most poses kept in the published nav_msgs/Path (oldest dropped first).',
@@ -85,3 +94,11 @@ NODE_PARAMETERS: tuple[ParameterSpec, ...] = (
 )
 
 NODE_PARAMETER_NAMES = frozenset(s.name for s in NODE_PARAMETERS)
+
+
+def node_cross_check(values: dict) -> Optional[str]:
+    """What is wrong with a whole set of the node's values (None: nothing)."""
+    if values.get('map_frame_id') == values.get('world_frame_id'):
+        return (f"map_frame_id and world_frame_id are both {values.get('world_frame_id')!r}: "
+                'the map -> odom transform needs two frames')
+    return None

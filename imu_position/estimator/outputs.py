@@ -14,22 +14,34 @@ def rotate_into_sensor(q, v):
     return Q.rotate_inverse([float(c) for c in q], [float(c) for c in v])
 
 
+# 1σ of what gravity removal leaves in the world-frame acceleration between rests: a 0.3°
+# tilt error (g·sin 0.3° = 0.05 m/s²), the accelerometer's residual bias and scale errors.
+RESIDUAL_ACCEL_STD = 0.05
+
+
 class PositionCovariance:
-    """Position and velocity variance per axis, grown from the input's accelerometer variance.
+    """Position and velocity variance per axis, grown between rests.
 
-    The per-sample variance (the mean of the linear_acceleration_covariance diagonal: isotropic,
-    so the world rotation keeps it) is integrated by the same rectangle rule as the position
-    (var_v += σ² dt², then into the position); the velocity variance drops to 0 while
-    stationary (ZUPT), and everything restarts at 0 on reset. White accelerometer noise only,
-    no bias; an unknown input covariance (all zeros) leaves them 0."""
+    Two parts, added: the input's white accelerometer noise (the mean of the
+    linear_acceleration_covariance diagonal: isotropic, so the world rotation keeps it),
+    integrated by the same rectangle rule as the position (var_v += σ² dt², then into the
+    position); and a constant residual acceleration of 1σ RESIDUAL_ACCEL_STD since the last
+    rest (velocity error σ·T, position error σ·T²/2), the error that dominates dead reckoning.
+    While stationary (ZUPT) the velocity variance drops to 0 and the position keeps what it
+    gathered (a correction does not make it exact); everything restarts at 0 on reset."""
 
-    def __init__(self):
+    def __init__(self, residual_accel_std: float = RESIDUAL_ACCEL_STD):
+        self.residual_accel_std = residual_accel_std
         self.reset()
 
     def reset(self) -> None:
         self.var_p = 0.0    # position variance per axis, m^2
-        self.cov_pv = 0.0   # position-velocity covariance per axis
+        self.cov_pv = 0.0   # position-velocity covariance per axis (white part)
         self.var_v = 0.0    # velocity variance per axis, (m/s)^2
+        self._white_p = 0.0     # white-noise part of var_p
+        self._white_v = 0.0
+        self._rest_p = 0.0      # var_p at the end of the last rest
+        self._moving = 0.0      # s since the last rest
         self._last_t: Optional[float] = None
 
     def grow(self, t: float, stationary: bool, accel_covariance) -> None:
@@ -38,18 +50,25 @@ class PositionCovariance:
         self._last_t = t
         if stationary:
             self.var_v = 0.0
+            self._white_v = 0.0
             self.cov_pv = 0.0
+            self._white_p = 0.0
+            self._rest_p = self.var_p
+            self._moving = 0.0
             return
         if not (0.0 < dt < 1.0):
             return
+        self._moving += dt
         c = accel_covariance
         accel_var = (c[0] + c[4] + c[8]) / 3.0
-        if not accel_var > 0.0:
-            return
-        # Rectangle rule, like the position: v += a dt, p += v dt.
-        self.var_v += accel_var * dt * dt
-        self.cov_pv += self.var_v * dt
-        self.var_p += 2.0 * self.cov_pv * dt - self.var_v * dt * dt
+        if accel_var > 0.0:
+            # Rectangle rule, like the position: v += a dt, p += v dt.
+            self._white_v += accel_var * dt * dt
+            self.cov_pv += self._white_v * dt
+            self._white_p += 2.0 * self.cov_pv * dt - self._white_v * dt * dt
+        s, T = self.residual_accel_std, self._moving
+        self.var_v = self._white_v + (s * T) ** 2
+        self.var_p = self._rest_p + self._white_p + (0.5 * s * T * T) ** 2
 
 
 def apply_correction(path, correction, set_position: Callable) -> bool:

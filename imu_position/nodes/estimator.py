@@ -15,17 +15,21 @@ Publishes:
   imu/data       sensor_msgs/Imu     orientation (sensor -> world) + its covariance;
                                      angular_velocity and linear_acceleration are the
                                      input's, passed through with their covariances
-  pose           geometry_msgs/PoseStamped   frame = world_frame_id
-  odom           nav_msgs/Odometry   pose in world_frame_id; twist in child_frame_id
-                                     (nav_msgs convention): linear velocity rotated into
-                                     the sensor frame, bias-corrected angular velocity
-  path           nav_msgs/Path       corrected history (bounded, every path_stride-th
-                                     estimate), latched; republished at once when a
-                                     motion segment is corrected, and every
+  pose           geometry_msgs/PoseStamped   the corrected estimate, frame = map_frame_id
+                                     (jumps when a motion is corrected at a rest)
+  odom           nav_msgs/Odometry   pose in world_frame_id, continuous (REP 105: the
+                                     corrections' jumps are taken out); twist in
+                                     child_frame_id (nav_msgs convention): linear velocity
+                                     rotated into the sensor frame, bias-corrected angular
+                                     velocity
+  path           nav_msgs/Path       corrected history in map_frame_id (bounded, every
+                                     path_stride-th estimate), latched; republished at once
+                                     when a motion segment is corrected, and every
                                      path_publish_period seconds
   stationary     std_msgs/Bool       latched, published when the state changes
   /diagnostics   diagnostic_msgs/DiagnosticArray
-  /tf            only if publish_tf and tf2_ros is importable
+  /tf            only if publish_tf and tf2_ros is importable: world_frame_id -> child
+                 (the odom pose) and map_frame_id -> world_frame_id (the corrections' sum)
 Service:
   ~/reset        std_srvs/Trigger    zero position and velocity, re-align
 
@@ -40,6 +44,7 @@ header.frame_id that is not a valid frame id is not used as the TF child
 from __future__ import annotations
 
 import logging
+import math
 import sys
 import threading
 import time
@@ -63,7 +68,9 @@ from imu_position.data import ImuSample
 from imu_position.estimation.config import ESTIMATOR_PARAMETERS, cross_check
 from imu_position.estimation.pipeline import PositionPipeline
 from imu_position.frames import FrameIdCheck
-from imu_position.estimator.config import NODE_PARAMETERS
+from imu_position.estimation.profiles import profile_values
+from imu_position.estimator.config import NODE_PARAMETERS, node_cross_check
+from imu_position.estimator.health import ERROR, OK, WARN, assess
 from imu_position.estimator.outputs import PositionCovariance, apply_correction, rotate_into_sensor
 from imu_position.estimator.stream import (CoreLogBridge, MagnetometerPairing, SampleClock,
                                            StampGate)
@@ -80,6 +87,12 @@ CORE_PARAMETER_NAMES = frozenset(s.name for s in ESTIMATOR_PARAMETERS)
 # Indices into a row-major 6x6 covariance (x, y, z, rot x, rot y, rot z).
 _POSITION_DIAGONAL = np.array([0, 7, 14])
 _ROTATION_BLOCK = np.array([21, 22, 23, 27, 28, 29, 33, 34, 35])
+# The core's counters of samples it did not use: diagnostics WARN when one grows (as for every
+# rejected_* counter).
+_CORE_REJECTIONS = ('accel_rejected', 'mag_rejected', 'corrections_skipped',
+                    'alignments_unverified', 'levelling_rejected')
+_DIAGNOSTIC_LEVELS = {OK: DiagnosticStatus.OK, WARN: DiagnosticStatus.WARN,
+                      ERROR: DiagnosticStatus.ERROR}
 # Node counters of refused or missing input: diagnostics WARN when one grows.
 _NODE_REJECTIONS = ('mag_rejected_nonfinite', 'stale_stamps_dropped', 'input_samples_missed',
                     'time_jumps', 'input_frame_ids_refused')
@@ -101,7 +114,8 @@ class EstimatorNode(Node):
         self._lock = threading.RLock()
         specs = tuple(ESTIMATOR_PARAMETERS) + tuple(NODE_PARAMETERS)
         values = declare_parameters(self, specs, on_change=self._on_parameters_changed,
-                                    cross_check=cross_check)
+                                    cross_check=lambda v: cross_check(v) or node_cross_check(v),
+                                    preset=('motion_profile', profile_values))
         self._values = dict(values)
         self._log_bridge = CoreLogBridge(self.get_logger())
         core_logger = logging.getLogger(CORE_LOGGER)
@@ -154,6 +168,8 @@ class EstimatorNode(Node):
         self._pose_msg = PoseStamped()
         self._odom_msg = Odometry()
         self._tf_msg = TransformStamped()
+        self._map_tf_msg = TransformStamped()
+        self._map_tf_msg.transform.rotation.w = 1.0
 
         qos_in = input_qos(values['input_queue_depth'])
         self._imu_sub = self.create_subscription(Imu, 'imu/data_raw', self._on_imu,
@@ -167,6 +183,8 @@ class EstimatorNode(Node):
         self._make_timers()
         self.get_logger().info(
             f"estimating in world frame '{values['world_frame_id']}' "
+            f"(corrected in '{values['map_frame_id']}', motion_profile "
+            f"'{values['motion_profile'] or 'none'}') "
             f"(publish_tf={values['publish_tf']}, executor={values['executor']}, "
             f"engine={self._pipeline.engine})")
 
@@ -318,7 +336,7 @@ class EstimatorNode(Node):
         world = self._values['world_frame_id']
         child = self._child_frame()
         qw, qx, qy, qz = (float(v) for v in e.orientation)
-        px, py, pz = (float(v) for v in e.position)
+        px, py, pz = (float(v) for v in e.position)          # corrected (map)
         orientation_cov = np.asarray(e.orientation_covariance, dtype=float).reshape(9)
 
         # A topic nobody subscribes to costs nothing: serialising a message is most of
@@ -339,7 +357,7 @@ class EstimatorNode(Node):
 
         pose = self._pose_msg
         pose.header.stamp = stamp
-        pose.header.frame_id = world
+        pose.header.frame_id = self._values['map_frame_id']
         p = pose.pose.position
         p.x, p.y, p.z = px, py, pz
         o = pose.pose.orientation
@@ -357,7 +375,10 @@ class EstimatorNode(Node):
         odom.header.stamp = stamp
         odom.header.frame_id = world
         odom.child_frame_id = child
-        odom.pose.pose = pose.pose
+        ox, oy, oz = (float(v) for v in e.odom_position)
+        op = odom.pose.pose.position
+        op.x, op.y, op.z = ox, oy, oz
+        odom.pose.pose.orientation = pose.pose.orientation
         pose_cov = odom.pose.covariance
         pose_cov[_POSITION_DIAGONAL] = self._covariance.var_p
         pose_cov[_ROTATION_BLOCK] = orientation_cov
@@ -374,14 +395,22 @@ class EstimatorNode(Node):
     def _publish_tf_and_path(self, e, stamp, world, child, pose, px, py, pz, qw, qx, qy, qz
                              ) -> None:
         if self._tf_broadcaster is not None:
+            # REP 105: odom -> sensor continuous, map -> odom the corrections' jumps
+            jx, jy, jz = (0.0, 0.0, 0.0) if e.jumps is None else (float(v) for v in e.jumps)
             tf = self._tf_msg
             tf.header.stamp = stamp
             tf.header.frame_id = world
             tf.child_frame_id = child
             tr = tf.transform.translation
-            tr.x, tr.y, tr.z = px, py, pz
+            tr.x, tr.y, tr.z = px - jx, py - jy, pz - jz
             tf.transform.rotation = pose.pose.orientation
-            self._tf_broadcaster.sendTransform(tf)
+            map_tf = self._map_tf_msg
+            map_tf.header.stamp = stamp
+            map_tf.header.frame_id = self._values['map_frame_id']
+            map_tf.child_frame_id = world
+            mt = map_tf.transform.translation
+            mt.x, mt.y, mt.z = jx, jy, jz
+            self._tf_broadcaster.sendTransform([map_tf, tf])
 
         stationary = bool(e.stationary)
         if stationary != self._stationary:
@@ -393,7 +422,7 @@ class EstimatorNode(Node):
             self._since_path_sample = 0
             entry = PoseStamped()
             entry.header.stamp = stamp
-            entry.header.frame_id = world
+            entry.header.frame_id = self._values['map_frame_id']
             ep = entry.pose.position
             ep.x, ep.y, ep.z = px, py, pz
             eo = entry.pose.orientation
@@ -411,7 +440,7 @@ class EstimatorNode(Node):
     def _publish_path(self) -> None:
         with self._lock:
             path = Path()
-            path.header.frame_id = self._values['world_frame_id']
+            path.header.frame_id = self._values['map_frame_id']
             if self._path:
                 path.header.stamp = self._path[-1][1].header.stamp
             else:
@@ -452,6 +481,9 @@ class EstimatorNode(Node):
             stats = dict(getattr(self._pipeline, 'stats', {}) or {})
             counters = dict(self.counters)
             path_length = len(self._path)
+            health_level, health_reasons = assess(self._pipeline)
+            time_without_rest = self._pipeline.time_without_rest
+            position_std = math.sqrt(self._covariance.var_p)
             last = self._last_input_arrival
             previous = self._last_stats_snapshot
             self._last_stats_snapshot = dict(
@@ -463,12 +495,16 @@ class EstimatorNode(Node):
         elif self._values['input_timeout'] > 0 and now - last > self._values['input_timeout']:
             problems.append(f'no imu/data_raw for {now - last:.1f} s')
         grown = [k for k, v in stats.items()
-                 if k.startswith('rejected') and isinstance(v, (int, float))
-                 and v > previous.get(k, 0)]
+                 if (k.startswith('rejected') or k in _CORE_REJECTIONS)
+                 and isinstance(v, (int, float)) and v > previous.get(k, 0)]
         grown += [k for k in _NODE_REJECTIONS if counters[k] > previous.get(f'node.{k}', 0)]
         if grown:
             problems.append('rejected input since the last report: ' + ', '.join(grown))
+        problems += health_reasons
         values = [('input_rate_hz', f'{self._input_rate:.1f}'),
+                  ('motion_profile', self._values['motion_profile'] or '(none)'),
+                  ('time_without_rest_s', f'{time_without_rest:.1f}'),
+                  ('position_std_m', f'{position_std:.3f}'),
                   ('input_publishers', str(self._imu_sub.get_publisher_count())),
                   ('path_length', str(path_length)),
                   ('stationary', str(self._stationary)),
@@ -478,8 +514,9 @@ class EstimatorNode(Node):
                   ('core_log_lines_suppressed', str(self._log_bridge.suppressed))]
         values += [(k, str(v)) for k, v in counters.items() if k != 'stamp_fallbacks']
         values += [(f'pipeline.{k}', str(v)) for k, v in stats.items()]
+        level = max(health_level, WARN if problems else OK)
         return diagnostic_status(f'{self.get_name()}: position pipeline',
-                                 DiagnosticStatus.WARN if problems else DiagnosticStatus.OK,
+                                 _DIAGNOSTIC_LEVELS[level],
                                  '; '.join(problems) if problems else 'estimating', values,
                                  hardware_id=self._child_frame())
 

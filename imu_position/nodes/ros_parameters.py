@@ -50,22 +50,32 @@ def _startup_error(node: Node, spec: ParameterSpec, exc: Exception) -> Parameter
 
 def declare_parameters(node: Node, specs: Iterable[ParameterSpec],
                        on_change: Optional[Callable[[dict, dict], None]] = None,
-                       cross_check: Optional[Callable[[dict], Optional[str]]] = None) -> dict:
+                       cross_check: Optional[Callable[[dict], Optional[str]]] = None,
+                       preset: Optional[tuple[str, Callable[[object], dict]]] = None) -> dict:
     """Declare, validate and return the start-up parameter set of `node`.
 
     on_change(new_values, changed) is called after a run-time change was validated
     as a whole; if it raises ParameterError the change is refused and nothing changes.
-    Raises ParameterError at start-up when a given value is invalid.
+    preset = (name, defaults_for): parameter `name` is declared first, and the others
+    default to defaults_for(its value) where that names them (a motion profile; the user's
+    own values still win). Raises ParameterError at start-up when a given value is invalid.
     """
     specs = list(specs)
     by_name = {s.name: s for s in specs}
+    defaults: dict = {}
+    if preset is not None:
+        first, defaults_for = preset
+        specs.sort(key=lambda s: s.name != first)
     for spec in specs:
+        default = defaults.get(spec.name, spec.default)
         try:
-            node.declare_parameter(spec.name, spec.default, _descriptor(spec))
+            node.declare_parameter(spec.name, default, _descriptor(spec))
         except ParameterException as exc:
             # A start-up value (--params-file, -p) that rclpy itself refuses (out of the
             # declared range, wrong type): the same one-line ParameterError as ours.
             raise _startup_error(node, spec, exc) from None
+        if preset is not None and spec.name == first:
+            defaults = defaults_for(spec.coerce(node.get_parameter(first).value))
     given = {s.name: node.get_parameter(s.name).value for s in specs}
     current = validate(specs, given, cross_check=cross_check)
     state = {'values': current}

@@ -9,8 +9,9 @@ import numpy as np
 from imu_position.estimation.kernel.jit import njit
 
 # buffer ids, and the columns of their rows
-WINDOW = 0           # detector window (t, ax, ay, az, |w|²)
-PENDING = 1          # stationary samples younger than a window (t, dt, gx, gy, gz, ax, ay, az)
+WINDOW = 0           # detector window (t, ax, ay, az, |w|², |a|²)
+PENDING = 1          # stationary samples younger than a window (t, dt, gx, gy, gz, ax, ay, az,
+                     # the window's mean |w|² then)
 LOOKBACK = 2         # held back for a late motion onset (t, dt, ax, ay, az)
 GYRO_QUIET = 3       # gyro samples for the bias in motion (t, dt, gx, gy, gz)
 HELD_RATE = 4        # zero-rate update's held rotation (t, rx, ry, rz)
@@ -18,8 +19,8 @@ HISTORY = 5          # (t, x, y, z), bounded to history_max rows (-1: unbounded)
 SEGMENT = 6          # linear: the motion segment (t, dt, tau, x, y, z)
 PULSE_HISTORY = 7    # linear: a cruise pulse's displacement (x, y, z) per sample
 COUNT = 8
-COLUMNS = (5, 8, 5, 5, 4, 4, 6, 3)
-WIDTH = 8
+COLUMNS = (6, 9, 5, 5, 4, 4, 6, 3)
+WIDTH = 9
 RINGS = (WINDOW, PENDING, LOOKBACK, GYRO_QUIET, HELD_RATE, HISTORY)
 INITIAL_ROWS = (256, 256, 256, 256, 256, 1024, 4096, 4096)
 
@@ -30,6 +31,7 @@ BUFFERS_FIELDS = [
     ('count', np.int64, COUNT),
     ('grow', np.int64),              # the full one, when a step returned GROW
     ('history_max', np.int64),
+    ('segment_max', np.int64),       # rows SEGMENT and PULSE_HISTORY may grow to
 ]
 
 

@@ -7,13 +7,22 @@
 2. The residual velocity r is removed in proportion to the integration time τ:
    v_err = r·τ/τ_end, p_err = Σ v_err Δt (exact for a constant offset, the Brownian bridge
    for white noise; with the cruise model the drift lands on the pulses).
-The live position jumps to the corrected one; the history's rows of the segment are replaced.
+   After a start in motion (velocity unknown), at the first stop after a quiet spell: the
+   spell was a cruise (a quiet sensor moves at constant velocity as well as it rests), at the
+   velocity −r, so r is removed as a constant over the segment and over the spell.
+3. Level strides (level_stride_height > 0, a foot): a height change of the segment smaller
+   than that is drift (a stride on the level), removed in proportion to time; a stair's stays.
+The live position jumps to the corrected one (the jump in s.out.jump: odom stays continuous by
+it); the history's rows of the segment are replaced. A motion longer than max_correction_time
+is not corrected (corrections_skipped): it was not kept, and a linear correction does not fit
+dead reckoning that long.
 """
 from __future__ import annotations
 
 import math
 
 from imu_position.estimation.kernel.buffers import HISTORY, LOOKBACK, SEGMENT, clear, row
+from imu_position.estimation.kernel.choices import CRUISE
 from imu_position.estimation.kernel.integration import clear_segment
 from imu_position.estimation.kernel.jit import njit, py_hypot, py_max, py_min
 from imu_position.estimation.kernel.quaternion import q_rotate, q_rotate_inverse
@@ -21,6 +30,7 @@ from imu_position.estimation.kernel.quaternion import q_rotate, q_rotate_inverse
 RAD_TO_DEG = 180.0 / math.pi        # math.degrees(x) is x * (180 / pi)
 BIAS_REFINE_GAIN = 0.5              # blend: the rest periods keep estimating the bias too
 EV_CORRECTION = 8                   # event bit: a correction was made (step.py has the others)
+EV_LOG_UNCORRECTED = 128            # event bit: a motion too long to correct ended
 
 
 @njit
@@ -127,6 +137,26 @@ def remove_residual_velocity(seg, n, r0, r1, r2):
 
 
 @njit
+def remove_cruise_velocity(seg, n, r0, r1, r2, t0, before):
+    """Step 2 after a start in motion (in place): a constant velocity error r since t0 − before."""
+    for k in range(n):
+        span = seg[k, 0] - t0 + before
+        seg[k, 3] = seg[k, 3] - r0 * span
+        seg[k, 4] = seg[k, 4] - r1 * span
+        seg[k, 5] = seg[k, 5] - r2 * span
+
+
+@njit
+def remove_height_drift(seg, n, t0, dz):
+    """Step 3 on the segment rows (in place): dz removed in proportion to the time since t0."""
+    span = py_max(seg[n - 1, 0] - t0, 1e-9)
+    for k in range(n):
+        frac = (seg[k, 0] - t0) / span
+        frac = 0.0 if frac < 0.0 else (1.0 if frac > 1.0 else frac)
+        seg[k, 5] = seg[k, 5] - dz * frac
+
+
+@njit
 def finish_motion(s, seg, hist):
     """A motion segment ended at rest: correct it (the module docstring). The corrected rows
     replace seg[:, 3:6]; s.out.correction_n is the segment length (0: no correction)."""
@@ -149,6 +179,10 @@ def finish_motion(s, seg, hist):
         r.has_acc = False
         r.weight = 0.0
     n = b.count[SEGMENT]
+    if m.seg_overflow and s.params.drift_correction:
+        s.stats.corrections_skipped += 1
+        s.out.events |= EV_LOG_UNCORRECTED
+        n = 0
     if n > 0 and s.params.drift_correction:
         last0, last1, last2 = seg[n - 1, 3], seg[n - 1, 4], seg[n - 1, 5]
         r0, r1, r2 = m.vel[0], m.vel[1], m.vel[2]
@@ -159,10 +193,27 @@ def finish_motion(s, seg, hist):
             r1 = r1 - v1
             r2 = r2 - 0.0
             refine_gyro_bias(s, phi0, phi1, phi2, seg[n - 1, 0] - m.seg_t0)
-        remove_residual_velocity(seg, n, r0, r1, r2)
-        m.pos[0] = m.pos[0] + (seg[n - 1, 3] - last0)
-        m.pos[1] = m.pos[1] + (seg[n - 1, 4] - last1)
-        m.pos[2] = m.pos[2] + (seg[n - 1, 5] - last2)
+        if (not m.velocity_known and m.unknown_quiet_time > 0.0
+                and s.params.motion_model == CRUISE):
+            remove_cruise_velocity(seg, n, r0, r1, r2, m.seg_t0, m.unknown_quiet_time)
+        else:
+            remove_residual_velocity(seg, n, r0, r1, r2)
+        level = s.params.level_stride_height
+        dz = seg[n - 1, 5] - m.seg_z0
+        if level > 0.0 and abs(dz) < level:
+            remove_height_drift(seg, n, m.seg_t0, dz)
+            s.stats.levelled_strides += 1
+        jump = s.out.jump
+        jump[0] = seg[n - 1, 3] - last0
+        jump[1] = seg[n - 1, 4] - last1
+        jump[2] = seg[n - 1, 5] - last2
+        m.pos[0] = m.pos[0] + jump[0]
+        m.pos[1] = m.pos[1] + jump[1]
+        m.pos[2] = m.pos[2] + jump[2]
+        jumps = s.out.jumps
+        jumps[0] = jumps[0] + jump[0]
+        jumps[1] = jumps[1] + jump[1]
+        jumps[2] = jumps[2] + jump[2]
         apply_to_history(b, hist, seg, n)
         s.out.correction_n = n
         s.stats.corrections += 1

@@ -19,7 +19,6 @@ from imu_position.estimation.kernel.buffers import (LOOKBACK, PULSE_HISTORY, SEG
                                                     pop, push, row)
 from imu_position.estimation.kernel.jit import njit, py_max, py_pow
 
-MAX_SEGMENT_SAMPLES = 2_000_000          # a motion longer than this is corrected only in part
 RAIL_COS = math.cos(math.radians(20.0))  # a pulse this close to the learned rail is on it
 RAIL_COLLINEAR = 0.97                    # share of pulse energy on the first axis for a rail
 RAIL_MIN_PULSE = 0.03                    # m/s: pulses that teach the rail direction
@@ -39,6 +38,12 @@ MOTION_FIELDS = [
     ('turned_at', np.float64),
     ('rail', np.float64, (3, 3)),    # Σ dv dvᵀ of the pulses since the last turn
     ('rail_count', np.int64),
+    ('velocity_known', np.bool_),    # zero at a verified rest (else the speed test waits)
+    ('unknown_quiet_time', np.float64),  # s stationary before the first stop after motion
+    ('accelerated', np.bool_),       # since the start (a stop after it makes the velocity known)
+    ('seg_overflow', np.bool_),      # the segment outgrew max_correction_time: not recorded
+    ('seg_z0', np.float64),          # height where the segment started (level strides)
+    ('last_rest_t', np.float64),     # t of the last stationary sample
 ]
 PULSE_FIELDS = [                     # the cruise model's current pulse
     ('active', np.bool_),
@@ -57,6 +62,7 @@ def clear_segment(m, b):
     m.tau = 0.0
     m.seg_t0 = 0.0
     m.seg_turned = False
+    m.seg_overflow = False
 
 
 @njit
@@ -209,11 +215,13 @@ def replay_lookback(s, lookback):
 
 @njit
 def record_segment(s, seg, t, dt):
-    b = s.buffers
-    if not s.params.drift_correction or b.count[SEGMENT] >= MAX_SEGMENT_SAMPLES:
+    b, m = s.buffers, s.motion
+    if not s.params.drift_correction or m.seg_overflow:
         return
     k = b.count[SEGMENT]
-    m = s.motion
+    if k >= seg.shape[0] or t - m.seg_t0 > s.params.max_correction_time:
+        m.seg_overflow = True      # too long to correct: not kept (memory stays bounded)
+        return
     seg[k, 0] = t
     seg[k, 1] = dt
     seg[k, 2] = m.tau
@@ -250,9 +258,9 @@ def integrate(s, seg, dph, a0, a1, a2, dt, t):
                            + py_pow(vz - v0z, 2.0))
         if change > u.peak:
             u.peak = change
-        if s.params.drift_correction:
-            b = s.buffers
-            k = b.count[PULSE_HISTORY]
+        b = s.buffers
+        k = b.count[PULSE_HISTORY]
+        if s.params.drift_correction and k < dph.shape[0]:
             dph[k, 0] = d0
             dph[k, 1] = d1
             dph[k, 2] = d2

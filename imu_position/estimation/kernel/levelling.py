@@ -9,7 +9,11 @@ u turns with the gyro and its uncertainty grows with the residual gyro bias, the
 cross-axis and scale errors; b takes a random-walk step of accel_model_error per radian that
 gravity moved in the sensor frame (scale and cross-axis errors act as a bias at one attitude).
 One rest is one measurement, re-solved from its start as its mean is refined; after each
-update the estimate is turned about a horizontal world axis so that its up is u.
+update the estimate is turned about a horizontal world axis so that its up is u. An update
+whose innovation is outside its covariance (χ² above CHI2_GATE) is rejected (a "rest" that
+was not one, a model that does not fit), and no update turns the estimate further than the
+measurement itself supports: beyond the angle between the estimate's up and the rest's mean
+gravity direction (plus LIMIT_MARGIN), it is cut short.
 docs/estimator.md explains it at length. Parameters: g, accel_bias_prior, accel_model_error,
 acc_offset_time_constant (the averaging horizon).
 """
@@ -34,6 +38,8 @@ UPDATE_INTERVAL = 0.05                    # s of trusted samples between updates
 ACCEL_BIAS_RANDOM_WALK = 0.001            # m/s²/√s: slow bias drift (temperature)
 MEAN_NOISE_FLOOR = 0.002                  # m/s²: below this a rest mean is not trusted more
 TILT_PRIOR_VAR = TILT_PRIOR_STD ** 2
+CHI2_GATE = 16.27                         # χ², 3 degrees of freedom, 99.9 %
+LIMIT_MARGIN = math.radians(0.5)
 
 LEVELLING_FIELDS = [
     ('active', np.bool_),            # accel_bias_estimation: kept across resets while on
@@ -62,6 +68,8 @@ LEVELLING_FIELDS = [
     # the update due at the next sample (a world rotation vector)
     ('step', np.float64, 3),
     ('has_step', np.bool_),
+    ('rejected', np.int64),          # updates outside their covariance
+    ('limited', np.int64),           # updates cut to what the measurement supports
 ]
 
 
@@ -122,14 +130,17 @@ def moving(lev, dt, w, x, y, z, wx, wy, wz):
 
 @njit
 def end_rest(lev, qw, qx, qy, qz):
-    """Motion started (q: the attitude estimate now): this rest's measurement is final."""
-    if lev.in_rest and lev.has_P_post:
-        lev.P[:, :] = lev.P_post
-        lev.q_last[0] = qw
-        lev.q_last[1] = qx
-        lev.q_last[2] = qy
-        lev.q_last[3] = qz
-        lev.has_q_last = True
+    """Motion started (q: the attitude estimate now): this rest's measurement is final. (A
+    rest too short for an update ends too: its mean must not run on into the next rest, at
+    another attitude.)"""
+    if lev.in_rest:
+        if lev.has_P_post:
+            lev.P[:, :] = lev.P_post
+            lev.q_last[0] = qw
+            lev.q_last[1] = qx
+            lev.q_last[2] = qy
+            lev.q_last[3] = qz
+            lev.has_q_last = True
         begin_rest_state(lev)
 
 
@@ -186,6 +197,9 @@ def update(lev, p, dt, qw, qx, qy, qz):
     # H = [g·I, I]: S = g²·Puu + g·(Pub + Pbu) + Pbb + R
     PHt = g * P[:, :3] + P[:, 3:]
     S = g * PHt[:3] + PHt[3:] + np.eye(3) * noise
+    if np.dot(y, np.linalg.solve(S, y)) > CHI2_GATE:
+        lev.rejected += 1                # not a rest of this model: no update
+        return False, 0.0, 0.0, 0.0
     # K is the F-ordered transpose of solve's result; K @ y is then BLAS's gemv on that
     # layout (another layout is another gemv kernel, with other roundings)
     K = np.asfortranarray(np.linalg.solve(S, np.ascontiguousarray(PHt.T)).T)
@@ -203,6 +217,13 @@ def update(lev, p, dt, qw, qx, qy, qz):
     if s < 1e-15:
         return False, 0.0, 0.0, 0.0
     angle = math.atan2(s, vz)
+    # what the measurement supports: the angle to the rest's own gravity direction
+    mb = lev.rest_mean - lev.bias
+    wx, wy, wz = q_rotate(qw, qx, qy, qz, mb[0], mb[1], mb[2])
+    supported = math.atan2(py_hypot(wx, wy), wz) + LIMIT_MARGIN
+    if angle > supported:
+        lev.limited += 1
+        angle = supported
     return True, vy / s * angle, -vx / s * angle, 0.0
 
 

@@ -45,6 +45,21 @@ def complementary_gain(p, dt):
 
 
 @njit
+def weight_for(f, p, dt, tau):
+    """The accelerometer weight in [0, 1] at which the filter corrects the tilt with the time
+    constant tau (s): its correction rate is (1 − α)/Δt, k_P or β."""
+    if f.kind == COMPLEMENTARY:
+        rate = complementary_gain(p, dt) / dt
+    elif f.kind == MAHONY:
+        rate = p.mahony_kp
+    else:
+        rate = p.madgwick_beta
+    if rate <= 0.0 or tau <= 0.0:
+        return 0.0
+    return py_min(1.0, 1.0 / (tau * rate))
+
+
+@njit
 def filter_update(f, p, gx, gy, gz, ax, ay, az, has_mag, mx, my, mz, dt, accel_weight,
                   mag_weight):
     """The filter's update (p: the parameters record); the new q in f.q and returned."""

@@ -1,7 +1,10 @@
 """What rests teach, and the corrections that follow from a quiet angular rate.
 
-* Alignment (alignment_time, assumed at rest): attitude from the mean accelerometer (and
-  magnetometer), gyro bias from the mean gyro, the offset from the rest.
+* Alignment (alignment_time): verified at rest when the rate and the accelerometer were quiet
+  (stationary_gyro_threshold, stationary_acc_spread), it sets the attitude from the mean
+  accelerometer (and magnetometer), the gyro bias from the mean gyro, the offset from the
+  rest. Otherwise the sensor was moving: the attitude stays the accelerometer's, corrected as
+  it goes; the gyro bias and the position wait for the first rest (alignments_unverified).
 * At rest, samples one window old (a move's onset cannot enter) feed the gyro bias, the
   at-rest accelerometer mean (tilt reference, offset R·mean − g·ẑ) and the levelling filter.
 * Gyro bias in motion: while the rate stays quiet (rms below GYRO_QUIET_RATE for
@@ -17,7 +20,7 @@ import math
 
 import numpy as np
 
-from imu_position.estimation.kernel import levelling, lowpass, stationary
+from imu_position.estimation.kernel import highpass, levelling, lowpass, rejection, stationary
 from imu_position.estimation.kernel.buffers import (HELD_RATE, LOOKBACK, PENDING, GYRO_QUIET,
                                                     clear, pop, push, row)
 from imu_position.estimation.kernel.integration import clear_segment
@@ -28,6 +31,7 @@ from imu_position.estimation.kernel.quaternion import (initial_attitude, q_from_
 
 GYRO_QUIET_S = 0.5          # angular rate quiet this long before bias-in-motion and zero-rate
 GYRO_QUIET_RATE = 0.02      # rad/s (1.1 °/s) rms: "not turning"
+EV_LOG_ALIGNMENT = 32       # event: the start-up alignment saw motion
 
 ALIGN_FIELDS = [
     ('aligned', np.bool_),           # an attitude was set (False: the next sample aligns)
@@ -41,6 +45,10 @@ ALIGN_FIELDS = [
     ('n_mag', np.float64),
     ('q', np.float64, 4),            # the attitude the last alignment set: heading reference
     ('has_q', np.bool_),
+    ('sum_acc2', np.float64),        # Σ|a|², Σ|ω|²: was it a rest?
+    ('sum_gyro2', np.float64),
+    ('rate_rms', np.float64),        # of the last alignment (for its log line)
+    ('acc_spread', np.float64),
 ]
 REST_FIELDS = [
     ('acc', np.float64, 3),          # at-rest accelerometer mean (sensor frame)
@@ -70,7 +78,7 @@ THRESHOLD_FIELDS = [                 # derived from the parameters (step.configu
 @njit
 def align(s, ax, ay, az, has_mag, mx, my, mz, t):
     """Start an alignment: attitude from this sample now, refined by the mean later."""
-    use_mag = has_mag and s.params.use_magnetometer
+    use_mag = has_mag and s.params.use_magnetometer and rejection.plausible(mx, my, mz)
     filter_reset(s.filter, initial_attitude(ax, ay, az, use_mag, mx, my, mz))
     a = s.align
     a.aligned = True
@@ -91,6 +99,8 @@ def align(s, ax, ay, az, has_mag, mx, my, mz, t):
     a.sum_acc[1] = ay
     a.sum_acc[2] = az
     a.sum_gyro[:] = 0.0
+    a.sum_acc2 = ax * ax + ay * ay + az * az
+    a.sum_gyro2 = 0.0
     if has_mag:
         a.sum_mag[0] = mx
         a.sum_mag[1] = my
@@ -108,6 +118,7 @@ def align(s, ax, ay, az, has_mag, mx, my, mz, t):
 def realign(s, ax, ay, az, has_mag, mx, my, mz, t):
     s.stats.realigns += 1
     lowpass.reset(s.lowpass)
+    highpass.reset(s.highpass)
     align(s, ax, ay, az, has_mag, mx, my, mz, t)
 
 
@@ -120,6 +131,8 @@ def accumulate_alignment(a, gx, gy, gz, ax, ay, az, has_mag, mx, my, mz):
     a.sum_gyro[0] = a.sum_gyro[0] + gx
     a.sum_gyro[1] = a.sum_gyro[1] + gy
     a.sum_gyro[2] = a.sum_gyro[2] + gz
+    a.sum_acc2 += ax * ax + ay * ay + az * az
+    a.sum_gyro2 += gx * gx + gy * gy + gz * gz
     if has_mag:
         a.sum_mag[0] = a.sum_mag[0] + mx
         a.sum_mag[1] = a.sum_mag[1] + my
@@ -143,22 +156,47 @@ def update_offset(s):
 
 @njit
 def finish_alignment(s, t):
-    """The sensor was at rest: mean accel gives tilt, mean gyro the bias, |a| − g the offset."""
+    """At rest (verified): mean accel gives tilt, mean gyro the bias, |a| − g the offset.
+    Moving: see the module docstring."""
     a, p, lev = s.align, s.params, s.levelling
     n = a.n
     nm = a.n_mag
     acc = (a.sum_acc[0] / n, a.sum_acc[1] / n, a.sum_acc[2] / n)
-    use_mag = nm != 0.0 and p.use_magnetometer
+    a.acc_spread = math.sqrt(py_max(a.sum_acc2 / n - (acc[0] * acc[0] + acc[1] * acc[1]
+                                                      + acc[2] * acc[2]), 0.0))
+    a.rate_rms = math.sqrt(a.sum_gyro2 / (n - 1)) if n > 1 else 0.0
+    at_rest = n < 2 or (a.rate_rms <= p.stationary_gyro_threshold
+                        and a.acc_spread <= p.stationary_acc_spread)
+    a.active = False
+    a.until = -math.inf
+    m = s.motion
+    m.velocity_known = at_rest
+    m.last_rest_t = t
+    if not at_rest:
+        # moving: keep the attitude the accelerometer and gyro gave; wait for a rest
+        s.stats.alignments_unverified += 1
+        s.out.events |= EV_LOG_ALIGNMENT
+        a.q[:] = s.filter.q
+        a.has_q = True
+        if lev.active:
+            levelling.realign(lev)
+        m.stationary = False
+        stationary.reset(s.detector, s.buffers, False)
+        return
+    mean_mag = nm != 0.0 and p.use_magnetometer
     mx = my = mz = 0.0
-    if use_mag:
+    if mean_mag:
         mx, my, mz = a.sum_mag[0] / nm, a.sum_mag[1] / nm, a.sum_mag[2] / nm
+        mean_mag = rejection.plausible(mx, my, mz)
     if lev.active:
         cx = acc[0] - lev.bias[0]
         cy = acc[1] - lev.bias[1]
         cz = acc[2] - lev.bias[2]
     else:
         cx, cy, cz = acc
-    filter_reset(s.filter, initial_attitude(cx, cy, cz, use_mag, mx, my, mz))
+    filter_reset(s.filter, initial_attitude(cx, cy, cz, mean_mag, mx, my, mz))
+    if mean_mag:
+        rejection.set_reference(s.gate, p, s.filter.q, mx, my, mz)
     a.q[:] = s.filter.q
     a.has_q = True
     if lev.active:
@@ -180,8 +218,6 @@ def finish_alignment(s, t):
     r.weight = duration
     r.norm = math.sqrt(acc[0] * acc[0] + acc[1] * acc[1] + acc[2] * acc[2])
     update_offset(s)
-    a.active = False
-    a.until = -math.inf
 
 
 @njit
@@ -196,10 +232,11 @@ def feed_gyro_bias(b, p, dt, gx, gy, gz):
 
 
 @njit
-def trust_stationary_sample(s, dt, gx, gy, gz, ax, ay, az):
-    """A stationary sample one window old: feed the gyro bias, the at-rest mean, levelling."""
+def trust_stationary_sample(s, dt, gx, gy, gz, ax, ay, az, rate2):
+    """A stationary sample one window old: feed the gyro bias (only where the rate was truly
+    quiet then, mean |ω|² `rate2`: a foot's stance rolls), the at-rest mean, levelling."""
     p, r = s.params, s.rest
-    if p.gyro_bias_estimation:
+    if p.gyro_bias_estimation and rate2 <= s.thresholds.quiet:
         feed_gyro_bias(s.bias, p, dt, gx, gy, gz)
     w = py_min(r.weight + dt, p.acc_offset_time_constant)
     r.weight = w
@@ -229,7 +266,7 @@ def trust_pending(s, pending, t, window):
     while b.count[PENDING] > 0 and pending[b.head[PENDING], 0] <= t - window:
         o = pop(pending, b, PENDING)
         trust_stationary_sample(s, pending[o, 1], pending[o, 2], pending[o, 3], pending[o, 4],
-                                pending[o, 5], pending[o, 6], pending[o, 7])
+                                pending[o, 5], pending[o, 6], pending[o, 7], pending[o, 8])
 
 
 @njit

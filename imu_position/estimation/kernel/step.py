@@ -18,19 +18,19 @@ import math
 import numpy as np
 
 from imu_position.estimation.kernel import buffers as bf
-from imu_position.estimation.kernel import levelling, lowpass, rest
+from imu_position.estimation.kernel import drift, highpass, levelling, lowpass, rejection, rest
 from imu_position.estimation.kernel import stationary as detector
 from imu_position.estimation.kernel.buffers import (GYRO_QUIET, HELD_RATE, HISTORY, LOOKBACK,
                                                     PENDING, PULSE_HISTORY, SEGMENT, WINDOW)
-from imu_position.estimation.kernel.choices import CRUISE, REPLAY
+from imu_position.estimation.kernel.choices import CRUISE, HIGHPASS, REPLAY
 from imu_position.estimation.kernel.drift import finish_motion
 from imu_position.estimation.kernel.frames import orientation_to_frame, vector_to_frame
-from imu_position.estimation.kernel.integration import (MAX_SEGMENT_SAMPLES, clear_segment,
+from imu_position.estimation.kernel.integration import (clear_segment,
                                                         end_pulse, hold, hold_back, integrate,
                                                         lookback_time, replay_lookback,
                                                         start_pulse)
 from imu_position.estimation.kernel.jit import njit, py_max, py_min, py_pow
-from imu_position.estimation.kernel.orientation import filter_update, set_q
+from imu_position.estimation.kernel.orientation import filter_update, set_q, weight_for
 from imu_position.estimation.kernel.quaternion import q_rotate
 
 # Orientation uncertainty model (documented in docs/estimator.md).
@@ -43,18 +43,26 @@ TILT_VAR_FLOOR = TILT_STD_FLOOR ** 2
 TILT_VAR_MIN = TILT_STD_MIN ** 2
 TURN_ACCEL_WEIGHT = 0.5                  # tilt correction weight while turning with |a| = rest
 TURN_ACCEL_TOLERANCE = 0.01              # ... within 1 % of the at-rest magnitude
+UNVERIFIED_ACCEL_TIME_CONSTANT = 2.0     # s, tilt correction in motion until a first rest
+STARTED_SPEED = 0.03                     # m/s gained in pulses: a motion, not a tilt error
 
-# status of a step (update_one returns status + 8 * events + 256 * stationary)
+# status of a step (update_one returns status + 8 * events + 65536 * stationary)
 OK, REJECTED, GROW, RETUNE, EVENT = range(5)
 CODE_EVENTS = 8
-CODE_STATIONARY = 256
-# event bits of a step: log lines for Python (and drift.EV_CORRECTION)
-EV_LOG_NONFINITE, EV_LOG_DT, EV_LOG_GAP = 1, 2, 4
-EV_LOG = EV_LOG_NONFINITE | EV_LOG_DT | EV_LOG_GAP
+CODE_STATIONARY = 65536
+EVENT_MASK = CODE_STATIONARY // CODE_EVENTS - 1
+# event bits of a step: log lines for Python (drift.EV_CORRECTION = 8: a correction)
+EV_LOG_NONFINITE, EV_LOG_DT, EV_LOG_GAP, EV_LOG_RANGE = 1, 2, 4, 16
+EV_LOG_NO_REST, EV_LOG_FAR = 512, 1024
+EV_LOG = (EV_LOG_NONFINITE | EV_LOG_DT | EV_LOG_GAP | EV_LOG_RANGE | rest.EV_LOG_ALIGNMENT
+          | rejection.EV_LOG_MAG | drift.EV_LOG_UNCORRECTED | rejection.EV_LOG_ACCEL
+          | EV_LOG_NO_REST | EV_LOG_FAR)
 
 # update()'s Estimate, one block (output frame): orientation, covariance (3 x 3, row-major),
-# angular velocity (sensor), linear acceleration, position, velocity
-EST_Q, EST_COV, EST_W, EST_A, EST_POS, EST_VEL, EST_SIZE = 0, 4, 13, 16, 19, 22, 25
+# angular velocity (sensor), linear acceleration, position, velocity, the sum of the
+# correction jumps (odom = position - that: continuous, REP 105)
+EST_Q, EST_COV, EST_W, EST_A, EST_POS, EST_VEL, EST_JUMPS, EST_SIZE = (0, 4, 13, 16, 19, 22, 25,
+                                                                       28)
 ROW_SIZE = 14      # run_rows: position, q, velocity, linear acceleration, stationary 0/1
 
 INPUT_FIELDS = [
@@ -62,15 +70,21 @@ INPUT_FIELDS = [
     ('dt_nominal', np.float64),      # EMA of the sample period (0: none yet)
     ('dt', np.float64),              # of the last sample, for a log line
 ]
+OPTIONAL_STATS = (
+    # counted only when they happen (PositionPipeline.stats lists them once non-zero)
+    'zero_rate_samples', 'relevels', 'pulses_undone', 'pulses_on_rail', 'rejected_out_of_range',
+    'accel_rejected', 'accel_recoveries', 'mag_rejected', 'mag_recoveries', 'alignments_unverified', 'corrections_skipped',
+    'levelled_strides')
 STATS_FIELDS = [(name, np.int64) for name in (
     'samples', 'accepted', 'rejected_nonfinite', 'rejected_mag_nonfinite', 'dt_resets', 'gaps',
-    'realigns', 'corrections', 'stationary_periods',
-    # counted only when they happen (PositionPipeline.stats lists them once non-zero)
-    'zero_rate_samples', 'relevels', 'pulses_undone', 'pulses_on_rail')]
-OPTIONAL_STATS = ('zero_rate_samples', 'relevels', 'pulses_undone', 'pulses_on_rail')
+    'realigns', 'corrections', 'stationary_periods') + OPTIONAL_STATS]
 OUT_FIELDS = [
     ('events', np.int64),            # EV_* bits of the last step
     ('correction_n', np.int64),      # EV_CORRECTION: rows of the corrected segment
+    ('jump', np.float64, 3),         # EV_CORRECTION: how far the live position jumped (ENU)
+    ('jumps', np.float64, 3),        # their sum since the start (ENU)
+    ('said_no_rest', np.bool_),      # EV_LOG_NO_REST / EV_LOG_FAR asked for in this spell
+    ('said_far', np.bool_),
     ('t', np.float64),
     ('a', np.float64, 3),            # published linear acceleration (ENU)
     ('estimate', np.float64, EST_SIZE),
@@ -141,16 +155,26 @@ def start_state(state):
     s.bias.rate_quiet_time = 0.0
     s.levelling.has_step = False
     s.align.has_q = False
+    rejection.reset(s.gate)
+    highpass.reset(s.highpass)
+    m.velocity_known = False
+    m.unknown_quiet_time = 0.0
+    m.accelerated = False
+    m.last_rest_t = 0.0
+    s.out.jumps[:] = 0.0
+    s.out.said_no_rest = False
+    s.out.said_far = False
 
 
 @njit
 def growth_needed(b):
     """The buffer a step could overflow, or -1 (b: the BUFFERS record)."""
-    for k in (WINDOW, PENDING, LOOKBACK, GYRO_QUIET, HELD_RATE, PULSE_HISTORY):
+    for k in (WINDOW, PENDING, LOOKBACK, GYRO_QUIET, HELD_RATE):
         if bf.full(b, k):
             return k
-    if bf.full(b, SEGMENT) and b.count[SEGMENT] < MAX_SEGMENT_SAMPLES:
-        return SEGMENT
+    for k in (SEGMENT, PULSE_HISTORY):      # bounded: beyond segment_max they stop recording
+        if bf.full(b, k) and b.capacity[k] < b.segment_max:
+            return k
     if bf.full(b, HISTORY) and (b.history_max < 0 or b.capacity[HISTORY] < b.history_max):
         return HISTORY
     return -1
@@ -198,7 +222,7 @@ def step(s, win, pending, lookback, quiet_buf, held, hist, seg, dph, t, gx, gy, 
             rest.finish_alignment(s, t)
         else:
             filter_update(s.filter, p, gx - bias[0], gy - bias[1], gz - bias[2], ax, ay, az,
-                          use_mag, mx, my, mz, dt, 1.0, 1.0)
+                          use_mag and rejection.plausible(mx, my, mz), mx, my, mz, dt, 1.0, 1.0)
         output(s, hist, t, gx - bias[0], gy - bias[1], gz - bias[2])
         return OK
     wx = gx - bias[0]
@@ -215,15 +239,31 @@ def step(s, win, pending, lookback, quiet_buf, held, hist, seg, dph, t, gx, gy, 
         o0 = o1 = o2 = 0.0
     cx, cy, cz = fx - o0, fy - o1, fz - p.g - o2
     still, cx, cy, cz, speed, accelerating = detect_motion(s, win, lookback, t, dt, cx, cy, cz,
-                                                           wx, wy, wz)
+                                                           wx, wy, wz, o0, o1, o2 + p.g)
     ap0, ap1, ap2, ai0, ai1, ai2 = condition(s, cx, cy, cz)
+    # the position: the high-pass chain, or integrated (ZUPT at the rests)
+    position = p.motion_model != HIGHPASS
     if still:
+        m.last_rest_t = t
         at_rest(s, pending, lookback, seg, hist, dph, t, dt, gx, gy, gz, ax, ay, az, ai0, ai1,
-                ai2, was_stationary)
+                ai2, was_stationary, position)
+        if not m.velocity_known:
+            # after an alignment in motion: a quiet spell may be a cruise; the first stop
+            # after a motion is a rest (drift.py corrects the spell before it)
+            if not m.accelerated:
+                m.unknown_quiet_time += dt
+            elif not was_stationary:
+                m.velocity_known = True
     else:
+        if (m.unknown_quiet_time > 0.0
+                and speed > py_max(2.0 * p.zupt_velocity_threshold, STARTED_SPEED)):
+            m.accelerated = True         # (after a quiet spell, which measured tilt and offset)
         in_motion(s, lookback, quiet_buf, seg, dph, t, dt, gx, gy, gz, ai0, ai1, ai2,
-                  was_stationary, speed, accelerating)
+                  was_stationary, speed, accelerating, position)
+    if p.motion_model == HIGHPASS:
+        highpass.track(s.highpass, m, ai0, ai1, ai2, dt)
     m.stationary = still
+    health(s, t, still)
     out = s.out.a
     out[0] = ap0
     out[1] = ap1
@@ -254,10 +294,23 @@ def admit(s, t, gx, gy, gz, ax, ay, az, mag_state):
             out.events |= EV_LOG_NONFINITE
         out.t = t
         return REJECTED
+    p = s.params
+    if beyond(gx, gy, gz, p.gyro_range) or beyond(ax, ay, az, p.accel_range):
+        # a reading no sensor of this range can give (a corrupt packet): never integrated
+        st.rejected_out_of_range += 1
+        if st.rejected_out_of_range == 1 or st.rejected_out_of_range % 1000 == 0:
+            out.events |= EV_LOG_RANGE
+        out.t = t
+        return REJECTED
     if mag_state == 2:
         st.rejected_mag_nonfinite += 1
     st.accepted += 1
     return OK
+
+
+@njit
+def beyond(x, y, z, limit):
+    return limit > 0.0 and (abs(x) > limit or abs(y) > limit or abs(z) > limit)
 
 
 @njit
@@ -297,8 +350,10 @@ def time_step(s, hist, t, gx, gy, gz, ax, ay, az, has_mag, mx, my, mz):
 
 @njit
 def orient(s, held, t, dt, wx, wy, wz, ax, ay, az, use_mag, mx, my, mz):
-    """The filter's update with the accelerometer as far as it is trusted, the zero-rate update
-    and the levelling filter's; returns the attitude."""
+    """The filter's update with the accelerometer as far as it is trusted (at rest: the at-rest
+    mean or the levelling filter's update; moving: moving_accel_weight, and the gated
+    correction of rejection.py), the magnetometer where it agrees with its reference, the
+    zero-rate update; returns the attitude."""
     p, lev, m = s.params, s.levelling, s.motion
     g = p.g
     stationary_now = m.stationary
@@ -331,6 +386,14 @@ def orient(s, held, t, dt, wx, wy, wz, ax, ay, az, use_mag, mx, my, mz):
         na = math.sqrt(tx * tx + ty * ty + tz * tz)
         if abs(na - g) > p.accel_rejection * g:
             weight = 0.0
+    tau = p.moving_accel_time_constant
+    if tau <= 0.0 and not m.velocity_known:
+        tau = UNVERIFIED_ACCEL_TIME_CONSTANT
+    if not stationary_now and tau > 0.0 and \
+            rejection.accel_usable(s.gate, p, s.stats, s.out, s.filter.q, tx, ty, tz, t):
+        weight = py_max(weight, weight_for(s.filter, p, dt, tau))
+    if use_mag:
+        use_mag = rejection.mag_usable(s.gate, p, s.stats, s.out, s.filter.q, mx, my, mz, t)
     if p.zero_rate_update:
         iwx, iwy, iwz = rest.zero_rate_update(s, held, t, dt, wx, wy, wz)
     else:
@@ -350,7 +413,7 @@ def orient(s, held, t, dt, wx, wy, wz, ax, ay, az, use_mag, mx, my, mz):
 
 
 @njit
-def detect_motion(s, win, lookback, t, dt, cx, cy, cz, wx, wy, wz):
+def detect_motion(s, win, lookback, t, dt, cx, cy, cz, wx, wy, wz, ux, uy, uz):
     """The detector with the speed test (the velocity gained in pulses: between them a cruise
     adds only drift, which must not hide a stop), then the re-levelling after a turn. Returns
     (stationary, the linear acceleration (re-levelled), the speed, accelerating)."""
@@ -359,12 +422,16 @@ def detect_motion(s, win, lookback, t, dt, cx, cy, cz, wx, wy, wz):
     speed = math.sqrt(pv[0] * pv[0] + pv[1] * pv[1] + pv[2] * pv[2])
     may_stop = True
     v_thr = p.zupt_velocity_threshold
-    if p.zupt and v_thr > 0.0:
+    if p.zupt and v_thr > 0.0 and m.velocity_known:
         # a stop removes most of the highest speed this motion reached
         may_stop = speed <= v_thr or (m.speed_before > v_thr and
                                       speed <= p.zupt_speed_ratio * m.speed_before)
+    # before a first rest neither the tilt nor the offset is known: a steady spell is a rest
+    steady_after = p.stationary_timeout if m.velocity_known else p.stationary_min_duration
+    # (|a| at rest once averaged over a window: a few samples of a vibrating rest are not it)
+    rest_norm = s.rest.norm if s.rest.weight >= p.stationary_window else 0.0
     still = detector.update(s.detector, p, s.buffers, win, t, dt, cx, cy, cz, wx, wy, wz,
-                            may_stop)
+                            may_stop, ux, uy, uz, rest_norm, steady_after)
     if not still:
         applied, rl0, rl1, rl2 = rest.relevel_after_turn(s, win, lookback, t)
         if applied:
@@ -398,12 +465,12 @@ def condition(s, cx, cy, cz):
 
 @njit
 def at_rest(s, pending, lookback, seg, hist, dph, t, dt, gx, gy, gz, ax, ay, az, ai0, ai1, ai2,
-            was_stationary):
-    """A stationary sample: a motion that just ended is corrected, samples one window old are
-    trusted (rest.py), and the velocity is zero (zupt) or integrated."""
+            was_stationary, position):
+    """A stationary sample: samples one window old are trusted (rest.py); with `position`, a
+    motion that just ended is corrected and the velocity is zero (zupt) or integrated."""
     p, m, b = s.params, s.motion, s.buffers
     window = p.stationary_window
-    if not was_stationary:
+    if position and not was_stationary:
         finish_motion(s, seg, hist)
     r = bf.push(pending, b, PENDING)
     pending[r, 0] = t
@@ -414,7 +481,10 @@ def at_rest(s, pending, lookback, seg, hist, dph, t, dt, gx, gy, gz, ax, ay, az,
     pending[r, 5] = ax
     pending[r, 6] = ay
     pending[r, 7] = az
+    pending[r, 8] = s.detector.gyro_stat
     rest.trust_pending(s, pending, t, window)
+    if not position:
+        return
     if p.zupt:
         m.vel[:] = 0.0
         m.pulse_vel[:] = 0.0
@@ -425,8 +495,9 @@ def at_rest(s, pending, lookback, seg, hist, dph, t, dt, gx, gy, gz, ax, ay, az,
 
 @njit
 def in_motion(s, lookback, quiet_buf, seg, dph, t, dt, gx, gy, gz, ai0, ai1, ai2,
-              was_stationary, speed, accelerating):
-    """A moving sample: integrated, or with the cruise model held between pulses."""
+              was_stationary, speed, accelerating, position):
+    """A moving sample: with `position`, integrated, or with the cruise model held between
+    pulses."""
     p, m, b = s.params, s.motion, s.buffers
     window = p.stationary_window
     if p.gyro_bias_estimation and p.gyro_bias_while_moving:
@@ -439,11 +510,14 @@ def in_motion(s, lookback, quiet_buf, seg, dph, t, dt, gx, gy, gz, ai0, ai1, ai2
         s.rest.q[:] = fq
         s.rest.has_q = True
         m.seg_t0 = t - lookback_time(b, lookback)
+        m.seg_z0 = m.pos[2]
         m.last_accel_t = t
         if m.speed_before > speed:
             m.speed_before = speed
     elif accelerating:
         m.last_accel_t = t
+    if not position:
+        return
     in_pulse = t - m.last_accel_t < window
     # only pulses without rotation count for the stop test: while the sensor turns the
     # accelerometer bias (absorbed into tilt at rest) leaks and looks like acceleration
@@ -475,6 +549,25 @@ def in_motion(s, lookback, quiet_buf, seg, dph, t, dt, gx, gy, gz, ai0, ai1, ai2
 
 
 @njit
+def health(s, t, still):
+    """A log line when a spell without a rest grows beyond max_time_without_rest, or the
+    position beyond max_plausible_distance (once each spell)."""
+    p, m, out = s.params, s.motion, s.out
+    if still:
+        out.said_no_rest = False
+    elif (p.max_time_without_rest > 0.0 and not out.said_no_rest
+          and t - m.last_rest_t > p.max_time_without_rest):
+        out.said_no_rest = True
+        out.events |= EV_LOG_NO_REST
+    far = p.max_plausible_distance > 0.0 and (m.pos[0] * m.pos[0] + m.pos[1] * m.pos[1]
+                                              + m.pos[2] * m.pos[2]
+                                              > p.max_plausible_distance * p.max_plausible_distance)
+    if far and not out.said_far:
+        out.events |= EV_LOG_FAR
+    out.said_far = far
+
+
+@njit
 def output(s, hist, t, wx, wy, wz):
     """The history row (ENU) and the estimate block in the output frame."""
     b, m, e = s.buffers, s.motion, s.out.estimate
@@ -499,6 +592,8 @@ def output(s, hist, t, wx, wy, wz):
                                                                  m.pos[2])
     e[EST_VEL], e[EST_VEL + 1], e[EST_VEL + 2] = vector_to_frame(frame, m.vel[0], m.vel[1],
                                                                  m.vel[2])
+    j = s.out.jumps
+    e[EST_JUMPS], e[EST_JUMPS + 1], e[EST_JUMPS + 2] = vector_to_frame(frame, j[0], j[1], j[2])
 
 
 @njit

@@ -1,0 +1,53 @@
+"""Whether the estimate can be trusted now: the level and the reasons /diagnostics reports.
+
+ROS-free: the node maps the level onto DiagnosticStatus (0 OK, 1 WARN, 2 ERROR); the offline
+command line prints the same reasons at the end of a run.
+"""
+from __future__ import annotations
+
+import math
+
+OK, WARN, ERROR = 0, 1, 2
+
+# What fits when a profile that needs rests finds none (the same hints as the core's log line).
+NO_REST_HINTS = {
+    '': 'motion_profile oscillating (motion about a point) or free fits',
+    'free': 'position is dead reckoning between rests',
+    'rail': 'a linear unit should rest between moves',
+    'foot': 'no stance seen: is the sensor on a foot?',
+}
+
+
+def assess(pipeline) -> tuple[int, list[str]]:
+    """(level, reasons) for a PositionPipeline's state now."""
+    p = pipeline.params
+    level, reasons = OK, []
+
+    def say(lvl: int, text: str) -> None:
+        nonlocal level
+        level = max(level, lvl)
+        reasons.append(text)
+
+    if not pipeline.aligned:
+        say(WARN, 'aligning: no estimate yet')
+        return level, reasons
+    position = pipeline.position
+    if not all(math.isfinite(v) for v in position):
+        say(ERROR, 'the position is not finite: call ~/reset')
+        return level, reasons
+    limit = p['max_plausible_distance']
+    distance = math.sqrt(sum(v * v for v in position))
+    if limit > 0.0 and distance > limit:
+        say(ERROR, f'the position is {distance:.0f} m from the start, beyond '
+                   f'max_plausible_distance ({limit:g} m): it is not usable; call ~/reset')
+    relies_on_rests = p['motion_model'] != 'highpass' and p['max_time_without_rest'] > 0.0
+    without = pipeline.time_without_rest
+    if relies_on_rests and without > p['max_time_without_rest']:
+        hint = NO_REST_HINTS.get(p['motion_profile'], 'position is dead reckoning')
+        say(WARN, f'no rest for {without:.0f} s: position is dead reckoning; {hint}')
+    if not pipeline.velocity_known and p['motion_model'] != 'highpass':
+        say(WARN, 'started in motion: the velocity was taken as zero until the first stop')
+    if p['use_magnetometer'] and not pipeline.magnetometer_usable:
+        say(WARN, 'the magnetometer is not used (field implausible or disturbed): the heading '
+                  'follows the gyro')
+    return level, reasons

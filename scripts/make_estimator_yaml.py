@@ -1,0 +1,46 @@
+#!/usr/bin/env python3
+"""Rewrite the core section of config/estimator.yaml from the parameter specs
+(imu_position/estimation/config.py): every key with its description and range as a comment.
+The node-only section below it is kept as it is. test/test_estimation_config.py checks the
+result mirrors the specs."""
+import json
+import os
+import sys
+import textwrap
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+
+from imu_position.estimation.config import ESTIMATOR_PARAMETERS  # noqa: E402
+
+CORE = '    # --- estimation core\n'
+NODE = '    # --- node only'
+
+
+def core_section() -> str:
+    lines = [CORE]
+    for spec in ESTIMATOR_PARAMETERS:
+        text = spec.description + (f' {spec.range_text()}' if spec.range_text() else '')
+        if spec.read_only:
+            text += ' (start-up only)'
+        for line in textwrap.wrap(text, 92):
+            lines.append(f'    # {line}\n')
+        value = json.dumps(spec.default) if isinstance(spec.default, (str, bool)) \
+            else repr(spec.default)
+        lines.append(f'    {spec.name}: {value}\n')
+    return ''.join(lines)
+
+
+def main() -> int:
+    path = os.path.join(ROOT, 'config', 'estimator.yaml')
+    with open(path, encoding='utf-8') as f:
+        text = f.read()
+    head, _, rest = text.partition(CORE)
+    node = rest[rest.index(NODE):]
+    with open(path, 'w', encoding='utf-8') as f:
+        f.write(head + core_section() + node)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

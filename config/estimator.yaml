@@ -124,7 +124,7 @@ estimator:
     stationary_acc_threshold: 0.15
     # detector: max rms angular rate over the window (rad/s); the gyro bias is learnt only below
     # it [0, 100]
-    stationary_gyro_threshold: 0.02
+    stationary_gyro_threshold: 0.03
     # detector: quiet this long (s) before stationary is declared [0, 100]
     stationary_min_duration: 0.15
     # detector: stationary needs the speed gained in acceleration pulses below this (m/s), or

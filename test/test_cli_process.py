@@ -32,14 +32,14 @@ def read_out(path):
 
 def test_process_bin_live_matches_run_batch(bin_path, tmp_path, capsys):
     out = tmp_path / 'out.csv'
-    assert main(['process', bin_path, '-o', str(out), '--no-progress']) == 0
+    assert main(['process', bin_path, '-o', str(out), '--no-progress', '--profile', 'foot']) == 0
     rows = read_out(out)
     log = load_log(bin_path)
     assert len(rows) == len(log)
     assert rows[0, 0] == 0.0 and np.allclose(rows[0, 1:4], 0.0)
     assert np.allclose(np.diff(rows[:, 0]), 1 / 256, atol=1e-5)
     assert np.allclose(np.linalg.norm(rows[:, 4:8], axis=1), 1.0, atol=1e-6)
-    ref = run_batch(log)
+    ref = run_batch(log, {'motion_profile': 'foot'})     # --profile foot is the preset
     assert np.allclose(rows[:, 1:4], ref.position, atol=2e-6)
     assert np.allclose(rows[:, 4:8], ref.orientation, atol=2e-9)
     assert set(np.unique(rows[:, 11])) <= {0.0, 1.0}

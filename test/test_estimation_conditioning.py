@@ -88,17 +88,20 @@ def test_detector_needs_min_duration_and_may_stop(engine):
     for i in range(500):
         t += dt
         a = 1.0 if i < 100 else 0.0             # 0.2 s of acceleration, then quiet
-        states.append(update(d, p, b, win, t, dt, a, 0.0, 0.0, 0.0, 0.0, 0.0, True))
+        states.append(update(d, p, b, win, t, dt, a, 0.0, 0.0, 0.0, 0.0, 0.0, True, 0.0, 0.0, 0.0, 0.0,
+                        p.stationary_timeout))
     states = np.array(states)
     first_still = np.argmax(states)
     # quiet once the window mean drops below 0.1 (~0.09 s after), stationary 0.2 s later
     assert 0.47 < first_still * dt < 0.52
     reset(d, b, False)
     for i in range(500):
-        update(d, p, b, win, i * dt, dt, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False)
+        update(d, p, b, win, i * dt, dt, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False, 0.0, 0.0, 0.0, 0.0,
+                        p.stationary_timeout)
     assert not d.stationary                     # a quiet cruise is not a stop
     # rotation alone breaks stationarity at once
-    assert not update(d, p, b, win, 2.0, dt, 0.0, 0.0, 0.0, 0.5, 0.0, 0.0, True)
+    assert not update(d, p, b, win, 2.0, dt, 0.0, 0.0, 0.0, 0.5, 0.0, 0.0, True, 0.0, 0.0, 0.0, 0.0,
+                        p.stationary_timeout)
 
 
 @pytest.mark.parametrize('engine', ENGINES)
@@ -109,7 +112,8 @@ def test_detector_timeout_declares_rest_whatever_the_speed(engine):
     d, p, b, win = s.detector, s.params, s.buffers, ring()
     reset(d, b, False)
     dt = 0.01
-    out = [update(d, p, b, win, i * dt, dt, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False)
+    out = [update(d, p, b, win, i * dt, dt, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False, 0.0, 0.0, 0.0, 0.0,
+                        p.stationary_timeout)
            for i in range(150)]
     assert not out[90] and out[110]
 
@@ -172,7 +176,7 @@ def test_paper_mode_on_a_synthetic_profile():
     # without the tilt leak (α = 1), deadband and low-pass, only the stationary zeroing bites
     bare = run_batch(log, {'alpha': 1.0, 'deadband': 0.0, 'lowpass_hz': 0.0}, mode='paper')
     assert 0.07 < bare.position[idx[0], 1] < 0.1
-    live = run_batch(log, {'deadband': 0.0})
+    live = run_batch(log, {'deadband': 0.0, 'motion_profile': 'rail'})    # a linear unit
     assert abs(live.position[idx[0], 1] - 0.1) < 1e-3
 
 

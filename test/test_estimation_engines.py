@@ -191,15 +191,16 @@ def test_buffers_grow_alike(paper_log):
     # a 2 s detector window holds 1024 samples (rings start with 256 rows); a detector that
     # never finds a rest makes one motion segment of the whole log (4096 rows at first); a
     # deadband far below the noise keeps every sample in one pulse (4096 rows of history)
-    long_window = {'stationary_window': 2.0, 'stationary_min_duration': 2.0}
+    long_window = {'stationary_window': 2.0, 'stationary_min_duration': 2.0,
+                   'stationary_timeout': 0.0}
     samples = list(head(paper_log, 10.0).samples())
     assert_streams_agree(samples, long_window, history_limit=None)
     assert_streams_agree(samples[:3000], {}, history_limit=100)
     assert_streams_agree(samples[:3000], {}, history_limit=0)
-    assert_batches_agree(head(paper_log, 12.0), {'stationary_acc_threshold': 0.0,
-                                                  'deadband': 1e-6}, corrected=True)
-    pipe = PositionPipeline({'stationary_acc_threshold': 0.0, 'deadband': 1e-6},
-                            history_limit=0)
+    never_rests = {'stationary_acc_threshold': 0.0, 'stationary_timeout': 0.0,
+                   'deadband': 1e-6, 'motion_profile': 'rail'}
+    assert_batches_agree(head(paper_log, 12.0), never_rests, corrected=True)
+    pipe = PositionPipeline(never_rests, history_limit=0)
     log = head(paper_log, 12.0)
     pipe.run_rows(log.t, log.gyro, log.accel, log.mag)
     from imu_position.estimation.kernel.buffers import PULSE_HISTORY, SEGMENT

@@ -11,6 +11,9 @@ from imu_position.estimation.batch import run_batch
 from imu_position.estimation.pipeline import PositionPipeline
 from test_estimation_synth import G, linear_moves
 
+# These are linear-unit moves (a cruise between pulses): the bench's motion profile.
+RAIL = {'motion_profile': 'rail'}
+
 TILT = Q.from_euler_zyx(0.0, math.radians(2.0), math.radians(-3.0))
 
 
@@ -25,7 +28,7 @@ def position_at_rest_ends(res, truth):
 @pytest.mark.parametrize('model', ['cruise', 'free'])
 def test_noise_free_steps_are_exact(filter_type, model):
     log, truth = linear_moves([0.1, 0.1, -0.2], q_sensor=TILT)
-    res = run_batch(log, {'filter_type': filter_type, 'motion_model': model, 'deadband': 0.0})
+    res = run_batch(log, {**RAIL, 'filter_type': filter_type, 'motion_model': model, 'deadband': 0.0})
     est, true = position_at_rest_ends(res, truth)
     # Madgwick's normalised gradient step chatters by about β·Δt at rest (0.01°)
     tol = 3e-3 if filter_type == 'madgwick' else 1e-3
@@ -37,7 +40,7 @@ def test_noisy_steps_within_tolerance_and_corrected():
     log, truth = linear_moves([0.1, 0.1, 0.1, -0.3], q_sensor=TILT, accel_noise=0.12,
                               gyro_noise=0.005, accel_bias=(0.05, -0.08, 0.2),
                               gyro_bias=(0.004, -0.006, 0.003), seed=3)
-    res = run_batch(log)
+    res = run_batch(log, RAIL)
     est, true = position_at_rest_ends(res, truth)
     steps_est = np.diff(np.vstack([np.zeros(3), est]), axis=0)[:3, 1]
     assert np.all(np.abs(steps_est - 0.1) < 0.01), steps_est
@@ -49,8 +52,8 @@ def test_noisy_steps_within_tolerance_and_corrected():
 
 def test_ned_position_is_enu_swapped():
     log, truth = linear_moves([0.1, -0.1], direction=(1.0, 0.0, 0.0), q_sensor=TILT)
-    enu = run_batch(log, {'deadband': 0.0})
-    ned = run_batch(log, {'deadband': 0.0, 'world_frame': 'ned'})
+    enu = run_batch(log, {**RAIL, 'deadband': 0.0})
+    ned = run_batch(log, {**RAIL, 'deadband': 0.0, 'world_frame': 'ned'})
     assert np.allclose(ned.position[:, 0], enu.position[:, 1], atol=1e-9)
     assert np.allclose(ned.position[:, 1], enu.position[:, 0], atol=1e-9)
     assert np.allclose(ned.position[:, 2], -enu.position[:, 2], atol=1e-9)
@@ -61,8 +64,8 @@ def test_ned_position_is_enu_swapped():
 def test_paper_chain_without_gating_tilts_into_the_pulses():
     """α = 0.98 on every sample while moving (the paper) drifts; the gated default does not."""
     log, truth = linear_moves([0.1] * 3, q_sensor=TILT)
-    gated = run_batch(log, {'deadband': 0.0})
-    ungated = run_batch(log, {'deadband': 0.0, 'moving_accel_weight': 1.0})
+    gated = run_batch(log, {**RAIL, 'deadband': 0.0})
+    ungated = run_batch(log, {**RAIL, 'deadband': 0.0, 'moving_accel_weight': 1.0})
     e_gated = np.abs(gated.position[-1] - truth['position'][-1]).max()
     e_ungated = np.abs(ungated.position[-1] - truth['position'][-1]).max()
     assert e_gated < 1e-3 < e_ungated
@@ -70,8 +73,8 @@ def test_paper_chain_without_gating_tilts_into_the_pulses():
 
 def test_run_batch_equals_streaming_sample_for_sample():
     log, _ = linear_moves([0.1, -0.1], q_sensor=TILT, accel_noise=0.1, gyro_noise=0.004, seed=5)
-    res = run_batch(log)
-    pipe = PositionPipeline()
+    res = run_batch(log, RAIL)
+    pipe = PositionPipeline(RAIL)
     for i, s in enumerate(log.samples()):
         est = pipe.update(s)
         assert np.array_equal(est.position, res.position[i])
@@ -82,7 +85,7 @@ def test_run_batch_equals_streaming_sample_for_sample():
 def test_corrections_are_reported_once_and_history_is_corrected():
     log, truth = linear_moves([0.1, 0.1], q_sensor=TILT, accel_noise=0.1, gyro_noise=0.004,
                               accel_bias=(0.0, 0.05, 0.1), seed=2)
-    pipe = PositionPipeline({'motion_model': 'free'})   # free integration: drift to correct
+    pipe = PositionPipeline({**RAIL, 'motion_model': 'free'})   # free integration: drift to correct
     corrections = []
     live = []
     for s in log.samples():
@@ -106,13 +109,13 @@ def test_corrections_are_reported_once_and_history_is_corrected():
     assert np.allclose(p_h[idx], c.position) or len(moves) > 1
     last = moves[-1].correction
     assert np.allclose(p_h[np.searchsorted(t_h, last.t)], last.position)
-    corr = run_batch(log, {'motion_model': 'free'}, corrected=True)
+    corr = run_batch(log, {**RAIL, 'motion_model': 'free'}, corrected=True)
     assert np.allclose(corr.position, p_h)
 
 
 def test_history_is_bounded():
     log, _ = linear_moves([0.1], lead=1.0)
-    pipe = PositionPipeline(history_limit=100)
+    pipe = PositionPipeline(RAIL, history_limit=100)
     for s in log.samples():
         pipe.update(s)
     t_h, p_h = pipe.corrected_history()
@@ -124,20 +127,20 @@ def test_nonfinite_samples_rejected_and_counted(caplog):
     log.accel[600] = np.nan
     log.gyro[700, 1] = np.inf
     log.mag[800] = [np.nan, 1.0, 2.0]
-    pipe = PositionPipeline()
+    pipe = PositionPipeline(RAIL)
     with caplog.at_level(logging.WARNING, logger='imu_position.estimation'):
         outs = [pipe.update(s) for s in log.samples()]
     assert outs[600] is None and outs[700] is None
     assert pipe.stats['rejected_nonfinite'] == 2
     assert 'non-finite' in caplog.text
-    res = run_batch(log, {'deadband': 0.0})
+    res = run_batch(log, {**RAIL, 'deadband': 0.0})
     assert np.all(np.isfinite(res.position))
     i = np.searchsorted(truth['t'], truth['move_ends'][0] + 0.5)
     assert res.position[i, 1] == pytest.approx(0.1, abs=2e-3)
 
 
 def test_time_going_back_resets_with_a_log_line(caplog):
-    pipe = PositionPipeline()
+    pipe = PositionPipeline(RAIL)
     acc = np.array([0.0, 0.0, G])
     for i in range(300):
         pipe.update(ImuSample(i / 512, np.zeros(3), acc))
@@ -157,7 +160,7 @@ def test_gaps_counted_and_handled(caplog):
     keep[i_move:i_move + 1024] = False   # 2 s gap: re-aligns
     cut = ImuLog(log.t[keep], log.gyro[keep], log.accel[keep], log.mag[keep], log.sample_rate)
     with caplog.at_level(logging.WARNING, logger='imu_position.estimation'):
-        res = run_batch(cut)
+        res = run_batch(cut, RAIL)
     assert res.stats['gaps'] == 2 and res.stats['realigns'] == 1
     assert 'gap of' in caplog.text
     assert np.all(np.isfinite(res.position))
@@ -165,7 +168,7 @@ def test_gaps_counted_and_handled(caplog):
 
 def test_reset_zeroes_position_and_realigns():
     log, _ = linear_moves([0.1], q_sensor=TILT)
-    pipe = PositionPipeline()
+    pipe = PositionPipeline(RAIL)
     for s in log.samples():
         est = pipe.update(s)
     assert est.position[1] == pytest.approx(0.1, abs=0.01)
@@ -176,7 +179,7 @@ def test_reset_zeroes_position_and_realigns():
 
 
 def test_estimate_fields_have_contract_shapes():
-    pipe = PositionPipeline()
+    pipe = PositionPipeline(RAIL)
     est = pipe.update(ImuSample(0.0, np.zeros(3), np.array([0.0, 0.0, G])))
     assert est.orientation.shape == (4,) and est.orientation_covariance.shape == (3, 3)
     assert est.angular_velocity.shape == (3,) and est.linear_acceleration.shape == (3,)
@@ -186,7 +189,7 @@ def test_estimate_fields_have_contract_shapes():
 
 def test_parameter_changes_mid_run_apply_without_restart():
     log, truth = linear_moves([0.1, 0.1, -0.2], q_sensor=TILT, accel_noise=0.05, seed=4)
-    pipe = PositionPipeline()
+    pipe = PositionPipeline(RAIL)
     half = len(log) // 2
     outs = []
     for i, s in enumerate(log.samples()):
@@ -216,7 +219,7 @@ def test_random_garbage_never_crashes(seed):
     """Jittered, repeated and backward stamps, huge and non-finite values, missing mag:
     every sample gives an Estimate with finite numbers or is rejected and counted."""
     rng = np.random.default_rng(seed)
-    pipe = PositionPipeline({'use_magnetometer': bool(seed % 2)})
+    pipe = PositionPipeline({**RAIL, 'use_magnetometer': bool(seed % 2)})
     t = 0.0
     rejected = 0
     for i in range(2000):
@@ -234,4 +237,6 @@ def test_random_garbage_never_crashes(seed):
         for arr in (est.orientation, est.position, est.velocity, est.linear_acceleration):
             assert np.all(np.isfinite(arr))
         assert abs(np.linalg.norm(est.orientation) - 1.0) < 1e-9
-    assert pipe.stats['rejected_nonfinite'] == rejected
+    st = pipe.stats
+    assert st['rejected_nonfinite'] + st.get('rejected_out_of_range', 0) == rejected
+    assert st.get('rejected_out_of_range', 0) > 0          # the 1e6 values: beyond the range

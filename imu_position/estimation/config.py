@@ -123,7 +123,7 @@ ESTIMATOR_PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec('stationary_window', 0.1, 'detector window (s)', min=0.001, max=100.0),
     ParameterSpec('stationary_acc_threshold', 0.15, 'detector: max |window mean linear '
                   'acceleration| (m/s^2)', min=0.0, max=100.0),
-    ParameterSpec('stationary_gyro_threshold', 0.02, 'detector: max rms angular rate over the '
+    ParameterSpec('stationary_gyro_threshold', 0.03, 'detector: max rms angular rate over the '
                   'window (rad/s); the gyro bias is learnt only below it', min=0.0, max=100.0),
     ParameterSpec('stationary_min_duration', 0.15, 'detector: quiet this long (s) before '
                   'stationary is declared', min=0.0, max=100.0),

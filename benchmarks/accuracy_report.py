@@ -43,6 +43,7 @@ from imu_position.simulation.scenarios import describe  # noqa: E402
 import peers as peer_mod  # noqa: E402
 
 RAIL = {'motion_profile': 'rail'}   # the bench's preset, for ours and the peers' chain
+REAL_LOGS_MARKER = '<!-- real logs: benchmarks/motion_report.py --doc -->'
 
 
 def _own_methods():
@@ -539,7 +540,12 @@ def main(argv=None):
     w.append('Notes: imufusion is C code called once per sample; the ahrs filters are pure '
              'Python/numpy loops; live is a pure-Python streaming object. The ratio for "live" '
              'compares a whole orientation + position pipeline against an orientation-only loop.\n')
-    Path(args.out).write_text('\n'.join(w), encoding='utf-8')
+    # the real-log section below REAL_LOGS_MARKER comes from benchmarks/motion_report.py: kept
+    text = '\n'.join(w)
+    old = Path(args.out).read_text(encoding='utf-8') if Path(args.out).exists() else ''
+    if REAL_LOGS_MARKER in old:
+        text = text.rstrip('\n') + '\n\n' + old[old.index(REAL_LOGS_MARKER):]
+    Path(args.out).write_text(text, encoding='utf-8')
 
     dump = {scen: {m: [dict(seed=seed, **sc.as_dict()) for seed, sc in lst]
                    for m, lst in per.items()} for scen, per in results.items()}

@@ -259,6 +259,43 @@ def case_late_start(args):
     return out
 
 
+class Tee:
+    def __init__(self, *streams):
+        self.streams = streams
+
+    def write(self, text):
+        for s in self.streams:
+            s.write(text)
+
+    def flush(self):
+        for s in self.streams:
+            s.flush()
+
+
+MARKER = '<!-- real logs: benchmarks/motion_report.py --doc -->'
+
+
+def write_doc(path, tables, args):
+    """Replace the section after MARKER in `path` (docs/accuracy.md) with these tables."""
+    with open(path, encoding='utf-8') as f:
+        text = f.read()
+    if MARKER in text:
+        text = text[:text.index(MARKER)]
+    head = (f'{MARKER}\n## Real logs and other motions\n\n'
+            f'Regenerate: `.venv/bin/python benchmarks/motion_report.py --variants '
+            f'{args.variants} --doc docs/accuracy.md` (figures also in docs/motion_results.json '
+            f'with `--json`). The real logs are x-io\'s straightLine.BIN (a foot-mounted walk, no '
+            f'truth: scored at the 14 stances found offline, motion_scores.reference_stances) and '
+            f'x-io\'s oscillatory log (against the x-IMU\'s on-board AHRS quaternion); the other '
+            f'motions are simulated with the x-IMU sensor model (imu_position/simulation/motions.py). '
+            f'Peers: x-io\'s Gait-Tracking and Oscillatory-Motion-Tracking methods re-implemented '
+            f'from their descriptions (benchmarks/xio_methods.py, offline and zero-phase: they see '
+            f'the whole log), imufusion (x-io Fusion) and ahrs Madgwick/Mahony for orientation. '
+            f'"defaults" = no motion_profile.\n')
+    with open(path, 'w', encoding='utf-8') as f:
+        f.write(text.rstrip('\n') + '\n\n' + head + tables)
+
+
 CASES = {'walk': case_walk, 'oscillatory': case_oscillatory, 'turns': case_turns,
          'oscillation': case_oscillation, 'walks': case_walks, 'late_start': case_late_start}
 
@@ -269,6 +306,9 @@ def main(argv=None) -> int:
     ap.add_argument('--rate', type=float, default=256.0, help='simulated rate (Hz)')
     ap.add_argument('--only', default='', help='comma-separated cases: ' + ', '.join(CASES))
     ap.add_argument('--json', help='write every figure to this JSON file')
+    ap.add_argument('--doc', metavar='docs/accuracy.md',
+                    help='also write the tables as the "Real logs and other motions" section '
+                    'at the end of this file (replacing the one there)')
     ap.add_argument('--set', action='append', default=[], metavar='NAME=YAML',
                     help='run ours as if this were the default (a profile still overrides it)')
     args = ap.parse_args(argv)
@@ -279,8 +319,14 @@ def main(argv=None) -> int:
     logging.getLogger('imu_position').setLevel(logging.ERROR)
     chosen = [c for c in args.only.split(',') if c] or list(CASES)
     results = {}
+    import contextlib
+    import io
+    captured = io.StringIO()
     for name in chosen:
-        results[name] = CASES[name](args)
+        with contextlib.redirect_stdout(Tee(sys.stdout, captured)):
+            results[name] = CASES[name](args)
+    if args.doc:
+        write_doc(args.doc, captured.getvalue(), args)
     if args.json:
         with open(args.json, 'w') as f:
             json.dump(results, f, indent=1)

@@ -10,6 +10,8 @@ tuple of ParameterSpec. The same specs drive:
 from __future__ import annotations
 
 import math
+import numbers
+from collections.abc import Mapping as _MappingABC, Sequence as _SequenceABC
 from dataclasses import dataclass
 from typing import Any, Callable, Iterable, Mapping, Optional, Sequence
 
@@ -60,12 +62,12 @@ class ParameterSpec:
                 raise ParameterError(f'{self.name}: expected true/false, got {short_repr(value)}')
             out = value
         elif kind is int:
-            if isinstance(value, bool) or not isinstance(value, int):
+            if not _is_integer(value):
                 raise ParameterError(f'{self.name}: expected an integer, got {short_repr(value)}')
-            out = value
+            out = int(value)
         elif kind is float:
-            # Accept YAML integers for doubles: `5` and `5.0` mean the same to a user.
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
+            # Accept integers for doubles: `5` and `5.0` mean the same to a user.
+            if not _is_number(value):
                 raise ParameterError(f'{self.name}: expected a number, got {short_repr(value)}')
             out = float(value)
             if not math.isfinite(out):
@@ -75,10 +77,11 @@ class ParameterSpec:
                 raise ParameterError(f'{self.name}: expected a string, got {short_repr(value)}')
             out = value
         else:
-            if not isinstance(value, (list, tuple)):
+            # Any sequence that is not text: a list from YAML or the command line, a tuple, the
+            # array.array('d') rclpy hands over for a double array set at run time, numpy.
+            if not is_array_value(value):
                 raise ParameterError(f'{self.name}: expected a list, got {short_repr(value)}')
-            out = [float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else v
-                   for v in value]
+            out = [float(v) if _is_number(v) else v for v in value]
         if self.choices is not None and out not in self.choices:
             raise ParameterError(f'{self.name}: {short_repr(out)} is not one of {list(self.choices)}')
         if kind in (int, float):
@@ -100,6 +103,43 @@ class ParameterSpec:
             hi = 'inf' if self.max is None else f'{self.max:g}'
             return f'[{lo}, {hi}]'
         return ''
+
+
+def _is_integer(value: Any) -> bool:
+    return isinstance(value, numbers.Integral) and not isinstance(value, bool)
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, numbers.Real) and not isinstance(value, bool)
+
+
+def is_array_value(value: Any) -> bool:
+    """A list-like parameter value: list, tuple, array.array or a 1-D numpy array (not text,
+    not a mapping)."""
+    if isinstance(value, (str, bytes, bytearray, _MappingABC)):
+        return False
+    if isinstance(value, _SequenceABC):
+        return True
+    return getattr(value, 'ndim', None) == 1     # numpy, without importing it
+
+
+def as_declared_type(spec: 'ParameterSpec', value: Any) -> Any:
+    """`value` converted to the type `spec` is declared with, where that loses nothing and
+    means the same to a user: an integer for a double, integers in a list of doubles. None
+    when no conversion applies (the value is right already, or wrong in a way that
+    coerce() explains)."""
+    kind = spec.kind
+    if kind is float and _is_integer(value):
+        return float(value)
+    if kind is list and is_array_value(value) and _float_list(spec) and len(value) and \
+            all(_is_number(v) for v in value) and any(not isinstance(v, float) for v in value):
+        return [float(v) for v in value]
+    return None
+
+
+def _float_list(spec: 'ParameterSpec') -> bool:
+    default = spec.default
+    return not default or all(isinstance(v, float) for v in default)
 
 
 def defaults(specs: Iterable[ParameterSpec]) -> dict:

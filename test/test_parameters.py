@@ -49,3 +49,34 @@ def test_yaml_sections(tmp_path):
     bad.write_text('estimator: [1, 2]\n')
     with pytest.raises(ParameterError, match='ros__parameters'):
         load_ros_parameters_yaml(str(bad), 'estimator')
+
+
+def test_arrays_of_any_sequence_type():
+    import array
+    import numpy as np
+    spec = ParameterSpec('offset', [0.0, 0.0, 0.0], 'an offset')
+    for value in (array.array('d', [1.0, 2.0, 3.0]), (1.0, 2.0, 3.0), np.array([1.0, 2.0, 3.0]),
+                  array.array('q', [1, 2, 3]), [1, 2, 3]):
+        out = spec.coerce(value)
+        assert out == [1.0, 2.0, 3.0] and type(out) is list
+        assert all(type(v) is float for v in out)
+    for bad in ('1,2,3', {'a': 1}, 3.0, b'abc'):
+        with pytest.raises(ParameterError, match='expected a list'):
+            spec.coerce(bad)
+
+
+def test_as_declared_type_converts_only_what_means_the_same():
+    import array
+    from imu_position.parameters import as_declared_type
+    double = ParameterSpec('alpha', 0.98, 'weight')
+    vector = ParameterSpec('offset', [0.0, 0.0, 0.0], 'an offset')
+    integer = ParameterSpec('order', 2, 'order')
+    assert as_declared_type(double, 1) == 1.0 and type(as_declared_type(double, 1)) is float
+    assert as_declared_type(double, 0.5) is None        # already a double
+    assert as_declared_type(double, True) is None       # a bool is not a number here
+    assert as_declared_type(double, 'x') is None        # coerce() explains the refusal
+    assert as_declared_type(integer, 1) is None
+    assert as_declared_type(vector, [0, 1, 2]) == [0.0, 1.0, 2.0]
+    assert as_declared_type(vector, array.array('q', [0, 1, 2])) == [0.0, 1.0, 2.0]
+    assert as_declared_type(vector, array.array('d', [0.0, 1.0, 2.0])) is None
+    assert as_declared_type(vector, ['a', 1]) is None

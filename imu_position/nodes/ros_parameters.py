@@ -3,6 +3,13 @@
 declare_parameters() declares every spec with a description and range, reads
 the start-up values, validates them as a set, and installs a callback that
 validates each run-time change as a whole before anything is applied.
+
+Types: every parameter is statically typed, as its default (a double stays a double, so
+`ros2 param describe` keeps saying so). An integer given for a double, or integers in a list
+of doubles, mean the same to a user: they are converted before rclpy's type check, at
+start-up (--params-file, -p, launch) and at run time (a pre-set callback, so the parameter
+services and set_parameters() behave alike). Arrays set at run time arrive from rclpy as
+array.array; ParameterSpec.coerce takes any sequence.
 """
 from __future__ import annotations
 
@@ -12,8 +19,10 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
                                 SetParametersResult)
 from rclpy.exceptions import ParameterException
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 
-from imu_position.parameters import ParameterError, ParameterSpec, short_repr, validate
+from imu_position.parameters import (ParameterError, ParameterSpec, as_declared_type,
+                                     short_repr, validate)
 
 
 def _descriptor(spec: ParameterSpec) -> ParameterDescriptor:
@@ -25,8 +34,7 @@ def _descriptor(spec: ParameterSpec) -> ParameterDescriptor:
     desc.read_only = spec.read_only
     kind = spec.kind
     if kind is float:
-        # Accept YAML integers for doubles; our own validation coerces and checks ranges.
-        desc.dynamic_typing = True
+        # Statically a double: integers are converted before they get here (_convert).
         if spec.min is not None or spec.max is not None:
             lo = float(spec.min) if spec.min is not None else -1e308
             hi = float(spec.max) if spec.max is not None else 1e308
@@ -36,6 +44,15 @@ def _descriptor(spec: ParameterSpec) -> ParameterDescriptor:
         hi = int(spec.max) if spec.max is not None else 2 ** 31 - 1
         desc.integer_range = [IntegerRange(from_value=lo, to_value=hi, step=0)]
     return desc
+
+
+def _convert(spec: ParameterSpec, parameter: Parameter) -> Parameter:
+    """The parameter in the spec's declared type when a lossless conversion applies
+    (an integer for a double, integers for a list of doubles), else unchanged."""
+    value = as_declared_type(spec, parameter.value)
+    if value is None:
+        return parameter
+    return Parameter(parameter.name, value=value)
 
 
 def _startup_error(node: Node, spec: ParameterSpec, exc: Exception) -> ParameterError:
@@ -59,6 +76,13 @@ def declare_parameters(node: Node, specs: Iterable[ParameterSpec],
     """
     specs = list(specs)
     by_name = {s.name: s for s in specs}
+    # Start-up values (rclpy keeps them in _parameter_overrides; there is no public setter):
+    # `alpha: 1` in a YAML file or `-p alpha:=1` is the double 1.0.
+    overrides = getattr(node, '_parameter_overrides', None)
+    if isinstance(overrides, dict):
+        for name, given in list(overrides.items()):
+            if name in by_name:
+                overrides[name] = _convert(by_name[name], given)
     for spec in specs:
         try:
             node.declare_parameter(spec.name, spec.default, _descriptor(spec))
@@ -94,5 +118,9 @@ def declare_parameters(node: Node, specs: Iterable[ParameterSpec],
             f'{k}={short_repr(new[k])}' for k in changes))
         return SetParametersResult(successful=True)
 
+    def convert_types(params):
+        return [_convert(by_name[p.name], p) if p.name in by_name else p for p in params]
+
+    node.add_pre_set_parameters_callback(convert_types)
     node.add_on_set_parameters_callback(callback)
     return current

@@ -65,9 +65,9 @@ setup(
     extras_require={'test': ['pytest']},
     entry_points={
         'console_scripts': [
-            'driver = imu_position.nodes.driver:main',
-            'calibrator = imu_position.nodes.calibrator:main',
-            'estimator = imu_position.nodes.estimator:main',
+            'driver = imu_position.nodes.entry:driver',
+            'calibrator = imu_position.nodes.entry:calibrator',
+            'estimator = imu_position.nodes.entry:estimator',
             'imu-position = imu_position.cli:main',
         ],
     },

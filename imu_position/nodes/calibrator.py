@@ -51,7 +51,7 @@ from imu_position.calibration.magnetometer import coverage_estimate
 from imu_position.calibration.model import Calibration, CalibrationError
 from imu_position.errors import InputError
 from imu_position.nodes.common import (RELIABLE_SENSOR_QOS, SENSOR_QOS, diagnostic_status,
-                                       own_qos, publish_diagnostics, qos_overrides, spin_node,
+                                       own_qos, publish_diagnostics, qos_overrides, run_node,
                                        stamp_to_seconds)
 from imu_position.nodes.ros_parameters import declare_parameters
 from imu_position.parameters import ParameterError
@@ -461,15 +461,8 @@ def _sample_rate(stamps: np.ndarray) -> float:
 
 
 def main(args=None) -> int:
-    rclpy.init(args=args)
-    try:
-        node = CalibratorNode()
-    except InputError as exc:     # ParameterError or CalibrationError: one clear line
-        print(f'calibrator: error: {exc}', file=sys.stderr)
-        rclpy.try_shutdown()
-        return 2
-    spin_node(node)
-    return 0
+    # ParameterError or CalibrationError at start-up: one clear line, exit 2
+    return run_node(NODE_NAME, CalibratorNode, args=args, start_errors=(InputError,))
 
 
 if __name__ == '__main__':

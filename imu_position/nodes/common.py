@@ -1,7 +1,14 @@
-"""Small helpers shared by the nodes: QoS profiles, stamps, a SIGINT-safe spin loop."""
+"""Small helpers shared by the nodes: QoS profiles, stamps, the console scripts' main loop
+(run_node: start, spin, and stop cleanly on SIGINT/SIGTERM)."""
 from __future__ import annotations
 
 import math
+import os
+import signal
+import sys
+import threading
+import time
+from typing import Callable, Optional
 
 import rclpy
 from builtin_interfaces.msg import Time
@@ -9,6 +16,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.qos import (HistoryPolicy, QoSProfile, ReliabilityPolicy, DurabilityPolicy,
                        qos_profile_sensor_data)
 from rclpy.qos_overriding_options import QoSOverridingOptions
+from rclpy.signals import SignalHandlerOptions
 
 # REP 145 / sensor drivers: best effort, keep last. Subscribers use this so that both
 # reliable and best-effort publishers (bags, other drivers) connect.
@@ -69,17 +77,104 @@ def publish_diagnostics(node, publisher, *statuses: DiagnosticStatus) -> None:
     publisher.publish(array)
 
 
-def spin_node(node, executor=None) -> None:
-    """Spin until Ctrl-C or shutdown, then clean up. Works with any executor."""
-    executor = executor or rclpy.executors.SingleThreadedExecutor()
-    executor.add_node(node)
+class StopRequest:
+    """SIGINT and SIGTERM as a request to stop, taken by the main loop between two spins.
+
+    rclpy's own handlers shut the context down inside the signal, while a callback may be
+    publishing or the executor building its wait set: that is the RCLError "context is not
+    valid" of an unlucky Ctrl-C, and an EventsExecutor aborting. Here the context stays valid
+    until the node is destroyed, in order. A second signal within repeat_window seconds is the
+    same request (a process group signalled by the terminal and by `ros2 launch` at once); a
+    later one exits at once (os._exit) for a stop that hangs."""
+
+    def __init__(self, name: str, repeat_window: float = 1.0):
+        self.name = name
+        self.repeat_window = repeat_window
+        self.event = threading.Event()
+        self.signal_name: Optional[str] = None
+        self._first: Optional[float] = None
+        self._previous = {}
+
+    def install(self) -> 'StopRequest':
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            self._previous[signum] = signal.signal(signum, self._handle)
+        return self
+
+    def restore(self) -> None:
+        for signum, handler in self._previous.items():
+            signal.signal(signum, handler)
+        self._previous.clear()
+
+    @property
+    def requested(self) -> bool:
+        return self.event.is_set()
+
+    def _handle(self, signum, frame) -> None:
+        now = time.monotonic()
+        if self._first is None:
+            self._first = now
+            self.signal_name = signal.Signals(signum).name
+            self.event.set()
+            return
+        if now - self._first > self.repeat_window:
+            os.write(2, f'{self.name}: {signal.Signals(signum).name} again while stopping: '
+                        f'exiting now\n'.encode())
+            os._exit(128 + signum)
+
+
+def run_node(name: str, make_node: Callable, args=None, start_errors: tuple = (),
+             make_executor: Optional[Callable] = None,
+             finished: Optional[Callable[[object], bool]] = None) -> int:
+    """The main() of a console script: init rclpy, build the node, spin until SIGINT/SIGTERM
+    (or until finished(node)), then destroy the node and shut down, in that order. Exit 0 on
+    a signal, also one that arrives while the node is still starting (e.g. the estimator
+    loading or compiling its kernel: a KeyboardInterrupt there, one line, no traceback);
+    exit 2 with one line for a start-up error of start_errors."""
+    node = None
+    stop = StopRequest(name)
+    # Until the node exists a signal is a KeyboardInterrupt, which stops a long start wherever
+    # it is; also when SIGINT came ignored (a background job of a script: rclpy's own handlers
+    # override that as well), and for SIGTERM.
+    starting = {signum: signal.signal(signum, _interrupt_start)
+                for signum in (signal.SIGINT, signal.SIGTERM)}
     try:
-        while rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
-    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
-        pass
+        # rclpy's signal handlers stay out (see StopRequest)
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+        try:
+            node = make_node()
+        except start_errors as exc:
+            print(f'{name}: error: {" ".join(str(exc).split())}', file=sys.stderr)
+            return 2
+        stop.install()
+        executor = (make_executor(node) if make_executor is not None
+                    else rclpy.executors.SingleThreadedExecutor())
+        executor.add_node(node)
+        try:
+            while not stop.requested and rclpy.ok():
+                executor.spin_once(timeout_sec=0.1)
+                if finished is not None and finished(node):
+                    break
+        except rclpy.executors.ExternalShutdownException:
+            pass
+        finally:
+            executor.remove_node(node)
+            executor.shutdown(timeout_sec=1.0)
+        if stop.requested:
+            node.get_logger().info(f'{stop.signal_name}: stopping')
+    except KeyboardInterrupt:
+        print(f'{name}: interrupted while starting', file=sys.stderr)
     finally:
-        executor.remove_node(node)
-        node.destroy_node()
-        if rclpy.ok():
-            rclpy.try_shutdown()
+        if node is not None:
+            try:
+                node.destroy_node()
+            except KeyboardInterrupt:
+                pass
+        rclpy.try_shutdown()
+        stop.restore()
+        for signum, handler in starting.items():
+            signal.signal(signum, handler)
+    return 0
+
+
+def _interrupt_start(signum, frame):
+    raise KeyboardInterrupt

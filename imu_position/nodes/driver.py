@@ -48,7 +48,7 @@ from imu_position.driver.serial_loop import SerialReader
 from imu_position.driver.stream import InertialSample
 from imu_position.errors import InputError
 from imu_position.nodes.common import (diagnostic_status, own_qos, publish_diagnostics,
-                                       qos_overrides)
+                                       qos_overrides, run_node)
 from imu_position.nodes.ros_parameters import declare_parameters
 
 NODE_NAME = 'driver'
@@ -473,27 +473,10 @@ class DriverNode(Node):
 
 
 def main(args=None) -> int:
-    rclpy.init(args=args)
-    try:
-        node = DriverNode()
-    except InputError as exc:       # ParameterError, unreadable log: one clear line
-        print(f'driver: error: {exc}', file=sys.stderr)
-        rclpy.try_shutdown()
-        return 2
-    executor = rclpy.executors.SingleThreadedExecutor()
-    executor.add_node(node)
-    try:
-        while rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
-            if node.done.is_set() and node._values['shutdown_when_done']:
-                break
-    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
-        pass
-    finally:
-        executor.remove_node(node)
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    # ParameterError, unreadable log: one clear line, exit 2
+    return run_node(NODE_NAME, DriverNode, args=args, start_errors=(InputError,),
+                    finished=lambda node: node.done.is_set()
+                    and node._values['shutdown_when_done'])
 
 
 if __name__ == '__main__':

@@ -51,7 +51,6 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped, TransformStamped
 from nav_msgs.msg import Odometry, Path
-from rclpy._rclpy_pybind11 import RCLError
 from rclpy.exceptions import NameValidationException, ParameterException
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -69,7 +68,7 @@ from imu_position.estimator.stream import (CoreLogBridge, MagnetometerPairing, S
                                            StampGate)
 from imu_position.nodes.common import (LATCHED_QOS, RELIABLE_SENSOR_QOS, SENSOR_QOS, own_qos,
                                        diagnostic_status, publish_diagnostics, qos_overrides,
-                                       spin_node)
+                                       run_node)
 from imu_position.nodes.ros_parameters import declare_parameters
 from imu_position.parameters import ParameterError
 
@@ -500,23 +499,12 @@ def make_executor(kind: str, context=None):
 
 
 def main(args=None) -> int:
-    rclpy.init(args=args)
-    try:
-        node = EstimatorNode()
-    except (ParameterError, ParameterException, NameValidationException) as exc:
-        # One clear line, no traceback: rclpy's own range/type checks raise these.
-        print(f'estimator: error: {" ".join(str(exc).split())}', file=sys.stderr)
-        rclpy.try_shutdown()
-        return 2
-    # spin_node loops on spin_once(timeout), which also keeps the EventsExecutor
-    # responsive to Ctrl-C (its spin() ignores signals in rclpy 7.1.6).
-    try:
-        spin_node(node, make_executor(node.executor_kind))
-    except RCLError:
-        # A signal can shut the context down between two spins; that is a normal stop.
-        if rclpy.ok():
-            raise
-    return 0
+    # rclpy's own range/type checks raise ParameterException, NameValidationException: one
+    # clear line, exit 2. run_node loops on spin_once(timeout), which also keeps the
+    # EventsExecutor responsive to a stop (its spin() ignores signals in rclpy 7.1.6).
+    return run_node(NODE_NAME, EstimatorNode, args=args,
+                    start_errors=(ParameterError, ParameterException, NameValidationException),
+                    make_executor=lambda node: make_executor(node.executor_kind))
 
 
 if __name__ == '__main__':

@@ -1,0 +1,172 @@
+"""Stopping the console scripts with a signal, as Ctrl-C on a tty, `timeout -s INT`, a CI job or
+a non-tty `ros2 launch` do: each node exits 0 with no traceback (no RCLError "context is not
+valid", no numba traceback while the estimator is still starting, no "Fatal Python error" of
+the EventsExecutor when the whole process group gets SIGINT, twice)."""
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+BIN_LOG = os.path.join(REPO, 'bags', 'paper_bench_source', 'paper_bench.BIN')
+BAD_SIGNS = ('Traceback', 'RCLError', 'Fatal Python error', 'context is not valid',
+             'Failed to publish')
+START_TIMEOUT = 240.0       # generous: a loaded CI machine; never a timing assertion
+STOP_TIMEOUT = 60.0
+
+
+def _script(name):
+    """The installed console script next to this interpreter (pip -e or the venv)."""
+    path = os.path.join(os.path.dirname(sys.executable), name)
+    if not os.path.exists(path):
+        pytest.skip(f'console script {name} not installed next to {sys.executable}')
+    return path
+
+
+class Proc:
+    """A console script in a subprocess, its merged output read by a thread."""
+
+    def __init__(self, name, *ros_args, env=None, **popen):
+        argv = [_script(name)] + (['--ros-args', *ros_args] if ros_args else [])
+        self.name = name
+        self.lines = []
+        self._cond = threading.Condition()
+        self.p = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                  text=True, env=env, **popen)
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self):
+        for line in self.p.stdout:
+            with self._cond:
+                self.lines.append(line)
+                self._cond.notify_all()
+
+    def wait_line(self, needle, timeout=START_TIMEOUT):
+        deadline = time.monotonic() + timeout
+        with self._cond:
+            while not any(needle in line for line in self.lines):
+                left = deadline - time.monotonic()
+                if left <= 0 or self.p.poll() is not None and not self._reader.is_alive():
+                    raise AssertionError(f'{self.name}: no line with {needle!r}:\n{self.text}')
+                self._cond.wait(min(left, 0.2))
+
+    @property
+    def text(self):
+        with self._cond:
+            return ''.join(self.lines)
+
+    def stop(self, signum=signal.SIGINT):
+        self.p.send_signal(signum)
+        return self.finish()
+
+    def finish(self):
+        try:
+            rc = self.p.wait(timeout=STOP_TIMEOUT)
+        except subprocess.TimeoutExpired:
+            self.p.kill()
+            self.p.wait()
+            raise AssertionError(f'{self.name} did not stop:\n{self.text}')
+        self._reader.join(timeout=10)
+        return rc
+
+    def kill(self):
+        if self.p.poll() is None:
+            self.p.kill()
+            self.p.wait()
+
+
+def _assert_clean(proc, rc):
+    text = proc.text
+    assert rc == 0, f'{proc.name} exited {rc}:\n{text}'
+    for sign in BAD_SIGNS:
+        assert sign not in text, f'{proc.name}: {sign!r} in its output:\n{text}'
+
+
+@pytest.mark.parametrize('attempt', range(3))
+def test_sigint_stops_a_fast_replaying_driver_cleanly(attempt):
+    # rate_factor 0: a sample per executor cycle, so a signal lands mid-publish most times
+    proc = Proc('driver', '-p', 'source:=file', '-p', f'log_file:={BIN_LOG}',
+                '-p', 'rate_factor:=0.0', '-p', 'loop:=true')
+    try:
+        proc.wait_line('replaying')
+        time.sleep(0.3 * (attempt + 1))      # somewhere in the replay, not a timing check
+        _assert_clean(proc, proc.stop())
+        assert 'SIGINT: stopping' in proc.text
+    finally:
+        proc.kill()
+
+
+def test_sigint_stops_the_calibrator_and_sigterm_the_driver_cleanly():
+    calibrator = Proc('calibrator', '-p', 'calibration_file:=""')
+    driver = Proc('driver', '-p', 'source:=file', '-p', f'log_file:={BIN_LOG}', '-p', 'loop:=true')
+    try:
+        calibrator.wait_line('no calibration_file')
+        driver.wait_line('replaying')
+        _assert_clean(calibrator, calibrator.stop())
+        _assert_clean(driver, driver.stop(signal.SIGTERM))
+        assert 'SIGTERM: stopping' in driver.text
+    finally:
+        calibrator.kill()
+        driver.kill()
+
+
+@pytest.mark.parametrize('executor', ['events', 'single_threaded'])
+def test_sigint_stops_a_running_estimator_cleanly(executor):
+    proc = Proc('estimator', '-p', f'executor:={executor}')
+    try:
+        proc.wait_line('estimating in world frame')
+        _assert_clean(proc, proc.stop())
+    finally:
+        proc.kill()
+
+
+def test_sigint_while_the_estimator_compiles_its_kernel(tmp_path):
+    """An empty numba cache: the estimator must compile (minutes); Ctrl-C then stops it."""
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / 'numba'))
+    proc = Proc('estimator', env=env)
+    try:
+        proc.wait_line("compiling the estimator's kernel")
+        _assert_clean(proc, proc.stop())
+        assert 'estimator: interrupted while starting' in proc.text
+        assert 'estimating in world frame' not in proc.text
+    finally:
+        proc.kill()
+
+
+def test_sigint_while_the_estimator_imports():
+    """Before the node's module is imported (numba, rclpy): still one line, exit 0."""
+    proc = Proc('estimator')
+    try:
+        time.sleep(0.5)         # inside the imports on most machines; either way it must be clean
+        rc = proc.stop()
+        _assert_clean(proc, rc)
+    finally:
+        proc.kill()
+
+
+def test_sigint_to_the_whole_process_group_twice():
+    """What a non-tty launch does: the group gets SIGINT (terminal, `timeout -s INT`, CI) and
+    launch sends each child another one."""
+    first = Proc('estimator', process_group=0)         # leads a new group
+    group = os.getpgid(first.p.pid)
+    procs = [first,
+             Proc('calibrator', '-p', 'calibration_file:=""', process_group=group),
+             Proc('driver', '-p', 'source:=file', '-p', f'log_file:={BIN_LOG}',
+                  '-p', 'loop:=true', '-r', 'imu/data_raw:=imu/data_raw', process_group=group)]
+    try:
+        first.wait_line('estimating in world frame')
+        procs[1].wait_line('no calibration_file')
+        procs[2].wait_line('replaying')
+        os.killpg(group, signal.SIGINT)
+        for proc in procs:
+            proc.p.send_signal(signal.SIGINT)
+        for proc in procs:
+            _assert_clean(proc, proc.finish())
+    finally:
+        for proc in procs:
+            proc.kill()

@@ -152,24 +152,41 @@ class MagnetometerPairing:
 class CoreLogBridge(logging.Handler):
     """Forwards the core's `logging` records to another logger (the node's: .error, .warning,
     .info), at most one line per message template every `throttle_s` seconds, so a stream full
-    of gaps cannot flood the log; suppressed lines are counted in the next one."""
+    of gaps ("gap of ... s") cannot flood the log. Suppressed lines are counted (.suppressed)
+    and reported: in the next line of the same template, or by flush() (call it periodically,
+    e.g. with the diagnostics), which repeats the last suppressed line with its count once the
+    template's window is over, so a burst's count is never lost."""
 
-    def __init__(self, target_logger, throttle_s: float = 5.0):
+    def __init__(self, target_logger, throttle_s: float = 5.0, clock=time.monotonic):
         super().__init__(level=logging.INFO)
         self.target = target_logger
         self.throttle_s = throttle_s
-        self._last: dict = {}
+        self.clock = clock
+        self._last: dict = {}       # template -> (time of its last line, suppressed since, record)
         self.suppressed = 0
 
     def emit(self, record: logging.LogRecord) -> None:
-        now = time.monotonic()
+        now = self.clock()
         key = (record.levelno, record.msg)
-        last, skipped = self._last.get(key, (None, 0))
+        last, skipped, _ = self._last.get(key, (None, 0, None))
         if last is not None and now - last < self.throttle_s:
-            self._last[key] = (last, skipped + 1)
+            self._last[key] = (last, skipped + 1, record)
             self.suppressed += 1
             return
-        self._last[key] = (now, 0)
+        self._last[key] = (now, 0, None)
+        self._forward(record, skipped)
+
+    def flush(self) -> None:
+        """Report the templates whose lines were suppressed and whose window is over."""
+        now = self.clock()
+        for key, (last, skipped, record) in list(self._last.items()):
+            if skipped and now - last >= self.throttle_s:
+                self._last[key] = (now, 0, None)
+                self.suppressed -= 1            # the last one is shown now
+                self._forward(record, skipped - 1)
+
+    def _forward(self, record: logging.LogRecord, skipped: int) -> None:
+        """One line; `skipped`: lines of this template not shown since the previous one."""
         try:
             text = record.getMessage()
         except Exception:  # a malformed record must not take the node down

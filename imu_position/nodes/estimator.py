@@ -467,6 +467,9 @@ class EstimatorNode(Node):
         grown += [k for k in _NODE_REJECTIONS if counters[k] > previous.get(f'node.{k}', 0)]
         if grown:
             problems.append('rejected input since the last report: ' + ', '.join(grown))
+        new_gaps = stats.get('gaps', 0) - previous.get('gaps', 0)
+        if new_gaps > 0:
+            problems.append(f'{new_gaps} gaps in the input since the last report')
         values = [('input_rate_hz', f'{self._input_rate:.1f}'),
                   ('input_publishers', str(self._imu_sub.get_publisher_count())),
                   ('path_length', str(path_length)),
@@ -483,6 +486,8 @@ class EstimatorNode(Node):
                                  hardware_id=self._child_frame())
 
     def _publish_diagnostics(self) -> None:
+        with self._lock:
+            self._log_bridge.flush()        # the count of throttled core lines, e.g. gaps
         publish_diagnostics(self, self._diag_out, self.diagnostics_status())
 
 

@@ -5,6 +5,7 @@
     ros2 launch imu_position pipeline.launch.py source:=tcp host:=192.168.1.1 tcp_port:=7000
     ros2 launch imu_position pipeline.launch.py source:=udp udp_port:=9000
     ros2 launch imu_position pipeline.launch.py source:=file log_file:=/path/LOG.BIN rate_factor:=0
+    ros2 launch imu_position pipeline.launch.py port:=/dev/ttyUSB0 profile:=foot   # a foot sensor
 
 The calibrator publishes imu/calibrated/data_raw and imu/calibrated/mag; the estimator's
 inputs are remapped to those. Each node also takes a whole parameter file of your own
@@ -56,8 +57,13 @@ def generate_launch_description():
                               description='driver parameter file'),
         DeclareLaunchArgument('calibrator_params', default_value=_config('calibrator.yaml'),
                               description='calibrator parameter file'),
-        DeclareLaunchArgument('estimator_params', default_value=_config('estimator.yaml'),
-                              description='estimator parameter file'),
+        DeclareLaunchArgument('estimator_params', default_value=_config('estimator_launch.yaml'),
+                              description='estimator parameter file (its values override the '
+                                          "profile's preset)"),
+        DeclareLaunchArgument('profile', default_value='',
+                              choices=['', 'rail', 'foot', 'oscillating', 'free'],
+                              description='estimator motion_profile (config/profiles/NAME.yaml): '
+                                          'rail, foot, oscillating, free; empty = none'),
     ]
     driver = Node(
         package=PACKAGE, executable='driver', name='driver', output='screen',
@@ -79,7 +85,8 @@ def generate_launch_description():
         }])
     estimator = Node(
         package=PACKAGE, executable='estimator', name='estimator', output='screen',
-        parameters=[LaunchConfiguration('estimator_params')],
+        parameters=[{'motion_profile': LaunchConfiguration('profile')},
+                    LaunchConfiguration('estimator_params')],
         remappings=[('imu/data_raw', 'imu/calibrated/data_raw'),
                     ('imu/mag', 'imu/calibrated/mag')])
     return LaunchDescription(arguments + [driver, calibrator, estimator])

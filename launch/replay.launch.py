@@ -31,11 +31,16 @@ def generate_launch_description():
                               default_value='true' if shutil.which('ros2') else 'false',
                               description='play with `ros2 bag play` (default: when installed)'),
         DeclareLaunchArgument('estimator_params', default_value=PathJoinSubstitution(
-            [FindPackageShare(PACKAGE), 'config', 'estimator.yaml']),
-            description='estimator parameter file'),
+            [FindPackageShare(PACKAGE), 'config', 'estimator_launch.yaml']),
+            description="estimator parameter file (its values override the profile's preset)"),
+        DeclareLaunchArgument('profile', default_value='',
+                              choices=['', 'rail', 'foot', 'oscillating', 'free'],
+                              description='estimator motion_profile (config/profiles/NAME.yaml); '
+                                          'the shipped bench bag fits rail'),
     ]
     estimator = Node(package=PACKAGE, executable='estimator', name='estimator', output='screen',
-                     parameters=[LaunchConfiguration('estimator_params')])
+                     parameters=[{'motion_profile': LaunchConfiguration('profile')},
+                                 LaunchConfiguration('estimator_params')])
     ros2_bag = ExecuteProcess(
         cmd=['ros2', 'bag', 'play', bag, '--rate', rate,
              '--topics', '/imu/data_raw', '/imu/mag'],

@@ -188,3 +188,23 @@ def test_generate_launch_description(path):
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     assert isinstance(module.generate_launch_description(), LaunchDescription)
+
+
+@pytest.mark.parametrize('path', [PIPELINE, REPLAY])
+def test_profile_argument_reaches_the_estimator_before_its_params_file(path):
+    """profile:=NAME is the estimator's motion_profile; the default params file sets none of the
+    keys a profile presets (else the preset would never apply)."""
+    from imu_position.estimation.profiles import PROFILES, profile_values
+    from imu_position.parameters import load_ros_parameters_yaml
+    tree = parse(path)
+    [profile] = [c for c in calls(tree, 'DeclareLaunchArgument') if const(c.args[0]) == 'profile']
+    assert const(kwarg(profile, 'default_value')) == ''
+    choices = [const(e) for e in kwarg(profile, 'choices').elts]
+    assert set(choices) == {''} | set(PROFILES)
+    [estimator] = [c for c in calls(tree, 'Node') if const(kwarg(c, 'executable')) == 'estimator']
+    first = kwarg(estimator, 'parameters').elts[0]
+    assert isinstance(first, ast.Dict) and const(first.keys[0]) == 'motion_profile'
+    default = load_ros_parameters_yaml(os.path.join(REPO, 'config', 'estimator_launch.yaml'),
+                                       'estimator')
+    for name in PROFILES:
+        assert not set(profile_values(name)) & set(default), name

@@ -16,11 +16,12 @@ BENCH_BAG = os.path.join(REPO, 'bags', 'paper_bench')
 def bench_run():
     import rclpy
     from rclpy.context import Context
-    from imu_position.cli.demo import run_pipeline
+    from imu_position.cli.demo import BENCH_PROFILE, run_pipeline
     ctx = Context()
     rclpy.init(context=ctx)
-    try:
-        yield run_pipeline(BENCH_BAG, kind='bag', context=ctx, timeout=300.0)
+    try:   # a linear unit: the rail profile, as the demo runs it
+        yield run_pipeline(BENCH_BAG, kind='bag', estimator_params=BENCH_PROFILE, context=ctx,
+                           timeout=300.0)
     finally:
         ctx.try_shutdown()
 

@@ -9,7 +9,9 @@ in a fresh process:
           process (ru_maxrss), and what it adds over the RSS with the log loaded (the output
           arrays, one row per sample, and the estimator's buffers);
   stream  PositionPipeline.update sample by sample, as the node does: the slowest single update
-          and the 99.9th percentile (perf_counter around each call).
+          and the 99.9th percentile (perf_counter around each call);
+  process `imu-position process LOG.BIN -o OUT.csv` on the same motion written as an x-IMU
+          .BIN: its peak RSS (the command as a user runs it, reading and writing files).
 Reported: the peak RSS growth from the shortest to the longest log (target ≤ +25 %) and the slowest
 update (target ≤ 5 ms). Timings on a shared machine are noisy: read them as orders of
 magnitude; the memory figures are exact.
@@ -92,6 +94,20 @@ def child(mode: str, minutes: float, rate: float) -> dict:
     log = never_resting(minutes, rate)
     base = _rss_mib()
     out = {'mode': mode, 'minutes': minutes, 'samples': len(log), 'rss_loaded_mib': base}
+    if mode == 'process':
+        import tempfile
+        from imu_position.simulation.writers import write_bin
+        with tempfile.TemporaryDirectory() as d:
+            path = os.path.join(d, 'long.BIN')
+            write_bin(path, log)
+            del log
+            t0 = time.perf_counter()
+            subprocess.run([sys.executable, '-c', 'import sys; from imu_position.cli import main; '
+                            'sys.exit(main())', 'process', path, '-o', os.path.join(d, 'o.csv'),
+                            '--no-progress'], check=True, capture_output=True)
+            out['seconds'] = time.perf_counter() - t0
+        out['rss_peak_mib'] = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024.0
+        return out
     if mode == 'batch':
         t0 = time.perf_counter()
         result = run_batch(log)
@@ -103,13 +119,19 @@ def child(mode: str, minutes: float, rate: float) -> dict:
     else:
         pipe = PositionPipeline()
         times = np.empty(len(log))
-        clock = time.perf_counter
+        cpu = np.empty(len(log))
+        clock, cpu_clock = time.perf_counter, time.thread_time
         for i in range(len(log)):
             s = ImuSample(log.t[i], log.gyro[i], log.accel[i])
+            c0 = cpu_clock()
             t0 = clock()
             pipe.update(s)
             times[i] = clock() - t0
+            cpu[i] = cpu_clock() - c0
+        # wall time includes the moments the OS ran something else; CPU time does not
         out['update_max_ms'] = float(times.max() * 1e3)
+        out['update_cpu_max_ms'] = float(cpu.max() * 1e3)
+        out['update_cpu_p999_ms'] = float(np.percentile(cpu, 99.9) * 1e3)
         out['update_p999_ms'] = float(np.percentile(times, 99.9) * 1e3)
         out['update_median_us'] = float(np.median(times) * 1e6)
         out['rss_end_mib'] = _rss_mib()
@@ -130,32 +152,38 @@ def main(argv=None) -> int:
     minutes = [float(m) for m in args.minutes.split(',')]
     rows = []
     for m in minutes:
-        for mode in ('batch', 'stream'):
+        for mode in ('process', 'batch', 'stream'):
             done = subprocess.run([sys.executable, __file__, '--rate', str(args.rate),
                                    '--child', mode, str(m)], capture_output=True, text=True,
                                   check=True)
             rows.append(json.loads(done.stdout.strip().splitlines()[-1]))
             print(rows[-1], flush=True)
     batch = {r['minutes']: r for r in rows if r['mode'] == 'batch'}
+    proc = {r['minutes']: r for r in rows if r['mode'] == 'process'}
     stream = [r for r in rows if r['mode'] == 'stream']
     lo, hi = min(batch), max(batch)
     growth = batch[hi]['rss_peak_mib'] / batch[lo]['rss_peak_mib'] - 1.0
+    process_growth = proc[hi]['rss_peak_mib'] / proc[lo]['rss_peak_mib'] - 1.0
     slowest = max(r['update_max_ms'] for r in stream)
-    print(f'\n| log | samples | batch: peak RSS MiB | of it added | batch s | stream: median µs '
-          f'| p99.9 ms | max ms |\n|---|---|---|---|---|---|---|---|')
+    slowest_cpu = max(r['update_cpu_max_ms'] for r in stream)
+    print(f'\n| log | samples | process: peak RSS MiB | run_batch: peak RSS MiB | of it added | '
+          f'batch s | stream: median µs | p99.9 ms | max ms |\n|---|---|---|---|---|---|---|---|---|')
     for m in minutes:
         b = batch[m]
         s = next(r for r in stream if r['minutes'] == m)
-        print(f"| {m:g} min | {b['samples']} | {b['rss_peak_mib']:.0f} | {b['rss_added_mib']:.1f} | "
+        print(f"| {m:g} min | {b['samples']} | {proc[m]['rss_peak_mib']:.0f} | "
+              f"{b['rss_peak_mib']:.0f} | {b['rss_added_mib']:.1f} | "
               f"{b['seconds']:.1f} | "
               f"{s['update_median_us']:.1f} | {s['update_p999_ms']:.3f} | "
               f"{s['update_max_ms']:.2f} |")
-    print(f'\npeak RSS, {lo:g} -> {hi:g} min: {100 * growth:+.0f} % (target <= +25 %; the log and '
-          f'the per-sample output arrays included); slowest update {slowest:.2f} ms '
+    print(f'\npeak RSS, {lo:g} -> {hi:g} min: imu-position process {100 * process_growth:+.0f} %, '
+          f'run_batch {100 * growth:+.0f} % (target <= +25 %; the log and the per-sample output '
+          f'arrays included); slowest update {slowest:.2f} ms wall, {slowest_cpu:.2f} ms CPU '
           f'(target <= 5 ms)')
     if args.json:
         with open(args.json, 'w') as f:
-            json.dump({'rows': rows, 'rss_growth': growth, 'slowest_update_ms': slowest}, f,
+            json.dump({'rows': rows, 'rss_growth': growth, 'process_rss_growth': process_growth,
+                   'slowest_update_ms': slowest, 'slowest_update_cpu_ms': slowest_cpu}, f,
                       indent=1)
     return 0
 

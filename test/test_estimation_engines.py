@@ -188,12 +188,12 @@ def test_fault_inputs_are_logged_alike(paper_log, caplog):
 
 
 def test_buffers_grow_alike(paper_log):
-    # a 2 s detector window holds 1024 samples (rings start with 256 rows); a detector that
-    # never finds a rest makes one motion segment of the whole log (4096 rows at first); a
-    # deadband far below the noise keeps every sample in one pulse (4096 rows of history)
-    long_window = {'stationary_window': 2.0, 'stationary_min_duration': 2.0,
+    # a 5 s detector window holds 2560 samples (rings start with 2048 rows); a detector that
+    # never finds a rest makes one motion segment of the whole log; a deadband far below the
+    # noise keeps every sample in one pulse
+    long_window = {'stationary_window': 5.0, 'stationary_min_duration': 5.0,
                    'stationary_timeout': 0.0}
-    samples = list(head(paper_log, 10.0).samples())
+    samples = list(head(paper_log, 12.0).samples())
     assert_streams_agree(samples, long_window, history_limit=None)
     assert_streams_agree(samples[:3000], {}, history_limit=100)
     assert_streams_agree(samples[:3000], {}, history_limit=0)

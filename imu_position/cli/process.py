@@ -20,6 +20,7 @@ from imu_position.estimation.profiles import PROFILES
 
 OUTPUT_HEADER = 't,x,y,z,qw,qx,qy,qz,vx,vy,vz,stationary'
 PROGRESS_MIN_SAMPLES = 20_000     # shorter logs finish too fast to need a bar
+CSV_BLOCK_ROWS = 65_536
 
 
 def add_arguments(parser) -> None:
@@ -106,11 +107,14 @@ class ProgressBar:
 
 def write_output_csv(f, result) -> None:
     """The output rows into an open text file (an atomic output: see run)."""
-    arr = np.column_stack([result.t, result.position, result.orientation, result.velocity,
-                           result.stationary.astype(float)])
-    keep = np.isfinite(arr[:, 1:11]).all(axis=1)   # rows before the first accepted sample
-    fmt = ['%.6f'] + ['%.6f'] * 3 + ['%.9f'] * 4 + ['%.6f'] * 3 + ['%d']
-    np.savetxt(f, arr[keep], delimiter=',', header=OUTPUT_HEADER, comments='', fmt=fmt)
+    fmt = ','.join(['%.6f'] + ['%.6f'] * 3 + ['%.9f'] * 4 + ['%.6f'] * 3 + ['%d'])
+    f.write(OUTPUT_HEADER + '\n')
+    for a in range(0, len(result.t), CSV_BLOCK_ROWS):    # in blocks: no copy of the whole run
+        b = a + CSV_BLOCK_ROWS
+        arr = np.column_stack([result.t[a:b], result.position[a:b], result.orientation[a:b],
+                               result.velocity[a:b], result.stationary[a:b].astype(float)])
+        keep = np.isfinite(arr[:, 1:11]).all(axis=1)   # rows before the first accepted sample
+        np.savetxt(f, arr[keep], delimiter=',', fmt=fmt)
 
 
 def plot(path: str, result, title: str, outputs=None) -> None:

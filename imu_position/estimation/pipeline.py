@@ -98,6 +98,9 @@ class PositionPipeline:
             history_rows = max(history_max, 1)
         capacities = list(bf.INITIAL_ROWS)
         capacities[bf.HISTORY] = history_rows
+        # a motion's rows at their bound now: a growth later would copy every buffer (ms)
+        capacities[bf.SEGMENT] = capacities[bf.PULSE_HISTORY] = self._segment_rows(
+            self.params, 0.0)
         self._B = engines.allocate_buffers(self._rec.buffers, capacities, history_max)
         last = self._rec.out.last_row
         last[:13] = math.nan               # a row before any accepted sample

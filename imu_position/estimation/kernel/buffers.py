@@ -22,7 +22,9 @@ COUNT = 8
 COLUMNS = (6, 9, 5, 5, 4, 4, 6, 3)
 WIDTH = 9
 RINGS = (WINDOW, PENDING, LOOKBACK, GYRO_QUIET, HELD_RATE, HISTORY)
-INITIAL_ROWS = (256, 256, 256, 256, 256, 1024, 4096, 4096)
+# rings: 2 s at 1024 Hz, so they do not grow in use (a growth copies every buffer); SEGMENT and
+# PULSE_HISTORY: the pipeline allocates them at their bound (max_correction_time) at once
+INITIAL_ROWS = (2048, 2048, 2048, 2048, 2048, 1024, 4096, 4096)
 
 BUFFERS_FIELDS = [
     ('offset', np.int64, COUNT),     # first row in B

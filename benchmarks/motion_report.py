@@ -110,9 +110,8 @@ def oscillatory_log():
     from imu_position.io.logs import load_log
     folder = os.path.join(DATA, 'oscillatory')
     log = load_log(os.path.join(folder, 'LoggedData_CalInertialAndMag.csv'), 256.0)
-    q = np.genfromtxt(os.path.join(folder, 'LoggedData_Quaternion.csv'), delimiter=',',
-                      skip_header=1)[:, 1:]
-    return log, q * np.array([1.0, -1.0, -1.0, -1.0])     # earth->sensor to sensor->earth
+    from imu_position.motion_scores import xio_ahrs_reference
+    return log, xio_ahrs_reference(os.path.join(folder, 'LoggedData_Quaternion.csv'))
 
 
 def case_oscillatory(args):
@@ -172,6 +171,29 @@ def case_turns(args):
     table(f'Simulated turns by hand, defaults ({args.rate:g} Hz)',
           ['scenario', 'runs', 'tilt RMS ° (ours)', 'best peer tilt RMS °',
            'ratio to best peer, mean (range)', 'worst tilt °'], rows)
+    # 9-axis: the same motions with a calibrated magnetometer (no hard or soft iron)
+    from imu_position.simulation.sensor_model import XimuSensorModel
+    clean = XimuSensorModel(mag_hard_iron=(0.0, 0.0, 0.0),
+                            mag_soft_iron=(1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0))
+    rows = []
+    for scenario in ('calibration_dance', 'hand_held'):
+        ours_h, peer_h, ours_t = [], [], []
+        for v in range(args.variants):
+            sim = simulate(getattr(motions, scenario)(args.rate, variant=v), seed=v,
+                           rate_hz=args.rate, model=clean)
+            truth = sim.truth.orientation
+            s = orientation_score(run_live(sim.log, {'use_magnetometer': True}).orientation, truth)
+            ours_h.append(s['heading_rms_deg'])
+            ours_t.append(s['tilt_rms_deg'])
+            peer_h.append(orientation_score(peers.imufusion_fusion_mag(sim.log),
+                                            truth)['heading_rms_deg'])
+        out[scenario + ' 9-axis'] = {'heading_rms_deg': ours_h, 'imufusion_heading_rms_deg': peer_h,
+                                     'tilt_rms_deg': ours_t}
+        rows.append([scenario, args.variants, f'{np.mean(ours_h):.2f} ({max(ours_h):.2f})',
+                     f'{np.mean(peer_h):.2f} ({max(peer_h):.2f})', f'{np.mean(ours_t):.2f}'])
+    table('The same turns with a calibrated magnetometer, use_magnetometer: true (9-axis)',
+          ['scenario', 'runs', 'heading RMS ° ours, mean (worst)',
+           'imufusion 9-axis heading RMS °, mean (worst)', 'tilt RMS ° ours'], rows)
     return out
 
 

@@ -92,6 +92,42 @@ def imufusion_fusion(log: ImuLog, bias_window_s: float = 1.0) -> np.ndarray:
     return _remove_initial_yaw(out)
 
 
+def imufusion_fusion_mag(log: ImuLog, bias_window_s: float = 1.0) -> np.ndarray:
+    """imufusion as above with the magnetometer (9-axis; the last reading held between the
+    magnetometer's samples), for a calibrated field."""
+    import imufusion
+    rate = float(log.sample_rate)
+    settings = imufusion.AhrsSettings()
+    settings.sample_rate = rate
+    settings.convention = imufusion.CONVENTION_ENU
+    settings.gain = 0.5
+    settings.gyroscope_range = 2000.0
+    settings.acceleration_rejection = 10.0
+    settings.magnetic_rejection = 10.0
+    settings.rejection_timeout = 5.0
+    ahrs = imufusion.Ahrs()
+    ahrs.set_settings(settings)
+    bias_settings = imufusion.BiasSettings()
+    bias_settings.sample_rate = rate
+    bias = imufusion.Bias()
+    bias.set_settings(bias_settings)
+    gyro = np.degrees(_gyro_debiased(log, bias_window_s))
+    accel = log.accel / G
+    mag = np.asarray(log.mag, dtype=float) * 1e6          # µT (Fusion normalises it)
+    out = np.empty((len(log), 4))
+    last = None
+    for i in range(len(log)):
+        if np.isfinite(mag[i]).all():
+            last = np.ascontiguousarray(mag[i])
+        g = bias.update(np.ascontiguousarray(gyro[i]))
+        if last is None:
+            ahrs.update_no_magnetometer(g, np.ascontiguousarray(accel[i]))
+        else:
+            ahrs.update(g, np.ascontiguousarray(accel[i]), last)
+        out[i] = ahrs.get_quaternion()
+    return out
+
+
 def _ahrs_to_ros(q: np.ndarray) -> np.ndarray:
     # ahrs' filters rotate sensor vectors into their global frame too (checked by
     # test_simulation_peers: gravity direction matches the truth on a tilted static run).

@@ -93,3 +93,11 @@ def orientation_score(q_est: np.ndarray, q_ref: np.ndarray, skip: int = 0,
 def position_score(position: np.ndarray, truth: np.ndarray) -> dict:
     err = np.linalg.norm(np.asarray(position) - np.asarray(truth), axis=1)
     return {'position_rms_m': float(np.sqrt(np.mean(err ** 2))), 'position_max_m': float(err.max())}
+
+
+def xio_ahrs_reference(quaternion_csv: str) -> np.ndarray:
+    """The x-IMU's on-board AHRS from x-io's *_Quaternion.csv, (N, 4) w-first sensor -> world
+    (the export's quaternions rotate the earth into the sensor: conjugated)."""
+    from imu_position.protocol.xio_csv import read_quaternion_csv
+    q = np.asarray(read_quaternion_csv(quaternion_csv).quaternion, dtype=float)
+    return q * np.array([1.0, -1.0, -1.0, -1.0])

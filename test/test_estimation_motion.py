@@ -12,7 +12,7 @@ from imu_position.data import ImuLog
 from imu_position.estimation.batch import run_batch
 from imu_position.io.logs import load_log
 from imu_position.motion_scores import (intervals, orientation_score, position_score,
-                                        reference_stances, walk_score)
+                                        reference_stances, walk_score, xio_ahrs_reference)
 from imu_position.simulation import motions
 from imu_position.simulation.simulate import simulate
 
@@ -30,9 +30,7 @@ def walk():
 def oscillatory():
     folder = os.path.join(XIMU, 'oscillatory')
     log = load_log(os.path.join(folder, 'LoggedData_CalInertialAndMag.csv'), 256.0)
-    q = np.genfromtxt(os.path.join(folder, 'LoggedData_Quaternion.csv'), delimiter=',',
-                      skip_header=1)[:, 1:]
-    return log, q * np.array([1.0, -1.0, -1.0, -1.0])     # earth->sensor to sensor->earth
+    return log, xio_ahrs_reference(os.path.join(folder, 'LoggedData_Quaternion.csv'))
 
 
 def test_foot_profile_keeps_the_real_walk_level_and_sees_every_stance(walk):

@@ -81,7 +81,8 @@ def test_end_to_end_simulate_process_score(tmp_path, capsys):
     assert cli(['simulate', 'paper_bench', '-o', str(tmp_path), '--seed', '1', '--rate', '256']) == 0
     base = tmp_path / 'paper_bench_seed1'
     out = tmp_path / 'out.csv'
-    assert cli(['process', str(base) + '.BIN', '-o', str(out), '--no-progress']) == 0
+    assert cli(['process', str(base) + '.BIN', '-o', str(out), '--no-progress',
+                '--profile', 'rail']) == 0         # a linear unit: the bench's profile
     capsys.readouterr()
     est = read_output_csv(out)
     truth = read_truth_csv(str(base) + '_truth.csv')

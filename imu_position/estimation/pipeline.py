@@ -280,7 +280,8 @@ class PositionPipeline:
             a = rec.align
             LOG.warning('start-up alignment at t=%.3f s saw motion (rate %.3f rad/s rms, '
                         'accelerometer spread %.3f m/s^2): the attitude is the accelerometer\'s, '
-                        'corrected as it goes; the gyro bias and the position wait for a rest',
+                        'corrected as it goes; the gyro bias waits for a rest and the velocity '
+                        'is taken as zero until the first stop',
                         t, float(a.rate_rms), float(a.acc_spread))
         if events & rejection_events.EV_LOG_MAG:
             g = rec.gate

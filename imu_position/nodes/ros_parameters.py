@@ -34,7 +34,10 @@ def _descriptor(spec: ParameterSpec) -> ParameterDescriptor:
     desc.read_only = spec.read_only
     kind = spec.kind
     if kind is float:
-        # Statically a double: integers are converted before they get here (_convert).
+        # A double: integers are converted to doubles before they get here (_convert), so
+        # the stored type stays double; dynamic typing lets a wrong kind (a string) reach
+        # our validation, whose refusal names the parameter (rclpy's own does not).
+        desc.dynamic_typing = True
         if spec.min is not None or spec.max is not None:
             lo = float(spec.min) if spec.min is not None else -1e308
             hi = float(spec.max) if spec.max is not None else 1e308

@@ -4,7 +4,9 @@
   (stationary_gyro_threshold, stationary_acc_spread), it sets the attitude from the mean
   accelerometer (and magnetometer), the gyro bias from the mean gyro, the offset from the
   rest. Otherwise the sensor was moving: the attitude stays the accelerometer's, corrected as
-  it goes; the gyro bias and the position wait for the first rest (alignments_unverified).
+  it goes (step.py: a moving correction even where the profile has none); the gyro bias waits
+  for the first rest, and the velocity is unknown until the first stop after a motion
+  (motion.velocity_known; drift.py corrects a cruise before it) (alignments_unverified).
 * At rest, samples one window old (a move's onset cannot enter) feed the gyro bias, the
   at-rest accelerometer mean (tilt reference, offset R·mean − g·ẑ) and the levelling filter.
 * Gyro bias in motion: while the rate stays quiet (rms below GYRO_QUIET_RATE for

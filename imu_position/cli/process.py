@@ -105,16 +105,41 @@ class ProgressBar:
         self.stream.flush()
 
 
+CSV_FORMAT = ','.join(['%.6f'] + ['%.6f'] * 3 + ['%.9f'] * 4 + ['%.6f'] * 3 + ['%d'])
+
+
+def _write_rows(f, t, position, orientation, velocity, stationary) -> None:
+    arr = np.column_stack([t, position, orientation, velocity, stationary.astype(float)])
+    keep = np.isfinite(arr[:, 1:11]).all(axis=1)   # rows before the first accepted sample
+    np.savetxt(f, arr[keep], delimiter=',', fmt=CSV_FORMAT)
+
+
 def write_output_csv(f, result) -> None:
     """The output rows into an open text file (an atomic output: see run)."""
-    fmt = ','.join(['%.6f'] + ['%.6f'] * 3 + ['%.9f'] * 4 + ['%.6f'] * 3 + ['%d'])
     f.write(OUTPUT_HEADER + '\n')
     for a in range(0, len(result.t), CSV_BLOCK_ROWS):    # in blocks: no copy of the whole run
         b = a + CSV_BLOCK_ROWS
-        arr = np.column_stack([result.t[a:b], result.position[a:b], result.orientation[a:b],
-                               result.velocity[a:b], result.stationary[a:b].astype(float)])
-        keep = np.isfinite(arr[:, 1:11]).all(axis=1)   # rows before the first accepted sample
-        np.savetxt(f, arr[keep], delimiter=',', fmt=fmt)
+        _write_rows(f, result.t[a:b], result.position[a:b], result.orientation[a:b],
+                    result.velocity[a:b], result.stationary[a:b])
+
+
+def stream_live(f, log, params: dict, progress=None) -> tuple:
+    """Live mode without keeping the run: the log through one PositionPipeline in blocks, each
+    block's rows written at once (memory does not grow with the log). The rows are run_batch's
+    (the pipeline's state carries over between blocks). Returns (last position, stats)."""
+    from imu_position.estimation.pipeline import PositionPipeline
+    pipe = PositionPipeline(params, history_limit=0)
+    n = len(log)
+    f.write(OUTPUT_HEADER + '\n')
+    last = np.zeros(3)
+    t = np.asarray(log.t, float)
+    for a in range(0, n, CSV_BLOCK_ROWS):
+        b = min(a + CSV_BLOCK_ROWS, n)
+        block = None if progress is None else (lambda done, _total, a=a: progress(a + done, n))
+        rows = pipe.run_rows(t[a:b], log.gyro[a:b], log.accel[a:b], log.mag[a:b], block)
+        _write_rows(f, t[a:b], rows[:, 0:3], rows[:, 3:7], rows[:, 7:10], rows[:, 13] != 0.0)
+        last = rows[-1, 0:3]
+    return last, pipe.stats
 
 
 def plot(path: str, result, title: str, outputs=None) -> None:
@@ -182,19 +207,26 @@ def run(args) -> int:
     progress = None
     if not args.no_progress and len(log) >= PROGRESS_MIN_SAMPLES:
         progress = ProgressBar(f'{args.mode}')
-    result = run_batch(log, params, mode=args.mode, corrected=args.corrected, progress=progress)
+    streamed = args.mode == 'live' and not args.corrected and not args.plot
     with OutputSet() as outputs:         # both files, or neither (atomic renames)
-        write_output_csv(outputs.open(args.output, encoding='ascii', newline=''), result)
-        if args.plot:
-            plot(args.plot, result, f'{os.path.basename(args.log)}: {args.mode} mode', outputs)
-    st = result.stats
+        f = outputs.open(args.output, encoding='ascii', newline='')
+        if streamed:                     # nothing kept: memory flat however long the log
+            final, st = stream_live(f, log, params, progress)
+            corrections = st['corrections']
+        else:
+            result = run_batch(log, params, mode=args.mode, corrected=args.corrected,
+                               progress=progress)
+            write_output_csv(f, result)
+            if args.plot:
+                plot(args.plot, result, f'{os.path.basename(args.log)}: {args.mode} mode',
+                     outputs)
+            final, st, corrections = result.position[-1], result.stats, result.corrections
     rejected = st.get('rejected_nonfinite', 0)
     engine = (f' ({resolve_engine(params.get("engine", "auto"))} engine)'
               if args.mode == 'live' else '')
     print(f'{len(log)} samples, {len(log) / log.sample_rate:.1f} s at {log.sample_rate:g} Hz; '
           f'{args.mode} mode{engine}; final position '
-          f'({result.position[-1, 0]:+.3f}, {result.position[-1, 1]:+.3f}, '
-          f'{result.position[-1, 2]:+.3f}) m; corrections {result.corrections}; '
+          f'({final[0]:+.3f}, {final[1]:+.3f}, {final[2]:+.3f}) m; corrections {corrections}; '
           f'rejected {rejected}; '
           + (f'calibration {args.calibration}; ' if calibration is not None else '')
           + f'wrote {args.output}', file=sys.stderr)

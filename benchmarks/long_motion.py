@@ -94,20 +94,6 @@ def child(mode: str, minutes: float, rate: float) -> dict:
     log = never_resting(minutes, rate)
     base = _rss_mib()
     out = {'mode': mode, 'minutes': minutes, 'samples': len(log), 'rss_loaded_mib': base}
-    if mode == 'process':
-        import tempfile
-        from imu_position.simulation.writers import write_bin
-        with tempfile.TemporaryDirectory() as d:
-            path = os.path.join(d, 'long.BIN')
-            write_bin(path, log)
-            del log
-            t0 = time.perf_counter()
-            subprocess.run([sys.executable, '-c', 'import sys; from imu_position.cli import main; '
-                            'sys.exit(main())', 'process', path, '-o', os.path.join(d, 'o.csv'),
-                            '--no-progress'], check=True, capture_output=True)
-            out['seconds'] = time.perf_counter() - t0
-        out['rss_peak_mib'] = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024.0
-        return out
     if mode == 'batch':
         t0 = time.perf_counter()
         result = run_batch(log)
@@ -139,20 +125,48 @@ def child(mode: str, minutes: float, rate: float) -> dict:
     return out
 
 
+def run_process(minutes: float, rate: float) -> dict:
+    """`imu-position process` on the motion written as a .BIN: its own peak RSS (os.wait4 on
+    that child alone; the .BIN is written by another child, so no big parent is forked)."""
+    import tempfile
+    with tempfile.TemporaryDirectory() as d:
+        path = os.path.join(d, 'long.BIN')
+        subprocess.run([sys.executable, __file__, '--rate', str(rate), '--write', path,
+                        str(minutes)], check=True)
+        t0 = time.perf_counter()
+        proc = subprocess.Popen([sys.executable, '-c', 'import sys; from imu_position.cli import '
+                                 'main; sys.exit(main())', 'process', path, '-o',
+                                 os.path.join(d, 'o.csv'), '--no-progress'],
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        _, status, usage = os.wait4(proc.pid, 0)
+        proc.returncode = os.waitstatus_to_exitcode(status)
+        if proc.returncode != 0:
+            raise RuntimeError(f'imu-position process exited {proc.returncode}')
+        return {'mode': 'process', 'minutes': minutes, 'seconds': time.perf_counter() - t0,
+                'rss_peak_mib': usage.ru_maxrss / 1024.0}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--minutes', default='5,30', help='comma-separated durations')
     ap.add_argument('--rate', type=float, default=256.0)
     ap.add_argument('--json', help='write the figures here')
     ap.add_argument('--child', nargs=2, metavar=('MODE', 'MINUTES'), help=argparse.SUPPRESS)
+    ap.add_argument('--write', nargs=2, metavar=('PATH', 'MINUTES'), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
+    if args.write:
+        from imu_position.simulation.writers import write_bin
+        write_bin(args.write[0], never_resting(float(args.write[1]), args.rate))
+        return 0
     if args.child:
         print(json.dumps(child(args.child[0], float(args.child[1]), args.rate)))
         return 0
     minutes = [float(m) for m in args.minutes.split(',')]
     rows = []
     for m in minutes:
-        for mode in ('process', 'batch', 'stream'):
+        rows.append(run_process(m, args.rate))
+        print(rows[-1], flush=True)
+        for mode in ('batch', 'stream'):
             done = subprocess.run([sys.executable, __file__, '--rate', str(args.rate),
                                    '--child', mode, str(m)], capture_output=True, text=True,
                                   check=True)

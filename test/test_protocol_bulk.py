@@ -8,7 +8,7 @@ from hypothesis import strategies as st
 from imu_position.protocol import (
     CommandPacket, DateTimePacket, ErrorPacket, InertialMagPacket, QuaternionPacket,
     RawScaling, RegisterPacket, decode_bytes, encode_packets)
-from imu_position.protocol.bulk import decode_bulk
+from imu_position.protocol.bulk import decode_bulk, decode_bulk_chunked
 
 BIN_PATH = os.path.join(os.path.dirname(__file__), 'data', 'ximu', 'straightLine.BIN')
 with open(BIN_PATH, 'rb') as _f:
@@ -28,6 +28,13 @@ def assert_same(data, scaling=None):
         np.testing.assert_allclose(accel, [r.accel for r in inertial], rtol=1e-12, atol=0)
         np.testing.assert_allclose(mag, [r.mag for r in inertial], rtol=1e-12, atol=1e-300)
         np.testing.assert_array_equal(saturated, [r.mag_saturated for r in inertial])
+    # decoded a few hundred bytes at a time (as load_log does 1 MiB at a time): the same
+    chunked = decode_bulk_chunked(data, scaling=scaling, chunk_bytes=257)
+    assert chunked.stats == dec.stats
+    assert chunked.records() == records
+    assert chunked.registers == dec.registers
+    for whole, part in zip((gyro, accel, mag, saturated), chunked.inertial_si()):
+        np.testing.assert_array_equal(part, whole)
     return bulk
 
 

@@ -27,7 +27,7 @@ import numpy as np
 
 from imu_position.data import ImuLog
 from imu_position.errors import InputError
-from imu_position.protocol.bulk import decode_bulk
+from imu_position.protocol.bulk import decode_bulk_chunked
 from imu_position.protocol.decoder import XimuDecoder
 from imu_position.protocol.packets import CAL_SATURATED, DateTimePacket, RawScaling
 from imu_position.protocol.registers import (
@@ -222,7 +222,7 @@ def decode_file(path: str, scaling: Optional[RawScaling] = None):
 def load_bin(path: str, sample_rate: Optional[float] = None,
              scaling: Optional[RawScaling] = None) -> ImuLog:
     data = _read_bin(path)
-    bulk = decode_bulk(data, scaling)          # same result as XimuDecoder, vectorised
+    bulk = decode_bulk_chunked(data, scaling)  # as XimuDecoder, vectorised, 1 MiB at a time
     check_is_log(path, bulk.stats, len(data))
     n = len(bulk.inertial_number)
     if n == 0:

@@ -53,17 +53,18 @@ class BulkDecode:
 
     def inertial_si(self):
         """(gyro rad/s, accel m/s^2, mag T, mag_saturated per axis), each (N, 3)."""
-        raw = self.inertial_raw.astype(float)
-        gyro = raw[:, 0:3] * GYRO_SCALE
-        accel = raw[:, 3:6] * ACCEL_SCALE
-        mag = raw[:, 6:9] * MAG_SCALE
-        mag_counts = self.inertial_raw[:, 6:9]
+        counts = self.inertial_raw
+        # int16 * float64 straight into each output (no float copy of the whole raw block)
+        gyro = np.multiply(counts[:, 0:3], GYRO_SCALE, dtype=float)
+        accel = np.multiply(counts[:, 3:6], ACCEL_SCALE, dtype=float)
+        mag = np.multiply(counts[:, 6:9], MAG_SCALE, dtype=float)
+        mag_counts = counts[:, 6:9]
         saturated = np.isin(mag_counts, CAL_SATURATED)
         raw_rows = ~self.inertial_calibrated
         if raw_rows.any():
             saturated[raw_rows] = mag_counts[raw_rows] == RAW_MAG_SATURATED
             for rows, scaling in self._raw_segments():
-                g, a, m = _apply_scaling(raw[rows], scaling)
+                g, a, m = _apply_scaling(counts[rows].astype(float), scaling)
                 gyro[rows], accel[rows], mag[rows] = g, a, m
         return gyro, accel, mag, saturated
 
@@ -224,6 +225,43 @@ def decode_bulk(data: bytes, scaling: Optional[RawScaling] = None) -> BulkDecode
     return BulkDecode(stats, numbers[i_idx].astype(np.int64), inertial_raw,
                       i_dec[:, 0] == H_CAL_INERTIAL_MAG, numbers[q_idx].astype(np.int64),
                       quaternion_raw, other, registers, initial)
+
+
+def decode_bulk_chunked(data: bytes, scaling: Optional[RawScaling] = None,
+                        chunk_bytes: int = 1 << 20) -> BulkDecode:
+    """decode_bulk(data), the same result, decoding about chunk_bytes at a time: its temporary
+    arrays (several times the input) then stay the size of a chunk, not of the file. Chunks
+    end right after a frame terminator, so every frame is decoded exactly as in one piece."""
+    arr = np.frombuffer(data, dtype=np.uint8)
+    cuts = [0]
+    while len(arr) - cuts[-1] > chunk_bytes:
+        ahead = np.flatnonzero(arr[cuts[-1] + chunk_bytes:] >= 0x80)
+        if not len(ahead):
+            break
+        cuts.append(cuts[-1] + chunk_bytes + int(ahead[0]) + 1)
+    cuts.append(len(arr))
+    if len(cuts) == 2:
+        return decode_bulk(data, scaling)
+    stats = DecoderStats()
+    parts, others, registers, offset = [], [], {}, 0
+    first = None
+    for a, b in zip(cuts[:-1], cuts[1:]):
+        part = decode_bulk(data[a:b], scaling)
+        first = first or part
+        s = part.stats
+        stats.accepted.update(s.accepted)
+        stats.rejected.update(s.rejected)
+        stats.bytes_in += s.bytes_in
+        stats.bytes_accepted += s.bytes_accepted
+        stats.bytes_rejected += s.bytes_rejected
+        parts.append((part.inertial_number + offset, part.inertial_raw, part.inertial_calibrated,
+                      part.quaternion_number + offset, part.quaternion_raw))
+        others.extend(dataclasses.replace(r, number=r.number + offset) for r in part.other)
+        registers.update(part.registers)
+        offset += s.packets           # a frame's number counts the accepted frames before it
+        del part
+    return BulkDecode(stats, *(np.concatenate([p[k] for p in parts]) for k in range(5)),
+                      others, registers, first.initial_scaling)
 
 
 def _merge(parts, n):

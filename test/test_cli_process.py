@@ -176,3 +176,22 @@ def test_process_names_its_engine_and_both_engines_write_the_same_csv(bin_path, 
                      '--params', str(params)]) == 0
         assert f'live mode ({engine} engine)' in capsys.readouterr().err
     assert outs['python'].read_bytes() == outs['compiled'].read_bytes()
+
+
+def test_profile_is_a_preset_that_params_override(tmp_path):
+    """--profile loads config/profiles/NAME.yaml; a value in --params wins over it; the file's
+    own motion_profile is used when --profile is not given."""
+    from imu_position.cli.process import load_params
+    from imu_position.estimation.profiles import profile_values
+    rail = profile_values('rail')
+    values = load_params(None, 'rail')
+    assert values['motion_profile'] == 'rail'
+    assert all(values[k] == v for k, v in rail.items())
+    own = tmp_path / 'own.yaml'
+    own.write_text('estimator:\n  ros__parameters:\n    zupt_velocity_threshold: 0.04\n')
+    values = load_params(str(own), 'rail')
+    assert values['zupt_velocity_threshold'] == 0.04 and values['motion_model'] == 'cruise'
+    own.write_text('estimator:\n  ros__parameters:\n    motion_profile: "foot"\n')
+    assert load_params(str(own))['level_stride_height'] == profile_values('foot')[
+        'level_stride_height'] > 0.0
+    assert load_params(None)['motion_profile'] == ''

@@ -9,4 +9,5 @@ state         the kernel's records; the parameters packed from config
 results       Estimate, SegmentCorrection, BatchResult
 conditioning  the low-pass design (scipy); offline deadband and low-pass
 config        every core parameter as a ParameterSpec
+profiles      the motion profiles: presets (config/profiles/NAME.yaml) under the user's values
 """

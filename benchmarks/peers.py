@@ -62,10 +62,11 @@ def with_warmup(fn):
     return run
 
 
-def imufusion_fusion(log: ImuLog, bias_window_s: float = 1.0) -> np.ndarray:
+def _imufusion(log: ImuLog, bias_window_s: float):
     """x-io Fusion (imufusion) with the settings x-io recommends in its examples: gain 0.5,
-    gyroscope range 2000 °/s, acceleration rejection 10°, rejection timeout 5 s, plus its gyro
-    Bias (offset) algorithm; ENU convention, per-sample update loop in °/s and g."""
+    gyroscope range 2000 °/s, acceleration and magnetic rejection 10°, rejection timeout 5 s,
+    plus its gyro Bias (offset) algorithm; ENU convention. Returns (ahrs, bias, gyro °/s,
+    accel g) for a per-sample update loop."""
     import imufusion
     rate = float(log.sample_rate)
     settings = imufusion.AhrsSettings()
@@ -82,8 +83,12 @@ def imufusion_fusion(log: ImuLog, bias_window_s: float = 1.0) -> np.ndarray:
     bias_settings.sample_rate = rate
     bias = imufusion.Bias()
     bias.set_settings(bias_settings)
-    gyro = np.degrees(_gyro_debiased(log, bias_window_s))
-    accel = log.accel / G
+    return ahrs, bias, np.degrees(_gyro_debiased(log, bias_window_s)), log.accel / G
+
+
+def imufusion_fusion(log: ImuLog, bias_window_s: float = 1.0) -> np.ndarray:
+    """imufusion 6-axis (_imufusion's settings), per-sample update loop in °/s and g."""
+    ahrs, bias, gyro, accel = _imufusion(log, bias_window_s)
     out = np.empty((len(log), 4))
     for i in range(len(log)):
         g = bias.update(np.ascontiguousarray(gyro[i]))
@@ -93,26 +98,9 @@ def imufusion_fusion(log: ImuLog, bias_window_s: float = 1.0) -> np.ndarray:
 
 
 def imufusion_fusion_mag(log: ImuLog, bias_window_s: float = 1.0) -> np.ndarray:
-    """imufusion as above with the magnetometer (9-axis; the last reading held between the
-    magnetometer's samples), for a calibrated field."""
-    import imufusion
-    rate = float(log.sample_rate)
-    settings = imufusion.AhrsSettings()
-    settings.sample_rate = rate
-    settings.convention = imufusion.CONVENTION_ENU
-    settings.gain = 0.5
-    settings.gyroscope_range = 2000.0
-    settings.acceleration_rejection = 10.0
-    settings.magnetic_rejection = 10.0
-    settings.rejection_timeout = 5.0
-    ahrs = imufusion.Ahrs()
-    ahrs.set_settings(settings)
-    bias_settings = imufusion.BiasSettings()
-    bias_settings.sample_rate = rate
-    bias = imufusion.Bias()
-    bias.set_settings(bias_settings)
-    gyro = np.degrees(_gyro_debiased(log, bias_window_s))
-    accel = log.accel / G
+    """imufusion 9-axis (the last magnetometer reading held between the magnetometer's
+    samples), for a calibrated field."""
+    ahrs, bias, gyro, accel = _imufusion(log, bias_window_s)
     mag = np.asarray(log.mag, dtype=float) * 1e6          # µT (Fusion normalises it)
     out = np.empty((len(log), 4))
     last = None

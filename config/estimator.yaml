@@ -70,6 +70,11 @@ estimator:
     # after this long (s) with every plausible reading rejected, take the present field as the new
     # reference (the environment changed); counted in mag_recoveries [0, 1e+06]
     mag_recovery_time: 10.0
+    # time constant (s) of the heading correction by the magnetometer (use_magnetometer): slower
+    # than the tilt's, so the magnetometer's noise and short disturbances barely turn the heading
+    # while the gyro carries it; 0 = as fast as the accelerometer corrects the tilt (the paper's
+    # alpha) [0, 1e+06]
+    mag_time_constant: 10.0
     # the calibrated field's magnitude (T); 0 = the mean at the alignment. Readings outside 15-100
     # µT (the Earth's field is 25-65 µT) are never used [0, 1]
     mag_field_strength: 0.0

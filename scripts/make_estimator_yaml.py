@@ -2,7 +2,7 @@
 """Rewrite the core section of config/estimator.yaml from the parameter specs
 (imu_position/estimation/config.py): every key with its description and range as a comment.
 The node-only section below it is kept as it is. test/test_estimation_config.py checks the
-result mirrors the specs."""
+result mirrors the specs. Also rewrites the parameter table of docs/estimator.md."""
 import json
 import os
 import sys
@@ -31,6 +31,17 @@ def core_section() -> str:
     return ''.join(lines)
 
 
+def docs_table() -> str:
+    rows = ['| name | default | range | meaning |', '|---|---|---|---|']
+    for spec in ESTIMATOR_PARAMETERS:
+        d = spec.default
+        shown = '""' if d == '' else str(d).lower() if isinstance(d, bool) else str(d)
+        rows.append(f'| `{spec.name}` | {shown} | {spec.range_text()} | {spec.description}'
+                    + (' Start-up only' if spec.read_only and 'Start-up only' not in
+                       spec.description else '') + ' |')
+    return '\n'.join(rows)
+
+
 def main() -> int:
     path = os.path.join(ROOT, 'config', 'estimator.yaml')
     with open(path, encoding='utf-8') as f:
@@ -39,6 +50,13 @@ def main() -> int:
     node = rest[rest.index(NODE):]
     with open(path, 'w', encoding='utf-8') as f:
         f.write(head + core_section() + node)
+    docs = os.path.join(ROOT, 'docs', 'estimator.md')
+    with open(docs, encoding='utf-8') as f:
+        text = f.read()
+    start = text.index('| name | default | range | meaning |')
+    end = text.index('\n\n', start)
+    with open(docs, 'w', encoding='utf-8') as f:
+        f.write(text[:start] + docs_table() + text[end:])
     return 0
 
 

@@ -398,8 +398,11 @@ def orient(s, held, t, dt, wx, wy, wz, ax, ay, az, use_mag, mx, my, mz):
         iwx, iwy, iwz = rest.zero_rate_update(s, held, t, dt, wx, wy, wz)
     else:
         iwx, iwy, iwz = wx, wy, wz
+    mag_weight = 1.0
+    if use_mag and p.mag_time_constant > 0.0:
+        mag_weight = weight_for(s.filter, p, dt, p.mag_time_constant)
     q = filter_update(s.filter, p, iwx, iwy, iwz, tx, ty, tz, use_mag, mx, my, mz, dt, weight,
-                      1.0)
+                      mag_weight)
     if lev.active:
         if lev.has_step:                  # the levelling update of the last sample
             q = levelling.apply_step(lev, s.align, p.use_magnetometer, q[0], q[1], q[2], q[3])

@@ -267,3 +267,37 @@ def test_collection_is_bounded_by_max_points(make_calibrator):
     assert len(calibrator._collection.mag) == 100     # bounded; NaN readings never collected
     reply = calibrator._stop_collection(Trigger.Request(), Trigger.Response())
     assert reply.success and '100 magnetometer' in reply.message
+
+
+def test_live_coverage_is_the_fits_figure_on_data_that_never_rotated(rclpy_context,
+                                                                      make_calibrator):
+    """The simulated paper bench: a linear unit that never turns the sensor. The live figure
+    (~/coverage and the log) must be the one ~/fit_and_save refuses with, not 100 %."""
+    import os
+    import re
+    from imu_position.calibration.magnetometer import collection_coverage
+    from imu_position.io.logs import load_log
+    repo = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    log = load_log(os.path.join(repo, 'bags', 'paper_bench_source', 'paper_bench.BIN'))
+    calibrator = make_calibrator(calibration_file='', coverage_period=0.2)
+    bench = Bench(rclpy_context, calibrator)
+    with Spinner(rclpy_context, calibrator, bench.node):
+        bench.ready()
+        assert bench.call('start_collection').success
+        assert bench.play(log) == 0
+        collected = calibrator._collection.mag.array()
+        assert len(collected) == np.isfinite(log.mag).all(axis=1).sum()
+        expected = collection_coverage(collected).coverage
+        assert expected <= 0.05
+        # a report on everything collected (the worker may still hold an earlier snapshot)
+        assert wait_for(lambda: len(bench.coverage)
+                        and bench.coverage.messages[-1].data == pytest.approx(expected),
+                        timeout=20), [m.data for m in bench.coverage.messages[-5:]]
+        assert max(m.data for m in bench.coverage.messages) <= 0.05
+        reply = bench.call('stop_collection')
+        assert reply.success and f'coverage {expected:.0%}' in reply.message
+        reply = bench.call('fit_and_save')
+        assert not reply.success
+        refused = re.search(r'readings span (\d+)% of directions', reply.message)
+        assert refused, reply.message
+        assert int(refused[1]) == round(expected * 100)

@@ -93,21 +93,48 @@ def fit_sphere(points: np.ndarray) -> tuple[np.ndarray, float]:
     return centre + mean, radius
 
 
+@dataclass
+class Coverage:
+    """How much of the field's directions a collection covers, as the fit counts it."""
+    coverage: float               # share of direction cells (0..1)
+    shape_known: bool             # in the frame of the fitted ellipsoid (else a rough figure)
+    problem: Optional[str] = None   # why the ellipsoid is not determined yet (the fit's refusal)
+
+
+def collection_coverage(points: np.ndarray, field_magnitude: Optional[float] = None,
+                        min_points: int = MIN_POINTS, max_residual: float = MAX_RESIDUAL
+                        ) -> Coverage:
+    """The coverage figure of a collection: the one fit_ellipsoid checks against min_coverage
+    and reports, so that live feedback (the calibrator's ~/coverage) and a fit agree.
+
+    When the ellipsoid is determined (the geometric fit succeeds), the directions of the
+    calibrated readings; a collection that never rotated is then a few cells, wherever the
+    fit puts the centre of its noise. Otherwise a rough figure (shape_known False, problem
+    says why): directions about a quick algebraic ellipsoid or sphere, counted only when the
+    readings lie on that surface (a blob of noise is no shell, and its centre says nothing
+    about directions: 0).
+    """
+    p = _finite(points)
+    try:
+        shape = _fit_shape(p, field_magnitude, min_points, max_residual)
+    except CalibrationError as exc:
+        return Coverage(_rough_coverage(p, max_residual), False, str(exc))
+    return Coverage(shape.coverage, True, None)
+
+
 def estimate_coverage(points: np.ndarray) -> float:
-    return coverage_estimate(points)[0]
+    return collection_coverage(points).coverage
 
 
 def coverage_estimate(points: np.ndarray) -> tuple[float, bool]:
-    """(coverage, shape_known): coverage of raw readings before a full fit (live feedback, early rejection).
+    """(coverage, shape_known) of collection_coverage (kept for callers of the old name)."""
+    c = collection_coverage(points)
+    return c.coverage, c.shape_known
 
-    Directions are taken in the frame of a quick algebraic ellipsoid fit when that
-    gives a plausible ellipsoid (shape_known), else around the least-squares sphere
-    centre. Both centres are unreliable for readings from a small cap of
-    orientations, so the fit checks coverage again on the calibrated readings.
-    """
-    p = _finite(points)
+
+def _rough_coverage(p: np.ndarray, max_residual: float) -> float:
     if len(p) < 10:
-        return 0.0, False
+        return 0.0
     mean = p.mean(axis=0)
     scale = float(np.sqrt(np.mean(np.sum((p - mean) ** 2, axis=1))))
     if scale > 0 and len(p) >= 20:
@@ -116,14 +143,24 @@ def coverage_estimate(points: np.ndarray) -> tuple[float, bool]:
             eigval, eigvec = np.linalg.eigh(shape)
             if eigval.min() > 0 and np.sqrt(eigval.max() / eigval.min()) <= MAX_AXIS_RATIO:
                 root = eigvec @ np.diag(np.sqrt(eigval)) @ eigvec.T
-                return direction_coverage(((p - mean) / scale - centre) @ root), True
+                unit = ((p - mean) / scale - centre) @ root
+                if _on_shell(np.linalg.norm(unit, axis=1), max_residual):
+                    return direction_coverage(unit)
         except (CalibrationError, np.linalg.LinAlgError):
             pass
     try:
-        centre, _ = fit_sphere(p)
+        centre, radius = fit_sphere(p)
     except (CalibrationError, np.linalg.LinAlgError):
-        return 0.0, False
-    return direction_coverage(p - centre), False
+        return 0.0
+    d = p - centre
+    if not radius > 0 or not _on_shell(np.linalg.norm(d, axis=1) / radius, max_residual):
+        return 0.0
+    return direction_coverage(d)
+
+
+def _on_shell(radii: np.ndarray, max_residual: float) -> bool:
+    """Whether relative radii (1 = on the surface) have an RMS deviation within max_residual."""
+    return bool(np.sqrt(np.mean((radii - 1.0) ** 2)) <= max_residual)
 
 
 def sphere_baseline(points: np.ndarray, field_magnitude: Optional[float] = None) -> MagnetometerFit:
@@ -149,39 +186,88 @@ def fit_ellipsoid(points: np.ndarray, field_magnitude: Optional[float] = None,
     determine too poorly (condition number above max_condition).
     """
     p = _finite(points)
+    try:
+        shape = _fit_shape(p, field_magnitude, min_points, max_residual)
+    except _ShapeError as exc:
+        rough = _rough_coverage(p, max_residual)
+        if exc.coverage_first and rough < min_coverage:
+            # the same figure the live feedback shows for this collection (collection_coverage)
+            raise CalibrationError(_poor_coverage(rough, min_coverage)) from None
+        raise
+    if shape.coverage < min_coverage:
+        raise CalibrationError(_poor_coverage(shape.coverage, min_coverage))
+    if not shape.condition <= max_condition:
+        raise CalibrationError(f'the readings determine the ellipsoid poorly (condition number '
+                               f'{shape.condition:.0f}, limit {max_condition:g}; coverage '
+                               f'{shape.coverage:.0%}): rotate the sensor through more orientations')
+    return MagnetometerFit(shape.offset, shape.soft_iron, shape.radius, len(p), shape.residual_rms,
+                           shape.coverage, shape.condition, shape.axis_ratio)
+
+
+def _poor_coverage(coverage: float, min_coverage: float) -> str:
+    return (f'poor coverage: readings span {coverage:.0%} of directions (need '
+            f'{min_coverage:.0%}); rotate the sensor through more orientations')
+
+
+class _ShapeError(CalibrationError):
+    """The ellipsoid is not determined. coverage_first: a refusal that poor coverage explains
+    (too few orientations), reported as poor coverage when the rough figure is below the
+    minimum (coverage is checked first); not for too few readings, a bad field magnitude,
+    readings on a plane or a line, or readings off any ellipsoid."""
+
+    def __init__(self, message: str, coverage_first: bool = True):
+        super().__init__(message)
+        self.coverage_first = coverage_first
+
+
+@dataclass
+class _Shape:
+    offset: np.ndarray
+    soft_iron: np.ndarray
+    radius: float
+    residual_rms: float
+    coverage: float
+    condition: float
+    axis_ratio: float
+
+
+def _fit_shape(p: np.ndarray, field_magnitude: Optional[float], min_points: int,
+               max_residual: float) -> _Shape:
+    """The ellipsoid of finite readings p (N, 3), the directions its calibrated readings cover
+    and the fit's conditioning; _ShapeError when it is not determined."""
     if len(p) < min_points:
-        raise CalibrationError(f'too few magnetometer readings: {len(p)} (need at least {min_points});'
-                               ' rotate the sensor through many orientations')
+        raise _ShapeError(f'too few magnetometer readings: {len(p)} (need at least {min_points});'
+                          ' rotate the sensor through many orientations', coverage_first=False)
     if field_magnitude is not None and not (field_magnitude > 0 and np.isfinite(field_magnitude)):
-        raise CalibrationError(f'field magnitude must be positive, got {field_magnitude!r}')
+        raise _ShapeError(f'field magnitude must be positive, got {field_magnitude!r}',
+                          coverage_first=False)
 
     mean = p.mean(axis=0)
     spread = np.linalg.svd(p - mean, compute_uv=False)
     if spread[0] <= 0 or spread[2] / spread[0] < PLANAR_RATIO:
         what = 'a line or a point' if spread[0] <= 0 or spread[1] / spread[0] < PLANAR_RATIO \
             else 'a plane'
-        raise CalibrationError(f'magnetometer readings lie on {what} (thickness '
-                               f'{0 if spread[0] <= 0 else spread[2] / spread[0]:.1%} of width): '
-                               'rotate the sensor about more than one axis')
-    coverage_estimate = estimate_coverage(p)
-    if coverage_estimate < min_coverage:
-        raise CalibrationError(f'poor coverage: readings span {coverage_estimate:.0%} of directions '
-                               f'(need {min_coverage:.0%}); rotate the sensor through more orientations')
+        raise _ShapeError(f'magnetometer readings lie on {what} (thickness '
+                          f'{0 if spread[0] <= 0 else spread[2] / spread[0]:.1%} of width): '
+                          'rotate the sensor about more than one axis', coverage_first=False)
 
     scale = float(np.sqrt(np.mean(np.sum((p - mean) ** 2, axis=1))))
     x = (p - mean) / scale
-    centre, shape = _algebraic_ellipsoid(x)
+    try:
+        centre, shape = _algebraic_ellipsoid(x)
+    except CalibrationError as exc:
+        raise _ShapeError(str(exc)) from None
     centre, shape, jac = _refine(x, centre, shape)
 
     eigval, eigvec = np.linalg.eigh(shape)
     if eigval.min() <= 0:
-        raise CalibrationError('the geometric refinement did not converge to an ellipsoid; '
-                               'rotate the sensor through more orientations')
+        raise _ShapeError('the geometric refinement did not converge to an ellipsoid; '
+                          'rotate the sensor through more orientations')
     semi_axes = 1.0 / np.sqrt(eigval)
     axis_ratio = float(semi_axes.max() / semi_axes.min())
     if axis_ratio > MAX_AXIS_RATIO:
-        raise CalibrationError(f'implausible ellipsoid (axis ratio {axis_ratio:.1f}): the readings '
-                               'do not cover enough orientations, or the field changed while collecting')
+        raise _ShapeError(f'implausible ellipsoid (axis ratio {axis_ratio:.1f}): the readings '
+                          'do not cover enough orientations, or the field changed while collecting')
 
     unit_map = eigvec @ np.diag(np.sqrt(eigval)) @ eigvec.T / scale   # raw units -> unit sphere
     offset = mean + scale * centre
@@ -193,22 +279,14 @@ def fit_ellipsoid(points: np.ndarray, field_magnitude: Optional[float] = None,
     resid = np.linalg.norm(calibrated, axis=1) / radius - 1.0
     residual_rms = float(np.sqrt(np.mean(resid ** 2)))
     if residual_rms > max_residual:
-        raise CalibrationError(f'readings do not lie on an ellipsoid (residual {residual_rms:.1%} of '
-                               f'the radius, limit {max_residual:.0%}): the field changed while '
-                               'collecting (nearby iron, moving magnets?)')
-    coverage = direction_coverage(calibrated)
-    if coverage < min_coverage:
-        raise CalibrationError(f'poor coverage: readings span {coverage:.0%} of directions '
-                               f'(need {min_coverage:.0%}); rotate the sensor through more orientations')
+        raise _ShapeError(f'readings do not lie on an ellipsoid (residual {residual_rms:.1%} of '
+                          f'the radius, limit {max_residual:.0%}): the field changed while '
+                          'collecting (nearby iron, moving magnets?)', coverage_first=False)
     # Conditioning of the scaled problem: large when the readings barely constrain the fit.
     sv = np.linalg.svd(jac, compute_uv=False)
     condition = float(sv[0] / sv[-1]) if sv[-1] > 0 else float('inf')
-    if not condition <= max_condition:
-        raise CalibrationError(f'the readings determine the ellipsoid poorly (condition number '
-                               f'{condition:.0f}, limit {max_condition:g}; coverage {coverage:.0%}): '
-                               'rotate the sensor through more orientations')
-    return MagnetometerFit(offset, soft_iron, radius, len(p), residual_rms, coverage, condition,
-                           axis_ratio)
+    return _Shape(offset, soft_iron, radius, residual_rms, direction_coverage(calibrated),
+                  condition, axis_ratio)
 
 
 def _finite(points: np.ndarray) -> np.ndarray:

@@ -47,7 +47,7 @@ from imu_position.calibration.calibration_file import (calibration_from_paramete
                                                        calibration_to_parameters, load_calibration,
                                                        save_calibration)
 from imu_position.calibration.config import CALIBRATION_PARAMETERS, CALIBRATOR_PARAMETERS
-from imu_position.calibration.magnetometer import coverage_estimate
+from imu_position.calibration.magnetometer import Coverage, collection_coverage
 from imu_position.calibration.model import Calibration, CalibrationError
 from imu_position.errors import InputError
 from imu_position.nodes.common import (RELIABLE_SENSOR_QOS, SENSOR_QOS, diagnostic_status,
@@ -63,12 +63,19 @@ _CALIBRATION_KEYS = {s.name for s in CALIBRATION_PARAMETERS}
 # loaded 2-core machine); 200 rides out 0.4 s and then catches up.
 _INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200,
                         reliability=SENSOR_QOS.reliability, durability=SENSOR_QOS.durability)
-# Live coverage and the fit use at most this many magnetometer readings (evenly spread in
-# time): the fit runs in the service callback, which holds up the streams while it runs
-# (measured here: ~0.2 s for 20 000 readings, ~5 s for 200 000), and more readings than this no
-# longer change the result measurably (its scatter falls as 1/sqrt(N)).
-_COVERAGE_SAMPLE = 20000
+# Live coverage and the fit use the same at most this many magnetometer readings (evenly spread
+# in time), and the same function (calibration.magnetometer.collection_coverage, which the fit
+# gates on): the fit runs in the service callback, which holds up the streams while it runs
+# (measured here: ~0.4 s for 20 000 readings, ~5 s for 200 000), and more readings than this no
+# longer change the result measurably (its scatter falls as 1/sqrt(N)). The live figure is
+# computed in a thread of its own, so the streams keep flowing while it runs.
 _FIT_SAMPLE = 20000
+
+
+def _fit_sample(mag: np.ndarray) -> np.ndarray:
+    if len(mag) > _FIT_SAMPLE:
+        return mag[np.linspace(0, len(mag) - 1, _FIT_SAMPLE).astype(int)]
+    return mag
 
 
 def _transform_covariance(cov, matrix: np.ndarray):
@@ -131,6 +138,8 @@ class CalibratorNode(Node):
         self.nonfinite_mag = 0
         self._nonfinite_reported = 0
         self._last_fit = ('none', 'no fit in this run')
+        self._coverage_worker = None
+        self._destroying = False
         self._load_at_startup()
 
         self._imu_pub = self.create_publisher(Imu, 'imu/calibrated/data_raw',
@@ -278,25 +287,49 @@ class CalibratorNode(Node):
 
     # ------------------------------------------------------------------ coverage
     def coverage_so_far(self) -> float:
-        return self._coverage_detail()[0]
+        """The coverage of the readings collected so far, as ~/fit_and_save would count it."""
+        return self._coverage_now().coverage
 
-    def _coverage_detail(self) -> tuple[float, bool]:
+    def _coverage_now(self) -> Coverage:
         with self._lock:
             mag = self._collection.mag.array()
-        if len(mag) > _COVERAGE_SAMPLE:
-            mag = mag[np.linspace(0, len(mag) - 1, _COVERAGE_SAMPLE).astype(int)]
-        return coverage_estimate(mag)
+        params = self._params
+        return collection_coverage(_fit_sample(mag),
+                                   field_magnitude=params['field_magnitude'] or None,
+                                   min_points=params['min_points'])
 
     def _report_coverage(self) -> None:
         if not self._collecting:
             return
-        coverage, shape_known = self._coverage_detail()
-        self._coverage_pub.publish(Float32(data=float(coverage)))
-        need = self._params['min_coverage']
-        self.get_logger().info(
-            f'collecting: {len(self._collection.mag)} magnetometer readings, coverage {coverage:.0%} '
-            f'(need {need:.0%})' + ('' if shape_known else ', rough: the ellipsoid is not determined yet')
-            + ('' if coverage >= need and shape_known else ': keep rotating'))
+        worker = self._coverage_worker
+        if worker is not None and worker.is_alive():
+            return          # the previous figure is still being computed
+        self._coverage_worker = threading.Thread(target=self._compute_and_report_coverage,
+                                                 name='calibrator-coverage', daemon=True)
+        self._coverage_worker.start()
+
+    def _compute_and_report_coverage(self) -> None:
+        count = len(self._collection.mag)
+        result = self._coverage_now()
+        with self._lock:         # destroy_node waits for this thread: never after it
+            if not self._collecting or self._destroying:
+                return
+            self._coverage_pub.publish(Float32(data=float(result.coverage)))
+            need = self._params['min_coverage']
+            enough = result.coverage >= need and result.shape_known
+            self.get_logger().info(
+                f'collecting: {count} magnetometer readings, coverage {result.coverage:.0%} '
+                f'(need {need:.0%})'
+                + ('' if result.shape_known else f', rough: {result.problem}')
+                + ('' if enough else ': keep rotating'))
+
+    def destroy_node(self):
+        with self._lock:
+            self._destroying = True
+        worker = self._coverage_worker
+        if worker is not None and worker is not threading.current_thread():
+            worker.join(timeout=10.0)
+        return super().destroy_node()
 
     # ------------------------------------------------------------------ diagnostics
     def diagnostics_status(self) -> DiagnosticStatus:
@@ -414,8 +447,7 @@ class CalibratorNode(Node):
                                     '(is anything publishing imu/mag?); calibration unchanged')
             self.get_logger().error(response.message)
             return response
-        if len(mag) > _FIT_SAMPLE:
-            mag = mag[np.linspace(0, len(mag) - 1, _FIT_SAMPLE).astype(int)]
+        mag = _fit_sample(mag)
         rate = _sample_rate(inertial[:, 0]) if len(inertial) > 1 else 0.0
         try:
             result = fit_calibration(mag, inertial[:, 1:4], inertial[:, 4:7], rate,

@@ -63,6 +63,10 @@ driver:
     # replay: wait until this many subscribers match imu/data_raw before the first message (0 =
     # start at once) ([0, 100]) [start-up only]
     wait_for_subscribers: 0
+    # replay: also wait (up to wait_for_subscribers_timeout) until the ROS graph shows a
+    # subscription on this topic, e.g. imu/calibrated/data_raw: the estimator at the end of a
+    # chain, which subscribes only once its kernel is loaded. Empty = off [start-up only]
+    wait_for_topic: ''
     # replay: give up waiting for subscribers after this many seconds and start anyway ([0,
     # 3600]) [start-up only]
     wait_for_subscribers_timeout: 10.0

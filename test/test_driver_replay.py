@@ -263,3 +263,32 @@ def test_console_script_params_file_and_one_line_errors():
     assert bad.stderr.strip().splitlines() == ['driver: error: /nonexistent/x.BIN: no such file '
                                                'or directory']
     assert 'Traceback' not in bad.stderr
+
+
+def test_replay_waits_for_a_subscription_on_wait_for_topic(rclpy_context):
+    """pipeline.launch.py source:=file: the driver waits until the estimator (at the end of the
+    chain, subscribed to imu/calibrated/data_raw only once its kernel is loaded) is there, so
+    the first sample published is the log's first sample, and nothing is lost before it."""
+    listener, driver, c = _replay(rclpy_context, wait_for_topic='imu/calibrated/data_raw',
+                                  wait_for_subscribers_timeout=120.0,
+                                  log_file=os.path.join(os.path.dirname(HERE), 'bags',
+                                                        'paper_bench_source', 'paper_bench.BIN'))
+    log = load_log(driver._values['log_file'])
+    late = Node('late_estimator', context=rclpy_context, start_parameter_services=False,
+                enable_rosout=False)
+    with Spinner(rclpy_context, listener, driver, late, executor='single'):
+        assert wait_for(lambda: driver.imu_pub.get_subscription_count() >= 1, timeout=20)
+        # the listener is matched, but the replay holds: a subscription of the topic is missing
+        spins = driver.status.counts.get('published_imu', 0)
+        assert not wait_for(lambda: driver.status.counts.get('published_imu', 0) > 0,
+                            timeout=1.0)
+        assert spins == 0 and len(c['imu']) == 0
+        late.create_subscription(Imu, 'imu/calibrated/data_raw', lambda m: None, 10)
+        assert wait_for(driver.done.is_set, timeout=180)
+        assert wait_for(lambda: len(c['imu']) >= len(log), timeout=10)
+    rows = c['imu'].rows
+    assert len(rows) == len(log)
+    np.testing.assert_allclose([r[2:5] for r in rows[:5]], log.gyro[:5], atol=1e-12)
+    late.destroy_node()
+    driver.destroy_node()
+    listener.destroy_node()

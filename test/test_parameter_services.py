@@ -87,7 +87,7 @@ def test_integer_for_a_double_is_stored_as_a_double(rclpy_context, client_node):
             assert client.get_one('alpha').double_value == 1.0
             # a string for a double: refused with a reason, nothing changes
             result = client.set_one('alpha', ParameterType.PARAMETER_STRING, 'high')
-            assert not result.successful and 'type' in result.reason.lower()
+            assert not result.successful and result.reason == "alpha: expected a number, got 'high'"
             assert client.get_one('alpha').type == ParameterType.PARAMETER_DOUBLE
     finally:
         estimator.destroy_node()

@@ -8,6 +8,7 @@ the real log test/data/ximu/straightLine.BIN (docs/sensor_model.md).
 """
 from __future__ import annotations
 
+import re
 from typing import Optional
 
 from imu_position.frames import frame_id_problem
@@ -33,6 +34,16 @@ def _triple(value) -> Optional[str]:
     if len(value) != 3 or any(not isinstance(v, float) for v in value):
         return f'expected 3 numbers (X, Y, Z), got {value!r}'
     return None
+
+
+_TOPIC = re.compile(r'^[~/]?[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*$')
+
+
+def _optional_topic(value: str) -> Optional[str]:
+    """A ROS topic name (relative, absolute or private), or empty."""
+    if value == '' or (_TOPIC.match(value) and '__' not in value):
+        return None
+    return f'{value!r} is not a valid topic name'
 
 
 def _frame_id(value: str) -> Optional[str]:
@@ -92,6 +103,11 @@ DRIVER_PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec('wait_for_subscribers', 0, 'replay: wait until this many subscribers match '
                   'imu/data_raw before the first message (0 = start at once)', min=0, max=100,
                   read_only=True),
+    ParameterSpec('wait_for_topic', '', 'replay: also wait (up to '
+                  'wait_for_subscribers_timeout) until the ROS graph shows a subscription on this '
+                  'topic, e.g. imu/calibrated/data_raw: the estimator at the end of a chain, which '
+                  'subscribes only once its kernel is loaded. Empty = off', read_only=True,
+                  check=_optional_topic),
     ParameterSpec('wait_for_subscribers_timeout', 10.0, 'replay: give up waiting for '
                   'subscribers after this many seconds and start anyway', min=0.0, max=3600.0,
                   read_only=True),

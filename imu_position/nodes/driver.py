@@ -284,7 +284,7 @@ class DriverNode(Node):
             # wakes a replay that the gate parked, and enforces pace_timeout
             self._pace_timer = self.create_timer(0.05, self._wake_paced_replay)
             self._parked = False
-        if v['wait_for_subscribers'] > 0:
+        if v['wait_for_subscribers'] > 0 or v['wait_for_topic']:
             self.status.set_state(st.WAITING)
         self._replay_timer = self.create_timer(self._tick_period(), self._replay_tick)
 
@@ -313,12 +313,16 @@ class DriverNode(Node):
         v = self._values
         if self._start_ns is None:
             wanted = v['wait_for_subscribers']
-            if wanted > 0 and self.imu_pub.get_subscription_count() < wanted:
+            topic = v['wait_for_topic']
+            missing = wanted > 0 and self.imu_pub.get_subscription_count() < wanted
+            absent = bool(topic) and self.count_subscribers(topic) == 0
+            if missing or absent:
                 if time.monotonic() < self._wait_deadline:
                     return
                 self.get_logger().warning(
-                    f'only {self.imu_pub.get_subscription_count()} of {wanted} subscribers '
-                    f"after {v['wait_for_subscribers_timeout']:g} s; starting anyway")
+                    (f'only {self.imu_pub.get_subscription_count()} of {wanted} subscribers'
+                     if missing else f'no subscription on {topic}')
+                    + f" after {v['wait_for_subscribers_timeout']:g} s; starting anyway")
             self._start_ns = self.get_clock().now().nanoseconds
             self._replay_clock = ReplayClock(self._log.sample_rate, v['rate_factor'],
                                              time.monotonic())

@@ -8,7 +8,8 @@ Types: every parameter is statically typed, as its default (a double stays a dou
 `ros2 param describe` keeps saying so). An integer given for a double, or integers in a list
 of doubles, mean the same to a user: they are converted before rclpy's type check, at
 start-up (--params-file, -p, launch) and at run time (a pre-set callback, so the parameter
-services and set_parameters() behave alike). Arrays set at run time arrive from rclpy as
+services and set_parameters() behave alike). A value of another kind is refused with a
+reason that names the parameter. Arrays set at run time arrive from rclpy as
 array.array; ParameterSpec.coerce takes any sequence.
 """
 from __future__ import annotations
@@ -55,6 +56,15 @@ def _convert(spec: ParameterSpec, parameter: Parameter) -> Parameter:
     return Parameter(parameter.name, value=value)
 
 
+def _type_refusal(spec: ParameterSpec, parameter: Parameter) -> str:
+    try:
+        spec.coerce(parameter.value)
+    except ParameterError as exc:
+        return str(exc)
+    return (f'{spec.name}: expected a {Parameter.Type.from_parameter_value(spec.default).name}'
+            f' value, got {parameter.type_.name}')
+
+
 def _startup_error(node: Node, spec: ParameterSpec, exc: Exception) -> ParameterError:
     given = getattr(node, '_parameter_overrides', {}).get(spec.name)
     if given is not None:
@@ -94,7 +104,14 @@ def declare_parameters(node: Node, specs: Iterable[ParameterSpec],
     current = validate(specs, given, cross_check=cross_check)
     state = {'values': current}
 
+    refusals: dict = {}
+
     def callback(params) -> SetParametersResult:
+        refused = [refusals[p.name] for p in params if p.name in refusals]
+        refusals.clear()
+        if refused:
+            node.get_logger().warning(f'parameter change rejected: {refused[0]}')
+            return SetParametersResult(successful=False, reason=refused[0])
         changes = {}
         for p in params:
             if p.name not in by_name:
@@ -118,8 +135,23 @@ def declare_parameters(node: Node, specs: Iterable[ParameterSpec],
             f'{k}={short_repr(new[k])}' for k in changes))
         return SetParametersResult(successful=True)
 
+    # A value of the wrong kind (a string for a double) would be refused by rclpy's static type
+    # check with a reason that does not name the parameter: it is replaced by a stand-in of the
+    # right type (the current value) and refused by the callback above with our reason.
+    declared = {s.name: Parameter.Type.from_parameter_value(s.default) for s in specs}
+
     def convert_types(params):
-        return [_convert(by_name[p.name], p) if p.name in by_name else p for p in params]
+        refusals.clear()
+        out = []
+        for p in params:
+            spec = by_name.get(p.name)
+            if spec is not None:
+                p = _convert(spec, p)
+                if p.type_ not in (declared[p.name], Parameter.Type.NOT_SET):
+                    refusals[p.name] = _type_refusal(spec, p)
+                    p = Parameter(p.name, declared[p.name], node.get_parameter(p.name).value)
+            out.append(p)
+        return out
 
     node.add_pre_set_parameters_callback(convert_types)
     node.add_on_set_parameters_callback(callback)

@@ -68,6 +68,7 @@ setup(
             'driver = imu_position.nodes.entry:driver',
             'calibrator = imu_position.nodes.entry:calibrator',
             'estimator = imu_position.nodes.entry:estimator',
+            'pipeline = imu_position.nodes.entry:pipeline',
             'imu-position = imu_position.cli:main',
         ],
     },

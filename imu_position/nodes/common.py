@@ -125,12 +125,14 @@ class StopRequest:
 def run_node(name: str, make_node: Callable, args=None, start_errors: tuple = (),
              make_executor: Optional[Callable] = None,
              finished: Optional[Callable[[object], bool]] = None) -> int:
-    """The main() of a console script: init rclpy, build the node, spin until SIGINT/SIGTERM
-    (or until finished(node)), then destroy the node and shut down, in that order. Exit 0 on
+    """The main() of a console script: init rclpy, build the node (make_node may also return
+    a list of nodes, all spun by one executor; the first one logs), spin until SIGINT/SIGTERM
+    (or until finished(node)), then destroy the nodes and shut down, in that order. Exit 0 on
     a signal, also one that arrives while the node is still starting (e.g. the estimator
     loading or compiling its kernel: a KeyboardInterrupt there, one line, no traceback);
     exit 2 with one line for a start-up error of start_errors."""
-    node = None
+    made = None
+    nodes: list = []
     stop = StopRequest(name)
     # Until the node exists a signal is a KeyboardInterrupt, which stops a long start wherever
     # it is; also when SIGINT came ignored (a background job of a script: rclpy's own handlers
@@ -141,30 +143,33 @@ def run_node(name: str, make_node: Callable, args=None, start_errors: tuple = ()
         # rclpy's signal handlers stay out (see StopRequest)
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
         try:
-            node = make_node()
+            made = make_node()
         except start_errors as exc:
             print(f'{name}: error: {" ".join(str(exc).split())}', file=sys.stderr)
             return 2
+        nodes = list(made) if isinstance(made, (list, tuple)) else [made]
         stop.install()
-        executor = (make_executor(node) if make_executor is not None
+        executor = (make_executor(made) if make_executor is not None
                     else rclpy.executors.SingleThreadedExecutor())
-        executor.add_node(node)
+        for node in nodes:
+            executor.add_node(node)
         try:
             while not stop.requested and rclpy.ok():
                 executor.spin_once(timeout_sec=0.1)
-                if finished is not None and finished(node):
+                if finished is not None and finished(made):
                     break
         except rclpy.executors.ExternalShutdownException:
             pass
         finally:
-            executor.remove_node(node)
+            for node in nodes:
+                executor.remove_node(node)
             executor.shutdown(timeout_sec=1.0)
         if stop.requested:
-            node.get_logger().info(f'{stop.signal_name}: stopping')
+            nodes[0].get_logger().info(f'{stop.signal_name}: stopping')
     except KeyboardInterrupt:
         print(f'{name}: interrupted while starting', file=sys.stderr)
     finally:
-        if node is not None:
+        for node in reversed(nodes):
             try:
                 node.destroy_node()
             except KeyboardInterrupt:

@@ -29,3 +29,7 @@ def calibrator() -> int:
 
 def estimator() -> int:
     return _run('estimator', 'imu_position.nodes.estimator')
+
+
+def pipeline() -> int:
+    return _run('pipeline', 'imu_position.nodes.pipeline')

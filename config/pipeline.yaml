@@ -1,0 +1,11 @@
+# Parameters of the one-process pipeline's own node (`ros2 run imu_position pipeline`;
+# imu_position/estimator/pipeline.py holds the specs; test/test_pipeline.py checks that this
+# file mirrors every default). The driver, calibrator and estimator nodes of the same process
+# take their usual files (config/driver.yaml, calibrator.yaml, estimator.yaml).
+pipeline:
+  ros__parameters:
+    # publish every N-th estimate on imu/data, pose, odom and TF ([1, 1e+06])
+    output_every: 1
+    # also publish the intermediate topics on DDS, each only while something subscribes
+    # [start-up only]
+    intermediate_topics: false

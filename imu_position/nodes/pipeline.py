@@ -1,0 +1,142 @@
+"""The `pipeline` executable: driver -> calibrator -> estimator in one process, without DDS
+between them.
+
+    ros2 run imu_position pipeline --ros-args -p source:=file -p log_file:=LOG.BIN
+    ros2 launch imu_position pipeline.launch.py single_process:=true source:=file log_file:=LOG
+
+The process holds the same three nodes as the three-process chain (imu_position.nodes.driver,
+.calibrator, .estimator, unchanged), with their names, parameters, services and outputs, so
+the same parameter files (sections driver:, calibrator:, estimator:) and `ros2 param set
+/estimator ...` apply; plus a node `pipeline` with its own parameters
+(imu_position/estimator/pipeline.py, config/pipeline.yaml): output_every and
+intermediate_topics.
+
+Samples are handed over in process: the driver's imu/data_raw and imu/mag publishers and the
+calibrator's imu/calibrated/* publishers are replaced by links that call the next node's
+message callback with the message itself (no serialisation, no DDS), and publish on DDS as
+well only with intermediate_topics and a subscriber. The calibrator's and the estimator's
+own DDS inputs are remapped to hidden topics nobody publishes on (so an intermediate topic
+published here is not taken a second time). The estimator's pose, odom, imu/data and TF go
+through EveryNth (output_every). One executor (the estimator's `executor` parameter: events
+or single_threaded) spins all four nodes in one thread.
+"""
+from __future__ import annotations
+
+import sys
+
+from rclpy.exceptions import NameValidationException, ParameterException
+from rclpy.node import Node
+from std_msgs.msg import Header
+
+from imu_position.errors import InputError
+from imu_position.estimator.pipeline import (PIPELINE_PARAMETERS, EveryNth, EveryNthPublisher,
+                                             InProcessLink)
+from imu_position.nodes.calibrator import CalibratorNode
+from imu_position.nodes.common import run_node
+from imu_position.nodes.driver import DriverNode
+from imu_position.nodes.estimator import EstimatorNode, make_executor
+from imu_position.nodes.ros_parameters import declare_parameters
+from imu_position.parameters import ParameterError
+
+NODE_NAME = 'pipeline'
+
+
+def _hidden_inputs(node_name: str) -> list:
+    """Remap a stage's DDS inputs to topics nobody publishes on (it is fed in process)."""
+    return ['--ros-args',
+            '-r', f'imu/data_raw:=_{NODE_NAME}/{node_name}/imu_in',
+            '-r', f'imu/mag:=_{NODE_NAME}/{node_name}/mag_in']
+
+
+def _own_header(msg):
+    """Give msg a header of its own: the driver refills one message (and stamp) per sample,
+    which over DDS every subscriber gets a copy of, but in process the estimator would keep a
+    reference to (path entries)."""
+    h = msg.header
+    own = Header(frame_id=h.frame_id)
+    own.stamp.sec, own.stamp.nanosec = h.stamp.sec, h.stamp.nanosec
+    msg.header = own
+    return msg
+
+
+class PipelineNode(Node):
+    """The `pipeline` node: the pipeline's own parameters, and the wiring of the stages."""
+
+    def __init__(self, estimator: EstimatorNode, calibrator: CalibratorNode,
+                 driver: DriverNode, **kwargs):
+        super().__init__(NODE_NAME, **kwargs)
+        self._values = declare_parameters(self, PIPELINE_PARAMETERS, on_change=self._on_change)
+        self.decimator = EveryNth(self._values['output_every'])
+        dds = self._values['intermediate_topics']
+
+        def to_estimator_imu(msg):
+            estimator._on_imu(_own_header(msg))
+
+        # calibrator -> estimator
+        calibrator._imu_pub = InProcessLink([to_estimator_imu],
+                                            calibrator._imu_pub if dds else None)
+        calibrator._mag_pub = InProcessLink([estimator._on_mag],
+                                            calibrator._mag_pub if dds else None)
+        # driver -> calibrator (the calibrator makes a new message of each)
+        driver.imu_pub = InProcessLink([calibrator._on_imu], driver.imu_pub if dds else None)
+        driver.mag_pub = InProcessLink([calibrator._on_mag], driver.mag_pub if dds else None)
+        # the estimator's outputs: every output_every-th estimate
+        for name in ('_imu_out', '_pose_out', '_odom_out'):
+            setattr(estimator, name, EveryNthPublisher(getattr(estimator, name), self.decimator))
+        self._estimator = estimator
+        self._wrap_tf()
+        self.links = {'imu/data_raw': driver.imu_pub, 'imu/mag': driver.mag_pub,
+                      'imu/calibrated/data_raw': calibrator._imu_pub,
+                      'imu/calibrated/mag': calibrator._mag_pub}
+        self.get_logger().info(
+            'driver -> calibrator -> estimator in one process, in-process hand-over'
+            + (' (intermediate topics also on DDS)' if dds else '')
+            + f"; publishing every {self._values['output_every']}. estimate")
+
+    def _wrap_tf(self) -> None:
+        e = self._estimator
+        tf = getattr(e, '_tf_broadcaster', None)
+        if tf is not None and not isinstance(tf, EveryNthPublisher):
+            e._tf_broadcaster = EveryNthPublisher(tf, self.decimator, method='sendTransform')
+
+    def _on_change(self, new: dict, changed: dict) -> None:
+        if 'output_every' in changed:
+            self.decimator.n = new['output_every']
+        self._values = new
+
+
+def make_nodes(**kwargs) -> list:
+    """The four nodes, wired; the estimator first (its kernel load is the long part of the
+    start, and its inputs must exist before the driver's first sample)."""
+    made = []
+    try:
+        estimator = EstimatorNode(cli_args=_hidden_inputs('estimator'), **kwargs)
+        made.append(estimator)
+        calibrator = CalibratorNode(cli_args=_hidden_inputs('calibrator'), **kwargs)
+        made.append(calibrator)
+        driver = DriverNode(**kwargs)
+        made.append(driver)
+        pipeline = PipelineNode(estimator, calibrator, driver, **kwargs)
+        made.append(pipeline)
+    except BaseException:
+        for node in reversed(made):
+            node.destroy_node()
+        raise
+    # the pipeline node first: run_node logs the stop with it
+    return [pipeline, estimator, calibrator, driver]
+
+
+def main(args=None) -> int:
+    def finished(nodes) -> bool:
+        driver = nodes[3]
+        return driver.done.is_set() and driver._values['shutdown_when_done']
+
+    return run_node(NODE_NAME, make_nodes, args=args,
+                    start_errors=(InputError, ParameterError, ParameterException,
+                                  NameValidationException),
+                    make_executor=lambda nodes: make_executor(nodes[1].executor_kind),
+                    finished=finished)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

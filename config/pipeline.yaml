@@ -9,3 +9,6 @@ pipeline:
     # also publish the intermediate topics on DDS, each only while something subscribes
     # [start-up only]
     intermediate_topics: false
+    # seconds between /diagnostics messages of the pipeline node (samples handed over,
+    # estimates published and skipped, Imu-in to pose-out latency in process) ([0.05, 3600])
+    diagnostics_period: 1.0

@@ -8,7 +8,11 @@ estimate, whether its outputs are published (output_every).
 """
 from __future__ import annotations
 
+import time
+from collections import deque
 from typing import Callable, Iterable, Optional
+
+import numpy as np
 
 from imu_position.parameters import ParameterSpec
 
@@ -25,6 +29,11 @@ PIPELINE_PARAMETERS: tuple[ParameterSpec, ...] = (
         'of the driver, imu/calibrated/* of the calibrator), each only while something '
         'subscribes. Off: samples pass from stage to stage in process only. Start-up only.',
         read_only=True),
+    ParameterSpec(
+        'diagnostics_period', 1.0,
+        'Seconds between /diagnostics messages of the pipeline node (samples handed over, '
+        'estimates published and skipped, Imu-in to pose-out latency in process).',
+        min=0.05, max=3600.0),
 )
 
 
@@ -38,9 +47,11 @@ class InProcessLink:
         self.callbacks = tuple(callbacks)
         self.dds = dds
         self.messages = 0
+        self.last_in = 0.0          # time.perf_counter() of the last message handed over
 
     def publish(self, msg) -> None:
         self.messages += 1
+        self.last_in = time.perf_counter()
         for callback in self.callbacks:
             callback(msg)
         dds = self.dds
@@ -85,9 +96,11 @@ class EveryNthPublisher:
     """A publisher (or TF broadcaster: method `sendTransform`) that passes on only the messages
     `decide` keeps, keyed by header stamp."""
 
-    def __init__(self, inner, decide: EveryNth, method: str = 'publish'):
+    def __init__(self, inner, decide: EveryNth, method: str = 'publish',
+                 on_send: Optional[Callable[[], None]] = None):
         self.inner = inner
         self.decide = decide
+        self.on_send = on_send
         self._send = getattr(inner, method)
         setattr(self, method, self._filtered)
 
@@ -95,6 +108,26 @@ class EveryNthPublisher:
         stamp = msg.header.stamp
         if self.decide.keep((stamp.sec, stamp.nanosec)):
             self._send(msg)
+            if self.on_send is not None:
+                self.on_send()
 
     def __getattr__(self, name):
         return getattr(self.inner, name)
+
+
+class Latency:
+    """Seconds from a message entering the pipeline to an output leaving it, the last `keep`."""
+
+    def __init__(self, keep: int = 20000):
+        self.samples: deque = deque(maxlen=keep)
+
+    def since(self, t_in: float) -> None:
+        self.samples.append(time.perf_counter() - t_in)
+
+    def summary_us(self) -> dict:
+        if not self.samples:
+            return {}
+        a = np.fromiter(self.samples, float) * 1e6
+        return {'latency_us_p50': float(np.percentile(a, 50)),
+                'latency_us_p99': float(np.percentile(a, 99)),
+                'latency_us_max': float(a.max()), 'latency_count': len(a)}

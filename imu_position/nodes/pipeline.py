@@ -29,10 +29,12 @@ from rclpy.node import Node
 from std_msgs.msg import Header
 
 from imu_position.errors import InputError
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+
 from imu_position.estimator.pipeline import (PIPELINE_PARAMETERS, EveryNth, EveryNthPublisher,
-                                             InProcessLink)
+                                             InProcessLink, Latency)
 from imu_position.nodes.calibrator import CalibratorNode
-from imu_position.nodes.common import run_node
+from imu_position.nodes.common import diagnostic_status, publish_diagnostics, run_node
 from imu_position.nodes.driver import DriverNode
 from imu_position.nodes.estimator import EstimatorNode, make_executor
 from imu_position.nodes.ros_parameters import declare_parameters
@@ -80,14 +82,25 @@ class PipelineNode(Node):
         # driver -> calibrator (the calibrator makes a new message of each)
         driver.imu_pub = InProcessLink([calibrator._on_imu], driver.imu_pub if dds else None)
         driver.mag_pub = InProcessLink([calibrator._on_mag], driver.mag_pub if dds else None)
-        # the estimator's outputs: every output_every-th estimate
+        # the device's own orientation goes nowhere in the chain: on DDS only when asked
+        driver.orientation_pub = InProcessLink([], driver.orientation_pub if dds else None)
+        # the estimator's outputs: every output_every-th estimate; the time from the driver's
+        # hand-over of a sample to its pose leaving the process is kept (diagnostics)
+        self.latency = Latency()
+        imu_in = driver.imu_pub
         for name in ('_imu_out', '_pose_out', '_odom_out'):
-            setattr(estimator, name, EveryNthPublisher(getattr(estimator, name), self.decimator))
+            on_send = (lambda: self.latency.since(imu_in.last_in)) if name == '_pose_out' else None
+            setattr(estimator, name, EveryNthPublisher(getattr(estimator, name), self.decimator,
+                                                       on_send=on_send))
         self._estimator = estimator
         self._wrap_tf()
         self.links = {'imu/data_raw': driver.imu_pub, 'imu/mag': driver.mag_pub,
+                      'imu/device_orientation': driver.orientation_pub,
                       'imu/calibrated/data_raw': calibrator._imu_pub,
                       'imu/calibrated/mag': calibrator._mag_pub}
+        self._diag_out = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self._diag_timer = self.create_timer(self._values['diagnostics_period'],
+                                             self._publish_diagnostics)
         self.get_logger().info(
             'driver -> calibrator -> estimator in one process, in-process hand-over'
             + (' (intermediate topics also on DDS)' if dds else '')
@@ -102,7 +115,23 @@ class PipelineNode(Node):
     def _on_change(self, new: dict, changed: dict) -> None:
         if 'output_every' in changed:
             self.decimator.n = new['output_every']
+        if 'diagnostics_period' in changed and hasattr(self, '_diag_timer'):
+            self.destroy_timer(self._diag_timer)
+            self._diag_timer = self.create_timer(new['diagnostics_period'],
+                                                 self._publish_diagnostics)
         self._values = new
+
+    def diagnostics_status(self) -> DiagnosticStatus:
+        self._wrap_tf()           # publish_tf may have been switched on at run time
+        values = [(f'handed_over {topic}', str(link.messages)) for topic, link in self.links.items()]
+        values += [('output_every', str(self.decimator.n)),
+                   ('estimates_not_published', str(self.decimator.skipped))]
+        values += [(k, f'{v:.0f}') for k, v in self.latency.summary_us().items()]
+        return diagnostic_status(f'{self.get_name()}: in-process chain', DiagnosticStatus.OK,
+                                 'driver -> calibrator -> estimator in process', values)
+
+    def _publish_diagnostics(self) -> None:
+        publish_diagnostics(self, self._diag_out, self.diagnostics_status())
 
 
 def make_nodes(**kwargs) -> list:

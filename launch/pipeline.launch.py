@@ -5,23 +5,104 @@
     ros2 launch imu_position pipeline.launch.py source:=tcp host:=192.168.1.1 tcp_port:=7000
     ros2 launch imu_position pipeline.launch.py source:=udp udp_port:=9000
     ros2 launch imu_position pipeline.launch.py source:=file log_file:=/path/LOG.BIN rate_factor:=0
+    ros2 launch imu_position pipeline.launch.py source:=file log_file:=LOG loop:=true rviz:=true
+    ros2 launch imu_position pipeline.launch.py single_process:=true source:=file log_file:=LOG
 
 The calibrator publishes imu/calibrated/data_raw and imu/calibrated/mag; the estimator's
 inputs are remapped to those. Each node also takes a whole parameter file of your own
 (driver_params, calibrator_params, estimator_params).
+
+A replay (source:=file) loses nothing at its start: the driver waits for wait_for_subscribers
+subscribers of imu/data_raw (the calibrator) and for a subscription on wait_for_topic (auto:
+imu/calibrated/data_raw, the estimator, which subscribes once its kernel is loaded), up to
+wait_timeout seconds. pace_topic (e.g. imu/data) closes the loop on the estimator for a
+lossless replay as fast as it goes (rate_factor:=0). single_process:=true runs the same three
+nodes in one process (`pipeline`, samples handed over without DDS; output_every). profile
+passes the estimator's start-up parameter motion_profile (when not empty); rviz:=true starts
+rviz2 with rviz/imu_position.rviz when rviz2 is installed (one warning otherwise).
 """
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument
+from launch.actions import DeclareLaunchArgument, LogInfo, OpaqueFunction
 from launch.substitutions import LaunchConfiguration, PathJoinSubstitution
 from launch_ros.actions import Node
 from launch_ros.parameter_descriptions import ParameterValue
 from launch_ros.substitutions import FindPackageShare
 
 PACKAGE = 'imu_position'
+TRUE = ('true', '1', 'yes', 'on')
 
 
 def _config(name):
     return PathJoinSubstitution([FindPackageShare(PACKAGE), 'config', name])
+
+
+def _rviz(context):
+    """rviz2 with the package's display config, when rviz2 is installed; else one warning."""
+    if LaunchConfiguration('rviz').perform(context).strip().lower() not in TRUE:
+        return []
+    try:
+        from ament_index_python.packages import get_package_prefix
+        get_package_prefix('rviz2')
+    except Exception:       # PackageNotFoundError, or no ament index at all
+        return [LogInfo(msg='warning: rviz:=true but rviz2 is not installed; not starting it')]
+    return [Node(package='rviz2', executable='rviz2', name='rviz2', output='screen',
+                 arguments=['-d', PathJoinSubstitution(
+                     [FindPackageShare(PACKAGE), 'rviz', 'imu_position.rviz'])])]
+
+
+def _launch_setup(context):
+    single = LaunchConfiguration('single_process').perform(context).strip().lower() in TRUE
+    profile = LaunchConfiguration('profile').perform(context).strip()
+    wait_for_topic = LaunchConfiguration('wait_for_topic').perform(context).strip()
+    if wait_for_topic == 'auto':
+        # in one process the estimator exists before the driver starts; no graph wait
+        wait_for_topic = '' if single else 'imu/calibrated/data_raw'
+    estimator_extra = [{'motion_profile': profile}] if profile else []
+    driver_values = {
+        'source': LaunchConfiguration('source'),
+        'port': LaunchConfiguration('port'),
+        'baudrate': ParameterValue(LaunchConfiguration('baudrate'), value_type=int),
+        'device': LaunchConfiguration('device'),
+        'host': LaunchConfiguration('host'),
+        'tcp_port': ParameterValue(LaunchConfiguration('tcp_port'), value_type=int),
+        'udp_port': ParameterValue(LaunchConfiguration('udp_port'), value_type=int),
+        'log_file': LaunchConfiguration('log_file'),
+        'rate_factor': ParameterValue(LaunchConfiguration('rate_factor'), value_type=float),
+        'loop': ParameterValue(LaunchConfiguration('loop'), value_type=bool),
+        'wait_for_subscribers': ParameterValue(LaunchConfiguration('wait_for_subscribers'),
+                                               value_type=int),
+        'wait_for_subscribers_timeout': ParameterValue(LaunchConfiguration('wait_timeout'),
+                                                       value_type=float),
+        'wait_for_topic': wait_for_topic,
+        'pace_topic': LaunchConfiguration('pace_topic'),
+    }
+    if single:
+        # one process, the same three nodes (their names, so the same parameter files apply)
+        pipeline = Node(
+            package=PACKAGE, executable='pipeline', output='screen',
+            parameters=[LaunchConfiguration('driver_params'),
+                        LaunchConfiguration('calibrator_params'),
+                        LaunchConfiguration('estimator_params'),
+                        _config('pipeline.yaml'), driver_values, {
+                            'calibration_file': LaunchConfiguration('calibration_file'),
+                            'output_every': ParameterValue(LaunchConfiguration('output_every'),
+                                                           value_type=int),
+                        }] + estimator_extra)
+        return [pipeline] + _rviz(context)
+    driver = Node(
+        package=PACKAGE, executable='driver', name='driver', output='screen',
+        parameters=[LaunchConfiguration('driver_params'), driver_values])
+    calibrator = Node(
+        package=PACKAGE, executable='calibrator', name='calibrator', output='screen',
+        parameters=[LaunchConfiguration('calibrator_params'), {
+            'calibration_file': LaunchConfiguration('calibration_file'),
+        }])
+    estimator = Node(
+        package=PACKAGE, executable='estimator', name='estimator', output='screen',
+        parameters=[LaunchConfiguration('estimator_params')] + estimator_extra,
+        remappings=[('imu/data_raw', 'imu/calibrated/data_raw'),
+                    ('imu/mag', 'imu/calibrated/mag')])
+    return [driver, calibrator, estimator] + _rviz(context)
 
 
 def generate_launch_description():
@@ -49,6 +130,22 @@ def generate_launch_description():
         DeclareLaunchArgument('rate_factor', default_value='1.0',
                               description='replay speed: 1 real time, k faster, 0 as fast as '
                                           'subscribers acknowledge'),
+        DeclareLaunchArgument('loop', default_value='false', choices=['true', 'false'],
+                              description='replay: start again after the end of the log'),
+        DeclareLaunchArgument('wait_for_subscribers', default_value='1',
+                              description='replay: start once this many subscribers match '
+                                          'imu/data_raw (the calibrator)'),
+        DeclareLaunchArgument('wait_for_topic', default_value='auto',
+                              description='replay: also wait for a subscription on this topic; '
+                                          'auto: imu/calibrated/data_raw (the estimator, once '
+                                          'its kernel is loaded), none in one process; empty: '
+                                          'off'),
+        DeclareLaunchArgument('wait_timeout', default_value='120.0',
+                              description='replay: start anyway after this many seconds of '
+                                          'waiting (a first kernel compile takes minutes)'),
+        DeclareLaunchArgument('pace_topic', default_value='',
+                              description='replay: run at most pace_window samples ahead of '
+                                          "this consumer output (e.g. imu/data); empty: off"),
         DeclareLaunchArgument('calibration_file',
                               default_value='~/.ros/imu_position/calibration.yaml',
                               description='calibration YAML for the calibrator'),
@@ -58,28 +155,16 @@ def generate_launch_description():
                               description='calibrator parameter file'),
         DeclareLaunchArgument('estimator_params', default_value=_config('estimator.yaml'),
                               description='estimator parameter file'),
+        DeclareLaunchArgument('profile', default_value='',
+                              description="the estimator's motion_profile (start-up only); "
+                                          'empty: the parameter files decide'),
+        DeclareLaunchArgument('single_process', default_value='false', choices=['true', 'false'],
+                              description='run driver, calibrator and estimator in one process '
+                                          '(executable pipeline: no DDS between them)'),
+        DeclareLaunchArgument('output_every', default_value='1',
+                              description='single_process: publish every N-th estimate'),
+        DeclareLaunchArgument('rviz', default_value='false', choices=['true', 'false'],
+                              description='start rviz2 with rviz/imu_position.rviz (when rviz2 '
+                                          'is installed)'),
     ]
-    driver = Node(
-        package=PACKAGE, executable='driver', name='driver', output='screen',
-        parameters=[LaunchConfiguration('driver_params'), {
-            'source': LaunchConfiguration('source'),
-            'port': LaunchConfiguration('port'),
-            'baudrate': ParameterValue(LaunchConfiguration('baudrate'), value_type=int),
-            'device': LaunchConfiguration('device'),
-            'host': LaunchConfiguration('host'),
-            'tcp_port': ParameterValue(LaunchConfiguration('tcp_port'), value_type=int),
-            'udp_port': ParameterValue(LaunchConfiguration('udp_port'), value_type=int),
-            'log_file': LaunchConfiguration('log_file'),
-            'rate_factor': ParameterValue(LaunchConfiguration('rate_factor'), value_type=float),
-        }])
-    calibrator = Node(
-        package=PACKAGE, executable='calibrator', name='calibrator', output='screen',
-        parameters=[LaunchConfiguration('calibrator_params'), {
-            'calibration_file': LaunchConfiguration('calibration_file'),
-        }])
-    estimator = Node(
-        package=PACKAGE, executable='estimator', name='estimator', output='screen',
-        parameters=[LaunchConfiguration('estimator_params')],
-        remappings=[('imu/data_raw', 'imu/calibrated/data_raw'),
-                    ('imu/mag', 'imu/calibrated/mag')])
-    return LaunchDescription(arguments + [driver, calibrator, estimator])
+    return LaunchDescription(arguments + [OpaqueFunction(function=_launch_setup)])

@@ -1,22 +1,62 @@
 """Play a bag into the estimator.
 
     ros2 launch imu_position replay.launch.py                       # the shipped bench bag
-    ros2 launch imu_position replay.launch.py bag:=/path/bag rate:=2.0
+    ros2 launch imu_position replay.launch.py bag:=/path/bag rate:=2.0 rviz:=true
 
-The player is `ros2 bag play` when the ros2 command exists (a full Jazzy install), else
-`imu-position play` from this package (no rosbag2 needed); use_ros2_bag:=false forces
-the latter. The bags hold imu/data_raw and imu/mag, which the estimator subscribes to.
+The player is `ros2 bag play` when the bag verb itself is installed (ros2cli with ros2bag and
+rosbag2_py: a full Jazzy install), else `imu-position play` from this package (no rosbag2
+needed); use_ros2_bag:=false forces the latter. A `ros2` command without the bag verb (ros2cli
+alone) is not enough: its player would die with "invalid choice: 'bag'". The bags hold
+imu/data_raw and imu/mag, which the estimator subscribes to. profile passes the estimator's
+motion_profile (when not empty); rviz:=true starts rviz2 with rviz/imu_position.rviz when
+rviz2 is installed (one warning otherwise).
 """
+import importlib.util
 import shutil
 
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, ExecuteProcess
+from launch.actions import DeclareLaunchArgument, ExecuteProcess, LogInfo, OpaqueFunction
 from launch.conditions import IfCondition, UnlessCondition
 from launch.substitutions import LaunchConfiguration, PathJoinSubstitution
 from launch_ros.actions import Node
 from launch_ros.substitutions import ExecutableInPackage, FindPackageShare
 
 PACKAGE = 'imu_position'
+TRUE = ('true', '1', 'yes', 'on')
+
+
+def ros2_bag_available() -> bool:
+    """Whether `ros2 bag play` works here: the ros2 command and its bag verb (the ros2bag
+    package, which needs rosbag2_py)."""
+    if shutil.which('ros2') is None:
+        return False
+    try:
+        return all(importlib.util.find_spec(name) is not None
+                   for name in ('ros2bag', 'rosbag2_py'))
+    except (ImportError, ValueError):
+        return False
+
+
+def _rviz(context):
+    """rviz2 with the package's display config, when rviz2 is installed; else one warning."""
+    if LaunchConfiguration('rviz').perform(context).strip().lower() not in TRUE:
+        return []
+    try:
+        from ament_index_python.packages import get_package_prefix
+        get_package_prefix('rviz2')
+    except Exception:       # PackageNotFoundError, or no ament index at all
+        return [LogInfo(msg='warning: rviz:=true but rviz2 is not installed; not starting it')]
+    return [Node(package='rviz2', executable='rviz2', name='rviz2', output='screen',
+                 arguments=['-d', PathJoinSubstitution(
+                     [FindPackageShare(PACKAGE), 'rviz', 'imu_position.rviz'])])]
+
+
+def _estimator_and_rviz(context):
+    profile = LaunchConfiguration('profile').perform(context).strip()
+    estimator = Node(package=PACKAGE, executable='estimator', name='estimator', output='screen',
+                     parameters=[LaunchConfiguration('estimator_params')]
+                     + ([{'motion_profile': profile}] if profile else []))
+    return [estimator] + _rviz(context)
 
 
 def generate_launch_description():
@@ -28,14 +68,19 @@ def generate_launch_description():
             description='rosbag2 directory or .mcap file to play'),
         DeclareLaunchArgument('rate', default_value='1.0', description='playback speed factor'),
         DeclareLaunchArgument('use_ros2_bag',
-                              default_value='true' if shutil.which('ros2') else 'false',
-                              description='play with `ros2 bag play` (default: when installed)'),
+                              default_value='true' if ros2_bag_available() else 'false',
+                              description='play with `ros2 bag play` (default: when its bag '
+                                          'verb is installed)'),
         DeclareLaunchArgument('estimator_params', default_value=PathJoinSubstitution(
             [FindPackageShare(PACKAGE), 'config', 'estimator.yaml']),
             description='estimator parameter file'),
+        DeclareLaunchArgument('profile', default_value='',
+                              description="the estimator's motion_profile (start-up only); "
+                                          'empty: the parameter file decides'),
+        DeclareLaunchArgument('rviz', default_value='false', choices=['true', 'false'],
+                              description='start rviz2 with rviz/imu_position.rviz (when rviz2 '
+                                          'is installed)'),
     ]
-    estimator = Node(package=PACKAGE, executable='estimator', name='estimator', output='screen',
-                     parameters=[LaunchConfiguration('estimator_params')])
     ros2_bag = ExecuteProcess(
         cmd=['ros2', 'bag', 'play', bag, '--rate', rate,
              '--topics', '/imu/data_raw', '/imu/mag'],
@@ -44,4 +89,5 @@ def generate_launch_description():
         cmd=[ExecutableInPackage('imu-position', PACKAGE), 'play', bag, '--rate', rate,
              '--topics', '/imu/data_raw', '/imu/mag', '--wait-for-subscribers', '10'],
         output='screen', condition=UnlessCondition(LaunchConfiguration('use_ros2_bag')))
-    return LaunchDescription(arguments + [estimator, ros2_bag, our_player])
+    return LaunchDescription(arguments + [OpaqueFunction(function=_estimator_and_rviz),
+                                          ros2_bag, our_player])

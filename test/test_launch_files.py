@@ -72,8 +72,20 @@ def used_configurations(tree):
     return {const(c.args[0]) for c in calls(tree, 'LaunchConfiguration')}
 
 
-def node_calls(tree):
-    return {const(kwarg(c, 'executable')): c for c in calls(tree, 'Node')}
+def node_calls(tree, package='PACKAGE'):
+    """Node(...) calls of this package (package=PACKAGE), by executable."""
+    return {const(kwarg(c, 'executable')): c for c in calls(tree, 'Node')
+            if getattr(kwarg(c, 'package'), 'id', None) == package
+            or const(kwarg(c, 'package')) == package}
+
+
+def assigned_dict_keys(tree, name):
+    """Keys of the dict literal assigned to `name`."""
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Assign) and any(getattr(t, 'id', None) == name
+                                                for t in node.targets):
+            return {const(k) for k in node.value.keys}
+    return set()
 
 
 def parameter_dict_keys(node_call):
@@ -91,7 +103,9 @@ def test_parses_and_is_standard(path):
     funcs = [n.name for n in tree.body if isinstance(n, ast.FunctionDef)]
     assert 'generate_launch_description' in funcs
     imported = {a.module.split('.')[0] for a in ast.walk(tree) if isinstance(a, ast.ImportFrom)}
-    assert imported <= {'launch', 'launch_ros', 'shutil', 'os'}   # nothing of our own
+    imported |= {a.names[0].name.split('.')[0] for a in ast.walk(tree) if isinstance(a, ast.Import)}
+    # nothing of our own; ament_index_python (rviz2 present?) comes with every ROS install
+    assert imported <= {'launch', 'launch_ros', 'shutil', 'os', 'importlib', 'ament_index_python'}
     # every LaunchConfiguration refers to a declared argument
     assert used_configurations(tree) <= set(declared_arguments(tree))
     # installed by setup.py (glob launch/*.launch.py)
@@ -125,9 +139,11 @@ def test_pipeline_arguments_parameters_and_remappings():
                  'tcp_port', 'udp_port'):
         assert name in args
     nodes = node_calls(tree)
-    assert set(nodes) == {'driver', 'calibrator', 'estimator'}
+    assert set(nodes) == {'driver', 'calibrator', 'estimator', 'pipeline'}
     driver_specs = {s.name: s for s in DRIVER_PARAMETERS}
-    set_by_launch = parameter_dict_keys(nodes['driver'])
+    set_by_launch = parameter_dict_keys(nodes['driver']) | assigned_dict_keys(tree, 'driver_values')
+    assert {'source', 'log_file', 'loop', 'wait_for_subscribers', 'wait_for_topic',
+            'wait_for_subscribers_timeout', 'pace_topic'} <= set_by_launch
     assert set_by_launch <= set(driver_specs)
     # the launch defaults are the driver's own defaults
     for name in ('source', 'port', 'log_file', 'device', 'host'):
@@ -156,6 +172,85 @@ def test_pipeline_arguments_parameters_and_remappings():
         calibrator_source = f.read()
     for _, topic in remaps:
         assert f"'{topic}'" in calibrator_source
+
+
+def test_pipeline_replay_waits_loops_paces_profiles_and_runs_in_one_process():
+    tree = parse(PIPELINE)
+    args = declared_arguments(tree)
+    driver_specs = {s.name: s for s in DRIVER_PARAMETERS}
+    assert args['loop'] == 'false' and driver_specs['loop'].default is False
+    assert args['pace_topic'] == driver_specs['pace_topic'].default == ''
+    assert int(args['wait_for_subscribers']) == 1          # the calibrator on imu/data_raw
+    assert args['wait_for_topic'] == 'auto' and float(args['wait_timeout']) >= 60
+    source = open(PIPELINE, encoding='utf-8').read()
+    # auto: the estimator's (remapped) input, which it subscribes once its kernel is loaded
+    assert "'' if single else 'imu/calibrated/data_raw'" in source
+    assert args['single_process'] == 'false' and args['profile'] == '' and args['rviz'] == 'false'
+    # profile goes to the estimator (and to the one process) only when not empty
+    assert "[{'motion_profile': profile}] if profile else []" in source
+    nodes = node_calls(tree)
+    # the one process takes the three nodes' parameter files and the pipeline's own
+    files = [getattr(e, 'args', [None])[0] for e in kwarg(nodes['pipeline'], 'parameters').left.elts
+             if isinstance(e, ast.Call)]
+    assert [const(f) for f in files if isinstance(f, ast.Constant)] == [
+        'driver_params', 'calibrator_params', 'estimator_params', 'pipeline.yaml']
+    assert kwarg(nodes['pipeline'], 'name') is None     # the nodes keep their own names
+
+
+@pytest.mark.parametrize('path', [PIPELINE, REPLAY])
+def test_rviz_is_optional_and_its_config_is_installed(path):
+    tree = parse(path)
+    assert declared_arguments(tree)['rviz'] == 'false'
+    rviz_nodes = node_calls(tree, package='rviz2')
+    assert set(rviz_nodes) == {'rviz2'}
+    source = open(path, encoding='utf-8').read()
+    assert "get_package_prefix('rviz2')" in source and 'LogInfo(' in source
+    assert "'rviz', 'imu_position.rviz'" in source
+    with open(os.path.join(REPO, 'setup.py'), encoding='utf-8') as f:
+        assert "glob('rviz/*.rviz')" in f.read()
+
+
+def test_rviz_config_shows_pose_paths_orientation_and_tf():
+    import yaml
+    with open(os.path.join(REPO, 'rviz', 'imu_position.rviz'), encoding='utf-8') as f:
+        config = yaml.safe_load(f)
+    manager = config['Visualization Manager']
+    assert manager['Global Options']['Fixed Frame'] == 'odom'
+    displays = {d['Class']: d for d in manager['Displays']}
+    topics = {d['Class']: d.get('Topic', {}).get('Value') for d in manager['Displays']}
+    assert topics['rviz_default_plugins/Pose'] == '/pose'
+    assert topics['rviz_default_plugins/Path'] == '/path'            # the corrected history
+    assert topics['rviz_default_plugins/Odometry'] == '/odom'        # the live trail
+    assert topics['rviz_imu_plugin/Imu'] == '/imu/data'
+    assert 'rviz_default_plugins/TF' in displays
+    # the path is latched: the display must ask for transient local to get it on start
+    assert displays['rviz_default_plugins/Path']['Topic']['Durability Policy'] == 'Transient Local'
+
+
+def _ros2_bag_available_function():
+    tree = parse(REPLAY)
+    func = [n for n in tree.body if isinstance(n, ast.FunctionDef)
+            and n.name == 'ros2_bag_available'][0]
+    namespace = {}
+    exec('import importlib.util\nimport shutil\n' + ast.unparse(func), namespace)
+    return namespace['ros2_bag_available']
+
+
+def test_replay_uses_ros2_bag_only_when_the_bag_verb_exists(tmp_path, monkeypatch):
+    available = _ros2_bag_available_function()
+    # a `ros2` command without ros2bag/rosbag2_py (ros2cli alone): not enough
+    fake = tmp_path / 'ros2'
+    fake.write_text('#!/bin/sh\nexit 0\n')
+    fake.chmod(0o755)
+    monkeypatch.setenv('PATH', str(tmp_path) + os.pathsep + os.environ.get('PATH', ''))
+    have_modules = all(importlib.util.find_spec(m) is not None for m in ('ros2bag', 'rosbag2_py'))
+    assert available() is have_modules
+    monkeypatch.setenv('PATH', str(tmp_path / 'nothing'))
+    assert available() is False
+    tree = parse(REPLAY)
+    default = [c for c in calls(tree, 'DeclareLaunchArgument')
+               if const(c.args[0]) == 'use_ros2_bag'][0]
+    assert 'ros2_bag_available' in ast.unparse(kwarg(default, 'default_value'))
 
 
 def test_replay_player_command_is_accepted_by_imu_position_play():

@@ -8,7 +8,8 @@
 
 Methods, each on the same simulated logs (imu_position.simulation, x-IMU model measured on the
 real log) and scored with imu_position.evaluation:
-  live          run_batch(mode='live'), default parameters: causal, what the node publishes
+  live          run_batch(mode='live'), motion_profile rail (the bench's preset): causal, what
+                the node publishes with that profile
   live <model>  the same with the other motion_model ('free' integrates everything, 'cruise'
                 holds the velocity between acceleration pulses), to show what the model gains
   paper         run_batch(mode='paper'): the paper's offline chain taken literally
@@ -41,14 +42,20 @@ from imu_position.simulation.scenarios import describe  # noqa: E402
 
 import peers as peer_mod  # noqa: E402
 
+RAIL = {'motion_profile': 'rail'}   # the bench's preset, for ours and the peers' chain
+REAL_LOGS_MARKER = '<!-- real logs: benchmarks/motion_report.py --doc -->'
+
+
 def _own_methods():
-    """live with the defaults, live with the other motion model, and paper mode."""
-    from imu_position.estimation.config import ESTIMATOR_PARAMETERS, MOTION_MODELS
-    default = next(s.default for s in ESTIMATOR_PARAMETERS if s.name == 'motion_model')
-    out = {'live': ('live', {})}
+    """live with the bench's profile (rail), live with the other motion models, paper mode."""
+    from imu_position.estimation.config import MOTION_MODELS
+    from imu_position.estimation.profiles import with_profile
+    rail = RAIL
+    default = with_profile(rail)['motion_model']
+    out = {'live': ('live', rail)}
     for other in MOTION_MODELS:
-        if other != default:
-            out[f'live {other}'] = ('live', {'motion_model': other})
+        if other not in (default, 'highpass'):     # (highpass: motion about a point)
+            out[f'live {other}'] = ('live', dict(rail, motion_model=other))
     out['paper'] = ('paper', {})
     return out, default
 
@@ -69,7 +76,7 @@ def run_own(log, mode, params):
 
 def run_peer(log, name):
     q, t_orient = peer_mod.timed(peer_mod.PEERS[name], log)
-    (pos, quat, _), t_chain = peer_mod.timed(peer_mod.position_chain, log, q)
+    (pos, quat, _), t_chain = peer_mod.timed(peer_mod.position_chain, log, q, RAIL)
     return Estimate(log.t, pos, q), t_orient, t_chain
 
 
@@ -369,8 +376,9 @@ def main(argv=None):
              f'Sample rate 512 Hz. Seeds: {n_seeds} on paper_bench, '
              f'{len(seeds_for("tilted_steps"))} on each other scenario.\n')
     others = [m for m in OWN_METHODS if m.startswith('live ')]
-    w.append('Methods: **live** = `run_batch(mode="live")` with default parameters (causal, what '
-             f'the node publishes at each sample; default motion_model = {DEFAULT_MOTION_MODEL}); '
+    w.append('Methods: **live** = `run_batch(mode="live")` with `motion_profile: rail`, the '
+             'bench\'s preset (causal, what the node publishes at each sample with '
+             f'`--profile rail`; its motion_model = {DEFAULT_MOTION_MODEL}); '
              + ''.join(f'**{m}** = the same with `motion_model="{m.split()[1]}"`; ' for m in others)
              + '**paper** = `mode="paper"`, the paper\'s offline chain taken '
              'literally. **Peers** (imufusion = x-io Fusion with x-io\'s recommended settings and its '
@@ -532,7 +540,12 @@ def main(argv=None):
     w.append('Notes: imufusion is C code called once per sample; the ahrs filters are pure '
              'Python/numpy loops; live is a pure-Python streaming object. The ratio for "live" '
              'compares a whole orientation + position pipeline against an orientation-only loop.\n')
-    Path(args.out).write_text('\n'.join(w), encoding='utf-8')
+    # the real-log section below REAL_LOGS_MARKER comes from benchmarks/motion_report.py: kept
+    text = '\n'.join(w)
+    old = Path(args.out).read_text(encoding='utf-8') if Path(args.out).exists() else ''
+    if REAL_LOGS_MARKER in old:
+        text = text.rstrip('\n') + '\n\n' + old[old.index(REAL_LOGS_MARKER):]
+    Path(args.out).write_text(text, encoding='utf-8')
 
     dump = {scen: {m: [dict(seed=seed, **sc.as_dict()) for seed, sc in lst]
                    for m, lst in per.items()} for scen, per in results.items()}

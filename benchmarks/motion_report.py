@@ -40,10 +40,13 @@ DATA = os.path.join(ROOT, 'test', 'data', 'ximu')
 G = 9.80665
 
 
+BASE: dict = {}     # --set: as if these were the defaults (under a profile's preset)
+
+
 def _params(params):
     from imu_position.estimation.config import PARAMETER_NAMES
     from imu_position.estimation.profiles import with_profile
-    values = with_profile(params)
+    values = {**BASE, **with_profile(params)}
     if 'motion_profile' not in PARAMETER_NAMES:      # before the profiles existed
         values.pop('motion_profile', None)
     return values
@@ -107,9 +110,8 @@ def oscillatory_log():
     from imu_position.io.logs import load_log
     folder = os.path.join(DATA, 'oscillatory')
     log = load_log(os.path.join(folder, 'LoggedData_CalInertialAndMag.csv'), 256.0)
-    q = np.genfromtxt(os.path.join(folder, 'LoggedData_Quaternion.csv'), delimiter=',',
-                      skip_header=1)[:, 1:]
-    return log, q * np.array([1.0, -1.0, -1.0, -1.0])     # earth->sensor to sensor->earth
+    from imu_position.motion_scores import xio_ahrs_reference
+    return log, xio_ahrs_reference(os.path.join(folder, 'LoggedData_Quaternion.csv'))
 
 
 def case_oscillatory(args):
@@ -169,6 +171,29 @@ def case_turns(args):
     table(f'Simulated turns by hand, defaults ({args.rate:g} Hz)',
           ['scenario', 'runs', 'tilt RMS ° (ours)', 'best peer tilt RMS °',
            'ratio to best peer, mean (range)', 'worst tilt °'], rows)
+    # 9-axis: the same motions with a calibrated magnetometer (no hard or soft iron)
+    from imu_position.simulation.sensor_model import XimuSensorModel
+    clean = XimuSensorModel(mag_hard_iron=(0.0, 0.0, 0.0),
+                            mag_soft_iron=(1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0))
+    rows = []
+    for scenario in ('calibration_dance', 'hand_held'):
+        ours_h, peer_h, ours_t = [], [], []
+        for v in range(args.variants):
+            sim = simulate(getattr(motions, scenario)(args.rate, variant=v), seed=v,
+                           rate_hz=args.rate, model=clean)
+            truth = sim.truth.orientation
+            s = orientation_score(run_live(sim.log, {'use_magnetometer': True}).orientation, truth)
+            ours_h.append(s['heading_rms_deg'])
+            ours_t.append(s['tilt_rms_deg'])
+            peer_h.append(orientation_score(peers.imufusion_fusion_mag(sim.log),
+                                            truth)['heading_rms_deg'])
+        out[scenario + ' 9-axis'] = {'heading_rms_deg': ours_h, 'imufusion_heading_rms_deg': peer_h,
+                                     'tilt_rms_deg': ours_t}
+        rows.append([scenario, args.variants, f'{np.mean(ours_h):.2f} ({max(ours_h):.2f})',
+                     f'{np.mean(peer_h):.2f} ({max(peer_h):.2f})', f'{np.mean(ours_t):.2f}'])
+    table('The same turns with a calibrated magnetometer, use_magnetometer: true (9-axis)',
+          ['scenario', 'runs', 'heading RMS ° ours, mean (worst)',
+           'imufusion 9-axis heading RMS °, mean (worst)', 'tilt RMS ° ours'], rows)
     return out
 
 
@@ -256,6 +281,43 @@ def case_late_start(args):
     return out
 
 
+class Tee:
+    def __init__(self, *streams):
+        self.streams = streams
+
+    def write(self, text):
+        for s in self.streams:
+            s.write(text)
+
+    def flush(self):
+        for s in self.streams:
+            s.flush()
+
+
+MARKER = '<!-- real logs: benchmarks/motion_report.py --doc -->'
+
+
+def write_doc(path, tables, args):
+    """Replace the section after MARKER in `path` (docs/accuracy.md) with these tables."""
+    with open(path, encoding='utf-8') as f:
+        text = f.read()
+    if MARKER in text:
+        text = text[:text.index(MARKER)]
+    head = (f'{MARKER}\n## Real logs and other motions\n\n'
+            f'Regenerate: `.venv/bin/python benchmarks/motion_report.py --variants '
+            f'{args.variants} --doc docs/accuracy.md` (figures also in docs/motion_results.json '
+            f'with `--json`). The real logs are x-io\'s straightLine.BIN (a foot-mounted walk, no '
+            f'truth: scored at the 14 stances found offline, motion_scores.reference_stances) and '
+            f'x-io\'s oscillatory log (against the x-IMU\'s on-board AHRS quaternion); the other '
+            f'motions are simulated with the x-IMU sensor model (imu_position/simulation/motions.py). '
+            f'Peers: x-io\'s Gait-Tracking and Oscillatory-Motion-Tracking methods re-implemented '
+            f'from their descriptions (benchmarks/xio_methods.py, offline and zero-phase: they see '
+            f'the whole log), imufusion (x-io Fusion) and ahrs Madgwick/Mahony for orientation. '
+            f'"defaults" = no motion_profile.\n')
+    with open(path, 'w', encoding='utf-8') as f:
+        f.write(text.rstrip('\n') + '\n\n' + head + tables)
+
+
 CASES = {'walk': case_walk, 'oscillatory': case_oscillatory, 'turns': case_turns,
          'oscillation': case_oscillation, 'walks': case_walks, 'late_start': case_late_start}
 
@@ -266,12 +328,27 @@ def main(argv=None) -> int:
     ap.add_argument('--rate', type=float, default=256.0, help='simulated rate (Hz)')
     ap.add_argument('--only', default='', help='comma-separated cases: ' + ', '.join(CASES))
     ap.add_argument('--json', help='write every figure to this JSON file')
+    ap.add_argument('--doc', metavar='docs/accuracy.md',
+                    help='also write the tables as the "Real logs and other motions" section '
+                    'at the end of this file (replacing the one there)')
+    ap.add_argument('--set', action='append', default=[], metavar='NAME=YAML',
+                    help='run ours as if this were the default (a profile still overrides it)')
     args = ap.parse_args(argv)
+    import yaml
+    for item in args.set:
+        name, _, value = item.partition('=')
+        BASE[name] = yaml.safe_load(value)
     logging.getLogger('imu_position').setLevel(logging.ERROR)
     chosen = [c for c in args.only.split(',') if c] or list(CASES)
     results = {}
+    import contextlib
+    import io
+    captured = io.StringIO()
     for name in chosen:
-        results[name] = CASES[name](args)
+        with contextlib.redirect_stdout(Tee(sys.stdout, captured)):
+            results[name] = CASES[name](args)
+    if args.doc:
+        write_doc(args.doc, captured.getvalue(), args)
     if args.json:
         with open(args.json, 'w') as f:
             json.dump(results, f, indent=1)

@@ -7,6 +7,7 @@
     ros2 launch imu_position pipeline.launch.py source:=file log_file:=/path/LOG.BIN rate_factor:=0
     ros2 launch imu_position pipeline.launch.py source:=file log_file:=LOG loop:=true rviz:=true
     ros2 launch imu_position pipeline.launch.py single_process:=true source:=file log_file:=LOG
+    ros2 launch imu_position pipeline.launch.py port:=/dev/ttyUSB0 profile:=foot   # a foot sensor
 
 The calibrator publishes imu/calibrated/data_raw and imu/calibrated/mag; the estimator's
 inputs are remapped to those. Each node also takes a whole parameter file of your own
@@ -17,8 +18,9 @@ subscribers of imu/data_raw (the calibrator) and for a subscription on wait_for_
 imu/calibrated/data_raw, the estimator, which subscribes once its kernel is loaded), up to
 wait_timeout seconds. pace_topic (e.g. imu/data) closes the loop on the estimator for a
 lossless replay as fast as it goes (rate_factor:=0). single_process:=true runs the same three
-nodes in one process (`pipeline`, samples handed over without DDS; output_every). profile
-passes the estimator's start-up parameter motion_profile (when not empty); rviz:=true starts
+nodes in one process (`pipeline`, samples handed over without DDS; output_every). profile is
+the estimator's motion_profile (config/profiles/NAME.yaml; empty = none), given before the
+estimator's params file so that the file's values override the preset; rviz:=true starts
 rviz2 with rviz/imu_position.rviz when rviz2 is installed (one warning otherwise).
 """
 from launch import LaunchDescription
@@ -52,12 +54,10 @@ def _rviz(context):
 
 def _launch_setup(context):
     single = LaunchConfiguration('single_process').perform(context).strip().lower() in TRUE
-    profile = LaunchConfiguration('profile').perform(context).strip()
     wait_for_topic = LaunchConfiguration('wait_for_topic').perform(context).strip()
     if wait_for_topic == 'auto':
         # in one process the estimator exists before the driver starts; no graph wait
         wait_for_topic = '' if single else 'imu/calibrated/data_raw'
-    estimator_extra = [{'motion_profile': profile}] if profile else []
     driver_values = {
         'source': LaunchConfiguration('source'),
         'port': LaunchConfiguration('port'),
@@ -82,12 +82,13 @@ def _launch_setup(context):
             package=PACKAGE, executable='pipeline', output='screen',
             parameters=[LaunchConfiguration('driver_params'),
                         LaunchConfiguration('calibrator_params'),
+                        {'motion_profile': LaunchConfiguration('profile')},
                         LaunchConfiguration('estimator_params'),
                         _config('pipeline.yaml'), driver_values, {
                             'calibration_file': LaunchConfiguration('calibration_file'),
                             'output_every': ParameterValue(LaunchConfiguration('output_every'),
                                                            value_type=int),
-                        }] + estimator_extra)
+                        }])
         return [pipeline] + _rviz(context)
     driver = Node(
         package=PACKAGE, executable='driver', name='driver', output='screen',
@@ -99,7 +100,8 @@ def _launch_setup(context):
         }])
     estimator = Node(
         package=PACKAGE, executable='estimator', name='estimator', output='screen',
-        parameters=[LaunchConfiguration('estimator_params')] + estimator_extra,
+        parameters=[{'motion_profile': LaunchConfiguration('profile')},
+                    LaunchConfiguration('estimator_params')],
         remappings=[('imu/data_raw', 'imu/calibrated/data_raw'),
                     ('imu/mag', 'imu/calibrated/mag')])
     return [driver, calibrator, estimator] + _rviz(context)
@@ -153,11 +155,13 @@ def generate_launch_description():
                               description='driver parameter file'),
         DeclareLaunchArgument('calibrator_params', default_value=_config('calibrator.yaml'),
                               description='calibrator parameter file'),
-        DeclareLaunchArgument('estimator_params', default_value=_config('estimator.yaml'),
-                              description='estimator parameter file'),
+        DeclareLaunchArgument('estimator_params', default_value=_config('estimator_launch.yaml'),
+                              description='estimator parameter file (its values override the '
+                                          "profile's preset)"),
         DeclareLaunchArgument('profile', default_value='',
-                              description="the estimator's motion_profile (start-up only); "
-                                          'empty: the parameter files decide'),
+                              choices=['', 'rail', 'foot', 'oscillating', 'free'],
+                              description='estimator motion_profile (config/profiles/NAME.yaml): '
+                                          'rail, foot, oscillating, free; empty = none'),
         DeclareLaunchArgument('single_process', default_value='false', choices=['true', 'false'],
                               description='run driver, calibrator and estimator in one process '
                                           '(executable pipeline: no DDS between them)'),

@@ -7,9 +7,9 @@ The player is `ros2 bag play` when the bag verb itself is installed (ros2cli wit
 rosbag2_py: a full Jazzy install), else `imu-position play` from this package (no rosbag2
 needed); use_ros2_bag:=false forces the latter. A `ros2` command without the bag verb (ros2cli
 alone) is not enough: its player would die with "invalid choice: 'bag'". The bags hold
-imu/data_raw and imu/mag, which the estimator subscribes to. profile passes the estimator's
-motion_profile (when not empty); rviz:=true starts rviz2 with rviz/imu_position.rviz when
-rviz2 is installed (one warning otherwise).
+imu/data_raw and imu/mag, which the estimator subscribes to. profile is the estimator's
+motion_profile (the shipped bench bag fits rail); rviz:=true starts rviz2 with
+rviz/imu_position.rviz when rviz2 is installed (one warning otherwise).
 """
 import importlib.util
 import shutil
@@ -51,12 +51,6 @@ def _rviz(context):
                      [FindPackageShare(PACKAGE), 'rviz', 'imu_position.rviz'])])]
 
 
-def _estimator_and_rviz(context):
-    profile = LaunchConfiguration('profile').perform(context).strip()
-    estimator = Node(package=PACKAGE, executable='estimator', name='estimator', output='screen',
-                     parameters=[LaunchConfiguration('estimator_params')]
-                     + ([{'motion_profile': profile}] if profile else []))
-    return [estimator] + _rviz(context)
 
 
 def generate_launch_description():
@@ -72,15 +66,19 @@ def generate_launch_description():
                               description='play with `ros2 bag play` (default: when its bag '
                                           'verb is installed)'),
         DeclareLaunchArgument('estimator_params', default_value=PathJoinSubstitution(
-            [FindPackageShare(PACKAGE), 'config', 'estimator.yaml']),
-            description='estimator parameter file'),
+            [FindPackageShare(PACKAGE), 'config', 'estimator_launch.yaml']),
+            description="estimator parameter file (its values override the profile's preset)"),
         DeclareLaunchArgument('profile', default_value='',
-                              description="the estimator's motion_profile (start-up only); "
-                                          'empty: the parameter file decides'),
+                              choices=['', 'rail', 'foot', 'oscillating', 'free'],
+                              description='estimator motion_profile (config/profiles/NAME.yaml); '
+                                          'the shipped bench bag fits rail'),
         DeclareLaunchArgument('rviz', default_value='false', choices=['true', 'false'],
                               description='start rviz2 with rviz/imu_position.rviz (when rviz2 '
                                           'is installed)'),
     ]
+    estimator = Node(package=PACKAGE, executable='estimator', name='estimator', output='screen',
+                     parameters=[{'motion_profile': LaunchConfiguration('profile')},
+                                 LaunchConfiguration('estimator_params')])
     ros2_bag = ExecuteProcess(
         cmd=['ros2', 'bag', 'play', bag, '--rate', rate,
              '--topics', '/imu/data_raw', '/imu/mag'],
@@ -89,5 +87,5 @@ def generate_launch_description():
         cmd=[ExecutableInPackage('imu-position', PACKAGE), 'play', bag, '--rate', rate,
              '--topics', '/imu/data_raw', '/imu/mag', '--wait-for-subscribers', '10'],
         output='screen', condition=UnlessCondition(LaunchConfiguration('use_ros2_bag')))
-    return LaunchDescription(arguments + [OpaqueFunction(function=_estimator_and_rviz),
+    return LaunchDescription(arguments + [estimator, OpaqueFunction(function=_rviz),
                                           ros2_bag, our_player])

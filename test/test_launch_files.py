@@ -186,14 +186,16 @@ def test_pipeline_replay_waits_loops_paces_profiles_and_runs_in_one_process():
     # auto: the estimator's (remapped) input, which it subscribes once its kernel is loaded
     assert "'' if single else 'imu/calibrated/data_raw'" in source
     assert args['single_process'] == 'false' and args['profile'] == '' and args['rviz'] == 'false'
-    # profile goes to the estimator (and to the one process) only when not empty
-    assert "[{'motion_profile': profile}] if profile else []" in source
     nodes = node_calls(tree)
     # the one process takes the three nodes' parameter files and the pipeline's own
-    files = [getattr(e, 'args', [None])[0] for e in kwarg(nodes['pipeline'], 'parameters').left.elts
-             if isinstance(e, ast.Call)]
+    elements = kwarg(nodes['pipeline'], 'parameters').elts
+    files = [getattr(e, 'args', [None])[0] for e in elements if isinstance(e, ast.Call)]
     assert [const(f) for f in files if isinstance(f, ast.Constant)] == [
         'driver_params', 'calibrator_params', 'estimator_params', 'pipeline.yaml']
+    # the profile before the estimator's file, as for the estimator of three processes
+    keys = [const(e.keys[0]) if isinstance(e, ast.Dict) else const(e.args[0])
+            for e in elements[:4]]
+    assert keys == ['driver_params', 'calibrator_params', 'motion_profile', 'estimator_params']
     assert kwarg(nodes['pipeline'], 'name') is None     # the nodes keep their own names
 
 
@@ -283,3 +285,23 @@ def test_generate_launch_description(path):
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     assert isinstance(module.generate_launch_description(), LaunchDescription)
+
+
+@pytest.mark.parametrize('path', [PIPELINE, REPLAY])
+def test_profile_argument_reaches_the_estimator_before_its_params_file(path):
+    """profile:=NAME is the estimator's motion_profile; the default params file sets none of the
+    keys a profile presets (else the preset would never apply)."""
+    from imu_position.estimation.profiles import PROFILES, profile_values
+    from imu_position.parameters import load_ros_parameters_yaml
+    tree = parse(path)
+    [profile] = [c for c in calls(tree, 'DeclareLaunchArgument') if const(c.args[0]) == 'profile']
+    assert const(kwarg(profile, 'default_value')) == ''
+    choices = [const(e) for e in kwarg(profile, 'choices').elts]
+    assert set(choices) == {''} | set(PROFILES)
+    [estimator] = [c for c in calls(tree, 'Node') if const(kwarg(c, 'executable')) == 'estimator']
+    first = kwarg(estimator, 'parameters').elts[0]
+    assert isinstance(first, ast.Dict) and const(first.keys[0]) == 'motion_profile'
+    default = load_ros_parameters_yaml(os.path.join(REPO, 'config', 'estimator_launch.yaml'),
+                                       'estimator')
+    for name in PROFILES:
+        assert not set(profile_values(name)) & set(default), name

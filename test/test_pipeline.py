@@ -70,6 +70,11 @@ def test_in_process_link_calls_the_next_stage_with_the_message_itself():
     assert InProcessLink([got.append]).get_subscription_count() == 1
 
 
+def _default(name):
+    from imu_position.estimator.config import NODE_PARAMETERS
+    return {s.name: s.default for s in NODE_PARAMETERS}[name]
+
+
 def _reference(log):
     """run_batch as the chain sees the log: the driver publishes a sample's Imu message, then
     its magnetometer reading, so the estimator pairs each reading with the next sample (as in
@@ -90,11 +95,14 @@ def _script():
 def _run_pipeline(context, *params, topics=(('pose', PoseStamped),), expected=None):
     """Start the executable (replaying BIN_LOG once, waiting for our pose subscription), collect
     `topics` until it exits; return ({topic: messages}, its output)."""
+    # a namespace of its own: another run on the same ROS domain must not mix in
+    namespace = f'/test_pipeline_{os.getpid()}_{len(params)}'
     listener = Node('pipeline_listener', context=context)
     got = {topic: [] for topic, _ in topics}
     for topic, kind in topics:
-        listener.create_subscription(kind, topic, got[topic].append, DEEP)
-    argv = [_script(), '--ros-args', '-p', 'source:=file', '-p', f'log_file:={BIN_LOG}',
+        listener.create_subscription(kind, f'{namespace}/{topic}', got[topic].append, DEEP)
+    argv = [_script(), '--ros-args', '-r', f'__ns:={namespace}',
+            '-p', 'source:=file', '-p', f'log_file:={BIN_LOG}',
             '-p', 'rate_factor:=0.0', '-p', 'max_fast_rate:=1500.0',
             '-p', 'wait_for_topic:=pose', '-p', 'wait_for_subscribers_timeout:=120.0',
             '-p', 'shutdown_when_done:=true', '-p', 'calibration_file:=""', *params]
@@ -126,7 +134,7 @@ def test_pipeline_publishes_every_pose_of_a_shipped_log_as_run_batch(rclpy_conte
     assert len(poses) == len(log)
     stamps = np.array([p.header.stamp.sec * 10**9 + p.header.stamp.nanosec for p in poses])
     assert np.all(np.diff(stamps) > 0)
-    assert {p.header.frame_id for p in poses} == {'odom'}
+    assert {p.header.frame_id for p in poses} == {_default('map_frame_id')}
     position = np.array([(p.pose.position.x, p.pose.position.y, p.pose.position.z)
                          for p in poses])
     np.testing.assert_allclose(position, batch.position, atol=1e-9)

@@ -64,6 +64,43 @@ class Calibration:
                 and np.array_equal(self.accel_matrix, np.eye(3)))
 
 
+class ScalarCorrection:
+    """A Calibration applied to one reading at a time on plain floats (a stream's per-message
+    path: numpy's per-call overhead on 3-vectors costs more than the arithmetic). Same
+    formulas as Calibration.correct_*; *_identity: whether a covariance passes unchanged."""
+
+    def __init__(self, cal: Calibration):
+        self.source = cal
+        self.gyro_bias = tuple(float(v) for v in cal.gyro_bias)
+        self.accel_bias = tuple(float(v) for v in cal.accel_bias)
+        self.accel_rows = tuple(tuple(float(v) for v in row) for row in cal.accel_matrix)
+        self.mag_offset = tuple(float(v) for v in cal.mag_offset)
+        self.mag_rows = tuple(tuple(float(v) for v in row) for row in cal.mag_soft_iron)
+        self.accel_identity = bool(np.array_equal(cal.accel_matrix, np.eye(3)))
+        self.mag_identity = bool(np.array_equal(cal.mag_soft_iron, np.eye(3)))
+
+    def gyro(self, x: float, y: float, z: float) -> tuple:
+        b = self.gyro_bias
+        return x - b[0], y - b[1], z - b[2]
+
+    def accel(self, x: float, y: float, z: float) -> tuple:
+        b = self.accel_bias
+        return _apply(self.accel_rows, x - b[0], y - b[1], z - b[2], self.accel_identity)
+
+    def mag(self, x: float, y: float, z: float) -> tuple:
+        b = self.mag_offset
+        return _apply(self.mag_rows, x - b[0], y - b[1], z - b[2], self.mag_identity)
+
+
+def _apply(rows, dx: float, dy: float, dz: float, identity: bool) -> tuple:
+    if identity:
+        return dx, dy, dz
+    r0, r1, r2 = rows
+    return (r0[0] * dx + r0[1] * dy + r0[2] * dz,
+            r1[0] * dx + r1[1] * dy + r1[2] * dz,
+            r2[0] * dx + r2[1] * dy + r2[2] * dz)
+
+
 def check_matrix(matrix: np.ndarray) -> Optional[str]:
     """Reason why `matrix` cannot be a correction matrix, or None when it can."""
     m = np.asarray(matrix, dtype=float)

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import math
 import sys
+from math import isfinite
 import threading
 import time
 import numpy as np
@@ -48,7 +49,7 @@ from imu_position.calibration.calibration_file import (calibration_from_paramete
                                                        save_calibration)
 from imu_position.calibration.config import CALIBRATION_PARAMETERS, CALIBRATOR_PARAMETERS
 from imu_position.calibration.magnetometer import Coverage, collection_coverage
-from imu_position.calibration.model import Calibration, CalibrationError
+from imu_position.calibration.model import Calibration, CalibrationError, ScalarCorrection
 from imu_position.errors import InputError
 from imu_position.nodes.common import (RELIABLE_SENSOR_QOS, SENSOR_QOS, diagnostic_status,
                                        own_qos, publish_diagnostics, qos_overrides, run_node,
@@ -140,6 +141,9 @@ class CalibratorNode(Node):
         self._last_fit = ('none', 'no fit in this run')
         self._coverage_worker = None
         self._destroying = False
+        self._fast = None
+        self._imu_out_msg = Imu()
+        self._mag_out_msg = MagneticField()
         self._load_at_startup()
 
         self._imu_pub = self.create_publisher(Imu, 'imu/calibrated/data_raw',
@@ -225,51 +229,65 @@ class CalibratorNode(Node):
         self._params = new
 
     # ------------------------------------------------------------------ streams
+    def _scalar(self) -> ScalarCorrection:
+        """The current calibration on plain floats (rebuilt when the calibration changes)."""
+        cal = self._calibration
+        fast = self._fast
+        if fast is None or fast.source is not cal:
+            fast = self._fast = ScalarCorrection(cal)
+        return fast
+
     def _on_imu(self, msg: Imu) -> None:
         self.received_imu += 1
-        gyro = np.array([msg.angular_velocity.x, msg.angular_velocity.y, msg.angular_velocity.z])
-        accel = np.array([msg.linear_acceleration.x, msg.linear_acceleration.y, msg.linear_acceleration.z])
-        finite = bool(np.isfinite(gyro).all() and np.isfinite(accel).all())
+        w_in, a_in = msg.angular_velocity, msg.linear_acceleration
+        gx, gy, gz = w_in.x, w_in.y, w_in.z
+        ax, ay, az = a_in.x, a_in.y, a_in.z
+        finite = (isfinite(gx) and isfinite(gy) and isfinite(gz) and isfinite(ax)
+                  and isfinite(ay) and isfinite(az))
         if not finite:
             self.nonfinite_imu += 1
         with self._lock:
-            cal = self._calibration
+            fast = self._scalar()
             if self._collecting and not finite:
                 self._collection.inertial_nonfinite += 1
             elif self._collecting:
                 self._collect(self._collection.inertial,
-                              np.concatenate([[self._stamp_or_now(msg.header.stamp)], gyro, accel]))
-        w = cal.correct_gyro(gyro)
-        a = cal.correct_accel(accel)
-        out = Imu()
+                              (self._stamp_or_now(msg.header.stamp), gx, gy, gz, ax, ay, az))
+        # one output message, refilled: publish() serialises at once, and in one process
+        # (the pipeline) the next stage uses it before the next sample arrives
+        out = self._imu_out_msg
         out.header = msg.header
         out.orientation = msg.orientation
         out.orientation_covariance = msg.orientation_covariance
-        out.angular_velocity.x, out.angular_velocity.y, out.angular_velocity.z = (float(v) for v in w)
+        w, a = out.angular_velocity, out.linear_acceleration
+        w.x, w.y, w.z = fast.gyro(gx, gy, gz)
         out.angular_velocity_covariance = msg.angular_velocity_covariance
-        out.linear_acceleration.x, out.linear_acceleration.y, out.linear_acceleration.z = (float(v) for v in a)
-        out.linear_acceleration_covariance = _transform_covariance(msg.linear_acceleration_covariance,
-                                                                   cal.accel_matrix)
+        a.x, a.y, a.z = fast.accel(ax, ay, az)
+        out.linear_acceleration_covariance = (
+            msg.linear_acceleration_covariance if fast.accel_identity else
+            _transform_covariance(msg.linear_acceleration_covariance, fast.source.accel_matrix))
         self._imu_pub.publish(out)
 
     def _on_mag(self, msg: MagneticField) -> None:
         self.received_mag += 1
-        m = np.array([msg.magnetic_field.x, msg.magnetic_field.y, msg.magnetic_field.z])
-        finite = bool(np.isfinite(m).all())
+        f = msg.magnetic_field
+        mx, my, mz = f.x, f.y, f.z
+        finite = isfinite(mx) and isfinite(my) and isfinite(mz)
         if not finite:
             self.nonfinite_mag += 1
         with self._lock:
-            cal = self._calibration
+            fast = self._scalar()
             if self._collecting and not finite:
                 self._collection.mag_nonfinite += 1
             elif self._collecting:
-                self._collect(self._collection.mag, m)
-        c = cal.correct_mag(m)
-        out = MagneticField()
+                self._collect(self._collection.mag, (mx, my, mz))
+        out = self._mag_out_msg
         out.header = msg.header
-        out.magnetic_field.x, out.magnetic_field.y, out.magnetic_field.z = (float(v) for v in c)
-        out.magnetic_field_covariance = _transform_covariance(msg.magnetic_field_covariance,
-                                                              cal.mag_soft_iron)
+        c = out.magnetic_field
+        c.x, c.y, c.z = fast.mag(mx, my, mz)
+        out.magnetic_field_covariance = (
+            msg.magnetic_field_covariance if fast.mag_identity else
+            _transform_covariance(msg.magnetic_field_covariance, fast.source.mag_soft_iron))
         self._mag_pub.publish(out)
 
     def _stamp_or_now(self, stamp) -> float:

@@ -315,7 +315,7 @@ class DriverNode(Node):
             wanted = v['wait_for_subscribers']
             topic = v['wait_for_topic']
             missing = wanted > 0 and self.imu_pub.get_subscription_count() < wanted
-            absent = bool(topic) and self.count_subscribers(topic) == 0
+            absent = bool(topic) and not self.topic_has_subscriber(topic)
             if missing or absent:
                 if time.monotonic() < self._wait_deadline:
                     return
@@ -357,6 +357,11 @@ class DriverNode(Node):
                 self.status.set_counts({'pace_timeouts': gate.timeouts})
         self._pending_item = None
         self._send_row(item)
+
+    def topic_has_subscriber(self, topic: str) -> bool:
+        """wait_for_topic's test: the ROS graph shows a subscription on `topic`. (The
+        one-process pipeline replaces it by its own publisher's matched count.)"""
+        return self.count_subscribers(topic) > 0
 
     def _on_consumer_output(self, msg) -> None:
         if self._start_ns is None:

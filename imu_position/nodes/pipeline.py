@@ -94,6 +94,19 @@ class PipelineNode(Node):
                                                        on_send=on_send))
         self._estimator = estimator
         self._wrap_tf()
+        # wait_for_topic on one of the estimator's outputs: wait until that publisher has
+        # matched a subscriber (the graph can show a subscription a moment before)
+        outputs = {p.topic_name: p for p in (estimator._imu_out, estimator._pose_out,
+                                             estimator._odom_out)}
+        graph_test = driver.topic_has_subscriber
+
+        def topic_has_subscriber(topic: str) -> bool:
+            publisher = outputs.get(driver.resolve_topic_name(topic))
+            if publisher is not None:
+                return publisher.get_subscription_count() > 0
+            return graph_test(topic)
+
+        driver.topic_has_subscriber = topic_has_subscriber
         self.links = {'imu/data_raw': driver.imu_pub, 'imu/mag': driver.mag_pub,
                       'imu/device_orientation': driver.orientation_pub,
                       'imu/calibrated/data_raw': calibrator._imu_pub,
@@ -105,6 +118,16 @@ class PipelineNode(Node):
             'driver -> calibrator -> estimator in one process, in-process hand-over'
             + (' (intermediate topics also on DDS)' if dds else '')
             + f"; publishing every {self._values['output_every']}. estimate")
+
+    def drain(self, timeout_s: float = 2.0) -> None:
+        """Wait (bounded) until the estimator's outputs are acknowledged: before the process
+        ends after a replay (shutdown_when_done), so that the last poses are not lost."""
+        from rclpy.duration import Duration
+        e = self._estimator
+        for publisher in (e._imu_out, e._pose_out, e._odom_out):
+            inner = getattr(publisher, 'inner', publisher)
+            if inner.get_subscription_count():
+                inner.wait_for_all_acked(Duration(seconds=timeout_s))
 
     def _wrap_tf(self) -> None:
         e = self._estimator
@@ -158,7 +181,10 @@ def make_nodes(**kwargs) -> list:
 def main(args=None) -> int:
     def finished(nodes) -> bool:
         driver = nodes[3]
-        return driver.done.is_set() and driver._values['shutdown_when_done']
+        if driver.done.is_set() and driver._values['shutdown_when_done']:
+            nodes[0].drain()
+            return True
+        return False
 
     return run_node(NODE_NAME, make_nodes, args=args,
                     start_errors=(InputError, ParameterError, ParameterException,

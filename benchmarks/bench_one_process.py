@@ -140,13 +140,13 @@ def measure(listener, configuration: str, log_file: str, seconds: float, warmup:
         t0 = time.monotonic()
         listener.reset(True)
         time.sleep(seconds)
-        elapsed = time.monotonic() - t0
         cpu = sum(_cpu_seconds(p.pid) for p in procs) - cpu0
-        time.sleep(1.2)     # one more pipeline diagnostics message: its latency figures
         with listener.lock:
+            elapsed = time.monotonic() - t0
             latency = np.array(listener.latency)
             poses = listener.poses
             listener.recording = False
+        time.sleep(1.2)     # one more pipeline diagnostics message: its latency figures
         status = listener.pipeline_status or {}
     finally:
         _stop(procs)

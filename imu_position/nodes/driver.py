@@ -156,7 +156,8 @@ class DriverNode(Node):
         if 'rate_factor' in changes and changes['rate_factor'] != old['rate_factor']:
             self._rate_changed.set()
         if self._replay_timer is not None and any(
-                k in changes and new[k] != old[k] for k in ('rate_factor', 'max_fast_rate')):
+                k in changes and new[k] != old[k]
+                for k in ('rate_factor', 'max_fast_rate', 'samples_per_tick')):
             self._retime_replay()
         if any(k in changes and new[k] != old[k] for k in _SERIAL_KEYS):
             self._reconnect.set()
@@ -290,11 +291,12 @@ class DriverNode(Node):
 
     def _tick_period(self) -> float:
         v = self._values
+        n = v['samples_per_tick']
         if v['rate_factor'] > 0:        # ticks at twice the send rate: room to catch up
-            return 0.5 / (self._log.sample_rate * v['rate_factor'])
+            return 0.5 * n / (self._log.sample_rate * v['rate_factor'])
         # As fast as possible: one sample per tick. With no limit the timer is always ready,
         # so a sample and a subscriber's callback on the same executor share one cycle.
-        return 1.0 / v['max_fast_rate'] if v['max_fast_rate'] > 0 else 0.0
+        return n / v['max_fast_rate'] if v['max_fast_rate'] > 0 else 0.0
 
     def _retime_replay(self) -> None:
         self._replay_timer.cancel()
@@ -303,13 +305,16 @@ class DriverNode(Node):
 
     def _replay_tick(self) -> None:
         try:
-            self._replay_step()
+            for _ in range(self._values['samples_per_tick']):
+                if not self._replay_step():
+                    break
         except Exception as exc:        # a bug must not take the executor (and its nodes) down
             self._replay_timer.cancel()
             self.status.set_state(st.FAILED, f'{type(exc).__name__}: {exc}')
             self.get_logger().error(f'replay stopped: {type(exc).__name__}: {exc}')
 
-    def _replay_step(self) -> None:
+    def _replay_step(self) -> bool:
+        """Send the next sample if it is due; True when one was sent."""
         v = self._values
         if self._start_ns is None:
             wanted = v['wait_for_subscribers']
@@ -357,6 +362,7 @@ class DriverNode(Node):
                 self.status.set_counts({'pace_timeouts': gate.timeouts})
         self._pending_item = None
         self._send_row(item)
+        return True
 
     def topic_has_subscriber(self, topic: str) -> bool:
         """wait_for_topic's test: the ROS graph shows a subscription on `topic`. (The

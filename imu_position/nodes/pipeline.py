@@ -26,6 +26,7 @@ import sys
 
 from rclpy.exceptions import NameValidationException, ParameterException
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from std_msgs.msg import Header
 
 from imu_position.errors import InputError
@@ -41,6 +42,7 @@ from imu_position.nodes.ros_parameters import declare_parameters
 from imu_position.parameters import ParameterError
 
 NODE_NAME = 'pipeline'
+PIPELINE_SAMPLES_PER_TICK = 8      # the driver's samples_per_tick here, unless given
 
 
 def _hidden_inputs(node_name: str) -> list:
@@ -168,6 +170,9 @@ def make_nodes(**kwargs) -> list:
         made.append(calibrator)
         driver = DriverNode(**kwargs)
         made.append(driver)
+        if 'samples_per_tick' not in getattr(driver, '_parameter_overrides', {}):
+            # in process, several samples per replay tick cost nothing to a subscriber
+            driver.set_parameters([Parameter('samples_per_tick', value=PIPELINE_SAMPLES_PER_TICK)])
         pipeline = PipelineNode(estimator, calibrator, driver, **kwargs)
         made.append(pipeline)
     except BaseException:

@@ -159,9 +159,14 @@ def test_bad_inputs_are_clear_errors(tmp_path, capsys):
     good = tmp_path / 'good.mcap'
     write_log_bag(synthetic_log(n=2000), str(good))
     data = good.read_bytes()
+    # flip the first chunk record's head: damage to the structure (message payload bytes
+    # cannot be told from data: rosbags writes no chunk CRCs)
+    at = 8                                   # after the magic: opcode (1), length (8), body
+    while data[at] != 0x06:
+        at += 9 + int.from_bytes(data[at + 1:at + 9], 'little')
     for name, corrupt in (('cut.mcap', data[:len(data) // 2]), ('tiny.mcap', data[:30]),
-                          ('flipped.mcap', data[:5000] + bytes(b ^ 0xFF for b in data[5000:5100])
-                           + data[5100:])):
+                          ('flipped.mcap', data[:at] + bytes(b ^ 0xFF for b in data[at:at + 100])
+                           + data[at + 100:])):
         (tmp_path / name).write_bytes(corrupt)
         with pytest.raises(InputError, match='unreadable'):
             read_imu_bag(str(tmp_path / name))
@@ -284,3 +289,50 @@ def test_reads_sqlite3_bags_too(tmp_path):
     back = read_imu_bag(str(path))
     np.testing.assert_array_equal(back.gyro, log.gyro)
     np.testing.assert_array_equal(np.isnan(back.mag), np.isnan(log.mag))
+
+
+def _mcap_channels_and_embedded_metadata(mcap_file):
+    from mcap.reader import make_reader
+    with open(mcap_file, 'rb') as f:
+        reader = make_reader(f)
+        channels = {c.topic: c for c in reader.get_summary().channels.values()}
+        embedded = {m.name: m.metadata for m in reader.iter_metadata()}
+    return channels, embedded
+
+
+def _check_jazzy_mcap(mcap_file, metadata_yaml=None):
+    """What rosbag2_storage_mcap on Jazzy writes: each channel's offered_qos_profiles and
+    topic_type_hash (RIHS01 of its schema's type), and the embedded rosbag2 metadata record
+    with ros_distro jazzy (equal to metadata.yaml when there is one)."""
+    channels, embedded = _mcap_channels_and_embedded_metadata(mcap_file)
+    assert channels
+    for topic, channel in channels.items():
+        assert set(channel.metadata) == {'offered_qos_profiles', 'topic_type_hash'}, topic
+        assert channel.metadata['topic_type_hash'] == jazzy_typestore().hash_rihs01(
+            channel.schema_id and _schema_name(mcap_file, channel.schema_id))
+    info = yaml.safe_load(embedded['rosbag2']['serialized_metadata'])
+    assert info['ros_distro'] == 'jazzy' and info['version'] == 9
+    if metadata_yaml is not None:
+        on_disk = yaml.safe_load(open(metadata_yaml))['rosbag2_bagfile_information']
+        assert on_disk == info
+
+
+def _schema_name(mcap_file, schema_id):
+    from mcap.reader import make_reader
+    with open(mcap_file, 'rb') as f:
+        return make_reader(f).get_summary().schemas[schema_id].name
+
+
+def test_mcap_channels_carry_the_type_hash_and_the_distro(tmp_path):
+    path = tmp_path / 'bag'
+    write_log_bag(synthetic_log(), str(path))
+    _check_jazzy_mcap(str(path / 'bag.mcap'), str(path / 'metadata.yaml'))
+    single = tmp_path / 'single.mcap'
+    write_log_bag(synthetic_log(n=20), str(single))
+    _check_jazzy_mcap(str(single))
+
+
+@pytest.mark.parametrize('name', ['paper_bench', 'ximu_straight_line'])
+def test_shipped_bags_carry_type_hashes_in_their_channels(name):
+    path = os.path.join(REPO, 'bags', name)
+    _check_jazzy_mcap(os.path.join(path, f'{name}.mcap'), os.path.join(path, 'metadata.yaml'))

@@ -290,3 +290,39 @@ def test_play_loop_until_stopped(rclpy_context, source_bag):
     assert second_pass == sorted(second_pass) and len(second_pass) >= 390
     node.destroy_node()
     player_node.destroy_node()
+
+
+def test_channel_type_hashes_are_rclpys(rclpy_context, tmp_path):
+    """The topic_type_hash of every channel of a written bag and of the shipped bags is the
+    hash rclpy announces for a publisher of the same type (RIHS01, Jazzy)."""
+    import importlib
+    from mcap.reader import make_reader
+    repo = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    written = tmp_path / 'bag.mcap'
+    write_log_bag(small_log(n=20), str(written))
+    files = [str(written)] + [os.path.join(repo, 'bags', n, f'{n}.mcap')
+                              for n in ('paper_bench', 'ximu_straight_line')]
+    import rclpy
+    node = rclpy.create_node("type_hash_probe", context=rclpy_context)
+    try:
+        rclpy_hash = {}
+
+        def hash_of(type_name):                      # pkg/msg/Name
+            if type_name not in rclpy_hash:
+                package, _, name = type_name.split('/')
+                cls = getattr(importlib.import_module(f'{package}.msg'), name)
+                topic = f'hash_probe/{package}_{name}'
+                node.create_publisher(cls, topic, 1)
+                [info] = node.get_publishers_info_by_topic(topic)
+                rclpy_hash[type_name] = str(info.topic_type_hash)
+            return rclpy_hash[type_name]
+
+        for path in files:
+            with open(path, 'rb') as f:
+                summary = make_reader(f).get_summary()
+            for channel in summary.channels.values():
+                type_name = summary.schemas[channel.schema_id].name
+                assert channel.metadata['topic_type_hash'] == hash_of(type_name), type_name
+        assert {'sensor_msgs/msg/Imu', 'sensor_msgs/msg/MagneticField'} <= set(rclpy_hash)
+    finally:
+        node.destroy_node()

@@ -6,6 +6,11 @@ type description hashes and metadata.yaml match what Jazzy's rosbag2 writes and
 
 A path ending in `.mcap` gives a single bare MCAP file (rosbag2 on Jazzy plays
 those too); any other path gives a rosbag2 directory with metadata.yaml.
+
+As Jazzy's rosbag2 (rosbag2_storage_mcap) writes them, each MCAP channel carries
+`offered_qos_profiles` and `topic_type_hash` (the type's RIHS01 hash) in its metadata, and
+the embedded `rosbag2` metadata record, like metadata.yaml, says `ros_distro: jazzy`
+(rosbags writes only the QoS and its own name: JazzyMcap below adds the rest).
 """
 from __future__ import annotations
 
@@ -13,6 +18,7 @@ import os
 import shutil
 import tempfile
 from functools import lru_cache
+from io import BytesIO
 from pathlib import Path
 from typing import Dict, Optional
 
@@ -36,6 +42,38 @@ def reliable_qos(depth: int = 100):
                deadline=zero, lifespan=zero,
                liveliness=QosLiveliness.AUTOMATIC, liveliness_lease_duration=zero,
                avoid_ros_namespace_conventions=False)
+
+
+class JazzyMcap:
+    """Makes rosbags' MCAP storage (rosbags.rosbag2.storage_mcap.McapWriter, rosbags 0.11)
+    write what Jazzy's rosbag2 writes: channel metadata with topic_type_hash, and
+    `ros_distro: jazzy` in the embedded metadata. Installed on an opened rosbags Writer."""
+
+    def __init__(self, writer):
+        from rosbags.rosbag2 import storage_mcap
+        self._mcap = storage_mcap
+        self.storage = writer.storage
+        if not isinstance(self.storage, storage_mcap.McapWriter):
+            return                                  # sqlite3: nothing to add
+        self._close = self.storage.close
+        self.storage.add_connection = self.add_connection
+        self.storage.close = self.close
+
+    def add_connection(self, connection, offered_qos_profiles: str) -> None:
+        m, storage = self._mcap, self.storage
+        metadata = BytesIO()
+        for key, value in (('offered_qos_profiles', offered_qos_profiles),
+                           ('topic_type_hash', connection.digest or '')):
+            m.write_string(metadata, key)
+            m.write_string(metadata, value)
+        storage.channels.append(m.Channel(connection.id, connection.msgtype, connection.topic,
+                                          connection.ext.serialization_format,
+                                          metadata.getvalue()))
+        storage.channel_stats[connection.id] = 0
+        m.write_channel(storage.chunk.bio, storage.channels[-1], storage.schemas)
+
+    def close(self, version: int, metadata: str) -> None:
+        self._close(version, metadata.replace('ros_distro: rosbags', 'ros_distro: jazzy'))
 
 
 class BagWriter:
@@ -75,6 +113,7 @@ class BagWriter:
         self._writer = Writer(self._bagdir, version=9, storage_plugin=StoragePlugin.MCAP)
         self._writer.set_custom_data('writer', 'imu_position (rosbags)')
         self._writer.open()
+        JazzyMcap(self._writer)
         return self
 
     def close(self) -> None:

@@ -153,12 +153,12 @@ def test_sigint_to_the_whole_process_group_twice():
     """What a non-tty launch does: the group gets SIGINT (terminal, `timeout -s INT`, CI) and
     launch sends each child another one."""
     first = Proc('estimator', process_group=0)         # leads a new group
-    group = os.getpgid(first.p.pid)
-    procs = [first,
-             Proc('calibrator', '-p', 'calibration_file:=""', process_group=group),
-             Proc('driver', '-p', 'source:=file', '-p', f'log_file:={BIN_LOG}',
-                  '-p', 'loop:=true', '-r', 'imu/data_raw:=imu/data_raw', process_group=group)]
+    procs = [first]
     try:
+        group = os.getpgid(first.p.pid)
+        procs.append(Proc('calibrator', '-p', 'calibration_file:=""', process_group=group))
+        procs.append(Proc('driver', '-p', 'source:=file', '-p', f'log_file:={BIN_LOG}',
+                          '-p', 'loop:=true', process_group=group))
         first.wait_line('estimating in world frame')
         procs[1].wait_line('no calibration_file')
         procs[2].wait_line('replaying')
@@ -170,3 +170,16 @@ def test_sigint_to_the_whole_process_group_twice():
     finally:
         for proc in procs:
             proc.kill()
+
+
+def test_sigint_stops_the_one_process_pipeline_cleanly():
+    proc = Proc('pipeline', '-p', 'source:=file', '-p', f'log_file:={BIN_LOG}',
+                '-p', 'loop:=true', '-p', 'calibration_file:=""')
+    try:
+        proc.wait_line('in one process')
+        proc.wait_line('replaying')
+        time.sleep(0.5)                       # mid-replay; not a timing check
+        _assert_clean(proc, proc.stop())
+        assert 'SIGINT: stopping' in proc.text
+    finally:
+        proc.kill()

@@ -51,6 +51,7 @@ setup(
         ('share/' + PACKAGE + '/config', glob('config/*.yaml')),
         ('share/' + PACKAGE + '/config/profiles', glob('config/profiles/*.yaml')),
         ('share/' + PACKAGE + '/launch', glob('launch/*.launch.py')),
+        ('share/' + PACKAGE + '/rviz', glob('rviz/*.rviz')),
         ('share/' + PACKAGE + '/bags', glob('bags/*.md')),
     ] + [
         ('share/' + PACKAGE + '/' + d, glob(d + '/*'))
@@ -69,6 +70,7 @@ setup(
             'driver = imu_position.nodes.entry:driver',
             'calibrator = imu_position.nodes.entry:calibrator',
             'estimator = imu_position.nodes.entry:estimator',
+            'pipeline = imu_position.nodes.entry:pipeline',
             'imu-position = imu_position.cli:main',
         ],
     },

@@ -13,7 +13,7 @@ REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 # what the package consists of (setup.py installs from these); the rest of the working tree
 # (virtual environment, git data, other workspaces) stays out of the copy
 PACKAGE_ITEMS = ('package.xml', 'setup.py', 'setup.cfg', 'resource', 'imu_position', 'config',
-                 'launch', 'bags', 'README.md')
+                 'launch', 'rviz', 'bags', 'README.md')
 
 
 def _colcon():
@@ -47,7 +47,7 @@ def test_colcon_build_installs_executables_and_ament_index(tmp_path):
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     assert 'Finished <<< imu_position' in result.stdout, result.stdout[-2000:]
     install = tmp_path / 'install' / 'imu_position'
-    for exe in ('driver', 'calibrator', 'estimator', 'imu-position'):
+    for exe in ('driver', 'calibrator', 'estimator', 'pipeline', 'imu-position'):
         path = install / 'lib' / 'imu_position' / exe
         assert path.is_file() and os.access(path, os.X_OK), exe
     share = install / 'share'
@@ -55,6 +55,8 @@ def test_colcon_build_installs_executables_and_ament_index(tmp_path):
     assert (share / 'imu_position' / 'package.xml').is_file()
     assert (share / 'imu_position' / 'config' / 'driver.yaml').is_file()
     assert any(p.name.endswith('.launch.py') for p in (share / 'imu_position' / 'launch').iterdir())
+    assert (share / 'imu_position' / 'rviz' / 'imu_position.rviz').is_file()
+    assert (share / 'imu_position' / 'config' / 'pipeline.yaml').is_file()
     # the installed driver module is the package's own code, importable from the install tree
     site = list(install.glob('lib/python3*/site-packages/imu_position/nodes/driver.py'))
     assert site, 'imu_position package not installed into site-packages'

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import math
 import sys
+from math import isfinite
 import threading
 import time
 import numpy as np
@@ -47,8 +48,8 @@ from imu_position.calibration.calibration_file import (calibration_from_paramete
                                                        calibration_to_parameters, load_calibration,
                                                        save_calibration)
 from imu_position.calibration.config import CALIBRATION_PARAMETERS, CALIBRATOR_PARAMETERS
-from imu_position.calibration.magnetometer import coverage_estimate
-from imu_position.calibration.model import Calibration, CalibrationError
+from imu_position.calibration.magnetometer import Coverage, collection_coverage
+from imu_position.calibration.model import Calibration, CalibrationError, ScalarCorrection
 from imu_position.errors import InputError
 from imu_position.nodes.common import (RELIABLE_SENSOR_QOS, SENSOR_QOS, diagnostic_status,
                                        own_qos, publish_diagnostics, qos_overrides, run_node,
@@ -63,12 +64,19 @@ _CALIBRATION_KEYS = {s.name for s in CALIBRATION_PARAMETERS}
 # loaded 2-core machine); 200 rides out 0.4 s and then catches up.
 _INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200,
                         reliability=SENSOR_QOS.reliability, durability=SENSOR_QOS.durability)
-# Live coverage and the fit use at most this many magnetometer readings (evenly spread in
-# time): the fit runs in the service callback, which holds up the streams while it runs
-# (measured here: ~0.2 s for 20 000 readings, ~5 s for 200 000), and more readings than this no
-# longer change the result measurably (its scatter falls as 1/sqrt(N)).
-_COVERAGE_SAMPLE = 20000
+# Live coverage and the fit use the same at most this many magnetometer readings (evenly spread
+# in time), and the same function (calibration.magnetometer.collection_coverage, which the fit
+# gates on): the fit runs in the service callback, which holds up the streams while it runs
+# (measured here: ~0.4 s for 20 000 readings, ~5 s for 200 000), and more readings than this no
+# longer change the result measurably (its scatter falls as 1/sqrt(N)). The live figure is
+# computed in a thread of its own, so the streams keep flowing while it runs.
 _FIT_SAMPLE = 20000
+
+
+def _fit_sample(mag: np.ndarray) -> np.ndarray:
+    if len(mag) > _FIT_SAMPLE:
+        return mag[np.linspace(0, len(mag) - 1, _FIT_SAMPLE).astype(int)]
+    return mag
 
 
 def _transform_covariance(cov, matrix: np.ndarray):
@@ -131,6 +139,11 @@ class CalibratorNode(Node):
         self.nonfinite_mag = 0
         self._nonfinite_reported = 0
         self._last_fit = ('none', 'no fit in this run')
+        self._coverage_worker = None
+        self._destroying = False
+        self._fast = None
+        self._imu_out_msg = Imu()
+        self._mag_out_msg = MagneticField()
         self._load_at_startup()
 
         self._imu_pub = self.create_publisher(Imu, 'imu/calibrated/data_raw',
@@ -216,51 +229,65 @@ class CalibratorNode(Node):
         self._params = new
 
     # ------------------------------------------------------------------ streams
+    def _scalar(self) -> ScalarCorrection:
+        """The current calibration on plain floats (rebuilt when the calibration changes)."""
+        cal = self._calibration
+        fast = self._fast
+        if fast is None or fast.source is not cal:
+            fast = self._fast = ScalarCorrection(cal)
+        return fast
+
     def _on_imu(self, msg: Imu) -> None:
         self.received_imu += 1
-        gyro = np.array([msg.angular_velocity.x, msg.angular_velocity.y, msg.angular_velocity.z])
-        accel = np.array([msg.linear_acceleration.x, msg.linear_acceleration.y, msg.linear_acceleration.z])
-        finite = bool(np.isfinite(gyro).all() and np.isfinite(accel).all())
+        w_in, a_in = msg.angular_velocity, msg.linear_acceleration
+        gx, gy, gz = w_in.x, w_in.y, w_in.z
+        ax, ay, az = a_in.x, a_in.y, a_in.z
+        finite = (isfinite(gx) and isfinite(gy) and isfinite(gz) and isfinite(ax)
+                  and isfinite(ay) and isfinite(az))
         if not finite:
             self.nonfinite_imu += 1
         with self._lock:
-            cal = self._calibration
+            fast = self._scalar()
             if self._collecting and not finite:
                 self._collection.inertial_nonfinite += 1
             elif self._collecting:
                 self._collect(self._collection.inertial,
-                              np.concatenate([[self._stamp_or_now(msg.header.stamp)], gyro, accel]))
-        w = cal.correct_gyro(gyro)
-        a = cal.correct_accel(accel)
-        out = Imu()
+                              (self._stamp_or_now(msg.header.stamp), gx, gy, gz, ax, ay, az))
+        # one output message, refilled: publish() serialises at once, and in one process
+        # (the pipeline) the next stage uses it before the next sample arrives
+        out = self._imu_out_msg
         out.header = msg.header
         out.orientation = msg.orientation
         out.orientation_covariance = msg.orientation_covariance
-        out.angular_velocity.x, out.angular_velocity.y, out.angular_velocity.z = (float(v) for v in w)
+        w, a = out.angular_velocity, out.linear_acceleration
+        w.x, w.y, w.z = fast.gyro(gx, gy, gz)
         out.angular_velocity_covariance = msg.angular_velocity_covariance
-        out.linear_acceleration.x, out.linear_acceleration.y, out.linear_acceleration.z = (float(v) for v in a)
-        out.linear_acceleration_covariance = _transform_covariance(msg.linear_acceleration_covariance,
-                                                                   cal.accel_matrix)
+        a.x, a.y, a.z = fast.accel(ax, ay, az)
+        out.linear_acceleration_covariance = (
+            msg.linear_acceleration_covariance if fast.accel_identity else
+            _transform_covariance(msg.linear_acceleration_covariance, fast.source.accel_matrix))
         self._imu_pub.publish(out)
 
     def _on_mag(self, msg: MagneticField) -> None:
         self.received_mag += 1
-        m = np.array([msg.magnetic_field.x, msg.magnetic_field.y, msg.magnetic_field.z])
-        finite = bool(np.isfinite(m).all())
+        f = msg.magnetic_field
+        mx, my, mz = f.x, f.y, f.z
+        finite = isfinite(mx) and isfinite(my) and isfinite(mz)
         if not finite:
             self.nonfinite_mag += 1
         with self._lock:
-            cal = self._calibration
+            fast = self._scalar()
             if self._collecting and not finite:
                 self._collection.mag_nonfinite += 1
             elif self._collecting:
-                self._collect(self._collection.mag, m)
-        c = cal.correct_mag(m)
-        out = MagneticField()
+                self._collect(self._collection.mag, (mx, my, mz))
+        out = self._mag_out_msg
         out.header = msg.header
-        out.magnetic_field.x, out.magnetic_field.y, out.magnetic_field.z = (float(v) for v in c)
-        out.magnetic_field_covariance = _transform_covariance(msg.magnetic_field_covariance,
-                                                              cal.mag_soft_iron)
+        c = out.magnetic_field
+        c.x, c.y, c.z = fast.mag(mx, my, mz)
+        out.magnetic_field_covariance = (
+            msg.magnetic_field_covariance if fast.mag_identity else
+            _transform_covariance(msg.magnetic_field_covariance, fast.source.mag_soft_iron))
         self._mag_pub.publish(out)
 
     def _stamp_or_now(self, stamp) -> float:
@@ -278,25 +305,49 @@ class CalibratorNode(Node):
 
     # ------------------------------------------------------------------ coverage
     def coverage_so_far(self) -> float:
-        return self._coverage_detail()[0]
+        """The coverage of the readings collected so far, as ~/fit_and_save would count it."""
+        return self._coverage_now().coverage
 
-    def _coverage_detail(self) -> tuple[float, bool]:
+    def _coverage_now(self) -> Coverage:
         with self._lock:
             mag = self._collection.mag.array()
-        if len(mag) > _COVERAGE_SAMPLE:
-            mag = mag[np.linspace(0, len(mag) - 1, _COVERAGE_SAMPLE).astype(int)]
-        return coverage_estimate(mag)
+        params = self._params
+        return collection_coverage(_fit_sample(mag),
+                                   field_magnitude=params['field_magnitude'] or None,
+                                   min_points=params['min_points'])
 
     def _report_coverage(self) -> None:
         if not self._collecting:
             return
-        coverage, shape_known = self._coverage_detail()
-        self._coverage_pub.publish(Float32(data=float(coverage)))
-        need = self._params['min_coverage']
-        self.get_logger().info(
-            f'collecting: {len(self._collection.mag)} magnetometer readings, coverage {coverage:.0%} '
-            f'(need {need:.0%})' + ('' if shape_known else ', rough: the ellipsoid is not determined yet')
-            + ('' if coverage >= need and shape_known else ': keep rotating'))
+        worker = self._coverage_worker
+        if worker is not None and worker.is_alive():
+            return          # the previous figure is still being computed
+        self._coverage_worker = threading.Thread(target=self._compute_and_report_coverage,
+                                                 name='calibrator-coverage', daemon=True)
+        self._coverage_worker.start()
+
+    def _compute_and_report_coverage(self) -> None:
+        count = len(self._collection.mag)
+        result = self._coverage_now()
+        with self._lock:         # destroy_node waits for this thread: never after it
+            if not self._collecting or self._destroying:
+                return
+            self._coverage_pub.publish(Float32(data=float(result.coverage)))
+            need = self._params['min_coverage']
+            enough = result.coverage >= need and result.shape_known
+            self.get_logger().info(
+                f'collecting: {count} magnetometer readings, coverage {result.coverage:.0%} '
+                f'(need {need:.0%})'
+                + ('' if result.shape_known else f', rough: {result.problem}')
+                + ('' if enough else ': keep rotating'))
+
+    def destroy_node(self):
+        with self._lock:
+            self._destroying = True
+        worker = self._coverage_worker
+        if worker is not None and worker is not threading.current_thread():
+            worker.join(timeout=10.0)
+        return super().destroy_node()
 
     # ------------------------------------------------------------------ diagnostics
     def diagnostics_status(self) -> DiagnosticStatus:
@@ -414,8 +465,7 @@ class CalibratorNode(Node):
                                     '(is anything publishing imu/mag?); calibration unchanged')
             self.get_logger().error(response.message)
             return response
-        if len(mag) > _FIT_SAMPLE:
-            mag = mag[np.linspace(0, len(mag) - 1, _FIT_SAMPLE).astype(int)]
+        mag = _fit_sample(mag)
         rate = _sample_rate(inertial[:, 0]) if len(inertial) > 1 else 0.0
         try:
             result = fit_calibration(mag, inertial[:, 1:4], inertial[:, 4:7], rate,

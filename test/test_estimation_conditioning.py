@@ -2,14 +2,16 @@
 kernel's stationary detector, the kernel's drift correction, and paper mode on a synthetic
 profile."""
 import math
+import subprocess
+import sys
 
 import numpy as np
 import pytest
 from scipy import signal
 
 from imu_position.estimation.batch import run_batch
-from imu_position.estimation.conditioning import (LowPassDesign, deadband_array, design_lowpass,
-                                                  lowpass_array, settling_time)
+from imu_position.estimation.conditioning import (LowPassDesign, deadband_array, design_highpass,
+                                                  design_lowpass, lowpass_array, settling_time)
 from imu_position.estimation.kernel import drift, lowpass, stationary
 from imu_position.estimation.paper import detrend
 from kernel_helpers import ENGINES, kernel_fn, ring, state_record
@@ -55,6 +57,29 @@ def test_lowpass_gain_at_dc_cutoff_and_above():
     assert design_lowpass(0.0, 512.0, 2) is None                      # 0 = off
     assert design_lowpass(300.0, 512.0, 2) is None                    # above Nyquist: off
     assert 0.5 < settling_time(1.0, 2, 512.0) < 1.5
+
+
+@pytest.mark.parametrize('order', range(1, 9))
+def test_design_equals_scipy_butter_to_rounding(order):
+    """The closed-form design is scipy's filter, with scipy's section layout (gain first, pole
+    pair nearest the unit circle last, an odd order's spare zero where scipy pairs it)."""
+    for rate in (3.3, 20.0, 100.0, 512.0, 1000.0):
+        for cutoff in np.geomspace(0.01, 0.449 * rate, 25):
+            ours = design_lowpass(cutoff, rate, order)
+            ref = signal.butter(order, cutoff, fs=rate, output='sos')
+            assert np.array_equal(ours == 0, ref == 0)
+            assert np.allclose(ours, ref, rtol=1e-12, atol=0), (order, rate, cutoff)
+            if order == 2:
+                ref = signal.butter(2, cutoff, btype='high', fs=rate, output='sos')
+                assert np.allclose(design_highpass(cutoff, rate), ref, rtol=1e-12, atol=0)
+
+
+def test_estimator_start_does_not_import_scipy_signal():
+    """scipy.signal costs about a second to import: the live start keeps it out."""
+    code = ('import sys, imu_position.nodes.estimator, imu_position.nodes.pipeline; '
+            'print(sorted(m for m in sys.modules if m.startswith("scipy.signal")))')
+    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == '[]'
 
 
 @pytest.mark.parametrize('engine', ENGINES)

@@ -19,7 +19,6 @@ from dataclasses import dataclass
 from typing import Optional
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from imu_position.calibration.model import CalibrationError
 
@@ -356,6 +355,7 @@ def _refine(x: np.ndarray, centre: np.ndarray, shape: np.ndarray):
     theta0 = np.concatenate([centre, root[_UPPER]])
     try:
         # Bounded effort: a fit that needs more is ill-determined and the checks refuse it.
+        from scipy.optimize import least_squares   # 0.8 s to import: only when fitting
         sol = least_squares(residual, theta0, jac=jacobian, method='lm', max_nfev=200)
         theta, jac = sol.x, sol.jac
         if not np.isfinite(theta).all():

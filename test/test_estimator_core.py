@@ -7,7 +7,7 @@ import pytest
 
 from imu_position.estimation.results import SegmentCorrection
 from imu_position.estimator.outputs import PositionCovariance, apply_correction
-from imu_position.estimator.stream import MagnetometerPairing, StampGate
+from imu_position.estimator.stream import MagnetometerPairing, SlidingMinimum, StampGate
 
 MS = 1_000_000
 
@@ -24,6 +24,18 @@ def test_stamp_gate_drops_repeats_and_late_stamps_and_counts_missed_samples():
     gate.reset()
     assert gate.last_ns is None and not gate.stale(5 * MS, realign_gap_s=1.0)
     assert gate.dropped == 2              # the counts outlive a reset
+
+
+def test_sliding_minimum_equals_min_of_the_last_window_values():
+    rng = np.random.default_rng(3)
+    values = rng.integers(0, 50, 3000)
+    window = SlidingMinimum(64)
+    assert window.minimum() == 0                   # empty
+    for i, v in enumerate(values):
+        window.append(int(v))
+        assert window.minimum() == values[max(0, i - 63):i + 1].min()
+    window.clear()
+    assert window.minimum(empty=-1) == -1
 
 
 def test_magnetometer_reading_waits_for_its_own_sample_and_goes_once():

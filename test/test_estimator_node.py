@@ -296,6 +296,26 @@ def test_known_linear_move_ends_near_truth_and_path_is_corrected(rclpy_context):
         assert position_of(path.poses[-1].pose)[0] == pytest.approx(distance, rel=0.03)
 
 
+def test_path_waits_for_a_subscriber_and_a_late_one_gets_the_corrected_path(rclpy_context):
+    """Nobody subscribes to path while the move is corrected (serialising a long path costs
+    milliseconds: it is not sent); a subscriber that comes later still gets the corrected
+    path, latched, from the path timer, with path_publish_period 0 as well."""
+    log, distance = linear_move_log(noise=0.005)
+    with Rig(rclpy_context, {'path_stride': 1, 'path_publish_period': 0.0,
+                             'motion_profile': 'rail'}) as rig:
+        rig.peer.destroy_subscription(rig.path.sub)
+        assert wait_for(lambda: rig.node._path_out.get_subscription_count() == 0, timeout=10)
+        rig.feed(log, accel_var=0.005 ** 2)
+        assert rig.node.counters['corrections_applied'] == 1
+        late = Collector(rig.peer, Path, 'path', LATCHED_QOS)
+        assert late.wait_count(1, timeout=10), 'the late subscriber got no path'
+        path = late.messages[-1]
+        assert len(path.poses) > 0.3 * len(log)
+        assert position_of(path.poses[-1].pose)[0] == pytest.approx(distance, rel=0.03)
+        stamps = [stamp_ns(p) for p in path.poses]
+        assert stamps == sorted(set(stamps)), 'path entries must keep their own stamps'
+
+
 def test_odom_is_continuous_and_pose_takes_the_correction(rclpy_context):
     """REP 105: a correction at the end of a move jumps pose (map) but never odom; pose − odom
     is the corrections' sum, constant between corrections."""

@@ -14,6 +14,7 @@ import yaml
 rclpy = pytest.importorskip('rclpy')
 
 from geometry_msgs.msg import PoseStamped  # noqa: E402
+from nav_msgs.msg import Path  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 from sensor_msgs.msg import Imu  # noqa: E402
@@ -127,7 +128,8 @@ def test_pipeline_publishes_every_pose_of_a_shipped_log_as_run_batch(rclpy_conte
     batch = _reference(log)
     got, out = _run_pipeline(rclpy_context, topics=(('pose', PoseStamped),
                                                     ('imu/data_raw', Imu),
-                                                    ('imu/calibrated/data_raw', Imu)),
+                                                    ('imu/calibrated/data_raw', Imu),
+                                                    ('path', Path)),
                              expected=len(log))
     assert 'replay finished: 6592 inertial samples published' in out
     poses = got['pose']
@@ -141,6 +143,11 @@ def test_pipeline_publishes_every_pose_of_a_shipped_log_as_run_batch(rclpy_conte
     quat = np.array([(p.pose.orientation.w, p.pose.orientation.x, p.pose.orientation.y,
                       p.pose.orientation.z) for p in poses])
     np.testing.assert_allclose(np.abs(np.sum(quat * batch.orientation, axis=1)), 1.0, atol=1e-9)
+    # the path keeps every path_stride-th pose with its own stamp (the driver refills one
+    # stamp per sample in process: the estimator copies the ones it keeps)
+    assert got['path'], 'no path published'
+    kept = [p.header.stamp.sec * 10**9 + p.header.stamp.nanosec for p in got['path'][-1].poses]
+    assert len(kept) > 10 and np.all(np.diff(kept) > 0) and set(kept) <= set(stamps.tolist())
     # samples passed in process: nothing on the intermediate topics
     assert got['imu/data_raw'] == [] and got['imu/calibrated/data_raw'] == []
 

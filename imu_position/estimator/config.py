@@ -56,7 +56,9 @@ NODE_PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec(
         'path_publish_period', 1.0,
         'Seconds between routine republications of the path; it is also republished at once '
-        'whenever a motion segment is corrected. 0 = only on corrections.',
+        'whenever a motion segment is corrected. 0 = only on corrections. Sent only while '
+        'something subscribes (a long path takes milliseconds to serialise); a subscriber '
+        'that comes later gets it within this period (1 s with 0).',
         min=0.0, max=3600.0),
     ParameterSpec(
         'constant_dt', 0.0,

@@ -25,7 +25,7 @@ Publishes:
   path           nav_msgs/Path       corrected history in map_frame_id (bounded, every
                                      path_stride-th estimate), latched; republished at once
                                      when a motion segment is corrected, and every
-                                     path_publish_period seconds
+                                     path_publish_period seconds, while subscribed
   stationary     std_msgs/Bool       latched, published when the state changes
   /diagnostics   diagnostic_msgs/DiagnosticArray
   /tf            only if publish_tf and tf2_ros is importable: world_frame_id -> child
@@ -53,6 +53,7 @@ from typing import Optional
 
 import numpy as np
 import rclpy
+from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped, TransformStamped
 from nav_msgs.msg import Odometry, Path
@@ -95,6 +96,7 @@ _DIAGNOSTIC_LEVELS = {OK: DiagnosticStatus.OK, WARN: DiagnosticStatus.WARN,
 # Node counters of refused or missing input: diagnostics WARN when one grows.
 _NODE_REJECTIONS = ('mag_rejected_nonfinite', 'stale_stamps_dropped', 'input_samples_missed',
                     'time_jumps', 'input_frame_ids_refused')
+PATH_WATCH_PERIOD = 1.0    # s: path_publish_period 0 still serves a late path subscriber
 OUTPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                         reliability=ReliabilityPolicy.RELIABLE)
 
@@ -139,6 +141,7 @@ class EstimatorNode(Node):
         self._since_path_sample = 0
         self._stationary: Optional[bool] = None
         self._last_estimate = None
+        self._path_unsent = False
         self._last_input_arrival: Optional[float] = None
         self._rate_window_start = time.monotonic()
         self._rate_window_count = 0
@@ -247,8 +250,10 @@ class EstimatorNode(Node):
                 self.destroy_timer(timer)
         self._diag_timer = self.create_timer(self._values['diagnostics_period'],
                                              self._publish_diagnostics)
+        # routine republication; with period 0 the timer only catches a first subscriber up
         period = self._values['path_publish_period']
-        self._path_timer = self.create_timer(period, self._publish_path) if period > 0 else None
+        self._path_timer = self.create_timer(period if period > 0 else PATH_WATCH_PERIOD,
+                                             self._on_path_timer)
 
     # ------------------------------------------------------------------ inputs
     def _on_mag(self, msg: MagneticField) -> None:
@@ -334,14 +339,15 @@ class EstimatorNode(Node):
     def _publish_estimate(self, msg: Imu, e, stamp) -> None:
         world = self._values['world_frame_id']
         child = self._child_frame()
-        qw, qx, qy, qz = (float(v) for v in e.orientation)
-        px, py, pz = (float(v) for v in e.position)          # corrected (map)
-        orientation_cov = np.asarray(e.orientation_covariance, dtype=float).reshape(9)
+        qw, qx, qy, qz = e.orientation.tolist()
+        px, py, pz = e.position.tolist()                     # corrected (map)
+        orientation_cov = None
 
         # A topic nobody subscribes to costs nothing: serialising a message is most of
         # the node's time per sample. The messages' fixed-size arrays are numpy arrays:
         # fill them in place.
         if self._imu_out.get_subscription_count():
+            orientation_cov = e.orientation_covariance.reshape(9)
             imu = self._imu_msg
             imu.header.stamp = stamp
             imu.header.frame_id = msg.header.frame_id or child
@@ -354,18 +360,24 @@ class EstimatorNode(Node):
             imu.linear_acceleration_covariance[:] = msg.linear_acceleration_covariance
             self._imu_out.publish(imu)
 
+        # pose's orientation is odom's and the TF's too
+        send_pose = self._pose_out.get_subscription_count()
+        send_odom = self._odom_out.get_subscription_count()
         pose = self._pose_msg
-        pose.header.stamp = stamp
-        pose.header.frame_id = self._values['map_frame_id']
-        p = pose.pose.position
-        p.x, p.y, p.z = px, py, pz
-        o = pose.pose.orientation
-        o.w, o.x, o.y, o.z = qw, qx, qy, qz
-        if self._pose_out.get_subscription_count():
+        if send_pose or send_odom or self._tf_broadcaster is not None:
+            o = pose.pose.orientation
+            o.w, o.x, o.y, o.z = qw, qx, qy, qz
+        if send_pose:
+            pose.header.stamp = stamp
+            pose.header.frame_id = self._values['map_frame_id']
+            p = pose.pose.position
+            p.x, p.y, p.z = px, py, pz
             self._pose_out.publish(pose)
 
         self._covariance.grow(e.t, e.stationary, msg.linear_acceleration_covariance)
-        if self._odom_out.get_subscription_count():
+        if send_odom:
+            if orientation_cov is None:
+                orientation_cov = e.orientation_covariance.reshape(9)
             self._publish_odom(msg, e, stamp, world, child, pose, orientation_cov)
         self._publish_tf_and_path(e, stamp, world, child, pose, px, py, pz, qw, qx, qy, qz)
 
@@ -420,7 +432,8 @@ class EstimatorNode(Node):
         if self._since_path_sample >= self._values['path_stride'] or not self._path:
             self._since_path_sample = 0
             entry = PoseStamped()
-            entry.header.stamp = stamp
+            # a copy: the stamp given may be a message its sender refills (one process)
+            entry.header.stamp = Time(sec=stamp.sec, nanosec=stamp.nanosec)
             entry.header.frame_id = self._values['map_frame_id']
             ep = entry.pose.position
             ep.x, ep.y, ep.z = px, py, pz
@@ -436,7 +449,18 @@ class EstimatorNode(Node):
         if apply_correction(self._path, correction, _set_pose_position):
             self.counters['corrections_applied'] += 1
 
+    def _on_path_timer(self) -> None:
+        if self._values['path_publish_period'] > 0 or self._path_unsent:
+            self._publish_path()
+
     def _publish_path(self) -> None:
+        """Publish the kept path, latched, if anyone subscribes. A long path costs milliseconds
+        to serialise: with nobody subscribed it is marked unsent instead, and the path timer
+        sends it once a subscriber appears."""
+        if not self._path_out.get_subscription_count():
+            self._path_unsent = True
+            return
+        self._path_unsent = False
         with self._lock:
             path = Path()
             path.header.frame_id = self._values['map_frame_id']

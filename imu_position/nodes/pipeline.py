@@ -27,7 +27,6 @@ import sys
 from rclpy.exceptions import NameValidationException, ParameterException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from std_msgs.msg import Header
 
 from imu_position.errors import InputError
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
@@ -52,17 +51,6 @@ def _hidden_inputs(node_name: str) -> list:
             '-r', f'imu/mag:=_{NODE_NAME}/{node_name}/mag_in']
 
 
-def _own_header(msg):
-    """Give msg a header of its own: the driver refills one message (and stamp) per sample,
-    which over DDS every subscriber gets a copy of, but in process the estimator would keep a
-    reference to (path entries)."""
-    h = msg.header
-    own = Header(frame_id=h.frame_id)
-    own.stamp.sec, own.stamp.nanosec = h.stamp.sec, h.stamp.nanosec
-    msg.header = own
-    return msg
-
-
 class PipelineNode(Node):
     """The `pipeline` node: the pipeline's own parameters, and the wiring of the stages."""
 
@@ -73,11 +61,9 @@ class PipelineNode(Node):
         self.decimator = EveryNth(self._values['output_every'])
         dds = self._values['intermediate_topics']
 
-        def to_estimator_imu(msg):
-            estimator._on_imu(_own_header(msg))
-
-        # calibrator -> estimator
-        calibrator._imu_pub = InProcessLink([to_estimator_imu],
+        # calibrator -> estimator (the estimator copies the stamps it keeps: the driver refills
+        # one message, and one stamp, per sample)
+        calibrator._imu_pub = InProcessLink([estimator._on_imu],
                                             calibrator._imu_pub if dds else None)
         calibrator._mag_pub = InProcessLink([estimator._on_mag],
                                             calibrator._mag_pub if dds else None)

@@ -111,6 +111,9 @@ class EveryNthPublisher:
             if self.on_send is not None:
                 self.on_send()
 
+    def get_subscription_count(self) -> int:      # asked per estimate: no __getattr__ detour
+        return self.inner.get_subscription_count()
+
     def __getattr__(self, name):
         return getattr(self.inner, name)
 

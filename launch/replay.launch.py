@@ -7,7 +7,11 @@ The player is `ros2 bag play` when the bag verb itself is installed (ros2cli wit
 rosbag2_py: a full Jazzy install), else `imu-position play` from this package (no rosbag2
 needed); use_ros2_bag:=false forces the latter. A `ros2` command without the bag verb (ros2cli
 alone) is not enough: its player would die with "invalid choice: 'bag'". The bags hold
-imu/data_raw and imu/mag, which the estimator subscribes to. profile is the estimator's
+imu/data_raw and imu/mag, which the estimator subscribes to. Either player starts only when
+the estimator is ready, so the start of the bag is not lost to its start-up: `imu-position
+play` waits for the subscribers itself; `ros2 bag play` is started when the estimator logs that
+it is estimating (its subscriptions exist from then on). Either starts anyway after
+player_wait_timeout seconds. profile is the estimator's
 motion_profile (the shipped bench bag fits rail); rviz:=true starts rviz2 with
 rviz/imu_position.rviz when rviz2 is installed (one warning otherwise).
 """
@@ -15,7 +19,9 @@ import importlib.util
 import shutil
 
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, ExecuteProcess, LogInfo, OpaqueFunction
+from launch.actions import (DeclareLaunchArgument, ExecuteProcess, LogInfo, OpaqueFunction,
+                            RegisterEventHandler, TimerAction)
+from launch.event_handlers import OnProcessIO
 from launch.conditions import IfCondition, UnlessCondition
 from launch.substitutions import LaunchConfiguration, PathJoinSubstitution
 from launch_ros.actions import Node
@@ -23,6 +29,7 @@ from launch_ros.substitutions import ExecutableInPackage, FindPackageShare
 
 PACKAGE = 'imu_position'
 TRUE = ('true', '1', 'yes', 'on')
+READY_LINE = 'estimating in world frame'    # the estimator's log line once it subscribes
 
 
 def ros2_bag_available() -> bool:
@@ -35,6 +42,22 @@ def ros2_bag_available() -> bool:
                    for name in ('ros2bag', 'rosbag2_py'))
     except (ImportError, ValueError):
         return False
+
+
+def start_once_when_ready(player, ready_line: str = READY_LINE):
+    """An event callback that returns [player] the first time it sees ready_line in a
+    process's output (an OnProcessIO event), or when called without an event (the timeout);
+    None on every other call, so the player starts once."""
+    started = []
+
+    def start(event=None):
+        if started:
+            return None
+        if event is not None and ready_line not in event.text.decode('utf-8', 'replace'):
+            return None
+        started.append(True)
+        return [player]
+    return start
 
 
 def _rviz(context):
@@ -56,6 +79,7 @@ def _rviz(context):
 def generate_launch_description():
     bag = LaunchConfiguration('bag')
     rate = LaunchConfiguration('rate')
+    wait = LaunchConfiguration('player_wait_timeout')
     arguments = [
         DeclareLaunchArgument('bag', default_value=PathJoinSubstitution(
             [FindPackageShare(PACKAGE), 'bags', 'paper_bench']),
@@ -75,6 +99,10 @@ def generate_launch_description():
         DeclareLaunchArgument('rviz', default_value='false', choices=['true', 'false'],
                               description='start rviz2 with rviz/imu_position.rviz (when rviz2 '
                                           'is installed)'),
+        DeclareLaunchArgument('player_wait_timeout', default_value='120.0',
+                              description='seconds either player waits for the estimator '
+                                          'before it starts anyway (a first start may compile '
+                                          'its kernel: minutes)'),
     ]
     estimator = Node(package=PACKAGE, executable='estimator', name='estimator', output='screen',
                      parameters=[{'motion_profile': LaunchConfiguration('profile')},
@@ -85,7 +113,15 @@ def generate_launch_description():
         output='screen', condition=IfCondition(LaunchConfiguration('use_ros2_bag')))
     our_player = ExecuteProcess(
         cmd=[ExecutableInPackage('imu-position', PACKAGE), 'play', bag, '--rate', rate,
-             '--topics', '/imu/data_raw', '/imu/mag', '--wait-for-subscribers', '10'],
+             '--topics', '/imu/data_raw', '/imu/mag', '--wait-for-subscribers', wait],
         output='screen', condition=UnlessCondition(LaunchConfiguration('use_ros2_bag')))
+    # ros2 bag play cannot wait for subscribers: start it when the estimator is ready
+    start_ros2_bag = start_once_when_ready(ros2_bag)
+    wait_for_estimator = [
+        RegisterEventHandler(OnProcessIO(target_action=estimator, on_stdout=start_ros2_bag,
+                                         on_stderr=start_ros2_bag)),
+        TimerAction(period=wait,
+                    actions=[OpaqueFunction(function=lambda context: start_ros2_bag() or [])]),
+    ]
     return LaunchDescription(arguments + [estimator, OpaqueFunction(function=_rviz),
-                                          ros2_bag, our_player])
+                                          *wait_for_estimator, our_player])

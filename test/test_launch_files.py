@@ -258,13 +258,13 @@ def test_replay_uses_ros2_bag_only_when_the_bag_verb_exists(tmp_path, monkeypatc
 def test_replay_player_command_is_accepted_by_imu_position_play():
     tree = parse(REPLAY)
     args = declared_arguments(tree)
-    assert {'bag', 'rate', 'use_ros2_bag', 'estimator_params'} <= set(args)
+    assert {'bag', 'rate', 'use_ros2_bag', 'estimator_params', 'player_wait_timeout'} <= set(args)
     processes = calls(tree, 'ExecuteProcess')
     assert len(processes) == 2
     conditions = {kwarg(p, 'condition').func.id for p in processes}
     assert conditions == {'IfCondition', 'UnlessCondition'}    # exactly one player runs
     ours = [p for p in processes if isinstance(kwarg(p, 'cmd').elts[0], ast.Call)][0]
-    sample = {'bag': os.path.join(REPO, 'bags', 'paper_bench'), 'rate': '1.0'}
+    sample = {'bag': os.path.join(REPO, 'bags', 'paper_bench'), 'rate': '1.0', 'wait': '120.0'}
     argv = []
     for element in kwarg(ours, 'cmd').elts[1:]:
         argv.append(const(element) if isinstance(element, ast.Constant)
@@ -273,6 +273,42 @@ def test_replay_player_command_is_accepted_by_imu_position_play():
     assert parsed.command == 'play' and parsed.topics == ['/imu/data_raw', '/imu/mag']
     ros2 = [p for p in processes if p is not ours][0]
     assert [const(e) for e in kwarg(ros2, 'cmd').elts[:3]] == ['ros2', 'bag', 'play']
+
+
+class _ProcessIO:
+    """What OnProcessIO hands its callbacks: the text of a process's output, as bytes."""
+
+    def __init__(self, text: str):
+        self.text = text.encode()
+
+
+def test_ros2_bag_play_starts_once_when_the_estimator_is_ready():
+    tree = parse(REPLAY)
+    func = [n for n in tree.body if isinstance(n, ast.FunctionDef)
+            and n.name == 'start_once_when_ready'][0]
+    ready = [n for n in tree.body if isinstance(n, ast.Assign)
+             and getattr(n.targets[0], 'id', None) == 'READY_LINE'][0]
+    namespace = {}
+    exec(ast.unparse(ready) + '\n' + ast.unparse(func), namespace)
+    # the line the estimator really logs once its subscriptions exist
+    with open(os.path.join(REPO, 'imu_position', 'nodes', 'estimator.py'), encoding='utf-8') as f:
+        assert f'"{namespace["READY_LINE"]} ' in f.read().replace("f\"", '"')
+    player = object()
+    start = namespace['start_once_when_ready'](player)
+    assert start(_ProcessIO('[INFO] [estimator]: loading the compiled estimator kernel')) is None
+    assert start(_ProcessIO("[INFO] [estimator]: estimating in world frame 'odom' (...)")) == [player]
+    assert start(_ProcessIO("[INFO] [estimator]: estimating in world frame 'odom'")) is None
+    assert start() is None                      # the timeout after the start: nothing more
+    late = namespace['start_once_when_ready'](player)
+    assert late() == [player] and late(_ProcessIO('estimating in world frame')) is None
+    # wired: both output streams of the estimator, and the timeout, reach the same callback;
+    # the ros2 bag player is started by them only (not listed in the description itself)
+    assert len(calls(tree, 'OnProcessIO')) == 1
+    io = calls(tree, 'OnProcessIO')[0]
+    assert {ast.unparse(kwarg(io, k)) for k in ('on_stdout', 'on_stderr')} == {'start_ros2_bag'}
+    assert ast.unparse(kwarg(io, 'target_action')) == 'estimator'
+    description = calls(tree, 'LaunchDescription')[0]
+    assert 'ros2_bag' not in {getattr(e, 'id', None) for e in ast.walk(description)}
 
 
 @pytest.mark.skipif(importlib.util.find_spec('launch_ros') is None,

@@ -56,8 +56,8 @@ driver:
     max_fast_rate: 0.0
     # replay: samples sent per timer tick when due (the tick period grows with it). 1: one
     # per executor cycle, which a subscriber on the same executor needs; the one-process
-    # pipeline, which hands samples over in process, uses 8 unless given (an eighth of the
-    # ticks: less CPU, up to 8 samples later) ([1, 1000])
+    # pipeline, which hands samples over in process, uses 2 * max(4, output_every) unless
+    # given (a tick per published estimate: less CPU) ([1, 1000])
     samples_per_tick: 1
     # replay: start again at start_offset after the end; stamps keep increasing
     loop: false

@@ -14,7 +14,7 @@ import yaml
 rclpy = pytest.importorskip('rclpy')
 
 from geometry_msgs.msg import PoseStamped  # noqa: E402
-from nav_msgs.msg import Path  # noqa: E402
+from nav_msgs.msg import Odometry, Path  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 from sensor_msgs.msg import Imu  # noqa: E402
@@ -158,13 +158,60 @@ def test_output_every_and_intermediate_topics(rclpy_context):
     n = 8
     got, _ = _run_pipeline(rclpy_context, '-p', f'output_every:={n}',
                            '-p', 'intermediate_topics:=true',
-                           topics=(('pose', PoseStamped), ('imu/calibrated/data_raw', Imu)),
+                           topics=(('pose', PoseStamped), ('imu/calibrated/data_raw', Imu),
+                                   ('odom', Odometry), ('imu/data', Imu)),
                            expected=math.ceil(len(log) / n))
     poses = got['pose']
     assert len(poses) == math.ceil(len(log) / n)
+    # odom and imu/data carry the same estimates as pose, and only those
+    wait_for(lambda: len(got['odom']) >= len(poses) and len(got['imu/data']) >= len(poses),
+             timeout=10)
+    stamps = [(p.header.stamp.sec, p.header.stamp.nanosec) for p in poses]
+    for topic in ('odom', 'imu/data'):
+        assert [(m.header.stamp.sec, m.header.stamp.nanosec) for m in got[topic]] == stamps
     position = np.array([(p.pose.position.x, p.pose.position.y, p.pose.position.z)
                          for p in poses])
     np.testing.assert_allclose(position, batch.position[::n], atol=1e-9)
     # asked for, the calibrator's output is on DDS too (the subscriber matched before the
     # replay began, since the replay waited for the pose subscription of the same node)
     assert len(got['imu/calibrated/data_raw']) > 0
+
+
+def test_replay_ticks_follow_output_every_unless_samples_per_tick_is_given(rclpy_context):
+    """One replay tick per published estimate: samples_per_tick is 2 * output_every (the
+    driver ticks every samples_per_tick / 2 samples), at least 8, also after a change of
+    output_every at run time; a samples_per_tick given by the user stays."""
+    from rclpy.parameter import Parameter
+    from imu_position.nodes.pipeline import make_nodes
+
+    def started(**given):
+        overrides = [Parameter('source', value='file'), Parameter('log_file', value=BIN_LOG),
+                     Parameter('calibration_file', value='')]
+        overrides += [Parameter(k, value=v) for k, v in given.items()]
+        return make_nodes(context=rclpy_context, parameter_overrides=overrides)
+
+    def ticks(driver):
+        return (driver.get_parameter('samples_per_tick').value,
+                driver._replay_timer.timer_period_ns)
+
+    nodes = started(output_every=10)
+    try:
+        pipeline, driver = nodes[0], nodes[3]
+        rate = driver._log.sample_rate
+        assert ticks(driver) == (20, round(10 / rate * 1e9))
+        assert pipeline.set_parameters([Parameter('output_every', value=50)])[0].successful
+        assert ticks(driver) == (100, round(50 / rate * 1e9))
+        assert pipeline.set_parameters([Parameter('output_every', value=1)])[0].successful
+        assert ticks(driver) == (8, round(4 / rate * 1e9))
+    finally:
+        for node in nodes:
+            node.destroy_node()
+    nodes = started(output_every=10, samples_per_tick=3)
+    try:
+        pipeline, driver = nodes[0], nodes[3]
+        assert ticks(driver)[0] == 3
+        assert pipeline.set_parameters([Parameter('output_every', value=40)])[0].successful
+        assert ticks(driver)[0] == 3
+    finally:
+        for node in nodes:
+            node.destroy_node()

@@ -97,8 +97,8 @@ DRIVER_PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec('samples_per_tick', 1, 'replay: samples sent per timer tick when due (the '
                   'tick period grows with it). 1: one per executor cycle, which a subscriber '
                   'on the same executor needs; the one-process pipeline, which hands samples '
-                  'over in process, uses 8 unless given (an eighth of the ticks: less CPU, '
-                  'up to 8 samples later)', min=1, max=1000),
+                  'over in process, uses 2 * max(4, output_every) unless given (a tick per '
+                  'published estimate: less CPU)', min=1, max=1000),
     ParameterSpec('loop', False, 'replay: start again at start_offset after the end; stamps '
                   'keep increasing'),
     ParameterSpec('start_offset', 0.0, 'replay: skip this many seconds of the log',

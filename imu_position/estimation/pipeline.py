@@ -326,6 +326,16 @@ class PositionPipeline:
         else:
             gx, gy, gz, ax, ay, az, finite = checked_inputs(t, gyro, accel)
         m = _NO_MAG if mag is None else mag_arguments(mag, finite)
+        return self._update(t, gx, gy, gz, ax, ay, az, m)
+
+    def update_floats(self, t: float, gx: float, gy: float, gz: float, ax: float, ay: float,
+                      az: float, mag=None) -> Optional[Estimate]:
+        """update() of a sample given as floats (a ROS message's fields; the kernel checks
+        that they are finite); mag None or (3,): the same result, without the sample's arrays."""
+        return self._update(t, gx, gy, gz, ax, ay, az,
+                            _NO_MAG if mag is None else mag_arguments(mag, True))
+
+    def _update(self, t, gx, gy, gz, ax, ay, az, m) -> Optional[Estimate]:
         update_one, arg = self._update_one, self._arg
         code = update_one(arg, self._B, t, gx, gy, gz, ax, ay, az, *m)
         correction = None

@@ -4,7 +4,8 @@ PIPELINE_PARAMETERS are the parameters of its `pipeline` node (the driver, calib
 estimator nodes in the same process keep their own); config/pipeline.yaml mirrors them.
 InProcessLink hands a message to the next stage's callbacks directly, publishing it on DDS
 too only when asked (intermediate topics) and someone subscribes. EveryNth decides, once per
-estimate, whether its outputs are published (output_every).
+estimate, whether its outputs are published (output_every; the estimator node asks it before
+it fills them).
 """
 from __future__ import annotations
 
@@ -92,24 +93,17 @@ class EveryNth:
         return self._keep
 
 
-class EveryNthPublisher:
-    """A publisher (or TF broadcaster: method `sendTransform`) that passes on only the messages
-    `decide` keeps, keyed by header stamp."""
+class NotifyingPublisher:
+    """A publisher that calls on_send() after each publish (the pipeline's latency figure)."""
 
-    def __init__(self, inner, decide: EveryNth, method: str = 'publish',
-                 on_send: Optional[Callable[[], None]] = None):
+    def __init__(self, inner, on_send: Callable[[], None]):
         self.inner = inner
-        self.decide = decide
+        self._publish = inner.publish
         self.on_send = on_send
-        self._send = getattr(inner, method)
-        setattr(self, method, self._filtered)
 
-    def _filtered(self, msg) -> None:
-        stamp = msg.header.stamp
-        if self.decide.keep((stamp.sec, stamp.nanosec)):
-            self._send(msg)
-            if self.on_send is not None:
-                self.on_send()
+    def publish(self, msg) -> None:
+        self._publish(msg)
+        self.on_send()
 
     def get_subscription_count(self) -> int:      # asked per estimate: no __getattr__ detour
         return self.inner.get_subscription_count()

@@ -212,7 +212,9 @@ class DriverNode(Node):
         return stamp
 
     def _publish_orientation(self, q, stamp_ns: int) -> None:
-        if not self._values['publish_device_orientation']:
+        # nobody takes it (as in the one-process pipeline, unless asked): nothing to fill
+        if not self._values['publish_device_orientation'] or \
+                not self.orientation_pub.get_subscription_count():
             return
         if self._values['world_frame'] != 'enu':
             from imu_position.driver.ximu3_live import to_world_frame

@@ -64,7 +64,6 @@ from sensor_msgs.msg import Imu, MagneticField
 from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 
-from imu_position.data import ImuSample
 from imu_position.estimation.config import ESTIMATOR_PARAMETERS, cross_check
 from imu_position.estimation.pipeline import PositionPipeline
 from imu_position.frames import FrameIdCheck
@@ -163,6 +162,9 @@ class EstimatorNode(Node):
         self._tf_broadcaster = None
         self._tf_warned = False
         self._configure_tf()
+        # whether an estimate's imu/data, pose, odom and TF are published, given its stamp
+        # (sec, nanosec): the one-process pipeline's output_every; None: every estimate
+        self.output_filter = None
 
         # Reused messages: publish() serialises at once, so refilling one object is safe
         # and saves several allocations per sample.
@@ -288,10 +290,9 @@ class EstimatorNode(Node):
                 out_stamp = self.get_clock().now().to_msg()
             else:
                 out_stamp = stamp
-            sample = ImuSample(t, np.array((w.x, w.y, w.z), dtype=float),
-                               np.array((a.x, a.y, a.z), dtype=float), self._mag.take(stamp_ns))
+            mag = self._mag.take(stamp_ns)
             self.counters['mag_attached'] = self._mag.attached
-            estimate = self._pipeline.update(sample)
+            estimate = self._pipeline.update_floats(t, w.x, w.y, w.z, a.x, a.y, a.z, mag)
             if estimate is None:
                 self.counters['not_estimated'] += 1
                 return
@@ -341,12 +342,16 @@ class EstimatorNode(Node):
         child = self._child_frame()
         qw, qx, qy, qz = e.orientation.tolist()
         px, py, pz = e.position.tolist()                     # corrected (map)
+        # imu/data, pose, odom and TF of this estimate: unless the one-process pipeline
+        # publishes only every n-th (output_every), and then nothing is filled for the others
+        gate = self.output_filter
+        sent = gate is None or gate((stamp.sec, stamp.nanosec))
         orientation_cov = None
 
         # A topic nobody subscribes to costs nothing: serialising a message is most of
         # the node's time per sample. The messages' fixed-size arrays are numpy arrays:
         # fill them in place.
-        if self._imu_out.get_subscription_count():
+        if sent and self._imu_out.get_subscription_count():
             orientation_cov = e.orientation_covariance.reshape(9)
             imu = self._imu_msg
             imu.header.stamp = stamp
@@ -361,10 +366,11 @@ class EstimatorNode(Node):
             self._imu_out.publish(imu)
 
         # pose's orientation is odom's and the TF's too
-        send_pose = self._pose_out.get_subscription_count()
-        send_odom = self._odom_out.get_subscription_count()
+        send_pose = sent and self._pose_out.get_subscription_count()
+        send_odom = sent and self._odom_out.get_subscription_count()
+        send_tf = sent and self._tf_broadcaster is not None
         pose = self._pose_msg
-        if send_pose or send_odom or self._tf_broadcaster is not None:
+        if send_pose or send_odom or send_tf:
             o = pose.pose.orientation
             o.w, o.x, o.y, o.z = qw, qx, qy, qz
         if send_pose:
@@ -379,7 +385,9 @@ class EstimatorNode(Node):
             if orientation_cov is None:
                 orientation_cov = e.orientation_covariance.reshape(9)
             self._publish_odom(msg, e, stamp, world, child, pose, orientation_cov)
-        self._publish_tf_and_path(e, stamp, world, child, pose, px, py, pz, qw, qx, qy, qz)
+        if send_tf:
+            self._publish_tf(e, stamp, world, child, pose, px, py, pz)
+        self._publish_path_and_state(e, stamp, px, py, pz, qw, qx, qy, qz)
 
     def _publish_odom(self, msg: Imu, e, stamp, world, child, pose, orientation_cov) -> None:
         odom = self._odom_msg
@@ -403,26 +411,25 @@ class EstimatorNode(Node):
         twist_cov[_ROTATION_BLOCK] = msg.angular_velocity_covariance
         self._odom_out.publish(odom)
 
-    def _publish_tf_and_path(self, e, stamp, world, child, pose, px, py, pz, qw, qx, qy, qz
-                             ) -> None:
-        if self._tf_broadcaster is not None:
-            # REP 105: odom -> sensor continuous, map -> odom the corrections' jumps
-            jx, jy, jz = (0.0, 0.0, 0.0) if e.jumps is None else (float(v) for v in e.jumps)
-            tf = self._tf_msg
-            tf.header.stamp = stamp
-            tf.header.frame_id = world
-            tf.child_frame_id = child
-            tr = tf.transform.translation
-            tr.x, tr.y, tr.z = px - jx, py - jy, pz - jz
-            tf.transform.rotation = pose.pose.orientation
-            map_tf = self._map_tf_msg
-            map_tf.header.stamp = stamp
-            map_tf.header.frame_id = self._values['map_frame_id']
-            map_tf.child_frame_id = world
-            mt = map_tf.transform.translation
-            mt.x, mt.y, mt.z = jx, jy, jz
-            self._tf_broadcaster.sendTransform([map_tf, tf])
+    def _publish_tf(self, e, stamp, world, child, pose, px, py, pz) -> None:
+        # REP 105: odom -> sensor continuous, map -> odom the corrections' jumps
+        jx, jy, jz = (0.0, 0.0, 0.0) if e.jumps is None else (float(v) for v in e.jumps)
+        tf = self._tf_msg
+        tf.header.stamp = stamp
+        tf.header.frame_id = world
+        tf.child_frame_id = child
+        tr = tf.transform.translation
+        tr.x, tr.y, tr.z = px - jx, py - jy, pz - jz
+        tf.transform.rotation = pose.pose.orientation
+        map_tf = self._map_tf_msg
+        map_tf.header.stamp = stamp
+        map_tf.header.frame_id = self._values['map_frame_id']
+        map_tf.child_frame_id = world
+        mt = map_tf.transform.translation
+        mt.x, mt.y, mt.z = jx, jy, jz
+        self._tf_broadcaster.sendTransform([map_tf, tf])
 
+    def _publish_path_and_state(self, e, stamp, px, py, pz, qw, qx, qy, qz) -> None:
         stationary = bool(e.stationary)
         if stationary != self._stationary:
             self._stationary = stationary

@@ -16,8 +16,9 @@ calibrator's imu/calibrated/* publishers are replaced by links that call the nex
 message callback with the message itself (no serialisation, no DDS), and publish on DDS as
 well only with intermediate_topics and a subscriber. The calibrator's and the estimator's
 own DDS inputs are remapped to hidden topics nobody publishes on (so an intermediate topic
-published here is not taken a second time). The estimator's pose, odom, imu/data and TF go
-through EveryNth (output_every). One executor (the estimator's `executor` parameter: events
+published here is not taken a second time). The estimator publishes pose, odom, imu/data and
+TF for the estimates EveryNth keeps (output_every); the driver's replay ticks once per kept
+estimate (samples_per_tick below). One executor (the estimator's `executor` parameter: events
 or single_threaded) spins all four nodes in one thread.
 """
 from __future__ import annotations
@@ -31,8 +32,8 @@ from rclpy.parameter import Parameter
 from imu_position.errors import InputError
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 
-from imu_position.estimator.pipeline import (PIPELINE_PARAMETERS, EveryNth, EveryNthPublisher,
-                                             InProcessLink, Latency)
+from imu_position.estimator.pipeline import (PIPELINE_PARAMETERS, EveryNth, InProcessLink,
+                                             Latency, NotifyingPublisher)
 from imu_position.nodes.calibrator import CalibratorNode
 from imu_position.nodes.common import diagnostic_status, publish_diagnostics, run_node
 from imu_position.nodes.driver import DriverNode
@@ -41,7 +42,17 @@ from imu_position.nodes.ros_parameters import declare_parameters
 from imu_position.parameters import ParameterError
 
 NODE_NAME = 'pipeline'
-PIPELINE_SAMPLES_PER_TICK = 8      # the driver's samples_per_tick here, unless given
+MIN_SAMPLES_PER_SEND_TICK = 4      # samples due per replay tick at output_every 1
+
+
+def samples_per_tick(output_every: int) -> int:
+    """The driver's samples_per_tick here, unless given. The replay timer ticks every
+    samples_per_tick / 2 samples (room to catch up), so this makes one tick per published
+    estimate, and the kept sample the last one the tick sends (the decimator keeps sample 0,
+    N, 2N...): the consumer waits for no batch, and a 512 Hz replay at output_every 10 wakes
+    the process 51 times a second, not 128 (the wake-ups, not the samples, are most of the
+    CPU: benchmarks/bench_one_process.py)."""
+    return min(1000, 2 * max(MIN_SAMPLES_PER_SEND_TICK, output_every))
 
 
 def _hidden_inputs(node_name: str) -> list:
@@ -59,6 +70,13 @@ class PipelineNode(Node):
         super().__init__(NODE_NAME, **kwargs)
         self._values = declare_parameters(self, PIPELINE_PARAMETERS, on_change=self._on_change)
         self.decimator = EveryNth(self._values['output_every'])
+        self._driver = driver
+        # the driver's replay ticks follow output_every, unless samples_per_tick is given
+        self._driver_ticks_follow = 'samples_per_tick' not in getattr(
+            driver, '_parameter_overrides', {})
+        if self._driver_ticks_follow:
+            driver.set_parameters([Parameter(
+                'samples_per_tick', value=samples_per_tick(self._values['output_every']))])
         dds = self._values['intermediate_topics']
 
         # calibrator -> estimator (the estimator copies the stamps it keeps: the driver refills
@@ -72,16 +90,15 @@ class PipelineNode(Node):
         driver.mag_pub = InProcessLink([calibrator._on_mag], driver.mag_pub if dds else None)
         # the device's own orientation goes nowhere in the chain: on DDS only when asked
         driver.orientation_pub = InProcessLink([], driver.orientation_pub if dds else None)
-        # the estimator's outputs: every output_every-th estimate; the time from the driver's
-        # hand-over of a sample to its pose leaving the process is kept (diagnostics)
+        # the estimator's outputs (imu/data, pose, odom, TF): every output_every-th estimate;
+        # the time from the driver's hand-over of a sample to its pose leaving the process is
+        # kept (diagnostics)
+        estimator.output_filter = self.decimator.keep
         self.latency = Latency()
         imu_in = driver.imu_pub
-        for name in ('_imu_out', '_pose_out', '_odom_out'):
-            on_send = (lambda: self.latency.since(imu_in.last_in)) if name == '_pose_out' else None
-            setattr(estimator, name, EveryNthPublisher(getattr(estimator, name), self.decimator,
-                                                       on_send=on_send))
+        estimator._pose_out = NotifyingPublisher(
+            estimator._pose_out, lambda: self.latency.since(imu_in.last_in))
         self._estimator = estimator
-        self._wrap_tf()
         # wait_for_topic on one of the estimator's outputs: wait until that publisher has
         # matched a subscriber (the graph can show a subscription a moment before)
         outputs = {p.topic_name: p for p in (estimator._imu_out, estimator._pose_out,
@@ -117,15 +134,12 @@ class PipelineNode(Node):
             if inner.get_subscription_count():
                 inner.wait_for_all_acked(Duration(seconds=timeout_s))
 
-    def _wrap_tf(self) -> None:
-        e = self._estimator
-        tf = getattr(e, '_tf_broadcaster', None)
-        if tf is not None and not isinstance(tf, EveryNthPublisher):
-            e._tf_broadcaster = EveryNthPublisher(tf, self.decimator, method='sendTransform')
-
     def _on_change(self, new: dict, changed: dict) -> None:
         if 'output_every' in changed:
             self.decimator.n = new['output_every']
+            if self._driver_ticks_follow:
+                self._driver.set_parameters([Parameter(
+                    'samples_per_tick', value=samples_per_tick(new['output_every']))])
         if 'diagnostics_period' in changed and hasattr(self, '_diag_timer'):
             self.destroy_timer(self._diag_timer)
             self._diag_timer = self.create_timer(new['diagnostics_period'],
@@ -133,7 +147,6 @@ class PipelineNode(Node):
         self._values = new
 
     def diagnostics_status(self) -> DiagnosticStatus:
-        self._wrap_tf()           # publish_tf may have been switched on at run time
         values = [(f'handed_over {topic}', str(link.messages)) for topic, link in self.links.items()]
         values += [('output_every', str(self.decimator.n)),
                    ('estimates_not_published', str(self.decimator.skipped))]
@@ -156,9 +169,6 @@ def make_nodes(**kwargs) -> list:
         made.append(calibrator)
         driver = DriverNode(**kwargs)
         made.append(driver)
-        if 'samples_per_tick' not in getattr(driver, '_parameter_overrides', {}):
-            # in process, several samples per replay tick cost nothing to a subscriber
-            driver.set_parameters([Parameter('samples_per_tick', value=PIPELINE_SAMPLES_PER_TICK)])
         pipeline = PipelineNode(estimator, calibrator, driver, **kwargs)
         made.append(pipeline)
     except BaseException:

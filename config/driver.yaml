@@ -54,11 +54,12 @@ driver:
     # falls behind; one in another process must keep up by itself, because a publisher cannot
     # see when it takes a message: limit the rate for those (docs/driver.md) ([0, 1e+06])
     max_fast_rate: 0.0
-    # replay: samples sent per timer tick when due (the tick period grows with it). 1: one
-    # per executor cycle, which a subscriber on the same executor needs; the one-process
-    # pipeline, which hands samples over in process, uses 2 * max(4, output_every) unless
-    # given (a tick per published estimate: less CPU) ([1, 1000])
-    samples_per_tick: 1
+    # replay: samples sent per timer tick when due (the timer ticks every samples_per_tick /
+    # 2 sample periods: room to catch up). 0: automatic: 1 for the driver alone (one per
+    # executor cycle, which a subscriber on the same executor needs), 2 * max(4,
+    # output_every) in the one-process pipeline, which hands samples over in process (a tick
+    # per published estimate: less CPU) ([0, 1000])
+    samples_per_tick: 0
     # replay: start again at start_offset after the end; stamps keep increasing
     loop: false
     # replay: skip this many seconds of the log ([0, 1e+06]) [start-up only]

@@ -177,32 +177,43 @@ def test_output_every_and_intermediate_topics(rclpy_context):
     assert len(got['imu/calibrated/data_raw']) > 0
 
 
-def test_replay_ticks_follow_output_every_unless_samples_per_tick_is_given(rclpy_context):
-    """One replay tick per published estimate: samples_per_tick is 2 * output_every (the
-    driver ticks every samples_per_tick / 2 samples), at least 8, also after a change of
-    output_every at run time; a samples_per_tick given by the user stays."""
+def test_replay_ticks_follow_output_every_unless_samples_per_tick_is_set(rclpy_context):
+    """One replay tick per published estimate: the driver's samples_per_tick 0 (automatic, as
+    config/driver.yaml, which the launch file passes) means 2 * output_every here (the driver
+    ticks every samples_per_tick / 2 samples), at least 8, also after a change of output_every
+    at run time; a samples_per_tick set by the user stays."""
     from rclpy.parameter import Parameter
     from imu_position.nodes.pipeline import make_nodes
+    from imu_position.parameters import load_ros_parameters_yaml
+
+    driver_yaml = load_ros_parameters_yaml(os.path.join(REPO, 'config', 'driver.yaml'), 'driver')
 
     def started(**given):
-        overrides = [Parameter('source', value='file'), Parameter('log_file', value=BIN_LOG),
-                     Parameter('calibration_file', value='')]
-        overrides += [Parameter(k, value=v) for k, v in given.items()]
-        return make_nodes(context=rclpy_context, parameter_overrides=overrides)
+        values = dict(driver_yaml, source='file', log_file=BIN_LOG, calibration_file='')
+        values.update(given)
+        return make_nodes(context=rclpy_context,
+                          parameter_overrides=[Parameter(k, value=v) for k, v in values.items()])
 
     def ticks(driver):
-        return (driver.get_parameter('samples_per_tick').value,
-                driver._replay_timer.timer_period_ns)
+        return driver.samples_per_tick(), driver._replay_timer.timer_period_ns
 
     nodes = started(output_every=10)
     try:
         pipeline, driver = nodes[0], nodes[3]
         rate = driver._log.sample_rate
+        assert driver.get_parameter('samples_per_tick').value == 0
         assert ticks(driver) == (20, round(10 / rate * 1e9))
         assert pipeline.set_parameters([Parameter('output_every', value=50)])[0].successful
         assert ticks(driver) == (100, round(50 / rate * 1e9))
         assert pipeline.set_parameters([Parameter('output_every', value=1)])[0].successful
         assert ticks(driver) == (8, round(4 / rate * 1e9))
+        # set at run time, it wins; back to 0, automatic again
+        assert driver.set_parameters([Parameter('samples_per_tick', value=3)])[0].successful
+        assert ticks(driver) == (3, round(1.5 / rate * 1e9))
+        assert pipeline.set_parameters([Parameter('output_every', value=40)])[0].successful
+        assert ticks(driver)[0] == 3
+        assert driver.set_parameters([Parameter('samples_per_tick', value=0)])[0].successful
+        assert ticks(driver) == (80, round(40 / rate * 1e9))
     finally:
         for node in nodes:
             node.destroy_node()

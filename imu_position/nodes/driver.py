@@ -119,6 +119,7 @@ class DriverNode(Node):
                                                     self._publish_diagnostics)
         self._worker = None
         self._replay_timer = None
+        self.automatic_samples_per_tick = 1     # samples_per_tick 0 (the pipeline sets its own)
         if self._log is not None:
             self._start_replay()
         else:
@@ -291,9 +292,20 @@ class DriverNode(Node):
             self.status.set_state(st.WAITING)
         self._replay_timer = self.create_timer(self._tick_period(), self._replay_tick)
 
+    def samples_per_tick(self) -> int:
+        """The samples_per_tick parameter, or automatic_samples_per_tick when it is 0."""
+        return self._values['samples_per_tick'] or self.automatic_samples_per_tick
+
+    def set_automatic_samples_per_tick(self, n: int) -> None:
+        """What samples_per_tick 0 means (1 here; the one-process pipeline's choice)."""
+        if n != self.automatic_samples_per_tick:
+            self.automatic_samples_per_tick = n
+            if self._replay_timer is not None and not self._values['samples_per_tick']:
+                self._retime_replay()
+
     def _tick_period(self) -> float:
         v = self._values
-        n = v['samples_per_tick']
+        n = self.samples_per_tick()
         if v['rate_factor'] > 0:        # ticks at twice the send rate: room to catch up
             return 0.5 * n / (self._log.sample_rate * v['rate_factor'])
         # As fast as possible: one sample per tick. With no limit the timer is always ready,
@@ -307,7 +319,7 @@ class DriverNode(Node):
 
     def _replay_tick(self) -> None:
         try:
-            for _ in range(self._values['samples_per_tick']):
+            for _ in range(self.samples_per_tick()):
                 if not self._replay_step():
                     break
         except Exception as exc:        # a bug must not take the executor (and its nodes) down

@@ -27,7 +27,6 @@ import sys
 
 from rclpy.exceptions import NameValidationException, ParameterException
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 
 from imu_position.errors import InputError
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
@@ -46,12 +45,12 @@ MIN_SAMPLES_PER_SEND_TICK = 4      # samples due per replay tick at output_every
 
 
 def samples_per_tick(output_every: int) -> int:
-    """The driver's samples_per_tick here, unless given. The replay timer ticks every
-    samples_per_tick / 2 samples (room to catch up), so this makes one tick per published
-    estimate, and the kept sample the last one the tick sends (the decimator keeps sample 0,
-    N, 2N...): the consumer waits for no batch, and a 512 Hz replay at output_every 10 wakes
-    the process 51 times a second, not 128 (the wake-ups, not the samples, are most of the
-    CPU: benchmarks/bench_one_process.py)."""
+    """What the driver's samples_per_tick 0 (automatic, its default) means here. The replay
+    timer ticks every samples_per_tick / 2 samples (room to catch up), so this makes one tick
+    per published estimate, and the kept sample the last one the tick sends (the decimator
+    keeps sample 0, N, 2N...): the consumer waits for no batch, and a 512 Hz replay at
+    output_every 10 wakes the process 51 times a second, not 128 (the wake-ups, not the
+    samples, are most of the CPU: benchmarks/bench_one_process.py)."""
     return min(1000, 2 * max(MIN_SAMPLES_PER_SEND_TICK, output_every))
 
 
@@ -71,12 +70,8 @@ class PipelineNode(Node):
         self._values = declare_parameters(self, PIPELINE_PARAMETERS, on_change=self._on_change)
         self.decimator = EveryNth(self._values['output_every'])
         self._driver = driver
-        # the driver's replay ticks follow output_every, unless samples_per_tick is given
-        self._driver_ticks_follow = 'samples_per_tick' not in getattr(
-            driver, '_parameter_overrides', {})
-        if self._driver_ticks_follow:
-            driver.set_parameters([Parameter(
-                'samples_per_tick', value=samples_per_tick(self._values['output_every']))])
+        # the driver's replay ticks follow output_every, unless its samples_per_tick is set
+        driver.set_automatic_samples_per_tick(samples_per_tick(self._values['output_every']))
         dds = self._values['intermediate_topics']
 
         # calibrator -> estimator (the estimator copies the stamps it keeps: the driver refills
@@ -137,9 +132,7 @@ class PipelineNode(Node):
     def _on_change(self, new: dict, changed: dict) -> None:
         if 'output_every' in changed:
             self.decimator.n = new['output_every']
-            if self._driver_ticks_follow:
-                self._driver.set_parameters([Parameter(
-                    'samples_per_tick', value=samples_per_tick(new['output_every']))])
+            self._driver.set_automatic_samples_per_tick(samples_per_tick(new['output_every']))
         if 'diagnostics_period' in changed and hasattr(self, '_diag_timer'):
             self.destroy_timer(self._diag_timer)
             self._diag_timer = self.create_timer(new['diagnostics_period'],

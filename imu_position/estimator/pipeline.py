@@ -72,9 +72,9 @@ class InProcessLink:
 
 
 class EveryNth:
-    """Whether the outputs of an estimate are published: the first, then every n-th. Asked by
-    every output of the same estimate (the same stamp), it answers the same, so pose, odom and
-    imu/data always carry the same estimates."""
+    """Whether the outputs of an estimate are published: the first, then every n-th. Keyed by
+    the estimate's stamp: asked again for the same estimate it answers the same, so pose, odom,
+    imu/data and TF always carry the same estimates."""
 
     def __init__(self, n: int = 1):
         self.n = n

@@ -144,6 +144,42 @@ def test_real_time_replay_mag_and_orientation(rclpy_context):
     driver.destroy_node()
 
 
+def test_real_time_replay_ticks_once_per_sample_period_and_sends_nothing_before_its_stamp(
+        rclpy_context):
+    """samples_per_tick 0 (automatic) is 2 in real time: the timer ticks once per sample
+    period, with room for one more to catch up. The schedule and the stamps start half a
+    period before the first tick (the timer's phase is its own), so every sample still goes
+    out at or after its stamp; as fast as possible it is 1 sample per tick."""
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+    listener, driver, _ = _replay(rclpy_context, topics=(), stop_offset=2.0, rate_factor=1.0)
+    rate = driver._log.sample_rate
+    assert driver.get_parameter('samples_per_tick').value == 0
+    assert driver.samples_per_tick() == 2
+    assert driver._replay_timer.timer_period_ns == round(1e9 / rate)
+    late_ns = []
+    listener.create_subscription(
+        Imu, 'imu/data_raw',
+        lambda m: late_ns.append(listener.get_clock().now().nanoseconds - _ns(m.header.stamp)),
+        QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+                   history=HistoryPolicy.KEEP_LAST))
+    with Spinner(rclpy_context, listener, driver, executor='single'):
+        assert wait_for(lambda: late_ns, timeout=30)
+        # the stamps' zero and the schedule's zero are the same moment on their two clocks
+        clock = driver._replay_clock
+        before = time.monotonic()
+        ros_elapsed = (driver.get_clock().now().nanoseconds - driver._start_ns) * 1e-9
+        after = time.monotonic()
+        assert before - clock.due(0) - 1e-4 <= ros_elapsed <= after - clock.due(0) + 1e-4
+        assert wait_for(driver.done.is_set, timeout=60)
+        wait_for(lambda: len(late_ns) >= 2 * rate, timeout=5)
+        assert len(late_ns) == 2 * rate
+        assert min(late_ns) >= 0, min(late_ns)
+        assert driver.set_parameters([Parameter('rate_factor', value=0.0)])[0].successful
+        assert driver.samples_per_tick() == 1
+    listener.destroy_node()
+    driver.destroy_node()
+
+
 def test_offsets_loop_and_csv(rclpy_context):
     # 1.0 s .. 1.5 s of the CSV export, twice: 128 samples per pass, stamps keep going
     listener, driver, c = _replay(rclpy_context, log_file=CSV, start_offset=1.0,

@@ -119,7 +119,7 @@ class DriverNode(Node):
                                                     self._publish_diagnostics)
         self._worker = None
         self._replay_timer = None
-        self.automatic_samples_per_tick = 1     # samples_per_tick 0 (the pipeline sets its own)
+        self.automatic_samples_per_tick = 0     # samples_per_tick 0: the pipeline's, if set
         if self._log is not None:
             self._start_replay()
         else:
@@ -293,11 +293,23 @@ class DriverNode(Node):
         self._replay_timer = self.create_timer(self._tick_period(), self._replay_tick)
 
     def samples_per_tick(self) -> int:
-        """The samples_per_tick parameter, or automatic_samples_per_tick when it is 0."""
-        return self._values['samples_per_tick'] or self.automatic_samples_per_tick
+        """samples_per_tick, or when it is 0 (automatic): the one-process pipeline's choice
+        (automatic_samples_per_tick), else 2 in real time (a tick per sample period, room for
+        one more to catch up) and 1 as fast as possible (one per executor cycle)."""
+        v = self._values
+        if v['samples_per_tick']:
+            return v['samples_per_tick']
+        if self.automatic_samples_per_tick:
+            return self.automatic_samples_per_tick
+        return 2 if v['rate_factor'] > 0 else 1
+
+    def _schedule_lead(self) -> float:
+        """Half a sample period at the replay rate, s (0 as fast as possible)."""
+        rate_factor = self._values['rate_factor']
+        return 0.5 / (self._log.sample_rate * rate_factor) if rate_factor > 0 else 0.0
 
     def set_automatic_samples_per_tick(self, n: int) -> None:
-        """What samples_per_tick 0 means (1 here; the one-process pipeline's choice)."""
+        """What samples_per_tick 0 means (the one-process pipeline's choice; 0: the driver's)."""
         if n != self.automatic_samples_per_tick:
             self.automatic_samples_per_tick = n
             if self._replay_timer is not None and not self._values['samples_per_tick']:
@@ -306,7 +318,7 @@ class DriverNode(Node):
     def _tick_period(self) -> float:
         v = self._values
         n = self.samples_per_tick()
-        if v['rate_factor'] > 0:        # ticks at twice the send rate: room to catch up
+        if v['rate_factor'] > 0:        # a tick per samples_per_tick / 2 samples: room to catch up
             return 0.5 * n / (self._log.sample_rate * v['rate_factor'])
         # As fast as possible: one sample per tick. With no limit the timer is always ready,
         # so a sample and a subscriber's callback on the same executor share one cycle.
@@ -342,9 +354,13 @@ class DriverNode(Node):
                     (f'only {self.imu_pub.get_subscription_count()} of {wanted} subscribers'
                      if missing else f'no subscription on {topic}')
                     + f" after {v['wait_for_subscribers_timeout']:g} s; starting anyway")
-            self._start_ns = self.get_clock().now().nanoseconds
+            # The schedule (and the stamps) start half a sample period before this tick: the
+            # timer keeps its own phase and fires only late, so a later tick at a sample's
+            # time finds it due, however late this one came.
+            lead = self._schedule_lead()
+            self._start_ns = self.get_clock().now().nanoseconds - round(lead * 1e9)
             self._replay_clock = ReplayClock(self._log.sample_rate, v['rate_factor'],
-                                             time.monotonic())
+                                             time.monotonic() - lead)
             self.status.set_state(st.REPLAYING)
         clock = self._replay_clock
         item = self._pending_item
@@ -356,7 +372,7 @@ class DriverNode(Node):
         now = time.monotonic()
         if self._rate_changed.is_set():
             self._rate_changed.clear()
-            clock.set_rate_factor(v['rate_factor'], item.count, now)
+            clock.set_rate_factor(v['rate_factor'], item.count, now - self._schedule_lead())
         due = clock.due(item.count)
         if due is not None:
             if now < due:

@@ -22,6 +22,11 @@ calibrator:
     coverage_period: 2.0
     # period of /diagnostics (s) [0.05, 3600]
     diagnostics_period: 1.0
+    # executor of the console script: auto (events, or single_threaded in a process that
+    # drives a live device: rclpy 7.1.6's EventsExecutor has no guard conditions), events
+    # (a third to a half of the CPU per message of single_threaded) or single_threaded
+    # (start-up only)
+    executor: "auto"
     # --- calibration (identity)
     # UTC date and time of the fit (ISO 8601), empty for identity
     calibration_date: ""

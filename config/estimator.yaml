@@ -219,6 +219,8 @@ estimator:
     # history depth of the imu/data_raw and imu/mag subscriptions (best effort); start-up
     # only [1, 100000]
     input_queue_depth: 50
-    # executor of the console script: events (EventsExecutor, about half the CPU per
-    # message) or single_threaded (read-only)
-    executor: "events"
+    # executor of the console script: auto (events, or single_threaded in a process that
+    # drives a live device: rclpy 7.1.6's EventsExecutor has no guard conditions), events
+    # (a third to a half of the CPU per message of single_threaded) or single_threaded
+    # (start-up only)
+    executor: "auto"

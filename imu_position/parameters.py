@@ -105,6 +105,32 @@ class ParameterSpec:
         return ''
 
 
+# The console scripts' executor (driver, calibrator, estimator, pipeline: one spec, one meaning).
+EXECUTOR_PARAMETER = ParameterSpec(
+    'executor', 'auto',
+    "rclpy executor the console script spins with: 'events' "
+    '(rclpy.experimental.EventsExecutor), the classic single_threaded, or auto: events, except '
+    'single_threaded in a process that drives a live device (the driver or the one-process '
+    'pipeline with source serial, tcp or udp), whose reader thread wakes the executor by a '
+    "guard condition, which rclpy 7.1.6's EventsExecutor does not support (events is refused "
+    'there). events takes a third to a half of the CPU per message here, which decides whether '
+    'a busy machine keeps up with 512 Hz (the calibrator at 512 Hz: 38 -> 12.5 % of a core; '
+    "benchmarks/bench_estimator_node.py). In the one-process pipeline the estimator's spins "
+    'all four nodes.',
+    choices=('auto', 'events', 'single_threaded'), read_only=True)
+
+
+def executor_for(choice: str, live_device: bool) -> str:
+    """The executor an `executor` parameter (EXECUTOR_PARAMETER) asks for: events or
+    single_threaded; ParameterError for events in a process that drives a live device."""
+    if choice == 'auto':
+        return 'single_threaded' if live_device else 'events'
+    if choice == 'events' and live_device:
+        raise ParameterError('executor events cannot serve a live device (rclpy 7.1.6: no '
+                             'guard conditions); use auto or single_threaded')
+    return choice
+
+
 def _is_integer(value: Any) -> bool:
     return isinstance(value, numbers.Integral) and not isinstance(value, bool)
 

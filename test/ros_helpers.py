@@ -11,8 +11,8 @@ from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
 class Spinner:
     """Spin nodes of one context in a background thread.
 
-    executor: 'single' (SingleThreadedExecutor, the default, as the nodes' own main()
-    uses), 'multi' (MultiThreadedExecutor, 2 threads), or an executor instance.
+    executor: 'single' (SingleThreadedExecutor, the default; the console scripts use the
+    EventsExecutor unless their `executor` parameter says single_threaded), 'multi' (MultiThreadedExecutor, 2 threads), or an executor instance.
     rclpy 7.1.6's MultiThreadedExecutor is not the default: feeding a node in bursts of
     40 it took 5 to 180 s for 1536 messages with stalls of seconds, against about 1 s
     single-threaded (measured here; it made node tests fail on a slow CI machine).

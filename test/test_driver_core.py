@@ -10,7 +10,7 @@ import pytest
 from imu_position.data import ImuLog
 from imu_position.driver.backoff import ReconnectBackoff
 from imu_position.driver.clock import DeviceClockMapper
-from imu_position.driver.config import DRIVER_PARAMETERS, cross_check, raw_scaling
+from imu_position.driver.config import DRIVER_PARAMETERS, cross_check, executor_kind, raw_scaling
 from imu_position.driver.replay import ReplayClock, iterate, orientation_changes, select_rows
 from imu_position.driver.status import ERROR, OK, WARN, DriverStatus
 from imu_position.driver.stream import (DeviceError, DeviceOrientation, DeviceRate,
@@ -50,10 +50,22 @@ def test_specs_have_descriptions_and_sane_defaults():
     ({'port': ''}, 'port is empty'),
     ({'reconnect_backoff_min': 5.0, 'reconnect_backoff_max': 1.0}, 'reconnect_backoff_max'),
     ({'start_offset': 5.0, 'stop_offset': 2.0}, 'stop_offset'),
+    ({'executor': 'events'}, 'cannot serve a live device'),
 ])
 def test_cross_checks(changes, needle):
     with pytest.raises(ParameterError, match=needle):
         validate(DRIVER_PARAMETERS, changes, cross_check=cross_check)
+
+
+def test_executor_auto_is_events_for_a_replay_and_single_threaded_for_a_live_device():
+    """rclpy 7.1.6's EventsExecutor refuses guard conditions, which wake the executor for a
+    live device's samples (test_driver_serial runs that path)."""
+    def kind(**changes):
+        return executor_kind(validate(DRIVER_PARAMETERS, changes, cross_check=cross_check))
+    assert kind() == 'single_threaded'                        # source serial
+    assert kind(source='file', log_file='x.BIN') == 'events'
+    assert kind(source='file', log_file='x.BIN', executor='single_threaded') == 'single_threaded'
+    assert kind(source='udp', executor='single_threaded') == 'single_threaded'
 
 
 @pytest.mark.parametrize('changes, needle', [

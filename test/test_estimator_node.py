@@ -37,7 +37,8 @@ from imu_position.estimation.batch import run_batch  # noqa: E402
 from imu_position.nodes.common import RELIABLE_SENSOR_QOS, LATCHED_QOS  # noqa: E402
 from imu_position.estimator.outputs import rotate_into_sensor  # noqa: E402
 from imu_position.estimator.stream import SampleClock  # noqa: E402
-from imu_position.nodes.estimator import EstimatorNode, make_executor  # noqa: E402
+from imu_position.nodes.common import make_executor  # noqa: E402
+from imu_position.nodes.estimator import EstimatorNode  # noqa: E402
 
 G = 9.80665
 RATE = 256.0

@@ -101,9 +101,11 @@ def test_sigint_stops_a_fast_replaying_driver_cleanly(attempt):
         proc.kill()
 
 
-def test_sigint_stops_the_calibrator_and_sigterm_the_driver_cleanly():
-    calibrator = Proc('calibrator', '-p', 'calibration_file:=""')
-    driver = Proc('driver', '-p', 'source:=file', '-p', f'log_file:={BIN_LOG}', '-p', 'loop:=true')
+@pytest.mark.parametrize('executor', ['events', 'single_threaded'])
+def test_sigint_stops_the_calibrator_and_sigterm_the_driver_cleanly(executor):
+    calibrator = Proc('calibrator', '-p', 'calibration_file:=""', '-p', f'executor:={executor}')
+    driver = Proc('driver', '-p', 'source:=file', '-p', f'log_file:={BIN_LOG}', '-p', 'loop:=true',
+                  '-p', f'executor:={executor}')
     try:
         calibrator.wait_line('no calibration_file')
         driver.wait_line('replaying')
@@ -113,6 +115,27 @@ def test_sigint_stops_the_calibrator_and_sigterm_the_driver_cleanly():
     finally:
         calibrator.kill()
         driver.kill()
+
+
+def test_the_pipeline_runs_a_live_device_and_refuses_the_events_executor_for_it(tmp_path):
+    """source serial: the driver's reader thread wakes the executor by a guard condition, which
+    rclpy 7.1.6's EventsExecutor refuses (it raised in spin_once): executor auto spins the one
+    process single-threaded, and events is refused with one line, exit 2."""
+    port = str(tmp_path / 'no_such_port')
+    proc = Proc('pipeline', '-p', 'source:=serial', '-p', f'port:={port}')
+    try:
+        proc.wait_line('spun by the single_threaded executor')
+        time.sleep(2.0)              # the reader thread retries the port; the executor spins
+        assert proc.p.poll() is None, proc.text
+        _assert_clean(proc, proc.stop())
+    finally:
+        proc.kill()
+    refused = subprocess.run([_script('pipeline'), '--ros-args', '-p', 'source:=serial',
+                              '-p', f'port:={port}', '-p', 'executor:=events'],
+                             capture_output=True, text=True, timeout=STOP_TIMEOUT + START_TIMEOUT)
+    assert refused.returncode == 2, refused.stdout + refused.stderr
+    assert 'cannot serve a live device' in refused.stderr
+    assert 'Traceback' not in refused.stdout + refused.stderr
 
 
 @pytest.mark.parametrize('executor', ['events', 'single_threaded'])

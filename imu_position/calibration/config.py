@@ -10,7 +10,7 @@ import math
 from typing import Optional
 
 from imu_position.calibration.model import check_matrix
-from imu_position.parameters import ParameterSpec
+from imu_position.parameters import EXECUTOR_PARAMETER, ParameterSpec
 
 IDENTITY = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
 DEFAULT_CALIBRATION_FILE = '~/.ros/imu_position/calibration.yaml'
@@ -82,6 +82,7 @@ NODE_PARAMETERS = (
     ParameterSpec('coverage_period', 2.0, 'seconds between coverage reports while collecting',
                   min=0.1, max=60.0),
     ParameterSpec('diagnostics_period', 1.0, 'period of /diagnostics (s)', min=0.05, max=3600.0),
+    EXECUTOR_PARAMETER,
 )
 
 CALIBRATOR_PARAMETERS = NODE_PARAMETERS + CALIBRATION_PARAMETERS

@@ -179,6 +179,7 @@ def run_pipeline(source: str, kind: str = 'driver', params_file: Optional[str] =
     Recorder). rclpy must be initialised (the given context, or the default one).
     """
     import rclpy
+    from imu_position.nodes.common import make_executor
     from imu_position.nodes.estimator import EstimatorNode
 
     run = NodeRun(source=source)
@@ -196,7 +197,7 @@ def run_pipeline(source: str, kind: str = 'driver', params_file: Optional[str] =
     queue = (estimator.get_parameter('input_queue_depth').value
              if estimator.has_parameter('input_queue_depth') else 5)  # 5: sensor-data QoS
     run.window = window = max(1, min(window or queue // 2, queue - 1))
-    executor = _make_executor(executor_kind, context)
+    executor = make_executor(executor_kind, context)
     executor.add_node(estimator)
     executor.add_node(collector_node)
     consumed = lambda: estimator.counters['imu_messages']  # noqa: E731
@@ -369,19 +370,6 @@ def _collected_into(run: NodeRun, collector) -> None:
         dt = np.diff(run.pose_t)
         dt = dt[dt > 0]
         run.sample_rate = float(1.0 / np.median(dt)) if len(dt) else 0.0
-
-
-def _make_executor(kind: str, context):
-    """'events' (rclpy.experimental.EventsExecutor: far less overhead per message; only
-    ever driven by spin_once(timeout) here, which avoids its known traps) or 'single'."""
-    if kind == 'events':
-        try:
-            from rclpy.experimental import EventsExecutor
-            return EventsExecutor(context=context)
-        except ImportError:
-            pass
-    from rclpy.executors import SingleThreadedExecutor
-    return SingleThreadedExecutor(context=context)
 
 
 def _make_paced_driver(log_file, context, window, rate_factor):

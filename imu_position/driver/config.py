@@ -12,7 +12,8 @@ import re
 from typing import Optional
 
 from imu_position.frames import frame_id_problem
-from imu_position.parameters import ParameterSpec
+from imu_position.parameters import (EXECUTOR_PARAMETER, ParameterError, ParameterSpec,
+                                     executor_for)
 
 SOURCES = ('serial', 'file', 'tcp', 'udp')
 DEVICES = ('auto', 'ximu', 'ximu3')
@@ -204,6 +205,7 @@ DRIVER_PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec('data_timeout', 2.0, 'serial: no valid packet for this long (s) counts as '
                   'a silent device in diagnostics', min=0.01, max=3600.0),
     ParameterSpec('diagnostics_period', 1.0, 'period of /diagnostics (s)', min=0.05, max=3600.0),
+    EXECUTOR_PARAMETER,
 )
 
 
@@ -222,7 +224,16 @@ def cross_check(values: dict) -> Optional[str]:
         return f"source {values['source']} is for the x-IMU3 (the x-IMU has no network interface)"
     if values['source'] == 'udp' and not values['udp_bind_address']:
         return 'source is udp but udp_bind_address is empty'
+    try:
+        executor_kind(values)
+    except ParameterError as exc:
+        return str(exc)
     return None
+
+
+def executor_kind(values: dict) -> str:
+    """The executor a process with this driver spins with (its executor parameter)."""
+    return executor_for(values['executor'], live_device=values['source'] != 'file')
 
 
 def raw_scaling(values: dict):

@@ -9,7 +9,7 @@ from __future__ import annotations
 from typing import Optional
 
 from imu_position.frames import frame_id_problem
-from imu_position.parameters import ParameterSpec
+from imu_position.parameters import EXECUTOR_PARAMETER, ParameterSpec
 
 
 def _frame_name(value: str) -> Optional[str]:
@@ -86,13 +86,7 @@ NODE_PARAMETERS: tuple[ParameterSpec, ...] = (
         'effort, volatile). The usual depth 5 is 10 ms at 512 Hz, so one scheduling hiccup '
         'drops samples; 50 rides out 0.1 s. Start-up only.',
         min=1, max=100_000, read_only=True),
-    ParameterSpec(
-        'executor', 'events',
-        "rclpy executor the console script spins with: 'events' "
-        '(rclpy.experimental.EventsExecutor) or the classic single_threaded. events takes '
-        'about half the CPU per message here, which decides whether a busy machine keeps '
-        'up with 512 Hz (benchmarks/bench_estimator_node.py).',
-        choices=('single_threaded', 'events'), read_only=True),
+    EXECUTOR_PARAMETER,
 )
 
 NODE_PARAMETER_NAMES = frozenset(s.name for s in NODE_PARAMETERS)

@@ -52,10 +52,10 @@ from imu_position.calibration.magnetometer import Coverage, collection_coverage
 from imu_position.calibration.model import Calibration, CalibrationError, ScalarCorrection
 from imu_position.errors import InputError
 from imu_position.nodes.common import (RELIABLE_SENSOR_QOS, SENSOR_QOS, diagnostic_status,
-                                       own_qos, publish_diagnostics, qos_overrides, run_node,
-                                       stamp_to_seconds)
+                                       make_executor, own_qos, publish_diagnostics, qos_overrides,
+                                       run_node, stamp_to_seconds)
 from imu_position.nodes.ros_parameters import declare_parameters
-from imu_position.parameters import ParameterError
+from imu_position.parameters import ParameterError, executor_for
 
 NODE_NAME = 'calibrator'
 _CALIBRATION_KEYS = {s.name for s in CALIBRATION_PARAMETERS}
@@ -512,7 +512,9 @@ def _sample_rate(stamps: np.ndarray) -> float:
 
 def main(args=None) -> int:
     # ParameterError or CalibrationError at start-up: one clear line, exit 2
-    return run_node(NODE_NAME, CalibratorNode, args=args, start_errors=(InputError,))
+    return run_node(NODE_NAME, CalibratorNode, args=args, start_errors=(InputError,),
+                    make_executor=lambda node: make_executor(
+                        executor_for(node.get_parameter('executor').value, live_device=False)))
 
 
 if __name__ == '__main__':

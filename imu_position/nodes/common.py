@@ -122,6 +122,19 @@ class StopRequest:
             os._exit(128 + signum)
 
 
+def make_executor(kind: str, context=None):
+    """The executor of an `executor` parameter (imu_position.parameters.EXECUTOR_PARAMETER):
+    'events', rclpy.experimental.EventsExecutor (far less overhead per message; only ever
+    driven by spin_once(timeout) here, which avoids its known traps), else single-threaded."""
+    if kind == 'events':
+        try:
+            from rclpy.experimental import EventsExecutor
+            return EventsExecutor(context=context)
+        except ImportError:       # an rclpy without it
+            pass
+    return rclpy.executors.SingleThreadedExecutor(context=context)
+
+
 def run_node(name: str, make_node: Callable, args=None, start_errors: tuple = (),
              make_executor: Optional[Callable] = None,
              finished: Optional[Callable[[object], bool]] = None) -> int:

@@ -40,15 +40,15 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityP
 from sensor_msgs.msg import Imu, MagneticField
 
 from imu_position.driver import status as st
-from imu_position.driver.config import DRIVER_PARAMETERS, cross_check
+from imu_position.driver.config import DRIVER_PARAMETERS, cross_check, executor_kind
 from imu_position.driver.replay import (ConsumerGate, ReplayClock, ReplayStamps, iterate,
                                         orientation_changes, select_rows)
 from imu_position.driver.status import DriverStatus
 from imu_position.driver.serial_loop import SerialReader
 from imu_position.driver.stream import InertialSample
 from imu_position.errors import InputError
-from imu_position.nodes.common import (diagnostic_status, own_qos, publish_diagnostics,
-                                       qos_overrides, run_node)
+from imu_position.nodes.common import (diagnostic_status, make_executor, own_qos,
+                                       publish_diagnostics, qos_overrides, run_node)
 from imu_position.nodes.ros_parameters import declare_parameters
 
 NODE_NAME = 'driver'
@@ -520,6 +520,7 @@ class DriverNode(Node):
 def main(args=None) -> int:
     # ParameterError, unreadable log: one clear line, exit 2
     return run_node(NODE_NAME, DriverNode, args=args, start_errors=(InputError,),
+                    make_executor=lambda node: make_executor(executor_kind(node._values)),
                     finished=lambda node: node.done.is_set()
                     and node._values['shutdown_when_done'])
 

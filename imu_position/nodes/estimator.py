@@ -52,7 +52,6 @@ from collections import deque
 from typing import Optional
 
 import numpy as np
-import rclpy
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped, TransformStamped
@@ -73,11 +72,11 @@ from imu_position.estimator.health import ERROR, OK, WARN, assess
 from imu_position.estimator.outputs import PositionCovariance, apply_correction, rotate_into_sensor
 from imu_position.estimator.stream import (CoreLogBridge, MagnetometerPairing, SampleClock,
                                            StampGate)
-from imu_position.nodes.common import (LATCHED_QOS, RELIABLE_SENSOR_QOS, SENSOR_QOS, own_qos,
-                                       diagnostic_status, publish_diagnostics, qos_overrides,
-                                       run_node)
+from imu_position.nodes.common import (LATCHED_QOS, RELIABLE_SENSOR_QOS, SENSOR_QOS,
+                                       diagnostic_status, make_executor, own_qos,
+                                       publish_diagnostics, qos_overrides, run_node)
 from imu_position.nodes.ros_parameters import declare_parameters
-from imu_position.parameters import ParameterError
+from imu_position.parameters import ParameterError, executor_for
 
 NODE_NAME = 'estimator'
 CORE_LOGGER = 'imu_position.estimation'
@@ -203,7 +202,8 @@ class EstimatorNode(Node):
 
     @property
     def executor_kind(self) -> str:
-        return self._values['executor']
+        """events or single_threaded (the executor parameter; this node drives no device)."""
+        return executor_for(self._values['executor'], live_device=False)
 
     def _on_parameters_changed(self, new: dict, changed: dict) -> None:
         core_changes = {k: v for k, v in changed.items() if k in CORE_PARAMETER_NAMES}
@@ -562,13 +562,6 @@ class EstimatorNode(Node):
 def _set_pose_position(entry: PoseStamped, x: float, y: float, z: float) -> None:
     p = entry.pose.position
     p.x, p.y, p.z = x, y, z
-
-
-def make_executor(kind: str, context=None):
-    if kind == 'events':
-        from rclpy.experimental import EventsExecutor
-        return EventsExecutor(context=context)
-    return rclpy.executors.SingleThreadedExecutor(context=context)
 
 
 def main(args=None) -> int:

@@ -18,8 +18,9 @@ well only with intermediate_topics and a subscriber. The calibrator's and the es
 own DDS inputs are remapped to hidden topics nobody publishes on (so an intermediate topic
 published here is not taken a second time). The estimator publishes pose, odom, imu/data and
 TF for the estimates EveryNth keeps (output_every); the driver's replay ticks once per kept
-estimate (samples_per_tick below). One executor (the estimator's `executor` parameter: events
-or single_threaded) spins all four nodes in one thread.
+estimate (samples_per_tick below). One executor (the estimator's `executor` parameter: auto is
+events, or single_threaded when the driver reads a live device, whose reader thread wakes the
+executor by a guard condition) spins all four nodes in one thread.
 """
 from __future__ import annotations
 
@@ -34,11 +35,12 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from imu_position.estimator.pipeline import (PIPELINE_PARAMETERS, EveryNth, InProcessLink,
                                              Latency, NotifyingPublisher)
 from imu_position.nodes.calibrator import CalibratorNode
-from imu_position.nodes.common import diagnostic_status, publish_diagnostics, run_node
+from imu_position.nodes.common import (diagnostic_status, make_executor, publish_diagnostics,
+                                       run_node)
 from imu_position.nodes.driver import DriverNode
-from imu_position.nodes.estimator import EstimatorNode, make_executor
+from imu_position.nodes.estimator import EstimatorNode
 from imu_position.nodes.ros_parameters import declare_parameters
-from imu_position.parameters import ParameterError
+from imu_position.parameters import ParameterError, executor_for
 
 NODE_NAME = 'pipeline'
 MIN_SAMPLES_PER_SEND_TICK = 4      # samples due per replay tick at output_every 1
@@ -164,6 +166,11 @@ def make_nodes(**kwargs) -> list:
         made.append(driver)
         pipeline = PipelineNode(estimator, calibrator, driver, **kwargs)
         made.append(pipeline)
+        # the estimator's executor spins all four: single_threaded when the driver reads a
+        # live device (its reader thread wakes the executor by a guard condition)
+        pipeline.executor_kind = executor_for(estimator._values['executor'],
+                                              live_device=driver._values['source'] != 'file')
+        pipeline.get_logger().info(f'all four nodes spun by the {pipeline.executor_kind} executor')
     except BaseException:
         for node in reversed(made):
             node.destroy_node()
@@ -183,7 +190,7 @@ def main(args=None) -> int:
     return run_node(NODE_NAME, make_nodes, args=args,
                     start_errors=(InputError, ParameterError, ParameterException,
                                   NameValidationException),
-                    make_executor=lambda nodes: make_executor(nodes[1].executor_kind),
+                    make_executor=lambda nodes: make_executor(nodes[0].executor_kind),
                     finished=finished)
 
 

@@ -1,12 +1,17 @@
 """The one-process pipeline against the three-process chain, in the same run.
 
     python benchmarks/bench_one_process.py --seconds 20 --rate 512
+    python benchmarks/bench_one_process.py --configurations pipeline,pipeline_every2,pipeline_unsubscribed
 
 Both replay the same simulated paper bench (a 512 Hz x-IMU .BIN written by `imu-position
 simulate`) in real time (rate_factor 1, looping), from the installed console scripts, with
 the same parameters: `pipeline` (driver -> calibrator -> estimator in one process, at
 output_every 1 and 10) and `driver` + `calibrator` + `estimator` as three processes. A
 listener in this process subscribes to pose (the only output anyone takes).
+Configurations (--configurations): pipeline, pipeline_everyN (output_every N), three_processes,
+and pipeline_unsubscribed: the pipeline at output_every 1 in a namespace of its own, so that
+nobody takes its poses (what their delivery to one subscriber costs is the difference to
+pipeline).
 
 Measured over the same window after a warm-up:
   cpu_%_of_core   user + system CPU of the process(es), /proc/<pid>/stat, summed
@@ -61,6 +66,10 @@ def _replay_args(log_file: str) -> list:
 def _start(configuration: str, log_file: str) -> list:
     common = _replay_args(log_file)
     quiet = dict(stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    if configuration == 'pipeline_unsubscribed':
+        return [subprocess.Popen([os.path.join(BIN_DIR, 'pipeline'), '--ros-args', *common,
+                                  '-r', '__ns:=/unsubscribed', '-p', 'wait_for_topic:=""'],
+                                 **quiet)]
     if configuration.startswith('pipeline'):
         every = configuration.split('every')[-1] if 'every' in configuration else '1'
         return [subprocess.Popen([os.path.join(BIN_DIR, 'pipeline'), '--ros-args', *common,
@@ -133,7 +142,13 @@ def measure(listener, configuration: str, log_file: str, seconds: float, warmup:
     try:
         listener.any_pose.clear()
         listener.reset(False)
-        if not listener.any_pose.wait(timeout=180):
+        if configuration == 'pipeline_unsubscribed':     # started: its /diagnostics come
+            deadline = time.monotonic() + 180
+            while listener.pipeline_status is None:
+                if time.monotonic() > deadline:
+                    raise RuntimeError(f'{configuration}: no /diagnostics within 180 s')
+                time.sleep(0.1)
+        elif not listener.any_pose.wait(timeout=180):
             raise RuntimeError(f'{configuration}: no pose within 180 s')
         time.sleep(warmup)
         cpu0 = sum(_cpu_seconds(p.pid) for p in procs)
@@ -167,7 +182,14 @@ def main(argv=None) -> int:
     parser.add_argument('--rate', type=float, default=512.0, help='sample rate of the log (Hz)')
     parser.add_argument('--repeat', type=int, default=1)
     parser.add_argument('--json', help='write the rows here')
+    parser.add_argument('--configurations', default='pipeline,pipeline_every10,three_processes',
+                        help='comma-separated, in the order run (module docstring)')
     args = parser.parse_args(argv)
+    configurations = [c.strip() for c in args.configurations.split(',') if c.strip()]
+    for c in configurations:
+        if c not in ('pipeline', 'pipeline_unsubscribed', 'three_processes') and \
+                not (c.startswith('pipeline_every') and c[len('pipeline_every'):].isdigit()):
+            parser.error(f'unknown configuration {c!r}')
     os.environ.setdefault('ROS_DOMAIN_ID', str(141 + os.getpid() % 9))
     import rclpy
     from rclpy.context import Context
@@ -185,7 +207,7 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         log_file = _simulate(args.rate, tmp)
         for _ in range(args.repeat):
-            for configuration in ('pipeline', 'pipeline_every10', 'three_processes'):
+            for configuration in configurations:
                 row = measure(listener, configuration, log_file, args.seconds, args.warmup)
                 rows.append(row)
                 print(json.dumps(row), flush=True)
@@ -194,14 +216,15 @@ def main(argv=None) -> int:
     listener.node.destroy_node()
     context.try_shutdown()
     print(f'\n{args.rate:g} Hz log in real time, {args.seconds:g} s windows')
-    print(f"{'configuration':<18} {'CPU % of a core':>15} {'poses/s':>8} "
+    print(f"{'configuration':<22} {'CPU % of a core':>15} {'poses/s':>8} "
           f"{'stamp->pose p50/p99 ms':>23} {'in process p50/p99 ms':>22}")
     for r in rows:
         inproc = (f"{r['in_process_ms_p50']:.3f} / {r['in_process_ms_p99']:.3f}"
                   if 'in_process_ms_p50' in r else '-')
-        print(f"{r['configuration']:<18} {r['cpu_percent_of_core']:>15.1f} "
-              f"{r['poses_per_s']:>8.1f} {r['stamp_to_pose_ms_p50']:>10.3f} / "
-              f"{r['stamp_to_pose_ms_p99']:<10.3f} {inproc:>22}")
+        consumer = (f"{r['stamp_to_pose_ms_p50']:>10.3f} / {r['stamp_to_pose_ms_p99']:<10.3f}"
+                    if r['stamp_to_pose_ms_p50'] is not None else f"{'-':>23}")
+        print(f"{r['configuration']:<22} {r['cpu_percent_of_core']:>15.1f} "
+              f"{r['poses_per_s']:>8.1f} {consumer} {inproc:>22}")
     three = [r for r in rows if r['configuration'] == 'three_processes']
     one = [r for r in rows if r['configuration'] == 'pipeline']
     if three and one:
@@ -210,6 +233,11 @@ def main(argv=None) -> int:
         p99 = np.mean([r['stamp_to_pose_ms_p99'] for r in one]) / \
             np.mean([r['stamp_to_pose_ms_p99'] for r in three])
         print(f'one process / three processes: CPU {ratio:.2f}x, stamp->pose p99 {p99:.2f}x')
+    alone = [r for r in rows if r['configuration'] == 'pipeline_unsubscribed']
+    if alone and one:
+        delivery = np.mean([r['cpu_percent_of_core'] for r in one]) - \
+            np.mean([r['cpu_percent_of_core'] for r in alone])
+        print(f'512 poses a second to one subscriber: {delivery:+.1f} points of a core')
     if args.json:
         with open(args.json, 'w') as f:
             json.dump(rows, f, indent=1)

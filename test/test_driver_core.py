@@ -11,7 +11,10 @@ from imu_position.data import ImuLog
 from imu_position.driver.backoff import ReconnectBackoff
 from imu_position.driver.clock import DeviceClockMapper
 from imu_position.driver.config import DRIVER_PARAMETERS, cross_check, executor_kind, raw_scaling
-from imu_position.driver.replay import ReplayClock, iterate, orientation_changes, select_rows
+from imu_position.driver.replay import (ReplayClock, iterate, orientation_changes,
+                                        samples_per_tick, schedule_lead, select_rows,
+                                        tick_period)
+from imu_position.estimator.pipeline import replay_samples_per_tick
 from imu_position.driver.status import ERROR, OK, WARN, DriverStatus
 from imu_position.driver.stream import (DeviceError, DeviceOrientation, DeviceRate,
                                        InertialSample, LiveStream)
@@ -339,3 +342,32 @@ def test_status_report_levels_rates_and_totals_across_decoders():
     status.set_state('disconnected', 'port vanished')
     report = status.report(4.1)
     assert report.level == ERROR and 'port vanished' in report.message
+
+
+def test_replay_tick_policy():
+    """samples_per_tick 0 is automatic: the pipeline's choice if it made one, else 2 in real
+    time and 1 as fast as possible; a tick comes every samples / 2 sample periods at the
+    replay rate, or at max_fast_rate ticks a second as fast as possible."""
+    assert samples_per_tick(3, 20, 1.0) == 3              # given: it wins
+    assert samples_per_tick(0, 20, 1.0) == 20             # the pipeline's
+    assert samples_per_tick(0, 0, 1.0) == 2
+    assert samples_per_tick(0, 0, 0.0) == 1
+    assert tick_period(2, 512.0, 1.0, 1000.0) == pytest.approx(1 / 512)
+    assert tick_period(8, 512.0, 1.0, 1000.0) == pytest.approx(4 / 512)
+    assert tick_period(8, 512.0, 2.0, 1000.0) == pytest.approx(2 / 512)
+    assert tick_period(1, 512.0, 0.0, 1000.0) == pytest.approx(1e-3)
+    assert tick_period(1, 512.0, 0.0, 0.0) == 0.0         # no limit: always ready
+    assert schedule_lead(512.0, 1.0) == pytest.approx(0.5 / 512)
+    assert schedule_lead(256.0, 4.0) == pytest.approx(0.5 / 1024)
+    assert schedule_lead(512.0, 0.0) == 0.0
+
+
+def test_one_process_replay_ticks_once_per_published_estimate():
+    # every estimate: at least 4 samples due per tick; else one tick per kept estimate (the
+    # tick sends up to 2 * output_every, at a period of output_every samples); capped at 1000
+    assert replay_samples_per_tick(1) == 8
+    assert replay_samples_per_tick(4) == 8
+    assert replay_samples_per_tick(10) == 20
+    assert replay_samples_per_tick(5000) == 1000
+    n = replay_samples_per_tick(10)
+    assert tick_period(n, 512.0, 1.0, 1000.0) == pytest.approx(10 / 512)

@@ -50,6 +50,35 @@ def iterate(rows: range, loop: bool, loop_enabled=None) -> Iterator[ReplayItem]:
         n_loop += 1
 
 
+def samples_per_tick(given: int, automatic: int, rate_factor: float) -> int:
+    """Samples a replay tick may send: the samples_per_tick parameter, or when it is 0
+    (automatic): the one-process pipeline's choice (automatic, 0 if none), else 2 in real
+    time (a tick per sample period, room for one more to catch up) and 1 as fast as possible
+    (one per executor cycle)."""
+    if given:
+        return given
+    if automatic:
+        return automatic
+    return 2 if rate_factor > 0 else 1
+
+
+def tick_period(samples: int, sample_rate: float, rate_factor: float,
+                max_fast_rate: float) -> float:
+    """The replay timer's period, s, for ticks of up to `samples` samples."""
+    if rate_factor > 0:        # a tick per samples / 2 samples: room to catch up
+        return 0.5 * samples / (sample_rate * rate_factor)
+    # As fast as possible: one sample per tick. With no limit the timer is always ready,
+    # so a sample and a subscriber's callback on the same executor share one cycle.
+    return samples / max_fast_rate if max_fast_rate > 0 else 0.0
+
+
+def schedule_lead(sample_rate: float, rate_factor: float) -> float:
+    """How long before the first tick the schedule and the stamps start, s: half a sample
+    period at the replay rate (0 as fast as possible). The timer keeps its own phase and fires
+    only late, so a later tick at a sample's time finds it due, however late the first came."""
+    return 0.5 / (sample_rate * rate_factor) if rate_factor > 0 else 0.0
+
+
 class ReplayClock:
     """When to send sample `count` (log time count / rate) at a given rate factor."""
 

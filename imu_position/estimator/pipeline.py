@@ -38,6 +38,19 @@ PIPELINE_PARAMETERS: tuple[ParameterSpec, ...] = (
 )
 
 
+MIN_SAMPLES_PER_SEND_TICK = 4      # samples due per replay tick at output_every 1
+
+
+def replay_samples_per_tick(output_every: int) -> int:
+    """What the driver's samples_per_tick 0 (automatic, its default) means in the one-process
+    pipeline. The replay timer ticks every samples_per_tick / 2 samples (room to catch up),
+    so this makes one tick per published estimate, and the kept sample the last one the tick
+    sends (EveryNth keeps sample 0, N, 2N...): the consumer waits for no batch, and a 512 Hz
+    replay at output_every 10 wakes the process 51 times a second, not 128 (the wake-ups, not
+    the samples, are most of the CPU: benchmarks/bench_one_process.py)."""
+    return min(1000, 2 * max(MIN_SAMPLES_PER_SEND_TICK, output_every))
+
+
 class InProcessLink:
     """Stands in for a stage's publisher: publish(msg) calls the next stages' callbacks with
     the message object itself (no serialisation, no DDS), then publishes it on `dds` when that

@@ -42,7 +42,8 @@ from sensor_msgs.msg import Imu, MagneticField
 from imu_position.driver import status as st
 from imu_position.driver.config import DRIVER_PARAMETERS, cross_check, executor_kind
 from imu_position.driver.replay import (ConsumerGate, ReplayClock, ReplayStamps, iterate,
-                                        orientation_changes, select_rows)
+                                        orientation_changes, samples_per_tick, schedule_lead,
+                                        select_rows, tick_period)
 from imu_position.driver.status import DriverStatus
 from imu_position.driver.serial_loop import SerialReader
 from imu_position.driver.stream import InertialSample
@@ -293,20 +294,13 @@ class DriverNode(Node):
         self._replay_timer = self.create_timer(self._tick_period(), self._replay_tick)
 
     def samples_per_tick(self) -> int:
-        """samples_per_tick, or when it is 0 (automatic): the one-process pipeline's choice
-        (automatic_samples_per_tick), else 2 in real time (a tick per sample period, room for
-        one more to catch up) and 1 as fast as possible (one per executor cycle)."""
+        """Samples a replay tick may send (driver.replay.samples_per_tick)."""
         v = self._values
-        if v['samples_per_tick']:
-            return v['samples_per_tick']
-        if self.automatic_samples_per_tick:
-            return self.automatic_samples_per_tick
-        return 2 if v['rate_factor'] > 0 else 1
+        return samples_per_tick(v['samples_per_tick'], self.automatic_samples_per_tick,
+                                v['rate_factor'])
 
     def _schedule_lead(self) -> float:
-        """Half a sample period at the replay rate, s (0 as fast as possible)."""
-        rate_factor = self._values['rate_factor']
-        return 0.5 / (self._log.sample_rate * rate_factor) if rate_factor > 0 else 0.0
+        return schedule_lead(self._log.sample_rate, self._values['rate_factor'])
 
     def set_automatic_samples_per_tick(self, n: int) -> None:
         """What samples_per_tick 0 means (the one-process pipeline's choice; 0: the driver's)."""
@@ -317,12 +311,8 @@ class DriverNode(Node):
 
     def _tick_period(self) -> float:
         v = self._values
-        n = self.samples_per_tick()
-        if v['rate_factor'] > 0:        # a tick per samples_per_tick / 2 samples: room to catch up
-            return 0.5 * n / (self._log.sample_rate * v['rate_factor'])
-        # As fast as possible: one sample per tick. With no limit the timer is always ready,
-        # so a sample and a subscriber's callback on the same executor share one cycle.
-        return n / v['max_fast_rate'] if v['max_fast_rate'] > 0 else 0.0
+        return tick_period(self.samples_per_tick(), self._log.sample_rate, v['rate_factor'],
+                           v['max_fast_rate'])
 
     def _retime_replay(self) -> None:
         self._replay_timer.cancel()
@@ -354,9 +344,7 @@ class DriverNode(Node):
                     (f'only {self.imu_pub.get_subscription_count()} of {wanted} subscribers'
                      if missing else f'no subscription on {topic}')
                     + f" after {v['wait_for_subscribers_timeout']:g} s; starting anyway")
-            # The schedule (and the stamps) start half a sample period before this tick: the
-            # timer keeps its own phase and fires only late, so a later tick at a sample's
-            # time finds it due, however late this one came.
+            # the schedule (and the stamps) start a little before this tick (schedule_lead)
             lead = self._schedule_lead()
             self._start_ns = self.get_clock().now().nanoseconds - round(lead * 1e9)
             self._replay_clock = ReplayClock(self._log.sample_rate, v['rate_factor'],

@@ -18,7 +18,7 @@ well only with intermediate_topics and a subscriber. The calibrator's and the es
 own DDS inputs are remapped to hidden topics nobody publishes on (so an intermediate topic
 published here is not taken a second time). The estimator publishes pose, odom, imu/data and
 TF for the estimates EveryNth keeps (output_every); the driver's replay ticks once per kept
-estimate (samples_per_tick below). One executor (the estimator's `executor` parameter: auto is
+estimate (estimator.pipeline.replay_samples_per_tick). One executor (the estimator's `executor` parameter: auto is
 events, or single_threaded when the driver reads a live device, whose reader thread wakes the
 executor by a guard condition) spins all four nodes in one thread.
 """
@@ -33,7 +33,8 @@ from imu_position.errors import InputError
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 
 from imu_position.estimator.pipeline import (PIPELINE_PARAMETERS, EveryNth, InProcessLink,
-                                             Latency, NotifyingPublisher)
+                                             Latency, NotifyingPublisher,
+                                             replay_samples_per_tick)
 from imu_position.nodes.calibrator import CalibratorNode
 from imu_position.nodes.common import (diagnostic_status, make_executor, publish_diagnostics,
                                        run_node)
@@ -43,17 +44,6 @@ from imu_position.nodes.ros_parameters import declare_parameters
 from imu_position.parameters import ParameterError, executor_for
 
 NODE_NAME = 'pipeline'
-MIN_SAMPLES_PER_SEND_TICK = 4      # samples due per replay tick at output_every 1
-
-
-def samples_per_tick(output_every: int) -> int:
-    """What the driver's samples_per_tick 0 (automatic, its default) means here. The replay
-    timer ticks every samples_per_tick / 2 samples (room to catch up), so this makes one tick
-    per published estimate, and the kept sample the last one the tick sends (the decimator
-    keeps sample 0, N, 2N...): the consumer waits for no batch, and a 512 Hz replay at
-    output_every 10 wakes the process 51 times a second, not 128 (the wake-ups, not the
-    samples, are most of the CPU: benchmarks/bench_one_process.py)."""
-    return min(1000, 2 * max(MIN_SAMPLES_PER_SEND_TICK, output_every))
 
 
 def _hidden_inputs(node_name: str) -> list:
@@ -73,7 +63,8 @@ class PipelineNode(Node):
         self.decimator = EveryNth(self._values['output_every'])
         self._driver = driver
         # the driver's replay ticks follow output_every, unless its samples_per_tick is set
-        driver.set_automatic_samples_per_tick(samples_per_tick(self._values['output_every']))
+        driver.set_automatic_samples_per_tick(
+            replay_samples_per_tick(self._values['output_every']))
         dds = self._values['intermediate_topics']
 
         # calibrator -> estimator (the estimator copies the stamps it keeps: the driver refills
@@ -134,7 +125,8 @@ class PipelineNode(Node):
     def _on_change(self, new: dict, changed: dict) -> None:
         if 'output_every' in changed:
             self.decimator.n = new['output_every']
-            self._driver.set_automatic_samples_per_tick(samples_per_tick(new['output_every']))
+            self._driver.set_automatic_samples_per_tick(
+                replay_samples_per_tick(new['output_every']))
         if 'diagnostics_period' in changed and hasattr(self, '_diag_timer'):
             self.destroy_timer(self._diag_timer)
             self._diag_timer = self.create_timer(new['diagnostics_period'],

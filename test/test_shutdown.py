@@ -206,3 +206,26 @@ def test_sigint_stops_the_one_process_pipeline_cleanly():
         assert 'SIGINT: stopping' in proc.text
     finally:
         proc.kill()
+
+
+def test_an_rclpy_without_the_events_executor_is_said_not_hidden(monkeypatch, capfd):
+    """make_executor('events') on an rclpy without rclpy.experimental spins single-threaded
+    and says so (here the module is made unimportable: this rclpy has it)."""
+    rclpy = pytest.importorskip('rclpy')
+    from rclpy.executors import SingleThreadedExecutor
+    from imu_position.nodes.common import make_executor
+    from rclpy.context import Context
+
+    context = Context()
+    rclpy.init(context=context)
+    try:
+        executor = make_executor('events', context)
+        assert type(executor).__name__ == 'EventsExecutor'
+        executor.shutdown()
+        monkeypatch.setitem(sys.modules, 'rclpy.experimental', None)
+        executor = make_executor('events', context)
+        assert type(executor) is SingleThreadedExecutor
+        executor.shutdown()
+    finally:
+        context.try_shutdown()
+    assert 'no rclpy.experimental.EventsExecutor' in capfd.readouterr().err

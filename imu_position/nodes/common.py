@@ -130,8 +130,10 @@ def make_executor(kind: str, context=None):
         try:
             from rclpy.experimental import EventsExecutor
             return EventsExecutor(context=context)
-        except ImportError:       # an rclpy without it
-            pass
+        except ImportError:       # an rclpy without it: say so, do not fall back silently
+            rclpy.logging.get_logger('imu_position').warning(
+                'this rclpy has no rclpy.experimental.EventsExecutor: spinning single-threaded '
+                '(more CPU per message)')
     return rclpy.executors.SingleThreadedExecutor(context=context)
 
 

@@ -57,7 +57,7 @@ driver:
     # replay: samples sent per timer tick when due (the timer ticks every samples_per_tick /
     # 2 sample periods: room to catch up). 0: automatic: for the driver alone 2 in real time
     # (a tick per sample period) and 1 as fast as possible (one per executor cycle, which a
-    # subscriber on the same executor needs); 2 * max(4, output_every) in the one-process
+    # subscriber on the same executor needs); 2 * max(8, output_every) in the one-process
     # pipeline, which hands samples over in process (a tick per published estimate: less
     # CPU) ([0, 1000])
     samples_per_tick: 0

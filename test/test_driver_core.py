@@ -363,10 +363,11 @@ def test_replay_tick_policy():
 
 
 def test_one_process_replay_ticks_once_per_published_estimate():
-    # every estimate: at least 4 samples due per tick; else one tick per kept estimate (the
+    # every estimate: at least 8 samples due per tick; else one tick per kept estimate (the
     # tick sends up to 2 * output_every, at a period of output_every samples); capped at 1000
-    assert replay_samples_per_tick(1) == 8
-    assert replay_samples_per_tick(4) == 8
+    assert replay_samples_per_tick(1) == 16
+    assert replay_samples_per_tick(4) == 16
+    assert replay_samples_per_tick(8) == 16
     assert replay_samples_per_tick(10) == 20
     assert replay_samples_per_tick(5000) == 1000
     n = replay_samples_per_tick(10)

@@ -341,6 +341,45 @@ def test_odom_is_continuous_and_pose_takes_the_correction(rclpy_context):
                                    orientation_of(odoms[stamps[-1]].pose.pose))
 
 
+def test_outputs_carry_each_field_of_the_estimate_and_the_input(rclpy_context):
+    """imu/data, pose and odom (packed as CDR bytes, estimator/cdr.py) field by field: the
+    frames, the input's rates, accelerations and covariances passed through, odom's
+    covariance blocks and twist, all of one estimate, against the node's own estimate."""
+    log, _ = linear_move_log(noise=0.005, seed=4, rest_after=0.3)
+    with Rig(rclpy_context, {'motion_profile': 'rail', 'map_frame_id': 'map_x',
+                             'world_frame_id': 'odom_y'}) as rig:
+        rig.feed(log, accel_var=0.005 ** 2)
+        last = rig.node._last_estimate
+        imu, pose, odom = rig.imu_data.messages[-1], rig.pose.messages[-1], rig.odom.messages[-1]
+        assert stamp_ns(imu) == stamp_ns(pose) == stamp_ns(odom) == \
+            STAMP0_NS + int(round(log.t[-1] * 1e9))
+        assert (imu.header.frame_id, pose.header.frame_id) == ('imu_link', 'map_x')
+        assert (odom.header.frame_id, odom.child_frame_id) == ('odom_y', 'imu_link')
+        q = last.orientation
+        for m in (imu.orientation, pose.pose.orientation, odom.pose.pose.orientation):
+            assert [m.w, m.x, m.y, m.z] == q.tolist()
+        assert position_of(pose.pose).tolist() == last.position.tolist()
+        assert position_of(odom.pose.pose).tolist() == last.odom_position.tolist()
+        np.testing.assert_array_equal(imu.orientation_covariance,
+                                      last.orientation_covariance.reshape(9))
+        w, a = imu.angular_velocity, imu.linear_acceleration
+        assert [w.x, w.y, w.z] == log.gyro[-1].tolist()
+        assert [a.x, a.y, a.z] == log.accel[-1].tolist()
+        assert imu.linear_acceleration_covariance[[0, 4, 8]].tolist() == [0.005 ** 2] * 3
+        assert imu.angular_velocity_covariance[[0, 4, 8]].tolist() == [1e-6] * 3
+        pose_cov = odom.pose.covariance.reshape(6, 6)
+        np.testing.assert_array_equal(pose_cov[3:, 3:], last.orientation_covariance)
+        assert np.all(np.diag(pose_cov)[:3] == rig.node._covariance.var_p)
+        assert np.count_nonzero(pose_cov[:3, 3:]) == 0
+        twist_cov = odom.twist.covariance.reshape(6, 6)
+        assert np.diag(twist_cov)[3:].tolist() == [1e-6] * 3
+        assert np.all(np.diag(twist_cov)[:3] == rig.node._covariance.var_v)
+        tw = odom.twist.twist
+        np.testing.assert_allclose([tw.linear.x, tw.linear.y, tw.linear.z],
+                                   rotate_into_sensor(q, last.velocity), atol=1e-15)
+        assert [tw.angular.x, tw.angular.y, tw.angular.z] == last.angular_velocity.tolist()
+
+
 def test_motion_profile_sets_the_defaults_and_own_values_win(rclpy_context):
     with Rig(rclpy_context, {'motion_profile': 'rail', 'zupt_velocity_threshold': 0.04}) as rig:
         assert rig.node.get_parameter('motion_model').value == 'cruise'     # the preset

@@ -156,8 +156,11 @@ def test_output_every_and_intermediate_topics(rclpy_context):
     log = load_log(BIN_LOG)
     batch = _reference(log)
     n = 8
+    # 1500 calibrated samples a second on top of the outputs can stall this process's
+    # listener for longer than the outputs' keep-last depth (10) at the fast replay rate:
+    # replay slower (the later -p wins)
     got, _ = _run_pipeline(rclpy_context, '-p', f'output_every:={n}',
-                           '-p', 'intermediate_topics:=true',
+                           '-p', 'intermediate_topics:=true', '-p', 'max_fast_rate:=500.0',
                            topics=(('pose', PoseStamped), ('imu/calibrated/data_raw', Imu),
                                    ('odom', Odometry), ('imu/data', Imu)),
                            expected=math.ceil(len(log) / n))
@@ -180,7 +183,7 @@ def test_output_every_and_intermediate_topics(rclpy_context):
 def test_replay_ticks_follow_output_every_unless_samples_per_tick_is_set(rclpy_context):
     """One replay tick per published estimate: the driver's samples_per_tick 0 (automatic, as
     config/driver.yaml, which the launch file passes) means 2 * output_every here (the driver
-    ticks every samples_per_tick / 2 samples), at least 8, also after a change of output_every
+    ticks every samples_per_tick / 2 samples), at least 16, also after a change of output_every
     at run time; a samples_per_tick set by the user stays."""
     from rclpy.parameter import Parameter
     from imu_position.nodes.pipeline import make_nodes
@@ -206,7 +209,7 @@ def test_replay_ticks_follow_output_every_unless_samples_per_tick_is_set(rclpy_c
         assert pipeline.set_parameters([Parameter('output_every', value=50)])[0].successful
         assert ticks(driver) == (100, round(50 / rate * 1e9))
         assert pipeline.set_parameters([Parameter('output_every', value=1)])[0].successful
-        assert ticks(driver) == (8, round(4 / rate * 1e9))
+        assert ticks(driver) == (16, round(8 / rate * 1e9))
         # set at run time, it wins; back to 0, automatic again
         assert driver.set_parameters([Parameter('samples_per_tick', value=3)])[0].successful
         assert ticks(driver) == (3, round(1.5 / rate * 1e9))

@@ -99,7 +99,7 @@ DRIVER_PARAMETERS: tuple[ParameterSpec, ...] = (
                   'timer ticks every samples_per_tick / 2 sample periods: room to catch up). '
                   '0: automatic: for the driver alone 2 in real time (a tick per sample '
                   'period) and 1 as fast as possible (one per executor cycle, which a '
-                  'subscriber on the same executor needs); 2 * max(4, output_every) in the '
+                  'subscriber on the same executor needs); 2 * max(8, output_every) in the '
                   'one-process pipeline, which hands samples over in process (a tick per '
                   'published estimate: less CPU)', min=0, max=1000),
     ParameterSpec('loop', False, 'replay: start again at start_offset after the end; stamps '

@@ -38,7 +38,10 @@ PIPELINE_PARAMETERS: tuple[ParameterSpec, ...] = (
 )
 
 
-MIN_SAMPLES_PER_SEND_TICK = 4      # samples due per replay tick at output_every 1
+# Samples due per replay tick at output_every 1: a 512 Hz replay wakes the process 64 times
+# a second and hands its poses out in bursts of 8 (15.6 ms); every 4 cost about 1.2 points
+# of a core more (benchmarks/bench_one_process.py). samples_per_tick:=2 ticks every sample.
+MIN_SAMPLES_PER_SEND_TICK = 8
 
 
 def replay_samples_per_tick(output_every: int) -> int:
@@ -46,7 +49,7 @@ def replay_samples_per_tick(output_every: int) -> int:
     pipeline. The replay timer ticks every samples_per_tick / 2 samples (room to catch up),
     so this makes one tick per published estimate, and the kept sample the last one the tick
     sends (EveryNth keeps sample 0, N, 2N...): the consumer waits for no batch, and a 512 Hz
-    replay at output_every 10 wakes the process 51 times a second, not 128 (the wake-ups, not
+    replay at output_every 10 wakes the process 51 times a second, not 512 (the wake-ups, not
     the samples, are most of the CPU: benchmarks/bench_one_process.py)."""
     return min(1000, 2 * max(MIN_SAMPLES_PER_SEND_TICK, output_every))
 

@@ -67,6 +67,8 @@ from imu_position.estimation.config import ESTIMATOR_PARAMETERS, cross_check
 from imu_position.estimation.pipeline import PositionPipeline
 from imu_position.frames import FrameIdCheck
 from imu_position.estimation.profiles import profile_values
+from imu_position.estimator.cdr import (IMU_DOUBLES, ODOMETRY_DOUBLES, POSE_STAMPED_DOUBLES,
+                                        StampedDoubles)
 from imu_position.estimator.config import NODE_PARAMETERS, node_cross_check
 from imu_position.estimator.health import ERROR, OK, WARN, assess
 from imu_position.estimator.outputs import PositionCovariance, apply_correction, rotate_into_sensor
@@ -165,11 +167,13 @@ class EstimatorNode(Node):
         # (sec, nanosec): the one-process pipeline's output_every; None: every estimate
         self.output_filter = None
 
-        # Reused messages: publish() serialises at once, so refilling one object is safe
-        # and saves several allocations per sample.
-        self._imu_msg = Imu()
-        self._pose_msg = PoseStamped()
-        self._odom_msg = Odometry()
+        # imu/data, pose and odom are packed as CDR bytes; the TF messages are reused
+        # (sendTransform serialises at once, so refilling one object is safe)
+        self._imu_cdr = StampedDoubles(IMU_DOUBLES)
+        self._pose_cdr = StampedDoubles(POSE_STAMPED_DOUBLES)
+        self._odom_cdr = StampedDoubles(ODOMETRY_DOUBLES, extra_strings=1)
+        self._odom_pose_cov = np.zeros(36)
+        self._odom_twist_cov = np.zeros(36)
         self._tf_msg = TransformStamped()
         self._map_tf_msg = TransformStamped()
         self._map_tf_msg.transform.rotation.w = 1.0
@@ -346,72 +350,44 @@ class EstimatorNode(Node):
         # publishes only every n-th (output_every), and then nothing is filled for the others
         gate = self.output_filter
         sent = gate is None or gate((stamp.sec, stamp.nanosec))
-        orientation_cov = None
+        sec, nanosec = stamp.sec, stamp.nanosec
 
-        # A topic nobody subscribes to costs nothing: serialising a message is most of
-        # the node's time per sample. The messages' fixed-size arrays are numpy arrays:
-        # fill them in place.
+        # A topic nobody subscribes to costs nothing. The outputs go as CDR bytes packed
+        # here (estimator/cdr.py): rclpy's conversion and serialisation of a message object
+        # were the largest part of the node's time per sample.
         if sent and self._imu_out.get_subscription_count():
-            orientation_cov = e.orientation_covariance.reshape(9)
-            imu = self._imu_msg
-            imu.header.stamp = stamp
-            imu.header.frame_id = msg.header.frame_id or child
-            o = imu.orientation
-            o.w, o.x, o.y, o.z = qw, qx, qy, qz
-            imu.orientation_covariance[:] = orientation_cov
-            imu.angular_velocity = msg.angular_velocity
-            imu.angular_velocity_covariance[:] = msg.angular_velocity_covariance
-            imu.linear_acceleration = msg.linear_acceleration
-            imu.linear_acceleration_covariance[:] = msg.linear_acceleration_covariance
-            self._imu_out.publish(imu)
-
-        # pose's orientation is odom's and the TF's too
-        send_pose = sent and self._pose_out.get_subscription_count()
-        send_odom = sent and self._odom_out.get_subscription_count()
-        send_tf = sent and self._tf_broadcaster is not None
-        pose = self._pose_msg
-        if send_pose or send_odom or send_tf:
-            o = pose.pose.orientation
-            o.w, o.x, o.y, o.z = qw, qx, qy, qz
-        if send_pose:
-            pose.header.stamp = stamp
-            pose.header.frame_id = self._values['map_frame_id']
-            p = pose.pose.position
-            p.x, p.y, p.z = px, py, pz
-            self._pose_out.publish(pose)
+            w = msg.angular_velocity
+            a = msg.linear_acceleration
+            self._imu_out.publish(self._imu_cdr.pack(
+                sec, nanosec, (msg.header.frame_id or child,),
+                (qx, qy, qz, qw, *e.orientation_covariance.reshape(9).tolist(),
+                 w.x, w.y, w.z, *msg.angular_velocity_covariance.tolist(),
+                 a.x, a.y, a.z, *msg.linear_acceleration_covariance.tolist())))
+        if sent and self._pose_out.get_subscription_count():
+            self._pose_out.publish(self._pose_cdr.pack(
+                sec, nanosec, (self._values['map_frame_id'],), (px, py, pz, qx, qy, qz, qw)))
 
         self._covariance.grow(e.t, e.stationary, msg.linear_acceleration_covariance)
-        if send_odom:
-            if orientation_cov is None:
-                orientation_cov = e.orientation_covariance.reshape(9)
-            self._publish_odom(msg, e, stamp, world, child, pose, orientation_cov)
-        if send_tf:
-            self._publish_tf(e, stamp, world, child, pose, px, py, pz)
+        if sent and self._odom_out.get_subscription_count():
+            self._publish_odom(msg, e, sec, nanosec, world, child, (qx, qy, qz, qw))
+        if sent and self._tf_broadcaster is not None:
+            self._publish_tf(e, stamp, world, child, px, py, pz, qx, qy, qz, qw)
         self._publish_path_and_state(e, stamp, px, py, pz, qw, qx, qy, qz)
 
-    def _publish_odom(self, msg: Imu, e, stamp, world, child, pose, orientation_cov) -> None:
-        odom = self._odom_msg
-        odom.header.stamp = stamp
-        odom.header.frame_id = world
-        odom.child_frame_id = child
-        ox, oy, oz = (float(v) for v in e.odom_position)
-        op = odom.pose.pose.position
-        op.x, op.y, op.z = ox, oy, oz
-        odom.pose.pose.orientation = pose.pose.orientation
-        pose_cov = odom.pose.covariance
+    def _publish_odom(self, msg: Imu, e, sec, nanosec, world, child, xyzw) -> None:
+        pose_cov = self._odom_pose_cov
         pose_cov[_POSITION_DIAGONAL] = self._covariance.var_p
-        pose_cov[_ROTATION_BLOCK] = orientation_cov
-        vx, vy, vz = rotate_into_sensor(e.orientation, e.velocity)
-        tw = odom.twist.twist
-        tw.linear.x, tw.linear.y, tw.linear.z = vx, vy, vz
-        wx, wy, wz = (float(v) for v in e.angular_velocity)
-        tw.angular.x, tw.angular.y, tw.angular.z = wx, wy, wz
-        twist_cov = odom.twist.covariance
+        pose_cov[_ROTATION_BLOCK] = e.orientation_covariance.reshape(9)
+        twist_cov = self._odom_twist_cov
         twist_cov[_POSITION_DIAGONAL] = self._covariance.var_v
         twist_cov[_ROTATION_BLOCK] = msg.angular_velocity_covariance
-        self._odom_out.publish(odom)
+        self._odom_out.publish(self._odom_cdr.pack(
+            sec, nanosec, (world, child),
+            (*e.odom_position.tolist(), *xyzw, *pose_cov.tolist(),
+             *rotate_into_sensor(e.orientation, e.velocity), *e.angular_velocity.tolist(),
+             *twist_cov.tolist())))
 
-    def _publish_tf(self, e, stamp, world, child, pose, px, py, pz) -> None:
+    def _publish_tf(self, e, stamp, world, child, px, py, pz, qx, qy, qz, qw) -> None:
         # REP 105: odom -> sensor continuous, map -> odom the corrections' jumps
         jx, jy, jz = (0.0, 0.0, 0.0) if e.jumps is None else (float(v) for v in e.jumps)
         tf = self._tf_msg
@@ -420,7 +396,8 @@ class EstimatorNode(Node):
         tf.child_frame_id = child
         tr = tf.transform.translation
         tr.x, tr.y, tr.z = px - jx, py - jy, pz - jz
-        tf.transform.rotation = pose.pose.orientation
+        r = tf.transform.rotation
+        r.x, r.y, r.z, r.w = qx, qy, qz, qw
         map_tf = self._map_tf_msg
         map_tf.header.stamp = stamp
         map_tf.header.frame_id = self._values['map_frame_id']

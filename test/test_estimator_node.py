@@ -626,6 +626,28 @@ def test_sample_clock_uses_stamps_exactly_and_falls_back():
     assert times[-1] == pytest.approx(4 * 0.002)
 
 
+def test_subscribed_outputs_asks_rclpy_once_a_period(rclpy_context):
+    """SubscribedOutputs on real publishers: the answer is rclpy's matched count, taken again
+    only when `period` has passed on its clock."""
+    from imu_position.estimator.outputs import SubscribedOutputs
+    node = rclpy.create_node('subscribed_outputs_test', context=rclpy_context)
+    try:
+        first = node.create_publisher(PoseStamped, 'subscribed_a', 10)
+        second = node.create_publisher(PoseStamped, 'subscribed_b', 10)
+        now = [100.0]
+        subscribed = SubscribedOutputs(lambda: (first, second), period=0.05,
+                                       clock=lambda: now[0])
+        assert subscribed() == (False, False)
+        node.create_subscription(PoseStamped, 'subscribed_b', lambda m: None, 10)
+        assert wait_for(lambda: second.get_subscription_count() == 1, timeout=10)
+        now[0] += 0.049
+        assert subscribed() == (False, False)          # within the period: not asked again
+        now[0] += 0.002
+        assert subscribed() == (False, True)
+    finally:
+        node.destroy_node()
+
+
 def test_rotate_into_sensor_inverts_the_orientation():
     q = quat_from_euler_zyx(0.3, -0.2, 1.1)
     v_world = np.array([0.0, 0.0, 1.0])

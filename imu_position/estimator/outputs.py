@@ -1,7 +1,9 @@
-"""What the node publishes beyond the pipeline's numbers: covariances, the corrected path."""
+"""What the node publishes beyond the pipeline's numbers: covariances, the corrected path,
+and whether an output has subscribers."""
 from __future__ import annotations
 
-from typing import Callable, Optional
+import time
+from typing import Callable, Optional, Sequence
 
 import numpy as np
 
@@ -89,3 +91,27 @@ def apply_correction(path, correction, set_position: Callable) -> bool:
         if i < ts.size and abs(ts[i] - t) <= tol:
             set_position(entry, *(float(v) for v in positions[i]))
     return True
+
+
+class SubscribedOutputs:
+    """Whether each output publisher has a subscriber, asked of rclpy at most every `period`
+    s, not per estimate: a get_subscription_count() costs about 2.5 us, and the estimator asks
+    for three outputs 512 times a second. A subscriber that matches gets its first message at
+    most `period` later (discovery itself takes 0.1 s or more); one that leaves is sent to at
+    most `period` longer. publishers() returns the current publishers (the one-process
+    pipeline wraps some after the node is made)."""
+
+    def __init__(self, publishers: Callable[[], Sequence], period: float = 0.05,
+                 clock: Callable[[], float] = time.monotonic):
+        self._publishers = publishers
+        self.period = period
+        self._clock = clock
+        self._next = float('-inf')
+        self._subscribed: tuple = ()
+
+    def __call__(self) -> tuple:
+        now = self._clock()
+        if now >= self._next:
+            self._next = now + self.period
+            self._subscribed = tuple(p.get_subscription_count() > 0 for p in self._publishers())
+        return self._subscribed

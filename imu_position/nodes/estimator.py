@@ -71,7 +71,8 @@ from imu_position.estimator.cdr import (IMU_DOUBLES, ODOMETRY_DOUBLES, POSE_STAM
                                         StampedDoubles)
 from imu_position.estimator.config import NODE_PARAMETERS, node_cross_check
 from imu_position.estimator.health import ERROR, OK, WARN, assess
-from imu_position.estimator.outputs import PositionCovariance, apply_correction, rotate_into_sensor
+from imu_position.estimator.outputs import (PositionCovariance, SubscribedOutputs,
+                                            apply_correction, rotate_into_sensor)
 from imu_position.estimator.stream import (CoreLogBridge, MagnetometerPairing, SampleClock,
                                            StampGate)
 from imu_position.nodes.common import (LATCHED_QOS, RELIABLE_SENSOR_QOS, SENSOR_QOS,
@@ -160,6 +161,8 @@ class EstimatorNode(Node):
         self._path_out = self.create_publisher(Path, 'path', LATCHED_QOS)
         self._stationary_out = self.create_publisher(Bool, 'stationary', LATCHED_QOS)
         self._diag_out = self.create_publisher(DiagnosticArray, '/diagnostics', OUTPUT_QOS)
+        self._subscribed = SubscribedOutputs(
+            lambda: (self._imu_out, self._pose_out, self._odom_out))
         self._tf_broadcaster = None
         self._tf_warned = False
         self._configure_tf()
@@ -351,11 +354,12 @@ class EstimatorNode(Node):
         gate = self.output_filter
         sent = gate is None or gate((stamp.sec, stamp.nanosec))
         sec, nanosec = stamp.sec, stamp.nanosec
+        imu_wanted, pose_wanted, odom_wanted = self._subscribed() if sent else (False,) * 3
 
         # A topic nobody subscribes to costs nothing. The outputs go as CDR bytes packed
         # here (estimator/cdr.py): rclpy's conversion and serialisation of a message object
         # were the largest part of the node's time per sample.
-        if sent and self._imu_out.get_subscription_count():
+        if imu_wanted:
             w = msg.angular_velocity
             a = msg.linear_acceleration
             self._imu_out.publish(self._imu_cdr.pack(
@@ -363,12 +367,12 @@ class EstimatorNode(Node):
                 (qx, qy, qz, qw, *e.orientation_covariance.reshape(9).tolist(),
                  w.x, w.y, w.z, *msg.angular_velocity_covariance.tolist(),
                  a.x, a.y, a.z, *msg.linear_acceleration_covariance.tolist())))
-        if sent and self._pose_out.get_subscription_count():
+        if pose_wanted:
             self._pose_out.publish(self._pose_cdr.pack(
                 sec, nanosec, (self._values['map_frame_id'],), (px, py, pz, qx, qy, qz, qw)))
 
         self._covariance.grow(e.t, e.stationary, msg.linear_acceleration_covariance)
-        if sent and self._odom_out.get_subscription_count():
+        if odom_wanted:
             self._publish_odom(msg, e, sec, nanosec, world, child, (qx, qy, qz, qw))
         if sent and self._tf_broadcaster is not None:
             self._publish_tf(e, stamp, world, child, px, py, pz, qx, qy, qz, qw)

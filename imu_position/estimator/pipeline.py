@@ -40,7 +40,7 @@ PIPELINE_PARAMETERS: tuple[ParameterSpec, ...] = (
 
 # Samples due per replay tick at output_every 1: a 512 Hz replay wakes the process 64 times
 # a second and hands its poses out in bursts of 8 (15.6 ms); every 4 cost about 1.2 points
-# of a core more (benchmarks/bench_one_process.py). samples_per_tick:=2 ticks every sample.
+# of a core more (benchmarks/bench_one_process.py); samples_per_tick:=8 ticks every 4.
 MIN_SAMPLES_PER_SEND_TICK = 8
 
 

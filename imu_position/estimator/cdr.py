@@ -1,10 +1,11 @@
 """The estimator's outputs as serialised CDR bytes, for rclpy's Publisher.publish(bytes).
 
 Publishing a message object makes rclpy convert it from Python to C and rmw serialise it:
-with a subscriber that costs about 35 us of CPU more per PoseStamped than publishing the same
-bytes packed here (benchmarks/bench_publish.py), a third of what the one-process pipeline
-spends per estimate at 512 Hz. The subscribers receive the same bytes either way:
-test/test_cdr.py compares every layout with rclpy.serialization, byte for byte.
+to a reliable subscriber at 512 Hz that costs about 30 us of CPU more per PoseStamped than
+publishing the same bytes packed here (benchmarks/bench_publish.py). The subscribers receive
+the same message either way: test/test_cdr.py compares every layout with rclpy's
+serialisation (the same bytes but for alignment padding, which rclpy leaves uninitialised and
+this writes as zeros).
 
 Each output here is a std_msgs/Header, optionally more strings, then only float64 fields, in
 message order:

@@ -83,9 +83,28 @@ def xio_stationary(log, threshold_g: float = 0.05) -> np.ndarray:
 
 def gait_tracking(log):
     """(position (N, 3), stationary (N,)) by x-io's gait-tracking method."""
-    dt = 1.0 / float(log.sample_rate)
     still = xio_stationary(log)
     acc, _ = _world_acceleration(log, lambda i: 0.5 if still[i] else 0.0)
+    return _zupt_position(acc, still, 1.0 / float(log.sample_rate)), still
+
+
+def gait_position(log, orientation):
+    """(position (N, 3), stationary (N,)): x-io's gait-tracking position chain (its stationary
+    detector, velocity zeroed while stationary and its drift removed linearly over every
+    non-stationary period) on the given attitudes (N, 4, sensor -> ENU) instead of its AHRS."""
+    q = np.asarray(orientation, float)
+    w, x, y, z = q.T
+    rot = np.stack([np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+                    np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+                    np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1)],
+                   axis=1)
+    acc = np.einsum('nij,nj->ni', rot, log.accel)
+    acc[:, 2] -= G
+    still = xio_stationary(log)
+    return _zupt_position(acc, still, 1.0 / float(log.sample_rate)), still
+
+
+def _zupt_position(acc, still, dt):
     vel = np.zeros_like(acc)
     for i in range(1, len(acc)):
         vel[i] = 0.0 if still[i] else vel[i - 1] + acc[i] * dt
@@ -99,7 +118,7 @@ def gait_tracking(log):
         e = later[0]
         rate = vel[e - 1] / (e - s)
         vel[s:e] -= np.outer(np.arange(1, e - s + 1), rate)
-    return np.cumsum(vel * dt, axis=0), still
+    return np.cumsum(vel * dt, axis=0)
 
 
 def oscillatory(log, cutoff_hz: float = 0.1):

@@ -27,9 +27,28 @@ estimator:
     accel_range: 86.3
     # world frame of the outputs: enu (REP 103) or ned one of enu, ned
     world_frame: "enu"
-    # orientation filter: complementary (the paper, on quaternions), mahony or madgwick one of
-    # complementary, mahony, madgwick
-    filter_type: "complementary"
+    # orientation filter: vqf (Laidig and Seel's VQF, the vqf package: the accelerometer low-
+    # passed in an almost inertial frame, gyro bias estimated in motion and at true rests,
+    # magnetic disturbances rejected; best on the BROAD benchmark), complementary (the paper, on
+    # quaternions), mahony or madgwick one of vqf, complementary, mahony, madgwick
+    filter_type: "vqf"
+    # vqf: time constant (s) of the accelerometer's low-pass in the almost inertial frame: linear
+    # accelerations shorter than this barely tilt the estimate; longer ones are taken for gravity
+    # [0.01, 10000]
+    vqf_tau_acc: 3.0
+    # vqf: time constant (s) of the heading correction by the magnetometer (use_magnetometer)
+    # [0.01, 10000]
+    vqf_tau_mag: 9.0
+    # vqf: also estimate the gyro bias while moving, from the inclination corrections (its
+    # horizontal part only)
+    vqf_motion_bias: true
+    # vqf: a rest must hold this long (s) before its gyro mean is learnt as bias; the rest test
+    # averages over a third of it [0.05, 10000]
+    bias_rest_time: 1.5
+    # vqf: at rest the gyro stays within this (rad/s rms, 2 deg/s) of its low-pass [0, 10]
+    bias_rest_gyro_threshold: 0.0349
+    # vqf: at rest the accelerometer stays within this (m/s^2 rms) of its low-pass [0, 100]
+    bias_rest_accel_threshold: 0.5
     # complementary filter weight of the gyro path per sample (the paper: 0.98); used when
     # time_constant is 0 [0, 1]
     alpha: 0.98
@@ -88,7 +107,7 @@ estimator:
     # may change per radian that gravity moves in the sensor frame, 1 sigma per axis (m/s^2/rad)
     # [0, 10]
     accel_model_error: 0.1
-    # estimate the gyro bias while stationary
+    # estimate the gyro bias while stationary (vqf: at the true rests of bias_rest_time)
     gyro_bias_estimation: true
     # also average the gyro bias while moving without turning (rms angular rate below 1.1 deg/s
     # for 0.5 s)
@@ -130,6 +149,11 @@ estimator:
     # detector: max rms angular rate over the window (rad/s); the gyro bias is learnt only below
     # it [0, 100]
     stationary_gyro_threshold: 0.03
+    # a sensor turning in place (its linear acceleration within stationary_acc_threshold) has zero
+    # velocity too: the velocity is zeroed and the motion before is drift-corrected, but the at-
+    # rest accelerometer mean and the offset learn only where the rate is quiet (a hand turning a
+    # sensor about itself; not a vehicle)
+    zupt_while_turning: false
     # detector: quiet this long (s) before stationary is declared [0, 100]
     stationary_min_duration: 0.15
     # detector: stationary needs the speed gained in acceleration pulses below this (m/s), or

@@ -3,9 +3,14 @@
 # between pulses (cruise), pulses off the learnt line are projected onto it, and a stop is told
 # from a cruise by the speed test. The accelerometer levels only at rest (a pulse of 1 m/s^2
 # would tilt the estimate by 6 degrees), and a plain rest needs 10 s (a cruise looks like one).
+# The attitude is the complementary filter's, not VQF's: a carriage on a rail does not turn, so
+# the gyro alone carries the attitude through a move and the zero-rate update holds the
+# heading (simulated bench: 1.95 % mean step error against 13.6 % with VQF, whose rests need
+# 1.5 s and whose accelerometer correction runs through the pulses).
 estimator:
   ros__parameters:
     motion_profile: "rail"
+    filter_type: "complementary"
     motion_model: "cruise"
     rail_constraint: true
     zupt_velocity_threshold: 0.025

@@ -40,9 +40,26 @@ ESTIMATOR_PARAMETERS: tuple[ParameterSpec, ...] = (
     # --- orientation ---
     ParameterSpec('world_frame', 'enu', 'world frame of the outputs: enu (REP 103) or ned',
                   choices=WORLD_FRAMES),
-    ParameterSpec('filter_type', 'complementary',
-                  'orientation filter: complementary (the paper, on quaternions), mahony or madgwick',
+    ParameterSpec('filter_type', 'vqf',
+                  'orientation filter: vqf (Laidig and Seel\'s VQF, the vqf package: the '
+                  'accelerometer low-passed in an almost inertial frame, gyro bias estimated in '
+                  'motion and at true rests, magnetic disturbances rejected; best on the BROAD '
+                  'benchmark), complementary (the paper, on quaternions), mahony or madgwick',
                   choices=FILTER_TYPES),
+    ParameterSpec('vqf_tau_acc', 3.0, 'vqf: time constant (s) of the accelerometer\'s low-pass '
+                  'in the almost inertial frame: linear accelerations shorter than this barely '
+                  'tilt the estimate; longer ones are taken for gravity', min=0.01, max=1.0e4),
+    ParameterSpec('vqf_tau_mag', 9.0, 'vqf: time constant (s) of the heading correction by the '
+                  'magnetometer (use_magnetometer)', min=0.01, max=1.0e4),
+    ParameterSpec('vqf_motion_bias', True, 'vqf: also estimate the gyro bias while moving, from '
+                  'the inclination corrections (its horizontal part only)'),
+    ParameterSpec('bias_rest_time', 1.5, 'vqf: a rest must hold this long (s) before its gyro '
+                  'mean is learnt as bias; the rest test averages over a third of it',
+                  min=0.05, max=1.0e4),
+    ParameterSpec('bias_rest_gyro_threshold', 0.0349, 'vqf: at rest the gyro stays within this '
+                  '(rad/s rms, 2 deg/s) of its low-pass', min=0.0, max=10.0),
+    ParameterSpec('bias_rest_accel_threshold', 0.5, 'vqf: at rest the accelerometer stays within '
+                  'this (m/s^2 rms) of its low-pass', min=0.0, max=100.0),
     ParameterSpec('alpha', 0.98, 'complementary filter weight of the gyro path per sample '
                   '(the paper: 0.98); used when time_constant is 0', min=0.0, max=1.0),
     ParameterSpec('time_constant', 0.0, 'complementary filter time constant in s; > 0 overrides '
@@ -95,7 +112,8 @@ ESTIMATOR_PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec('accel_model_error', 0.1, 'accelerometer errors a bias cannot describe (scale, '
                   'cross-axis): how much the apparent bias may change per radian that gravity '
                   'moves in the sensor frame, 1 sigma per axis (m/s^2/rad)', min=0.0, max=10.0),
-    ParameterSpec('gyro_bias_estimation', True, 'estimate the gyro bias while stationary'),
+    ParameterSpec('gyro_bias_estimation', True, 'estimate the gyro bias while stationary (vqf: '
+                  'at the true rests of bias_rest_time)'),
     ParameterSpec('gyro_bias_while_moving', True, 'also average the gyro bias while moving '
                   'without turning (rms angular rate below 1.1 deg/s for 0.5 s)'),
     ParameterSpec('zero_rate_update', False, 'after 0.5 s of a quiet angular rate (rms below '
@@ -130,6 +148,11 @@ ESTIMATOR_PARAMETERS: tuple[ParameterSpec, ...] = (
                   'acceleration| (m/s^2)', min=0.0, max=100.0),
     ParameterSpec('stationary_gyro_threshold', 0.03, 'detector: max rms angular rate over the '
                   'window (rad/s); the gyro bias is learnt only below it', min=0.0, max=100.0),
+    ParameterSpec('zupt_while_turning', False, 'a sensor turning in place (its linear '
+                  'acceleration within stationary_acc_threshold) has zero velocity too: the '
+                  'velocity is zeroed and the motion before is drift-corrected, but the '
+                  'at-rest accelerometer mean and the offset learn only where the rate is '
+                  'quiet (a hand turning a sensor about itself; not a vehicle)'),
     ParameterSpec('stationary_min_duration', 0.15, 'detector: quiet this long (s) before '
                   'stationary is declared', min=0.0, max=100.0),
     ParameterSpec('zupt_velocity_threshold', 0.0, 'detector: stationary needs the speed '

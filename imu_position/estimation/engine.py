@@ -50,8 +50,8 @@ class Kernel:
     """The kernel's entry points for one engine (compiled functions or interpreted twins)."""
 
     def __init__(self, engine: str):
-        from imu_position.estimation.kernel import frames, orientation, quaternion, stationary
-        from imu_position.estimation.kernel import step
+        from imu_position.estimation.kernel import frames, orientation, quaternion, rest_bias
+        from imu_position.estimation.kernel import stationary, step
         self.engine = engine
         entry = (lambda fn: fn) if engine == 'compiled' else jit.interpreted
         self.configure = entry(step.configure)
@@ -64,6 +64,8 @@ class Kernel:
         self.detect = entry(stationary.detect)
         self.initial_attitude = entry(quaternion.initial_attitude)
         self.rotate_rows = entry(quaternion.rotate_rows)
+        self.prepare_one = entry(rest_bias.prepare_one)
+        self.prepare_rows = entry(rest_bias.prepare_rows)
 
     def to_frame(self, frame: int, rows: np.ndarray) -> np.ndarray:
         """(K, 3) ENU rows in the world frame `frame` (a code), a new array."""
@@ -113,6 +115,9 @@ def warm_up(k: Kernel) -> float:
     k.orientations_to_frame(0, np.zeros((1, 4)), np.zeros((1, 4)))
     k.initial_attitude(0.0, 0.0, 9.8, False, 0.0, 0.0, 0.0)
     k.rotate_rows(np.zeros((1, 4)), one, np.zeros((1, 3)))
+    k.prepare_one(st.arg, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 9.8)
+    k.prepare_rows(st.arg, np.zeros(1), one, one, 0, 1, np.zeros(1, np.int64), np.zeros((1, 3)),
+                   np.zeros((1, 3)), np.zeros(1))
     filt, det, bufs = (kstate.single_record(name, True) for name in ('filter', 'detector',
                                                                       'buffers'))
     k.run_filter(filt, packed, np.zeros(1), one, one, one, False, 0, 1, np.zeros((1, 4)))

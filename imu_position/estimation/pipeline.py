@@ -15,6 +15,7 @@ import numpy as np
 
 from imu_position.data import ImuSample
 from imu_position.estimation import engine as engines
+from imu_position.estimation.attitude import VqfAttitude
 from imu_position.estimation.conditioning import LowPassDesign, design_highpass
 from imu_position.estimation.config import ESTIMATOR_PARAMETERS, cross_check
 from imu_position.estimation.kernel import buffers as bf
@@ -107,14 +108,17 @@ class PositionPipeline:
         last[13] = 0.0
         self._estimate = self._rec.out.estimate      # views: update() reads them every sample
         self._filter_q = self._rec.filter.q
+        self._replayed_q = self._rec.filter.replayed_q
         self._update_one, self._arg = self._kernel.update_one, self._state.arg
+        self._attitude = (VqfAttitude(self.params, self._kernel, self._state)
+                          if self.params['filter_type'] == 'vqf' else None)
         self._configure(self.params, initial=True)
         self._kernel.start_state(self._state.arg)
 
     # ---- configuration -------------------------------------------------------------------
     def _configure(self, p: dict, initial: bool = False) -> None:
         old = self._state.parameters()
-        packed = self._state.packed_parameters(p)
+        packed = self._state.packed_parameters(self._kernel_values(p))
         self._state.set_parameters(packed)
         self._kernel.configure(self._state.arg, packed if initial else old, initial)
         self._frame = WORLD_FRAMES.index(p['world_frame'])
@@ -127,6 +131,17 @@ class PositionPipeline:
             self._load_lowpass(same_state=False)
         self.params = p
         self._load_highpass(self._rate())
+        if self._attitude is not None:
+            self._attitude.configure(p)
+
+    @staticmethod
+    def _kernel_values(p: dict) -> dict:
+        """The values the kernel runs on: with vqf the attitude engine has the gyro bias and
+        the tilt, so the kernel's own bias learning, levelling and zero-rate update are off."""
+        if p['filter_type'] != 'vqf':
+            return p
+        return {**p, 'gyro_bias_estimation': False, 'accel_bias_estimation': False,
+                'zero_rate_update': False}
 
     def _rate(self) -> float:
         dt = float(self._rec.input.dt_nominal)
@@ -168,6 +183,9 @@ class PositionPipeline:
             if new[name] != self.params[name]:
                 raise ParameterError(f'{name} is read-only: it is chosen when the pipeline '
                                      'starts')
+        if (new['filter_type'] == 'vqf') != (self.params['filter_type'] == 'vqf'):
+            raise ParameterError('filter_type vqf (the attitude engine) is chosen when the '
+                                 'pipeline starts; the other filters can be switched at run time')
         self._configure(new)
 
     # ---- state ---------------------------------------------------------------------------
@@ -210,8 +228,13 @@ class PositionPipeline:
         g = self._rec.gate
         return bool(g.mag_has_reference) and math.isnan(float(g.mag_rejected_since))
 
-    gyro_bias = property(lambda self: self._rec.bias.gyro.tolist(),
-                         doc='gyro bias (rad/s, sensor frame)')
+    @property
+    def gyro_bias(self) -> list:
+        """gyro bias (rad/s, sensor frame)"""
+        if self._attitude is not None:
+            return list(self._attitude.bias)
+        return self._rec.bias.gyro.tolist()
+
     acc_offset = property(lambda self: self._rec.bias.acc_offset.tolist(),
                           doc='world-frame acceleration offset (m/s², ENU)')
     position = property(lambda self: self._rec.motion.pos.tolist(), doc='m, world (ENU)')
@@ -337,6 +360,13 @@ class PositionPipeline:
 
     def _update(self, t, gx, gy, gz, ax, ay, az, m) -> Optional[Estimate]:
         update_one, arg = self._update_one, self._arg
+        if self._attitude is not None:
+            att = self._attitude
+            q = att.step(t, gx, gy, gz, ax, ay, az, *m)
+            self._replayed_q[:] = q
+            self._filter_q[:] = q
+            b = att.bias
+            gx, gy, gz = gx - b[0], gy - b[1], gz - b[2]
         code = update_one(arg, self._B, t, gx, gy, gz, ax, ay, az, *m)
         correction = None
         if code & _CODE_SLOW:
@@ -391,6 +421,9 @@ class PositionPipeline:
                 mag.shape != (n, 3):
             raise ValueError('t must be (N,) and gyro, accel, mag (N, 3)')
         rows = np.empty((n, K.ROW_SIZE))
+        if self._attitude is not None and replay is _NO_REPLAY and n:
+            replay, bias = self._attitude.rows(t, gyro, accel, mag)
+            gyro = gyro - bias
         run_rows, arg, rec = self._kernel.run_rows, self._state.arg, self._rec
         step = max(1, n // 100)
         i = 0

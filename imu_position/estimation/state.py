@@ -14,7 +14,8 @@ import numpy as np
 
 from imu_position.estimation.config import ESTIMATOR_PARAMETERS
 from imu_position.estimation.kernel import (buffers, highpass, integration, levelling, lowpass,
-                                            orientation, rejection, rest, stationary, step)
+                                            orientation, rejection, rest, rest_bias,
+                                            stationary, step)
 
 
 def _field_type(spec):
@@ -37,6 +38,7 @@ CONCERNS = (
     ('rest', rest.REST_FIELDS),
     ('align', rest.ALIGN_FIELDS),
     ('bias', rest.BIAS_FIELDS),
+    ('rest_bias', rest_bias.REST_BIAS_FIELDS),
     ('thresholds', rest.THRESHOLD_FIELDS),
     ('input', step.INPUT_FIELDS),
     ('stats', step.STATS_FIELDS),

@@ -22,7 +22,7 @@ from imu_position.estimation.kernel import drift, highpass, levelling, lowpass, 
 from imu_position.estimation.kernel import stationary as detector
 from imu_position.estimation.kernel.buffers import (GYRO_QUIET, HELD_RATE, HISTORY, LOOKBACK,
                                                     PENDING, PULSE_HISTORY, SEGMENT, WINDOW)
-from imu_position.estimation.kernel.choices import CRUISE, HIGHPASS, REPLAY
+from imu_position.estimation.kernel.choices import CRUISE, HIGHPASS, REPLAY, VQF
 from imu_position.estimation.kernel.drift import finish_motion
 from imu_position.estimation.kernel.frames import orientation_to_frame, vector_to_frame
 from imu_position.estimation.kernel.integration import (clear_segment,
@@ -98,10 +98,11 @@ def configure(state, old_params, initial):
     s = state[0]
     p, old = s.params, old_params[0]
     f = s.filter
-    if f.kind != REPLAY:
+    if initial or f.kind != REPLAY:
         if not initial and p.filter_type != old.filter_type:
             f.integral[:] = 0.0          # another filter: the attitude kept
-        f.kind = p.filter_type
+        # vqf: the attitude engine (estimation/attitude.py) gives each sample's orientation
+        f.kind = REPLAY if p.filter_type == VQF else p.filter_type
     lev = s.levelling                    # kept across resets; fresh when switched on again
     if not p.accel_bias_estimation:
         lev.active = False
@@ -355,8 +356,13 @@ def orient(s, held, t, dt, wx, wy, wz, ax, ay, az, use_mag, mx, my, mz):
     correction of rejection.py), the magnetometer where it agrees with its reference, the
     zero-rate update; returns the attitude."""
     p, lev, m = s.params, s.levelling, s.motion
-    g = p.g
     stationary_now = m.stationary
+    if s.filter.kind == REPLAY:          # a given orientation: nothing here corrects it
+        q = filter_update(s.filter, p, wx, wy, wz, ax, ay, az, False, mx, my, mz, dt, 0.0, 0.0)
+        if stationary_now and s.detector.gyro_stat <= s.thresholds.turning:
+            rest.update_offset(s)
+        return q
+    g = p.g
     have_tilt = False
     tx = ty = tz = 0.0
     if stationary_now:

@@ -1,0 +1,144 @@
+"""BROAD trials (ROS-free): loading, and the benchmark's own error definitions.
+
+BROAD (Laidig, Caruso, Cereatti, Seel, "BROAD - A Benchmark for Robust Inertial Orientation
+Estimation", Data 6(7), 2021; CC BY 4.0) is real IMU data (myon aktos-t, 285.714 Hz) with
+optical motion-capture truth. test/data/broad/ holds 12 of its trials as float32 .npz
+(test/data/broad/SOURCE.md).
+
+Errors, as BROAD defines them: the error quaternion in the earth frame q_imu ⊗ q_opt⁻¹; total
+error its rotation angle, heading error its rotation about the vertical, inclination error the
+rest; RMSE over the trial's movement mask (samples where the markers were lost are left out).
+Without a magnetometer (6D) the heading is arbitrary: the inclination error is the 6D figure.
+
+Position at rests (this package's addition, for the trials with breaks): the estimate against
+the optical position at every rest of at least 3 s after the first, both taken from their mean
+over the first rest, after one rotation about the vertical fitted over all those samples (a 6D
+heading is arbitrary).
+"""
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+from typing import List, Tuple
+
+import numpy as np
+
+from imu_position.data import ImuLog
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+DATA_DIR = os.path.join(os.path.dirname(HERE), 'test', 'data', 'broad')
+GROUPS = ('rotation', 'translation', 'combined', 'disturbed')
+WITH_BREAKS = (4, 5, 8, 9, 13, 14, 17, 18, 30, 31)     # BROAD's trials with rests inside
+MIN_REST_S = 3.0
+
+
+@dataclass
+class BroadTrial:
+    name: str
+    log: ImuLog                  # SI: rad/s, m/s², T (the .npz has µT)
+    quat: np.ndarray             # (N, 4) sensor -> ENU, NaN where the markers were lost
+    position: np.ndarray         # (N, 3) m
+    movement: np.ndarray         # (N,) bool: the samples BROAD scores
+
+    @property
+    def number(self) -> int:
+        return int(self.name[:2])
+
+    @property
+    def group(self) -> str:
+        return group_of(self.number)
+
+    @property
+    def with_breaks(self) -> bool:
+        return self.number in WITH_BREAKS
+
+
+def group_of(number: int) -> str:
+    if number <= 9:
+        return 'rotation'
+    if number <= 18:
+        return 'translation'
+    if number <= 23:
+        return 'combined'
+    return 'disturbed'
+
+
+def trial_paths(folder: str = DATA_DIR) -> List[str]:
+    return sorted(os.path.join(folder, f) for f in os.listdir(folder) if f.endswith('.npz'))
+
+
+def load_trial(path: str) -> BroadTrial:
+    d = np.load(path)
+    rate = float(d['sampling_rate'])
+    gyro = np.asarray(d['imu_gyr'], float)
+    n = len(gyro)
+    log = ImuLog(np.arange(n) / rate, gyro, np.asarray(d['imu_acc'], float),
+                 np.asarray(d['imu_mag'], float) * 1e-6, rate,
+                 source=os.path.basename(path))
+    return BroadTrial(os.path.splitext(os.path.basename(path))[0], log,
+                      np.asarray(d['opt_quat'], float), np.asarray(d['opt_pos'], float),
+                      np.asarray(d['movement'], bool).ravel())
+
+
+def _qmul(p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    pw, px, py, pz = p.T
+    qw, qx, qy, qz = q.T
+    return np.stack([pw * qw - px * qx - py * qy - pz * qz, pw * qx + px * qw + py * qz - pz * qy,
+                     pw * qy - px * qz + py * qw + pz * qx, pw * qz + px * qy - py * qx + pz * qw],
+                    axis=1)
+
+
+def errors(q_est: np.ndarray, trial: BroadTrial) -> dict:
+    """BROAD's RMSEs in degrees: inclination, heading and total, over the movement mask."""
+    q = np.asarray(q_est, float)
+    q = q / np.linalg.norm(q, axis=1)[:, None]
+    ref = trial.quat / np.linalg.norm(trial.quat, axis=1)[:, None]
+    e = _qmul(q, ref * np.array([1.0, -1.0, -1.0, -1.0]))
+    e /= np.linalg.norm(e, axis=1)[:, None]
+    total = 2.0 * np.arccos(np.clip(np.abs(e[:, 0]), 0.0, 1.0))
+    with np.errstate(divide='ignore', invalid='ignore'):
+        heading = 2.0 * np.arctan(np.abs(e[:, 3] / e[:, 0]))
+    inclination = 2.0 * np.arccos(np.clip(np.sqrt(e[:, 0] ** 2 + e[:, 3] ** 2), 0.0, 1.0))
+    m = trial.movement
+
+    def rmse(x):
+        return float(np.degrees(np.sqrt(np.nanmean(x[m] ** 2))))
+    return {'inclination_rmse_deg': rmse(inclination), 'heading_rmse_deg': rmse(heading),
+            'total_rmse_deg': rmse(total)}
+
+
+def rests(trial: BroadTrial, min_s: float = MIN_REST_S) -> List[Tuple[int, int]]:
+    """[start, end) of every stretch outside the movement mask lasting min_s or more."""
+    still = ~trial.movement
+    edges = np.diff(np.concatenate([[0], still.astype(np.int8), [0]]))
+    starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    n_min = int(min_s * trial.log.sample_rate)
+    return [(int(a), int(b)) for a, b in zip(starts, ends) if b - a >= n_min]
+
+
+def rest_position_errors(position: np.ndarray, trial: BroadTrial) -> dict:
+    """Position at the rests after the first (see the module docstring): the RMS over their
+    samples (m) and each rest's mean error (m)."""
+    spans = rests(trial)
+    if len(spans) < 2:
+        raise ValueError(f'{trial.name}: fewer than two rests of {MIN_REST_S:g} s')
+    first, later = spans[0], spans[1:]
+    truth = trial.position
+    t0 = np.nanmean(truth[first[0]:first[1]], axis=0)
+    p0 = np.mean(position[first[0]:first[1]], axis=0)
+    idx = np.concatenate([np.arange(a, b) for a, b in later])
+    idx = idx[np.isfinite(truth[idx]).all(axis=1)]
+    est = np.asarray(position, float)[idx] - p0
+    ref = truth[idx] - t0
+    # the rotation about z that best takes the estimate's horizontal onto the truth's
+    h = est[:, :2].T @ ref[:, :2]
+    angle = math.atan2(h[0, 1] - h[1, 0], h[0, 0] + h[1, 1])
+    c, s = math.cos(angle), math.sin(angle)
+    turned = est.copy()
+    turned[:, 0] = c * est[:, 0] - s * est[:, 1]
+    turned[:, 1] = s * est[:, 0] + c * est[:, 1]
+    err = turned - ref
+    per_rest = [float(np.linalg.norm(err[(idx >= a) & (idx < b)].mean(axis=0))) for a, b in later]
+    return {'rest_rms_m': float(np.sqrt(np.mean(np.sum(err ** 2, axis=1)))),
+            'per_rest_m': per_rest, 'yaw_fit_deg': math.degrees(angle)}

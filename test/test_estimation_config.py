@@ -46,10 +46,24 @@ def test_bad_sets_are_rejected_with_reason(changes, needle):
 
 
 def test_set_parameters_is_all_or_nothing():
-    pipe = PositionPipeline()
+    pipe = PositionPipeline({'filter_type': 'complementary'})
     with pytest.raises(ParameterError):
         pipe.set_parameters({'alpha': 0.5, 'lowpass_order': 99})
     assert pipe.params['alpha'] == 0.98
     pipe.set_parameters({'alpha': 0.5, 'lowpass_order': 3, 'filter_type': 'mahony'})
     assert pipe.params['alpha'] == 0.5 and pipe.filter.name == 'mahony'
     assert pipe.lowpass.order == 3
+
+
+def test_filter_type_vqf_is_chosen_at_start():
+    """The attitude engine cannot be swapped in or out of a running pipeline (its state would
+    start from nothing); the other filters can."""
+    pipe = PositionPipeline()
+    assert pipe.params['filter_type'] == 'vqf'
+    with pytest.raises(ParameterError, match='chosen when the pipeline starts'):
+        pipe.set_parameters({'filter_type': 'mahony'})
+    other = PositionPipeline({'filter_type': 'mahony'})
+    with pytest.raises(ParameterError, match='chosen when the pipeline starts'):
+        other.set_parameters({'filter_type': 'vqf'})
+    pipe.set_parameters({'vqf_tau_acc': 5.0, 'bias_rest_time': 2.0})
+    assert pipe.params['vqf_tau_acc'] == 5.0

@@ -234,7 +234,7 @@ def test_run_time_changes_and_reset_mid_stream(paper_log):
         elif i == 3700:
             pipe.set_parameters({'accel_bias_estimation': True, 'world_frame': 'enu',
                                  'filter_type': 'complementary', 'lowpass_hz': 2.0})
-    assert_streams_agree(samples, {}, between=between)
+    assert_streams_agree(samples, {'filter_type': 'complementary'}, between=between)
 
 
 def test_progress_is_reported_alike(paper_log):

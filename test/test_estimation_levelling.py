@@ -16,6 +16,8 @@ from kernel_helpers import ENGINES, kernel_fn, state_record
 
 G = 9.80665
 RATE = 128.0
+# the levelling filter is the complementary filter's (with vqf the attitude engine has the tilt)
+OWN = {'filter_type': 'complementary'}
 
 
 class Levelling:
@@ -130,8 +132,8 @@ def test_turning_on_the_spot_gets_below_the_accelerometer_bias_floor(seed):
     model = replace(XimuSensorModel(), accel_bias_sigma=0.03)
     sim = simulate(_square_of_turns(RATE), seed=seed, model=model)
     last_rest = sim.truth.t > sim.truth.t[-1] - 1.0
-    old = run_batch(sim.log, {'accel_bias_estimation': False})
-    new = run_batch(sim.log, {})
+    old = run_batch(sim.log, {**OWN, 'accel_bias_estimation': False})
+    new = run_batch(sim.log, OWN)
     tilt_old, _ = orientation_errors(old.orientation[last_rest], sim.truth.orientation[last_rest])
     tilt_new, _ = orientation_errors(new.orientation[last_rest], sim.truth.orientation[last_rest])
     bias = np.asarray(sim.meta['errors']['accel_bias']) * G
@@ -141,7 +143,7 @@ def test_turning_on_the_spot_gets_below_the_accelerometer_bias_floor(seed):
     assert tilt_new.mean() < max(0.4 * floor, 0.35)
     assert tilt_new.mean() < 0.6 * tilt_old.mean()
 
-    pipe = PositionPipeline({})
+    pipe = PositionPipeline(OWN)
     covs = []
     for s in sim.log.samples():
         est = pipe.update(s)
@@ -157,8 +159,8 @@ def test_levelling_off_and_on_agree_where_nothing_turns():
     n = int(20 * RATE)
     from imu_position.data import ImuLog
     log = ImuLog(sim.log.t[:n], sim.log.gyro[:n], sim.log.accel[:n], sim.log.mag[:n], RATE)
-    old = run_batch(log, {'accel_bias_estimation': False})
-    new = run_batch(log, {})
+    old = run_batch(log, {**OWN, 'accel_bias_estimation': False})
+    new = run_batch(log, OWN)
     sel = slice(int(2 * RATE), n)
     t_old, _ = orientation_errors(old.orientation[sel], sim.truth.orientation[:n][sel])
     t_new, _ = orientation_errors(new.orientation[sel], sim.truth.orientation[:n][sel])
@@ -182,7 +184,7 @@ def test_better_up_also_corrects_the_alignment_heading():
     for seed in range(3):
         sim = simulate(traj, seed=seed, model=model)
         last_rest = sim.truth.t > sim.truth.t[-1] - 1.0
-        for params, out in (({'accel_bias_estimation': False}, errs_old), ({}, errs_new)):
+        for params, out in (({**OWN, 'accel_bias_estimation': False}, errs_old), (OWN, errs_new)):
             r = run_batch(sim.log, params)
             _, heading = orientation_errors(r.orientation[last_rest],
                                             sim.truth.orientation[last_rest])

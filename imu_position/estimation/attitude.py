@@ -17,7 +17,9 @@ batch update is its per-sample update in C++.
 Conventions: quaternions w, x, y, z, sensor -> world ENU. 6D (no magnetometer): heading zeroed
 at the first sample by the project's convention (sensor x's horizontal projection along +x);
 9D (use_magnetometer): VQF's magnetic ENU. The magnetometer, often slower than the gyro, is
-held between its readings (VQF then corrects at the gyro's rate with the latest reading).
+held between its readings (VQF then corrects at the gyro's rate with the latest reading); a
+reading no Earth field gives (outside 15-100 µT: saturated, not calibrated) is never fed (the
+kernel counts and logs it).
 """
 from __future__ import annotations
 
@@ -27,6 +29,7 @@ from typing import Optional
 import numpy as np
 
 from imu_position.estimation.kernel import rest_bias as rb
+from imu_position.estimation.kernel.rejection import EARTH_FIELD_MAX, EARTH_FIELD_MIN
 from imu_position.parameters import ParameterError
 
 REST_SIGMA_FLOOR = math.radians(0.03)   # rad/s: what a rest cannot resolve (VQF's biasSigmaRest)
@@ -144,7 +147,8 @@ class VqfAttitude:
         self.rests_fused += 1
 
     def _prepared_mag(self, mag_state: int, mx, my, mz):
-        if self.use_mag and mag_state == 1:
+        if self.use_mag and mag_state == 1 and \
+                EARTH_FIELD_MIN <= math.sqrt(mx * mx + my * my + mz * mz) <= EARTH_FIELD_MAX:
             self._mag = np.array((mx, my, mz))
         return self._mag if self.use_mag else None
 
@@ -227,7 +231,8 @@ class VqfAttitude:
         """The magnetometer held between its readings (NaN before the first, or the last held
         from an earlier block)."""
         held = np.array(mag, float)
-        ok = np.isfinite(held).all(axis=1)
+        norm = np.sqrt(np.sum(held * held, axis=1))
+        ok = np.isfinite(norm) & (norm >= EARTH_FIELD_MIN) & (norm <= EARTH_FIELD_MAX)
         idx = np.where(ok, np.arange(len(held)), -1)
         np.maximum.accumulate(idx, out=idx)
         out = np.full_like(held, np.nan)

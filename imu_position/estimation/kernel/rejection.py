@@ -99,14 +99,22 @@ def set_reference(gate, p, q, mx, my, mz):
 
 
 @njit
+def implausible(gate, st, out, mx, my, mz):
+    """A reading no Earth field gives (saturated, uncalibrated): counted, logged once."""
+    if plausible(mx, my, mz):
+        return False
+    st.mag_rejected += 1
+    gate.mag_implausible = math.sqrt(mx * mx + my * my + mz * mz)
+    if not gate.mag_said_implausible:
+        gate.mag_said_implausible = True
+        out.events |= EV_LOG_MAG
+    return True
+
+
+@njit
 def mag_usable(gate, p, st, out, q, mx, my, mz, t):
     """Whether this magnetometer reading may correct the heading (see the module docstring)."""
-    if not plausible(mx, my, mz):
-        st.mag_rejected += 1
-        gate.mag_implausible = math.sqrt(mx * mx + my * my + mz * mz)
-        if not gate.mag_said_implausible:
-            gate.mag_said_implausible = True
-            out.events |= EV_LOG_MAG
+    if implausible(gate, st, out, mx, my, mz):
         return False
     if not gate.mag_has_reference:
         set_reference(gate, p, q, mx, my, mz)

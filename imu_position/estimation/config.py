@@ -148,11 +148,6 @@ ESTIMATOR_PARAMETERS: tuple[ParameterSpec, ...] = (
                   'acceleration| (m/s^2)', min=0.0, max=100.0),
     ParameterSpec('stationary_gyro_threshold', 0.03, 'detector: max rms angular rate over the '
                   'window (rad/s); the gyro bias is learnt only below it', min=0.0, max=100.0),
-    ParameterSpec('zupt_while_turning', False, 'a sensor turning in place (its linear '
-                  'acceleration within stationary_acc_threshold) has zero velocity too: the '
-                  'velocity is zeroed and the motion before is drift-corrected, but the '
-                  'at-rest accelerometer mean and the offset learn only where the rate is '
-                  'quiet (a hand turning a sensor about itself; not a vehicle)'),
     ParameterSpec('stationary_min_duration', 0.15, 'detector: quiet this long (s) before '
                   'stationary is declared', min=0.0, max=100.0),
     ParameterSpec('zupt_velocity_threshold', 0.0, 'detector: stationary needs the speed '

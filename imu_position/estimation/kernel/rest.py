@@ -240,8 +240,6 @@ def trust_stationary_sample(s, dt, gx, gy, gz, ax, ay, az, rate2):
     p, r = s.params, s.rest
     if p.gyro_bias_estimation and rate2 <= s.thresholds.quiet:
         feed_gyro_bias(s.bias, p, dt, gx, gy, gz)
-    if rate2 > s.thresholds.turning:     # zero velocity while turning: not a rest's mean
-        return
     w = py_min(r.weight + dt, p.acc_offset_time_constant)
     r.weight = w
     k = dt / w

@@ -113,7 +113,7 @@ def update(d, p, b, win, t, dt, ax, ay, az, gx, gy, gz, may_stop, ux, uy, uz, re
     d.gyro_stat = gyro_stat
     gthr = p.stationary_gyro_threshold
     rate_quiet = gyro_stat <= gthr * gthr
-    quiet = acc_stat <= p.stationary_acc_threshold and (rate_quiet or p.zupt_while_turning)
+    quiet = acc_stat <= p.stationary_acc_threshold and rate_quiet
     steady = rate_quiet and sa / n - mean2 <= p.stationary_acc_spread * p.stationary_acc_spread
     if steady and rest_norm > 0.0:
         level = math.sqrt((mx + ux) * (mx + ux) + (my + uy) * (my + uy) + (mz + uz) * (mz + uz))

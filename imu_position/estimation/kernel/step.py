@@ -361,7 +361,7 @@ def orient(s, held, t, dt, wx, wy, wz, ax, ay, az, use_mag, mx, my, mz):
         if use_mag:                      # (the attitude engine is fed the plausible ones)
             rejection.implausible(s.gate, s.stats, s.out, mx, my, mz)
         q = filter_update(s.filter, p, wx, wy, wz, ax, ay, az, False, mx, my, mz, dt, 0.0, 0.0)
-        if stationary_now and s.detector.gyro_stat <= s.thresholds.turning:
+        if stationary_now:
             rest.update_offset(s)
         return q
     g = p.g

@@ -42,3 +42,36 @@ def test_rotations_alone_do_not_move_the_position():
     sim = simulate('rotation_sweep', seed=0)
     res = run_batch(sim.log, RAIL)
     assert np.linalg.norm(res.position[-1]) < 0.05
+
+
+def test_without_a_profile_the_bench_says_to_use_rail(bench, caplog):
+    """The defaults take the bench's cruises for rests (its mean step error is far off). They
+    must not do so silently: the log names the profile that fits (and /diagnostics does too:
+    estimator/health.py), while --profile rail and a hand-held or foot-mounted motion say
+    nothing of it."""
+    import logging
+    from imu_position.estimator import health
+    from imu_position.estimation.pipeline import PositionPipeline
+    with caplog.at_level(logging.WARNING, logger='imu_position.estimation'):
+        free = run_batch(bench.log)
+    assert score(free, bench).mean_abs_step_error_pct > 1.5 * score(
+        run_batch(bench.log, RAIL), bench).mean_abs_step_error_pct
+    said = [r.getMessage() for r in caplog.records if 'motion_profile rail' in r.getMessage()]
+    assert len(said) == 1 and 'cruise' in said[0]
+    pipe = PositionPipeline()
+    pipe.run_rows(bench.log.t, bench.log.gyro, bench.log.accel, bench.log.mag)
+    level, reasons = health.assess(pipe)
+    assert level == health.WARN and any('motion_profile rail' in r for r in reasons)
+    caplog.clear()
+    with caplog.at_level(logging.WARNING, logger='imu_position.estimation'):
+        rail = run_batch(bench.log, RAIL)
+    assert 'rests_at_speed' not in rail.stats
+    assert not any('motion_profile rail' in r.getMessage() for r in caplog.records)
+
+
+def test_a_walk_and_a_hand_held_motion_do_not_ask_for_rail():
+    from imu_position.simulation import motions
+    walk = simulate(motions.walk(256.0, variant=0, kind='level'), seed=0, rate_hz=256.0)
+    hand = simulate(motions.hand_held(256.0, variant=0), seed=0, rate_hz=256.0)
+    assert run_batch(walk.log, {'motion_profile': 'foot'}).stats.get('rests_at_speed', 0) == 0
+    assert run_batch(hand.log).stats.get('rests_at_speed', 0) < 3

@@ -146,6 +146,12 @@ class VqfAttitude:
         self.bias = tuple(new_b.tolist())
         self.rests_fused += 1
 
+    @property
+    def magnetometer_usable(self) -> bool:
+        """A plausible reading has been fed and VQF does not see a magnetic disturbance."""
+        return (self.use_mag and self._mag is not None and self._vqf is not None
+                and not self._vqf.getMagDistDetected())
+
     def _prepared_mag(self, mag_state: int, mx, my, mz):
         if self.use_mag and mag_state == 1 and \
                 EARTH_FIELD_MIN <= math.sqrt(mx * mx + my * my + mz * mz) <= EARTH_FIELD_MAX:

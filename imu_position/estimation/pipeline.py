@@ -223,8 +223,15 @@ class PositionPipeline:
         return bool(self._rec.motion.velocity_known)
 
     @property
+    def rests_at_speed(self) -> int:
+        """Rests that began with the motion's speed still there (a cruise read as a rest)."""
+        return int(self._rec.stats.rests_at_speed)
+
+    @property
     def magnetometer_usable(self) -> bool:
         """With use_magnetometer: whether the last readings agreed with the Earth's field."""
+        if self._attitude is not None:
+            return self._attitude.magnetometer_usable
         g = self._rec.gate
         return bool(g.mag_has_reference) and math.isnan(float(g.mag_rejected_since))
 
@@ -330,6 +337,11 @@ class PositionPipeline:
                         p['motion_profile'], 'position is dead reckoning')
             LOG.warning('no rest for %g s (max_time_without_rest) at t=%.1f s: position is dead '
                         'reckoning; %s', p['max_time_without_rest'], t, hint)
+        if events & K.EV_LOG_AT_SPEED:
+            LOG.warning('%d rests began at speed with no deceleration before them (at t=%.1f s '
+                        'the last): a constant-speed cruise reads exactly like a rest, and its '
+                        'velocity was zeroed. For a linear unit or gantry use motion_profile rail '
+                        '(imu-position process --profile rail)', int(rec.stats.rests_at_speed), t)
         if events & K.EV_LOG_FAR:
             LOG.warning('the position is further than max_plausible_distance (%g m) from the '
                         'start at t=%.1f s', p['max_plausible_distance'], t)

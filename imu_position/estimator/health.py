@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import math
 
+from imu_position.estimation.kernel.step import RESTS_AT_SPEED_TO_SAY
+
 OK, WARN, ERROR = 0, 1, 2
 
 # What fits when a profile that needs rests finds none (the same hints as the core's log line).
@@ -47,6 +49,10 @@ def assess(pipeline) -> tuple[int, list[str]]:
         say(WARN, f'no rest for {without:.0f} s: position is dead reckoning; {hint}')
     if not pipeline.velocity_known and p['motion_model'] != 'highpass':
         say(WARN, 'started in motion: the velocity was taken as zero until the first stop')
+    if pipeline.rests_at_speed >= RESTS_AT_SPEED_TO_SAY:
+        say(WARN, f'{pipeline.rests_at_speed} rests began at speed with no deceleration: a '
+                  'constant-speed cruise reads like a rest; for a linear unit or gantry use '
+                  'motion_profile rail')
     if p['use_magnetometer'] and not pipeline.magnetometer_usable:
         say(WARN, 'the magnetometer is not used (field implausible or disturbed): the heading '
                   'follows the gyro')

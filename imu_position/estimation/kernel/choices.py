@@ -9,3 +9,4 @@ VQF, COMPLEMENTARY, MAHONY, MADGWICK = (FILTER_TYPES.index(n) for n in FILTER_TY
 REPLAY = len(FILTER_TYPES)    # not a parameter: a given orientation (VQF's, or replay_rows')
 ENU, NED = (WORLD_FRAMES.index(n) for n in WORLD_FRAMES)
 FREE, CRUISE, HIGHPASS = (MOTION_MODELS.index(n) for n in MOTION_MODELS)
+FOOT = MOTION_PROFILES.index('foot')

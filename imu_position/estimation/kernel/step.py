@@ -22,7 +22,7 @@ from imu_position.estimation.kernel import drift, highpass, levelling, lowpass, 
 from imu_position.estimation.kernel import stationary as detector
 from imu_position.estimation.kernel.buffers import (GYRO_QUIET, HELD_RATE, HISTORY, LOOKBACK,
                                                     PENDING, PULSE_HISTORY, SEGMENT, WINDOW)
-from imu_position.estimation.kernel.choices import CRUISE, HIGHPASS, REPLAY, VQF
+from imu_position.estimation.kernel.choices import CRUISE, FOOT, HIGHPASS, REPLAY, VQF
 from imu_position.estimation.kernel.drift import finish_motion
 from imu_position.estimation.kernel.frames import orientation_to_frame, vector_to_frame
 from imu_position.estimation.kernel.integration import (clear_segment,
@@ -45,6 +45,8 @@ TURN_ACCEL_WEIGHT = 0.5                  # tilt correction weight while turning 
 TURN_ACCEL_TOLERANCE = 0.01              # ... within 1 % of the at-rest magnitude
 UNVERIFIED_ACCEL_TIME_CONSTANT = 2.0     # s, tilt correction in motion until a first rest
 STARTED_SPEED = 0.03                     # m/s gained in pulses: a motion, not a tilt error
+CRUISE_SPEED = 0.05                      # m/s gained in pulses and kept when a rest begins ...
+RESTS_AT_SPEED_TO_SAY = 3                # ... this many times: a cruise read as rests (say so)
 
 # status of a step (update_one returns status + 8 * events + 65536 * stationary)
 OK, REJECTED, GROW, RETUNE, EVENT = range(5)
@@ -53,10 +55,10 @@ CODE_STATIONARY = 65536
 EVENT_MASK = CODE_STATIONARY // CODE_EVENTS - 1
 # event bits of a step: log lines for Python (drift.EV_CORRECTION = 8: a correction)
 EV_LOG_NONFINITE, EV_LOG_DT, EV_LOG_GAP, EV_LOG_RANGE = 1, 2, 4, 16
-EV_LOG_NO_REST, EV_LOG_FAR = 512, 1024
+EV_LOG_NO_REST, EV_LOG_FAR, EV_LOG_AT_SPEED = 512, 1024, 2048
 EV_LOG = (EV_LOG_NONFINITE | EV_LOG_DT | EV_LOG_GAP | EV_LOG_RANGE | rest.EV_LOG_ALIGNMENT
           | rejection.EV_LOG_MAG | drift.EV_LOG_UNCORRECTED | rejection.EV_LOG_ACCEL
-          | EV_LOG_NO_REST | EV_LOG_FAR)
+          | EV_LOG_NO_REST | EV_LOG_FAR | EV_LOG_AT_SPEED)
 
 # update()'s Estimate, one block (output frame): orientation, covariance (3 x 3, row-major),
 # angular velocity (sensor), linear acceleration, position, velocity, the sum of the
@@ -74,7 +76,7 @@ OPTIONAL_STATS = (
     # counted only when they happen (PositionPipeline.stats lists them once non-zero)
     'zero_rate_samples', 'relevels', 'pulses_undone', 'pulses_on_rail', 'rejected_out_of_range',
     'accel_rejected', 'accel_recoveries', 'mag_rejected', 'mag_recoveries', 'alignments_unverified', 'corrections_skipped',
-    'levelled_strides')
+    'levelled_strides', 'rests_at_speed')
 STATS_FIELDS = [(name, np.int64) for name in (
     'samples', 'accepted', 'rejected_nonfinite', 'rejected_mag_nonfinite', 'dt_resets', 'gaps',
     'realigns', 'corrections', 'stationary_periods') + OPTIONAL_STATS]
@@ -246,6 +248,8 @@ def step(s, win, pending, lookback, quiet_buf, held, hist, seg, dph, t, gx, gy, 
     position = p.motion_model != HIGHPASS
     if still:
         m.last_rest_t = t
+        if position and not was_stationary:
+            rest_at_speed(s, speed)
         at_rest(s, pending, lookback, seg, hist, dph, t, dt, gx, gy, gz, ax, ay, az, ai0, ai1,
                 ai2, was_stationary, position)
         if not m.velocity_known:
@@ -557,6 +561,24 @@ def in_motion(s, lookback, quiet_buf, seg, dph, t, dt, gx, gy, gz, ai0, ai1, ai2
                 start_pulse(s)
             replay_lookback(s, lookback)
         integrate(s, seg, dph, ai0, ai1, ai2, dt, t)
+
+
+@njit
+def rest_at_speed(s, speed):
+    """A rest begins: if the speed gained in the motion's pulses is still there (above
+    CRUISE_SPEED and above zupt_speed_ratio of its peak: no deceleration was seen), it was
+    probably a constant-speed cruise, which reads exactly like a rest, and its velocity is lost.
+    Counted; after RESTS_AT_SPEED_TO_SAY of them logged once. With the speed test on
+    (zupt_velocity_threshold, the rail profile) such a rest is refused instead; the foot
+    profile takes every stance for a rest by design (its thresholds let a stance begin while
+    the foot still slows down)."""
+    p, m, st = s.params, s.motion, s.stats
+    if p.zupt_velocity_threshold > 0.0 or not m.velocity_known or p.motion_profile == FOOT:
+        return
+    if speed > CRUISE_SPEED and speed > p.zupt_speed_ratio * m.speed_before:
+        st.rests_at_speed += 1
+        if st.rests_at_speed == RESTS_AT_SPEED_TO_SAY:
+            s.out.events |= EV_LOG_AT_SPEED
 
 
 @njit

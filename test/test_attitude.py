@@ -1,0 +1,135 @@
+"""The VQF attitude engine (estimation/attitude.py) and its rest detector (kernel/rest_bias.py),
+on synthetic truth: the gyro bias is learnt at true rests only, never from a slow turn, on a
+noisy accelerometer too; a sample at a time and in blocks give the same numbers."""
+import math
+
+import numpy as np
+import pytest
+
+from imu_position import quaternion as Q
+from imu_position.data import ImuLog
+from imu_position.estimation.batch import run_batch
+from imu_position.estimation.pipeline import PositionPipeline
+from imu_position.evaluation import orientation_errors
+
+G = 9.80665
+RATE = 256.0
+BIAS = np.radians([0.25, -0.2, 0.15])          # rad/s, a plausible x-IMU residual bias
+
+
+def rotating_log(segments, bias=BIAS, gyro_noise=0.002, accel_noise=0.15, seed=0,
+                 tilt_deg=(4.0, -3.0)):
+    """(log, truth q (N, 4)): the sensor holds or turns at constant rates, segments of
+    (seconds, rate vector in the sensor frame, rad/s); readings with bias and white noise (the
+    x-IMU's accelerometer noise: 0.15 m/s² a sample)."""
+    rng = np.random.default_rng(seed)
+    dt = 1.0 / RATE
+    q = Q.from_euler_zyx(0.0, math.radians(tilt_deg[0]), math.radians(tilt_deg[1]))
+    qs, rates = [], []
+    for seconds, w in segments:
+        for _ in range(int(round(seconds * RATE))):
+            qs.append(q)
+            rates.append(w)
+            q = Q.normalize(Q.integrate_rectangle(q, *w, dt))
+    qs, rates = np.array(qs), np.array(rates, float)
+    n = len(qs)
+    accel = np.array([Q.rotate_inverse(tuple(qi), (0.0, 0.0, G)) for qi in qs])
+    gyro = rates + bias + rng.normal(0.0, gyro_noise, (n, 3))
+    accel = accel + rng.normal(0.0, accel_noise, (n, 3))
+    log = ImuLog(np.arange(n) * dt, gyro, accel, np.full((n, 3), np.nan), RATE)
+    return log, qs
+
+
+def test_the_bias_is_learnt_at_rests_on_a_noisy_accelerometer():
+    """Rests on the x-IMU's noisy accelerometer, where VQF's own rest detection (single samples
+    against 0.5 m/s²) never fires: the rests' gyro mean becomes the bias."""
+    from vqf import VQF
+    log, _ = rotating_log([(4.0, (0, 0, 0)), (2.0, (0.0, 0.0, 0.5)), (4.0, (0, 0, 0))])
+    pipe = PositionPipeline()
+    pipe.run_rows(log.t, log.gyro, log.accel, log.mag)
+    assert pipe._attitude.rests_fused >= 2
+    assert np.abs(np.array(pipe.gyro_bias) - BIAS).max() < math.radians(0.01)
+    own = VQF(1.0 / RATE)          # VQF with its own rest detection, for comparison
+    rest = [own.update(g, a) or own.getRestDetected()
+            for g, a in zip(np.ascontiguousarray(log.gyro), np.ascontiguousarray(log.accel))]
+    assert not any(rest)
+
+
+@pytest.mark.parametrize('axis', [(1.0, 0.0, 0.0), (0.0, 1.0, 0.0)])
+def test_a_slow_turn_about_a_horizontal_axis_is_never_learnt_as_bias(axis):
+    """After a rest, a turn at 0.5 deg/s for 20 s: a gyro reading like a bias, but gravity
+    turns in the sensor frame. It must not be learnt (VQF's own rest detection takes any turn
+    below 2 deg/s for bias), and the tilt must follow it."""
+    from vqf import VQF
+    w = tuple(math.radians(0.5) * np.array(axis))
+    log, truth = rotating_log([(3.0, (0, 0, 0)), (20.0, w)])
+    r = run_batch(log)
+    pipe = PositionPipeline()
+    pipe.run_rows(log.t, log.gyro, log.accel, log.mag)
+    assert np.abs(np.array(pipe.gyro_bias) - BIAS).max() < math.radians(0.02)
+    tilt, _ = orientation_errors(r.orientation, truth)
+    assert tilt[-int(RATE):].mean() < 0.3          # degrees, after 10 deg of turn
+    own = VQF(1.0 / RATE, tauAcc=3.0)               # the failure this guards against
+    own.updateBatch(np.ascontiguousarray(log.gyro), np.ascontiguousarray(log.accel))
+    b_own, _ = own.getBiasEstimate()
+    assert np.abs(b_own - BIAS).max() > math.radians(0.1)
+
+
+def test_a_slow_turn_about_the_vertical_is_refused_once_the_bias_is_known():
+    """Gravity cannot show a turn about the vertical: once the rests have pinned the bias, the
+    innovation test refuses a 'rest' whose gyro mean is 1 deg/s off (and the heading follows
+    the turn)."""
+    w = (0.0, 0.0, math.radians(1.0))
+    log, truth = rotating_log([(6.0, (0, 0, 0)), (20.0, w)], tilt_deg=(0.0, 0.0))
+    pipe = PositionPipeline()
+    rows = pipe.run_rows(log.t, log.gyro, log.accel, log.mag)
+    assert pipe._attitude.rests_refused >= 1
+    assert np.abs(np.array(pipe.gyro_bias) - BIAS).max() < math.radians(0.02)
+    _, heading = orientation_errors(rows[:, 3:7], truth)
+    assert np.abs(heading[-1]) < 1.0                 # degrees, after a 20 deg turn
+
+
+def test_one_sample_at_a_time_equals_blocks_with_faults_and_a_rate_change():
+    """update() (the node) and run_rows in blocks (the command line) agree exactly, with a
+    non-finite sample, an accelerometer beyond its range, a magnetometer that is not an Earth
+    field, and the rate doubling mid-run (the engine follows the measured period)."""
+    log, _ = rotating_log([(3.0, (0, 0, 0)), (3.0, (0.3, -0.2, 0.5)), (3.0, (0, 0, 0))], seed=2)
+    n = len(log)
+    rng = np.random.default_rng(4)
+    mag = np.full((n, 3), np.nan)
+    mag[::4] = (2e-5, 0.0, -4e-5) + rng.normal(0.0, 1e-7, (len(mag[::4]), 3))
+    mag[200] = (1e-3, 0.0, 0.0)                  # saturated: never fed
+    t = log.t.copy()
+    t[n // 2:] = t[n // 2] + (np.arange(n - n // 2) * 0.5 / RATE)     # 512 Hz from here
+    accel = log.accel.copy()
+    accel[500] = np.nan
+    accel[900, 0] = 200.0                        # beyond accel_range
+    bad = ImuLog(t, log.gyro, accel, mag, RATE)
+    for params in ({}, {'use_magnetometer': True}):
+        whole = run_batch(bad, params)
+        pipe = PositionPipeline(params)
+        one = []
+        for s in bad.samples():
+            e = pipe.update(s)
+            one.append(np.concatenate([e.position, e.orientation]) if e is not None else one[-1])
+        assert np.array_equal(np.array(one), np.hstack([whole.position, whole.orientation]))
+        blocks = PositionPipeline(params)
+        rows = np.concatenate([blocks.run_rows(t[a:a + 301], bad.gyro[a:a + 301],
+                                               accel[a:a + 301], mag[a:a + 301])
+                               for a in range(0, n, 301)])
+        assert np.array_equal(rows[:, :7], np.hstack([whole.position, whole.orientation]))
+        assert pipe._state.record.rest_bias.ts == pytest.approx(0.5 / RATE, rel=0.02)
+        if params:
+            assert whole.stats['mag_rejected'] == 1
+
+
+def test_the_heading_convention_and_the_first_sample():
+    """6D: yaw 0 at the start (sensor x's horizontal projection along world +x), the first
+    sample levelled by its accelerometer alone."""
+    log, truth = rotating_log([(2.0, (0, 0, 0))], tilt_deg=(10.0, -20.0))
+    rows = run_batch(log).orientation
+    for row in rows[:2]:           # the held first sample, then VQF's first (its tilt moved)
+        yaw, _, _ = Q.to_euler_zyx(tuple(row))
+        assert abs(math.degrees(yaw)) < 0.1
+    tilt, _ = orientation_errors(rows, truth)
+    assert tilt[0] < 3.0 and tilt[-1] < 0.3

@@ -1,0 +1,82 @@
+"""Orientation on BROAD's real trials with optical truth (test/data/broad, CC BY 4.0): the
+defaults against VQF 2.1 (the vqf package, online, its defaults) by BROAD's own error
+definitions. benchmarks/broad_report.py prints the full table (docs/accuracy.md, "BROAD")."""
+import logging
+
+import numpy as np
+import pytest
+
+from imu_position import broad
+from imu_position.data import ImuLog
+from imu_position.estimation.batch import run_batch
+
+
+def _vqf(log, nine):
+    from vqf import VQF
+    v = VQF(1.0 / log.sample_rate)
+    g, a = np.ascontiguousarray(log.gyro), np.ascontiguousarray(log.accel)
+    if nine:
+        return v.updateBatch(g, a, np.ascontiguousarray(log.mag * 1e6))['quat9D']
+    return v.updateBatch(g, a)['quat6D']
+
+
+@pytest.fixture(scope='module')
+def figures():
+    logging.disable(logging.WARNING)
+    try:
+        out = {}
+        for path in broad.trial_paths():
+            trial = broad.load_trial(path)
+            log = trial.log
+            six = ImuLog(log.t, log.gyro, log.accel, np.full_like(log.mag, np.nan),
+                         log.sample_rate)
+            out[trial.name] = {
+                'group': trial.group,
+                'ours 6D': broad.errors(run_batch(six).orientation, trial)['inclination_rmse_deg'],
+                'ours 9D': broad.errors(run_batch(log, {'use_magnetometer': True}).orientation,
+                                        trial)['total_rmse_deg'],
+                'vqf 6D': broad.errors(_vqf(log, False), trial)['inclination_rmse_deg'],
+                'vqf 9D': broad.errors(_vqf(log, True), trial)['total_rmse_deg']}
+        return out
+    finally:
+        logging.disable(logging.NOTSET)
+
+
+def test_the_shipped_trials_are_all_there():
+    names = [p.split('/')[-1][:2] for p in broad.trial_paths()]
+    assert names == ['01', '04', '06', '08', '10', '14', '15', '21', '24', '26', '28', '32']
+
+
+@pytest.mark.parametrize('group', ['rotation', 'translation', 'disturbed'])
+def test_group_means_are_no_worse_than_vqf(figures, group):
+    rows = [r for r in figures.values() if r['group'] == group]
+    assert rows
+    for dims in ('6D', '9D'):
+        ours = np.mean([r[f'ours {dims}'] for r in rows])
+        vqf = np.mean([r[f'vqf {dims}'] for r in rows])
+        assert ours <= vqf + 0.005, (group, dims, ours, vqf)
+
+
+def test_no_trial_is_far_off_vqf(figures):
+    """Per trial: 6D inclination within 2 x VQF + 1 deg (the issue's bound), and in fact within
+    0.05 deg; the defaults were 13 deg off on the fast translation before VQF."""
+    for name, r in figures.items():
+        assert r['ours 6D'] <= 2 * r['vqf 6D'] + 1.0, name
+        assert r['ours 6D'] <= r['vqf 6D'] + 0.05, name
+        assert r['ours 9D'] <= r['vqf 9D'] + 0.1, name
+    assert figures['15_undisturbed_fast_translation_A']['ours 6D'] < 0.6
+
+
+def test_the_error_definitions_on_known_rotations():
+    """BROAD's definitions: a pure heading offset is all heading, a tilt all inclination."""
+    n = 10
+    log = ImuLog(np.arange(n) / 100.0, np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3)), 100.0)
+    trial = broad.BroadTrial('00_test', log, np.tile([1.0, 0.0, 0.0, 0.0], (n, 1)),
+                             np.zeros((n, 3)), np.ones(n, bool))
+    c, s = np.cos(np.radians(5.0) / 2), np.sin(np.radians(5.0) / 2)
+    yawed = broad.errors(np.tile([c, 0.0, 0.0, s], (n, 1)), trial)
+    assert yawed['heading_rmse_deg'] == pytest.approx(5.0)
+    assert yawed['inclination_rmse_deg'] == pytest.approx(0.0, abs=1e-6)
+    tilted = broad.errors(np.tile([c, s, 0.0, 0.0], (n, 1)), trial)
+    assert tilted['inclination_rmse_deg'] == pytest.approx(5.0)
+    assert tilted['total_rmse_deg'] == pytest.approx(5.0)

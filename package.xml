@@ -5,7 +5,7 @@
   <version>0.1.0</version>
   <description>
     Orientation and position from an x-io x-IMU: serial/log driver, magnetometer,
-    gyroscope and accelerometer calibration, and a causal complementary-filter /
+    gyroscope and accelerometer calibration, and a causal VQF-attitude /
     zero-velocity-update estimator (after Nagy, Szalai, Fulop: "Position determination
     with inertial sensors"). ROS-free core with a command line for offline use.
   </description>
@@ -24,6 +24,10 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-serial</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <!-- The default attitude engine needs the vqf package (PyPI only, no rosdep key): install it
+       with `pip install vqf==2.1.0` into the Python ROS uses (numba==0.68.1 likewise, optional:
+       the compiled kernel). Without vqf the estimator refuses filter_type vqf in one line and
+       runs with filter_type complementary. -->
   <!-- Optional at run time: TF broadcasting and launch files on a full Jazzy install. -->
   <exec_depend>tf2_ros</exec_depend>
   <exec_depend>launch</exec_depend>

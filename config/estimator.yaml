@@ -149,11 +149,6 @@ estimator:
     # detector: max rms angular rate over the window (rad/s); the gyro bias is learnt only below
     # it [0, 100]
     stationary_gyro_threshold: 0.03
-    # a sensor turning in place (its linear acceleration within stationary_acc_threshold) has zero
-    # velocity too: the velocity is zeroed and the motion before is drift-corrected, but the at-
-    # rest accelerometer mean and the offset learn only where the rate is quiet (a hand turning a
-    # sensor about itself; not a vehicle)
-    zupt_while_turning: false
     # detector: quiet this long (s) before stationary is declared [0, 100]
     stationary_min_duration: 0.15
     # detector: stationary needs the speed gained in acceleration pulses below this (m/s), or

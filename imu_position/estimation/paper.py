@@ -25,6 +25,7 @@ from imu_position.estimation.kernel import buffers
 from imu_position.estimation.kernel.choices import NED, WORLD_FRAMES
 from imu_position.estimation.kernel.frames import C_ENU_TO_NED
 from imu_position.estimation.results import BatchResult
+from imu_position.estimation.kernel.choices import COMPLEMENTARY
 from imu_position.estimation.state import KernelState, single_record
 from imu_position.parameters import validate
 
@@ -74,7 +75,11 @@ def run_paper(log: ImuLog, params=None, progress=None) -> BatchResult:
         if ok.any():
             has_mag, first_mag = True, tuple(float(v) for v in mag[np.argmax(ok)])
     packed = KernelState(compiled).packed_parameters(p)
-    filt = single_record('filter', compiled)      # kind 0: complementary
+    filt = single_record('filter', compiled)
+    if compiled:                                  # the paper's filter, whatever filter_type says
+        filt['kind'] = COMPLEMENTARY
+    else:
+        filt[0].kind = COMPLEMENTARY
     q0 = kernel.initial_attitude(float(accel[0, 0]), float(accel[0, 1]), float(accel[0, 2]),
                                  has_mag, *first_mag)
     quat = np.empty((n, 4))

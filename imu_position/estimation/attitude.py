@@ -201,7 +201,8 @@ class VqfAttitude:
         q_out = np.empty((n, 4))
         b_out = np.empty((n, 3))
         fed = (code & rb.FED) != 0
-        acc = np.where(((code & rb.ACC) != 0)[:, None], accel, 0.0)
+        acc_ok = (code & rb.ACC) != 0
+        acc = accel if acc_ok.all() else np.where(acc_ok[:, None], accel, 0.0)
         mag_in = self._held_mag_rows(mag) if self.use_mag else None
         # cut at every event: before START / NEW_TS rows, after READY rows
         cuts = set(np.flatnonzero(code & (rb.START | rb.NEW_TS | rb.HELD)).tolist())
@@ -253,20 +254,31 @@ class VqfAttitude:
     def _block(self, a: int, b: int, fed, gyro, acc, mag_in, q_out) -> None:
         """Rows a..b-1 (no event inside): VQF's batch update over the fed ones, each row's
         attitude that of the last fed sample up to it."""
-        sel = np.flatnonzero(fed[a:b]) + a
-        if len(sel) == 0 or self._vqf is None:
+        if self._vqf is None:
             q_out[a:b] = self.q
             return
-        g = np.ascontiguousarray(gyro[sel])
-        ac = np.ascontiguousarray(acc[sel])
+        every = bool(fed[a:b].all())
+        if every:                         # the common case: rows as they are (no copies)
+            sel = None
+            g, ac = gyro[a:b], acc[a:b]
+        else:
+            sel = np.flatnonzero(fed[a:b]) + a
+            if len(sel) == 0:
+                q_out[a:b] = self.q
+                return
+            g, ac = gyro[sel], acc[sel]
+        g, ac = np.ascontiguousarray(g), np.ascontiguousarray(ac)
         if mag_in is not None:
-            m = np.nan_to_num(mag_in[sel], nan=0.0)     # zeros: no reading (VQF skips them)
+            rows = mag_in[a:b] if every else mag_in[sel]
+            m = np.nan_to_num(rows, nan=0.0)            # zeros: no reading (VQF skips them)
             out = self._vqf.updateBatch(g, ac, np.ascontiguousarray(m))
             q = out['quat9D']
         else:
             out = self._vqf.updateBatch(g, ac)
             q = _qmul_rows(self._turn, out['quat6D'])
-        # each row: the last fed sample's attitude (the previous block's before any)
-        pos = np.searchsorted(sel, np.arange(a, b), side='right') - 1
-        q_out[a:b] = np.where((pos >= 0)[:, None], q[np.maximum(pos, 0)], self.q)
+        if every:
+            q_out[a:b] = q
+        else:       # each row: the last fed sample's attitude (the previous one's before any)
+            pos = np.searchsorted(sel, np.arange(a, b), side='right') - 1
+            q_out[a:b] = np.where((pos >= 0)[:, None], q[np.maximum(pos, 0)], self.q)
         self.q = tuple(q[-1].tolist())

@@ -8,6 +8,8 @@ update()'s SegmentCorrection. run_rows streams blocks at batch speed (run_batch:
 from __future__ import annotations
 
 import math
+import queue
+import threading
 from collections import namedtuple
 from typing import Callable, Optional
 
@@ -32,6 +34,7 @@ from imu_position.parameters import ParameterError, validate
 
 LOG = engines.LOG
 DEFAULT_HISTORY_LIMIT = 100_000          # samples kept for corrected_history()
+PIPELINE_BLOCK = 8192                    # samples: VQF on one block while the kernel runs the last
 
 _FLOAT64 = np.dtype(np.float64)
 _NDARRAY = np.ndarray
@@ -434,17 +437,65 @@ class PositionPipeline:
             raise ValueError('t must be (N,) and gyro, accel, mag (N, 3)')
         rows = np.empty((n, K.ROW_SIZE))
         if self._attitude is not None and replay is _NO_REPLAY and n:
+            if self.engine == 'compiled' and n >= 2 * PIPELINE_BLOCK:
+                self._rows_pipelined(t, gyro, accel, mag, rows, progress)
+                return rows
             replay, bias = self._attitude.rows(t, gyro, accel, mag)
             gyro = gyro - bias
+        self._kernel_rows(t, gyro, accel, mag, replay, rows, 0, n, progress)
+        return rows
+
+    def _rows_pipelined(self, t, gyro, accel, mag, rows, progress) -> None:
+        """The attitude of block k+1 (VQF, which holds the GIL) while the kernel, which lets
+        it go, runs block k in a worker thread: two cores for a long block, the same numbers
+        (the attitude carries its state from block to block, the kernel reads each row once)."""
+        n = len(t)
+        replay = np.empty((n, 4))
+        corrected = np.empty((n, 3))
+        todo: queue.Queue = queue.Queue()
+        failed: list = []
+
+        def kernel_worker():
+            while True:
+                span = todo.get()
+                if span is None:
+                    return
+                if not failed:
+                    try:
+                        self._kernel_rows(t, corrected, accel, mag, replay, rows, span[0],
+                                          span[1], progress)
+                    except BaseException as exc:       # re-raised in the caller's thread
+                        failed.append(exc)
+
+        worker = threading.Thread(target=kernel_worker, name='estimator-kernel', daemon=True)
+        worker.start()
+        try:
+            for a in range(0, n, PIPELINE_BLOCK):
+                b = min(a + PIPELINE_BLOCK, n)
+                q, bias = self._attitude.rows(t[a:b], gyro[a:b], accel[a:b], mag[a:b])
+                replay[a:b] = q
+                np.subtract(gyro[a:b], bias, out=corrected[a:b])
+                todo.put((a, b))
+                if failed:
+                    break
+        finally:
+            todo.put(None)
+            worker.join()
+        if failed:
+            raise failed[0]
+
+    def _kernel_rows(self, t, gyro, accel, mag, replay, rows, start, end, progress) -> None:
+        """The kernel over samples start..end-1 of the arrays (Python handles its stops)."""
+        n = len(t)
         run_rows, arg, rec = self._kernel.run_rows, self._state.arg, self._rec
         step = max(1, n // 100)
-        i = 0
-        while i < n:
+        i = start
+        while i < end:
             if progress is None:
-                stop = n
+                stop = end
             else:   # stop after each sample that progress is reported at
                 j = i if i % step == 0 else (i // step + 1) * step
-                stop = min(j, n - 1) + 1
+                stop = min(j, n - 1, end - 1) + 1
             st, i_next = run_rows(arg, self._B, t, gyro, accel, mag, replay, i, stop, rows)
             if st == K.GROW:
                 self._grow()
@@ -457,7 +508,6 @@ class PositionPipeline:
                 if last % step == 0 or last == n - 1:
                     progress(last + 1, n)
             i = i_next
-        return rows
 
     def corrected_history(self) -> tuple[np.ndarray, np.ndarray]:
         """(t, position) of the last samples (bounded), every correction applied, world frame."""

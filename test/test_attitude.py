@@ -133,3 +133,24 @@ def test_the_heading_convention_and_the_first_sample():
         assert abs(math.degrees(yaw)) < 0.1
     tilt, _ = orientation_errors(rows, truth)
     assert tilt[0] < 3.0 and tilt[-1] < 0.3
+
+
+def test_a_long_batch_runs_on_two_threads_with_the_same_numbers():
+    """run_batch of a log longer than two pipeline blocks computes VQF's next block in a worker
+    thread while the kernel runs this one (pipeline.py): the same rows as update() a sample at a
+    time, and an error in the worker reaches the caller."""
+    from imu_position.estimation import pipeline as P
+    log, _ = rotating_log([(5.0, (0, 0, 0)), (20.0, (0.2, 0.1, -0.3)), (5.0, (0, 0, 0))], seed=7)
+    assert len(log) > 3 * P.PIPELINE_BLOCK
+    whole = run_batch(log)
+    pipe = PositionPipeline()
+    one = np.array([np.concatenate([e.position, e.orientation])
+                    for e in (pipe.update(s) for s in log.samples())])
+    assert np.array_equal(one, np.hstack([whole.position, whole.orientation]))
+    broken = PositionPipeline()
+
+    def fail(*args):
+        raise RuntimeError('attitude failed')
+    broken._attitude.rows = fail
+    with pytest.raises(RuntimeError, match='attitude failed'):
+        broken.run_rows(log.t, log.gyro, log.accel, log.mag)

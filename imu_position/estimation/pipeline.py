@@ -34,7 +34,7 @@ from imu_position.parameters import ParameterError, validate
 
 LOG = engines.LOG
 DEFAULT_HISTORY_LIMIT = 100_000          # samples kept for corrected_history()
-PIPELINE_BLOCK = 8192                    # samples: VQF on one block while the kernel runs the last
+PIPELINE_BLOCK = 2048                    # samples: VQF on the next block while the kernel runs this one
 
 _FLOAT64 = np.dtype(np.float64)
 _NDARRAY = np.ndarray
@@ -446,43 +446,49 @@ class PositionPipeline:
         return rows
 
     def _rows_pipelined(self, t, gyro, accel, mag, rows, progress) -> None:
-        """The attitude of block k+1 (VQF, which holds the GIL) while the kernel, which lets
-        it go, runs block k in a worker thread: two cores for a long block, the same numbers
-        (the attitude carries its state from block to block, the kernel reads each row once)."""
+        """The attitude of the next blocks (VQF, which holds the GIL) in a worker thread while
+        the kernel, which lets it go, runs this block here: two cores for a long block, the
+        same numbers (the attitude carries its state from block to block, the kernel reads
+        each row once). The queue holds two blocks, so the worker waits, and lets the GIL go,
+        when it is ahead."""
         n = len(t)
         replay = np.empty((n, 4))
         corrected = np.empty((n, 3))
-        todo: queue.Queue = queue.Queue()
-        failed: list = []
+        done: queue.Queue = queue.Queue(maxsize=2)
+        stop = threading.Event()
 
-        def kernel_worker():
-            while True:
-                span = todo.get()
-                if span is None:
-                    return
-                if not failed:
-                    try:
-                        self._kernel_rows(t, corrected, accel, mag, replay, rows, span[0],
-                                          span[1], progress)
-                    except BaseException as exc:       # re-raised in the caller's thread
-                        failed.append(exc)
+        def attitude_worker():
+            try:
+                for a in range(0, n, PIPELINE_BLOCK):
+                    if stop.is_set():
+                        return
+                    b = min(a + PIPELINE_BLOCK, n)
+                    q, bias = self._attitude.rows(t[a:b], gyro[a:b], accel[a:b], mag[a:b])
+                    replay[a:b] = q
+                    np.subtract(gyro[a:b], bias, out=corrected[a:b])
+                    done.put((a, b))
+            except BaseException as exc:           # re-raised in the caller's thread
+                done.put(exc)
 
-        worker = threading.Thread(target=kernel_worker, name='estimator-kernel', daemon=True)
+        worker = threading.Thread(target=attitude_worker, name='estimator-attitude',
+                                  daemon=True)
         worker.start()
         try:
-            for a in range(0, n, PIPELINE_BLOCK):
-                b = min(a + PIPELINE_BLOCK, n)
-                q, bias = self._attitude.rows(t[a:b], gyro[a:b], accel[a:b], mag[a:b])
-                replay[a:b] = q
-                np.subtract(gyro[a:b], bias, out=corrected[a:b])
-                todo.put((a, b))
-                if failed:
-                    break
+            end = 0
+            while end < n:
+                item = done.get()
+                if isinstance(item, BaseException):
+                    raise item
+                a, end = item
+                self._kernel_rows(t, corrected, accel, mag, replay, rows, a, end, progress)
         finally:
-            todo.put(None)
+            stop.set()
+            while worker.is_alive():            # let it finish a put it may be blocked in
+                try:
+                    done.get(timeout=0.05)
+                except queue.Empty:
+                    pass
             worker.join()
-        if failed:
-            raise failed[0]
 
     def _kernel_rows(self, t, gyro, accel, mag, replay, rows, start, end, progress) -> None:
         """The kernel over samples start..end-1 of the arrays (Python handles its stops)."""

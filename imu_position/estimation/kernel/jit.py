@@ -99,13 +99,14 @@ _TWIN_GLOBALS: dict = {}     # id(module globals) -> the interpreted twin's glob
 _TWIN_MODULES: dict = {}     # kernel module -> its interpreted twin (attributes: the twins)
 
 
-def njit(fn=None, *, interpreted=None):
-    """@njit or @njit(interpreted=pure_python_version): see the module docstring."""
+def njit(fn=None, *, interpreted=None, nogil=False):
+    """@njit, @njit(interpreted=pure_python_version) or @njit(nogil=True) (an entry point that
+    lets other Python threads run while it does): see the module docstring."""
     if fn is None:
-        return lambda f: njit(f, interpreted=interpreted)
+        return lambda f: njit(f, interpreted=interpreted, nogil=nogil)
     if not JIT:
         return interpreted if interpreted is not None else fn
-    dispatcher = numba.njit(fn)
+    dispatcher = numba.njit(fn, nogil=nogil)
     try:
         dispatcher._cache = _KernelCache(dispatcher.py_func)   # what cache=True would set
     except RuntimeError:     # no writable cache directory: this process compiles for itself

@@ -665,7 +665,7 @@ def update_one(state, B, t, gx, gy, gz, ax, ay, az, mag_state, mx, my, mz):
     return st + CODE_EVENTS * s.out.events + CODE_STATIONARY * (1 if s.motion.stationary else 0)
 
 
-@njit
+@njit(nogil=True)        # the attitude of the next block is computed meanwhile (pipeline.py)
 def run_rows(state, B, t, gyro, accel, mag, replay, start, stop, rows):
     """Samples start..stop-1 into rows (N, 14): position, q, velocity, linear acceleration
     (output frame), stationary 0/1; a rejected sample repeats the last row. replay (N, 4) or

@@ -10,8 +10,9 @@ in a fresh process:
           arrays, one row per sample, and the estimator's buffers);
   stream  PositionPipeline.update sample by sample, as the node does: the slowest single update
           and the 99.9th percentile (perf_counter around each call);
-  process `imu-position process LOG.BIN -o OUT.csv` on the same motion written as an x-IMU
-          .BIN: its peak RSS (the command as a user runs it, reading and writing files).
+  process `imu-position process LOG -o OUT.csv` on the same motion written as an x-IMU .BIN,
+          and made from it into an x-io CSV (`decode`) and a bag (`to-bag`), --formats: its
+          peak RSS (the command as a user runs it, reading and writing files).
 Reported: the peak RSS growth from the shortest to the longest log (target ≤ +25 %) and the slowest
 update (target ≤ 5 ms). Timings on a shared machine are noisy: read them as orders of
 magnitude; the memory figures are exact.
@@ -125,25 +126,36 @@ def child(mode: str, minutes: float, rate: float) -> dict:
     return out
 
 
-def run_process(minutes: float, rate: float) -> dict:
-    """`imu-position process` on the motion written as a .BIN: its own peak RSS (os.wait4 on
-    that child alone; the .BIN is written by another child, so no big parent is forked)."""
+CLI = [sys.executable, '-c', 'import sys; from imu_position.cli import main; sys.exit(main())']
+
+
+def run_process(minutes: float, rate: float, fmt: str = 'bin') -> dict:
+    """`imu-position process` on the motion written as a .BIN (or made from it into an x-io
+    CSV or a bag): its own peak RSS (os.wait4 on that child alone; the files are written by
+    other children, so no big parent is forked)."""
     import tempfile
     with tempfile.TemporaryDirectory() as d:
         path = os.path.join(d, 'long.BIN')
         subprocess.run([sys.executable, __file__, '--rate', str(rate), '--write', path,
                         str(minutes)], check=True)
+        if fmt == 'csv':
+            subprocess.run(CLI + ['decode', path, '--out-dir', os.path.join(d, 'csv')],
+                           check=True, capture_output=True)
+            path = os.path.join(d, 'csv', 'long_CalInertialAndMag.csv')
+        elif fmt == 'bag':
+            subprocess.run(CLI + ['to-bag', path, '-o', os.path.join(d, 'bag')], check=True,
+                           capture_output=True)
+            path = os.path.join(d, 'bag')
         t0 = time.perf_counter()
-        proc = subprocess.Popen([sys.executable, '-c', 'import sys; from imu_position.cli import '
-                                 'main; sys.exit(main())', 'process', path, '-o',
-                                 os.path.join(d, 'o.csv'), '--no-progress'],
+        proc = subprocess.Popen(CLI + ['process', path, '-o', os.path.join(d, 'o.csv'),
+                                       '--no-progress'],
                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         _, status, usage = os.wait4(proc.pid, 0)
         proc.returncode = os.waitstatus_to_exitcode(status)
         if proc.returncode != 0:
             raise RuntimeError(f'imu-position process exited {proc.returncode}')
-        return {'mode': 'process', 'minutes': minutes, 'seconds': time.perf_counter() - t0,
-                'rss_peak_mib': usage.ru_maxrss / 1024.0}
+        return {'mode': 'process', 'format': fmt, 'minutes': minutes,
+                'seconds': time.perf_counter() - t0, 'rss_peak_mib': usage.ru_maxrss / 1024.0}
 
 
 def main(argv=None) -> int:
@@ -151,6 +163,8 @@ def main(argv=None) -> int:
     ap.add_argument('--minutes', default='5,30', help='comma-separated durations')
     ap.add_argument('--rate', type=float, default=256.0)
     ap.add_argument('--json', help='write the figures here')
+    ap.add_argument('--formats', default='bin,csv,bag',
+                    help='inputs of `imu-position process`: bin, csv, bag (comma-separated)')
     ap.add_argument('--child', nargs=2, metavar=('MODE', 'MINUTES'), help=argparse.SUPPRESS)
     ap.add_argument('--write', nargs=2, metavar=('PATH', 'MINUTES'), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
@@ -163,9 +177,11 @@ def main(argv=None) -> int:
         return 0
     minutes = [float(m) for m in args.minutes.split(',')]
     rows = []
+    formats = args.formats.split(',')
     for m in minutes:
-        rows.append(run_process(m, args.rate))
-        print(rows[-1], flush=True)
+        for fmt in formats:
+            rows.append(run_process(m, args.rate, fmt))
+            print(rows[-1], flush=True)
         for mode in ('batch', 'stream'):
             done = subprocess.run([sys.executable, __file__, '--rate', str(args.rate),
                                    '--child', mode, str(m)], capture_output=True, text=True,
@@ -173,24 +189,28 @@ def main(argv=None) -> int:
             rows.append(json.loads(done.stdout.strip().splitlines()[-1]))
             print(rows[-1], flush=True)
     batch = {r['minutes']: r for r in rows if r['mode'] == 'batch'}
-    proc = {r['minutes']: r for r in rows if r['mode'] == 'process'}
+    proc = {(r['format'], r['minutes']): r for r in rows if r['mode'] == 'process'}
     stream = [r for r in rows if r['mode'] == 'stream']
     lo, hi = min(batch), max(batch)
     growth = batch[hi]['rss_peak_mib'] / batch[lo]['rss_peak_mib'] - 1.0
-    process_growth = proc[hi]['rss_peak_mib'] / proc[lo]['rss_peak_mib'] - 1.0
+    process_growth = {f: proc[f, hi]['rss_peak_mib'] / proc[f, lo]['rss_peak_mib'] - 1.0
+                      for f in formats}
     slowest = max(r['update_max_ms'] for r in stream)
     slowest_cpu = max(r['update_cpu_max_ms'] for r in stream)
-    print(f'\n| log | samples | process: peak RSS MiB | run_batch: peak RSS MiB | of it added | '
-          f'batch s | stream: median µs | p99.9 ms | max ms |\n|---|---|---|---|---|---|---|---|---|')
+    print(f'\n| log | samples | process: peak RSS MiB ({", ".join(formats)}) | run_batch: peak '
+          f'RSS MiB | of it added | batch s | stream: median µs | p99.9 ms | max ms |\n'
+          f'|---|---|---|---|---|---|---|---|---|')
     for m in minutes:
         b = batch[m]
         s = next(r for r in stream if r['minutes'] == m)
-        print(f"| {m:g} min | {b['samples']} | {proc[m]['rss_peak_mib']:.0f} | "
+        peaks = ' / '.join(f"{proc[f, m]['rss_peak_mib']:.0f}" for f in formats)
+        print(f"| {m:g} min | {b['samples']} | {peaks} | "
               f"{b['rss_peak_mib']:.0f} | {b['rss_added_mib']:.1f} | "
               f"{b['seconds']:.1f} | "
               f"{s['update_median_us']:.1f} | {s['update_p999_ms']:.3f} | "
               f"{s['update_max_ms']:.2f} |")
-    print(f'\npeak RSS, {lo:g} -> {hi:g} min: imu-position process {100 * process_growth:+.0f} %, '
+    growths = ', '.join(f'{f} {100 * g:+.0f} %' for f, g in process_growth.items())
+    print(f'\npeak RSS, {lo:g} -> {hi:g} min: imu-position process {growths}, '
           f'run_batch {100 * growth:+.0f} % (target <= +25 %; the log and the per-sample output '
           f'arrays included); slowest update {slowest:.2f} ms wall, {slowest_cpu:.2f} ms CPU '
           f'(target <= 5 ms)')

@@ -221,6 +221,51 @@ def stamp_ns(header) -> int:
     return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
 
 
+def _imu_records(path, imu_topic: str, mag_topic: str, orientation_topic: str):
+    """(infos, records): the bag's topics, and ('imu', t_ns, gyro, accel), ('mag', t_ns,
+    field) and ('orientation', t_ns, (w, x, y, z)) in recorded order. t_ns is the header
+    stamp (the sample clock), the bag's receive time only when the stamp is zero."""
+    topics = [_norm_topic(t) for t in (imu_topic, mag_topic, orientation_topic)]
+    infos = bag_topics(path)
+    if topics[0] not in infos:
+        have = ', '.join(sorted(infos)) or 'none'
+        raise InputError(f'{path}: no topic {topics[0]} (topics: {have})')
+
+    def records():
+        for topic, t_ns, msgtype, msg in iter_messages(path, topics):
+            stamp = stamp_ns(msg.header) if hasattr(msg, 'header') else 0
+            t = stamp if stamp > 0 else t_ns
+            if topic == topics[0] and msgtype.endswith('/Imu'):
+                w, a = msg.angular_velocity, msg.linear_acceleration
+                yield 'imu', t, (w.x, w.y, w.z), (a.x, a.y, a.z)
+            elif topic == topics[1] and msgtype.endswith('/MagneticField'):
+                f = msg.magnetic_field
+                yield 'mag', t, (f.x, f.y, f.z)
+            elif topic == topics[2] and msgtype.endswith('/QuaternionStamped'):
+                q = msg.quaternion
+                yield 'orientation', t, (q.w, q.x, q.y, q.z)
+    return infos, records()
+
+
+def _attach_mag(t_ns: np.ndarray, mag_t, mag) -> np.ndarray:
+    """Each magnetometer reading on the first inertial sample stamped at or after it (NaN
+    rows elsewhere; a later reading for the same sample wins: it is newer)."""
+    n = len(t_ns)
+    out = np.full((n, 3), np.nan)
+    if mag_t:
+        idx = np.searchsorted(t_ns, np.asarray(mag_t, dtype=np.int64), side='left')
+        for i, row in zip(idx, mag):
+            if i < n:
+                out[i] = row
+    return out
+
+
+def _median_rate(t: np.ndarray) -> float:
+    dt = np.diff(t)
+    dt = dt[dt > 0]
+    return float(1.0 / np.median(dt)) if len(dt) else 0.0
+
+
 def read_imu_bag(path, imu_topic: str = 'imu/data_raw', mag_topic: str = 'imu/mag',
                  orientation_topic: str = 'imu/device_orientation',
                  sample_rate: Optional[float] = None) -> ImuLog:
@@ -234,42 +279,28 @@ def read_imu_bag(path, imu_topic: str = 'imu/data_raw', mag_topic: str = 'imu/ma
     imu_t, gyro, accel = [], [], []
     mag_t, mag = [], []
     ori_t, ori = [], []
-    topics = [_norm_topic(t) for t in (imu_topic, mag_topic, orientation_topic)]
-    infos = bag_topics(path)
-    imu_name = topics[0]
-    if imu_name not in infos:
-        have = ', '.join(sorted(infos)) or 'none'
-        raise InputError(f'{path}: no topic {imu_name} (topics: {have})')
-    for topic, t_ns, msgtype, msg in iter_messages(path, topics):
-        stamp = stamp_ns(msg.header) if hasattr(msg, 'header') else 0
-        t = stamp if stamp > 0 else t_ns
-        if topic == topics[0] and msgtype.endswith('/Imu'):
+    infos, records = _imu_records(path, imu_topic, mag_topic, orientation_topic)
+    for record in records:
+        kind, t = record[0], record[1]
+        if kind == 'imu':
             imu_t.append(t)
-            gyro.append((msg.angular_velocity.x, msg.angular_velocity.y, msg.angular_velocity.z))
-            accel.append((msg.linear_acceleration.x, msg.linear_acceleration.y,
-                          msg.linear_acceleration.z))
-        elif topic == topics[1] and msgtype.endswith('/MagneticField'):
-            f = msg.magnetic_field
+            gyro.append(record[2])
+            accel.append(record[3])
+        elif kind == 'mag':
             mag_t.append(t)
-            mag.append((f.x, f.y, f.z))
-        elif topic == topics[2] and msgtype.endswith('/QuaternionStamped'):
-            q = msg.quaternion
+            mag.append(record[2])
+        else:
             ori_t.append(t)
-            ori.append((q.w, q.x, q.y, q.z))
+            ori.append(record[2])
     if not imu_t:
-        raise InputError(f'{path}: topic {imu_name} holds no sensor_msgs/Imu messages')
+        raise InputError(f'{path}: topic {_norm_topic(imu_topic)} holds no sensor_msgs/Imu '
+                         'messages')
     order = np.argsort(np.asarray(imu_t), kind='stable')
     t_ns = np.asarray(imu_t, dtype=np.int64)[order]
     gyro_a = np.asarray(gyro, dtype=float)[order]
     accel_a = np.asarray(accel, dtype=float)[order]
     n = len(t_ns)
-
-    mag_a = np.full((n, 3), np.nan)
-    if mag_t:
-        idx = np.searchsorted(t_ns, np.asarray(mag_t, dtype=np.int64), side='left')
-        for i, row in zip(idx, mag):
-            if i < n:
-                mag_a[i] = row  # a later reading for the same sample wins (it is newer)
+    mag_a = _attach_mag(t_ns, mag_t, mag)
 
     orientation = None
     if ori_t:
@@ -283,9 +314,7 @@ def read_imu_bag(path, imu_topic: str = 'imu/data_raw', mag_topic: str = 'imu/ma
 
     t = (t_ns - t_ns[0]) * 1e-9
     if sample_rate is None:
-        dt = np.diff(t)
-        dt = dt[dt > 0]
-        sample_rate = float(1.0 / np.median(dt)) if len(dt) else 0.0
+        sample_rate = _median_rate(t)
     meta = {'format': 'rosbag2', 'start_time_ns': int(t_ns[0]),
             'mag_messages': len(mag_t), 'orientation_messages': len(ori_t)}
     if infos.cut_short:
@@ -293,6 +322,94 @@ def read_imu_bag(path, imu_topic: str = 'imu/data_raw', mag_topic: str = 'imu/ma
         LOG.warning(infos.cut_short)
     return ImuLog(t=t, gyro=gyro_a, accel=accel_a, mag=mag_a, sample_rate=float(sample_rate),
                   orientation=orientation, source=str(path), meta=meta)
+
+
+# Samples held back from a block so that a magnetometer reading recorded after its inertial
+# sample, or an inertial message recorded late, still lands where read_imu_bag puts it.
+BAG_HOLDBACK = 4096
+
+
+def imu_bag_blocks(path, block_rows: int = 16_384, imu_topic: str = 'imu/data_raw',
+                   mag_topic: str = 'imu/mag'):
+    """The inertial samples of a bag as LogBlocks (imu_position.io.logs), read block by block:
+    the samples of read_imu_bag (sorted by stamp, each magnetometer reading on the first
+    sample stamped at or after it) as long as no message is recorded more than BAG_HOLDBACK
+    samples out of order (such a message is dropped and counted in meta: 'imu_late',
+    'mag_late'). The sample rate is that of the first block's stamps. No device
+    orientation (the estimator does not use it)."""
+    from imu_position.io.logs import LogBlocks
+    infos, records = _imu_records(path, imu_topic, mag_topic, '')
+    meta = {'format': 'rosbag2', 'mag_messages': 0, 'imu_late': 0, 'mag_late': 0}
+    state = {'t0': None, 'last': None, 'rate': 0.0}
+
+    def block_of(imu_t, gyro, accel, mag_t, mag, count):
+        order = np.argsort(np.asarray(imu_t, dtype=np.int64), kind='stable')
+        t_ns = np.asarray(imu_t, dtype=np.int64)[order]
+        cut = len(t_ns) if count is None else count
+        emitted = t_ns[:cut]
+        keep_mag = [k for k, mt in enumerate(mag_t) if mt <= emitted[-1]]
+        block_mag = _attach_mag(emitted, [mag_t[k] for k in keep_mag], [mag[k] for k in keep_mag])
+        if state['t0'] is None:
+            state['t0'] = int(emitted[0])
+            meta['start_time_ns'] = state['t0']
+        state['last'] = int(emitted[-1])
+        rest = order[cut:]
+        later = [k for k in range(len(mag_t)) if mag_t[k] > emitted[-1]]
+        block = ImuLog(t=(emitted - state['t0']) * 1e-9,
+                       gyro=np.asarray(gyro, dtype=float)[order[:cut]],
+                       accel=np.asarray(accel, dtype=float)[order[:cut]], mag=block_mag,
+                       sample_rate=state['rate'] or 1.0, source=str(path))
+        return (block, [imu_t[k] for k in rest], [gyro[k] for k in rest],
+                [accel[k] for k in rest], [mag_t[k] for k in later], [mag[k] for k in later])
+
+    def blocks():
+        imu_t, gyro, accel, mag_t, mag = [], [], [], [], []
+        for record in records:
+            kind, t = record[0], record[1]
+            late = state['last'] is not None and t <= state['last']
+            if kind == 'imu':
+                if late:
+                    meta['imu_late'] += 1
+                    continue
+                imu_t.append(t)
+                gyro.append(record[2])
+                accel.append(record[3])
+                if len(imu_t) >= block_rows + BAG_HOLDBACK:
+                    block, imu_t, gyro, accel, mag_t, mag = block_of(
+                        imu_t, gyro, accel, mag_t, mag, block_rows)
+                    yield block
+            elif kind == 'mag':
+                meta['mag_messages'] += 1
+                if late:
+                    meta['mag_late'] += 1
+                    continue
+                mag_t.append(t)
+                mag.append(record[2])
+        if imu_t:
+            yield block_of(imu_t, gyro, accel, mag_t, mag, None)[0]
+        elif state['t0'] is None:
+            raise InputError(f'{path}: topic {_norm_topic(imu_topic)} holds no '
+                             'sensor_msgs/Imu messages')
+        for what in ('imu_late', 'mag_late'):
+            if meta[what]:
+                LOG.warning(f'{path}: {meta[what]} {what[:-5]} messages recorded more than '
+                            f'{BAG_HOLDBACK} samples out of order were dropped')
+
+    gen = blocks()
+    first = next(gen)
+    state['rate'] = _median_rate(first.t)
+    first.sample_rate = state['rate'] or 1.0
+    if infos.cut_short:
+        meta['cut_short'] = infos.cut_short
+        LOG.warning(infos.cut_short)
+
+    def all_blocks():
+        yield first
+        for block in gen:
+            block.sample_rate = first.sample_rate
+            yield block
+    total = infos[_norm_topic(imu_topic)].count
+    return LogBlocks(str(path), first.sample_rate, meta, all_blocks(), total or len(first))
 
 
 def read_pose_topic(path, topic: str = '/ground_truth/pose') -> Tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -123,23 +123,38 @@ def write_output_csv(f, result) -> None:
                     result.velocity[a:b], result.stationary[a:b])
 
 
-def stream_live(f, log, params: dict, progress=None) -> tuple:
-    """Live mode without keeping the run: the log through one PositionPipeline in blocks, each
-    block's rows written at once (memory does not grow with the log). The rows are run_batch's
-    (the pipeline's state carries over between blocks). Returns (last position, stats)."""
+def stream_live(f, blocks, params: dict, progress=None, calibration=None) -> tuple:
+    """Live mode without keeping the run: a log's blocks (io.logs.LogBlocks, or any iterable
+    of ImuLog blocks) through one PositionPipeline, each block's rows written at once, so
+    memory does not grow with the log, whose blocks are read as they are needed. The rows
+    are run_batch's (the pipeline's state carries over between blocks). Returns (last
+    position, stats, samples)."""
     from imu_position.estimation.pipeline import PositionPipeline
     pipe = PositionPipeline(params, history_limit=0)
-    n = len(log)
     f.write(OUTPUT_HEADER + '\n')
-    last = np.zeros(3)
-    t = np.asarray(log.t, float)
-    for a in range(0, n, CSV_BLOCK_ROWS):
-        b = min(a + CSV_BLOCK_ROWS, n)
-        block = None if progress is None else (lambda done, _total, a=a: progress(a + done, n))
-        rows = pipe.run_rows(t[a:b], log.gyro[a:b], log.accel[a:b], log.mag[a:b], block)
-        _write_rows(f, t[a:b], rows[:, 0:3], rows[:, 3:7], rows[:, 7:10], rows[:, 13] != 0.0)
-        last = rows[-1, 0:3]
-    return last, pipe.stats
+    last = np.full(3, np.nan)
+    done = 0
+    for log in blocks:
+        if calibration is not None:
+            from imu_position.calibration.apply import apply_to_log
+            log = apply_to_log(calibration, log)
+        t = np.asarray(log.t, float)
+        for a in range(0, len(t), CSV_BLOCK_ROWS):
+            b = min(a + CSV_BLOCK_ROWS, len(t))
+            block = None if progress is None else (
+                lambda n, _total, start=done + a: progress(start + n, _progress_total(blocks,
+                                                                                    start + n)))
+            rows = pipe.run_rows(t[a:b], log.gyro[a:b], log.accel[a:b], log.mag[a:b], block)
+            _write_rows(f, t[a:b], rows[:, 0:3], rows[:, 3:7], rows[:, 7:10], rows[:, 13] != 0.0)
+            last = rows[-1, 0:3]
+        done += len(t)
+    return last, pipe.stats, done
+
+
+def _progress_total(blocks, done: int) -> int:
+    """The bar's total: the blocks' (an estimate for a CSV until its end), never below what
+    is done."""
+    return max(getattr(blocks, 'total', done), done)
 
 
 def plot(path: str, result, title: str, outputs=None) -> None:
@@ -175,7 +190,7 @@ def plot(path: str, result, title: str, outputs=None) -> None:
 def run(args) -> int:
     from imu_position.estimation.batch import run_batch
     from imu_position.estimation.engine import resolve_engine
-    from imu_position.io.logs import load_log
+    from imu_position.io.logs import load_log, log_blocks
     from imu_position.cli.options import check_sample_rate_applies, log_input_files
     from imu_position.io.outputs import (OutputSet, check_distinct, check_output_file,
                                          check_plot_path)
@@ -197,21 +212,27 @@ def run(args) -> int:
         except OSError as exc:
             raise InputError(f'cannot read calibration file {args.calibration}: '
                              f'{exc.strerror or exc}') from None
-    log = load_log(args.log, sample_rate=args.sample_rate, **ximu3_log_options(args))
-    check_sample_rate_applies(args.sample_rate, log)
-    if len(log) < 2:
-        raise InputError(f'{args.log}: fewer than 2 inertial samples')
-    if calibration is not None:
-        from imu_position.calibration.apply import apply_to_log
-        log = apply_to_log(calibration, log)
-    progress = None
-    if not args.no_progress and len(log) >= PROGRESS_MIN_SAMPLES:
-        progress = ProgressBar(f'{args.mode}')
     streamed = args.mode == 'live' and not args.corrected and not args.plot
+    if streamed:           # read, run and written block by block: memory flat however long
+        log = log_blocks(args.log, sample_rate=args.sample_rate, **ximu3_log_options(args))
+    else:
+        log = load_log(args.log, sample_rate=args.sample_rate, **ximu3_log_options(args))
+        if len(log) < 2:
+            raise InputError(f'{args.log}: fewer than 2 inertial samples')
+        if calibration is not None:
+            from imu_position.calibration.apply import apply_to_log
+            log = apply_to_log(calibration, log)
+    check_sample_rate_applies(args.sample_rate, log)
+    total = log.total if streamed else len(log)
+    progress = None
+    if not args.no_progress and total >= PROGRESS_MIN_SAMPLES:
+        progress = ProgressBar(f'{args.mode}')
     with OutputSet() as outputs:         # both files, or neither (atomic renames)
         f = outputs.open(args.output, encoding='ascii', newline='')
-        if streamed:                     # nothing kept: memory flat however long the log
-            final, st = stream_live(f, log, params, progress)
+        if streamed:
+            final, st, samples = stream_live(f, log, params, progress, calibration)
+            if samples < 2:
+                raise InputError(f'{args.log}: fewer than 2 inertial samples')
             corrections = st['corrections']
         else:
             result = run_batch(log, params, mode=args.mode, corrected=args.corrected,
@@ -221,13 +242,16 @@ def run(args) -> int:
                 plot(args.plot, result, f'{os.path.basename(args.log)}: {args.mode} mode',
                      outputs)
             final, st, corrections = result.position[-1], result.stats, result.corrections
+            samples = len(log)
     rejected = st.get('rejected_nonfinite', 0)
     engine = (f' ({resolve_engine(params.get("engine", "auto"))} engine)'
               if args.mode == 'live' else '')
-    print(f'{len(log)} samples, {len(log) / log.sample_rate:.1f} s at {log.sample_rate:g} Hz; '
+    rows_note = log.meta.get('rows_rejected_note')
+    print(f'{samples} samples, {samples / log.sample_rate:.1f} s at {log.sample_rate:g} Hz; '
           f'{args.mode} mode{engine}; final position '
           f'({final[0]:+.3f}, {final[1]:+.3f}, {final[2]:+.3f}) m; corrections {corrections}; '
           f'rejected {rejected}; '
           + (f'calibration {args.calibration}; ' if calibration is not None else '')
+          + (f'{rows_note}; ' if rows_note else '')
           + f'wrote {args.output}', file=sys.stderr)
     return 0

@@ -33,7 +33,7 @@ from imu_position.protocol.packets import CAL_SATURATED, DateTimePacket, RawScal
 from imu_position.protocol.registers import (
     REG_DATE_TIME_RATE, REG_INERTIAL_RATE, rate_code_to_hz)
 from imu_position.protocol.xio_csv import (
-    companion_quaternion_csv, is_inertial_csv_name, read_inertial_csv, read_quaternion_csv)
+    companion_quaternion_csv, inertial_table, is_inertial_csv_name, read_quaternion_csv)
 from imu_position.units import DEG_TO_RAD, GAUSS_TO_TESLA, STANDARD_GRAVITY
 
 LOG = logging.getLogger('imu_position.io')
@@ -55,33 +55,48 @@ def load_log(path, sample_rate: Optional[float] = None,
             raise InputError(f'sample rate must be a positive number of Hz, got {sample_rate}')
     if not os.path.exists(path):
         raise InputError(f'{path}: no such file or directory')
-    if os.path.isdir(path):
-        if os.path.isfile(os.path.join(path, 'metadata.yaml')):
-            return _load_bag(path)
-        from imu_position.protocol.ximu3_files import device_folder
-        if device_folder(path) is not None:
-            from imu_position.io.ximu3_logs import load_ximu3_csv_folder
-            return load_ximu3_csv_folder(path, sample_rate, mag_scale, axes_convention)
+    if not os.path.isdir(path) and not path.lower().endswith(('.mcap', '.db3')) and \
+            os.path.getsize(path) == 0:
+        raise InputError(f'{path}: empty file')
+    kind = load_log_format(path)
+    if kind == 'rosbag2':
+        return _load_bag(path)
+    if kind == 'ximu3_folder':
+        from imu_position.io.ximu3_logs import load_ximu3_csv_folder
+        folder = path if os.path.isdir(path) else (os.path.dirname(path) or '.')
+        return load_ximu3_csv_folder(folder, sample_rate, mag_scale, axes_convention)
+    if kind is None:
         raise InputError(f'{path}: is a directory but not a rosbag2 bag (no metadata.yaml) '
                          'nor an x-IMU3 CSV export (no Inertial.csv)')
+    if kind == 'ximu3_file':
+        from imu_position.io.ximu3_logs import load_ximu3_file
+        return load_ximu3_file(path, sample_rate, mag_scale, axes_convention)
+    if kind == 'xio_csv':
+        return load_xio_csv(path, sample_rate)
+    return load_bin(path, sample_rate, scaling)
+
+
+def load_log_format(path: str) -> Optional[str]:
+    """Which reader load_log uses for an existing path: 'rosbag2', 'ximu3_folder',
+    'ximu3_file', 'xio_csv' or 'ximu_bin'; None for a directory that is none of them."""
+    if os.path.isdir(path):
+        if os.path.isfile(os.path.join(path, 'metadata.yaml')):
+            return 'rosbag2'
+        from imu_position.protocol.ximu3_files import device_folder
+        return 'ximu3_folder' if device_folder(path) is not None else None
     lower = path.lower()
     if lower.endswith('.mcap') or lower.endswith('.db3'):
-        return _load_bag(path)
-    if os.path.getsize(path) == 0:
-        raise InputError(f'{path}: empty file')
+        return 'rosbag2'
     with open(path, 'rb') as f:
         head = f.read(64)
     if os.path.basename(lower) == 'inertial.csv' and head.lstrip(b'\xef\xbb\xbf').lower(
             ).startswith(b'timestamp'):       # a file of an x-IMU3 export: its folder
-        from imu_position.io.ximu3_logs import load_ximu3_csv_folder
-        return load_ximu3_csv_folder(os.path.dirname(path) or '.', sample_rate, mag_scale,
-                                     axes_convention)
+        return 'ximu3_folder'
     if lower.endswith('.ximu3') or _is_ximu3_stream(path):
-        from imu_position.io.ximu3_logs import load_ximu3_file
-        return load_ximu3_file(path, sample_rate, mag_scale, axes_convention)
+        return 'ximu3_file'
     if lower.endswith('.csv') or head.lstrip(b'\xef\xbb\xbf').lower().startswith(b'packet number'):
-        return load_xio_csv(path, sample_rate)
-    return load_bin(path, sample_rate, scaling)
+        return 'xio_csv'
+    return 'ximu_bin'
 
 
 def _is_ximu3_stream(path: str) -> bool:
@@ -252,7 +267,7 @@ def load_bin(path: str, sample_rate: Optional[float] = None,
 
 
 # ------------------------------------------------------------------ x-io CSV
-def load_xio_csv(path: str, sample_rate: Optional[float] = None) -> ImuLog:
+def _check_xio_csv_name(path: str) -> None:
     if not is_inertial_csv_name(path):
         lower = os.path.basename(path).lower()
         if '_' in lower and not lower.endswith('calinertialandmag.csv'):
@@ -265,30 +280,138 @@ def load_xio_csv(path: str, sample_rate: Optional[float] = None) -> ImuLog:
             if 'gyroscope' not in header:
                 raise InputError(f'{path}: not a CalInertialAndMag export (pass the '
                                  '<base>_CalInertialAndMag.csv file)')
-    data = read_inertial_csv(path)
-    rate = sample_rate if sample_rate else DEFAULT_SAMPLE_RATE
-    meta = {'format': 'xio_csv', 'packet_number': data.packet_number,
-            'sample_rate_source': 'sample_rate argument' if sample_rate else 'default 256 Hz'}
-    if np.any(np.diff(data.packet_number) <= 0):
-        bad = int(np.flatnonzero(np.diff(data.packet_number) <= 0)[0]) + 3
-        raise InputError(f'{path}: line {bad}: packet numbers do not increase')
-    if data.cut_line:
-        meta['cut_short'] = (f'{path}: the file ends in the middle of line {data.cut_line}: '
-                             f'that row is ignored, {len(data.packet_number)} complete rows kept')
+
+
+def _xio_csv_blocks(path: str, rate: float, meta: dict, block_rows: int):
+    """ImuLog blocks of a CalInertialAndMag export, read block by block (t from the log's
+    start; meta['packet_number'] of the block). `meta` gets the counts of the whole file
+    once the last block is out."""
+    reader = inertial_table(path)
+    start = 0               # kept rows so far
+    previous_number = -1
+    previous_counts = np.full((1, 3), np.iinfo(np.int64).min)
+    for key in ('mag_repeated', 'mag_saturated', 'mag_new'):
+        meta[key] = 0
+    for numbers, values, rows in reader.blocks(block_rows):
+        n = len(numbers)
+        steps = np.diff(np.concatenate(([previous_number], numbers)))
+        if np.any(steps <= 0):
+            bad = int(rows[np.flatnonzero(steps <= 0)[0]]) + 2
+            raise InputError(f'{path}: line {bad}: packet numbers do not increase')
+        mag_gauss = values[:, 6:9]
+        counts = np.rint(mag_gauss * 2048).astype(np.int64)
+        repeated = _mag_new_mask(np.concatenate((previous_counts, counts)))[0][1:]
+        saturated = np.any(np.isin(counts, CAL_SATURATED), axis=1)
+        block_meta = {}
+        mag = _finish_mag(mag_gauss * GAUSS_TO_TESLA, repeated, saturated, block_meta)
+        for key in ('mag_repeated', 'mag_saturated', 'mag_new'):
+            meta[key] += block_meta[key]
+        # the row index is the sample clock: a row left out leaves a gap, not a shift
+        yield ImuLog(t=rows / rate, gyro=values[:, 0:3] * DEG_TO_RAD,
+                     accel=values[:, 3:6] * STANDARD_GRAVITY, mag=mag, sample_rate=rate,
+                     source=path, meta={'packet_number': numbers})
+        start += n
+        previous_number = int(numbers[-1])
+        previous_counts = counts[-1:]
+    reader.finish()
+    if reader.rejected:
+        meta['rows_rejected'] = reader.rejected
+        meta['rows_rejected_note'] = reader.summary()
+    if reader.cut_line:
+        meta['cut_short'] = (f'{path}: the file ends in the middle of line {reader.cut_line}: '
+                             f'that row is ignored, {reader.rows} complete rows kept')
         LOG.warning(meta['cut_short'])
-    counts = np.rint(data.mag_gauss * 2048).astype(np.int64)
-    repeated, _ = _mag_new_mask(counts)
-    saturated = np.any(np.isin(counts, CAL_SATURATED), axis=1)
-    mag = _finish_mag(data.mag_gauss * GAUSS_TO_TESLA, repeated, saturated, meta)
-    orientation = None
+
+
+def _xio_csv_meta(path: str, sample_rate: Optional[float]) -> Tuple[float, dict]:
+    _check_xio_csv_name(path)
+    rate = sample_rate if sample_rate else DEFAULT_SAMPLE_RATE
+    return rate, {'format': 'xio_csv', 'sample_rate_source': 'sample_rate argument'
+                  if sample_rate else 'default 256 Hz'}
+
+
+def load_xio_csv(path: str, sample_rate: Optional[float] = None) -> ImuLog:
+    rate, meta = _xio_csv_meta(path, sample_rate)
+    blocks = list(_xio_csv_blocks(path, rate, meta, LOG_BLOCK_ROWS))
+    log = concatenate_blocks(blocks, rate, path, meta)
+    meta['packet_number'] = np.concatenate([b.meta['packet_number'] for b in blocks])
     q_path = companion_quaternion_csv(path)
     if q_path is not None:
         q = read_quaternion_csv(q_path)
         order = np.argsort(q.packet_number, kind='stable')
-        orientation = _latest_before(data.packet_number, q.packet_number[order],
-                                     device_to_ros_orientation(q.quaternion[order]))
+        log.orientation = _latest_before(meta['packet_number'], q.packet_number[order],
+                                         device_to_ros_orientation(q.quaternion[order]))
         meta['quaternion_csv'] = q_path
-    n = len(data.packet_number)
-    return ImuLog(t=np.arange(n) / rate, gyro=data.gyro_dps * DEG_TO_RAD,
-                  accel=data.accel_g * STANDARD_GRAVITY, mag=mag, sample_rate=rate,
-                  orientation=orientation, source=path, meta=meta)
+    return log
+
+
+def concatenate_blocks(blocks: Sequence[ImuLog], rate: float, source: str, meta: dict) -> ImuLog:
+    """One ImuLog of consecutive blocks (without their orientation)."""
+    return ImuLog(t=np.concatenate([b.t for b in blocks]),
+                  gyro=np.concatenate([b.gyro for b in blocks]),
+                  accel=np.concatenate([b.accel for b in blocks]),
+                  mag=np.concatenate([b.mag for b in blocks]), sample_rate=rate,
+                  source=source, meta=meta)
+
+
+# ------------------------------------------------------------------ in blocks
+LOG_BLOCK_ROWS = 16_384
+
+
+class LogBlocks:
+    """A log read block by block (ImuLog blocks, t from the log's start), so that a command
+    that streams it (imu-position process) holds one block at a time: x-io CSV and bags are
+    read so; other formats are loaded whole (a .BIN is decoded 1 MiB at a time into the
+    log's arrays) and handed out in slices.
+
+    sample_rate and meta as an ImuLog's (the counts in meta are complete once every block
+    was read); total: the number of samples, or an estimate (from the file) until the end;
+    samples: how many were handed out so far."""
+
+    def __init__(self, source: str, sample_rate: float, meta: dict, blocks, total: int):
+        self.source = source
+        self.sample_rate = float(sample_rate)
+        self.meta = meta
+        self.total = total
+        self.samples = 0
+        self._blocks = blocks
+
+    def __iter__(self):
+        for block in self._blocks:
+            self.samples += len(block)
+            yield block
+        self.total = self.samples
+
+    @classmethod
+    def of_log(cls, log: ImuLog, block_rows: int = LOG_BLOCK_ROWS) -> 'LogBlocks':
+        blocks = (ImuLog(log.t[a:a + block_rows], log.gyro[a:a + block_rows],
+                         log.accel[a:a + block_rows], log.mag[a:a + block_rows],
+                         log.sample_rate, source=log.source)
+                  for a in range(0, len(log), block_rows))
+        return cls(log.source, log.sample_rate, log.meta, blocks, len(log))
+
+
+def _count_lines(path: str) -> int:
+    lines = 0
+    with open(path, 'rb') as f:
+        for chunk in iter(lambda: f.read(1 << 20), b''):
+            lines += chunk.count(b'\n')
+    return lines
+
+
+def log_blocks(path, sample_rate: Optional[float] = None, block_rows: int = LOG_BLOCK_ROWS,
+               **options) -> LogBlocks:
+    """The log at `path` in blocks (LogBlocks); the same samples as load_log(path, ...).
+    Errors found up front raise InputError here, errors further in while iterating."""
+    path = os.fspath(path)
+    if os.path.isfile(path) and os.path.getsize(path) > 0 and load_log_format(path) == 'xio_csv':
+        rate, meta = _xio_csv_meta(path, sample_rate)
+        return LogBlocks(path, rate, meta, _xio_csv_blocks(path, rate, meta, block_rows),
+                         max(_count_lines(path) - 1, 0))
+    if os.path.exists(path) and load_log_format(path) == 'rosbag2':
+        try:
+            from imu_position.bag.reader import imu_bag_blocks
+        except ImportError:
+            return LogBlocks.of_log(load_log(path, sample_rate, **options), block_rows)
+        return imu_bag_blocks(path, block_rows)
+    return LogBlocks.of_log(load_log(path, sample_rate, **options), block_rows)

@@ -9,9 +9,13 @@ LF or CRLF line endings, header names matched case-insensitively, and `*_Quatern
 Malformed files are an error, not a skipped row: the row index is the sample clock of a
 CSV log (no time column), so dropping a row would silently shift every later sample in
 time. The InputError names the file, the line and the column. Blank lines are ignored.
+The one exception is a value beyond the format's range (a corrupt cell): that row is left
+out, counted and logged once, as the .BIN decoder drops a corrupt packet, and the rows
+after it keep their times; a file where most rows are so is refused (TableReader).
 """
 from __future__ import annotations
 
+import logging
 import math
 import os
 from dataclasses import dataclass
@@ -26,6 +30,8 @@ from imu_position.protocol.packets import (
     DateTimePacket, DigitalIOPacket, ErrorPacket, InertialMagPacket, Packet, PWMPacket,
     Q_ACCEL, Q_GYRO, Q_MAG, QuaternionPacket, RawADXL345Packet, RawAnalogueInputPacket,
     RawBatteryThermPacket, RegisterPacket)
+
+LOG = logging.getLogger('imu_position.io')
 
 # ------------------------------------------------------------------ number format
 _CONTEXT = Context(prec=7, rounding=ROUND_HALF_UP)      # ROUND_HALF_UP = ties away from zero
@@ -242,6 +248,8 @@ class InertialCsv:
     accel_g: np.ndarray              # (N, 3)
     mag_gauss: np.ndarray            # (N, 3)
     cut_line: int = 0                # the partial last line that was dropped, 0 if none
+    rejected: int = 0                # rows with a value beyond the format's range (NaN rows)
+    rejected_summary: str = ''       # TableReader.summary()
 
 
 @dataclass
@@ -270,83 +278,187 @@ def _norm_header(cell: str) -> str:
     return ' '.join(cell.strip().lower().split())
 
 
-def _read_table(path: str, columns: int, check_header,
-                limits: Optional[Sequence[Tuple[float, str]]] = None
-                ) -> Tuple[np.ndarray, np.ndarray, int]:
-    """Packet numbers and float values of a CSV with `columns` columns, strictly checked,
-    and the number of a cut last line that was dropped (0 if none).
+class TableReader:
+    """A CSV of packet numbers and `columns - 1` float values, read and strictly checked one
+    block of rows at a time (memory stays that of one block however long the file):
+
+        reader = TableReader(path, 10, check_header, limits)
+        for numbers, values, rows in reader.blocks():   # (n,) int64, (n, columns - 1), (n,)
+            ...
+        reader.finish()        # InputError when no row, or most rows, could be used
 
     Packet numbers are counters from 0 that fit the int64 they are kept in. `limits`, per
-    value column, is (largest magnitude, what it is): a value beyond what the format can
-    carry is refused with its line, not passed on to overflow later.
+    value column, is (largest magnitude, what it is). A row with a value beyond what the
+    format can carry is left out, as the .BIN decoder drops a corrupt packet: it is counted
+    (`rejected`), the first one is logged with its line and column (`first_rejected`), and
+    a file where most rows are so is refused. `rows` gives each kept row's index among the
+    data rows, the sample clock of a CSV log, so that no later sample shifts in time. Any
+    other malformed row refuses the file, with its line.
 
     A file that does not end with a line break was cut short (a copy or logger that
     stopped mid-row): its last line may be partial even if it parses (a number cut to
-    fewer digits), so it is dropped and reported, and every complete row is kept."""
-    try:
-        with open(path, 'rb') as f:
-            raw = f.read()
-    except FileNotFoundError:
-        raise InputError(f'{path}: no such file') from None
-    except IsADirectoryError:
-        raise InputError(f'{path}: is a directory, not a CSV file') from None
-    if not raw.strip():
-        raise InputError(f'{path}: empty file, not an x-io CSV export')
-    try:
-        text = raw.decode('ascii')
-    except UnicodeDecodeError as exc:
-        raise InputError(f'{path}: not a text CSV file (byte {exc.start} is not ASCII)') from None
-    lines = text.splitlines()
-    cut_line = 0
-    if not text.endswith(('\n', '\r')) and len(lines) > 1:
-        cut_line = len(lines)
-        lines = lines[:-1]
-    if lines[0].startswith('\ufeff'):
-        lines[0] = lines[0][1:]
-    header = [_norm_header(c) for c in lines[0].split(',')]
-    problem = check_header(header)
-    if problem:
-        raise InputError(f'{path}: line 1: {problem}')
-    numbers: List[int] = []
-    values: List[List[float]] = []
-    for line_no, line in enumerate(lines[1:], start=2):
-        if not line.strip():
-            continue
-        cells = line.split(',')
-        if len(cells) != columns:
-            raise InputError(f'{path}: line {line_no}: {len(cells)} columns, expected {columns}')
+    fewer digits), so it is dropped and reported (`cut_line`), and every complete row is
+    kept."""
+
+    def __init__(self, path: str, columns: int, check_header,
+                 limits: Optional[Sequence[Tuple[float, str]]] = None):
+        self.path = path
+        self.columns = columns
+        self.check_header = check_header
+        self.limits = limits
+        self.rows = 0                   # data rows read, rejected ones included
+        self.rejected = 0
+        self.first_rejected = ''        # 'line L, column C: ...' of the first rejected row
+        self.cut_line = 0
+
+    def _lines(self):
+        """(line number, text) of every line, as str.splitlines of the whole file numbers
+        them; the cut last line (no line break at the end of the file) is left out."""
+        path = self.path
         try:
-            number = int(cells[0])
-        except ValueError:
-            raise InputError(f'{path}: line {line_no}, column 1: packet number '
-                             f'{_cell(cells[0])} is not an integer') from None
-        if not 0 <= number <= MAX_PACKET_NUMBER:
-            raise InputError(f'{path}: line {line_no}, column 1: packet number '
-                             f'{_cell(cells[0])} is out of range (0 to 2^63-1)')
-        numbers.append(number)
-        row = []
-        for col, cell in enumerate(cells[1:], start=2):
+            f = open(path, 'rb')
+        except FileNotFoundError:
+            raise InputError(f'{path}: no such file') from None
+        except IsADirectoryError:
+            raise InputError(f'{path}: is a directory, not a CSV file') from None
+        line_no = 0
+        offset = 0
+        pending = None                  # the last line, held until the next one shows it ends
+        with f:
+            for raw in f:
+                try:
+                    text = raw.decode('ascii')
+                except UnicodeDecodeError as exc:
+                    raise InputError(f'{path}: not a text CSV file (byte {offset + exc.start} '
+                                     'is not ASCII)') from None
+                offset += len(raw)
+                for part in text.splitlines(True):
+                    if pending is not None:
+                        yield pending
+                    line_no += 1
+                    pending = (line_no, part)
+        if pending is None:
+            raise InputError(f'{path}: empty file, not an x-io CSV export')
+        number, text = pending
+        if not text.endswith(('\n', '\r')) and number > 1:
+            self.cut_line = number
+            return
+        yield pending
+
+    def blocks(self, block_rows: int = 16_384):
+        path, columns, limits = self.path, self.columns, self.limits
+        lines = self._lines()
+        header_seen = False
+        blank_header = False
+        numbers: List[int] = []
+        values: List[List[float]] = []
+        indices: List[int] = []
+        for line_no, line in lines:
+            line = line.rstrip('\r\n')
+            if not header_seen:
+                if line_no == 1 and not line.strip():
+                    blank_header = True         # an error unless nothing but blanks follows
+                    continue
+                header_seen = True
+                if blank_header:
+                    line = ''
+                elif line.startswith('\ufeff'):
+                    line = line[1:]
+                problem = self.check_header([_norm_header(c) for c in line.split(',')])
+                if problem:
+                    raise InputError(f'{path}: line 1: {problem}')
+                if not blank_header:
+                    continue
+            if not line.strip():
+                continue
+            cells = line.split(',')
+            if len(cells) != columns:
+                raise InputError(f'{path}: line {line_no}: {len(cells)} columns, expected {columns}')
             try:
-                v = float(cell)
+                number = int(cells[0])
             except ValueError:
-                raise InputError(f'{path}: line {line_no}, column {col}: {_cell(cell)} '
-                                 'is not a number') from None
-            if not math.isfinite(v):
-                raise InputError(f'{path}: line {line_no}, column {col}: {_cell(cell)} '
-                                 'is not a finite number')
-            if limits is not None and abs(v) > limits[col - 2][0]:
-                largest, what = limits[col - 2]
-                raise InputError(f'{path}: line {line_no}, column {col}: {_cell(cell)} is '
-                                 f'beyond the range of the format ({what}: at most '
-                                 f'{largest:g} in magnitude)')
-            row.append(v)
-        values.append(row)
-    if not numbers:
-        raise InputError(f'{path}: ' + ('no complete data row (the file ends in the middle of '
-                                        f'line {cut_line})' if cut_line else
-                                        'header only, no data rows'))
-    return (np.asarray(numbers, dtype=np.int64),
-            np.asarray(values, dtype=float).reshape(len(numbers), columns - 1), cut_line)
+                raise InputError(f'{path}: line {line_no}, column 1: packet number '
+                                 f'{_cell(cells[0])} is not an integer') from None
+            if not 0 <= number <= MAX_PACKET_NUMBER:
+                raise InputError(f'{path}: line {line_no}, column 1: packet number '
+                                 f'{_cell(cells[0])} is out of range (0 to 2^63-1)')
+            row = []
+            bad = False
+            for col, cell in enumerate(cells[1:], start=2):
+                try:
+                    v = float(cell)
+                except ValueError:
+                    raise InputError(f'{path}: line {line_no}, column {col}: {_cell(cell)} '
+                                     'is not a number') from None
+                if not math.isfinite(v):
+                    raise InputError(f'{path}: line {line_no}, column {col}: {_cell(cell)} '
+                                     'is not a finite number')
+                if limits is not None and abs(v) > limits[col - 2][0] and not bad:
+                    largest, what = limits[col - 2]
+                    self._reject(f'line {line_no}, column {col}: {_cell(cell)} is beyond the '
+                                 f'range of the format ({what}: at most {largest:g} in '
+                                 'magnitude)')
+                    bad = True
+                row.append(v)
+            self.rows += 1
+            if bad:
+                continue
+            numbers.append(number)
+            values.append(row)
+            indices.append(self.rows - 1)
+            if len(numbers) >= block_rows:
+                yield self._block(numbers, values, indices)
+                numbers, values, indices = [], [], []
+        if numbers:
+            yield self._block(numbers, values, indices)
+        if not header_seen:
+            raise InputError(f'{path}: empty file, not an x-io CSV export')
+
+    def _block(self, numbers, values, indices):
+        return (np.asarray(numbers, dtype=np.int64),
+                np.asarray(values, dtype=float).reshape(len(numbers), self.columns - 1),
+                np.asarray(indices, dtype=np.int64))
+
+    def _reject(self, problem: str) -> None:
+        self.rejected += 1
+        if self.rejected == 1:
+            self.first_rejected = problem
+
+    def finish(self) -> None:
+        """After the blocks: refuse a file without a usable row, or where most rows were
+        rejected; else log the rejected rows in one warning (only now: a refused file gets
+        its error line alone)."""
+        path = self.path
+        if not self.rows:
+            raise InputError(f'{path}: ' + ('no complete data row (the file ends in the middle '
+                                            f'of line {self.cut_line})' if self.cut_line else
+                                            'header only, no data rows'))
+        if self.rejected * 2 > self.rows:
+            raise InputError(f'{path}: {self.rejected} of {self.rows} rows have a value beyond '
+                             f'the range of the format, the first at {self.first_rejected}')
+        if self.rejected:
+            LOG.warning(f'{path}: {self.first_rejected}: row left out, the rest is used'
+                        + (f' ({self.rejected} rows like it in all)' if self.rejected > 1
+                           else ''))
+
+    def summary(self) -> str:
+        """One line on the rejected rows ('' when there were none)."""
+        if not self.rejected:
+            return ''
+        return (f'{self.path}: {self.rejected} of {self.rows} rows rejected (a value beyond '
+                f'the range of the format; the first at {self.first_rejected})')
+
+
+def _read_table(path: str, columns: int, check_header,
+                limits: Optional[Sequence[Tuple[float, str]]] = None) -> Tuple[np.ndarray, np.ndarray, 'TableReader']:
+    """The whole table at once (TableReader's blocks joined)."""
+    reader = TableReader(path, columns, check_header, limits)
+    blocks = list(reader.blocks())
+    reader.finish()
+    if not blocks:
+        raise InputError(f'{path}: {reader.summary()}')
+    return (np.concatenate([b[0] for b in blocks]),
+            np.concatenate([b[1] for b in blocks]), reader)
 
 
 def _inertial_header_problem(header: List[str]) -> Optional[str]:
@@ -370,9 +482,15 @@ def _quaternion_header_problem(header: List[str]) -> Optional[str]:
     return None
 
 
+def inertial_table(path: str) -> TableReader:
+    """A CalInertialAndMag export, to read in blocks (values: gyro deg/s, accel g, mag G)."""
+    return TableReader(path, 10, _inertial_header_problem, INERTIAL_LIMITS)
+
+
 def read_inertial_csv(path: str) -> InertialCsv:
-    numbers, values, cut_line = _read_table(path, 10, _inertial_header_problem, INERTIAL_LIMITS)
-    return InertialCsv(path, numbers, values[:, 0:3], values[:, 3:6], values[:, 6:9], cut_line)
+    numbers, values, reader = _read_table(path, 10, _inertial_header_problem, INERTIAL_LIMITS)
+    return InertialCsv(path, numbers, values[:, 0:3], values[:, 3:6], values[:, 6:9],
+                       reader.cut_line, reader.rejected, reader.summary())
 
 
 def read_quaternion_csv(path: str) -> QuaternionCsv:

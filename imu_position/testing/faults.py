@@ -265,7 +265,8 @@ def write_bad_input_files(directory, real_bin: bytes, real_csv: str) -> None:
         'walk_Quaternion.csv': 'Packet number,Element 1, Element 2, Element 3, Element 4\n' + q_rows,
         'big_CalInertialAndMag.csv': with_cell(5, 0, str(2 ** 70)),
         'negative_CalInertialAndMag.csv': with_cell(5, 0, '-3'),
-        'mag1e300_CalInertialAndMag.csv': with_cell(5, 8, '1e300'),
+        'mag1e300_CalInertialAndMag.csv': header + ''.join(rows[:5]) + ''.join(
+            ','.join(r.rstrip('\r\n').split(',')[:9] + ['1e300']) + '\n' for r in rows[5:]),
         'bomb.yaml': alias_bomb(),
         'duplicate.yaml': 'estimator:\n  ros__parameters:\n    alpha: 0.5\n    alpha: 0.9\n',
         'good.yaml': 'estimator:\n  ros__parameters:\n    alpha: 0.5\n',
@@ -314,7 +315,8 @@ def bad_input_cases() -> list:
          ['process', 'X.BIN', '-o', 'out.csv', '--params', 'duplicate.yaml'], 'duplicate key')
     case('issue', 'plot_missing_folder', '`--plot` into a missing folder',
          ['process', 'X.BIN', '-o', 'out.csv', '--plot', 'missing/plot.png'], 'does not exist')
-    case('issue', 'mag_1e300', 'a magnetometer cell of 1e300',
+    case('issue', 'mag_1e300', 'a magnetometer cell of 1e300 in most rows (one such row is '
+         'left out and the rest used: test/test_cli_process_streaming.py)',
          ['process', 'mag1e300_CalInertialAndMag.csv', '-o', 'out.csv'], 'beyond the range')
 
     # --- process: every other output path and number

@@ -22,6 +22,13 @@ calibrator:
     coverage_period: 2.0
     # period of /diagnostics (s) [0.05, 3600]
     diagnostics_period: 1.0
+    # subscribe to imu/data_raw and imu/mag only once imu/calibrated/data_raw and
+    # imu/calibrated/mag have each matched this many subscriptions (0: at once): a replay's
+    # driver, which waits for this node's matched subscription, then waits for the whole
+    # chain [0, 1000] (start-up only)
+    wait_for_subscribers: 0
+    # subscribe anyway after this many seconds of waiting [0, 86400] (start-up only)
+    wait_for_subscribers_timeout: 10.0
     # executor of the console script: auto (events, or single_threaded in a process that
     # drives a live device: rclpy 7.1.6's EventsExecutor has no guard conditions), events
     # (a third to a half of the CPU per message of single_threaded) or single_threaded

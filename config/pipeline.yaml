@@ -9,6 +9,10 @@ pipeline:
     # also publish the intermediate topics on DDS, each only while something subscribes
     # [start-up only]
     intermediate_topics: false
+    # a replay (source file, not looping): end the process once the log has been replayed
+    # and the last estimates are acknowledged (exit 0); false keeps it running until a signal
+    # [start-up only]
+    shutdown_when_done: true
     # seconds between /diagnostics messages of the pipeline node (samples handed over,
     # estimates published and skipped, Imu-in to pose-out latency in process) ([0.05, 3600])
     diagnostics_period: 1.0

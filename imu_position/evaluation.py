@@ -272,12 +272,17 @@ def main(argv=None) -> int:
     except (InputError, OSError) as exc:
         print(f'evaluation: error: {exc}', file=sys.stderr)
         return 2
-    if args.json:
-        print(json.dumps(sc.as_dict(), indent=1))
-    else:
-        print(format_summary(sc))
-        if sc.steps:
-            print(format_steps_table(sc))
+    try:
+        if args.json:
+            print(json.dumps(sc.as_dict(), indent=1))
+        else:
+            print(format_summary(sc))
+            if sc.steps:
+                print(format_steps_table(sc))
+        sys.stdout.flush()
+    except BrokenPipeError:             # `... | head`: the reader has all it wanted
+        from imu_position.errors import closed_stdout
+        return closed_stdout()
     return 0
 
 

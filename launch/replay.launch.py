@@ -11,16 +11,18 @@ imu/data_raw and imu/mag, which the estimator subscribes to. Either player start
 the estimator is ready, so the start of the bag is not lost to its start-up: `imu-position
 play` waits for the subscribers itself; `ros2 bag play` is started when the estimator logs that
 it is estimating (its subscriptions exist from then on). Either starts anyway after
-player_wait_timeout seconds. profile is the estimator's
+player_wait_timeout seconds; shutdown_when_done (true) ends the launch when the player has
+played the bag (it exits 0, also on Ctrl-C). profile is the estimator's
 motion_profile (the shipped bench bag fits rail); rviz:=true starts rviz2 with
 rviz/imu_position.rviz when rviz2 is installed (one warning otherwise).
 """
 import importlib.util
 import shutil
 
+import launch.logging
 from launch import LaunchDescription
-from launch.actions import (DeclareLaunchArgument, ExecuteProcess, LogInfo, OpaqueFunction,
-                            RegisterEventHandler, TimerAction)
+from launch.actions import (DeclareLaunchArgument, ExecuteProcess, OpaqueFunction,
+                            RegisterEventHandler, Shutdown, TimerAction)
 from launch.event_handlers import OnProcessIO
 from launch.conditions import IfCondition, UnlessCondition
 from launch.substitutions import LaunchConfiguration, PathJoinSubstitution
@@ -68,7 +70,9 @@ def _rviz(context):
         from ament_index_python.packages import get_package_prefix
         get_package_prefix('rviz2')
     except Exception:       # PackageNotFoundError, or no ament index at all
-        return [LogInfo(msg='warning: rviz:=true but rviz2 is not installed; not starting it')]
+        launch.logging.get_logger('launch').warning(
+            'rviz:=true but rviz2 is not installed; not starting it')
+        return []
     return [Node(package='rviz2', executable='rviz2', name='rviz2', output='screen',
                  arguments=['-d', PathJoinSubstitution(
                      [FindPackageShare(PACKAGE), 'rviz', 'imu_position.rviz'])])]
@@ -99,6 +103,9 @@ def generate_launch_description():
         DeclareLaunchArgument('rviz', default_value='false', choices=['true', 'false'],
                               description='start rviz2 with rviz/imu_position.rviz (when rviz2 '
                                           'is installed)'),
+        DeclareLaunchArgument('shutdown_when_done', default_value='true',
+                              choices=['true', 'false'],
+                              description='end the launch once the player has played the bag'),
         DeclareLaunchArgument('player_wait_timeout', default_value='120.0',
                               description='seconds either player waits for the estimator '
                                           'before it starts anyway (a first start may compile '
@@ -107,14 +114,20 @@ def generate_launch_description():
     estimator = Node(package=PACKAGE, executable='estimator', name='estimator', output='screen',
                      parameters=[{'motion_profile': LaunchConfiguration('profile')},
                                  LaunchConfiguration('estimator_params')])
+    # the bag played: the launch ends (shutdown_when_done)
+    played = [OpaqueFunction(function=lambda context: [Shutdown(reason='the bag was played')]
+                             if LaunchConfiguration('shutdown_when_done').perform(context)
+                             .strip().lower() in TRUE else [])]
     ros2_bag = ExecuteProcess(
         cmd=['ros2', 'bag', 'play', bag, '--rate', rate,
              '--topics', '/imu/data_raw', '/imu/mag'],
-        output='screen', condition=IfCondition(LaunchConfiguration('use_ros2_bag')))
+        output='screen', condition=IfCondition(LaunchConfiguration('use_ros2_bag')),
+        on_exit=played)
     our_player = ExecuteProcess(
         cmd=[ExecutableInPackage('imu-position', PACKAGE), 'play', bag, '--rate', rate,
              '--topics', '/imu/data_raw', '/imu/mag', '--wait-for-subscribers', wait],
-        output='screen', condition=UnlessCondition(LaunchConfiguration('use_ros2_bag')))
+        output='screen', condition=UnlessCondition(LaunchConfiguration('use_ros2_bag')),
+        on_exit=played)
     # ros2 bag play cannot wait for subscribers: start it when the estimator is ready
     start_ros2_bag = start_once_when_ready(ros2_bag)
     wait_for_estimator = [

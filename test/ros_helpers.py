@@ -80,3 +80,63 @@ def wait_for_match(publisher_or_subscription, count=1, timeout=10.0) -> bool:
     if hasattr(publisher_or_subscription, 'get_subscription_count'):
         return wait_for(lambda: publisher_or_subscription.get_subscription_count() >= count, timeout)
     return wait_for(lambda: publisher_or_subscription.get_publisher_count() >= count, timeout)
+
+
+START_TIMEOUT = 240.0       # generous: a loaded CI machine; never a timing assertion
+STOP_TIMEOUT = 60.0
+
+
+class OutputProcess:
+    """A command in a subprocess, its merged output read by a thread (wait_line waits for a
+    line, bounded, never a fixed sleep)."""
+
+    def __init__(self, argv, name=None, env=None, **popen):
+        import subprocess
+        self.name = name or argv[0]
+        self.lines = []
+        self._cond = threading.Condition()
+        self.p = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                  text=True, env=env, **popen)
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self):
+        for line in self.p.stdout:
+            with self._cond:
+                self.lines.append(line)
+                self._cond.notify_all()
+
+    def wait_line(self, needle, timeout=START_TIMEOUT):
+        deadline = time.monotonic() + timeout
+        with self._cond:
+            while not any(needle in line for line in self.lines):
+                left = deadline - time.monotonic()
+                if left <= 0 or self.p.poll() is not None and not self._reader.is_alive():
+                    raise AssertionError(f'{self.name}: no line with {needle!r}:\n{self.text}')
+                self._cond.wait(min(left, 0.2))
+
+    @property
+    def text(self):
+        with self._cond:
+            return ''.join(self.lines)
+
+    def stop(self, signum=None):
+        import signal
+        self.p.send_signal(signal.SIGINT if signum is None else signum)
+        return self.finish()
+
+    def finish(self, timeout=STOP_TIMEOUT):
+        import subprocess
+        try:
+            rc = self.p.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            self.p.kill()
+            self.p.wait()
+            raise AssertionError(f'{self.name} did not stop:\n{self.text}')
+        self._reader.join(timeout=10)
+        return rc
+
+    def kill(self):
+        if self.p.poll() is None:
+            self.p.kill()
+            self.p.wait()

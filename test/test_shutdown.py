@@ -10,13 +10,12 @@ import threading
 import time
 
 import pytest
+from ros_helpers import START_TIMEOUT, STOP_TIMEOUT, OutputProcess
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 BIN_LOG = os.path.join(REPO, 'bags', 'paper_bench_source', 'paper_bench.BIN')
 BAD_SIGNS = ('Traceback', 'RCLError', 'Fatal Python error', 'context is not valid',
              'Failed to publish')
-START_TIMEOUT = 240.0       # generous: a loaded CI machine; never a timing assertion
-STOP_TIMEOUT = 60.0
 
 
 def _script(name):
@@ -27,57 +26,12 @@ def _script(name):
     return path
 
 
-class Proc:
-    """A console script in a subprocess, its merged output read by a thread."""
+class Proc(OutputProcess):
+    """A console script of this package in a subprocess, its merged output read by a thread."""
 
     def __init__(self, name, *ros_args, env=None, **popen):
         argv = [_script(name)] + (['--ros-args', *ros_args] if ros_args else [])
-        self.name = name
-        self.lines = []
-        self._cond = threading.Condition()
-        self.p = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                  text=True, env=env, **popen)
-        self._reader = threading.Thread(target=self._read, daemon=True)
-        self._reader.start()
-
-    def _read(self):
-        for line in self.p.stdout:
-            with self._cond:
-                self.lines.append(line)
-                self._cond.notify_all()
-
-    def wait_line(self, needle, timeout=START_TIMEOUT):
-        deadline = time.monotonic() + timeout
-        with self._cond:
-            while not any(needle in line for line in self.lines):
-                left = deadline - time.monotonic()
-                if left <= 0 or self.p.poll() is not None and not self._reader.is_alive():
-                    raise AssertionError(f'{self.name}: no line with {needle!r}:\n{self.text}')
-                self._cond.wait(min(left, 0.2))
-
-    @property
-    def text(self):
-        with self._cond:
-            return ''.join(self.lines)
-
-    def stop(self, signum=signal.SIGINT):
-        self.p.send_signal(signum)
-        return self.finish()
-
-    def finish(self):
-        try:
-            rc = self.p.wait(timeout=STOP_TIMEOUT)
-        except subprocess.TimeoutExpired:
-            self.p.kill()
-            self.p.wait()
-            raise AssertionError(f'{self.name} did not stop:\n{self.text}')
-        self._reader.join(timeout=10)
-        return rc
-
-    def kill(self):
-        if self.p.poll() is None:
-            self.p.kill()
-            self.p.wait()
+        super().__init__(argv, name, env=env, **popen)
 
 
 def _assert_clean(proc, rc):

@@ -82,6 +82,14 @@ NODE_PARAMETERS = (
     ParameterSpec('coverage_period', 2.0, 'seconds between coverage reports while collecting',
                   min=0.1, max=60.0),
     ParameterSpec('diagnostics_period', 1.0, 'period of /diagnostics (s)', min=0.05, max=3600.0),
+    ParameterSpec('wait_for_subscribers', 0,
+                  'subscribe to imu/data_raw and imu/mag only once imu/calibrated/data_raw and '
+                  'imu/calibrated/mag have each matched this many subscriptions (0: at once): a '
+                  "replay's driver, which waits for this node's matched subscription, then waits "
+                  'for the whole chain (start-up only)', min=0, max=1000, read_only=True),
+    ParameterSpec('wait_for_subscribers_timeout', 10.0,
+                  'subscribe anyway after this many seconds of waiting (start-up only)',
+                  min=0.0, max=86400.0, read_only=True),
     EXECUTOR_PARAMETER,
 )
 

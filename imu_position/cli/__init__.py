@@ -67,7 +67,12 @@ def main(argv=None) -> int:
     core_logger = logging.getLogger('imu_position')
     core_logger.addHandler(warnings)
     try:
-        return int(args._module.run(args) or 0)
+        code = int(args._module.run(args) or 0)
+        sys.stdout.flush()
+        return code
+    except BrokenPipeError:             # `imu-position ... | head`: no traceback
+        from imu_position.errors import closed_stdout
+        return closed_stdout()
     except InputError as exc:
         print(f'imu-position {args.command}: error: {exc}', file=sys.stderr)
         return 2

@@ -61,7 +61,8 @@ class BagPlayer:
     def __init__(self, node, bag_path, rate: float = 1.0, topics: Optional[Iterable[str]] = None,
                  clock: bool = False, clock_rate: float = 100.0, loop: bool = False,
                  qos_depth: int = 100, flow_depth: int = 5, ack_timeout: float = 2.0,
-                 flow: Optional[Callable[[int], None]] = None):
+                 flow: Optional[Callable[[int], None]] = None,
+                 stop: Optional[threading.Event] = None):
         from imu_position.bag.reader import bag_topics
         from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -102,7 +103,7 @@ class BagPlayer:
         self.published = 0
         self.ack_timeouts = 0
         self._unacked: Dict[str, int] = {t: 0 for t in self.topics}
-        self._stop = threading.Event()
+        self._stop = stop if stop is not None else threading.Event()   # set: stop playing
 
     def stop(self) -> None:
         self._stop.set()
@@ -204,21 +205,25 @@ def run(args) -> int:
     from imu_position.bag.reader import bag_topics
     bag_topics(args.bag)              # an unreadable bag is one line before rclpy starts
     import rclpy
-    from rclpy.executors import ExternalShutdownException
+    from rclpy.signals import SignalHandlerOptions
+    from imu_position.nodes.common import StopRequest
 
-    rclpy.init()
+    # SIGINT or SIGTERM (Ctrl-C, `ros2 launch` stopping) ends the playing like the nodes:
+    # what was played is said, exit 0 (rclpy's own handlers stay out: see StopRequest)
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    stop = StopRequest('imu-position play').install()
     node = rclpy.create_node('bag_player')
     try:
         player = BagPlayer(node, args.bag, rate=args.rate, topics=args.topics, clock=args.clock,
-                           clock_rate=args.clock_rate, loop=args.loop)
+                           clock_rate=args.clock_rate, loop=args.loop, stop=stop.event)
         if args.wait_for_subscribers > 0 and not player.wait_for_subscribers(
-                timeout=args.wait_for_subscribers):
+                timeout=args.wait_for_subscribers) and not stop.requested:
             node.get_logger().warning('not every topic has a subscriber; playing anyway')
         counts = player.play()
-        print('played ' + ', '.join(f'{t} {n}' for t, n in counts.items()))
-    except (KeyboardInterrupt, ExternalShutdownException):
-        return 130
+        played = 'played ' + ', '.join(f'{t} {n}' for t, n in counts.items())
+        print(played if not stop.requested else f'{stop.signal_name}: stopped; {played}')
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
+        stop.restore()
     return 0

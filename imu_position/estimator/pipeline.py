@@ -31,6 +31,12 @@ PIPELINE_PARAMETERS: tuple[ParameterSpec, ...] = (
         'subscribes. Off: samples pass from stage to stage in process only. Start-up only.',
         read_only=True),
     ParameterSpec(
+        'shutdown_when_done', True,
+        'A replay (source file, not looping): end the process once the log has been replayed '
+        'and the last estimates are acknowledged (exit 0). False keeps it running until a '
+        "signal, as the driver's own shutdown_when_done (default false) does.",
+        read_only=True),
+    ParameterSpec(
         'diagnostics_period', 1.0,
         'Seconds between /diagnostics messages of the pipeline node (samples handed over, '
         'estimates published and skipped, Imu-in to pose-out latency in process).',

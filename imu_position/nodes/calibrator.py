@@ -153,11 +153,15 @@ class CalibratorNode(Node):
                                               own_qos(RELIABLE_SENSOR_QOS),
                                               qos_overriding_options=qos_overrides())
         self._coverage_pub = self.create_publisher(Float32, '~/coverage', 10)
-        self._imu_sub = self.create_subscription(Imu, 'imu/data_raw', self._on_imu,
-                                                 own_qos(_INPUT_QOS),
-                                                 qos_overriding_options=qos_overrides())
-        self.create_subscription(MagneticField, 'imu/mag', self._on_mag, own_qos(_INPUT_QOS),
-                                 qos_overriding_options=qos_overrides())
+        self._imu_sub = None
+        self._input_wait_timer = None
+        if self._params['wait_for_subscribers'] > 0:
+            # a link of a lossless replay chain: take samples only once they can go on
+            self._input_wait_deadline = (time.monotonic()
+                                         + self._params['wait_for_subscribers_timeout'])
+            self._input_wait_timer = self.create_timer(0.02, self._subscribe_when_matched)
+        else:
+            self._subscribe_inputs()
         self.create_service(Trigger, '~/start_collection', self._start_collection)
         self.create_service(Trigger, '~/stop_collection', self._stop_collection)
         self.create_service(Trigger, '~/fit_and_save', self._fit_and_save)
@@ -165,6 +169,37 @@ class CalibratorNode(Node):
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self._diagnostics_timer = self.create_timer(self._params['diagnostics_period'],
                                                     self._publish_diagnostics)
+
+    def _subscribe_inputs(self) -> None:
+        self._imu_sub = self.create_subscription(Imu, 'imu/data_raw', self._on_imu,
+                                                 own_qos(_INPUT_QOS),
+                                                 qos_overriding_options=qos_overrides())
+        self.create_subscription(MagneticField, 'imu/mag', self._on_mag, own_qos(_INPUT_QOS),
+                                 qos_overriding_options=qos_overrides())
+
+    def outputs_matched(self) -> int:
+        """Subscriptions both outputs have matched (DDS matching of this node's own
+        publishers, not the ROS graph: a subscription can show in the graph before it
+        matches, and samples sent before then are lost)."""
+        return min(self._imu_pub.get_subscription_count(),
+                   self._mag_pub.get_subscription_count())
+
+    def _subscribe_when_matched(self) -> None:
+        wanted = self._params['wait_for_subscribers']
+        matched = self.outputs_matched()
+        if matched < wanted and time.monotonic() < self._input_wait_deadline:
+            return
+        self._input_wait_timer.cancel()
+        self.destroy_timer(self._input_wait_timer)
+        self._input_wait_timer = None
+        if matched < wanted:
+            self.get_logger().warning(
+                f'only {matched} of {wanted} subscriptions matched imu/calibrated/* after '
+                f"{self._params['wait_for_subscribers_timeout']:g} s; subscribing anyway")
+        else:
+            self.get_logger().info(f'imu/calibrated/* matched {matched} subscription(s): '
+                                   'subscribing to imu/data_raw and imu/mag')
+        self._subscribe_inputs()
 
     # ------------------------------------------------------------------ calibration state
     @property
@@ -381,7 +416,8 @@ class CalibratorNode(Node):
             ('imu_nonfinite', str(self.nonfinite_imu)),
             ('mag_nonfinite', str(self.nonfinite_mag)),
             # matched DDS peers: a chain whose links are not connected loses its first samples
-            ('input_publishers', str(self._imu_sub.get_publisher_count())),
+            ('input_publishers', str(self._imu_sub.get_publisher_count()
+                                      if self._imu_sub is not None else 0)),
             ('output_subscribers', str(self._imu_pub.get_subscription_count())),
             ('collected_mag', str(len(self._collection.mag))),
             ('collected_inertial', str(len(self._collection.inertial))),

@@ -29,6 +29,7 @@ import sys
 import threading
 import time
 
+import numpy as np
 import rclpy
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray
@@ -273,6 +274,7 @@ class DriverNode(Node):
         self._items = iterate(self._rows, v['loop'], lambda: self._values['loop'])
         self._new_orientation = orientation_changes(log.orientation)
         self._have_orientation = bool(self._new_orientation.any())
+        self._has_mag = bool(np.isfinite(log.mag[self._rows.start:self._rows.stop]).any())
         self._period_ns = 1e9 / log.sample_rate
         self._stamps = ReplayStamps(log, self._rows)      # x-IMU3 logs: their own times
         self._pending_item = None
@@ -335,13 +337,14 @@ class DriverNode(Node):
         if self._start_ns is None:
             wanted = v['wait_for_subscribers']
             topic = v['wait_for_topic']
-            missing = wanted > 0 and self.imu_pub.get_subscription_count() < wanted
+            matched = self.matched_subscribers()
+            missing = wanted > 0 and matched < wanted
             absent = bool(topic) and not self.topic_has_subscriber(topic)
             if missing or absent:
                 if time.monotonic() < self._wait_deadline:
                     return
                 self.get_logger().warning(
-                    (f'only {self.imu_pub.get_subscription_count()} of {wanted} subscribers'
+                    (f'only {matched} of {wanted} subscribers matched'
                      if missing else f'no subscription on {topic}')
                     + f" after {v['wait_for_subscribers_timeout']:g} s; starting anyway")
             # the schedule (and the stamps) start a little before this tick (schedule_lead)
@@ -381,6 +384,14 @@ class DriverNode(Node):
         self._pending_item = None
         self._send_row(item)
         return True
+
+    def matched_subscribers(self) -> int:
+        """Subscriptions that both imu/data_raw and (when the log has readings) imu/mag have
+        matched: DDS matching of the publishers whose samples must arrive, not the graph."""
+        count = self.imu_pub.get_subscription_count()
+        if self._has_mag:
+            count = min(count, self.mag_pub.get_subscription_count())
+        return count
 
     def topic_has_subscriber(self, topic: str) -> bool:
         """wait_for_topic's test: the ROS graph shows a subscription on `topic`. (The

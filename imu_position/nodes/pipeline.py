@@ -173,9 +173,11 @@ def make_nodes(**kwargs) -> list:
 
 def main(args=None) -> int:
     def finished(nodes) -> bool:
-        driver = nodes[3]
-        if driver.done.is_set() and driver._values['shutdown_when_done']:
-            nodes[0].drain()
+        pipeline, driver = nodes[0], nodes[3]
+        if driver.done.is_set() and (driver._values['shutdown_when_done']
+                                     or pipeline._values['shutdown_when_done']):
+            pipeline.drain()
+            pipeline.get_logger().info('replay finished: stopping (shutdown_when_done)')
             return True
         return False
 

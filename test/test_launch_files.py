@@ -181,10 +181,11 @@ def test_pipeline_replay_waits_loops_paces_profiles_and_runs_in_one_process():
     assert args['loop'] == 'false' and driver_specs['loop'].default is False
     assert args['pace_topic'] == driver_specs['pace_topic'].default == ''
     assert int(args['wait_for_subscribers']) == 1          # the calibrator on imu/data_raw
-    assert args['wait_for_topic'] == 'auto' and float(args['wait_timeout']) >= 60
-    source = open(PIPELINE, encoding='utf-8').read()
-    # auto: the estimator's (remapped) input, which it subscribes once its kernel is loaded
-    assert "'' if single else 'imu/calibrated/data_raw'" in source
+    # readiness is DDS matching link by link (test/test_launch_chain.py), not a graph wait
+    assert args['wait_for_topic'] == '' and float(args['wait_timeout']) >= 60
+    assert args['shutdown_when_done'] == 'true'
+    calibrator_keys = {s.name for s in CALIBRATOR_PARAMETERS}
+    assert {'wait_for_subscribers', 'wait_for_subscribers_timeout'} <= calibrator_keys
     assert args['single_process'] == 'false' and args['profile'] == '' and args['rviz'] == 'false'
     nodes = node_calls(tree)
     # the one process takes the three nodes' parameter files and the pipeline's own
@@ -206,7 +207,8 @@ def test_rviz_is_optional_and_its_config_is_installed(path):
     rviz_nodes = node_calls(tree, package='rviz2')
     assert set(rviz_nodes) == {'rviz2'}
     source = open(path, encoding='utf-8').read()
-    assert "get_package_prefix('rviz2')" in source and 'LogInfo(' in source
+    # one WARNING line when rviz2 is missing: test/test_launch_chain.py runs it
+    assert "get_package_prefix('rviz2')" in source and '.warning(' in source
     assert "'rviz', 'imu_position.rviz'" in source
     with open(os.path.join(REPO, 'setup.py'), encoding='utf-8') as f:
         assert "glob('rviz/*.rviz')" in f.read()

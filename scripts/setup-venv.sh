@@ -52,8 +52,17 @@ if [ ! -x .venv/bin/python ]; then
   }
 fi
 echo "[setup] installing requirements into .venv (about a minute, once)" >&2
-.venv/bin/python -m pip install -q --upgrade pip >/dev/null
-.venv/bin/python -m pip install -q -r requirements-dev.txt
-.venv/bin/python -m pip install -q --no-deps -e .
+# pip's own output (setuptools' BuildBackendWarning of an editable install, notices) is
+# shown only when a step fails
+pip_log=$(mktemp -t imu_position_pip.XXXXXX)
+quiet_pip() {
+  if ! .venv/bin/python -m pip install -q "$@" >"$pip_log" 2>&1; then
+    cat "$pip_log" >&2; rm -f "$pip_log"; echo "[setup] pip install $* failed" >&2; exit 1
+  fi
+}
+quiet_pip --upgrade pip
+quiet_pip -r requirements-dev.txt
+quiet_pip --no-deps -e .
+rm -f "$pip_log"
 echo "$want" > "$stamp"
 warm_kernel

@@ -54,11 +54,21 @@ def test_demo_walk_summary(demo_output):
     walked = float(re.search(r'distance walked, horizontal path length \(m\) \| ([\d.]+)',
                              text).group(1))
     straightness = float(re.search(r'straightness \(net / walked\) \| ([\d.]+)', text).group(1))
-    stops = int(re.search(r'stationary periods detected \| (\d+)', text).group(1))
+    stops = int(re.search(r"stationary periods detected \(the start's rest and each stance\) "
+                          r'\| (\d+)', text).group(1))
     # a walk in a straight line: the path is nearly straight, the foot rests at every step
     assert straightness > 0.9
     assert 5.0 < walked < 50.0
     assert stops >= 10
+
+
+def test_demo_says_what_its_one_run_is_against_the_headline(demo_output):
+    """Issue 21 item 2: the demo's bench errors are one seed at 256 Hz, the README's headline a
+    mean over five seeds at 512 Hz; the demo says so, and where the walk's figures come from."""
+    text = demo_output[0].stdout
+    assert 'one simulated run (seed 1 at 256 Hz)' in text
+    assert 'mean over 5 seeds at 512 Hz' in text and 'docs/accuracy.md' in text
+    assert 'imu-position process --profile foot' in text
 
 
 def test_demo_plot(demo_output):

@@ -445,7 +445,23 @@ def bench_report(run: NodeRun, truth_path: str) -> tuple:
     lines.append('')
     lines.append(f'final position (corrected): x {final[0]:+.4f} y {final[1]:+.4f} '
                  f'z {final[2]:+.4f} m; truth: back at the start (0, 0, 0)')
+    lines.append(run_note(truth_path))
     return '\n'.join(lines), scores
+
+
+def run_note(truth_path: str) -> str:
+    """What this one run is, against the README's headline figure (a mean over seeds)."""
+    import json
+    meta_path = truth_path.replace('_truth.csv', '_meta.json')
+    try:
+        with open(meta_path, encoding='utf-8') as f:
+            meta = json.load(f)
+        which = f"seed {meta['seed']} at {meta['rate_hz']:g} Hz"
+    except (OSError, ValueError, KeyError):
+        which = 'the shipped log'
+    return (f'This is one simulated run ({which}): one noise draw, so its errors differ from '
+            "the README's headline, the mean over 5 seeds at 512 Hz "
+            '(benchmarks/accuracy_report.py, docs/accuracy.md).')
 
 
 def real_report(run: NodeRun) -> str:
@@ -465,7 +481,10 @@ def real_report(run: NodeRun) -> str:
              f'| straightness (net / walked) | {net / walked if walked > 0 else float("nan"):.3f} |',
              f'| final position x, y, z (m) | {final[0]:+.2f}, {final[1]:+.2f}, {final[2]:+.2f} |',
              f'| final heading (yaw, deg) | {yaw_deg(ori[-1]):+.1f} |',
-             f'| stationary periods detected | {stops} |']
+             f"| stationary periods detected (the start's rest and each stance) | {stops} |"]
+    lines.append('Path length of the live estimate, stances counted by the live detector: '
+                 "docs/accuracy.md's figures for this walk (height, stances, x-io's method) are "
+                 'those of `imu-position process --profile foot` (benchmarks/motion_report.py).')
     return '\n'.join(lines)
 
 

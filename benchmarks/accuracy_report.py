@@ -454,7 +454,7 @@ def main(argv=None):
                  'acceleration pulse, and zeroing the acceleration never resets the velocity.\n')
     for m in [m for m in OWN_METHODS if m.startswith('live ')]:
         a_other = aggregate([s for _, s in pb[m]])
-        w.append(f'Motion model: default ({DEFAULT_MOTION_MODEL}) vs {m}: mean step error '
+        w.append(f'Motion model: the rail profile\'s ({DEFAULT_MOTION_MODEL}) vs {m}: mean step error '
                  f'{a_live["mean_abs_step_error_pct"]:.2f} % vs {a_other["mean_abs_step_error_pct"]:.2f} %, '
                  f'worst {a_live["worst_step_error_pct"]:.2f} % vs {a_other["worst_step_error_pct"]:.2f} %, '
                  f'end error {a_live["end_error_m"] * 100:.2f} cm vs {a_other["end_error_m"] * 100:.2f} cm, '

@@ -1,5 +1,6 @@
 """Scoring helpers (imu_position.evaluation) against constructed estimates with known errors."""
 import math
+import os
 
 import numpy as np
 import pytest
@@ -97,3 +98,30 @@ def test_end_to_end_simulate_process_score(tmp_path, capsys):
     assert evaluate_main([str(out), str(base) + '_truth.csv']) == 0
     text = capsys.readouterr().out
     assert 'steps: 10' in text and 'end error' in text
+
+
+@pytest.mark.parametrize('command', ['evaluation', 'imu-position'])
+def test_a_closed_pipe_ends_the_output_without_a_traceback(tmp_path, command):
+    """Issue 21 item 5: `python -m imu_position.evaluation ... | head` ended in a BrokenPipeError
+    traceback. The reader here has gone before the first byte: exit 141 (as a Unix tool killed
+    by SIGPIPE), nothing on stderr."""
+    import subprocess
+    import sys
+    CLI = 'import sys; from imu_position.cli import main; sys.exit(main())'
+    repo = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    source = os.path.join(repo, 'bags', 'paper_bench_source')
+    if command == 'evaluation':
+        out = tmp_path / 'bench.csv'
+        subprocess.run([sys.executable, '-c', CLI, 'process',
+                        os.path.join(source, 'paper_bench.BIN'), '-o', str(out), '--no-progress'],
+                       check=True, capture_output=True)
+        argv = [sys.executable, '-m', 'imu_position.evaluation', str(out),
+                os.path.join(source, 'paper_bench_truth.csv'), '--json']
+    else:
+        argv = [sys.executable, '-c', CLI, 'simulate', '--list']
+    read_end, write_end = os.pipe()
+    os.close(read_end)                      # the reader is gone: every write is EPIPE
+    done = subprocess.run(argv, stdout=write_end, stderr=subprocess.PIPE, text=True)
+    os.close(write_end)
+    assert done.returncode == 141, done.stderr
+    assert done.stderr == ''

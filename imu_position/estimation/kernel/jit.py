@@ -29,7 +29,7 @@ except ImportError:          # numba is optional: everything runs interpreted
     JIT = False
 
 KERNEL_DIR = os.path.dirname(os.path.abspath(__file__))
-DEFAULT_COMPILE_SECONDS = 120     # a first compile on a 2-core machine (measured 70-140 s)
+DEFAULT_COMPILE_SECONDS = 60      # a first compile on a 2-core machine (measured 34-53 s)
 
 
 def source_hash() -> str:

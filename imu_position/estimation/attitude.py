@@ -116,7 +116,7 @@ class VqfAttitude:
             self._turn = _yaw_turn(self._vqf.getQuat6D())
 
     def _new_period(self, ts: float) -> None:
-        """The sample rate moved by more than 1 %: VQF's coefficients for the new one, its
+        """The sample rate moved by more than 2 %: VQF's coefficients for the new one, its
         state kept."""
         state = self._vqf.state
         self._vqf = self._VQF(ts, **self._vqf_params)

@@ -54,7 +54,9 @@ REST_BIAS_FIELDS = [
 
 # prepare()'s code bits: what the attitude engine does with the sample
 FED, ACC, HELD, START, NEW_TS, READY = 1, 2, 4, 8, 16, 32
-TS_TOLERANCE = 0.01                # the engine's period follows the measured one within 1 %
+TS_TOLERANCE = 0.02                # the engine's period follows the measured one within 2 %
+STEP_CLAMP = 1.5                   # a longer step counts as this many periods for the EMA: a
+                                   # missed sample moves it by 0.5 %, a real rate change gets there
 DIRECTION_SIGMAS = 5.0             # gravity may move by this many of its noise's sigmas
 SAMPLE_SIGMAS = 4.0                # a gyro sample this far off the low-pass is not summed
 MIN_SAMPLES = 16
@@ -204,7 +206,7 @@ def prepare(r, p, t, gx, gy, gz, ax, ay, az):
         r.dt_nominal = dt
         code |= START
     elif dt > 0.0 and dt <= p.gap_factor * r.dt_nominal:
-        r.dt_nominal += 0.01 * (dt - r.dt_nominal)
+        r.dt_nominal += 0.01 * (py_min(dt, STEP_CLAMP * r.dt_nominal) - r.dt_nominal)
         if abs(r.dt_nominal - r.ts) > TS_TOLERANCE * r.ts:
             r.ts = r.dt_nominal
             code |= NEW_TS

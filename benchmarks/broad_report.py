@@ -141,6 +141,13 @@ def write_doc(path: str, text: str, seconds: float) -> None:
     rev = subprocess.run(['git', 'rev-parse', '--short', 'HEAD'], cwd=ROOT, capture_output=True,
                          text=True).stdout.strip()
     block = (f'{MARKER_BEGIN}\n'
+             'BROAD (Laidig, Caruso, Cereatti, Seel, Data 6(7), 2021; CC BY 4.0): real IMU data '
+             'with optical motion-capture truth, 12 of its 39 trials in test/data/broad/. Errors '
+             'by BROAD\'s own definitions (imu_position/broad.py) over its movement mask: 6D '
+             '(no magnetometer) inclination RMSE, 9D total RMSE. Each trial runs as a user would '
+             'run it: the defaults, live; VQF 2.1 (the vqf package) online with its defaults; '
+             'imufusion with its default settings. Position at rests: the trials with breaks, '
+             'every rest of 3 s or more after the first, after one fitted yaw.\n\n'
              f'Regenerate: `.venv/bin/python benchmarks/broad_report.py --doc docs/accuracy.md` '
              f'(code {rev}, {time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())}, {seconds:.0f} s).\n\n'
              + text + f'{MARKER_END}\n')

@@ -295,12 +295,19 @@ class Tee:
 
 
 MARKER = '<!-- real logs: benchmarks/motion_report.py --doc -->'
+BROAD_BEGIN = '<!-- BROAD: benchmarks/broad_report.py --doc -->'
+BROAD_END = '<!-- /BROAD -->'
 
 
 def write_doc(path, tables, args):
     """Replace the section after MARKER in `path` (docs/accuracy.md) with these tables."""
     with open(path, encoding='utf-8') as f:
         text = f.read()
+    # the BROAD section (benchmarks/broad_report.py) stays after this one
+    broad_block = ''
+    if BROAD_BEGIN in text and BROAD_END in text:
+        a = text.rfind('\n## ', 0, text.index(BROAD_BEGIN))
+        broad_block = text[a + 1:text.index(BROAD_END) + len(BROAD_END)] + '\n'
     if MARKER in text:
         text = text[:text.index(MARKER)]
     head = (f'{MARKER}\n## Real logs and other motions\n\n'
@@ -315,7 +322,8 @@ def write_doc(path, tables, args):
             f'the whole log), imufusion (x-io Fusion) and ahrs Madgwick/Mahony for orientation. '
             f'"defaults" = no motion_profile.\n')
     with open(path, 'w', encoding='utf-8') as f:
-        f.write(text.rstrip('\n') + '\n\n' + head + tables)
+        f.write(text.rstrip('\n') + '\n\n' + head + tables
+                + ('\n' + broad_block if broad_block else ''))
 
 
 CASES = {'walk': case_walk, 'oscillatory': case_oscillatory, 'turns': case_turns,

@@ -42,12 +42,12 @@ estimator:
     # vqf: also estimate the gyro bias while moving, from the inclination corrections (its
     # horizontal part only)
     vqf_motion_bias: true
-    # vqf: a rest must hold this long (s) before its gyro mean is learnt as bias; the rest test
-    # averages over a third of it [0.05, 10000]
+    # a rest must hold this long (s) before its gyro mean is learnt as bias
+    # (gyro_bias_estimation); the rest test averages over a third of it [0.05, 10000]
     bias_rest_time: 1.5
-    # vqf: at rest the gyro stays within this (rad/s rms, 2 deg/s) of its low-pass [0, 10]
+    # at a rest the gyro stays within this (rad/s rms, 2 deg/s) of its low-pass [0, 10]
     bias_rest_gyro_threshold: 0.0349
-    # vqf: at rest the accelerometer stays within this (m/s^2 rms) of its low-pass [0, 100]
+    # at a rest the accelerometer stays within this (m/s^2 rms) of its low-pass [0, 100]
     bias_rest_accel_threshold: 0.5
     # complementary filter weight of the gyro path per sample (the paper: 0.98); used when
     # time_constant is 0 [0, 1]
@@ -107,17 +107,13 @@ estimator:
     # may change per radian that gravity moves in the sensor frame, 1 sigma per axis (m/s^2/rad)
     # [0, 10]
     accel_model_error: 0.1
-    # estimate the gyro bias while stationary (vqf: at the true rests of bias_rest_time)
+    # learn the gyro bias at true rests (bias_rest_time of the gyro and accelerometer still and
+    # gravity not turning; every filter)
     gyro_bias_estimation: true
-    # also average the gyro bias while moving without turning (rms angular rate below 1.1 deg/s
-    # for 0.5 s)
-    gyro_bias_while_moving: true
     # after 0.5 s of a quiet angular rate (rms below 1.1 deg/s) do not integrate the gyro at all,
     # so its residual bias cannot turn the estimate; the held-back rate is applied when a turn
     # starts
     zero_rate_update: false
-    # averaging horizon of the gyro bias (s of stationary data) [0.01, 1e+06]
-    gyro_bias_time_constant: 3.0
     # gravity removed from the world-frame acceleration (m/s^2) [1, 20]
     g: 9.80665
     # estimate the world-frame acceleration offset (accelerometer bias, tilt leakage) while

@@ -47,7 +47,7 @@ def test_the_bias_is_learnt_at_rests_on_a_noisy_accelerometer():
     log, _ = rotating_log([(4.0, (0, 0, 0)), (2.0, (0.0, 0.0, 0.5)), (4.0, (0, 0, 0))])
     pipe = PositionPipeline()
     pipe.run_rows(log.t, log.gyro, log.accel, log.mag)
-    assert pipe._attitude.rests_fused >= 2
+    assert pipe.stats['rests_fused'] >= 2
     assert np.abs(np.array(pipe.gyro_bias) - BIAS).max() < math.radians(0.01)
     own = VQF(1.0 / RATE)          # VQF with its own rest detection, for comparison
     rest = [own.update(g, a) or own.getRestDetected()
@@ -83,7 +83,7 @@ def test_a_slow_turn_about_the_vertical_is_refused_once_the_bias_is_known():
     log, truth = rotating_log([(6.0, (0, 0, 0)), (20.0, w)], tilt_deg=(0.0, 0.0))
     pipe = PositionPipeline()
     rows = pipe.run_rows(log.t, log.gyro, log.accel, log.mag)
-    assert pipe._attitude.rests_refused >= 1
+    assert pipe.stats['rests_refused'] >= 1
     assert np.abs(np.array(pipe.gyro_bias) - BIAS).max() < math.radians(0.02)
     _, heading = orientation_errors(rows[:, 3:7], truth)
     assert np.abs(heading[-1]) < 1.0                 # degrees, after a 20 deg turn

@@ -16,8 +16,10 @@ from kernel_helpers import ENGINES, kernel_fn, state_record
 
 G = 9.80665
 RATE = 128.0
-# the levelling filter is the complementary filter's (with vqf the attitude engine has the tilt)
-OWN = {'filter_type': 'complementary'}
+# the levelling filter is the complementary filter's (with vqf the attitude engine has the tilt);
+# these gantry turns rest 1.5 s, so the gyro bias is learnt from rests of 0.5 s (as the rail
+# profile's 0.4 s for the bench's pauses)
+OWN = {'filter_type': 'complementary', 'bias_rest_time': 0.5}
 
 
 class Levelling:
@@ -184,7 +186,10 @@ def test_better_up_also_corrects_the_alignment_heading():
     for seed in range(3):
         sim = simulate(traj, seed=seed, model=model)
         last_rest = sim.truth.t > sim.truth.t[-1] - 1.0
-        for params, out in (({**OWN, 'accel_bias_estimation': False}, errs_old), (OWN, errs_new)):
+        # (a perfect gyro: learning its bias from 1.5 s rests would only add their noise)
+        perfect = {**OWN, 'gyro_bias_estimation': False}
+        for params, out in (({**perfect, 'accel_bias_estimation': False}, errs_old),
+                            (perfect, errs_new)):
             r = run_batch(sim.log, params)
             _, heading = orientation_errors(r.orientation[last_rest],
                                             sim.truth.orientation[last_rest])

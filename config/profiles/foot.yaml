@@ -7,6 +7,9 @@
 # filter's, levelled at every stance, not VQF's, whose 3 s accelerometer low-pass lets the tilt
 # error of a fast swing outlive the stance (simulated walks: end error 0.17 m against 1.02 m,
 # stairs height 0.04 m against 0.09 m; the real straightLine walk is the same with either).
+# The gyro bias is learnt at every stance of 0.3 s where gravity does not turn in the sensor
+# frame: a stance that rolls is not a rest (simulated walks: 0.07 m end error with it, 0.40 m
+# when only rests of 1.5 s count).
 estimator:
   ros__parameters:
     motion_profile: "foot"
@@ -16,3 +19,4 @@ estimator:
     stationary_min_duration: 0.05
     accel_bias_estimation: false
     level_stride_height: 0.08
+    bias_rest_time: 0.3

@@ -6,7 +6,8 @@
 # The attitude is the complementary filter's, not VQF's: a carriage on a rail does not turn, so
 # the gyro alone carries the attitude through a move and the zero-rate update holds the
 # heading (simulated bench: 1.95 % mean step error against 13.6 % with VQF, whose rests need
-# 1.5 s and whose accelerometer correction runs through the pulses).
+# 1.5 s and whose accelerometer correction runs through the pulses). The bench's pauses last
+# 0.5 s: a rest of 0.4 s (the gyro and accelerometer still, gravity not turning) is learnt.
 estimator:
   ros__parameters:
     motion_profile: "rail"
@@ -17,4 +18,5 @@ estimator:
     stationary_timeout: 10.0
     moving_accel_time_constant: 0.0
     zero_rate_update: true
+    bias_rest_time: 0.4
     stationary_gyro_threshold: 0.05

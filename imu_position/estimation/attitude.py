@@ -32,8 +32,6 @@ from imu_position.estimation.kernel import rest_bias as rb
 from imu_position.estimation.kernel.rejection import EARTH_FIELD_MAX, EARTH_FIELD_MIN
 from imu_position.parameters import ParameterError
 
-REST_SIGMA_FLOOR = math.radians(0.03)   # rad/s: what a rest cannot resolve (VQF's biasSigmaRest)
-INNOVATION_SIGMAS = 3.0                 # a rest mean further than this from the bias is motion
 _MISSING = ('the estimator\'s default attitude engine needs the vqf package (pip install '
             'vqf==2.1.0); or set filter_type to complementary, mahony or madgwick')
 
@@ -90,12 +88,9 @@ class VqfAttitude:
         self._mag = None                # the latest magnetometer reading (held)
         self.q = (1.0, 0.0, 0.0, 0.0)
         self.bias = (0.0, 0.0, 0.0)     # rad/s, as of the last rest fused
-        self.rests_fused = 0
-        self.rests_refused = 0
 
     def configure(self, p: dict) -> None:
         self.use_mag = bool(p['use_magnetometer'])
-        self._rec.enabled = bool(p['gyro_bias_estimation'])
         self._vqf_params = dict(tauAcc=float(p['vqf_tau_acc']), tauMag=float(p['vqf_tau_mag']),
                                 motionBiasEstEnabled=bool(p['vqf_motion_bias']),
                                 restBiasEstEnabled=False)
@@ -132,19 +127,19 @@ class VqfAttitude:
         return tuple(q) if self.use_mag else _qmul(self._turn, q)
 
     def _fuse(self, mean, var) -> None:
-        """A rest's gyro mean (and the variance of that mean) into VQF's bias estimate."""
+        """A rest's gyro mean (and the variance of that mean) into VQF's bias estimate: the
+        kernel's rest_bias.fuse (a Kalman update, refused beyond three sigma)."""
         b, sigma = self._vqf.getBiasEstimate()
-        p = sigma * sigma
-        r = np.asarray(var, float) + REST_SIGMA_FLOOR ** 2
-        innovation = np.asarray(mean, float) - b
-        if np.any(innovation * innovation > INNOVATION_SIGMAS ** 2 * (p + r)):
-            self.rests_refused += 1          # not bias: a slow turn, or a real change
+        b = np.array(b, float)
+        new_var = self._kernel.fuse_rest(b, float(sigma) ** 2, np.asarray(mean, float),
+                                         np.asarray(var, float))
+        stats = self._state.record.stats
+        if new_var < 0.0:
+            stats.rests_refused += 1
             return
-        gain = p / (p + r)
-        new_b = b + gain * innovation
-        self._vqf.setBiasEstimate(new_b, float(math.sqrt(np.max(p * r / (p + r)))))
-        self.bias = tuple(new_b.tolist())
-        self.rests_fused += 1
+        self._vqf.setBiasEstimate(b, float(math.sqrt(new_var)))
+        self.bias = tuple(b.tolist())
+        stats.rests_fused += 1
 
     @property
     def magnetometer_usable(self) -> bool:

@@ -53,12 +53,12 @@ ESTIMATOR_PARAMETERS: tuple[ParameterSpec, ...] = (
                   'magnetometer (use_magnetometer)', min=0.01, max=1.0e4),
     ParameterSpec('vqf_motion_bias', True, 'vqf: also estimate the gyro bias while moving, from '
                   'the inclination corrections (its horizontal part only)'),
-    ParameterSpec('bias_rest_time', 1.5, 'vqf: a rest must hold this long (s) before its gyro '
-                  'mean is learnt as bias; the rest test averages over a third of it',
-                  min=0.05, max=1.0e4),
-    ParameterSpec('bias_rest_gyro_threshold', 0.0349, 'vqf: at rest the gyro stays within this '
+    ParameterSpec('bias_rest_time', 1.5, 'a rest must hold this long (s) before its gyro mean is '
+                  'learnt as bias (gyro_bias_estimation); the rest test averages over a third of '
+                  'it', min=0.05, max=1.0e4),
+    ParameterSpec('bias_rest_gyro_threshold', 0.0349, 'at a rest the gyro stays within this '
                   '(rad/s rms, 2 deg/s) of its low-pass', min=0.0, max=10.0),
-    ParameterSpec('bias_rest_accel_threshold', 0.5, 'vqf: at rest the accelerometer stays within '
+    ParameterSpec('bias_rest_accel_threshold', 0.5, 'at a rest the accelerometer stays within '
                   'this (m/s^2 rms) of its low-pass', min=0.0, max=100.0),
     ParameterSpec('alpha', 0.98, 'complementary filter weight of the gyro path per sample '
                   '(the paper: 0.98); used when time_constant is 0', min=0.0, max=1.0),
@@ -112,16 +112,11 @@ ESTIMATOR_PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec('accel_model_error', 0.1, 'accelerometer errors a bias cannot describe (scale, '
                   'cross-axis): how much the apparent bias may change per radian that gravity '
                   'moves in the sensor frame, 1 sigma per axis (m/s^2/rad)', min=0.0, max=10.0),
-    ParameterSpec('gyro_bias_estimation', True, 'estimate the gyro bias while stationary (vqf: '
-                  'at the true rests of bias_rest_time)'),
-    ParameterSpec('gyro_bias_while_moving', True, 'also average the gyro bias while moving '
-                  'without turning (rms angular rate below 1.1 deg/s for 0.5 s)'),
+    ParameterSpec('gyro_bias_estimation', True, 'learn the gyro bias at true rests (bias_rest_time '
+                  'of the gyro and accelerometer still and gravity not turning; every filter)'),
     ParameterSpec('zero_rate_update', False, 'after 0.5 s of a quiet angular rate (rms below '
                   '1.1 deg/s) do not integrate the gyro at all, so its residual bias cannot turn '
                   'the estimate; the held-back rate is applied when a turn starts'),
-    ParameterSpec('gyro_bias_time_constant', 3.0, 'averaging horizon of the gyro bias (s of '
-                  'stationary data)', min=0.01, max=1.0e6),
-    # --- linear acceleration and position ---
     ParameterSpec('g', STANDARD_GRAVITY, 'gravity removed from the world-frame acceleration (m/s^2)',
                   min=1.0, max=20.0),
     ParameterSpec('acc_offset_estimation', True, 'estimate the world-frame acceleration offset '

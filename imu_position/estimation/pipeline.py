@@ -134,6 +134,7 @@ class PositionPipeline:
             self._load_lowpass(same_state=False)
         self.params = p
         self._load_highpass(self._rate())
+        self._rec.rest_bias.enabled = bool(p['gyro_bias_estimation'])
         if self._attitude is not None:
             self._attitude.configure(p)
 

@@ -13,18 +13,17 @@ WINDOW = 0           # detector window (t, ax, ay, az, |w|², |a|²)
 PENDING = 1          # stationary samples younger than a window (t, dt, gx, gy, gz, ax, ay, az,
                      # the window's mean |w|² then)
 LOOKBACK = 2         # held back for a late motion onset (t, dt, ax, ay, az)
-GYRO_QUIET = 3       # gyro samples for the bias in motion (t, dt, gx, gy, gz)
-HELD_RATE = 4        # zero-rate update's held rotation (t, rx, ry, rz)
-HISTORY = 5          # (t, x, y, z), bounded to history_max rows (-1: unbounded)
-SEGMENT = 6          # linear: the motion segment (t, dt, tau, x, y, z)
-PULSE_HISTORY = 7    # linear: a cruise pulse's displacement (x, y, z) per sample
-COUNT = 8
-COLUMNS = (6, 9, 5, 5, 4, 4, 6, 3)
+HELD_RATE = 3        # zero-rate update's held rotation (t, rx, ry, rz)
+HISTORY = 4          # (t, x, y, z), bounded to history_max rows (-1: unbounded)
+SEGMENT = 5          # linear: the motion segment (t, dt, tau, x, y, z)
+PULSE_HISTORY = 6    # linear: a cruise pulse's displacement (x, y, z) per sample
+COUNT = 7
+COLUMNS = (6, 9, 5, 4, 4, 6, 3)
 WIDTH = 9
-RINGS = (WINDOW, PENDING, LOOKBACK, GYRO_QUIET, HELD_RATE, HISTORY)
+RINGS = (WINDOW, PENDING, LOOKBACK, HELD_RATE, HISTORY)
 # rings: 2 s at 1024 Hz, so they do not grow in use (a growth copies every buffer); SEGMENT and
 # PULSE_HISTORY: the pipeline allocates them at their bound (max_correction_time) at once
-INITIAL_ROWS = (2048, 2048, 2048, 2048, 2048, 1024, 4096, 4096)
+INITIAL_ROWS = (2048, 2048, 2048, 2048, 1024, 4096, 4096)
 
 BUFFERS_FIELDS = [
     ('offset', np.int64, COUNT),     # first row in B

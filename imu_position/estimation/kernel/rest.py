@@ -2,15 +2,13 @@
 
 * Alignment (alignment_time): verified at rest when the rate and the accelerometer were quiet
   (stationary_gyro_threshold, stationary_acc_spread), it sets the attitude from the mean
-  accelerometer (and magnetometer), the gyro bias from the mean gyro, the offset from the
-  rest. Otherwise the sensor was moving: the attitude stays the accelerometer's, corrected as
+  accelerometer (and magnetometer) and the offset from the rest (the gyro bias is learnt at
+  true rests only: rest_bias.py). Otherwise the sensor was moving: the attitude stays the accelerometer's, corrected as
   it goes (step.py: a moving correction even where the profile has none); the gyro bias waits
   for the first rest, and the velocity is unknown until the first stop after a motion
   (motion.velocity_known; drift.py corrects a cruise before it) (alignments_unverified).
-* At rest, samples one window old (a move's onset cannot enter) feed the gyro bias, the
-  at-rest accelerometer mean (tilt reference, offset R·mean − g·ẑ) and the levelling filter.
-* Gyro bias in motion: while the rate stays quiet (rms below GYRO_QUIET_RATE for
-  GYRO_QUIET_S), averaged on samples one window old, like Fusion's offset algorithm.
+* At rest, samples one window old (a move's onset cannot enter) feed the at-rest
+  accelerometer mean (tilt reference, offset R·mean − g·ẑ) and the levelling filter.
 * Zero angular-rate update: after GYRO_QUIET_S of a quiet rate the gyro is not integrated;
   the rate held back over the last window is applied when a turn starts.
 * Re-levelling after a turn: a turn moves the bias absorbed into the tilt onto other world
@@ -23,15 +21,15 @@ import math
 import numpy as np
 
 from imu_position.estimation.kernel import highpass, levelling, lowpass, rejection, stationary
-from imu_position.estimation.kernel.buffers import (HELD_RATE, LOOKBACK, PENDING, GYRO_QUIET,
-                                                    clear, pop, push, row)
+from imu_position.estimation.kernel.buffers import (HELD_RATE, LOOKBACK, PENDING, clear, pop,
+                                                    push, row)
 from imu_position.estimation.kernel.integration import clear_segment
 from imu_position.estimation.kernel.jit import njit, py_max, py_min
 from imu_position.estimation.kernel.orientation import filter_reset, set_q
 from imu_position.estimation.kernel.quaternion import (initial_attitude, q_from_rotvec, q_mul,
                                                        q_normalize, q_rotate)
 
-GYRO_QUIET_S = 0.5          # angular rate quiet this long before bias-in-motion and zero-rate
+GYRO_QUIET_S = 0.5          # angular rate quiet this long before the zero-rate update
 GYRO_QUIET_RATE = 0.02      # rad/s (1.1 °/s) rms: "not turning"
 EV_LOG_ALIGNMENT = 32       # event: the start-up alignment saw motion
 
@@ -62,9 +60,9 @@ REST_FIELDS = [
 ]
 BIAS_FIELDS = [
     ('gyro', np.float64, 3),         # gyro bias (rad/s), kept across resets
-    ('weight', np.float64),
+    ('var', np.float64),             # its variance ((rad/s)², each axis; rest_bias.fuse)
+    ('t_fused', np.float64),         # when a rest was last fused into it
     ('acc_offset', np.float64, 3),   # world-frame acceleration offset (m/s²)
-    ('quiet_time', np.float64),      # bias in motion: quiet this long
     ('rate_quiet_time', np.float64),  # zero-rate update: quiet this long
     ('relevel_at', np.float64),
     ('has_relevel_at', np.bool_),
@@ -158,7 +156,7 @@ def update_offset(s):
 
 @njit
 def finish_alignment(s, t):
-    """At rest (verified): mean accel gives tilt, mean gyro the bias, |a| − g the offset.
+    """At rest (verified): mean accel gives tilt, |a| − g the offset.
     Moving: see the module docstring."""
     a, p, lev = s.align, s.params, s.levelling
     n = a.n
@@ -204,14 +202,6 @@ def finish_alignment(s, t):
     if lev.active:
         levelling.realign(lev)
     duration = py_max(t - a.t_aligned, 1e-9)
-    b = s.bias
-    if p.gyro_bias_estimation and n > 1:
-        w = py_min(b.weight + duration, p.gyro_bias_time_constant)
-        k = duration / w
-        for i in range(3):
-            mean_g = a.sum_gyro[i] / (n - 1)
-            b.gyro[i] = b.gyro[i] + k * (mean_g - b.gyro[i])
-        b.weight = w
     r = s.rest
     r.acc[0] = acc[0]
     r.acc[1] = acc[1]
@@ -223,23 +213,10 @@ def finish_alignment(s, t):
 
 
 @njit
-def feed_gyro_bias(b, p, dt, gx, gy, gz):
-    w = py_min(b.weight + dt, p.gyro_bias_time_constant)
-    b.weight = w
-    k = dt / w
-    bx, by, bz = b.gyro[0], b.gyro[1], b.gyro[2]
-    b.gyro[0] = bx + k * (gx - bx)
-    b.gyro[1] = by + k * (gy - by)
-    b.gyro[2] = bz + k * (gz - bz)
-
-
-@njit
 def trust_stationary_sample(s, dt, gx, gy, gz, ax, ay, az, rate2):
-    """A stationary sample one window old: feed the gyro bias (only where the rate was truly
-    quiet then, mean |ω|² `rate2`: a foot's stance rolls), the at-rest mean, levelling."""
+    """A stationary sample one window old: the at-rest mean, levelling (the gyro bias is
+    rest_bias.py's, from true rests only)."""
     p, r = s.params, s.rest
-    if p.gyro_bias_estimation and rate2 <= s.thresholds.quiet:
-        feed_gyro_bias(s.bias, p, dt, gx, gy, gz)
     w = py_min(r.weight + dt, p.acc_offset_time_constant)
     r.weight = w
     k = dt / w
@@ -269,29 +246,6 @@ def trust_pending(s, pending, t, window):
         o = pop(pending, b, PENDING)
         trust_stationary_sample(s, pending[o, 1], pending[o, 2], pending[o, 3], pending[o, 4],
                                 pending[o, 5], pending[o, 6], pending[o, 7], pending[o, 8])
-
-
-@njit
-def gyro_bias_in_motion(s, quiet_buf, t, dt, gx, gy, gz, window):
-    b, buf = s.bias, s.buffers
-    if s.detector.gyro_stat > s.thresholds.quiet:
-        b.quiet_time = 0.0
-        clear(buf, GYRO_QUIET)
-        return
-    b.quiet_time += dt
-    r = push(quiet_buf, buf, GYRO_QUIET)
-    quiet_buf[r, 0] = t
-    quiet_buf[r, 1] = dt
-    quiet_buf[r, 2] = gx
-    quiet_buf[r, 3] = gy
-    quiet_buf[r, 4] = gz
-    if b.quiet_time < GYRO_QUIET_S:
-        return
-    too_old = t - window
-    while buf.count[GYRO_QUIET] > 0 and quiet_buf[buf.head[GYRO_QUIET], 0] <= too_old:
-        o = pop(quiet_buf, buf, GYRO_QUIET)
-        feed_gyro_bias(b, s.params, quiet_buf[o, 1], quiet_buf[o, 2], quiet_buf[o, 3],
-                       quiet_buf[o, 4])
 
 
 @njit

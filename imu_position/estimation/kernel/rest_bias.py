@@ -25,8 +25,7 @@ import math
 
 import numpy as np
 
-from imu_position.estimation.kernel.jit import njit, py_min
-from imu_position.estimation.kernel.step import beyond
+from imu_position.estimation.kernel.jit import njit, py_max, py_min
 
 REST_BIAS_FIELDS = [
     ('enabled', np.bool_),         # learn the bias at rests (set by the pipeline)
@@ -57,9 +56,19 @@ FED, ACC, HELD, START, NEW_TS, READY = 1, 2, 4, 8, 16, 32
 TS_TOLERANCE = 0.02                # the engine's period follows the measured one within 2 %
 STEP_CLAMP = 1.5                   # a longer step counts as this many periods for the EMA: a
                                    # missed sample moves it by 0.5 %, a real rate change gets there
+REST_SIGMA_FLOOR = math.radians(0.03)   # rad/s: what a rest cannot resolve (VQF's biasSigmaRest)
+INNOVATION_SIGMAS = 3.0            # a rest mean further than this from the bias is motion
+BIAS_SIGMA_INIT = math.radians(0.5)     # rad/s before any rest (VQF's biasSigmaInit)
+BIAS_DRIFT = math.radians(0.1) ** 2 / 100.0   # (rad/s)² a second: 0.1 °/s in 100 s (VQF's)
 DIRECTION_SIGMAS = 5.0             # gravity may move by this many of its noise's sigmas
 SAMPLE_SIGMAS = 4.0                # a gyro sample this far off the low-pass is not summed
 MIN_SAMPLES = 16
+
+
+@njit
+def beyond(x, y, z, limit):
+    """Any axis beyond limit (a reading no sensor of that range gives; 0: no check)."""
+    return limit > 0.0 and (abs(x) > limit or abs(y) > limit or abs(z) > limit)
 
 
 @njit
@@ -170,6 +179,47 @@ def step(r, rest_time, gyro_threshold, accel_threshold, dt, gx, gy, gz, ax, ay, 
             _measure(r)
             return True
     return False
+
+
+@njit
+def fuse(bias, var, mean, mean_var):
+    """A rest's gyro mean (with the variance of that mean, per axis) into a bias estimate
+    (bias (3,), variance var on each axis): the Kalman update, or refused (returns -1.0) when
+    the mean is more than INNOVATION_SIGMAS off on an axis (a slow turn, or a real change).
+    Returns the new variance."""
+    floor = REST_SIGMA_FLOOR * REST_SIGMA_FLOOR
+    for i in range(3):
+        d = mean[i] - bias[i]
+        if d * d > INNOVATION_SIGMAS * INNOVATION_SIGMAS * (var + mean_var[i] + floor):
+            return -1.0
+    new_var = 0.0
+    for i in range(3):
+        r = mean_var[i] + floor
+        k = var / (var + r)
+        bias[i] = bias[i] + k * (mean[i] - bias[i])
+        new_var = py_max(new_var, var * r / (var + r))
+    return new_var
+
+
+@njit
+def fuse_into_kernel(s, t):
+    """The kernel's own filters (not vqf): the measurement after a READY into s.bias, whose
+    variance grows by BIAS_DRIFT a second between rests."""
+    b, r = s.bias, s.rest_bias
+    var = b.var + BIAS_DRIFT * py_max(t - b.t_fused, 0.0)
+    new_var = fuse(b.gyro, var, r.rest_mean, r.rest_var)
+    if new_var < 0.0:
+        s.stats.rests_refused += 1
+        return
+    b.var = new_var
+    b.t_fused = t
+    s.stats.rests_fused += 1
+
+
+@njit
+def fuse_entry(bias, var, mean, mean_var):
+    """fuse() for the VQF engine's bias (estimation/attitude.py): an entry point."""
+    return fuse(bias, var, mean, mean_var)
 
 
 @njit

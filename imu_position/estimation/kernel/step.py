@@ -18,9 +18,10 @@ import math
 import numpy as np
 
 from imu_position.estimation.kernel import buffers as bf
-from imu_position.estimation.kernel import drift, highpass, levelling, lowpass, rejection, rest
+from imu_position.estimation.kernel import (drift, highpass, levelling, lowpass, rejection, rest,
+                                            rest_bias)
 from imu_position.estimation.kernel import stationary as detector
-from imu_position.estimation.kernel.buffers import (GYRO_QUIET, HELD_RATE, HISTORY, LOOKBACK,
+from imu_position.estimation.kernel.buffers import (HELD_RATE, HISTORY, LOOKBACK,
                                                     PENDING, PULSE_HISTORY, SEGMENT, WINDOW)
 from imu_position.estimation.kernel.choices import CRUISE, FOOT, HIGHPASS, REPLAY, VQF
 from imu_position.estimation.kernel.drift import finish_motion
@@ -32,6 +33,7 @@ from imu_position.estimation.kernel.integration import (clear_segment,
 from imu_position.estimation.kernel.jit import njit, py_max, py_min, py_pow
 from imu_position.estimation.kernel.orientation import filter_update, set_q, weight_for
 from imu_position.estimation.kernel.quaternion import q_rotate
+from imu_position.estimation.kernel.rest_bias import beyond
 
 # Orientation uncertainty model (documented in docs/estimator.md).
 TILT_STD_FLOOR = math.radians(1.3)       # unobservable accelerometer bias: ~1.2-1.4 deg
@@ -76,7 +78,7 @@ OPTIONAL_STATS = (
     # counted only when they happen (PositionPipeline.stats lists them once non-zero)
     'zero_rate_samples', 'relevels', 'pulses_undone', 'pulses_on_rail', 'rejected_out_of_range',
     'accel_rejected', 'accel_recoveries', 'mag_rejected', 'mag_recoveries', 'alignments_unverified', 'corrections_skipped',
-    'levelled_strides', 'rests_at_speed')
+    'levelled_strides', 'rests_at_speed', 'rests_fused', 'rests_refused')
 STATS_FIELDS = [(name, np.int64) for name in (
     'samples', 'accepted', 'rejected_nonfinite', 'rejected_mag_nonfinite', 'dt_resets', 'gaps',
     'realigns', 'corrections', 'stationary_periods') + OPTIONAL_STATS]
@@ -113,6 +115,8 @@ def configure(state, old_params, initial):
         lev.active = True
     elif p.accel_bias_prior != old.accel_bias_prior:
         levelling.new_prior(lev, p)
+    if initial:
+        s.bias.var = rest_bias.BIAS_SIGMA_INIT * rest_bias.BIAS_SIGMA_INIT
     th = s.thresholds
     th.turning = py_pow(p.stationary_gyro_threshold, 2.0)
     quiet_rate = py_min(p.stationary_gyro_threshold, rest.GYRO_QUIET_RATE)
@@ -133,7 +137,7 @@ def start_state(state):
     m.stationary = True
     detector.reset(s.detector, b, True)
     lowpass.reset(s.lowpass)
-    for k in (PENDING, LOOKBACK, GYRO_QUIET, HELD_RATE):
+    for k in (PENDING, LOOKBACK, HELD_RATE):
         bf.clear(b, k)
     r = s.rest
     r.has_acc = False
@@ -150,7 +154,6 @@ def start_state(state):
     m.speed_before = 0.0
     m.pulse_vel[:] = 0.0
     s.pulse.active = False
-    s.bias.quiet_time = 0.0
     m.turned_at = -math.inf
     s.bias.has_relevel_at = False
     m.rail[:, :] = 0.0
@@ -172,7 +175,7 @@ def start_state(state):
 @njit
 def growth_needed(b):
     """The buffer a step could overflow, or -1 (b: the BUFFERS record)."""
-    for k in (WINDOW, PENDING, LOOKBACK, GYRO_QUIET, HELD_RATE):
+    for k in (WINDOW, PENDING, LOOKBACK, HELD_RATE):
         if bf.full(b, k):
             return k
     for k in (SEGMENT, PULSE_HISTORY):      # bounded: beyond segment_max they stop recording
@@ -205,13 +208,18 @@ def retune_needed(s, t):
 
 
 @njit
-def step(s, win, pending, lookback, quiet_buf, held, hist, seg, dph, t, gx, gy, gz, ax, ay,
+def step(s, win, pending, lookback, held, hist, seg, dph, t, gx, gy, gz, ax, ay,
          az, mag_state, mx, my, mz):
     """One sample. mag_state: 0 none, 1 a reading, 2 a rejected (non-finite) reading.
     Returns a status; the outputs in s.out, events in s.out.events."""
     status = admit(s, t, gx, gy, gz, ax, ay, az, mag_state)
     if status != OK:
         return status
+    p = s.params
+    # the kernel's own filters learn the gyro bias at true rests (vqf: attitude.py does)
+    if p.filter_type != VQF and \
+            rest_bias.prepare(s.rest_bias, p, t, gx, gy, gz, ax, ay, az) & rest_bias.READY:
+        rest_bias.fuse_into_kernel(s, t)
     has_mag = mag_state == 1
     p, m = s.params, s.motion
     use_mag = has_mag and p.use_magnetometer
@@ -263,7 +271,7 @@ def step(s, win, pending, lookback, quiet_buf, held, hist, seg, dph, t, gx, gy, 
         if (m.unknown_quiet_time > 0.0
                 and speed > py_max(2.0 * p.zupt_velocity_threshold, STARTED_SPEED)):
             m.accelerated = True         # (after a quiet spell, which measured tilt and offset)
-        in_motion(s, lookback, quiet_buf, seg, dph, t, dt, gx, gy, gz, ai0, ai1, ai2,
+        in_motion(s, lookback, seg, dph, t, dt, gx, gy, gz, ai0, ai1, ai2,
                   was_stationary, speed, accelerating, position)
     if p.motion_model == HIGHPASS:
         highpass.track(s.highpass, m, ai0, ai1, ai2, dt)
@@ -311,11 +319,6 @@ def admit(s, t, gx, gy, gz, ax, ay, az, mag_state):
         st.rejected_mag_nonfinite += 1
     st.accepted += 1
     return OK
-
-
-@njit
-def beyond(x, y, z, limit):
-    return limit > 0.0 and (abs(x) > limit or abs(y) > limit or abs(z) > limit)
 
 
 @njit
@@ -509,14 +512,12 @@ def at_rest(s, pending, lookback, seg, hist, dph, t, dt, gx, gy, gz, ax, ay, az,
 
 
 @njit
-def in_motion(s, lookback, quiet_buf, seg, dph, t, dt, gx, gy, gz, ai0, ai1, ai2,
+def in_motion(s, lookback, seg, dph, t, dt, gx, gy, gz, ai0, ai1, ai2,
               was_stationary, speed, accelerating, position):
     """A moving sample: with `position`, integrated, or with the cruise model held between
     pulses."""
     p, m, b = s.params, s.motion, s.buffers
     window = p.stationary_window
-    if p.gyro_bias_estimation and p.gyro_bias_while_moving:
-        rest.gyro_bias_in_motion(s, quiet_buf, t, dt, gx, gy, gz, window)
     if was_stationary:
         bf.clear(b, PENDING)               # may hold the onset of this motion
         fq = s.filter.q
@@ -657,7 +658,7 @@ def update_one(state, B, t, gx, gy, gz, ax, ay, az, mag_state, mx, my, mz):
     s = state[0]
     b = s.buffers
     st = step(s, bf.block(B, b, WINDOW), bf.block(B, b, PENDING), bf.block(B, b, LOOKBACK),
-              bf.block(B, b, GYRO_QUIET), bf.block(B, b, HELD_RATE), bf.block(B, b, HISTORY),
+              bf.block(B, b, HELD_RATE), bf.block(B, b, HISTORY),
               bf.block(B, b, SEGMENT), bf.block(B, b, PULSE_HISTORY), t, gx, gy, gz, ax, ay, az,
               mag_state, mx, my, mz)
     if st == OK:
@@ -675,7 +676,7 @@ def run_rows(state, B, t, gyro, accel, mag, replay, start, stop, rows):
     b = s.buffers
     last, e = s.out.last_row, s.out.estimate
     win, pending = bf.block(B, b, WINDOW), bf.block(B, b, PENDING)
-    lookback, quiet_buf = bf.block(B, b, LOOKBACK), bf.block(B, b, GYRO_QUIET)
+    lookback = bf.block(B, b, LOOKBACK)
     held, hist = bf.block(B, b, HELD_RATE), bf.block(B, b, HISTORY)
     seg, dph = bf.block(B, b, SEGMENT), bf.block(B, b, PULSE_HISTORY)
     replaying = replay.shape[0] > 0
@@ -690,7 +691,7 @@ def run_rows(state, B, t, gyro, accel, mag, replay, start, stop, rows):
             ms = 1
         else:
             ms = 2
-        st = step(s, win, pending, lookback, quiet_buf, held, hist, seg, dph, t[i], gyro[i, 0],
+        st = step(s, win, pending, lookback, held, hist, seg, dph, t[i], gyro[i, 0],
                   gyro[i, 1], gyro[i, 2], accel[i, 0], accel[i, 1], accel[i, 2], ms, m0, m1, m2)
         if st == GROW or st == RETUNE:
             return st, i

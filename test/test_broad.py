@@ -80,3 +80,31 @@ def test_the_error_definitions_on_known_rotations():
     tilted = broad.errors(np.tile([c, s, 0.0, 0.0], (n, 1)), trial)
     assert tilted['inclination_rmse_deg'] == pytest.approx(5.0)
     assert tilted['total_rmse_deg'] == pytest.approx(5.0)
+
+
+@pytest.mark.parametrize('name', ['04_undisturbed_slow_rotation_with_breaks_A',
+                                  '08_undisturbed_fast_rotation_with_breaks_A',
+                                  '14_undisturbed_slow_translation_with_breaks_B'])
+def test_live_position_at_the_rests_beats_xio_offline_on_vqf(name):
+    """The trials with breaks: the live position at every rest after the first (after one
+    fitted yaw) is no worse than x-io's offline gait-tracking chain on VQF's attitude; turning
+    in place counts as zero velocity (zupt_turning_mag_threshold): without it the rotation
+    trials drift 14-17 m."""
+    import os
+    import sys
+    sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(__file__)), 'benchmarks'))
+    import xio_methods
+    trial = broad.load_trial(os.path.join(broad.DATA_DIR, name + '.npz'))
+    log = trial.log
+    six = ImuLog(log.t, log.gyro, log.accel, np.full_like(log.mag, np.nan), log.sample_rate)
+    logging.disable(logging.WARNING)
+    try:
+        ours = broad.rest_position_errors(run_batch(six).position, trial)['rest_rms_m']
+        off = broad.rest_position_errors(
+            run_batch(six, {'zupt_turning_mag_threshold': 0.0}).position, trial)['rest_rms_m']
+    finally:
+        logging.disable(logging.NOTSET)
+    xio = broad.rest_position_errors(xio_methods.gait_position(log, _vqf(log, False))[0],
+                                     trial)['rest_rms_m']
+    assert ours <= xio, (ours, xio)
+    assert ours < off

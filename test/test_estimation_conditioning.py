@@ -114,7 +114,7 @@ def test_detector_needs_min_duration_and_may_stop(engine):
         t += dt
         a = 1.0 if i < 100 else 0.0             # 0.2 s of acceleration, then quiet
         states.append(update(d, p, b, win, t, dt, a, 0.0, 0.0, 0.0, 0.0, 0.0, True, 0.0, 0.0, 0.0, 0.0,
-                        p.stationary_timeout))
+                        p.stationary_timeout, 9.80665, False))
     states = np.array(states)
     first_still = np.argmax(states)
     # quiet once the window mean drops below 0.1 (~0.09 s after), stationary 0.2 s later
@@ -122,11 +122,31 @@ def test_detector_needs_min_duration_and_may_stop(engine):
     reset(d, b, False)
     for i in range(500):
         update(d, p, b, win, i * dt, dt, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False, 0.0, 0.0, 0.0, 0.0,
-                        p.stationary_timeout)
+                        p.stationary_timeout, 9.80665, False)
     assert not d.stationary                     # a quiet cruise is not a stop
     # rotation alone breaks stationarity at once
     assert not update(d, p, b, win, 2.0, dt, 0.0, 0.0, 0.0, 0.5, 0.0, 0.0, True, 0.0, 0.0, 0.0, 0.0,
-                        p.stationary_timeout)
+                        p.stationary_timeout, 9.80665, False)
+
+
+@pytest.mark.parametrize('engine', ENGINES)
+def test_detector_turning_in_place_has_zero_velocity_by_the_magnitude_test(engine):
+    """zupt_turning_mag_threshold (with vqf): turning while |a| stays at g is quiet (zero
+    velocity, turning_zv); a turn whose |a| is 2 m/s^2 off g (centripetal, a move) is not,
+    nor a turn when the test is off."""
+    g = 9.80665
+    s, update, reset = _detector(engine, stationary_window=0.1, stationary_acc_threshold=0.1,
+                                 stationary_gyro_threshold=0.05, stationary_min_duration=0.2,
+                                 stationary_timeout=0.0, zupt_turning_mag_threshold=1.0)
+    d, p, b, win = s.detector, s.params, s.buffers, ring()
+    dt = 1 / 500
+    for na, on, expect in ((g + 0.3, True, True), (g + 2.0, True, False), (g, False, False)):
+        reset(d, b, False)
+        out = [update(d, p, b, win, i * dt, dt, 0.05, 0.0, 0.0, 0.0, 0.0, 1.0, True, 0.0, 0.0,
+                      0.0, 0.0, p.stationary_timeout, na, on) for i in range(300)]
+        assert out[-1] == expect and bool(d.turning_zv) == expect
+        if expect:
+            assert not any(out[:int(0.2 / dt)])   # after stationary_min_duration
 
 
 @pytest.mark.parametrize('engine', ENGINES)
@@ -138,7 +158,7 @@ def test_detector_timeout_declares_rest_whatever_the_speed(engine):
     reset(d, b, False)
     dt = 0.01
     out = [update(d, p, b, win, i * dt, dt, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False, 0.0, 0.0, 0.0, 0.0,
-                        p.stationary_timeout)
+                        p.stationary_timeout, 9.80665, False)
            for i in range(150)]
     assert not out[90] and out[110]
 

@@ -110,6 +110,7 @@ def test_no_rest_for_long_is_said_once(caplog):
     accel = np.tile([0.0, 0.0, G], (n, 1))
     log = ImuLog(t, gyro, accel, np.full((n, 3), np.nan), rate)
     with caplog.at_level(logging.WARNING, logger='imu_position'):
-        run_batch(log, {'max_time_without_rest': 5.0})
+        # (turning with |a| = g is turning in place, zero velocity, unless that test is off)
+        run_batch(log, {'max_time_without_rest': 5.0, 'zupt_turning_mag_threshold': 0.0})
     said = [r.getMessage() for r in caplog.records if 'no rest for' in r.getMessage()]
     assert len(said) == 1 and 'dead reckoning' in said[0]

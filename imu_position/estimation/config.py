@@ -143,6 +143,15 @@ ESTIMATOR_PARAMETERS: tuple[ParameterSpec, ...] = (
                   'acceleration| (m/s^2)', min=0.0, max=100.0),
     ParameterSpec('stationary_gyro_threshold', 0.03, 'detector: max rms angular rate over the '
                   'window (rad/s); the gyro bias is learnt only below it', min=0.0, max=100.0),
+    ParameterSpec('zupt_turning_mag_threshold', 1.0, 'vqf: a sensor turned in place by hand has '
+                  'zero velocity too: while it turns (rate above stationary_gyro_threshold), '
+                  'the magnitude of its specific force low-passed at 5 Hz within this of g '
+                  '(m/s^2; 1.0 is 0.1 g: centripetal and tangential accelerations, or a move, '
+                  'change it) counts as zero velocity (x-io\'s and Skog\'s magnitude test), '
+                  'not as a rest for the accelerometer mean. A vehicle turning at a steady '
+                  'speed reads the same: 0 turns it off. Only with vqf (the rail and foot '
+                  'profiles use the complementary filter)',
+                  min=0.0, max=100.0),
     ParameterSpec('stationary_min_duration', 0.15, 'detector: quiet this long (s) before '
                   'stationary is declared', min=0.0, max=100.0),
     ParameterSpec('zupt_velocity_threshold', 0.0, 'detector: stationary needs the speed '

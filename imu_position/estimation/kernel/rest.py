@@ -217,6 +217,8 @@ def trust_stationary_sample(s, dt, gx, gy, gz, ax, ay, az, rate2):
     """A stationary sample one window old: the at-rest mean, levelling (the gyro bias is
     rest_bias.py's, from true rests only)."""
     p, r = s.params, s.rest
+    if rate2 > s.thresholds.turning:     # zero velocity while turning in place: not a rest
+        return
     w = py_min(r.weight + dt, p.acc_offset_time_constant)
     r.weight = w
     k = dt / w

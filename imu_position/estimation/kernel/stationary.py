@@ -5,6 +5,9 @@ low-pass) and mean |ω|².
 * Quiet: the first ≤ stationary_acc_threshold and the second ≤ stationary_gyro_threshold².
   Stationary after quiet for stationary_min_duration and `may_stop` (the step's speed test,
   which tells a pause from a cruise).
+* Turning in place (zupt_turning_mag_threshold, with vqf): while the rate is above its
+  threshold, | |a| low-passed at 5 Hz − g | within zupt_turning_mag_threshold is quiet too:
+  zero velocity, not a rest for the at-rest mean (turning_zv; rest.py, step.py).
 * Steady, the plain rest, whatever the attitude: the rate quiet, the accelerometer within
   stationary_acc_spread rms of its window mean, and |mean| within stationary_acc_threshold of
   its at-rest value (|R·ā| is |ā|; skipped while that is unknown). Steady for
@@ -33,7 +36,10 @@ DETECTOR_FIELDS = [
     ('stationary', np.bool_),
     ('quiet', np.bool_),
     ('updates', np.int64),
+    ('mag_lp', np.float64),          # |a| (sensor frame) low-passed at MAG_LOWPASS_HZ
+    ('turning_zv', np.bool_),        # quiet by the magnitude test while turning
 ]
+MAG_LOWPASS_HZ = 5.0                 # x-io's smoothing of |a| for its stationary test
 RESUM_EVERY = 4096                   # samples between re-summing the window (bounds rounding)
 
 
@@ -54,10 +60,16 @@ def reset(d, b, initially_stationary):
 
 @njit
 def update(d, p, b, win, t, dt, ax, ay, az, gx, gy, gz, may_stop, ux, uy, uz, rest_norm,
-           steady_after):
+           steady_after, na, turning_zv):
     """One sample; returns the stationary flag. p: the parameters record; (ux, uy, uz): what
     the world-frame acceleration adds to a (gravity and the offset), rest_norm: |a| at rest
-    (0: unknown), steady_after: the steady time that is a rest (0: never)."""
+    (0: unknown), steady_after: the steady time that is a rest (0: never); na: |a| in the
+    sensor frame, turning_zv: while turning, zero velocity by the magnitude test
+    (zupt_turning_mag_threshold)."""
+    if d.updates == 0:
+        d.mag_lp = na
+    elif dt > 0.0:
+        d.mag_lp += dt / (1.0 / (2.0 * math.pi * MAG_LOWPASS_HZ) + dt) * (na - d.mag_lp)
     w2 = gx * gx + gy * gy + gz * gz
     a2 = ax * ax + ay * ay + az * az
     r = push(win, b, WINDOW)
@@ -114,6 +126,9 @@ def update(d, p, b, win, t, dt, ax, ay, az, gx, gy, gz, may_stop, ux, uy, uz, re
     gthr = p.stationary_gyro_threshold
     rate_quiet = gyro_stat <= gthr * gthr
     quiet = acc_stat <= p.stationary_acc_threshold and rate_quiet
+    d.turning_zv = (turning_zv and not rate_quiet
+                    and abs(d.mag_lp - p.g) <= p.zupt_turning_mag_threshold)
+    quiet = quiet or d.turning_zv
     steady = rate_quiet and sa / n - mean2 <= p.stationary_acc_spread * p.stationary_acc_spread
     if steady and rest_norm > 0.0:
         level = math.sqrt((mx + ux) * (mx + ux) + (my + uy) * (my + uy) + (mz + uz) * (mz + uz))
@@ -180,4 +195,4 @@ def detect(detector_arg, params_arg, buffers_arg, win, t, lin_acc, gyro, out):
         t_prev = t[i]
         out[i] = update(d, p, b, win, t[i], dt, lin_acc[i, 0], lin_acc[i, 1], lin_acc[i, 2],
                         gyro[i, 0], gyro[i, 1], gyro[i, 2], True, 0.0, 0.0, 0.0, 0.0,
-                        p.stationary_timeout)
+                        p.stationary_timeout, 0.0, False)

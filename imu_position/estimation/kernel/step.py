@@ -250,7 +250,8 @@ def step(s, win, pending, lookback, held, hist, seg, dph, t, gx, gy, gz, ax, ay,
         o0 = o1 = o2 = 0.0
     cx, cy, cz = fx - o0, fy - o1, fz - p.g - o2
     still, cx, cy, cz, speed, accelerating = detect_motion(s, win, lookback, t, dt, cx, cy, cz,
-                                                           wx, wy, wz, o0, o1, o2 + p.g)
+                                                           wx, wy, wz, o0, o1, o2 + p.g,
+                                                           math.sqrt(ax * ax + ay * ay + az * az))
     ap0, ap1, ap2, ai0, ai1, ai2 = condition(s, cx, cy, cz)
     # the position: the high-pass chain, or integrated (ZUPT at the rests)
     position = p.motion_model != HIGHPASS
@@ -368,7 +369,7 @@ def orient(s, held, t, dt, wx, wy, wz, ax, ay, az, use_mag, mx, my, mz):
         if use_mag:                      # (the attitude engine is fed the plausible ones)
             rejection.implausible(s.gate, s.stats, s.out, mx, my, mz)
         q = filter_update(s.filter, p, wx, wy, wz, ax, ay, az, False, mx, my, mz, dt, 0.0, 0.0)
-        if stationary_now:
+        if stationary_now and not s.detector.turning_zv:
             rest.update_offset(s)
         return q
     g = p.g
@@ -431,7 +432,7 @@ def orient(s, held, t, dt, wx, wy, wz, ax, ay, az, use_mag, mx, my, mz):
 
 
 @njit
-def detect_motion(s, win, lookback, t, dt, cx, cy, cz, wx, wy, wz, ux, uy, uz):
+def detect_motion(s, win, lookback, t, dt, cx, cy, cz, wx, wy, wz, ux, uy, uz, na):
     """The detector with the speed test (the velocity gained in pulses: between them a cruise
     adds only drift, which must not hide a stop), then the re-levelling after a turn. Returns
     (stationary, the linear acceleration (re-levelled), the speed, accelerating)."""
@@ -449,7 +450,8 @@ def detect_motion(s, win, lookback, t, dt, cx, cy, cz, wx, wy, wz, ux, uy, uz):
     # (|a| at rest once averaged over a window: a few samples of a vibrating rest are not it)
     rest_norm = s.rest.norm if s.rest.weight >= p.stationary_window else 0.0
     still = detector.update(s.detector, p, s.buffers, win, t, dt, cx, cy, cz, wx, wy, wz,
-                            may_stop, ux, uy, uz, rest_norm, steady_after)
+                            may_stop, ux, uy, uz, rest_norm, steady_after,
+                            na, p.filter_type == VQF and p.zupt_turning_mag_threshold > 0.0)
     if not still:
         applied, rl0, rl1, rl2 = rest.relevel_after_turn(s, win, lookback, t)
         if applied:
@@ -577,6 +579,8 @@ def rest_at_speed(s, speed):
     if p.zupt_velocity_threshold > 0.0 or not m.velocity_known or p.motion_profile == FOOT:
         return
     if speed > CRUISE_SPEED and speed > p.zupt_speed_ratio * m.speed_before:
+        if s.detector.turning_zv:        # (turning by hand, the pulses' speed is mostly the
+            return                       # attitude's error: no telling a vehicle from it)
         st.rests_at_speed += 1
         if st.rests_at_speed == RESTS_AT_SPEED_TO_SAY:
             s.out.events |= EV_LOG_AT_SPEED

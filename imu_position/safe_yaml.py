@@ -79,27 +79,17 @@ def load_yaml_file(path: str, what: str = 'YAML file') -> Any:
     """Parse a small YAML file strictly. Raises YamlFileError (one line, with the line number)
     for unreadable, oversized, non-UTF-8, malformed or refused content; FileNotFoundError
     passes through (callers decide whether a missing file is fine)."""
+    from imu_position.io.files import read_input_file
     try:
-        size = os.path.getsize(path)
+        os.stat(path)
     except FileNotFoundError:
         raise
-    except (OSError, ValueError) as exc:        # ValueError: a NUL in the path
-        raise YamlFileError(f'cannot read {what} {path!r}: '
-                            f'{getattr(exc, "strerror", None) or exc}') from None
-    if os.path.isdir(path):
-        raise YamlFileError(f'{path}: is a directory, not a {what}')
-    if size > MAX_FILE_BYTES:
-        raise YamlFileError(f'{path}: {size} bytes is far too large for a {what} '
-                            f'(limit {MAX_FILE_BYTES} bytes)')
+    except (OSError, ValueError):
+        pass                        # a loop, no permission, a NUL: read_input_file says so
     try:
-        with open(path, 'rb') as f:
-            data = f.read(MAX_FILE_BYTES + 1)
-    except FileNotFoundError:
-        raise
-    except OSError as exc:
-        raise YamlFileError(f'cannot read {what} {path}: {exc.strerror or exc}') from None
-    if len(data) > MAX_FILE_BYTES:      # grew since the size check (or a special file)
-        raise YamlFileError(f'{path}: too large for a {what} (limit {MAX_FILE_BYTES} bytes)')
+        data = read_input_file(path, MAX_FILE_BYTES, what)   # a FIFO: refused, never opened
+    except InputError as exc:
+        raise YamlFileError(str(exc)) from None
     try:
         text = data.decode('utf-8')
     except UnicodeDecodeError:

@@ -21,12 +21,14 @@ from __future__ import annotations
 import logging
 import math
 import os
+import stat
 from typing import List, Optional, Sequence, Tuple
 
 import numpy as np
 
 from imu_position.data import ImuLog
 from imu_position.errors import InputError
+from imu_position.io.files import check_input_file, read_input_file
 from imu_position.protocol.bulk import decode_bulk_chunked
 from imu_position.protocol.decoder import XimuDecoder
 from imu_position.protocol.packets import CAL_SATURATED, DateTimePacket, RawScaling
@@ -53,9 +55,12 @@ def load_log(path, sample_rate: Optional[float] = None,
         sample_rate = float(sample_rate)
         if not (math.isfinite(sample_rate) and sample_rate > 0):
             raise InputError(f'sample rate must be a positive number of Hz, got {sample_rate}')
-    if not os.path.exists(path):
+    if not os.path.lexists(path):
         raise InputError(f'{path}: no such file or directory')
-    if os.path.isdir(path):
+    # a pipe, a device, a link loop: said as such (a FIFO would block the open, /dev/urandom
+    # never end), before anything opens it
+    st = check_input_file(path, allow_directory=True)
+    if stat.S_ISDIR(st.st_mode):
         if os.path.isfile(os.path.join(path, 'metadata.yaml')):
             return _load_bag(path)
         from imu_position.protocol.ximu3_files import device_folder
@@ -67,7 +72,7 @@ def load_log(path, sample_rate: Optional[float] = None,
     lower = path.lower()
     if lower.endswith('.mcap') or lower.endswith('.db3'):
         return _load_bag(path)
-    if os.path.getsize(path) == 0:
+    if st.st_size == 0:
         raise InputError(f'{path}: empty file')
     with open(path, 'rb') as f:
         head = f.read(64)
@@ -189,13 +194,9 @@ def infer_sample_rate(inertial_numbers: np.ndarray, date_times: Sequence[DateTim
 
 
 def _read_bin(path: str) -> bytes:
-    try:
-        with open(path, 'rb') as f:
-            data = f.read()
-    except FileNotFoundError:
-        raise InputError(f'{path}: no such file') from None
-    except IsADirectoryError:
-        raise InputError(f'{path}: is a directory, not an x-IMU .BIN log') from None
+    if os.path.isdir(path):
+        raise InputError(f'{path}: is a directory, not an x-IMU .BIN log')
+    data = read_input_file(path)
     if not data:
         raise InputError(f'{path}: empty file')
     return data

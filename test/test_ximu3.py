@@ -134,10 +134,31 @@ def test_magnetometer_quaternion_and_text_messages():
     (b'{not json\n', 'bad_json'),
     (b'\n', 'empty'),
     (b'hello\n', 'unknown_id'),
+    # issue 22: an escaped first byte unstuffs to no ID (it raised ValueError from chr())
+    (b'\xdb\xdc' + U2[1:], 'unknown_id'),
+    (b'\xdb\xdd' + U2[1:], 'unknown_id'),
+    (b'\xdb\xdc\n', 'unknown_id'),
+    # a timestamp beyond the 64-bit field (ASCII) or beyond int64 (binary) is corrupt
+    (b'I,' + b'9' * 30 + b',0,0,0,0,0,1\n', 'bad_fields'),
+    (b'I,9223372036854775808,0,0,0,0,0,1\n', 'bad_fields'),
+    (encode_binary('I', 1 << 63, (0.0,) * 6), 'bad_fields'),
+    (b'N,' + b'9' * 4000 + b',text\n', 'bad_fields'),
+    (b'{' + b'[' * 3000 + b'\n', 'bad_json'),                 # RecursionError in json
 ])
 def test_bad_messages_counted_by_reason(message, reason):
     out, dec = decode(message)
     assert out == [] and dec.stats.rejected == {reason: 1}
+
+
+def test_every_first_byte_after_unstuffing_is_dropped_or_decoded_never_raised():
+    """Each of the 256 values as the (stuffed) first byte of a binary-length message, between
+    two good ones: the good ones always come through, the other is accepted or counted."""
+    for first in range(256):
+        body = stuff(bytes((first,)) + U2[1:-1]) + b'\n'
+        out, dec = decode(U1 + body + U1)
+        assert [m.kind for m in out if m.kind == 'inertial'][:1] == ['inertial']
+        assert out[0] == out[-1] and len(out) in (2, 3), first
+        assert len(out) - 2 + sum(dec.stats.rejected.values()) == 1, first
 
 
 def test_unterminated_and_overlong():

@@ -359,3 +359,71 @@ def test_bulk_file_decoding_equals_the_streaming_decoder(seed):
         np.testing.assert_array_equal(getattr(got, name), getattr(want, name), err_msg=name)
     assert (got.notifications, got.errors, got.commands, got.axes_convention, got.skipped) == \
         (want.notifications, want.errors, want.commands, want.axes_convention, want.skipped)
+
+
+# ---------------------------------------------------------------------------- issue 22
+HOSTILE = [b'\xdb\xdc' + encode_binary('I', 1, (0.0,) * 6)[1:],     # escaped ID: 0x0A
+           b'\xdb\xdd' + encode_binary('M', 1, (0.0,) * 3)[1:],     # escaped ID: 0xDB
+           b'I,' + b'9' * 30 + b',1,2,3,4,5,6\n',                    # stamp beyond 64 bits
+           b'N,' + b'9' * 4000 + b',a note\n',                       # ... on a text message
+           encode_binary('I', 1 << 63, (0.0,) * 6),                  # stamp beyond int64
+           b'{' + b'[' * 3000 + b'\n']                               # JSON nested too deep
+
+
+@pytest.mark.parametrize('command', ['process', 'decode', 'to-bag', 'calibrate'])
+def test_hostile_messages_in_a_ximu3_file_are_counted_and_every_good_sample_kept(
+        tmp_path, capsys, command):
+    """One of each message a decoder must not trust, between good ones: each command runs
+    (calibrate: refuses in one line, the log has too few magnetometer readings), no
+    traceback, and every good sample is there (was: ValueError from chr(), a traceback)."""
+    from imu_position.cli import main
+    from imu_position.bag.reader import read_imu_bag
+    messages = make_stream(2.0, rate=100.0, binary=True)
+    body = [m.data for m in messages]
+    for i, bad in enumerate(HOSTILE):
+        body.insert(20 + 30 * i, bad)
+    path = tmp_path / 'Log_0003.ximu3'
+    path.write_bytes(PREAMBLE + b''.join(body))
+    inertial = [m.record for m in messages if m.record.kind == 'inertial']
+    log = load_log(str(path))
+    assert len(log) == len(inertial)
+    np.testing.assert_array_equal(log.gyro, np.array([r.values[0:3] for r in inertial])
+                                  * DEG_TO_RAD)
+    assert sum(log.meta['decoder']['rejected'].values()) == len(HOSTILE)
+    argv = {'process': ['process', str(path), '-o', str(tmp_path / 'out.csv'), '--no-progress'],
+            'decode': ['decode', str(path), '--out-dir', str(tmp_path / 'csv')],
+            'to-bag': ['to-bag', str(path), '-o', str(tmp_path / 'out.mcap')],
+            'calibrate': ['calibrate', str(path), '-o', str(tmp_path / 'cal.yaml')]}[command]
+    rc = main(argv)
+    err = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
+    if command == 'calibrate':
+        assert rc == 2 and len(err) == 1 and 'magnetometer readings' in err[0], err
+        return
+    assert rc == 0, err
+    if command == 'decode':
+        assert len(load_log(str(tmp_path / 'csv'))) == len(inertial)
+    elif command == 'to-bag':
+        assert len(read_imu_bag(str(tmp_path / 'out.mcap'))) == len(inertial)
+
+
+def test_csv_export_timestamps_beyond_int64_and_deep_command_json_are_skipped(tmp_path):
+    """A CSV export row stamped 1e300 or -5 us (was: a wrapped int64 stamp, a numpy warning),
+    a Notification.csv stamped inf (was: OverflowError) and a Command.json nested 100 000
+    deep (was: RecursionError): skipped and counted, the rest read."""
+    messages = make_stream(1.0, rate=100.0, binary=False)
+    folder = tmp_path / 'export'
+    write_ximu3_csv_folder([m.record for m in messages], str(folder))
+    inertial = (folder / 'Inertial.csv').read_text().splitlines(True)
+    rows = inertial[1:]
+    bad = [rows[10].replace(rows[10].split(',')[0], '1e300', 1),
+           rows[20].replace(rows[20].split(',')[0], '-5', 1)]
+    (folder / 'Inertial.csv').write_text(inertial[0] + ''.join(rows[:10]) + bad[0]
+                                         + ''.join(rows[10:20]) + bad[1] + ''.join(rows[20:]))
+    notes = folder / 'Notification.csv'
+    notes.write_text(notes.read_text() + 'inf,a note at infinity\n')
+    (folder / 'Command.json').write_text('[' * 100_000 + ']' * 100_000)
+    log = load_log(str(folder))
+    assert len(log) == len(rows)
+    assert log.meta['skipped']['Inertial.csv: timestamps out of range'] == 2
+    assert log.meta['skipped']['Command.json: unreadable'] == 1
+    assert np.all(np.diff(log.meta['timestamps_us']) > 0)

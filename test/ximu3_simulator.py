@@ -118,7 +118,7 @@ def garbage(rng: random.Random, size: int = 60) -> bytes:
     """Bytes that decode into rejected messages only, each piece ending with LF."""
     out = bytearray()
     while len(out) < size:
-        choice = rng.randrange(5)
+        choice = rng.randrange(6)
         if choice == 0:           # a binary inertial message of the wrong length
             out += encode_binary('I', 1, (0.0,) * 5)
         elif choice == 1:         # a bad escape sequence
@@ -128,6 +128,13 @@ def garbage(rng: random.Random, size: int = 60) -> bytes:
             out += b'I,123,1.0,2.0\n'
         elif choice == 3:         # unknown identifier (binary and ASCII)
             out += bytes((0xFA, 1, 2, 3)) + b'\n' + b'Z,1,2,3\n'
+        elif choice == 4:         # issue 22: fields a decoder must not trust
+            out += rng.choice([
+                b'\xdb\xdc' + encode_binary('I', 1, (0.0,) * 6)[1:],   # escaped ID: 0x0A
+                b'\xdb\xdd' + encode_binary('I', 1, (0.0,) * 6)[1:],   # escaped ID: 0xDB
+                b'I,' + b'9' * 30 + b',1,2,3,4,5,6\n',                 # stamp beyond 64 bits
+                encode_binary('I', 1 << 63, (0.0,) * 6),                # stamp beyond int64
+                b'{' + b'[' * 3000 + b'\n'])                           # JSON nested too deep
         else:                     # a run without a line break, over the length limit
             out += bytes(rng.randrange(0x20, 0x7F) for _ in range(4200)).replace(b'\n', b' ')
             out += b'\n'

@@ -135,11 +135,11 @@ def run_session(connect: Callable[[], object], device, sink: Callable[[list], No
         try:
             device.on_connect(source)
             if prefix:
-                _feed(prefix, decoder, device, sink, status, now_ns(), False)
+                _feed(prefix, decoder, device, sink, status, now_ns(), False, log)
             while not stop.is_set() and not reconnect.is_set():
                 data = source.read(4096)
                 if data:
-                    _feed(data, decoder, device, sink, status, now_ns(), boundaries)
+                    _feed(data, decoder, device, sink, status, now_ns(), boundaries, log)
         except SourceDisconnected as exc:
             if status.set_state(st.DISCONNECTED, str(exc)):
                 log.warning(f'{name}: disconnected ({exc}); reconnecting')
@@ -158,13 +158,24 @@ def run_session(connect: Callable[[], object], device, sink: Callable[[list], No
     return None
 
 
-def _feed(data: bytes, decoder, device, sink, status, arrival_ns: int, boundaries: bool) -> None:
-    records = decoder.feed(data)
-    if boundaries and not data.endswith(b'\n'):
-        decoder.finish()                # a truncated datagram: drop its unfinished message
-    if not records:
+def _feed(data: bytes, decoder, device, sink, status, arrival_ns: int, boundaries: bool,
+          log=None) -> None:
+    try:
+        records = decoder.feed(data)
+        if boundaries and not data.endswith(b'\n'):
+            decoder.finish()            # a truncated datagram: drop its unfinished message
+        if not records:
+            return
+        status.data_seen(time.monotonic())
+        items = device.process(records, arrival_ns)
+    except (SourceClosed, SourceDisconnected):
+        raise
+    except Exception as exc:  # noqa: BLE001 - one bad read must not end the worker for good
+        status.count('processing_errors')
+        if log is not None and status.counts['processing_errors'] == 1:
+            log.warning(f'a read of {len(data)} bytes could not be processed '
+                        f'({type(exc).__name__}: {exc}); dropped, counted as processing_errors '
+                        '(shown once), reading on')
         return
-    status.data_seen(time.monotonic())
-    items = device.process(records, arrival_ns)
     if items:
         sink(items)

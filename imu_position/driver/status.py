@@ -161,7 +161,7 @@ class DriverStatus:
         for key in ('published_imu', 'published_mag', 'published_orientation', 'mag_repeated',
                     'mag_saturated', 'sample_gaps', 'reconnects', 'open_failures',
                     'disconnect_partial_frames', 'ack_timeouts', 'dropped_backlog',
-                    'implausible_samples'):
+                    'implausible_samples', 'processing_errors'):
             values.append((key, str(counts[key])))
         for key in sorted(k for k in counts if k.startswith('device error code')):
             values.append((key, str(counts[key])))

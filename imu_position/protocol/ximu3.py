@@ -48,6 +48,11 @@ BAD_JSON = 'bad_json'
 TOO_LONG = 'too_long'
 EMPTY = 'empty'
 UNTERMINATED = 'unterminated'
+MALFORMED = 'malformed'          # anything else a parser trips on (the decoder never raises)
+
+# Timestamps are unsigned 64-bit microseconds on the wire (B5); from 2^63 on (292 000 years)
+# one is corrupt, and would not fit the int64 arrays every reader keeps them in.
+MAX_TIMESTAMP_US = (1 << 63) - 1
 
 _H = math.sqrt(0.5)
 # sensor->world quaternion of the device's Earth axes -> ENU (ahrs_axes_convention 0/1/2)
@@ -271,6 +276,11 @@ class Ximu3Decoder:
         except _Reject as rej:
             self.stats.rejected[rej.reason] += 1
             return False
+        except (ValueError, IndexError, OverflowError, RecursionError, struct.error):
+            # a message no check above foresaw: dropped and counted, as every bad one, so
+            # that a reader (a live driver worker) never stops on one
+            self.stats.rejected[MALFORMED] += 1
+            return False
         self.stats.accepted['command' if isinstance(record, Ximu3Command) else record.kind] += 1
         out.append(record)
         return True
@@ -295,6 +305,8 @@ class Ximu3Decoder:
             body = unstuff(message)
         except ValueError:
             raise _Reject(BAD_ESCAPE) from None
+        if body[0] < 0x80:              # an escaped first byte (DB DC: 0x0A) is no ID
+            raise _Reject(UNKNOWN_ID)
         letter = chr(body[0] - 0x80)
         entry = CATALOGUE.get(letter)
         if entry is None:
@@ -303,12 +315,12 @@ class Ximu3Decoder:
         if count is None:
             if len(body) < 9:
                 raise _Reject(WRONG_LENGTH)
-            timestamp = struct.unpack_from('<Q', body, 1)[0]
+            timestamp = _binary_timestamp(body)
             text = body[9:].decode('ascii', errors='replace')
             return _make(kind, timestamp, (), text, True)
         if len(body) != 9 + 4 * count:          # spec B6 length minus the LF
             raise _Reject(WRONG_LENGTH)
-        timestamp = struct.unpack_from('<Q', body, 1)[0]
+        timestamp = _binary_timestamp(body)
         values = struct.unpack_from(f'<{count}f', body, 9)
         return _make(kind, timestamp, values, None, True)
 
@@ -345,7 +357,7 @@ class Ximu3Decoder:
     def _parse_command(message: bytes):
         try:
             obj = json.loads(message.decode('utf-8'))
-        except (UnicodeDecodeError, ValueError):
+        except (UnicodeDecodeError, ValueError, RecursionError):   # [[[[...: too deep
             raise _Reject(BAD_JSON) from None
         if not isinstance(obj, dict) or len(obj) != 1:
             raise _Reject(BAD_JSON)
@@ -354,9 +366,16 @@ class Ximu3Decoder:
 
 
 def _parse_timestamp(text: str) -> int:
-    if not text.isdigit():
+    if not text.isdigit() or len(text) > 19 or int(text) > MAX_TIMESTAMP_US:
         raise _Reject(BAD_FIELDS)
     return int(text)
+
+
+def _binary_timestamp(body: bytes) -> int:
+    timestamp = struct.unpack_from('<Q', body, 1)[0]
+    if timestamp > MAX_TIMESTAMP_US:
+        raise _Reject(BAD_FIELDS)
+    return timestamp
 
 
 def command_message(key: str, value: Any = None) -> bytes:

@@ -25,13 +25,15 @@ from typing import Dict, Iterable, List, Optional, Tuple
 import numpy as np
 
 from imu_position.errors import InputError
+from imu_position.io.files import read_input_file
 from imu_position.protocol.ximu3 import (
-    AHRS_KINDS, AXES_SETTING_KEY, Ximu3Command, Ximu3Decoder, Ximu3Message,
+    AHRS_KINDS, AXES_SETTING_KEY, MAX_TIMESTAMP_US, Ximu3Command, Ximu3Decoder, Ximu3Message,
     axes_convention_of, device_quaternion, normalise_key)
 
 LOG = logging.getLogger('imu_position.io')
 
 EXTENSION = '.ximu3'
+MAX_COMMAND_FILE_BYTES = 16 << 20   # the commands of a recording: a few kB
 INERTIAL_CSV = 'Inertial.csv'
 MAGNETOMETER_CSV = 'Magnetometer.csv'
 # AHRS files in order of preference; their first four values after the timestamp are the
@@ -171,15 +173,9 @@ def records_to_recording(records: Iterable, path: str, fmt: str) -> Ximu3Recordi
 
 def read_ximu3_file(path: str) -> Ximu3Recording:
     """Decode a `.ximu3` logger file (or any capture of the x-IMU3 byte stream)."""
-    try:
-        with open(path, 'rb') as f:
-            data = f.read()
-    except FileNotFoundError:
-        raise InputError(f'{path}: no such file') from None
-    except IsADirectoryError:
-        raise InputError(f'{path}: is a directory, not an x-IMU3 .ximu3 file') from None
-    except OSError as exc:
-        raise InputError(f'{path}: cannot open ({exc.strerror or exc})') from None
+    if os.path.isdir(path):
+        raise InputError(f'{path}: is a directory, not an x-IMU3 .ximu3 file')
+    data = read_input_file(path)
     if not data:
         raise InputError(f'{path}: empty file')
     rec, stats = decode_recording(data, path)
@@ -207,8 +203,10 @@ def decode_recording(data: bytes, path: str = '', fmt: str = 'ximu3_file'):
     first = np.where(lengths > 0, arr[np.minimum(starts, max(len(arr) - 1, 0))], 0)
     bulk_of = {}
     taken = np.zeros(len(lf), dtype=bool)
+    # the timestamp's top byte (offset 8): from 0x80 on the decoder rejects it (2^63 us on)
+    top = np.where(lengths >= 9, arr[np.minimum(starts + 8, max(len(arr) - 1, 0))], 0xFF)
     for ident, (kind, count) in _BULK.items():
-        mask = clean & (first == ident) & (lengths == 9 + 4 * count)
+        mask = clean & (first == ident) & (lengths == 9 + 4 * count) & (top < 0x80)
         taken |= mask
         where = np.flatnonzero(mask)
         rows = arr[starts[where][:, None] + np.arange(1, 9 + 4 * count)]
@@ -311,11 +309,7 @@ def device_folder(path: str) -> Optional[str]:
 
 def _read_lines(path: str) -> Tuple[List[str], int]:
     """The lines of a text file and the number of a cut last line that was dropped (0: none)."""
-    try:
-        with open(path, 'rb') as f:
-            raw = f.read()
-    except OSError as exc:
-        raise InputError(f'{path}: cannot read ({exc.strerror or exc})') from None
+    raw = read_input_file(path)
     text = raw.decode('utf-8', errors='replace')
     if text.startswith('\ufeff'):
         text = text[1:]
@@ -389,7 +383,13 @@ def _numeric_table(path: str, columns: int, skipped: Dict[str, int]) -> Tuple[np
     ok = stamps == np.floor(stamps)
     if not ok.all():
         skipped[f'{name}: non-integer timestamps'] = int((~ok).sum())
-        values = values[ok]
+        values, stamps = values[ok], stamps[ok]
+    inside = (stamps >= 0) & (stamps < float(MAX_TIMESTAMP_US))   # int64 microseconds
+    if not inside.all():
+        skipped[f'{name}: timestamps out of range'] = int((~inside).sum())
+        LOG.warning(f'{path}: {int((~inside).sum())} row(s) with a timestamp outside 0 to '
+                    '2^63 us skipped')
+        values = values[inside]
     return values[:, 0].astype(np.int64), values[:, 1:], header
 
 
@@ -423,7 +423,9 @@ def _text_rows(path: str) -> List[Tuple[int, str]]:
         stamp, sep, text = line.partition(',')
         try:
             us = int(float(stamp))
-        except ValueError:
+        except (ValueError, OverflowError):           # 'inf' too
+            continue
+        if not 0 <= us <= MAX_TIMESTAMP_US:
             continue
         text = text.strip()
         if len(text) >= 2 and text[0] == text[-1] == '"':
@@ -484,9 +486,9 @@ def read_ximu3_csv_folder(path: str) -> Ximu3Recording:
     command_path = _find_file(folder, 'Command.json')
     if command_path:
         try:
-            with open(command_path, 'r', encoding='utf-8', errors='replace') as f:
-                commands = json.load(f)
-        except (OSError, ValueError) as exc:
+            commands = json.loads(read_input_file(command_path, MAX_COMMAND_FILE_BYTES,
+                                                  'Command.json').decode('utf-8', 'replace'))
+        except (InputError, ValueError, RecursionError) as exc:   # [[[[...: too deep
             skipped['Command.json: unreadable'] = 1
             LOG.warning(f'{command_path}: ignored ({exc})')
             commands = []

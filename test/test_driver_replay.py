@@ -328,3 +328,24 @@ def test_replay_waits_for_a_subscription_on_wait_for_topic(rclpy_context):
     late.destroy_node()
     driver.destroy_node()
     listener.destroy_node()
+
+
+def test_the_driver_replays_a_joined_bin_at_its_own_rate_and_logs_the_jump(tmp_path):
+    """Issue 22 item 2: `cat a.BIN a.BIN` replayed at 512 Hz, silently. Now at 256 Hz, and the
+    loader's note reaches the node's log."""
+    import subprocess
+    script = _driver_script()
+    if script is None:
+        pytest.skip('the driver console script is not installed (pip install -e .)')
+    with open(BIN, 'rb') as f:
+        one = f.read()
+    path = tmp_path / 'twice.BIN'
+    path.write_bytes(one + one)
+    proc = subprocess.run([script, '--ros-args', '-p', 'source:=file', '-p', f'log_file:={path}',
+                           '-p', 'rate_factor:=0', '-p', 'stop_offset:=0.5',
+                           '-p', 'shutdown_when_done:=true'],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    assert 'goes back 39 s' in proc.stderr
+    assert '19926 samples at 256 Hz' in proc.stderr
+    assert 'replay finished: 128 inertial samples published' in proc.stderr

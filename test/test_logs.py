@@ -274,3 +274,73 @@ def test_rate_uses_register_67_for_the_date_time_rate(tmp_path):
     path.write_bytes(bin_with(records))
     log = load_log(path)
     assert log.sample_rate == 128 and 'register 67' in log.meta['sample_rate_source']
+
+
+# ---------------------------------------------------------------------------- issue 22 item 2
+def _date_time_log(seconds, per_interval, dt_per_second=1, registers=(), start=None):
+    """A .BIN: `registers` first, then date/time packets at dt_per_second Hz (RTC at one-second
+    resolution) with per_interval inertial packets between them."""
+    start = start or dt.datetime(2020, 5, 1, 12, 0, 0)
+    records = [RegisterPacket(i, a, v) for i, (a, v) in enumerate(registers)]
+    number = len(records)
+    for k in range(seconds * dt_per_second):
+        records.append(DateTimePacket.from_datetime(
+            start + dt.timedelta(seconds=k // dt_per_second), number))
+        number += 1
+        for _ in range(per_interval):
+            records.append(InertialMagPacket.from_raw(number, (1,) * 9))
+            number += 1
+    return bin_with(records)
+
+
+def test_a_bin_joined_to_itself_keeps_its_rate_and_the_jump_back_is_reported(tmp_path, caplog):
+    """`cat a.BIN a.BIN` was read as 512 Hz (twice the date/time intervals over the same RTC
+    span): the rate comes from the steps the RTC ticks on, and the step back is noted."""
+    with open(BIN, 'rb') as f:
+        one = f.read()
+    path = tmp_path / 'twice.BIN'
+    path.write_bytes(one + one)
+    with caplog.at_level('WARNING', logger='imu_position.io'):
+        log = load_log(path)
+    assert log.sample_rate == 256.0 and len(log) == 2 * 9963
+    assert len(log.meta['clock_notes']) == 1 and 'goes back 39 s' in log.meta['clock_notes'][0]
+    assert any('goes back' in r.getMessage() for r in caplog.records)
+    assert 'clock_notes' not in load_log(BIN).meta                  # the log alone: nothing
+    # five copies: four jumps back, one line, the same rate
+    path.write_bytes(one * 5)
+    log = load_log(path)
+    assert log.sample_rate == 256.0
+    assert '(4 such jumps)' in log.meta['clock_notes'][0]
+
+
+def test_a_clock_set_forward_and_registers_that_disagree_are_reported(tmp_path):
+    # 10 s at 128 Hz, then the RTC set an hour ahead, 10 s more: 128 Hz, one jump ahead
+    first = _date_time_log(10, 128)
+    later = _date_time_log(10, 128, start=dt.datetime(2020, 5, 1, 13, 0, 10))
+    path = tmp_path / 'ahead.BIN'
+    path.write_bytes(first + later)
+    log = load_log(path)
+    assert log.sample_rate == 128.0
+    assert 'jumps ahead 3601 s' in log.meta['clock_notes'][0]
+    # register 69 says 256 Hz, register 67 says 4 Hz; the packets: 1 Hz date/time, 128 per
+    path.write_bytes(_date_time_log(10, 128, registers=((69, 9), (67, 3))))
+    log = load_log(path)
+    assert log.sample_rate == 128.0 and 'from RTC' in log.meta['sample_rate_source']
+    notes = ' '.join(log.meta['clock_notes'])
+    assert 'register 67 states a date/time rate of 4 Hz' in notes
+    assert 'register 69 states an inertial rate of 256 Hz' in notes
+    # registers that agree: no note
+    path.write_bytes(_date_time_log(10, 128, registers=((69, 8), (67, 1))))
+    assert 'clock_notes' not in load_log(path).meta
+
+
+def test_process_on_a_joined_bin_warns_in_one_line_and_runs_at_the_log_rate(tmp_path, capsys):
+    from imu_position.cli import main
+    with open(BIN, 'rb') as f:
+        one = f.read()
+    path = tmp_path / 'twice.BIN'
+    path.write_bytes(one + one)
+    assert main(['process', str(path), '-o', str(tmp_path / 'out.csv'), '--no-progress']) == 0
+    err = capsys.readouterr().err
+    assert 'warning: ' in err and 'goes back 39 s' in err
+    assert 'at 256 Hz' in err and '77.8 s' in err

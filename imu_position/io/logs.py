@@ -149,48 +149,85 @@ def _finish_mag(mag: np.ndarray, repeated: np.ndarray, saturated: np.ndarray, me
 
 
 # ------------------------------------------------------------------ .BIN
+RTC_STEADY_STEP_S = 2.0     # a date/time step of 0-2 s is the RTC ticking (1 s resolution)
+
+
 def infer_sample_rate(inertial_numbers: np.ndarray, date_times: Sequence[DateTimePacket],
-                      registers: dict) -> Tuple[Optional[float], str]:
-    """Inertial sample rate of a decoded stream and where it came from (None if unknown).
+                      registers: dict) -> Tuple[Optional[float], str, List[str]]:
+    """Inertial sample rate of a decoded stream, where it came from (None if unknown), and
+    notes on what disagrees with the packets' own clock.
 
     Date/time packets come from the same on-board scheduler as the inertial packets, so the
     number of inertial packets per date/time interval times the date/time rate is the
-    inertial rate (spec A11). The date/time rate is register 67 when present, else the
-    number of intervals per elapsed RTC second, rounded to a power of two (x-IMU rates are
-    1..512 Hz), else 1 Hz. The start-up date/time packet (directly followed by the first
-    periodic one) gives an empty interval and is skipped.
+    inertial rate (spec A11). The date/time rate is the number of intervals per RTC second,
+    rounded to a power of two (x-IMU rates are 1..512 Hz), counted over the steps where the
+    RTC ticks on (0 to 2 s): a step back (two logs joined, `cat a.BIN a.BIN`: it was read as
+    twice the rate) or far ahead (the clock set) is a time jump, left out and noted. With
+    under 2 s of RTC time, register 67 says the date/time rate, else 1 Hz is assumed. A
+    register that disagrees with the clock is noted (register 67; register 69, the inertial
+    rate). The start-up date/time packet (directly followed by the first periodic one) gives
+    an empty interval and is skipped.
     """
     counts: List[int] = []
     times = []
+    numbers = []
+    notes: List[str] = []
     if len(date_times) >= 2:
         dt_numbers = np.array([d.number for d in date_times])
         between = np.diff(np.searchsorted(inertial_numbers, dt_numbers))
         times.append(date_times[0].datetime)
+        numbers.append(date_times[0].number)
         for k, c in enumerate(between.tolist()):
             if c > 0:
                 counts.append(c)
                 times.append(date_times[k + 1].datetime)
+                numbers.append(date_times[k + 1].number)
             else:
                 times[-1] = date_times[k + 1].datetime      # empty interval: start-up duplicate
+                numbers[-1] = date_times[k + 1].number
+    code67 = registers.get(REG_DATE_TIME_RATE)
+    stated_dt = rate_code_to_hz(code67) if code67 is not None else 0.0
+    code69 = registers.get(REG_INERTIAL_RATE)
+    stated = rate_code_to_hz(code69) if code69 is not None else 0.0
     if counts:
+        steady, elapsed, back, ahead = 0, 0.0, [], []
+        for k in range(len(times) - 1):
+            a, b = times[k], times[k + 1]
+            if a is None or b is None:
+                continue
+            step = (b - a).total_seconds()
+            if 0 <= step <= RTC_STEADY_STEP_S:
+                steady += 1
+                elapsed += step
+            else:
+                (back if step < 0 else ahead).append((step, numbers[k + 1]))
+        for jumps, how in ((back, 'goes back'), (ahead, 'jumps ahead')):
+            if jumps:
+                step, number = jumps[0]
+                notes.append(f'the date/time packets\' clock {how} {abs(step):g} s at packet '
+                             f'{number}' + (f' ({len(jumps)} such jumps)' if len(jumps) > 1 else '')
+                             + ' (logs joined, or the clock set): the rate is measured '
+                             'without ' + ('them' if len(jumps) > 1 else 'it'))
         dt_rate, how = None, ''
-        code = registers.get(REG_DATE_TIME_RATE)
-        if code is not None and rate_code_to_hz(code) > 0:
-            dt_rate, how = rate_code_to_hz(code), 'register 67'
-        elif len(times) >= 2 and None not in (times[0], times[-1]):
-            elapsed = (times[-1] - times[0]).total_seconds()
-            if elapsed >= 2:
-                dt_rate = float(2 ** min(9, max(0, round(math.log2(len(counts) / elapsed)))))
-                how = 'RTC'
+        if elapsed >= 2:
+            dt_rate = float(2 ** min(9, max(0, round(math.log2(max(steady, 1) / elapsed)))))
+            how = 'RTC'
+            if stated_dt and stated_dt != dt_rate:
+                notes.append(f'register 67 states a date/time rate of {stated_dt:g} Hz, the '
+                             f'RTC ticks at {dt_rate:g} Hz: the RTC is used')
+        elif stated_dt:
+            dt_rate, how = stated_dt, 'register 67'
         if dt_rate is None:
             dt_rate, how = 1.0, 'assumed 1 Hz'
-        return (float(np.median(counts)) * dt_rate,
-                f'date/time packets ({len(counts)} intervals, date/time rate {dt_rate:g} Hz '
-                f'from {how})')
-    code = registers.get(REG_INERTIAL_RATE)
-    if code is not None and rate_code_to_hz(code) > 0:
-        return rate_code_to_hz(code), 'register 69'
-    return None, ''
+        rate = float(np.median(counts)) * dt_rate
+        if stated and abs(stated - rate) > 0.01 * rate:
+            notes.append(f'register 69 states an inertial rate of {stated:g} Hz, the '
+                         f'date/time packets count {rate:g} Hz: the packets are used')
+        return (rate, f'date/time packets ({len(counts)} intervals, date/time rate '
+                      f'{dt_rate:g} Hz from {how})', notes)
+    if stated:
+        return stated, 'register 69', notes
+    return None, '', notes
 
 
 def _read_bin(path: str) -> bytes:
@@ -230,9 +267,14 @@ def load_bin(path: str, sample_rate: Optional[float] = None,
         kinds = ', '.join(f'{k} {v}' for k, v in sorted(bulk.stats.accepted.items()))
         raise InputError(f'{path}: x-IMU log without inertial/magnetic packets ({kinds})')
     date_times = [r for r in bulk.other if isinstance(r, DateTimePacket)]
-    rate, rate_source = infer_sample_rate(bulk.inertial_number, date_times, bulk.registers)
+    rate, rate_source, notes = infer_sample_rate(bulk.inertial_number, date_times,
+                                                 bulk.registers)
     meta = {'format': 'ximu_bin', 'decoder': bulk.stats.as_dict(),
             'registers': dict(bulk.registers)}
+    if notes:
+        meta['clock_notes'] = [f'{path}: {note}' for note in notes]
+        for note in meta['clock_notes']:
+            LOG.warning(note)
     if rate is None:
         rate, rate_source = ((sample_rate, 'sample_rate argument') if sample_rate
                              else (DEFAULT_SAMPLE_RATE, 'default 256 Hz'))

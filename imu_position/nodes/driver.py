@@ -137,10 +137,20 @@ class DriverNode(Node):
 
     # ------------------------------------------------------------------ parameters
     def _load_log(self):
+        import logging
+        from imu_position.estimator.stream import CoreLogBridge
         from imu_position.io.logs import load_log
         v = self._values
-        log = load_log(v['log_file'], sample_rate=v['sample_rate'],
-                       mag_scale=v['ximu3_mag_scale'], axes_convention=v['ximu3_axes_convention'])
+        # what the loader notes (a clock that jumps back, a cut file) goes to this node's log
+        bridge = CoreLogBridge(self.get_logger())
+        loader_log = logging.getLogger('imu_position.io')
+        loader_log.addHandler(bridge)
+        try:
+            log = load_log(v['log_file'], sample_rate=v['sample_rate'],
+                           mag_scale=v['ximu3_mag_scale'],
+                           axes_convention=v['ximu3_axes_convention'])
+        finally:
+            loader_log.removeHandler(bridge)
         if len(select_rows(log, v['start_offset'], v['stop_offset'])) == 0:
             raise InputError(f"{v['log_file']}: no samples between start_offset "
                              f"{v['start_offset']:g} s and stop_offset {v['stop_offset']:g} s "

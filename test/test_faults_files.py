@@ -189,3 +189,48 @@ def test_node_given_a_bad_file_prints_one_line(bad_files, script, parameter, nam
     lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
     assert proc.returncode == 2, proc.stderr
     assert len(lines) == 1 and lines[0].startswith(f'{script}: error: ') and name in lines[0]
+
+
+# ---------------------------------------------------------------------------- issue 22 item 14
+_PEAK = ('import resource, subprocess, sys\n'
+         'proc = subprocess.run(sys.argv[1:], capture_output=True, text=True)\n'
+         'sys.stderr.write(proc.stderr)\n'
+         'print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss, proc.returncode)\n')
+
+
+def _peak_rss_mib(argv):
+    """(peak RSS of the command in MiB, exit status, stderr lines): measured by the kernel
+    (getrusage of the child), not timed."""
+    import subprocess
+    import sys
+    proc = subprocess.run([sys.executable, '-c', _PEAK] + argv, capture_output=True, text=True,
+                          timeout=300)
+    kib, rc = proc.stdout.split()
+    return int(kib) / 1024, int(rc), [ln for ln in proc.stderr.splitlines() if ln.strip()]
+
+
+@pytest.mark.parametrize('content', ['0xFF', 'random'])
+def test_garbage_as_large_as_a_long_log_is_refused_in_memory_of_its_size(tmp_path, content):
+    """40 MB of 0xFF (every byte a frame) or of random bytes named .BIN: refused in one line
+    with at most the file's size on top of a run on a small good log (was 18x the file: the
+    chunk boundaries were searched over the whole rest of the file, 8 bytes per
+    terminator). decode likewise (its check pass was the streaming decoder: 45 s per 100 MB)."""
+    import sys
+    size = 40 << 20
+    path = tmp_path / 'big.BIN'
+    path.write_bytes(b'\xff' * size if content == '0xFF'
+                     else np.random.default_rng(22).integers(0, 256, size, np.uint8).tobytes())
+    exe = os.path.join(os.path.dirname(sys.executable), 'imu-position')
+    base, rc, _ = _peak_rss_mib([exe, 'process', BIN, '-o', str(tmp_path / 'good.csv'),
+                                 '--no-progress'])
+    assert rc == 0
+    peak, rc, err = _peak_rss_mib([exe, 'process', str(path), '-o', str(tmp_path / 'o.csv'),
+                                   '--no-progress'])
+    assert rc == 2 and len(err) == 1 and 'not an x-IMU log' in err[0], err
+    assert peak - base < 2 * size / 2**20, (peak, base)
+    decode_base, rc, _ = _peak_rss_mib([exe, 'decode', BIN, '--out-dir', str(tmp_path / 'g')])
+    assert rc == 0
+    peak, rc, err = _peak_rss_mib([exe, 'decode', str(path), '--out-dir', str(tmp_path / 'd')])
+    assert rc == 2 and len(err) == 1 and 'not an x-IMU log' in err[0], err
+    assert peak < 2 * decode_base, (peak, decode_base)      # streamed: not the file's size
+    assert not os.path.exists(tmp_path / 'o.csv') and not os.path.exists(tmp_path / 'd')

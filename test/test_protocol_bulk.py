@@ -8,7 +8,7 @@ from hypothesis import strategies as st
 from imu_position.protocol import (
     CommandPacket, DateTimePacket, ErrorPacket, InertialMagPacket, QuaternionPacket,
     RawScaling, RegisterPacket, decode_bytes, encode_packets)
-from imu_position.protocol.bulk import decode_bulk, decode_bulk_chunked
+from imu_position.protocol.bulk import decode_bulk, decode_bulk_chunked, stream_stats
 
 BIN_PATH = os.path.join(os.path.dirname(__file__), 'data', 'ximu', 'straightLine.BIN')
 with open(BIN_PATH, 'rb') as _f:
@@ -35,6 +35,10 @@ def assert_same(data, scaling=None):
     assert chunked.registers == dec.registers
     for whole, part in zip((gyro, accel, mag, saturated), chunked.inertial_si()):
         np.testing.assert_array_equal(part, whole)
+    # the statistics of decode's check pass, read in chunks of any size: the same
+    for size in (1, 7, 64, 257):
+        chunks = (data[i:i + size] for i in range(0, len(data), size))
+        assert stream_stats(chunks) == dec.stats, size
     return bulk
 
 
@@ -95,3 +99,10 @@ def test_spec_corruption_vectors_identical():
                a[:10]]
     for stream in streams:
         assert_same(stream)
+
+
+def test_runs_without_terminators_and_of_terminators_only_are_identical():
+    """Issue 22 item 14: a file of 0xFF only (every byte a frame) or of 0x00 only (one frame
+    without an end), and garbage around a real stretch: chunked and streamed alike."""
+    for data in (b'\xff' * 5000, b'\x00' * 5000, b'\x00' * 3000 + REAL[:4000] + b'\xff' * 999):
+        assert_same(data)

@@ -33,6 +33,7 @@ def add_arguments(parser):
 
 def run(args) -> int:
     from imu_position.io.logs import check_is_log
+    from imu_position.protocol.bulk import stream_stats
     from imu_position.protocol.decoder import XimuDecoder
     from imu_position.protocol.xio_csv import SUFFIX_ORDER, csv_path, write_csv_files
 
@@ -67,12 +68,10 @@ def run(args) -> int:
     for target in existing:
         check_output_file(target, [path], '--out-dir')
     # A statistics-only pass first, so a file that is not an x-IMU log (by the same rule
-    # as load_log) leaves no CSV files behind.
-    check = XimuDecoder()
-    for data in _chunks(path):
-        check.feed(data)
-    check.finish()
-    check_is_log(path, check.stats, check.stats.bytes_in)
+    # as load_log) leaves no CSV files behind; at numpy speed, in chunks (100 MB of 0xFF:
+    # 45 s in the streaming decoder)
+    stats = stream_stats(_chunks(path, 1 << 18))
+    check_is_log(path, stats, stats.bytes_in)
     if args.sample_rate is not None:
         print(f'imu-position decode: note: --sample-rate {args.sample_rate:g} does not change '
               'the x-io CSV files '
@@ -110,11 +109,11 @@ def run(args) -> int:
     return 0
 
 
-def _chunks(path):
+def _chunks(path, size=CHUNK):
     from imu_position.io.sources import BinFileSource, SourceClosed
-    with BinFileSource(path, chunk=CHUNK) as source:
+    with BinFileSource(path, chunk=size) as source:
         while True:
             try:
-                yield source.read(CHUNK)
+                yield source.read(size)
             except SourceClosed:
                 return

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
-from typing import Dict, List, Optional
+from typing import Dict, Iterable, List, Optional
 
 import numpy as np
 
@@ -235,10 +235,10 @@ def decode_bulk_chunked(data: bytes, scaling: Optional[RawScaling] = None,
     arr = np.frombuffer(data, dtype=np.uint8)
     cuts = [0]
     while len(arr) - cuts[-1] > chunk_bytes:
-        ahead = np.flatnonzero(arr[cuts[-1] + chunk_bytes:] >= 0x80)
-        if not len(ahead):
+        end = _next_terminator(arr, cuts[-1] + chunk_bytes)
+        if end < 0:
             break
-        cuts.append(cuts[-1] + chunk_bytes + int(ahead[0]) + 1)
+        cuts.append(end + 1)
     cuts.append(len(arr))
     if len(cuts) == 2:
         return decode_bulk(data, scaling)
@@ -262,6 +262,60 @@ def decode_bulk_chunked(data: bytes, scaling: Optional[RawScaling] = None,
         del part
     return BulkDecode(stats, *(np.concatenate([p[k] for p in parts]) for k in range(5)),
                       others, registers, first.initial_scaling)
+
+
+def stream_stats(chunks: Iterable[bytes]) -> DecoderStats:
+    """The DecoderStats that XimuDecoder would count over the chunks, fed one after another
+    and finished, with decode_bulk on each chunk's whole frames: a check of a file read in
+    chunks at numpy speed (a file of terminators only is 100 M frames per 100 MB, minutes in
+    the streaming decoder) and in memory of a chunk. Of the frame left open at the end of a
+    chunk only its first bytes are kept: beyond MAX_FRAME_LENGTH it is rejected whole."""
+    stats = DecoderStats()
+    head, pending = b'', 0              # the open frame: its first bytes, its true length
+
+    def add(part: DecoderStats) -> None:
+        stats.accepted.update(part.accepted)
+        stats.rejected.update(part.rejected)
+        stats.bytes_accepted += part.bytes_accepted
+        stats.bytes_rejected += part.bytes_rejected
+
+    for data in chunks:
+        stats.bytes_in += len(data)
+        arr = np.frombuffer(data, dtype=np.uint8)
+        first = _next_terminator(arr, 0)
+        if first < 0:
+            pending += len(data)
+            head = (head + data[:MAX_FRAME_LENGTH + 1])[:MAX_FRAME_LENGTH + 1]
+            continue
+        length = pending + first + 1        # the open frame ends here
+        if length > MAX_FRAME_LENGTH:
+            stats.rejected[TOO_LONG] += 1
+            stats.bytes_rejected += length
+        else:
+            add(decode_bulk(head + data[:first + 1]).stats)
+        last = len(arr) - 1 - int(np.argmax(arr[::-1] >= 0x80))
+        if last > first:
+            add(decode_bulk(data[first + 1:last + 1]).stats)
+        pending = len(data) - last - 1
+        head = data[last + 1:last + 2 + MAX_FRAME_LENGTH]
+    if pending:
+        stats.rejected[UNTERMINATED] += 1
+        stats.bytes_rejected += pending
+    return stats
+
+
+def _next_terminator(arr: np.ndarray, start: int) -> int:
+    """Index of the first byte >= 0x80 from `start` on, or -1. Searched in growing windows:
+    a search of the whole rest of the file for every chunk cost O(n^2) time and 8 bytes of
+    index per terminator (1.8 GB and 11 s on 100 MB of 0xFF)."""
+    window = 4096
+    while start < len(arr):
+        hits = np.flatnonzero(arr[start:start + window] >= 0x80)
+        if len(hits):
+            return start + int(hits[0])
+        start += window
+        window = min(window * 2, 1 << 24)
+    return -1
 
 
 def _merge(parts, n):

@@ -234,3 +234,33 @@ def test_garbage_as_large_as_a_long_log_is_refused_in_memory_of_its_size(tmp_pat
     assert rc == 2 and len(err) == 1 and 'not an x-IMU log' in err[0], err
     assert peak < 2 * decode_base, (peak, decode_base)      # streamed: not the file's size
     assert not os.path.exists(tmp_path / 'o.csv') and not os.path.exists(tmp_path / 'd')
+
+
+_OUT_OF_MEMORY = '''
+import contextlib, io, resource, sys
+from imu_position.cli import main
+with contextlib.redirect_stderr(io.StringIO()):        # warm: the engine loaded, then a limit
+    assert main(['process', sys.argv[1], '-o', sys.argv[3] + '.warm.csv', '--no-progress']) == 0
+size = [int(l.split()[1]) for l in open('/proc/self/status') if l.startswith('VmSize')][0]
+limit = size * 1024 + (100 << 20)
+resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
+sys.exit(main(['process', sys.argv[2], '-o', sys.argv[3], '--no-progress']))
+'''
+
+
+def test_a_log_too_large_for_the_memory_left_is_one_line_not_a_traceback(tmp_path):
+    """A good 40 MB log with 100 MB of address space left (RLIMIT_AS): numpy's MemoryError
+    was a traceback; now one line, exit 2, no output file."""
+    import subprocess
+    import sys
+    with open(BIN, 'rb') as f:
+        one = f.read()
+    big = tmp_path / 'long.BIN'
+    big.write_bytes(one * 140)
+    out = tmp_path / 'out.csv'
+    proc = subprocess.run([sys.executable, '-c', _OUT_OF_MEMORY, BIN, str(big), str(out)],
+                          capture_output=True, text=True, timeout=300)
+    lines = [ln for ln in proc.stderr.splitlines() if ': error: ' in ln]
+    assert proc.returncode == 2, proc.stderr
+    assert 'Traceback' not in proc.stderr and len(lines) == 1 and 'out of memory' in lines[0]
+    assert not out.exists()

@@ -75,6 +75,10 @@ def main(argv=None) -> int:
         where = f': {exc.filename}' if getattr(exc, 'filename', None) else ''
         print(f'imu-position {args.command}: error: {exc.strerror or exc}{where}', file=sys.stderr)
         return 2
+    except MemoryError:        # a log too large for this machine: say so, no traceback
+        print(f'imu-position {args.command}: error: out of memory: the input is too large for '
+              'the memory this process may use', file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         return 130
     finally:

@@ -264,3 +264,86 @@ def test_a_log_too_large_for_the_memory_left_is_one_line_not_a_traceback(tmp_pat
     assert proc.returncode == 2, proc.stderr
     assert 'Traceback' not in proc.stderr and len(lines) == 1 and 'out of memory' in lines[0]
     assert not out.exists()
+
+
+# ---------------------------------------------------------------------------- issue 22 items 7, 8
+def _special_input(kind, tmp_path):
+    """A path that is not a readable regular file, and the words its error must say."""
+    if kind == 'fifo':
+        path = tmp_path / 'fifo.BIN'
+        os.mkfifo(path)
+        return str(path), 'is a pipe or FIFO, not a regular file'
+    if kind == 'urandom':
+        return '/dev/urandom', 'is a character device, not a regular file'
+    if kind == 'null':
+        return '/dev/null', 'is a character device, not a regular file'
+    if kind == 'link_loop':
+        os.symlink('b.BIN', tmp_path / 'a.BIN')
+        os.symlink('a.BIN', tmp_path / 'b.BIN')
+        return str(tmp_path / 'a.BIN'), 'is a symbolic link loop'
+    os.symlink('gone.BIN', tmp_path / 'broken.BIN')
+    return str(tmp_path / 'broken.BIN'), 'is a broken symbolic link'
+
+
+def _console(argv, cwd, shell=False):
+    """The real console script; a hang (a FIFO opened blocking) fails as a timeout."""
+    import subprocess
+    import sys
+    exe = os.path.join(os.path.dirname(sys.executable), argv[0])
+    cmd = ['bash', '-c', exe + ' ' + argv[1]] if shell else [exe] + argv[1:]
+    proc = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, timeout=60)
+    return proc.returncode, [ln for ln in proc.stderr.splitlines() if ln.strip()], proc
+
+
+@pytest.mark.parametrize('command', COMMANDS)
+def test_process_substitution_is_refused_as_a_pipe_not_as_empty(tmp_path, command):
+    """`imu-position process <(cat log.BIN)`: was "empty file"."""
+    out = {'decode': f'--out-dir {tmp_path}/dec', 'process': f'-o {tmp_path}/o.csv',
+           'calibrate': f'-o {tmp_path}/c.yaml', 'to-bag': f'-o {tmp_path}/b.mcap'}[command]
+    rc, err, proc = _console(['imu-position', f'{command} <(cat {BIN}) {out}'], tmp_path,
+                             shell=True)
+    assert rc == 2 and len(err) == 1, proc.stderr
+    assert err[0].startswith(f'imu-position {command}: error: /dev/fd/')
+    assert 'is a pipe or FIFO, not a regular file' in err[0]
+    assert os.listdir(tmp_path) == []
+
+
+@pytest.mark.parametrize('command', COMMANDS)
+@pytest.mark.parametrize('kind', ['fifo', 'urandom', 'null', 'link_loop', 'broken_link'])
+def test_a_log_that_is_not_a_regular_file_is_said_so_in_one_line(tmp_path, command, kind):
+    """A FIFO hung or was "empty file", /dev/urandom "empty file", a link loop "no such
+    file": each now one line that says what it is, at once, nothing written."""
+    path, needle = _special_input(kind, tmp_path)
+    out = str(tmp_path / 'out')
+    argv = {'decode': ['decode', path, '--out-dir', out],
+            'process': ['process', path, '-o', out + '.csv', '--no-progress'],
+            'calibrate': ['calibrate', path, '-o', out + '.yaml'],
+            'to-bag': ['to-bag', path, '-o', out + '.mcap']}[command]
+    rc, err, proc = _console(['imu-position'] + argv, tmp_path)
+    assert rc == 2 and len(err) == 1, proc.stderr
+    assert err[0].startswith(f'imu-position {command}: error: ') and needle in err[0], err[0]
+    assert not any(p.startswith('out') for p in os.listdir(tmp_path))
+
+
+@pytest.mark.parametrize('option', ['--params', '--calibration', '--truth'])
+def test_a_fifo_given_for_a_settings_file_is_refused_not_waited_on(tmp_path, option):
+    """A FIFO as --params or --calibration hung the command at start (item 7); --truth too."""
+    fifo = tmp_path / 'settings.yaml'
+    os.mkfifo(fifo)
+    argv = (['to-bag', BIN, '-o', str(tmp_path / 'b.mcap'), option, str(fifo)]
+            if option == '--truth' else
+            ['process', BIN, '-o', str(tmp_path / 'o.csv'), '--no-progress', option, str(fifo)])
+    rc, err, proc = _console(['imu-position'] + argv, tmp_path)
+    assert rc == 2 and len(err) == 1 and 'is a pipe or FIFO' in err[0], proc.stderr
+    assert 'settings.yaml' in err[0]
+    assert sorted(os.listdir(tmp_path)) == ['settings.yaml']
+
+
+def test_a_fifo_calibration_file_stops_the_calibrator_in_one_line(tmp_path):
+    """calibration_file a FIFO: the calibrator hung at start (item 7)."""
+    fifo = tmp_path / 'calibration.yaml'
+    os.mkfifo(fifo)
+    rc, err, proc = _console(['calibrator', '--ros-args', '-p', f'calibration_file:={fifo}'],
+                             tmp_path)
+    assert rc == 2 and len(err) == 1, proc.stderr
+    assert err[0].startswith('calibrator: error: ') and 'is a pipe or FIFO' in err[0]

@@ -129,6 +129,8 @@ def truth_messages(t, position, orientation, start_ns: int = DEFAULT_START_NS,
 def read_truth_csv(path) -> dict:
     """Read a truth/output CSV (header t,x,y,z,qw,qx,qy,qz,vx,vy,vz,stationary) into arrays."""
     from imu_position.errors import InputError
+    from imu_position.io.files import check_input_file
+    check_input_file(path)
     try:
         data = np.genfromtxt(path, delimiter=',', names=True, dtype=float)
     except OSError as exc:

@@ -40,9 +40,11 @@ def is_bag_path(path) -> bool:
 
 
 def _check_path(path) -> Path:
+    from imu_position.io.files import check_input_file
     p = Path(path)
-    if not p.exists():
+    if not p.exists() and not p.is_symlink():
         raise InputError(f'{p}: no such bag')
+    check_input_file(str(p), allow_directory=True)    # a FIFO .mcap would block the open
     if p.is_dir():
         if not (p / 'metadata.yaml').is_file():
             raise InputError(f'{p}: not a rosbag2 bag (no metadata.yaml)')

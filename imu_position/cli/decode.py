@@ -32,6 +32,7 @@ def add_arguments(parser):
 
 
 def run(args) -> int:
+    from imu_position.io.files import check_input_file
     from imu_position.io.logs import check_is_log
     from imu_position.protocol.bulk import stream_stats
     from imu_position.protocol.decoder import XimuDecoder
@@ -47,11 +48,10 @@ def run(args) -> int:
             raise InputError(f'{path}: is an x-IMU3 CSV export already (decode turns .BIN and '
                              '.ximu3 files into CSV; process, calibrate and to-bag read it)')
         raise InputError(f'{path}: is a directory; decode takes an x-IMU .BIN file')
-    if not os.path.exists(path):
-        raise InputError(f'{path}: no such file')
+    st = check_input_file(path)          # a pipe, a device, a link loop: said so
     if path.lower().endswith(('.csv', '.mcap', '.db3', '.yaml')):
         raise InputError(f'{path}: decode takes an x-IMU .BIN file, not a CSV export or bag')
-    if os.path.getsize(path) == 0:
+    if st.st_size == 0:
         raise InputError(f'{path}: empty file')
     from imu_position.cli.decode_ximu3 import is_ximu3_input, run_ximu3
     if is_ximu3_input(path):            # an x-IMU3 logger file: x-io's CSV folder

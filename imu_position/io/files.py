@@ -58,8 +58,8 @@ def check_input_file(path: str, allow_directory: bool = False) -> os.stat_result
         return st
     if stat.S_ISDIR(st.st_mode):
         raise InputError(f'{path}: is a directory, not a file')
-    raise InputError(f'{path}: is {kind_of(st.st_mode)}, not a regular file (it has no end '
-                     'to read to); save it to a file first')
+    raise InputError(f'{path}: is {kind_of(st.st_mode)}, not a regular file; save the data '
+                     'to a file first')
 
 
 def read_input_file(path: str, limit: Optional[int] = None, what: str = 'file') -> bytes:

@@ -56,6 +56,9 @@ class BinFileSource(ByteSource):
         self.chunk = int(chunk)
         if os.path.isdir(self.path):
             raise InputError(f'{self.path}: is a directory, not an x-IMU .BIN log')
+        from imu_position.io.files import check_input_file
+        if os.path.lexists(self.path):
+            check_input_file(self.path)       # a FIFO: said so, not opened (it would block)
         try:
             self._file = open(self.path, 'rb')
         except FileNotFoundError:

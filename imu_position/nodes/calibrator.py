@@ -513,6 +513,7 @@ def _sample_rate(stamps: np.ndarray) -> float:
 def main(args=None) -> int:
     # ParameterError or CalibrationError at start-up: one clear line, exit 2
     return run_node(NODE_NAME, CalibratorNode, args=args, start_errors=(InputError,),
+                    parameters={NODE_NAME: [s.name for s in CALIBRATOR_PARAMETERS]},
                     make_executor=lambda node: make_executor(
                         executor_for(node.get_parameter('executor').value, live_device=False)))
 

@@ -16,7 +16,10 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.qos import (HistoryPolicy, QoSProfile, ReliabilityPolicy, DurabilityPolicy,
                        qos_profile_sensor_data)
 from rclpy.qos_overriding_options import QoSOverridingOptions
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy_impl
 from rclpy.signals import SignalHandlerOptions
+
+RCLError = _rclpy_impl.RCLError
 
 # REP 145 / sensor drivers: best effort, keep last. Subscribers use this so that both
 # reliable and best-effort publishers (bags, other drivers) connect.
@@ -139,13 +142,17 @@ def make_executor(kind: str, context=None):
 
 def run_node(name: str, make_node: Callable, args=None, start_errors: tuple = (),
              make_executor: Optional[Callable] = None,
-             finished: Optional[Callable[[object], bool]] = None) -> int:
-    """The main() of a console script: init rclpy, build the node (make_node may also return
-    a list of nodes, all spun by one executor; the first one logs), spin until SIGINT/SIGTERM
-    (or until finished(node)), then destroy the nodes and shut down, in that order. Exit 0 on
-    a signal, also one that arrives while the node is still starting (e.g. the estimator
-    loading or compiling its kernel: a KeyboardInterrupt there, one line, no traceback);
-    exit 2 with one line for a start-up error of start_errors."""
+             finished: Optional[Callable[[object], bool]] = None,
+             parameters: Optional[dict] = None) -> int:
+    """The main() of a console script: check the ROS arguments, init rclpy, build the node
+    (make_node may also return a list of nodes, all spun by one executor; the first one
+    logs), spin until SIGINT/SIGTERM (or until finished(node)), then destroy the nodes and
+    shut down, in that order. Exit 0 on a signal, also one that arrives while the node is
+    still starting (e.g. the estimator loading or compiling its kernel: a KeyboardInterrupt
+    there, one line, no traceback); exit 2 with one line for a start-up error of
+    start_errors, a params file rcl would choke on, or an argument rcl refuses.
+    parameters: node name -> the parameter names it declares (imu_position.ros_arguments:
+    the params files are checked before rcl reads them, unknown names warned about)."""
     made = None
     nodes: list = []
     stop = StopRequest(name)
@@ -155,14 +162,31 @@ def run_node(name: str, make_node: Callable, args=None, start_errors: tuple = ()
     starting = {signum: signal.signal(signum, _interrupt_start)
                 for signum in (signal.SIGINT, signal.SIGTERM)}
     try:
-        # rclpy's signal handlers stay out (see StopRequest)
-        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+        from imu_position.ros_arguments import (RosArgumentError, check_ros_arguments,
+                                                package_parameter_names)
+        try:
+            warnings = (check_ros_arguments(sys.argv if args is None else args, parameters,
+                                            package_parameter_names()) if parameters else [])
+        except RosArgumentError as exc:
+            print(f'{name}: error: {" ".join(str(exc).split())}', file=sys.stderr)
+            return 2
+        try:
+            with _stderr_kept_back() as kept:
+                # rclpy's signal handlers stay out (see StopRequest)
+                rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+        except RCLError as exc:          # an argument rcl refuses: its reason, one line
+            reason = str(exc).split(', at /')[0].splitlines()[0]
+            print(f'{name}: error: {reason}', file=sys.stderr)
+            return 2
+        sys.stderr.write(kept.text)      # whatever rcl said while it started fine
         try:
             made = make_node()
         except start_errors as exc:
             print(f'{name}: error: {" ".join(str(exc).split())}', file=sys.stderr)
             return 2
         nodes = list(made) if isinstance(made, (list, tuple)) else [made]
+        for line in warnings:
+            nodes[0].get_logger().warning(line)
         stop.install()
         executor = (make_executor(made) if make_executor is not None
                     else rclpy.executors.SingleThreadedExecutor())
@@ -198,3 +222,25 @@ def run_node(name: str, make_node: Callable, args=None, start_errors: tuple = ()
 
 def _interrupt_start(signum, frame):
     raise KeyboardInterrupt
+
+
+class _stderr_kept_back:
+    """What is written to file descriptor 2 inside the block (rcl's own "[ERROR] Failed to
+    parse global arguments", before the RCLError that says why) is kept in .text instead."""
+
+    def __enter__(self):
+        import tempfile
+        sys.stderr.flush()
+        self._file = tempfile.TemporaryFile()
+        self._saved = os.dup(2)
+        os.dup2(self._file.fileno(), 2)
+        self.text = ''
+        return self
+
+    def __exit__(self, *exc):
+        os.dup2(self._saved, 2)
+        os.close(self._saved)
+        self._file.seek(0)
+        self.text = self._file.read().decode('utf-8', 'replace')
+        self._file.close()
+        return False

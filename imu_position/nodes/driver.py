@@ -518,6 +518,7 @@ class DriverNode(Node):
 def main(args=None) -> int:
     # ParameterError, unreadable log: one clear line, exit 2
     return run_node(NODE_NAME, DriverNode, args=args, start_errors=(InputError,),
+                    parameters={NODE_NAME: [s.name for s in DRIVER_PARAMETERS]},
                     make_executor=lambda node: make_executor(executor_kind(node._values)),
                     finished=lambda node: node.done.is_set()
                     and node._values['shutdown_when_done'])

@@ -545,11 +545,15 @@ def _set_pose_position(entry: PoseStamped, x: float, y: float, z: float) -> None
     p.x, p.y, p.z = x, y, z
 
 
+# what the console script's ROS arguments may set (imu_position.ros_arguments checks them)
+PARAMETER_NAMES = {NODE_NAME: [s.name for s in tuple(ESTIMATOR_PARAMETERS) + tuple(NODE_PARAMETERS)]}
+
+
 def main(args=None) -> int:
     # rclpy's own range/type checks raise ParameterException, NameValidationException: one
     # clear line, exit 2. run_node loops on spin_once(timeout), which also keeps the
     # EventsExecutor responsive to a stop (its spin() ignores signals in rclpy 7.1.6).
-    return run_node(NODE_NAME, EstimatorNode, args=args,
+    return run_node(NODE_NAME, EstimatorNode, args=args, parameters=PARAMETER_NAMES,
                     start_errors=(ParameterError, ParameterException, NameValidationException),
                     make_executor=lambda node: make_executor(node.executor_kind))
 

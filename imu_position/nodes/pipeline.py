@@ -179,7 +179,14 @@ def main(args=None) -> int:
             return True
         return False
 
-    return run_node(NODE_NAME, make_nodes, args=args,
+    from imu_position.calibration.config import CALIBRATOR_PARAMETERS
+    from imu_position.driver.config import DRIVER_PARAMETERS
+    from imu_position.nodes.estimator import PARAMETER_NAMES
+    parameters = dict(PARAMETER_NAMES, **{
+        NODE_NAME: [s.name for s in PIPELINE_PARAMETERS],
+        'calibrator': [s.name for s in CALIBRATOR_PARAMETERS],
+        'driver': [s.name for s in DRIVER_PARAMETERS]})
+    return run_node(NODE_NAME, make_nodes, args=args, parameters=parameters,
                     start_errors=(InputError, ParameterError, ParameterException,
                                   NameValidationException),
                     make_executor=lambda nodes: make_executor(nodes[0].executor_kind),

@@ -195,3 +195,102 @@ def test_profile_is_a_preset_that_params_override(tmp_path):
     assert load_params(str(own))['level_stride_height'] == profile_values('foot')[
         'level_stride_height'] > 0.0
     assert load_params(None)['motion_profile'] == ''
+
+
+# ---------------------------------------------------------------------------- issue 22 items 3, 4
+def _one_line_error(capsys, argv):
+    rc = main(argv)
+    err = [ln for ln in capsys.readouterr().err.splitlines() if ': error: ' in ln]
+    assert rc == 2 and len(err) == 1, err
+    return err[0]
+
+
+def _csv_with_accel(csv_path, tmp_path, every, value='15.9'):
+    """The real CSV with the accelerometer X of every `every`-th row at `value` g (15.9 g: in
+    the format, beyond the default accel_range of 8.8 g)."""
+    header, *rows = open(csv_path, encoding='ascii').read().splitlines(True)
+    out = [header]
+    for i, row in enumerate(rows):
+        cells = row.rstrip('\n').split(',')
+        if i % every == 0:
+            cells[4] = value
+        out.append(','.join(cells) + '\n')
+    path = tmp_path / f'every{every}_CalInertialAndMag.csv'
+    path.write_text(''.join(out))
+    return path
+
+
+@pytest.mark.parametrize('mode', [[], ['--corrected'], ['--mode', 'paper']])
+def test_a_run_where_every_sample_is_rejected_fails_and_writes_nothing(csv_path, tmp_path,
+                                                                       capsys, mode):
+    """Was exit 0, a header-only CSV and "final position (nan, nan, nan), rejected 0"."""
+    params = tmp_path / 'range.yaml'
+    params.write_text('estimator:\n  ros__parameters:\n    accel_range: 1.0\n')
+    out = tmp_path / 'out.csv'
+    if mode == ['--mode', 'paper']:          # the paper chain has no range check: it runs
+        assert main(['process', csv_path, '-o', str(out), '--no-progress', '--params',
+                     str(params)] + mode) == 0
+        return
+    line = _one_line_error(capsys, ['process', csv_path, '-o', str(out), '--no-progress',
+                                    '--params', str(params)] + mode)
+    assert 'no sample was estimated: all 9963 were rejected (9963 beyond the sensor range)' \
+        in line and 'accel_range 1 m/s^2' in line
+    assert not out.exists() and os.listdir(tmp_path) == ['range.yaml']
+    every = _csv_with_accel(csv_path, tmp_path, 1)            # each sample 15.9 g: the data
+    line = _one_line_error(capsys, ['process', str(every), '-o', str(out), '--no-progress'] + mode)
+    assert 'all 9963 were rejected (9963 beyond the sensor range)' in line
+    assert not out.exists()
+
+
+def test_the_summary_counts_every_kind_of_rejection(csv_path, tmp_path, capsys):
+    """"rejected" counted the non-finite samples only: 3321 out-of-range rows said 0."""
+    every3 = _csv_with_accel(csv_path, tmp_path, 3)
+    assert main(['process', str(every3), '-o', str(tmp_path / 'o.csv'), '--no-progress']) == 0
+    summary = capsys.readouterr().err.splitlines()[-1]
+    assert 'rejected 3321 (3321 beyond the sensor range)' in summary
+    # a bag with NaN and out-of-range samples: both kinds, and the total
+    from imu_position.bag.conversions import write_log_bag
+    log = load_log(csv_path)
+    log.gyro[::100, 1] = np.nan
+    log.accel[50::100, 2] = 150.0
+    write_log_bag(log, tmp_path / 'both.mcap')
+    assert main(['process', str(tmp_path / 'both.mcap'), '-o', str(tmp_path / 'b.csv'),
+                 '--no-progress']) == 0
+    summary = capsys.readouterr().err.splitlines()[-1]
+    assert 'rejected 200 (100 not finite, 100 beyond the sensor range)' in summary
+
+
+def _calibration_file(tmp_path, **values):
+    from imu_position.calibration import save_calibration
+    from imu_position.calibration.model import Calibration
+    return save_calibration(str(tmp_path / 'calibration.yaml'), Calibration(**values))
+
+
+def test_a_physically_absurd_calibration_is_refused(bin_path, tmp_path, capsys):
+    """accel_matrix 1000 x identity: every sample 9800 m/s^2 at rest, all rejected, exit 0.
+    Now refused when the file is read (a calibration scales by 0.8 to 1.25); an accel_bias
+    within its bound that still makes |g| at rest 4.7 m/s^2 is refused by the data."""
+    out = tmp_path / 'out.csv'
+    thousand = _calibration_file(tmp_path, accel_matrix=1000 * np.eye(3))
+    line = _one_line_error(capsys, ['process', bin_path, '-o', str(out), '--no-progress',
+                                    '--calibration', str(thousand)])
+    assert 'accel_matrix' in line and 'would read 9.81e+03' in line
+    biased = _calibration_file(tmp_path, accel_bias=[0.0, 0.0, 4.9])
+    line = _one_line_error(capsys, ['process', bin_path, '-o', str(out), '--no-progress',
+                                    '--calibration', str(biased)])
+    assert 'the calibrated accelerometer reads 4.66 m/s^2 at rest (9.54 before)' in line
+    assert not out.exists()
+    good = _calibration_file(tmp_path, accel_bias=[0.0, 0.0, 0.05])
+    assert main(['process', bin_path, '-o', str(out), '--no-progress', '--calibration',
+                 str(good)]) == 0
+
+
+def test_a_log_in_the_wrong_unit_is_warned_about(bin_path, tmp_path, capsys):
+    from imu_position.bag.conversions import write_log_bag
+    log = load_log(bin_path)
+    log.accel /= 9.80665                                       # g, not m/s^2
+    write_log_bag(log, tmp_path / 'in_g.mcap')
+    assert main(['process', str(tmp_path / 'in_g.mcap'), '-o', str(tmp_path / 'o.csv'),
+                 '--no-progress']) == 0
+    err = capsys.readouterr().err
+    assert 'warning: ' in err and 'reads 0.973 m/s^2 at rest, not 9.8' in err

@@ -304,3 +304,21 @@ def test_the_shipped_parameter_files_give_no_warning(tmp_path, name):
     for path in files:
         assert check_ros_arguments(['x', '--ros-args', '--params-file', path], mine,
                                    package_parameter_names()) == [], path
+
+
+def test_an_absurd_accel_matrix_stops_the_calibrator_in_one_line(tmp_path):
+    """Issue 22 item 3, in the node: accel_matrix 1000 x identity (every sample 9800 m/s^2 at
+    rest) at start-up, from -p or a calibration file."""
+    from imu_position.calibration import save_calibration
+    from imu_position.calibration.model import Calibration
+    import numpy as np
+    thousand = '[1000.0,0.0,0.0,0.0,1000.0,0.0,0.0,0.0,1000.0]'
+    proc = _start('calibrator', ['-p', f'accel_matrix:={thousand}'], tmp_path)
+    assert 'accel_matrix' in _one_error_line(proc, 'calibrator')
+    path = save_calibration(str(tmp_path / 'cal.yaml'), Calibration(accel_matrix=1000 * np.eye(3)))
+    import subprocess
+    proc = subprocess.Popen([_script('calibrator'), '--ros-args', '-p',
+                             f'calibration_file:={path}'], cwd=tmp_path,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    line = _one_error_line(proc, 'calibrator')
+    assert 'accel_matrix' in line and 'not 9.8' in line

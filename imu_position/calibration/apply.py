@@ -21,6 +21,40 @@ def apply_to_sample(cal: Calibration, sample: ImuSample) -> ImuSample:
                      None if sample.mag is None else cal.correct_mag(sample.mag))
 
 
+QUIET_RATE = 0.1              # rad/s: slower, the sensor is taken as at rest for the |g| check
+PLAUSIBLE_GRAVITY = (0.8 * 9.80665, 1.25 * 9.80665)   # m/s^2 (ACCEL_SCALE_LIMITS of a fit)
+
+
+def gravity_at_rest(gyro: np.ndarray, accel: np.ndarray) -> Optional[float]:
+    """The median |a| (m/s^2) where the sensor turns slower than QUIET_RATE (all samples when
+    none does); None without a finite sample. At rest it is g, whatever the orientation."""
+    g = np.linalg.norm(np.asarray(accel, dtype=float), axis=1)
+    w = np.linalg.norm(np.asarray(gyro, dtype=float), axis=1)
+    ok = np.isfinite(g) & np.isfinite(w)
+    quiet = ok & (w < QUIET_RATE)
+    pick = g[quiet] if quiet.any() else g[ok]
+    return float(np.median(pick)) if len(pick) else None
+
+
+def gravity_problem(raw: ImuLog, calibrated: Optional[ImuLog] = None) -> tuple:
+    """(error, warning) about the accelerometer at rest, each a sentence or None: an error when
+    the calibration turns a plausible |g| into an absurd one (it does not fit this sensor: a
+    1000 x identity matrix made every sample 9800 m/s^2, all of them rejected); a warning
+    when the log itself is far from 9.8 m/s^2 (a unit mistake?)."""
+    lo, hi = PLAUSIBLE_GRAVITY
+    before = gravity_at_rest(raw.gyro, raw.accel)
+    plausible = before is not None and lo <= before <= hi
+    if calibrated is not None:
+        after = gravity_at_rest(calibrated.gyro, calibrated.accel)
+        if plausible and after is not None and not lo <= after <= hi:
+            return (f'the calibrated accelerometer reads {after:.3g} m/s^2 at rest ({before:.3g} '
+                    'before): not gravity; the calibration does not fit this sensor', None)
+    if before is not None and not plausible:
+        return None, (f'the accelerometer reads {before:.3g} m/s^2 at rest, not 9.8: in '
+                      'another unit (g?), or not an accelerometer at rest')
+    return None, None
+
+
 def apply_to_log(cal: Calibration, log: ImuLog) -> ImuLog:
     """A corrected copy of `log` (NaN magnetometer rows stay NaN; orientation is untouched)."""
     meta = dict(log.meta)

@@ -32,6 +32,26 @@ def _matrix_check(value) -> Optional[str]:
     return check_matrix([value[0:3], value[3:6], value[6:9]])
 
 
+# An accelerometer is made in SI by the driver; its calibration corrects scale errors of a few
+# percent. A matrix that scales a reading by more than this either way is not a calibration of
+# this sensor (1000 x identity made every sample 9800 m/s^2 at rest: all of them rejected).
+ACCEL_SCALE_LIMITS = (0.8, 1.25)
+
+
+def _accel_matrix_check(value) -> Optional[str]:
+    import numpy as np
+    reason = _matrix_check(value)
+    if reason:
+        return reason
+    scales = np.linalg.svd(np.reshape(value, (3, 3)), compute_uv=False)
+    lo, hi = ACCEL_SCALE_LIMITS
+    if scales.min() < lo or scales.max() > hi:
+        return (f'scales readings by {scales.min():.3g} to {scales.max():.3g}: a sensor at rest '
+                f'would read {9.80665 * scales.min():.3g} to {9.80665 * scales.max():.3g} m/s^2, '
+                f'not 9.8 (a calibration scales by {lo:g} to {hi:g})')
+    return None
+
+
 CALIBRATION_PARAMETERS = (
     ParameterSpec('calibration_date', '', 'UTC date and time of the fit (ISO 8601), empty for identity'),
     ParameterSpec('mag_calibrated', False, 'whether mag_offset/mag_soft_iron come from a fit'),
@@ -54,8 +74,8 @@ CALIBRATION_PARAMETERS = (
     ParameterSpec('accel_calibrated', False, 'whether accel_matrix/accel_bias come from a six-orientation fit'),
     ParameterSpec('accel_bias', [0.0, 0.0, 0.0], 'accelerometer bias b (m/s^2), a_cal = M (a - b)',
                   check=_vector_check(5.0, 'm/s^2')),
-    ParameterSpec('accel_matrix', list(IDENTITY), 'accelerometer scale/misalignment M, 3x3 row-major',
-                  check=_matrix_check),
+    ParameterSpec('accel_matrix', list(IDENTITY), 'accelerometer scale/misalignment M, 3x3 row-major; '
+                  'scales by 0.8 to 1.25 at most', check=_accel_matrix_check),
     ParameterSpec('accel_residual_rms', 0.0, 'fit quality: RMS of |a| - g (m/s^2) over stationary windows',
                   min=0.0),
 )

@@ -7,6 +7,7 @@ history instead. Paper mode runs the paper's offline chain for comparison.
 """
 from __future__ import annotations
 
+import logging
 import os
 import sys
 import time
@@ -17,6 +18,7 @@ from imu_position.cli.options import sample_rate
 from imu_position.cli.ximu3_options import add_ximu3_arguments, ximu3_log_options
 from imu_position.errors import InputError
 from imu_position.estimation.profiles import PROFILES
+from imu_position.estimator.health import rejected_samples, rejection_summary
 
 OUTPUT_HEADER = 't,x,y,z,qw,qx,qy,qz,vx,vy,vz,stationary'
 PROGRESS_MIN_SAMPLES = 20_000     # shorter logs finish too fast to need a bar
@@ -172,6 +174,17 @@ def plot(path: str, result, title: str, outputs=None) -> None:
         plt.close(fig)
 
 
+def _nothing_estimated(log_path: str, stats: dict, params: dict) -> str:
+    kinds = rejected_samples(stats)
+    why = ', '.join(f'{n} {what}' for what, n in kinds.items()) or 'none estimated'
+    hint = ''
+    if 'beyond the sensor range' in kinds:
+        hint = (f" (gyro_range {params['gyro_range']:g} rad/s, accel_range "
+                f"{params['accel_range']:g} m/s^2: a sensor at rest reads 9.8 m/s^2)")
+    return (f'{log_path}: no sample was estimated: all {stats.get("samples", 0)} were rejected '
+            f'({why}){hint}; nothing written')
+
+
 def run(args) -> int:
     from imu_position.estimation.batch import run_batch
     from imu_position.estimation.engine import resolve_engine
@@ -201,9 +214,13 @@ def run(args) -> int:
     check_sample_rate_applies(args.sample_rate, log)
     if len(log) < 2:
         raise InputError(f'{args.log}: fewer than 2 inertial samples')
-    if calibration is not None:
-        from imu_position.calibration.apply import apply_to_log
-        log = apply_to_log(calibration, log)
+    from imu_position.calibration.apply import apply_to_log, gravity_problem
+    raw, log = log, (apply_to_log(calibration, log) if calibration is not None else log)
+    error, warning = gravity_problem(raw, log if calibration is not None else None)
+    if error:
+        raise InputError(f'--calibration {args.calibration}: {error}')
+    if warning:
+        logging.getLogger('imu_position.process').warning(f'{args.log}: {warning}')
     progress = None
     if not args.no_progress and len(log) >= PROGRESS_MIN_SAMPLES:
         progress = ProgressBar(f'{args.mode}')
@@ -221,13 +238,16 @@ def run(args) -> int:
                 plot(args.plot, result, f'{os.path.basename(args.log)}: {args.mode} mode',
                      outputs)
             final, st, corrections = result.position[-1], result.stats, result.corrections
-    rejected = st.get('rejected_nonfinite', 0)
+        accepted = st.get('accepted', st.get('samples', 0) - sum(rejected_samples(st).values()))
+        if accepted <= 0:                # a run that produced nothing: a failure, no file
+            raise InputError(_nothing_estimated(args.log, st, params))
+    rejected = rejection_summary(st)     # every kind (was: the non-finite ones only)
     engine = (f' ({resolve_engine(params.get("engine", "auto"))} engine)'
               if args.mode == 'live' else '')
     print(f'{len(log)} samples, {len(log) / log.sample_rate:.1f} s at {log.sample_rate:g} Hz; '
           f'{args.mode} mode{engine}; final position '
           f'({final[0]:+.3f}, {final[1]:+.3f}, {final[2]:+.3f}) m; corrections {corrections}; '
-          f'rejected {rejected}; '
+          f'{rejected}; '
           + (f'calibration {args.calibration}; ' if calibration is not None else '')
           + f'wrote {args.output}', file=sys.stderr)
     return 0

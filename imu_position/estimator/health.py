@@ -18,6 +18,31 @@ NO_REST_HINTS = {
 }
 
 
+# the pipeline's counters of samples it did not use, and what each means (a rejected_* counter
+# not listed here is still counted, under its own name: no kind is left out of a total)
+SAMPLE_REJECTIONS = {'rejected_nonfinite': 'not finite',
+                     'rejected_out_of_range': 'beyond the sensor range'}
+NOT_A_SAMPLE = ('rejected_mag_nonfinite',)      # a magnetometer reading; its sample was used
+
+
+def rejected_samples(stats: dict) -> dict:
+    """{what: count} of the samples the pipeline rejected, every kind (stats: its .stats)."""
+    out = {}
+    for key, value in stats.items():
+        if key.startswith('rejected_') and key not in NOT_A_SAMPLE and value:
+            out[SAMPLE_REJECTIONS.get(key, key)] = int(value)
+    return out
+
+
+def rejection_summary(stats: dict) -> str:
+    """'rejected 12 (10 not finite, 2 beyond the sensor range)', or 'rejected 0'."""
+    kinds = rejected_samples(stats)
+    total = sum(kinds.values())
+    if not kinds:
+        return 'rejected 0'
+    return f'rejected {total} (' + ', '.join(f'{n} {what}' for what, n in kinds.items()) + ')'
+
+
 def assess(pipeline) -> tuple[int, list[str]]:
     """(level, reasons) for a PositionPipeline's state now."""
     p = pipeline.params

@@ -70,7 +70,7 @@ from imu_position.estimation.profiles import profile_values
 from imu_position.estimator.cdr import (IMU_DOUBLES, ODOMETRY_DOUBLES, POSE_STAMPED_DOUBLES,
                                         StampedDoubles)
 from imu_position.estimator.config import NODE_PARAMETERS, node_cross_check
-from imu_position.estimator.health import ERROR, OK, WARN, assess
+from imu_position.estimator.health import ERROR, OK, WARN, assess, rejected_samples
 from imu_position.estimator.outputs import (PositionCovariance, SubscribedOutputs,
                                             apply_correction, rotate_into_sensor)
 from imu_position.estimator.stream import (CoreLogBridge, MagnetometerPairing, SampleClock,
@@ -525,6 +525,7 @@ class EstimatorNode(Node):
                   ('stamp_fallbacks', str(self._sample_clock.fallbacks)),
                   ('processing_us_mean', f'{busy_mean * 1e6:.0f}'),
                   ('processing_us_max', f'{busy_max * 1e6:.0f}'),
+                  ('samples_rejected', str(sum(rejected_samples(stats).values()))),
                   ('core_log_lines_suppressed', str(self._log_bridge.suppressed))]
         values += [(k, str(v)) for k, v in counters.items() if k != 'stamp_fallbacks']
         values += [(f'pipeline.{k}', str(v)) for k, v in stats.items()]

@@ -173,7 +173,8 @@ def test_bad_inputs_are_clear_errors(tmp_path, capsys):
     bad_meta = tmp_path / 'badmeta'
     write_log_bag(synthetic_log(n=5), str(bad_meta))
     (bad_meta / 'metadata.yaml').write_text('rosbag2_bagfile_information: [')
-    with pytest.raises(InputError, match='unreadable bag'):
+    # one line naming the file and the line (was rosbags' five-line YAML message)
+    with pytest.raises(InputError, match=r'metadata.yaml is not valid YAML: line 1, column'):
         read_imu_bag(str(bad_meta))
     empty = tmp_path / 'empty.mcap'
     empty.write_bytes(b'')
@@ -336,3 +337,24 @@ def test_mcap_channels_carry_the_type_hash_and_the_distro(tmp_path):
 def test_shipped_bags_carry_type_hashes_in_their_channels(name):
     path = os.path.join(REPO, 'bags', name)
     _check_jazzy_mcap(os.path.join(path, f'{name}.mcap'), os.path.join(path, 'metadata.yaml'))
+
+
+@pytest.mark.parametrize('content, needle', [
+    ('rosbag2_bagfile_information:\n  version: 9\n  relative_file_paths: [x.mcap\n'
+     '  duration: {nanoseconds: 5}\n', 'metadata.yaml is not valid YAML: line 4, column 11'),
+    ('rosbag2_bagfile_information:\n  version: 9\n  version: 9\n',
+     "metadata.yaml: line 3, column 3: duplicate key 'version' (first at line 2)"),
+    ('- a\n- b\n', 'metadata.yaml: not rosbag2 metadata'),
+    ('rosbag2_bagfile_information: 5\n', 'metadata.yaml: not rosbag2 metadata'),
+    ('rosbag2_bagfile_information:\n  version: 9\n', 'unreadable bag: A metadata key is missing'),
+])
+def test_a_broken_metadata_yaml_is_one_line_naming_the_file_and_line(tmp_path, content, needle):
+    """Issue 22 item 10: a malformed bag metadata.yaml printed rosbags' 5-line YAML message
+    (a duplicate key 11 lines); every one of these is now a single line."""
+    bag = tmp_path / 'bag'
+    write_log_bag(synthetic_log(n=5), str(bag))
+    (bag / 'metadata.yaml').write_text(content)
+    with pytest.raises(InputError) as caught:
+        read_imu_bag(str(bag))
+    message = str(caught.value)
+    assert needle in message and '\n' not in message, message

@@ -57,10 +57,29 @@ def _norm_topic(topic: str) -> str:
     return topic if topic.startswith('/') else '/' + topic
 
 
+def _one_line(exc: Exception) -> str:
+    """A library's message in one line (rosbags quotes a YAML error over five or more)."""
+    lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
+    return lines[0] if lines else type(exc).__name__
+
+
+def _check_metadata(path: Path) -> None:
+    """metadata.yaml read strictly first (safe_yaml: bounded, one line with the line number;
+    a FIFO refused): rosbags' own YAML errors span five lines or more."""
+    from imu_position.safe_yaml import load_yaml_file
+    meta = path / 'metadata.yaml'
+    doc = load_yaml_file(str(meta), 'bag metadata file')
+    info = doc.get('rosbag2_bagfile_information') if isinstance(doc, dict) else None
+    if not isinstance(info, dict):
+        raise InputError(f'{meta}: not rosbag2 metadata (no rosbag2_bagfile_information '
+                         'mapping)')
+
+
 # -- raw access -------------------------------------------------------------------------
 def _iter_directory(path: Path, topics: Optional[set]):
     from rosbags.rosbag2 import Reader
     from rosbags.rosbag2.errors import ReaderError
+    _check_metadata(path)
     try:
         with Reader(path) as reader:
             infos = BagContents((c.topic, TopicInfo(c.topic, c.msgtype, c.msgcount,
@@ -73,9 +92,9 @@ def _iter_directory(path: Path, topics: Optional[set]):
     except InputError:
         raise
     except ReaderError as exc:
-        raise InputError(f'{path}: unreadable bag: {exc}') from None
+        raise InputError(f'{path}: unreadable bag: {_one_line(exc)}') from None
     except Exception as exc:  # noqa: BLE001 - a corrupt file may fail anywhere in the parser
-        raise InputError(f'{path}: unreadable bag ({type(exc).__name__}: {exc})') from None
+        raise InputError(f'{path}: unreadable bag ({type(exc).__name__}: {_one_line(exc)})') from None
 
 
 def _salvage_cut_mcap(path: Path, topics: Optional[set]):
@@ -170,9 +189,10 @@ def _iter_mcap_file(path: Path, topics: Optional[set]):
         reason = str(exc) or ('the file ends early (cut short, e.g. a recorder that was killed)'
                               if type(exc).__name__ in ('EndOfFile', 'EOFError')
                               else type(exc).__name__)
-        raise InputError(f'{path}: unreadable MCAP file: {reason}') from None
+        raise InputError(f'{path}: unreadable MCAP file: {reason.splitlines()[0]}') from None
     except Exception as exc:  # noqa: BLE001 - a corrupt file may fail anywhere in the parser
-        raise InputError(f'{path}: unreadable MCAP file ({type(exc).__name__}: {exc})') from None
+        raise InputError(f'{path}: unreadable MCAP file ({type(exc).__name__}: '
+                         f'{_one_line(exc)})') from None
 
 
 def _raw(path, topics: Optional[Iterable[str]]):

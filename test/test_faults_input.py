@@ -160,3 +160,30 @@ def test_csv_values_at_the_edge_of_the_format_are_accepted(tmp_path, capsys):
     from imu_position.io.logs import load_log
     log = load_log(str(path))
     assert np.isclose(log.gyro[3, 0], np.radians(-2048))
+
+
+# ---------------------------------------------------------------------------- issue 22 item 9
+def test_force_replaces_a_log_and_an_ordinary_output_needs_no_force(tmp_path, capsys):
+    """Without --force, -o onto a raw log is refused (the cases above); with it the log is
+    replaced; re-running onto the command's own earlier output needs nothing."""
+    other = tmp_path / 'other.BIN'
+    other.write_bytes(open(BIN, 'rb').read())
+    assert main(['process', BIN, '-o', str(other), '--no-progress']) == 2
+    assert other.read_bytes() == open(BIN, 'rb').read()
+    assert main(['process', BIN, '-o', str(other), '--no-progress', '--force']) == 0
+    assert other.read_bytes().startswith(b't,x,y,z')
+    out = tmp_path / 'out.csv'                          # an earlier output: replaced freely
+    assert main(['process', BIN, '-o', str(out), '--no-progress']) == 0
+    assert main(['process', BIN, '-o', str(out), '--no-progress']) == 0
+    sim = tmp_path / 'sim'
+    argv = ['simulate', 'waypoints', '-o', str(sim), '--waypoints', '0,0,0;0.2,0,0', '--rest',
+            '0.5']
+    assert main(argv) == 0
+    assert main(argv) == 2 and 'use --force' in capsys.readouterr().err
+    assert main(argv + ['--force']) == 0
+
+
+def test_decode_force_still_replaces_its_own_exports(tmp_path, capsys):
+    out = tmp_path / 'csv'
+    assert main(['decode', BIN, '--out-dir', str(out)]) == 0
+    assert main(['decode', BIN, '--out-dir', str(out), '--force']) == 0     # CSV exports: yes

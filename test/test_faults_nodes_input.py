@@ -265,3 +265,22 @@ def test_nan_only_readings_get_a_message_that_says_so(rclpy_context, tmp_path):
     finally:
         node.destroy_node()
     assert os.listdir(tmp_path) == []
+
+
+def test_fit_and_save_never_overwrites_a_log_put_where_the_calibration_goes(rclpy_context,
+                                                                          tmp_path):
+    """Issue 22 item 9, in the node: a .BIN (or a bag file, a CSV export) at calibration_file
+    by the time of ~/fit_and_save is not replaced by a YAML file."""
+    path = tmp_path / 'calibration.BIN'
+    node = _calibrator(rclpy_context, path)            # nothing there at start-up
+    here = os.path.dirname(os.path.abspath(__file__))
+    log = open(os.path.join(here, 'data', 'ximu', 'straightLine.BIN'), 'rb').read()
+    path.write_bytes(log)
+    try:
+        reply = _collect_and_fit(rclpy_context, node)
+        assert not reply.success
+        assert 'is a log (.BIN)' in reply.message and 'not overwritten' in reply.message
+        assert node.calibration.is_identity()
+    finally:
+        node.destroy_node()
+    assert path.read_bytes() == log and os.listdir(tmp_path) == ['calibration.BIN']

@@ -125,16 +125,18 @@ def format_calibration(cal: Calibration, comment: str = '') -> str:
     return '\n'.join(lines) + '\n'
 
 
-def save_calibration(path: str, cal: Calibration, comment: str = '', outputs=None) -> str:
+def save_calibration(path: str, cal: Calibration, comment: str = '', outputs=None,
+                     force: bool = False) -> str:
     """Write the file atomically (never a half-written calibration); returns the full path.
 
     The folder must exist (none is created). The file is written to a temporary file beside
     the target, fsynced and renamed over it: through a symlink onto the file it points at, with
     an existing file's permissions kept and a new one's from the umask, as any new file. With
-    `outputs` (an io.outputs.OutputSet) the rename waits for the set's commit.
+    `outputs` (an io.outputs.OutputSet) the rename waits for the set's commit. An existing
+    log (a .BIN, a bag, a CSV export: io.outputs.log_like) is replaced only with `force`.
     """
     from imu_position.errors import InputError
-    from imu_position.io.outputs import AtomicFile
+    from imu_position.io.outputs import AtomicFile, log_like
     path = os.path.abspath(os.path.expanduser(path))
     text = format_calibration(cal, comment)
     directory = os.path.dirname(os.path.realpath(path))
@@ -143,6 +145,10 @@ def save_calibration(path: str, cal: Calibration, comment: str = '', outputs=Non
                                '(it is not created)')
     if os.path.isdir(path):
         raise CalibrationError(f'cannot write {path}: is a directory')
+    kind = None if force else log_like(path)
+    if kind:
+        raise CalibrationError(f'cannot write {path}: it exists and is {kind}, not a '
+                               'calibration; it is not overwritten')
     try:
         if outputs is not None:
             outputs.open(path, encoding='utf-8').write(text)

@@ -38,6 +38,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='fit only the gyro bias and the accelerometer (magnetometer left at identity)')
     parser.add_argument('--max-condition', type=CONDITION, default=None, metavar='N',
                         help='refuse a fit whose condition number is above N (default 30)')
+    parser.add_argument('--force', action='store_true',
+                        help='overwrite an existing log (.BIN, .ximu3, bag, CSV export) with -o '
+                        'or --plot; without it such a file is refused')
     add_ximu3_arguments(parser)
 
 
@@ -51,9 +54,9 @@ def run(args) -> int:
                                          check_plot_path)
 
     inputs = log_input_files(args.log)
-    check_output_file(args.output, inputs, '-o')
+    check_output_file(args.output, inputs, '-o', force=args.force)
     if args.plot:          # before the (slower) fit, not after it
-        check_plot_path(args.plot, inputs, '--plot')
+        check_plot_path(args.plot, inputs, '--plot', force=args.force)
         check_distinct({'-o': args.output, '--plot': args.plot})
     log = load_log(args.log, args.sample_rate, **ximu3_log_options(args))
     check_sample_rate_applies(args.sample_rate, log)
@@ -74,7 +77,7 @@ def run(args) -> int:
     plotted = bool(args.plot) and result.mag_fit is not None
     with OutputSet() as outputs:         # the calibration and its plot, or neither
         path = save_calibration(args.output, result.calibration, comment=comment,
-                                outputs=outputs)
+                                outputs=outputs, force=args.force)
         if plotted:
             from imu_position.calibration.plot import plot_fit
             plot_fit(args.plot, log.mag, result.calibration,

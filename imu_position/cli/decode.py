@@ -66,7 +66,7 @@ def run(args) -> int:
     if existing and not args.force:
         raise InputError(f'{existing[0]}: exists (use --force to overwrite)')
     for target in existing:
-        check_output_file(target, [path], '--out-dir')
+        check_output_file(target, [path], '--out-dir', force=True)   # --force given
     # A statistics-only pass first, so a file that is not an x-IMU log (by the same rule
     # as load_log) leaves no CSV files behind; at numpy speed, in chunks (100 MB of 0xFF:
     # 45 s in the streaming decoder)

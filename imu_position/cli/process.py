@@ -52,6 +52,9 @@ def add_arguments(parser) -> None:
     parser.add_argument('--plot', metavar='OUT.png',
                         help='also plot world acceleration and displacement against time')
     parser.add_argument('--no-progress', action='store_true', help='no progress bar on stderr')
+    parser.add_argument('--force', action='store_true',
+                        help='overwrite an existing log (.BIN, .ximu3, bag, CSV export) with -o '
+                        'or --plot; without it such a file is refused')
     add_ximu3_arguments(parser)
 
 
@@ -174,6 +177,21 @@ def plot(path: str, result, title: str, outputs=None) -> None:
         plt.close(fig)
 
 
+def _usable_stats(log, params: dict) -> dict:
+    """The pipeline's admission test (finite, within gyro_range and accel_range) over the whole
+    log at once, as its stats would count it: a log none of whose samples can be used is
+    refused before the run (its warnings every 1000 rejections would be the output)."""
+    g, a = np.abs(np.asarray(log.gyro, float)), np.abs(np.asarray(log.accel, float))
+    finite = np.isfinite(g).all(axis=1) & np.isfinite(a).all(axis=1) & np.isfinite(log.t)
+    beyond = np.zeros(len(g), dtype=bool)
+    for values, limit in ((g, params['gyro_range']), (a, params['accel_range'])):
+        if limit > 0:
+            beyond |= (values > limit).any(axis=1)
+    return {'samples': len(g), 'accepted': int((finite & ~beyond).sum()),
+            'rejected_nonfinite': int((~finite).sum()),
+            'rejected_out_of_range': int((finite & beyond).sum())}
+
+
 def _nothing_estimated(log_path: str, stats: dict, params: dict) -> str:
     kinds = rejected_samples(stats)
     why = ', '.join(f'{n} {what}' for what, n in kinds.items()) or 'none estimated'
@@ -197,9 +215,9 @@ def run(args) -> int:
     # Every output is checked before any work: a run never ends in "cannot write" after
     # minutes of processing, and never overwrites what it reads.
     inputs = log_input_files(args.log) + [p for p in (args.params, args.calibration) if p]
-    check_output_file(args.output, inputs, '-o')
+    check_output_file(args.output, inputs, '-o', force=args.force)
     if args.plot:
-        check_plot_path(args.plot, inputs, '--plot')
+        check_plot_path(args.plot, inputs, '--plot', force=args.force)
         check_distinct({'-o': args.output, '--plot': args.plot})
     params = load_params(args.params, args.profile)
     calibration = None
@@ -219,6 +237,9 @@ def run(args) -> int:
     error, warning = gravity_problem(raw, log if calibration is not None else None)
     if error:
         raise InputError(f'--calibration {args.calibration}: {error}')
+    usable = _usable_stats(log, params)
+    if args.mode == 'live' and not usable['accepted']:
+        raise InputError(_nothing_estimated(args.log, usable, params))
     if warning:
         logging.getLogger('imu_position.process').warning(f'{args.log}: {warning}')
     progress = None

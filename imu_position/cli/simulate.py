@@ -14,6 +14,8 @@ exports of it (_CalInertialAndMag.csv, _DateTime.csv), the truth CSV
 from __future__ import annotations
 
 import math
+import os
+from pathlib import Path
 
 from imu_position.cli.options import bounded
 from imu_position.errors import InputError
@@ -42,6 +44,8 @@ def add_arguments(parser) -> None:
                         help='ideal sensor: no noise, bias, scale, quantisation or iron')
     parser.add_argument('--name', metavar='BASE', help='file base name (default SCENARIO_seedN)')
     parser.add_argument('--list', action='store_true', help='list the scenarios and exit')
+    parser.add_argument('--force', action='store_true',
+                        help='replace an existing .BIN or CSV export of the same name in DIR')
     g = parser.add_argument_group('custom_linear / waypoints scenarios (the whole simulation is '
                                   'bounded to one day and 10 million samples)')
     g.add_argument('--step', type=STEP, default=0.10, metavar='M', help='step length (m)')
@@ -151,9 +155,11 @@ def run(args) -> int:
     from imu_position.simulation.writers import simulation_paths, write_simulation
     check_output_dir(args.output, option='-o')
     base = args.name or f'{args.scenario}_seed{args.seed}'
-    for path in simulation_paths(args.output, base).values():
+    from imu_position.protocol.xio_csv import SUFFIX_ORDER, csv_path
+    exports = [Path(csv_path(os.path.join(args.output, base), s)) for s in SUFFIX_ORDER]
+    for path in list(simulation_paths(args.output, base).values()) + exports:
         if path.exists() or path.is_symlink():        # it is replaced: it must be replaceable
-            check_output_file(str(path), option='-o')
+            check_output_file(str(path), option='-o', force=args.force)
     rate = float(round(rate))
     scenario = build_scenario(args, rate) if args.scenario in BUILT else args.scenario
     result = simulate(scenario, seed=args.seed, rate_hz=rate, noise_free=args.noise_free)

@@ -59,6 +59,40 @@ def check_not_an_input(path: str, inputs: Iterable[str], option: str = '') -> No
                              'overwritten; choose another output')
 
 
+# Raw recordings and bags by name; CSV exports and recordings under other names by content.
+LOG_EXTENSIONS = ('.bin', '.ximu3', '.mcap', '.db3')
+
+
+def log_like(path: str) -> Optional[str]:
+    """What an existing file is when it is a log that no output may replace without --force
+    (a raw recording, a bag or a file of one, an x-io or x-IMU3 CSV export); else None."""
+    target = os.path.realpath(path)
+    if not os.path.isfile(target):
+        return None
+    name = os.path.basename(target)
+    folder = os.path.dirname(target)
+    if name.lower().endswith(LOG_EXTENSIONS):
+        return f'a log ({os.path.splitext(name)[1]})'
+    if os.path.isfile(os.path.join(folder, 'metadata.yaml')):
+        return f'a file of the rosbag2 bag {folder}'
+    try:
+        with open(target, 'rb') as f:
+            head = f.read(8192)
+    except OSError:
+        return None
+    text = head[:64].lstrip(b'\xef\xbb\xbf').lower()
+    if head.startswith(b'\x89MCAP'):
+        return 'an MCAP bag'
+    if text.startswith(b'packet number'):
+        return 'an x-io CSV export'
+    if text.startswith(b'timestamp (us)'):
+        return 'an x-IMU3 CSV export'
+    from imu_position.protocol.detect import detect_device
+    if len(head) >= 64 and detect_device(head) is not None:
+        return 'an x-IMU recording'
+    return None
+
+
 def _check_folder(folder: str, what: str) -> None:
     if not os.path.isdir(folder):
         if os.path.exists(folder):
@@ -69,8 +103,9 @@ def _check_folder(folder: str, what: str) -> None:
 
 
 def check_output_file(path: str, inputs: Iterable[str] = (), option: str = '-o',
-                      overwrite: bool = True) -> str:
-    """Check an output file before any work; returns the path. InputError says why not."""
+                      overwrite: bool = True, force: bool = False) -> str:
+    """Check an output file before any work; returns the path. InputError says why not.
+    An existing log (log_like) is replaced only with `force` (--force)."""
     if not path:
         raise InputError(f'{option}: empty path')
     what = _describe(option, path)
@@ -86,6 +121,10 @@ def check_output_file(path: str, inputs: Iterable[str] = (), option: str = '-o',
             raise InputError(f'{what}: exists and is not a regular file')
         if not os.access(target, os.W_OK):
             raise InputError(f'{what}: the existing file is read-only')
+        kind = None if force else log_like(target)
+        if kind:
+            raise InputError(f'{what}: exists and is {kind}; it would be overwritten (use '
+                             '--force to overwrite it)')
     return path
 
 
@@ -112,7 +151,7 @@ def check_bag_output(path: str, inputs: Iterable[str] = (), force: bool = False,
     """A bag output (a .mcap file, else a bag folder) before any work: never an input, nor
     a folder holding one (--force replaces the whole folder)."""
     if path.endswith('.mcap'):
-        return check_output_file(path, inputs, option, overwrite=force)
+        return check_output_file(path, inputs, option, overwrite=force, force=force)
     check_output_dir(path, inputs, option)
     if os.path.exists(path):
         if not force:
@@ -351,11 +390,12 @@ def supported_image_types() -> Sequence[str]:
     return sorted(FigureCanvasAgg(Figure()).get_supported_filetypes())
 
 
-def check_plot_path(path: str, inputs: Iterable[str] = (), option: str = '--plot') -> str:
+def check_plot_path(path: str, inputs: Iterable[str] = (), option: str = '--plot',
+                    force: bool = False) -> str:
     """A plot output: a supported image type and a writable place, before any work."""
     ext = os.path.splitext(path)[1].lstrip('.').lower()
     supported = supported_image_types()
     if ext not in supported:
         raise InputError(f'{option} {path}: unsupported image type {ext or "(none)"!r}; use '
                          'one of ' + ', '.join(supported))
-    return check_output_file(path, inputs, option)
+    return check_output_file(path, inputs, option, force=force)

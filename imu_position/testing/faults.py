@@ -270,16 +270,56 @@ def write_bad_input_files(directory, real_bin: bytes, real_csv: str) -> None:
         'duplicate.yaml': 'estimator:\n  ros__parameters:\n    alpha: 0.5\n    alpha: 0.9\n',
         'good.yaml': 'estimator:\n  ros__parameters:\n    alpha: 0.5\n',
     }
+    files.update(_issue22_files(real_bin, real_csv))
     for name, content in files.items():
+        os.makedirs(os.path.dirname(os.path.join(directory, name)), exist_ok=True)
         with open(os.path.join(directory, name), 'wb') as f:
             f.write(content if isinstance(content, bytes) else content.encode())
-    for link, target in (('link_to_input.csv', 'X.BIN'), ('X_plot.png', 'X.BIN')):
+    for name in ('fifo.BIN', 'fifo.yaml'):
+        if not os.path.lexists(os.path.join(directory, name)):
+            os.mkfifo(os.path.join(directory, name))
+    for link, target in (('link_to_input.csv', 'X.BIN'), ('X_plot.png', 'X.BIN'),
+                         ('loop_a.BIN', 'loop_b.BIN'), ('loop_b.BIN', 'loop_a.BIN'),
+                         ('broken.BIN', 'gone.BIN')):
         if not os.path.lexists(os.path.join(directory, link)):
             os.symlink(target, os.path.join(directory, link))
     os.makedirs(os.path.join(directory, 'decoded'), exist_ok=True)
     trap = os.path.join(directory, 'decoded', 'X_CalInertialAndMag.csv')
     if not os.path.lexists(trap):
         os.symlink(os.path.join('..', 'X.BIN'), trap)
+
+
+def _issue22_files(real_bin: bytes, real_csv: str) -> dict:
+    """Files of the issue 22 cases: logs an output must not replace, a bag with a broken
+    metadata.yaml, settings that reject every sample, absurd calibrations."""
+    from imu_position.calibration.calibration_file import format_calibration
+    from imu_position.calibration.model import Calibration
+    import io
+    from mcap.writer import Writer
+    mcap = io.BytesIO()                  # an empty but complete MCAP file (it has a summary)
+    writer = Writer(mcap)
+    writer.start()
+    writer.finish()
+    header, *rows = real_csv.splitlines(True)
+    saturated = header + ''.join(','.join(c if k != 4 else '15.9' for k, c in
+                                          enumerate(r.rstrip('\r\n').split(','))) + '\n'
+                                 for r in rows)
+    return {
+        'other.BIN': real_bin,
+        'renamed.dat': real_bin,                          # a recording under another name
+        'sim/paper_bench_seed0.BIN': real_bin,            # simulate -o sim would replace it
+        'bag/metadata.yaml': 'rosbag2_bagfile_information:\n  version: 9\n',
+        'bag/bag.mcap': mcap.getvalue(),
+        'badmeta/metadata.yaml': ('rosbag2_bagfile_information:\n  version: 9\n'
+                                  '  relative_file_paths: [badmeta.mcap\n'
+                                  '  duration: {nanoseconds: 5}\n'),
+        'badmeta/badmeta.mcap': mcap.getvalue(),
+        'range.yaml': 'estimator:\n  ros__parameters:\n    accel_range: 1.0\n',
+        'saturated_CalInertialAndMag.csv': saturated,
+        'absurd_calibration.yaml': format_calibration(
+            Calibration(accel_matrix=[[1000.0, 0, 0], [0, 1000.0, 0], [0, 0, 1000.0]])),
+        'biased_calibration.yaml': format_calibration(Calibration(accel_bias=[0.0, 0.0, 4.9])),
+    }
 
 
 def bad_input_cases() -> list:
@@ -316,6 +356,50 @@ def bad_input_cases() -> list:
          ['process', 'X.BIN', '-o', 'out.csv', '--plot', 'missing/plot.png'], 'does not exist')
     case('issue', 'mag_1e300', 'a magnetometer cell of 1e300',
          ['process', 'mag1e300_CalInertialAndMag.csv', '-o', 'out.csv'], 'beyond the range')
+
+    # --- the rows of issue 22 (one row each in docs/reliability.md)
+    overwritten = 'it would be overwritten (use --force'
+    for name, what, argv, needle in (
+            ('all_rejected_params', '`--params` with `accel_range: 1.0` (every sample rejected)',
+             ['process', 'X.BIN', '-o', 'out.csv', '--params', 'range.yaml'],
+             'no sample was estimated'),
+            ('all_rejected_data', 'a CSV whose every sample is beyond the accelerometer range',
+             ['process', 'saturated_CalInertialAndMag.csv', '-o', 'out.csv'],
+             'no sample was estimated'),
+            ('absurd_calibration', '`--calibration` with `accel_matrix` 1000 x identity',
+             ['process', 'X.BIN', '-o', 'out.csv', '--calibration', 'absurd_calibration.yaml'],
+             'accel_matrix'),
+            ('biased_calibration', '`--calibration` whose accel_bias makes |g| at rest 4.7 m/s^2',
+             ['process', 'X.BIN', '-o', 'out.csv', '--calibration', 'biased_calibration.yaml'],
+             'not gravity'),
+            ('fifo_params', 'a FIFO as `--params`',
+             ['process', 'X.BIN', '-o', 'out.csv', '--params', 'fifo.yaml'], 'pipe or FIFO'),
+            ('fifo_calibration', 'a FIFO as `--calibration`',
+             ['process', 'X.BIN', '-o', 'out.csv', '--calibration', 'fifo.yaml'],
+             'pipe or FIFO'),
+            ('fifo_log', 'a FIFO as the log', ['process', 'fifo.BIN', '-o', 'out.csv'],
+             'pipe or FIFO'),
+            ('urandom_log', '/dev/urandom as the log',
+             ['process', '/dev/urandom', '-o', 'out.csv'], 'character device'),
+            ('link_loop_log', 'a symlink loop as the log',
+             ['process', 'loop_a.BIN', '-o', 'out.csv'], 'symbolic link loop'),
+            ('broken_link_log', 'a broken symlink as the log',
+             ['process', 'broken.BIN', '-o', 'out.csv'], 'broken symbolic link'),
+            ('output_other_bin', '`process X.BIN -o other.BIN` (another raw log)',
+             ['process', 'X.BIN', '-o', 'other.BIN'], overwritten),
+            ('output_bag_mcap', '`process -o bag/bag.mcap` (an .mcap in a bag folder)',
+             ['process', 'X.BIN', '-o', 'bag/bag.mcap'], overwritten),
+            ('output_csv_export', '`process -o` an x-io CSV export',
+             ['process', 'X.BIN', '-o', 'walk_CalInertialAndMag.csv'], overwritten),
+            ('output_renamed_log', '`process -o` a recording renamed .dat',
+             ['process', 'X.BIN', '-o', 'renamed.dat'], overwritten),
+            ('calibrate_onto_log', '`calibrate -o other.BIN`',
+             ['calibrate', 'X.BIN', '-o', 'other.BIN'], overwritten),
+            ('simulate_onto_log', '`simulate -o DIR` onto a .BIN of the same name',
+             ['simulate', 'paper_bench', '-o', 'sim'], overwritten),
+            ('bag_metadata_malformed', 'a bag whose metadata.yaml is malformed YAML',
+             ['process', 'badmeta', '-o', 'out.csv'], 'metadata.yaml is not valid YAML: line')):
+        case('issue22', name, what, argv, needle)
 
     # --- process: every other output path and number
     case('process', 'output_is_link_to_input', '-o a symlink to the input',

@@ -12,6 +12,17 @@ from __future__ import annotations
 
 from typing import Optional
 
+NS_PER_S = 1_000_000_000
+
+
+def stamp_ns(sec: int, nanosec: int) -> Optional[int]:
+    """The nanoseconds of a builtin_interfaces/Time, or None when it is no valid time: nanosec
+    beyond its field's 0..999 999 999 (a stamp with nanosec 3e9 was taken as 3 s later: 1017
+    missed samples and a re-align), or seconds before 1970."""
+    if not 0 <= nanosec < NS_PER_S or sec < 0:
+        return None
+    return sec * NS_PER_S + nanosec
+
 
 class StampJumps:
     """Classifies stamp steps (integer nanoseconds). `jumps` counts the time jumps."""

@@ -284,3 +284,116 @@ def test_fit_and_save_never_overwrites_a_log_put_where_the_calibration_goes(rclp
     finally:
         node.destroy_node()
     assert path.read_bytes() == log and os.listdir(tmp_path) == ['calibration.BIN']
+
+
+# ---------------------------------------------------------------------------- issue 22: 11, 12
+def test_a_stamp_with_nanosec_of_1e9_or_more_is_dropped_and_counted_not_taken_as_later(
+        rclpy_context, bench):
+    """nanosec >= 1e9 was read as seconds ahead: 1017 missed samples counted and a re-align.
+    Now the message is dropped and counted (invalid_stamps), as is such an imu/mag message;
+    the others are estimated exactly as without those samples."""
+    from imu_position.data import ImuLog
+    from imu_position.estimation.batch import run_batch
+    log, moving, _clean = bench
+    bad = [int(i) for i in moving[::150][:4]]
+    with estimator_rig(rclpy_context, diagnostics_period=3600.0) as rig:
+        for i in range(N):
+            msg = imu_message(_ns(i, log), log.gyro[i], log.accel[i])
+            if i in bad:                      # up to uint32's maximum
+                msg.header.stamp.nanosec = (msg.header.stamp.nanosec + 1_000_000_000,
+                                            1_000_000_000, 2_999_999_999,
+                                            2 ** 32 - 1)[bad.index(i)]
+            rig.send(msg)
+        mag = MagneticField()
+        mag.header.stamp.sec, mag.header.stamp.nanosec = 1_700_000_000, 2_500_000_000
+        rig.mag_pub.publish(mag)
+        rig.settle()
+        assert wait_for(lambda: rig.node.counters['mag_messages'] == 1)
+        c = rig.node.counters
+        assert c['invalid_stamps'] == len(bad) and c['mag_invalid_stamps'] == 1
+        # each dropped sample is a hole in the stream, one missed sample (was 1017 missed)
+        assert c['input_samples_missed'] == len(bad) and c['time_jumps'] == 0
+        assert rig.node._pipeline.stats['realigns'] == 0
+        assert c['estimates'] == N - len(bad)
+        status = rig.node.diagnostics_status()
+        assert status.level == status.WARN and 'invalid_stamps' in status.message
+        keep = np.setdiff1d(np.arange(N), bad)
+        without = run_batch(ImuLog(t=log.t[keep], gyro=log.gyro[keep], accel=log.accel[keep],
+                                   mag=np.full((len(keep), 3), np.nan),
+                                   sample_rate=log.sample_rate), mode='live')
+        np.testing.assert_allclose(rig.node._last_estimate.position, without.position[-1],
+                                   atol=1e-9)
+
+
+def test_a_bag_stamp_with_nanosec_of_1e9_or_more_is_dropped_and_counted(tmp_path, bench):
+    """The bag reader took such a stamp as a second later, too (a sibling of item 11)."""
+    import dataclasses
+    from imu_position.bag import conversions
+    from imu_position.bag.reader import read_imu_bag
+    from imu_position.bag.writer import BagWriter
+    log, _moving, _clean = bench
+    path = tmp_path / 'bad_stamp.mcap'
+    with BagWriter(str(path)) as bag:
+        for i in range(200):
+            msg = conversions.imu_message(_ns(i, log), log.gyro[i], log.accel[i])
+            if i == 100:
+                stamp = dataclasses.replace(msg.header.stamp,
+                                            nanosec=msg.header.stamp.nanosec + 1_000_000_000)
+                msg = dataclasses.replace(msg, header=dataclasses.replace(msg.header,
+                                                                          stamp=stamp))
+            bag.write('/imu/data_raw', _ns(i, log), msg)
+    read = read_imu_bag(str(path))
+    assert len(read) == 199 and read.meta['invalid_stamps'] == 1
+    np.testing.assert_allclose(read.t[99:101], log.t[[99, 101]] - log.t[0], atol=1e-9)
+
+
+def test_a_steady_slower_stream_is_its_rate_not_losses(rclpy_context, bench):
+    """2 s of stamps at 512 Hz, then a real 256 Hz stream: was 256 missed samples a second for
+    about 4 s and a WARN. The period follows within RATE_CHANGE_STEPS steps and nothing is
+    counted; a real loss after the change is still counted."""
+    from imu_position.estimator.stream import RATE_CHANGE_STEPS
+    log, _moving, _clean = bench
+    fast = list(range(1024))                                  # 2 s at 512 Hz
+    slow = list(range(1024, 1024 + 2048, 2))                  # 4 s at 256 Hz
+    lost = set(slow[600:603])                                 # 3 samples lost upstream
+    rows = fast + [i for i in slow if i not in lost]
+    with estimator_rig(rclpy_context, diagnostics_period=3600.0) as rig:
+        rig.node.diagnostics_status()                          # the reference report
+        for i in rows:
+            rig.send(imu_message(_ns(i, log), log.gyro[i], log.accel[i]))
+        rig.settle()
+        c = rig.node.counters
+        assert c['input_rate_changes'] == 1
+        assert c['input_samples_missed'] == len(lost)         # was about 1000
+        assert c['estimates'] == len(rows)
+        values = {kv.key: kv.value for kv in rig.node.diagnostics_status().values}
+        assert values['input_samples_missed'] == str(len(lost))
+    assert RATE_CHANGE_STEPS <= 16
+
+
+def test_the_calibrator_collects_no_reading_with_an_invalid_stamp(rclpy_context, tmp_path,
+                                                                 bench):
+    """A stamp with nanosec >= 1e9 would enter the collection as a time a second or more
+    ahead (the fit's sample rate comes from the stamps): counted, not collected, and the
+    message still passed on as is (the estimator drops it)."""
+    log, _moving, _clean = bench
+    node = _calibrator(rclpy_context, tmp_path / 'cal.yaml')
+    b = Bench(rclpy_context, node)
+    try:
+        with Spinner(rclpy_context, node, b.node):
+            assert all(c.wait_for_service(timeout_sec=10.0) for c in b.clients.values())
+            assert b.call('start_collection').success
+            for i in range(100):
+                msg = imu_message(_ns(i, log), log.gyro[i], log.accel[i])
+                if i % 25 == 3:
+                    msg.header.stamp.nanosec = 1_000_000_000 + i
+                node._on_imu(msg)
+            assert node.invalid_stamps == 4
+            assert len(node._collection.inertial) == 96
+            stamps = node._collection.inertial.array()[:, 0]
+            assert np.all(np.diff(stamps) > 0) and stamps[-1] - stamps[0] < 0.2
+            values = {kv.key: kv.value for kv in node.diagnostics_status().values}
+            assert values['invalid_stamps'] == '4'
+    finally:
+        b.node.destroy_node()
+        node.destroy_node()

@@ -75,3 +75,35 @@ def test_reset_forgets_an_open_excursion():
 def test_without_a_known_period_nothing_is_counted_missing():
     jumps = StampJumps()
     assert jumps.missed(T0, T0 + 10 * P, 0, LIMIT) == 0
+
+
+def test_stamp_gate_follows_a_rate_change_and_still_counts_losses():
+    """Issue 22 item 12, ROS-free: 512 Hz, then 256 Hz (no misses, one rate change), then a
+    loss of 3 (counted), back to 512 Hz (the minimum follows at once), then single losses
+    (counted: fewer than RATE_CHANGE_STEPS equal steps in a row)."""
+    from imu_position.estimator.stream import RATE_CHANGE_STEPS, StampGate
+    gate, t, p = StampGate(), 0, 1_953_125
+    def run(steps, count):
+        nonlocal t
+        for _ in range(count):
+            t += steps * p
+            assert not gate.stale(t, 0.5, 5.0)
+    run(1, 1024)
+    run(2, 1024)
+    assert (gate.missed, gate.rate_changes, gate.period_ns) == (0, 1, 2 * p)
+    run(8, 1)
+    run(2, 20)
+    assert gate.missed == 3
+    run(1, 100)
+    assert gate.missed == 3 and gate.period_ns == p
+    for _ in range(RATE_CHANGE_STEPS - 1):
+        run(2, 1)
+        run(1, 1)
+    assert gate.missed == 3 + RATE_CHANGE_STEPS - 1 and gate.rate_changes == 1
+
+
+def test_stamp_ns_refuses_what_is_no_time():
+    from imu_position.timing import stamp_ns
+    assert stamp_ns(1, 999_999_999) == 1_999_999_999 and stamp_ns(0, 0) == 0
+    assert stamp_ns(1, 1_000_000_000) is None and stamp_ns(5, 2 ** 32 - 1) is None
+    assert stamp_ns(-1, 0) is None

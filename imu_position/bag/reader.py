@@ -239,8 +239,10 @@ def iter_messages(path, topics: Optional[Iterable[str]] = None) -> Iterator[Tupl
 
 
 # -- ImuLog ------------------------------------------------------------------------------
-def stamp_ns(header) -> int:
-    return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
+def stamp_ns(header) -> Optional[int]:
+    """The header's stamp in ns; None when it is no time (nanosec >= 1e9: imu_position.timing)."""
+    from imu_position.timing import stamp_ns as valid_stamp_ns
+    return valid_stamp_ns(int(header.stamp.sec), int(header.stamp.nanosec))
 
 
 def read_imu_bag(path, imu_topic: str = 'imu/data_raw', mag_topic: str = 'imu/mag',
@@ -262,8 +264,12 @@ def read_imu_bag(path, imu_topic: str = 'imu/data_raw', mag_topic: str = 'imu/ma
     if imu_name not in infos:
         have = ', '.join(sorted(infos)) or 'none'
         raise InputError(f'{path}: no topic {imu_name} (topics: {have})')
+    invalid = 0
     for topic, t_ns, msgtype, msg in iter_messages(path, topics):
         stamp = stamp_ns(msg.header) if hasattr(msg, 'header') else 0
+        if stamp is None:                 # nanosec >= 1e9: no time; the message is dropped
+            invalid += 1
+            continue
         t = stamp if stamp > 0 else t_ns
         if topic == topics[0] and msgtype.endswith('/Imu'):
             imu_t.append(t)
@@ -279,7 +285,9 @@ def read_imu_bag(path, imu_topic: str = 'imu/data_raw', mag_topic: str = 'imu/ma
             ori_t.append(t)
             ori.append((q.w, q.x, q.y, q.z))
     if not imu_t:
-        raise InputError(f'{path}: topic {imu_name} holds no sensor_msgs/Imu messages')
+        raise InputError(f'{path}: topic {imu_name} holds no sensor_msgs/Imu messages'
+                         + (f' with a valid stamp ({invalid} with nanosec of 1e9 or more)'
+                            if invalid else ''))
     order = np.argsort(np.asarray(imu_t), kind='stable')
     t_ns = np.asarray(imu_t, dtype=np.int64)[order]
     gyro_a = np.asarray(gyro, dtype=float)[order]
@@ -310,6 +318,10 @@ def read_imu_bag(path, imu_topic: str = 'imu/data_raw', mag_topic: str = 'imu/ma
         sample_rate = float(1.0 / np.median(dt)) if len(dt) else 0.0
     meta = {'format': 'rosbag2', 'start_time_ns': int(t_ns[0]),
             'mag_messages': len(mag_t), 'orientation_messages': len(ori_t)}
+    if invalid:
+        meta['invalid_stamps'] = invalid
+        LOG.warning(f'{path}: {invalid} message(s) with an invalid stamp (nanosec of 1e9 or '
+                    'more) dropped')
     if infos.cut_short:
         meta['cut_short'] = infos.cut_short
         LOG.warning(infos.cut_short)
@@ -323,6 +335,8 @@ def read_pose_topic(path, topic: str = '/ground_truth/pose') -> Tuple[np.ndarray
     for _, t_ns, msgtype, msg in iter_messages(path, [topic]):
         p, q = msg.pose.position, msg.pose.orientation
         stamp = stamp_ns(msg.header)
+        if stamp is None:
+            continue                      # no time: dropped, as in read_imu_bag
         ts.append(stamp if stamp > 0 else t_ns)
         pos.append((p.x, p.y, p.z))
         quat.append((q.w, q.x, q.y, q.z))

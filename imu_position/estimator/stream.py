@@ -96,6 +96,10 @@ class SlidingMinimum:
         return self._queue[0][1] if self._queue else empty
 
 
+RATE_CHANGE_STEPS = 8       # equal longer steps in a row: the stream's rate, not losses
+RATE_CHANGE_TOLERANCE = 0.1  # of the step: "equal" for a steady stream's stamps
+
+
 class StampGate:
     """Repeated or late stamps, missed samples and time jumps.
 
@@ -104,7 +108,13 @@ class StampGate:
     velocity mid-move). A larger step back is a new time base (a bag played again) and goes on
     to re-align. Forward steps of more than 1.5 periods (the smallest recent step: losses only
     make steps longer) count the samples missed (best-effort losses, gaps); a step of more than
-    max_stamp_jump either way is a time jump (imu_position.timing), counted once, not a loss."""
+    max_stamp_jump either way is a time jump (imu_position.timing), counted once, not a loss.
+
+    A steady stream is never counted as losses: RATE_CHANGE_STEPS equal steps in a row, each
+    longer than 1.5 periods, are a slower rate (512 Hz, then a real 256 Hz stream: was 256
+    missed samples a second for 4 s, the 1024-step window of the minimum); the period becomes
+    that step at once, and the misses those steps would have counted are not. Misses are
+    therefore counted up to RATE_CHANGE_STEPS steps late (`missed` holds the settled ones)."""
 
     def __init__(self, history: int = 1024):
         self.last_ns: Optional[int] = None
@@ -112,16 +122,47 @@ class StampGate:
         self._jumps = StampJumps()
         self.dropped = 0
         self.missed = 0
+        self.rate_changes = 0
         self.jumped = False          # the last stamp was a time jump
+        self._run_step = 0           # the first step of the present run of equal long steps
+        self._run_length = 0
+        self._run_missed = 0         # what the run counted so far: settled when it breaks
 
     @property
     def jumps(self) -> int:
         return self._jumps.jumps
 
+    @property
+    def period_ns(self) -> int:
+        """The stream's sample period as seen so far (the smallest recent step; 0: none)."""
+        return self._steps_ns.minimum()
+
     def reset(self) -> None:
         self.last_ns = None
         self._steps_ns.clear()
         self._jumps.reset()
+        self._settle_run()
+
+    def _settle_run(self) -> None:
+        self.missed += self._run_missed
+        self._run_step = self._run_length = self._run_missed = 0
+
+    def _count_missed(self, step: int, missed: int) -> None:
+        """Misses of one forward step, held while the steps may be a steady slower rate."""
+        if missed <= 0:
+            self._settle_run()
+            return
+        if self._run_length and abs(step - self._run_step) <= RATE_CHANGE_TOLERANCE * self._run_step:
+            self._run_length += 1
+            self._run_missed += missed
+        else:
+            self._settle_run()
+            self._run_step, self._run_length, self._run_missed = step, 1, missed
+        if self._run_length >= RATE_CHANGE_STEPS:     # the stream's own period: not losses
+            self.rate_changes += 1
+            self._steps_ns.clear()
+            self._steps_ns.append(step)
+            self._run_step = self._run_length = self._run_missed = 0
 
     def stale(self, stamp_ns: int, realign_gap_s: float, max_jump_s: float = float('inf')
               ) -> bool:
@@ -139,10 +180,15 @@ class StampGate:
             missed = self._jumps.missed(last, stamp_ns, period, max_jump_ns)
             if missed is None:
                 self.jumped = True
+                self._settle_run()
+            elif 0 < step <= max_jump_ns:
+                changes = self.rate_changes
+                self._count_missed(step, missed)
+                if changes == self.rate_changes:      # (a rate change set the period itself)
+                    self._steps_ns.append(step)
             else:
+                self._settle_run()
                 self.missed += missed
-            if 0 < step <= max_jump_ns:
-                self._steps_ns.append(step)
         self.last_ns = stamp_ns
         return False
 

@@ -53,9 +53,10 @@ from imu_position.calibration.model import Calibration, CalibrationError, Scalar
 from imu_position.errors import InputError
 from imu_position.nodes.common import (RELIABLE_SENSOR_QOS, SENSOR_QOS, diagnostic_status,
                                        make_executor, own_qos, publish_diagnostics, qos_overrides,
-                                       run_node, stamp_to_seconds)
+                                       run_node)
 from imu_position.nodes.ros_parameters import declare_parameters
 from imu_position.parameters import ParameterError, executor_for
+from imu_position.timing import stamp_ns
 
 NODE_NAME = 'calibrator'
 _CALIBRATION_KEYS = {s.name for s in CALIBRATION_PARAMETERS}
@@ -137,6 +138,7 @@ class CalibratorNode(Node):
         self.received_mag = 0
         self.nonfinite_imu = 0       # passed on unchanged (NaN stays NaN), and counted
         self.nonfinite_mag = 0
+        self.invalid_stamps = 0      # not collected (passed on as is: the estimator drops them)
         self._nonfinite_reported = 0
         self._last_fit = ('none', 'no fit in this run')
         self._coverage_worker = None
@@ -251,8 +253,9 @@ class CalibratorNode(Node):
             if self._collecting and not finite:
                 self._collection.inertial_nonfinite += 1
             elif self._collecting:
-                self._collect(self._collection.inertial,
-                              (self._stamp_or_now(msg.header.stamp), gx, gy, gz, ax, ay, az))
+                t = self._stamp_or_now(msg.header.stamp)
+                if t is not None:
+                    self._collect(self._collection.inertial, (t, gx, gy, gz, ax, ay, az))
         # one output message, refilled: publish() serialises at once, and in one process
         # (the pipeline) the next stage uses it before the next sample arrives
         out = self._imu_out_msg
@@ -290,9 +293,14 @@ class CalibratorNode(Node):
             _transform_covariance(msg.magnetic_field_covariance, fast.source.mag_soft_iron))
         self._mag_pub.publish(out)
 
-    def _stamp_or_now(self, stamp) -> float:
-        t = stamp_to_seconds(stamp)
-        return t if t > 0 else time.monotonic()
+    def _stamp_or_now(self, stamp):
+        """The stamp in s (an unset one: the arrival time); None for an invalid stamp
+        (nanosec >= 1e9): counted, and that reading is not collected."""
+        ns = stamp_ns(stamp.sec, stamp.nanosec)
+        if ns is None:
+            self.invalid_stamps += 1
+            return None
+        return ns * 1e-9 if ns > 0 else time.monotonic()
 
     def _collect(self, buffer: list, item) -> None:
         if self._collection.full():
@@ -380,6 +388,7 @@ class CalibratorNode(Node):
             ('mag_messages', str(self.received_mag)),
             ('imu_nonfinite', str(self.nonfinite_imu)),
             ('mag_nonfinite', str(self.nonfinite_mag)),
+            ('invalid_stamps', str(self.invalid_stamps)),
             # matched DDS peers: a chain whose links are not connected loses its first samples
             ('input_publishers', str(self._imu_sub.get_publisher_count())),
             ('output_subscribers', str(self._imu_pub.get_subscription_count())),

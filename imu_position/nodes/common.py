@@ -62,10 +62,6 @@ def seconds_to_stamp(t: float) -> Time:
     return Time(sec=int(sec), nanosec=nsec)
 
 
-def stamp_to_seconds(stamp) -> float:
-    return stamp.sec + stamp.nanosec * 1e-9
-
-
 def diagnostic_status(name: str, level: bytes, message: str, values, hardware_id: str = ''
                       ) -> DiagnosticStatus:
     """One DiagnosticStatus; values are (key, text) pairs."""

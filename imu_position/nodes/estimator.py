@@ -80,6 +80,7 @@ from imu_position.nodes.common import (LATCHED_QOS, RELIABLE_SENSOR_QOS, SENSOR_
                                        publish_diagnostics, qos_overrides, run_node)
 from imu_position.nodes.ros_parameters import declare_parameters
 from imu_position.parameters import ParameterError, executor_for
+from imu_position.timing import stamp_ns as _stamp_ns
 
 NODE_NAME = 'estimator'
 CORE_LOGGER = 'imu_position.estimation'
@@ -96,7 +97,8 @@ _DIAGNOSTIC_LEVELS = {OK: DiagnosticStatus.OK, WARN: DiagnosticStatus.WARN,
                       ERROR: DiagnosticStatus.ERROR}
 # Node counters of refused or missing input: diagnostics WARN when one grows.
 _NODE_REJECTIONS = ('mag_rejected_nonfinite', 'stale_stamps_dropped', 'input_samples_missed',
-                    'time_jumps', 'input_frame_ids_refused')
+                    'time_jumps', 'input_frame_ids_refused', 'invalid_stamps',
+                    'mag_invalid_stamps')
 PATH_WATCH_PERIOD = 1.0    # s: path_publish_period 0 still serves a late path subscriber
 OUTPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                         reliability=ReliabilityPolicy.RELIABLE)
@@ -134,6 +136,7 @@ class EstimatorNode(Node):
             'corrections_applied': 0, 'resets_requested': 0,
             'stale_stamps_dropped': 0, 'input_samples_missed': 0,
             'time_jumps': 0, 'input_frame_ids_refused': 0,
+            'invalid_stamps': 0, 'mag_invalid_stamps': 0, 'input_rate_changes': 0,
         }
         self._frame_check = FrameIdCheck()
         self._stamps = StampGate()
@@ -275,18 +278,25 @@ class EstimatorNode(Node):
                 self.get_logger().warning('rejected a non-finite imu/mag message',
                                           throttle_duration_sec=5.0)
                 return
-            self._mag.offer(field, msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
+            ns = _stamp_ns(msg.header.stamp.sec, msg.header.stamp.nanosec)
+            if ns is None:
+                self._invalid_stamp('imu/mag', msg.header.stamp, 'mag_invalid_stamps')
+                return
+            self._mag.offer(field, ns)
 
     def _on_imu(self, msg: Imu) -> None:
         arrival = time.monotonic()
         stamp = msg.header.stamp
-        stamp_ns = stamp.sec * 1_000_000_000 + stamp.nanosec
+        stamp_ns = _stamp_ns(stamp.sec, stamp.nanosec)
         w = msg.angular_velocity
         a = msg.linear_acceleration
         with self._lock:
             self.counters['imu_messages'] += 1
             self._rate_window_count += 1
             self._last_input_arrival = arrival
+            if stamp_ns is None:
+                self._invalid_stamp('imu/data_raw', stamp, 'invalid_stamps')
+                return
             if msg.header.frame_id:
                 self._take_message_frame(msg.header.frame_id)
             if stamp_ns > 0 and self._stale_or_missed(stamp_ns):
@@ -321,6 +331,11 @@ class EstimatorNode(Node):
         self.counters['stale_stamps_dropped'] = gate.dropped
         self.counters['input_samples_missed'] = gate.missed
         self.counters['time_jumps'] = gate.jumps
+        if gate.rate_changes != self.counters['input_rate_changes']:
+            self.counters['input_rate_changes'] = gate.rate_changes
+            period = gate.period_ns
+            self.get_logger().info(f'imu/data_raw stamps now step by {period * 1e-6:.3f} ms '
+                                   f'({1e9 / period:.4g} Hz): the stream\'s rate, not losses')
         if stale:
             self.get_logger().warning(
                 'dropped an imu/data_raw message stamped at or before the previous one '
@@ -330,6 +345,15 @@ class EstimatorNode(Node):
                                       f"({self._values['max_stamp_jump']:g} s): re-aligning",
                                       throttle_duration_sec=5.0)
         return stale
+
+    def _invalid_stamp(self, topic: str, stamp, counter: str) -> None:
+        """A stamp that is no time (nanosec >= 1e9, or before 1970): the message is dropped."""
+        self.counters[counter] += 1
+        self.get_logger().warning(
+            f'dropped a {topic} message with an invalid stamp (sec {stamp.sec}, nanosec '
+            f'{stamp.nanosec}: nanosec is below 1e9, sec not negative) '
+            f'({self.counters[counter]} so far)',
+            throttle_duration_sec=5.0)
 
     def _take_message_frame(self, frame_id: str) -> None:
         problem = self._frame_check.problem(frame_id)

@@ -427,3 +427,20 @@ def test_csv_export_timestamps_beyond_int64_and_deep_command_json_are_skipped(tm
     assert log.meta['skipped']['Inertial.csv: timestamps out of range'] == 2
     assert log.meta['skipped']['Command.json: unreadable'] == 1
     assert np.all(np.diff(log.meta['timestamps_us']) > 0)
+
+
+def test_a_binary_ahrs_message_holding_inf_is_not_an_orientation(tmp_path):
+    """Binary floats may be inf (ASCII ones are checked): Euler angles of inf raised ValueError
+    from math.cos in device_quaternion (a traceback from every reader, a dead live worker)."""
+    from imu_position.protocol.ximu3 import device_quaternion
+    inf = float('inf')
+    for letter, n in (('A', 3), ('R', 9), ('Q', 4), ('L', 7), ('E', 7)):
+        message, = Ximu3Decoder().feed(encode_binary(letter, 5, (inf,) + (0.0,) * (n - 1)))
+        assert device_quaternion(message) is None, letter
+    messages = make_stream(1.0, rate=100.0, binary=True, ahrs_letter='A')
+    body = [m.data for m in messages]
+    body.insert(40, encode_binary('A', messages[40].record.timestamp_us, (inf, 0.0, 0.0)))
+    path = tmp_path / 'Log_0004.ximu3'
+    path.write_bytes(PREAMBLE + b''.join(body))
+    log = load_log(str(path))
+    assert len(log) == 100 and np.isfinite(log.orientation[1:]).all()

@@ -421,6 +421,8 @@ def device_quaternion(message: Ximu3Message):
     Q, R, A, L and E are alternative AHRS outputs (setting ahrs_message_type, spec B6); R
     maps sensor vectors into Earth axes row by row, A is roll, pitch, yaw (Z-Y-X)."""
     kind, v = message.kind, message.values
+    if not all(math.isfinite(c) for c in v):     # a binary float may be inf: cos(inf) raises
+        return None
     if kind in ('quaternion', 'linear_acceleration', 'earth_acceleration'):
         q = v[0:4]
     elif kind == 'rotation_matrix':

@@ -209,29 +209,34 @@ def _peak_rss_mib(argv):
     return int(kib) / 1024, int(rc), [ln for ln in proc.stderr.splitlines() if ln.strip()]
 
 
-@pytest.mark.parametrize('content', ['0xFF', 'random'])
-def test_garbage_as_large_as_a_long_log_is_refused_in_memory_of_its_size(tmp_path, content):
-    """40 MB of 0xFF (every byte a frame) or of random bytes named .BIN: refused in one line
-    with at most the file's size on top of a run on a small good log (was 18x the file: the
-    chunk boundaries were searched over the whole rest of the file, 8 bytes per
-    terminator). decode likewise (its check pass was the streaming decoder: 45 s per 100 MB)."""
+@pytest.mark.parametrize('content, name', [('0xFF', 'big.BIN'), ('random', 'big.BIN'),
+                                           ('LF', 'big.ximu3'), ('random', 'big.ximu3')])
+def test_garbage_as_large_as_a_long_log_is_refused_in_memory_of_its_size(tmp_path, content,
+                                                                        name):
+    """40 MB of 0xFF (every byte an x-IMU frame), of line breaks (every byte an x-IMU3
+    message) or of random bytes: refused in one line with at most the file's size on top of
+    a run on a small good log (was 18x the file for .BIN: the chunk boundaries were searched
+    over the whole rest of the file, 8 bytes per terminator; 57x for .ximu3: ten arrays of 8
+    bytes per byte, and one Python step per message). decode likewise (its check pass was a
+    streaming decoder at one Python step per frame: 45 s per 100 MB of 0xFF)."""
     import sys
     size = 40 << 20
-    path = tmp_path / 'big.BIN'
-    path.write_bytes(b'\xff' * size if content == '0xFF'
-                     else np.random.default_rng(22).integers(0, 256, size, np.uint8).tobytes())
+    path = tmp_path / name
+    path.write_bytes({'0xFF': b'\xff' * size, 'LF': b'\n' * size}.get(content) or
+                     np.random.default_rng(22).integers(0, 256, size, np.uint8).tobytes())
     exe = os.path.join(os.path.dirname(sys.executable), 'imu-position')
     base, rc, _ = _peak_rss_mib([exe, 'process', BIN, '-o', str(tmp_path / 'good.csv'),
                                  '--no-progress'])
     assert rc == 0
     peak, rc, err = _peak_rss_mib([exe, 'process', str(path), '-o', str(tmp_path / 'o.csv'),
                                    '--no-progress'])
-    assert rc == 2 and len(err) == 1 and 'not an x-IMU log' in err[0], err
+    assert rc == 2 and len(err) == 1 and ('not an x-IMU log' in err[0]
+                                          or 'not an x-IMU3 log' in err[0]), err
     assert peak - base < 2 * size / 2**20, (peak, base)
     decode_base, rc, _ = _peak_rss_mib([exe, 'decode', BIN, '--out-dir', str(tmp_path / 'g')])
     assert rc == 0
     peak, rc, err = _peak_rss_mib([exe, 'decode', str(path), '--out-dir', str(tmp_path / 'd')])
-    assert rc == 2 and len(err) == 1 and 'not an x-IMU log' in err[0], err
+    assert rc == 2 and len(err) == 1 and 'not an x-IMU' in err[0], err
     assert peak < 2 * decode_base, (peak, decode_base)      # streamed: not the file's size
     assert not os.path.exists(tmp_path / 'o.csv') and not os.path.exists(tmp_path / 'd')
 

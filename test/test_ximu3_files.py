@@ -352,13 +352,19 @@ def test_bulk_file_decoding_equals_the_streaming_decoder(seed):
     data = b''.join(parts) + parts[3][:5]
     dec = Ximu3Decoder()
     want = records_to_recording(dec.feed(data) + dec.finish(), 'x', 'ximu3_file')
-    got, stats = decode_recording(data, 'x')
-    assert stats == dec.stats
-    for name in ('inertial_us', 'gyro_dps', 'accel_g', 'mag_us', 'mag_values', 'ahrs_us',
-                 'ahrs_q'):
-        np.testing.assert_array_equal(getattr(got, name), getattr(want, name), err_msg=name)
-    assert (got.notifications, got.errors, got.commands, got.axes_convention, got.skipped) == \
-        (want.notifications, want.errors, want.commands, want.axes_convention, want.skipped)
+    data += b'\n' * 50 + b'\r\n'                       # empty messages: counted in bulk
+    dec = Ximu3Decoder()
+    want = records_to_recording(dec.feed(data) + dec.finish(), 'x', 'ximu3_file')
+    for chunk_bytes in (1 << 20, 257, 1):              # in one piece, and piece by piece
+        got, stats = decode_recording(data, 'x', chunk_bytes=chunk_bytes)
+        assert stats == dec.stats
+        for name in ('inertial_us', 'gyro_dps', 'accel_g', 'mag_us', 'mag_values', 'ahrs_us',
+                     'ahrs_q'):
+            np.testing.assert_array_equal(getattr(got, name), getattr(want, name),
+                                          err_msg=name)
+        assert (got.notifications, got.errors, got.commands, got.axes_convention,
+                got.skipped) == (want.notifications, want.errors, want.commands,
+                                 want.axes_convention, want.skipped)
 
 
 # ---------------------------------------------------------------------------- issue 22

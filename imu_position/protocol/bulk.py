@@ -304,18 +304,22 @@ def stream_stats(chunks: Iterable[bytes]) -> DecoderStats:
     return stats
 
 
-def _next_terminator(arr: np.ndarray, start: int) -> int:
-    """Index of the first byte >= 0x80 from `start` on, or -1. Searched in growing windows:
-    a search of the whole rest of the file for every chunk cost O(n^2) time and 8 bytes of
-    index per terminator (1.8 GB and 11 s on 100 MB of 0xFF)."""
+def find_from(arr: np.ndarray, start: int, match=lambda window: window >= 0x80) -> int:
+    """Index of the first byte from `start` on for which `match` holds (default: an x-IMU frame
+    terminator), or -1. Searched in growing windows: a search of the whole rest of the file
+    for every chunk cost O(n^2) time and 8 bytes of index per hit (1.8 GB and 11 s on 100 MB
+    of 0xFF)."""
     window = 4096
     while start < len(arr):
-        hits = np.flatnonzero(arr[start:start + window] >= 0x80)
+        hits = np.flatnonzero(match(arr[start:start + window]))
         if len(hits):
             return start + int(hits[0])
         start += window
         window = min(window * 2, 1 << 24)
     return -1
+
+
+_next_terminator = find_from
 
 
 def _merge(parts, n):

@@ -49,6 +49,7 @@ TOO_LONG = 'too_long'
 EMPTY = 'empty'
 UNTERMINATED = 'unterminated'
 MALFORMED = 'malformed'          # anything else a parser trips on (the decoder never raises)
+_LF_RUN = re.compile(b'\n+')
 
 # Timestamps are unsigned 64-bit microseconds on the wire (B5); from 2^63 on (292 000 years)
 # one is corrupt, and would not fit the int64 arrays every reader keeps them in.
@@ -246,6 +247,10 @@ class Ximu3Decoder:
             self._buffer.clear()
             self._overflow = False
             start = end + 1
+            run = _LF_RUN.match(data, start)    # empty messages, counted at once (a file of
+            if run:                             # line breaks: one Python step per byte)
+                self.stats.rejected[EMPTY] += run.end() - start
+                start = run.end()
         if start < len(data):
             if len(self._buffer) + len(data) - start > MAX_MESSAGE_LENGTH:
                 self._overflow = True

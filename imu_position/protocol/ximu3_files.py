@@ -27,8 +27,8 @@ import numpy as np
 from imu_position.errors import InputError
 from imu_position.io.files import read_input_file
 from imu_position.protocol.ximu3 import (
-    AHRS_KINDS, AXES_SETTING_KEY, MAX_TIMESTAMP_US, Ximu3Command, Ximu3Decoder, Ximu3Message,
-    axes_convention_of, device_quaternion, normalise_key)
+    AHRS_KINDS, AXES_SETTING_KEY, EMPTY, MAX_TIMESTAMP_US, Ximu3Command, Ximu3Decoder,
+    Ximu3Message, axes_convention_of, device_quaternion, normalise_key)
 
 LOG = logging.getLogger('imu_position.io')
 
@@ -189,44 +189,61 @@ _BULK = {0x80 + ord('I'): ('inertial', 6), 0x80 + ord('M'): ('magnetometer', 3),
          0x80 + ord('Q'): ('quaternion', 4)}
 
 
-def decode_recording(data: bytes, path: str = '', fmt: str = 'ximu3_file'):
+def decode_recording(data: bytes, path: str = '', fmt: str = 'ximu3_file',
+                     chunk_bytes: int = 1 << 20):
     """(Ximu3Recording, Ximu3Stats) of a whole byte stream: the same result as feeding it to
     Ximu3Decoder and records_to_recording, with the common binary messages (inertial,
-    magnetometer, quaternion without an escape sequence) decoded by numpy in bulk."""
+    magnetometer, quaternion without an escape sequence) decoded by numpy in bulk, about
+    chunk_bytes at a time (and empty messages only counted)."""
     arr = np.frombuffer(data, dtype=np.uint8)
-    lf = np.flatnonzero(arr == 0x0A)
-    starts = np.concatenate(([0], lf[:-1] + 1)).astype(np.int64) if len(lf) else \
-        np.zeros(0, np.int64)
-    lengths = lf - starts
-    esc = np.concatenate(([0], np.cumsum(arr == 0xDB, dtype=np.int64)))
-    clean = (esc[lf] - esc[starts]) == 0
-    first = np.where(lengths > 0, arr[np.minimum(starts, max(len(arr) - 1, 0))], 0)
-    bulk_of = {}
-    taken = np.zeros(len(lf), dtype=bool)
-    # the timestamp's top byte (offset 8): from 0x80 on the decoder rejects it (2^63 us on)
-    top = np.where(lengths >= 9, arr[np.minimum(starts + 8, max(len(arr) - 1, 0))], 0xFF)
-    for ident, (kind, count) in _BULK.items():
-        mask = clean & (first == ident) & (lengths == 9 + 4 * count) & (top < 0x80)
-        taken |= mask
-        where = np.flatnonzero(mask)
-        rows = arr[starts[where][:, None] + np.arange(1, 9 + 4 * count)]
-        stamps = rows[:, :8].copy().view('<u8').ravel().astype(np.int64)
-        values = rows[:, 8:].copy().view('<f4').reshape(len(where), count).astype(np.float64)
-        bulk_of[kind] = (where, stamps, values)
     decoder = Ximu3Decoder()
     rest = []                                   # (message index, record) of the others
-    for i in np.flatnonzero(~taken):
-        for r in decoder.feed(data[starts[i]:lf[i] + 1]):
-            rest.append((int(i), r))
-    tail = data[int(lf[-1]) + 1:] if len(lf) else data
-    if tail:
-        decoder.feed(tail)
+    parts = {kind: [] for kind, _ in _BULK.values()}
+    bulk_accepted = {kind: [0, 0] for kind, _ in _BULK.values()}   # messages, bytes
+    empty = 0
+    first_index = 0                             # of the chunk's first message in the stream
+    for a, b in _chunks_after_lf(arr, chunk_bytes):
+        chunk = arr[a:b]
+        lf = np.flatnonzero(chunk == 0x0A)
+        starts = np.concatenate(([0], lf[:-1] + 1)).astype(np.int64) if len(lf) else \
+            np.zeros(0, np.int64)
+        lengths = lf - starts
+        esc = np.concatenate(([0], np.cumsum(chunk == 0xDB, dtype=np.int64)))
+        clean = (esc[lf] - esc[starts]) == 0
+        last = max(len(chunk) - 1, 0)
+        first = np.where(lengths > 0, chunk[np.minimum(starts, last)], 0)
+        taken = (lengths == 0) | ((lengths == 1) & (first == 0x0D))     # empty: counted below
+        empty += int(taken.sum())
+        # the timestamp's top byte (offset 8): from 0x80 on the decoder rejects it (2^63 us on)
+        top = np.where(lengths >= 9, chunk[np.minimum(starts + 8, last)], 0xFF)
+        for ident, (kind, count) in _BULK.items():
+            mask = clean & (first == ident) & (lengths == 9 + 4 * count) & (top < 0x80)
+            taken |= mask
+            where = np.flatnonzero(mask)
+            rows = chunk[starts[where][:, None] + np.arange(1, 9 + 4 * count)]
+            stamps = rows[:, :8].copy().view('<u8').ravel().astype(np.int64)
+            values = rows[:, 8:].copy().view('<f4').reshape(len(where), count).astype(np.float64)
+            parts[kind].append((where + first_index, stamps, values))
+            bulk_accepted[kind][0] += len(where)
+            bulk_accepted[kind][1] += int(lengths[where].sum()) + len(where)
+        for i in np.flatnonzero(~taken):
+            for r in decoder.feed(data[a + starts[i]:a + lf[i] + 1]):
+                rest.append((first_index + int(i), r))
+        if b == len(arr):
+            tail = data[a + int(lf[-1]) + 1:b] if len(lf) else data[a:b]
+            if tail:
+                decoder.feed(tail)
+        first_index += len(lf)
     decoder.finish()
     stats = decoder.stats
-    for kind, (where, _, _) in bulk_of.items():
-        if len(where):
-            stats.accepted[kind] += len(where)
-            stats.bytes_accepted += int(lengths[where].sum()) + len(where)
+    if empty:
+        stats.rejected[EMPTY] += empty
+    bulk_of = {}
+    for kind, chunks in parts.items():
+        bulk_of[kind] = tuple(np.concatenate([c[k] for c in chunks]) for k in range(3))
+        if bulk_accepted[kind][0]:
+            stats.accepted[kind] += bulk_accepted[kind][0]
+            stats.bytes_accepted += bulk_accepted[kind][1]
     stats.bytes_in = len(data)
 
     rec = records_to_recording([r for _, r in rest], path, fmt)
@@ -259,6 +276,21 @@ def decode_recording(data: bytes, path: str = '', fmt: str = 'ximu3_file'):
     rec.ahrs_q = np.vstack((values[ok] / norm[ok, None], rec.ahrs_q))[order]
     rec.ahrs_us = np.concatenate((stamps[ok], rec.ahrs_us))[order]
     return rec, stats
+
+
+def _chunks_after_lf(arr: np.ndarray, size: int = 1 << 20):
+    """(start, end) of pieces of about `size` bytes, each ending right after an LF (the last at
+    the end of the data): the bulk decoding's arrays stay a piece's size (a file of LFs only
+    was 10 arrays of 8 bytes per byte of the file: 1.1 GB for 20 MB)."""
+    from imu_position.protocol.bulk import find_from
+    start = 0
+    while len(arr) - start > size:
+        end = find_from(arr, start + size, lambda window: window == 0x0A)
+        if end < 0:
+            break
+        yield start, end + 1
+        start = end + 1
+    yield start, len(arr)
 
 
 def check_is_ximu3_stream(path: str, stats) -> None:

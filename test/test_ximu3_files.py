@@ -448,5 +448,9 @@ def test_a_binary_ahrs_message_holding_inf_is_not_an_orientation(tmp_path):
     body.insert(40, encode_binary('A', messages[40].record.timestamp_us, (inf, 0.0, 0.0)))
     path = tmp_path / 'Log_0004.ximu3'
     path.write_bytes(PREAMBLE + b''.join(body))
+    body.insert(60, encode_binary('M', messages[60].record.timestamp_us, (float('nan'), 0, 0)))
+    path.write_bytes(PREAMBLE + b''.join(body))
     log = load_log(str(path))
     assert len(log) == 100 and np.isfinite(log.orientation[1:]).all()
+    # what was dropped is counted (the magnetometer's and the orientation's were not)
+    assert log.meta['skipped'] == {'orientation_invalid': 1, 'magnetometer_not_finite': 1}

@@ -149,10 +149,14 @@ def records_to_recording(records: Iterable, path: str, fmt: str) -> Ximu3Recordi
         elif kind == 'magnetometer':
             if all(math.isfinite(v) for v in r.values):
                 mag.append((r.timestamp_us,) + tuple(r.values))
+            else:
+                skipped['magnetometer_not_finite'] = skipped.get('magnetometer_not_finite', 0) + 1
         elif kind in AHRS_KINDS:
             q = device_quaternion(r)
             if q is not None:
                 ahrs.append((r.timestamp_us,) + q)
+            else:       # not finite, or all zero: no orientation (counted, as the driver does)
+                skipped['orientation_invalid'] = skipped.get('orientation_invalid', 0) + 1
         elif kind == 'notification':
             rec.notifications.append((r.timestamp_us, r.text or ''))
         elif kind == 'error':
@@ -251,9 +255,9 @@ def decode_recording(data: bytes, path: str = '', fmt: str = 'ximu3_file',
     for kind in ('inertial', 'magnetometer'):
         where, stamps, values = bulk_of[kind]
         finite = np.isfinite(values).all(axis=1)
-        if kind == 'inertial' and not finite.all():
-            rec.skipped['inertial_not_finite'] = (rec.skipped.get('inertial_not_finite', 0)
-                                                  + int((~finite).sum()))
+        if not finite.all():
+            key = f'{kind}_not_finite'
+            rec.skipped[key] = rec.skipped.get(key, 0) + int((~finite).sum())
         slow = [i for i, r in rest if not isinstance(r, Ximu3Command) and r.kind == kind
                 and all(math.isfinite(v) for v in r.values)]
         order = np.argsort(np.concatenate((where[finite], np.asarray(slow, dtype=np.int64))),
@@ -269,6 +273,9 @@ def decode_recording(data: bytes, path: str = '', fmt: str = 'ximu3_file',
     q0, q1, q2, q3 = values.T
     norm = np.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3)
     ok = np.isfinite(norm) & (norm > 1e-6)
+    if not ok.all():
+        rec.skipped['orientation_invalid'] = (rec.skipped.get('orientation_invalid', 0)
+                                              + int((~ok).sum()))
     slow = [i for i, r in rest if not isinstance(r, Ximu3Command) and r.kind in AHRS_KINDS
             and device_quaternion(r) is not None]
     order = np.argsort(np.concatenate((where[ok], np.asarray(slow, dtype=np.int64))),

@@ -8,7 +8,11 @@ reproduces the row. Rows come from two kinds of runs:
     cuts), every broken file through every command (in process, like the console script),
     every invalid parameter value against the specs;
   * bad command lines (issue 13: numbers out of range, outputs onto inputs or into missing
-    folders, YAML alias bombs and duplicate keys), in process, in a folder of their files;
+    folders, YAML alias bombs and duplicate keys; issue 22: outputs onto other logs, pipes,
+    FIFOs and link loops, settings that reject every sample, absurd calibrations, a broken
+    bag metadata.yaml), in process, in a folder of their files;
+  * issue 22, measured here: hostile x-IMU3 messages, a .BIN joined to itself, and garbage
+    files as large as a long log (peak memory and time, against a good log of that size);
   * node-level faults (real rclpy nodes): the fault tests are run with pytest and the row
     says whether they passed; their figures (counts injected and lost) are the tests'.
 
@@ -171,12 +175,12 @@ def input_rows(workdir: str) -> list:
 
     rows = []
     for case, ok, line in results:
-        if case['group'] != 'issue':
+        if case['group'] not in ('issue', 'issue22'):
             continue
         rows.append(dict(fault=f"input: {case['what']}", injected='1 command line',
                          survived='yes' if ok else 'NO', lost='n/a (refused)',
                          note=line[:220], command=command(case)))
-    for group in sorted({c['group'] for c, _, _ in results} - {'issue'}):
+    for group in sorted({c['group'] for c, _, _ in results} - {'issue', 'issue22'}):
         mine = [(c, ok, line) for c, ok, line in results if c['group'] == group]
         bad = [c['name'] for c, ok, _ in mine if not ok]
         rows.append(dict(fault=f'input: {group}: ' + '; '.join(c['what'] for c, _, _ in mine),
@@ -184,6 +188,131 @@ def input_rows(workdir: str) -> list:
                          survived='yes' if not bad else 'NO (' + ', '.join(bad) + ')',
                          lost='n/a (refused)', note=mine[0][2][:160],
                          command=f'{PYTEST} test/test_faults_input.py -k {group}'))
+    return rows
+
+
+def _run_cli(argv, cwd=None):
+    """(exit status, stderr lines) of `imu-position argv` run in process (as the script)."""
+    from imu_position.cli import main
+    err = io.StringIO()
+    here = os.getcwd()
+    try:
+        if cwd:
+            os.chdir(cwd)
+        with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+            rc = main(list(argv))
+    except BaseException as exc:                 # a traceback: not survived
+        rc = type(exc).__name__
+    finally:
+        os.chdir(here)
+    return rc, [ln for ln in err.getvalue().splitlines() if ln.strip()]
+
+
+_PEAK = ('import resource, subprocess, sys, time\n'
+         'start = time.monotonic()\n'
+         'proc = subprocess.run(sys.argv[1:], capture_output=True, text=True)\n'
+         'print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss, proc.returncode, '
+         'time.monotonic() - start)\n'
+         'sys.stderr.write(proc.stderr)\n')
+
+
+def _peak(argv):
+    """(peak RSS MiB, exit status, wall s, stderr lines) of a console-script run."""
+    proc = subprocess.run([sys.executable, '-c', _PEAK] + argv, capture_output=True, text=True,
+                          timeout=900)
+    kib, rc, wall = proc.stdout.split()
+    return (int(kib) / 1024, int(rc), float(wall),
+            [ln for ln in proc.stderr.splitlines() if ln.strip()])
+
+
+def issue22_rows(workdir: str, megabytes: int = 100) -> list:
+    """Issue 22 (bad input, round 3), measured here: hostile x-IMU3 messages, a .BIN joined
+    to itself, and garbage files as large as long logs (peak memory and time of the refusal
+    against a good log of the same size)."""
+    sys.path.insert(0, os.path.join(ROOT, 'test'))
+    from ximu3_simulator import make_stream
+    from imu_position.io.logs import load_log
+    from imu_position.protocol.ximu3 import encode_binary
+    rows = []
+    folder = os.path.join(workdir, 'issue22')
+    os.makedirs(folder, exist_ok=True)
+    # -- item 1: one of each message a decoder must not trust, between good ones
+    hostile = [b'\xdb\xdc' + encode_binary('I', 1, (0.0,) * 6)[1:],
+               b'\xdb\xdd' + encode_binary('M', 1, (0.0,) * 3)[1:],
+               b'I,' + b'9' * 30 + b',1,2,3,4,5,6\n', b'N,' + b'9' * 4000 + b',a note\n',
+               encode_binary('I', 1 << 63, (0.0,) * 6), b'{' + b'[' * 3000 + b'\n',
+               encode_binary('A', 5, (float('inf'), 0.0, 0.0))]
+    messages = make_stream(10.0, rate=100.0, binary=True)
+    body = [m.data for m in messages]
+    for i, bad in enumerate(hostile):
+        body.insert(50 + 100 * i, bad)
+    path = os.path.join(folder, 'hostile.ximu3')
+    with open(path, 'wb') as f:
+        f.write(b''.join(body))
+    good = sum(1 for m in messages if m.record.kind == 'inertial')
+    results = []
+    for command, argv in (('process', ['-o', os.path.join(folder, 'h.csv'), '--no-progress']),
+                          ('decode', ['--out-dir', os.path.join(folder, 'h_csv')]),
+                          ('to-bag', ['-o', os.path.join(folder, 'h.mcap')])):
+        results.append(_run_cli([command, path] + argv)[0])
+    log = load_log(path)
+    rejected = sum(log.meta['decoder']['rejected'].values())
+    rows.append(dict(fault='x-IMU3: an escaped first byte unstuffing below 0x80, stamps beyond '
+                           '64 bits / int64, JSON nested 3000 deep, binary Euler angles of inf',
+                     injected=f'{len(hostile)} messages x 3 commands',
+                     survived='yes' if results == [0, 0, 0] else f'NO ({results})',
+                     lost=f'{good - len(log)} of {good}',
+                     note=f'{rejected} rejected and counted, 1 AHRS message counted as '
+                          f'orientation_invalid; was ValueError from chr(): a traceback, and '
+                          'the driver worker stopped over TCP/UDP',
+                     command=f'{PYTEST} test/test_ximu3_files.py -k "hostile or holding_inf"'))
+    # -- item 2: a .BIN joined to itself
+    with open(BIN, 'rb') as f:
+        one = f.read()
+    joined = os.path.join(folder, 'twice.BIN')
+    with open(joined, 'wb') as f:
+        f.write(one + one)
+    rc, err = _run_cli(['process', joined, '-o', os.path.join(folder, 't.csv'), '--no-progress'])
+    with contextlib.redirect_stderr(io.StringIO()):          # its warning: in the row
+        rate = load_log(joined).sample_rate
+    warning = next((ln for ln in err if ': warning: ' in ln and 'clock' in ln), '')
+    rows.append(dict(fault='file: a .BIN joined to itself (`cat a.BIN a.BIN`)',
+                     injected='1 join', survived='yes' if rc == 0 and rate == 256 and warning
+                     else 'NO', lost='0', note=f'{rate:g} Hz (was 512 Hz, no word); '
+                     + warning.replace(folder + '/', ''),
+                     command=f'{PYTEST} test/test_logs.py -k "joined or disagree"'))
+    # -- item 14: garbage as large as a long log, against a good log of that size
+    size = megabytes << 20
+    exe = os.path.join(os.path.dirname(sys.executable), 'imu-position')
+    good_bin = os.path.join(folder, 'good.BIN')
+    with open(good_bin, 'wb') as f:
+        f.write(one * (size // len(one)))
+    good_peak, _, good_wall, _ = _peak([exe, 'process', good_bin, '-o',
+                                        os.path.join(folder, 'g.csv'), '--no-progress'])
+    rng = np.random.default_rng(22)
+    for what, name, content in (
+            ('0xFF bytes named .BIN', 'ff.BIN', b'\xff' * size),
+            ('random bytes named .BIN', 'random.BIN', rng.integers(0, 256, size, np.uint8)),
+            ('line breaks named .ximu3', 'lf.ximu3', b'\n' * size),
+            ('random bytes named .ximu3', 'random.ximu3', rng.integers(0, 256, size, np.uint8))):
+        path = os.path.join(folder, name)
+        with open(path, 'wb') as f:
+            f.write(content if isinstance(content, bytes) else content.tobytes())
+        peak, rc, wall, err = _peak([exe, 'process', path, '-o', os.path.join(folder, 'o.csv'),
+                                     '--no-progress'])
+        d_peak, d_rc, d_wall, d_err = _peak([exe, 'decode', path, '--out-dir',
+                                             os.path.join(folder, 'd')])
+        ok = rc == 2 and len(err) == 1 and d_rc == 2 and len(d_err) == 1 and \
+            peak < 2 * good_peak
+        rows.append(dict(fault=f'file: {megabytes} MB of {what}', injected='2 commands',
+                         survived='yes' if ok else 'NO', lost='n/a (refused)',
+                         note=(f'process {peak:.0f} MiB, {wall:.1f} s; decode {d_peak:.0f} '
+                               f'MiB, {d_wall:.1f} s (a good {megabytes} MB .BIN: process '
+                               f'{good_peak:.0f} MiB, {good_wall:.0f} s); '
+                               + (err[0].replace(folder + '/', '') if err else '')),
+                         command=f'{PYTEST} test/test_faults_files.py -k garbage_as_large'))
+        os.unlink(path)
+    os.unlink(good_bin)
     return rows
 
 
@@ -241,12 +370,39 @@ NODE_TESTS = [
      'test/test_faults_nodes_input.py -k "keeps_the_mode or umask_mode or creates_no_folder"'),
     ('calibrator: 300 NaN-only magnetometer readings, then fit_and_save', '300 messages',
      'test/test_faults_nodes_input.py -k nan_only'),
+    # issue 22
+    ('driver: an x-IMU3 over TCP, UDP and a pty sending escaped first bytes, stamps beyond '
+     '64 bits, JSON nested 3000 deep among its garbage (the worker stopped for good)',
+     '3 transports x 2 encodings', 'test/test_driver_ximu3.py -k "pty or tcp or udp"'),
+    ('node --params-file of 48 MB (1.85 M keys): rcl parsed it 12+ min at full CPU, deaf to '
+     'SIGINT/SIGTERM; now refused by its size before rclpy.init; 1 MiB still stops on SIGTERM',
+     '2 files', 'test/test_faults_parameters.py -k "50_mb or largest"'),
+    ('node --params-file that is a YAML list, a scalar, a value outside ros__parameters, '
+     'malformed, with a duplicate key, missing (a 22-line RCLError traceback) or a FIFO (a '
+     'hang): estimator, driver, calibrator, pipeline', '7 files x 4 scripts',
+     'test/test_faults_parameters.py -k bad_params_file'),
+    ('node parameters nobody declares (`-p no_such_param:=3`, a typo in a params file): now '
+     'warned about at start', '3 names x 2 scripts',
+     'test/test_faults_parameters.py -k "unknown_parameter or shipped"'),
+    ('calibrator: calibration_file a FIFO (hung at start); accel_matrix 1000 x identity',
+     '3 start-ups', 'test/test_faults_files.py::test_a_fifo_calibration_file_stops_the_'
+     'calibrator_in_one_line test/test_faults_parameters.py -k absurd_accel_matrix'),
+    ('calibrator: fit_and_save onto a .BIN put at calibration_file', '1 save',
+     'test/test_faults_nodes_input.py -k never_overwrites'),
+    ('estimator: Imu stamps with nanosec >= 1e9 (was 1017 missed samples and a re-align), one '
+     'imu/mag; a bag stamp likewise; the calibrator\'s collection', '4 + 1 + 1 + 4 messages',
+     'test/test_faults_nodes_input.py -k "nanosec or invalid_stamp"'),
+    ('estimator: 2 s at 512 Hz, then a real 256 Hz stream (was 256 missed a second for ~4 s '
+     'and a WARN), with 3 real losses after the change', '1 rate change, 3 losses',
+     'test/test_faults_nodes_input.py -k steady_slower'),
     ('parameters: every invalid value, all nodes (start-up, run time, atomic sets, read-only, '
      'cross checks, console scripts)', 'see the rows above', 'test/test_faults_parameters.py'),
 ]
 NODE_LOST = {
     'test_bursts': 'the dropped ones, every one counted (input_samples_missed)',
     'out_of_order': '1 per swap (the late one; counted)',
+    'nanosec or invalid_stamp': '1 per invalid stamp (dropped; counted as invalid_stamps)',
+    'steady_slower': 'the 3 lost upstream, counted',
 }
 
 
@@ -319,6 +475,8 @@ def main(argv=None) -> int:
                     help='hand-written text placed after the generated table')
     ap.add_argument('--soak-only', action='store_true',
                     help='only replace the soak section of an existing report')
+    ap.add_argument('--garbage-mb', type=int, default=100,
+                    help='size of the garbage files of the issue 22 rows (MB)')
     args = ap.parse_args(argv)
     if args.soak_only:
         text = open(args.out).read()
@@ -332,10 +490,12 @@ def main(argv=None) -> int:
     env.setdefault('ROS_DOMAIN_ID', '28')
     if args.keep_files:
         os.makedirs(args.keep_files, exist_ok=True)
-        rows = serial_rows() + file_rows(args.keep_files) + input_rows(args.keep_files)
+        rows = (serial_rows() + file_rows(args.keep_files) + input_rows(args.keep_files)
+                + issue22_rows(args.keep_files, args.garbage_mb))
     else:
         with tempfile.TemporaryDirectory() as work:
-            rows = serial_rows() + file_rows(work) + input_rows(work)
+            rows = (serial_rows() + file_rows(work) + input_rows(work)
+                    + issue22_rows(work, args.garbage_mb))
     params = parameter_rows()
     if not args.no_nodes:
         nodes, _ = node_rows(env)

@@ -240,16 +240,22 @@ def test_a_new_calibration_file_gets_the_umask_mode(rclpy_context, tmp_path):
     assert stat.S_IMODE(os.stat(path).st_mode) == 0o664
 
 
-def test_fit_and_save_creates_no_folder(rclpy_context, tmp_path):
-    path = tmp_path / 'no' / 'such' / 'calibration.yaml'
-    node = _calibrator(rclpy_context, path)
+def _fit_refused(ctx, node, *needles):
+    """A collection and ~/fit_and_save that must fail saying each of `needles`, leaving the
+    calibration as it was (identity); the node is destroyed."""
     try:
-        reply = _collect_and_fit(rclpy_context, node)
+        reply = _collect_and_fit(ctx, node)
         assert not reply.success
-        assert 'does not exist' in reply.message and 'calibration unchanged' in reply.message
+        assert all(n in reply.message for n in needles), reply.message
         assert node.calibration.is_identity()
     finally:
         node.destroy_node()
+
+
+def test_fit_and_save_creates_no_folder(rclpy_context, tmp_path):
+    path = tmp_path / 'no' / 'such' / 'calibration.yaml'
+    _fit_refused(rclpy_context, _calibrator(rclpy_context, path), 'does not exist',
+                 'calibration unchanged')
     assert os.listdir(tmp_path) == []
 
 
@@ -276,13 +282,7 @@ def test_fit_and_save_never_overwrites_a_log_put_where_the_calibration_goes(rclp
     here = os.path.dirname(os.path.abspath(__file__))
     log = open(os.path.join(here, 'data', 'ximu', 'straightLine.BIN'), 'rb').read()
     path.write_bytes(log)
-    try:
-        reply = _collect_and_fit(rclpy_context, node)
-        assert not reply.success
-        assert 'is a log (.BIN)' in reply.message and 'not overwritten' in reply.message
-        assert node.calibration.is_identity()
-    finally:
-        node.destroy_node()
+    _fit_refused(rclpy_context, node, 'is a log (.BIN)', 'not overwritten')
     assert path.read_bytes() == log and os.listdir(tmp_path) == ['calibration.BIN']
 
 

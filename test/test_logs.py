@@ -344,3 +344,19 @@ def test_process_on_a_joined_bin_warns_in_one_line_and_runs_at_the_log_rate(tmp_
     err = capsys.readouterr().err
     assert 'warning: ' in err and 'goes back 39 s' in err
     assert 'at 256 Hz' in err and '77.8 s' in err
+
+
+def test_a_log_of_two_rates_is_reported(tmp_path):
+    """Two logs of different rates joined (256 Hz, then 128 Hz): one rate times both halves;
+    the packets per date/time interval say so, and it is noted."""
+    path = tmp_path / 'two_rates.BIN'
+    path.write_bytes(_date_time_log(10, 256) + _date_time_log(10, 128,
+                     start=dt.datetime(2020, 5, 1, 12, 0, 10)))
+    log = load_log(path)
+    assert log.sample_rate in (128.0, 256.0)
+    assert any('vary (128 to 256' in note for note in log.meta['clock_notes'])
+    # jitter of a packet or two per interval (a command paused sampling): no note
+    records = _date_time_log(10, 128) + _date_time_log(2, 127,
+                                                       start=dt.datetime(2020, 5, 1, 12, 0, 10))
+    path.write_bytes(records)
+    assert 'clock_notes' not in load_log(path).meta

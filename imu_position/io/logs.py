@@ -219,7 +219,14 @@ def infer_sample_rate(inertial_numbers: np.ndarray, date_times: Sequence[DateTim
             dt_rate, how = stated_dt, 'register 67'
         if dt_rate is None:
             dt_rate, how = 1.0, 'assumed 1 Hz'
-        rate = float(np.median(counts)) * dt_rate
+        median = float(np.median(counts))
+        rate = median * dt_rate
+        off = np.abs(np.asarray(counts) - median) > 0.05 * median + 1
+        if len(counts) >= 4 and off.mean() > 0.1:    # two rates in one log (logs joined?)
+            notes.append(f'the inertial packets per date/time interval vary ({min(counts)} to '
+                         f'{max(counts)}; {int(off.sum())} of {len(counts)} intervals off the '
+                         f'median {median:g}): the rate changes within the log; {rate:g} Hz is '
+                         'used throughout')
         if stated and abs(stated - rate) > 0.01 * rate:
             notes.append(f'register 69 states an inertial rate of {stated:g} Hz, the '
                          f'date/time packets count {rate:g} Hz: the packets are used')

@@ -294,3 +294,17 @@ def test_a_log_in_the_wrong_unit_is_warned_about(bin_path, tmp_path, capsys):
                  '--no-progress']) == 0
     err = capsys.readouterr().err
     assert 'warning: ' in err and 'reads 0.973 m/s^2 at rest, not 9.8' in err
+
+
+@pytest.mark.parametrize('mode', [[], ['--corrected'], ['--mode', 'paper']])
+def test_a_log_of_non_finite_samples_only_is_one_line_in_every_mode(bin_path, tmp_path,
+                                                                    capsys, mode):
+    """A bag whose every gyro reading is NaN: paper mode raised ValueError (a traceback)."""
+    from imu_position.bag.conversions import write_log_bag
+    log = load_log(bin_path)
+    log.gyro[:] = np.nan
+    write_log_bag(log, tmp_path / 'nan.mcap')
+    out = tmp_path / 'out.csv'
+    line = _one_line_error(capsys, ['process', str(tmp_path / 'nan.mcap'), '-o', str(out),
+                                    '--no-progress'] + mode)
+    assert 'all 9963 were rejected (9963 not finite)' in line and not out.exists()

@@ -238,7 +238,10 @@ def run(args) -> int:
     if error:
         raise InputError(f'--calibration {args.calibration}: {error}')
     usable = _usable_stats(log, params)
-    if args.mode == 'live' and not usable['accepted']:
+    if args.mode == 'paper':              # the paper's chain checks finiteness only
+        usable = {k: v for k, v in usable.items() if k != 'rejected_out_of_range'}
+        usable['accepted'] = usable['samples'] - usable['rejected_nonfinite']
+    if not usable['accepted']:
         raise InputError(_nothing_estimated(args.log, usable, params))
     if warning:
         logging.getLogger('imu_position.process').warning(f'{args.log}: {warning}')

@@ -138,6 +138,7 @@ def check_ros_arguments(argv: Sequence[str], nodes: Dict[str, Iterable[str]],
         declared = {parsed.node_name: only}
     every = frozenset(package_names).union(*declared.values())
     unknown: Dict[str, List[str]] = {}
+    nothing: List[str] = []
 
     def note(source: str, name: str) -> None:
         unknown.setdefault(source, [])
@@ -152,9 +153,8 @@ def check_ros_arguments(argv: Sequence[str], nodes: Dict[str, Iterable[str]],
             raise RosArgumentError(f'--params-file {path}: no such file') from None
         except InputError as exc:
             raise RosArgumentError(f'--params-file {exc}') from None
-        if doc is None:
-            continue                               # an empty file: nothing to apply
-        for where, params in _sections(doc, path):
+        applies = False
+        for where, params in _sections(doc, path) if doc is not None else ():
             node = _node_of(where)
             if node in WILDCARDS:
                 names = every
@@ -162,9 +162,12 @@ def check_ros_arguments(argv: Sequence[str], nodes: Dict[str, Iterable[str]],
                 names = declared[node]
             else:
                 continue                           # another node's section
+            applies = True
             for name in _flat(params):
                 if not _known(name, names):
                     note(path, name)
+        if not applies:                            # a typo'd node name, another node's file
+            nothing.append(path)
     for node, name in parsed.params:
         if node is None:
             names = frozenset().union(*declared.values())
@@ -174,7 +177,9 @@ def check_ros_arguments(argv: Sequence[str], nodes: Dict[str, Iterable[str]],
             continue
         if not _known(name, names):
             note('-p', name)
-    warnings = []
+    warnings = [f'nothing in {path} applies here: no section for '
+                + ', '.join(sorted(declared)) + ' nor /** (a typo in a node name?)'
+                for path in nothing]
     for source, names in unknown.items():
         text = ', '.join(names)
         if len(text) > 200:

@@ -300,10 +300,19 @@ def test_the_shipped_parameter_files_give_no_warning(tmp_path, name):
     files = sorted(glob.glob(os.path.join(here, '*.yaml')) +
                    glob.glob(os.path.join(here, 'profiles', '*.yaml')))
     assert len(files) >= 9
+    if name != 'pipeline':            # a node's own files (the pipeline takes all of them)
+        files = [f for f in files if os.path.basename(f).startswith(name)
+                 or (name == 'estimator' and 'profiles' in f)]
     mine = nodes if name == 'pipeline' else {name: nodes[name]}
     for path in files:
         assert check_ros_arguments(['x', '--ros-args', '--params-file', path], mine,
                                    package_parameter_names()) == [], path
+    # another node's file, or a node name with a typo: nothing in it applies, and it says so
+    other = os.path.join(here, 'pipeline.yaml' if name != 'pipeline' else 'driver.yaml')
+    if name != 'pipeline':
+        warnings = check_ros_arguments(['x', '--ros-args', '--params-file', other], mine,
+                                       package_parameter_names())
+        assert len(warnings) == 1 and warnings[0].startswith(f'nothing in {other} applies')
 
 
 def test_an_absurd_accel_matrix_stops_the_calibrator_in_one_line(tmp_path):

@@ -97,7 +97,7 @@ class SlidingMinimum:
 
 
 RATE_CHANGE_STEPS = 8       # equal longer steps in a row: the stream's rate, not losses
-RATE_CHANGE_TOLERANCE = 0.1  # of the step: "equal" for a steady stream's stamps
+RATE_CHANGE_TOLERANCE = 0.25  # of the step: "equal" for a steady stream's (jittery) stamps
 
 
 class StampGate:

@@ -352,3 +352,29 @@ def test_a_fifo_calibration_file_stops_the_calibrator_in_one_line(tmp_path):
                              tmp_path)
     assert rc == 2 and len(err) == 1, proc.stderr
     assert err[0].startswith('calibrator: error: ') and 'is a pipe or FIFO' in err[0]
+
+
+_DRIVER_OUT_OF_MEMORY = '''
+import resource, sys
+from imu_position.nodes import driver
+size = [int(l.split()[1]) for l in open('/proc/self/status') if l.startswith('VmSize')][0]
+limit = size * 1024 + (200 << 20)
+resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
+sys.exit(driver.main(['driver', '--ros-args', '-p', 'source:=file', '-p',
+                      'log_file:=' + sys.argv[1]]))
+'''
+
+
+def test_a_replay_log_too_large_for_the_memory_left_stops_the_driver_in_one_line(tmp_path):
+    """The driver loads its log_file whole: a MemoryError there was a traceback."""
+    import subprocess
+    import sys
+    with open(BIN, 'rb') as f:
+        one = f.read()
+    big = tmp_path / 'long.BIN'
+    big.write_bytes(one * 400)                       # 116 MB
+    proc = subprocess.run([sys.executable, '-c', _DRIVER_OUT_OF_MEMORY, str(big)],
+                          capture_output=True, text=True, timeout=300)
+    lines = [ln for ln in proc.stderr.splitlines() if ln.strip() and 'warning' not in ln]
+    assert proc.returncode == 2, proc.stderr
+    assert 'Traceback' not in proc.stderr and lines[-1].startswith('driver: error: out of memory')

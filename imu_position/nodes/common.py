@@ -180,6 +180,10 @@ def run_node(name: str, make_node: Callable, args=None, start_errors: tuple = ()
         except start_errors as exc:
             print(f'{name}: error: {" ".join(str(exc).split())}', file=sys.stderr)
             return 2
+        except MemoryError:         # e.g. a log_file too large for the memory left
+            print(f'{name}: error: out of memory while starting (a log_file too large for '
+                  'the memory this process may use?)', file=sys.stderr)
+            return 2
         nodes = list(made) if isinstance(made, (list, tuple)) else [made]
         for line in warnings:
             nodes[0].get_logger().warning(line)

@@ -128,23 +128,38 @@ def write_output_csv(f, result) -> None:
                     result.velocity[a:b], result.stationary[a:b])
 
 
-def stream_live(f, log, params: dict, progress=None) -> tuple:
-    """Live mode without keeping the run: the log through one PositionPipeline in blocks, each
-    block's rows written at once (memory does not grow with the log). The rows are run_batch's
-    (the pipeline's state carries over between blocks). Returns (last position, stats)."""
+def stream_live(f, blocks, params: dict, progress=None, calibration=None) -> tuple:
+    """Live mode without keeping the run: a log's blocks (io.logs.LogBlocks, or any iterable
+    of ImuLog blocks) through one PositionPipeline, each block's rows written at once, so
+    memory does not grow with the log, whose blocks are read as they are needed. The rows
+    are run_batch's (the pipeline's state carries over between blocks). Returns (last
+    position, stats, samples)."""
     from imu_position.estimation.pipeline import PositionPipeline
     pipe = PositionPipeline(params, history_limit=0)
-    n = len(log)
     f.write(OUTPUT_HEADER + '\n')
-    last = np.zeros(3)
-    t = np.asarray(log.t, float)
-    for a in range(0, n, CSV_BLOCK_ROWS):
-        b = min(a + CSV_BLOCK_ROWS, n)
-        block = None if progress is None else (lambda done, _total, a=a: progress(a + done, n))
-        rows = pipe.run_rows(t[a:b], log.gyro[a:b], log.accel[a:b], log.mag[a:b], block)
-        _write_rows(f, t[a:b], rows[:, 0:3], rows[:, 3:7], rows[:, 7:10], rows[:, 13] != 0.0)
-        last = rows[-1, 0:3]
-    return last, pipe.stats
+    last = np.full(3, np.nan)
+    done = 0
+    for log in blocks:
+        if calibration is not None:
+            from imu_position.calibration.apply import apply_to_log
+            log = apply_to_log(calibration, log)
+        t = np.asarray(log.t, float)
+        for a in range(0, len(t), CSV_BLOCK_ROWS):
+            b = min(a + CSV_BLOCK_ROWS, len(t))
+            block = None if progress is None else (
+                lambda n, _total, start=done + a: progress(start + n, _progress_total(blocks,
+                                                                                    start + n)))
+            rows = pipe.run_rows(t[a:b], log.gyro[a:b], log.accel[a:b], log.mag[a:b], block)
+            _write_rows(f, t[a:b], rows[:, 0:3], rows[:, 3:7], rows[:, 7:10], rows[:, 13] != 0.0)
+            last = rows[-1, 0:3]
+        done += len(t)
+    return last, pipe.stats, done
+
+
+def _progress_total(blocks, done: int) -> int:
+    """The bar's total: the blocks' (an estimate for a CSV until its end), never below what
+    is done."""
+    return max(getattr(blocks, 'total', done), done)
 
 
 def plot(path: str, result, title: str, outputs=None) -> None:
@@ -177,19 +192,103 @@ def plot(path: str, result, title: str, outputs=None) -> None:
         plt.close(fig)
 
 
-def _usable_stats(log, params: dict) -> dict:
-    """The pipeline's admission test (finite, within gyro_range and accel_range) over the whole
-    log at once, as its stats would count it: a log none of whose samples can be used is
-    refused before the run (its warnings every 1000 rejections would be the output)."""
+def _usable_stats(log, params: dict, mode: str = 'live') -> dict:
+    """The admission test of the mode's chain over a log (or a block) at once, counted as its
+    stats would count it: live, finite and within gyro_range and accel_range; paper, finite.
+    A log none of whose samples can be used is refused before the run."""
     g, a = np.abs(np.asarray(log.gyro, float)), np.abs(np.asarray(log.accel, float))
     finite = np.isfinite(g).all(axis=1) & np.isfinite(a).all(axis=1) & np.isfinite(log.t)
     beyond = np.zeros(len(g), dtype=bool)
-    for values, limit in ((g, params['gyro_range']), (a, params['accel_range'])):
-        if limit > 0:
-            beyond |= (values > limit).any(axis=1)
-    return {'samples': len(g), 'accepted': int((finite & ~beyond).sum()),
-            'rejected_nonfinite': int((~finite).sum()),
-            'rejected_out_of_range': int((finite & beyond).sum())}
+    if mode == 'live':
+        for values, limit in ((g, params['gyro_range']), (a, params['accel_range'])):
+            if limit > 0:
+                beyond |= (values > limit).any(axis=1)
+    out = {'samples': len(g), 'accepted': int((finite & ~beyond).sum()),
+           'rejected_nonfinite': int((~finite).sum())}
+    if mode == 'live':
+        out['rejected_out_of_range'] = int((finite & beyond).sum())
+    return out
+
+
+def _checked_log(log, calibration, params: dict, args):
+    """The whole log, calibrated, after the checks of a run: a calibration that makes |g| at
+    rest absurd, a log none of whose samples the mode would use (InputError), a log far from
+    9.8 m/s^2 at rest (a warning)."""
+    from imu_position.calibration.apply import apply_to_log, gravity_problem
+    raw, log = log, (apply_to_log(calibration, log) if calibration is not None else log)
+    error, warning = gravity_problem(raw, log if calibration is not None else None)
+    if error:
+        raise InputError(f'--calibration {args.calibration}: {error}')
+    usable = _usable_stats(log, params, args.mode)
+    if not usable['accepted']:
+        raise InputError(_nothing_estimated(args.log, usable, params))
+    if warning:
+        logging.getLogger('imu_position.process').warning(f'{args.log}: {warning}')
+    return log
+
+
+class _CheckedBlocks:
+    """A streamed log's blocks with the checks of _checked_log: the gravity check on the first
+    block (a calibration that makes |g| absurd is refused before a row is written), and the
+    usable samples counted as the blocks go by. Until one is usable the core's warnings are
+    held back: a run of nothing but rejections ends in one line (stream_live's warnings every
+    1000 rejections were the output), and a good run shows them a block late."""
+
+    def __init__(self, blocks, calibration, params: dict, args):
+        self.blocks, self.calibration, self.params, self.args = blocks, calibration, params, args
+        self.usable = {'samples': 0, 'accepted': 0}
+        self.total = getattr(blocks, 'total', 0)
+
+    def __getattr__(self, name):            # sample_rate, meta, ... of the blocks
+        return getattr(self.blocks, name)
+
+    def __iter__(self):
+        from imu_position.calibration.apply import apply_to_log, gravity_problem
+        core = logging.getLogger('imu_position.estimation')
+        held: list = []
+        warning = None
+        holder = _Holding(held)
+        core.addHandler(holder)
+        core.propagate = False
+        try:
+            for k, block in enumerate(self.blocks):
+                calibrated = (apply_to_log(self.calibration, block)
+                              if self.calibration is not None else block)
+                if k == 0:
+                    error, warning = gravity_problem(
+                        block, calibrated if self.calibration is not None else None)
+                    if error:
+                        raise InputError(f'--calibration {self.args.calibration}: {error}')
+                for key, n in _usable_stats(calibrated, self.params, 'live').items():
+                    self.usable[key] = self.usable.get(key, 0) + n
+                yield block
+                if self.usable['accepted'] and held is not None:
+                    if warning:                  # (held back with the core's as well)
+                        logging.getLogger('imu_position.process').warning(
+                            f'{self.args.log}: {warning}')
+                    _release(core, holder, held)
+                    held = None
+                self.total = getattr(self.blocks, 'total', self.total)
+        finally:
+            if held is not None:             # nothing usable: the error line says it all
+                core.removeHandler(holder)
+                core.propagate = True
+
+
+class _Holding(logging.Handler):
+    def __init__(self, held: list):
+        super().__init__(logging.NOTSET)
+        self.held = held
+
+    def emit(self, record) -> None:
+        self.held.append(record)
+
+
+def _release(core, holder, held: list) -> None:
+    core.removeHandler(holder)
+    core.propagate = True
+    for record in held:
+        core.handle(record)
 
 
 def _nothing_estimated(log_path: str, stats: dict, params: dict) -> str:
@@ -206,7 +305,7 @@ def _nothing_estimated(log_path: str, stats: dict, params: dict) -> str:
 def run(args) -> int:
     from imu_position.estimation.batch import run_batch
     from imu_position.estimation.engine import resolve_engine
-    from imu_position.io.logs import load_log
+    from imu_position.io.logs import load_log, log_blocks
     from imu_position.cli.options import check_sample_rate_applies, log_input_files
     from imu_position.io.outputs import (OutputSet, check_distinct, check_output_file,
                                          check_plot_path)
@@ -228,31 +327,28 @@ def run(args) -> int:
         except OSError as exc:
             raise InputError(f'cannot read calibration file {args.calibration}: '
                              f'{exc.strerror or exc}') from None
-    log = load_log(args.log, sample_rate=args.sample_rate, **ximu3_log_options(args))
-    check_sample_rate_applies(args.sample_rate, log)
-    if len(log) < 2:
-        raise InputError(f'{args.log}: fewer than 2 inertial samples')
-    from imu_position.calibration.apply import apply_to_log, gravity_problem
-    raw, log = log, (apply_to_log(calibration, log) if calibration is not None else log)
-    error, warning = gravity_problem(raw, log if calibration is not None else None)
-    if error:
-        raise InputError(f'--calibration {args.calibration}: {error}')
-    usable = _usable_stats(log, params)
-    if args.mode == 'paper':              # the paper's chain checks finiteness only
-        usable = {k: v for k, v in usable.items() if k != 'rejected_out_of_range'}
-        usable['accepted'] = usable['samples'] - usable['rejected_nonfinite']
-    if not usable['accepted']:
-        raise InputError(_nothing_estimated(args.log, usable, params))
-    if warning:
-        logging.getLogger('imu_position.process').warning(f'{args.log}: {warning}')
-    progress = None
-    if not args.no_progress and len(log) >= PROGRESS_MIN_SAMPLES:
-        progress = ProgressBar(f'{args.mode}')
     streamed = args.mode == 'live' and not args.corrected and not args.plot
+    if streamed:           # read, run and written block by block: memory flat however long
+        log = log_blocks(args.log, sample_rate=args.sample_rate, **ximu3_log_options(args))
+    else:
+        log = load_log(args.log, sample_rate=args.sample_rate, **ximu3_log_options(args))
+        if len(log) < 2:
+            raise InputError(f'{args.log}: fewer than 2 inertial samples')
+        log = _checked_log(log, calibration, params, args)
+    check_sample_rate_applies(args.sample_rate, log)
+    total = log.total if streamed else len(log)
+    progress = None
+    if not args.no_progress and total >= PROGRESS_MIN_SAMPLES:
+        progress = ProgressBar(f'{args.mode}')
     with OutputSet() as outputs:         # both files, or neither (atomic renames)
         f = outputs.open(args.output, encoding='ascii', newline='')
-        if streamed:                     # nothing kept: memory flat however long the log
-            final, st = stream_live(f, log, params, progress)
+        if streamed:
+            checked = _CheckedBlocks(log, calibration, params, args)
+            final, st, samples = stream_live(f, checked, params, progress, calibration)
+            if samples < 2:
+                raise InputError(f'{args.log}: fewer than 2 inertial samples')
+            if not checked.usable['accepted']:
+                raise InputError(_nothing_estimated(args.log, checked.usable, params))
             corrections = st['corrections']
         else:
             result = run_batch(log, params, mode=args.mode, corrected=args.corrected,
@@ -262,16 +358,19 @@ def run(args) -> int:
                 plot(args.plot, result, f'{os.path.basename(args.log)}: {args.mode} mode',
                      outputs)
             final, st, corrections = result.position[-1], result.stats, result.corrections
+            samples = len(log)
         accepted = st.get('accepted', st.get('samples', 0) - sum(rejected_samples(st).values()))
         if accepted <= 0:                # a run that produced nothing: a failure, no file
             raise InputError(_nothing_estimated(args.log, st, params))
     rejected = rejection_summary(st)     # every kind (was: the non-finite ones only)
     engine = (f' ({resolve_engine(params.get("engine", "auto"))} engine)'
               if args.mode == 'live' else '')
-    print(f'{len(log)} samples, {len(log) / log.sample_rate:.1f} s at {log.sample_rate:g} Hz; '
+    rows_note = log.meta.get('rows_rejected_note')
+    print(f'{samples} samples, {samples / log.sample_rate:.1f} s at {log.sample_rate:g} Hz; '
           f'{args.mode} mode{engine}; final position '
           f'({final[0]:+.3f}, {final[1]:+.3f}, {final[2]:+.3f}) m; corrections {corrections}; '
           f'{rejected}; '
           + (f'calibration {args.calibration}; ' if calibration is not None else '')
+          + (f'{rows_note}; ' if rows_note else '')
           + f'wrote {args.output}', file=sys.stderr)
     return 0

@@ -8,6 +8,8 @@ update()'s SegmentCorrection. run_rows streams blocks at batch speed (run_batch:
 from __future__ import annotations
 
 import math
+import queue
+import threading
 from collections import namedtuple
 from typing import Callable, Optional
 
@@ -15,6 +17,7 @@ import numpy as np
 
 from imu_position.data import ImuSample
 from imu_position.estimation import engine as engines
+from imu_position.estimation.attitude import VqfAttitude
 from imu_position.estimation.conditioning import LowPassDesign, design_highpass
 from imu_position.estimation.config import ESTIMATOR_PARAMETERS, cross_check
 from imu_position.estimation.kernel import buffers as bf
@@ -31,6 +34,7 @@ from imu_position.parameters import ParameterError, validate
 
 LOG = engines.LOG
 DEFAULT_HISTORY_LIMIT = 100_000          # samples kept for corrected_history()
+PIPELINE_BLOCK = 2048                    # samples: VQF on the next block while the kernel runs this one
 
 _FLOAT64 = np.dtype(np.float64)
 _NDARRAY = np.ndarray
@@ -107,14 +111,17 @@ class PositionPipeline:
         last[13] = 0.0
         self._estimate = self._rec.out.estimate      # views: update() reads them every sample
         self._filter_q = self._rec.filter.q
+        self._replayed_q = self._rec.filter.replayed_q
         self._update_one, self._arg = self._kernel.update_one, self._state.arg
+        self._attitude = (VqfAttitude(self.params, self._kernel, self._state)
+                          if self.params['filter_type'] == 'vqf' else None)
         self._configure(self.params, initial=True)
         self._kernel.start_state(self._state.arg)
 
     # ---- configuration -------------------------------------------------------------------
     def _configure(self, p: dict, initial: bool = False) -> None:
         old = self._state.parameters()
-        packed = self._state.packed_parameters(p)
+        packed = self._state.packed_parameters(self._kernel_values(p))
         self._state.set_parameters(packed)
         self._kernel.configure(self._state.arg, packed if initial else old, initial)
         self._frame = WORLD_FRAMES.index(p['world_frame'])
@@ -127,6 +134,17 @@ class PositionPipeline:
             self._load_lowpass(same_state=False)
         self.params = p
         self._load_highpass(self._rate())
+        if self._attitude is not None:
+            self._attitude.configure(p)
+
+    @staticmethod
+    def _kernel_values(p: dict) -> dict:
+        """The values the kernel runs on: with vqf the attitude engine has the gyro bias and
+        the tilt, so the kernel's own bias learning, levelling and zero-rate update are off."""
+        if p['filter_type'] != 'vqf':
+            return p
+        return {**p, 'gyro_bias_estimation': False, 'accel_bias_estimation': False,
+                'zero_rate_update': False}
 
     def _rate(self) -> float:
         dt = float(self._rec.input.dt_nominal)
@@ -168,6 +186,9 @@ class PositionPipeline:
             if new[name] != self.params[name]:
                 raise ParameterError(f'{name} is read-only: it is chosen when the pipeline '
                                      'starts')
+        if (new['filter_type'] == 'vqf') != (self.params['filter_type'] == 'vqf'):
+            raise ParameterError('filter_type vqf (the attitude engine) is chosen when the '
+                                 'pipeline starts; the other filters can be switched at run time')
         self._configure(new)
 
     # ---- state ---------------------------------------------------------------------------
@@ -205,13 +226,25 @@ class PositionPipeline:
         return bool(self._rec.motion.velocity_known)
 
     @property
+    def rests_at_speed(self) -> int:
+        """Rests that began with the motion's speed still there (a cruise read as a rest)."""
+        return int(self._rec.stats.rests_at_speed)
+
+    @property
     def magnetometer_usable(self) -> bool:
         """With use_magnetometer: whether the last readings agreed with the Earth's field."""
+        if self._attitude is not None:
+            return self._attitude.magnetometer_usable
         g = self._rec.gate
         return bool(g.mag_has_reference) and math.isnan(float(g.mag_rejected_since))
 
-    gyro_bias = property(lambda self: self._rec.bias.gyro.tolist(),
-                         doc='gyro bias (rad/s, sensor frame)')
+    @property
+    def gyro_bias(self) -> list:
+        """gyro bias (rad/s, sensor frame)"""
+        if self._attitude is not None:
+            return list(self._attitude.bias)
+        return self._rec.bias.gyro.tolist()
+
     acc_offset = property(lambda self: self._rec.bias.acc_offset.tolist(),
                           doc='world-frame acceleration offset (m/s², ENU)')
     position = property(lambda self: self._rec.motion.pos.tolist(), doc='m, world (ENU)')
@@ -307,6 +340,11 @@ class PositionPipeline:
                         p['motion_profile'], 'position is dead reckoning')
             LOG.warning('no rest for %g s (max_time_without_rest) at t=%.1f s: position is dead '
                         'reckoning; %s', p['max_time_without_rest'], t, hint)
+        if events & K.EV_LOG_AT_SPEED:
+            LOG.warning('%d rests began at speed with no deceleration before them (at t=%.1f s '
+                        'the last): a constant-speed cruise reads exactly like a rest, and its '
+                        'velocity was zeroed. For a linear unit or gantry use motion_profile rail '
+                        '(imu-position process --profile rail)', int(rec.stats.rests_at_speed), t)
         if events & K.EV_LOG_FAR:
             LOG.warning('the position is further than max_plausible_distance (%g m) from the '
                         'start at t=%.1f s', p['max_plausible_distance'], t)
@@ -337,6 +375,13 @@ class PositionPipeline:
 
     def _update(self, t, gx, gy, gz, ax, ay, az, m) -> Optional[Estimate]:
         update_one, arg = self._update_one, self._arg
+        if self._attitude is not None:
+            att = self._attitude
+            q = att.step(t, gx, gy, gz, ax, ay, az, *m)
+            self._replayed_q[:] = q
+            self._filter_q[:] = q
+            b = att.bias
+            gx, gy, gz = gx - b[0], gy - b[1], gz - b[2]
         code = update_one(arg, self._B, t, gx, gy, gz, ax, ay, az, *m)
         correction = None
         if code & _CODE_SLOW:
@@ -391,15 +436,72 @@ class PositionPipeline:
                 mag.shape != (n, 3):
             raise ValueError('t must be (N,) and gyro, accel, mag (N, 3)')
         rows = np.empty((n, K.ROW_SIZE))
+        if self._attitude is not None and replay is _NO_REPLAY and n:
+            if self.engine == 'compiled' and n >= 2 * PIPELINE_BLOCK:
+                self._rows_pipelined(t, gyro, accel, mag, rows, progress)
+                return rows
+            replay, bias = self._attitude.rows(t, gyro, accel, mag)
+            gyro = gyro - bias
+        self._kernel_rows(t, gyro, accel, mag, replay, rows, 0, n, progress)
+        return rows
+
+    def _rows_pipelined(self, t, gyro, accel, mag, rows, progress) -> None:
+        """The attitude of the next blocks (VQF, which holds the GIL) in a worker thread while
+        the kernel, which lets it go, runs this block here: two cores for a long block, the
+        same numbers (the attitude carries its state from block to block, the kernel reads
+        each row once). The queue holds two blocks, so the worker waits, and lets the GIL go,
+        when it is ahead."""
+        n = len(t)
+        replay = np.empty((n, 4))
+        corrected = np.empty((n, 3))
+        done: queue.Queue = queue.Queue(maxsize=2)
+        stop = threading.Event()
+
+        def attitude_worker():
+            try:
+                for a in range(0, n, PIPELINE_BLOCK):
+                    if stop.is_set():
+                        return
+                    b = min(a + PIPELINE_BLOCK, n)
+                    q, bias = self._attitude.rows(t[a:b], gyro[a:b], accel[a:b], mag[a:b])
+                    replay[a:b] = q
+                    np.subtract(gyro[a:b], bias, out=corrected[a:b])
+                    done.put((a, b))
+            except BaseException as exc:           # re-raised in the caller's thread
+                done.put(exc)
+
+        worker = threading.Thread(target=attitude_worker, name='estimator-attitude',
+                                  daemon=True)
+        worker.start()
+        try:
+            end = 0
+            while end < n:
+                item = done.get()
+                if isinstance(item, BaseException):
+                    raise item
+                a, end = item
+                self._kernel_rows(t, corrected, accel, mag, replay, rows, a, end, progress)
+        finally:
+            stop.set()
+            while worker.is_alive():            # let it finish a put it may be blocked in
+                try:
+                    done.get(timeout=0.05)
+                except queue.Empty:
+                    pass
+            worker.join()
+
+    def _kernel_rows(self, t, gyro, accel, mag, replay, rows, start, end, progress) -> None:
+        """The kernel over samples start..end-1 of the arrays (Python handles its stops)."""
+        n = len(t)
         run_rows, arg, rec = self._kernel.run_rows, self._state.arg, self._rec
         step = max(1, n // 100)
-        i = 0
-        while i < n:
+        i = start
+        while i < end:
             if progress is None:
-                stop = n
+                stop = end
             else:   # stop after each sample that progress is reported at
                 j = i if i % step == 0 else (i // step + 1) * step
-                stop = min(j, n - 1) + 1
+                stop = min(j, n - 1, end - 1) + 1
             st, i_next = run_rows(arg, self._B, t, gyro, accel, mag, replay, i, stop, rows)
             if st == K.GROW:
                 self._grow()
@@ -412,7 +514,6 @@ class PositionPipeline:
                 if last % step == 0 or last == n - 1:
                     progress(last + 1, n)
             i = i_next
-        return rows
 
     def corrected_history(self) -> tuple[np.ndarray, np.ndarray]:
         """(t, position) of the last samples (bounded), every correction applied, world frame."""

@@ -310,3 +310,46 @@ def test_auto_detection_from_the_first_bytes(device):
         writer.join(5)
         for fd in fds:
             os.close(fd)
+
+
+def test_a_read_the_session_cannot_process_is_counted_and_the_session_reads_on():
+    """Issue 22 item 1: one exception out of decoding or the plug-in stopped the driver's
+    live worker for good ("driver worker stopped"), the node up and reading nothing. Here a
+    plug-in that fails on one datagram (standing for any bug a message may trigger): that
+    read is dropped and counted, the warning shown once, and the next datagrams come in."""
+    class FailsOnce(Ximu3Device):
+        calls = 0
+
+        def process(self, records, arrival_ns):
+            FailsOnce.calls += 1
+            if FailsOnce.calls == 2:
+                raise ValueError('chr() arg not in range(0x110000)')
+            return super().process(records, arrival_ns)
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+        probe.bind((LOOPBACK, 0))
+        port = probe.getsockname()[1]
+    values = _session_values()
+    status, stop = DriverStatus('test'), threading.Event()
+    items, log = [], _Log()
+    device = FailsOnce(lambda: values, status, log, 0)
+    thread = threading.Thread(target=run_session, args=(
+        lambda: UdpSource(LOOPBACK, port, timeout=0.02), device, items.extend, status,
+        lambda: values, stop, threading.Event(), log, time.monotonic_ns), daemon=True)
+    thread.start()
+    try:
+        assert _wait(lambda: status.state == 'streaming')
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sender:
+            for k in range(4):
+                sender.sendto(encode_binary('I', 1_000_000 + 10_000 * k, (k, 0, 0, 0, 0, 1)),
+                              (LOOPBACK, port))
+                assert _wait(lambda k=k: FailsOnce.calls > k)
+        assert _wait(lambda: len(items) == 3)
+        assert [item.gyro[0] for item, _ in items] == pytest.approx(
+            [k * np.pi / 180 for k in (0, 2, 3)])
+        assert status.counts['processing_errors'] == 1 and thread.is_alive()
+        warnings = [m for level, m in log.lines if level == 'warning']
+        assert len(warnings) == 1 and 'processing_errors' in warnings[0]
+    finally:
+        stop.set()
+        thread.join(5)

@@ -189,3 +189,192 @@ def test_node_given_a_bad_file_prints_one_line(bad_files, script, parameter, nam
     lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
     assert proc.returncode == 2, proc.stderr
     assert len(lines) == 1 and lines[0].startswith(f'{script}: error: ') and name in lines[0]
+
+
+# ---------------------------------------------------------------------------- issue 22 item 14
+_PEAK = ('import resource, subprocess, sys\n'
+         'proc = subprocess.run(sys.argv[1:], capture_output=True, text=True)\n'
+         'sys.stderr.write(proc.stderr)\n'
+         'print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss, proc.returncode)\n')
+
+
+def _peak_rss_mib(argv):
+    """(peak RSS of the command in MiB, exit status, stderr lines): measured by the kernel
+    (getrusage of the child), not timed."""
+    import subprocess
+    import sys
+    proc = subprocess.run([sys.executable, '-c', _PEAK] + argv, capture_output=True, text=True,
+                          timeout=300)
+    kib, rc = proc.stdout.split()
+    return int(kib) / 1024, int(rc), [ln for ln in proc.stderr.splitlines() if ln.strip()]
+
+
+@pytest.mark.parametrize('content, name', [('0xFF', 'big.BIN'), ('random', 'big.BIN'),
+                                           ('LF', 'big.ximu3'), ('random', 'big.ximu3')])
+def test_garbage_as_large_as_a_long_log_is_refused_in_memory_of_its_size(tmp_path, content,
+                                                                        name):
+    """40 MB of 0xFF (every byte an x-IMU frame), of line breaks (every byte an x-IMU3
+    message) or of random bytes: refused in one line with at most the file's size on top of
+    a run on a small good log (was 18x the file for .BIN: the chunk boundaries were searched
+    over the whole rest of the file, 8 bytes per terminator; 57x for .ximu3: ten arrays of 8
+    bytes per byte, and one Python step per message). decode likewise (its check pass was a
+    streaming decoder at one Python step per frame: 45 s per 100 MB of 0xFF)."""
+    import sys
+    size = 40 << 20
+    path = tmp_path / name
+    path.write_bytes({'0xFF': b'\xff' * size, 'LF': b'\n' * size}.get(content) or
+                     np.random.default_rng(22).integers(0, 256, size, np.uint8).tobytes())
+    exe = os.path.join(os.path.dirname(sys.executable), 'imu-position')
+    base, rc, _ = _peak_rss_mib([exe, 'process', BIN, '-o', str(tmp_path / 'good.csv'),
+                                 '--no-progress'])
+    assert rc == 0
+    peak, rc, err = _peak_rss_mib([exe, 'process', str(path), '-o', str(tmp_path / 'o.csv'),
+                                   '--no-progress'])
+    assert rc == 2 and len(err) == 1 and ('not an x-IMU log' in err[0]
+                                          or 'not an x-IMU3 log' in err[0]), err
+    assert peak - base < 2 * size / 2**20, (peak, base)
+    decode_base, rc, _ = _peak_rss_mib([exe, 'decode', BIN, '--out-dir', str(tmp_path / 'g')])
+    assert rc == 0
+    peak, rc, err = _peak_rss_mib([exe, 'decode', str(path), '--out-dir', str(tmp_path / 'd')])
+    assert rc == 2 and len(err) == 1 and 'not an x-IMU' in err[0], err
+    assert peak < 2 * decode_base, (peak, decode_base)      # streamed: not the file's size
+    assert not os.path.exists(tmp_path / 'o.csv') and not os.path.exists(tmp_path / 'd')
+
+
+_OUT_OF_MEMORY = '''
+import contextlib, io, resource, sys
+from imu_position.cli import main
+with contextlib.redirect_stderr(io.StringIO()):        # warm: the engine loaded, then a limit
+    assert main(['process', sys.argv[1], '-o', sys.argv[3] + '.warm.csv', '--no-progress']) == 0
+size = [int(l.split()[1]) for l in open('/proc/self/status') if l.startswith('VmSize')][0]
+limit = size * 1024 + (100 << 20)
+resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
+sys.exit(main(['process', sys.argv[2], '-o', sys.argv[3], '--no-progress']))
+'''
+
+
+def test_a_log_too_large_for_the_memory_left_is_one_line_not_a_traceback(tmp_path):
+    """A good 40 MB log with 100 MB of address space left (RLIMIT_AS): numpy's MemoryError
+    was a traceback; now one line, exit 2, no output file."""
+    import subprocess
+    import sys
+    with open(BIN, 'rb') as f:
+        one = f.read()
+    big = tmp_path / 'long.BIN'
+    big.write_bytes(one * 140)
+    out = tmp_path / 'out.csv'
+    proc = subprocess.run([sys.executable, '-c', _OUT_OF_MEMORY, BIN, str(big), str(out)],
+                          capture_output=True, text=True, timeout=300)
+    lines = [ln for ln in proc.stderr.splitlines() if ': error: ' in ln]
+    assert proc.returncode == 2, proc.stderr
+    assert 'Traceback' not in proc.stderr and len(lines) == 1 and 'out of memory' in lines[0]
+    assert not out.exists()
+
+
+# ---------------------------------------------------------------------------- issue 22 items 7, 8
+def _special_input(kind, tmp_path):
+    """A path that is not a readable regular file, and the words its error must say."""
+    if kind == 'fifo':
+        path = tmp_path / 'fifo.BIN'
+        os.mkfifo(path)
+        return str(path), 'is a pipe or FIFO, not a regular file'
+    if kind == 'urandom':
+        return '/dev/urandom', 'is a character device, not a regular file'
+    if kind == 'null':
+        return '/dev/null', 'is a character device, not a regular file'
+    if kind == 'link_loop':
+        os.symlink('b.BIN', tmp_path / 'a.BIN')
+        os.symlink('a.BIN', tmp_path / 'b.BIN')
+        return str(tmp_path / 'a.BIN'), 'is a symbolic link loop'
+    os.symlink('gone.BIN', tmp_path / 'broken.BIN')
+    return str(tmp_path / 'broken.BIN'), 'is a broken symbolic link'
+
+
+def _console(argv, cwd, shell=False):
+    """The real console script; a hang (a FIFO opened blocking) fails as a timeout."""
+    import subprocess
+    import sys
+    exe = os.path.join(os.path.dirname(sys.executable), argv[0])
+    cmd = ['bash', '-c', exe + ' ' + argv[1]] if shell else [exe] + argv[1:]
+    proc = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, timeout=60)
+    return proc.returncode, [ln for ln in proc.stderr.splitlines() if ln.strip()], proc
+
+
+@pytest.mark.parametrize('command', COMMANDS)
+def test_process_substitution_is_refused_as_a_pipe_not_as_empty(tmp_path, command):
+    """`imu-position process <(cat log.BIN)`: was "empty file"."""
+    out = {'decode': f'--out-dir {tmp_path}/dec', 'process': f'-o {tmp_path}/o.csv',
+           'calibrate': f'-o {tmp_path}/c.yaml', 'to-bag': f'-o {tmp_path}/b.mcap'}[command]
+    rc, err, proc = _console(['imu-position', f'{command} <(cat {BIN}) {out}'], tmp_path,
+                             shell=True)
+    assert rc == 2 and len(err) == 1, proc.stderr
+    assert err[0].startswith(f'imu-position {command}: error: /dev/fd/')
+    assert 'is a pipe or FIFO, not a regular file' in err[0]
+    assert os.listdir(tmp_path) == []
+
+
+@pytest.mark.parametrize('command', COMMANDS)
+@pytest.mark.parametrize('kind', ['fifo', 'urandom', 'null', 'link_loop', 'broken_link'])
+def test_a_log_that_is_not_a_regular_file_is_said_so_in_one_line(tmp_path, command, kind):
+    """A FIFO hung or was "empty file", /dev/urandom "empty file", a link loop "no such
+    file": each now one line that says what it is, at once, nothing written."""
+    path, needle = _special_input(kind, tmp_path)
+    out = str(tmp_path / 'out')
+    argv = {'decode': ['decode', path, '--out-dir', out],
+            'process': ['process', path, '-o', out + '.csv', '--no-progress'],
+            'calibrate': ['calibrate', path, '-o', out + '.yaml'],
+            'to-bag': ['to-bag', path, '-o', out + '.mcap']}[command]
+    rc, err, proc = _console(['imu-position'] + argv, tmp_path)
+    assert rc == 2 and len(err) == 1, proc.stderr
+    assert err[0].startswith(f'imu-position {command}: error: ') and needle in err[0], err[0]
+    assert not any(p.startswith('out') for p in os.listdir(tmp_path))
+
+
+@pytest.mark.parametrize('option', ['--params', '--calibration', '--truth'])
+def test_a_fifo_given_for_a_settings_file_is_refused_not_waited_on(tmp_path, option):
+    """A FIFO as --params or --calibration hung the command at start (item 7); --truth too."""
+    fifo = tmp_path / 'settings.yaml'
+    os.mkfifo(fifo)
+    argv = (['to-bag', BIN, '-o', str(tmp_path / 'b.mcap'), option, str(fifo)]
+            if option == '--truth' else
+            ['process', BIN, '-o', str(tmp_path / 'o.csv'), '--no-progress', option, str(fifo)])
+    rc, err, proc = _console(['imu-position'] + argv, tmp_path)
+    assert rc == 2 and len(err) == 1 and 'is a pipe or FIFO' in err[0], proc.stderr
+    assert 'settings.yaml' in err[0]
+    assert sorted(os.listdir(tmp_path)) == ['settings.yaml']
+
+
+def test_a_fifo_calibration_file_stops_the_calibrator_in_one_line(tmp_path):
+    """calibration_file a FIFO: the calibrator hung at start (item 7)."""
+    fifo = tmp_path / 'calibration.yaml'
+    os.mkfifo(fifo)
+    rc, err, proc = _console(['calibrator', '--ros-args', '-p', f'calibration_file:={fifo}'],
+                             tmp_path)
+    assert rc == 2 and len(err) == 1, proc.stderr
+    assert err[0].startswith('calibrator: error: ') and 'is a pipe or FIFO' in err[0]
+
+
+_DRIVER_OUT_OF_MEMORY = '''
+import resource, sys
+from imu_position.nodes import driver
+size = [int(l.split()[1]) for l in open('/proc/self/status') if l.startswith('VmSize')][0]
+limit = size * 1024 + (200 << 20)
+resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
+sys.exit(driver.main(['driver', '--ros-args', '-p', 'source:=file', '-p',
+                      'log_file:=' + sys.argv[1]]))
+'''
+
+
+def test_a_replay_log_too_large_for_the_memory_left_stops_the_driver_in_one_line(tmp_path):
+    """The driver loads its log_file whole: a MemoryError there was a traceback."""
+    import subprocess
+    import sys
+    with open(BIN, 'rb') as f:
+        one = f.read()
+    big = tmp_path / 'long.BIN'
+    big.write_bytes(one * 400)                       # 116 MB
+    proc = subprocess.run([sys.executable, '-c', _DRIVER_OUT_OF_MEMORY, str(big)],
+                          capture_output=True, text=True, timeout=300)
+    lines = [ln for ln in proc.stderr.splitlines() if ln.strip() and 'warning' not in ln]
+    assert proc.returncode == 2, proc.stderr
+    assert 'Traceback' not in proc.stderr and lines[-1].startswith('driver: error: out of memory')

@@ -40,9 +40,11 @@ def is_bag_path(path) -> bool:
 
 
 def _check_path(path) -> Path:
+    from imu_position.io.files import check_input_file
     p = Path(path)
-    if not p.exists():
+    if not p.exists() and not p.is_symlink():
         raise InputError(f'{p}: no such bag')
+    check_input_file(str(p), allow_directory=True)    # a FIFO .mcap would block the open
     if p.is_dir():
         if not (p / 'metadata.yaml').is_file():
             raise InputError(f'{p}: not a rosbag2 bag (no metadata.yaml)')
@@ -55,10 +57,29 @@ def _norm_topic(topic: str) -> str:
     return topic if topic.startswith('/') else '/' + topic
 
 
+def _one_line(exc: Exception) -> str:
+    """A library's message in one line (rosbags quotes a YAML error over five or more)."""
+    lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
+    return lines[0] if lines else type(exc).__name__
+
+
+def _check_metadata(path: Path) -> None:
+    """metadata.yaml read strictly first (safe_yaml: bounded, one line with the line number;
+    a FIFO refused): rosbags' own YAML errors span five lines or more."""
+    from imu_position.safe_yaml import load_yaml_file
+    meta = path / 'metadata.yaml'
+    doc = load_yaml_file(str(meta), 'bag metadata file')
+    info = doc.get('rosbag2_bagfile_information') if isinstance(doc, dict) else None
+    if not isinstance(info, dict):
+        raise InputError(f'{meta}: not rosbag2 metadata (no rosbag2_bagfile_information '
+                         'mapping)')
+
+
 # -- raw access -------------------------------------------------------------------------
 def _iter_directory(path: Path, topics: Optional[set]):
     from rosbags.rosbag2 import Reader
     from rosbags.rosbag2.errors import ReaderError
+    _check_metadata(path)
     try:
         with Reader(path) as reader:
             infos = BagContents((c.topic, TopicInfo(c.topic, c.msgtype, c.msgcount,
@@ -71,9 +92,9 @@ def _iter_directory(path: Path, topics: Optional[set]):
     except InputError:
         raise
     except ReaderError as exc:
-        raise InputError(f'{path}: unreadable bag: {exc}') from None
+        raise InputError(f'{path}: unreadable bag: {_one_line(exc)}') from None
     except Exception as exc:  # noqa: BLE001 - a corrupt file may fail anywhere in the parser
-        raise InputError(f'{path}: unreadable bag ({type(exc).__name__}: {exc})') from None
+        raise InputError(f'{path}: unreadable bag ({type(exc).__name__}: {_one_line(exc)})') from None
 
 
 def _salvage_cut_mcap(path: Path, topics: Optional[set]):
@@ -168,9 +189,10 @@ def _iter_mcap_file(path: Path, topics: Optional[set]):
         reason = str(exc) or ('the file ends early (cut short, e.g. a recorder that was killed)'
                               if type(exc).__name__ in ('EndOfFile', 'EOFError')
                               else type(exc).__name__)
-        raise InputError(f'{path}: unreadable MCAP file: {reason}') from None
+        raise InputError(f'{path}: unreadable MCAP file: {reason.splitlines()[0]}') from None
     except Exception as exc:  # noqa: BLE001 - a corrupt file may fail anywhere in the parser
-        raise InputError(f'{path}: unreadable MCAP file ({type(exc).__name__}: {exc})') from None
+        raise InputError(f'{path}: unreadable MCAP file ({type(exc).__name__}: '
+                         f'{_one_line(exc)})') from None
 
 
 def _raw(path, topics: Optional[Iterable[str]]):
@@ -217,11 +239,27 @@ def iter_messages(path, topics: Optional[Iterable[str]] = None) -> Iterator[Tupl
 
 
 # -- ImuLog ------------------------------------------------------------------------------
-def stamp_ns(header) -> int:
-    return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
+def stamp_ns(header) -> Optional[int]:
+    """The header's stamp in ns; None when it is no time (nanosec >= 1e9: imu_position.timing)."""
+    from imu_position.timing import stamp_ns as valid_stamp_ns
+    return valid_stamp_ns(int(header.stamp.sec), int(header.stamp.nanosec))
 
 
-def _imu_records(path, imu_topic: str, mag_topic: str, orientation_topic: str):
+def _invalid_note(counts: dict) -> str:
+    n = counts.get('invalid_stamps', 0)
+    return f' with a valid stamp ({n} with nanosec of 1e9 or more)' if n else ''
+
+
+def _note_invalid(path, counts: dict, meta: dict) -> None:
+    """Messages dropped for an invalid stamp: counted in meta, one warning."""
+    if counts.get('invalid_stamps'):
+        meta['invalid_stamps'] = counts['invalid_stamps']
+        LOG.warning(f'{path}: {counts["invalid_stamps"]} message(s) with an invalid stamp '
+                    '(nanosec of 1e9 or more) dropped')
+
+
+def _imu_records(path, imu_topic: str, mag_topic: str, orientation_topic: str,
+                 counts: Optional[dict] = None):
     """(infos, records): the bag's topics, and ('imu', t_ns, gyro, accel), ('mag', t_ns,
     field) and ('orientation', t_ns, (w, x, y, z)) in recorded order. t_ns is the header
     stamp (the sample clock), the bag's receive time only when the stamp is zero."""
@@ -234,6 +272,10 @@ def _imu_records(path, imu_topic: str, mag_topic: str, orientation_topic: str):
     def records():
         for topic, t_ns, msgtype, msg in iter_messages(path, topics):
             stamp = stamp_ns(msg.header) if hasattr(msg, 'header') else 0
+            if stamp is None:       # nanosec >= 1e9: no time; dropped, counted (`counts`)
+                if counts is not None:
+                    counts['invalid_stamps'] = counts.get('invalid_stamps', 0) + 1
+                continue
             t = stamp if stamp > 0 else t_ns
             if topic == topics[0] and msgtype.endswith('/Imu'):
                 w, a = msg.angular_velocity, msg.linear_acceleration
@@ -279,7 +321,8 @@ def read_imu_bag(path, imu_topic: str = 'imu/data_raw', mag_topic: str = 'imu/ma
     imu_t, gyro, accel = [], [], []
     mag_t, mag = [], []
     ori_t, ori = [], []
-    infos, records = _imu_records(path, imu_topic, mag_topic, orientation_topic)
+    counts = {'invalid_stamps': 0}
+    infos, records = _imu_records(path, imu_topic, mag_topic, orientation_topic, counts)
     for record in records:
         kind, t = record[0], record[1]
         if kind == 'imu':
@@ -294,7 +337,7 @@ def read_imu_bag(path, imu_topic: str = 'imu/data_raw', mag_topic: str = 'imu/ma
             ori.append(record[2])
     if not imu_t:
         raise InputError(f'{path}: topic {_norm_topic(imu_topic)} holds no sensor_msgs/Imu '
-                         'messages')
+                         'messages' + _invalid_note(counts))
     order = np.argsort(np.asarray(imu_t), kind='stable')
     t_ns = np.asarray(imu_t, dtype=np.int64)[order]
     gyro_a = np.asarray(gyro, dtype=float)[order]
@@ -317,6 +360,7 @@ def read_imu_bag(path, imu_topic: str = 'imu/data_raw', mag_topic: str = 'imu/ma
         sample_rate = _median_rate(t)
     meta = {'format': 'rosbag2', 'start_time_ns': int(t_ns[0]),
             'mag_messages': len(mag_t), 'orientation_messages': len(ori_t)}
+    _note_invalid(path, counts, meta)
     if infos.cut_short:
         meta['cut_short'] = infos.cut_short
         LOG.warning(infos.cut_short)
@@ -338,8 +382,9 @@ def imu_bag_blocks(path, block_rows: int = 16_384, imu_topic: str = 'imu/data_ra
     'mag_late'). The sample rate is that of the first block's stamps. No device
     orientation (the estimator does not use it)."""
     from imu_position.io.logs import LogBlocks
-    infos, records = _imu_records(path, imu_topic, mag_topic, '')
     meta = {'format': 'rosbag2', 'mag_messages': 0, 'imu_late': 0, 'mag_late': 0}
+    counts = {'invalid_stamps': 0}
+    infos, records = _imu_records(path, imu_topic, mag_topic, '', counts)
     state = {'t0': None, 'last': None, 'rate': 0.0}
 
     def block_of(imu_t, gyro, accel, mag_t, mag, count):
@@ -389,7 +434,8 @@ def imu_bag_blocks(path, block_rows: int = 16_384, imu_topic: str = 'imu/data_ra
             yield block_of(imu_t, gyro, accel, mag_t, mag, None)[0]
         elif state['t0'] is None:
             raise InputError(f'{path}: topic {_norm_topic(imu_topic)} holds no '
-                             'sensor_msgs/Imu messages')
+                             'sensor_msgs/Imu messages' + _invalid_note(counts))
+        _note_invalid(path, counts, meta)
         for what in ('imu_late', 'mag_late'):
             if meta[what]:
                 LOG.warning(f'{path}: {meta[what]} {what[:-5]} messages recorded more than '
@@ -418,6 +464,8 @@ def read_pose_topic(path, topic: str = '/ground_truth/pose') -> Tuple[np.ndarray
     for _, t_ns, msgtype, msg in iter_messages(path, [topic]):
         p, q = msg.pose.position, msg.pose.orientation
         stamp = stamp_ns(msg.header)
+        if stamp is None:
+            continue                      # no time: dropped, as in read_imu_bag
         ts.append(stamp if stamp > 0 else t_ns)
         pos.append((p.x, p.y, p.z))
         quat.append((q.w, q.x, q.y, q.z))

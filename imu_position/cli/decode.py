@@ -32,7 +32,9 @@ def add_arguments(parser):
 
 
 def run(args) -> int:
+    from imu_position.io.files import check_input_file
     from imu_position.io.logs import check_is_log
+    from imu_position.protocol.bulk import stream_stats
     from imu_position.protocol.decoder import XimuDecoder
     from imu_position.protocol.xio_csv import SUFFIX_ORDER, csv_path, write_csv_files
 
@@ -46,11 +48,10 @@ def run(args) -> int:
             raise InputError(f'{path}: is an x-IMU3 CSV export already (decode turns .BIN and '
                              '.ximu3 files into CSV; process, calibrate and to-bag read it)')
         raise InputError(f'{path}: is a directory; decode takes an x-IMU .BIN file')
-    if not os.path.exists(path):
-        raise InputError(f'{path}: no such file')
+    st = check_input_file(path)          # a pipe, a device, a link loop: said so
     if path.lower().endswith(('.csv', '.mcap', '.db3', '.yaml')):
         raise InputError(f'{path}: decode takes an x-IMU .BIN file, not a CSV export or bag')
-    if os.path.getsize(path) == 0:
+    if st.st_size == 0:
         raise InputError(f'{path}: empty file')
     from imu_position.cli.decode_ximu3 import is_ximu3_input, run_ximu3
     if is_ximu3_input(path):            # an x-IMU3 logger file: x-io's CSV folder
@@ -65,14 +66,12 @@ def run(args) -> int:
     if existing and not args.force:
         raise InputError(f'{existing[0]}: exists (use --force to overwrite)')
     for target in existing:
-        check_output_file(target, [path], '--out-dir')
+        check_output_file(target, [path], '--out-dir', force=True)   # --force given
     # A statistics-only pass first, so a file that is not an x-IMU log (by the same rule
-    # as load_log) leaves no CSV files behind.
-    check = XimuDecoder()
-    for data in _chunks(path):
-        check.feed(data)
-    check.finish()
-    check_is_log(path, check.stats, check.stats.bytes_in)
+    # as load_log) leaves no CSV files behind; at numpy speed, in chunks (100 MB of 0xFF:
+    # 45 s in the streaming decoder)
+    stats = stream_stats(_chunks(path, 1 << 18))
+    check_is_log(path, stats, stats.bytes_in)
     if args.sample_rate is not None:
         print(f'imu-position decode: note: --sample-rate {args.sample_rate:g} does not change '
               'the x-io CSV files '
@@ -110,11 +109,11 @@ def run(args) -> int:
     return 0
 
 
-def _chunks(path):
+def _chunks(path, size=CHUNK):
     from imu_position.io.sources import BinFileSource, SourceClosed
-    with BinFileSource(path, chunk=CHUNK) as source:
+    with BinFileSource(path, chunk=size) as source:
         while True:
             try:
-                yield source.read(CHUNK)
+                yield source.read(size)
             except SourceClosed:
                 return

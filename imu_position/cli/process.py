@@ -7,6 +7,7 @@ history instead. Paper mode runs the paper's offline chain for comparison.
 """
 from __future__ import annotations
 
+import logging
 import os
 import sys
 import time
@@ -17,6 +18,7 @@ from imu_position.cli.options import sample_rate
 from imu_position.cli.ximu3_options import add_ximu3_arguments, ximu3_log_options
 from imu_position.errors import InputError
 from imu_position.estimation.profiles import PROFILES
+from imu_position.estimator.health import rejected_samples, rejection_summary
 
 OUTPUT_HEADER = 't,x,y,z,qw,qx,qy,qz,vx,vy,vz,stationary'
 PROGRESS_MIN_SAMPLES = 20_000     # shorter logs finish too fast to need a bar
@@ -50,6 +52,9 @@ def add_arguments(parser) -> None:
     parser.add_argument('--plot', metavar='OUT.png',
                         help='also plot world acceleration and displacement against time')
     parser.add_argument('--no-progress', action='store_true', help='no progress bar on stderr')
+    parser.add_argument('--force', action='store_true',
+                        help='overwrite an existing log (.BIN, .ximu3, bag, CSV export) with -o '
+                        'or --plot; without it such a file is refused')
     add_ximu3_arguments(parser)
 
 
@@ -187,6 +192,116 @@ def plot(path: str, result, title: str, outputs=None) -> None:
         plt.close(fig)
 
 
+def _usable_stats(log, params: dict, mode: str = 'live') -> dict:
+    """The admission test of the mode's chain over a log (or a block) at once, counted as its
+    stats would count it: live, finite and within gyro_range and accel_range; paper, finite.
+    A log none of whose samples can be used is refused before the run."""
+    g, a = np.abs(np.asarray(log.gyro, float)), np.abs(np.asarray(log.accel, float))
+    finite = np.isfinite(g).all(axis=1) & np.isfinite(a).all(axis=1) & np.isfinite(log.t)
+    beyond = np.zeros(len(g), dtype=bool)
+    if mode == 'live':
+        for values, limit in ((g, params['gyro_range']), (a, params['accel_range'])):
+            if limit > 0:
+                beyond |= (values > limit).any(axis=1)
+    out = {'samples': len(g), 'accepted': int((finite & ~beyond).sum()),
+           'rejected_nonfinite': int((~finite).sum())}
+    if mode == 'live':
+        out['rejected_out_of_range'] = int((finite & beyond).sum())
+    return out
+
+
+def _checked_log(log, calibration, params: dict, args):
+    """The whole log, calibrated, after the checks of a run: a calibration that makes |g| at
+    rest absurd, a log none of whose samples the mode would use (InputError), a log far from
+    9.8 m/s^2 at rest (a warning)."""
+    from imu_position.calibration.apply import apply_to_log, gravity_problem
+    raw, log = log, (apply_to_log(calibration, log) if calibration is not None else log)
+    error, warning = gravity_problem(raw, log if calibration is not None else None)
+    if error:
+        raise InputError(f'--calibration {args.calibration}: {error}')
+    usable = _usable_stats(log, params, args.mode)
+    if not usable['accepted']:
+        raise InputError(_nothing_estimated(args.log, usable, params))
+    if warning:
+        logging.getLogger('imu_position.process').warning(f'{args.log}: {warning}')
+    return log
+
+
+class _CheckedBlocks:
+    """A streamed log's blocks with the checks of _checked_log: the gravity check on the first
+    block (a calibration that makes |g| absurd is refused before a row is written), and the
+    usable samples counted as the blocks go by. Until one is usable the core's warnings are
+    held back: a run of nothing but rejections ends in one line (stream_live's warnings every
+    1000 rejections were the output), and a good run shows them a block late."""
+
+    def __init__(self, blocks, calibration, params: dict, args):
+        self.blocks, self.calibration, self.params, self.args = blocks, calibration, params, args
+        self.usable = {'samples': 0, 'accepted': 0}
+        self.total = getattr(blocks, 'total', 0)
+
+    def __getattr__(self, name):            # sample_rate, meta, ... of the blocks
+        return getattr(self.blocks, name)
+
+    def __iter__(self):
+        from imu_position.calibration.apply import apply_to_log, gravity_problem
+        core = logging.getLogger('imu_position.estimation')
+        held: list = []
+        warning = None
+        holder = _Holding(held)
+        core.addHandler(holder)
+        core.propagate = False
+        try:
+            for k, block in enumerate(self.blocks):
+                calibrated = (apply_to_log(self.calibration, block)
+                              if self.calibration is not None else block)
+                if k == 0:
+                    error, warning = gravity_problem(
+                        block, calibrated if self.calibration is not None else None)
+                    if error:
+                        raise InputError(f'--calibration {self.args.calibration}: {error}')
+                for key, n in _usable_stats(calibrated, self.params, 'live').items():
+                    self.usable[key] = self.usable.get(key, 0) + n
+                yield block
+                if self.usable['accepted'] and held is not None:
+                    if warning:                  # (held back with the core's as well)
+                        logging.getLogger('imu_position.process').warning(
+                            f'{self.args.log}: {warning}')
+                    _release(core, holder, held)
+                    held = None
+                self.total = getattr(self.blocks, 'total', self.total)
+        finally:
+            if held is not None:             # nothing usable: the error line says it all
+                core.removeHandler(holder)
+                core.propagate = True
+
+
+class _Holding(logging.Handler):
+    def __init__(self, held: list):
+        super().__init__(logging.NOTSET)
+        self.held = held
+
+    def emit(self, record) -> None:
+        self.held.append(record)
+
+
+def _release(core, holder, held: list) -> None:
+    core.removeHandler(holder)
+    core.propagate = True
+    for record in held:
+        core.handle(record)
+
+
+def _nothing_estimated(log_path: str, stats: dict, params: dict) -> str:
+    kinds = rejected_samples(stats)
+    why = ', '.join(f'{n} {what}' for what, n in kinds.items()) or 'none estimated'
+    hint = ''
+    if 'beyond the sensor range' in kinds:
+        hint = (f" (gyro_range {params['gyro_range']:g} rad/s, accel_range "
+                f"{params['accel_range']:g} m/s^2: a sensor at rest reads 9.8 m/s^2)")
+    return (f'{log_path}: no sample was estimated: all {stats.get("samples", 0)} were rejected '
+            f'({why}){hint}; nothing written')
+
+
 def run(args) -> int:
     from imu_position.estimation.batch import run_batch
     from imu_position.estimation.engine import resolve_engine
@@ -199,9 +314,9 @@ def run(args) -> int:
     # Every output is checked before any work: a run never ends in "cannot write" after
     # minutes of processing, and never overwrites what it reads.
     inputs = log_input_files(args.log) + [p for p in (args.params, args.calibration) if p]
-    check_output_file(args.output, inputs, '-o')
+    check_output_file(args.output, inputs, '-o', force=args.force)
     if args.plot:
-        check_plot_path(args.plot, inputs, '--plot')
+        check_plot_path(args.plot, inputs, '--plot', force=args.force)
         check_distinct({'-o': args.output, '--plot': args.plot})
     params = load_params(args.params, args.profile)
     calibration = None
@@ -219,9 +334,7 @@ def run(args) -> int:
         log = load_log(args.log, sample_rate=args.sample_rate, **ximu3_log_options(args))
         if len(log) < 2:
             raise InputError(f'{args.log}: fewer than 2 inertial samples')
-        if calibration is not None:
-            from imu_position.calibration.apply import apply_to_log
-            log = apply_to_log(calibration, log)
+        log = _checked_log(log, calibration, params, args)
     check_sample_rate_applies(args.sample_rate, log)
     total = log.total if streamed else len(log)
     progress = None
@@ -230,9 +343,12 @@ def run(args) -> int:
     with OutputSet() as outputs:         # both files, or neither (atomic renames)
         f = outputs.open(args.output, encoding='ascii', newline='')
         if streamed:
-            final, st, samples = stream_live(f, log, params, progress, calibration)
+            checked = _CheckedBlocks(log, calibration, params, args)
+            final, st, samples = stream_live(f, checked, params, progress, calibration)
             if samples < 2:
                 raise InputError(f'{args.log}: fewer than 2 inertial samples')
+            if not checked.usable['accepted']:
+                raise InputError(_nothing_estimated(args.log, checked.usable, params))
             corrections = st['corrections']
         else:
             result = run_batch(log, params, mode=args.mode, corrected=args.corrected,
@@ -243,14 +359,17 @@ def run(args) -> int:
                      outputs)
             final, st, corrections = result.position[-1], result.stats, result.corrections
             samples = len(log)
-    rejected = st.get('rejected_nonfinite', 0)
+        accepted = st.get('accepted', st.get('samples', 0) - sum(rejected_samples(st).values()))
+        if accepted <= 0:                # a run that produced nothing: a failure, no file
+            raise InputError(_nothing_estimated(args.log, st, params))
+    rejected = rejection_summary(st)     # every kind (was: the non-finite ones only)
     engine = (f' ({resolve_engine(params.get("engine", "auto"))} engine)'
               if args.mode == 'live' else '')
     rows_note = log.meta.get('rows_rejected_note')
     print(f'{samples} samples, {samples / log.sample_rate:.1f} s at {log.sample_rate:g} Hz; '
           f'{args.mode} mode{engine}; final position '
           f'({final[0]:+.3f}, {final[1]:+.3f}, {final[2]:+.3f}) m; corrections {corrections}; '
-          f'rejected {rejected}; '
+          f'{rejected}; '
           + (f'calibration {args.calibration}; ' if calibration is not None else '')
           + (f'{rows_note}; ' if rows_note else '')
           + f'wrote {args.output}', file=sys.stderr)

@@ -25,13 +25,15 @@ from typing import Dict, Iterable, List, Optional, Tuple
 import numpy as np
 
 from imu_position.errors import InputError
+from imu_position.io.files import read_input_file
 from imu_position.protocol.ximu3 import (
-    AHRS_KINDS, AXES_SETTING_KEY, Ximu3Command, Ximu3Decoder, Ximu3Message,
-    axes_convention_of, device_quaternion, normalise_key)
+    AHRS_KINDS, AXES_SETTING_KEY, EMPTY, MAX_TIMESTAMP_US, Ximu3Command, Ximu3Decoder,
+    Ximu3Message, axes_convention_of, device_quaternion, normalise_key)
 
 LOG = logging.getLogger('imu_position.io')
 
 EXTENSION = '.ximu3'
+MAX_COMMAND_FILE_BYTES = 16 << 20   # the commands of a recording: a few kB
 INERTIAL_CSV = 'Inertial.csv'
 MAGNETOMETER_CSV = 'Magnetometer.csv'
 # AHRS files in order of preference; their first four values after the timestamp are the
@@ -147,10 +149,14 @@ def records_to_recording(records: Iterable, path: str, fmt: str) -> Ximu3Recordi
         elif kind == 'magnetometer':
             if all(math.isfinite(v) for v in r.values):
                 mag.append((r.timestamp_us,) + tuple(r.values))
+            else:
+                skipped['magnetometer_not_finite'] = skipped.get('magnetometer_not_finite', 0) + 1
         elif kind in AHRS_KINDS:
             q = device_quaternion(r)
             if q is not None:
                 ahrs.append((r.timestamp_us,) + q)
+            else:       # not finite, or all zero: no orientation (counted, as the driver does)
+                skipped['orientation_invalid'] = skipped.get('orientation_invalid', 0) + 1
         elif kind == 'notification':
             rec.notifications.append((r.timestamp_us, r.text or ''))
         elif kind == 'error':
@@ -171,15 +177,9 @@ def records_to_recording(records: Iterable, path: str, fmt: str) -> Ximu3Recordi
 
 def read_ximu3_file(path: str) -> Ximu3Recording:
     """Decode a `.ximu3` logger file (or any capture of the x-IMU3 byte stream)."""
-    try:
-        with open(path, 'rb') as f:
-            data = f.read()
-    except FileNotFoundError:
-        raise InputError(f'{path}: no such file') from None
-    except IsADirectoryError:
-        raise InputError(f'{path}: is a directory, not an x-IMU3 .ximu3 file') from None
-    except OSError as exc:
-        raise InputError(f'{path}: cannot open ({exc.strerror or exc})') from None
+    if os.path.isdir(path):
+        raise InputError(f'{path}: is a directory, not an x-IMU3 .ximu3 file')
+    data = read_input_file(path)
     if not data:
         raise InputError(f'{path}: empty file')
     rec, stats = decode_recording(data, path)
@@ -193,42 +193,61 @@ _BULK = {0x80 + ord('I'): ('inertial', 6), 0x80 + ord('M'): ('magnetometer', 3),
          0x80 + ord('Q'): ('quaternion', 4)}
 
 
-def decode_recording(data: bytes, path: str = '', fmt: str = 'ximu3_file'):
+def decode_recording(data: bytes, path: str = '', fmt: str = 'ximu3_file',
+                     chunk_bytes: int = 1 << 20):
     """(Ximu3Recording, Ximu3Stats) of a whole byte stream: the same result as feeding it to
     Ximu3Decoder and records_to_recording, with the common binary messages (inertial,
-    magnetometer, quaternion without an escape sequence) decoded by numpy in bulk."""
+    magnetometer, quaternion without an escape sequence) decoded by numpy in bulk, about
+    chunk_bytes at a time (and empty messages only counted)."""
     arr = np.frombuffer(data, dtype=np.uint8)
-    lf = np.flatnonzero(arr == 0x0A)
-    starts = np.concatenate(([0], lf[:-1] + 1)).astype(np.int64) if len(lf) else \
-        np.zeros(0, np.int64)
-    lengths = lf - starts
-    esc = np.concatenate(([0], np.cumsum(arr == 0xDB, dtype=np.int64)))
-    clean = (esc[lf] - esc[starts]) == 0
-    first = np.where(lengths > 0, arr[np.minimum(starts, max(len(arr) - 1, 0))], 0)
-    bulk_of = {}
-    taken = np.zeros(len(lf), dtype=bool)
-    for ident, (kind, count) in _BULK.items():
-        mask = clean & (first == ident) & (lengths == 9 + 4 * count)
-        taken |= mask
-        where = np.flatnonzero(mask)
-        rows = arr[starts[where][:, None] + np.arange(1, 9 + 4 * count)]
-        stamps = rows[:, :8].copy().view('<u8').ravel().astype(np.int64)
-        values = rows[:, 8:].copy().view('<f4').reshape(len(where), count).astype(np.float64)
-        bulk_of[kind] = (where, stamps, values)
     decoder = Ximu3Decoder()
     rest = []                                   # (message index, record) of the others
-    for i in np.flatnonzero(~taken):
-        for r in decoder.feed(data[starts[i]:lf[i] + 1]):
-            rest.append((int(i), r))
-    tail = data[int(lf[-1]) + 1:] if len(lf) else data
-    if tail:
-        decoder.feed(tail)
+    parts = {kind: [] for kind, _ in _BULK.values()}
+    bulk_accepted = {kind: [0, 0] for kind, _ in _BULK.values()}   # messages, bytes
+    empty = 0
+    first_index = 0                             # of the chunk's first message in the stream
+    for a, b in _chunks_after_lf(arr, chunk_bytes):
+        chunk = arr[a:b]
+        lf = np.flatnonzero(chunk == 0x0A)
+        starts = np.concatenate(([0], lf[:-1] + 1)).astype(np.int64) if len(lf) else \
+            np.zeros(0, np.int64)
+        lengths = lf - starts
+        esc = np.concatenate(([0], np.cumsum(chunk == 0xDB, dtype=np.int64)))
+        clean = (esc[lf] - esc[starts]) == 0
+        last = max(len(chunk) - 1, 0)
+        first = np.where(lengths > 0, chunk[np.minimum(starts, last)], 0)
+        taken = (lengths == 0) | ((lengths == 1) & (first == 0x0D))     # empty: counted below
+        empty += int(taken.sum())
+        # the timestamp's top byte (offset 8): from 0x80 on the decoder rejects it (2^63 us on)
+        top = np.where(lengths >= 9, chunk[np.minimum(starts + 8, last)], 0xFF)
+        for ident, (kind, count) in _BULK.items():
+            mask = clean & (first == ident) & (lengths == 9 + 4 * count) & (top < 0x80)
+            taken |= mask
+            where = np.flatnonzero(mask)
+            rows = chunk[starts[where][:, None] + np.arange(1, 9 + 4 * count)]
+            stamps = rows[:, :8].copy().view('<u8').ravel().astype(np.int64)
+            values = rows[:, 8:].copy().view('<f4').reshape(len(where), count).astype(np.float64)
+            parts[kind].append((where + first_index, stamps, values))
+            bulk_accepted[kind][0] += len(where)
+            bulk_accepted[kind][1] += int(lengths[where].sum()) + len(where)
+        for i in np.flatnonzero(~taken):
+            for r in decoder.feed(data[a + starts[i]:a + lf[i] + 1]):
+                rest.append((first_index + int(i), r))
+        if b == len(arr):
+            tail = data[a + int(lf[-1]) + 1:b] if len(lf) else data[a:b]
+            if tail:
+                decoder.feed(tail)
+        first_index += len(lf)
     decoder.finish()
     stats = decoder.stats
-    for kind, (where, _, _) in bulk_of.items():
-        if len(where):
-            stats.accepted[kind] += len(where)
-            stats.bytes_accepted += int(lengths[where].sum()) + len(where)
+    if empty:
+        stats.rejected[EMPTY] += empty
+    bulk_of = {}
+    for kind, chunks in parts.items():
+        bulk_of[kind] = tuple(np.concatenate([c[k] for c in chunks]) for k in range(3))
+        if bulk_accepted[kind][0]:
+            stats.accepted[kind] += bulk_accepted[kind][0]
+            stats.bytes_accepted += bulk_accepted[kind][1]
     stats.bytes_in = len(data)
 
     rec = records_to_recording([r for _, r in rest], path, fmt)
@@ -236,9 +255,9 @@ def decode_recording(data: bytes, path: str = '', fmt: str = 'ximu3_file'):
     for kind in ('inertial', 'magnetometer'):
         where, stamps, values = bulk_of[kind]
         finite = np.isfinite(values).all(axis=1)
-        if kind == 'inertial' and not finite.all():
-            rec.skipped['inertial_not_finite'] = (rec.skipped.get('inertial_not_finite', 0)
-                                                  + int((~finite).sum()))
+        if not finite.all():
+            key = f'{kind}_not_finite'
+            rec.skipped[key] = rec.skipped.get(key, 0) + int((~finite).sum())
         slow = [i for i, r in rest if not isinstance(r, Ximu3Command) and r.kind == kind
                 and all(math.isfinite(v) for v in r.values)]
         order = np.argsort(np.concatenate((where[finite], np.asarray(slow, dtype=np.int64))),
@@ -254,6 +273,9 @@ def decode_recording(data: bytes, path: str = '', fmt: str = 'ximu3_file'):
     q0, q1, q2, q3 = values.T
     norm = np.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3)
     ok = np.isfinite(norm) & (norm > 1e-6)
+    if not ok.all():
+        rec.skipped['orientation_invalid'] = (rec.skipped.get('orientation_invalid', 0)
+                                              + int((~ok).sum()))
     slow = [i for i, r in rest if not isinstance(r, Ximu3Command) and r.kind in AHRS_KINDS
             and device_quaternion(r) is not None]
     order = np.argsort(np.concatenate((where[ok], np.asarray(slow, dtype=np.int64))),
@@ -261,6 +283,21 @@ def decode_recording(data: bytes, path: str = '', fmt: str = 'ximu3_file'):
     rec.ahrs_q = np.vstack((values[ok] / norm[ok, None], rec.ahrs_q))[order]
     rec.ahrs_us = np.concatenate((stamps[ok], rec.ahrs_us))[order]
     return rec, stats
+
+
+def _chunks_after_lf(arr: np.ndarray, size: int = 1 << 20):
+    """(start, end) of pieces of about `size` bytes, each ending right after an LF (the last at
+    the end of the data): the bulk decoding's arrays stay a piece's size (a file of LFs only
+    was 10 arrays of 8 bytes per byte of the file: 1.1 GB for 20 MB)."""
+    from imu_position.protocol.bulk import find_from
+    start = 0
+    while len(arr) - start > size:
+        end = find_from(arr, start + size, lambda window: window == 0x0A)
+        if end < 0:
+            break
+        yield start, end + 1
+        start = end + 1
+    yield start, len(arr)
 
 
 def check_is_ximu3_stream(path: str, stats) -> None:
@@ -311,11 +348,7 @@ def device_folder(path: str) -> Optional[str]:
 
 def _read_lines(path: str) -> Tuple[List[str], int]:
     """The lines of a text file and the number of a cut last line that was dropped (0: none)."""
-    try:
-        with open(path, 'rb') as f:
-            raw = f.read()
-    except OSError as exc:
-        raise InputError(f'{path}: cannot read ({exc.strerror or exc})') from None
+    raw = read_input_file(path)
     text = raw.decode('utf-8', errors='replace')
     if text.startswith('\ufeff'):
         text = text[1:]
@@ -389,7 +422,13 @@ def _numeric_table(path: str, columns: int, skipped: Dict[str, int]) -> Tuple[np
     ok = stamps == np.floor(stamps)
     if not ok.all():
         skipped[f'{name}: non-integer timestamps'] = int((~ok).sum())
-        values = values[ok]
+        values, stamps = values[ok], stamps[ok]
+    inside = (stamps >= 0) & (stamps < float(MAX_TIMESTAMP_US))   # int64 microseconds
+    if not inside.all():
+        skipped[f'{name}: timestamps out of range'] = int((~inside).sum())
+        LOG.warning(f'{path}: {int((~inside).sum())} row(s) with a timestamp outside 0 to '
+                    '2^63 us skipped')
+        values = values[inside]
     return values[:, 0].astype(np.int64), values[:, 1:], header
 
 
@@ -423,7 +462,9 @@ def _text_rows(path: str) -> List[Tuple[int, str]]:
         stamp, sep, text = line.partition(',')
         try:
             us = int(float(stamp))
-        except ValueError:
+        except (ValueError, OverflowError):           # 'inf' too
+            continue
+        if not 0 <= us <= MAX_TIMESTAMP_US:
             continue
         text = text.strip()
         if len(text) >= 2 and text[0] == text[-1] == '"':
@@ -484,9 +525,9 @@ def read_ximu3_csv_folder(path: str) -> Ximu3Recording:
     command_path = _find_file(folder, 'Command.json')
     if command_path:
         try:
-            with open(command_path, 'r', encoding='utf-8', errors='replace') as f:
-                commands = json.load(f)
-        except (OSError, ValueError) as exc:
+            commands = json.loads(read_input_file(command_path, MAX_COMMAND_FILE_BYTES,
+                                                  'Command.json').decode('utf-8', 'replace'))
+        except (InputError, ValueError, RecursionError) as exc:   # [[[[...: too deep
             skipped['Command.json: unreadable'] = 1
             LOG.warning(f'{command_path}: ignored ({exc})')
             commands = []

@@ -12,9 +12,9 @@ PACKAGE = 'imu_position'
 # Loads the estimator's numba kernel from its cache, or compiles it into the cache (it says
 # so first); the cache is keyed by the kernel sources, so this serves every copy of them.
 WARM_UP = ('import logging; logging.basicConfig(level=logging.INFO, format="%(message)s")\n'
-           'from imu_position.estimation.kernel import jit\n'
+           'from imu_position.fusion.kernel import jit\n'
            'if jit.JIT:\n'
-           '    from imu_position.estimation.pipeline import PositionPipeline; PositionPipeline()\n'
+           '    from imu_position.fusion.pipeline import PositionPipeline; PositionPipeline()\n'
            'else:\n'
            '    print("numba is not importable: the estimator will run interpreted")')
 

@@ -48,8 +48,8 @@ REAL_LOGS_MARKER = '<!-- real logs: benchmarks/motion_report.py --doc -->'
 
 def _own_methods():
     """live with the bench's profile (rail), live with the other motion models, paper mode."""
-    from imu_position.estimation.config import MOTION_MODELS
-    from imu_position.estimation.profiles import with_profile
+    from imu_position.fusion.config import MOTION_MODELS
+    from imu_position.fusion.profiles import with_profile
     rail = RAIL
     default = with_profile(rail)['motion_model']
     out = {'live': ('live', rail)}
@@ -68,7 +68,7 @@ TARGETS = {'mean_abs_step_error_pct': 3.5, 'worst_step_error_pct': 9.0,
 
 
 def run_own(log, mode, params):
-    from imu_position.estimation.batch import run_batch
+    from imu_position.fusion.batch import run_batch
     t0 = time.perf_counter()
     b = run_batch(log, params, mode=mode)
     return Estimate(b.t, b.position, b.orientation), time.perf_counter() - t0, b
@@ -295,7 +295,7 @@ def make_figures(examples, results, fig_dir, methods):
 
 # --------------------------------------------------------------------------- report
 
-CODE_PATHS = ('imu_position/estimation', 'imu_position/simulation', 'imu_position/evaluation.py',
+CODE_PATHS = ('imu_position/fusion', 'imu_position/simulation', 'imu_position/evaluation.py',
               'benchmarks/peers.py', 'benchmarks/accuracy_report.py')
 
 
@@ -309,7 +309,7 @@ def code_version() -> str:
                                text=True, capture_output=True, timeout=10).stdout.strip()
     except (OSError, subprocess.SubprocessError):
         return 'unknown'
-    return head + (' with uncommitted changes to the estimation/simulation code' if dirty else '')
+    return head + (' with uncommitted changes to the fusion/simulation code' if dirty else '')
 
 
 def main(argv=None):

@@ -298,7 +298,7 @@ from rclpy.context import Context
 from sensor_msgs.msg import Imu
 from bench_estimator_node import bench_profile
 from imu_position.data import ImuSample
-from imu_position.estimation.pipeline import PositionPipeline
+from imu_position.fusion.pipeline import PositionPipeline
 from imu_position.nodes.estimator import EstimatorNode
 gyro, accel = bench_profile(512.0)
 n = min({samples}, len(gyro))

@@ -36,7 +36,7 @@ def make_log(seconds: float):
 
 
 def time_pipeline(log, engine: str) -> float:
-    from imu_position.estimation.pipeline import PositionPipeline
+    from imu_position.fusion.pipeline import PositionPipeline
     samples = list(log.samples())          # message conversion is not the core's cost
     pipe = PositionPipeline({'engine': engine})
     update = pipe.update
@@ -47,7 +47,7 @@ def time_pipeline(log, engine: str) -> float:
 
 
 def time_run_batch(log, engine: str) -> float:
-    from imu_position.estimation.batch import run_batch
+    from imu_position.fusion.batch import run_batch
     t0 = time.perf_counter()
     run_batch(log, {'engine': engine})
     return len(log) / (time.perf_counter() - t0)
@@ -58,7 +58,7 @@ BLOCK = 64   # samples per run_rows call in the block-streaming loop (1/8 s at 5
 
 def time_blocks(log, engine: str) -> float:
     """Streaming in blocks: one pipeline, PositionPipeline.run_rows over successive blocks."""
-    from imu_position.estimation.pipeline import PositionPipeline
+    from imu_position.fusion.pipeline import PositionPipeline
     pipe = PositionPipeline({'engine': engine}, history_limit=0)
     t, g, a, m = (np.ascontiguousarray(x, dtype=float) for x in (log.t, log.gyro, log.accel, log.mag))
     t0 = time.perf_counter()
@@ -100,10 +100,10 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     log = make_log(args.seconds)
     engines = ['python']
-    from imu_position.estimation.kernel import jit
+    from imu_position.fusion.kernel import jit
     if jit.JIT:
         engines.insert(0, 'compiled')
-        from imu_position.estimation.batch import run_batch
+        from imu_position.fusion.batch import run_batch
         t0 = time.perf_counter()
         run_batch(make_log(1.0), {'engine': 'compiled'})   # compile, or load numba's cache
         warm = time.perf_counter() - t0

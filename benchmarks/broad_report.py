@@ -44,7 +44,7 @@ def without_mag(log: ImuLog) -> ImuLog:
 
 
 def ours(log: ImuLog, params: dict, nine: bool):
-    from imu_position.estimation.batch import run_batch
+    from imu_position.fusion.batch import run_batch
     if nine:
         return run_batch(log, {**params, 'use_magnetometer': True})
     return run_batch(without_mag(log), params)

@@ -17,7 +17,7 @@ import time
 import numpy as np
 
 from imu_position import evaluation as ev
-from imu_position.estimation.batch import run_batch
+from imu_position.fusion.batch import run_batch
 from imu_position.simulation import XimuSensorModel, simulate
 
 VARIANTS = [

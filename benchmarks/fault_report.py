@@ -319,7 +319,7 @@ def issue22_rows(workdir: str, megabytes: int = 100) -> list:
 def parameter_rows() -> list:
     from imu_position.calibration.config import CALIBRATOR_PARAMETERS
     from imu_position.driver.config import DRIVER_PARAMETERS
-    from imu_position.estimation.config import ESTIMATOR_PARAMETERS
+    from imu_position.fusion.config import ESTIMATOR_PARAMETERS
     from imu_position.estimator.config import NODE_PARAMETERS
     from imu_position.testing.faults import invalid_values
     rows = []

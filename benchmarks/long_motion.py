@@ -89,8 +89,8 @@ def child(mode: str, minutes: float, rate: float) -> dict:
     import logging
     logging.getLogger('imu_position').setLevel(logging.ERROR)
     from imu_position.data import ImuSample
-    from imu_position.estimation.batch import run_batch
-    from imu_position.estimation.pipeline import PositionPipeline
+    from imu_position.fusion.batch import run_batch
+    from imu_position.fusion.pipeline import PositionPipeline
     PositionPipeline()                       # load the kernel before measuring
     log = never_resting(minutes, rate)
     base = _rss_mib()

@@ -44,8 +44,8 @@ BASE: dict = {}     # --set: as if these were the defaults (under a profile's pr
 
 
 def _params(params):
-    from imu_position.estimation.config import PARAMETER_NAMES
-    from imu_position.estimation.profiles import with_profile
+    from imu_position.fusion.config import PARAMETER_NAMES
+    from imu_position.fusion.profiles import with_profile
     values = {**BASE, **with_profile(params)}
     if 'motion_profile' not in PARAMETER_NAMES:      # before the profiles existed
         values.pop('motion_profile', None)
@@ -53,12 +53,12 @@ def _params(params):
 
 
 def run(log, params):
-    from imu_position.estimation.batch import run_batch
+    from imu_position.fusion.batch import run_batch
     return run_batch(log, _params(params), corrected=True)
 
 
 def run_live(log, params):
-    from imu_position.estimation.batch import run_batch
+    from imu_position.fusion.batch import run_batch
     return run_batch(log, _params(params))
 
 

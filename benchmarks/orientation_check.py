@@ -31,7 +31,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / 'benchmarks'))
 
-from imu_position.estimation.batch import run_batch  # noqa: E402
+from imu_position.fusion.batch import run_batch  # noqa: E402
 from imu_position.evaluation import orientation_errors  # noqa: E402
 from imu_position.simulation import SCENARIOS, simulate  # noqa: E402
 from imu_position.simulation.trajectory import (Segment, build_trajectory, hold,  # noqa: E402

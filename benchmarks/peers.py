@@ -172,7 +172,7 @@ def position_chain(log: ImuLog, orientation: np.ndarray, params: Optional[dict] 
     """Live PositionPipeline with `orientation` replayed in place of its filter (replay_rows;
     the levelling filter is part of the pipeline's orientation filter: off).
     Returns (position (N, 3), orientation actually used (N, 4), stationary (N,))."""
-    from imu_position.estimation.pipeline import PositionPipeline
+    from imu_position.fusion.pipeline import PositionPipeline
     pipe = PositionPipeline(dict(params or {}, accel_bias_estimation=False), history_limit=0)
     rows = pipe.replay_rows(log.t, log.gyro, log.accel, log.mag, orientation)
     accepted = ~np.isnan(rows[:, 0])

@@ -85,8 +85,8 @@ def cases(load: bool = True):
 
 
 def run_case(name, log, params, engine='compiled') -> dict:
-    from imu_position.estimation.batch import run_batch
-    from imu_position.estimation.pipeline import PositionPipeline
+    from imu_position.fusion.batch import run_batch
+    from imu_position.fusion.pipeline import PositionPipeline
     params = dict(params, engine=engine)
     out = {}
     r = run_batch(log, params)

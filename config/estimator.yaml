@@ -1,13 +1,13 @@
 # Parameters of the estimator node and of `imu-position process --params`.
-# Core keys first (imu_position/estimation/config.py; test/test_estimation_config.py
+# Core keys first (imu_position/fusion/config.py; test/test_fusion_config.py
 # checks they agree): the paper's values for alpha, deadband, lowpass_hz and g.
 # Node-only keys (frames, TF, path length, constant_dt, topics) follow below them.
 estimator:
   ros__parameters:
-    # --- estimation core
-    # how the per-sample chain (estimation/kernel/) runs: compiled (numba; the first start after
-    # an install or a kernel change compiles it into numba's cache, about two minutes, and says
-    # so), python (the same functions interpreted by CPython, about 100x slower: installs without
+    # --- fusion core
+    # how the per-sample chain (fusion/kernel/) runs: compiled (numba; the first start after an
+    # install or a kernel change compiles it into numba's cache, about two minutes, and says so),
+    # python (the same functions interpreted by CPython, about 100x slower: installs without
     # numba, or NUMBA_DISABLE_JIT=1), or auto (compiled when numba imports with JIT on, else
     # python; logged). Both give the same numbers. Start-up only one of auto, compiled, python
     # (start-up only)

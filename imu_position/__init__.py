@@ -4,8 +4,9 @@ Layout (ROS-free unless noted):
   protocol/     x-IMU and x-IMU3 byte protocols, x-io CSV export format
   io/           byte sources (serial, .BIN) and log loading into ImuLog arrays
   calibration/  magnetometer ellipsoid fit, gyro bias, accelerometer six-position
-  estimation/   the estimator: PositionPipeline, run_batch, paper mode; kernel/ holds the
-                per-sample chain (numba, one module per concern)
+  fusion/       attitude and position from the samples: PositionPipeline, run_batch, the
+                VQF attitude engine, paper mode; kernel/ holds the per-sample chain (numba,
+                one module per concern)
   estimator/    the estimator node's ROS-free part (stamps, covariances, path corrections)
   driver/       the driver node's ROS-free part (clock mapping, replay, the serial loop)
   quaternion.py quaternion helpers on tuples and arrays

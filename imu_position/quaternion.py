@@ -10,8 +10,8 @@ import math
 
 import numpy as np
 
-from imu_position.estimation.kernel import quaternion as _kq
-from imu_position.estimation.kernel.jit import interpreted
+from imu_position.fusion.kernel import quaternion as _kq
+from imu_position.fusion.kernel.jit import interpreted
 
 IDENTITY = _kq.IDENTITY
 _mul, _normalize = interpreted(_kq.q_mul), interpreted(_kq.q_normalize)

@@ -195,7 +195,7 @@ def package_parameter_names() -> frozenset:
     the one-process pipeline)."""
     from imu_position.calibration.config import CALIBRATOR_PARAMETERS
     from imu_position.driver.config import DRIVER_PARAMETERS
-    from imu_position.estimation.config import ESTIMATOR_PARAMETERS
+    from imu_position.fusion.config import ESTIMATOR_PARAMETERS
     from imu_position.estimator.config import NODE_PARAMETERS
     from imu_position.estimator.pipeline import PIPELINE_PARAMETERS
     return frozenset(s.name for specs in (CALIBRATOR_PARAMETERS, DRIVER_PARAMETERS,

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Rewrite the core section of config/estimator.yaml from the parameter specs
-(imu_position/estimation/config.py): every key with its description and range as a comment.
-The node-only section below it is kept as it is. test/test_estimation_config.py checks the
+(imu_position/fusion/config.py): every key with its description and range as a comment.
+The node-only section below it is kept as it is. test/test_fusion_config.py checks the
 result mirrors the specs. Also rewrites the parameter table of docs/estimator.md."""
 import json
 import os
@@ -11,9 +11,9 @@ import textwrap
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
-from imu_position.estimation.config import ESTIMATOR_PARAMETERS  # noqa: E402
+from imu_position.fusion.config import ESTIMATOR_PARAMETERS  # noqa: E402
 
-CORE = '    # --- estimation core\n'
+CORE = '    # --- fusion core\n'
 NODE = '    # --- node only'
 
 

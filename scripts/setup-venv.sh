@@ -31,7 +31,7 @@ fi
 # also serves an install tree that `colcon build` makes of the same sources.
 warm_kernel() {
   .venv/bin/python -c 'import logging; logging.basicConfig(level=logging.INFO, format="[setup] %(message)s")
-from imu_position.estimation.pipeline import PositionPipeline; PositionPipeline()' ||
+from imu_position.fusion.pipeline import PositionPipeline; PositionPipeline()' ||
     echo "[setup] warning: the estimator's compiled engine did not load; it will run interpreted" >&2
 }
 

@@ -39,7 +39,7 @@ def compiled_estimator_ready():
     """Compile the estimator's numba kernel, or load it from its cache (a second or two), once
     before any test: a cold compile takes minutes, which a test that starts a node as a
     subprocess and waits for it with a timeout must not pay."""
-    from imu_position.estimation.kernel import jit
+    from imu_position.fusion.kernel import jit
     if jit.JIT:
-        from imu_position.estimation.pipeline import PositionPipeline
+        from imu_position.fusion.pipeline import PositionPipeline
         PositionPipeline({'engine': 'compiled'})

@@ -2,9 +2,9 @@
 records, or the same functions interpreted with Python records."""
 import numpy as np
 
-from imu_position.estimation.config import ESTIMATOR_PARAMETERS
-from imu_position.estimation.kernel import jit
-from imu_position.estimation.state import KernelState
+from imu_position.fusion.config import ESTIMATOR_PARAMETERS
+from imu_position.fusion.kernel import jit
+from imu_position.fusion.state import KernelState
 from imu_position.parameters import validate
 
 ENGINES = ('compiled', 'python') if jit.JIT else ('python',)

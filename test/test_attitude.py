@@ -1,4 +1,4 @@
-"""The VQF attitude engine (estimation/attitude.py) and its rest detector (kernel/rest_bias.py),
+"""The VQF attitude engine (fusion/attitude.py) and its rest detector (kernel/rest_bias.py),
 on synthetic truth: the gyro bias is learnt at true rests only, never from a slow turn, on a
 noisy accelerometer too; a sample at a time and in blocks give the same numbers."""
 import math
@@ -8,8 +8,8 @@ import pytest
 
 from imu_position import quaternion as Q
 from imu_position.data import ImuLog
-from imu_position.estimation.batch import run_batch
-from imu_position.estimation.pipeline import PositionPipeline
+from imu_position.fusion.batch import run_batch
+from imu_position.fusion.pipeline import PositionPipeline
 from imu_position.evaluation import orientation_errors
 
 G = 9.80665
@@ -139,7 +139,7 @@ def test_a_long_batch_runs_on_two_threads_with_the_same_numbers():
     """run_batch of a log longer than two pipeline blocks computes VQF's next block in a worker
     thread while the kernel runs this one (pipeline.py): the same rows as update() a sample at a
     time, and an error in the worker reaches the caller."""
-    from imu_position.estimation import pipeline as P
+    from imu_position.fusion import pipeline as P
     log, _ = rotating_log([(5.0, (0, 0, 0)), (20.0, (0.2, 0.1, -0.3)), (5.0, (0, 0, 0))], seed=7)
     assert len(log) > 3 * P.PIPELINE_BLOCK
     whole = run_batch(log)

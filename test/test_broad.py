@@ -8,7 +8,7 @@ import pytest
 
 from imu_position import broad
 from imu_position.data import ImuLog
-from imu_position.estimation.batch import run_batch
+from imu_position.fusion.batch import run_batch
 
 
 def _vqf(log, nine):

@@ -8,7 +8,7 @@ import pytest
 
 from imu_position.cli import main
 from imu_position.data import ImuLog
-from imu_position.estimation.batch import run_batch
+from imu_position.fusion.batch import run_batch
 from imu_position.io.logs import load_log
 
 HEADER = 't,x,y,z,qw,qx,qy,qz,vx,vy,vz,stationary'
@@ -182,7 +182,7 @@ def test_profile_is_a_preset_that_params_override(tmp_path):
     """--profile loads config/profiles/NAME.yaml; a value in --params wins over it; the file's
     own motion_profile is used when --profile is not given."""
     from imu_position.cli.process import load_params
-    from imu_position.estimation.profiles import profile_values
+    from imu_position.fusion.profiles import profile_values
     rail = profile_values('rail')
     values = load_params(None, 'rail')
     assert values['motion_profile'] == 'rail'

@@ -63,14 +63,14 @@ def test_colcon_build_installs_executables_and_ament_index(tmp_path):
     site_packages = site[0].parents[2]
     build_log = result.stdout + result.stderr     # (console_direct+: the setup.py's output)
     assert f'warming the estimator kernel of {site_packages}' in build_log, build_log[-2000:]
-    from imu_position.estimation.kernel import jit
+    from imu_position.fusion.kernel import jit
     if not jit.JIT:
         return
     assert 'estimator kernel ready' in build_log, build_log[-2000:]
     # a process of the install tree (another path than this checkout) loads it, compiling nothing
     code = ('import logging, imu_position; logging.basicConfig(level=logging.INFO)\n'
-            'from imu_position.estimation.kernel import jit, step\n'
-            'from imu_position.estimation.pipeline import PositionPipeline\n'
+            'from imu_position.fusion.kernel import jit, step\n'
+            'from imu_position.fusion.pipeline import PositionPipeline\n'
             'PositionPipeline()\n'
             'print(imu_position.__file__, jit.cache_is_ready(), '
             'sum(step.update_one.stats.cache_misses.values()))')

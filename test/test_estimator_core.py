@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from imu_position.estimation.results import SegmentCorrection
+from imu_position.fusion.results import SegmentCorrection
 from imu_position.estimator.outputs import PositionCovariance, apply_correction
 from imu_position.estimator.stream import MagnetometerPairing, SlidingMinimum, StampGate
 

@@ -32,7 +32,7 @@ class _Lines:
 
 
 def _record(msg, *args, level=logging.WARNING):
-    return logging.LogRecord('imu_position.estimation', level, __file__, 1, msg, args, None)
+    return logging.LogRecord('imu_position.fusion', level, __file__, 1, msg, args, None)
 
 
 def test_bridge_throttles_per_template_and_never_loses_a_count():

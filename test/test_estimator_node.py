@@ -33,7 +33,7 @@ import ros_helpers  # noqa: E402
 from ros_helpers import wait_for, wait_for_match  # noqa: E402
 
 from imu_position.data import ImuLog  # noqa: E402
-from imu_position.estimation.batch import run_batch  # noqa: E402
+from imu_position.fusion.batch import run_batch  # noqa: E402
 from imu_position.nodes.common import RELIABLE_SENSOR_QOS, LATCHED_QOS  # noqa: E402
 from imu_position.estimator.outputs import rotate_into_sensor  # noqa: E402
 from imu_position.estimator.stream import SampleClock  # noqa: E402

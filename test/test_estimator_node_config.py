@@ -3,7 +3,7 @@ import os
 
 import pytest
 
-from imu_position.estimation.config import ESTIMATOR_PARAMETERS, cross_check
+from imu_position.fusion.config import ESTIMATOR_PARAMETERS, cross_check
 from imu_position.estimator.config import NODE_PARAMETERS
 from imu_position.parameters import ParameterError, defaults, load_ros_parameters_yaml, validate
 

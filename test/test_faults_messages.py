@@ -22,7 +22,7 @@ from sensor_msgs.msg import Imu, MagneticField
 
 from ros_helpers import Collector, Spinner, wait_for, wait_for_match
 
-from imu_position.estimation.batch import run_batch
+from imu_position.fusion.batch import run_batch
 from imu_position.nodes.calibrator import CalibratorNode
 from imu_position.nodes.estimator import EstimatorNode
 from imu_position.simulation import simulate

@@ -293,7 +293,7 @@ def test_a_stamp_with_nanosec_of_1e9_or_more_is_dropped_and_counted_not_taken_as
     Now the message is dropped and counted (invalid_stamps), as is such an imu/mag message;
     the others are estimated exactly as without those samples."""
     from imu_position.data import ImuLog
-    from imu_position.estimation.batch import run_batch
+    from imu_position.fusion.batch import run_batch
     log, moving, _clean = bench
     bad = [int(i) for i in moving[::150][:4]]
     with estimator_rig(rclpy_context, diagnostics_period=3600.0) as rig:

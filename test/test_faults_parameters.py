@@ -7,7 +7,7 @@ from rclpy.parameter import Parameter
 
 from imu_position.calibration.config import CALIBRATOR_PARAMETERS
 from imu_position.driver.config import DRIVER_PARAMETERS
-from imu_position.estimation.config import ESTIMATOR_PARAMETERS
+from imu_position.fusion.config import ESTIMATOR_PARAMETERS
 from imu_position.estimator.config import NODE_PARAMETERS
 from imu_position.nodes.calibrator import CalibratorNode
 from imu_position.nodes.driver import DriverNode

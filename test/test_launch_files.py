@@ -329,7 +329,7 @@ def test_generate_launch_description(path):
 def test_profile_argument_reaches_the_estimator_before_its_params_file(path):
     """profile:=NAME is the estimator's motion_profile; the default params file sets none of the
     keys a profile presets (else the preset would never apply)."""
-    from imu_position.estimation.profiles import PROFILES, profile_values
+    from imu_position.fusion.profiles import PROFILES, profile_values
     from imu_position.parameters import load_ros_parameters_yaml
     tree = parse(path)
     [profile] = [c for c in calls(tree, 'DeclareLaunchArgument') if const(c.args[0]) == 'profile']

@@ -21,7 +21,7 @@ from sensor_msgs.msg import Imu  # noqa: E402
 
 from ros_helpers import Spinner, wait_for  # noqa: E402
 
-from imu_position.estimation.batch import run_batch  # noqa: E402
+from imu_position.fusion.batch import run_batch  # noqa: E402
 from imu_position.estimator.pipeline import (PIPELINE_PARAMETERS, EveryNth,  # noqa: E402
                                              InProcessLink)
 from imu_position.io.logs import load_log  # noqa: E402

@@ -97,7 +97,7 @@ def _console_scripts():
 def _node_parameters(executable):
     from imu_position.calibration.config import CALIBRATOR_PARAMETERS
     from imu_position.driver.config import DRIVER_PARAMETERS
-    from imu_position.estimation.config import ESTIMATOR_PARAMETERS
+    from imu_position.fusion.config import ESTIMATOR_PARAMETERS
     from imu_position.estimator.config import NODE_PARAMETERS
     from imu_position.estimator.pipeline import PIPELINE_PARAMETERS
     specs = {'driver': DRIVER_PARAMETERS, 'calibrator': CALIBRATOR_PARAMETERS,
@@ -138,7 +138,7 @@ def test_each_ros_command_names_what_exists():
 
 def test_docs_state_the_default_motion_model_the_specs_have():
     """Issue 21 item 6: docs/accuracy.md said the default motion_model was cruise."""
-    from imu_position.estimation.config import ESTIMATOR_PARAMETERS
+    from imu_position.fusion.config import ESTIMATOR_PARAMETERS
     default = next(s.default for s in ESTIMATOR_PARAMETERS if s.name == 'motion_model')
     with open(os.path.join(REPO, 'docs', 'accuracy.md'), encoding='utf-8') as f:
         text = f.read()

@@ -37,8 +37,8 @@ def test_peer_convention_matches_truth(name, tilted_static):
 
 
 def test_replayed_orientation_reproduces_the_live_pipeline():
-    pytest.importorskip('imu_position.estimation.pipeline')
-    from imu_position.estimation.batch import run_batch
+    pytest.importorskip('imu_position.fusion.pipeline')
+    from imu_position.fusion.batch import run_batch
     res = simulate('paper_bench', seed=0, rate_hz=128.0)
     live = run_batch(res.log, {}, mode='live')
     pos, quat, still = peers.position_chain(res.log, live.orientation)

@@ -17,7 +17,7 @@ import numpy as np
 from imu_position.cli.options import sample_rate
 from imu_position.cli.ximu3_options import add_ximu3_arguments, ximu3_log_options
 from imu_position.errors import InputError
-from imu_position.estimation.profiles import PROFILES
+from imu_position.fusion.profiles import PROFILES
 from imu_position.estimator.health import rejected_samples, rejection_summary
 
 OUTPUT_HEADER = 't,x,y,z,qw,qx,qy,qz,vx,vy,vz,stationary'
@@ -61,8 +61,8 @@ def add_arguments(parser) -> None:
 def load_params(path: str | None, profile: str | None = None) -> dict:
     """Core parameters from a params file (node-only keys dropped) over the preset of the motion
     profile (`profile`, else the file's motion_profile), validated."""
-    from imu_position.estimation.config import ESTIMATOR_PARAMETERS, PARAMETER_NAMES, cross_check
-    from imu_position.estimation.profiles import with_profile
+    from imu_position.fusion.config import ESTIMATOR_PARAMETERS, PARAMETER_NAMES, cross_check
+    from imu_position.fusion.profiles import with_profile
     from imu_position.parameters import load_ros_parameters_yaml, validate
     chosen = {'motion_profile': profile} if profile else {}
     if path is None:
@@ -134,7 +134,7 @@ def stream_live(f, blocks, params: dict, progress=None, calibration=None) -> tup
     memory does not grow with the log, whose blocks are read as they are needed. The rows
     are run_batch's (the pipeline's state carries over between blocks). Returns (last
     position, stats, samples)."""
-    from imu_position.estimation.pipeline import PositionPipeline
+    from imu_position.fusion.pipeline import PositionPipeline
     pipe = PositionPipeline(params, history_limit=0)
     f.write(OUTPUT_HEADER + '\n')
     last = np.full(3, np.nan)
@@ -244,7 +244,7 @@ class _CheckedBlocks:
 
     def __iter__(self):
         from imu_position.calibration.apply import apply_to_log, gravity_problem
-        core = logging.getLogger('imu_position.estimation')
+        core = logging.getLogger('imu_position.fusion')
         held: list = []
         warning = None
         holder = _Holding(held)
@@ -303,8 +303,8 @@ def _nothing_estimated(log_path: str, stats: dict, params: dict) -> str:
 
 
 def run(args) -> int:
-    from imu_position.estimation.batch import run_batch
-    from imu_position.estimation.engine import resolve_engine
+    from imu_position.fusion.batch import run_batch
+    from imu_position.fusion.engine import resolve_engine
     from imu_position.io.logs import load_log, log_blocks
     from imu_position.cli.options import check_sample_rate_applies, log_input_files
     from imu_position.io.outputs import (OutputSet, check_distinct, check_output_file,

@@ -1,4 +1,4 @@
-"""Parameters of the `estimator` node that are not part of the estimation core.
+"""Parameters of the `estimator` node that are not part of the fusion core.
 
 ROS-free on purpose: the node declares ESTIMATOR_PARAMETERS (the core's) plus
 these, the offline command line ignores them, and config/estimator.yaml mirrors

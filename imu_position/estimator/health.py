@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import math
 
-from imu_position.estimation.kernel.step import RESTS_AT_SPEED_TO_SAY
+from imu_position.fusion.kernel.step import RESTS_AT_SPEED_TO_SAY
 
 OK, WARN, ERROR = 0, 1, 2
 

@@ -1,7 +1,7 @@
 """The `estimator` node: live orientation and position from imu/data_raw (+ imu/mag).
 
 Thin by design: every number comes from the ROS-free PositionPipeline
-(imu_position.estimation.pipeline) and imu_position.estimator; this module declares the
+(imu_position.fusion.pipeline) and imu_position.estimator; this module declares the
 parameters, converts messages, keeps the bounded path, and publishes.
 
 Subscribes (sensor-data QoS, best effort, with history depth input_queue_depth, so
@@ -63,10 +63,10 @@ from sensor_msgs.msg import Imu, MagneticField
 from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 
-from imu_position.estimation.config import ESTIMATOR_PARAMETERS, cross_check
-from imu_position.estimation.pipeline import PositionPipeline
+from imu_position.fusion.config import ESTIMATOR_PARAMETERS, cross_check
+from imu_position.fusion.pipeline import PositionPipeline
 from imu_position.frames import FrameIdCheck
-from imu_position.estimation.profiles import profile_values
+from imu_position.fusion.profiles import profile_values
 from imu_position.estimator.cdr import (IMU_DOUBLES, ODOMETRY_DOUBLES, POSE_STAMPED_DOUBLES,
                                         StampedDoubles)
 from imu_position.estimator.config import NODE_PARAMETERS, node_cross_check
@@ -83,7 +83,7 @@ from imu_position.parameters import ParameterError, executor_for
 from imu_position.timing import stamp_ns as _stamp_ns
 
 NODE_NAME = 'estimator'
-CORE_LOGGER = 'imu_position.estimation'
+CORE_LOGGER = 'imu_position.fusion'
 DEFAULT_CHILD_FRAME = 'imu_link'
 CORE_PARAMETER_NAMES = frozenset(s.name for s in ESTIMATOR_PARAMETERS)
 # Indices into a row-major 6x6 covariance (x, y, z, rot x, rot y, rot z).

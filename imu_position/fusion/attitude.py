@@ -1,0 +1,279 @@
+"""The default attitude engine: VQF (Laidig and Seel, Information Fusion 91, 2023; the `vqf`
+package, MIT, C++ core), fed and steered by the kernel's rest detector.
+
+VQF low-passes the accelerometer in an almost inertial frame (linear accelerations that start
+and end at rest barely tilt it), estimates the gyro bias in motion from its inclination
+corrections, and rejects magnetic disturbances. Its own rest detection is off: it compares
+single samples with fixed thresholds (0.5 m/s²), which the x-IMU's noisy accelerometer never
+meets, and it takes a turn slower than 2 °/s for bias. kernel/rest_bias.py finds the true
+rests instead (noise-averaged, gravity not turning); each rest's gyro mean is fused into VQF's
+bias estimate (a Kalman update with an innovation test, so a slow turn about the vertical is
+refused once the bias is known).
+
+Both ways of running give the same numbers: `step` a sample at a time (the node), `rows` a
+block (run_batch): the block is cut at each rest measurement and period change, and VQF's
+batch update is its per-sample update in C++.
+
+Conventions: quaternions w, x, y, z, sensor -> world ENU. 6D (no magnetometer): heading zeroed
+at the first sample by the project's convention (sensor x's horizontal projection along +x);
+9D (use_magnetometer): VQF's magnetic ENU. The magnetometer, often slower than the gyro, is
+held between its readings (VQF then corrects at the gyro's rate with the latest reading); a
+reading no Earth field gives (outside 15-100 µT: saturated, not calibrated) is never fed (the
+kernel counts and logs it).
+"""
+from __future__ import annotations
+
+import math
+from typing import Optional
+
+import numpy as np
+
+from imu_position.fusion.kernel import rest_bias as rb
+from imu_position.fusion.kernel.rejection import EARTH_FIELD_MAX, EARTH_FIELD_MIN
+from imu_position.parameters import ParameterError
+
+_MISSING = ('the estimator\'s default attitude engine needs the vqf package (pip install '
+            'vqf==2.1.0); or set filter_type to complementary, mahony or madgwick')
+
+
+def vqf_class():
+    try:
+        from vqf import VQF
+    except ImportError as exc:
+        raise ParameterError(_MISSING) from exc
+    return VQF
+
+
+def _yaw_turn(q) -> tuple:
+    """The rotation about world z that gives q the project's heading (ZYX yaw 0: sensor x's
+    horizontal projection along world +x, sensor y's along +y when x is near vertical)."""
+    w, x, y, z = q
+    r00 = 1 - 2 * (y * y + z * z)
+    r10 = 2 * (x * y + w * z)
+    r20 = 2 * (x * z - w * y)
+    if abs(r20) <= 0.99:
+        psi = math.atan2(r10, r00)
+    else:                                # x near vertical: sensor y along +y
+        psi = math.atan2(-(2 * (x * y - w * z)), 1 - 2 * (x * x + z * z))
+    return (math.cos(-psi / 2), 0.0, 0.0, math.sin(-psi / 2))
+
+
+def _qmul(p, q):
+    pw, px, py, pz = p
+    qw, qx, qy, qz = q
+    return (pw * qw - px * qx - py * qy - pz * qz, pw * qx + px * qw + py * qz - pz * qy,
+            pw * qy - px * qz + py * qw + pz * qx, pw * qz + px * qy - py * qx + pz * qw)
+
+
+def _qmul_rows(p, q: np.ndarray) -> np.ndarray:
+    pw, px, py, pz = p
+    qw, qx, qy, qz = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    return np.stack([pw * qw - px * qx - py * qy - pz * qz, pw * qx + px * qw + py * qz - pz * qy,
+                     pw * qy - px * qz + py * qw + pz * qx, pw * qz + px * qy - py * qx + pz * qw],
+                    axis=1)
+
+
+class VqfAttitude:
+    """VQF fed sample by sample (`step`) or by blocks (`rows`); the kernel's rest_bias record
+    (state.record.rest_bias) decides what it is fed and when a rest's bias is fused."""
+
+    def __init__(self, params: dict, kernel, state):
+        self._VQF = vqf_class()
+        self._kernel, self._state = kernel, state
+        self._rec = state.record.rest_bias
+        self.configure(params)
+        self._vqf = None
+        self._held = None               # the first sample, until the period is known
+        self._turn = (1.0, 0.0, 0.0, 0.0)  # 6D: the heading convention's rotation
+        self._mag = None                # the latest magnetometer reading (held)
+        self.q = (1.0, 0.0, 0.0, 0.0)
+        self.bias = (0.0, 0.0, 0.0)     # rad/s, as of the last rest fused
+
+    def configure(self, p: dict) -> None:
+        self.use_mag = bool(p['use_magnetometer'])
+        self._vqf_params = dict(tauAcc=float(p['vqf_tau_acc']), tauMag=float(p['vqf_tau_mag']),
+                                motionBiasEstEnabled=bool(p['vqf_motion_bias']),
+                                restBiasEstEnabled=False)
+        if getattr(self, '_vqf', None) is not None:
+            v = self._vqf
+            v.setTauAcc(self._vqf_params['tauAcc'])
+            v.setTauMag(self._vqf_params['tauMag'])
+            v.setMotionBiasEstEnabled(self._vqf_params['motionBiasEstEnabled'])
+
+    # ---- the engine's life --------------------------------------------------------------
+    def _start(self, ts: float) -> None:
+        """The period is known: VQF from the held first sample on."""
+        self._vqf = self._VQF(ts, **self._vqf_params)
+        gyro, accel, mag = self._held
+        self._held = None
+        self._feed(gyro, accel, mag)
+        if not self.use_mag:
+            self._turn = _yaw_turn(self._vqf.getQuat6D())
+
+    def _new_period(self, ts: float) -> None:
+        """The sample rate moved by more than 2 %: VQF's coefficients for the new one, its
+        state kept."""
+        state = self._vqf.state
+        self._vqf = self._VQF(ts, **self._vqf_params)
+        self._vqf.state = state
+
+    def _feed(self, gyro, accel, mag) -> None:
+        if mag is not None:
+            self._vqf.update(gyro, accel, mag)
+        else:
+            self._vqf.update(gyro, accel)
+
+    def _output(self, q) -> tuple:
+        return tuple(q) if self.use_mag else _qmul(self._turn, q)
+
+    def _fuse(self, mean, var) -> None:
+        """A rest's gyro mean (and the variance of that mean) into VQF's bias estimate: the
+        kernel's rest_bias.fuse (a Kalman update, refused beyond three sigma)."""
+        b, sigma = self._vqf.getBiasEstimate()
+        b = np.array(b, float)
+        new_var = self._kernel.fuse_rest(b, float(sigma) ** 2, np.asarray(mean, float),
+                                         np.asarray(var, float))
+        stats = self._state.record.stats
+        if new_var < 0.0:
+            stats.rests_refused += 1
+            return
+        self._vqf.setBiasEstimate(b, float(math.sqrt(new_var)))
+        self.bias = tuple(b.tolist())
+        stats.rests_fused += 1
+
+    @property
+    def magnetometer_usable(self) -> bool:
+        """A plausible reading has been fed and VQF does not see a magnetic disturbance."""
+        return (self.use_mag and self._mag is not None and self._vqf is not None
+                and not self._vqf.getMagDistDetected())
+
+    def _prepared_mag(self, mag_state: int, mx, my, mz):
+        if self.use_mag and mag_state == 1 and \
+                EARTH_FIELD_MIN <= math.sqrt(mx * mx + my * my + mz * mz) <= EARTH_FIELD_MAX:
+            self._mag = np.array((mx, my, mz))
+        return self._mag if self.use_mag else None
+
+    # ---- one sample -----------------------------------------------------------------------
+    def step(self, t, gx, gy, gz, ax, ay, az, mag_state, mx, my, mz) -> tuple:
+        """The attitude after this sample (the last one for a sample not fed)."""
+        code = self._kernel.prepare_one(self._state.arg, t, gx, gy, gz, ax, ay, az)
+        mag = self._prepared_mag(mag_state, mx, my, mz)
+        if not code & rb.FED:
+            return self.q
+        gyro = np.array((gx, gy, gz))
+        accel = np.array((ax, ay, az)) if code & rb.ACC else np.zeros(3)
+        if code & rb.HELD:
+            self._held = (gyro, accel, mag)
+            self.q = self._level(accel)
+            return self.q
+        if code & rb.START:
+            self._start(float(self._rec.ts))
+        elif code & rb.NEW_TS:
+            self._new_period(float(self._rec.ts))
+        self._feed(gyro, accel, mag)
+        v = self._vqf
+        self.q = self._output(v.getQuat9D() if self.use_mag else v.getQuat6D())
+        if code & rb.READY:
+            self._fuse(self._rec.rest_mean.copy(), self._rec.rest_var.copy())
+        return self.q
+
+    def _level(self, accel) -> tuple:
+        """The first sample's attitude: level by its accelerometer, the convention's heading."""
+        q = self._kernel.initial_attitude(float(accel[0]), float(accel[1]), float(accel[2]),
+                                          False, 0.0, 0.0, 0.0)
+        return tuple(q)
+
+    # ---- a block ---------------------------------------------------------------------------
+    def rows(self, t: np.ndarray, gyro: np.ndarray, accel: np.ndarray,
+             mag: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(q (N, 4), bias (N, 3)): step() over a block, at batch speed."""
+        n = len(t)
+        code = np.zeros(n, np.int64)
+        mean = np.zeros((n, 3))
+        var = np.zeros((n, 3))
+        ts = np.zeros(n)
+        self._kernel.prepare_rows(self._state.arg, t, gyro, accel, 0, n, code, mean, var, ts)
+        q_out = np.empty((n, 4))
+        b_out = np.empty((n, 3))
+        fed = (code & rb.FED) != 0
+        acc_ok = (code & rb.ACC) != 0
+        acc = accel if acc_ok.all() else np.where(acc_ok[:, None], accel, 0.0)
+        mag_in = self._held_mag_rows(mag) if self.use_mag else None
+        # cut at every event: before START / NEW_TS rows, after READY rows
+        cuts = set(np.flatnonzero(code & (rb.START | rb.NEW_TS | rb.HELD)).tolist())
+        cuts.update((np.flatnonzero(code & rb.READY) + 1).tolist())
+        cuts.discard(n)
+        bounds = [0] + sorted(c for c in cuts if 0 < c < n) + [n]
+        for a, b in zip(bounds[:-1], bounds[1:]):
+            c0 = int(code[a])
+            i0 = a
+            if c0 & rb.FED and c0 & rb.HELD:
+                m = None if mag_in is None else self._row_mag(mag_in[a])
+                self._held = (gyro[a].copy(), acc[a].copy(), m)
+                self.q = self._level(acc[a])
+                q_out[a] = self.q
+                b_out[a] = self.bias
+                i0 = a + 1
+            elif c0 & rb.START:
+                self._start(float(ts[a]))
+            elif c0 & rb.NEW_TS:
+                self._new_period(float(ts[a]))
+            if i0 < b:
+                self._block(i0, b, fed, gyro, acc, mag_in, q_out)
+                b_out[i0:b] = self.bias
+            last = int(code[b - 1])
+            if last & rb.READY:
+                self._fuse(mean[b - 1], var[b - 1])
+        return q_out, b_out
+
+    def _row_mag(self, row):
+        return None if not np.isfinite(row).all() else row.copy()
+
+    def _held_mag_rows(self, mag: np.ndarray) -> np.ndarray:
+        """The magnetometer held between its readings (NaN before the first, or the last held
+        from an earlier block)."""
+        held = np.array(mag, float)
+        norm = np.sqrt(np.sum(held * held, axis=1))
+        ok = np.isfinite(norm) & (norm >= EARTH_FIELD_MIN) & (norm <= EARTH_FIELD_MAX)
+        idx = np.where(ok, np.arange(len(held)), -1)
+        np.maximum.accumulate(idx, out=idx)
+        out = np.full_like(held, np.nan)
+        have = idx >= 0
+        out[have] = held[idx[have]]
+        if self._mag is not None:
+            out[~have] = self._mag
+        if ok.any():
+            self._mag = held[np.flatnonzero(ok)[-1]].copy()
+        return out
+
+    def _block(self, a: int, b: int, fed, gyro, acc, mag_in, q_out) -> None:
+        """Rows a..b-1 (no event inside): VQF's batch update over the fed ones, each row's
+        attitude that of the last fed sample up to it."""
+        if self._vqf is None:
+            q_out[a:b] = self.q
+            return
+        every = bool(fed[a:b].all())
+        if every:                         # the common case: rows as they are (no copies)
+            sel = None
+            g, ac = gyro[a:b], acc[a:b]
+        else:
+            sel = np.flatnonzero(fed[a:b]) + a
+            if len(sel) == 0:
+                q_out[a:b] = self.q
+                return
+            g, ac = gyro[sel], acc[sel]
+        g, ac = np.ascontiguousarray(g), np.ascontiguousarray(ac)
+        if mag_in is not None:
+            rows = mag_in[a:b] if every else mag_in[sel]
+            m = np.nan_to_num(rows, nan=0.0)            # zeros: no reading (VQF skips them)
+            out = self._vqf.updateBatch(g, ac, np.ascontiguousarray(m))
+            q = out['quat9D']
+        else:
+            out = self._vqf.updateBatch(g, ac)
+            q = _qmul_rows(self._turn, out['quat6D'])
+        if every:
+            q_out[a:b] = q
+        else:       # each row: the last fed sample's attitude (the previous one's before any)
+            pos = np.searchsorted(sel, np.arange(a, b), side='right') - 1
+            q_out[a:b] = np.where((pos >= 0)[:, None], q[np.maximum(pos, 0)], self.q)
+        self.q = tuple(q[-1].tolist())

@@ -1,0 +1,289 @@
+"""Gyro bias from true rests, for the VQF attitude engine (fusion/attitude.py).
+
+Orientation-free, in the sensor frame, so it runs before the attitude filter on a whole block
+at batch speed and a sample at a time alike. A rest is what a still sensor shows:
+
+* the gyro and the accelerometer stay at their low-passed values (time constant
+  bias_rest_time / 3): the mean squared deviation, itself averaged over that time constant so
+  that one noisy sample of a noisy accelerometer (the x-IMU's 12-17 mg) does not end a rest,
+  below bias_rest_gyro_threshold² and bias_rest_accel_threshold²;
+* gravity does not turn in the sensor frame: the low-passed accelerometer's direction stays
+  within five times its own noise of its direction when the rest began. A slow rotation about a
+  horizontal axis (a hand turning at 0.5 °/s) reads like a bias on the gyro but turns gravity;
+  it ends the rest instead of being learnt as bias;
+* for bias_rest_time.
+
+While a rest holds, its gyro samples are summed (a sample further than four standard deviations
+from the low-pass, the onset of a move, is left out); every bias_rest_time, and when the rest
+ends, the sums are handed over as a measurement (mean and variance of the mean) for the
+attitude engine to fuse with its own bias estimate, with an innovation test that a slow turn
+about the vertical (which gravity cannot show) fails once the bias is known.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from imu_position.fusion.kernel.jit import njit, py_max, py_min
+
+REST_BIAS_FIELDS = [
+    ('enabled', np.bool_),         # learn the bias at rests (set by the pipeline)
+    ('n_fed', np.int64),           # samples the attitude engine took
+    ('t_prev', np.float64),
+    ('dt_nominal', np.float64),    # EMA of the sample period
+    ('ts', np.float64),            # the engine's sample period (0: not yet known)
+    ('started', np.bool_),
+    ('g_lp', np.float64, 3),       # low-passed gyro (rad/s) and accelerometer (m/s²)
+    ('a_lp', np.float64, 3),
+    ('dev_g', np.float64),         # averaged squared deviation from the low-pass
+    ('dev_a', np.float64),
+    ('resting', np.bool_),         # a rest candidate holds
+    ('rest_time', np.float64),     # s since it began
+    ('u0', np.float64, 3),         # gravity's direction (sensor frame) when it began
+    ('sum_g', np.float64, 3),      # gyro samples of the rest not yet handed over
+    ('sum_g2', np.float64, 3),
+    ('n', np.int64),
+    ('since_handover', np.float64),
+    ('rest_mean', np.float64, 3),  # the measurement handed over: mean (rad/s) ...
+    ('rest_var', np.float64, 3),   # ... and the variance of that mean ((rad/s)²)
+    ('rests', np.int64),           # rests that lasted bias_rest_time
+    ('turns', np.int64),           # rest candidates ended by gravity turning
+]
+
+# prepare()'s code bits: what the attitude engine does with the sample
+FED, ACC, HELD, START, NEW_TS, READY = 1, 2, 4, 8, 16, 32
+TS_TOLERANCE = 0.02                # the engine's period follows the measured one within 2 %
+STEP_CLAMP = 1.5                   # a longer step counts as this many periods for the EMA: a
+                                   # missed sample moves it by 0.5 %, a real rate change gets there
+REST_SIGMA_FLOOR = math.radians(0.03)   # rad/s: what a rest cannot resolve (VQF's biasSigmaRest)
+INNOVATION_SIGMAS = 3.0            # a rest mean further than this from the bias is motion
+BIAS_SIGMA_INIT = math.radians(0.5)     # rad/s before any rest (VQF's biasSigmaInit)
+BIAS_DRIFT = math.radians(0.1) ** 2 / 100.0   # (rad/s)² a second: 0.1 °/s in 100 s (VQF's)
+DIRECTION_SIGMAS = 5.0             # gravity may move by this many of its noise's sigmas
+SAMPLE_SIGMAS = 4.0                # a gyro sample this far off the low-pass is not summed
+MIN_SAMPLES = 16
+
+
+@njit
+def beyond(x, y, z, limit):
+    """Any axis beyond limit (a reading no sensor of that range gives; 0: no check)."""
+    return limit > 0.0 and (abs(x) > limit or abs(y) > limit or abs(z) > limit)
+
+
+@njit
+def reset(r):
+    """Forget the rest in progress (the bias itself is the engine's)."""
+    r.started = False
+    r.resting = False
+    r.rest_time = 0.0
+    r.n = 0
+    r.since_handover = 0.0
+
+
+@njit
+def _end(r, verified):
+    """The candidate ends: its unhanded samples become the measurement if it was a rest."""
+    ready = verified and r.n >= MIN_SAMPLES
+    if ready:
+        _measure(r)
+    r.resting = False
+    r.rest_time = 0.0
+    r.n = 0
+    return ready
+
+
+@njit
+def _measure(r):
+    n = float(r.n)
+    for i in range(3):
+        m = r.sum_g[i] / n
+        v = py_min(r.sum_g2[i] / n - m * m, 1.0)
+        r.rest_mean[i] = m
+        r.rest_var[i] = (v if v > 0.0 else 0.0) / n
+        r.sum_g[i] = 0.0
+        r.sum_g2[i] = 0.0
+    r.n = 0
+    r.since_handover = 0.0
+
+
+@njit
+def _begin(r, na):
+    r.resting = True
+    r.rest_time = 0.0
+    r.n = 0
+    r.since_handover = 0.0
+    for i in range(3):
+        r.u0[i] = r.a_lp[i] / na
+        r.sum_g[i] = 0.0
+        r.sum_g2[i] = 0.0
+
+
+@njit
+def step(r, rest_time, gyro_threshold, accel_threshold, dt, gx, gy, gz, ax, ay, az):
+    """One sample (Δt dt > 0). Returns True when a measurement is ready in r.rest_mean, r.rest_var."""
+    if not r.started:
+        r.started = True
+        r.g_lp[0], r.g_lp[1], r.g_lp[2] = gx, gy, gz
+        r.a_lp[0], r.a_lp[1], r.a_lp[2] = ax, ay, az
+        r.dev_g = 0.0
+        r.dev_a = 0.0
+        return False
+    k = dt / (rest_time / 3.0 + dt)
+    dgx, dgy, dgz = gx - r.g_lp[0], gy - r.g_lp[1], gz - r.g_lp[2]
+    dax, day, daz = ax - r.a_lp[0], ay - r.a_lp[1], az - r.a_lp[2]
+    r.g_lp[0] += k * dgx
+    r.g_lp[1] += k * dgy
+    r.g_lp[2] += k * dgz
+    r.a_lp[0] += k * dax
+    r.a_lp[1] += k * day
+    r.a_lp[2] += k * daz
+    r.dev_g += k * (dgx * dgx + dgy * dgy + dgz * dgz - r.dev_g)
+    r.dev_a += k * (dax * dax + day * day + daz * daz - r.dev_a)
+    quiet = (r.dev_g <= gyro_threshold * gyro_threshold
+             and r.dev_a <= accel_threshold * accel_threshold)
+    na = math.sqrt(r.a_lp[0] * r.a_lp[0] + r.a_lp[1] * r.a_lp[1] + r.a_lp[2] * r.a_lp[2])
+    ready = False
+    if not quiet or na == 0.0:
+        if r.resting:
+            ready = _end(r, r.rest_time >= rest_time)
+        return ready
+    if not r.resting:
+        _begin(r, na)
+        return False
+    # gravity's direction against the rest's first: the low-pass's own noise is about
+    # sqrt(k·σ²) per axis with σ² = dev_a / 3 (both ends noisy: × √2 of each)
+    c = (r.a_lp[0] * r.u0[0] + r.a_lp[1] * r.u0[1] + r.a_lp[2] * r.u0[2]) / na
+    s2 = 2.0 * (1.0 - py_min(c, 1.0))                       # ≈ angle²
+    noise = DIRECTION_SIGMAS * math.sqrt(k * r.dev_a / 3.0) / na
+    if s2 > noise * noise:
+        ready = _end(r, r.rest_time >= rest_time)
+        r.turns += 1
+        _begin(r, na)                  # it may come to rest at the new attitude
+        return ready
+    r.rest_time += dt
+    r.since_handover += dt
+    limit = SAMPLE_SIGMAS * SAMPLE_SIGMAS * r.dev_g / 3.0
+    if dgx * dgx <= limit and dgy * dgy <= limit and dgz * dgz <= limit:
+        r.sum_g[0] += gx
+        r.sum_g[1] += gy
+        r.sum_g[2] += gz
+        r.sum_g2[0] += gx * gx
+        r.sum_g2[1] += gy * gy
+        r.sum_g2[2] += gz * gz
+        r.n += 1
+    if r.rest_time >= rest_time:
+        if r.rest_time - dt < rest_time:
+            r.rests += 1
+        if r.since_handover >= rest_time and r.n >= MIN_SAMPLES:
+            _measure(r)
+            return True
+    return False
+
+
+@njit
+def fuse(bias, var, mean, mean_var):
+    """A rest's gyro mean (with the variance of that mean, per axis) into a bias estimate
+    (bias (3,), variance var on each axis): the Kalman update, or refused (returns -1.0) when
+    the mean is more than INNOVATION_SIGMAS off on an axis (a slow turn, or a real change).
+    Returns the new variance."""
+    floor = REST_SIGMA_FLOOR * REST_SIGMA_FLOOR
+    for i in range(3):
+        d = mean[i] - bias[i]
+        if d * d > INNOVATION_SIGMAS * INNOVATION_SIGMAS * (var + mean_var[i] + floor):
+            return -1.0
+    new_var = 0.0
+    for i in range(3):
+        r = mean_var[i] + floor
+        k = var / (var + r)
+        bias[i] = bias[i] + k * (mean[i] - bias[i])
+        new_var = py_max(new_var, var * r / (var + r))
+    return new_var
+
+
+@njit
+def fuse_into_kernel(s, t):
+    """The kernel's own filters (not vqf): the measurement after a READY into s.bias, whose
+    variance grows by BIAS_DRIFT a second between rests."""
+    b, r = s.bias, s.rest_bias
+    var = b.var + BIAS_DRIFT * py_max(t - b.t_fused, 0.0)
+    new_var = fuse(b.gyro, var, r.rest_mean, r.rest_var)
+    if new_var < 0.0:
+        s.stats.rests_refused += 1
+        return
+    b.var = new_var
+    b.t_fused = t
+    s.stats.rests_fused += 1
+
+
+@njit
+def fuse_entry(bias, var, mean, mean_var):
+    """fuse() for the VQF engine's bias (fusion/attitude.py): an entry point."""
+    return fuse(bias, var, mean, mean_var)
+
+
+@njit
+def prepare_one(state, t, gx, gy, gz, ax, ay, az):
+    """prepare() of one sample (update()'s entry point)."""
+    s = state[0]
+    return prepare(s.rest_bias, s.params, t, gx, gy, gz, ax, ay, az)
+
+
+@njit
+def prepare(r, p, t, gx, gy, gz, ax, ay, az):
+    """What the attitude engine does with one sample (a code of the bits above): a non-finite
+    sample or a gyro beyond gyro_range is not fed (FED unset); an accelerometer beyond
+    accel_range is left out (ACC unset). The first fed sample is HELD until the second gives
+    the sample period (START); the period then follows the measured one (NEW_TS); READY when a
+    rest's gyro measurement is in r.rest_mean, r.rest_var after this sample. p: the parameters record."""
+    if not math.isfinite(t + gx + gy + gz + ax + ay + az) or beyond(gx, gy, gz, p.gyro_range):
+        return 0
+    code = FED
+    acc_ok = not beyond(ax, ay, az, p.accel_range)
+    if acc_ok:
+        code |= ACC
+    r.n_fed += 1
+    if r.n_fed == 1:
+        r.t_prev = t
+        return code | HELD
+    dt = t - r.t_prev
+    if r.ts == 0.0:
+        if not dt > 0.0:               # no period yet: this one is held instead
+            r.n_fed = 1
+            r.t_prev = t
+            return code | HELD
+        r.ts = dt
+        r.dt_nominal = dt
+        code |= START
+    elif dt > 0.0 and dt <= p.gap_factor * r.dt_nominal:
+        r.dt_nominal += 0.01 * (py_min(dt, STEP_CLAMP * r.dt_nominal) - r.dt_nominal)
+        if abs(r.dt_nominal - r.ts) > TS_TOLERANCE * r.ts:
+            r.ts = r.dt_nominal
+            code |= NEW_TS
+    r.t_prev = t
+    if r.enabled:
+        if acc_ok:
+            ready = step(r, p.bias_rest_time, p.bias_rest_gyro_threshold,
+                         p.bias_rest_accel_threshold, r.ts, gx, gy, gz, ax, ay, az)
+        else:                          # a saturated accelerometer: not a rest
+            ready = r.resting and _end(r, r.rest_time >= p.bias_rest_time)
+        if ready:
+            code |= READY
+    return code
+
+
+@njit
+def prepare_rows(state, t, gyro, accel, start, stop, out_code, out_mean, out_var, out_ts):
+    """prepare() over samples start..stop-1 into out_code, and each READY row's measurement
+    (out_mean, out_var) and each row's engine period (out_ts). An entry point (the kernel's
+    state record in [0])."""
+    r, p = state[0].rest_bias, state[0].params
+    for i in range(start, stop):
+        c = prepare(r, p, t[i], gyro[i, 0], gyro[i, 1], gyro[i, 2], accel[i, 0], accel[i, 1],
+                    accel[i, 2])
+        out_code[i] = c
+        out_ts[i] = r.ts
+        if c & READY:
+            for j in range(3):
+                out_mean[i, j] = r.rest_mean[j]
+                out_var[i, j] = r.rest_var[j]

@@ -1,0 +1,116 @@
+"""The estimator on motions unlike the bench (issue 10): the real walk with --profile foot, the
+real oscillatory log with its saturated magnetometer, simulated calibration dances, oscillations
+and a start in motion; a sample beyond the sensor's range; the no-rest warning. Each against a
+known answer (the stances, the on-board AHRS, the simulator's truth)."""
+import logging
+import os
+
+import numpy as np
+import pytest
+
+from imu_position.data import ImuLog
+from imu_position.fusion.batch import run_batch
+from imu_position.io.logs import load_log
+from imu_position.motion_scores import (intervals, orientation_score, position_score,
+                                        reference_stances, walk_score, xio_ahrs_reference)
+from imu_position.simulation import motions
+from imu_position.simulation.simulate import simulate
+
+G = 9.80665
+HERE = os.path.dirname(os.path.abspath(__file__))
+XIMU = os.path.join(HERE, 'data', 'ximu')
+
+
+@pytest.fixture(scope='module')
+def walk():
+    return load_log(os.path.join(XIMU, 'straightLine.BIN'))
+
+
+@pytest.fixture(scope='module')
+def oscillatory():
+    folder = os.path.join(XIMU, 'oscillatory')
+    log = load_log(os.path.join(folder, 'LoggedData_CalInertialAndMag.csv'), 256.0)
+    return log, xio_ahrs_reference(os.path.join(folder, 'LoggedData_Quaternion.csv'))
+
+
+def test_foot_profile_keeps_the_real_walk_level_and_sees_every_stance(walk):
+    stances = reference_stances(walk.gyro, walk.accel, walk.sample_rate)
+    assert len(stances) == 14
+    r = run_batch(walk, {'motion_profile': 'foot'}, corrected=True)
+    s = walk_score(r.position, stances, r.stationary)
+    assert s['detected'] == 14
+    assert abs(s['height_m']) <= 0.15
+    assert s['lateral_pct'] <= 2.5
+    assert 18.2 <= s['path_m'] <= 19.2
+
+
+@pytest.mark.parametrize('profile', ['', 'foot'])
+def test_one_sample_beyond_the_range_is_rejected_and_changes_nothing(walk, profile):
+    spiked = ImuLog(walk.t.copy(), walk.gyro.copy(), walk.accel.copy(), walk.mag.copy(),
+                    walk.sample_rate)
+    spiked.accel[len(walk) // 2] = (1e30 * G, 0.0, 0.0)
+    params = {'motion_profile': profile}
+    clean, dirty = run_batch(walk, params), run_batch(spiked, params)
+    assert dirty.stats['rejected_out_of_range'] == 1
+    assert np.linalg.norm(dirty.position[-1] - clean.position[-1]) <= 0.05
+    assert np.all(np.isfinite(dirty.position))
+
+
+def test_real_oscillatory_log_orientation_and_saturated_magnetometer(oscillatory):
+    log, ahrs = oscillatory
+    six = run_batch(log)
+    s6 = orientation_score(six.orientation, ahrs)
+    # VQF (measured 0.68 deg tilt, 0.20 deg heading against the on-board AHRS; the complementary
+    # filter 0.54 / 0.22): the on-board AHRS is itself a filter that follows the accelerometer
+    # more closely through the oscillation's accelerations, as imufusion and Madgwick do (0.54).
+    assert s6['tilt_rms_deg'] <= 0.75 and s6['heading_rms_deg'] <= 0.25
+    assert six.stationary[log.t > log.t[-1] - 3.0].mean() > 0.5       # the final rest
+    nine = run_batch(log, {'use_magnetometer': True})
+    s9 = orientation_score(nine.orientation, ahrs)
+    assert s9['heading_rms_deg'] <= 0.5                 # the saturated field is not used
+    assert abs(s9['heading_rms_deg'] - s6['heading_rms_deg']) < 0.1
+
+
+@pytest.mark.parametrize('variant', [0, 1])
+def test_calibration_dance_never_tilts_more_than_5_degrees(variant):
+    sim = simulate(motions.calibration_dance(256.0, variant=variant), seed=variant,
+                   rate_hz=256.0)
+    s = orientation_score(run_batch(sim.log).orientation, sim.truth.orientation)
+    assert s['tilt_max_deg'] < 5.0
+    assert s['tilt_rms_deg'] < 1.5
+
+
+def test_oscillating_profile_tracks_an_oscillation_without_rests():
+    sim = simulate(motions.oscillation(256.0, variant=0), seed=0, rate_hz=256.0)
+    live = run_batch(sim.log, {'motion_profile': 'oscillating'})
+    s = position_score(live.position, sim.truth.position)
+    assert s['position_rms_m'] <= 0.02 and s['position_max_m'] <= 0.04
+
+
+def test_a_start_in_motion_finds_every_later_rest():
+    """The paper bench from 1.6 s on: the carriage cruises at the first sample."""
+    sim = simulate('paper_bench', seed=2, rate_hz=512.0)
+    k = int(1.6 * sim.log.sample_rate)
+    cut = ImuLog(sim.log.t[k:] - sim.log.t[k], sim.log.gyro[k:], sim.log.accel[k:],
+                 sim.log.mag[k:], sim.log.sample_rate)
+    r = run_batch(cut, {'motion_profile': 'rail'}, corrected=True)
+    assert r.stats['alignments_unverified'] == 1
+    rests = intervals(sim.truth.stationary[k:], int(0.3 * cut.sample_rate))
+    assert len(rests) == 10
+    assert all(r.stationary[a:b].mean() > 0.3 for a, b in rests)
+    truth_end = sim.truth.position[-1] - sim.truth.position[k]
+    assert np.linalg.norm(r.position[-1] - truth_end) < 0.10
+
+
+def test_no_rest_for_long_is_said_once(caplog):
+    rate, n = 256.0, int(12 * 256)
+    t = np.arange(n) / rate
+    gyro = np.zeros((n, 3))
+    gyro[int(rate):, 2] = 1.0                                 # turning after 1 s, never stops
+    accel = np.tile([0.0, 0.0, G], (n, 1))
+    log = ImuLog(t, gyro, accel, np.full((n, 3), np.nan), rate)
+    with caplog.at_level(logging.WARNING, logger='imu_position'):
+        # (turning with |a| = g is turning in place, zero velocity, unless that test is off)
+        run_batch(log, {'max_time_without_rest': 5.0, 'zupt_turning_mag_threshold': 0.0})
+    said = [r.getMessage() for r in caplog.records if 'no rest for' in r.getMessage()]
+    assert len(said) == 1 and 'dead reckoning' in said[0]

@@ -61,6 +61,9 @@ def _own_methods():
 
 
 OWN_METHODS, DEFAULT_MOTION_MODEL = _own_methods()
+ESTIMATOR_MOTION_MODEL = next(s.default for s in __import__(
+    'imu_position.fusion.config', fromlist=['ESTIMATOR_PARAMETERS']).ESTIMATOR_PARAMETERS
+    if s.name == 'motion_model')
 ORIENTATION_PEERS = ('imufusion', 'ahrs Madgwick', 'ahrs Mahony', 'ahrs EKF')  # issue 3's list
 TARGETS = {'mean_abs_step_error_pct': 3.5, 'worst_step_error_pct': 9.0,
            'return_to_start_m': 0.045, 'end_error_m': 0.045,
@@ -378,7 +381,8 @@ def main(argv=None):
     others = [m for m in OWN_METHODS if m.startswith('live ')]
     w.append('Methods: **live** = `run_batch(mode="live")` with `motion_profile: rail`, the '
              'bench\'s preset (causal, what the node publishes at each sample with '
-             f'`--profile rail`; its motion_model = {DEFAULT_MOTION_MODEL}); '
+             f'`--profile rail`; its motion_model = {DEFAULT_MOTION_MODEL}; the estimator\'s own '
+             f'default motion_model is {ESTIMATOR_MOTION_MODEL}); '
              + ''.join(f'**{m}** = the same with `motion_model="{m.split()[1]}"`; ' for m in others)
              + '**paper** = `mode="paper"`, the paper\'s offline chain taken '
              'literally. **Peers** (imufusion = x-io Fusion with x-io\'s recommended settings and its '

@@ -403,8 +403,10 @@ def test_diagnostics_warn_without_rest_and_error_beyond_plausible(rclpy_context)
     spin = np.tile([0.0, 0.0, 1.0], (n, 1))                      # turning at 1 rad/s
     accel = np.tile([0.0, 0.0, G], (n, 1)) + [0.3, 0.0, 0.0]      # and accelerating
     moving = ImuLog(t, spin, accel, np.full((n, 3), np.nan), RATE)
-    with Rig(rclpy_context, {'max_time_without_rest': 2.0,
-                             'max_plausible_distance': 100.0}) as rig:
+    # (|a| stays within 0.1 g of g: without zupt_turning_mag_threshold 0 that reads as a
+    # sensor turned in place, zero velocity)
+    with Rig(rclpy_context, {'max_time_without_rest': 2.0, 'max_plausible_distance': 100.0,
+                             'zupt_turning_mag_threshold': 0.0}) as rig:
         rig.feed(rest)
         status = rig.node.diagnostics_status()
         assert status.level == DiagnosticStatus.OK, status.message

@@ -11,7 +11,7 @@ from scipy import signal
 
 from imu_position.fusion.batch import run_batch
 from imu_position.fusion.conditioning import (LowPassDesign, deadband_array, design_highpass,
-                                                  design_lowpass, lowpass_array, settling_time)
+                                              design_lowpass, lowpass_array, settling_time)
 from imu_position.fusion.kernel import drift, lowpass, stationary
 from imu_position.fusion.paper import detrend
 from kernel_helpers import ENGINES, kernel_fn, ring, state_record

@@ -10,7 +10,7 @@ from __future__ import annotations
 from typing import Optional
 
 from imu_position.fusion.kernel.choices import (FILTER_TYPES, MOTION_MODELS, MOTION_PROFILES,
-                                                   WORLD_FRAMES)
+                                                WORLD_FRAMES)
 from imu_position.parameters import ParameterSpec
 from imu_position.units import STANDARD_GRAVITY
 

@@ -14,8 +14,8 @@ import numpy as np
 
 from imu_position.fusion.config import ESTIMATOR_PARAMETERS
 from imu_position.fusion.kernel import (buffers, highpass, integration, levelling, lowpass,
-                                            orientation, rejection, rest, rest_bias,
-                                            stationary, step)
+                                        orientation, rejection, rest, rest_bias,
+                                        stationary, step)
 
 
 def _field_type(spec):

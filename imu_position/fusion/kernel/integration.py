@@ -16,7 +16,7 @@ import math
 import numpy as np
 
 from imu_position.fusion.kernel.buffers import (LOOKBACK, PULSE_HISTORY, SEGMENT, clear,
-                                                    pop, push, row)
+                                                pop, push, row)
 from imu_position.fusion.kernel.jit import njit, py_max, py_pow
 
 RAIL_COS = math.cos(math.radians(20.0))  # a pulse this close to the learned rail is on it

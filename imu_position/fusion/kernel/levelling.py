@@ -25,8 +25,8 @@ import numpy as np
 
 from imu_position.fusion.kernel.jit import njit, py_hypot, py_max, py_min, py_pow
 from imu_position.fusion.kernel.quaternion import (initial_attitude, q_from_rotvec, q_mul,
-                                                       q_normalize, q_rotate, q_rotate_inverse,
-                                                       q_to_matrix)
+                                                   q_normalize, q_rotate, q_rotate_inverse,
+                                                   q_to_matrix)
 
 # Prior and model errors (documented in docs/estimator.md).
 TILT_PRIOR_STD = math.radians(10.0)       # before the first rest: attitude essentially unknown

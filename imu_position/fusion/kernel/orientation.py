@@ -17,7 +17,7 @@ import numpy as np
 from imu_position.fusion.kernel.choices import COMPLEMENTARY, MAHONY, REPLAY
 from imu_position.fusion.kernel.jit import njit, py_hypot, py_max, py_min
 from imu_position.fusion.kernel.quaternion import (q_from_rotvec, q_integrate, q_mul,
-                                                       q_normalize, q_rotate, q_rotate_inverse)
+                                                   q_normalize, q_rotate, q_rotate_inverse)
 
 FILTER_FIELDS = [
     ('kind', np.int64),              # a choices code (FILTER_TYPES, or REPLAY)

@@ -22,12 +22,13 @@ import numpy as np
 
 from imu_position.fusion.kernel import highpass, levelling, lowpass, rejection, stationary
 from imu_position.fusion.kernel.buffers import (HELD_RATE, LOOKBACK, PENDING, clear, pop,
-                                                    push, row)
+                                                push, row)
+from imu_position.fusion.kernel.choices import VQF
 from imu_position.fusion.kernel.integration import clear_segment
 from imu_position.fusion.kernel.jit import njit, py_max, py_min
 from imu_position.fusion.kernel.orientation import filter_reset, set_q
 from imu_position.fusion.kernel.quaternion import (initial_attitude, q_from_rotvec, q_mul,
-                                                       q_normalize, q_rotate)
+                                                   q_normalize, q_rotate)
 
 GYRO_QUIET_S = 0.5          # angular rate quiet this long before the zero-rate update
 GYRO_QUIET_RATE = 0.02      # rad/s (1.1 °/s) rms: "not turning"
@@ -302,7 +303,8 @@ def relevel_after_turn(s, win, lookback, t):
     if not b.has_relevel_at or t < b.relevel_at:
         return False, 0.0, 0.0, 0.0
     b.has_relevel_at = False
-    if not s.params.acc_offset_estimation:
+    # (vqf re-levels itself through a turn: the window's mean is then mostly the motion's)
+    if not s.params.acc_offset_estimation or s.params.filter_type == VQF:
         return False, 0.0, 0.0, 0.0
     mx, my, mz = stationary.window_mean(s.detector, buf)
     o = b.acc_offset

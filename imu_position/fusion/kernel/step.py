@@ -19,17 +19,17 @@ import numpy as np
 
 from imu_position.fusion.kernel import buffers as bf
 from imu_position.fusion.kernel import (drift, highpass, levelling, lowpass, rejection, rest,
-                                            rest_bias)
+                                        rest_bias)
 from imu_position.fusion.kernel import stationary as detector
 from imu_position.fusion.kernel.buffers import (HELD_RATE, HISTORY, LOOKBACK,
-                                                    PENDING, PULSE_HISTORY, SEGMENT, WINDOW)
+                                                PENDING, PULSE_HISTORY, SEGMENT, WINDOW)
 from imu_position.fusion.kernel.choices import CRUISE, FOOT, HIGHPASS, REPLAY, VQF
 from imu_position.fusion.kernel.drift import finish_motion
 from imu_position.fusion.kernel.frames import orientation_to_frame, vector_to_frame
 from imu_position.fusion.kernel.integration import (clear_segment,
-                                                        end_pulse, hold, hold_back, integrate,
-                                                        lookback_time, replay_lookback,
-                                                        start_pulse)
+                                                    end_pulse, hold, hold_back, integrate,
+                                                    lookback_time, replay_lookback,
+                                                    start_pulse)
 from imu_position.fusion.kernel.jit import njit, py_max, py_min, py_pow
 from imu_position.fusion.kernel.orientation import filter_update, set_q, weight_for
 from imu_position.fusion.kernel.quaternion import q_rotate

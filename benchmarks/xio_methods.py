@@ -92,13 +92,8 @@ def gait_position(log, orientation):
     """(position (N, 3), stationary (N,)): x-io's gait-tracking position chain (its stationary
     detector, velocity zeroed while stationary and its drift removed linearly over every
     non-stationary period) on the given attitudes (N, 4, sensor -> ENU) instead of its AHRS."""
-    q = np.asarray(orientation, float)
-    w, x, y, z = q.T
-    rot = np.stack([np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-                    np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-                    np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1)],
-                   axis=1)
-    acc = np.einsum('nij,nj->ni', rot, log.accel)
+    from imu_position.quaternion import rotate_array
+    acc = rotate_array(np.asarray(orientation, float), log.accel)
     acc[:, 2] -= G
     still = xio_stationary(log)
     return _zupt_position(acc, still, 1.0 / float(log.sample_rate)), still

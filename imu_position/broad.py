@@ -24,6 +24,7 @@ from typing import List, Tuple
 
 import numpy as np
 
+from imu_position import quaternion as Q
 from imu_position.data import ImuLog
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -81,20 +82,12 @@ def load_trial(path: str) -> BroadTrial:
                       np.asarray(d['movement'], bool).ravel())
 
 
-def _qmul(p: np.ndarray, q: np.ndarray) -> np.ndarray:
-    pw, px, py, pz = p.T
-    qw, qx, qy, qz = q.T
-    return np.stack([pw * qw - px * qx - py * qy - pz * qz, pw * qx + px * qw + py * qz - pz * qy,
-                     pw * qy - px * qz + py * qw + pz * qx, pw * qz + px * qy - py * qx + pz * qw],
-                    axis=1)
-
-
 def errors(q_est: np.ndarray, trial: BroadTrial) -> dict:
     """BROAD's RMSEs in degrees: inclination, heading and total, over the movement mask."""
     q = np.asarray(q_est, float)
     q = q / np.linalg.norm(q, axis=1)[:, None]
     ref = trial.quat / np.linalg.norm(trial.quat, axis=1)[:, None]
-    e = _qmul(q, ref * np.array([1.0, -1.0, -1.0, -1.0]))
+    e = Q.multiply_array(q, ref * np.array([1.0, -1.0, -1.0, -1.0]))
     e /= np.linalg.norm(e, axis=1)[:, None]
     total = 2.0 * np.arccos(np.clip(np.abs(e[:, 0]), 0.0, 1.0))
     with np.errstate(divide='ignore', invalid='ignore'):

@@ -28,6 +28,7 @@ from typing import Optional
 
 import numpy as np
 
+from imu_position import quaternion as Q
 from imu_position.fusion.kernel import rest_bias as rb
 from imu_position.fusion.kernel.rejection import EARTH_FIELD_MAX, EARTH_FIELD_MIN
 from imu_position.parameters import ParameterError
@@ -56,21 +57,6 @@ def _yaw_turn(q) -> tuple:
     else:                                # x near vertical: sensor y along +y
         psi = math.atan2(-(2 * (x * y - w * z)), 1 - 2 * (x * x + z * z))
     return (math.cos(-psi / 2), 0.0, 0.0, math.sin(-psi / 2))
-
-
-def _qmul(p, q):
-    pw, px, py, pz = p
-    qw, qx, qy, qz = q
-    return (pw * qw - px * qx - py * qy - pz * qz, pw * qx + px * qw + py * qz - pz * qy,
-            pw * qy - px * qz + py * qw + pz * qx, pw * qz + px * qy - py * qx + pz * qw)
-
-
-def _qmul_rows(p, q: np.ndarray) -> np.ndarray:
-    pw, px, py, pz = p
-    qw, qx, qy, qz = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
-    return np.stack([pw * qw - px * qx - py * qy - pz * qz, pw * qx + px * qw + py * qz - pz * qy,
-                     pw * qy - px * qz + py * qw + pz * qx, pw * qz + px * qy - py * qx + pz * qw],
-                    axis=1)
 
 
 class VqfAttitude:
@@ -124,7 +110,7 @@ class VqfAttitude:
             self._vqf.update(gyro, accel)
 
     def _output(self, q) -> tuple:
-        return tuple(q) if self.use_mag else _qmul(self._turn, q)
+        return tuple(q) if self.use_mag else Q.multiply(self._turn, q)
 
     def _fuse(self, mean, var) -> None:
         """A rest's gyro mean (and the variance of that mean) into VQF's bias estimate: the
@@ -270,7 +256,7 @@ class VqfAttitude:
             q = out['quat9D']
         else:
             out = self._vqf.updateBatch(g, ac)
-            q = _qmul_rows(self._turn, out['quat6D'])
+            q = Q.multiply_array(self._turn, out['quat6D'])
         if every:
             q_out[a:b] = q
         else:       # each row: the last fed sample's attitude (the previous one's before any)

@@ -108,3 +108,26 @@ def test_live_position_at_the_rests_beats_xio_offline_on_vqf(name):
                                      trial)['rest_rms_m']
     assert ours <= xio, (ours, xio)
     assert ours < off
+
+
+def test_a_shorter_accelerometer_time_constant_takes_sustained_acceleration_for_gravity():
+    """Why vqf_tau_acc stays at 3 s (docs/estimator.md, benchmarks/tau_acc_sweep.py): 1 s agrees
+    better with a fixed-gain filter such as the x-IMU's on-board AHRS, and against BROAD's
+    truth it tilts the translation trials by several times more."""
+    logging.disable(logging.WARNING)
+    try:
+        errors = {1.0: [], 3.0: []}
+        for path in broad.trial_paths():
+            trial = broad.load_trial(path)
+            if trial.group != 'translation':
+                continue
+            log = trial.log
+            six = ImuLog(log.t, log.gyro, log.accel, np.full_like(log.mag, np.nan),
+                         log.sample_rate)
+            for tau in errors:
+                q = run_batch(six, {'vqf_tau_acc': tau}).orientation
+                errors[tau].append(broad.errors(q, trial)['inclination_rmse_deg'])
+    finally:
+        logging.disable(logging.NOTSET)
+    assert len(errors[3.0]) >= 2
+    assert np.mean(errors[1.0]) > 2.0 * np.mean(errors[3.0])

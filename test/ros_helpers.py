@@ -140,3 +140,23 @@ class OutputProcess:
         if self.p.poll() is None:
             self.p.kill()
             self.p.wait()
+
+
+TEARDOWN_TIMEOUT_BANNER = 'Timeout (0:00:10)!'     # faulthandler's, imu_position.nodes.common
+
+
+def stuck_in_middleware_teardown(name: str, rc: int, text: str) -> bool:
+    """True for the one outcome of a stop that is not exit 0 and not a bug of ours: every step
+    of the package's own stop done ('stopping' logged), then the middleware's teardown stuck
+    (seen once in CI; not reproduced here in about 300 launches of the three processes),
+    ended by the bound of imu_position.nodes.common.tear_down (or the entry point's exit
+    bound): exit 1 and faulthandler's dump of every thread. Warned about with the dump, so it shows in the test
+    summary; anything else (a traceback, another code, no bound) is a failure."""
+    if rc != 1 or TEARDOWN_TIMEOUT_BANNER not in text:
+        return False
+    before = text.split(TEARDOWN_TIMEOUT_BANNER)[0]
+    if 'Traceback' in before or 'stopping' not in before and 'stopped' not in before:
+        return False
+    import warnings
+    warnings.warn(f'{name}: teardown stuck in the middleware, bounded (exit 1):\n{text}')
+    return True

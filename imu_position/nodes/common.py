@@ -151,6 +151,8 @@ def run_node(name: str, make_node: Callable, args=None, start_errors: tuple = ()
     the params files are checked before rcl reads them, unknown names warned about)."""
     made = None
     nodes: list = []
+    executors: list = []    # the one executor, held only here: tear_down drops it
+    context = None
     stop = StopRequest(name)
     # Until the node exists a signal is a KeyboardInterrupt, which stops a long start wherever
     # it is; also when SIGINT came ignored (a background job of a script: rclpy's own handlers
@@ -175,6 +177,7 @@ def run_node(name: str, make_node: Callable, args=None, start_errors: tuple = ()
             print(f'{name}: error: {reason}', file=sys.stderr)
             return 2
         sys.stderr.write(kept.text)      # whatever rcl said while it started fine
+        context = rclpy.get_default_context()
         try:
             made = make_node()
         except start_errors as exc:
@@ -188,36 +191,66 @@ def run_node(name: str, make_node: Callable, args=None, start_errors: tuple = ()
         for line in warnings:
             nodes[0].get_logger().warning(line)
         stop.install()
-        executor = (make_executor(made) if make_executor is not None
-                    else rclpy.executors.SingleThreadedExecutor())
+        executors.append(make_executor(made) if make_executor is not None
+                         else rclpy.executors.SingleThreadedExecutor())
         for node in nodes:
-            executor.add_node(node)
+            executors[0].add_node(node)
         try:
             while not stop.requested and rclpy.ok():
-                executor.spin_once(timeout_sec=0.1)
+                executors[0].spin_once(timeout_sec=0.1)
                 if finished is not None and finished(made):
                     break
         except rclpy.executors.ExternalShutdownException:
             pass
-        finally:
-            for node in nodes:
-                executor.remove_node(node)
-            executor.shutdown(timeout_sec=1.0)
         if stop.requested:
             nodes[0].get_logger().info(f'{stop.signal_name}: stopping')
     except KeyboardInterrupt:
         print(f'{name}: interrupted while starting', file=sys.stderr)
     finally:
-        for node in reversed(nodes):
-            try:
-                node.destroy_node()
-            except KeyboardInterrupt:
-                pass
-        rclpy.try_shutdown()
+        made = None
+        tear_down(executors, nodes, context)
+        context = None
         stop.restore()
         for signum, handler in starting.items():
             signal.signal(signum, handler)
     return 0
+
+
+TEARDOWN_TIMEOUT = 10.0     # s: a stop that takes longer is stuck (it takes well under 1 s)
+
+
+def tear_down(executors: list, nodes: list, context, timeout: float = TEARDOWN_TIMEOUT) -> None:
+    """Stop a console script's ROS side in order, each step done before the next: the executor
+    (its callbacks and timer threads gone), the nodes, then the context, whose DDS participant
+    is deleted here rather than by the garbage collector during the interpreter's finalisation,
+    when half of what it needs is gone. Bounded: a step stuck in the middleware for `timeout`
+    seconds dumps every thread's stack to stderr and exits 1 (faulthandler's own thread, which
+    needs no GIL: a call stuck in C may hold it). Empties `executors` and `nodes`, the only
+    references the caller keeps."""
+    import faulthandler
+    import gc
+    faulthandler.dump_traceback_later(timeout, exit=True, file=2)      # fd 2: also under capture
+    try:
+        while executors:
+            executor = executors.pop()
+            for node in nodes:
+                executor.remove_node(node)
+            executor.shutdown(timeout_sec=1.0)
+            del executor        # its destructor (timer threads) runs now, the context still up
+        while nodes:
+            node = nodes.pop()
+            try:
+                node.destroy_node()
+            except KeyboardInterrupt:
+                pass
+            del node
+        gc.collect()            # a node's own reference cycles still hold its handles
+        rclpy.try_shutdown()
+        if context is not None:
+            context.try_shutdown()
+            context.destroy()
+    finally:
+        faulthandler.cancel_dump_traceback_later()
 
 
 def _interrupt_start(signum, frame):

@@ -27,7 +27,21 @@ def _run(name: str, module: str) -> int:
     if received:
         print(f'{name}: interrupted while starting', file=sys.stderr)
         return 0
-    return main()
+    code = main()
+    _bound_the_exit()
+    return code
+
+
+EXIT_TIMEOUT = 10.0     # s: the interpreter's own exit after main() (well under 1 s)
+
+
+def _bound_the_exit() -> None:
+    """Whatever the interpreter still tears down after main() (module globals, a handle the
+    garbage collector frees last) cannot hang the process: after EXIT_TIMEOUT s faulthandler's
+    thread, which needs no GIL, dumps every thread's stack to stderr and exits 1. Armed only
+    here, in a console script about to exit: run_node's own teardown has its bound too."""
+    import faulthandler
+    faulthandler.dump_traceback_later(EXIT_TIMEOUT, exit=True, file=2)
 
 
 def driver() -> int:

@@ -20,6 +20,11 @@ def _vqf(log, nine):
     return v.updateBatch(g, a)['quat6D']
 
 
+def _without_magnetometer(log):
+    """The trial's log for 6D estimation: its magnetometer readings left out (NaN)."""
+    return ImuLog(log.t, log.gyro, log.accel, np.full_like(log.mag, np.nan), log.sample_rate)
+
+
 @pytest.fixture(scope='module')
 def figures():
     logging.disable(logging.WARNING)
@@ -28,8 +33,7 @@ def figures():
         for path in broad.trial_paths():
             trial = broad.load_trial(path)
             log = trial.log
-            six = ImuLog(log.t, log.gyro, log.accel, np.full_like(log.mag, np.nan),
-                         log.sample_rate)
+            six = _without_magnetometer(log)
             out[trial.name] = {
                 'group': trial.group,
                 'ours 6D': broad.errors(run_batch(six).orientation, trial)['inclination_rmse_deg'],
@@ -96,7 +100,7 @@ def test_live_position_at_the_rests_beats_xio_offline_on_vqf(name):
     import xio_methods
     trial = broad.load_trial(os.path.join(broad.DATA_DIR, name + '.npz'))
     log = trial.log
-    six = ImuLog(log.t, log.gyro, log.accel, np.full_like(log.mag, np.nan), log.sample_rate)
+    six = _without_magnetometer(log)
     logging.disable(logging.WARNING)
     try:
         ours = broad.rest_position_errors(run_batch(six).position, trial)['rest_rms_m']
@@ -122,8 +126,7 @@ def test_a_shorter_accelerometer_time_constant_takes_sustained_acceleration_for_
             if trial.group != 'translation':
                 continue
             log = trial.log
-            six = ImuLog(log.t, log.gyro, log.accel, np.full_like(log.mag, np.nan),
-                         log.sample_rate)
+            six = _without_magnetometer(log)
             for tau in errors:
                 q = run_batch(six, {'vqf_tau_acc': tau}).orientation
                 errors[tau].append(broad.errors(q, trial)['inclination_rmse_deg'])

@@ -222,11 +222,11 @@ TEARDOWN_TIMEOUT = 10.0     # s: a stop that takes longer is stuck (it takes wel
 def tear_down(executors: list, nodes: list, context, timeout: float = TEARDOWN_TIMEOUT) -> None:
     """Stop a console script's ROS side in order, each step done before the next: the executor
     (its callbacks and timer threads gone), the nodes, then the context, whose DDS participant
-    is deleted here rather than by the garbage collector during the interpreter's finalisation,
-    when half of what it needs is gone. Bounded: a step stuck in the middleware for `timeout`
-    seconds dumps every thread's stack to stderr and exits 1 (faulthandler's own thread, which
-    needs no GIL: a call stuck in C may hold it). Empties `executors` and `nodes`, the only
-    references the caller keeps."""
+    is deleted here, in that order, not whenever the garbage collector frees the last handle
+    (possibly during the interpreter's finalisation). Bounded: a step stuck in the middleware
+    for `timeout` seconds dumps every thread's stack to stderr and exits 1 (faulthandler's own
+    thread, which needs no GIL: a call stuck in C may hold it). Empties `executors` and
+    `nodes`, the only references the caller keeps."""
     import faulthandler
     import gc
     faulthandler.dump_traceback_later(timeout, exit=True, file=2)      # fd 2: also under capture

@@ -89,6 +89,24 @@ def test_a_slow_turn_about_the_vertical_is_refused_once_the_bias_is_known():
     assert np.abs(heading[-1]) < 1.0                 # degrees, after a 20 deg turn
 
 
+@pytest.mark.parametrize('deg_per_s', [2.0, 3.0])
+def test_a_start_in_a_slow_turn_about_the_vertical_that_never_rests_is_not_learnt(deg_per_s):
+    """Issue 20's hand-held log: moving slowly (about 2 deg/s) from the first sample, never at
+    rest. A steady turn about the vertical passes every stillness test; before any rest the
+    prior (VQF's 0.5 deg/s) is all that tells it from bias, and 2 deg/s is four of its sigmas:
+    refused, so the heading follows the turn and only the unknown bias (0.15 deg/s here) drifts
+    it. Learnt, the heading would be 54-81 deg off after 27 s."""
+    w = (0.0, 0.0, math.radians(deg_per_s))
+    log, truth = rotating_log([(27.0, w)], tilt_deg=(0.0, 0.0))
+    pipe = PositionPipeline()
+    rows = pipe.run_rows(log.t, log.gyro, log.accel, log.mag)
+    assert pipe.stats.get('rests_fused', 0) == 0
+    assert pipe.stats.get('rests_refused', 0) >= 1
+    _, heading = orientation_errors(rows[:, 3:7], truth)
+    drift = math.degrees(BIAS[2]) * 27.0            # what the unknown bias alone turns: 4 deg
+    assert np.abs(heading).max() < drift + 1.0
+
+
 def test_one_sample_at_a_time_equals_blocks_with_faults_and_a_rate_change():
     """update() (the node) and run_rows in blocks (the command line) agree exactly, with a
     non-finite sample, an accelerometer beyond its range, a magnetometer that is not an Earth

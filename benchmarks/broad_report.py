@@ -125,11 +125,12 @@ def tables(results: dict) -> str:
     breaks = {k: r for k, r in results.items() if 'rest_position' in r}
     if breaks:
         lines += ['', '### Trials with breaks: position at the rests after the first (6D, live)',
-                  '', '| trial | defaults, RMS m | per rest m | x-io offline on VQF\'s attitude, '
-                  'RMS m | per rest m |', '|---|---:|---|---:|---|']
+                  '', '| trial | truth from the first rest, max m | defaults, RMS m | per rest m '
+                  '| x-io offline on VQF\'s attitude, RMS m | per rest m |',
+                  '|---|---:|---:|---|---:|---|']
         for name, r in breaks.items():
             a, b = r['rest_position']['defaults'], r['rest_position']['x-io offline on VQF']
-            lines.append(f'| {name} | {a["rest_rms_m"]:.2f} | '
+            lines.append(f'| {name} | {max(a["truth_moved_m"]):.3f} | {a["rest_rms_m"]:.2f} | '
                          + ', '.join(f'{x:.2f}' for x in a['per_rest_m'])
                          + f' | {b["rest_rms_m"]:.2f} | '
                          + ', '.join(f'{x:.2f}' for x in b['per_rest_m']) + ' |')
@@ -147,7 +148,9 @@ def write_doc(path: str, text: str, seconds: float) -> None:
              '(no magnetometer) inclination RMSE, 9D total RMSE. Each trial runs as a user would '
              'run it: the defaults, live; VQF 2.1 (the vqf package) online with its defaults; '
              'imufusion with its default settings. Position at rests: the trials with breaks, '
-             'every rest of 3 s or more after the first, after one fitted yaw.\n\n'
+             'every rest of 3 s or more after the first, after one fitted yaw; in these trials '
+             'the IMU is back in its holder at every rest (the truth column), so a position that '
+             'never moved would score that: the figure is the drift of dead reckoning.\n\n'
              f'Regenerate: `.venv/bin/python benchmarks/broad_report.py --doc docs/accuracy.md` '
              f'(code {rev}, {time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())}, {seconds:.0f} s).\n\n'
              + text + f'{MARKER_END}\n')

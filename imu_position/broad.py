@@ -13,7 +13,9 @@ Without a magnetometer (6D) the heading is arbitrary: the inclination error is t
 Position at rests (this package's addition, for the trials with breaks): the estimate against
 the optical position at every rest of at least 3 s after the first, both taken from their mean
 over the first rest, after one rotation about the vertical fitted over all those samples (a 6D
-heading is arbitrary).
+heading is arbitrary). In the shipped trials with breaks the truth is back where it started at
+every rest (within millimetres: the IMU goes back to its holder), so the figure measures how far
+the estimate drifted, not how well it tracked the motion between.
 """
 from __future__ import annotations
 
@@ -133,5 +135,9 @@ def rest_position_errors(position: np.ndarray, trial: BroadTrial) -> dict:
     turned[:, 1] = s * est[:, 0] + c * est[:, 1]
     err = turned - ref
     per_rest = [float(np.linalg.norm(err[(idx >= a) & (idx < b)].mean(axis=0))) for a, b in later]
+    # how far the truth itself is from the first rest: BROAD puts the IMU back in its holder at
+    # every break, so a position that never moved would score this
+    truth_moved = [float(np.linalg.norm(ref[(idx >= a) & (idx < b)].mean(axis=0))) for a, b in later]
     return {'rest_rms_m': float(np.sqrt(np.mean(np.sum(err ** 2, axis=1)))),
-            'per_rest_m': per_rest, 'yaw_fit_deg': math.degrees(angle)}
+            'per_rest_m': per_rest, 'truth_moved_m': truth_moved,
+            'yaw_fit_deg': math.degrees(angle)}

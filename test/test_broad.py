@@ -112,6 +112,9 @@ def test_live_position_at_the_rests_beats_xio_offline_on_vqf(name):
                                      trial)['rest_rms_m']
     assert ours <= xio, (ours, xio)
     assert ours < off
+    # the metric's premise (docs/accuracy.md): the IMU is back in its holder at every rest
+    stay = broad.rest_position_errors(np.zeros_like(trial.position), trial)
+    assert max(stay['truth_moved_m']) < 0.01 and stay['rest_rms_m'] < 0.01
 
 
 def test_a_shorter_accelerometer_time_constant_takes_sustained_acceleration_for_gravity():

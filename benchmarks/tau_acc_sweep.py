@@ -2,6 +2,7 @@
 
     .venv/bin/python benchmarks/tau_acc_sweep.py                 # 3, 2, 1.5, 1 s
     .venv/bin/python benchmarks/tau_acc_sweep.py --taus 3 1
+    .venv/bin/python benchmarks/tau_acc_sweep.py --taus --adaptive 80 120   # tried, not kept
 
 For each `vqf_tau_acc`: the mean 6D inclination RMSE per BROAD group (real IMU, optical truth,
 the 12 shipped trials) with the defaults otherwise, and the tilt RMS of x-io's oscillatory log
@@ -9,6 +10,12 @@ against the x-IMU's on-board AHRS (a Madgwick-type filter with a fixed gain: a r
 truth). A shorter time constant follows the accelerometer faster: it agrees better with a
 fixed-gain filter and takes sustained linear acceleration for gravity (BROAD's translation
 trials). docs/estimator.md quotes the table.
+
+--adaptive C: plain VQF (its own rest detection, a sample at a time) whose time constant
+follows the motion, tau = C · |a_lin| / |ω| (m/s² against °/s, both RMS over the last second,
+the linear acceleration from VQF's own attitude) within 1-3 s: the gyro's scale and cross-axis
+errors grow with the rate, so trust the accelerometer more where the sensor turns fast and
+accelerates little. Printed next to plain VQF at a fixed 3 s.
 """
 from __future__ import annotations
 
@@ -39,9 +46,62 @@ def broad_means(trials, params) -> dict:
     return means
 
 
+def adaptive_vqf(log, c: float, t_min: float = 1.0, t_max: float = 3.0,
+                 window: float = 1.0) -> np.ndarray:
+    """(N, 4) plain VQF's 6D quaternions with the adaptive time constant (module docstring);
+    c = 0 is a fixed t_min, c = None a fixed t_max."""
+    import math
+    from vqf import VQF
+    from imu_position import quaternion as Q
+    ts = float(np.median(np.diff(log.t)))
+    v = VQF(ts, tauAcc=t_max)
+    gyro = np.ascontiguousarray(log.gyro, float)
+    accel = np.ascontiguousarray(log.accel, float)
+    out = np.empty((len(gyro), 4))
+    k = 1.0 - math.exp(-ts / window)
+    lin2 = rate2 = 0.0
+    tau = t_max
+    for i, (w, a) in enumerate(zip(gyro, accel)):
+        if c is not None:
+            lx, ly, lz = Q.rotate(tuple(v.getQuat6D()), tuple(a))
+            lz -= 9.80665
+            lin2 += k * (lx * lx + ly * ly + lz * lz - lin2)
+            rate2 += k * (float(w @ w) - rate2)
+            deg = math.degrees(math.sqrt(rate2))
+            new = t_max if deg < 1e-6 else min(t_max, max(t_min, c * math.sqrt(lin2) / deg))
+            if abs(new - tau) > 0.02 * tau:
+                v.setTauAcc(new)
+                tau = new
+        v.update(w, a)
+        out[i] = v.getQuat6D()
+    return out
+
+
+def adaptive_table(trials, log, ahrs, constants) -> None:
+    from broad_report import without_mag
+    groups = sorted({t.group for t in trials})
+    print('\n| plain VQF, tau_acc | ' + ' | '.join(f'BROAD {g} 6D °' for g in groups)
+          + ' | BROAD all 6D ° | oscillatory tilt vs on-board AHRS ° |')
+    print('|' + '---|' * (len(groups) + 3))
+    for c in [None] + list(constants):
+        per_group = {}
+        for trial in trials:
+            q = adaptive_vqf(without_mag(trial.log), c)
+            per_group.setdefault(trial.group, []).append(
+                broad.errors(q, trial)['inclination_rmse_deg'])
+        means = [float(np.mean(per_group[g])) for g in groups]
+        every = float(np.mean([x for v in per_group.values() for x in v]))
+        tilt = orientation_score(adaptive_vqf(log, c), ahrs)['tilt_rms_deg']
+        name = 'fixed 3 s' if c is None else f'adaptive, C = {c:g}'
+        print(f'| {name} | ' + ' | '.join(f'{m:.2f}' for m in means)
+              + f' | {every:.2f} | {tilt:.2f} |', flush=True)
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument('--taus', type=float, nargs='+', default=[3.0, 2.0, 1.5, 1.0])
+    parser.add_argument('--taus', type=float, nargs='*', default=[3.0, 2.0, 1.5, 1.0])
+    parser.add_argument('--adaptive', type=float, nargs='*', default=[],
+                        help='constants C of the adaptive time constant (tried, not kept)')
     args = parser.parse_args(argv)
     import logging
     logging.getLogger('imu_position').setLevel(logging.ERROR)   # the trials' own warnings
@@ -50,15 +110,18 @@ def main(argv=None) -> int:
               for p in broad.trial_paths(os.path.join(ROOT, 'test', 'data', 'broad'))]
     log, ahrs = oscillatory_log()
     groups = sorted({t.group for t in trials})
-    print('| vqf_tau_acc s | ' + ' | '.join(f'BROAD {g} 6D °' for g in groups)
-          + ' | BROAD all 6D ° | oscillatory tilt vs on-board AHRS ° |')
-    print('|' + '---|' * (len(groups) + 3))
+    if args.taus:
+        print('| vqf_tau_acc s | ' + ' | '.join(f'BROAD {g} 6D °' for g in groups)
+              + ' | BROAD all 6D ° | oscillatory tilt vs on-board AHRS ° |')
+        print('|' + '---|' * (len(groups) + 3))
     for tau in args.taus:
         params = {'vqf_tau_acc': tau}
         means = broad_means(trials, params)
         tilt = orientation_score(run_batch(log, params).orientation, ahrs)['tilt_rms_deg']
         print(f'| {tau:g} | ' + ' | '.join(f'{means[g]:.2f}' for g in groups)
               + f' | {means["all"]:.2f} | {tilt:.2f} |')
+    if args.adaptive:
+        adaptive_table(trials, log, ahrs, args.adaptive)
     return 0
 
 

@@ -20,6 +20,10 @@ from here):
                 error of every stance position against the truth.
   late_start    the paper bench from 1.6 s on (the carriage already moving): rests found after
                 the start, end against the start, defaults and --profile rail.
+  slow_hand     simulated 27 s of a hand turning the sensor slowly, never at rest
+                (imu_position.testing.slow_turns; 0.5-2 °/s about the vertical, swings of
+                0.5-1.5 °/s, tremor): heading RMS of the defaults against the same run with
+                gyro_bias_estimation off (what the unknown bias alone does), 4 seeds a row.
 """
 from __future__ import annotations
 
@@ -326,8 +330,37 @@ def write_doc(path, tables, args):
                 + ('\n' + broad_block if broad_block else ''))
 
 
+# --------------------------------------------------------------------------- simulated slow hand
+def case_slow_hand(args):
+    from imu_position.evaluation import orientation_errors
+    from imu_position.testing.slow_turns import slow_hand_turn
+
+    def heading_rms(log, truth, params):
+        _, h = orientation_errors(run_live(log, params).orientation, truth)
+        return float(np.sqrt(np.mean(h ** 2)))
+    out, rows = [], []
+    for mean in (0.5, 1.0, 2.0):
+        for swing in (0.5, 1.5):
+            runs = []
+            for seed in range(4):
+                log, truth = slow_hand_turn(mean, swing, seed)
+                runs.append((heading_rms(log, truth, {}),
+                             heading_rms(log, truth, {'gyro_bias_estimation': False})))
+            out.append({'mean_dps': mean, 'swing_dps': swing, 'runs': runs})
+            rows.append([f'{mean:g} ± {swing:g}', ', '.join(f'{a:.1f}' for a, _ in runs),
+                         ', '.join(f'{b:.1f}' for _, b in runs),
+                         sum(a > b + 0.5 for a, b in runs)])
+    bad = sum(r[3] for r in rows)
+    table(f'Simulated slow hand-held turns, never at rest (27 s; {bad} of 24 runs with the heading '
+          'more than 0.5° worse than without bias learning)',
+          ['rate °/s', 'defaults: heading RMS ° per seed', 'gyro_bias_estimation off',
+           'runs worse by > 0.5°'], rows)
+    return out
+
+
 CASES = {'walk': case_walk, 'oscillatory': case_oscillatory, 'turns': case_turns,
-         'oscillation': case_oscillation, 'walks': case_walks, 'late_start': case_late_start}
+         'oscillation': case_oscillation, 'walks': case_walks, 'late_start': case_late_start,
+         'slow_hand': case_slow_hand}
 
 
 def main(argv=None) -> int:

@@ -137,7 +137,8 @@ def rest_position_errors(position: np.ndarray, trial: BroadTrial) -> dict:
     per_rest = [float(np.linalg.norm(err[(idx >= a) & (idx < b)].mean(axis=0))) for a, b in later]
     # how far the truth itself is from the first rest: BROAD puts the IMU back in its holder at
     # every break, so a position that never moved would score this
-    truth_moved = [float(np.linalg.norm(ref[(idx >= a) & (idx < b)].mean(axis=0))) for a, b in later]
+    truth_moved = [float(np.linalg.norm(ref[(idx >= a) & (idx < b)].mean(axis=0)))
+                   for a, b in later]
     return {'rest_rms_m': float(np.sqrt(np.mean(np.sum(err ** 2, axis=1)))),
             'per_rest_m': per_rest, 'truth_moved_m': truth_moved,
             'yaw_fit_deg': math.degrees(angle)}

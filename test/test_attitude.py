@@ -107,6 +107,32 @@ def test_a_start_in_a_slow_turn_about_the_vertical_that_never_rests_is_not_learn
     assert np.abs(heading).max() < drift + 1.0
 
 
+def test_the_slow_hand_turn_generator_is_its_own_truth():
+    """benchmarks/motion_report.py --only slow_hand scores against this truth: the gyro minus
+    its bias, integrated, follows it (0.1 deg after 27 s of turning), and gravity in the
+    accelerometer is the truth's."""
+    from imu_position.testing.slow_turns import BIAS as GEN_BIAS, slow_hand_turn
+    log, truth = slow_hand_turn(1.0, 0.5, 0)
+    q = truth[0]
+    dt = 1.0 / RATE
+    qs = []
+    for w in np.asarray(log.gyro) - GEN_BIAS:
+        qs.append(q)
+        q = Q.normalize(Q.integrate_rectangle(q, *w, dt))
+    tilt, heading = orientation_errors(np.array(qs), truth)
+    assert tilt.max() < 0.1 and np.abs(heading).max() < 0.1
+    up = np.array([Q.rotate_inverse(tuple(qi), (0.0, 0.0, 1.0)) for qi in truth[::256]])
+    measured = np.asarray(log.accel)[::256]
+    cos = np.sum(up * measured, axis=1) / np.linalg.norm(measured, axis=1)
+    assert np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))).max() < 5.0   # noise 0.18 m/s²
+    assert abs(np.degrees(_yaw(truth[-1]) - _yaw(truth[0]))) > 10.0     # it does turn
+
+
+def _yaw(q):
+    w, x, y, z = q
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
 def test_one_sample_at_a_time_equals_blocks_with_faults_and_a_rate_change():
     """update() (the node) and run_rows in blocks (the command line) agree exactly, with a
     non-finite sample, an accelerometer beyond its range, a magnetometer that is not an Earth

@@ -34,11 +34,12 @@ from imu_position.motion_scores import orientation_score  # noqa: E402
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
-def broad_means(trials, params) -> dict:
+def broad_means(trials, quaternions) -> dict:
+    """Mean 6D inclination RMSE per group and over all trials; quaternions(log) -> (N, 4)."""
     from broad_report import without_mag
     per_group = {}
     for trial in trials:
-        q = run_batch(without_mag(trial.log), params).orientation
+        q = quaternions(without_mag(trial.log))
         per_group.setdefault(trial.group, []).append(
             broad.errors(q, trial)['inclination_rmse_deg'])
     means = {g: float(np.mean(v)) for g, v in per_group.items()}
@@ -78,23 +79,16 @@ def adaptive_vqf(log, c: float, t_min: float = 1.0, t_max: float = 3.0,
 
 
 def adaptive_table(trials, log, ahrs, constants) -> None:
-    from broad_report import without_mag
     groups = sorted({t.group for t in trials})
     print('\n| plain VQF, tau_acc | ' + ' | '.join(f'BROAD {g} 6D °' for g in groups)
           + ' | BROAD all 6D ° | oscillatory tilt vs on-board AHRS ° |')
     print('|' + '---|' * (len(groups) + 3))
     for c in [None] + list(constants):
-        per_group = {}
-        for trial in trials:
-            q = adaptive_vqf(without_mag(trial.log), c)
-            per_group.setdefault(trial.group, []).append(
-                broad.errors(q, trial)['inclination_rmse_deg'])
-        means = [float(np.mean(per_group[g])) for g in groups]
-        every = float(np.mean([x for v in per_group.values() for x in v]))
+        means = broad_means(trials, lambda lg, c=c: adaptive_vqf(lg, c))
         tilt = orientation_score(adaptive_vqf(log, c), ahrs)['tilt_rms_deg']
         name = 'fixed 3 s' if c is None else f'adaptive, C = {c:g}'
-        print(f'| {name} | ' + ' | '.join(f'{m:.2f}' for m in means)
-              + f' | {every:.2f} | {tilt:.2f} |', flush=True)
+        print(f'| {name} | ' + ' | '.join(f'{means[g]:.2f}' for g in groups)
+              + f' | {means["all"]:.2f} | {tilt:.2f} |', flush=True)
 
 
 def main(argv=None) -> int:
@@ -116,7 +110,7 @@ def main(argv=None) -> int:
         print('|' + '---|' * (len(groups) + 3))
     for tau in args.taus:
         params = {'vqf_tau_acc': tau}
-        means = broad_means(trials, params)
+        means = broad_means(trials, lambda lg, p=params: run_batch(lg, p).orientation)
         tilt = orientation_score(run_batch(log, params).orientation, ahrs)['tilt_rms_deg']
         print(f'| {tau:g} | ' + ' | '.join(f'{means[g]:.2f}' for g in groups)
               + f' | {means["all"]:.2f} | {tilt:.2f} |')

@@ -125,12 +125,8 @@ def test_the_slow_hand_turn_generator_is_its_own_truth():
     measured = np.asarray(log.accel)[::256]
     cos = np.sum(up * measured, axis=1) / np.linalg.norm(measured, axis=1)
     assert np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))).max() < 5.0   # noise 0.18 m/s²
-    assert abs(np.degrees(_yaw(truth[-1]) - _yaw(truth[0]))) > 10.0     # it does turn
-
-
-def _yaw(q):
-    w, x, y, z = q
-    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    turned = Q.to_euler_zyx(tuple(truth[-1]))[0] - Q.to_euler_zyx(tuple(truth[0]))[0]
+    assert abs(np.degrees(turned)) > 10.0                                # it does turn
 
 
 def test_one_sample_at_a_time_equals_blocks_with_faults_and_a_rate_change():

@@ -56,6 +56,13 @@ class BroadTrial:
     def with_breaks(self) -> bool:
         return self.number in WITH_BREAKS
 
+    def starting_at(self, k: int) -> 'BroadTrial':
+        """The trial from sample k on: where a filter's windows fall moves with its start."""
+        log = self.log
+        return BroadTrial(self.name, ImuLog(log.t[k:], log.gyro[k:], log.accel[k:], log.mag[k:],
+                                            log.sample_rate, source=log.source),
+                          self.quat[k:], self.position[k:], self.movement[k:])
+
 
 def group_of(number: int) -> str:
     if number <= 9:

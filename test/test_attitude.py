@@ -1,6 +1,7 @@
 """The VQF attitude engine (fusion/attitude.py) and its rest detector (kernel/rest_bias.py),
 on synthetic truth: the gyro bias is learnt at true rests only, never from a slow turn, on a
 noisy accelerometer too; a sample at a time and in blocks give the same numbers."""
+import logging
 import math
 
 import numpy as np
@@ -11,6 +12,7 @@ from imu_position.data import ImuLog
 from imu_position.fusion.batch import run_batch
 from imu_position.fusion.pipeline import PositionPipeline
 from imu_position.evaluation import orientation_errors
+from imu_position.testing.slow_turns import slow_hand_turn
 
 G = 9.80665
 RATE = 256.0
@@ -48,7 +50,8 @@ def test_the_bias_is_learnt_at_rests_on_a_noisy_accelerometer():
     pipe = PositionPipeline()
     pipe.run_rows(log.t, log.gyro, log.accel, log.mag)
     assert pipe.stats['rests_fused'] >= 2
-    assert np.abs(np.array(pipe.gyro_bias) - BIAS).max() < math.radians(0.01)
+    # 3 sigma of the fused means (a 3 s rest and the 0.7 s left at its end, weighted alike)
+    assert np.abs(np.array(pipe.gyro_bias) - BIAS).max() < math.radians(0.015)
     own = VQF(1.0 / RATE)          # VQF with its own rest detection, for comparison
     rest = [own.update(g, a) or own.getRestDetected()
             for g, a in zip(np.ascontiguousarray(log.gyro), np.ascontiguousarray(log.accel))]
@@ -111,7 +114,7 @@ def test_the_slow_hand_turn_generator_is_its_own_truth():
     """benchmarks/motion_report.py --only slow_hand scores against this truth: the gyro minus
     its bias, integrated, follows it (0.1 deg after 27 s of turning), and gravity in the
     accelerometer is the truth's."""
-    from imu_position.testing.slow_turns import BIAS as GEN_BIAS, slow_hand_turn
+    from imu_position.testing.slow_turns import BIAS as GEN_BIAS
     log, truth = slow_hand_turn(1.0, 0.5, 0)
     q = truth[0]
     dt = 1.0 / RATE
@@ -127,6 +130,50 @@ def test_the_slow_hand_turn_generator_is_its_own_truth():
     assert np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))).max() < 5.0   # noise 0.18 m/s²
     turned = Q.to_euler_zyx(tuple(truth[-1]))[0] - Q.to_euler_zyx(tuple(truth[0]))[0]
     assert abs(np.degrees(turned)) > 10.0                                # it does turn
+
+
+@pytest.mark.parametrize('mean_dps, swing_dps, seed', [(0.5, 0.5, 2), (0.5, 1.5, 1),
+                                                       (1.0, 0.5, 1), (2.0, 1.5, 1)])
+def test_slow_hand_held_motion_that_never_rests_is_not_learnt_as_bias(mean_dps, swing_dps, seed):
+    """Issue 20's hand-held case, with a hand's varying rate: quiet spells of a slow turn pass
+    the stillness tests, and one of them taken for bias turned the heading 7-11 deg RMS off in
+    27 s in these four runs (before a rest's rate had to be constant and the first rest
+    confirmed by a second). Now the heading stays where the unknown bias alone takes it
+    (gyro_bias_estimation off). `benchmarks/motion_report.py --only slow_hand`: 24 runs, 16
+    so before, 1 now (1 ± 0.5 deg/s, seed 3: 3.9 deg; a hand that steady is close to a
+    constant turn, which 6D cannot tell from bias)."""
+    log, truth = slow_hand_turn(mean_dps, swing_dps, seed)
+    logging.disable(logging.WARNING)
+    try:
+        learnt = run_batch(log)
+        unlearnt = run_batch(log, {'gyro_bias_estimation': False})
+    finally:
+        logging.disable(logging.NOTSET)
+    _, h_learnt = orientation_errors(learnt.orientation, truth)
+    _, h_unlearnt = orientation_errors(unlearnt.orientation, truth)
+    rms = float(np.sqrt(np.mean(h_learnt ** 2)))
+    assert rms <= float(np.sqrt(np.mean(h_unlearnt ** 2))) + 0.5, rms
+
+
+def test_a_rest_whose_rate_drifts_is_motion_and_a_lone_rest_waits_for_a_second():
+    """A 'rest' whose rate ramps by 0.5 deg/s over its 3 s (a hand's slow turn) is dropped as
+    motion (rests_changing); a true rest's first window is kept back until the next one agrees,
+    then both are fused; a lone window followed by motion is never fused."""
+    ramp = [(3.0 / 24, (0.0, 0.0, math.radians(0.5) * k / 24)) for k in range(24)]
+    log, _ = rotating_log(ramp + [(4.0, (0.0, 0.0, math.radians(20.0)))], tilt_deg=(0.0, 0.0))
+    pipe = PositionPipeline()
+    pipe.run_rows(log.t, log.gyro, log.accel, log.mag)
+    assert pipe.stats.get('rests_changing', 0) >= 1
+    assert pipe.stats.get('rests_fused', 0) == 0
+    log, _ = rotating_log([(3.2, (0, 0, 0)), (2.0, (0.0, 0.0, 0.5)), (6.0, (0, 0, 0))])
+    pipe = PositionPipeline()
+    pipe.run_rows(log.t, log.gyro, log.accel, log.mag)
+    assert pipe.stats['rests_unconfirmed'] == 1 and pipe.stats['rests_fused'] >= 2
+    assert np.abs(np.array(pipe.gyro_bias) - BIAS).max() < math.radians(0.015)
+    log, _ = rotating_log([(1.8, (0, 0, 0)), (6.0, (0.0, 0.0, 0.5))])
+    pipe = PositionPipeline()
+    pipe.run_rows(log.t, log.gyro, log.accel, log.mag)
+    assert pipe.stats['rests_unconfirmed'] == 1 and pipe.stats.get('rests_fused', 0) == 0
 
 
 def test_one_sample_at_a_time_equals_blocks_with_faults_and_a_rate_change():

@@ -210,7 +210,9 @@ class PositionPipeline:
                 out[name] = int(getattr(st, name))
         lev = self._rec.levelling
         for name, value in (('levelling_rejected', lev.rejected),
-                            ('levelling_limited', lev.limited)):
+                            ('levelling_limited', lev.limited),
+                            ('rests_changing', self._rec.rest_bias.changing),
+                            ('rests_unconfirmed', self._rec.rest_bias.unconfirmed)):
             if value:
                 out[name] = int(value)
         return out

@@ -1,5 +1,6 @@
 """A hand turning the sensor slowly and never putting it down (ROS-free): the motion a gyro-bias
-learner must not take for bias. Used by benchmarks/motion_report.py (case slow_hand)."""
+learner must not take for bias. Used by test/test_attitude.py and benchmarks/motion_report.py
+(case slow_hand)."""
 from __future__ import annotations
 
 import math

@@ -11,13 +11,24 @@ at batch speed and a sample at a time alike. A rest is what a still sensor shows
   within five times its own noise of its direction when the rest began. A slow rotation about a
   horizontal axis (a hand turning at 0.5 °/s) reads like a bias on the gyro but turns gravity;
   it ends the rest instead of being learnt as bias;
-* for bias_rest_time.
+* for bias_rest_time;
+* the gyro does not change while it holds: a bias is constant, a hand's slow motion is not.
+  What is handed over is cut in SUBWINDOWS quarters of bias_rest_time; their means must agree
+  within the samples' own scatter (a χ² test, CHANGE_CHI2 on each axis) or spread by less than
+  REST_SIGMA_FLOOR. The longest leading part that passes, at least half, is kept (a move
+  starts at the end); a window without one is motion (counted: rests_changing). Only a
+  perfectly steady turn about the vertical passes every test (6D cannot tell it from bias):
+  the innovation test below is what is left for that one;
+* before the first measurement is handed over the bias has only its prior (0.5 °/s), and one
+  window of a slow hand-held turn looks like a rest: the first is handed over only when a
+  second one, later, agrees with it (INNOVATION_SIGMAS of both, with the floor), and then both
+  as one: the bias is constant, a hand's rate is not (kept back: rests_unconfirmed).
 
-While a rest holds, its gyro samples are summed (a sample further than four standard deviations
-from the low-pass, the onset of a move, is left out); every bias_rest_time, and when the rest
-ends, the sums are handed over as a measurement (mean and variance of the mean) for the
-attitude engine to fuse with its own bias estimate, with an innovation test that a slow turn
-about the vertical (which gravity cannot show) fails once the bias is known.
+While a rest holds, its gyro samples are summed per quarter (a sample further than four
+standard deviations from the low-pass, the onset of a move, is left out); every bias_rest_time,
+and when the rest ends, the sums are handed over as a measurement (mean and variance of the mean)
+for the attitude engine to fuse with its own bias estimate, with an innovation test that a slow
+turn about the vertical (which gravity cannot show) fails once the bias is known.
 """
 from __future__ import annotations
 
@@ -38,17 +49,25 @@ REST_BIAS_FIELDS = [
     ('a_lp', np.float64, 3),
     ('dev_g', np.float64),         # averaged squared deviation from the low-pass
     ('dev_a', np.float64),
+    ('n_lp', np.int64),            # samples in the low-passes (their warm-up: a running mean)
     ('resting', np.bool_),         # a rest candidate holds
     ('rest_time', np.float64),     # s since it began
     ('u0', np.float64, 3),         # gravity's direction (sensor frame) when it began
-    ('sum_g', np.float64, 3),      # gyro samples of the rest not yet handed over
-    ('sum_g2', np.float64, 3),
+    ('sub_g', np.float64, 12),     # gyro samples not yet handed over: sums per quarter of
+    ('sub_g2', np.float64, 12),    # the window (quarter·3 + axis), of squares, and counts
+    ('sub_n', np.int64, 4),
     ('n', np.int64),
     ('since_handover', np.float64),
     ('rest_mean', np.float64, 3),  # the measurement handed over: mean (rad/s) ...
     ('rest_var', np.float64, 3),   # ... and the variance of that mean ((rad/s)²)
     ('rests', np.int64),           # rests that lasted bias_rest_time
     ('turns', np.int64),           # rest candidates ended by gravity turning
+    ('changing', np.int64),        # windows dropped: the gyro's rate changed (motion)
+    ('confirmed', np.bool_),       # two measurements have agreed: hand them over as they come
+    ('pending_mean', np.float64, 3),   # before that, the last one (rad/s) ...
+    ('pending_var', np.float64, 3),    # ... and the variance of its mean
+    ('has_pending', np.bool_),
+    ('unconfirmed', np.int64),     # measurements kept back because none agreed with them yet
 ]
 
 # prepare()'s code bits: what the attitude engine does with the sample
@@ -63,6 +82,8 @@ BIAS_DRIFT = math.radians(0.1) ** 2 / 100.0   # (rad/s)² a second: 0.1 °/s in 
 DIRECTION_SIGMAS = 5.0             # gravity may move by this many of its noise's sigmas
 SAMPLE_SIGMAS = 4.0                # a gyro sample this far off the low-pass is not summed
 MIN_SAMPLES = 16
+SUBWINDOWS = 4                     # the constant-rate test's parts of a handed-over window
+CHANGE_CHI2 = 25.0                 # χ² (3 degrees of freedom) above which the rate changed
 
 
 @njit
@@ -83,28 +104,125 @@ def reset(r):
 
 @njit
 def _end(r, verified):
-    """The candidate ends: its unhanded samples become the measurement if it was a rest."""
-    ready = verified and r.n >= MIN_SAMPLES
-    if ready:
-        _measure(r)
+    """The candidate ends: its samples not yet handed over become the measurement if it was a
+    rest (a move that began in them is cut off by the constant-rate test)."""
+    ready = verified and _measure(r)
+    _clear_sums(r)
     r.resting = False
     r.rest_time = 0.0
-    r.n = 0
     return ready
 
 
 @njit
-def _measure(r):
-    n = float(r.n)
-    for i in range(3):
-        m = r.sum_g[i] / n
-        v = py_min(r.sum_g2[i] / n - m * m, 1.0)
-        r.rest_mean[i] = m
-        r.rest_var[i] = (v if v > 0.0 else 0.0) / n
-        r.sum_g[i] = 0.0
-        r.sum_g2[i] = 0.0
+def _clear_sums(r):
+    for j in range(SUBWINDOWS * 3):
+        r.sub_g[j] = 0.0
+        r.sub_g2[j] = 0.0
+    for k in range(SUBWINDOWS):
+        r.sub_n[k] = 0
     r.n = 0
+
+
+@njit
+def rate_changes(r, axis, parts, n):
+    """Do the means of quarters 0..parts-1 (n samples) of one gyro axis differ by more than
+    the samples' scatter allows (χ² of the between-quarter sum of squares over the
+    within-quarter variance), and by more than REST_SIGMA_FLOOR (RMS)?"""
+    total = 0.0
+    for k in range(parts):
+        total += r.sub_g[k * 3 + axis]
+    mean = total / n
+    between = 0.0
+    within = 0.0
+    filled = 0
+    for k in range(parts):
+        nk = float(r.sub_n[k])
+        if nk > 0.0:
+            mk = r.sub_g[k * 3 + axis] / nk
+            between += nk * (mk - mean) * (mk - mean)
+            within += r.sub_g2[k * 3 + axis] - nk * mk * mk
+            filled += 1
+    if filled < 2 or n - filled < 1.0:
+        return False
+    if between <= REST_SIGMA_FLOOR * REST_SIGMA_FLOOR * n:
+        return False
+    within /= n - filled
+    return within <= 0.0 or between > CHANGE_CHI2 * within
+
+
+@njit
+def _measure(r):
+    """The samples summed since the last handover become the measurement (True): the leading
+    quarters over which the rate stays constant, at least two (otherwise motion: dropped,
+    counted), unless too few."""
     r.since_handover = 0.0
+    parts = SUBWINDOWS
+    # the longest leading part over which the rate is constant (a move starts at the end)
+    ok = False
+    n = 0.0
+    while parts >= 1 and not ok:
+        count = 0
+        filled = 0
+        for k in range(parts):
+            count += r.sub_n[k]
+            if r.sub_n[k] > 0:
+                filled += 1
+        n = float(count)
+        # a rate must be seen constant to count: less than two quarters cannot show it (the
+        # end of a rest, mostly the detector's lag behind the onset of a move)
+        if count < MIN_SAMPLES or filled < 2:
+            break
+        ok = True
+        for i in range(3):
+            if rate_changes(r, i, parts, n):
+                ok = False
+        if not ok:
+            if parts <= 2:
+                r.changing += 1
+                break
+            parts -= 1
+    if ok:
+        for i in range(3):
+            s1 = 0.0
+            s2 = 0.0
+            for k in range(parts):
+                s1 += r.sub_g[k * 3 + i]
+                s2 += r.sub_g2[k * 3 + i]
+            m = s1 / n
+            v = py_min(s2 / n - m * m, 1.0)
+            r.rest_mean[i] = m
+            r.rest_var[i] = (v if v > 0.0 else 0.0) / n
+    _clear_sums(r)
+    return ok and _confirmed(r)
+
+
+@njit
+def _confirmed(r):
+    """The measurement in rest_mean may be handed over: two have agreed once (module
+    docstring); otherwise it agrees with the one kept back, or it is kept back instead."""
+    if r.confirmed:
+        return True
+    agree = r.has_pending
+    floor = REST_SIGMA_FLOOR * REST_SIGMA_FLOOR
+    for i in range(3):
+        d = r.rest_mean[i] - r.pending_mean[i]
+        if d * d > INNOVATION_SIGMAS * INNOVATION_SIGMAS * (r.rest_var[i] + r.pending_var[i]
+                                                          + 2.0 * floor):
+            agree = False
+    if agree:                          # both, as one measurement (inverse-variance weights)
+        r.confirmed = True
+        for i in range(3):
+            w1 = 1.0 / (r.pending_var[i] + floor)
+            w2 = 1.0 / (r.rest_var[i] + floor)
+            r.rest_mean[i] = (w1 * r.pending_mean[i] + w2 * r.rest_mean[i]) / (w1 + w2)
+            r.rest_var[i] = py_max(1.0 / (w1 + w2) - floor, 0.0)
+        return True
+    for i in range(3):
+        r.pending_mean[i] = r.rest_mean[i]
+        r.pending_var[i] = r.rest_var[i]
+    r.has_pending = True
+    r.unconfirmed += 1
+    return False
 
 
 @njit
@@ -115,8 +233,7 @@ def _begin(r, na):
     r.since_handover = 0.0
     for i in range(3):
         r.u0[i] = r.a_lp[i] / na
-        r.sum_g[i] = 0.0
-        r.sum_g2[i] = 0.0
+    _clear_sums(r)
 
 
 @njit
@@ -128,8 +245,12 @@ def step(r, rest_time, gyro_threshold, accel_threshold, dt, gx, gy, gz, ax, ay, 
         r.a_lp[0], r.a_lp[1], r.a_lp[2] = ax, ay, az
         r.dev_g = 0.0
         r.dev_a = 0.0
+        r.n_lp = 1
         return False
-    k = dt / (rest_time / 3.0 + dt)
+    # a running mean until the time constant is reached: the first sample's noise must not
+    # look like gravity turning for a time constant
+    r.n_lp += 1
+    k = py_max(dt / (rest_time / 3.0 + dt), 1.0 / r.n_lp)
     dgx, dgy, dgz = gx - r.g_lp[0], gy - r.g_lp[1], gz - r.g_lp[2]
     dax, day, daz = ax - r.a_lp[0], ay - r.a_lp[1], az - r.a_lp[2]
     r.g_lp[0] += k * dgx
@@ -165,19 +286,21 @@ def step(r, rest_time, gyro_threshold, accel_threshold, dt, gx, gy, gz, ax, ay, 
     r.since_handover += dt
     limit = SAMPLE_SIGMAS * SAMPLE_SIGMAS * r.dev_g / 3.0
     if dgx * dgx <= limit and dgy * dgy <= limit and dgz * dgz <= limit:
-        r.sum_g[0] += gx
-        r.sum_g[1] += gy
-        r.sum_g[2] += gz
-        r.sum_g2[0] += gx * gx
-        r.sum_g2[1] += gy * gy
-        r.sum_g2[2] += gz * gz
+        part = py_min(int(SUBWINDOWS * r.since_handover / rest_time), SUBWINDOWS - 1)
+        j = part * 3
+        r.sub_g[j] += gx
+        r.sub_g[j + 1] += gy
+        r.sub_g[j + 2] += gz
+        r.sub_g2[j] += gx * gx
+        r.sub_g2[j + 1] += gy * gy
+        r.sub_g2[j + 2] += gz * gz
+        r.sub_n[part] += 1
         r.n += 1
     if r.rest_time >= rest_time:
         if r.rest_time - dt < rest_time:
             r.rests += 1
         if r.since_handover >= rest_time and r.n >= MIN_SAMPLES:
-            _measure(r)
-            return True
+            return _measure(r)
     return False
 
 

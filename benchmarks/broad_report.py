@@ -90,6 +90,10 @@ def trial_rows(trial) -> dict:
         r9 = ours(log, params, True)
         row[name] = {'6D': broad.errors(r6.orientation, trial)['inclination_rmse_deg'],
                      '9D': broad.errors(r9.orientation, trial)['total_rmse_deg']}
+        if name == 'defaults':
+            row[name]['9D over starts'] = float(np.mean(
+                [broad.errors(ours(t.log, params, True).orientation, t)['total_rmse_deg']
+                 for t in map(trial.starting_at, broad.STARTS)]))
         if name == 'defaults' and trial.with_breaks:
             row['rest_position'] = {'defaults': broad.rest_position_errors(r6.position, trial)}
     for name, fn in (('VQF 2.1', vqf_quats), ('imufusion', imufusion_quats)):
@@ -122,6 +126,19 @@ def tables(results: dict) -> str:
         cells = [f'{np.mean([r[m]["6D"] for r in rows]):.2f} / '
                  f'{np.mean([r[m]["9D"] for r in rows]):.2f}' for m in METHODS]
         lines.append(f'| {group} | {len(rows)} | ' + ' | '.join(cells) + ' |')
+    lines += ['', '### 9D per group over four starts (imu_position.broad.STARTS, 0-0.6 s)', '',
+              'Where a rest\'s windows fall moves with the start of the log, and with it the gyro '
+              'bias a rest ends with by a few 0.001 °/s; through VQF\'s 9 s magnetometer time '
+              'constant that moves a trial\'s 9D figure by up to 0.1°. VQF\'s own detector works '
+              'per sample and does not move. test_broad.py holds the defaults here to VQF + 0.02°.',
+              '', '| group | defaults 9D, one start | defaults 9D, mean over the starts | VQF 2.1 9D |',
+              '|---|---:|---:|---:|']
+    for group in broad.GROUPS + ('all',):
+        rows = [r for r in results.values() if group in ('all', r['group'])]
+        if rows:
+            lines.append(f'| {group} | {np.mean([r["defaults"]["9D"] for r in rows]):.3f} | '
+                         f'{np.mean([r["defaults"]["9D over starts"] for r in rows]):.3f} | '
+                         f'{np.mean([r["VQF 2.1"]["9D"] for r in rows]):.3f} |')
     breaks = {k: r for k, r in results.items() if 'rest_position' in r}
     if breaks:
         lines += ['', '### Trials with breaks: position at the rests after the first (6D, live)',

@@ -34,6 +34,11 @@ DATA_DIR = os.path.join(os.path.dirname(HERE), 'test', 'data', 'broad')
 GROUPS = ('rotation', 'translation', 'combined', 'disturbed')
 WITH_BREAKS = (4, 5, 8, 9, 13, 14, 17, 18, 30, 31)     # BROAD's trials with rests inside
 MIN_REST_S = 3.0
+# Starts (samples, 0-0.6 s) to average a 9D figure over: a rest's gyro mean is handed over every
+# bias_rest_time, so where those windows fall moves with the start, and with it the bias a rest
+# ends with, by a few 0.001 deg/s; through VQF's 9 s magnetometer time constant that moves a
+# trial's 9D figure by up to 0.1 deg. VQF's own rest detection works per sample and does not move.
+STARTS = (0, 57, 114, 171)
 
 
 @dataclass

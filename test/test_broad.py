@@ -25,14 +25,6 @@ def _without_magnetometer(log):
     return ImuLog(log.t, log.gyro, log.accel, np.full_like(log.mag, np.nan), log.sample_rate)
 
 
-# 9D group means are taken over these starts (samples, 0-0.6 s): a rest's gyro mean is handed over
-# every bias_rest_time, so where the windows fall moves with the start, and with it the bias a
-# rest ends with by a few 0.001 deg/s; through VQF's 9 s magnetometer time constant that moves a
-# trial's 9D figure by up to 0.1 deg (trial 10: 1.63-1.86 before a rest's end had to show a
-# constant rate). VQF's own rest detection is per sample and does not move.
-STARTS = (0, 57, 114, 171)
-
-
 @pytest.fixture(scope='module')
 def figures():
     logging.disable(logging.WARNING)
@@ -42,8 +34,8 @@ def figures():
             trial = broad.load_trial(path)
             log = trial.log
             six = _without_magnetometer(log)
-            nine = [broad.errors(run_batch(t.log, {'use_magnetometer': True}).orientation,
-                                 t)['total_rmse_deg'] for t in map(trial.starting_at, STARTS)]
+            nine = [broad.errors(run_batch(t.log, {'use_magnetometer': True}).orientation, t)
+                    ['total_rmse_deg'] for t in map(trial.starting_at, broad.STARTS)]
             out[trial.name] = {
                 'group': trial.group,
                 'ours 6D': broad.errors(run_batch(six).orientation, trial)['inclination_rmse_deg'],
@@ -62,8 +54,9 @@ def test_the_shipped_trials_are_all_there():
 
 @pytest.mark.parametrize('group', ['rotation', 'translation', 'combined', 'disturbed'])
 def test_group_means_are_at_vqfs_level(figures, group):
-    """6D inclination no worse than VQF's (within 0.005 deg); 9D total, averaged over STARTS,
-    within 0.02 deg of VQF's: the spread the start alone gives a group mean is 0.007-0.025 deg."""
+    """6D inclination no worse than VQF's (within 0.005 deg); 9D total, averaged over
+    broad.STARTS, within 0.02 deg of VQF's: the start alone moves a group's mean by 0.007-0.025
+    deg (benchmarks/broad_report.py prints both)."""
     rows = [r for r in figures.values() if r['group'] == group]
     assert rows
     ours = np.mean([r['ours 6D'] for r in rows])

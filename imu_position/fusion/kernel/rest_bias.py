@@ -16,7 +16,9 @@ at batch speed and a sample at a time alike. A rest is what a still sensor shows
   What is handed over is cut in SUBWINDOWS quarters of bias_rest_time; their means must agree
   within the samples' own scatter (a χ² test, CHANGE_CHI2 on each axis) or spread by less than
   REST_SIGMA_FLOOR. The longest leading part that passes, at least half, is kept (a move
-  starts at the end); a window without one is motion (counted: rests_changing). Only a
+  starts at the end); a window without one is motion (counted: rests_changing). A piece of
+  less than two quarters (what is left when a rest ends, mostly the detector's lag behind
+  the onset of a move) cannot show a constant rate and is not handed over. Only a
   perfectly steady turn about the vertical passes every test (6D cannot tell it from bias):
   the innovation test below is what is left for that one;
 * before the first measurement is handed over the bias has only its prior (0.5 °/s), and one

@@ -241,3 +241,39 @@ def test_a_long_batch_runs_on_two_threads_with_the_same_numbers():
     broken._attitude.rows = fail
     with pytest.raises(RuntimeError, match='attitude failed'):
         broken.run_rows(log.t, log.gyro, log.accel, log.mag)
+
+
+def test_a_run_that_never_learns_the_bias_says_so_and_a_rest_ends_it(tmp_path, capsys):
+    """Hand-held motion that never rests leaves the gyro bias unlearnt: after
+    health.BIAS_UNLEARNT_AFTER windows of bias_rest_time /diagnostics' reasons say so (the node
+    reports assess()), and `imu-position process` warns at the end of the run; a still spell of
+    2 x bias_rest_time afterwards learns it and the reason goes."""
+    from imu_position.bag.conversions import write_log_bag
+    from imu_position.cli import main
+    from imu_position.estimator import health
+    log, _ = slow_hand_turn(1.0, 1.5, 0, seconds=10.0)
+    pipe = PositionPipeline()
+    early = int(3.0 * RATE)                       # 3 s: too early to say anything
+    pipe.run_rows(log.t[:early], log.gyro[:early], log.accel[:early], log.mag[:early])
+    assert not any('gyro bias' in r for r in health.assess(pipe)[1])
+    pipe.run_rows(log.t[early:], log.gyro[early:], log.accel[early:], log.mag[early:])
+    level, reasons = health.assess(pipe)
+    assert level == health.WARN and not pipe.gyro_bias_learnt
+    [said] = [r for r in reasons if 'gyro bias is not learnt' in r]
+    assert 'still for 3 s' in said
+    write_log_bag(log, tmp_path / 'hand.mcap')
+    assert main(['process', str(tmp_path / 'hand.mcap'), '-o', str(tmp_path / 'hand.csv'),
+                 '--no-progress']) == 0
+    assert 'warning: the gyro bias is not learnt' in capsys.readouterr().err
+    n = int(4.0 * RATE)                           # then put down, still, for 4 s
+    down = np.asarray(log.accel[-64:]).mean(axis=0)
+    rng = np.random.default_rng(1)
+    still = G * down / np.linalg.norm(down) + rng.normal(0.0, 0.15, (n, 3))
+    t = log.t[-1] + (1 + np.arange(n)) / RATE
+    pipe.run_rows(t, BIAS + rng.normal(0.0, 0.002, (n, 3)), still, np.full((n, 3), np.nan))
+    assert pipe.gyro_bias_learnt
+    assert np.abs(np.array(pipe.gyro_bias) - BIAS).max() < math.radians(0.02)
+    assert not any('gyro bias' in r for r in health.assess(pipe)[1])
+    off = PositionPipeline({'gyro_bias_estimation': False})     # nothing to learn, nothing said
+    off.run_rows(log.t, log.gyro, log.accel, log.mag)
+    assert not any('gyro bias' in r for r in health.assess(off)[1])

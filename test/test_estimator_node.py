@@ -393,6 +393,21 @@ def test_motion_profile_sets_the_defaults_and_own_values_win(rclpy_context):
         assert rig.node.get_parameter('motion_model').value == 'free'
 
 
+def test_diagnostics_warn_while_the_gyro_bias_is_unlearnt(rclpy_context):
+    """8 s of a hand turning the sensor slowly, never still: /diagnostics WARNs that the gyro
+    bias is not learnt (after 4 x bias_rest_time) and says how long to hold it still."""
+    from diagnostic_msgs.msg import DiagnosticStatus
+    from imu_position.testing.slow_turns import slow_hand_turn
+    log, _ = slow_hand_turn(1.0, 1.5, 0, seconds=8.0, rate=RATE)
+    with Rig(rclpy_context) as rig:
+        rig.feed(log)
+        status = rig.node.diagnostics_status()
+        assert status.level == DiagnosticStatus.WARN, status.message
+        assert 'gyro bias is not learnt' in status.message
+        assert 'still for 3 s' in status.message
+        assert rig.node._said_unlearnt_bias            # and logged, once
+
+
 def test_diagnostics_warn_without_rest_and_error_beyond_plausible(rclpy_context):
     """A motion that never rests: WARN once max_time_without_rest passed, with the hint; a
     position beyond max_plausible_distance: ERROR."""

@@ -18,7 +18,7 @@ from imu_position.cli.options import sample_rate
 from imu_position.cli.ximu3_options import add_ximu3_arguments, ximu3_log_options
 from imu_position.errors import InputError
 from imu_position.fusion.profiles import PROFILES
-from imu_position.estimator.health import rejected_samples, rejection_summary
+from imu_position.estimator.health import rejected_samples, rejection_summary, unlearnt_bias_reason
 
 OUTPUT_HEADER = 't,x,y,z,qw,qx,qy,qz,vx,vy,vz,stationary'
 PROGRESS_MIN_SAMPLES = 20_000     # shorter logs finish too fast to need a bar
@@ -366,6 +366,15 @@ def run(args) -> int:
     engine = (f' ({resolve_engine(params.get("engine", "auto"))} engine)'
               if args.mode == 'live' else '')
     rows_note = log.meta.get('rows_rejected_note')
+    if args.mode == 'live' and params.get('gyro_bias_estimation', True):
+        fused = int(st.get('rests_fused', 0))
+        if fused:
+            print(f'imu-position process: the gyro bias was learnt at {fused} rests',
+                  file=sys.stderr)
+        else:
+            print('imu-position process: warning: '
+                  + unlearnt_bias_reason(params, int(st.get('rests_unconfirmed', 0))),
+                  file=sys.stderr)
     print(f'{samples} samples, {samples / log.sample_rate:.1f} s at {log.sample_rate:g} Hz; '
           f'{args.mode} mode{engine}; final position '
           f'({final[0]:+.3f}, {final[1]:+.3f}, {final[2]:+.3f}) m; corrections {corrections}; '

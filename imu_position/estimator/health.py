@@ -20,6 +20,22 @@ NO_REST_HINTS = {
 }
 
 
+# Bias learning needs two agreeing windows of bias_rest_time (kernel/rest_bias.py): say that it
+# has not happened once this many of them have passed since the alignment.
+BIAS_UNLEARNT_AFTER = 4
+UNLEARNT_BIAS_PREFIX = 'the gyro bias is not learnt'
+
+
+def unlearnt_bias_reason(params: dict, rests_unconfirmed: int) -> str:
+    """What to tell a user whose run has not learnt the gyro bias (the node and the CLI)."""
+    still = 2.0 * params['bias_rest_time']
+    kept = (f'; {rests_unconfirmed} kept back, none confirmed by a second'
+            if rests_unconfirmed else '')
+    return (f'{UNLEARNT_BIAS_PREFIX}: no still spell of {still:g} s yet{kept}. The heading '
+            f'drifts with the bias (an x-IMU\'s reaches 0.5 deg/s); hold the sensor still for '
+            f'{still:g} s')
+
+
 # the pipeline's counters of samples it did not use, and what each means (a rejected_* counter
 # not listed here is still counted, under its own name: no kind is left out of a total)
 SAMPLE_REJECTIONS = {'rejected_nonfinite': 'not finite',
@@ -78,6 +94,9 @@ def assess(pipeline) -> tuple[int, list[str]]:
         say(WARN, f'{pipeline.rests_at_speed} rests began at speed with no deceleration: a '
                   'constant-speed cruise reads like a rest; for a linear unit or gantry use '
                   'motion_profile rail')
+    if p['gyro_bias_estimation'] and not pipeline.gyro_bias_learnt and \
+            pipeline.time_aligned > BIAS_UNLEARNT_AFTER * p['bias_rest_time']:
+        say(WARN, unlearnt_bias_reason(p, pipeline.stats.get('rests_unconfirmed', 0)))
     if p['use_magnetometer'] and not pipeline.magnetometer_usable:
         say(WARN, 'the magnetometer is not used (field implausible or disturbed): the heading '
                   'follows the gyro')

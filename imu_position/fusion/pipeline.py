@@ -223,6 +223,18 @@ class PositionPipeline:
         return max(float(self._rec.out.t) - float(self._rec.motion.last_rest_t), 0.0)
 
     @property
+    def time_aligned(self) -> float:
+        """s since the estimate was aligned (0 before)."""
+        if not self.aligned:
+            return 0.0
+        return max(float(self._rec.out.t) - float(self._rec.align.t_aligned), 0.0)
+
+    @property
+    def gyro_bias_learnt(self) -> bool:
+        """A rest's gyro mean has been fused into the bias (kernel/rest_bias.py)."""
+        return int(self._rec.stats.rests_fused) > 0
+
+    @property
     def velocity_known(self) -> bool:
         """False after an alignment in motion, until the first rest (the velocity there is
         unknown: the position is dead reckoning from an assumed zero)."""

@@ -70,7 +70,8 @@ from imu_position.fusion.profiles import profile_values
 from imu_position.estimator.cdr import (IMU_DOUBLES, ODOMETRY_DOUBLES, POSE_STAMPED_DOUBLES,
                                         StampedDoubles)
 from imu_position.estimator.config import NODE_PARAMETERS, node_cross_check
-from imu_position.estimator.health import ERROR, OK, WARN, assess, rejected_samples
+from imu_position.estimator.health import (ERROR, OK, UNLEARNT_BIAS_PREFIX, WARN, assess,
+                                           rejected_samples)
 from imu_position.estimator.outputs import (PositionCovariance, SubscribedOutputs,
                                             apply_correction, rotate_into_sensor)
 from imu_position.estimator.stream import (CoreLogBridge, MagnetometerPairing, SampleClock,
@@ -154,6 +155,7 @@ class EstimatorNode(Node):
         self._busy_count = 0
         self._busy_max = 0.0
         self._last_stats_snapshot: dict = {}
+        self._said_unlearnt_bias = False    # logged once: /diagnostics keeps saying it
         self._child_from_message = DEFAULT_CHILD_FRAME
         self._covariance = PositionCovariance()
 
@@ -539,6 +541,10 @@ class EstimatorNode(Node):
         if new_gaps > 0:
             problems.append(f'{new_gaps} gaps in the input since the last report')
         problems += health_reasons
+        unlearnt = [r for r in health_reasons if r.startswith(UNLEARNT_BIAS_PREFIX)]
+        if unlearnt and not self._said_unlearnt_bias:
+            self._said_unlearnt_bias = True
+            self.get_logger().warning(unlearnt[0])
         values = [('input_rate_hz', f'{self._input_rate:.1f}'),
                   ('motion_profile', self._values['motion_profile'] or '(none)'),
                   ('time_without_rest_s', f'{time_without_rest:.1f}'),

@@ -61,7 +61,7 @@ REST_BIAS_FIELDS = [
     ('n', np.int64),
     ('since_handover', np.float64),
     ('rest_mean', np.float64, 3),  # the measurement handed over: mean (rad/s) ...
-    ('rest_var', np.float64, 3),   # ... and the variance of that mean ((rad/s)²)
+    ('rest_var', np.float64, 3),   # ... and its variance ((rad/s)²: of that mean, plus the floor)
     ('rests', np.int64),           # rests that lasted bias_rest_time
     ('turns', np.int64),           # rest candidates ended by gravity turning
     ('changing', np.int64),        # windows dropped: the gyro's rate changed (motion)
@@ -193,7 +193,8 @@ def _measure(r):
             m = s1 / n
             v = py_min(s2 / n - m * m, 1.0)
             r.rest_mean[i] = m
-            r.rest_var[i] = (v if v > 0.0 else 0.0) / n
+            # the variance of the mean, and what a rest cannot resolve (each window's own)
+            r.rest_var[i] = (v if v > 0.0 else 0.0) / n + REST_SIGMA_FLOOR * REST_SIGMA_FLOOR
     _clear_sums(r)
     return ok and _confirmed(r)
 
@@ -205,19 +206,17 @@ def _confirmed(r):
     if r.confirmed:
         return True
     agree = r.has_pending
-    floor = REST_SIGMA_FLOOR * REST_SIGMA_FLOOR
     for i in range(3):
         d = r.rest_mean[i] - r.pending_mean[i]
-        if d * d > INNOVATION_SIGMAS * INNOVATION_SIGMAS * (r.rest_var[i] + r.pending_var[i]
-                                                          + 2.0 * floor):
+        if d * d > INNOVATION_SIGMAS * INNOVATION_SIGMAS * (r.rest_var[i] + r.pending_var[i]):
             agree = False
-    if agree:                          # both, as one measurement (inverse-variance weights)
+    if agree:                          # both, as one measurement with the weight of two
         r.confirmed = True
         for i in range(3):
-            w1 = 1.0 / (r.pending_var[i] + floor)
-            w2 = 1.0 / (r.rest_var[i] + floor)
+            w1 = 1.0 / r.pending_var[i]
+            w2 = 1.0 / r.rest_var[i]
             r.rest_mean[i] = (w1 * r.pending_mean[i] + w2 * r.rest_mean[i]) / (w1 + w2)
-            r.rest_var[i] = py_max(1.0 / (w1 + w2) - floor, 0.0)
+            r.rest_var[i] = 1.0 / (w1 + w2)
         return True
     for i in range(3):
         r.pending_mean[i] = r.rest_mean[i]
@@ -308,18 +307,17 @@ def step(r, rest_time, gyro_threshold, accel_threshold, dt, gx, gy, gz, ax, ay, 
 
 @njit
 def fuse(bias, var, mean, mean_var):
-    """A rest's gyro mean (with the variance of that mean, per axis) into a bias estimate
-    (bias (3,), variance var on each axis): the Kalman update, or refused (returns -1.0) when
-    the mean is more than INNOVATION_SIGMAS off on an axis (a slow turn, or a real change).
-    Returns the new variance."""
-    floor = REST_SIGMA_FLOOR * REST_SIGMA_FLOOR
+    """A rest's gyro mean (with its variance per axis, REST_SIGMA_FLOOR² included) into a bias
+    estimate (bias (3,), variance var on each axis): the Kalman update, or refused (returns
+    -1.0) when the mean is more than INNOVATION_SIGMAS off on an axis (a slow turn, or a real
+    change). Returns the new variance."""
     for i in range(3):
         d = mean[i] - bias[i]
-        if d * d > INNOVATION_SIGMAS * INNOVATION_SIGMAS * (var + mean_var[i] + floor):
+        if d * d > INNOVATION_SIGMAS * INNOVATION_SIGMAS * (var + mean_var[i]):
             return -1.0
     new_var = 0.0
     for i in range(3):
-        r = mean_var[i] + floor
+        r = mean_var[i]
         k = var / (var + r)
         bias[i] = bias[i] + k * (mean[i] - bias[i])
         new_var = py_max(new_var, var * r / (var + r))

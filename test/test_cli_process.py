@@ -45,7 +45,10 @@ def test_process_bin_live_matches_run_batch(bin_path, tmp_path, capsys):
     assert set(np.unique(rows[:, 11])) <= {0.0, 1.0}
     # the log starts with the foot at rest for several seconds
     assert rows[:256 * 5, 11].all() and np.abs(rows[:256 * 5, 1:4]).max() < 1e-9
-    assert 'samples' in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert 'samples' in err
+    fused = ref.stats['rests_fused']                     # and what taught the gyro bias
+    assert fused > 0 and f'the gyro bias was learnt from {fused} rest windows' in err
 
 
 def test_process_csv_same_as_bin(bin_path, csv_path, tmp_path):

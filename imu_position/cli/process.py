@@ -369,7 +369,7 @@ def run(args) -> int:
     if args.mode == 'live' and params.get('gyro_bias_estimation', True):
         fused = int(st.get('rests_fused', 0))
         if fused:
-            print(f'imu-position process: the gyro bias was learnt at {fused} rests',
+            print(f'imu-position process: the gyro bias was learnt from {fused} rest windows',
                   file=sys.stderr)
         else:
             print('imu-position process: warning: '

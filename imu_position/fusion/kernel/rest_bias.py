@@ -67,7 +67,7 @@ REST_BIAS_FIELDS = [
     ('changing', np.int64),        # windows dropped: the gyro's rate changed (motion)
     ('confirmed', np.bool_),       # two measurements have agreed: hand them over as they come
     ('pending_mean', np.float64, 3),   # before that, the last one (rad/s) ...
-    ('pending_var', np.float64, 3),    # ... and the variance of its mean
+    ('pending_var', np.float64, 3),    # ... and its variance (as rest_var)
     ('has_pending', np.bool_),
     ('unconfirmed', np.int64),     # measurements kept back because none agreed with them yet
 ]
@@ -156,13 +156,13 @@ def rate_changes(r, axis, parts, n):
 def _measure(r):
     """The samples summed since the last handover become the measurement (True): the leading
     quarters over which the rate stays constant, at least two (otherwise motion: dropped,
-    counted), unless too few."""
+    counted), unless fewer than two quarters or MIN_SAMPLES were summed."""
     r.since_handover = 0.0
     parts = SUBWINDOWS
     # the longest leading part over which the rate is constant (a move starts at the end)
     ok = False
     n = 0.0
-    while parts >= 1 and not ok:
+    while parts >= 2 and not ok:
         count = 0
         filled = 0
         for k in range(parts):

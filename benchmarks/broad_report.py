@@ -91,9 +91,11 @@ def trial_rows(trial) -> dict:
         row[name] = {'6D': broad.errors(r6.orientation, trial)['inclination_rmse_deg'],
                      '9D': broad.errors(r9.orientation, trial)['total_rmse_deg']}
         if name == 'defaults':
+            # start 0 is the trial itself, whose figure is the one above
+            later = [trial.starting_at(k) for k in broad.STARTS if k]
             row[name]['9D over starts'] = float(np.mean(
-                [broad.errors(ours(t.log, params, True).orientation, t)['total_rmse_deg']
-                 for t in map(trial.starting_at, broad.STARTS)]))
+                [row[name]['9D']] + [broad.errors(ours(t.log, params, True).orientation, t)
+                                     ['total_rmse_deg'] for t in later]))
         if name == 'defaults' and trial.with_breaks:
             row['rest_position'] = {'defaults': broad.rest_position_errors(r6.position, trial)}
     for name, fn in (('VQF 2.1', vqf_quats), ('imufusion', imufusion_quats)):

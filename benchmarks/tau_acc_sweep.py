@@ -78,17 +78,29 @@ def adaptive_vqf(log, c: float, t_min: float = 1.0, t_max: float = 3.0,
     return out
 
 
-def adaptive_table(trials, log, ahrs, constants) -> None:
-    groups = sorted({t.group for t in trials})
-    print('\n| plain VQF, tau_acc | ' + ' | '.join(f'BROAD {g} 6D °' for g in groups)
+def print_table(first: str, groups, rows) -> None:
+    """A markdown table: rows of (name, BROAD means by group, oscillatory tilt)."""
+    print(f'| {first} | ' + ' | '.join(f'BROAD {g} 6D °' for g in groups)
           + ' | BROAD all 6D ° | oscillatory tilt vs on-board AHRS ° |')
     print('|' + '---|' * (len(groups) + 3))
+    for name, means, tilt in rows:
+        print(f'| {name} | ' + ' | '.join(f'{means[g]:.2f}' for g in groups)
+              + f' | {means["all"]:.2f} | {tilt:.2f} |', flush=True)
+
+
+def adaptive_rows(trials, log, ahrs, constants):
     for c in [None] + list(constants):
         means = broad_means(trials, lambda lg, c=c: adaptive_vqf(lg, c))
         tilt = orientation_score(adaptive_vqf(log, c), ahrs)['tilt_rms_deg']
-        name = 'fixed 3 s' if c is None else f'adaptive, C = {c:g}'
-        print(f'| {name} | ' + ' | '.join(f'{means[g]:.2f}' for g in groups)
-              + f' | {means["all"]:.2f} | {tilt:.2f} |', flush=True)
+        yield ('fixed 3 s' if c is None else f'adaptive, C = {c:g}'), means, tilt
+
+
+def fixed_rows(trials, log, ahrs, taus):
+    for tau in taus:
+        params = {'vqf_tau_acc': tau}
+        means = broad_means(trials, lambda lg, p=params: run_batch(lg, p).orientation)
+        yield f'{tau:g}', means, orientation_score(run_batch(log, params).orientation,
+                                                    ahrs)['tilt_rms_deg']
 
 
 def main(argv=None) -> int:
@@ -105,17 +117,10 @@ def main(argv=None) -> int:
     log, ahrs = oscillatory_log()
     groups = sorted({t.group for t in trials})
     if args.taus:
-        print('| vqf_tau_acc s | ' + ' | '.join(f'BROAD {g} 6D °' for g in groups)
-              + ' | BROAD all 6D ° | oscillatory tilt vs on-board AHRS ° |')
-        print('|' + '---|' * (len(groups) + 3))
-    for tau in args.taus:
-        params = {'vqf_tau_acc': tau}
-        means = broad_means(trials, lambda lg, p=params: run_batch(lg, p).orientation)
-        tilt = orientation_score(run_batch(log, params).orientation, ahrs)['tilt_rms_deg']
-        print(f'| {tau:g} | ' + ' | '.join(f'{means[g]:.2f}' for g in groups)
-              + f' | {means["all"]:.2f} | {tilt:.2f} |')
+        print_table('vqf_tau_acc s', groups, fixed_rows(trials, log, ahrs, args.taus))
     if args.adaptive:
-        adaptive_table(trials, log, ahrs, args.adaptive)
+        print()
+        print_table('plain VQF, tau_acc', groups, adaptive_rows(trials, log, ahrs, args.adaptive))
     return 0
 
 

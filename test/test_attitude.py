@@ -95,8 +95,8 @@ def test_a_slow_turn_about_the_vertical_is_refused_once_the_bias_is_known():
 @pytest.mark.parametrize('deg_per_s', [2.0, 3.0])
 def test_a_start_in_a_slow_turn_about_the_vertical_that_never_rests_is_not_learnt(deg_per_s):
     """Issue 20's hand-held log: moving slowly (about 2 deg/s) from the first sample, never at
-    rest. A steady turn about the vertical passes every stillness test; before any rest the
-    prior (VQF's 0.5 deg/s) is all that tells it from bias, and 2 deg/s is four of its sigmas:
+    rest. A steady turn about the vertical passes every stillness test; before any rest
+    gyro_bias_limit (1.5 deg/s, three sigmas of VQF's prior) is all that tells it from bias:
     refused, so the heading follows the turn and only the unknown bias (0.15 deg/s here) drifts
     it. Learnt, the heading would be 54-81 deg off after 27 s."""
     w = (0.0, 0.0, math.radians(deg_per_s))
@@ -104,7 +104,7 @@ def test_a_start_in_a_slow_turn_about_the_vertical_that_never_rests_is_not_learn
     pipe = PositionPipeline()
     rows = pipe.run_rows(log.t, log.gyro, log.accel, log.mag)
     assert pipe.stats.get('rests_fused', 0) == 0
-    assert pipe.stats.get('rests_refused', 0) >= 1
+    assert pipe.stats.get('rests_beyond_limit', 0) >= 1
     _, heading = orientation_errors(rows[:, 3:7], truth)
     drift = math.degrees(BIAS[2]) * 27.0            # what the unknown bias alone turns: 4 deg
     assert np.abs(heading).max() < drift + 1.0
@@ -277,3 +277,67 @@ def test_a_run_that_never_learns_the_bias_says_so_and_a_rest_ends_it(tmp_path, c
     off = PositionPipeline({'gyro_bias_estimation': False})     # nothing to learn, nothing said
     off.run_rows(log.t, log.gyro, log.accel, log.mag)
     assert not any('gyro bias' in r for r in health.assess(off)[1])
+
+
+OFF_GYRO = np.radians([3.0, -2.0, 2.5])       # rad/s: an uncalibrated gyro, beyond VQF's 2 deg/s
+WIDE_LIMIT = math.radians(10.0)
+
+
+def _turn_and_rests(bias):
+    """A rest, a 90 deg turn about the vertical, a long rest: 34 s."""
+    return rotating_log([(4.0, (0, 0, 0)), (4.5, (0.0, 0.0, math.radians(20.0))), (25.0, (0, 0, 0))],
+                        bias=bias, tilt_deg=(0.0, 0.0))
+
+
+@pytest.mark.parametrize('filter_type', ['vqf', 'complementary'])
+def test_a_gyro_off_beyond_gyro_bias_limit_is_said_and_learnt_once_the_limit_is_raised(
+        filter_type, tmp_path, capsys):
+    """A gyro 3 deg/s off: with the defaults its rests are not learnt (the limit, 1.5 deg/s,
+    is what keeps a slow turn about the vertical from being learnt) and /diagnostics' reason
+    and `imu-position process` say what the rests read and what to do. With gyro_bias_limit
+    raised to 10 deg/s the bias is learnt and kept: VQF's own clip (2 deg/s) would take it back
+    to 2 at the next sample and turn the heading by 1 deg/s."""
+    from imu_position.bag.conversions import write_log_bag
+    from imu_position.cli import main
+    from imu_position.estimator import health
+    log, truth = _turn_and_rests(OFF_GYRO)
+    pipe = PositionPipeline({'filter_type': filter_type})
+    pipe.run_rows(log.t, log.gyro, log.accel, log.mag)
+    assert not pipe.gyro_bias_learnt and pipe.stats['rests_beyond_limit'] >= 2
+    assert math.degrees(pipe.stats['gyro_bias_beyond_limit']) == pytest.approx(3.0, abs=0.02)
+    level, reasons = health.assess(pipe)
+    [said] = [r for r in reasons if r.startswith(health.UNLEARNT_BIAS_PREFIX)]
+    assert level == health.WARN
+    assert 'a steady 3.0 deg/s, beyond gyro_bias_limit (1.5 deg/s)' in said
+    assert 'calibrate it' in said and 'hold the sensor still' not in said
+    write_log_bag(log, tmp_path / 'off.mcap')
+    params = tmp_path / 'p.yaml'
+    params.write_text(f'estimator:\n  ros__parameters:\n    filter_type: {filter_type}\n')
+    assert main(['process', str(tmp_path / 'off.mcap'), '-o', str(tmp_path / 'off.csv'),
+                 '--no-progress', '--params', str(params)]) == 0
+    assert 'a steady 3.0 deg/s, beyond gyro_bias_limit' in capsys.readouterr().err
+    wide = PositionPipeline({'filter_type': filter_type, 'gyro_bias_limit': WIDE_LIMIT})
+    rows = wide.run_rows(log.t, log.gyro, log.accel, log.mag)
+    assert wide.gyro_bias_learnt
+    assert np.abs(np.array(wide.gyro_bias) - OFF_GYRO).max() < math.radians(0.02)
+    _, heading = orientation_errors(rows[:, 3:7], truth)
+    late = heading[-int(20 * RATE):]      # the last rest (its offset: the turn before learning)
+    assert late.max() - late.min() < 0.1           # degrees over 20 s: the bias is held
+    assert not any(r.startswith(health.UNLEARNT_BIAS_PREFIX) for r in health.assess(wide)[1])
+
+
+def test_raising_gyro_bias_limit_at_run_time_learns_the_bias_and_vqf_keeps_it():
+    """set_parameters (the node's parameter service) mid-run: the next rests are learnt, and
+    VQF, rebuilt with the wider clip and its state kept, holds the 3 deg/s bias: the heading
+    stops turning."""
+    log, truth = _turn_and_rests(OFF_GYRO)
+    pipe = PositionPipeline()
+    half = int(12.0 * RATE)                       # 3.5 s into the last rest
+    rows = [pipe.run_rows(log.t[:half], log.gyro[:half], log.accel[:half], log.mag[:half])]
+    assert not pipe.gyro_bias_learnt
+    pipe.set_parameters({'gyro_bias_limit': WIDE_LIMIT})
+    rows.append(pipe.run_rows(log.t[half:], log.gyro[half:], log.accel[half:], log.mag[half:]))
+    assert pipe.gyro_bias_learnt
+    _, heading = orientation_errors(np.vstack(rows)[:, 3:7], truth)
+    late = heading[-int(10 * RATE):]
+    assert late.max() - late.min() < 0.1           # degrees over 10 s: the bias is held

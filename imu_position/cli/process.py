@@ -373,7 +373,9 @@ def run(args) -> int:
                   file=sys.stderr)
         else:
             print('imu-position process: warning: '
-                  + unlearnt_bias_reason(params, int(st.get('rests_unconfirmed', 0))),
+                  + unlearnt_bias_reason(params, int(st.get('rests_unconfirmed', 0)),
+                                         int(st.get('rests_beyond_limit', 0)),
+                                         float(st.get('gyro_bias_beyond_limit', 0.0))),
                   file=sys.stderr)
     print(f'{samples} samples, {samples / log.sample_rate:.1f} s at {log.sample_rate:g} Hz; '
           f'{args.mode} mode{engine}; final position '

@@ -26,8 +26,17 @@ BIAS_UNLEARNT_AFTER = 4
 UNLEARNT_BIAS_PREFIX = 'the gyro bias is not learnt'
 
 
-def unlearnt_bias_reason(params: dict, rests_unconfirmed: int) -> str:
-    """What to tell a user whose run has not learnt the gyro bias (the node and the CLI)."""
+def unlearnt_bias_reason(params: dict, rests_unconfirmed: int, beyond_count: int = 0,
+                         beyond_largest: float = 0.0) -> str:
+    """What to tell a user whose run has not learnt the gyro bias (the node and the CLI);
+    beyond_*: the still spells refused as beyond gyro_bias_limit, and their largest axis
+    (rad/s)."""
+    if beyond_count:
+        return (f'{UNLEARNT_BIAS_PREFIX}: {beyond_count} still spell(s) read a steady '
+                f'{math.degrees(beyond_largest):.1f} deg/s, beyond gyro_bias_limit '
+                f'({math.degrees(params["gyro_bias_limit"]):.1f} deg/s). A slow turn about the '
+                f'vertical reads so; if the sensor was still, its gyro is that far off: '
+                f'calibrate it (docs/calibration.md) or raise gyro_bias_limit')
     still = 2.0 * params['bias_rest_time']
     kept = (f'; {rests_unconfirmed} kept back, none confirmed by a second'
             if rests_unconfirmed else '')
@@ -96,7 +105,10 @@ def assess(pipeline) -> tuple[int, list[str]]:
                   'motion_profile rail')
     if p['gyro_bias_estimation'] and not pipeline.gyro_bias_learnt and \
             pipeline.time_aligned > BIAS_UNLEARNT_AFTER * p['bias_rest_time']:
-        say(WARN, unlearnt_bias_reason(p, pipeline.stats.get('rests_unconfirmed', 0)))
+        st = pipeline.stats
+        say(WARN, unlearnt_bias_reason(p, st.get('rests_unconfirmed', 0),
+                                       st.get('rests_beyond_limit', 0),
+                                       st.get('gyro_bias_beyond_limit', 0.0)))
     if p['use_magnetometer'] and not pipeline.magnetometer_usable:
         say(WARN, 'the magnetometer is not used (field implausible or disturbed): the heading '
                   'follows the gyro')

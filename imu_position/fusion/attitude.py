@@ -37,6 +37,9 @@ _MISSING = ('the estimator\'s default attitude engine needs the vqf package (pip
             'vqf==2.1.0); or set filter_type to complementary, mahony or madgwick')
 
 
+VQF_BIAS_CLIP = 2.0                     # deg/s: VQF's default bound on its bias estimate
+
+
 def vqf_class():
     try:
         from vqf import VQF
@@ -77,14 +80,20 @@ class VqfAttitude:
 
     def configure(self, p: dict) -> None:
         self.use_mag = bool(p['use_magnetometer'])
+        self._bias_limit = float(p['gyro_bias_limit'])
+        # biasClip (deg/s) bounds VQF's own estimate: with a limit above its 2 deg/s, a bias
+        # learnt beyond that would be clipped back at the next motion update
         self._vqf_params = dict(tauAcc=float(p['vqf_tau_acc']), tauMag=float(p['vqf_tau_mag']),
                                 motionBiasEstEnabled=bool(p['vqf_motion_bias']),
-                                restBiasEstEnabled=False)
+                                restBiasEstEnabled=False,
+                                biasClip=max(VQF_BIAS_CLIP, math.degrees(self._bias_limit)))
         if getattr(self, '_vqf', None) is not None:
             v = self._vqf
             v.setTauAcc(self._vqf_params['tauAcc'])
             v.setTauMag(self._vqf_params['tauMag'])
             v.setMotionBiasEstEnabled(self._vqf_params['motionBiasEstEnabled'])
+            if v.params['biasClip'] != self._vqf_params['biasClip']:   # no setter: rebuilt
+                self._new_period(float(v.coeffs['gyrTs']))
 
     # ---- the engine's life --------------------------------------------------------------
     def _start(self, ts: float) -> None:
@@ -97,8 +106,8 @@ class VqfAttitude:
             self._turn = _yaw_turn(self._vqf.getQuat6D())
 
     def _new_period(self, ts: float) -> None:
-        """The sample rate moved by more than 2 %: VQF's coefficients for the new one, its
-        state kept."""
+        """VQF rebuilt, its state kept: the sample rate moved by more than 2 % (coefficients for
+        the new one), or a parameter changed that VQF has no setter for."""
         state = self._vqf.state
         self._vqf = self._VQF(ts, **self._vqf_params)
         self._vqf.state = state
@@ -117,9 +126,14 @@ class VqfAttitude:
         kernel's rest_bias.fuse (a Kalman update, refused beyond three sigma)."""
         b, sigma = self._vqf.getBiasEstimate()
         b = np.array(b, float)
-        new_var = self._kernel.fuse_rest(b, float(sigma) ** 2, np.asarray(mean, float),
-                                         np.asarray(var, float))
         stats = self._state.record.stats
+        mean = np.asarray(mean, float)
+        new_var = self._kernel.fuse_rest(b, float(sigma) ** 2, mean, np.asarray(var, float),
+                                         stats.rests_fused > 0, self._bias_limit)
+        if new_var == rb.BEYOND_LIMIT:
+            stats.rests_beyond_limit += 1
+            self._kernel.remember_beyond(self._rec, mean)
+            return
         if new_var < 0.0:
             stats.rests_refused += 1
             return

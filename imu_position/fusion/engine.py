@@ -67,6 +67,7 @@ class Kernel:
         self.prepare_one = entry(rest_bias.prepare_one)
         self.prepare_rows = entry(rest_bias.prepare_rows)
         self.fuse_rest = entry(rest_bias.fuse_entry)
+        self.remember_beyond = entry(rest_bias.remember_beyond)
 
     def to_frame(self, frame: int, rows: np.ndarray) -> np.ndarray:
         """(K, 3) ENU rows in the world frame `frame` (a code), a new array."""
@@ -117,7 +118,7 @@ def warm_up(k: Kernel) -> float:
     k.initial_attitude(0.0, 0.0, 9.8, False, 0.0, 0.0, 0.0)
     k.rotate_rows(np.zeros((1, 4)), one, np.zeros((1, 3)))
     k.prepare_one(st.arg, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 9.8)
-    k.fuse_rest(np.zeros(3), 1.0, np.zeros(3), np.ones(3))
+    k.fuse_rest(np.zeros(3), 1.0, np.zeros(3), np.ones(3), True, 1.0)
     k.prepare_rows(st.arg, np.zeros(1), one, one, 0, 1, np.zeros(1, np.int64), np.zeros((1, 3)),
                    np.zeros((1, 3)), np.zeros(1))
     filt, det, bufs = (kstate.single_record(name, True) for name in ('filter', 'detector',

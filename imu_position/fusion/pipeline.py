@@ -215,6 +215,8 @@ class PositionPipeline:
                             ('rests_unconfirmed', self._rec.rest_bias.unconfirmed)):
             if value:
                 out[name] = int(value)
+        if self._rec.rest_bias.beyond_limit:      # rad/s: what the warning about it says
+            out['gyro_bias_beyond_limit'] = float(self._rec.rest_bias.beyond_limit)
         return out
 
     @property

@@ -70,6 +70,7 @@ REST_BIAS_FIELDS = [
     ('pending_var', np.float64, 3),    # ... and its variance (as rest_var)
     ('has_pending', np.bool_),
     ('unconfirmed', np.int64),     # measurements kept back because none agreed with them yet
+    ('beyond_limit', np.float64),  # the least largest axis of those beyond gyro_bias_limit
 ]
 
 # prepare()'s code bits: what the attitude engine does with the sample
@@ -79,6 +80,7 @@ STEP_CLAMP = 1.5                   # a longer step counts as this many periods f
                                    # missed sample moves it by 0.5 %, a real rate change gets there
 REST_SIGMA_FLOOR = math.radians(0.03)   # rad/s: what a rest cannot resolve (VQF's biasSigmaRest)
 INNOVATION_SIGMAS = 3.0            # a rest mean further than this from the bias is motion
+REFUSED, BEYOND_LIMIT = -1.0, -2.0     # fuse()'s answers when it does not fuse
 BIAS_SIGMA_INIT = math.radians(0.5)     # rad/s before any rest (VQF's biasSigmaInit)
 BIAS_DRIFT = math.radians(0.1) ** 2 / 100.0   # (rad/s)² a second: 0.1 °/s in 100 s (VQF's)
 DIRECTION_SIGMAS = 5.0             # gravity may move by this many of its noise's sigmas
@@ -306,15 +308,21 @@ def step(r, rest_time, gyro_threshold, accel_threshold, dt, gx, gy, gz, ax, ay, 
 
 
 @njit
-def fuse(bias, var, mean, mean_var):
+def fuse(bias, var, mean, mean_var, learnt, limit):
     """A rest's gyro mean (with its variance per axis, REST_SIGMA_FLOOR² included) into a bias
     estimate (bias (3,), variance var on each axis): the Kalman update, or refused (returns
-    -1.0) when the mean is more than INNOVATION_SIGMAS off on an axis (a slow turn, or a real
-    change). Returns the new variance."""
+    REFUSED) when the bias was learnt at a rest before (learnt) and the mean is more than
+    INNOVATION_SIGMAS off on an axis (a slow turn, or a real change), or BEYOND_LIMIT when an
+    axis of the mean is beyond limit (gyro_bias_limit). Returns the new variance.
+    The first is not tested against the bias: it was confirmed by two rests, and its prior
+    (0.5 °/s) is a typical bias, not a bound: a gyro 2 °/s off would otherwise never learn it."""
+    for i in range(3):
+        if abs(mean[i]) > limit:
+            return BEYOND_LIMIT
     for i in range(3):
         d = mean[i] - bias[i]
-        if d * d > INNOVATION_SIGMAS * INNOVATION_SIGMAS * (var + mean_var[i]):
-            return -1.0
+        if learnt and d * d > INNOVATION_SIGMAS * INNOVATION_SIGMAS * (var + mean_var[i]):
+            return REFUSED
     new_var = 0.0
     for i in range(3):
         r = mean_var[i]
@@ -330,9 +338,10 @@ def fuse_into_kernel(s, t):
     variance grows by BIAS_DRIFT a second between rests."""
     b, r = s.bias, s.rest_bias
     var = b.var + BIAS_DRIFT * py_max(t - b.t_fused, 0.0)
-    new_var = fuse(b.gyro, var, r.rest_mean, r.rest_var)
+    new_var = fuse(b.gyro, var, r.rest_mean, r.rest_var, s.stats.rests_fused > 0,
+                   s.params.gyro_bias_limit)
     if new_var < 0.0:
-        s.stats.rests_refused += 1
+        count_refusal(s.stats, r, new_var)
         return
     b.var = new_var
     b.t_fused = t
@@ -340,9 +349,28 @@ def fuse_into_kernel(s, t):
 
 
 @njit
-def fuse_entry(bias, var, mean, mean_var):
+def remember_beyond(r, mean):
+    """r.beyond_limit: the least of the measurements' largest axes (a bias reads in every still
+    spell; a steady turn about the vertical, which passes the tests too, adds to it)."""
+    m = py_max(abs(mean[0]), py_max(abs(mean[1]), abs(mean[2])))
+    if r.beyond_limit == 0.0 or m < r.beyond_limit:
+        r.beyond_limit = m
+
+
+@njit
+def count_refusal(stats, r, code):
+    """A measurement fuse() refused (code): counted, and one beyond the limit remembered."""
+    if code == BEYOND_LIMIT:
+        stats.rests_beyond_limit += 1
+        remember_beyond(r, r.rest_mean)
+    else:
+        stats.rests_refused += 1
+
+
+@njit
+def fuse_entry(bias, var, mean, mean_var, learnt, limit):
     """fuse() for the VQF engine's bias (fusion/attitude.py): an entry point."""
-    return fuse(bias, var, mean, mean_var)
+    return fuse(bias, var, mean, mean_var, learnt, limit)
 
 
 @njit

@@ -78,7 +78,8 @@ OPTIONAL_STATS = (
     # counted only when they happen (PositionPipeline.stats lists them once non-zero)
     'zero_rate_samples', 'relevels', 'pulses_undone', 'pulses_on_rail', 'rejected_out_of_range',
     'accel_rejected', 'accel_recoveries', 'mag_rejected', 'mag_recoveries', 'alignments_unverified', 'corrections_skipped',
-    'levelled_strides', 'rests_at_speed', 'rests_fused', 'rests_refused')
+    'levelled_strides', 'rests_at_speed', 'rests_fused', 'rests_refused',
+    'rests_beyond_limit')
 STATS_FIELDS = [(name, np.int64) for name in (
     'samples', 'accepted', 'rejected_nonfinite', 'rejected_mag_nonfinite', 'dt_resets', 'gaps',
     'realigns', 'corrections', 'stationary_periods') + OPTIONAL_STATS]

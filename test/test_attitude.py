@@ -285,15 +285,17 @@ WIDE_LIMIT = math.radians(10.0)
 
 def _turn_and_rests(bias):
     """A rest, a 90 deg turn about the vertical, a long rest: 34 s."""
-    return rotating_log([(4.0, (0, 0, 0)), (4.5, (0.0, 0.0, math.radians(20.0))), (25.0, (0, 0, 0))],
-                        bias=bias, tilt_deg=(0.0, 0.0))
+    turn = (0.0, 0.0, math.radians(20.0))
+    return rotating_log([(4.0, (0, 0, 0)), (4.5, turn), (25.0, (0, 0, 0))], bias=bias,
+                        tilt_deg=(0.0, 0.0))
 
 
 @pytest.mark.parametrize('filter_type', ['vqf', 'complementary'])
 def test_a_gyro_off_beyond_gyro_bias_limit_is_said_and_learnt_once_the_limit_is_raised(
         filter_type, tmp_path, capsys):
     """A gyro 3 deg/s off: with the defaults its rests are not learnt (the limit, 1.5 deg/s,
-    is what keeps a slow turn about the vertical from being learnt) and /diagnostics' reason
+    is what keeps a slow turn about the vertical from being learnt; VQF's estimate in motion
+    cannot see the vertical axis) and /diagnostics' reason
     and `imu-position process` say what the rests read and what to do. With gyro_bias_limit
     raised to 10 deg/s the bias is learnt and kept: VQF's own clip (2 deg/s) would take it back
     to 2 at the next sample and turn the heading by 1 deg/s."""

@@ -310,19 +310,25 @@ def step(r, rest_time, gyro_threshold, accel_threshold, dt, gx, gy, gz, ax, ay, 
 @njit
 def fuse(bias, var, mean, mean_var, learnt, limit):
     """A rest's gyro mean (with its variance per axis, REST_SIGMA_FLOOR² included) into a bias
-    estimate (bias (3,), variance var on each axis): the Kalman update, or refused (returns
-    REFUSED) when the bias was learnt at a rest before (learnt) and the mean is more than
-    INNOVATION_SIGMAS off on an axis (a slow turn, or a real change), or BEYOND_LIMIT when an
-    axis of the mean is beyond limit (gyro_bias_limit). Returns the new variance.
-    The first is not tested against the bias: it was confirmed by two rests, and its prior
-    (0.5 °/s) is a typical bias, not a bound: a gyro 2 °/s off would otherwise never learn it."""
+    estimate (bias (3,), variance var on each axis): the Kalman update, or not (returns the
+    reason). Once a rest has been learnt (learnt) it is refused (REFUSED) when it is more than
+    INNOVATION_SIGMAS off the bias on an axis: a slow turn, or a real change. The first (already
+    confirmed by two rests) is learnt when every axis is within limit (gyro_bias_limit) or it
+    passes that test against the estimate VQF made in motion; otherwise BEYOND_LIMIT. The
+    prior's sigma (0.5 °/s) alone would refuse any gyro more than 1.5 °/s off for good.
+    Returns the new variance."""
+    within = True
+    agrees = True
     for i in range(3):
         if abs(mean[i]) > limit:
-            return BEYOND_LIMIT
-    for i in range(3):
+            within = False
         d = mean[i] - bias[i]
-        if learnt and d * d > INNOVATION_SIGMAS * INNOVATION_SIGMAS * (var + mean_var[i]):
-            return REFUSED
+        if d * d > INNOVATION_SIGMAS * INNOVATION_SIGMAS * (var + mean_var[i]):
+            agrees = False
+    if learnt and not agrees:
+        return REFUSED
+    if not (learnt or within or agrees):
+        return BEYOND_LIMIT
     new_var = 0.0
     for i in range(3):
         r = mean_var[i]

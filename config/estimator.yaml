@@ -110,11 +110,11 @@ estimator:
     # learn the gyro bias at true rests (bias_rest_time of the gyro and accelerometer still and
     # gravity not turning; every filter)
     gyro_bias_estimation: true
-    # the largest gyro bias learnt at a rest (rad/s on any axis; 1.5 deg/s, three times VQF's
-    # prior sigma): a steady rate beyond it is more likely a slow turn about the vertical (6D
-    # cannot tell one from a bias) than a calibrated gyro's bias, so it is not learnt, and said.
-    # An uncalibrated gyro: calibrate it, or raise this (vqf then clips its own estimate here, not
-    # at its 2 deg/s) [0.001, 10]
+    # the largest gyro bias the first rest teaches on its own (rad/s on any axis; 1.5 deg/s, three
+    # times VQF's prior sigma): a steady rate beyond it is more likely a slow turn about the
+    # vertical (6D cannot tell one from a bias) than a calibrated gyro's bias, so it is learnt
+    # only if vqf's estimate in motion agrees, and otherwise said. An uncalibrated gyro: calibrate
+    # it, or raise this (vqf then clips its own estimate here, not at its 2 deg/s) [0.001, 10]
     gyro_bias_limit: 0.0262
     # after 0.5 s of a quiet angular rate (rms below 1.1 deg/s) do not integrate the gyro at all,
     # so its residual bias cannot turn the estimate; the held-back rate is applied when a turn

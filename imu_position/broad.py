@@ -61,6 +61,27 @@ class BroadTrial:
     def with_breaks(self) -> bool:
         return self.number in WITH_BREAKS
 
+    def perturbed(self, decimate: int = 1, accel_noise: float = 0.0, mag_every: int = 1,
+                  gyro_offset=(0.0, 0.0, 0.0), seed: int = 0) -> 'BroadTrial':
+        """The trial as another sensor would have recorded it (same truth): every decimate-th
+        sample (a lower rate), white noise of accel_noise m/s² added to the accelerometer (the
+        x-IMU's is about 0.15 a sample), a magnetometer reading only every mag_every-th sample
+        (NaN between: a slower magnetometer), a constant gyro_offset (rad/s, an uncalibrated
+        gyro). For the witnesses of benchmarks/broad_report.py --witnesses."""
+        log = self.log
+        k = slice(None, None, int(decimate))
+        gyro, accel, mag = log.gyro[k] + np.asarray(gyro_offset, float), log.accel[k], log.mag[k]
+        n = len(gyro)
+        if accel_noise > 0.0:
+            accel = accel + np.random.default_rng(seed).normal(0.0, accel_noise, (n, 3))
+        if mag_every > 1:
+            mag = mag.copy()
+            mag[np.arange(n) % int(mag_every) != 0] = np.nan
+        rate = log.sample_rate / int(decimate)
+        return BroadTrial(self.name, ImuLog(np.arange(n) / rate, gyro, accel, mag, rate,
+                                            source=log.source),
+                          self.quat[k], self.position[k], self.movement[k])
+
     def starting_at(self, k: int) -> 'BroadTrial':
         """The trial from sample k on: where a filter's windows fall moves with its start."""
         log = self.log

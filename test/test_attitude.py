@@ -208,6 +208,31 @@ def test_one_sample_at_a_time_equals_blocks_with_faults_and_a_rate_change():
         assert pipe._state.record.rest_bias.ts == pytest.approx(0.5 / RATE, rel=0.02)
         if params:
             assert whole.stats['mag_rejected'] == 1
+            # a reading every 4th sample: VQF's magnetometer period follows it too (its EMA's
+            # time constant is 100 readings; 290 since the change)
+            assert pipe._state.record.rest_bias.mag_ts == pytest.approx(2.0 / RATE, rel=0.1)
+
+
+def test_a_slower_magnetometer_is_fed_only_with_its_readings_at_its_own_period():
+    """The x-IMU's magnetometer comes every 3-4 samples, irregularly: VQF is given the mean
+    interval as its magnetometer period (not the gyro's), and a reading only with the sample it
+    came with (a reading held over the next samples is stale while the sensor turns)."""
+    log, truth = rotating_log([(3.0, (0, 0, 0)), (6.0, (0.0, 0.0, 1.0)), (3.0, (0, 0, 0))],
+                              tilt_deg=(0.0, 0.0))
+    n = len(log)
+    every = np.cumsum(np.tile([4, 4, 4, 3, 4, 4], n // 20))     # 3.83 samples a reading
+    every = every[every < n]
+    mag = np.full((n, 3), np.nan)
+    field_world = np.array([0.0, 2e-5, -4e-5])                  # north and down, ENU
+    mag[every] = [Q.rotate_inverse(tuple(truth[i]), tuple(field_world)) for i in every]
+    pipe = PositionPipeline({'use_magnetometer': True})
+    rows = pipe.run_rows(log.t, log.gyro, log.accel, mag)
+    rec = pipe._state.record.rest_bias
+    assert rec.n_mag == len(every)
+    assert rec.mag_ts == pytest.approx(np.mean(np.diff(every)) / RATE, rel=0.02)
+    assert pipe._attitude._vqf.coeffs['magTs'] == rec.mag_ts
+    _, heading = orientation_errors(rows[:, 3:7], truth)
+    assert np.abs(heading[int(2 * RATE):]).max() < 1.0        # degrees, through a 344 deg turn
 
 
 def test_the_heading_convention_and_the_first_sample():

@@ -2,6 +2,7 @@
 defaults against VQF 2.1 (the vqf package, online, its defaults) by BROAD's own error
 definitions. benchmarks/broad_report.py prints the full table (docs/accuracy.md, "BROAD")."""
 import logging
+import math
 
 import numpy as np
 import pytest
@@ -143,3 +144,63 @@ def test_a_shorter_accelerometer_time_constant_takes_sustained_acceleration_for_
         logging.disable(logging.NOTSET)
     assert len(errors[3.0]) >= 2
     assert np.mean(errors[1.0]) > 2.0 * np.mean(errors[3.0])
+
+
+def _held(mag):
+    """The latest reading held between readings (zeros before the first): how VQF is fed a
+    slower magnetometer when the caller holds it."""
+    out, last = np.zeros_like(mag), np.zeros(3)
+    for i, m in enumerate(mag):
+        if np.isfinite(m).all():
+            last = m
+        out[i] = last
+    return out
+
+
+def test_a_magnetometer_at_a_fourteenth_of_the_rate_costs_the_defaults_almost_nothing(figures):
+    """The oscillatory x-IMU log's magnetometer comes every 14th sample. The trials recorded so
+    (BroadTrial.perturbed, truth unchanged): each reading fed once, with VQF told its period,
+    keeps the 9D mean within 0.05 deg of the full-rate one (measured +0.01); the same VQF fed
+    the held reading every sample is 1.3 deg worse (stale while the sensor turns)."""
+    from vqf import VQF
+    logging.disable(logging.WARNING)
+    try:
+        ours, held = [], []
+        for path in broad.trial_paths():
+            trial = broad.load_trial(path).perturbed(mag_every=14)
+            log = trial.log
+            q = run_batch(log, {'use_magnetometer': True}).orientation
+            ours.append(broad.errors(q, trial)['total_rmse_deg'])
+            g, a = np.ascontiguousarray(log.gyro), np.ascontiguousarray(log.accel)
+            m = np.ascontiguousarray(_held(log.mag) * 1e6)
+            q = VQF(1.0 / log.sample_rate).updateBatch(g, a, m)['quat9D']
+            held.append(broad.errors(q, trial)['total_rmse_deg'])
+    finally:
+        logging.disable(logging.NOTSET)
+    full = np.mean([r['ours 9D'] for r in figures.values()])
+    assert np.mean(ours) <= full + 0.05, (np.mean(ours), full)
+    assert np.mean(held) > full + 0.5
+
+
+def test_an_uncalibrated_gyro_is_said_by_the_defaults_and_learnt_with_a_wider_limit(figures):
+    """The trials with a gyro (3, -2, 2.5) deg/s off: with the defaults (gyro_bias_limit
+    1.5 deg/s) no 6D run learns the bias and each says so; with the limit at 10 deg/s the 6D
+    figures are those of the trials as recorded, within 0.01 deg on the mean."""
+    from imu_position.fusion.pipeline import PositionPipeline
+    from imu_position.estimator import health
+    off = tuple(np.radians([3.0, -2.0, 2.5]))
+    logging.disable(logging.WARNING)
+    try:
+        wide = []
+        for path in broad.trial_paths():
+            trial = broad.load_trial(path).perturbed(gyro_offset=off)
+            six = _without_magnetometer(trial.log)
+            pipe = PositionPipeline()
+            pipe.run_rows(six.t, six.gyro, six.accel, six.mag)
+            assert not pipe.gyro_bias_learnt, trial.name
+            assert any('beyond gyro_bias_limit' in r for r in health.assess(pipe)[1]), trial.name
+            q = run_batch(six, {'gyro_bias_limit': math.radians(10.0)}).orientation
+            wide.append(broad.errors(q, trial)['inclination_rmse_deg'])
+    finally:
+        logging.disable(logging.NOTSET)
+    assert np.mean(wide) <= np.mean([r['ours 6D'] for r in figures.values()]) + 0.01

@@ -16,10 +16,12 @@ batch update is its per-sample update in C++.
 
 Conventions: quaternions w, x, y, z, sensor -> world ENU. 6D (no magnetometer): heading zeroed
 at the first sample by the project's convention (sensor x's horizontal projection along +x);
-9D (use_magnetometer): VQF's magnetic ENU. The magnetometer, often slower than the gyro, is
-held between its readings (VQF then corrects at the gyro's rate with the latest reading); a
-reading no Earth field gives (outside 15-100 µT: saturated, not calibrated) is never fed (the
-kernel counts and logs it).
+9D (use_magnetometer): VQF's magnetic ENU. The magnetometer, often slower than the gyro (the
+x-IMU's logs: a reading every 4-14 samples), is fed only with the sample its reading comes
+with, and VQF is given its measured period (kernel/rest_bias.magnetometer_period): a reading held
+between samples is stale while the sensor turns (BROAD with a reading every 14th sample: 9D
+4.12° held, 2.87° this way, 2.86° at the full rate). A reading no Earth field gives (outside
+15-100 µT: saturated, not calibrated) is never fed (the kernel counts and logs it).
 """
 from __future__ import annotations
 
@@ -93,23 +95,24 @@ class VqfAttitude:
             v.setTauMag(self._vqf_params['tauMag'])
             v.setMotionBiasEstEnabled(self._vqf_params['motionBiasEstEnabled'])
             if v.params['biasClip'] != self._vqf_params['biasClip']:   # no setter: rebuilt
-                self._new_period(float(v.coeffs['gyrTs']))
+                self._new_period(float(v.coeffs['gyrTs']), float(v.coeffs['magTs']))
 
     # ---- the engine's life --------------------------------------------------------------
-    def _start(self, ts: float) -> None:
-        """The period is known: VQF from the held first sample on."""
-        self._vqf = self._VQF(ts, **self._vqf_params)
+    def _start(self, ts: float, mag_ts: float) -> None:
+        """The period is known: VQF from the held first sample on (mag_ts 0: the
+        magnetometer's period not known yet, taken as the gyro's until it is)."""
+        self._vqf = self._VQF(ts, ts, mag_ts or ts, **self._vqf_params)
         gyro, accel, mag = self._held
         self._held = None
         self._feed(gyro, accel, mag)
         if not self.use_mag:
             self._turn = _yaw_turn(self._vqf.getQuat6D())
 
-    def _new_period(self, ts: float) -> None:
-        """VQF rebuilt, its state kept: the sample rate moved by more than 2 % (coefficients for
-        the new one), or a parameter changed that VQF has no setter for."""
+    def _new_period(self, ts: float, mag_ts: float) -> None:
+        """VQF rebuilt, its state kept: the sample rate or the magnetometer's moved by more than
+        2 % (coefficients for the new ones), or a parameter changed that VQF has no setter for."""
         state = self._vqf.state
-        self._vqf = self._VQF(ts, **self._vqf_params)
+        self._vqf = self._VQF(ts, ts, mag_ts or ts, **self._vqf_params)
         self._vqf.state = state
 
     def _feed(self, gyro, accel, mag) -> None:
@@ -147,19 +150,32 @@ class VqfAttitude:
         return (self.use_mag and self._mag is not None and self._vqf is not None
                 and not self._vqf.getMagDistDetected())
 
-    def _prepared_mag(self, mag_state: int, mx, my, mz):
+    def _fresh_mag(self, mag_state: int, mx, my, mz) -> bool:
+        """This sample brings a reading to use (self._mag: the latest)."""
         if self.use_mag and mag_state == 1 and \
                 EARTH_FIELD_MIN <= math.sqrt(mx * mx + my * my + mz * mz) <= EARTH_FIELD_MAX:
             self._mag = np.array((mx, my, mz))
-        return self._mag if self.use_mag else None
+            return True
+        return False
+
+    def _fresh_rows(self, mag: np.ndarray) -> np.ndarray:
+        """_fresh_mag over a block's rows (NaN: no reading); self._mag: the block's latest."""
+        if not self.use_mag:
+            return np.zeros(len(mag), np.bool_)
+        norm = np.sqrt(np.sum(np.asarray(mag, float) ** 2, axis=1))
+        fresh = np.isfinite(norm) & (norm >= EARTH_FIELD_MIN) & (norm <= EARTH_FIELD_MAX)
+        if fresh.any():
+            self._mag = np.array(mag[np.flatnonzero(fresh)[-1]], float)
+        return fresh
 
     # ---- one sample -----------------------------------------------------------------------
     def step(self, t, gx, gy, gz, ax, ay, az, mag_state, mx, my, mz) -> tuple:
         """The attitude after this sample (the last one for a sample not fed)."""
-        code = self._kernel.prepare_one(self._state.arg, t, gx, gy, gz, ax, ay, az)
-        mag = self._prepared_mag(mag_state, mx, my, mz)
+        fresh = self._fresh_mag(mag_state, mx, my, mz)
+        code = self._kernel.prepare_one(self._state.arg, t, gx, gy, gz, ax, ay, az, fresh)
         if not code & rb.FED:
             return self.q
+        mag = self._mag.copy() if code & rb.MAG else None
         gyro = np.array((gx, gy, gz))
         accel = np.array((ax, ay, az)) if code & rb.ACC else np.zeros(3)
         if code & rb.HELD:
@@ -167,9 +183,9 @@ class VqfAttitude:
             self.q = self._level(accel)
             return self.q
         if code & rb.START:
-            self._start(float(self._rec.ts))
-        elif code & rb.NEW_TS:
-            self._new_period(float(self._rec.ts))
+            self._start(float(self._rec.ts), float(self._rec.mag_ts))
+        elif code & (rb.NEW_TS | rb.MAG_TS):
+            self._new_period(float(self._rec.ts), float(self._rec.mag_ts))
         self._feed(gyro, accel, mag)
         v = self._vqf
         self.q = self._output(v.getQuat9D() if self.use_mag else v.getQuat6D())
@@ -192,15 +208,19 @@ class VqfAttitude:
         mean = np.zeros((n, 3))
         var = np.zeros((n, 3))
         ts = np.zeros(n)
-        self._kernel.prepare_rows(self._state.arg, t, gyro, accel, 0, n, code, mean, var, ts)
+        mag_ts = np.zeros(n)
+        fresh = self._fresh_rows(mag)
+        self._kernel.prepare_rows(self._state.arg, t, gyro, accel, fresh, 0, n, code, mean, var,
+                                  ts, mag_ts)
         q_out = np.empty((n, 4))
         b_out = np.empty((n, 3))
         fed = (code & rb.FED) != 0
         acc_ok = (code & rb.ACC) != 0
         acc = accel if acc_ok.all() else np.where(acc_ok[:, None], accel, 0.0)
-        mag_in = self._held_mag_rows(mag) if self.use_mag else None
-        # cut at every event: before START / NEW_TS rows, after READY rows
-        cuts = set(np.flatnonzero(code & (rb.START | rb.NEW_TS | rb.HELD)).tolist())
+        # a reading where the row brings one, zeros (VQF skips them) elsewhere
+        mag_in = np.where(((code & rb.MAG) != 0)[:, None], mag, 0.0) if self.use_mag else None
+        # cut at every event: before START / NEW_TS / MAG_TS rows, after READY rows
+        cuts = set(np.flatnonzero(code & (rb.START | rb.NEW_TS | rb.MAG_TS | rb.HELD)).tolist())
         cuts.update((np.flatnonzero(code & rb.READY) + 1).tolist())
         cuts.discard(n)
         bounds = [0] + sorted(c for c in cuts if 0 < c < n) + [n]
@@ -208,16 +228,16 @@ class VqfAttitude:
             c0 = int(code[a])
             i0 = a
             if c0 & rb.FED and c0 & rb.HELD:
-                m = None if mag_in is None else self._row_mag(mag_in[a])
+                m = mag_in[a].copy() if c0 & rb.MAG else None
                 self._held = (gyro[a].copy(), acc[a].copy(), m)
                 self.q = self._level(acc[a])
                 q_out[a] = self.q
                 b_out[a] = self.bias
                 i0 = a + 1
             elif c0 & rb.START:
-                self._start(float(ts[a]))
-            elif c0 & rb.NEW_TS:
-                self._new_period(float(ts[a]))
+                self._start(float(ts[a]), float(mag_ts[a]))
+            elif c0 & (rb.NEW_TS | rb.MAG_TS):
+                self._new_period(float(ts[a]), float(mag_ts[a]))
             if i0 < b:
                 self._block(i0, b, fed, gyro, acc, mag_in, q_out)
                 b_out[i0:b] = self.bias
@@ -225,26 +245,6 @@ class VqfAttitude:
             if last & rb.READY:
                 self._fuse(mean[b - 1], var[b - 1])
         return q_out, b_out
-
-    def _row_mag(self, row):
-        return None if not np.isfinite(row).all() else row.copy()
-
-    def _held_mag_rows(self, mag: np.ndarray) -> np.ndarray:
-        """The magnetometer held between its readings (NaN before the first, or the last held
-        from an earlier block)."""
-        held = np.array(mag, float)
-        norm = np.sqrt(np.sum(held * held, axis=1))
-        ok = np.isfinite(norm) & (norm >= EARTH_FIELD_MIN) & (norm <= EARTH_FIELD_MAX)
-        idx = np.where(ok, np.arange(len(held)), -1)
-        np.maximum.accumulate(idx, out=idx)
-        out = np.full_like(held, np.nan)
-        have = idx >= 0
-        out[have] = held[idx[have]]
-        if self._mag is not None:
-            out[~have] = self._mag
-        if ok.any():
-            self._mag = held[np.flatnonzero(ok)[-1]].copy()
-        return out
 
     def _block(self, a: int, b: int, fed, gyro, acc, mag_in, q_out) -> None:
         """Rows a..b-1 (no event inside): VQF's batch update over the fed ones, each row's
@@ -265,8 +265,7 @@ class VqfAttitude:
         g, ac = np.ascontiguousarray(g), np.ascontiguousarray(ac)
         if mag_in is not None:
             rows = mag_in[a:b] if every else mag_in[sel]
-            m = np.nan_to_num(rows, nan=0.0)            # zeros: no reading (VQF skips them)
-            out = self._vqf.updateBatch(g, ac, np.ascontiguousarray(m))
+            out = self._vqf.updateBatch(g, ac, np.ascontiguousarray(rows))
             q = out['quat9D']
         else:
             out = self._vqf.updateBatch(g, ac)

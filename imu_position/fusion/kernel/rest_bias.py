@@ -71,10 +71,14 @@ REST_BIAS_FIELDS = [
     ('has_pending', np.bool_),
     ('unconfirmed', np.int64),     # measurements kept back because none agreed with them yet
     ('beyond_limit', np.float64),  # the least largest axis of those beyond gyro_bias_limit
+    ('n_mag', np.int64),           # magnetometer readings fed
+    ('mag_t_prev', np.float64),
+    ('mag_dt', np.float64),        # EMA of the interval between readings (s)
+    ('mag_ts', np.float64),        # the engine's magnetometer period (0: not yet known)
 ]
 
 # prepare()'s code bits: what the attitude engine does with the sample
-FED, ACC, HELD, START, NEW_TS, READY = 1, 2, 4, 8, 16, 32
+FED, ACC, HELD, START, NEW_TS, READY, MAG, MAG_TS = 1, 2, 4, 8, 16, 32, 64, 128
 TS_TOLERANCE = 0.02                # the engine's period follows the measured one within 2 %
 STEP_CLAMP = 1.5                   # a longer step counts as this many periods for the EMA: a
                                    # missed sample moves it by 0.5 %, a real rate change gets there
@@ -380,19 +384,22 @@ def fuse_entry(bias, var, mean, mean_var, learnt, limit):
 
 
 @njit
-def prepare_one(state, t, gx, gy, gz, ax, ay, az):
+def prepare_one(state, t, gx, gy, gz, ax, ay, az, mag_fresh):
     """prepare() of one sample (update()'s entry point)."""
     s = state[0]
-    return prepare(s.rest_bias, s.params, t, gx, gy, gz, ax, ay, az)
+    return prepare(s.rest_bias, s.params, t, gx, gy, gz, ax, ay, az, mag_fresh)
 
 
 @njit
-def prepare(r, p, t, gx, gy, gz, ax, ay, az):
+def prepare(r, p, t, gx, gy, gz, ax, ay, az, mag_fresh):
     """What the attitude engine does with one sample (a code of the bits above): a non-finite
     sample or a gyro beyond gyro_range is not fed (FED unset); an accelerometer beyond
     accel_range is left out (ACC unset). The first fed sample is HELD until the second gives
     the sample period (START); the period then follows the measured one (NEW_TS); READY when a
-    rest's gyro measurement is in r.rest_mean, r.rest_var after this sample. p: the parameters record."""
+    rest's gyro measurement is in r.rest_mean, r.rest_var after this sample. mag_fresh: the
+    sample brings a magnetometer reading to use (MAG); the magnetometer's own period follows
+    the measured interval between readings (MAG_TS when it moved, or is first known). p: the
+    parameters record."""
     if not math.isfinite(t + gx + gy + gz + ax + ay + az) or beyond(gx, gy, gz, p.gyro_range):
         return 0
     code = FED
@@ -400,14 +407,20 @@ def prepare(r, p, t, gx, gy, gz, ax, ay, az):
     if acc_ok:
         code |= ACC
     r.n_fed += 1
+    if mag_fresh:                      # the held first sample's reading is fed with it
+        code |= MAG
     if r.n_fed == 1:
         r.t_prev = t
+        if mag_fresh:
+            code |= magnetometer_period(r, p, t)
         return code | HELD
     dt = t - r.t_prev
     if r.ts == 0.0:
         if not dt > 0.0:               # no period yet: this one is held instead
             r.n_fed = 1
             r.t_prev = t
+            if mag_fresh:
+                code |= magnetometer_period(r, p, t)
             return code | HELD
         r.ts = dt
         r.dt_nominal = dt
@@ -418,6 +431,8 @@ def prepare(r, p, t, gx, gy, gz, ax, ay, az):
             r.ts = r.dt_nominal
             code |= NEW_TS
     r.t_prev = t
+    if mag_fresh:
+        code |= magnetometer_period(r, p, t)
     if r.enabled:
         if acc_ok:
             ready = step(r, p.bias_rest_time, p.bias_rest_gyro_threshold,
@@ -430,16 +445,40 @@ def prepare(r, p, t, gx, gy, gz, ax, ay, az):
 
 
 @njit
-def prepare_rows(state, t, gyro, accel, start, stop, out_code, out_mean, out_var, out_ts):
+def magnetometer_period(r, p, t):
+    """A reading at t: the interval's EMA as prepare() keeps the sample period's (a missed
+    reading counts as STEP_CLAMP intervals, a gap not at all). Returns MAG_TS when the engine's
+    magnetometer period moves by more than TS_TOLERANCE, or is first known (second reading)."""
+    r.n_mag += 1
+    dt = t - r.mag_t_prev
+    r.mag_t_prev = t
+    if r.n_mag == 1 or not dt > 0.0:
+        return 0
+    if r.mag_ts == 0.0:
+        r.mag_dt = dt
+        r.mag_ts = dt
+        return MAG_TS
+    if dt <= p.gap_factor * r.mag_dt:
+        r.mag_dt += 0.01 * (py_min(dt, STEP_CLAMP * r.mag_dt) - r.mag_dt)
+        if abs(r.mag_dt - r.mag_ts) > TS_TOLERANCE * r.mag_ts:
+            r.mag_ts = r.mag_dt
+            return MAG_TS
+    return 0
+
+
+@njit
+def prepare_rows(state, t, gyro, accel, mag_fresh, start, stop, out_code, out_mean, out_var,
+                 out_ts, out_mag_ts):
     """prepare() over samples start..stop-1 into out_code, and each READY row's measurement
-    (out_mean, out_var) and each row's engine period (out_ts). An entry point (the kernel's
-    state record in [0])."""
+    (out_mean, out_var) and each row's engine periods (out_ts, out_mag_ts). An entry point (the
+    kernel's state record in [0])."""
     r, p = state[0].rest_bias, state[0].params
     for i in range(start, stop):
         c = prepare(r, p, t[i], gyro[i, 0], gyro[i, 1], gyro[i, 2], accel[i, 0], accel[i, 1],
-                    accel[i, 2])
+                    accel[i, 2], mag_fresh[i])
         out_code[i] = c
         out_ts[i] = r.ts
+        out_mag_ts[i] = r.mag_ts
         if c & READY:
             for j in range(3):
                 out_mean[i, j] = r.rest_mean[j]

@@ -1,0 +1,152 @@
+"""BROAD as other sensors would have recorded it: the defaults against VQF 2.1 on the same trials
+perturbed (imu_position.broad.BroadTrial.perturbed), the witnesses for data we do not have.
+
+    .venv/bin/python benchmarks/broad_witnesses.py [--doc docs/accuracy.md] [--json FILE]
+
+Each witness changes one thing about the sensor and keeps the optical truth: the x-IMU's
+accelerometer noise, a lower sample rate, a slower magnetometer, an uncalibrated gyro. A rule
+tuned to the shipped recordings would show here; so would one that only VQF's tuning suits.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import math
+import os
+import sys
+import time
+
+import numpy as np
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+sys.path.insert(0, os.path.join(ROOT, 'benchmarks'))
+
+from imu_position import broad  # noqa: E402
+
+MARKER_BEGIN = '<!-- BROAD witnesses: benchmarks/broad_witnesses.py --doc -->'
+MARKER_END = '<!-- /BROAD witnesses -->'
+OFF_GYRO = tuple(math.radians(v) for v in (3.0, -2.0, 2.5))
+WIDE_LIMIT = {'gyro_bias_limit': math.radians(10.0)}
+
+# name, BroadTrial.perturbed's arguments, this package's parameters
+WITNESSES = (
+    ('as shipped (285.7 Hz)', {}, {}),
+    ('the x-IMU\'s accelerometer noise (0.15 m/s² white added)', {'accel_noise': 0.15}, {}),
+    ('95 Hz (every third sample)', {'decimate': 3}, {}),
+    ('a reading of the magnetometer every 4th sample (the straightLine log\'s)',
+     {'mag_every': 4}, {}),
+    ('a reading of the magnetometer every 14th sample (the oscillatory log\'s)',
+     {'mag_every': 14}, {}),
+    ('gyro off by (3, −2, 2.5) °/s, the defaults', {'gyro_offset': OFF_GYRO}, {}),
+    ('gyro off by (3, −2, 2.5) °/s, gyro_bias_limit 10 °/s', {'gyro_offset': OFF_GYRO},
+     WIDE_LIMIT),
+)
+
+
+def held(mag: np.ndarray) -> np.ndarray:
+    """The latest reading held between readings (zeros before the first), as VQF is fed a
+    magnetometer slower than its gyro."""
+    out = np.zeros_like(mag)
+    last = np.zeros(3)
+    for i, m in enumerate(mag):
+        if np.isfinite(m).all():
+            last = m
+        out[i] = last
+    return out
+
+
+def figures(trial, params: dict) -> dict:
+    from broad_report import ours, without_mag
+    from vqf import VQF
+    log = trial.log
+    out = {'ours 6D': broad.errors(ours(log, params, False).orientation, trial)
+           ['inclination_rmse_deg'],
+           'ours 9D': broad.errors(ours(log, params, True).orientation, trial)['total_rmse_deg']}
+    g, a = np.ascontiguousarray(log.gyro), np.ascontiguousarray(log.accel)
+    out['VQF 6D'] = broad.errors(VQF(1.0 / log.sample_rate).updateBatch(g, a)['quat6D'],
+                                 trial)['inclination_rmse_deg']
+    m = np.ascontiguousarray(held(log.mag) * 1e6)
+    out['VQF 9D'] = broad.errors(VQF(1.0 / log.sample_rate).updateBatch(g, a, m)['quat9D'],
+                                 trial)['total_rmse_deg']
+    out['learnt'] = bool(ours(without_mag(log), params, False).stats.get('rests_fused', 0))
+    return out
+
+
+def run(trials) -> dict:
+    results = {}
+    for name, change, params in WITNESSES:
+        rows = {}
+        for trial in trials:
+            rows[trial.name] = figures(trial.perturbed(seed=trial.number, **change), params)
+        results[name] = rows
+        print(f'{name}: done', file=sys.stderr, flush=True)
+    return results
+
+
+def table(results: dict) -> str:
+    groups = broad.GROUPS + ('all',)
+    lines = ['| witness | ' + ' | '.join(groups) + ' | 6D runs that learnt no bias |',
+             '|---|' + '---:|' * (len(groups) + 1)]
+    for name, rows in results.items():
+        cells = []
+        for group in groups:
+            rs = [r for n, r in rows.items() if group in ('all', broad.group_of(int(n[:2])))]
+            mean = {k: float(np.mean([r[k] for r in rs])) for k in
+                    ('ours 6D', 'ours 9D', 'VQF 6D', 'VQF 9D')}
+            cells.append(f'{mean["ours 6D"]:.2f} / {mean["ours 9D"]:.2f} '
+                         f'({mean["VQF 6D"]:.2f} / {mean["VQF 9D"]:.2f})')
+        unlearnt = sum(not r['learnt'] for r in rows.values())
+        lines.append(f'| {name} | ' + ' | '.join(cells) + f' | {unlearnt} of {len(rows)} |')
+    return '\n'.join(lines) + '\n'
+
+
+def write_doc(path: str, text: str, seconds: float) -> None:
+    import subprocess
+    rev = subprocess.run(['git', 'rev-parse', '--short', 'HEAD'], cwd=ROOT, capture_output=True,
+                         text=True).stdout.strip()
+    block = (f'{MARKER_BEGIN}\n'
+             'The 12 shipped trials as other sensors would have recorded them, the optical truth '
+             'unchanged (`BroadTrial.perturbed`). Each cell: the defaults\' 6D inclination / 9D '
+             'total RMSE, mean over the group, degrees, and in brackets VQF 2.1\'s with its '
+             'defaults on the same data (a slower magnetometer is held between readings for it). '
+             'The last column counts the 6D runs of the defaults that learnt no gyro bias: those '
+             'say so in /diagnostics and at the end of `imu-position process`.\n\n'
+             f'Regenerate: `.venv/bin/python benchmarks/broad_witnesses.py --doc docs/accuracy.md` '
+             f'(code {rev}, {time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())}, '
+             f'{seconds:.0f} s).\n\n' + text + f'{MARKER_END}\n')
+    with open(path, encoding='utf-8') as f:
+        doc = f.read()
+    if MARKER_BEGIN in doc:
+        a = doc.index(MARKER_BEGIN)
+        b = doc.index(MARKER_END) + len(MARKER_END) + 1
+        doc = doc[:a] + block + doc[b:]
+    else:
+        doc = (doc.rstrip('\n') + '\n\n## BROAD as other sensors would have recorded it\n\n'
+               + block)
+    with open(path, 'w', encoding='utf-8') as f:
+        f.write(doc)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument('--doc', help='rewrite the witnesses section of this markdown file')
+    ap.add_argument('--json', help='write the figures here')
+    args = ap.parse_args(argv)
+    logging.disable(logging.WARNING)
+    t0 = time.perf_counter()
+    trials = [broad.load_trial(p) for p in broad.trial_paths()]
+    results = run(trials)
+    text = table(results)
+    print(text)
+    if args.json:
+        with open(args.json, 'w', encoding='utf-8') as f:
+            json.dump(results, f, indent=1)
+    if args.doc:
+        write_doc(args.doc, text, time.perf_counter() - t0)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -307,11 +307,11 @@ def write_doc(path, tables, args):
     """Replace the section after MARKER in `path` (docs/accuracy.md) with these tables."""
     with open(path, encoding='utf-8') as f:
         text = f.read()
-    # the BROAD section (benchmarks/broad_report.py) stays after this one
+    # the BROAD sections (benchmarks/broad_report.py, then broad_witnesses.py) stay after this
     broad_block = ''
     if BROAD_BEGIN in text and BROAD_END in text:
         a = text.rfind('\n## ', 0, text.index(BROAD_BEGIN))
-        broad_block = text[a + 1:text.index(BROAD_END) + len(BROAD_END)] + '\n'
+        broad_block = text[a + 1:].rstrip('\n') + '\n'
     if MARKER in text:
         text = text[:text.index(MARKER)]
     head = (f'{MARKER}\n## Real logs and other motions\n\n'

@@ -39,6 +39,8 @@ WITNESSES = (
      {'mag_every': 4}, {}),
     ('a reading of the magnetometer every 14th sample (the oscillatory log\'s)',
      {'mag_every': 14}, {}),
+    ('accelerometer off by (0.15, −0.10, 0.12) m/s² (the x-IMU model\'s 15 mg turn-on bias)',
+     {'accel_offset': (0.15, -0.10, 0.12)}, {}),
     ('gyro off by (3, −2, 2.5) °/s, the defaults', {'gyro_offset': OFF_GYRO}, {}),
     ('gyro off by (3, −2, 2.5) °/s, gyro_bias_limit 10 °/s', {'gyro_offset': OFF_GYRO},
      WIDE_LIMIT),

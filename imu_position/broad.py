@@ -62,15 +62,18 @@ class BroadTrial:
         return self.number in WITH_BREAKS
 
     def perturbed(self, decimate: int = 1, accel_noise: float = 0.0, mag_every: int = 1,
-                  gyro_offset=(0.0, 0.0, 0.0), seed: int = 0) -> 'BroadTrial':
+                  gyro_offset=(0.0, 0.0, 0.0), accel_offset=(0.0, 0.0, 0.0),
+                  seed: int = 0) -> 'BroadTrial':
         """The trial as another sensor would have recorded it (same truth): every decimate-th
         sample (a lower rate), white noise of accel_noise m/s² added to the accelerometer (the
         x-IMU's is about 0.15 a sample), a magnetometer reading only every mag_every-th sample
         (NaN between: a slower magnetometer), a constant gyro_offset (rad/s, an uncalibrated
-        gyro). For the witnesses of benchmarks/broad_report.py --witnesses."""
+        gyro) or accel_offset (m/s², an uncalibrated accelerometer). For the witnesses of
+        benchmarks/broad_witnesses.py."""
         log = self.log
         k = slice(None, None, int(decimate))
-        gyro, accel, mag = log.gyro[k] + np.asarray(gyro_offset, float), log.accel[k], log.mag[k]
+        gyro = log.gyro[k] + np.asarray(gyro_offset, float)
+        accel, mag = log.accel[k] + np.asarray(accel_offset, float), log.mag[k]
         n = len(gyro)
         if accel_noise > 0.0:
             accel = accel + np.random.default_rng(seed).normal(0.0, accel_noise, (n, 3))

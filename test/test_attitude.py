@@ -215,8 +215,9 @@ def test_one_sample_at_a_time_equals_blocks_with_faults_and_a_rate_change():
 
 def test_a_slower_magnetometer_is_fed_only_with_its_readings_at_its_own_period():
     """The x-IMU's magnetometer comes every 3-4 samples, irregularly: VQF is given the mean
-    interval as its magnetometer period (not the gyro's), and a reading only with the sample it
-    came with (a reading held over the next samples is stale while the sensor turns)."""
+    interval as its magnetometer period (not the gyro's), and each reading once, with the sample
+    it came with, and the heading follows the turn. (What a held reading costs on real turns:
+    test_broad.py, a reading every 14th sample.)"""
     log, truth = rotating_log([(3.0, (0, 0, 0)), (6.0, (0.0, 0.0, 1.0)), (3.0, (0, 0, 0))],
                               tilt_deg=(0.0, 0.0))
     n = len(log)

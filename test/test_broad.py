@@ -204,3 +204,31 @@ def test_an_uncalibrated_gyro_is_said_by_the_defaults_and_learnt_with_a_wider_li
     finally:
         logging.disable(logging.NOTSET)
     assert np.mean(wide) <= np.mean([r['ours 6D'] for r in figures.values()]) + 0.01
+
+
+def test_on_the_x_imus_accelerometer_noise_the_bias_is_still_learnt_where_vqfs_detector_fails(
+        figures):
+    """The trials with the x-IMU's accelerometer noise added (0.15 m/s² a sample): VQF's own
+    rest detection compares single samples with 0.5 m/s² and stops firing, so its 9D mean goes
+    2.86 -> 3.44 deg; the package's rest detector averages the noise and still learns the bias
+    at every trial's rests (9D 2.84, as recorded)."""
+    from vqf import VQF
+    logging.disable(logging.WARNING)
+    try:
+        ours, vqf = [], []
+        for path in broad.trial_paths():
+            base = broad.load_trial(path)
+            trial = base.perturbed(accel_noise=0.15, seed=base.number)
+            log = trial.log
+            r = run_batch(log, {'use_magnetometer': True})
+            assert r.stats.get('rests_fused', 0) > 0, trial.name
+            ours.append(broad.errors(r.orientation, trial)['total_rmse_deg'])
+            g, a = np.ascontiguousarray(log.gyro), np.ascontiguousarray(log.accel)
+            m = np.ascontiguousarray(log.mag * 1e6)
+            vqf.append(broad.errors(VQF(1.0 / log.sample_rate).updateBatch(g, a, m)['quat9D'],
+                                    trial)['total_rmse_deg'])
+    finally:
+        logging.disable(logging.NOTSET)
+    full = np.mean([r['ours 9D'] for r in figures.values()])
+    assert np.mean(ours) <= full + 0.05, (np.mean(ours), full)
+    assert np.mean(ours) < np.mean(vqf) - 0.3, (np.mean(ours), np.mean(vqf))

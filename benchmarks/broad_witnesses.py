@@ -29,6 +29,7 @@ MARKER_BEGIN = '<!-- BROAD witnesses: benchmarks/broad_witnesses.py --doc -->'
 MARKER_END = '<!-- /BROAD witnesses -->'
 OFF_GYRO = tuple(math.radians(v) for v in (3.0, -2.0, 2.5))
 WIDE_LIMIT = {'gyro_bias_limit': math.radians(10.0)}
+MAG_OFFSET = (15e-6, -10e-6, 8e-6)
 
 # name, BroadTrial.perturbed's arguments, this package's parameters
 WITNESSES = (
@@ -41,6 +42,7 @@ WITNESSES = (
      {'mag_every': 14}, {}),
     ('accelerometer off by (0.15, −0.10, 0.12) m/s² (the x-IMU model\'s 15 mg turn-on bias)',
      {'accel_offset': (0.15, -0.10, 0.12)}, {}),
+    ('magnetometer not calibrated: (15, −10, 8) µT hard iron', {'mag_offset': MAG_OFFSET}, {}),
     ('gyro off by (3, −2, 2.5) °/s, the defaults', {'gyro_offset': OFF_GYRO}, {}),
     ('gyro off by (3, −2, 2.5) °/s, gyro_bias_limit 10 °/s', {'gyro_offset': OFF_GYRO},
      WIDE_LIMIT),
@@ -59,20 +61,35 @@ def held(mag: np.ndarray) -> np.ndarray:
     return out
 
 
+def ours(log, params: dict, nine: bool):
+    """(orientation (N, 4), health reasons) of the defaults on a log, as run_batch runs it."""
+    from broad_report import without_mag
+    from imu_position.estimator import health
+    from imu_position.fusion.pipeline import PositionPipeline
+    if not nine:
+        log = without_mag(log)
+    pipe = PositionPipeline({**params, 'use_magnetometer': nine}, history_limit=0)
+    rows = pipe.run_rows(log.t, log.gyro, log.accel, log.mag)
+    return rows[:, 3:7], health.assess(pipe)[1]
+
+
 def figures(trial, params: dict) -> dict:
-    from broad_report import ours, without_mag
+    from imu_position.estimator.health import UNLEARNT_BIAS_PREFIX
+    from imu_position.calibration.field_check import OFFSET_PREFIX
     from vqf import VQF
     log = trial.log
-    out = {'ours 6D': broad.errors(ours(log, params, False).orientation, trial)
-           ['inclination_rmse_deg'],
-           'ours 9D': broad.errors(ours(log, params, True).orientation, trial)['total_rmse_deg']}
+    q6, said6 = ours(log, params, False)
+    q9, said9 = ours(log, params, True)
+    out = {'ours 6D': broad.errors(q6, trial)['inclination_rmse_deg'],
+           'ours 9D': broad.errors(q9, trial)['total_rmse_deg'],
+           'bias unlearnt said': any(r.startswith(UNLEARNT_BIAS_PREFIX) for r in said6),
+           'field offset said': any(r.startswith(OFFSET_PREFIX) for r in said9)}
     g, a = np.ascontiguousarray(log.gyro), np.ascontiguousarray(log.accel)
     out['VQF 6D'] = broad.errors(VQF(1.0 / log.sample_rate).updateBatch(g, a)['quat6D'],
                                  trial)['inclination_rmse_deg']
     m = np.ascontiguousarray(held(log.mag) * 1e6)
     out['VQF 9D'] = broad.errors(VQF(1.0 / log.sample_rate).updateBatch(g, a, m)['quat9D'],
                                  trial)['total_rmse_deg']
-    out['learnt'] = bool(ours(without_mag(log), params, False).stats.get('rests_fused', 0))
     return out
 
 
@@ -89,8 +106,8 @@ def run(trials) -> dict:
 
 def table(results: dict) -> str:
     groups = broad.GROUPS + ('all',)
-    lines = ['| witness | ' + ' | '.join(groups) + ' | 6D runs that learnt no bias |',
-             '|---|' + '---:|' * (len(groups) + 1)]
+    lines = ['| witness | ' + ' | '.join(groups) + ' | said: gyro bias not learnt (6D) / '
+             'magnetometer not calibrated (9D) |', '|---|' + '---:|' * (len(groups) + 1)]
     for name, rows in results.items():
         cells = []
         for group in groups:
@@ -99,8 +116,10 @@ def table(results: dict) -> str:
                     ('ours 6D', 'ours 9D', 'VQF 6D', 'VQF 9D')}
             cells.append(f'{mean["ours 6D"]:.2f} / {mean["ours 9D"]:.2f} '
                          f'({mean["VQF 6D"]:.2f} / {mean["VQF 9D"]:.2f})')
-        unlearnt = sum(not r['learnt'] for r in rows.values())
-        lines.append(f'| {name} | ' + ' | '.join(cells) + f' | {unlearnt} of {len(rows)} |')
+        unlearnt = sum(r['bias unlearnt said'] for r in rows.values())
+        offset = sum(r['field offset said'] for r in rows.values())
+        lines.append(f'| {name} | ' + ' | '.join(cells)
+                     + f' | {unlearnt} / {offset} of {len(rows)} |')
     return '\n'.join(lines) + '\n'
 
 
@@ -113,8 +132,8 @@ def write_doc(path: str, text: str, seconds: float) -> None:
              'unchanged (`BroadTrial.perturbed`). Each cell: the defaults\' 6D inclination / 9D '
              'total RMSE, mean over the group, degrees, and in brackets VQF 2.1\'s with its '
              'defaults on the same data (a slower magnetometer is held between readings for it). '
-             'The last column counts the 6D runs of the defaults that learnt no gyro bias: those '
-             'say so in /diagnostics and at the end of `imu-position process`.\n\n'
+             'The last column counts the runs whose /diagnostics (and `imu-position process`) say '
+             'the gyro bias is not learnt (6D) or the magnetometer is not calibrated (9D).\n\n'
              f'Regenerate: `.venv/bin/python benchmarks/broad_witnesses.py --doc docs/accuracy.md` '
              f'(code {rev}, {time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())}, '
              f'{seconds:.0f} s).\n\n' + text + f'{MARKER_END}\n')

@@ -63,17 +63,18 @@ class BroadTrial:
 
     def perturbed(self, decimate: int = 1, accel_noise: float = 0.0, mag_every: int = 1,
                   gyro_offset=(0.0, 0.0, 0.0), accel_offset=(0.0, 0.0, 0.0),
-                  seed: int = 0) -> 'BroadTrial':
+                  mag_offset=(0.0, 0.0, 0.0), seed: int = 0) -> 'BroadTrial':
         """The trial as another sensor would have recorded it (same truth): every decimate-th
         sample (a lower rate), white noise of accel_noise m/s² added to the accelerometer (the
         x-IMU's is about 0.15 a sample), a magnetometer reading only every mag_every-th sample
         (NaN between: a slower magnetometer), a constant gyro_offset (rad/s, an uncalibrated
-        gyro) or accel_offset (m/s², an uncalibrated accelerometer). For the witnesses of
-        benchmarks/broad_witnesses.py."""
+        gyro), accel_offset (m/s², an uncalibrated accelerometer) or mag_offset (T, a hard
+        iron). For the witnesses of benchmarks/broad_witnesses.py."""
         log = self.log
         k = slice(None, None, int(decimate))
         gyro = log.gyro[k] + np.asarray(gyro_offset, float)
-        accel, mag = log.accel[k] + np.asarray(accel_offset, float), log.mag[k]
+        accel = log.accel[k] + np.asarray(accel_offset, float)
+        mag = log.mag[k] + np.asarray(mag_offset, float)
         n = len(gyro)
         if accel_noise > 0.0:
             accel = accel + np.random.default_rng(seed).normal(0.0, accel_noise, (n, 3))

@@ -33,6 +33,7 @@ import ros_helpers  # noqa: E402
 from ros_helpers import wait_for, wait_for_match  # noqa: E402
 
 from imu_position.data import ImuLog  # noqa: E402
+from imu_position.estimator.health import UNLEARNT_BIAS_PREFIX  # noqa: E402
 from imu_position.fusion.batch import run_batch  # noqa: E402
 from imu_position.nodes.common import RELIABLE_SENSOR_QOS, LATCHED_QOS  # noqa: E402
 from imu_position.estimator.outputs import rotate_into_sensor  # noqa: E402
@@ -405,7 +406,24 @@ def test_diagnostics_warn_while_the_gyro_bias_is_unlearnt(rclpy_context):
         assert status.level == DiagnosticStatus.WARN, status.message
         assert 'gyro bias is not learnt' in status.message
         assert 'still for 3 s' in status.message
-        assert rig.node._said_unlearnt_bias            # and logged, once
+        assert rig.node._said_once == {UNLEARNT_BIAS_PREFIX}   # and logged, once
+
+
+def test_diagnostics_warn_that_a_magnetometer_in_use_is_not_calibrated(rclpy_context):
+    """12 s of turns at 200 deg/s, a magnetometer with 20 uT of hard iron, use_magnetometer:
+    /diagnostics WARNs that it is not calibrated, with the offset, and the node logs it once."""
+    from diagnostic_msgs.msg import DiagnosticStatus
+    from imu_position.calibration.field_check import OFFSET_PREFIX
+    from imu_position.testing.tumbling import tumbling_log
+    log, _ = tumbling_log(seconds=12.0, rate=128.0, mag_every=1, deg_per_s=200.0,
+                          mag_offset=(15e-6, -10e-6, 8e-6))
+    with Rig(rclpy_context, {'use_magnetometer': True}) as rig:
+        rig.feed(log)
+        status = rig.node.diagnostics_status()
+        assert status.level == DiagnosticStatus.WARN, status.message
+        assert 'magnetometer is not calibrated' in status.message
+        assert 'uT off zero' in status.message
+        assert OFFSET_PREFIX in rig.node._said_once
 
 
 def test_diagnostics_warn_without_rest_and_error_beyond_plausible(rclpy_context):

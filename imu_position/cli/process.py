@@ -18,6 +18,7 @@ from imu_position.cli.options import sample_rate
 from imu_position.cli.ximu3_options import add_ximu3_arguments, ximu3_log_options
 from imu_position.errors import InputError
 from imu_position.fusion.profiles import PROFILES
+from imu_position.calibration.field_check import offset_reason
 from imu_position.estimator.health import rejected_samples, rejection_summary, unlearnt_bias_reason
 
 OUTPUT_HEADER = 't,x,y,z,qw,qx,qy,qz,vx,vy,vz,stationary'
@@ -133,7 +134,7 @@ def stream_live(f, blocks, params: dict, progress=None, calibration=None) -> tup
     of ImuLog blocks) through one PositionPipeline, each block's rows written at once, so
     memory does not grow with the log, whose blocks are read as they are needed. The rows
     are run_batch's (the pipeline's state carries over between blocks). Returns (last
-    position, stats, samples)."""
+    position, stats, samples, the magnetometer's hard-iron offset or None)."""
     from imu_position.fusion.pipeline import PositionPipeline
     pipe = PositionPipeline(params, history_limit=0)
     f.write(OUTPUT_HEADER + '\n')
@@ -153,7 +154,7 @@ def stream_live(f, blocks, params: dict, progress=None, calibration=None) -> tup
             _write_rows(f, t[a:b], rows[:, 0:3], rows[:, 3:7], rows[:, 7:10], rows[:, 13] != 0.0)
             last = rows[-1, 0:3]
         done += len(t)
-    return last, pipe.stats, done
+    return last, pipe.stats, done, pipe.field_offset
 
 
 def _progress_total(blocks, done: int) -> int:
@@ -344,7 +345,8 @@ def run(args) -> int:
         f = outputs.open(args.output, encoding='ascii', newline='')
         if streamed:
             checked = _CheckedBlocks(log, calibration, params, args)
-            final, st, samples = stream_live(f, checked, params, progress, calibration)
+            final, st, samples, field_offset = stream_live(f, checked, params, progress,
+                                                           calibration)
             if samples < 2:
                 raise InputError(f'{args.log}: fewer than 2 inertial samples')
             if not checked.usable['accepted']:
@@ -358,7 +360,7 @@ def run(args) -> int:
                 plot(args.plot, result, f'{os.path.basename(args.log)}: {args.mode} mode',
                      outputs)
             final, st, corrections = result.position[-1], result.stats, result.corrections
-            samples = len(log)
+            samples, field_offset = len(log), result.field_offset
         accepted = st.get('accepted', st.get('samples', 0) - sum(rejected_samples(st).values()))
         if accepted <= 0:                # a run that produced nothing: a failure, no file
             raise InputError(_nothing_estimated(args.log, st, params))
@@ -377,6 +379,8 @@ def run(args) -> int:
                                          int(st.get('rests_beyond_limit', 0)),
                                          float(st.get('gyro_bias_beyond_limit', 0.0))),
                   file=sys.stderr)
+    if field_offset is not None:
+        print('imu-position process: warning: ' + offset_reason(field_offset), file=sys.stderr)
     print(f'{samples} samples, {samples / log.sample_rate:.1f} s at {log.sample_rate:g} Hz; '
           f'{args.mode} mode{engine}; final position '
           f'({final[0]:+.3f}, {final[1]:+.3f}, {final[2]:+.3f}) m; corrections {corrections}; '

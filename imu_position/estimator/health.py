@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 
+from imu_position.calibration.field_check import offset_reason
 from imu_position.fusion.kernel.step import RESTS_AT_SPEED_TO_SAY
 
 OK, WARN, ERROR = 0, 1, 2
@@ -109,6 +110,9 @@ def assess(pipeline) -> tuple[int, list[str]]:
         say(WARN, unlearnt_bias_reason(p, st.get('rests_unconfirmed', 0),
                                        st.get('rests_beyond_limit', 0),
                                        st.get('gyro_bias_beyond_limit', 0.0)))
+    offset = pipeline.field_offset
+    if offset is not None:
+        say(WARN, offset_reason(offset))
     if p['use_magnetometer'] and not pipeline.magnetometer_usable:
         say(WARN, 'the magnetometer is not used (field implausible or disturbed): the heading '
                   'follows the gyro')

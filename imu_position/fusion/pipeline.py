@@ -15,6 +15,7 @@ from typing import Callable, Optional
 
 import numpy as np
 
+from imu_position.calibration.field_check import FieldCheck, FieldOffset
 from imu_position.data import ImuSample
 from imu_position.fusion import engine as engines
 from imu_position.fusion.attitude import VqfAttitude
@@ -115,6 +116,7 @@ class PositionPipeline:
         self._update_one, self._arg = self._kernel.update_one, self._state.arg
         self._attitude = (VqfAttitude(self.params, self._kernel, self._state)
                           if self.params['filter_type'] == 'vqf' else None)
+        self._field_check: Optional[FieldCheck] = None     # with use_magnetometer
         self._configure(self.params, initial=True)
         self._kernel.start_state(self._state.arg)
 
@@ -135,6 +137,8 @@ class PositionPipeline:
         self.params = p
         self._load_highpass(self._rate())
         self._rec.rest_bias.enabled = bool(p['gyro_bias_estimation'])
+        if p['use_magnetometer'] and self._field_check is None:
+            self._field_check = FieldCheck()
         if self._attitude is not None:
             self._attitude.configure(p)
 
@@ -235,6 +239,14 @@ class PositionPipeline:
     def gyro_bias_learnt(self) -> bool:
         """A rest's gyro mean has been fused into the bias (kernel/rest_bias.py)."""
         return int(self._rec.stats.rests_fused) > 0
+
+    @property
+    def field_offset(self) -> Optional[FieldOffset]:
+        """With use_magnetometer: the hard-iron offset the readings show (calibration/
+        field_check.py), or None."""
+        if not self.params['use_magnetometer'] or self._field_check is None:
+            return None
+        return self._field_check.offset
 
     @property
     def velocity_known(self) -> bool:
@@ -392,6 +404,8 @@ class PositionPipeline:
 
     def _update(self, t, gx, gy, gz, ax, ay, az, m) -> Optional[Estimate]:
         update_one, arg = self._update_one, self._arg
+        if m[0] == 1 and self._field_check is not None:
+            self._field_check.add(m[1:])
         if self._attitude is not None:
             att = self._attitude
             q = att.step(t, gx, gy, gz, ax, ay, az, *m)
@@ -453,6 +467,8 @@ class PositionPipeline:
                 mag.shape != (n, 3):
             raise ValueError('t must be (N,) and gyro, accel, mag (N, 3)')
         rows = np.empty((n, K.ROW_SIZE))
+        if self._field_check is not None:
+            self._field_check.add(mag)
         if self._attitude is not None and replay is _NO_REPLAY and n:
             if self.engine == 'compiled' and n >= 2 * PIPELINE_BLOCK:
                 self._rows_pipelined(t, gyro, accel, mag, rows, progress)

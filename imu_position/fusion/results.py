@@ -46,6 +46,7 @@ class BatchResult:
     mode: str = 'live'
     stats: dict = field(default_factory=dict)
     corrections: int = 0
+    field_offset: Optional[object] = None   # calibration.field_check.FieldOffset, or None
 
     def __len__(self) -> int:
         return len(self.t)

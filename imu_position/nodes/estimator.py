@@ -70,6 +70,7 @@ from imu_position.fusion.profiles import profile_values
 from imu_position.estimator.cdr import (IMU_DOUBLES, ODOMETRY_DOUBLES, POSE_STAMPED_DOUBLES,
                                         StampedDoubles)
 from imu_position.estimator.config import NODE_PARAMETERS, node_cross_check
+from imu_position.calibration.field_check import OFFSET_PREFIX
 from imu_position.estimator.health import (ERROR, OK, UNLEARNT_BIAS_PREFIX, WARN, assess,
                                            rejected_samples)
 from imu_position.estimator.outputs import (PositionCovariance, SubscribedOutputs,
@@ -155,7 +156,7 @@ class EstimatorNode(Node):
         self._busy_count = 0
         self._busy_max = 0.0
         self._last_stats_snapshot: dict = {}
-        self._said_unlearnt_bias = False    # logged once: /diagnostics keeps saying it
+        self._said_once: set = set()        # warnings logged once: /diagnostics repeats them
         self._child_from_message = DEFAULT_CHILD_FRAME
         self._covariance = PositionCovariance()
 
@@ -541,10 +542,11 @@ class EstimatorNode(Node):
         if new_gaps > 0:
             problems.append(f'{new_gaps} gaps in the input since the last report')
         problems += health_reasons
-        unlearnt = [r for r in health_reasons if r.startswith(UNLEARNT_BIAS_PREFIX)]
-        if unlearnt and not self._said_unlearnt_bias:
-            self._said_unlearnt_bias = True
-            self.get_logger().warning(unlearnt[0])
+        for prefix in (UNLEARNT_BIAS_PREFIX, OFFSET_PREFIX):
+            said = [r for r in health_reasons if r.startswith(prefix)]
+            if said and prefix not in self._said_once:
+                self._said_once.add(prefix)
+                self.get_logger().warning(said[0])
         values = [('input_rate_hz', f'{self._input_rate:.1f}'),
                   ('motion_profile', self._values['motion_profile'] or '(none)'),
                   ('time_without_rest_s', f'{time_without_rest:.1f}'),

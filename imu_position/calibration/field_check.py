@@ -1,0 +1,114 @@
+"""Whether a magnetometer in use is calibrated: a live check on the readings themselves.
+
+The Earth field has one magnitude in every orientation, so a calibrated magnetometer's readings
+lie on a sphere centred on zero. A hard-iron offset b (an uncalibrated sensor, a magnet or a
+phone carried with it) moves that sphere: the readings then lie on |m - b| = F, and the 9D
+heading turns towards b by up to tens of degrees (5 µT across a 17 µT horizontal field: 17°).
+Only rotation shows it: at one attitude an offset reads as another field direction.
+
+FieldCheck keeps the latest reading in each of CELLS equal-area direction cells (so memory is
+bounded and a long still spell fills one cell), and refits the sphere every REFIT readings. It
+reports an offset when the fit is sound (the readings fill MIN_COVERAGE of the cells, the
+sphere's radius is an Earth field, the readings lie within MAX_RESIDUAL of it, and the centre
+explains the magnitude's spread) and the centre is more than OFFSET_RATIO of the field from
+zero. A disturbance that comes and goes (a magnet passing) fits no sphere: that is VQF's
+magnetic rejection's to handle, not this check's. On BROAD (benchmarks/broad_witnesses.py):
+no trial as recorded is reported (the magnets and the phone of 26, 28 and 32 included); with
+(15, -10, 8) µT added, every trial that turns and is not disturbed is, at 19-20 µT.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+
+from imu_position.calibration.magnetometer import fibonacci_directions, fit_sphere
+
+CELLS = 300
+EVERY = 4                   # one reading in EVERY is binned (neighbours say the same)
+REFIT = 500                 # readings between fits
+MIN_COVERAGE = 0.3          # of the cells, by the readings' own directions
+MAX_RESIDUAL = 0.05         # rms of |m - c| - r, as a share of r
+OFFSET_RATIO = 0.1          # a centre this far from zero, as a share of r, is reported
+EXPLAINED = 2.0             # the raw magnitude's spread at least this many times the fit's
+EARTH_FIELD = (15e-6, 100e-6)   # T
+_CELLS = fibonacci_directions(CELLS)
+
+
+@dataclass
+class FieldOffset:
+    centre: np.ndarray       # T, sensor frame: the sphere's centre (the hard-iron offset)
+    radius: float            # T: the field magnitude the sphere gives
+    residual: float          # T: rms of the readings off the sphere
+    readings: int            # readings the fit used
+
+    @property
+    def ratio(self) -> float:
+        return float(np.linalg.norm(self.centre)) / self.radius
+
+
+class FieldCheck:
+    """Feed it the magnetometer readings used (tesla, sensor frame); `offset` is a FieldOffset
+    once the readings show one (see the module docstring), else None."""
+
+    def __init__(self):
+        self._cell = np.zeros((CELLS, 3))
+        self._filled = np.zeros(CELLS, bool)
+        self._seen = 0                   # readings offered (EVERY-th of them binned)
+        self._since_fit = 0
+        self.offset: Optional[FieldOffset] = None
+
+    def add(self, readings: np.ndarray) -> None:
+        """Readings (K, 3) in time order; NaN rows (no reading) are skipped. A fit follows
+        every REFIT-th reading, however the readings are cut into calls."""
+        m = np.asarray(readings, float).reshape(-1, 3)
+        m = m[np.isfinite(m).all(axis=1)]
+        m = m[np.linalg.norm(m, axis=1) > 0.0]
+        while len(m):
+            take = REFIT - self._since_fit
+            self._bin(m[:take])
+            self._since_fit += len(m[:take])
+            if self._since_fit == REFIT:
+                self._since_fit = 0
+                self.offset = self._fit()
+            m = m[take:]
+
+    def _bin(self, m: np.ndarray) -> None:
+        """Every EVERY-th reading (counted from the first ever) into its direction cell."""
+        pick = np.arange((-self._seen) % EVERY, len(m), EVERY)
+        self._seen += len(m)
+        if not len(pick):
+            return
+        v = m[pick]
+        cells = np.argmax((v / np.linalg.norm(v, axis=1)[:, None]) @ _CELLS.T, axis=1)
+        # the latest reading of each cell: the last occurrence in time order
+        last = len(cells) - 1 - np.unique(cells[::-1], return_index=True)[1]
+        self._cell[cells[last]] = v[last]
+        self._filled[cells[last]] = True
+
+    def _fit(self) -> Optional[FieldOffset]:
+        if self._filled.mean() < MIN_COVERAGE:
+            return None
+        p = self._cell[self._filled]
+        centre, radius = fit_sphere(p)
+        if not EARTH_FIELD[0] <= radius <= EARTH_FIELD[1]:
+            return None
+        residual = float(np.sqrt(np.mean((np.linalg.norm(p - centre, axis=1) - radius) ** 2)))
+        raw_spread = float(np.std(np.linalg.norm(p, axis=1)))
+        if residual > MAX_RESIDUAL * radius or raw_spread < EXPLAINED * residual:
+            return None
+        found = FieldOffset(centre, radius, residual, len(p))
+        return found if found.ratio > OFFSET_RATIO else None
+
+
+OFFSET_PREFIX = 'the magnetometer is not calibrated'
+
+
+def offset_reason(offset: FieldOffset) -> str:
+    """What /diagnostics and `imu-position process` say about it."""
+    c = offset.centre * 1e6
+    return (f'{OFFSET_PREFIX}: its readings lie on a sphere centred '
+            f'{np.linalg.norm(c):.1f} uT off zero ({c[0]:+.1f}, {c[1]:+.1f}, {c[2]:+.1f} uT; '
+            f'{100 * offset.ratio:.0f} % of the {offset.radius * 1e6:.1f} uT field), a hard-iron '
+            f'offset that turns the 9D heading; calibrate it (docs/calibration.md)')

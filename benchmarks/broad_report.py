@@ -156,33 +156,42 @@ def tables(results: dict) -> str:
     return '\n'.join(lines) + '\n'
 
 
-def write_doc(path: str, text: str, seconds: float) -> None:
+def write_section(path: str, begin: str, end: str, heading: str, intro: str, command: str,
+                  text: str, seconds: float) -> None:
+    """Replace the part of the markdown file `path` between the markers begin and end with
+    intro, how to regenerate it (command, the code's revision, when, how long) and text; a
+    file without them gets the section appended under heading."""
     import subprocess
     rev = subprocess.run(['git', 'rev-parse', '--short', 'HEAD'], cwd=ROOT, capture_output=True,
                          text=True).stdout.strip()
-    block = (f'{MARKER_BEGIN}\n'
-             'BROAD (Laidig, Caruso, Cereatti, Seel, Data 6(7), 2021; CC BY 4.0): real IMU data '
-             'with optical motion-capture truth, 12 of its 39 trials in test/data/broad/. Errors '
-             'by BROAD\'s own definitions (imu_position/broad.py) over its movement mask: 6D '
-             '(no magnetometer) inclination RMSE, 9D total RMSE. Each trial runs as a user would '
-             'run it: the defaults, live; VQF 2.1 (the vqf package) online with its defaults; '
-             'imufusion with its default settings. Position at rests: the trials with breaks, '
-             'every rest of 3 s or more after the first, after one fitted yaw; in these trials '
-             'the IMU is back in its holder at every rest (the truth column), so a position that '
-             'never moved would score that: the figure is the drift of dead reckoning.\n\n'
-             f'Regenerate: `.venv/bin/python benchmarks/broad_report.py --doc docs/accuracy.md` '
-             f'(code {rev}, {time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())}, {seconds:.0f} s).\n\n'
-             + text + f'{MARKER_END}\n')
+    block = (f'{begin}\n{intro}\n\nRegenerate: `{command}` (code {rev}, '
+             f'{time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())}, {seconds:.0f} s).\n\n'
+             + text + f'{end}\n')
     with open(path, encoding='utf-8') as f:
         doc = f.read()
-    if MARKER_BEGIN in doc:
-        a = doc.index(MARKER_BEGIN)
-        b = doc.index(MARKER_END) + len(MARKER_END) + 1
+    if begin in doc:
+        a = doc.index(begin)
+        b = doc.index(end) + len(end) + 1
         doc = doc[:a] + block + doc[b:]
     else:
-        doc = doc.rstrip('\n') + '\n\n## BROAD: real motion with optical truth\n\n' + block
+        doc = doc.rstrip('\n') + f'\n\n## {heading}\n\n' + block
     with open(path, 'w', encoding='utf-8') as f:
         f.write(doc)
+
+
+def write_doc(path: str, text: str, seconds: float) -> None:
+    write_section(
+        path, MARKER_BEGIN, MARKER_END, 'BROAD: real motion with optical truth',
+        'BROAD (Laidig, Caruso, Cereatti, Seel, Data 6(7), 2021; CC BY 4.0): real IMU data '
+        'with optical motion-capture truth, 12 of its 39 trials in test/data/broad/. Errors '
+        'by BROAD\'s own definitions (imu_position/broad.py) over its movement mask: 6D '
+        '(no magnetometer) inclination RMSE, 9D total RMSE. Each trial runs as a user would '
+        'run it: the defaults, live; VQF 2.1 (the vqf package) online with its defaults; '
+        'imufusion with its default settings. Position at rests: the trials with breaks, '
+        'every rest of 3 s or more after the first, after one fitted yaw; in these trials '
+        'the IMU is back in its holder at every rest (the truth column), so a position that '
+        'never moved would score that: the figure is the drift of dead reckoning.',
+        '.venv/bin/python benchmarks/broad_report.py --doc docs/accuracy.md', text, seconds)
 
 
 def main(argv=None) -> int:

@@ -124,30 +124,16 @@ def table(results: dict) -> str:
 
 
 def write_doc(path: str, text: str, seconds: float) -> None:
-    import subprocess
-    rev = subprocess.run(['git', 'rev-parse', '--short', 'HEAD'], cwd=ROOT, capture_output=True,
-                         text=True).stdout.strip()
-    block = (f'{MARKER_BEGIN}\n'
-             'The 12 shipped trials as other sensors would have recorded them, the optical truth '
-             'unchanged (`BroadTrial.perturbed`). Each cell: the defaults\' 6D inclination / 9D '
-             'total RMSE, mean over the group, degrees, and in brackets VQF 2.1\'s with its '
-             'defaults on the same data (a slower magnetometer is held between readings for it). '
-             'The last column counts the runs whose /diagnostics (and `imu-position process`) say '
-             'the gyro bias is not learnt (6D) or the magnetometer is not calibrated (9D).\n\n'
-             f'Regenerate: `.venv/bin/python benchmarks/broad_witnesses.py --doc docs/accuracy.md` '
-             f'(code {rev}, {time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())}, '
-             f'{seconds:.0f} s).\n\n' + text + f'{MARKER_END}\n')
-    with open(path, encoding='utf-8') as f:
-        doc = f.read()
-    if MARKER_BEGIN in doc:
-        a = doc.index(MARKER_BEGIN)
-        b = doc.index(MARKER_END) + len(MARKER_END) + 1
-        doc = doc[:a] + block + doc[b:]
-    else:
-        doc = (doc.rstrip('\n') + '\n\n## BROAD as other sensors would have recorded it\n\n'
-               + block)
-    with open(path, 'w', encoding='utf-8') as f:
-        f.write(doc)
+    from broad_report import write_section
+    write_section(
+        path, MARKER_BEGIN, MARKER_END, 'BROAD as other sensors would have recorded it',
+        'The 12 shipped trials as other sensors would have recorded them, the optical truth '
+        'unchanged (`BroadTrial.perturbed`). Each cell: the defaults\' 6D inclination / 9D '
+        'total RMSE, mean over the group, degrees, and in brackets VQF 2.1\'s with its '
+        'defaults on the same data (a slower magnetometer is held between readings for it). '
+        'The last column counts the runs whose /diagnostics (and `imu-position process`) say '
+        'the gyro bias is not learnt (6D) or the magnetometer is not calibrated (9D).',
+        '.venv/bin/python benchmarks/broad_witnesses.py --doc docs/accuracy.md', text, seconds)
 
 
 def main(argv=None) -> int:

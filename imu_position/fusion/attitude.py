@@ -20,7 +20,7 @@ at the first sample by the project's convention (sensor x's horizontal projectio
 x-IMU's logs: a reading every 4-14 samples), is fed only with the sample its reading comes
 with, and VQF is given its measured period (kernel/rest_bias.magnetometer_period): a reading held
 between samples is stale while the sensor turns (BROAD with a reading every 14th sample: 9D
-4.12° held, 2.87° this way, 2.86° at the full rate). A reading no Earth field gives (outside
+4.12° for VQF fed the held reading, 2.85° this way, 2.84° at the full rate). A reading no Earth field gives (outside
 15-100 µT: saturated, not calibrated) is never fed (the kernel counts and logs it).
 """
 from __future__ import annotations
@@ -126,7 +126,8 @@ class VqfAttitude:
 
     def _fuse(self, mean, var) -> None:
         """A rest's gyro mean (and the variance of that mean) into VQF's bias estimate: the
-        kernel's rest_bias.fuse (a Kalman update, refused beyond three sigma)."""
+        kernel's rest_bias.fuse (a Kalman update, refused beyond three sigma; the first,
+        beyond gyro_bias_limit unless VQF's estimate agrees)."""
         b, sigma = self._vqf.getBiasEstimate()
         b = np.array(b, float)
         stats = self._state.record.stats

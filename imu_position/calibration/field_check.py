@@ -111,4 +111,5 @@ def offset_reason(offset: FieldOffset) -> str:
     return (f'{OFFSET_PREFIX}: its readings lie on a sphere centred '
             f'{np.linalg.norm(c):.1f} uT off zero ({c[0]:+.1f}, {c[1]:+.1f}, {c[2]:+.1f} uT; '
             f'{100 * offset.ratio:.0f} % of the {offset.radius * 1e6:.1f} uT field), a hard-iron '
-            f'offset that turns the 9D heading; calibrate it (docs/calibration.md)')
+            f'offset (or a magnet or steel that moves with it) that turns the 9D heading; '
+            f'calibrate it with what it is mounted on (docs/calibration.md)')

@@ -332,7 +332,7 @@ def test_a_gyro_off_beyond_gyro_bias_limit_is_said_and_learnt_once_the_limit_is_
     pipe = PositionPipeline({'filter_type': filter_type})
     pipe.run_rows(log.t, log.gyro, log.accel, log.mag)
     assert not pipe.gyro_bias_learnt and pipe.stats['rests_beyond_limit'] >= 2
-    assert math.degrees(pipe.stats['gyro_bias_beyond_limit']) == pytest.approx(3.0, abs=0.02)
+    assert math.degrees(pipe.stats['rest_gyro_beyond_limit_rad_s']) == pytest.approx(3.0, abs=0.02)
     level, reasons = health.assess(pipe)
     [said] = [r for r in reasons if r.startswith(health.UNLEARNT_BIAS_PREFIX)]
     assert level == health.WARN

@@ -109,7 +109,7 @@ def assess(pipeline) -> tuple[int, list[str]]:
         st = pipeline.stats
         say(WARN, unlearnt_bias_reason(p, st.get('rests_unconfirmed', 0),
                                        st.get('rests_beyond_limit', 0),
-                                       st.get('gyro_bias_beyond_limit', 0.0)))
+                                       st.get('rest_gyro_beyond_limit_rad_s', 0.0)))
     offset = pipeline.field_offset
     if offset is not None:
         say(WARN, offset_reason(offset))

@@ -220,7 +220,7 @@ class PositionPipeline:
             if value:
                 out[name] = int(value)
         if self._rec.rest_bias.beyond_limit:      # rad/s: what the warning about it says
-            out['gyro_bias_beyond_limit'] = float(self._rec.rest_bias.beyond_limit)
+            out['rest_gyro_beyond_limit_rad_s'] = float(self._rec.rest_bias.beyond_limit)
         return out
 
     @property

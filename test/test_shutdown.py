@@ -229,6 +229,34 @@ def test_a_stuck_teardown_exits_with_every_threads_stack_instead_of_hanging():
                                             + proc.text)
 
 
+STUCK_PLAY = r'''
+import sys, time
+from rclpy.node import Node
+from imu_position.cli import main
+
+
+def stuck(self):
+    print('destroying', flush=True)
+    time.sleep(600)               # a destroy that never returns (a middleware deadlock)
+
+
+Node.destroy_node = stuck
+sys.exit(main(['play', sys.argv[1], '--rate', '100']))
+'''
+
+
+def test_a_stuck_teardown_of_play_is_bounded_too_and_its_line_is_not_lost(tmp_path):
+    """`imu-position play` stops as the nodes do (it once hung unbounded in CI after SIGINT,
+    with nothing in its output: the line was still in the pipe's buffer): what it played is
+    printed first, and a stuck destroy ends after the bound, exit 1, with the stack."""
+    bag = os.path.join(REPO, 'bags', 'paper_bench')
+    proc = OutputProcess([sys.executable, '-c', STUCK_PLAY, bag], 'play')
+    rc = proc.finish(timeout=STOP_TIMEOUT)
+    assert rc == 1, proc.text
+    assert '/imu/data_raw 6592' in proc.text.split('destroying')[0], proc.text
+    assert 'Timeout (0:00:10)' in proc.text and 'in stuck' in proc.text, proc.text
+
+
 PARTICIPANT_TEARDOWN = r'''
 import time
 import rclpy

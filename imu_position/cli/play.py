@@ -206,14 +206,15 @@ def run(args) -> int:
     bag_topics(args.bag)              # an unreadable bag is one line before rclpy starts
     import rclpy
     from rclpy.signals import SignalHandlerOptions
-    from imu_position.nodes.common import StopRequest
+    from imu_position.nodes.common import StopRequest, tear_down
 
     # SIGINT or SIGTERM (Ctrl-C, `ros2 launch` stopping) ends the playing like the nodes:
     # what was played is said, exit 0 (rclpy's own handlers stay out: see StopRequest)
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     stop = StopRequest('imu-position play').install()
-    node = rclpy.create_node('bag_player')
+    nodes = [rclpy.create_node('bag_player')]
     try:
+        node = nodes[0]
         player = BagPlayer(node, args.bag, rate=args.rate, topics=args.topics, clock=args.clock,
                            clock_rate=args.clock_rate, loop=args.loop, stop=stop.event)
         if args.wait_for_subscribers > 0 and not player.wait_for_subscribers(
@@ -221,9 +222,12 @@ def run(args) -> int:
             node.get_logger().warning('not every topic has a subscriber; playing anyway')
         counts = player.play()
         played = 'played ' + ', '.join(f'{t} {n}' for t, n in counts.items())
-        print(played if not stop.requested else f'{stop.signal_name}: stopped; {played}')
+        # flushed: a pipe holds it back, and it must not be lost if the teardown below is stuck
+        print(played if not stop.requested else f'{stop.signal_name}: stopped; {played}',
+              flush=True)
     finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
+        # the nodes' bounded stop: a teardown stuck in the middleware dumps its stacks and
+        # exits 1 after TEARDOWN_TIMEOUT instead of hanging (it did once in CI, unbounded)
+        tear_down([], nodes, None)
         stop.restore()
     return 0

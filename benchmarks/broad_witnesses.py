@@ -31,7 +31,8 @@ OFF_GYRO = tuple(math.radians(v) for v in (3.0, -2.0, 2.5))
 WIDE_LIMIT = {'gyro_bias_limit': math.radians(10.0)}
 MAG_OFFSET = (15e-6, -10e-6, 8e-6)
 
-# name, BroadTrial.perturbed's arguments, this package's parameters
+# name, BroadTrial.perturbed's arguments, this package's parameters[, the 6D run keeps the
+# log's magnetometer for the rest detector (the defaults on a log with one; BROAD's 6D has none)]
 WITNESSES = (
     ('as shipped (285.7 Hz)', {}, {}),
     ('the x-IMU\'s accelerometer noise (0.15 m/s² white added)', {'accel_noise': 0.15}, {}),
@@ -44,6 +45,8 @@ WITNESSES = (
      {'accel_offset': (0.15, -0.10, 0.12)}, {}),
     ('magnetometer not calibrated: (15, −10, 8) µT hard iron', {'mag_offset': MAG_OFFSET}, {}),
     ('gyro off by (3, −2, 2.5) °/s, the defaults', {'gyro_offset': OFF_GYRO}, {}),
+    ('gyro off by (3, −2, 2.5) °/s, the defaults, 6D with the magnetometer in the log (read '
+     'only by the rest detector)', {'gyro_offset': OFF_GYRO}, {}, True),
     ('gyro off by (3, −2, 2.5) °/s, gyro_bias_limit 10 °/s', {'gyro_offset': OFF_GYRO},
      WIDE_LIMIT),
 )
@@ -61,24 +64,25 @@ def held(mag: np.ndarray) -> np.ndarray:
     return out
 
 
-def ours(log, params: dict, nine: bool):
-    """(orientation (N, 4), health reasons) of the defaults on a log, as run_batch runs it."""
+def ours(log, params: dict, nine: bool, keep_mag: bool = False):
+    """(orientation (N, 4), health reasons) of the defaults on a log, as run_batch runs it
+    (6D: without the magnetometer, unless keep_mag)."""
     from broad_report import without_mag
     from imu_position.estimator import health
     from imu_position.fusion.pipeline import PositionPipeline
-    if not nine:
+    if not nine and not keep_mag:
         log = without_mag(log)
     pipe = PositionPipeline({**params, 'use_magnetometer': nine}, history_limit=0)
     rows = pipe.run_rows(log.t, log.gyro, log.accel, log.mag)
     return rows[:, 3:7], health.assess(pipe)[1]
 
 
-def figures(trial, params: dict) -> dict:
+def figures(trial, params: dict, keep_mag: bool = False) -> dict:
     from imu_position.estimator.health import UNLEARNT_BIAS_PREFIX
     from imu_position.calibration.field_check import OFFSET_PREFIX
     from vqf import VQF
     log = trial.log
-    q6, said6 = ours(log, params, False)
+    q6, said6 = ours(log, params, False, keep_mag)
     q9, said9 = ours(log, params, True)
     out = {'ours 6D': broad.errors(q6, trial)['inclination_rmse_deg'],
            'ours 9D': broad.errors(q9, trial)['total_rmse_deg'],
@@ -95,10 +99,11 @@ def figures(trial, params: dict) -> dict:
 
 def run(trials) -> dict:
     results = {}
-    for name, change, params in WITNESSES:
+    for name, change, params, *keep_mag in WITNESSES:
         rows = {}
         for trial in trials:
-            rows[trial.name] = figures(trial.perturbed(seed=trial.number, **change), params)
+            rows[trial.name] = figures(trial.perturbed(seed=trial.number, **change), params,
+                                       bool(keep_mag))
         results[name] = rows
         print(f'{name}: done', file=sys.stderr, flush=True)
     return results

@@ -344,16 +344,23 @@ def case_slow_hand(args):
             runs = []
             for seed in range(4):
                 log, truth = slow_hand_turn(mean, swing, seed)
+                with_mag, _ = slow_hand_turn(mean, swing, seed, mag_every=2)
                 runs.append((heading_rms(log, truth, {}),
-                             heading_rms(log, truth, {'gyro_bias_estimation': False})))
+                             heading_rms(log, truth, {'gyro_bias_estimation': False}),
+                             heading_rms(with_mag, truth, {})))
             out.append({'mean_dps': mean, 'swing_dps': swing, 'runs': runs})
-            rows.append([f'{mean:g} ± {swing:g}', ', '.join(f'{a:.1f}' for a, _ in runs),
-                         ', '.join(f'{b:.1f}' for _, b in runs),
-                         sum(a > b + 0.5 for a, b in runs)])
+            rows.append([f'{mean:g} ± {swing:g}', ', '.join(f'{a:.1f}' for a, _, _ in runs),
+                         ', '.join(f'{b:.1f}' for _, b, _ in runs),
+                         sum(a > b + 0.5 for a, b, _ in runs),
+                         ', '.join(f'{c:.1f}' for _, _, c in runs),
+                         sum(c > b + 0.5 for _, b, c in runs)])
     bad = sum(r[3] for r in rows)
+    bad_mag = sum(r[5] for r in rows)
     table(f'Simulated slow hand-held turns, never at rest (27 s; {bad} of 24 runs with the heading '
-          'more than 0.5° worse than without bias learning)',
+          f'more than 0.5° worse than without bias learning; {bad_mag} of 24 with a magnetometer '
+          'in the log, read only by the rest detector)',
           ['rate °/s', 'defaults: heading RMS ° per seed', 'gyro_bias_estimation off',
+           'runs worse by > 0.5°', 'defaults, a magnetometer in the log (0.4 µT noise, 128 Hz)',
            'runs worse by > 0.5°'], rows)
     return out
 

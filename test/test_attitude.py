@@ -12,7 +12,7 @@ from imu_position.data import ImuLog
 from imu_position.fusion.batch import run_batch
 from imu_position.fusion.pipeline import PositionPipeline
 from imu_position.evaluation import orientation_errors
-from imu_position.testing.slow_turns import slow_hand_turn
+from imu_position.testing.slow_turns import FIELD_ENU, FIELD_NOISE, slow_hand_turn
 
 G = 9.80665
 RATE = 256.0
@@ -20,10 +20,12 @@ BIAS = np.radians([0.25, -0.2, 0.15])          # rad/s, a plausible x-IMU residu
 
 
 def rotating_log(segments, bias=BIAS, gyro_noise=0.002, accel_noise=0.15, seed=0,
-                 tilt_deg=(4.0, -3.0)):
+                 tilt_deg=(4.0, -3.0), hard_iron=None):
     """(log, truth q (N, 4)): the sensor holds or turns at constant rates, segments of
     (seconds, rate vector in the sensor frame, rad/s); readings with bias and white noise (the
-    x-IMU's accelerometer noise: 0.15 m/s² a sample)."""
+    x-IMU's accelerometer noise: 0.15 m/s² a sample). hard_iron (T, sensor frame): a
+    magnetometer too, every second sample (FIELD_ENU with FIELD_NOISE, plus that offset);
+    None: none."""
     rng = np.random.default_rng(seed)
     dt = 1.0 / RATE
     q = Q.from_euler_zyx(0.0, math.radians(tilt_deg[0]), math.radians(tilt_deg[1]))
@@ -38,7 +40,11 @@ def rotating_log(segments, bias=BIAS, gyro_noise=0.002, accel_noise=0.15, seed=0
     accel = np.array([Q.rotate_inverse(tuple(qi), (0.0, 0.0, G)) for qi in qs])
     gyro = rates + bias + rng.normal(0.0, gyro_noise, (n, 3))
     accel = accel + rng.normal(0.0, accel_noise, (n, 3))
-    log = ImuLog(np.arange(n) * dt, gyro, accel, np.full((n, 3), np.nan), RATE)
+    mag = np.full((n, 3), np.nan)
+    if hard_iron is not None:
+        mag[::2] = [Q.rotate_inverse(tuple(qi), tuple(FIELD_ENU)) for qi in qs[::2]]
+        mag[::2] += np.asarray(hard_iron, float) + rng.normal(0.0, FIELD_NOISE, mag[::2].shape)
+    log = ImuLog(np.arange(n) * dt, gyro, accel, mag, RATE)
     return log, qs
 
 
@@ -130,6 +136,12 @@ def test_the_slow_hand_turn_generator_is_its_own_truth():
     assert np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))).max() < 5.0   # noise 0.18 m/s²
     turned = Q.to_euler_zyx(tuple(truth[-1]))[0] - Q.to_euler_zyx(tuple(truth[0]))[0]
     assert abs(np.degrees(turned)) > 10.0                                # it does turn
+    with_mag, same = slow_hand_turn(1.0, 0.5, 0, mag_every=2)
+    assert np.array_equal(same, truth) and np.array_equal(with_mag.gyro, log.gyro)
+    field = np.array([Q.rotate_inverse(tuple(qi), tuple(FIELD_ENU)) for qi in truth[::2]])
+    noise = np.asarray(with_mag.mag)[::2] - field
+    assert np.std(noise) == pytest.approx(FIELD_NOISE, rel=0.05)
+    assert np.isnan(np.asarray(with_mag.mag)[1::2]).all()
 
 
 @pytest.mark.parametrize('mean_dps, swing_dps, seed', [(0.5, 0.5, 2), (0.5, 1.5, 1),
@@ -369,3 +381,53 @@ def test_raising_gyro_bias_limit_at_run_time_learns_the_bias_and_vqf_keeps_it():
     _, heading = orientation_errors(np.vstack(rows)[:, 3:7], truth)
     late = heading[-int(10 * RATE):]
     assert late.max() - late.min() < 0.1           # degrees over 10 s: the bias is held
+
+
+HARD_IRON = np.array([15e-6, -10e-6, 8e-6])    # T: a magnetometer that is not calibrated
+
+
+@pytest.mark.parametrize('use_magnetometer, hard_iron', [(False, HARD_IRON), (True, (0, 0, 0))])
+def test_a_gyro_off_beyond_the_limit_is_learnt_where_the_magnetometer_shows_the_rest_still(
+        use_magnetometer, hard_iron):
+    """The gyro 3 deg/s off, a magnetometer in the log: at the rests gravity and the field do
+    not turn in the sensor frame, so the whole gyro reading is bias, about the vertical too
+    (gravity alone cannot show that axis): learnt with the defaults, whether the attitude uses
+    the magnetometer or not, and uncalibrated (a hard iron shifts the field, it does not turn
+    it). VQF's clip is widened so that it keeps the bias, and nothing warns. Sample at a time
+    and in blocks agree."""
+    from imu_position.estimator import health
+    log, truth = rotating_log([(4.0, (0, 0, 0)), (4.5, (0.0, 0.0, math.radians(20.0))),
+                               (25.0, (0, 0, 0))], bias=OFF_GYRO, tilt_deg=(0.0, 0.0),
+                              hard_iron=hard_iron)
+    params = {'use_magnetometer': use_magnetometer}
+    pipe = PositionPipeline(params)
+    rows = pipe.run_rows(log.t, log.gyro, log.accel, log.mag)
+    assert pipe.gyro_bias_learnt and pipe.stats['rests_field_still'] == 1
+    assert np.abs(np.array(pipe.gyro_bias) - OFF_GYRO).max() < math.radians(0.02)
+    assert pipe._attitude._vqf.params['biasClip'] > 3.0
+    _, heading = orientation_errors(rows[:, 3:7], truth)
+    late = heading[-int(20 * RATE):]
+    if use_magnetometer:     # the field takes back the turn made before the bias was known
+        assert abs(late[-1]) < 0.5 * abs(late[0]) and abs(late[-1]) < 1.5
+    else:
+        assert late.max() - late.min() < 0.1      # degrees over 20 s: the bias is held
+    assert not any(r.startswith(health.UNLEARNT_BIAS_PREFIX) for r in health.assess(pipe)[1])
+    one = PositionPipeline(params)
+    for s in log.samples():
+        e = one.update(s)
+    assert np.array_equal(e.orientation, rows[-1, 3:7])
+
+
+@pytest.mark.parametrize('deg_per_s', [2.0, 3.0])
+def test_a_steady_turn_about_the_vertical_is_not_shown_still_by_the_magnetometer(deg_per_s):
+    """The steady turn from the first sample that gravity cannot tell from bias (the test
+    above without a magnetometer): the field turns in the sensor frame, hard iron or not, so
+    it is not learnt beyond gyro_bias_limit."""
+    w = (0.0, 0.0, math.radians(deg_per_s))
+    log, truth = rotating_log([(27.0, w)], tilt_deg=(0.0, 0.0), hard_iron=HARD_IRON)
+    pipe = PositionPipeline()
+    rows = pipe.run_rows(log.t, log.gyro, log.accel, log.mag)
+    assert pipe.stats.get('rests_fused', 0) == 0 and 'rests_field_still' not in pipe.stats
+    assert pipe.stats.get('rests_beyond_limit', 0) >= 1
+    _, heading = orientation_errors(rows[:, 3:7], truth)
+    assert np.abs(heading).max() < math.degrees(BIAS[2]) * 27.0 + 1.0

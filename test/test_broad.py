@@ -206,6 +206,38 @@ def test_an_uncalibrated_gyro_is_said_by_the_defaults_and_learnt_with_a_wider_li
     assert np.mean(wide) <= np.mean([r['ours 6D'] for r in figures.values()]) + 0.01
 
 
+def test_an_uncalibrated_gyro_is_learnt_by_the_defaults_where_the_log_has_a_magnetometer(
+        figures):
+    """The same gyro (3, -2, 2.5) deg/s off, the trials' magnetometer in the log: at the first
+    rests gravity and the field stay put, so the rest detector takes the whole reading for bias
+    beyond gyro_bias_limit (rests_field_still), with the attitude using the field (9D) or not
+    (6D, the defaults). 6D: the figures of the trials as recorded within 0.01 deg on the mean,
+    nothing said; 9D within 0.1 deg (measured +0.05: the heading turned before the bias is
+    known, 4-5 s into the first rest, is taken back over VQF's 9 s magnetometer time constant),
+    where VQF with its defaults is 20 deg off."""
+    from imu_position.estimator import health
+    from imu_position.fusion.pipeline import PositionPipeline
+    off = tuple(np.radians([3.0, -2.0, 2.5]))
+    logging.disable(logging.WARNING)
+    try:
+        six, nine = [], []
+        for path in broad.trial_paths():
+            trial = broad.load_trial(path).perturbed(gyro_offset=off)
+            log = trial.log
+            pipe = PositionPipeline()
+            rows = pipe.run_rows(log.t, log.gyro, log.accel, log.mag)
+            assert pipe.stats.get('rests_field_still', 0) >= 1, trial.name
+            assert not any(r.startswith(health.UNLEARNT_BIAS_PREFIX)
+                           for r in health.assess(pipe)[1]), trial.name
+            six.append(broad.errors(rows[:, 3:7], trial)['inclination_rmse_deg'])
+            q = run_batch(log, {'use_magnetometer': True}).orientation
+            nine.append(broad.errors(q, trial)['total_rmse_deg'])
+    finally:
+        logging.disable(logging.NOTSET)
+    assert np.mean(six) <= np.mean([r['ours 6D'] for r in figures.values()]) + 0.01
+    assert np.mean(nine) <= np.mean([r['ours 9D'] for r in figures.values()]) + 0.1
+
+
 def test_on_the_x_imus_accelerometer_noise_the_bias_is_still_learnt_where_vqfs_detector_fails(
         figures):
     """The trials with the x-IMU's accelerometer noise added (0.15 m/s² a sample): VQF's own

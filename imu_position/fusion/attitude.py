@@ -88,7 +88,8 @@ class VqfAttitude:
         self._vqf_params = dict(tauAcc=float(p['vqf_tau_acc']), tauMag=float(p['vqf_tau_mag']),
                                 motionBiasEstEnabled=bool(p['vqf_motion_bias']),
                                 restBiasEstEnabled=False,
-                                biasClip=max(VQF_BIAS_CLIP, math.degrees(self._bias_limit)))
+                                biasClip=max(VQF_BIAS_CLIP, math.degrees(self._bias_limit),
+                                             getattr(self, '_clip_learnt', 0.0)))
         if getattr(self, '_vqf', None) is not None:
             v = self._vqf
             v.setTauAcc(self._vqf_params['tauAcc'])
@@ -124,16 +125,18 @@ class VqfAttitude:
     def _output(self, q) -> tuple:
         return tuple(q) if self.use_mag else Q.multiply(self._turn, q)
 
-    def _fuse(self, mean, var) -> None:
+    def _fuse(self, mean, var, still: bool) -> None:
         """A rest's gyro mean (and the variance of that mean) into VQF's bias estimate: the
         kernel's rest_bias.fuse (a Kalman update, refused beyond three sigma; the first,
-        beyond gyro_bias_limit unless VQF's estimate agrees)."""
+        beyond gyro_bias_limit unless the field showed the sensor still or VQF's estimate
+        agrees). still: rest_bias.field_still's word on its rest."""
         b, sigma = self._vqf.getBiasEstimate()
         b = np.array(b, float)
         stats = self._state.record.stats
         mean = np.asarray(mean, float)
+        first = stats.rests_fused == 0
         new_var = self._kernel.fuse_rest(b, float(sigma) ** 2, mean, np.asarray(var, float),
-                                         stats.rests_fused > 0, self._bias_limit)
+                                         not first, self._bias_limit, still)
         if new_var == rb.BEYOND_LIMIT:
             stats.rests_beyond_limit += 1
             self._kernel.remember_beyond(self._rec, mean)
@@ -141,9 +144,22 @@ class VqfAttitude:
         if new_var < 0.0:
             stats.rests_refused += 1
             return
+        if first and still and float(np.max(np.abs(mean))) > self._bias_limit:
+            self._rec.field_still += 1
         self._vqf.setBiasEstimate(b, float(math.sqrt(new_var)))
+        self._widen_clip(b)
         self.bias = tuple(b.tolist())
         stats.rests_fused += 1
+
+    def _widen_clip(self, bias) -> None:
+        """VQF clips its bias estimate at biasClip in every motion update: a learnt bias
+        beyond it (one the field showed, beyond gyro_bias_limit) gets a clip half as large
+        again, VQF rebuilt with its state."""
+        need = 1.5 * math.degrees(float(np.max(np.abs(bias))))
+        if need > self._vqf_params['biasClip']:
+            self._clip_learnt = need
+            self._vqf_params['biasClip'] = need
+            self._new_period(float(self._vqf.coeffs['gyrTs']), float(self._vqf.coeffs['magTs']))
 
     @property
     def magnetometer_usable(self) -> bool:
@@ -151,29 +167,32 @@ class VqfAttitude:
         return (self.use_mag and self._mag is not None and self._vqf is not None
                 and not self._vqf.getMagDistDetected())
 
-    def _fresh_mag(self, mag_state: int, mx, my, mz) -> bool:
-        """This sample brings a reading to use (self._mag: the latest)."""
-        if self.use_mag and mag_state == 1 and \
+    def _fresh_mag(self, mag_state: int, mx, my, mz) -> tuple[bool, bool]:
+        """(this sample brings a reading to use, it brings a plausible one: the rest detector
+        reads the field's turn even when the attitude does not use it); self._mag: the latest."""
+        if mag_state == 1 and \
                 EARTH_FIELD_MIN <= math.sqrt(mx * mx + my * my + mz * mz) <= EARTH_FIELD_MAX:
-            self._mag = np.array((mx, my, mz))
-            return True
-        return False
+            if self.use_mag:
+                self._mag = np.array((mx, my, mz))
+            return self.use_mag, True
+        return False, False
 
-    def _fresh_rows(self, mag: np.ndarray) -> np.ndarray:
+    def _fresh_rows(self, mag: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """_fresh_mag over a block's rows (NaN: no reading); self._mag: the block's latest."""
+        norm2 = np.einsum('ij,ij->i', mag, mag)
+        plausible = (norm2 >= EARTH_FIELD_MIN ** 2) & (norm2 <= EARTH_FIELD_MAX ** 2)   # NaN: no
         if not self.use_mag:
-            return np.zeros(len(mag), np.bool_)
-        norm = np.sqrt(np.sum(np.asarray(mag, float) ** 2, axis=1))
-        fresh = np.isfinite(norm) & (norm >= EARTH_FIELD_MIN) & (norm <= EARTH_FIELD_MAX)
-        if fresh.any():
-            self._mag = np.array(mag[np.flatnonzero(fresh)[-1]], float)
-        return fresh
+            return np.zeros(len(mag), np.bool_), plausible
+        if plausible.any():
+            self._mag = np.array(mag[np.flatnonzero(plausible)[-1]], float)
+        return plausible, plausible
 
     # ---- one sample -----------------------------------------------------------------------
     def step(self, t, gx, gy, gz, ax, ay, az, mag_state, mx, my, mz) -> tuple:
         """The attitude after this sample (the last one for a sample not fed)."""
-        fresh = self._fresh_mag(mag_state, mx, my, mz)
-        code = self._kernel.prepare_one(self._state.arg, t, gx, gy, gz, ax, ay, az, fresh)
+        fresh, field = self._fresh_mag(mag_state, mx, my, mz)
+        code = self._kernel.prepare_one(self._state.arg, t, gx, gy, gz, ax, ay, az, fresh, field,
+                                        float(mx), float(my), float(mz))
         if not code & rb.FED:
             return self.q
         mag = self._mag.copy() if code & rb.MAG else None
@@ -191,7 +210,8 @@ class VqfAttitude:
         v = self._vqf
         self.q = self._output(v.getQuat9D() if self.use_mag else v.getQuat6D())
         if code & rb.READY:
-            self._fuse(self._rec.rest_mean.copy(), self._rec.rest_var.copy())
+            self._fuse(self._rec.rest_mean.copy(), self._rec.rest_var.copy(),
+                       bool(self._rec.rest_still))
         return self.q
 
     def _level(self, accel) -> tuple:
@@ -210,9 +230,11 @@ class VqfAttitude:
         var = np.zeros((n, 3))
         ts = np.zeros(n)
         mag_ts = np.zeros(n)
-        fresh = self._fresh_rows(mag)
-        self._kernel.prepare_rows(self._state.arg, t, gyro, accel, fresh, 0, n, code, mean, var,
-                                  ts, mag_ts)
+        still = np.zeros(n, np.bool_)
+        fresh, field = self._fresh_rows(mag)
+        self._kernel.prepare_rows(self._state.arg, t, gyro, accel, fresh, field,
+                                  np.ascontiguousarray(mag, dtype=float), 0, n, code, mean, var,
+                                  still, ts, mag_ts)
         q_out = np.empty((n, 4))
         b_out = np.empty((n, 3))
         fed = (code & rb.FED) != 0
@@ -244,7 +266,7 @@ class VqfAttitude:
                 b_out[i0:b] = self.bias
             last = int(code[b - 1])
             if last & rb.READY:
-                self._fuse(mean[b - 1], var[b - 1])
+                self._fuse(mean[b - 1], var[b - 1], bool(still[b - 1]))
         return q_out, b_out
 
     def _block(self, a: int, b: int, fed, gyro, acc, mag_in, q_out) -> None:

@@ -118,9 +118,11 @@ ESTIMATOR_PARAMETERS: tuple[ParameterSpec, ...] = (
                   'its own (rad/s on any axis; 1.5 deg/s, three times VQF\'s prior sigma): a '
                   'steady rate beyond it is more likely a slow turn about the vertical (6D cannot '
                   'tell one from a bias) than a calibrated gyro\'s bias, so it is learnt only if '
-                  'vqf\'s estimate in motion agrees, and otherwise said. An uncalibrated gyro: '
-                  'calibrate it, or raise this (vqf then clips its own estimate here, not at its '
-                  '2 deg/s)', min=0.001, max=10.0),
+                  'the magnetometer in the log shows the rest still (gravity and the field not '
+                  'turning, calibrated or not) or vqf\'s estimate in motion agrees, and '
+                  'otherwise said. An uncalibrated gyro without a magnetometer: calibrate it, or '
+                  'raise this (vqf then clips its own estimate here, not at its 2 deg/s)',
+                  min=0.001, max=10.0),
     ParameterSpec('zero_rate_update', False, 'after 0.5 s of a quiet angular rate (rms below '
                   '1.1 deg/s) do not integrate the gyro at all, so its residual bias cannot turn '
                   'the estimate; the held-back rate is applied when a turn starts'),

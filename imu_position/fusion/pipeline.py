@@ -216,7 +216,8 @@ class PositionPipeline:
         for name, value in (('levelling_rejected', lev.rejected),
                             ('levelling_limited', lev.limited),
                             ('rests_changing', self._rec.rest_bias.changing),
-                            ('rests_unconfirmed', self._rec.rest_bias.unconfirmed)):
+                            ('rests_unconfirmed', self._rec.rest_bias.unconfirmed),
+                            ('rests_field_still', self._rec.rest_bias.field_still)):
             if value:
                 out[name] = int(value)
         if self._rec.rest_bias.beyond_limit:      # rad/s: what the warning about it says

@@ -12,14 +12,17 @@ from imu_position.data import ImuLog
 
 G = 9.80665
 BIAS = np.radians([0.25, -0.2, 0.15])          # rad/s, a plausible x-IMU residual bias
+FIELD_ENU = np.array([0.0, 21e-6, -43e-6])      # T: Earth's field in Hungary (48 µT, dip 64°)
+FIELD_NOISE = 0.4e-6                            # T a reading (two of the x-IMU's 0.2 µT steps)
 
 
 def slow_hand_turn(mean_dps: float, swing_dps: float, seed: int, seconds: float = 27.0,
-                   rate: float = 256.0, bias=BIAS):
+                   rate: float = 256.0, bias=BIAS, mag_every: int = 0):
     """(log, truth q (N, 4) sensor -> world): from the first sample a rate about the vertical of
     mean_dps ± swing_dps (a sine of 2.5-10 s period), a third of the swing about the horizontal
     axes, hand tremor (0.3 °/s and 0.1 m/s², white) on top of the x-IMU's noise (0.15 m/s² a
-    sample) and a constant gyro bias."""
+    sample) and a constant gyro bias. mag_every > 0: a magnetometer reading (FIELD_ENU, with
+    FIELD_NOISE) every that many samples, NaN between (0: none)."""
     rng = np.random.default_rng(seed)
     dt = 1.0 / rate
     n = int(seconds * rate)
@@ -39,4 +42,10 @@ def slow_hand_turn(mean_dps: float, swing_dps: float, seed: int, seconds: float 
     accel = np.array([Q.rotate_inverse(tuple(qi), (0.0, 0.0, G)) for qi in qs])
     accel += rng.normal(0.0, 0.15, (n, 3)) + rng.normal(0.0, 0.1, (n, 3))
     gyro = w + np.asarray(bias, float) + rng.normal(0.0, 0.002, (n, 3))
-    return ImuLog(t, gyro, accel, np.full((n, 3), np.nan), rate), qs
+    mag = np.full((n, 3), np.nan)
+    if mag_every > 0:
+        field_rng = np.random.default_rng(seed + 1000)     # the motion stays the same
+        for i in range(0, n, mag_every):
+            mag[i] = Q.rotate_inverse(tuple(qs[i]), tuple(FIELD_ENU))
+        mag[::mag_every] += field_rng.normal(0.0, FIELD_NOISE, mag[::mag_every].shape)
+    return ImuLog(t, gyro, accel, mag, rate), qs

@@ -24,7 +24,13 @@ at batch speed and a sample at a time alike. A rest is what a still sensor shows
 * before the first measurement is handed over the bias has only its prior (0.5 °/s), and one
   window of a slow hand-held turn looks like a rest: the first is handed over only when a
   second one, later, agrees with it (INNOVATION_SIGMAS of both, with the floor), and then both
-  as one: the bias is constant, a hand's rate is not (kept back: rests_unconfirmed).
+  as one: the bias is constant, a hand's rate is not (kept back: rests_unconfirmed);
+* the magnetometer, where the log has one (used by the attitude or not, calibrated or not),
+  shows whether the rest is still about gravity too, the one axis the accelerometer cannot
+  see (field_still): a first measurement shown still is learnt beyond gyro_bias_limit (an
+  uncalibrated gyro), where otherwise only the limit tells a bias from a steady slow turn
+  (the VQF engine; the kernel's own filters, whose profiles rest 0.3-0.5 s, far less than the
+  field needs, pass no field).
 
 While a rest holds, its gyro samples are summed per quarter (a sample further than four
 standard deviations from the low-pass, the onset of a move, is left out); every bias_rest_time,
@@ -71,6 +77,14 @@ REST_BIAS_FIELDS = [
     ('has_pending', np.bool_),
     ('unconfirmed', np.int64),     # measurements kept back because none agreed with them yet
     ('beyond_limit', np.float64),  # the least largest axis of those beyond gyro_bias_limit
+    ('field_n', np.int64),         # field readings since the rest began: count, sums of
+    ('field_t', np.float64, 2),    # the time (s since it began) and its square, of the reading,
+    ('field_m', np.float64, 3),    # of its square and of its product with the time (a line
+    ('field_m2', np.float64, 3),   # fitted over the rest: field_still)
+    ('field_tm', np.float64, 3),
+    ('rest_still', np.bool_),      # the field showed the measurement's rest still
+    ('pending_still', np.bool_),   # ... and the one kept back's
+    ('field_still', np.int64),     # first measurements learnt beyond the limit: shown still
     ('n_mag', np.int64),           # magnetometer readings fed
     ('mag_t_prev', np.float64),
     ('mag_dt', np.float64),        # EMA of the interval between readings (s)
@@ -92,6 +106,11 @@ SAMPLE_SIGMAS = 4.0                # a gyro sample this far off the low-pass is 
 MIN_SAMPLES = 16
 SUBWINDOWS = 4                     # the constant-rate test's parts of a handed-over window
 CHANGE_CHI2 = 25.0                 # χ² (3 degrees of freedom) above which the rate changed
+FIELD_RESOLUTION = math.radians(0.1)   # rad/s: the turn about gravity the field must resolve
+                                   # to show a rest still
+FIELD_MIN_READINGS = 16            # readings in the rest to fit its line
+FIELD_MIN_HORIZONTAL = 0.2         # the field's part across gravity, of its magnitude, to see
+                                   # a turn about gravity
 
 
 @njit
@@ -159,6 +178,63 @@ def rate_changes(r, axis, parts, n):
 
 
 @njit
+def _clear_field(r):
+    r.field_n = 0
+    for i in range(2):
+        r.field_t[i] = 0.0
+    for i in range(3):
+        r.field_m[i] = 0.0
+        r.field_m2[i] = 0.0
+        r.field_tm[i] = 0.0
+
+
+@njit
+def field_still(r):
+    """Does the magnetometer show the rest so far still, about gravity too?
+
+    Gravity not turning already shows the rate across gravity (the accelerometer test in
+    step()); a rate w about gravity turns the field's part across gravity,
+    dm/dt = -w (u × m), calibrated or not: a hard or soft iron moves the reading but does not
+    make it turn. dm/dt is the slope of a line fitted to the readings since the rest began
+    (a window alone is too short: BROAD's 0.7 µT noise on 13 µT across gravity resolves
+    0.4 °/s in 1.5 s, 0.1 °/s in 3.4 s), its sigma from the residuals. Still: w within three
+    sigma of zero and sigma at most FIELD_RESOLUTION, so the gyro's whole reading is bias. Not
+    with too few readings or a field nearly along gravity. A turn the field sees is not
+    refused here: tried on the simulated slow hand-held turns with a magnetometer, refusing
+    the first windows that turn (beyond three sigma and 0.2 °/s) mended one run of 24 and broke
+    another (2.2 -> 6.5° heading RMS): a hand's 0.3 °/s is below what a short rest resolves, and
+    which windows are left to confirm each other is then chance."""
+    n = float(r.field_n)
+    if r.field_n < FIELD_MIN_READINGS:
+        return False
+    tbar = r.field_t[0] / n
+    stt = r.field_t[1] - n * tbar * tbar
+    if not stt > 0.0:
+        return False
+    mean = np.zeros(3)
+    slope = np.zeros(3)
+    resid = np.zeros(3)
+    for i in range(3):
+        mean[i] = r.field_m[i] / n
+        slope[i] = (r.field_tm[i] - n * tbar * mean[i]) / stt
+        ss = r.field_m2[i] - n * mean[i] * mean[i] - slope[i] * slope[i] * stt
+        resid[i] = py_max(ss, 0.0) / (n - 2.0)
+    # h = u × m: the field's part across gravity, turned a quarter about it
+    u = r.u0
+    h0 = u[1] * mean[2] - u[2] * mean[1]
+    h1 = u[2] * mean[0] - u[0] * mean[2]
+    h2 = u[0] * mean[1] - u[1] * mean[0]
+    hh = h0 * h0 + h1 * h1 + h2 * h2
+    mm = mean[0] * mean[0] + mean[1] * mean[1] + mean[2] * mean[2]
+    if not hh > FIELD_MIN_HORIZONTAL * FIELD_MIN_HORIZONTAL * mm:
+        return False
+    w = -(slope[0] * h0 + slope[1] * h1 + slope[2] * h2) / hh
+    var = (h0 * h0 * resid[0] + h1 * h1 * resid[1] + h2 * h2 * resid[2]) / (stt * hh * hh)
+    sigma = math.sqrt(var)
+    return sigma <= FIELD_RESOLUTION and abs(w) <= INNOVATION_SIGMAS * sigma
+
+
+@njit
 def _measure(r):
     """The samples summed since the last handover become the measurement (True): the leading
     quarters over which the rate stays constant, at least two (otherwise motion: dropped,
@@ -190,6 +266,7 @@ def _measure(r):
                 break
             parts -= 1
     if ok:
+        r.rest_still = field_still(r)
         for i in range(3):
             s1 = 0.0
             s2 = 0.0
@@ -218,6 +295,7 @@ def _confirmed(r):
             agree = False
     if agree:                          # both, as one measurement with the weight of two
         r.confirmed = True
+        r.rest_still = r.rest_still or r.pending_still   # the same bias, once shown still
         for i in range(3):
             w1 = 1.0 / r.pending_var[i]
             w2 = 1.0 / r.rest_var[i]
@@ -227,6 +305,7 @@ def _confirmed(r):
     for i in range(3):
         r.pending_mean[i] = r.rest_mean[i]
         r.pending_var[i] = r.rest_var[i]
+    r.pending_still = r.rest_still
     r.has_pending = True
     r.unconfirmed += 1
     return False
@@ -241,11 +320,15 @@ def _begin(r, na):
     for i in range(3):
         r.u0[i] = r.a_lp[i] / na
     _clear_sums(r)
+    _clear_field(r)
 
 
 @njit
-def step(r, rest_time, gyro_threshold, accel_threshold, dt, gx, gy, gz, ax, ay, az):
-    """One sample (Δt dt > 0). Returns True when a measurement is ready in r.rest_mean, r.rest_var."""
+def step(r, rest_time, gyro_threshold, accel_threshold, dt, gx, gy, gz, ax, ay, az,
+         field, mx, my, mz):
+    """One sample (Δt dt > 0); field: it brings a plausible magnetometer reading (mx, my, mz,
+    any unit). Returns True when a measurement is ready in r.rest_mean, r.rest_var (and the
+    field's word in r.rest_still)."""
     if not r.started:
         r.started = True
         r.g_lp[0], r.g_lp[1], r.g_lp[2] = gx, gy, gz
@@ -303,6 +386,20 @@ def step(r, rest_time, gyro_threshold, accel_threshold, dt, gx, gy, gz, ax, ay, 
         r.sub_g2[j + 2] += gz * gz
         r.sub_n[part] += 1
         r.n += 1
+    if field:
+        tr = r.rest_time
+        r.field_n += 1
+        r.field_t[0] += tr
+        r.field_t[1] += tr * tr
+        r.field_m[0] += mx
+        r.field_m[1] += my
+        r.field_m[2] += mz
+        r.field_m2[0] += mx * mx
+        r.field_m2[1] += my * my
+        r.field_m2[2] += mz * mz
+        r.field_tm[0] += tr * mx
+        r.field_tm[1] += tr * my
+        r.field_tm[2] += tr * mz
     if r.rest_time >= rest_time:
         if r.rest_time - dt < rest_time:
             r.rests += 1
@@ -312,15 +409,16 @@ def step(r, rest_time, gyro_threshold, accel_threshold, dt, gx, gy, gz, ax, ay, 
 
 
 @njit
-def fuse(bias, var, mean, mean_var, learnt, limit):
+def fuse(bias, var, mean, mean_var, learnt, limit, still):
     """A rest's gyro mean (with its variance per axis, REST_SIGMA_FLOOR² included) into a bias
     estimate (bias (3,), variance var on each axis): the Kalman update, or not (returns the
     reason). Once a rest has been learnt (learnt) it is refused (REFUSED) when it is more than
     INNOVATION_SIGMAS off the bias on an axis: a slow turn, or a real change. The first (already
-    confirmed by two rests) is learnt when every axis is within limit (gyro_bias_limit) or it
-    passes that test against the estimate VQF made in motion; otherwise BEYOND_LIMIT. The
-    prior's sigma (0.5 °/s) alone would refuse any gyro more than 1.5 °/s off for good.
-    Returns the new variance."""
+    confirmed by two rests) is learnt when every axis is within limit (gyro_bias_limit), when
+    the field showed the sensor still (still: gravity and the field did not turn, so the whole
+    reading is bias), or when it passes that test against the estimate VQF made in motion;
+    otherwise BEYOND_LIMIT. The prior's sigma (0.5 °/s) alone would refuse any gyro more than
+    1.5 °/s off for good. Returns the new variance."""
     within = True
     agrees = True
     for i in range(3):
@@ -331,7 +429,7 @@ def fuse(bias, var, mean, mean_var, learnt, limit):
             agrees = False
     if learnt and not agrees:
         return REFUSED
-    if not (learnt or within or agrees):
+    if not (learnt or within or still or agrees):
         return BEYOND_LIMIT
     new_var = 0.0
     for i in range(3):
@@ -349,7 +447,7 @@ def fuse_into_kernel(s, t):
     b, r = s.bias, s.rest_bias
     var = b.var + BIAS_DRIFT * py_max(t - b.t_fused, 0.0)
     new_var = fuse(b.gyro, var, r.rest_mean, r.rest_var, s.stats.rests_fused > 0,
-                   s.params.gyro_bias_limit)
+                   s.params.gyro_bias_limit, r.rest_still)
     if new_var < 0.0:
         count_refusal(s.stats, r, new_var)
         return
@@ -378,28 +476,30 @@ def count_refusal(stats, r, code):
 
 
 @njit
-def fuse_entry(bias, var, mean, mean_var, learnt, limit):
+def fuse_entry(bias, var, mean, mean_var, learnt, limit, still):
     """fuse() for the VQF engine's bias (fusion/attitude.py): an entry point."""
-    return fuse(bias, var, mean, mean_var, learnt, limit)
+    return fuse(bias, var, mean, mean_var, learnt, limit, still)
 
 
 @njit
-def prepare_one(state, t, gx, gy, gz, ax, ay, az, mag_fresh):
+def prepare_one(state, t, gx, gy, gz, ax, ay, az, mag_fresh, field, mx, my, mz):
     """prepare() of one sample (update()'s entry point)."""
     s = state[0]
-    return prepare(s.rest_bias, s.params, t, gx, gy, gz, ax, ay, az, mag_fresh)
+    return prepare(s.rest_bias, s.params, t, gx, gy, gz, ax, ay, az, mag_fresh, field, mx, my,
+                   mz)
 
 
 @njit
-def prepare(r, p, t, gx, gy, gz, ax, ay, az, mag_fresh):
+def prepare(r, p, t, gx, gy, gz, ax, ay, az, mag_fresh, field, mx, my, mz):
     """What the attitude engine does with one sample (a code of the bits above): a non-finite
     sample or a gyro beyond gyro_range is not fed (FED unset); an accelerometer beyond
     accel_range is left out (ACC unset). The first fed sample is HELD until the second gives
     the sample period (START); the period then follows the measured one (NEW_TS); READY when a
     rest's gyro measurement is in r.rest_mean, r.rest_var after this sample. mag_fresh: the
     sample brings a magnetometer reading to use (MAG); the magnetometer's own period follows
-    the measured interval between readings (MAG_TS when it moved, or is first known). p: the
-    parameters record."""
+    the measured interval between readings (MAG_TS when it moved, or is first known). field:
+    the sample brings a plausible reading (mx, my, mz), used or not, for the rest detector's
+    field_still. p: the parameters record."""
     if not math.isfinite(t + gx + gy + gz + ax + ay + az) or beyond(gx, gy, gz, p.gyro_range):
         return 0
     code = FED
@@ -436,7 +536,8 @@ def prepare(r, p, t, gx, gy, gz, ax, ay, az, mag_fresh):
     if r.enabled:
         if acc_ok:
             ready = step(r, p.bias_rest_time, p.bias_rest_gyro_threshold,
-                         p.bias_rest_accel_threshold, r.ts, gx, gy, gz, ax, ay, az)
+                         p.bias_rest_accel_threshold, r.ts, gx, gy, gz, ax, ay, az, field, mx,
+                         my, mz)
         else:                          # a saturated accelerometer: not a rest
             ready = r.resting and _end(r, r.rest_time >= p.bias_rest_time)
         if ready:
@@ -467,19 +568,20 @@ def magnetometer_period(r, p, t):
 
 
 @njit
-def prepare_rows(state, t, gyro, accel, mag_fresh, start, stop, out_code, out_mean, out_var,
-                 out_ts, out_mag_ts):
+def prepare_rows(state, t, gyro, accel, mag_fresh, field, mag, start, stop, out_code,
+                 out_mean, out_var, out_still, out_ts, out_mag_ts):
     """prepare() over samples start..stop-1 into out_code, and each READY row's measurement
-    (out_mean, out_var) and each row's engine periods (out_ts, out_mag_ts). An entry point (the
-    kernel's state record in [0])."""
+    (out_mean, out_var, out_still: the field showed it still) and each row's engine periods (out_ts,
+    out_mag_ts). An entry point (the kernel's state record in [0])."""
     r, p = state[0].rest_bias, state[0].params
     for i in range(start, stop):
         c = prepare(r, p, t[i], gyro[i, 0], gyro[i, 1], gyro[i, 2], accel[i, 0], accel[i, 1],
-                    accel[i, 2], mag_fresh[i])
+                    accel[i, 2], mag_fresh[i], field[i], mag[i, 0], mag[i, 1], mag[i, 2])
         out_code[i] = c
         out_ts[i] = r.ts
         out_mag_ts[i] = r.mag_ts
         if c & READY:
+            out_still[i] = r.rest_still
             for j in range(3):
                 out_mean[i, j] = r.rest_mean[j]
                 out_var[i, j] = r.rest_var[j]

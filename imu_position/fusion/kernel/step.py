@@ -220,7 +220,8 @@ def step(s, win, pending, lookback, held, hist, seg, dph, t, gx, gy, gz, ax, ay,
     # the kernel's own filters learn the gyro bias at true rests (vqf: attitude.py does); they
     # take the magnetometer themselves
     if p.filter_type != VQF and \
-            rest_bias.prepare(s.rest_bias, p, t, gx, gy, gz, ax, ay, az, False) & rest_bias.READY:
+            rest_bias.prepare(s.rest_bias, p, t, gx, gy, gz, ax, ay, az, False, False, 0.0, 0.0,
+                              0.0) & rest_bias.READY:
         rest_bias.fuse_into_kernel(s, t)
     has_mag = mag_state == 1
     p, m = s.params, s.motion

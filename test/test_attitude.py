@@ -418,13 +418,19 @@ def test_a_gyro_off_beyond_the_limit_is_learnt_where_the_magnetometer_shows_the_
     assert np.array_equal(e.orientation, rows[-1, 3:7])
 
 
-@pytest.mark.parametrize('deg_per_s', [2.0, 3.0])
-def test_a_steady_turn_about_the_vertical_is_not_shown_still_by_the_magnetometer(deg_per_s):
+@pytest.mark.parametrize('deg_per_s, stuck', [(2.0, False), (3.0, False), (3.0, True)])
+def test_a_steady_turn_about_the_vertical_is_not_shown_still_by_the_magnetometer(deg_per_s,
+                                                                                 stuck):
     """The steady turn from the first sample that gravity cannot tell from bias (the test
     above without a magnetometer): the field turns in the sensor frame, hard iron or not, so
-    it is not learnt beyond gyro_bias_limit."""
+    it is not learnt beyond gyro_bias_limit. A stuck magnetometer (one reading repeated) does
+    not turn, but has no scatter either: it shows nothing."""
     w = (0.0, 0.0, math.radians(deg_per_s))
     log, truth = rotating_log([(27.0, w)], tilt_deg=(0.0, 0.0), hard_iron=HARD_IRON)
+    if stuck:
+        mag = np.asarray(log.mag).copy()
+        mag[::2] = mag[0]
+        log = ImuLog(log.t, log.gyro, log.accel, mag, RATE)
     pipe = PositionPipeline()
     rows = pipe.run_rows(log.t, log.gyro, log.accel, log.mag)
     assert pipe.stats.get('rests_fused', 0) == 0 and 'rests_field_still' not in pipe.stats

@@ -109,6 +109,7 @@ CHANGE_CHI2 = 25.0                 # χ² (3 degrees of freedom) above which the
 FIELD_RESOLUTION = math.radians(0.1)   # rad/s: the turn about gravity the field must resolve
                                    # to show a rest still
 FIELD_MIN_READINGS = 16            # readings in the rest to fit its line
+FIELD_MIN_SCATTER = 1e-4           # of the field: less scatter is a stuck reading
 FIELD_MIN_HORIZONTAL = 0.2         # the field's part across gravity, of its magnitude, to see
                                    # a turn about gravity
 
@@ -199,7 +200,8 @@ def field_still(r):
     (a window alone is too short: BROAD's 0.7 µT noise on 13 µT across gravity resolves
     0.4 °/s in 1.5 s, 0.1 °/s in 3.4 s), its sigma from the residuals. Still: w within three
     sigma of zero and sigma at most FIELD_RESOLUTION, so the gyro's whole reading is bias. Not
-    with too few readings or a field nearly along gravity. A turn the field sees is not
+    with too few readings, a field nearly along gravity, or readings without any scatter (a
+    stuck magnetometer, or one reading repeated). A turn the field sees is not
     refused here: tried on the simulated slow hand-held turns with a magnetometer, refusing
     the first windows that turn (beyond three sigma and 0.2 °/s) mended one run of 24 and broke
     another (2.2 -> 6.5° heading RMS): a hand's 0.3 °/s is below what a short rest resolves, and
@@ -231,7 +233,11 @@ def field_still(r):
     w = -(slope[0] * h0 + slope[1] * h1 + slope[2] * h2) / hh
     var = (h0 * h0 * resid[0] + h1 * h1 * resid[1] + h2 * h2 * resid[2]) / (stt * hh * hh)
     sigma = math.sqrt(var)
-    return sigma <= FIELD_RESOLUTION and abs(w) <= INNOVATION_SIGMAS * sigma
+    # no scatter (below 1e-4 of the field, where any magnetometer's noise is 1e-3 or more and
+    # rounding 1e-8) is a stuck or repeated reading, not a still sensor: it shows nothing
+    floor = FIELD_MIN_SCATTER * FIELD_MIN_SCATTER * mm
+    noisy = resid[0] > floor and resid[1] > floor and resid[2] > floor
+    return noisy and sigma <= FIELD_RESOLUTION and abs(w) <= INNOVATION_SIGMAS * sigma
 
 
 @njit

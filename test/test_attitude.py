@@ -13,6 +13,7 @@ from imu_position.fusion.batch import run_batch
 from imu_position.fusion.pipeline import PositionPipeline
 from imu_position.evaluation import orientation_errors
 from imu_position.testing.slow_turns import FIELD_ENU, FIELD_NOISE, slow_hand_turn
+from kernel_helpers import ENGINES, kernel_fn, state_record
 
 G = 9.80665
 RATE = 256.0
@@ -418,15 +419,23 @@ def test_a_gyro_off_beyond_the_limit_is_learnt_where_the_magnetometer_shows_the_
     assert np.array_equal(e.orientation, rows[-1, 3:7])
 
 
-@pytest.mark.parametrize('deg_per_s, stuck', [(2.0, False), (3.0, False), (3.0, True)])
-def test_a_steady_turn_about_the_vertical_is_not_shown_still_by_the_magnetometer(deg_per_s,
-                                                                                 stuck):
+ACROSS = np.array([21e-6, -21e-6, 0.0])     # T: turns the mean's horizontal part a quarter off
+                                            # the Earth's (FIELD_ENU, at the start)
+
+
+@pytest.mark.parametrize('deg_per_s, hard_iron, stuck', [
+    (2.0, HARD_IRON, False), (3.0, HARD_IRON, False), (3.0, ACROSS, False),
+    (3.0, HARD_IRON, True)])
+def test_a_steady_turn_about_the_vertical_is_not_shown_still_by_the_magnetometer(
+        deg_per_s, hard_iron, stuck):
     """The steady turn from the first sample that gravity cannot tell from bias (the test
     above without a magnetometer): the field turns in the sensor frame, hard iron or not, so
-    it is not learnt beyond gyro_bias_limit. A stuck magnetometer (one reading repeated) does
-    not turn, but has no scatter either: it shows nothing."""
+    it is not learnt beyond gyro_bias_limit; also when the hard iron puts the mean's part
+    across gravity at right angles to the Earth's, so that the turn moves the reading along
+    that part, not across it. A stuck magnetometer (one reading repeated) does not turn, but
+    has no scatter either: it shows nothing."""
     w = (0.0, 0.0, math.radians(deg_per_s))
-    log, truth = rotating_log([(27.0, w)], tilt_deg=(0.0, 0.0), hard_iron=HARD_IRON)
+    log, truth = rotating_log([(27.0, w)], tilt_deg=(0.0, 0.0), hard_iron=hard_iron)
     if stuck:
         mag = np.asarray(log.mag).copy()
         mag[::2] = mag[0]
@@ -437,3 +446,36 @@ def test_a_steady_turn_about_the_vertical_is_not_shown_still_by_the_magnetometer
     assert pipe.stats.get('rests_beyond_limit', 0) >= 1
     _, heading = orientation_errors(rows[:, 3:7], truth)
     assert np.abs(heading).max() < math.degrees(BIAS[2]) * 27.0 + 1.0
+
+
+@pytest.mark.parametrize('engine', ENGINES)
+@pytest.mark.parametrize('moving', ['no', 'across', 'along'])
+def test_field_still_needs_every_axis_of_the_reading_to_stay_put(engine, moving):
+    """rest_bias.field_still on a rest's field sums (5 s of readings at 128 Hz with the noise of
+    slow_turns, 50 draws): a turn about gravity moves an uncalibrated reading across the
+    Earth's part, which a hard iron can put along the mean's part, so a reading moving either
+    way at 0.5 deg/s is never still; one that stays put is (three sigma on each of three axes
+    calls 1 % of them moving: those are left to gyro_bias_limit)."""
+    from imu_position.fusion.kernel import rest_bias as rb
+    r = state_record(engine).rest_bias
+    still = kernel_fn(rb.field_still, engine)
+    t = np.arange(0.0, 5.0, 1.0 / 128.0)
+    mean = np.array([21e-6, 0.0, -43e-6])                 # its part across gravity: along x
+    rate = math.radians(0.5) * 21e-6                      # T/s: a 0.5 deg/s turn of 21 uT
+    slope = {'no': np.zeros(3), 'across': np.array([0.0, rate, 0.0]),
+             'along': np.array([rate, 0.0, 0.0])}[moving]
+    r.u0[:] = (0.0, 0.0, 1.0)
+    r.field_n = len(t)
+    r.field_t[:] = (t.sum(), (t * t).sum())
+    calls = []
+    for seed in range(50):
+        m = mean + np.outer(t, slope) + np.random.default_rng(seed).normal(
+            0.0, FIELD_NOISE, (len(t), 3))
+        r.field_m[:] = m.sum(0)
+        r.field_m2[:] = (m * m).sum(0)
+        r.field_tm[:] = (t[:, None] * m).sum(0)
+        calls.append(bool(still(r)))
+    if moving == 'no':
+        assert sum(calls) >= 47
+    else:
+        assert not any(calls)

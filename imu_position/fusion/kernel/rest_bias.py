@@ -198,8 +198,10 @@ def field_still(r):
     dm/dt = -w (u × m), calibrated or not: a hard or soft iron moves the reading but does not
     make it turn. dm/dt is the slope of a line fitted to the readings since the rest began
     (a window alone is too short: BROAD's 0.7 µT noise on 13 µT across gravity resolves
-    0.4 °/s in 1.5 s, 0.1 °/s in 3.4 s), its sigma from the residuals. Still: w within three
-    sigma of zero and sigma at most FIELD_RESOLUTION, so the gyro's whole reading is bias. Not
+    0.4 °/s in 1.5 s, 0.1 °/s in 3.4 s), its sigma from the residuals. Still: every axis's
+    slope within three sigma of zero (with a hard iron the direction a turn moves the reading
+    is not known), and that sigma at most FIELD_RESOLUTION as a rate about gravity, so the
+    gyro's whole reading is bias. Not
     with too few readings, a field nearly along gravity, or readings without any scatter (a
     stuck magnetometer, or one reading repeated). A turn the field sees is not
     refused here: tried on the simulated slow hand-held turns with a magnetometer, refusing
@@ -221,7 +223,7 @@ def field_still(r):
         slope[i] = (r.field_tm[i] - n * tbar * mean[i]) / stt
         ss = r.field_m2[i] - n * mean[i] * mean[i] - slope[i] * slope[i] * stt
         resid[i] = py_max(ss, 0.0) / (n - 2.0)
-    # h = u × m: the field's part across gravity, turned a quarter about it
+    # the field's part across gravity: a turn w about gravity moves the reading by w times it
     u = r.u0
     h0 = u[1] * mean[2] - u[2] * mean[1]
     h1 = u[2] * mean[0] - u[0] * mean[2]
@@ -230,14 +232,22 @@ def field_still(r):
     mm = mean[0] * mean[0] + mean[1] * mean[1] + mean[2] * mean[2]
     if not hh > FIELD_MIN_HORIZONTAL * FIELD_MIN_HORIZONTAL * mm:
         return False
-    w = -(slope[0] * h0 + slope[1] * h1 + slope[2] * h2) / hh
-    var = (h0 * h0 * resid[0] + h1 * h1 * resid[1] + h2 * h2 * resid[2]) / (stt * hh * hh)
-    sigma = math.sqrt(var)
     # no scatter (below 1e-4 of the field, where any magnetometer's noise is 1e-3 or more and
     # rounding 1e-8) is a stuck or repeated reading, not a still sensor: it shows nothing
     floor = FIELD_MIN_SCATTER * FIELD_MIN_SCATTER * mm
-    noisy = resid[0] > floor and resid[1] > floor and resid[2] > floor
-    return noisy and sigma <= FIELD_RESOLUTION and abs(w) <= INNOVATION_SIGMAS * sigma
+    still = True
+    worst = 0.0
+    for i in range(3):
+        if not resid[i] > floor:
+            return False
+        sigma_slope = math.sqrt(resid[i] / stt)
+        worst = py_max(worst, sigma_slope)
+        # every axis: a hard iron shifts the mean, so the slope's direction is not known
+        if abs(slope[i]) > INNOVATION_SIGMAS * sigma_slope:
+            still = False
+    # resolution: the slope's sigma as a rate about gravity (the mean's part across gravity
+    # stands for the Earth's: exact when calibrated)
+    return still and worst / math.sqrt(hh) <= FIELD_RESOLUTION
 
 
 @njit

@@ -212,7 +212,7 @@ def test_an_uncalibrated_gyro_is_learnt_by_the_defaults_where_the_log_has_a_magn
     rests gravity and the field stay put, so the rest detector takes the whole reading for bias
     beyond gyro_bias_limit (rests_field_still), with the attitude using the field (9D) or not
     (6D, the defaults). 6D: the figures of the trials as recorded within 0.01 deg on the mean,
-    nothing said; 9D within 0.1 deg (measured +0.05: the heading turned before the bias is
+    nothing said; 9D within 0.1 deg (measured +0.08: the heading turned before the bias is
     known, 4-5 s into the first rest, is taken back over VQF's 9 s magnetometer time constant),
     where VQF with its defaults is 20 deg off."""
     from imu_position.estimator import health

@@ -413,6 +413,8 @@ def test_a_gyro_off_beyond_the_limit_is_learnt_where_the_magnetometer_shows_the_
     else:
         assert late.max() - late.min() < 0.1      # degrees over 20 s: the bias is held
     assert not any(r.startswith(health.UNLEARNT_BIAS_PREFIX) for r in health.assess(pipe)[1])
+    pipe.set_parameters({'gyro_bias_limit': 0.03})      # a change at run time keeps the clip
+    assert pipe._attitude._vqf.params['biasClip'] > 3.0
     one = PositionPipeline(params)
     for s in log.samples():
         e = one.update(s)

@@ -72,6 +72,7 @@ class VqfAttitude:
         self._VQF = vqf_class()
         self._kernel, self._state = kernel, state
         self._rec = state.record.rest_bias
+        self._clip_learnt = 0.0         # deg/s: the clip a bias learnt beyond it needed
         self.configure(params)
         self._vqf = None
         self._held = None               # the first sample, until the period is known
@@ -89,7 +90,7 @@ class VqfAttitude:
                                 motionBiasEstEnabled=bool(p['vqf_motion_bias']),
                                 restBiasEstEnabled=False,
                                 biasClip=max(VQF_BIAS_CLIP, math.degrees(self._bias_limit),
-                                             getattr(self, '_clip_learnt', 0.0)))
+                                             self._clip_learnt))
         if getattr(self, '_vqf', None) is not None:
             v = self._vqf
             v.setTauAcc(self._vqf_params['tauAcc'])

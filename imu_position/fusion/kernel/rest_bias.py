@@ -402,20 +402,16 @@ def step(r, rest_time, gyro_threshold, accel_threshold, dt, gx, gy, gz, ax, ay, 
         r.sub_g2[j + 2] += gz * gz
         r.sub_n[part] += 1
         r.n += 1
-    if field:
+    if field:                          # the sums of field_still's line
         tr = r.rest_time
         r.field_n += 1
         r.field_t[0] += tr
         r.field_t[1] += tr * tr
-        r.field_m[0] += mx
-        r.field_m[1] += my
-        r.field_m[2] += mz
-        r.field_m2[0] += mx * mx
-        r.field_m2[1] += my * my
-        r.field_m2[2] += mz * mz
-        r.field_tm[0] += tr * mx
-        r.field_tm[1] += tr * my
-        r.field_tm[2] += tr * mz
+        reading = (mx, my, mz)
+        for i in range(3):
+            r.field_m[i] += reading[i]
+            r.field_m2[i] += reading[i] * reading[i]
+            r.field_tm[i] += tr * reading[i]
     if r.rest_time >= rest_time:
         if r.rest_time - dt < rest_time:
             r.rests += 1

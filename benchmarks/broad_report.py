@@ -194,6 +194,17 @@ def write_doc(path: str, text: str, seconds: float) -> None:
         '.venv/bin/python benchmarks/broad_report.py --doc docs/accuracy.md', text, seconds)
 
 
+def emit(text: str, results: dict, args, write_doc, t0: float) -> None:
+    """A BROAD report's output: the tables on stdout, the figures to --json, the section of
+    --doc (write_doc(path, text, seconds since t0))."""
+    print(text)
+    if args.json:
+        with open(args.json, 'w', encoding='utf-8') as f:
+            json.dump(results, f, indent=1)
+    if args.doc:
+        write_doc(args.doc, text, time.perf_counter() - t0)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--doc', help='rewrite the BROAD section of this markdown file')
@@ -210,13 +221,7 @@ def main(argv=None) -> int:
             continue
         results[trial.name] = trial_rows(trial)
         print(f'{trial.name}: done', file=sys.stderr, flush=True)
-    text = tables(results)
-    print(text)
-    if args.json:
-        with open(args.json, 'w', encoding='utf-8') as f:
-            json.dump(results, f, indent=1)
-    if args.doc:
-        write_doc(args.doc, text, time.perf_counter() - t0)
+    emit(tables(results), results, args, write_doc, t0)
     return 0
 
 

@@ -10,7 +10,6 @@ tuned to the shipped recordings would show here; so would one that only VQF's tu
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import math
 import os
@@ -150,13 +149,8 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     trials = [broad.load_trial(p) for p in broad.trial_paths()]
     results = run(trials)
-    text = table(results)
-    print(text)
-    if args.json:
-        with open(args.json, 'w', encoding='utf-8') as f:
-            json.dump(results, f, indent=1)
-    if args.doc:
-        write_doc(args.doc, text, time.perf_counter() - t0)
+    from broad_report import emit
+    emit(table(results), results, args, write_doc, t0)
     return 0
 
 

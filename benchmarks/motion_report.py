@@ -89,6 +89,15 @@ def case_walk(args):
         out[name] = walk_score(r.position, stances, r.stationary)
     pos, still = xio_methods.gait_tracking(log)
     out["x-io gait tracking (offline)"] = walk_score(pos, stances, still)
+    # the same walk with an uncalibrated gyro: its magnetometer (not calibrated, 4 uT across
+    # gravity at the first rest) cannot show a rest still, so the defaults say so instead
+    off = ImuLog(log.t, log.gyro + np.radians([3.0, -2.0, 2.5]), log.accel, log.mag,
+                 log.sample_rate)
+    for name, params in (('defaults, gyro (3, −2, 2.5) °/s off', {}),
+                         ('profile foot, gyro (3, −2, 2.5) °/s off', {'motion_profile': 'foot'})):
+        r = run(off, params)
+        out[name] = walk_score(r.position, stances, r.stationary)
+        out[name]['bias_learnt_s'] = _first_learnt(off, params)
     # one checksum-valid sample of 1e30 g in mid-walk
     spiked = ImuLog(log.t.copy(), log.gyro.copy(), log.accel.copy(), log.mag.copy(),
                     log.sample_rate)
@@ -99,14 +108,28 @@ def case_walk(args):
         dirty = run(spiked, params).position[-1]
         out[name]['spike_end_shift_m'] = float(np.linalg.norm(dirty - clean))
     for name, s in out.items():
+        learnt = s.get('bias_learnt_s', '')
         rows.append([name, f'{s["detected"]}/{s["stances"]}' if 'detected' in s else '-',
                      f'{s["path_m"]:.2f}', f'{s["height_m"]:+.2f}', f'{s["lateral_pct"]:.1f}',
                      f'{s["end_angle_deg"]:+.1f}',
-                     f'{s["spike_end_shift_m"]:.3f}' if 'spike_end_shift_m' in s else '-'])
+                     f'{s["spike_end_shift_m"]:.3f}' if 'spike_end_shift_m' in s else '-',
+                     '-' if learnt == '' else ('never' if learnt is None else f'{learnt:.1f}')])
     table('straightLine.BIN (real foot-mounted walk; 14 stances, about 18.8 m)',
           ['method', 'stances detected', 'path m', 'height m', 'lateral %', 'end angle °',
-           '1e30 g spike: end moves m'], rows)
+           '1e30 g spike: end moves m', 'gyro off: bias learnt at s'], rows)
     return out
+
+
+def _first_learnt(log, params):
+    """s into the log when the first rest teaches the gyro bias (None: never), fed in blocks."""
+    from imu_position.fusion.pipeline import PositionPipeline
+    pipe = PositionPipeline(_params(params), history_limit=0)
+    for a in range(0, len(log), 64):
+        b = min(a + 64, len(log))
+        pipe.run_rows(log.t[a:b], log.gyro[a:b], log.accel[a:b], log.mag[a:b])
+        if pipe.gyro_bias_learnt:
+            return float(log.t[b - 1] - log.t[0])
+    return None
 
 
 # --------------------------------------------------------------------------- real oscillatory

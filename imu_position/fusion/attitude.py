@@ -146,7 +146,7 @@ class VqfAttitude:
             stats.rests_refused += 1
             return
         if first and still and float(np.max(np.abs(mean))) > self._bias_limit:
-            self._rec.field_still += 1
+            self._rec.learnt_still += 1
         self._vqf.setBiasEstimate(b, float(math.sqrt(new_var)))
         self._widen_clip(b)
         self.bias = tuple(b.tolist())

@@ -217,7 +217,7 @@ class PositionPipeline:
                             ('levelling_limited', lev.limited),
                             ('rests_changing', self._rec.rest_bias.changing),
                             ('rests_unconfirmed', self._rec.rest_bias.unconfirmed),
-                            ('rests_field_still', self._rec.rest_bias.field_still)):
+                            ('rests_field_still', self._rec.rest_bias.learnt_still)):
             if value:
                 out[name] = int(value)
         if self._rec.rest_bias.beyond_limit:      # rad/s: what the warning about it says

@@ -84,7 +84,7 @@ REST_BIAS_FIELDS = [
     ('field_tm', np.float64, 3),
     ('rest_still', np.bool_),      # the field showed the measurement's rest still
     ('pending_still', np.bool_),   # ... and the one kept back's
-    ('field_still', np.int64),     # first measurements learnt beyond the limit: shown still
+    ('learnt_still', np.int64),    # first measurements learnt beyond the limit: shown still
     ('n_mag', np.int64),           # magnetometer readings fed
     ('mag_t_prev', np.float64),
     ('mag_dt', np.float64),        # EMA of the interval between readings (s)
@@ -201,10 +201,9 @@ def field_still(r):
     0.4 °/s in 1.5 s, 0.1 °/s in 3.4 s), its sigma from the residuals. Still: every axis's
     slope within three sigma of zero (with a hard iron the direction a turn moves the reading
     is not known), and that sigma at most FIELD_RESOLUTION as a rate about gravity, so the
-    gyro's whole reading is bias. Not
-    with too few readings, a field nearly along gravity, or readings without any scatter (a
-    stuck magnetometer, or one reading repeated). A turn the field sees is not
-    refused here: tried on the simulated slow hand-held turns with a magnetometer, refusing
+    gyro's whole reading is bias. Not with too few readings, a field nearly along gravity, or
+    readings without any scatter (a stuck magnetometer, or one reading repeated). A turn the
+    field sees is not refused here: tried on the simulated slow hand-held turns with a magnetometer, refusing
     the first windows that turn (beyond three sigma and 0.2 °/s) mended one run of 24 and broke
     another (2.2 -> 6.5° heading RMS): a hand's 0.3 °/s is below what a short rest resolves, and
     which windows are left to confirm each other is then chance."""

@@ -426,6 +426,23 @@ def test_diagnostics_warn_that_a_magnetometer_in_use_is_not_calibrated(rclpy_con
         assert OFFSET_PREFIX in rig.node._said_once
 
 
+def test_diagnostics_warn_that_a_field_is_not_accepted_in_slow_motion(rclpy_context):
+    """12 s of slow hand-held turns (1 deg/s) with a magnetometer, use_magnetometer: VQF takes no
+    field below 20 deg/s; /diagnostics WARNs so, with the remedy, and not that it is disturbed."""
+    from diagnostic_msgs.msg import DiagnosticStatus
+    from imu_position.estimator.health import UNACCEPTED_FIELD_PREFIX
+    from imu_position.testing.slow_turns import slow_hand_turn
+    log, _ = slow_hand_turn(1.0, 0.5, 0, seconds=12.0, rate=128.0, mag_every=1)
+    with Rig(rclpy_context, {'use_magnetometer': True}) as rig:
+        rig.feed(log)
+        status = rig.node.diagnostics_status()
+        assert status.level == DiagnosticStatus.WARN, status.message
+        assert "magnetometer's field is not accepted yet" in status.message
+        assert 'turn the sensor' in status.message and 'disturbed' not in status.message
+        assert rig.node._pipeline.stats['mag_readings_fed'] == len(log)
+        assert UNACCEPTED_FIELD_PREFIX in rig.node._said_once        # and logged, once
+
+
 def test_diagnostics_warn_without_rest_and_error_beyond_plausible(rclpy_context):
     """A motion that never rests: WARN once max_time_without_rest passed, with the hint; a
     position beyond max_plausible_distance: ERROR."""

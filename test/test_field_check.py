@@ -83,7 +83,7 @@ def test_on_broad_no_trial_as_recorded_is_said_and_a_hard_iron_is_on_every_turni
     (no turn) and the magnets (no sphere) cannot show it."""
     logging.disable(logging.WARNING)
     try:
-        said = {}
+        said, accepted = {}, {}
         for path in broad.trial_paths():
             trial = broad.load_trial(path)
             for name, t in (('recorded', trial), ('iron', trial.perturbed(mag_offset=OFFSET))):
@@ -91,9 +91,12 @@ def test_on_broad_no_trial_as_recorded_is_said_and_a_hard_iron_is_on_every_turni
                 pipe = PositionPipeline({'use_magnetometer': True}, history_limit=0)
                 pipe.run_rows(log.t, log.gyro, log.accel, log.mag)
                 said[(trial.name[:2], name)] = pipe.field_offset
+                if name == 'recorded':          # and VQF took a field on every one
+                    accepted[trial.name[:2]] = 'field_accepted_s' in pipe.stats
     finally:
         logging.disable(logging.NOTSET)
     assert not [k for k, v in said.items() if k[1] == 'recorded' and v is not None]
+    assert len(accepted) == 12 and all(accepted.values()), accepted
     turning = {'01', '04', '06', '08', '21', '24', '26'}
     for number in turning:
         found = said[(number, 'iron')]

@@ -19,7 +19,8 @@ from imu_position.cli.ximu3_options import add_ximu3_arguments, ximu3_log_option
 from imu_position.errors import InputError
 from imu_position.fusion.profiles import PROFILES
 from imu_position.calibration.field_check import offset_reason
-from imu_position.estimator.health import rejected_samples, rejection_summary, unlearnt_bias_reason
+from imu_position.estimator.health import (field_summary, rejected_samples, rejection_summary,
+                                           unlearnt_bias_reason)
 
 OUTPUT_HEADER = 't,x,y,z,qw,qx,qy,qz,vx,vy,vz,stationary'
 PROGRESS_MIN_SAMPLES = 20_000     # shorter logs finish too fast to need a bar
@@ -381,6 +382,9 @@ def run(args) -> int:
                   file=sys.stderr)
     if field_offset is not None:
         print('imu-position process: warning: ' + offset_reason(field_offset), file=sys.stderr)
+    if args.mode == 'live' and params.get('use_magnetometer') and \
+            params['filter_type'] == 'vqf':
+        print('imu-position process: ' + field_summary(st, params), file=sys.stderr)
     print(f'{samples} samples, {samples / log.sample_rate:.1f} s at {log.sample_rate:g} Hz; '
           f'{args.mode} mode{engine}; final position '
           f'({final[0]:+.3f}, {final[1]:+.3f}, {final[2]:+.3f}) m; corrections {corrections}; '

@@ -8,6 +8,7 @@ from __future__ import annotations
 import math
 
 from imu_position.calibration.field_check import offset_reason
+from imu_position.fusion.attitude import FIELD_NONE, FIELD_OK, FIELD_UNACCEPTED, field_rules
 from imu_position.fusion.kernel.step import RESTS_AT_SPEED_TO_SAY
 
 OK, WARN, ERROR = 0, 1, 2
@@ -25,6 +26,7 @@ NO_REST_HINTS = {
 # has not happened once this many of them have passed since the alignment.
 BIAS_UNLEARNT_AFTER = 4
 UNLEARNT_BIAS_PREFIX = 'the gyro bias is not learnt'
+UNACCEPTED_FIELD_PREFIX = "the magnetometer's field is not accepted yet"
 
 
 def unlearnt_bias_reason(params: dict, rests_unconfirmed: int, beyond_count: int = 0,
@@ -113,7 +115,50 @@ def assess(pipeline) -> tuple[int, list[str]]:
     offset = pipeline.field_offset
     if offset is not None:
         say(WARN, offset_reason(offset))
-    if p['use_magnetometer'] and not pipeline.magnetometer_usable:
-        say(WARN, 'the magnetometer is not used (field implausible or disturbed): the heading '
-                  'follows the gyro')
+    if p['use_magnetometer']:
+        state = pipeline.magnetometer_state
+        if state is None:                      # the kernel's filters
+            if not pipeline.magnetometer_usable:
+                say(WARN, 'the magnetometer is not used (field implausible or disturbed): the '
+                          'heading follows the gyro')
+        elif state != FIELD_OK:
+            say(WARN, magnetometer_reason(state, field_rules(p['vqf_tau_mag'])))
     return level, reasons
+
+
+def magnetometer_reason(state: str, rules: dict) -> str:
+    """What the VQF engine's magnetometer state (fusion.attitude FIELD_*) means for the
+    heading, with the VQF settings that make it so (rules: fusion.attitude.field_rules); the
+    node's /diagnostics and `imu-position process` say it."""
+    if state == FIELD_NONE:
+        return ('the magnetometer gave no plausible reading (an Earth field is 15-100 uT: '
+                'saturated, not calibrated, or none in the data): the heading follows the gyro')
+    if state == FIELD_UNACCEPTED:
+        return (f'{UNACCEPTED_FIELD_PREFIX}: VQF takes a field once its '
+                f'norm and dip hold for {rules["magNewFirstTime"]:g} s while the sensor turns '
+                f'faster than {rules["magNewMinGyr"]:g} deg/s (held still, a field that moves '
+                f'with the sensor would read as steady). Until then the heading follows it at '
+                f'half rate (time constant {rules["magRejectionFactor"] * rules["tauMag"]:g} '
+                f's), lagging by that time times the gyro\'s bias about the vertical; turn the '
+                f'sensor to have it accepted')
+    return (f'the magnetometer reads a disturbed field (its norm or dip is off the accepted '
+            f'field\'s: iron or a magnet nearby): the heading follows the gyro for up to '
+            f'{rules["magMaxRejectionTime"]:g} s, then the field at half rate (time constant '
+            f'{rules["magRejectionFactor"] * rules["tauMag"]:g} s), until the field is back or a '
+            f'new one is accepted')
+
+
+def field_summary(stats: dict, params: dict) -> str:
+    """The VQF engine's magnetometer over a whole run (a pipeline's stats), for the end of
+    `imu-position process`: when the field was accepted and how much of it was disturbed, or
+    the warning that it never was."""
+    rules = field_rules(params['vqf_tau_mag'])
+    if 'field_accepted_s' not in stats:
+        state = FIELD_UNACCEPTED if stats.get('mag_readings_fed', 0) else FIELD_NONE
+        return 'warning: ' + magnetometer_reason(state, rules)
+    since = stats.get('mag_readings_since_accepted', 0)
+    bad = stats.get('mag_readings_disturbed', 0)
+    share = 100.0 * bad / since if since else 0.0
+    return (f'the magnetometer\'s field was accepted at {stats["field_accepted_s"]:.1f} s '
+            f'(before that the heading followed it at half rate); {bad} of the {since} readings '
+            f'since ({share:.0f} %) read disturbed')

@@ -40,6 +40,16 @@ _MISSING = ('the estimator\'s default attitude engine needs the vqf package (pip
 
 
 VQF_BIAS_CLIP = 2.0                     # deg/s: VQF's default bound on its bias estimate
+# VQF's defaults (the engine keeps them) for taking a new field (magNew*) and for a disturbed
+# one (magMaxRejectionTime, magRejectionFactor)
+VQF_FIELD_RULES = {'magNewFirstTime': 5.0, 'magNewMinGyr': 20.0, 'magMaxRejectionTime': 60.0,
+                   'magRejectionFactor': 2.0}
+FIELD_NONE, FIELD_UNACCEPTED, FIELD_DISTURBED, FIELD_OK = 'none', 'unaccepted', 'disturbed', 'ok'
+
+
+def field_rules(tau_mag: float) -> dict:
+    """The VQF settings the magnetometer messages quote (the engine sets only tauMag of them)."""
+    return {**VQF_FIELD_RULES, 'tauMag': float(tau_mag)}
 
 
 def vqf_class():
@@ -80,6 +90,11 @@ class VqfAttitude:
         self._mag = None                # the latest magnetometer reading (held)
         self.q = (1.0, 0.0, 0.0, 0.0)
         self.bias = (0.0, 0.0, 0.0)     # rad/s, as of the last rest fused
+        self.mag_fed = 0                # readings VQF took; since it took a field, and of
+        self.mag_since_accepted = 0     # those the ones it saw disturbed
+        self.mag_disturbed = 0
+        self.field_accepted_t = None    # s: the stamp of the reading with which VQF took a field
+        self.field_just_accepted = False   # set then, for the pipeline to log (it clears it)
 
     def configure(self, p: dict) -> None:
         self.use_mag = bool(p['use_magnetometer'])
@@ -104,9 +119,11 @@ class VqfAttitude:
         """The period is known: VQF from the held first sample on (mag_ts 0: the
         magnetometer's period not known yet, taken as the gyro's until it is)."""
         self._vqf = self._VQF(ts, ts, mag_ts or ts, **self._vqf_params)
-        gyro, accel, mag = self._held
+        t0, gyro, accel, mag = self._held
         self._held = None
         self._feed(gyro, accel, mag)
+        if mag is not None:
+            self._count_field(np.array((self._vqf.getMagDistDetected(),)), np.array((t0,)))
         if not self.use_mag:
             self._turn = _yaw_turn(self._vqf.getQuat6D())
 
@@ -162,6 +179,31 @@ class VqfAttitude:
             self._vqf_params['biasClip'] = need
             self._new_period(float(self._vqf.coeffs['gyrTs']), float(self._vqf.coeffs['magTs']))
 
+    def _count_field(self, disturbed: np.ndarray, stamps: np.ndarray) -> None:
+        """Readings fed (disturbed: VQF's word after each, stamps: theirs) counted; VQF has no
+        field before it takes one (disturbed until then): the first undisturbed one is when."""
+        self.mag_fed += len(disturbed)
+        if self.field_accepted_t is None:
+            ok = np.flatnonzero(~disturbed)
+            if len(ok) == 0:
+                return
+            self.field_accepted_t = float(stamps[ok[0]])
+            self.field_just_accepted = True
+            disturbed = disturbed[ok[0]:]
+        self.mag_since_accepted += len(disturbed)
+        self.mag_disturbed += int(np.count_nonzero(disturbed))
+
+    @property
+    def field_state(self) -> str:
+        """FIELD_NONE (no plausible reading fed yet), FIELD_UNACCEPTED (VQF has not taken a
+        field yet: magnetometer_unaccepted_reason), FIELD_DISTURBED (it has, and the reading
+        now departs from it), FIELD_OK."""
+        if self._vqf is None or self.mag_fed == 0:
+            return FIELD_NONE
+        if self.field_accepted_t is None:
+            return FIELD_UNACCEPTED
+        return FIELD_DISTURBED if self._vqf.getMagDistDetected() else FIELD_OK
+
     @property
     def magnetometer_usable(self) -> bool:
         """A plausible reading has been fed and VQF does not see a magnetic disturbance."""
@@ -200,7 +242,7 @@ class VqfAttitude:
         gyro = np.array((gx, gy, gz))
         accel = np.array((ax, ay, az)) if code & rb.ACC else np.zeros(3)
         if code & rb.HELD:
-            self._held = (gyro, accel, mag)
+            self._held = (float(t), gyro, accel, mag)
             self.q = self._level(accel)
             return self.q
         if code & rb.START:
@@ -209,6 +251,8 @@ class VqfAttitude:
             self._new_period(float(self._rec.ts), float(self._rec.mag_ts))
         self._feed(gyro, accel, mag)
         v = self._vqf
+        if mag is not None:
+            self._count_field(np.array((v.getMagDistDetected(),)), np.array((t,)))
         self.q = self._output(v.getQuat9D() if self.use_mag else v.getQuat6D())
         if code & rb.READY:
             self._fuse(self._rec.rest_mean.copy(), self._rec.rest_var.copy(),
@@ -253,7 +297,7 @@ class VqfAttitude:
             i0 = a
             if c0 & rb.FED and c0 & rb.HELD:
                 m = mag_in[a].copy() if c0 & rb.MAG else None
-                self._held = (gyro[a].copy(), acc[a].copy(), m)
+                self._held = (float(t[a]), gyro[a].copy(), acc[a].copy(), m)
                 self.q = self._level(acc[a])
                 q_out[a] = self.q
                 b_out[a] = self.bias
@@ -263,14 +307,14 @@ class VqfAttitude:
             elif c0 & (rb.NEW_TS | rb.MAG_TS):
                 self._new_period(float(ts[a]), float(mag_ts[a]))
             if i0 < b:
-                self._block(i0, b, fed, gyro, acc, mag_in, q_out)
+                self._block(i0, b, fed, t, gyro, acc, mag_in, q_out)
                 b_out[i0:b] = self.bias
             last = int(code[b - 1])
             if last & rb.READY:
                 self._fuse(mean[b - 1], var[b - 1], bool(still[b - 1]))
         return q_out, b_out
 
-    def _block(self, a: int, b: int, fed, gyro, acc, mag_in, q_out) -> None:
+    def _block(self, a: int, b: int, fed, t, gyro, acc, mag_in, q_out) -> None:
         """Rows a..b-1 (no event inside): VQF's batch update over the fed ones, each row's
         attitude that of the last fed sample up to it."""
         if self._vqf is None:
@@ -291,6 +335,10 @@ class VqfAttitude:
             rows = mag_in[a:b] if every else mag_in[sel]
             out = self._vqf.updateBatch(g, ac, np.ascontiguousarray(rows))
             q = out['quat9D']
+            took = np.flatnonzero(rows.any(axis=1))      # VQF skips the zero rows
+            if len(took):
+                stamps = t[a:b] if every else t[sel]
+                self._count_field(out['magDistDetected'][took], stamps[took])
         else:
             out = self._vqf.updateBatch(g, ac)
             q = Q.multiply_array(self._turn, out['quat6D'])

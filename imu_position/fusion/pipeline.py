@@ -18,7 +18,7 @@ import numpy as np
 from imu_position.calibration.field_check import FieldCheck, FieldOffset
 from imu_position.data import ImuSample
 from imu_position.fusion import engine as engines
-from imu_position.fusion.attitude import VqfAttitude
+from imu_position.fusion.attitude import VqfAttitude, field_rules
 from imu_position.fusion.conditioning import LowPassDesign, design_highpass
 from imu_position.fusion.config import ESTIMATOR_PARAMETERS, cross_check
 from imu_position.fusion.kernel import buffers as bf
@@ -222,6 +222,13 @@ class PositionPipeline:
                 out[name] = int(value)
         if self._rec.rest_bias.beyond_limit:      # rad/s: what the warning about it says
             out['rest_gyro_beyond_limit_rad_s'] = float(self._rec.rest_bias.beyond_limit)
+        att = self._attitude
+        if att is not None and att.mag_fed:       # the VQF engine's magnetometer (9D)
+            out['mag_readings_fed'] = att.mag_fed
+            if att.field_accepted_t is not None:
+                out['field_accepted_s'] = att.field_accepted_t
+                out['mag_readings_since_accepted'] = att.mag_since_accepted
+                out['mag_readings_disturbed'] = att.mag_disturbed
         return out
 
     @property
@@ -259,6 +266,20 @@ class PositionPipeline:
     def rests_at_speed(self) -> int:
         """Rests that began with the motion's speed still there (a cruise read as a rest)."""
         return int(self._rec.stats.rests_at_speed)
+
+    @property
+    def magnetometer_state(self) -> Optional[str]:
+        """With the VQF engine: fusion.attitude's FIELD_* (no plausible reading yet, no field
+        accepted yet, disturbed, ok); None with the kernel's filters (magnetometer_usable)."""
+        return self._attitude.field_state if self._attitude is not None else None
+
+    def _log_field_accepted(self) -> None:
+        att = self._attitude
+        att.field_just_accepted = False
+        r = field_rules(self.params['vqf_tau_mag'])
+        LOG.info('the magnetometer\'s field was accepted at t=%.1f s: its norm and dip held for '
+                 '%g s while the sensor turned faster than %g deg/s; the heading follows it',
+                 att.field_accepted_t, r['magNewFirstTime'], r['magNewMinGyr'])
 
     @property
     def magnetometer_usable(self) -> bool:
@@ -352,7 +373,7 @@ class PositionPipeline:
                 LOG.warning('the magnetometer reads %.1f uT, not an Earth field (15-100 uT): '
                             'saturated or not calibrated; it is ignored and the heading follows '
                             'the gyro', float(g.mag_implausible) * 1e6)
-            elif g.mag_has_reference:
+            elif g.mag_has_reference and self._attitude is None:   # VQF keeps its own
                 LOG.warning('the magnetic field changed for %.0f s (now %.1f uT, dip %.1f deg): '
                             'taken as the new reference', p['mag_recovery_time'],
                             float(g.mag_reference) * 1e6, float(g.mag_dip))
@@ -410,6 +431,8 @@ class PositionPipeline:
         if self._attitude is not None:
             att = self._attitude
             q = att.step(t, gx, gy, gz, ax, ay, az, *m)
+            if att.field_just_accepted:
+                self._log_field_accepted()
             self._replayed_q[:] = q
             self._filter_q[:] = q
             b = att.bias
@@ -473,9 +496,12 @@ class PositionPipeline:
         if self._attitude is not None and replay is _NO_REPLAY and n:
             if self.engine == 'compiled' and n >= 2 * PIPELINE_BLOCK:
                 self._rows_pipelined(t, gyro, accel, mag, rows, progress)
-                return rows
-            replay, bias = self._attitude.rows(t, gyro, accel, mag)
-            gyro = gyro - bias
+            else:
+                replay, bias = self._attitude.rows(t, gyro, accel, mag)
+                self._kernel_rows(t, gyro - bias, accel, mag, replay, rows, 0, n, progress)
+            if self._attitude.field_just_accepted:
+                self._log_field_accepted()
+            return rows
         self._kernel_rows(t, gyro, accel, mag, replay, rows, 0, n, progress)
         return rows
 

@@ -71,8 +71,8 @@ from imu_position.estimator.cdr import (IMU_DOUBLES, ODOMETRY_DOUBLES, POSE_STAM
                                         StampedDoubles)
 from imu_position.estimator.config import NODE_PARAMETERS, node_cross_check
 from imu_position.calibration.field_check import OFFSET_PREFIX
-from imu_position.estimator.health import (ERROR, OK, UNLEARNT_BIAS_PREFIX, WARN, assess,
-                                           rejected_samples)
+from imu_position.estimator.health import (ERROR, OK, UNACCEPTED_FIELD_PREFIX,
+                                           UNLEARNT_BIAS_PREFIX, WARN, assess, rejected_samples)
 from imu_position.estimator.outputs import (PositionCovariance, SubscribedOutputs,
                                             apply_correction, rotate_into_sensor)
 from imu_position.estimator.stream import (CoreLogBridge, MagnetometerPairing, SampleClock,
@@ -542,7 +542,7 @@ class EstimatorNode(Node):
         if new_gaps > 0:
             problems.append(f'{new_gaps} gaps in the input since the last report')
         problems += health_reasons
-        for prefix in (UNLEARNT_BIAS_PREFIX, OFFSET_PREFIX):
+        for prefix in (UNLEARNT_BIAS_PREFIX, OFFSET_PREFIX, UNACCEPTED_FIELD_PREFIX):
             said = [r for r in health_reasons if r.startswith(prefix)]
             if said and prefix not in self._said_once:
                 self._said_once.add(prefix)

@@ -370,21 +370,24 @@ def case_slow_hand(args):
                 with_mag, _ = slow_hand_turn(mean, swing, seed, mag_every=2)
                 runs.append((heading_rms(log, truth, {}),
                              heading_rms(log, truth, {'gyro_bias_estimation': False}),
-                             heading_rms(with_mag, truth, {})))
+                             heading_rms(with_mag, truth, {}),
+                             heading_rms(with_mag, truth, {'use_magnetometer': True})))
             out.append({'mean_dps': mean, 'swing_dps': swing, 'runs': runs})
-            rows.append([f'{mean:g} ± {swing:g}', ', '.join(f'{a:.1f}' for a, _, _ in runs),
-                         ', '.join(f'{b:.1f}' for _, b, _ in runs),
-                         sum(a > b + 0.5 for a, b, _ in runs),
-                         ', '.join(f'{c:.1f}' for _, _, c in runs),
-                         sum(c > b + 0.5 for _, b, c in runs)])
+            rows.append([f'{mean:g} ± {swing:g}', ', '.join(f'{r[0]:.1f}' for r in runs),
+                         ', '.join(f'{r[1]:.1f}' for r in runs),
+                         sum(r[0] > r[1] + 0.5 for r in runs),
+                         ', '.join(f'{r[2]:.1f}' for r in runs),
+                         sum(r[2] > r[1] + 0.5 for r in runs),
+                         ', '.join(f'{r[3]:.1f}' for r in runs)])
     bad = sum(r[3] for r in rows)
     bad_mag = sum(r[5] for r in rows)
     table(f'Simulated slow hand-held turns, never at rest (27 s; {bad} of 24 runs with the heading '
           f'more than 0.5° worse than without bias learning; {bad_mag} of 24 with a magnetometer '
-          'in the log, read only by the rest detector)',
+          'in the log, read only by the rest detector; 9D: VQF takes no field below 20 °/s, '
+          'and says so, so the heading follows it at half rate)',
           ['rate °/s', 'defaults: heading RMS ° per seed', 'gyro_bias_estimation off',
            'runs worse by > 0.5°', 'defaults, a magnetometer in the log (0.4 µT noise, 128 Hz)',
-           'runs worse by > 0.5°'], rows)
+           'runs worse by > 0.5°', 'use_magnetometer (9D)'], rows)
     return out
 
 

@@ -329,6 +329,46 @@ def _turn_and_rests(bias):
                         tilt_deg=(0.0, 0.0))
 
 
+@pytest.mark.parametrize('tilt_deg, vertical_learnt', [((0.0, 0.0), False),
+                                                      ((-30.0, -30.0), False),
+                                                      ((35.0, -25.0), True)])
+def test_a_rest_beyond_the_limit_teaches_the_part_across_gravity_and_not_the_vertical(
+        tilt_deg, vertical_learnt):
+    """A gyro (3, -2, 2.5) deg/s off, still at a tilt: gravity shows the rate across it is bias,
+    however large, so that part is learnt at the first rest; about the vertical a steady slow
+    turn would read the same, so that part is left to the limit: beyond it (2.5 deg/s level,
+    4.2 at the second tilt) it is not learnt and the warning stays; within it (0.8 deg/s at the
+    third) the next rest agrees with the bias across gravity learnt and within three of VQF's
+    prior sigmas about the vertical (the limit's 1.5 deg/s), and all is learnt. A sample at a
+    time as in blocks."""
+    from imu_position.estimator import health
+    log, truth = rotating_log([(12.0, (0, 0, 0))], bias=OFF_GYRO, tilt_deg=tilt_deg)
+    up = np.array(Q.rotate_inverse(tuple(truth[-1]), (0.0, 0.0, 1.0)))   # sensor frame
+    blocks = PositionPipeline()
+    blocks.run_rows(log.t, log.gyro, log.accel, log.mag)
+    one = PositionPipeline()
+    for s in log.samples():
+        one.update(s)
+    np.testing.assert_allclose(one.gyro_bias, blocks.gyro_bias, atol=1e-12)
+    bias = np.array(blocks.gyro_bias)
+    across = lambda v: v - up * float(up @ v)              # noqa: E731
+    assert blocks.stats['rests_across_gravity'] >= 1
+    assert np.abs(across(bias) - across(OFF_GYRO)).max() < math.radians(0.03)
+    assert blocks.gyro_bias_learnt == vertical_learnt
+    said = [r for r in health.assess(blocks)[1] if r.startswith(health.UNLEARNT_BIAS_PREFIX)]
+    if vertical_learnt:
+        assert np.abs(bias - OFF_GYRO).max() < math.radians(0.03) and not said
+    else:
+        assert abs(float(up @ (bias - OFF_GYRO))) > math.radians(1.0)      # the vertical: not
+        assert 'not learnt about the vertical (its part across gravity' in said[0]
+    off = PositionPipeline({'gyro_bias_estimation': False})
+    rows_off = off.run_rows(log.t, log.gyro, log.accel, log.mag)
+    rows = PositionPipeline().run_rows(log.t, log.gyro, log.accel, log.mag)
+    tilt_off, _ = orientation_errors(rows_off[:, 3:7], truth)
+    tilt, _ = orientation_errors(rows[:, 3:7], truth)
+    assert tilt[-int(2 * RATE):].max() < 0.5 * tilt_off[-int(2 * RATE):].max()
+
+
 @pytest.mark.parametrize('filter_type', ['vqf', 'complementary'])
 def test_a_gyro_off_beyond_gyro_bias_limit_is_said_and_learnt_once_the_limit_is_raised(
         filter_type, tmp_path, capsys):

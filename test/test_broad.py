@@ -182,27 +182,42 @@ def test_a_magnetometer_at_a_fourteenth_of_the_rate_costs_the_defaults_almost_no
     assert np.mean(held) > full + 0.5
 
 
-def test_an_uncalibrated_gyro_is_said_by_the_defaults_and_learnt_with_a_wider_limit(figures):
-    """The trials with a gyro (3, -2, 2.5) deg/s off: with the defaults (gyro_bias_limit
-    1.5 deg/s) no 6D run learns the bias and each says so; with the limit at 10 deg/s the 6D
-    figures are those of the trials as recorded, within 0.01 deg on the mean."""
+def test_an_uncalibrated_gyro_is_learnt_across_gravity_and_said_about_the_vertical(
+        figures):
+    """The trials with a gyro (3, -2, 2.5) deg/s off, 6D without a magnetometer: with the
+    defaults (gyro_bias_limit 1.5 deg/s) every run learns the part across gravity at its first
+    rest (gravity did not turn: that part is bias whatever its size) and either learns the rest
+    later, once VQF's estimate in motion agrees with a rest, or says what it could not learn;
+    the tilt is well below VQF's with its defaults (which clip the bias at 2 deg/s). With the
+    limit at 10 deg/s the figures are those of the trials as recorded, within 0.01 deg."""
+    from vqf import VQF
     from imu_position.fusion.pipeline import PositionPipeline
     from imu_position.estimator import health
     off = tuple(np.radians([3.0, -2.0, 2.5]))
     logging.disable(logging.WARNING)
     try:
-        wide = []
+        ours, vqf, wide, said = [], [], [], 0
         for path in broad.trial_paths():
             trial = broad.load_trial(path).perturbed(gyro_offset=off)
             six = _without_magnetometer(trial.log)
             pipe = PositionPipeline()
-            pipe.run_rows(six.t, six.gyro, six.accel, six.mag)
-            assert not pipe.gyro_bias_learnt, trial.name
-            assert any('beyond gyro_bias_limit' in r for r in health.assess(pipe)[1]), trial.name
+            rows = pipe.run_rows(six.t, six.gyro, six.accel, six.mag)
+            assert pipe.stats.get('rests_across_gravity', 0) >= 1, trial.name
+            reasons = health.assess(pipe)[1]
+            if not pipe.gyro_bias_learnt:
+                said += 1
+                assert any('not learnt about the vertical (its part across gravity' in r
+                           and 'beyond gyro_bias_limit' in r for r in reasons), trial.name
+            ours.append(broad.errors(rows[:, 3:7], trial)['inclination_rmse_deg'])
+            out = VQF(1.0 / six.sample_rate).updateBatch(np.ascontiguousarray(six.gyro),
+                                                         np.ascontiguousarray(six.accel))
+            vqf.append(broad.errors(out['quat6D'], trial)['inclination_rmse_deg'])
             q = run_batch(six, {'gyro_bias_limit': math.radians(10.0)}).orientation
             wide.append(broad.errors(q, trial)['inclination_rmse_deg'])
     finally:
         logging.disable(logging.NOTSET)
+    assert 0 < said < 12                 # some runs never see VQF agree: those say so
+    assert np.mean(ours) < 0.7 * np.mean(vqf)        # measured 1.47 against 2.69
     assert np.mean(wide) <= np.mean([r['ours 6D'] for r in figures.values()]) + 0.01
 
 

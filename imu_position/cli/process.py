@@ -378,7 +378,8 @@ def run(args) -> int:
             print('imu-position process: warning: '
                   + unlearnt_bias_reason(params, int(st.get('rests_unconfirmed', 0)),
                                          int(st.get('rests_beyond_limit', 0)),
-                                         float(st.get('rest_gyro_beyond_limit_rad_s', 0.0))),
+                                         float(st.get('rest_gyro_beyond_limit_rad_s', 0.0)),
+                                         int(st.get('rests_across_gravity', 0))),
                   file=sys.stderr)
     if field_offset is not None:
         print('imu-position process: warning: ' + offset_reason(field_offset), file=sys.stderr)

@@ -30,12 +30,14 @@ UNACCEPTED_FIELD_PREFIX = "the magnetometer's field is not accepted yet"
 
 
 def unlearnt_bias_reason(params: dict, rests_unconfirmed: int, beyond_count: int = 0,
-                         beyond_largest: float = 0.0) -> str:
+                         beyond_largest: float = 0.0, across_gravity: int = 0) -> str:
     """What to tell a user whose run has not learnt the gyro bias (the node and the CLI);
     beyond_*: the still spells refused as beyond gyro_bias_limit, and their largest axis
-    (rad/s)."""
+    (rad/s); across_gravity: those whose part across gravity was learnt (the VQF engine)."""
     if beyond_count:
-        return (f'{UNLEARNT_BIAS_PREFIX}: {beyond_count} still spell(s) read a steady '
+        learnt = (' about the vertical (its part across gravity, which gravity showed still, '
+                  f'is learnt from {across_gravity} of them)' if across_gravity else '')
+        return (f'{UNLEARNT_BIAS_PREFIX}{learnt}: {beyond_count} still spell(s) read a steady '
                 f'{math.degrees(beyond_largest):.1f} deg/s, beyond gyro_bias_limit '
                 f'({math.degrees(params["gyro_bias_limit"]):.1f} deg/s). A slow turn about the '
                 f'vertical reads so; if the sensor was still, its gyro is that far off: '
@@ -111,7 +113,8 @@ def assess(pipeline) -> tuple[int, list[str]]:
         st = pipeline.stats
         say(WARN, unlearnt_bias_reason(p, st.get('rests_unconfirmed', 0),
                                        st.get('rests_beyond_limit', 0),
-                                       st.get('rest_gyro_beyond_limit_rad_s', 0.0)))
+                                       st.get('rest_gyro_beyond_limit_rad_s', 0.0),
+                                       st.get('rests_across_gravity', 0)))
     offset = pipeline.field_offset
     if offset is not None:
         say(WARN, offset_reason(offset))

@@ -95,6 +95,7 @@ class VqfAttitude:
         self.mag_disturbed = 0
         self.field_accepted_t = None    # s: the stamp of the reading with which VQF took a field
         self.field_just_accepted = False   # set then, for the pipeline to log (it clears it)
+        self.rests_across_gravity = 0   # rests beyond the limit whose part across gravity was fused
 
     def configure(self, p: dict) -> None:
         self.use_mag = bool(p['use_magnetometer'])
@@ -158,6 +159,7 @@ class VqfAttitude:
         if new_var == rb.BEYOND_LIMIT:
             stats.rests_beyond_limit += 1
             self._kernel.remember_beyond(self._rec, mean)
+            self._fuse_across_gravity(b, float(sigma) ** 2, mean, np.asarray(var, float))
             return
         if new_var < 0.0:
             stats.rests_refused += 1
@@ -168,6 +170,22 @@ class VqfAttitude:
         self._widen_clip(b)
         self.bias = tuple(b.tolist())
         stats.rests_fused += 1
+
+    def _fuse_across_gravity(self, b, var, mean, mean_var) -> None:
+        """A rest beyond gyro_bias_limit: only its rate about the vertical could be a slow turn
+        (gravity did not turn, so the rate across it is bias, whatever its size). That part is
+        fused (VQF's uncertainty kept: the vertical part is still unknown); about the vertical
+        the bias is left as it was, and the warning stays."""
+        w, x, y, z = self._vqf.getQuat6D()          # at a rest: level to VQF's tilt error
+        up = np.array((2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)))
+        innovation = mean - b
+        across = innovation - up * float(up @ innovation)
+        gain = var / (var + float(np.max(mean_var)))
+        b = b + gain * across
+        self._vqf.setBiasEstimate(b, -1.0)          # -1: VQF's covariance as it was
+        self._widen_clip(b)
+        self.bias = tuple(b.tolist())
+        self.rests_across_gravity += 1
 
     def _widen_clip(self, bias) -> None:
         """VQF clips its bias estimate at biasClip in every motion update: a learnt bias

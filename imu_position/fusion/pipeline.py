@@ -223,6 +223,8 @@ class PositionPipeline:
         if self._rec.rest_bias.beyond_limit:      # rad/s: what the warning about it says
             out['rest_gyro_beyond_limit_rad_s'] = float(self._rec.rest_bias.beyond_limit)
         att = self._attitude
+        if att is not None and att.rests_across_gravity:
+            out['rests_across_gravity'] = att.rests_across_gravity
         if att is not None and att.mag_fed:       # the VQF engine's magnetometer (9D)
             out['mag_readings_fed'] = att.mag_fed
             if att.field_accepted_t is not None:

@@ -214,19 +214,13 @@ class VqfAttitude:
     @property
     def field_state(self) -> str:
         """FIELD_NONE (no plausible reading fed yet), FIELD_UNACCEPTED (VQF has not taken a
-        field yet: magnetometer_unaccepted_reason), FIELD_DISTURBED (it has, and the reading
-        now departs from it), FIELD_OK."""
+        field yet: estimator/health.magnetometer_reason says why), FIELD_DISTURBED (it has, and
+        the reading now departs from it), FIELD_OK."""
         if self._vqf is None or self.mag_fed == 0:
             return FIELD_NONE
         if self.field_accepted_t is None:
             return FIELD_UNACCEPTED
         return FIELD_DISTURBED if self._vqf.getMagDistDetected() else FIELD_OK
-
-    @property
-    def magnetometer_usable(self) -> bool:
-        """A plausible reading has been fed and VQF does not see a magnetic disturbance."""
-        return (self.use_mag and self._mag is not None and self._vqf is not None
-                and not self._vqf.getMagDistDetected())
 
     def _fresh_mag(self, mag_state: int, mx, my, mz) -> tuple[bool, bool]:
         """(this sample brings a reading to use, it brings a plausible one: the rest detector

@@ -18,7 +18,7 @@ import numpy as np
 from imu_position.calibration.field_check import FieldCheck, FieldOffset
 from imu_position.data import ImuSample
 from imu_position.fusion import engine as engines
-from imu_position.fusion.attitude import VqfAttitude, field_rules
+from imu_position.fusion.attitude import FIELD_OK, VqfAttitude, field_rules
 from imu_position.fusion.conditioning import LowPassDesign, design_highpass
 from imu_position.fusion.config import ESTIMATOR_PARAMETERS, cross_check
 from imu_position.fusion.kernel import buffers as bf
@@ -287,7 +287,7 @@ class PositionPipeline:
     def magnetometer_usable(self) -> bool:
         """With use_magnetometer: whether the last readings agreed with the Earth's field."""
         if self._attitude is not None:
-            return self._attitude.magnetometer_usable
+            return self._attitude.field_state == FIELD_OK
         g = self._rec.gate
         return bool(g.mag_has_reference) and math.isnan(float(g.mag_rejected_since))
 

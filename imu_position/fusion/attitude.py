@@ -124,7 +124,7 @@ class VqfAttitude:
         self._held = None
         self._feed(gyro, accel, mag)
         if mag is not None:
-            self._count_field(np.array((self._vqf.getMagDistDetected(),)), np.array((t0,)))
+            self._count_one(self._vqf.getMagDistDetected(), t0)
         if not self.use_mag:
             self._turn = _yaw_turn(self._vqf.getQuat6D())
 
@@ -211,6 +211,16 @@ class VqfAttitude:
         self.mag_since_accepted += len(disturbed)
         self.mag_disturbed += int(np.count_nonzero(disturbed))
 
+    def _count_one(self, disturbed: bool, t: float) -> None:
+        """_count_field for one reading (the node's path: no arrays)."""
+        if self.field_accepted_t is None and not disturbed:
+            self.field_accepted_t = float(t)
+            self.field_just_accepted = True
+        self.mag_fed += 1
+        if self.field_accepted_t is not None:
+            self.mag_since_accepted += 1
+            self.mag_disturbed += bool(disturbed)
+
     @property
     def field_state(self) -> str:
         """FIELD_NONE (no plausible reading fed yet), FIELD_UNACCEPTED (VQF has not taken a
@@ -264,7 +274,7 @@ class VqfAttitude:
         self._feed(gyro, accel, mag)
         v = self._vqf
         if mag is not None:
-            self._count_field(np.array((v.getMagDistDetected(),)), np.array((t,)))
+            self._count_one(v.getMagDistDetected(), t)
         self.q = self._output(v.getQuat9D() if self.use_mag else v.getQuat6D())
         if code & rb.READY:
             self._fuse(self._rec.rest_mean.copy(), self._rec.rest_var.copy(),

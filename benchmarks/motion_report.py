@@ -61,6 +61,9 @@ def run(log, params):
     return run_batch(log, _params(params), corrected=True)
 
 
+GYRO_OFF = np.radians([3.0, -2.0, 2.5])    # rad/s: an uncalibrated gyro, beyond gyro_bias_limit
+
+
 def run_live(log, params):
     from imu_position.fusion.batch import run_batch
     return run_batch(log, _params(params))
@@ -91,8 +94,7 @@ def case_walk(args):
     out["x-io gait tracking (offline)"] = walk_score(pos, stances, still)
     # the same walk with an uncalibrated gyro: its magnetometer (not calibrated, 4 uT across
     # gravity at the first rest) cannot show a rest still, so the defaults say so instead
-    off = ImuLog(log.t, log.gyro + np.radians([3.0, -2.0, 2.5]), log.accel, log.mag,
-                 log.sample_rate)
+    off = ImuLog(log.t, log.gyro + GYRO_OFF, log.accel, log.mag, log.sample_rate)
     for name, params in (('defaults, gyro (3, −2, 2.5) °/s off', {}),
                          ('profile foot, gyro (3, −2, 2.5) °/s off', {'motion_profile': 'foot'})):
         r = run(off, params)
@@ -143,14 +145,19 @@ def oscillatory_log():
 
 def case_oscillatory(args):
     import peers
+    from imu_position.data import ImuLog
     from imu_position.motion_scores import orientation_score
     log, ref = oscillatory_log()
     final = log.t > log.t[-1] - 3.0        # the last 3 s are still
+    # an uncalibrated gyro (as in case_walk): the on-board AHRS stays the reference
+    off = ImuLog(log.t, log.gyro + GYRO_OFF, log.accel, log.mag, log.sample_rate)
     out = {}
-    for name, params in (('defaults', {}), ('defaults, use_magnetometer', {'use_magnetometer': True}),
-                         ('profile oscillating', {'motion_profile': 'oscillating'}),
-                         ('profile free', {'motion_profile': 'free'})):
-        r = run_live(log, params)
+    for name, params, data in (
+            ('defaults', {}, log), ('defaults, use_magnetometer', {'use_magnetometer': True}, log),
+            ('profile oscillating', {'motion_profile': 'oscillating'}, log),
+            ('profile free', {'motion_profile': 'free'}, log),
+            ('defaults, gyro (3, −2, 2.5) °/s off', {}, off)):
+        r = run_live(data, params)
         s = orientation_score(r.orientation, ref)
         s['final_rest_detected'] = bool(r.stationary[final].mean() > 0.5)
         out[name] = s

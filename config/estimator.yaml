@@ -64,6 +64,11 @@ estimator:
     # correct heading with the magnetometer (needs a calibrated field); off: heading starts at yaw
     # 0 and follows the gyro
     use_magnetometer: false
+    # vqf with use_magnetometer: once the live check finds the readings on a sphere off zero (a
+    # hard iron: an uncalibrated magnetometer, a magnet that moves with it), take its centre off
+    # the readings the heading uses, from the next reading on, and say so; false: only say so.
+    # Never acts on a calibrated magnetometer (the check finds nothing)
+    mag_hard_iron_correction: true
     # ignore the accelerometer for tilt when | |a| - g | exceeds this fraction of g [0, 10]
     accel_rejection: 0.1
     # weight of the accelerometer tilt correction while moving (1 = the paper, every sample; 0 =
@@ -113,8 +118,10 @@ estimator:
     # the largest gyro bias the first rest teaches on its own (rad/s on any axis; 1.5 deg/s, three
     # times VQF's prior sigma): a steady rate beyond it is more likely a slow turn about the
     # vertical (6D cannot tell one from a bias) than a calibrated gyro's bias, so it is learnt
-    # only if vqf's estimate in motion agrees, and otherwise said. An uncalibrated gyro: calibrate
-    # it, or raise this (vqf then clips its own estimate here, not at its 2 deg/s) [0.001, 10]
+    # only if the magnetometer in the log shows the rest still (gravity and the field not turning,
+    # calibrated or not) or vqf's estimate in motion agrees, and otherwise said. An uncalibrated
+    # gyro without a magnetometer: calibrate it, or raise this (vqf then clips its own estimate
+    # here, not at its 2 deg/s) [0.001, 10]
     gyro_bias_limit: 0.0262
     # after 0.5 s of a quiet angular rate (rms below 1.1 deg/s) do not integrate the gyro at all,
     # so its residual bias cannot turn the estimate; the held-back rate is applied when a turn

@@ -411,7 +411,9 @@ def test_diagnostics_warn_while_the_gyro_bias_is_unlearnt(rclpy_context):
 
 def test_diagnostics_warn_that_a_magnetometer_in_use_is_not_calibrated(rclpy_context):
     """12 s of turns at 200 deg/s, a magnetometer with 20 uT of hard iron, use_magnetometer:
-    /diagnostics WARNs that it is not calibrated, with the offset, and the node logs it once."""
+    /diagnostics WARNs that it is not calibrated, with the offset and since when it is taken off
+    the readings, and the node logs it once; mag_hard_iron_correction set false through the
+    parameter service (ros2 param set): the warning stays, the offset is no longer taken off."""
     from diagnostic_msgs.msg import DiagnosticStatus
     from imu_position.calibration.field_check import OFFSET_PREFIX
     from imu_position.testing.tumbling import tumbling_log
@@ -423,7 +425,14 @@ def test_diagnostics_warn_that_a_magnetometer_in_use_is_not_calibrated(rclpy_con
         assert status.level == DiagnosticStatus.WARN, status.message
         assert 'magnetometer is not calibrated' in status.message
         assert 'uT off zero' in status.message
+        assert 'taken off the readings the heading uses since t=' in status.message
         assert OFFSET_PREFIX in rig.node._said_once
+        [change] = rig.set_parameters({'mag_hard_iron_correction': False})
+        assert change.successful, change.reason
+        status = rig.node.diagnostics_status()
+        assert 'magnetometer is not calibrated' in status.message
+        assert 'taken off' not in status.message
+        assert rig.node._pipeline._attitude.hard_iron == (0.0, 0.0, 0.0)
 
 
 def test_diagnostics_warn_that_a_field_is_not_accepted_in_slow_motion(rclpy_context):

@@ -33,6 +33,63 @@ def test_an_offset_sphere_is_found_and_a_centred_one_is_not(offset, found):
     assert check.offset.radius == pytest.approx(np.linalg.norm(FIELD_ENU), rel=0.01)
 
 
+def test_each_sound_fit_is_returned_with_the_row_of_the_reading_that_completed_it():
+    """Rows index what add() was given, NaN rows (no reading) included, however it is cut."""
+    from imu_position.calibration.field_check import REFIT
+    log, _ = tumbling_log(mag_offset=OFFSET)          # a reading every 4th row
+    readings = np.flatnonzero(np.isfinite(log.mag).all(axis=1))
+    whole = FieldCheck().add(log.mag)
+    fits = list(readings[REFIT - 1::REFIT])          # the first has too few directions
+    assert len(whole) >= 2 and [row for row, _ in whole] == fits[len(fits) - len(whole):]
+    cut, check = [], FieldCheck()
+    for a in range(0, len(log), 333):
+        cut += [(a + row, offset) for row, offset in check.add(log.mag[a:a + 333])]
+    assert [row for row, _ in cut] == [row for row, _ in whole]
+    np.testing.assert_array_equal(cut[-1][1].centre, whole[-1][1].centre)
+    centred, _ = tumbling_log()
+    assert FieldCheck().add(centred.mag) == []
+
+
+def _heading_errors(q, truth):
+    """deg: the heading of each estimate against the truth's (both sensor -> ENU)."""
+    def yaw(qs):
+        w, x, y, z = qs.T
+        return np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return np.degrees(np.abs(np.angle(np.exp(1j * (yaw(q) - yaw(truth))))))
+
+
+def test_a_hard_iron_is_taken_off_the_heading_from_the_reading_after_its_fit_and_said(caplog):
+    """9D with 20 µT of hard iron: once the check has fitted it, the readings VQF gets lose it
+    from the next one on, a sample at a time as in blocks; the heading that followed the
+    offset field comes back to the truth, and the warning says it is taken off. Off: only said."""
+    log, truth = tumbling_log(seconds=40.0, mag_offset=OFFSET)
+    params = {'use_magnetometer': True}
+    with caplog.at_level(logging.WARNING, logger='imu_position'):
+        blocks = PositionPipeline(params)
+        q_blocks = np.vstack([blocks.run_rows(log.t[a:a + 700], log.gyro[a:a + 700],
+                                              log.accel[a:a + 700], log.mag[a:a + 700])[:, 3:7]
+                              for a in range(0, len(log), 700)])
+    assert sum('taken off the readings the heading uses from t=' in r.getMessage()
+               for r in caplog.records) == 1          # logged once, when it begins
+    one = PositionPipeline(params)
+    q_one = np.array([one.update(s).orientation for s in log.samples()])
+    np.testing.assert_allclose(q_one, q_blocks, atol=1e-12)
+    first_fit = FieldCheck().add(log.mag)[0][0]
+    assert blocks.hard_iron_removed_t == one.hard_iron_removed_t == log.t[first_fit]
+    np.testing.assert_allclose(blocks.hard_iron.centre, OFFSET, atol=0.3e-6)
+    kept = PositionPipeline({**params, 'mag_hard_iron_correction': False})
+    q_kept = kept.run_rows(log.t, log.gyro, log.accel, log.mag)[:, 3:7]
+    assert kept.hard_iron_removed_t is None
+    last = log.t > log.t[-1] - 10.0
+    assert np.sqrt(np.mean(_heading_errors(q_blocks, truth)[last] ** 2)) < 2.0
+    assert np.sqrt(np.mean(_heading_errors(q_kept, truth)[last] ** 2)) > 10.0
+    [said] = _said(blocks)
+    assert f'taken off the readings the heading uses since t={log.t[first_fit]:.1f} s' in said
+    assert 'calibrate it' in said
+    [said_kept] = _said(kept)
+    assert 'taken off' not in said_kept and 'calibrate it' in said_kept
+
+
 def test_a_sensor_that_never_turns_cannot_show_an_offset_and_is_not_said_to():
     """At one attitude a hard iron reads as another field direction: nothing to see."""
     log, _ = tumbling_log(mag_offset=OFFSET, turning=False)
@@ -80,23 +137,39 @@ def test_on_broad_no_trial_as_recorded_is_said_and_a_hard_iron_is_on_every_turni
     """The 12 trials, 9D: none as recorded (the phone of 26 and the magnets of 28 and 32
     included); with 20 µT of hard iron added, each trial that turns and is not disturbed (01,
     04, 06, 08, 21, 24, 26) is said, the offset found within 2 µT (26: 4.5); the translations
-    (no turn) and the magnets (no sphere) cannot show it."""
+    (no turn) and the magnets (no sphere) cannot show it. Where it is found it is taken off
+    (28's too, found before its magnet): from 30 s after that the 9D error is within 1° of
+    the trial's as recorded (measured: -1.0 to +0.6°; 14-52° when it is not taken off)."""
     logging.disable(logging.WARNING)
     try:
-        said, accepted = {}, {}
-        for path in broad.trial_paths():
-            trial = broad.load_trial(path)
+        said, accepted, removed, q = {}, {}, {}, {}
+        trials = [broad.load_trial(path) for path in broad.trial_paths()]
+        for trial in trials:
             for name, t in (('recorded', trial), ('iron', trial.perturbed(mag_offset=OFFSET))):
                 log = t.log
                 pipe = PositionPipeline({'use_magnetometer': True}, history_limit=0)
-                pipe.run_rows(log.t, log.gyro, log.accel, log.mag)
-                said[(trial.name[:2], name)] = pipe.field_offset
+                key = (trial.name[:2], name)
+                q[key] = pipe.run_rows(log.t, log.gyro, log.accel, log.mag)[:, 3:7]
+                said[key] = pipe.field_offset
+                removed[key] = pipe.hard_iron_removed_t
                 if name == 'recorded':          # and VQF took a field on every one
                     accepted[trial.name[:2]] = 'field_accepted_s' in pipe.stats
     finally:
         logging.disable(logging.NOTSET)
     assert not [k for k, v in said.items() if k[1] == 'recorded' and v is not None]
+    assert not [k for k, v in removed.items() if k[1] == 'recorded' and v is not None]
     assert len(accepted) == 12 and all(accepted.values()), accepted
+    taken_off = {k[0] for k, v in removed.items() if v is not None}
+    assert taken_off == {'01', '04', '06', '08', '21', '24', '26', '28'}
+    for trial in trials:
+        number = trial.name[:2]
+        if number not in taken_off:
+            continue
+        late = broad.BroadTrial(trial.name, trial.log, trial.quat, trial.position,
+                                trial.movement & (trial.log.t > removed[(number, 'iron')] + 30))
+        iron, recorded = (broad.errors(q[(number, k)], late)['total_rmse_deg']
+                          for k in ('iron', 'recorded'))
+        assert iron < recorded + 1.0, (number, iron, recorded)
     turning = {'01', '04', '06', '08', '21', '24', '26'}
     for number in turning:
         found = said[(number, 'iron')]

@@ -15,6 +15,8 @@ zero. A disturbance that comes and goes (a magnet passing) fits no sphere: that 
 magnetic rejection's to handle, not this check's. On BROAD (benchmarks/broad_witnesses.py):
 no trial as recorded is reported (the magnets and the phone of 26, 28 and 32 included); with
 (15, -10, 8) µT added, every trial that turns and is not disturbed is, at 19-20 µT.
+add() returns each sound fit with the row of its last reading: the estimator takes the centre
+off the readings its heading uses from the next row on (mag_hard_iron_correction, VQF engine).
 """
 from __future__ import annotations
 
@@ -59,20 +61,28 @@ class FieldCheck:
         self._since_fit = 0
         self.offset: Optional[FieldOffset] = None
 
-    def add(self, readings: np.ndarray) -> None:
+    def add(self, readings: np.ndarray) -> list:
         """Readings (K, 3) in time order; NaN rows (no reading) are skipped. A fit follows
-        every REFIT-th reading, however the readings are cut into calls."""
+        every REFIT-th reading, however the readings are cut into calls. Returns the sound fits
+        this call made, [(row, FieldOffset)]: row indexes `readings` (the reading that
+        completed the fit), so a caller can apply an offset from the next row on."""
         m = np.asarray(readings, float).reshape(-1, 3)
-        m = m[np.isfinite(m).all(axis=1)]
-        m = m[np.linalg.norm(m, axis=1) > 0.0]
-        while len(m):
-            take = REFIT - self._since_fit
-            self._bin(m[:take])
-            self._since_fit += len(m[:take])
+        rows = np.flatnonzero(np.isfinite(m).all(axis=1))
+        rows = rows[np.linalg.norm(m[rows], axis=1) > 0.0]
+        m = m[rows]
+        found = []
+        pos = 0
+        while pos < len(m):
+            chunk = m[pos:pos + REFIT - self._since_fit]
+            self._bin(chunk)
+            self._since_fit += len(chunk)
+            pos += len(chunk)
             if self._since_fit == REFIT:
                 self._since_fit = 0
                 self.offset = self._fit()
-            m = m[take:]
+                if self.offset is not None:
+                    found.append((int(rows[pos - 1]), self.offset))
+        return found
 
     def _bin(self, m: np.ndarray) -> None:
         """Every EVERY-th reading (counted from the first ever) into its direction cell."""
@@ -105,11 +115,15 @@ class FieldCheck:
 OFFSET_PREFIX = 'the magnetometer is not calibrated'
 
 
-def offset_reason(offset: FieldOffset) -> str:
-    """What /diagnostics and `imu-position process` say about it."""
+def offset_reason(offset: FieldOffset, removed_t: Optional[float] = None) -> str:
+    """What /diagnostics and `imu-position process` say about it (removed_t: s, when the
+    estimator began to take it off the readings, mag_hard_iron_correction; None: it does not)."""
     c = offset.centre * 1e6
+    removed = ('; taken off the readings the heading uses since t=%.1f s '
+               '(mag_hard_iron_correction: a soft iron is not), but ' % removed_t
+               if removed_t is not None else '; ')
     return (f'{OFFSET_PREFIX}: its readings lie on a sphere centred '
             f'{np.linalg.norm(c):.1f} uT off zero ({c[0]:+.1f}, {c[1]:+.1f}, {c[2]:+.1f} uT; '
             f'{100 * offset.ratio:.0f} % of the {offset.radius * 1e6:.1f} uT field), a hard-iron '
-            f'offset (or a magnet or steel that moves with it) that turns the 9D heading; '
-            f'calibrate it with what it is mounted on (docs/calibration.md)')
+            f'offset (or a magnet or steel that moves with it) that turns the 9D heading'
+            f'{removed}calibrate it with what it is mounted on (docs/calibration.md)')

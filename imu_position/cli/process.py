@@ -18,7 +18,6 @@ from imu_position.cli.options import sample_rate
 from imu_position.cli.ximu3_options import add_ximu3_arguments, ximu3_log_options
 from imu_position.errors import InputError
 from imu_position.fusion.profiles import PROFILES
-from imu_position.calibration.field_check import offset_reason
 from imu_position.estimator.health import (field_summary, rejected_samples, rejection_summary,
                                            unlearnt_bias_reason)
 
@@ -155,7 +154,7 @@ def stream_live(f, blocks, params: dict, progress=None, calibration=None) -> tup
             _write_rows(f, t[a:b], rows[:, 0:3], rows[:, 3:7], rows[:, 7:10], rows[:, 13] != 0.0)
             last = rows[-1, 0:3]
         done += len(t)
-    return last, pipe.stats, done, pipe.field_offset
+    return last, pipe.stats, done, pipe.field_offset_reason
 
 
 def _progress_total(blocks, done: int) -> int:
@@ -346,8 +345,8 @@ def run(args) -> int:
         f = outputs.open(args.output, encoding='ascii', newline='')
         if streamed:
             checked = _CheckedBlocks(log, calibration, params, args)
-            final, st, samples, field_offset = stream_live(f, checked, params, progress,
-                                                           calibration)
+            final, st, samples, field_offset_said = stream_live(f, checked, params,
+                                                                progress, calibration)
             if samples < 2:
                 raise InputError(f'{args.log}: fewer than 2 inertial samples')
             if not checked.usable['accepted']:
@@ -361,7 +360,7 @@ def run(args) -> int:
                 plot(args.plot, result, f'{os.path.basename(args.log)}: {args.mode} mode',
                      outputs)
             final, st, corrections = result.position[-1], result.stats, result.corrections
-            samples, field_offset = len(log), result.field_offset
+            samples, field_offset_said = len(log), result.field_offset_reason
         accepted = st.get('accepted', st.get('samples', 0) - sum(rejected_samples(st).values()))
         if accepted <= 0:                # a run that produced nothing: a failure, no file
             raise InputError(_nothing_estimated(args.log, st, params))
@@ -381,8 +380,8 @@ def run(args) -> int:
                                          float(st.get('rest_gyro_beyond_limit_rad_s', 0.0)),
                                          int(st.get('rests_across_gravity', 0))),
                   file=sys.stderr)
-    if field_offset is not None:
-        print('imu-position process: warning: ' + offset_reason(field_offset), file=sys.stderr)
+    if field_offset_said is not None:
+        print('imu-position process: warning: ' + field_offset_said, file=sys.stderr)
     if args.mode == 'live' and params.get('use_magnetometer') and \
             params['filter_type'] == 'vqf':
         print('imu-position process: ' + field_summary(st, params), file=sys.stderr)

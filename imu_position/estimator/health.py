@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import math
 
-from imu_position.calibration.field_check import offset_reason
 from imu_position.fusion.attitude import FIELD_NONE, FIELD_OK, FIELD_UNACCEPTED, field_rules
 from imu_position.fusion.kernel.step import RESTS_AT_SPEED_TO_SAY
 
@@ -115,9 +114,9 @@ def assess(pipeline) -> tuple[int, list[str]]:
                                        st.get('rests_beyond_limit', 0),
                                        st.get('rest_gyro_beyond_limit_rad_s', 0.0),
                                        st.get('rests_across_gravity', 0)))
-    offset = pipeline.field_offset
+    offset = pipeline.field_offset_reason
     if offset is not None:
-        say(WARN, offset_reason(offset))
+        say(WARN, offset)
     if p['use_magnetometer']:
         state = pipeline.magnetometer_state
         if state is None:                      # the kernel's filters

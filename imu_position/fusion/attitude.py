@@ -47,6 +47,12 @@ VQF_FIELD_RULES = {'magNewFirstTime': 5.0, 'magNewMinGyr': 20.0, 'magMaxRejectio
 FIELD_NONE, FIELD_UNACCEPTED, FIELD_DISTURBED, FIELD_OK = 'none', 'unaccepted', 'disturbed', 'ok'
 
 
+# VQF's state about the field (vqf.VQF.state): what a restart of its field resets
+MAG_STATE = ('delta', 'magDistDetected', 'kMagInit', 'lastMagDisAngle', 'lastMagCorrAngularRate',
+             'magRefNorm', 'magRefDip', 'magUndisturbedT', 'magRejectT', 'magCandidateNorm',
+             'magCandidateDip', 'magCandidateT', 'magNormDip', 'magNormDipLpState')
+
+
 def field_rules(tau_mag: float) -> dict:
     """The VQF settings the magnetometer messages quote (the engine sets only tauMag of them)."""
     return {**VQF_FIELD_RULES, 'tauMag': float(tau_mag)}
@@ -96,6 +102,7 @@ class VqfAttitude:
         self.field_accepted_t = None    # s: the stamp of the reading with which VQF took a field
         self.field_just_accepted = False   # set then, for the pipeline to log (it clears it)
         self.rests_across_gravity = 0   # rests beyond the limit whose part across gravity was fused
+        self.hard_iron = (0.0, 0.0, 0.0)   # T: taken off the readings VQF is fed (the pipeline's)
 
     def configure(self, p: dict) -> None:
         self.use_mag = bool(p['use_magnetometer'])
@@ -197,6 +204,28 @@ class VqfAttitude:
             self._vqf_params['biasClip'] = need
             self._new_period(float(self._vqf.coeffs['gyrTs']), float(self._vqf.coeffs['magTs']))
 
+    def remove_hard_iron(self, centre) -> None:
+        """From the next reading on, take centre (T) off the readings VQF gets. A change VQF
+        would take for a disturbance (more than its magNormTh of the field's norm: its
+        reference's, or the present field's before it has one) starts its field over, as a
+        fresh VQF's: else it would reject the corrected field for up to magMaxRejectionTime and
+        keep the heading the offset gave. A refinement of a few percent passes through VQF's
+        own tracking of its reference."""
+        centre = tuple(float(c) for c in centre)
+        change = math.dist(centre, self.hard_iron)
+        self.hard_iron = centre
+        if change == 0.0 or self._vqf is None or not self.use_mag:
+            return
+        state = self._vqf.state
+        norm = state['magRefNorm'] or state['magNormDip'][0]   # no field taken: the present one
+        if change > self._vqf.params['magNormTh'] * norm:
+            fresh = self._VQF(float(self._vqf.coeffs['gyrTs'])).state
+            for key in MAG_STATE:
+                state[key] = fresh[key]
+            self._vqf.state = state
+            self.field_accepted_t = None
+            self.mag_since_accepted = self.mag_disturbed = 0
+
     def _count_field(self, disturbed: np.ndarray, stamps: np.ndarray) -> None:
         """Readings fed (disturbed: VQF's word after each, stamps: theirs) counted; VQF has no
         field before it takes one (disturbed until then): the first undisturbed one is when."""
@@ -238,18 +267,20 @@ class VqfAttitude:
         if mag_state == 1 and \
                 EARTH_FIELD_MIN <= math.sqrt(mx * mx + my * my + mz * mz) <= EARTH_FIELD_MAX:
             if self.use_mag:
-                self._mag = np.array((mx, my, mz))
+                h = self.hard_iron
+                self._mag = np.array((mx - h[0], my - h[1], mz - h[2]))
             return self.use_mag, True
         return False, False
 
-    def _fresh_rows(self, mag: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """_fresh_mag over a block's rows (NaN: no reading); self._mag: the block's latest."""
+    def _fresh_rows(self, mag: np.ndarray, readings: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """_fresh_mag over a block's rows (NaN: no reading; readings: what VQF gets of them);
+        self._mag: the block's latest."""
         norm2 = np.einsum('ij,ij->i', mag, mag)
         plausible = (norm2 >= EARTH_FIELD_MIN ** 2) & (norm2 <= EARTH_FIELD_MAX ** 2)   # NaN: no
         if not self.use_mag:
             return np.zeros(len(mag), np.bool_), plausible
         if plausible.any():
-            self._mag = np.array(mag[np.flatnonzero(plausible)[-1]], float)
+            self._mag = np.array(readings[np.flatnonzero(plausible)[-1]], float)
         return plausible, plausible
 
     # ---- one sample -----------------------------------------------------------------------
@@ -288,9 +319,10 @@ class VqfAttitude:
         return tuple(q)
 
     # ---- a block ---------------------------------------------------------------------------
-    def rows(self, t: np.ndarray, gyro: np.ndarray, accel: np.ndarray,
-             mag: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(q (N, 4), bias (N, 3)): step() over a block, at batch speed."""
+    def rows(self, t: np.ndarray, gyro: np.ndarray, accel: np.ndarray, mag: np.ndarray,
+             hard_iron: Optional[np.ndarray] = None) -> tuple[np.ndarray, np.ndarray]:
+        """(q (N, 4), bias (N, 3)): step() over a block, at batch speed; hard_iron (N, 3): the
+        offset taken off each row's reading before VQF gets it (None: self.hard_iron's)."""
         n = len(t)
         code = np.zeros(n, np.int64)
         mean = np.zeros((n, 3))
@@ -298,7 +330,16 @@ class VqfAttitude:
         ts = np.zeros(n)
         mag_ts = np.zeros(n)
         still = np.zeros(n, np.bool_)
-        fresh, field = self._fresh_rows(mag)
+        changes = set()
+        if hard_iron is not None:
+            readings = mag - hard_iron
+            before = np.vstack((self.hard_iron, hard_iron[:-1]))
+            changes = set(np.flatnonzero((hard_iron != before).any(axis=1)).tolist())
+        elif self.use_mag and any(self.hard_iron):
+            readings = mag - np.asarray(self.hard_iron)
+        else:
+            readings = mag
+        fresh, field = self._fresh_rows(mag, readings)
         self._kernel.prepare_rows(self._state.arg, t, gyro, accel, fresh, field,
                                   np.ascontiguousarray(mag, dtype=float), 0, n, code, mean, var,
                                   still, ts, mag_ts)
@@ -308,13 +349,17 @@ class VqfAttitude:
         acc_ok = (code & rb.ACC) != 0
         acc = accel if acc_ok.all() else np.where(acc_ok[:, None], accel, 0.0)
         # a reading where the row brings one, zeros (VQF skips them) elsewhere
-        mag_in = np.where(((code & rb.MAG) != 0)[:, None], mag, 0.0) if self.use_mag else None
+        mag_in = (np.where(((code & rb.MAG) != 0)[:, None], readings, 0.0) if self.use_mag
+                  else None)
         # cut at every event: before START / NEW_TS / MAG_TS rows, after READY rows
         cuts = set(np.flatnonzero(code & (rb.START | rb.NEW_TS | rb.MAG_TS | rb.HELD)).tolist())
         cuts.update((np.flatnonzero(code & rb.READY) + 1).tolist())
+        cuts.update(changes)
         cuts.discard(n)
         bounds = [0] + sorted(c for c in cuts if 0 < c < n) + [n]
         for a, b in zip(bounds[:-1], bounds[1:]):
+            if a in changes:
+                self.remove_hard_iron(hard_iron[a])
             c0 = int(code[a])
             i0 = a
             if c0 & rb.FED and c0 & rb.HELD:

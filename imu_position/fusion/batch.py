@@ -42,4 +42,5 @@ def run_batch(log: ImuLog, params: Optional[dict] = None, mode: str = 'live',
     return BatchResult(t=t_out, position=pos, orientation=arr[:, 3:7], velocity=arr[:, 7:10],
                        stationary=arr[:, 13] != 0.0, linear_acceleration=arr[:, 10:13],
                        mode='live', stats=stats, corrections=stats['corrections'],
-                       field_offset=pipe.field_offset)
+                       field_offset=pipe.field_offset,
+                       field_offset_reason=pipe.field_offset_reason)

@@ -71,6 +71,11 @@ ESTIMATOR_PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec('madgwick_beta', 0.1, 'Madgwick gradient step (rad/s)', min=0.0, max=100.0),
     ParameterSpec('use_magnetometer', False, 'correct heading with the magnetometer (needs a '
                   'calibrated field); off: heading starts at yaw 0 and follows the gyro'),
+    ParameterSpec('mag_hard_iron_correction', True, 'vqf with use_magnetometer: once the live '
+                  'check finds the readings on a sphere off zero (a hard iron: an uncalibrated '
+                  'magnetometer, a magnet that moves with it), take its centre off the readings '
+                  'the heading uses, from the next reading on, and say so; false: only say so. '
+                  'Never acts on a calibrated magnetometer (the check finds nothing)'),
     ParameterSpec('accel_rejection', 0.1, 'ignore the accelerometer for tilt when | |a| - g | '
                   'exceeds this fraction of g', min=0.0, max=10.0),
     ParameterSpec('moving_accel_weight', 0.0, 'weight of the accelerometer tilt correction while '

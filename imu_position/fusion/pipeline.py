@@ -15,7 +15,7 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from imu_position.calibration.field_check import FieldCheck, FieldOffset
+from imu_position.calibration.field_check import FieldCheck, FieldOffset, offset_reason
 from imu_position.data import ImuSample
 from imu_position.fusion import engine as engines
 from imu_position.fusion.attitude import FIELD_OK, VqfAttitude, field_rules
@@ -117,6 +117,8 @@ class PositionPipeline:
         self._attitude = (VqfAttitude(self.params, self._kernel, self._state)
                           if self.params['filter_type'] == 'vqf' else None)
         self._field_check: Optional[FieldCheck] = None     # with use_magnetometer
+        self.hard_iron: Optional[FieldOffset] = None   # the check's latest sound offset
+        self.hard_iron_removed_t: Optional[float] = None   # s: first taken off VQF's readings
         self._configure(self.params, initial=True)
         self._kernel.start_state(self._state.arg)
 
@@ -141,6 +143,7 @@ class PositionPipeline:
             self._field_check = FieldCheck()
         if self._attitude is not None:
             self._attitude.configure(p)
+            self._attitude.remove_hard_iron(self._hard_iron_in_use(p))
 
     @staticmethod
     def _kernel_values(p: dict) -> dict:
@@ -150,6 +153,40 @@ class PositionPipeline:
             return p
         return {**p, 'gyro_bias_estimation': False, 'accel_bias_estimation': False,
                 'zero_rate_update': False}
+
+    def _hard_iron_in_use(self, p: dict) -> tuple:
+        """T: what the attitude takes off the readings (mag_hard_iron_correction)."""
+        if self.hard_iron is None or not (p['use_magnetometer'] and p['mag_hard_iron_correction']):
+            return (0.0, 0.0, 0.0)
+        return tuple(float(c) for c in self.hard_iron.centre)
+
+    def _hard_iron_found(self, offset: FieldOffset, t: float) -> tuple:
+        """A sound fit of the field check at stamp t: what the attitude is to take off the
+        readings after it (T)."""
+        self.hard_iron = offset
+        removed = self._hard_iron_in_use(self.params)
+        if self.hard_iron_removed_t is None and self._attitude is not None and any(removed):
+            self.hard_iron_removed_t = float(t)
+            c = offset.centre * 1e6
+            LOG.warning('the magnetometer\'s readings lie on a sphere centred %.1f uT off zero '
+                        '(%+.1f, %+.1f, %+.1f uT): a hard iron, taken off the readings the '
+                        'heading uses from t=%.1f s on (mag_hard_iron_correction); calibrate it',
+                        float(np.linalg.norm(c)), c[0], c[1], c[2], float(t))
+        return removed
+
+    def _hard_iron_rows(self, t: np.ndarray, found: list) -> tuple:
+        """(rows (N, 3): the offset each row's reading loses, from the row after a fit's
+        reading on, as update() does, or None: no fit in this block; the offset after the
+        block)."""
+        if not found or self._attitude is None:
+            for row, offset in found:
+                self._hard_iron_found(offset, t[row])
+            return None, None
+        rows = np.empty((len(t), 3))
+        rows[:] = self._attitude.hard_iron
+        for row, offset in found:
+            rows[row + 1:] = after = self._hard_iron_found(offset, t[row])
+        return rows, after
 
     def _rate(self) -> float:
         dt = float(self._rec.input.dt_nominal)
@@ -257,6 +294,16 @@ class PositionPipeline:
         if not self.params['use_magnetometer'] or self._field_check is None:
             return None
         return self._field_check.offset
+
+    @property
+    def field_offset_reason(self) -> Optional[str]:
+        """What /diagnostics and `imu-position process` say of the hard iron: the check's latest
+        fit, or the offset the attitude still takes off the readings (a later fit unsound)."""
+        att = self._attitude
+        removed = (self.hard_iron_removed_t if att is not None and any(att.hard_iron)
+                   else None)
+        offset = self.field_offset or (self.hard_iron if removed is not None else None)
+        return None if offset is None else offset_reason(offset, removed)
 
     @property
     def velocity_known(self) -> bool:
@@ -428,8 +475,9 @@ class PositionPipeline:
 
     def _update(self, t, gx, gy, gz, ax, ay, az, m) -> Optional[Estimate]:
         update_one, arg = self._update_one, self._arg
+        found = None
         if m[0] == 1 and self._field_check is not None:
-            self._field_check.add(m[1:])
+            found = self._field_check.add(m[1:])
         if self._attitude is not None:
             att = self._attitude
             q = att.step(t, gx, gy, gz, ax, ay, az, *m)
@@ -439,6 +487,10 @@ class PositionPipeline:
             self._filter_q[:] = q
             b = att.bias
             gx, gy, gz = gx - b[0], gy - b[1], gz - b[2]
+        if found:                       # from the next reading on, as in blocks
+            removed = self._hard_iron_found(found[-1][1], t)
+            if self._attitude is not None:
+                self._attitude.remove_hard_iron(removed)
         code = update_one(arg, self._B, t, gx, gy, gz, ax, ay, az, *m)
         correction = None
         if code & _CODE_SLOW:
@@ -493,21 +545,23 @@ class PositionPipeline:
                 mag.shape != (n, 3):
             raise ValueError('t must be (N,) and gyro, accel, mag (N, 3)')
         rows = np.empty((n, K.ROW_SIZE))
-        if self._field_check is not None:
-            self._field_check.add(mag)
+        found = self._field_check.add(mag) if self._field_check is not None else []
+        hard_iron, after = self._hard_iron_rows(t, found)
         if self._attitude is not None and replay is _NO_REPLAY and n:
             if self.engine == 'compiled' and n >= 2 * PIPELINE_BLOCK:
-                self._rows_pipelined(t, gyro, accel, mag, rows, progress)
+                self._rows_pipelined(t, gyro, accel, mag, hard_iron, rows, progress)
             else:
-                replay, bias = self._attitude.rows(t, gyro, accel, mag)
+                replay, bias = self._attitude.rows(t, gyro, accel, mag, hard_iron)
                 self._kernel_rows(t, gyro - bias, accel, mag, replay, rows, 0, n, progress)
             if self._attitude.field_just_accepted:
                 self._log_field_accepted()
-            return rows
-        self._kernel_rows(t, gyro, accel, mag, replay, rows, 0, n, progress)
+        else:
+            self._kernel_rows(t, gyro, accel, mag, replay, rows, 0, n, progress)
+        if after is not None:           # a fit at the block's last reading: from the next on
+            self._attitude.remove_hard_iron(after)
         return rows
 
-    def _rows_pipelined(self, t, gyro, accel, mag, rows, progress) -> None:
+    def _rows_pipelined(self, t, gyro, accel, mag, hard_iron, rows, progress) -> None:
         """The attitude of the next blocks (VQF, which holds the GIL) in a worker thread while
         the kernel, which lets it go, runs this block here: two cores for a long block, the
         same numbers (the attitude carries its state from block to block, the kernel reads
@@ -525,7 +579,9 @@ class PositionPipeline:
                     if stop.is_set():
                         return
                     b = min(a + PIPELINE_BLOCK, n)
-                    q, bias = self._attitude.rows(t[a:b], gyro[a:b], accel[a:b], mag[a:b])
+                    q, bias = self._attitude.rows(
+                        t[a:b], gyro[a:b], accel[a:b], mag[a:b],
+                        None if hard_iron is None else hard_iron[a:b])
                     replay[a:b] = q
                     np.subtract(gyro[a:b], bias, out=corrected[a:b])
                     done.put((a, b))

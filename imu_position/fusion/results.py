@@ -47,6 +47,7 @@ class BatchResult:
     stats: dict = field(default_factory=dict)
     corrections: int = 0
     field_offset: Optional[object] = None   # calibration.field_check.FieldOffset, or None
+    field_offset_reason: Optional[str] = None   # what the warning about it says
 
     def __len__(self) -> int:
         return len(self.t)

@@ -119,8 +119,8 @@ def offset_reason(offset: FieldOffset, removed_t: Optional[float] = None) -> str
     """What /diagnostics and `imu-position process` say about it (removed_t: s, when the
     estimator began to take it off the readings, mag_hard_iron_correction; None: it does not)."""
     c = offset.centre * 1e6
-    removed = ('; taken off the readings the heading uses since t=%.1f s '
-               '(mag_hard_iron_correction: a soft iron is not), but ' % removed_t
+    removed = (f'; taken off the readings the heading uses since t={removed_t:.1f} s '
+               f'(mag_hard_iron_correction: a soft iron is not), but '
                if removed_t is not None else '; ')
     return (f'{OFFSET_PREFIX}: its readings lie on a sphere centred '
             f'{np.linalg.norm(c):.1f} uT off zero ({c[0]:+.1f}, {c[1]:+.1f}, {c[2]:+.1f} uT; '

@@ -45,9 +45,7 @@ VQF_BIAS_CLIP = 2.0                     # deg/s: VQF's default bound on its bias
 VQF_FIELD_RULES = {'magNewFirstTime': 5.0, 'magNewMinGyr': 20.0, 'magMaxRejectionTime': 60.0,
                    'magRejectionFactor': 2.0}
 FIELD_NONE, FIELD_UNACCEPTED, FIELD_DISTURBED, FIELD_OK = 'none', 'unaccepted', 'disturbed', 'ok'
-
-
-# VQF's state about the field (vqf.VQF.state): what a restart of its field resets
+# VQF's state about the field (vqf.VQF.state): what remove_hard_iron's restart resets
 MAG_STATE = ('delta', 'magDistDetected', 'kMagInit', 'lastMagDisAngle', 'lastMagCorrAngularRate',
              'magRefNorm', 'magRefDip', 'magUndisturbedT', 'magRejectT', 'magCandidateNorm',
              'magCandidateDip', 'magCandidateT', 'magNormDip', 'magNormDipLpState')
@@ -219,7 +217,9 @@ class VqfAttitude:
         state = self._vqf.state
         norm = state['magRefNorm'] or state['magNormDip'][0]   # no field taken: the present one
         if change > self._vqf.params['magNormTh'] * norm:
-            fresh = self._VQF(float(self._vqf.coeffs['gyrTs'])).state
+            c = self._vqf.coeffs
+            fresh = self._VQF(float(c['gyrTs']), float(c['accTs']), float(c['magTs']),
+                              **self._vqf_params).state
             for key in MAG_STATE:
                 state[key] = fresh[key]
             self._vqf.state = state

@@ -46,8 +46,10 @@ def test_each_sound_fit_is_returned_with_the_row_of_the_reading_that_completed_i
         cut += [(a + row, offset) for row, offset in check.add(log.mag[a:a + 333])]
     assert [row for row, _ in cut] == [row for row, _ in whole]
     np.testing.assert_array_equal(cut[-1][1].centre, whole[-1][1].centre)
+    assert all(offset.hard_iron for _, offset in whole)
     centred, _ = tumbling_log()
-    assert FieldCheck().add(centred.mag) == []
+    fits = FieldCheck().add(centred.mag)        # sound, and nothing to take off
+    assert fits and not any(offset.hard_iron for _, offset in fits)
 
 
 def _heading_errors(q, truth):
@@ -88,6 +90,29 @@ def test_a_hard_iron_is_taken_off_the_heading_from_the_reading_after_its_fit_and
     assert 'calibrate it' in said
     [said_kept] = _said(kept)
     assert 'taken off' not in said_kept and 'calibrate it' in said_kept
+
+
+def test_a_calibration_applied_while_running_withdraws_the_offset_taken_off():
+    """The calibrator node's ~/fit_and_save applies a calibration at once: the readings the
+    estimator gets lose the hard iron it was taking off. They leave the fitted sphere, the check
+    starts over on the readings as they now are, finds them centred, and nothing is taken off
+    any more: the heading stays right, and the warning goes."""
+    log, truth = tumbling_log(seconds=60.0, mag_offset=OFFSET)
+    switch = log.t >= 30.0                      # calibrated from 30 s on
+    log.mag[switch] -= OFFSET
+    pipe = PositionPipeline({'use_magnetometer': True})
+    q = np.vstack([pipe.run_rows(log.t[a:a + 700], log.gyro[a:a + 700], log.accel[a:a + 700],
+                                 log.mag[a:a + 700])[:, 3:7] for a in range(0, len(log), 700)])
+    one = PositionPipeline({'use_magnetometer': True})         # a sample at a time: the same
+    np.testing.assert_allclose([one.update(s).orientation for s in log.samples()], q,
+                               atol=1e-12)
+    assert pipe.hard_iron_removed_t is not None and pipe.hard_iron_removed_t < 30.0
+    assert pipe._field_check.departures == one._field_check.departures == 1
+    assert pipe.hard_iron is not None and not pipe.hard_iron.hard_iron
+    assert pipe._attitude.hard_iron == (0.0, 0.0, 0.0)
+    last = log.t > log.t[-1] - 10.0
+    assert np.sqrt(np.mean(_heading_errors(q, truth)[last] ** 2)) < 2.0
+    assert not _said(pipe)
 
 
 def test_a_sensor_that_never_turns_cannot_show_an_offset_and_is_not_said_to():

@@ -15,8 +15,15 @@ zero. A disturbance that comes and goes (a magnet passing) fits no sphere: that 
 magnetic rejection's to handle, not this check's. On BROAD (benchmarks/broad_witnesses.py):
 no trial as recorded is reported (the magnets and the phone of 26, 28 and 32 included); with
 (15, -10, 8) µT added, every trial that turns and is not disturbed is, at 19-20 µT.
-add() returns each sound fit with the row of its last reading: the estimator takes the centre
-off the readings its heading uses from the next row on (mag_hard_iron_correction, VQF engine).
+
+add() returns each sound fit with the row of its last reading: the estimator takes an offset's
+centre off the readings its heading uses from the next row on (mag_hard_iron_correction, VQF
+engine), and nothing once a fit finds the readings centred (their magnitude itself within
+MAX_RESIDUAL: calibrated, e.g. by the calibrator node's ~/fit_and_save while running). Readings
+that leave the latest sphere (their rms distance from it over DEPART binned readings beyond
+OFF_SPHERE of its radius, twice what a sound fit allows: a calibration applied upstream, or a
+lasting disturbance) clear the cells, so the next fit is of the readings as they are now, not a
+mix of both.
 """
 from __future__ import annotations
 
@@ -34,6 +41,8 @@ MIN_COVERAGE = 0.3          # of the cells, by the readings' own directions
 MAX_RESIDUAL = 0.05         # rms of |m - c| - r, as a share of r
 OFFSET_RATIO = 0.1          # a centre this far from zero, as a share of r, is reported
 EXPLAINED = 2.0             # the raw magnitude's spread at least this many times the fit's
+OFF_SPHERE = 0.1            # rms off the latest sphere (share of its radius) over DEPART
+DEPART = 64                 # binned readings beyond which the readings have left it
 EARTH_FIELD = (15e-6, 100e-6)   # T
 _CELLS = fibonacci_directions(CELLS)
 
@@ -44,6 +53,7 @@ class FieldOffset:
     radius: float            # T: the field magnitude the sphere gives
     residual: float          # T: rms of the readings off the sphere
     readings: int            # readings the fit used
+    hard_iron: bool = True   # False: the readings are centred (calibrated): nothing to take off
 
     @property
     def ratio(self) -> float:
@@ -59,6 +69,10 @@ class FieldCheck:
         self._filled = np.zeros(CELLS, bool)
         self._seen = 0                   # readings offered (EVERY-th of them binned)
         self._since_fit = 0
+        self._sphere: Optional[FieldOffset] = None   # the latest sound fit
+        self._off_n = 0                  # binned readings of the present window, and the
+        self._off_sum = 0.0              # sum of their squared distances off the sphere
+        self.departures = 0              # times the readings left it (the cells cleared)
         self.offset: Optional[FieldOffset] = None
 
     def add(self, readings: np.ndarray) -> list:
@@ -79,9 +93,11 @@ class FieldCheck:
             pos += len(chunk)
             if self._since_fit == REFIT:
                 self._since_fit = 0
-                self.offset = self._fit()
-                if self.offset is not None:
-                    found.append((int(rows[pos - 1]), self.offset))
+                fit = self._fit()
+                if fit is not None:
+                    self._sphere, self._off_n, self._off_sum = fit, 0, 0.0
+                    self.offset = fit if fit.hard_iron else None
+                    found.append((int(rows[pos - 1]), fit))
         return found
 
     def _bin(self, m: np.ndarray) -> None:
@@ -91,22 +107,57 @@ class FieldCheck:
         if not len(pick):
             return
         v = m[pick]
+        if self._sphere is not None:
+            v = v[self._after_departure(v):]
+            if not len(v):
+                return
         cells = np.argmax((v / np.linalg.norm(v, axis=1)[:, None]) @ _CELLS.T, axis=1)
         # the latest reading of each cell: the last occurrence in time order
         last = len(cells) - 1 - np.unique(cells[::-1], return_index=True)[1]
         self._cell[cells[last]] = v[last]
         self._filled[cells[last]] = True
 
+    def _after_departure(self, v: np.ndarray) -> int:
+        """Where in the binned readings v the readings left the latest sphere (the end of the
+        first window of DEPART, counted across calls, whose rms distance from it is beyond
+        OFF_SPHERE), the cells then cleared; 0 when they did not."""
+        s = self._sphere
+        d2 = (np.linalg.norm(v - s.centre, axis=1) - s.radius) ** 2
+        cs = np.concatenate(([0.0], np.cumsum(d2)))
+        ends = np.arange(DEPART - self._off_n - 1, len(v), DEPART)   # rows closing a window
+        sums = cs[ends + 1] - cs[np.maximum(ends + 1 - DEPART, 0)]
+        if len(ends):
+            sums[0] += self._off_sum
+        left = np.flatnonzero(sums > (OFF_SPHERE * s.radius) ** 2 * DEPART)
+        if len(left):
+            self._filled[:] = False
+            self._sphere, self.offset = None, None
+            self._off_n, self._off_sum = 0, 0.0
+            self.departures += 1
+            return int(ends[left[0]]) + 1
+        if len(ends):
+            self._off_sum = float(cs[-1] - cs[ends[-1] + 1])
+            self._off_n = len(v) - int(ends[-1]) - 1
+        else:
+            self._off_sum += float(cs[-1])
+            self._off_n += len(v)
+        return 0
+
     def _fit(self) -> Optional[FieldOffset]:
         if self._filled.mean() < MIN_COVERAGE:
             return None
         p = self._cell[self._filled]
+        norm = np.linalg.norm(p, axis=1)
+        if np.std(norm) <= MAX_RESIDUAL * np.mean(norm) and \
+                EARTH_FIELD[0] <= np.mean(norm) <= EARTH_FIELD[1]:
+            # the magnitude alone is constant: centred on zero (calibrated)
+            centre = np.zeros(3)
+            return FieldOffset(centre, float(np.mean(norm)), float(np.std(norm)), len(p), False)
         centre, radius = fit_sphere(p)
         if not EARTH_FIELD[0] <= radius <= EARTH_FIELD[1]:
             return None
         residual = float(np.sqrt(np.mean((np.linalg.norm(p - centre, axis=1) - radius) ** 2)))
-        raw_spread = float(np.std(np.linalg.norm(p, axis=1)))
-        if residual > MAX_RESIDUAL * radius or raw_spread < EXPLAINED * residual:
+        if residual > MAX_RESIDUAL * radius or np.std(norm) < EXPLAINED * residual:
             return None
         found = FieldOffset(centre, radius, residual, len(p))
         return found if found.ratio > OFFSET_RATIO else None

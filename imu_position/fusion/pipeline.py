@@ -117,7 +117,7 @@ class PositionPipeline:
         self._attitude = (VqfAttitude(self.params, self._kernel, self._state)
                           if self.params['filter_type'] == 'vqf' else None)
         self._field_check: Optional[FieldCheck] = None     # with use_magnetometer
-        self.hard_iron: Optional[FieldOffset] = None   # the check's latest sound offset
+        self.hard_iron: Optional[FieldOffset] = None   # the check's latest sound fit
         self.hard_iron_removed_t: Optional[float] = None   # s: first taken off VQF's readings
         self._configure(self.params, initial=True)
         self._kernel.start_state(self._state.arg)
@@ -156,7 +156,8 @@ class PositionPipeline:
 
     def _hard_iron_in_use(self, p: dict) -> tuple:
         """T: what the attitude takes off the readings (mag_hard_iron_correction)."""
-        if self.hard_iron is None or not (p['use_magnetometer'] and p['mag_hard_iron_correction']):
+        if self.hard_iron is None or not self.hard_iron.hard_iron or \
+                not (p['use_magnetometer'] and p['mag_hard_iron_correction']):
             return (0.0, 0.0, 0.0)
         return tuple(float(c) for c in self.hard_iron.centre)
 

@@ -97,7 +97,7 @@ def test_a_calibration_applied_while_running_withdraws_the_offset_taken_off():
     estimator gets lose the hard iron it was taking off. They leave the fitted sphere, the check
     starts over on the readings as they now are, finds them centred, and nothing is taken off
     any more: the heading stays right, and the warning goes."""
-    log, truth = tumbling_log(seconds=60.0, mag_offset=OFFSET)
+    log, truth = tumbling_log(seconds=75.0, mag_offset=OFFSET)
     switch = log.t >= 30.0                      # calibrated from 30 s on
     log.mag[switch] -= OFFSET
     pipe = PositionPipeline({'use_magnetometer': True})
@@ -113,6 +113,21 @@ def test_a_calibration_applied_while_running_withdraws_the_offset_taken_off():
     last = log.t > log.t[-1] - 10.0
     assert np.sqrt(np.mean(_heading_errors(q, truth)[last] ** 2)) < 2.0
     assert not _said(pipe)
+
+
+def test_a_few_corrupt_readings_do_not_make_the_readings_leave_their_sphere():
+    """A spike of 1e30 T after the fit, or 24 of them (fewer than half of any window of 64
+    binned readings): the cells are kept and the offset stays taken off; 100 in a row is a
+    change, and the cells start over."""
+    log, _ = tumbling_log(seconds=40.0, mag_offset=OFFSET)
+    readings = np.flatnonzero(np.isfinite(log.mag).all(axis=1))
+    for spikes, departed in ((1, 0), (24, 0), (100, 1)):
+        mag = log.mag.copy()
+        mag[readings[-500:-500 + 4 * spikes:4]] = 1e30      # binned ones
+        pipe = PositionPipeline({'use_magnetometer': True})
+        pipe.run_rows(log.t, log.gyro, log.accel, mag)
+        assert pipe._field_check.departures == departed, spikes
+        assert pipe._attitude.hard_iron != (0.0, 0.0, 0.0)   # kept until a fit says otherwise
 
 
 def test_a_sensor_that_never_turns_cannot_show_an_offset_and_is_not_said_to():

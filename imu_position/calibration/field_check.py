@@ -20,10 +20,10 @@ add() returns each sound fit with the row of its last reading: the estimator tak
 centre off the readings its heading uses from the next row on (mag_hard_iron_correction, VQF
 engine), and nothing once a fit finds the readings centred (their magnitude itself within
 MAX_RESIDUAL: calibrated, e.g. by the calibrator node's ~/fit_and_save while running). Readings
-that leave the latest sphere (their rms distance from it over DEPART binned readings beyond
-OFF_SPHERE of its radius, twice what a sound fit allows: a calibration applied upstream, or a
-lasting disturbance) clear the cells, so the next fit is of the readings as they are now, not a
-mix of both.
+that leave the latest sphere (more than half of a window of DEPART binned readings further
+than OFF_SPHERE of its radius from it, twice what a sound fit allows: a calibration applied
+upstream, or a lasting disturbance) clear the cells, so the next fit is of the readings as they
+are now, not a mix of both.
 """
 from __future__ import annotations
 
@@ -41,8 +41,9 @@ MIN_COVERAGE = 0.3          # of the cells, by the readings' own directions
 MAX_RESIDUAL = 0.05         # rms of |m - c| - r, as a share of r
 OFFSET_RATIO = 0.1          # a centre this far from zero, as a share of r, is reported
 EXPLAINED = 2.0             # the raw magnitude's spread at least this many times the fit's
-OFF_SPHERE = 0.1            # rms off the latest sphere (share of its radius) over DEPART
-DEPART = 64                 # binned readings beyond which the readings have left it
+OFF_SPHERE = 0.1            # a reading this far off the latest sphere (share of its radius;
+DEPART = 64                 # twice what a fit allows), more than half of a window of DEPART
+                            # binned ones: the readings have left it
 EARTH_FIELD = (15e-6, 100e-6)   # T
 _CELLS = fibonacci_directions(CELLS)
 
@@ -70,8 +71,8 @@ class FieldCheck:
         self._seen = 0                   # readings offered (EVERY-th of them binned)
         self._since_fit = 0
         self._sphere: Optional[FieldOffset] = None   # the latest sound fit
-        self._off_n = 0                  # binned readings of the present window, and the
-        self._off_sum = 0.0              # sum of their squared distances off the sphere
+        self._off_n = 0                  # binned readings of the present window, and how
+        self._off_sum = 0                # many of them are off the sphere
         self.departures = 0              # times the readings left it (the cells cleared)
         self.offset: Optional[FieldOffset] = None
 
@@ -95,7 +96,7 @@ class FieldCheck:
                 self._since_fit = 0
                 fit = self._fit()
                 if fit is not None:
-                    self._sphere, self._off_n, self._off_sum = fit, 0, 0.0
+                    self._sphere, self._off_n, self._off_sum = fit, 0, 0
                     self.offset = fit if fit.hard_iron else None
                     found.append((int(rows[pos - 1]), fit))
         return found
@@ -119,27 +120,28 @@ class FieldCheck:
 
     def _after_departure(self, v: np.ndarray) -> int:
         """Where in the binned readings v the readings left the latest sphere (the end of the
-        first window of DEPART, counted across calls, whose rms distance from it is beyond
-        OFF_SPHERE), the cells then cleared; 0 when they did not."""
+        first window of DEPART, counted across calls, more than half of whose readings are
+        further than OFF_SPHERE from it), the cells then cleared; 0 when they did not."""
         s = self._sphere
-        d2 = (np.linalg.norm(v - s.centre, axis=1) - s.radius) ** 2
-        cs = np.concatenate(([0.0], np.cumsum(d2)))
+        # counted, not summed: corrupt readings (fewer than half of a window) cannot do it
+        off = np.abs(np.linalg.norm(v - s.centre, axis=1) - s.radius) > OFF_SPHERE * s.radius
+        cs = np.concatenate(([0], np.cumsum(off)))
         ends = np.arange(DEPART - self._off_n - 1, len(v), DEPART)   # rows closing a window
         sums = cs[ends + 1] - cs[np.maximum(ends + 1 - DEPART, 0)]
         if len(ends):
             sums[0] += self._off_sum
-        left = np.flatnonzero(sums > (OFF_SPHERE * s.radius) ** 2 * DEPART)
+        left = np.flatnonzero(2 * sums > DEPART)
         if len(left):
             self._filled[:] = False
             self._sphere, self.offset = None, None
-            self._off_n, self._off_sum = 0, 0.0
+            self._off_n, self._off_sum = 0, 0
             self.departures += 1
             return int(ends[left[0]]) + 1
         if len(ends):
-            self._off_sum = float(cs[-1] - cs[ends[-1] + 1])
+            self._off_sum = int(cs[-1] - cs[ends[-1] + 1])
             self._off_n = len(v) - int(ends[-1]) - 1
         else:
-            self._off_sum += float(cs[-1])
+            self._off_sum += int(cs[-1])
             self._off_n += len(v)
         return 0
 

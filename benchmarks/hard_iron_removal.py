@@ -52,7 +52,7 @@ def main() -> int:
         late = broad.BroadTrial(trial.name, trial.log, trial.quat, trial.position,
                                 trial.movement & (trial.log.t > t0 + SETTLE_S))
         e = [broad.errors(q, late)['total_rmse_deg'] for q in (q_recorded, q_taken, q_left)]
-        err = np.linalg.norm(pipe.hard_iron.centre - OFFSET) * 1e6
+        err = np.linalg.norm(pipe.field_fit.centre - OFFSET) * 1e6
         print(f'| {trial.name} | {t0:.1f} | {err:.1f} | {e[0]:.2f} | {e[1]:.2f} | {e[2]:.2f} |',
               flush=True)
     return 0

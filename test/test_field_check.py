@@ -78,7 +78,7 @@ def test_a_hard_iron_is_taken_off_the_heading_from_the_reading_after_its_fit_and
     np.testing.assert_allclose(q_one, q_blocks, atol=1e-12)
     first_fit = FieldCheck().add(log.mag)[0][0]
     assert blocks.hard_iron_removed_t == one.hard_iron_removed_t == log.t[first_fit]
-    np.testing.assert_allclose(blocks.hard_iron.centre, OFFSET, atol=0.3e-6)
+    np.testing.assert_allclose(blocks.field_fit.centre, OFFSET, atol=0.3e-6)
     kept = PositionPipeline({**params, 'mag_hard_iron_correction': False})
     q_kept = kept.run_rows(log.t, log.gyro, log.accel, log.mag)[:, 3:7]
     assert kept.hard_iron_removed_t is None
@@ -108,11 +108,26 @@ def test_a_calibration_applied_while_running_withdraws_the_offset_taken_off():
                                atol=1e-12)
     assert pipe.hard_iron_removed_t is not None and pipe.hard_iron_removed_t < 30.0
     assert pipe._field_check.departures == one._field_check.departures == 1
-    assert pipe.hard_iron is not None and not pipe.hard_iron.hard_iron
+    assert pipe.field_fit is not None and not pipe.field_fit.hard_iron
     assert pipe._attitude.hard_iron == (0.0, 0.0, 0.0)
     last = log.t > log.t[-1] - 10.0
     assert np.sqrt(np.mean(_heading_errors(q, truth)[last] ** 2)) < 2.0
     assert not _said(pipe)
+
+
+def test_a_calibration_that_leaves_an_offset_below_the_reported_one_withdraws_it_too():
+    """Calibrated upstream 30 s in, but 4.3 µT (9 % of the field, below the 10 % that is said
+    and taken off) left: the sphere the check then fits is sound and small, so nothing is taken
+    off any more (the 20 µT taken off before would now be wrong by 16 µT), and nothing said."""
+    log, _ = tumbling_log(seconds=75.0, mag_offset=OFFSET)
+    left = np.array([0.0, 0.0, 4.3e-6])
+    log.mag[log.t >= 30.0] += left - OFFSET
+    pipe = PositionPipeline({'use_magnetometer': True})
+    pipe.run_rows(log.t, log.gyro, log.accel, log.mag)
+    assert pipe.hard_iron_removed_t is not None and pipe._field_check.departures == 1
+    assert pipe.field_fit is not None and not pipe.field_fit.hard_iron
+    np.testing.assert_allclose(pipe.field_fit.centre, left, atol=0.5e-6)
+    assert pipe._attitude.hard_iron == (0.0, 0.0, 0.0) and not _said(pipe)
 
 
 def test_a_few_corrupt_readings_do_not_make_the_readings_leave_their_sphere():

@@ -72,7 +72,7 @@ class FieldCheck:
         self._since_fit = 0
         self._sphere: Optional[FieldOffset] = None   # the latest sound fit
         self._off_n = 0                  # binned readings of the present window, and how
-        self._off_sum = 0                # many of them are off the sphere
+        self._off_count = 0              # many of them are off the sphere
         self.departures = 0              # times the readings left it (the cells cleared)
         self.offset: Optional[FieldOffset] = None
 
@@ -96,7 +96,7 @@ class FieldCheck:
                 self._since_fit = 0
                 fit = self._fit()
                 if fit is not None:
-                    self._sphere, self._off_n, self._off_sum = fit, 0, 0
+                    self._sphere, self._off_n, self._off_count = fit, 0, 0
                     self.offset = fit if fit.hard_iron else None
                     found.append((int(rows[pos - 1]), fit))
         return found
@@ -129,19 +129,19 @@ class FieldCheck:
         ends = np.arange(DEPART - self._off_n - 1, len(v), DEPART)   # rows closing a window
         sums = cs[ends + 1] - cs[np.maximum(ends + 1 - DEPART, 0)]
         if len(ends):
-            sums[0] += self._off_sum
+            sums[0] += self._off_count
         left = np.flatnonzero(2 * sums > DEPART)
         if len(left):
             self._filled[:] = False
             self._sphere, self.offset = None, None
-            self._off_n, self._off_sum = 0, 0
+            self._off_n, self._off_count = 0, 0
             self.departures += 1
             return int(ends[left[0]]) + 1
         if len(ends):
-            self._off_sum = int(cs[-1] - cs[ends[-1] + 1])
+            self._off_count = int(cs[-1] - cs[ends[-1] + 1])
             self._off_n = len(v) - int(ends[-1]) - 1
         else:
-            self._off_sum += int(cs[-1])
+            self._off_count += int(cs[-1])
             self._off_n += len(v)
         return 0
 
@@ -153,8 +153,8 @@ class FieldCheck:
         if np.std(norm) <= MAX_RESIDUAL * np.mean(norm) and \
                 EARTH_FIELD[0] <= np.mean(norm) <= EARTH_FIELD[1]:
             # the magnitude alone is constant: centred on zero (calibrated)
-            centre = np.zeros(3)
-            return FieldOffset(centre, float(np.mean(norm)), float(np.std(norm)), len(p), False)
+            return FieldOffset(np.zeros(3), float(np.mean(norm)), float(np.std(norm)), len(p),
+                               False)
         centre, radius = fit_sphere(p)
         if not EARTH_FIELD[0] <= radius <= EARTH_FIELD[1]:
             return None
@@ -162,7 +162,9 @@ class FieldCheck:
         if residual > MAX_RESIDUAL * radius or np.std(norm) < EXPLAINED * residual:
             return None
         found = FieldOffset(centre, radius, residual, len(p))
-        return found if found.ratio > OFFSET_RATIO else None
+        if found.ratio <= OFFSET_RATIO:      # sound, and too small to take off or report
+            found.hard_iron = False
+        return found
 
 
 OFFSET_PREFIX = 'the magnetometer is not calibrated'

@@ -117,7 +117,7 @@ class PositionPipeline:
         self._attitude = (VqfAttitude(self.params, self._kernel, self._state)
                           if self.params['filter_type'] == 'vqf' else None)
         self._field_check: Optional[FieldCheck] = None     # with use_magnetometer
-        self.hard_iron: Optional[FieldOffset] = None   # the check's latest sound fit
+        self.field_fit: Optional[FieldOffset] = None    # the check's latest sound fit
         self.hard_iron_removed_t: Optional[float] = None   # s: first taken off VQF's readings
         self._configure(self.params, initial=True)
         self._kernel.start_state(self._state.arg)
@@ -156,15 +156,15 @@ class PositionPipeline:
 
     def _hard_iron_in_use(self, p: dict) -> tuple:
         """T: what the attitude takes off the readings (mag_hard_iron_correction)."""
-        if self.hard_iron is None or not self.hard_iron.hard_iron or \
+        if self.field_fit is None or not self.field_fit.hard_iron or \
                 not (p['use_magnetometer'] and p['mag_hard_iron_correction']):
             return (0.0, 0.0, 0.0)
-        return tuple(float(c) for c in self.hard_iron.centre)
+        return tuple(float(c) for c in self.field_fit.centre)
 
     def _hard_iron_found(self, offset: FieldOffset, t: float) -> tuple:
         """A sound fit of the field check at stamp t: what the attitude is to take off the
         readings after it (T)."""
-        self.hard_iron = offset
+        self.field_fit = offset
         removed = self._hard_iron_in_use(self.params)
         if self.hard_iron_removed_t is None and self._attitude is not None and any(removed):
             self.hard_iron_removed_t = float(t)
@@ -303,7 +303,7 @@ class PositionPipeline:
         att = self._attitude
         removed = (self.hard_iron_removed_t if att is not None and any(att.hard_iron)
                    else None)
-        offset = self.field_offset or (self.hard_iron if removed is not None else None)
+        offset = self.field_offset or (self.field_fit if removed is not None else None)
         return None if offset is None else offset_reason(offset, removed)
 
     @property

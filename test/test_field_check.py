@@ -96,7 +96,8 @@ def test_a_calibration_applied_while_running_withdraws_the_offset_taken_off():
     """The calibrator node's ~/fit_and_save applies a calibration at once: the readings the
     estimator gets lose the hard iron it was taking off. They leave the fitted sphere, the check
     starts over on the readings as they now are, finds them centred, and nothing is taken off
-    any more: the heading stays right, and the warning goes."""
+    any more: the heading is right again (until that fit it is 7.3° RMS off at worst: the
+    offset taken off twice), and the warning goes."""
     log, truth = tumbling_log(seconds=75.0, mag_offset=OFFSET)
     switch = log.t >= 30.0                      # calibrated from 30 s on
     log.mag[switch] -= OFFSET

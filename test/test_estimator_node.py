@@ -427,6 +427,9 @@ def test_diagnostics_warn_that_a_magnetometer_in_use_is_not_calibrated(rclpy_con
         assert 'uT off zero' in status.message
         assert 'taken off the readings the heading uses since t=' in status.message
         assert OFFSET_PREFIX in rig.node._said_once
+        values = {kv.key: kv.value for kv in status.values}
+        assert abs(float(values['pipeline.hard_iron_taken_off_ut']) - 19.7) < 0.5
+        assert int(values['pipeline.mag_sphere_fits']) >= 1
         [change] = rig.set_parameters({'mag_hard_iron_correction': False})
         assert change.successful, change.reason
         status = rig.node.diagnostics_status()

@@ -186,7 +186,27 @@ def test_process_warns_at_the_end_of_a_run(tmp_path, capsys):
     assert 'warning: the magnetometer is not calibrated' in capsys.readouterr().err
     assert main(['process', str(tmp_path / 'iron.mcap'), '-o', str(tmp_path / 'o.csv'),
                  '--no-progress']) == 0               # 6D: the magnetometer is not used
-    assert 'not calibrated' not in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert 'not calibrated' not in err and 'could not be checked' not in err
+
+
+@pytest.mark.parametrize('turning, said', [(True, 'was checked on its readings'),
+                                           (False, 'could not be checked')])
+def test_process_says_whether_the_calibration_could_be_checked(tmp_path, capsys, turning, said):
+    """9D with a calibrated magnetometer: a run that turned says it was checked; one that never
+    turned (a vehicle turning about one axis is no better) says it could not be, and why."""
+    from imu_position.bag.conversions import write_log_bag
+    from imu_position.cli import main
+    log, _ = tumbling_log(turning=turning)
+    write_log_bag(log, tmp_path / 'calibrated.mcap')
+    params = tmp_path / 'p.yaml'
+    params.write_text('estimator:\n  ros__parameters:\n    use_magnetometer: true\n')
+    assert main(['process', str(tmp_path / 'calibrated.mcap'), '-o', str(tmp_path / 'o.csv'),
+                 '--no-progress', '--params', str(params)]) == 0
+    err = capsys.readouterr().err
+    assert said in err and 'not calibrated' not in err
+    if not turning:
+        assert 'covered 0 % of the field\'s directions, 30 % needed' in err
 
 
 def test_on_broad_no_trial_as_recorded_is_said_and_a_hard_iron_is_on_every_turning_one():

@@ -74,6 +74,7 @@ class FieldCheck:
         self._off_n = 0                  # binned readings of the present window, and how
         self._off_count = 0              # many of them are off the sphere
         self.departures = 0              # times the readings left it (the cells cleared)
+        self.sound_fits = 0
         self.offset: Optional[FieldOffset] = None
 
     def add(self, readings: np.ndarray) -> list:
@@ -96,10 +97,16 @@ class FieldCheck:
                 self._since_fit = 0
                 fit = self._fit()
                 if fit is not None:
+                    self.sound_fits += 1
                     self._sphere, self._off_n, self._off_count = fit, 0, 0
                     self.offset = fit if fit.hard_iron else None
                     found.append((int(rows[pos - 1]), fit))
         return found
+
+    @property
+    def coverage(self) -> float:
+        """The share of the direction cells the readings fill now (MIN_COVERAGE to fit)."""
+        return float(self._filled.mean())
 
     def _bin(self, m: np.ndarray) -> None:
         """Every EVERY-th reading (counted from the first ever) into its direction cell."""

@@ -18,8 +18,8 @@ from imu_position.cli.options import sample_rate
 from imu_position.cli.ximu3_options import add_ximu3_arguments, ximu3_log_options
 from imu_position.errors import InputError
 from imu_position.fusion.profiles import PROFILES
-from imu_position.estimator.health import (field_summary, rejected_samples, rejection_summary,
-                                           unlearnt_bias_reason)
+from imu_position.estimator.health import (field_check_summary, field_summary, rejected_samples,
+                                           rejection_summary, unlearnt_bias_reason)
 
 OUTPUT_HEADER = 't,x,y,z,qw,qx,qy,qz,vx,vy,vz,stationary'
 PROGRESS_MIN_SAMPLES = 20_000     # shorter logs finish too fast to need a bar
@@ -382,6 +382,8 @@ def run(args) -> int:
                   file=sys.stderr)
     if field_offset_said is not None:
         print('imu-position process: warning: ' + field_offset_said, file=sys.stderr)
+    elif args.mode == 'live' and params.get('use_magnetometer'):
+        print('imu-position process: ' + field_check_summary(st), file=sys.stderr)
     if args.mode == 'live' and params.get('use_magnetometer') and \
             params['filter_type'] == 'vqf':
         print('imu-position process: ' + field_summary(st, params), file=sys.stderr)

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 
+from imu_position.calibration.field_check import MIN_COVERAGE
 from imu_position.fusion.attitude import FIELD_NONE, FIELD_OK, FIELD_UNACCEPTED, field_rules
 from imu_position.fusion.kernel.step import RESTS_AT_SPEED_TO_SAY
 
@@ -148,6 +149,20 @@ def magnetometer_reason(state: str, rules: dict) -> str:
             f'{rules["magMaxRejectionTime"]:g} s, then the field at half rate (time constant '
             f'{rules["magRejectionFactor"] * rules["tauMag"]:g} s), until the field is back or a '
             f'new one is accepted')
+
+
+def field_check_summary(stats: dict) -> str:
+    """What the live hard-iron check (calibration/field_check.py) could see over a run (a
+    pipeline's stats, use_magnetometer), for the end of `imu-position process`: a run that
+    never turned enough for a fit cannot say whether the magnetometer is calibrated."""
+    seen = stats.get('mag_directions_seen_pct', 0)
+    if stats.get('mag_sphere_fits', 0):
+        return (f'the magnetometer\'s calibration was checked on its readings '
+                f'({stats["mag_sphere_fits"]} sound sphere fits)')
+    return (f'the magnetometer\'s calibration could not be checked: its readings covered {seen} '
+            f'% of the field\'s directions, {100 * MIN_COVERAGE:.0f} % needed (a sensor that '
+            f'turns about one axis only, a vehicle, never shows a hard iron this way: calibrate '
+            f'it with the calibrator node, docs/calibration.md)')
 
 
 def field_summary(stats: dict, params: dict) -> str:

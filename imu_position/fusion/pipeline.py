@@ -189,6 +189,11 @@ class PositionPipeline:
             rows[row + 1:] = after = self._hard_iron_found(offset, t[row])
         return rows, after
 
+    @property
+    def _taken_off(self) -> tuple:
+        """T: what the attitude takes off the readings now."""
+        return self._attitude.hard_iron if self._attitude is not None else (0.0, 0.0, 0.0)
+
     def _rate(self) -> float:
         dt = float(self._rec.input.dt_nominal)
         return 1.0 / dt if dt > 0 else 0.0
@@ -260,6 +265,12 @@ class PositionPipeline:
                 out[name] = int(value)
         if self._rec.rest_bias.beyond_limit:      # rad/s: what the warning about it says
             out['rest_gyro_beyond_limit_rad_s'] = float(self._rec.rest_bias.beyond_limit)
+        fc = self._field_check
+        if fc is not None and self.params['use_magnetometer']:     # the live hard-iron check
+            out['mag_directions_seen_pct'] = int(100 * fc.coverage)
+            out['mag_sphere_fits'] = fc.sound_fits
+            if any(self._taken_off):
+                out['hard_iron_taken_off_ut'] = round(math.hypot(*self._taken_off) * 1e6, 1)
         att = self._attitude
         if att is not None and att.rests_across_gravity:
             out['rests_across_gravity'] = att.rests_across_gravity
@@ -300,9 +311,7 @@ class PositionPipeline:
     def field_offset_reason(self) -> Optional[str]:
         """What /diagnostics and `imu-position process` say of the hard iron: the check's latest
         fit, or the offset the attitude still takes off the readings (a later fit unsound)."""
-        att = self._attitude
-        removed = (self.hard_iron_removed_t if att is not None and any(att.hard_iron)
-                   else None)
+        removed = self.hard_iron_removed_t if any(self._taken_off) else None
         offset = self.field_offset or (self.field_fit if removed is not None else None)
         return None if offset is None else offset_reason(offset, removed)
 

@@ -16,6 +16,7 @@ from imu_position.fusion.attitude import (FIELD_DISTURBED, FIELD_NONE, FIELD_OK,
 from imu_position.fusion.pipeline import PositionPipeline
 from imu_position.testing.slow_turns import slow_hand_turn
 from imu_position.testing.tumbling import tumbling_log
+from process_helpers import process_stderr
 
 NINE_D = {'use_magnetometer': True}
 
@@ -117,18 +118,10 @@ def test_readings_no_earth_field_gives_are_never_fed_and_are_said():
     (True, "warning: the magnetometer's field is not accepted yet")])
 def test_process_says_when_the_field_was_accepted_or_that_it_never_was(tmp_path, capsys, slow,
                                                                        expected):
-    from imu_position.bag.conversions import write_log_bag
-    from imu_position.cli import main
     log = slow_hand_turn(1.0, 0.5, 0, mag_every=2)[0] if slow else tumbling_log()[0]
-    write_log_bag(log, tmp_path / 'log.mcap')
-    params = tmp_path / 'p.yaml'
-    params.write_text('estimator:\n  ros__parameters:\n    use_magnetometer: true\n')
-    assert main(['process', str(tmp_path / 'log.mcap'), '-o', str(tmp_path / 'o.csv'),
-                 '--no-progress', '--params', str(params)]) == 0
-    err = capsys.readouterr().err
+    err = process_stderr(log, tmp_path, capsys)
     assert expected in err
     if not slow:
         assert '0 of the ' in err and '(0 %) read disturbed' in err
-    assert main(['process', str(tmp_path / 'log.mcap'), '-o', str(tmp_path / 'o.csv'),
-                 '--no-progress']) == 0             # 6D: nothing about the magnetometer
-    assert "magnetometer's field" not in capsys.readouterr().err
+    # 6D: nothing about the magnetometer
+    assert "magnetometer's field" not in process_stderr(log, tmp_path, capsys, False)

@@ -11,6 +11,7 @@ from imu_position.calibration.field_check import OFFSET_PREFIX, FieldCheck
 from imu_position.estimator import health
 from imu_position.fusion.pipeline import PositionPipeline
 from imu_position.testing.tumbling import FIELD_ENU, tumbling_log
+from process_helpers import process_stderr
 
 OFFSET = np.array([15e-6, -10e-6, 8e-6])        # T: a hard iron, 20 µT
 
@@ -175,18 +176,9 @@ def test_the_pipeline_says_it_a_sample_at_a_time_and_in_blocks_and_only_with_the
 
 
 def test_process_warns_at_the_end_of_a_run(tmp_path, capsys):
-    from imu_position.bag.conversions import write_log_bag
-    from imu_position.cli import main
     log, _ = tumbling_log(mag_offset=OFFSET)
-    write_log_bag(log, tmp_path / 'iron.mcap')
-    params = tmp_path / 'p.yaml'
-    params.write_text('estimator:\n  ros__parameters:\n    use_magnetometer: true\n')
-    assert main(['process', str(tmp_path / 'iron.mcap'), '-o', str(tmp_path / 'o.csv'),
-                 '--no-progress', '--params', str(params)]) == 0
-    assert 'warning: the magnetometer is not calibrated' in capsys.readouterr().err
-    assert main(['process', str(tmp_path / 'iron.mcap'), '-o', str(tmp_path / 'o.csv'),
-                 '--no-progress']) == 0               # 6D: the magnetometer is not used
-    err = capsys.readouterr().err
+    assert 'warning: the magnetometer is not calibrated' in process_stderr(log, tmp_path, capsys)
+    err = process_stderr(log, tmp_path, capsys, use_magnetometer=False)   # 6D: not used
     assert 'not calibrated' not in err and 'could not be checked' not in err
 
 
@@ -195,15 +187,8 @@ def test_process_warns_at_the_end_of_a_run(tmp_path, capsys):
 def test_process_says_whether_the_calibration_could_be_checked(tmp_path, capsys, turning, said):
     """9D with a calibrated magnetometer: a run that turned says it was checked; one that never
     turned (a vehicle turning about one axis is no better) says it could not be, and why."""
-    from imu_position.bag.conversions import write_log_bag
-    from imu_position.cli import main
     log, _ = tumbling_log(turning=turning)
-    write_log_bag(log, tmp_path / 'calibrated.mcap')
-    params = tmp_path / 'p.yaml'
-    params.write_text('estimator:\n  ros__parameters:\n    use_magnetometer: true\n')
-    assert main(['process', str(tmp_path / 'calibrated.mcap'), '-o', str(tmp_path / 'o.csv'),
-                 '--no-progress', '--params', str(params)]) == 0
-    err = capsys.readouterr().err
+    err = process_stderr(log, tmp_path, capsys)
     assert said in err and 'not calibrated' not in err
     if not turning:
         assert 'covered 0 % of the field\'s directions, 30 % needed' in err

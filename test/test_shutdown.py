@@ -129,6 +129,38 @@ def test_sigint_while_the_estimator_imports():
         proc.kill()
 
 
+SWALLOWED_SIGNAL = r'''
+import os, signal, sys
+from rclpy.node import Node
+from imu_position.nodes.common import run_node
+
+
+class SignalInACallback:
+    def __del__(self):           # what a __del__ raises Python ignores ("Exception ignored in")
+        os.kill(os.getpid(), signal.SIGINT)
+        for _ in range(100000):  # the handler runs here
+            pass
+
+
+def make_node():
+    SignalInACallback()          # collected at once
+    return Node('swallowed_signal')
+
+
+sys.exit(run_node('swallowed', make_node, args=[], finished=lambda node: True))
+'''
+
+
+def test_a_sigint_whose_keyboardinterrupt_python_ignores_still_stops_the_start():
+    """Seen once in CI: the SIGINT of test_sigint_while_the_estimator_imports came while an
+    import lock's weakref callback ran, Python ignored the KeyboardInterrupt raised there, and
+    the estimator started and ran on. The start notes the signal too: interrupted, exit 0."""
+    proc = OutputProcess([sys.executable, '-c', SWALLOWED_SIGNAL], 'swallowed')
+    rc = proc.finish(timeout=STOP_TIMEOUT)
+    assert 'Exception ignored in' in proc.text, proc.text      # it was swallowed there
+    assert rc == 0 and 'swallowed: interrupted while starting' in proc.text, proc.text
+
+
 def test_sigint_to_the_whole_process_group_twice():
     """What a non-tty launch does: the group gets SIGINT (terminal, `timeout -s INT`, CI) and
     launch sends each child another one."""

@@ -156,8 +156,15 @@ def run_node(name: str, make_node: Callable, args=None, start_errors: tuple = ()
     stop = StopRequest(name)
     # Until the node exists a signal is a KeyboardInterrupt, which stops a long start wherever
     # it is; also when SIGINT came ignored (a background job of a script: rclpy's own handlers
-    # override that as well), and for SIGTERM.
-    starting = {signum: signal.signal(signum, _interrupt_start)
+    # override that as well), and for SIGTERM. It is noted too: raised inside a callback whose
+    # exceptions Python ignores (an import lock's weakref callback), it would be lost.
+    interrupted: list = []
+
+    def interrupt_start(signum, frame):
+        interrupted.append(signum)
+        raise KeyboardInterrupt
+
+    starting = {signum: signal.signal(signum, interrupt_start)
                 for signum in (signal.SIGINT, signal.SIGTERM)}
     try:
         from imu_position.ros_arguments import (RosArgumentError, check_ros_arguments,
@@ -191,6 +198,8 @@ def run_node(name: str, make_node: Callable, args=None, start_errors: tuple = ()
         for line in warnings:
             nodes[0].get_logger().warning(line)
         stop.install()
+        if interrupted:                 # a signal whose KeyboardInterrupt was swallowed
+            raise KeyboardInterrupt
         executors.append(make_executor(made) if make_executor is not None
                          else rclpy.executors.SingleThreadedExecutor())
         for node in nodes:
@@ -251,10 +260,6 @@ def tear_down(executors: list, nodes: list, context, timeout: float = TEARDOWN_T
             context.destroy()
     finally:
         faulthandler.cancel_dump_traceback_later()
-
-
-def _interrupt_start(signum, frame):
-    raise KeyboardInterrupt
 
 
 class _stderr_kept_back:

@@ -75,3 +75,39 @@ def test_a_walk_and_a_hand_held_motion_do_not_ask_for_rail():
     hand = simulate(motions.hand_held(256.0, variant=0), seed=0, rate_hz=256.0)
     assert run_batch(walk.log, {'motion_profile': 'foot'}).stats.get('rests_at_speed', 0) == 0
     assert run_batch(hand.log).stats.get('rests_at_speed', 0) < 3
+
+
+@pytest.fixture(scope='module')
+def slow_unit():
+    """A linear unit slower and gentler than the paper's (13 cm steps at 0.06 m/s, pulses of
+    0.5 m/s², the bottom of the paper's useful range), 39 s: far beyond the rail profile's
+    10 s plain-rest timeout. One of accuracy_report.py's random acceptance-style scenarios."""
+    from imu_position.simulation.scenarios import linear_bench
+    traj = linear_bench(512.0, step_m=0.13, forward_steps=3, cycles=2, speed=0.06,
+                        accels=(0.5,), direction_deg=147.0, mount_rpy_deg=(-23.0, -13.0, 0.0),
+                        pause=1.2, name='slow_unit')
+    return simulate(traj, seed=106)
+
+
+def test_rail_keeps_every_step_of_a_slow_unit_beyond_its_rest_timeout(slow_unit):
+    """The plain-rest timer (stationary_timeout) counts one spell: a pulse of 0.5 m/s²
+    across gravity changes |a| only to second order, so before the timer restarted at each
+    departure it ran on from the first rest, took the third cruise (10 s in) for a rest and
+    then held every later move stationary: all steps from the third read 0 (-100 %)."""
+    sc = score(run_batch(slow_unit.log, RAIL), slow_unit)
+    errors = [s.along_error_pct for s in sc.steps]
+    assert len(errors) == 8
+    assert max(abs(e) for e in errors) < 15, errors
+    assert sc.mean_abs_step_error_pct < 2 * sc.floor_mean_step_pct
+    assert sc.end_error_m < 2 * sc.floor_end_m
+
+
+def test_without_a_profile_the_slow_unit_says_to_use_rail(slow_unit, caplog):
+    """The defaults lose its cruises (their 1.5 s timeout), and must say so (this unit was
+    silent while the latch above held its moves at rest)."""
+    import logging
+    with caplog.at_level(logging.WARNING, logger='imu_position.fusion'):
+        free = run_batch(slow_unit.log)
+    assert score(free, slow_unit).mean_abs_step_error_pct > 50
+    assert free.stats.get('rests_at_speed', 0) >= 3
+    assert sum('motion_profile rail' in r.getMessage() for r in caplog.records) == 1

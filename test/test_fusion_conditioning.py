@@ -163,6 +163,33 @@ def test_detector_timeout_declares_rest_whatever_the_speed(engine):
     assert not out[90] and out[110]
 
 
+
+@pytest.mark.parametrize('engine', ENGINES)
+def test_detector_timeout_counts_from_the_last_departure(engine):
+    """A pulse across gravity leaves |a| at its rest value (the steady test cannot see it), so
+    the plain-rest timer must restart when the detector leaves a rest: else a long rest
+    followed by a move gets the move declared stationary again at the next sample, and the
+    rest persists by timeout through every later pulse (a slow linear unit lost each step
+    after its first 10 s)."""
+    s, update, reset = _detector(engine, stationary_window=0.1, stationary_acc_threshold=0.1,
+                                 stationary_gyro_threshold=0.05, stationary_min_duration=0.2,
+                                 stationary_timeout=1.0)
+    d, p, b, win = s.detector, s.params, s.buffers, ring()
+    reset(d, b, False)
+    dt = 0.01
+    g = 9.80665
+
+    def step(i, a):       # world linear acceleration a along x; |a| stays g to first order
+        return update(d, p, b, win, i * dt, dt, a, 0.0, 0.0, 0.0, 0.0, 0.0, False, 0.0, 0.0,
+                      0.0, 0.0, p.stationary_timeout, g, False)
+
+    assert [step(i, 0.0) for i in range(300)][-1]           # 3 s quiet: a rest
+    pulse = [step(i, 0.5) for i in range(300, 330)]          # a 0.3 s pulse of 0.5 m/s^2
+    cruise = [step(i, 0.0) for i in range(330, 390)]         # 0.6 s of cruise
+    assert not any(pulse[10:]) and not any(cruise)
+    assert [step(i, 0.0) for i in range(390, 450)][-1]       # a steady second since it left
+
+
 def _segment(t, dt, tau, positions):
     seg = np.zeros((len(t), 6))
     seg[:, 0], seg[:, 1], seg[:, 2], seg[:, 3:6] = t, dt, tau, positions
@@ -234,3 +261,20 @@ def test_paper_mode_ned_and_bad_rows():
     assert np.allclose(ned.position[:, 1], enu.position[:, 0])
     assert np.allclose(ned.position[:, 2], -enu.position[:, 2])
     assert np.all(np.isfinite(enu.position))
+
+
+@pytest.mark.parametrize('engine', ENGINES)
+def test_bias_refinement_weighs_the_tilt_drift_by_the_motion_duration(engine):
+    """A tilt drift φ over a motion of T reads a bias error φ/T whose noise grows as 1/T: a
+    long motion's drift corrects half the bias error (BIAS_REFINE_GAIN), a one-sample motion
+    between two rests (a flickering stance, with the tilt known to 0.05°) must not move it
+    (it moved a real walk's bias by 4 °/s)."""
+    s = state_record(engine, {'filter_type': 'complementary'})
+    s.filter.q[:] = (1.0, 0.0, 0.0, 0.0)
+    refine = kernel_fn(drift.refine_gyro_bias, engine)
+    bias_error = np.radians(0.1)                                     # rad/s about x
+    refine(s, bias_error * 10.0, 0.0, 0.0, 10.0)                     # a 10 s motion
+    assert -s.bias.gyro[0] == pytest.approx(0.5 * bias_error, rel=0.01)
+    s.bias.gyro[:] = 0.0
+    refine(s, np.radians(0.05), np.radians(-0.05), 0.0, 1 / 256)     # one sample
+    assert np.degrees(np.abs(s.bias.gyro)).max() < 0.01

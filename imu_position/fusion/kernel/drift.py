@@ -29,6 +29,7 @@ from imu_position.fusion.kernel.quaternion import q_rotate, q_rotate_inverse
 
 RAD_TO_DEG = 180.0 / math.pi        # math.degrees(x) is x * (180 / pi)
 BIAS_REFINE_GAIN = 0.5              # blend: the rest periods keep estimating the bias too
+BIAS_REFINE_T0 = 0.5                # s: a motion this short reads the bias with half the gain
 EV_CORRECTION = 8                   # event bit: a correction was made (step.py has the others)
 EV_LOG_UNCORRECTED = 128            # event bit: a motion too long to correct ended
 
@@ -52,13 +53,19 @@ def tilt_error(s):
 @njit
 def refine_gyro_bias(s, p0, p1, p2, duration):
     """A tilt drift φ over `duration` means a bias error of φ/duration about those axes:
-    estimate = E⁻¹·truth with E = exp(φ), the gyro read too little by φ/T (world frame)."""
+    estimate = E⁻¹·truth with E = exp(φ), the gyro read too little by φ/T (world frame).
+
+    The tilt at either end is known only to its noise (a short rest's levelling, about
+    0.05°), so φ/T's error grows as 1/T: the gain falls as T²/(T² + T0²), T0 = 0.05° over
+    the 0.1 °/s a rest leaves the bias uncertain. Without it a motion of one sample between
+    two rests (a stance that flickers) moved the bias by several °/s."""
     if not s.params.gyro_bias_estimation or duration <= 0.0:
         return
     q = s.filter.q
     bx, by, bz = q_rotate_inverse(q[0], q[1], q[2], q[3], p0 / duration, p1 / duration,
                                   p2 / duration)
-    k = BIAS_REFINE_GAIN
+    k = BIAS_REFINE_GAIN * duration * duration / (duration * duration
+                                                  + BIAS_REFINE_T0 * BIAS_REFINE_T0)
     g = s.bias.gyro
     g[0] = g[0] - k * bx
     g[1] = g[1] - k * by

@@ -146,6 +146,10 @@ def update(d, p, b, win, t, dt, ax, ay, az, gx, gy, gz, may_stop, ux, uy, uz, re
         if not quiet and not (d.by_timeout and steady):
             d.stationary = False
             d.by_timeout = False
+            # a departure ends the plain spell: the steady test cannot see a horizontal
+            # pulse (|a| changes to second order), so the cruise after it must last the
+            # whole timeout itself, not be counted on from the rest before it
+            d.steady_time = 0.0
     elif quiet and d.quiet_time >= p.stationary_min_duration and may_stop:
         d.stationary = True
     elif steady and timeout > 0.0 and d.steady_time >= timeout:

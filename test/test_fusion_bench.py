@@ -111,3 +111,33 @@ def test_without_a_profile_the_slow_unit_says_to_use_rail(slow_unit, caplog):
     assert score(free, slow_unit).mean_abs_step_error_pct > 50
     assert free.stats.get('rests_at_speed', 0) >= 3
     assert sum('motion_profile rail' in r.getMessage() for r in caplog.records) == 1
+
+
+def test_a_cruise_longer_than_the_rail_timeout_is_said_and_the_remedy_works(caplog):
+    """A rail move of 1.2 m at 0.08 m/s cruises 15 s: longer than the rail profile's 10 s
+    stationary_timeout, which then declares a rest the speed test refuses. The move's
+    velocity is lost; that must be said (log and /diagnostics) with the remedy, and the
+    remedy must keep the move."""
+    import logging
+    from imu_position.estimator import health
+    from imu_position.fusion.pipeline import PositionPipeline
+    from imu_position.simulation.scenarios import linear_bench
+    traj = linear_bench(256.0, step_m=1.2, forward_steps=1, cycles=1, speed=0.08, accels=(1.0,),
+                        pause=1.0, name='long_cruise')
+    sim = simulate(traj, seed=3, rate_hz=256.0)
+    with caplog.at_level(logging.WARNING, logger='imu_position.fusion'):
+        short = run_batch(sim.log, RAIL)
+    said = [r.getMessage() for r in caplog.records if 'stationary_timeout' in r.getMessage()]
+    assert len(said) == 1 and 'raise stationary_timeout' in said[0]
+    assert short.stats['cruises_timed_out'] >= 1
+    assert abs(score(short, sim).steps[0].along_error_pct) > 30
+    pipe = PositionPipeline(RAIL)
+    pipe.run_rows(sim.log.t, sim.log.gyro, sim.log.accel, sim.log.mag)
+    level, reasons = health.assess(pipe)
+    assert level == health.WARN and any('raise stationary_timeout' in r for r in reasons)
+    caplog.clear()
+    with caplog.at_level(logging.WARNING, logger='imu_position.fusion'):
+        longer = run_batch(sim.log, dict(RAIL, stationary_timeout=20.0))
+    assert 'cruises_timed_out' not in longer.stats
+    assert not any('stationary_timeout' in r.getMessage() for r in caplog.records)
+    assert all(abs(s.along_error_pct) < 5 for s in score(longer, sim).steps)

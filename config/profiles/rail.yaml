@@ -2,7 +2,9 @@
 # a constant speed between its acceleration pulses and stays on one line: the velocity is held
 # between pulses (cruise), pulses off the learnt line are projected onto it, and a stop is told
 # from a cruise by the speed test. The accelerometer levels only at rest (a pulse of 1 m/s^2
-# would tilt the estimate by 6 degrees), and a plain rest needs 10 s (a cruise looks like one).
+# would tilt the estimate by 6 degrees), and a plain rest needs 10 s (a cruise looks like one):
+# a cruise longer than that is taken for a rest and the log says so; raise stationary_timeout
+# above the longest move.
 # The attitude is the complementary filter's, not VQF's: a carriage on a rail does not turn, so
 # the gyro alone carries the attitude through a move and the zero-rate update holds the
 # heading (simulated bench: 1.95 % mean step error against 13.6 % with VQF, whose rests need

@@ -108,6 +108,11 @@ def assess(pipeline) -> tuple[int, list[str]]:
         say(WARN, f'{pipeline.rests_at_speed} rests began at speed with no deceleration: a '
                   'constant-speed cruise reads like a rest; for a linear unit or gantry use '
                   'motion_profile rail')
+    if pipeline.cruises_timed_out:
+        say(WARN, f'{pipeline.cruises_timed_out} rests were declared by stationary_timeout '
+                  f'({p["stationary_timeout"]:g} s) while the speed test read the motion\'s '
+                  'speed: a cruise longer than that lost its velocity; raise '
+                  'stationary_timeout above the longest move')
     if p['gyro_bias_estimation'] and not pipeline.gyro_bias_learnt and \
             pipeline.time_aligned > BIAS_UNLEARNT_AFTER * p['bias_rest_time']:
         st = pipeline.stats

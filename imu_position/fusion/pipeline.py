@@ -322,6 +322,11 @@ class PositionPipeline:
         return bool(self._rec.motion.velocity_known)
 
     @property
+    def cruises_timed_out(self) -> int:
+        """Rests the speed test refused and stationary_timeout declared (rail)."""
+        return int(self._rec.stats.cruises_timed_out)
+
+    @property
     def rests_at_speed(self) -> int:
         """Rests that began with the motion's speed still there (a cruise read as a rest)."""
         return int(self._rec.stats.rests_at_speed)
@@ -455,6 +460,12 @@ class PositionPipeline:
                         'the last): a constant-speed cruise reads exactly like a rest, and its '
                         'velocity was zeroed. For a linear unit or gantry use motion_profile rail '
                         '(imu-position process --profile rail)', int(rec.stats.rests_at_speed), t)
+        if events & K.EV_LOG_TIMED_OUT:
+            LOG.warning('a rest began at t=%.1f s while the speed test still read the motion\'s '
+                        'speed (no deceleration seen): stationary_timeout (%g s) declared it, so '
+                        'a cruise longer than that, or a stop too gentle to see, lost its '
+                        'velocity. If a move lasts longer, raise stationary_timeout above its '
+                        'duration', t, p['stationary_timeout'])
         if events & K.EV_LOG_FAR:
             LOG.warning('the position is further than max_plausible_distance (%g m) from the '
                         'start at t=%.1f s', p['max_plausible_distance'], t)

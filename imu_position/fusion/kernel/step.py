@@ -57,10 +57,10 @@ CODE_STATIONARY = 65536
 EVENT_MASK = CODE_STATIONARY // CODE_EVENTS - 1
 # event bits of a step: log lines for Python (drift.EV_CORRECTION = 8: a correction)
 EV_LOG_NONFINITE, EV_LOG_DT, EV_LOG_GAP, EV_LOG_RANGE = 1, 2, 4, 16
-EV_LOG_NO_REST, EV_LOG_FAR, EV_LOG_AT_SPEED = 512, 1024, 2048
+EV_LOG_NO_REST, EV_LOG_FAR, EV_LOG_AT_SPEED, EV_LOG_TIMED_OUT = 512, 1024, 2048, 4096
 EV_LOG = (EV_LOG_NONFINITE | EV_LOG_DT | EV_LOG_GAP | EV_LOG_RANGE | rest.EV_LOG_ALIGNMENT
           | rejection.EV_LOG_MAG | drift.EV_LOG_UNCORRECTED | rejection.EV_LOG_ACCEL
-          | EV_LOG_NO_REST | EV_LOG_FAR | EV_LOG_AT_SPEED)
+          | EV_LOG_NO_REST | EV_LOG_FAR | EV_LOG_AT_SPEED | EV_LOG_TIMED_OUT)
 
 # update()'s Estimate, one block (output frame): orientation, covariance (3 x 3, row-major),
 # angular velocity (sensor), linear acceleration, position, velocity, the sum of the
@@ -78,7 +78,7 @@ OPTIONAL_STATS = (
     # counted only when they happen (PositionPipeline.stats lists them once non-zero)
     'zero_rate_samples', 'relevels', 'pulses_undone', 'pulses_on_rail', 'rejected_out_of_range',
     'accel_rejected', 'accel_recoveries', 'mag_rejected', 'mag_recoveries', 'alignments_unverified', 'corrections_skipped',
-    'levelled_strides', 'rests_at_speed', 'rests_fused', 'rests_refused',
+    'levelled_strides', 'rests_at_speed', 'cruises_timed_out', 'rests_fused', 'rests_refused',
     'rests_beyond_limit')
 STATS_FIELDS = [(name, np.int64) for name in (
     'samples', 'accepted', 'rejected_nonfinite', 'rejected_mag_nonfinite', 'dt_resets', 'gaps',
@@ -575,11 +575,22 @@ def rest_at_speed(s, speed):
     CRUISE_SPEED and above zupt_speed_ratio of its peak: no deceleration was seen), it was
     probably a constant-speed cruise, which reads exactly like a rest, and its velocity is lost.
     Counted; after RESTS_AT_SPEED_TO_SAY of them logged once. With the speed test on
-    (zupt_velocity_threshold, the rail profile) such a rest is refused instead; the foot
+    (zupt_velocity_threshold, the rail profile) such a rest is refused, so one that begins at
+    speed was declared by stationary_timeout: a cruise longer than it, or a stop whose
+    deceleration was not seen; counted (cruises_timed_out) and logged at the first. The foot
     profile takes every stance for a rest by design (its thresholds let a stance begin while
     the foot still slows down)."""
     p, m, st = s.params, s.motion, s.stats
-    if p.zupt_velocity_threshold > 0.0 or not m.velocity_known or p.motion_profile == FOOT:
+    if not m.velocity_known:
+        return
+    if p.zupt_velocity_threshold > 0.0:
+        if p.zupt and speed > p.zupt_velocity_threshold and \
+                speed > p.zupt_speed_ratio * m.speed_before:
+            st.cruises_timed_out += 1
+            if st.cruises_timed_out == 1:
+                s.out.events |= EV_LOG_TIMED_OUT
+        return
+    if p.motion_profile == FOOT:
         return
     if speed > CRUISE_SPEED and speed > p.zupt_speed_ratio * m.speed_before:
         if s.detector.turning_zv:        # (turning by hand, the pulses' speed is mostly the

@@ -319,3 +319,19 @@ def test_device_orientation_round_trips_through_the_bin(tmp_path):
     n_b = sum(isinstance(r, CalBatteryThermPacket) for r in recs)
     assert n_q == (len(res.log) - 1) // 2 + 1 - (1 if (len(res.log) - 1) % 2 == 0 else 0)
     assert n_b == pytest.approx(res.log.t[-1] * 4, abs=2)
+
+
+def test_a_walk_takes_its_gait_and_mounting_as_arguments():
+    """motions.walk's gait and mounting (benchmarks/held_out.py draws them at random): the
+    stances and swings last what is asked, the mounting turns the sensor: no rate is left about the axis the mounting turned away."""
+    from imu_position.simulation import motions
+    slow = motions.walk(256.0, kind='level', stance_s=0.3, swing_s=0.5, toe_off_pitch_deg=45.0,
+                        mount_rpy_deg=(0.0, 0.0, 90.0))
+    gaps = [b.t_start - a.t_end for a, b in zip(slow.steps, slow.steps[1:])]
+    assert 0.27 <= min(gaps) and max(gaps) <= 0.33
+    assert all(0.46 <= s.t_end - s.t_start <= 0.54 for s in slow.steps)
+    # the rate about the foot's pitch axis (sensor x after a 90° yaw mount) reaches the 45°
+    # toe-off's rate; none about the sensor's y
+    assert np.abs(slow.angular_velocity[:, 0]).max() > np.abs(
+        motions.walk(256.0, kind='level').angular_velocity[:, 1]).max()
+    assert np.abs(slow.angular_velocity[:, 1]).max() < 1e-9

@@ -201,16 +201,21 @@ def _stride_plan(kind: str) -> List[Tuple[float, float, float]]:
     raise ValueError(f'unknown walk {kind!r}')
 
 
-def walk(rate_hz: float = 256.0, variant: int = 0, kind: str = 'stairs') -> Trajectory:
+def walk(rate_hz: float = 256.0, variant: int = 0, kind: str = 'stairs',
+         stance_s: float = STANCE_S, swing_s: float = SWING_S,
+         toe_off_pitch_deg: float = math.degrees(TOE_OFF_PITCH),
+         heel_strike_pitch_deg: float = math.degrees(HEEL_STRIKE_PITCH),
+         mount_rpy_deg: Tuple[float, float, float] = (4.0, -8.0, 0.0)) -> Trajectory:
     """A sensor on a shoe: strides of a walk in a straight line (kind 'level': 12 strides of
     1.35 m; 'stairs': level, five strides up a stair of 0.17 m steps, a landing, five strides
     down, level), the foot pitching at push-off and before heel strike. Each stride is a step
-    of the truth (from one stance to the next), for scoring."""
+    of the truth (from one stance to the next), for scoring. The gait (stance and swing
+    durations, the foot's pitch) and the mounting are arguments, for walks unlike these."""
     rng = np.random.default_rng(4000 + variant)
     plan = _stride_plan(kind)
     rest = 2.0
-    swings = SWING_S * rng.uniform(0.93, 1.07, len(plan))
-    stances = STANCE_S * rng.uniform(0.9, 1.1, len(plan))
+    swings = swing_s * rng.uniform(0.93, 1.07, len(plan))
+    stances = stance_s * rng.uniform(0.9, 1.1, len(plan))
     starts = rest + np.concatenate([[0.0], np.cumsum(swings + stances)[:-1]])
     total = starts[-1] + swings[-1] + rest
     n = int(math.floor(total * rate_hz)) + 1
@@ -222,6 +227,7 @@ def walk(rate_hz: float = 256.0, variant: int = 0, kind: str = 'stairs') -> Traj
     dpitch = np.zeros(n)
     steps: List[Step] = []
     start = np.zeros(3)
+    toe_off, heel_strike = math.radians(toe_off_pitch_deg), math.radians(heel_strike_pitch_deg)
     for (length, rise, clearance), t0, swing in zip(plan, starts, swings):
         tau = t - t0
         moving = (tau >= 0.0) & (tau <= swing)
@@ -240,12 +246,12 @@ def walk(rate_hz: float = 256.0, variant: int = 0, kind: str = 'stairs') -> Traj
         # overlap, so the foot turns all through the swing, as a real one does
         p1, dp1, _ = _bump(tau, 0.5 * swing)
         p2, dp2, _ = _bump(tau - 0.35 * swing, 0.65 * swing)
-        pitch += TOE_OFF_PITCH * p1 - HEEL_STRIKE_PITCH * p2
-        dpitch += TOE_OFF_PITCH * dp1 - HEEL_STRIKE_PITCH * dp2
+        pitch += toe_off * p1 - heel_strike * p2
+        dpitch += toe_off * dp1 - heel_strike * dp2
         end = start + np.array([length, 0.0, rise])
         steps.append(Step(t0, t0 + swing, start.copy(), end))
         start = end
-    q_mount = mount_orientation(4.0, -8.0, 0.0)
+    q_mount = mount_orientation(*mount_rpy_deg)
     y_axis = np.array([0.0, 1.0, 0.0])
     q = rot.multiply(rot.from_axis_angle(y_axis, pitch), q_mount)
     omega = rot.rotate_inverse(q, dpitch[:, None] * y_axis)

@@ -323,7 +323,8 @@ def test_device_orientation_round_trips_through_the_bin(tmp_path):
 
 def test_a_walk_takes_its_gait_and_mounting_as_arguments():
     """motions.walk's gait and mounting (benchmarks/held_out.py draws them at random): the
-    stances and swings last what is asked, the mounting turns the sensor: no rate is left about the axis the mounting turned away."""
+    stances and swings last what is asked, and the mounting turns the sensor: no rate is left
+    about the axis it turned away."""
     from imu_position.simulation import motions
     slow = motions.walk(256.0, kind='level', stance_s=0.3, swing_s=0.5, toe_off_pitch_deg=45.0,
                         mount_rpy_deg=(0.0, 0.0, 90.0))

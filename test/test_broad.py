@@ -37,9 +37,12 @@ def figures():
             six = _without_magnetometer(log)
             nine = [broad.errors(run_batch(t.log, {'use_magnetometer': True}).orientation, t)
                     ['total_rmse_deg'] for t in map(trial.starting_at, broad.STARTS)]
+            six_run = run_batch(six)
             out[trial.name] = {
                 'group': trial.group,
-                'ours 6D': broad.errors(run_batch(six).orientation, trial)['inclination_rmse_deg'],
+                'ours 6D': broad.errors(six_run.orientation, trial)['inclination_rmse_deg'],
+                'profile hints': {k: six_run.stats.get(k, 0) for k in ('walks_seen',
+                                                                       'rests_at_speed')},
                 'ours 9D': nine[0], 'ours 9D over starts': float(np.mean(nine)),
                 'vqf 6D': broad.errors(_vqf(log, False), trial)['inclination_rmse_deg'],
                 'vqf 9D': broad.errors(_vqf(log, True), trial)['total_rmse_deg']}
@@ -76,6 +79,16 @@ def test_no_trial_is_far_off_vqf(figures):
         assert r['ours 6D'] <= r['vqf 6D'] + 0.05, name
         assert r['ours 9D'] <= r['vqf 9D'] + 0.1, name
     assert figures['15_undisturbed_fast_translation_A']['ours 6D'] < 0.6
+
+
+def test_no_trial_is_told_to_use_a_profile(figures):
+    """A hand turning a sensor is neither a linear unit (rests at speed) nor a foot (strides
+    at a steady cadence): the defaults name no profile on any trial, the fast rotations with
+    their brief pauses included."""
+    from imu_position.fusion.kernel.step import RESTS_AT_SPEED_TO_SAY
+    for name, f in figures.items():
+        assert f['profile hints']['walks_seen'] == 0, name
+        assert f['profile hints']['rests_at_speed'] < RESTS_AT_SPEED_TO_SAY, name
 
 
 def test_the_error_definitions_on_known_rotations():

@@ -70,10 +70,16 @@ def test_without_a_profile_the_bench_says_to_use_rail(bench, caplog):
 
 
 def test_a_walk_and_a_hand_held_motion_do_not_ask_for_rail():
+    """A rest at speed after a motion that turned (a foot's stride whose stance the defaults
+    missed) is no sign of a cruise: before that was seen, the defaults told every simulated
+    walk (16 of 16) to use rail."""
     from imu_position.simulation import motions
-    walk = simulate(motions.walk(256.0, variant=0, kind='level'), seed=0, rate_hz=256.0)
+    for v, kind in ((0, 'level'), (1, 'stairs')):
+        walk = simulate(motions.walk(256.0, variant=v, kind=kind), seed=v, rate_hz=256.0)
+        assert run_batch(walk.log, {'motion_profile': 'foot'}).stats.get('rests_at_speed',
+                                                                       0) == 0
+        assert run_batch(walk.log).stats.get('rests_at_speed', 0) == 0
     hand = simulate(motions.hand_held(256.0, variant=0), seed=0, rate_hz=256.0)
-    assert run_batch(walk.log, {'motion_profile': 'foot'}).stats.get('rests_at_speed', 0) == 0
     assert run_batch(hand.log).stats.get('rests_at_speed', 0) < 3
 
 

@@ -44,6 +44,33 @@ def test_foot_profile_keeps_the_real_walk_level_and_sees_every_stance(walk):
     assert 18.2 <= s['path_m'] <= 19.2
 
 
+def test_the_defaults_on_the_real_walk_name_the_foot_profile(walk, caplog):
+    """straightLine is a foot-mounted walk: its strides (fast turns between stances shorter
+    than a second, at a steady cadence) make the defaults name motion_profile foot, once, in
+    the log and in /diagnostics; the foot profile itself says nothing of it, and neither do
+    the simulated hand-held turns."""
+    from imu_position.estimator import health
+    from imu_position.fusion.pipeline import PositionPipeline
+    with caplog.at_level(logging.WARNING, logger='imu_position.fusion'):
+        res = run_batch(walk)
+    said = [r.getMessage() for r in caplog.records if 'motion_profile foot' in r.getMessage()]
+    assert len(said) == 1 and 'foot-mounted walk' in said[0]
+    assert res.stats['walks_seen'] == 1
+    pipe = PositionPipeline()
+    pipe.run_rows(walk.t, walk.gyro, walk.accel, walk.mag)
+    level, reasons = health.assess(pipe)
+    assert level == health.WARN and any('motion_profile foot' in r for r in reasons)
+    caplog.clear()
+    with caplog.at_level(logging.WARNING, logger='imu_position.fusion'):
+        foot = run_batch(walk, {'motion_profile': 'foot'})
+    assert 'walks_seen' not in foot.stats
+    assert not any('motion_profile foot' in r.getMessage() for r in caplog.records)
+    for v in range(4):
+        for make in (motions.hand_held, motions.calibration_dance):
+            sim = simulate(make(256.0, variant=v), seed=v, rate_hz=256.0)
+            assert 'walks_seen' not in run_batch(sim.log).stats
+
+
 @pytest.mark.parametrize('profile', ['', 'foot'])
 def test_one_sample_beyond_the_range_is_rejected_and_changes_nothing(walk, profile):
     spiked = ImuLog(walk.t.copy(), walk.gyro.copy(), walk.accel.copy(), walk.mag.copy(),

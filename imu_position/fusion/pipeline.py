@@ -119,6 +119,7 @@ class PositionPipeline:
         self._field_check: Optional[FieldCheck] = None     # with use_magnetometer
         self.field_fit: Optional[FieldOffset] = None    # the check's latest sound fit
         self.hard_iron_removed_t: Optional[float] = None   # s: first taken off VQF's readings
+        self._hinted: set = set()       # profiles the log has named (EV_LOG_PROFILE: once each)
         self._configure(self.params, initial=True)
         self._kernel.start_state(self._state.arg)
 
@@ -327,6 +328,11 @@ class PositionPipeline:
         return int(self._rec.stats.cruises_timed_out)
 
     @property
+    def walks_seen(self) -> int:
+        """Runs of strides seen without the foot profile (a foot-mounted walk)."""
+        return int(self._rec.stats.walks_seen)
+
+    @property
     def rests_at_speed(self) -> int:
         """Rests that began with the motion's speed still there (a cruise read as a rest)."""
         return int(self._rec.stats.rests_at_speed)
@@ -455,11 +461,22 @@ class PositionPipeline:
                         p['motion_profile'], 'position is dead reckoning')
             LOG.warning('no rest for %g s (max_time_without_rest) at t=%.1f s: position is dead '
                         'reckoning; %s', p['max_time_without_rest'], t, hint)
-        if events & K.EV_LOG_AT_SPEED:
-            LOG.warning('%d rests began at speed with no deceleration before them (at t=%.1f s '
-                        'the last): a constant-speed cruise reads exactly like a rest, and its '
-                        'velocity was zeroed. For a linear unit or gantry use motion_profile rail '
-                        '(imu-position process --profile rail)', int(rec.stats.rests_at_speed), t)
+        if events & K.EV_LOG_PROFILE:
+            if rec.stats.rests_at_speed >= K.RESTS_AT_SPEED_TO_SAY and 'rail' not in self._hinted:
+                self._hinted.add('rail')
+                LOG.warning('%d rests began at speed with no deceleration before them (at t=%.1f '
+                            's the last): a constant-speed cruise reads exactly like a rest, and '
+                            'its velocity was zeroed. For a linear unit or gantry use '
+                            'motion_profile rail (imu-position process --profile rail)',
+                            int(rec.stats.rests_at_speed), t)
+            if rec.stats.walks_seen and 'foot' not in self._hinted:
+                self._hinted.add('foot')
+                LOG.warning('the motion looks like a foot-mounted walk at t=%.1f s (%d strides '
+                            'in a row: fast turns of %g-%g s between rests shorter than %g s): '
+                            'the defaults\' rest detector misses a rolling stance, and position '
+                            'drifts. On a foot use motion_profile foot (imu-position process '
+                            '--profile foot)', t, K.STRIDES_TO_SAY, K.STRIDE_S[0], K.STRIDE_S[1],
+                            K.STANCE_MAX_S)
         if events & K.EV_LOG_TIMED_OUT:
             LOG.warning('a rest began at t=%.1f s while the speed test still read the motion\'s '
                         'speed (no deceleration seen): stationary_timeout (%g s) declared it, so '

@@ -44,6 +44,12 @@ MOTION_FIELDS = [
     ('seg_overflow', np.bool_),      # the segment outgrew max_correction_time: not recorded
     ('seg_z0', np.float64),          # height where the segment started (level strides)
     ('last_rest_t', np.float64),     # t of the last stationary sample
+    ('motion_t0', np.float64),       # the gait signature (step.walk_signature): this motion's
+    ('peak_rate2', np.float64),      # start and highest window-mean |w|^2, the last rest's
+    ('rest_t0', np.float64),         # start, whether the motion before it was stride-like,
+    ('stride_before', np.bool_),     # and the strides (stride, short stance) in a row
+    ('stride_run', np.int64),
+    ('stride_periods', np.float64, 8),   # s: the last strides' stride + stance (a ring)
 ]
 PULSE_FIELDS = [                     # the cruise model's current pulse
     ('active', np.bool_),

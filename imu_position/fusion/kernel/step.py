@@ -49,6 +49,11 @@ UNVERIFIED_ACCEL_TIME_CONSTANT = 2.0     # s, tilt correction in motion until a 
 STARTED_SPEED = 0.03                     # m/s gained in pulses: a motion, not a tilt error
 CRUISE_SPEED = 0.05                      # m/s gained in pulses and kept when a rest begins ...
 RESTS_AT_SPEED_TO_SAY = 3                # ... this many times: a cruise read as rests (say so)
+STRIDE_RATE = 2.0                        # rad/s rms over the window: a foot's swing turns faster
+STRIDE_S = (0.3, 3.0)                    # s: a swing, or two when a stance was missed
+STANCE_MAX_S = 1.0                       # s: a stance is shorter
+STRIDES_TO_SAY = 8                       # strides in a row (at most the ring's 8) ...
+STRIDE_CV = 0.15                         # ... at a steady cadence: a foot-mounted walk (say foot)
 
 # status of a step (update_one returns status + 8 * events + 65536 * stationary)
 OK, REJECTED, GROW, RETUNE, EVENT = range(5)
@@ -57,10 +62,11 @@ CODE_STATIONARY = 65536
 EVENT_MASK = CODE_STATIONARY // CODE_EVENTS - 1
 # event bits of a step: log lines for Python (drift.EV_CORRECTION = 8: a correction)
 EV_LOG_NONFINITE, EV_LOG_DT, EV_LOG_GAP, EV_LOG_RANGE = 1, 2, 4, 16
-EV_LOG_NO_REST, EV_LOG_FAR, EV_LOG_AT_SPEED, EV_LOG_TIMED_OUT = 512, 1024, 2048, 4096
+# EV_LOG_PROFILE: a profile fits the motion better (rests_at_speed: rail; walks_seen: foot)
+EV_LOG_NO_REST, EV_LOG_FAR, EV_LOG_PROFILE, EV_LOG_TIMED_OUT = 512, 1024, 2048, 4096
 EV_LOG = (EV_LOG_NONFINITE | EV_LOG_DT | EV_LOG_GAP | EV_LOG_RANGE | rest.EV_LOG_ALIGNMENT
           | rejection.EV_LOG_MAG | drift.EV_LOG_UNCORRECTED | rejection.EV_LOG_ACCEL
-          | EV_LOG_NO_REST | EV_LOG_FAR | EV_LOG_AT_SPEED | EV_LOG_TIMED_OUT)
+          | EV_LOG_NO_REST | EV_LOG_FAR | EV_LOG_PROFILE | EV_LOG_TIMED_OUT)
 
 # update()'s Estimate, one block (output frame): orientation, covariance (3 x 3, row-major),
 # angular velocity (sensor), linear acceleration, position, velocity, the sum of the
@@ -78,7 +84,8 @@ OPTIONAL_STATS = (
     # counted only when they happen (PositionPipeline.stats lists them once non-zero)
     'zero_rate_samples', 'relevels', 'pulses_undone', 'pulses_on_rail', 'rejected_out_of_range',
     'accel_rejected', 'accel_recoveries', 'mag_rejected', 'mag_recoveries', 'alignments_unverified', 'corrections_skipped',
-    'levelled_strides', 'rests_at_speed', 'cruises_timed_out', 'rests_fused', 'rests_refused',
+    'levelled_strides', 'rests_at_speed', 'cruises_timed_out', 'walks_seen', 'rests_fused',
+    'rests_refused',
     'rests_beyond_limit')
 STATS_FIELDS = [(name, np.int64) for name in (
     'samples', 'accepted', 'rejected_nonfinite', 'rejected_mag_nonfinite', 'dt_resets', 'gaps',
@@ -168,6 +175,11 @@ def start_state(state):
     m.unknown_quiet_time = 0.0
     m.accelerated = False
     m.last_rest_t = 0.0
+    m.motion_t0 = 0.0
+    m.peak_rate2 = 0.0
+    m.rest_t0 = 0.0
+    m.stride_before = False
+    m.stride_run = 0
     s.out.jumps[:] = 0.0
     s.out.said_no_rest = False
     s.out.said_far = False
@@ -280,6 +292,7 @@ def step(s, win, pending, lookback, held, hist, seg, dph, t, gx, gy, gz, ax, ay,
     if p.motion_model == HIGHPASS:
         highpass.track(s.highpass, m, ai0, ai1, ai2, dt)
     m.stationary = still
+    walk_signature(s, t, still, was_stationary)
     health(s, t, still)
     out = s.out.a
     out[0] = ap0
@@ -595,9 +608,55 @@ def rest_at_speed(s, speed):
     if speed > CRUISE_SPEED and speed > p.zupt_speed_ratio * m.speed_before:
         if s.detector.turning_zv:        # (turning by hand, the pulses' speed is mostly the
             return                       # attitude's error: no telling a vehicle from it)
+        if m.seg_turned:                 # a carriage's cruise does not turn: a motion that
+            return                       # turned (a foot's stride) is no sign of a rail
         st.rests_at_speed += 1
         if st.rests_at_speed == RESTS_AT_SPEED_TO_SAY:
-            s.out.events |= EV_LOG_AT_SPEED
+            s.out.events |= EV_LOG_PROFILE
+
+
+@njit
+def walk_signature(s, t, still, was_stationary):
+    """Strides: a motion of STRIDE_S that turned faster than STRIDE_RATE (a foot pitches tens
+    of degrees at push-off and heel strike), then a rest shorter than STANCE_MAX_S. After
+    STRIDES_TO_SAY without the foot profile, with no pause (a rest of STANCE_MAX_S or more)
+    and no slow motion between them, at a steady cadence (their periods within STRIDE_CV of
+    their mean: a hand's fast turns are not regular), counted (walks_seen) and said once:
+    the defaults' detector, made for a hand's rests, misses a rolling stance (a motion of several strides
+    neither counts nor breaks the run). A hand's turns rest longer, a carriage does not turn."""
+    p, m, st = s.params, s.motion, s.stats
+    if p.motion_profile == FOOT:
+        return
+    if not still:
+        if was_stationary:                  # a rest ended: was it a stance after a stride?
+            if t - m.rest_t0 >= STANCE_MAX_S:
+                m.stride_run = 0            # a pause, not a stance
+            elif m.stride_before:
+                periods = m.stride_periods
+                periods[m.stride_run % STRIDES_TO_SAY] = t - m.motion_t0
+                m.stride_run += 1
+                if m.stride_run >= STRIDES_TO_SAY and st.walks_seen == 0:
+                    mean = 0.0
+                    for k in range(STRIDES_TO_SAY):
+                        mean += periods[k]
+                    mean /= STRIDES_TO_SAY
+                    var = 0.0
+                    for k in range(STRIDES_TO_SAY):
+                        var += (periods[k] - mean) * (periods[k] - mean)
+                    if math.sqrt(var / STRIDES_TO_SAY) <= STRIDE_CV * mean:
+                        st.walks_seen += 1
+                        s.out.events |= EV_LOG_PROFILE
+            m.motion_t0 = t
+            m.peak_rate2 = 0.0
+        if s.detector.gyro_stat > m.peak_rate2:
+            m.peak_rate2 = s.detector.gyro_stat
+    elif not was_stationary:                # a rest began
+        fast = m.peak_rate2 >= STRIDE_RATE * STRIDE_RATE
+        if not fast:
+            m.stride_run = 0                # a motion that did not turn like a foot
+        # a longer one is strides whose stances were missed: neither counted nor a reset
+        m.stride_before = fast and STRIDE_S[0] <= t - m.motion_t0 <= STRIDE_S[1]
+        m.rest_t0 = t
 
 
 @njit

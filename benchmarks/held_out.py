@@ -55,7 +55,10 @@ def rail_units(count: int) -> list:
     import accuracy_report
     rows = []
     said = _Said()
-    logging.getLogger('imu_position.fusion').addHandler(said)
+    fusion_log = logging.getLogger('imu_position.fusion')
+    fusion_log.addHandler(said)
+    fusion_log.setLevel(logging.WARNING)
+    fusion_log.propagate = False        # counted here, not printed
     for seed, rate, noise in UNIT_RUNS:
         model = XimuSensorModel()
         if noise:
@@ -71,7 +74,8 @@ def rail_units(count: int) -> list:
                          'mean': sc.mean_abs_step_error_pct, 'floor': sc.floor_mean_step_pct,
                          'end_m': sc.end_error_m, 'said': len(said.messages),
                          'timed_out': b.stats.get('cruises_timed_out', 0)})
-    logging.getLogger('imu_position.fusion').removeHandler(said)
+    fusion_log.removeHandler(said)
+    fusion_log.propagate = True
     return rows
 
 
@@ -102,8 +106,10 @@ def foot_walks(count: int, seed: int = 1, rate: float = 256.0) -> list:
             if name == 'x-io':
                 pos = xio_methods.gait_tracking(sim.log)[0]
             else:
-                pos = run_batch(sim.log, {'motion_profile': 'foot'} if name == 'foot'
-                                else {}).position
+                b = run_batch(sim.log, {'motion_profile': 'foot'} if name == 'foot' else {})
+                pos = b.position
+                if name == 'defaults':
+                    row['defaults name foot'] = bool(b.stats.get('walks_seen', 0))
             at = [int(round((s.t_end + min(0.2, 0.5 * gait['stance_s'])) * rate))
                   for s in traj.steps]
             e = _fit_yaw(pos[at], traj.position[at]) - traj.position[at]
@@ -140,19 +146,23 @@ def unit_table(rows: list) -> list:
 
 def walk_table(rows: list) -> list:
     lines = ['| walk | gait: stance / swing s, toe-off / heel strike ° | mount roll / pitch / yaw ° '
-             '| foot: worst height m, end m | x-io gait tracking | defaults |',
-             '|---|---|---|---|---|---|']
+             '| foot: worst height m, end m | x-io gait tracking | defaults | the defaults '
+             'name foot |',
+             '|---|---|---|---|---|---|---|']
     for r in rows:
         m = r['mount_rpy_deg']
         lines.append(f'| {r["k"]} {r["kind"]} | {r["stance_s"]:.2f} / {r["swing_s"]:.2f}, '
                      f'{r["toe_off_pitch_deg"]:.0f} / {r["heel_strike_pitch_deg"]:.0f} | '
                      f'{m[0]:.0f} / {m[1]:.0f} / {m[2]:.0f} | '
                      + ' | '.join(f'{r[n][0]:.2f}, {r[n][1]:.2f}' for n in ('foot', 'x-io',
-                                                                           'defaults')) + ' |')
+                                                                           'defaults'))
+                     + f' | {"yes" if r["defaults name foot"] else "no"} |')
     foot_h = [r['foot'][0] for r in rows]
     lines += ['', f'Foot profile: worst stance height {max(foot_h):.2f} m; height worse than '
               f'x-io on {sum(r["foot"][0] > r["x-io"][0] for r in rows)} of {len(rows)}, end '
-              f'error worse on {sum(r["foot"][1] > r["x-io"][1] for r in rows)} of {len(rows)}.',
+              f'error worse on {sum(r["foot"][1] > r["x-io"][1] for r in rows)} of {len(rows)}. '
+              f'The defaults name foot on {sum(r["defaults name foot"] for r in rows)} of '
+              f'{len(rows)}.',
               '']
     return lines
 

@@ -119,8 +119,10 @@ def test_one_out_of_range_row_is_left_out_named_once_and_the_rest_is_used(tmp_pa
     done = run_process([spiked, '-o', 'spiked.csv', '--no-progress'], tmp_path)
     assert done.returncode == 0, done.stderr
     warnings = [ln for ln in done.stderr.splitlines() if 'warning' in ln]
-    assert len(warnings) == 1, done.stderr
-    assert f'line {bad + 2}, column 5' in warnings[0] and 'beyond the range' in warnings[0]
+    # (the defaults also name the foot profile once: the log is a foot-mounted walk)
+    rows = [ln for ln in warnings if 'motion_profile foot' not in ln]
+    assert len(rows) == 1 and len(warnings) <= 2, done.stderr
+    assert f'line {bad + 2}, column 5' in rows[0] and 'beyond the range' in rows[0]
     assert 'Traceback' not in done.stderr
     assert f'1 of {len(csv_rows[1])} rows rejected' in done.stderr.splitlines()[-1]
     assert run_process([good, '-o', 'good.csv', '--no-progress'], tmp_path).returncode == 0

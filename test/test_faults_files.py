@@ -142,7 +142,8 @@ def test_cut_csv_keeps_every_complete_row_with_one_warning(bad_files, tmp_path, 
         complete_rows = f.read().count(b'\n') - 1      # lines ended by a break, minus the header
     full, _ = _process_rows(capsys, CSV, str(tmp_path / 'full'))
     cut, err = _process_rows(capsys, path, str(tmp_path / 'cut'))
-    warnings = [ln for ln in err if ': warning: ' in ln]
+    # (the defaults name the foot profile too: the log is a foot-mounted walk)
+    warnings = [ln for ln in err if ': warning: ' in ln and 'motion_profile foot' not in ln]
     assert len(warnings) == 1 and 'ends in the middle of line' in warnings[0], err
     assert f'{complete_rows} complete rows kept' in warnings[0]
     # live mode is causal: the cut log's result is the full log's, up to the cut
@@ -160,7 +161,7 @@ def test_cut_bags_keep_every_complete_message_and_empty_ones_are_one_line(tmp_pa
     (tmp_path / 'header.mcap').write_bytes(data[:100])       # cut before any message
     full, _ = _process_rows(capsys, str(tmp_path / 'good.mcap'), str(tmp_path / 'full'))
     cut, err = _process_rows(capsys, str(tmp_path / 'cut.mcap'), str(tmp_path / 'cut'))
-    warnings = [ln for ln in err if ': warning: ' in ln]
+    warnings = [ln for ln in err if ': warning: ' in ln and 'motion_profile foot' not in ln]
     assert len(warnings) == 1 and 'ends early' in warnings[0] and 'kept' in warnings[0], err
     assert 0 < len(cut) < len(full)
     np.testing.assert_array_equal(cut, full[:len(cut)])     # causal: the same rows up to the cut

@@ -149,19 +149,25 @@ def test_detector_turning_in_place_has_zero_velocity_by_the_magnitude_test(engin
             assert not any(out[:int(0.2 / dt)])   # after stationary_min_duration
 
 
-@pytest.mark.parametrize('engine', ENGINES)
-def test_detector_timeout_declares_rest_whatever_the_speed(engine):
+def _timeout_detector(engine):
+    """A reset detector with a 1 s plain-rest timeout: (update, detector, params, buffers,
+    window)."""
     s, update, reset = _detector(engine, stationary_window=0.1, stationary_acc_threshold=0.1,
                                  stationary_gyro_threshold=0.05, stationary_min_duration=0.2,
                                  stationary_timeout=1.0)
     d, p, b, win = s.detector, s.params, s.buffers, ring()
     reset(d, b, False)
+    return update, d, p, b, win
+
+
+@pytest.mark.parametrize('engine', ENGINES)
+def test_detector_timeout_declares_rest_whatever_the_speed(engine):
+    update, d, p, b, win = _timeout_detector(engine)
     dt = 0.01
     out = [update(d, p, b, win, i * dt, dt, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False, 0.0, 0.0, 0.0, 0.0,
                         p.stationary_timeout, 9.80665, False)
            for i in range(150)]
     assert not out[90] and out[110]
-
 
 
 @pytest.mark.parametrize('engine', ENGINES)
@@ -171,11 +177,7 @@ def test_detector_timeout_counts_from_the_last_departure(engine):
     followed by a move gets the move declared stationary again at the next sample, and the
     rest persists by timeout through every later pulse (a slow linear unit lost each step
     after its first 10 s)."""
-    s, update, reset = _detector(engine, stationary_window=0.1, stationary_acc_threshold=0.1,
-                                 stationary_gyro_threshold=0.05, stationary_min_duration=0.2,
-                                 stationary_timeout=1.0)
-    d, p, b, win = s.detector, s.params, s.buffers, ring()
-    reset(d, b, False)
+    update, d, p, b, win = _timeout_detector(engine)
     dt = 0.01
     g = 9.80665
 

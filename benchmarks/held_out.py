@@ -54,6 +54,8 @@ class _Said(logging.Handler):
 def rail_units(count: int) -> list:
     import accuracy_report
     rows = []
+    # the kernel compiles (and says so) at its first run after a change: not a run's warning
+    run_batch(simulate('long_static', seed=0).log)
     said = _Said()
     fusion_log = logging.getLogger('imu_position.fusion')
     fusion_log.addHandler(said)
@@ -119,14 +121,15 @@ def foot_walks(count: int, seed: int = 1, rate: float = 256.0) -> list:
 
 
 def unit_table(rows: list) -> list:
-    lines = ['| runs (seed, rate, accelerometer noise) | units | mean step error %, median (worst) '
-             '| over twice the noise floor | of those, said | runs that said anything |',
+    lines = ['| runs (seed, rate, accelerometer noise) | units | mean step error %, median '
+             '(worst) | over twice the noise floor | of those, said | runs that said anything |',
              '|---|---:|---|---:|---:|---:|']
     for seed, rate, noise in UNIT_RUNS:
         rs = [r for r in rows if (r['seed'], r['rate'], r['noise']) == (seed, rate, noise)]
         bad = [r for r in rs if r['mean'] > 2 * r['floor']]
+        sensor = f'{noise * 1e3:.2f} mg/√Hz' if noise else 'x-IMU 0.75 mg/√Hz'
         lines.append(
-            f'| {seed}, {rate:.0f} Hz, {"%.2f mg/√Hz" % (noise * 1e3) if noise else "x-IMU 0.75 mg/√Hz"} '
+            f'| {seed}, {rate:.0f} Hz, {sensor} '
             f'| {len(rs)} | {np.median([r["mean"] for r in rs]):.1f} '
             f'({max(r["mean"] for r in rs):.1f}) | {len(bad)} | '
             f'{sum(1 for r in bad if r["said"])} | {sum(1 for r in rs if r["said"])} |')
@@ -136,18 +139,19 @@ def unit_table(rows: list) -> list:
         lines.append('Over twice the floor:')
         lines.append('')
         for r in bad:
-            lines.append(f'* seed {r["seed"]} #{r["k"]} ({r["rate"]:.0f} Hz'
-                         f'{", %.2f mg/√Hz" % (r["noise"] * 1e3) if r["noise"] else ""}): '
-                         f'{r["text"]}: {r["mean"]:.1f} % (floor {r["floor"]:.1f} %), '
-                         f'{"a cruise longer than the timeout, said" if r["timed_out"] else ("said" if r["said"] else "not said")}')
+            noise = f', {r["noise"] * 1e3:.2f} mg/√Hz' if r['noise'] else ''
+            why = ('a cruise longer than the timeout, said' if r['timed_out']
+                   else 'said' if r['said'] else 'not said')
+            lines.append(f'* seed {r["seed"]} #{r["k"]} ({r["rate"]:.0f} Hz{noise}): '
+                         f'{r["text"]}: {r["mean"]:.1f} % (floor {r["floor"]:.1f} %), {why}')
         lines.append('')
     return lines
 
 
 def walk_table(rows: list) -> list:
-    lines = ['| walk | gait: stance / swing s, toe-off / heel strike ° | mount roll / pitch / yaw ° '
-             '| foot: worst height m, end m | x-io gait tracking | defaults | the defaults '
-             'name foot |',
+    lines = ['| walk | gait: stance / swing s, toe-off / heel strike ° | mount roll / pitch / '
+             'yaw ° | foot: worst height m, end m | x-io gait tracking | defaults | the '
+             'defaults name foot |',
              '|---|---|---|---|---|---|---|']
     for r in rows:
         m = r['mount_rpy_deg']
@@ -183,8 +187,9 @@ def main(argv=None) -> int:
              'Motions drawn at random from wide ranges, none of them tuned on '
              '(benchmarks/held_out.py has the ranges). Regenerate: `.venv/bin/python '
              f'benchmarks/held_out.py --units {args.units} --walks {args.walks} --doc '
-             f'docs/accuracy.md` (code {version}, {time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())}, '
-             f'{time.time() - t0:.0f} s).', '',
+             f'docs/accuracy.md` (code {version}, '
+             f'{time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())}, {time.time() - t0:.0f} s).',
+             '',
              '### Random linear and 2D units, `--profile rail`', '']
     lines += unit_table(units)
     lines += [f'### Random foot-mounted walks ({args.walks}, 256 Hz), after one fitted yaw', '']

@@ -622,8 +622,8 @@ def walk_signature(s, t, still, was_stationary):
     STRIDES_TO_SAY without the foot profile, with no pause (a rest of STANCE_MAX_S or more)
     and no slow motion between them, at a steady cadence (their periods within STRIDE_CV of
     their mean: a hand's fast turns are not regular), counted (walks_seen) and said once:
-    the defaults' detector, made for a hand's rests, misses a rolling stance (a motion of several strides
-    neither counts nor breaks the run). A hand's turns rest longer, a carriage does not turn."""
+    the defaults' detector, made for a hand's rests, misses a rolling stance (a motion of
+    several strides neither counts nor breaks the run). A carriage does not turn."""
     p, m, st = s.params, s.motion, s.stats
     if p.motion_profile == FOOT:
         return

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import argparse
 import logging
-import math
 import os
 import sys
 import time
@@ -32,7 +31,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 sys.path.insert(0, os.path.dirname(HERE))
 
-from imu_position.evaluation import Estimate, score  # noqa: E402
+from imu_position.evaluation import Estimate, score, turned_onto  # noqa: E402
 from imu_position.fusion.batch import run_batch  # noqa: E402
 from imu_position.simulation import XimuSensorModel, motions, simulate  # noqa: E402
 
@@ -81,15 +80,6 @@ def rail_units(count: int) -> list:
     return rows
 
 
-def _fit_yaw(est: np.ndarray, truth: np.ndarray) -> np.ndarray:
-    """est rotated about the vertical onto truth (least squares)."""
-    a = math.atan2(np.sum(est[:, 0] * truth[:, 1] - est[:, 1] * truth[:, 0]),
-                   np.sum(est[:, 0] * truth[:, 0] + est[:, 1] * truth[:, 1]))
-    c, s = math.cos(a), math.sin(a)
-    return np.column_stack([c * est[:, 0] - s * est[:, 1], s * est[:, 0] + c * est[:, 1],
-                            est[:, 2]])
-
-
 def foot_walks(count: int, seed: int = 1, rate: float = 256.0) -> list:
     import xio_methods
     rng = np.random.default_rng(seed)
@@ -114,7 +104,7 @@ def foot_walks(count: int, seed: int = 1, rate: float = 256.0) -> list:
                     row['defaults name foot'] = bool(b.stats.get('walks_seen', 0))
             at = [int(round((s.t_end + min(0.2, 0.5 * gait['stance_s'])) * rate))
                   for s in traj.steps]
-            e = _fit_yaw(pos[at], traj.position[at]) - traj.position[at]
+            e = turned_onto(pos[at], traj.position[at])[0] - traj.position[at]
             row[name] = (float(np.abs(e[:, 2]).max()), float(np.linalg.norm(e[-1])))
         rows.append(row)
     return rows

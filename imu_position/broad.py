@@ -28,6 +28,7 @@ import numpy as np
 
 from imu_position import quaternion as Q
 from imu_position.data import ImuLog
+from imu_position.evaluation import turned_onto
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 DATA_DIR = os.path.join(os.path.dirname(HERE), 'test', 'data', 'broad')
@@ -163,13 +164,7 @@ def rest_position_errors(position: np.ndarray, trial: BroadTrial) -> dict:
     idx = idx[np.isfinite(truth[idx]).all(axis=1)]
     est = np.asarray(position, float)[idx] - p0
     ref = truth[idx] - t0
-    # the rotation about z that best takes the estimate's horizontal onto the truth's
-    h = est[:, :2].T @ ref[:, :2]
-    angle = math.atan2(h[0, 1] - h[1, 0], h[0, 0] + h[1, 1])
-    c, s = math.cos(angle), math.sin(angle)
-    turned = est.copy()
-    turned[:, 0] = c * est[:, 0] - s * est[:, 1]
-    turned[:, 1] = s * est[:, 0] + c * est[:, 1]
+    turned, angle = turned_onto(est, ref)
     err = turned - ref
     per_rest = [float(np.linalg.norm(err[(idx >= a) & (idx < b)].mean(axis=0))) for a, b in later]
     # how far the truth itself is from the first rest: BROAD puts the IMU back in its holder at

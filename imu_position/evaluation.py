@@ -86,6 +86,19 @@ def orientation_errors(q_est: np.ndarray, q_true: np.ndarray):
 
 # --------------------------------------------------------------------------- scoring
 
+def turned_onto(est: np.ndarray, ref: np.ndarray) -> tuple[np.ndarray, float]:
+    """est (N, 3) turned about the vertical by the angle (rad) that best takes its horizontal
+    onto ref's (least squares): a dead-reckoned path's heading is free, so it is scored after
+    one fitted yaw. Returns (turned, angle)."""
+    h = est[:, :2].T @ ref[:, :2]
+    angle = math.atan2(h[0, 1] - h[1, 0], h[0, 0] + h[1, 1])
+    c, s = math.cos(angle), math.sin(angle)
+    turned = np.array(est, float)
+    turned[:, 0] = c * est[:, 0] - s * est[:, 1]
+    turned[:, 1] = s * est[:, 0] + c * est[:, 1]
+    return turned, angle
+
+
 @dataclass
 class StepScore:
     index: int

@@ -125,3 +125,17 @@ def test_a_closed_pipe_ends_the_output_without_a_traceback(tmp_path, command):
     os.close(write_end)
     assert done.returncode == 141, done.stderr
     assert done.stderr == ''
+
+
+def test_turned_onto_recovers_a_heading_and_keeps_the_height():
+    """A path turned by 30° about the vertical is turned back exactly, heights untouched."""
+    from imu_position.evaluation import turned_onto
+    rng = np.random.default_rng(0)
+    ref = rng.normal(size=(50, 3))
+    a = math.radians(30.0)
+    est = ref.copy()
+    est[:, 0] = math.cos(a) * ref[:, 0] + math.sin(a) * ref[:, 1]
+    est[:, 1] = -math.sin(a) * ref[:, 0] + math.cos(a) * ref[:, 1]
+    turned, angle = turned_onto(est, ref)
+    assert math.degrees(angle) == pytest.approx(30.0)
+    np.testing.assert_allclose(turned, ref, atol=1e-12)

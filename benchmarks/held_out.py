@@ -9,8 +9,9 @@ from wide ranges, not on the shipped logs or the named scenarios:
   at 512 and 256 Hz and with the 1 mg/√Hz accelerometer of the stress test. A run is
   flagged when its mean step error is more than twice its noise floor; the column "said"
   counts the warnings the run logged (a cruise longer than the timeout, no rest for long).
-* foot walks: `motions.walk` with a random gait (stance 0.25-0.7 s, swing 0.45-0.9 s, toe-off
-  20-50°, heel strike 10-30°) and mounting (roll and pitch ±20°, any yaw), level and stairs;
+* foot walks: `motions.walk` with a random gait and mounting (`motions.random_gait`: stance
+  0.25-0.7 s, swing 0.45-0.9 s, toe-off 20-50°, heel strike 10-30°, roll and pitch ±20° on
+  the shoe, any yaw), level and stairs;
   the worst stance height error and the end error after one fitted yaw, the foot profile
   against x-io's gait tracking (offline) and the defaults.
 
@@ -85,11 +86,7 @@ def foot_walks(count: int, seed: int = 1, rate: float = 256.0) -> list:
     rng = np.random.default_rng(seed)
     rows = []
     for k in range(count):
-        gait = dict(stance_s=float(rng.uniform(0.25, 0.7)), swing_s=float(rng.uniform(0.45, 0.9)),
-                    toe_off_pitch_deg=float(rng.uniform(20, 50)),
-                    heel_strike_pitch_deg=float(rng.uniform(10, 30)),
-                    mount_rpy_deg=(float(rng.uniform(-20, 20)), float(rng.uniform(-20, 20)),
-                                   float(rng.uniform(-180, 180))))
+        gait = motions.random_gait(rng)
         kind = 'level' if k % 2 == 0 else 'stairs'
         traj = motions.walk(rate, variant=k, kind=kind, **gait)
         sim = simulate(traj, seed=500 + k, rate_hz=rate)

@@ -71,6 +71,28 @@ def test_the_defaults_on_the_real_walk_name_the_foot_profile(walk, caplog):
             assert 'walks_seen' not in run_batch(sim.log).stats
 
 
+def _rest_spells(stationary) -> int:
+    return int(np.count_nonzero(np.diff(stationary.astype(np.int8)) == 1) + stationary[0])
+
+
+@pytest.mark.parametrize('rate', [256.0, 100.0, 512.0])
+def test_the_defaults_name_foot_on_random_walks_whose_stances_their_rest_test_misses(rate):
+    """Walks drawn at random (motions.random_gait): the tilt a swing leaves (a degree reads
+    0.17 m/s²) hides stances from the defaults' rest test, which reads the world-frame
+    acceleration, so too few rests came in a row to show a cadence and 5 of these 6 walks at
+    256 Hz said nothing. The detector's steady test (rate quiet, accelerometer steady, |a|
+    at rest) does not depend on the attitude: every walk names foot, once."""
+    rng = np.random.default_rng(1)
+    missed = 0
+    for k in range(6 if rate == 256.0 else 2):
+        traj = motions.walk(rate, variant=k, kind='level' if k % 2 == 0 else 'stairs',
+                            **motions.random_gait(rng))
+        res = run_batch(simulate(traj, seed=500 + k, rate_hz=rate).log)
+        missed += _rest_spells(res.stationary) < len(traj.steps)
+        assert res.stats.get('walks_seen') == 1, k
+    assert missed >= 1      # the premise: the rest test misses stances on these walks
+
+
 @pytest.mark.parametrize('profile', ['', 'foot'])
 def test_one_sample_beyond_the_range_is_rejected_and_changes_nothing(walk, profile):
     spiked = ImuLog(walk.t.copy(), walk.gyro.copy(), walk.accel.copy(), walk.mag.copy(),

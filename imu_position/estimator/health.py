@@ -110,8 +110,8 @@ def assess(pipeline) -> tuple[int, list[str]]:
                   'motion_profile rail')
     if pipeline.walks_seen:
         say(WARN, 'the motion looks like a foot-mounted walk (strides: fast turns between '
-                  'short rests); the defaults miss a rolling stance: on a foot use '
-                  'motion_profile foot')
+                  'short stances, at a steady cadence); the defaults miss a rolling stance '
+                  'or one the tilt error hides: on a foot use motion_profile foot')
     if pipeline.cruises_timed_out:
         say(WARN, f'{pipeline.cruises_timed_out} rests were declared by stationary_timeout '
                   f'({p["stationary_timeout"]:g} s) while the speed test read the motion\'s '

@@ -472,10 +472,11 @@ class PositionPipeline:
             if rec.stats.walks_seen and 'foot' not in self._hinted:
                 self._hinted.add('foot')
                 LOG.warning('the motion looks like a foot-mounted walk at t=%.1f s (%d strides '
-                            'in a row: fast turns of %g-%g s between rests shorter than %g s): '
-                            'the defaults\' rest detector misses a rolling stance, and position '
-                            'drifts. On a foot use motion_profile foot (imu-position process '
-                            '--profile foot)', t, K.STRIDES_TO_SAY, K.STRIDE_S[0], K.STRIDE_S[1],
+                            'in a row: fast turns of %g-%g s between stances shorter than %g s, '
+                            'at a steady cadence): the defaults\' rest detector misses a rolling '
+                            'stance or one the swing\'s tilt error hides, and position drifts. '
+                            'On a foot use motion_profile foot (imu-position process --profile '
+                            'foot)', t, K.STRIDES_TO_SAY, K.STRIDE_S[0], K.STRIDE_S[1],
                             K.STANCE_MAX_S)
         if events & K.EV_LOG_TIMED_OUT:
             LOG.warning('a rest began at t=%.1f s while the speed test still read the motion\'s '

@@ -201,6 +201,17 @@ def _stride_plan(kind: str) -> List[Tuple[float, float, float]]:
     raise ValueError(f'unknown walk {kind!r}')
 
 
+def random_gait(rng: np.random.Generator) -> dict:
+    """walk()'s gait and mounting drawn from wide ranges, for walks nobody tuned on: stance
+    0.25-0.7 s, swing 0.45-0.9 s, toe-off 20-50°, heel strike 10-30°, the sensor rolled and
+    pitched up to ±20° on the shoe at any yaw."""
+    return dict(stance_s=float(rng.uniform(0.25, 0.7)), swing_s=float(rng.uniform(0.45, 0.9)),
+                toe_off_pitch_deg=float(rng.uniform(20, 50)),
+                heel_strike_pitch_deg=float(rng.uniform(10, 30)),
+                mount_rpy_deg=(float(rng.uniform(-20, 20)), float(rng.uniform(-20, 20)),
+                               float(rng.uniform(-180, 180))))
+
+
 def walk(rate_hz: float = 256.0, variant: int = 0, kind: str = 'stairs',
          stance_s: float = STANCE_S, swing_s: float = SWING_S,
          toe_off_pitch_deg: float = math.degrees(TOE_OFF_PITCH),

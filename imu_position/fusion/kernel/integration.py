@@ -50,6 +50,8 @@ MOTION_FIELDS = [
     ('stride_before', np.bool_),     # and the strides (stride, short stance) in a row
     ('stride_run', np.int64),
     ('stride_periods', np.float64, 8),   # s: the last strides' stride + stance (a ring)
+    ('in_spell', np.bool_),          # a rest or the detector's steady test, since rest_t0
+    ('in_stance', np.bool_),         # ... for STANCE_MIN_S or more
 ]
 PULSE_FIELDS = [                     # the cruise model's current pulse
     ('active', np.bool_),

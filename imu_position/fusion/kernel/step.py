@@ -51,7 +51,8 @@ CRUISE_SPEED = 0.05                      # m/s gained in pulses and kept when a 
 RESTS_AT_SPEED_TO_SAY = 3                # ... this many times: a cruise read as rests (say so)
 STRIDE_RATE = 2.0                        # rad/s rms over the window: a foot's swing turns faster
 STRIDE_S = (0.3, 3.0)                    # s: a swing, or two when a stance was missed
-STANCE_MAX_S = 1.0                       # s: a stance is shorter
+STANCE_MAX_S = 1.0                       # s: a stance is shorter ...
+STANCE_MIN_S = 0.1                       # ... and longer than this (a flicker mid-swing)
 STRIDES_TO_SAY = 8                       # strides in a row (at most the ring's 8) ...
 STRIDE_CV = 0.15                         # ... at a steady cadence: a foot-mounted walk (say foot)
 
@@ -180,6 +181,8 @@ def start_state(state):
     m.rest_t0 = 0.0
     m.stride_before = False
     m.stride_run = 0
+    m.in_spell = False
+    m.in_stance = False
     s.out.jumps[:] = 0.0
     s.out.said_no_rest = False
     s.out.said_far = False
@@ -292,7 +295,7 @@ def step(s, win, pending, lookback, held, hist, seg, dph, t, gx, gy, gz, ax, ay,
     if p.motion_model == HIGHPASS:
         highpass.track(s.highpass, m, ai0, ai1, ai2, dt)
     m.stationary = still
-    walk_signature(s, t, still, was_stationary)
+    walk_signature(s, t, still)
     health(s, t, still)
     out = s.out.a
     out[0] = ap0
@@ -616,19 +619,36 @@ def rest_at_speed(s, speed):
 
 
 @njit
-def walk_signature(s, t, still, was_stationary):
+def walk_signature(s, t, still):
     """Strides: a motion of STRIDE_S that turned faster than STRIDE_RATE (a foot pitches tens
-    of degrees at push-off and heel strike), then a rest shorter than STANCE_MAX_S. After
-    STRIDES_TO_SAY without the foot profile, with no pause (a rest of STANCE_MAX_S or more)
+    of degrees at push-off and heel strike), then a stance shorter than STANCE_MAX_S. After
+    STRIDES_TO_SAY without the foot profile, with no pause (a stance of STANCE_MAX_S or more)
     and no slow motion between them, at a steady cadence (their periods within STRIDE_CV of
-    their mean: a hand's fast turns are not regular), counted (walks_seen) and said once:
-    the defaults' detector, made for a hand's rests, misses a rolling stance (a motion of
-    several strides neither counts nor breaks the run). A carriage does not turn."""
+    their mean: a hand's fast turns are not regular), counted (walks_seen) and said once.
+
+    A stance is a spell of STANCE_MIN_S or more that is a rest or passes the detector's
+    steady test (rate quiet, accelerometer steady, |a| at rest). The rest test reads the
+    world-frame acceleration, so the tilt a swing leaves (a degree is 0.17 m/s²) can hide a
+    stance; the steady test does not depend on the attitude. A shorter spell is a flicker
+    mid-swing (zero velocity by the magnitude test while turning). A motion of several
+    strides (a stance missed even so) neither counts nor breaks the run. A carriage does not
+    turn."""
     p, m, st = s.params, s.motion, s.stats
     if p.motion_profile == FOOT:
         return
-    if not still:
-        if was_stationary:                  # a rest ended: was it a stance after a stride?
+    d = s.detector
+    was_stance = m.in_stance
+    if still or d.steady:
+        if not m.in_spell:
+            m.in_spell = True
+            m.rest_t0 = t
+        stance = was_stance or t - m.rest_t0 >= STANCE_MIN_S
+    else:
+        m.in_spell = False
+        stance = False
+    m.in_stance = stance
+    if not stance:
+        if was_stance:                      # a stance ended: was it after a stride?
             if t - m.rest_t0 >= STANCE_MAX_S:
                 m.stride_run = 0            # a pause, not a stance
             elif m.stride_before:
@@ -648,15 +668,14 @@ def walk_signature(s, t, still, was_stationary):
                         s.out.events |= EV_LOG_PROFILE
             m.motion_t0 = t
             m.peak_rate2 = 0.0
-        if s.detector.gyro_stat > m.peak_rate2:
-            m.peak_rate2 = s.detector.gyro_stat
-    elif not was_stationary:                # a rest began
+        if d.gyro_stat > m.peak_rate2:
+            m.peak_rate2 = d.gyro_stat
+    elif not was_stance:                    # a stance began (at rest_t0)
         fast = m.peak_rate2 >= STRIDE_RATE * STRIDE_RATE
         if not fast:
             m.stride_run = 0                # a motion that did not turn like a foot
         # a longer one is strides whose stances were missed: neither counted nor a reset
-        m.stride_before = fast and STRIDE_S[0] <= t - m.motion_t0 <= STRIDE_S[1]
-        m.rest_t0 = t
+        m.stride_before = fast and STRIDE_S[0] <= m.rest_t0 - m.motion_t0 <= STRIDE_S[1]
 
 
 @njit

@@ -147,3 +147,69 @@ def test_a_cruise_longer_than_the_rail_timeout_is_said_and_the_remedy_works(capl
     assert 'cruises_timed_out' not in longer.stats
     assert not any('stationary_timeout' in r.getMessage() for r in caplog.records)
     assert all(abs(s.along_error_pct) < 5 for s in score(longer, sim).steps)
+
+
+def _noisy(density_g: float):
+    from dataclasses import replace
+    return replace(XimuSensorModel(), accel_noise_density=density_g)
+
+
+def _stress_score(res, sim, model):
+    return ev.score(ev.Estimate(res.t, res.position, res.orientation), sim.truth,
+                    accel_noise_density=model.accel_noise_density_si)
+
+
+def test_a_start_at_rest_with_a_noisier_accelerometer_is_verified_by_its_mean(caplog):
+    """The issue's 1 mg/√Hz stress: at rest the accelerometer's spread (0.39-0.42 m/s² rms)
+    sits at stationary_acc_spread (0.4, set for the x-IMU), so the start-up alignment took
+    seed 4's rest for motion, left the velocity unknown and found 2 of 10 rests (174 % mean
+    step error). The sensor is still when the mean does not move between the alignment's
+    halves beyond what its own spread allows; the log says the sensor is noisier than the
+    thresholds assume."""
+    import logging
+    model = _noisy(0.001)
+    sim = simulate('paper_bench', seed=4, model=model)
+    with caplog.at_level(logging.WARNING, logger='imu_position.fusion'):
+        res = run_batch(sim.log, RAIL)
+    assert 'alignments_unverified' not in res.stats
+    assert res.stats['noisy_alignments'] == 1
+    said = [r.getMessage() for r in caplog.records if 'noisier' in r.getMessage()]
+    assert len(said) == 1 and 'stationary_acc_spread' in said[0]
+    sc = _stress_score(res, sim, model)
+    assert sc.mean_abs_step_error_pct < 1.5 * sc.floor_mean_step_pct
+
+
+@pytest.mark.parametrize('density_g', [0.00075, 0.0015])
+def test_a_start_in_motion_is_refused_whatever_the_accelerometer_noise(density_g):
+    """The paper bench cut 1.6 s in (the carriage accelerating, then cruising): the mean
+    moves between the alignment's halves, so a noisier sensor does not make it a rest."""
+    from imu_position.data import ImuLog
+    log = simulate('paper_bench', seed=0, model=_noisy(density_g)).log
+    k = int(1.6 * log.sample_rate)
+    cut = ImuLog(log.t[k:] - log.t[k], log.gyro[k:], log.accel[k:], log.mag[k:],
+                 log.sample_rate)
+    res = run_batch(cut, RAIL)
+    assert res.stats['alignments_unverified'] == 1
+    assert 'noisy_alignments' not in res.stats
+
+
+def test_a_noisier_accelerometer_that_misses_its_rests_is_said():
+    """At 1.5 mg/√Hz (twice the x-IMU's noise) the detector's thresholds pass almost no rest
+    (0-1 of 10, 84-190 % mean step error): the log and /diagnostics say the sensor is
+    noisier than they assume, with the noise measured at the still start."""
+    from imu_position.estimator import health
+    from imu_position.fusion.pipeline import PositionPipeline
+    sim = simulate('paper_bench', seed=1, model=_noisy(0.0015))
+    pipe = PositionPipeline(RAIL)
+    pipe.run_rows(sim.log.t, sim.log.gyro, sim.log.accel, sim.log.mag)
+    level, reasons = health.assess(pipe)
+    assert level == health.WARN and any('noisier' in r for r in reasons)
+    assert 0.5 < pipe.accel_noise_excess < 0.7
+    found = int(np.count_nonzero(np.diff(run_batch(sim.log, RAIL).stationary.astype(np.int8))
+                                 == 1))
+    assert found <= 2
+    quiet = PositionPipeline(RAIL)
+    log = simulate('paper_bench', seed=1).log
+    quiet.run_rows(log.t, log.gyro, log.accel, log.mag)
+    assert quiet.accel_noise_excess == 0.0
+    assert not any('noisier' in r for r in health.assess(quiet)[1])

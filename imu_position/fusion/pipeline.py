@@ -328,6 +328,13 @@ class PositionPipeline:
         return int(self._rec.stats.cruises_timed_out)
 
     @property
+    def accel_noise_excess(self) -> float:
+        """The accelerometer's spread at rest (m/s² rms) when the last alignment found the
+        sensor still with a spread beyond stationary_acc_spread, else 0."""
+        a = self._rec.align
+        return float(a.acc_spread) if a.noisy else 0.0
+
+    @property
     def walks_seen(self) -> int:
         """Runs of strides seen without the foot profile (a foot-mounted walk)."""
         return int(self._rec.stats.walks_seen)
@@ -430,7 +437,15 @@ class PositionPipeline:
             LOG.warning('rejected a sample beyond the sensor\'s range (gyro_range %g rad/s, '
                         'accel_range %g m/s^2) at t=%s (%d so far)', p['gyro_range'],
                         p['accel_range'], t, int(rec.stats.rejected_out_of_range))
-        if events & rest_events.EV_LOG_ALIGNMENT:
+        if events & rest_events.EV_LOG_ALIGNMENT and rec.align.noisy:
+            LOG.warning('the accelerometer at rest (start-up alignment at t=%.3f s) is noisier, '
+                        '%.3f m/s^2 rms, than the rest detector\'s thresholds assume '
+                        '(stationary_acc_spread %g, stationary_acc_threshold %g m/s^2, set for '
+                        'the x-IMU\'s 0.3 m/s^2): rests may be missed and position drift. Fit '
+                        'them to this sensor (docs/estimator.md, "A noisier accelerometer")',
+                        t, float(rec.align.acc_spread), p['stationary_acc_spread'],
+                        p['stationary_acc_threshold'])
+        elif events & rest_events.EV_LOG_ALIGNMENT:
             a = rec.align
             LOG.warning('start-up alignment at t=%.3f s saw motion (rate %.3f rad/s rms, '
                         'accelerometer spread %.3f m/s^2): the attitude is the accelerometer\'s, '

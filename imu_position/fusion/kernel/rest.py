@@ -32,7 +32,8 @@ from imu_position.fusion.kernel.quaternion import (initial_attitude, q_from_rotv
 
 GYRO_QUIET_S = 0.5          # angular rate quiet this long before the zero-rate update
 GYRO_QUIET_RATE = 0.02      # rad/s (1.1 °/s) rms: "not turning"
-EV_LOG_ALIGNMENT = 32       # event: the start-up alignment saw motion
+MEAN_SHIFT_CHI2 = 16.27     # χ², 3 degrees of freedom, 99.9 %: the halves' means agree
+EV_LOG_ALIGNMENT = 32       # event: the start-up alignment saw motion, or a noisy sensor
 
 ALIGN_FIELDS = [
     ('aligned', np.bool_),           # an attitude was set (False: the next sample aligns)
@@ -50,6 +51,10 @@ ALIGN_FIELDS = [
     ('sum_gyro2', np.float64),
     ('rate_rms', np.float64),        # of the last alignment (for its log line)
     ('acc_spread', np.float64),
+    ('half_n', np.float64),          # the first half's samples and accelerometer sum:
+    ('half_sum_acc', np.float64, 3),  # did the mean move between the halves?
+    ('mean_shift', np.float64),      # of the last alignment: |shift| over its noise bound
+    ('noisy', np.bool_),             # ... still, with a spread beyond stationary_acc_spread
 ]
 REST_FIELDS = [
     ('acc', np.float64, 3),          # at-rest accelerometer mean (sensor frame)
@@ -102,6 +107,10 @@ def align(s, ax, ay, az, has_mag, mx, my, mz, t):
     a.sum_gyro[:] = 0.0
     a.sum_acc2 = ax * ax + ay * ay + az * az
     a.sum_gyro2 = 0.0
+    a.half_n = 1.0
+    a.half_sum_acc[0] = ax
+    a.half_sum_acc[1] = ay
+    a.half_sum_acc[2] = az
     if has_mag:
         a.sum_mag[0] = mx
         a.sum_mag[1] = my
@@ -124,8 +133,13 @@ def realign(s, ax, ay, az, has_mag, mx, my, mz, t):
 
 
 @njit
-def accumulate_alignment(a, gx, gy, gz, ax, ay, az, has_mag, mx, my, mz):
+def accumulate_alignment(a, t, gx, gy, gz, ax, ay, az, has_mag, mx, my, mz):
     a.n += 1
+    if t < 0.5 * (a.t_aligned + a.until):
+        a.half_n += 1
+        a.half_sum_acc[0] = a.half_sum_acc[0] + ax
+        a.half_sum_acc[1] = a.half_sum_acc[1] + ay
+        a.half_sum_acc[2] = a.half_sum_acc[2] + az
     a.sum_acc[0] = a.sum_acc[0] + ax
     a.sum_acc[1] = a.sum_acc[1] + ay
     a.sum_acc[2] = a.sum_acc[2] + az
@@ -166,10 +180,28 @@ def finish_alignment(s, t):
     a.acc_spread = math.sqrt(py_max(a.sum_acc2 / n - (acc[0] * acc[0] + acc[1] * acc[1]
                                                       + acc[2] * acc[2]), 0.0))
     a.rate_rms = math.sqrt(a.sum_gyro2 / (n - 1)) if n > 1 else 0.0
+    # A sensor noisier than stationary_acc_spread (set for the x-IMU) is still if the mean did
+    # not move between the halves beyond what its own spread allows (white noise: each axis's
+    # difference of means has variance σ²(1/n₁ + 1/n₂), σ² ≈ spread²/3); motion moves it.
+    n1 = a.half_n
+    n2 = n - n1
+    a.mean_shift = math.inf
+    if n1 >= 2.0 and n2 >= 2.0:
+        d2 = 0.0
+        for i in range(3):
+            d = a.half_sum_acc[i] / n1 - (a.sum_acc[i] - a.half_sum_acc[i]) / n2
+            d2 += d * d
+        bound = MEAN_SHIFT_CHI2 * a.acc_spread * a.acc_spread / 3.0 * (1.0 / n1 + 1.0 / n2)
+        a.mean_shift = math.sqrt(d2 / bound) if bound > 0.0 else (0.0 if d2 == 0.0 else math.inf)
     at_rest = n < 2 or (a.rate_rms <= p.stationary_gyro_threshold
-                        and a.acc_spread <= p.stationary_acc_spread)
+                        and (a.acc_spread <= p.stationary_acc_spread or a.mean_shift <= 1.0))
     a.active = False
     a.until = -math.inf
+    a.noisy = at_rest and a.acc_spread > p.stationary_acc_spread
+    if a.noisy:
+        # still, and noisier than the detector's thresholds assume: its rests may never pass
+        s.stats.noisy_alignments += 1
+        s.out.events |= EV_LOG_ALIGNMENT
     m = s.motion
     m.velocity_known = at_rest
     m.last_rest_t = t

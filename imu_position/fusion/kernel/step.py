@@ -87,7 +87,7 @@ OPTIONAL_STATS = (
     'accel_rejected', 'accel_recoveries', 'mag_rejected', 'mag_recoveries', 'alignments_unverified', 'corrections_skipped',
     'levelled_strides', 'rests_at_speed', 'cruises_timed_out', 'walks_seen', 'rests_fused',
     'rests_refused',
-    'rests_beyond_limit')
+    'rests_beyond_limit', 'noisy_alignments')
 STATS_FIELDS = [(name, np.int64) for name in (
     'samples', 'accepted', 'rejected_nonfinite', 'rejected_mag_nonfinite', 'dt_resets', 'gaps',
     'realigns', 'corrections', 'stationary_periods') + OPTIONAL_STATS]
@@ -246,7 +246,8 @@ def step(s, win, pending, lookback, held, hist, seg, dph, t, gx, gy, gz, ax, ay,
         return OK
     bias = s.bias.gyro
     if s.align.active:       # assumed at rest: average, then attitude, bias and offset
-        rest.accumulate_alignment(s.align, gx, gy, gz, ax, ay, az, has_mag, mx, my, mz)
+        rest.accumulate_alignment(s.align, t, gx, gy, gz, ax, ay, az, has_mag, mx, my,
+                                     mz)
         if t >= s.align.until:
             rest.finish_alignment(s, t)
         else:

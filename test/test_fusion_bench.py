@@ -164,18 +164,30 @@ def test_a_start_at_rest_with_a_noisier_accelerometer_is_verified_by_its_mean(ca
     sits at stationary_acc_spread (0.4, set for the x-IMU), so the start-up alignment took
     seed 4's rest for motion, left the velocity unknown and found 2 of 10 rests (174 % mean
     step error). The sensor is still when the mean does not move between the alignment's
-    halves beyond what its own spread allows; the log says the sensor is noisier than the
-    thresholds assume."""
+    halves beyond what its own spread allows. Its window means stay within
+    stationary_acc_threshold, so nothing needs saying."""
     import logging
     model = _noisy(0.001)
     sim = simulate('paper_bench', seed=4, model=model)
     with caplog.at_level(logging.WARNING, logger='imu_position.fusion'):
         res = run_batch(sim.log, RAIL)
     assert 'alignments_unverified' not in res.stats
-    assert res.stats['noisy_alignments'] == 1
-    said = [r.getMessage() for r in caplog.records if 'noisier' in r.getMessage()]
-    assert len(said) == 1 and 'stationary_acc_spread' in said[0]
+    assert 'noisy_alignments' not in res.stats
+    assert not caplog.records
     sc = _stress_score(res, sim, model)
+    assert sc.mean_abs_step_error_pct < 1.5 * sc.floor_mean_step_pct
+
+
+@pytest.mark.parametrize('rate', [1024.0, 2048.0])
+def test_the_bench_sampled_faster_keeps_its_rests(rate):
+    """The x-IMU's noise per sample grows with the rate (0.41 m/s² rms at 1024 Hz, 0.58 at
+    2048): beyond stationary_acc_spread, so the alignment took the still start for motion
+    and the steady test never passed (40-396 % mean step error on 3 seeds). The alignment's
+    mean test and a steady test that follows the noise measured there keep every rest."""
+    sim = simulate('paper_bench', seed=1, rate_hz=rate)
+    res = run_batch(sim.log, RAIL)
+    assert 'alignments_unverified' not in res.stats and 'noisy_alignments' not in res.stats
+    sc = score(res, sim)
     assert sc.mean_abs_step_error_pct < 1.5 * sc.floor_mean_step_pct
 
 
@@ -193,23 +205,35 @@ def test_a_start_in_motion_is_refused_whatever_the_accelerometer_noise(density_g
     assert 'noisy_alignments' not in res.stats
 
 
-def test_a_noisier_accelerometer_that_misses_its_rests_is_said():
-    """At 1.5 mg/√Hz (twice the x-IMU's noise) the detector's thresholds pass almost no rest
-    (0-1 of 10, 84-190 % mean step error): the log and /diagnostics say the sensor is
-    noisier than they assume, with the noise measured at the still start."""
+def test_a_noisier_accelerometer_that_misses_its_rests_is_said(caplog):
+    """At 1.5 mg/√Hz (twice the x-IMU's noise) a detector window's mean exceeds
+    stationary_acc_threshold by noise alone, and the rail profile passes almost no rest (0-1
+    of 10, 84-190 % mean step error on seeds 0-2). The log and /diagnostics say so, once,
+    with the noise measured at the still start and the threshold noise alone exceeds in one
+    window of 1,000; the x-IMU's own noise says nothing."""
+    import logging
     from imu_position.estimator import health
     from imu_position.fusion.pipeline import PositionPipeline
-    sim = simulate('paper_bench', seed=1, model=_noisy(0.0015))
+    model = _noisy(0.0015)
+    sim = simulate('paper_bench', seed=1, model=model)
+    with caplog.at_level(logging.WARNING, logger='imu_position.fusion'):
+        res = run_batch(sim.log, RAIL)
+    said = [r.getMessage() for r in caplog.records if 'noisier' in r.getMessage()]
+    assert len(said) == 1 and 'stationary_acc_threshold' in said[0]
+    assert int(np.count_nonzero(np.diff(res.stationary.astype(np.int8)) == 1)) <= 2
+    sc = _stress_score(res, sim, model)
+    assert sc.mean_abs_step_error_pct > 10 * sc.floor_mean_step_pct
     pipe = PositionPipeline(RAIL)
     pipe.run_rows(sim.log.t, sim.log.gyro, sim.log.accel, sim.log.mag)
     level, reasons = health.assess(pipe)
     assert level == health.WARN and any('noisier' in r for r in reasons)
-    assert 0.5 < pipe.accel_noise_excess < 0.7
-    found = int(np.count_nonzero(np.diff(run_batch(sim.log, RAIL).stationary.astype(np.int8))
-                                 == 1))
-    assert found <= 2
+    noise, threshold = pipe.accel_noise
+    # the window mean of n = 51 samples: |mean|² is σ²/(3n) times χ² with 3 dof
+    assert 0.5 < noise < 0.7
+    assert threshold == pytest.approx(noise * (16.27 / (3 * 51.2)) ** 0.5, rel=0.01)
+    assert threshold > 0.15
     quiet = PositionPipeline(RAIL)
     log = simulate('paper_bench', seed=1).log
     quiet.run_rows(log.t, log.gyro, log.accel, log.mag)
-    assert quiet.accel_noise_excess == 0.0
+    assert quiet.accel_noise == (0.0, 0.0)
     assert not any('noisier' in r for r in health.assess(quiet)[1])

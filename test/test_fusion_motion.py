@@ -75,16 +75,18 @@ def _rest_spells(stationary) -> int:
     return int(np.count_nonzero(np.diff(stationary.astype(np.int8)) == 1) + stationary[0])
 
 
-@pytest.mark.parametrize('rate', [256.0, 100.0, 512.0])
+@pytest.mark.parametrize('rate', [256.0, 100.0, 512.0, 1024.0])
 def test_the_defaults_name_foot_on_random_walks_whose_stances_their_rest_test_misses(rate):
     """Walks drawn at random (motions.random_gait): the tilt a swing leaves (a degree reads
     0.17 m/s²) hides stances from the defaults' rest test, which reads the world-frame
     acceleration, so too few rests came in a row to show a cadence and 5 of these 6 walks at
     256 Hz said nothing. The detector's steady test (rate quiet, accelerometer steady, |a|
-    at rest) does not depend on the attitude: every walk names foot, once."""
+    at rest) does not depend on the attitude: every walk names foot, once. (At 1024 Hz the
+    x-IMU's noise per sample is beyond stationary_acc_spread: the steady test follows the
+    noise measured at the still start, else 4 of 6 walks said nothing.)"""
     rng = np.random.default_rng(1)
     missed = 0
-    for k in range(6 if rate == 256.0 else 2):
+    for k in range(6 if rate in (256.0, 1024.0) else 2):
         traj = motions.walk(rate, variant=k, kind='level' if k % 2 == 0 else 'stairs',
                             **motions.random_gait(rng))
         res = run_batch(simulate(traj, seed=500 + k, rate_hz=rate).log)

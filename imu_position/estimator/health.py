@@ -108,11 +108,12 @@ def assess(pipeline) -> tuple[int, list[str]]:
         say(WARN, f'{pipeline.rests_at_speed} rests began at speed with no deceleration: a '
                   'constant-speed cruise reads like a rest; for a linear unit or gantry use '
                   'motion_profile rail')
-    if pipeline.accel_noise_excess:
-        say(WARN, f'the accelerometer at rest is noisier ({pipeline.accel_noise_excess:.2f} m/s² '
-                  f'rms) than stationary_acc_spread ({p["stationary_acc_spread"]:g}) and '
-                  f'stationary_acc_threshold ({p["stationary_acc_threshold"]:g}) assume: rests '
-                  'may be missed; fit them to this sensor')
+    noise, threshold = pipeline.accel_noise
+    if noise:
+        say(WARN, f'the accelerometer at rest is noisier ({noise:.2f} m/s² rms) than '
+                  f'stationary_acc_threshold ({p["stationary_acc_threshold"]:g}) allows: rests '
+                  f'may be missed (noise alone takes a window mean to {threshold:.2f}); raise '
+                  'it a little above that for this sensor')
     if pipeline.walks_seen:
         say(WARN, 'the motion looks like a foot-mounted walk (strides: fast turns between '
                   'short stances, at a steady cadence); the defaults miss a rolling stance '

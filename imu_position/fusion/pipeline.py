@@ -328,11 +328,16 @@ class PositionPipeline:
         return int(self._rec.stats.cruises_timed_out)
 
     @property
-    def accel_noise_excess(self) -> float:
-        """The accelerometer's spread at rest (m/s² rms) when the last alignment found the
-        sensor still with a spread beyond stationary_acc_spread, else 0."""
+    def accel_noise(self) -> tuple:
+        """(the accelerometer's spread at the last still alignment, m/s² rms; the value
+        noise alone takes a detector window's mean beyond in 1 window of 1,000) when that is
+        above stationary_acc_threshold, else (0, 0)."""
         a = self._rec.align
-        return float(a.acc_spread) if a.noisy else 0.0
+        if not a.noisy:
+            return 0.0, 0.0
+        noise = float(a.noise)
+        chi2 = rest_events.MEAN_SHIFT_CHI2
+        return noise, noise * math.sqrt(chi2 / (3.0 * float(a.noise_window)))
 
     @property
     def walks_seen(self) -> int:
@@ -431,20 +436,27 @@ class PositionPipeline:
                         float(rec.input.dt), t, float(rec.input.dt_nominal))
         self._log_health_events(events, t)
 
+    def _log_noisy(self, t: float) -> None:
+        noise, threshold = self.accel_noise
+        p = self.params
+        LOG.warning('the accelerometer at rest (start-up alignment at t=%.3f s) is noisier, '
+                    '%.3f m/s^2 rms, than stationary_acc_threshold (%g m/s^2, set for the '
+                    'x-IMU) allows: noise alone takes a detector window\'s mean to %.2f in 1 '
+                    'window of 1,000, so rests may be missed and position drift. For this '
+                    'sensor raise stationary_acc_threshold a little above that; a slow stop is '
+                    'then taken for a rest sooner (docs/estimator.md, "A noisier '
+                    'accelerometer")', t, noise, p['stationary_acc_threshold'], threshold)
+
     def _log_health_events(self, events: int, t: float) -> None:
         rec, p = self._rec, self.params
         if events & K.EV_LOG_RANGE:
             LOG.warning('rejected a sample beyond the sensor\'s range (gyro_range %g rad/s, '
                         'accel_range %g m/s^2) at t=%s (%d so far)', p['gyro_range'],
                         p['accel_range'], t, int(rec.stats.rejected_out_of_range))
-        if events & rest_events.EV_LOG_ALIGNMENT and rec.align.noisy:
-            LOG.warning('the accelerometer at rest (start-up alignment at t=%.3f s) is noisier, '
-                        '%.3f m/s^2 rms, than the rest detector\'s thresholds assume '
-                        '(stationary_acc_spread %g, stationary_acc_threshold %g m/s^2, set for '
-                        'the x-IMU\'s 0.3 m/s^2): rests may be missed and position drift. Fit '
-                        'them to this sensor (docs/estimator.md, "A noisier accelerometer")',
-                        t, float(rec.align.acc_spread), p['stationary_acc_spread'],
-                        p['stationary_acc_threshold'])
+        if events & rest_events.EV_LOG_ALIGNMENT and rec.align.noisy_now:
+            if 'noisy' not in self._hinted:         # once: a property of the sensor
+                self._hinted.add('noisy')
+                self._log_noisy(t)
         elif events & rest_events.EV_LOG_ALIGNMENT:
             a = rec.align
             LOG.warning('start-up alignment at t=%.3f s saw motion (rate %.3f rad/s rms, '

@@ -33,6 +33,7 @@ from imu_position.fusion.kernel.quaternion import (initial_attitude, q_from_rotv
 GYRO_QUIET_S = 0.5          # angular rate quiet this long before the zero-rate update
 GYRO_QUIET_RATE = 0.02      # rad/s (1.1 °/s) rms: "not turning"
 MEAN_SHIFT_CHI2 = 16.27     # χ², 3 degrees of freedom, 99.9 %: the halves' means agree
+SPREAD_Z = 3.09             # normal quantile, 99.9 %: a window's spread of noise alone
 EV_LOG_ALIGNMENT = 32       # event: the start-up alignment saw motion, or a noisy sensor
 
 ALIGN_FIELDS = [
@@ -54,7 +55,10 @@ ALIGN_FIELDS = [
     ('half_n', np.float64),          # the first half's samples and accelerometer sum:
     ('half_sum_acc', np.float64, 3),  # did the mean move between the halves?
     ('mean_shift', np.float64),      # of the last alignment: |shift| over its noise bound
-    ('noisy', np.bool_),             # ... still, with a spread beyond stationary_acc_spread
+    ('noise', np.float64),           # m/s² rms: the spread at the last still alignment (0: none)
+    ('noise_window', np.float64),    # samples in a detector window at its rate
+    ('noisy', np.bool_),             # the window mean's noise beyond stationary_acc_threshold
+    ('noisy_now', np.bool_),         # ... found by this alignment (its EV_LOG_ALIGNMENT)
 ]
 REST_FIELDS = [
     ('acc', np.float64, 3),          # at-rest accelerometer mean (sensor frame)
@@ -170,6 +174,25 @@ def update_offset(s):
 
 
 @njit
+def steady_spread(p, a):
+    """The spread the detector's steady test allows: stationary_acc_spread, or, for a sensor
+    noisier than that at its still start, what its own noise passes in 99.9 % of windows (a
+    window's spread over 3(n − 1) degrees of freedom scatters by 1/√(6n) of it)."""
+    if a.noise <= 0.0 or a.noise_window < 2.0:
+        return p.stationary_acc_spread
+    return py_max(p.stationary_acc_spread,
+                  a.noise * (1.0 + SPREAD_Z / math.sqrt(6.0 * a.noise_window)))
+
+
+@njit
+def window_mean_passes(p, a):
+    """Whether noise alone keeps a detector window's mean within stationary_acc_threshold in
+    99.9 % of windows (|mean|² of n samples: σ²/(3n) times χ² with 3 degrees of freedom)."""
+    thr = p.stationary_acc_threshold
+    return 3.0 * a.noise_window * thr * thr >= MEAN_SHIFT_CHI2 * a.noise * a.noise
+
+
+@njit
 def finish_alignment(s, t):
     """At rest (verified): mean accel gives tilt, |a| − g the offset.
     Moving: see the module docstring."""
@@ -181,8 +204,9 @@ def finish_alignment(s, t):
                                                       + acc[2] * acc[2]), 0.0))
     a.rate_rms = math.sqrt(a.sum_gyro2 / (n - 1)) if n > 1 else 0.0
     # A sensor noisier than stationary_acc_spread (set for the x-IMU) is still if the mean did
-    # not move between the halves beyond what its own spread allows (white noise: each axis's
-    # difference of means has variance σ²(1/n₁ + 1/n₂), σ² ≈ spread²/3); motion moves it.
+    # not move between the halves beyond what its own spread allows (white noise: each
+    # axis's difference of means has variance σ²(1/n₁ + 1/n₂), σ² ≈ spread²/3); motion
+    # moves it.
     n1 = a.half_n
     n2 = n - n1
     a.mean_shift = math.inf
@@ -197,11 +221,16 @@ def finish_alignment(s, t):
                         and (a.acc_spread <= p.stationary_acc_spread or a.mean_shift <= 1.0))
     a.active = False
     a.until = -math.inf
-    a.noisy = at_rest and a.acc_spread > p.stationary_acc_spread
-    if a.noisy:
-        # still, and noisier than the detector's thresholds assume: its rests may never pass
-        s.stats.noisy_alignments += 1
-        s.out.events |= EV_LOG_ALIGNMENT
+    a.noisy_now = False
+    if at_rest and n >= 2:
+        a.noise = a.acc_spread
+        a.noise_window = p.stationary_window * (n - 1) / py_max(t - a.t_aligned, 1e-9)
+        s.detector.spread_limit = steady_spread(p, a)
+        a.noisy = not window_mean_passes(p, a)
+        if a.noisy:
+            a.noisy_now = True
+            s.stats.noisy_alignments += 1
+            s.out.events |= EV_LOG_ALIGNMENT
     m = s.motion
     m.velocity_known = at_rest
     m.last_rest_t = t

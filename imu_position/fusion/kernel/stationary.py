@@ -9,7 +9,8 @@ low-pass) and mean |ω|².
   threshold, | |a| low-passed at 5 Hz − g | within zupt_turning_mag_threshold is quiet too:
   zero velocity, not a rest for the at-rest mean (turning_zv; rest.py, step.py).
 * Steady, the plain rest, whatever the attitude: the rate quiet, the accelerometer within
-  stationary_acc_spread rms of its window mean, and |mean| within stationary_acc_threshold of
+  `spread_limit` rms of its window mean (stationary_acc_spread, or what a noisier sensor's
+  own noise passes: rest.steady_spread), and |mean| within stationary_acc_threshold of
   its at-rest value (|R·ā| is |ā|; skipped while that is unknown). Steady for
   `steady_after` (stationary_timeout; stationary_min_duration before a first rest, when
   neither tilt nor offset is known) is stationary too: a rest is seen even when a tilt error leaves residual
@@ -38,6 +39,7 @@ DETECTOR_FIELDS = [
     ('updates', np.int64),
     ('mag_lp', np.float64),          # |a| (sensor frame) low-passed at MAG_LOWPASS_HZ
     ('turning_zv', np.bool_),        # quiet by the magnitude test while turning
+    ('spread_limit', np.float64),    # m/s² rms: the steady test's (rest.steady_spread)
 ]
 MAG_LOWPASS_HZ = 5.0                 # x-io's smoothing of |a| for its stationary test
 RESUM_EVERY = 4096                   # samples between re-summing the window (bounds rounding)
@@ -129,7 +131,7 @@ def update(d, p, b, win, t, dt, ax, ay, az, gx, gy, gz, may_stop, ux, uy, uz, re
     d.turning_zv = (turning_zv and not rate_quiet
                     and abs(d.mag_lp - p.g) <= p.zupt_turning_mag_threshold)
     quiet = quiet or d.turning_zv
-    steady = rate_quiet and sa / n - mean2 <= p.stationary_acc_spread * p.stationary_acc_spread
+    steady = rate_quiet and sa / n - mean2 <= d.spread_limit * d.spread_limit
     if steady and rest_norm > 0.0:
         level = math.sqrt((mx + ux) * (mx + ux) + (my + uy) * (my + uy) + (mz + uz) * (mz + uz))
         steady = abs(level - rest_norm) <= p.stationary_acc_threshold
@@ -193,6 +195,7 @@ def detect(detector_arg, params_arg, buffers_arg, win, t, lin_acc, gyro, out):
     [0]; win must hold the whole window.)"""
     d, p, b = detector_arg[0], params_arg[0], buffers_arg[0]
     reset(d, b, True)
+    d.spread_limit = p.stationary_acc_spread
     t_prev = t[0] if t.shape[0] else 0.0
     for i in range(t.shape[0]):
         dt = t[i] - t_prev if i else 0.0

@@ -210,7 +210,8 @@ def test_a_noisier_accelerometer_that_misses_its_rests_is_said(caplog):
     stationary_acc_threshold by noise alone, and the rail profile passes almost no rest (0-1
     of 10, 84-190 % mean step error on seeds 0-2). The log and /diagnostics say so, once,
     with the noise measured at the still start and the threshold noise alone exceeds in one
-    window of 1,000; the x-IMU's own noise says nothing."""
+    window of 1,000, until the threshold is raised above that; the x-IMU's own noise says
+    nothing."""
     import logging
     from imu_position.estimator import health
     from imu_position.fusion.pipeline import PositionPipeline
@@ -232,6 +233,10 @@ def test_a_noisier_accelerometer_that_misses_its_rests_is_said(caplog):
     assert 0.5 < noise < 0.7
     assert threshold == pytest.approx(noise * (16.27 / (3 * 51.2)) ** 0.5, rel=0.01)
     assert threshold > 0.15
+    # raised at run time (ros2 param set): the noise now fits the threshold, nothing to say
+    pipe.set_parameters({'stationary_acc_threshold': 1.1 * threshold})
+    assert pipe.accel_noise == (0.0, 0.0)
+    assert not any('noisier' in r for r in health.assess(pipe)[1])
     quiet = PositionPipeline(RAIL)
     log = simulate('paper_bench', seed=1).log
     quiet.run_rows(log.t, log.gyro, log.accel, log.mag)

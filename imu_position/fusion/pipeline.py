@@ -337,7 +337,8 @@ class PositionPipeline:
             return 0.0, 0.0
         noise = float(a.noise)
         chi2 = rest_events.MEAN_SHIFT_CHI2
-        return noise, noise * math.sqrt(chi2 / (3.0 * float(a.noise_window)))
+        n = self.params['stationary_window'] / float(a.noise_period)
+        return noise, noise * math.sqrt(chi2 / (3.0 * n))
 
     @property
     def walks_seen(self) -> int:

@@ -56,7 +56,7 @@ ALIGN_FIELDS = [
     ('half_sum_acc', np.float64, 3),  # did the mean move between the halves?
     ('mean_shift', np.float64),      # of the last alignment: |shift| over its noise bound
     ('noise', np.float64),           # m/s² rms: the spread at the last still alignment (0: none)
-    ('noise_window', np.float64),    # samples in a detector window at its rate
+    ('noise_period', np.float64),    # s: the sample period it was measured at
     ('noisy', np.bool_),             # the window mean's noise beyond stationary_acc_threshold
     ('noisy_now', np.bool_),         # ... found by this alignment (its EV_LOG_ALIGNMENT)
 ]
@@ -174,14 +174,20 @@ def update_offset(s):
 
 
 @njit
+def window_samples(p, a):
+    """Samples in a detector window at the rate the noise was measured at (0: none)."""
+    return p.stationary_window / a.noise_period if a.noise_period > 0.0 else 0.0
+
+
+@njit
 def steady_spread(p, a):
     """The spread the detector's steady test allows: stationary_acc_spread, or, for a sensor
     noisier than that at its still start, what its own noise passes in 99.9 % of windows (a
     window's spread over 3(n − 1) degrees of freedom scatters by 1/√(6n) of it)."""
-    if a.noise <= 0.0 or a.noise_window < 2.0:
+    n = window_samples(p, a)
+    if a.noise <= 0.0 or n < 2.0:
         return p.stationary_acc_spread
-    return py_max(p.stationary_acc_spread,
-                  a.noise * (1.0 + SPREAD_Z / math.sqrt(6.0 * a.noise_window)))
+    return py_max(p.stationary_acc_spread, a.noise * (1.0 + SPREAD_Z / math.sqrt(6.0 * n)))
 
 
 @njit
@@ -189,7 +195,7 @@ def window_mean_passes(p, a):
     """Whether noise alone keeps a detector window's mean within stationary_acc_threshold in
     99.9 % of windows (|mean|² of n samples: σ²/(3n) times χ² with 3 degrees of freedom)."""
     thr = p.stationary_acc_threshold
-    return 3.0 * a.noise_window * thr * thr >= MEAN_SHIFT_CHI2 * a.noise * a.noise
+    return 3.0 * window_samples(p, a) * thr * thr >= MEAN_SHIFT_CHI2 * a.noise * a.noise
 
 
 @njit
@@ -224,7 +230,7 @@ def finish_alignment(s, t):
     a.noisy_now = False
     if at_rest and n >= 2:
         a.noise = a.acc_spread
-        a.noise_window = p.stationary_window * (n - 1) / py_max(t - a.t_aligned, 1e-9)
+        a.noise_period = py_max(t - a.t_aligned, 1e-9) / (n - 1)
         s.detector.spread_limit = steady_spread(p, a)
         a.noisy = not window_mean_passes(p, a)
         if a.noisy:

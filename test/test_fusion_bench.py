@@ -242,3 +242,31 @@ def test_a_noisier_accelerometer_that_misses_its_rests_is_said(caplog):
     quiet.run_rows(log.t, log.gyro, log.accel, log.mag)
     assert quiet.accel_noise == (0.0, 0.0)
     assert not any('noisier' in r for r in health.assess(quiet)[1])
+
+
+def test_a_gyro_bias_no_rest_can_teach_names_the_threshold_that_blocks_it():
+    """Sampled at 2048 Hz the x-IMU's accelerometer reads 0.55 m/s² rms off its low-pass at
+    its stillest, beyond bias_rest_accel_threshold (0.5): no rest can teach the gyro bias,
+    and "hold the sensor still" would not help. The reason names the threshold and what the
+    sensor reads; raised above that, the bias is learnt."""
+    from imu_position.estimator import health
+    from imu_position.fusion.pipeline import PositionPipeline
+    sim = simulate('paper_bench', seed=1, rate_hz=2048.0)
+    pipe = PositionPipeline(RAIL)
+    pipe.run_rows(sim.log.t, sim.log.gyro, sim.log.accel, sim.log.mag)
+    assert not pipe.gyro_bias_learnt
+    quietest = pipe.stats['rest_accel_quietest_m_s2']
+    assert 0.5 < quietest < 0.7
+    level, reasons = health.assess(pipe)
+    said = [r for r in reasons if r.startswith(health.UNLEARNT_BIAS_PREFIX)]
+    assert level == health.WARN and len(said) == 1
+    assert 'bias_rest_accel_threshold' in said[0] and f'{quietest:.2f}' in said[0]
+    raised = PositionPipeline(dict(RAIL, bias_rest_accel_threshold=1.2 * quietest))
+    raised.run_rows(sim.log.t, sim.log.gyro, sim.log.accel, sim.log.mag)
+    assert raised.gyro_bias_learnt
+    assert 'rest_accel_quietest_m_s2' not in raised.stats
+    assert not any(r.startswith(health.UNLEARNT_BIAS_PREFIX) for r in health.assess(raised)[1])
+    normal = PositionPipeline(RAIL)
+    log = simulate('paper_bench', seed=1).log
+    normal.run_rows(log.t, log.gyro, log.accel, log.mag)
+    assert normal.gyro_bias_learnt and 'rest_accel_quietest_m_s2' not in normal.stats

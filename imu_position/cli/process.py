@@ -378,7 +378,9 @@ def run(args) -> int:
                   + unlearnt_bias_reason(params, int(st.get('rests_unconfirmed', 0)),
                                          int(st.get('rests_beyond_limit', 0)),
                                          float(st.get('rest_gyro_beyond_limit_rad_s', 0.0)),
-                                         int(st.get('rests_across_gravity', 0))),
+                                         int(st.get('rests_across_gravity', 0)),
+                                         float(st.get('rest_accel_quietest_m_s2', 0.0)),
+                                         float(st.get('rest_gyro_quietest_rad_s', 0.0))),
                   file=sys.stderr)
     if field_offset_said is not None:
         print('imu-position process: warning: ' + field_offset_said, file=sys.stderr)

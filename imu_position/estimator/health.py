@@ -30,10 +30,13 @@ UNACCEPTED_FIELD_PREFIX = "the magnetometer's field is not accepted yet"
 
 
 def unlearnt_bias_reason(params: dict, rests_unconfirmed: int, beyond_count: int = 0,
-                         beyond_largest: float = 0.0, across_gravity: int = 0) -> str:
+                         beyond_largest: float = 0.0, across_gravity: int = 0,
+                         quietest_accel: float = 0.0, quietest_gyro: float = 0.0) -> str:
     """What to tell a user whose run has not learnt the gyro bias (the node and the CLI);
     beyond_*: the still spells refused as beyond gyro_bias_limit, and their largest axis
-    (rad/s); across_gravity: those whose part across gravity was learnt (the VQF engine)."""
+    (rad/s); across_gravity: those whose part across gravity was learnt (the VQF engine);
+    quietest_*: the stillest the accelerometer (m/s²) and gyro (rad/s) read, when beyond
+    their bias_rest_*_threshold (a sensor too noisy for it: holding still cannot help)."""
     if beyond_count:
         learnt = (' about the vertical (its part across gravity, which gravity showed still, '
                   f'is learnt from {across_gravity} of them)' if across_gravity else '')
@@ -43,6 +46,18 @@ def unlearnt_bias_reason(params: dict, rests_unconfirmed: int, beyond_count: int
                 f'vertical reads so; if the sensor was still, its gyro is that far off: '
                 f'calibrate it (docs/calibration.md) or raise gyro_bias_limit')
     still = 2.0 * params['bias_rest_time']
+    noisy = []
+    if quietest_accel:
+        noisy.append(f'the accelerometer read {quietest_accel:.2f} m/s^2 rms off its low-pass, '
+                     f'beyond bias_rest_accel_threshold ({params["bias_rest_accel_threshold"]:g})')
+    if quietest_gyro:
+        noisy.append(f'the gyro {math.degrees(quietest_gyro):.1f} deg/s rms, beyond '
+                     f'bias_rest_gyro_threshold '
+                     f'({math.degrees(params["bias_rest_gyro_threshold"]):.1f} deg/s)')
+    if noisy:
+        return (f'{UNLEARNT_BIAS_PREFIX}: no still spell of {still:g} s yet, and none can '
+                f'pass: at its stillest {" and ".join(noisy)} (the noise per sample of this '
+                f'sensor, at this rate). Raise the threshold above that for this sensor')
     kept = (f'; {rests_unconfirmed} kept back, none confirmed by a second'
             if rests_unconfirmed else '')
     return (f'{UNLEARNT_BIAS_PREFIX}: no still spell of {still:g} s yet{kept}. The heading '
@@ -129,7 +144,9 @@ def assess(pipeline) -> tuple[int, list[str]]:
         say(WARN, unlearnt_bias_reason(p, st.get('rests_unconfirmed', 0),
                                        st.get('rests_beyond_limit', 0),
                                        st.get('rest_gyro_beyond_limit_rad_s', 0.0),
-                                       st.get('rests_across_gravity', 0)))
+                                       st.get('rests_across_gravity', 0),
+                                       st.get('rest_accel_quietest_m_s2', 0.0),
+                                       st.get('rest_gyro_quietest_rad_s', 0.0)))
     offset = pipeline.field_offset_reason
     if offset is not None:
         say(WARN, offset)

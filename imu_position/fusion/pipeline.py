@@ -264,8 +264,14 @@ class PositionPipeline:
                             ('rests_field_still', self._rec.rest_bias.learnt_still)):
             if value:
                 out[name] = int(value)
-        if self._rec.rest_bias.beyond_limit:      # rad/s: what the warning about it says
-            out['rest_gyro_beyond_limit_rad_s'] = float(self._rec.rest_bias.beyond_limit)
+        rb, p = self._rec.rest_bias, self.params
+        if rb.beyond_limit:      # rad/s: what the warning about it says
+            out['rest_gyro_beyond_limit_rad_s'] = float(rb.beyond_limit)
+        # a sensor whose stillest spell is noisier than a rest may be: no rest can be seen
+        if rb.quietest_a > p['bias_rest_accel_threshold'] ** 2:
+            out['rest_accel_quietest_m_s2'] = math.sqrt(float(rb.quietest_a))
+        if rb.quietest_g > p['bias_rest_gyro_threshold'] ** 2:
+            out['rest_gyro_quietest_rad_s'] = math.sqrt(float(rb.quietest_g))
         fc = self._field_check
         if fc is not None and self.params['use_magnetometer']:     # the live hard-iron check
             out['mag_directions_seen_pct'] = int(100 * fc.coverage)

@@ -57,6 +57,8 @@ REST_BIAS_FIELDS = [
     ('a_lp', np.float64, 3),
     ('dev_g', np.float64),         # averaged squared deviation from the low-pass
     ('dev_a', np.float64),
+    ('quietest_g', np.float64),    # the least dev_g seen with the accelerometer quiet, and
+    ('quietest_a', np.float64),    # dev_a with the gyro quiet, once settled (0: none yet)
     ('n_lp', np.int64),            # samples in the low-passes (their warm-up: a running mean)
     ('resting', np.bool_),         # a rest candidate holds
     ('rest_time', np.float64),     # s since it began
@@ -366,8 +368,14 @@ def step(r, rest_time, gyro_threshold, accel_threshold, dt, gx, gy, gz, ax, ay, 
     r.a_lp[2] += k * daz
     r.dev_g += k * (dgx * dgx + dgy * dgy + dgz * dgz - r.dev_g)
     r.dev_a += k * (dax * dax + day * day + daz * daz - r.dev_a)
-    quiet = (r.dev_g <= gyro_threshold * gyro_threshold
-             and r.dev_a <= accel_threshold * accel_threshold)
+    gyro_quiet = r.dev_g <= gyro_threshold * gyro_threshold
+    accel_quiet = r.dev_a <= accel_threshold * accel_threshold
+    if r.n_lp * dt >= rest_time:            # settled (three time constants): how still can it
+        if gyro_quiet and (r.quietest_a == 0.0 or r.dev_a < r.quietest_a):     # read?
+            r.quietest_a = r.dev_a
+        if accel_quiet and (r.quietest_g == 0.0 or r.dev_g < r.quietest_g):
+            r.quietest_g = r.dev_g
+    quiet = gyro_quiet and accel_quiet
     na = math.sqrt(r.a_lp[0] * r.a_lp[0] + r.a_lp[1] * r.a_lp[1] + r.a_lp[2] * r.a_lp[2])
     ready = False
     if not quiet or na == 0.0:

@@ -339,12 +339,7 @@ class PositionPipeline:
         noise alone takes a detector window's mean beyond in 1 window of 1,000) when that is
         above stationary_acc_threshold, else (0, 0)."""
         a = self._rec.align
-        if not a.noisy:
-            return 0.0, 0.0
-        noise = float(a.noise)
-        chi2 = rest_events.MEAN_SHIFT_CHI2
-        n = self.params['stationary_window'] / float(a.noise_period)
-        return noise, noise * math.sqrt(chi2 / (3.0 * n))
+        return (float(a.noise), float(a.window_bound)) if a.noisy else (0.0, 0.0)
 
     @property
     def walks_seen(self) -> int:

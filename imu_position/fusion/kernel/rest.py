@@ -57,7 +57,8 @@ ALIGN_FIELDS = [
     ('mean_shift', np.float64),      # of the last alignment: |shift| over its noise bound
     ('noise', np.float64),           # m/s² rms: the spread at the last still alignment (0: none)
     ('noise_period', np.float64),    # s: the sample period it was measured at
-    ('noisy', np.bool_),             # the window mean's noise beyond stationary_acc_threshold
+    ('window_bound', np.float64),    # m/s²: what noise alone takes a window's mean beyond in
+    ('noisy', np.bool_),             # 1 window of 1,000; beyond stationary_acc_threshold
     ('noisy_now', np.bool_),         # ... found by this alignment (its EV_LOG_ALIGNMENT)
 ]
 REST_FIELDS = [
@@ -191,11 +192,14 @@ def steady_spread(p, a):
 
 
 @njit
-def window_mean_passes(p, a):
-    """Whether noise alone keeps a detector window's mean within stationary_acc_threshold in
-    99.9 % of windows (|mean|² of n samples: σ²/(3n) times χ² with 3 degrees of freedom)."""
-    thr = p.stationary_acc_threshold
-    return 3.0 * window_samples(p, a) * thr * thr >= MEAN_SHIFT_CHI2 * a.noise * a.noise
+def judge_noise(p, a):
+    """a.window_bound, the value noise alone takes a detector window's mean beyond in 1
+    window of 1,000 (|mean|² of n samples: σ²/(3n) times χ² with 3 degrees of freedom), and
+    a.noisy: that is beyond stationary_acc_threshold. Returns a.noisy."""
+    n = window_samples(p, a)
+    a.window_bound = a.noise * math.sqrt(MEAN_SHIFT_CHI2 / (3.0 * n)) if n > 0.0 else 0.0
+    a.noisy = a.window_bound > p.stationary_acc_threshold
+    return a.noisy
 
 
 @njit
@@ -232,8 +236,7 @@ def finish_alignment(s, t):
         a.noise = a.acc_spread
         a.noise_period = py_max(t - a.t_aligned, 1e-9) / (n - 1)
         s.detector.spread_limit = steady_spread(p, a)
-        a.noisy = not window_mean_passes(p, a)
-        if a.noisy:
+        if judge_noise(p, a):
             a.noisy_now = True
             s.stats.noisy_alignments += 1
             s.out.events |= EV_LOG_ALIGNMENT

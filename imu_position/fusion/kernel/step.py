@@ -133,7 +133,7 @@ def configure(state, old_params, initial):
     th.quiet_rate2 = 25.0 * quiet_rate * quiet_rate
     th.accel_gate = p.deadband if p.deadband > 0.0 else p.stationary_acc_threshold
     s.detector.spread_limit = rest.steady_spread(p, s.align)
-    s.align.noisy = s.align.noise > 0.0 and not rest.window_mean_passes(p, s.align)
+    rest.judge_noise(p, s.align)
 
 
 @njit

@@ -248,8 +248,7 @@ def step(s, win, pending, lookback, held, hist, seg, dph, t, gx, gy, gz, ax, ay,
         return OK
     bias = s.bias.gyro
     if s.align.active:       # assumed at rest: average, then attitude, bias and offset
-        rest.accumulate_alignment(s.align, t, gx, gy, gz, ax, ay, az, has_mag, mx, my,
-                                     mz)
+        rest.accumulate_alignment(s.align, t, gx, gy, gz, ax, ay, az, has_mag, mx, my, mz)
         if t >= s.align.until:
             rest.finish_alignment(s, t)
         else:

@@ -1,14 +1,15 @@
 """Core throughput: imu_position's whole live pipeline against imufusion's per-sample loop.
 
-    .venv/bin/python benchmarks/bench_pipeline_speed.py [--seconds 60] [--repeats 3]
+    .venv/bin/python benchmarks/bench_pipeline_speed.py [--seconds 60] [--repeats 3] [--pairs 15]
 
 Both run in this process on the same simulated paper-bench samples (512 Hz), one sample per
 call, the way a node feeds them: imu_position's PositionPipeline.update(ImuSample) (orientation,
 gravity removal, conditioning, stationary detection, ZUPT, drift correction, position) and
 imufusion's Bias.update + Ahrs.update_no_magnetometer + get_quaternion (orientation only,
 x-io's recommended loop). The ratio of the
-two throughputs, measured in the same run, is the figure to report; absolute samples/s depend
-on the machine. run_batch (the offline path of `imu-position process`) and streaming in
+two throughputs, measured in the same run, is the figure to report (for run_batch, the median
+of runs timed back to back, --pairs: best-of-N figures taken apart can each catch a quiet
+spell of a shared machine or miss it); absolute samples/s depend on the machine. run_batch (the offline path of `imu-position process`) and streaming in
 blocks (PositionPipeline.run_rows, 64 samples a call, state carried over) are timed too. Both
 engines (parameter `engine`: compiled = the numba kernel, python = the same kernel functions
 interpreted) are timed when numba imports with JIT on; the compiled one is warmed up first
@@ -17,6 +18,7 @@ interpreted) are timed when numba imports with JIT on; the compiled one is warme
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
 import time
 
@@ -97,7 +99,10 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--seconds', type=float, default=60.0, help='log length (s) at 512 Hz')
     ap.add_argument('--repeats', type=int, default=3, help='best of this many runs')
+    ap.add_argument('--pairs', type=int, default=15,
+                    help='run_batch and imufusion timed back to back this many times')
     args = ap.parse_args(argv)
+    logging.getLogger('imu_position').setLevel(logging.ERROR)   # the bench's hints, each run
     log = make_log(args.seconds)
     engines = ['python']
     from imu_position.fusion.kernel import jit
@@ -133,6 +138,15 @@ def main(argv=None) -> int:
         label = labels[kind] + (f' {engine}' if engine else '')
         r = best[name]
         print(f'| {label} | {r:,.0f} | {r / 512:,.0f} | {r / best["imufusion"]:.2f} |')
+    if jit.JIT and args.pairs > 0:
+        # Each loop's best of a few runs can each catch a quiet spell of a shared machine or
+        # not; a ratio of two runs back to back sees the same spell. Their median is the figure.
+        ratios = np.array([time_run_batch(log, 'compiled') / time_imufusion(log)
+                           for _ in range(args.pairs)])
+        q1, med, q3 = np.percentile(ratios, [25, 50, 75])
+        print(f'\nrun_batch (compiled) / imufusion, {args.pairs} runs back to back: median '
+              f'{med:.2f} (quartiles {q1:.2f}-{q3:.2f}, range {ratios.min():.2f}-'
+              f'{ratios.max():.2f})')
     return 0
 
 

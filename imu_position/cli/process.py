@@ -19,7 +19,8 @@ from imu_position.cli.ximu3_options import add_ximu3_arguments, ximu3_log_option
 from imu_position.errors import InputError
 from imu_position.fusion.profiles import PROFILES
 from imu_position.estimator.health import (field_check_summary, field_summary, rejected_samples,
-                                           rejection_summary, unlearnt_bias_reason)
+                                           rejection_summary,
+                                           unlearnt_bias_reason_from_stats)
 
 OUTPUT_HEADER = 't,x,y,z,qw,qx,qy,qz,vx,vy,vz,stationary'
 PROGRESS_MIN_SAMPLES = 20_000     # shorter logs finish too fast to need a bar
@@ -375,12 +376,7 @@ def run(args) -> int:
                   file=sys.stderr)
         else:
             print('imu-position process: warning: '
-                  + unlearnt_bias_reason(params, int(st.get('rests_unconfirmed', 0)),
-                                         int(st.get('rests_beyond_limit', 0)),
-                                         float(st.get('rest_gyro_beyond_limit_rad_s', 0.0)),
-                                         int(st.get('rests_across_gravity', 0)),
-                                         float(st.get('rest_accel_quietest_m_s2', 0.0)),
-                                         float(st.get('rest_gyro_quietest_rad_s', 0.0))),
+                  + unlearnt_bias_reason_from_stats(params, st),
                   file=sys.stderr)
     if field_offset_said is not None:
         print('imu-position process: warning: ' + field_offset_said, file=sys.stderr)

@@ -65,6 +65,16 @@ def unlearnt_bias_reason(params: dict, rests_unconfirmed: int, beyond_count: int
             f'{still:g} s')
 
 
+def unlearnt_bias_reason_from_stats(params: dict, stats: dict) -> str:
+    """unlearnt_bias_reason with what a pipeline's stats say (PositionPipeline.stats)."""
+    return unlearnt_bias_reason(params, int(stats.get('rests_unconfirmed', 0)),
+                                int(stats.get('rests_beyond_limit', 0)),
+                                float(stats.get('rest_gyro_beyond_limit_rad_s', 0.0)),
+                                int(stats.get('rests_across_gravity', 0)),
+                                float(stats.get('rest_accel_quietest_m_s2', 0.0)),
+                                float(stats.get('rest_gyro_quietest_rad_s', 0.0)))
+
+
 # the pipeline's counters of samples it did not use, and what each means (a rejected_* counter
 # not listed here is still counted, under its own name: no kind is left out of a total)
 SAMPLE_REJECTIONS = {'rejected_nonfinite': 'not finite',
@@ -140,13 +150,7 @@ def assess(pipeline) -> tuple[int, list[str]]:
                   'stationary_timeout above the longest move')
     if p['gyro_bias_estimation'] and not pipeline.gyro_bias_learnt and \
             pipeline.time_aligned > BIAS_UNLEARNT_AFTER * p['bias_rest_time']:
-        st = pipeline.stats
-        say(WARN, unlearnt_bias_reason(p, st.get('rests_unconfirmed', 0),
-                                       st.get('rests_beyond_limit', 0),
-                                       st.get('rest_gyro_beyond_limit_rad_s', 0.0),
-                                       st.get('rests_across_gravity', 0),
-                                       st.get('rest_accel_quietest_m_s2', 0.0),
-                                       st.get('rest_gyro_quietest_rad_s', 0.0)))
+        say(WARN, unlearnt_bias_reason_from_stats(p, pipeline.stats))
     offset = pipeline.field_offset_reason
     if offset is not None:
         say(WARN, offset)

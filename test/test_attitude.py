@@ -521,3 +521,67 @@ def test_field_still_needs_every_axis_of_the_reading_to_stay_put(engine, moving)
         assert sum(calls) >= 47
     else:
         assert not any(calls)
+
+
+def _rest_measurements(engine, gyro, accel, rate=RATE):
+    """rest_bias.step over a still sensor's samples: every measurement it hands over (mean,
+    rad/s), with confirmation off so that each one shows."""
+    from imu_position.fusion.kernel import rest_bias as rb
+    r = state_record(engine).rest_bias
+    step = kernel_fn(rb.step, engine)
+    r.confirmed = True
+    out = []
+    for g, a in zip(gyro, accel):
+        if step(r, 1.5, 0.0349, 0.5, 1.0 / rate, g[0], g[1], g[2], a[0], a[1], a[2],
+                False, 0.0, 0.0, 0.0):
+            out.append(np.array(r.rest_mean))
+    return out, r
+
+
+@pytest.mark.parametrize('engine', ENGINES)
+def test_a_touch_at_the_end_of_a_rest_is_not_taken_for_bias(engine):
+    """BROAD trial 10: a rest's last window held a touch (the gyro's scatter 5-15 times its
+    noise, its mean 0.04 deg/s off), too noisy for the quarters' means to show it, and it moved
+    the bias by 0.01 deg/s, the 9D heading by 0.05 deg for the next 120 s. A still sensor's
+    noise is stationary: the quarters whose scatter differs (Bartlett's test) are cut off. Here
+    a 1.5 deg/s tremor with a 0.4 deg/s mean over the last 0.65 s of a rest, before a turn:
+    what is handed over is the clean part, within five sigma of its noise (before, the
+    touched window's mean was 0.1-0.2 deg/s off)."""
+    G3 = np.array([0.0, 0.0, G])
+    for seed in range(10):
+        rng = np.random.default_rng(seed)
+        n, a, b = int(5.4 * RATE), int(3.75 * RATE), int(4.4 * RATE)
+        gyro = BIAS + rng.normal(0.0, 0.002, (n, 3))
+        gyro[a:b, 0] += math.radians(0.4) + rng.normal(0.0, math.radians(1.5), b - a)
+        gyro[b:, 2] += math.radians(20.0)
+        accel = G3 + rng.normal(0.0, 0.15, (n, 3))
+        means, r = _rest_measurements(engine, gyro, accel)
+        # two clean windows, and the touched one's clean part (or nothing, where the touch
+        # begins in its second quarter)
+        assert len(means) in (2, 3), seed
+        for m in means:
+            # 5 sigma of half a window's mean (0.11 deg/s a sample, 190 samples)
+            assert np.abs(np.degrees(m - BIAS)).max() < 0.04, (seed, np.degrees(m - BIAS))
+
+
+@pytest.mark.parametrize('engine', ENGINES)
+def test_a_still_sensors_quarters_rarely_read_a_change_of_scatter(engine):
+    """The scatter test on white noise (2000 windows of four quarters, 96 samples each, on
+    three axes): Bartlett's statistic beyond χ² 99.9 % cuts a window in about 0.3 % of them."""
+    from imu_position.fusion.kernel import rest_bias as rb
+    r = state_record(engine).rest_bias
+    changes = kernel_fn(rb.scatter_changes, engine)
+    rng = np.random.default_rng(0)
+    cut = 0
+    for _ in range(2000):
+        g = BIAS + rng.normal(0.0, 0.002, (4, 96, 3))
+        r.sub_g[:] = g.sum(1).ravel()
+        r.sub_g2[:] = (g * g).sum(1).ravel()
+        r.sub_n[:] = 96
+        cut += any(changes(r, i, 4) for i in range(3))
+    assert cut <= 20, cut
+    # and a quarter with twice the noise is seen (the floor: 0.03 deg/s of excess RMS)
+    g[3] = BIAS + rng.normal(0.0, 0.004, (96, 3))
+    r.sub_g[:] = g.sum(1).ravel()
+    r.sub_g2[:] = (g * g).sum(1).ravel()
+    assert all(changes(r, i, 4) for i in range(3))

@@ -15,12 +15,15 @@ at batch speed and a sample at a time alike. A rest is what a still sensor shows
 * the gyro does not change while it holds: a bias is constant, a hand's slow motion is not.
   What is handed over is cut in SUBWINDOWS quarters of bias_rest_time; their means must agree
   within the samples' own scatter (a χ² test, CHANGE_CHI2 on each axis) or spread by less than
-  REST_SIGMA_FLOOR. The longest leading part that passes, at least half, is kept (a move
-  starts at the end); a window without one is motion (counted: rests_changing). A piece of
-  less than two quarters (what is left when a rest ends, mostly the detector's lag behind
-  the onset of a move) cannot show a constant rate and is not handed over. Only a
-  perfectly steady turn about the vertical passes every test (6D cannot tell it from bias):
-  the innovation test below is what is left for that one;
+  REST_SIGMA_FLOOR, and so must their scatter (Bartlett's test, SCATTER_CHI2): a still
+  sensor's noise is stationary, and a touch or the onset of a move raises it in a part of the
+  window while the mean moves too little for the means to show it (BROAD trial 10: five to
+  fifteen times the noise, the mean 0.04 °/s off). The longest leading part that passes, at
+  least half, is kept (a move starts at the end); a window without one is motion (counted:
+  rests_changing). A piece of less than two quarters (what is left when a rest ends, mostly
+  the detector's lag behind the onset of a move) cannot show a constant rate and is not
+  handed over. Only a perfectly steady turn about the vertical passes every test (6D cannot
+  tell it from bias): the innovation test below is what is left for that one;
 * before the first measurement is handed over the bias has only its prior (0.5 °/s), and one
   window of a slow hand-held turn looks like a rest: the first is handed over only when a
   second one, later, agrees with it (INNOVATION_SIGMAS of both, with the floor), and then both
@@ -108,6 +111,8 @@ SAMPLE_SIGMAS = 4.0                # a gyro sample this far off the low-pass is 
 MIN_SAMPLES = 16
 SUBWINDOWS = 4                     # the constant-rate test's parts of a handed-over window
 CHANGE_CHI2 = 25.0                 # χ² (3 degrees of freedom) above which the rate changed
+SCATTER_CHI2 = (0.0, 10.83, 13.82, 16.27)   # Bartlett's statistic beyond which the quarters'
+                                   # scatter differs: χ² 99.9 % at (parts - 1) degrees of freedom
 FIELD_RESOLUTION = math.radians(0.1)   # rad/s: the turn about gravity the field must resolve
                                    # to show a rest still
 FIELD_MIN_READINGS = 16            # readings in the rest to fit its line
@@ -178,6 +183,39 @@ def rate_changes(r, axis, parts, n):
         return False
     within /= n - filled
     return within <= 0.0 or between > CHANGE_CHI2 * within
+
+
+@njit
+def scatter_changes(r, axis, parts):
+    """Does the scatter of quarters 0..parts-1 of one gyro axis differ by more than their
+    sampling allows (Bartlett's test), by more than REST_SIGMA_FLOOR (the excess's RMS)? A
+    still sensor's noise is stationary; a touch, or the onset of a move, raises it in a part
+    of the window while its mean may barely move."""
+    pooled = 0.0
+    dof = 0.0
+    logs = 0.0
+    inv = 0.0
+    lo = 1e300
+    hi = 0.0
+    for k in range(parts):
+        nk = float(r.sub_n[k])
+        if nk < 3.0:
+            return False
+        mk = r.sub_g[k * 3 + axis] / nk
+        vk = (r.sub_g2[k * 3 + axis] - nk * mk * mk) / (nk - 1.0)
+        if not vk > 0.0:
+            return False
+        pooled += (nk - 1.0) * vk
+        dof += nk - 1.0
+        logs += (nk - 1.0) * math.log(vk)
+        inv += 1.0 / (nk - 1.0)
+        lo = py_min(lo, vk)
+        hi = py_max(hi, vk)
+    if hi - lo <= REST_SIGMA_FLOOR * REST_SIGMA_FLOOR:
+        return False
+    pooled /= dof
+    c = 1.0 + (inv - 1.0 / dof) / (3.0 * (parts - 1.0))
+    return (dof * math.log(pooled) - logs) / c > SCATTER_CHI2[parts - 1]
 
 
 @njit
@@ -275,7 +313,7 @@ def _measure(r):
             break
         ok = True
         for i in range(3):
-            if rate_changes(r, i, parts, n):
+            if rate_changes(r, i, parts, n) or scatter_changes(r, i, parts):
                 ok = False
         if not ok:
             if parts <= 2:

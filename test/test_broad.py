@@ -59,8 +59,9 @@ def test_the_shipped_trials_are_all_there():
 @pytest.mark.parametrize('group', ['rotation', 'translation', 'combined', 'disturbed'])
 def test_group_means_are_at_vqfs_level(figures, group):
     """6D inclination no worse than VQF's (within 0.005 deg); 9D total, averaged over
-    broad.STARTS, within 0.02 deg of VQF's: the start alone moves a group's mean by 0.007-0.025
-    deg (benchmarks/broad_report.py prints both)."""
+    broad.STARTS, within 0.01 deg of VQF's: the start alone moves a group's mean by 0.003-0.008
+    deg (0.007-0.025 until a rest's scatter had to be constant; benchmarks/broad_report.py
+    prints both)."""
     rows = [r for r in figures.values() if r['group'] == group]
     assert rows
     ours = np.mean([r['ours 6D'] for r in rows])
@@ -68,7 +69,7 @@ def test_group_means_are_at_vqfs_level(figures, group):
     assert ours <= vqf + 0.005, (group, '6D', ours, vqf)
     ours = np.mean([r['ours 9D over starts'] for r in rows])
     vqf = np.mean([r['vqf 9D'] for r in rows])
-    assert ours <= vqf + 0.02, (group, '9D', ours, vqf)
+    assert ours <= vqf + 0.01, (group, '9D', ours, vqf)
 
 
 def test_no_trial_is_far_off_vqf(figures):

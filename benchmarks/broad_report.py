@@ -13,7 +13,9 @@ definitions) through:
   VQF 2.1           the vqf package, online, its defaults (6D quat6D, 9D quat9D)
   imufusion         x-io's Fusion (imufusion), its default settings, ENU, 6D and 9D
 and, for the trials with breaks, the position at every rest after the first: the defaults live,
-against x-io's offline gait-tracking position chain on VQF's attitude (benchmarks/xio_methods.py).
+against x-io's offline gait-tracking position chain on VQF's attitude (benchmarks/xio_methods.py);
+and on every trial the gyro bias the defaults and VQF hold after each rest, against the rest's own
+gyro mean (imu_position/broad.py).
 """
 from __future__ import annotations
 
@@ -81,6 +83,27 @@ def imufusion_quats(log: ImuLog, nine: bool) -> np.ndarray:
     return out
 
 
+def bias_errors(log: ImuLog, trial) -> dict:
+    """The gyro bias the defaults (6D, live) and VQF 2.1 hold 1 s after each rest, against
+    the rest's own gyro mean (broad.bias_checkpoints): |difference| in deg/s, per rest."""
+    from vqf import VQF
+    from imu_position.fusion.pipeline import PositionPipeline
+    six = without_mag(log)
+    points = broad.bias_checkpoints(trial)
+    pipe = PositionPipeline({}, history_limit=0)
+    v = VQF(1.0 / log.sample_rate)
+    vqf_bias = v.updateBatch(np.ascontiguousarray(log.gyro),
+                             np.ascontiguousarray(log.accel))['bias']
+    ours, theirs, pos = [], [], 0
+    for k, mean in points:
+        pipe.run_rows(six.t[pos:k + 1], six.gyro[pos:k + 1], six.accel[pos:k + 1],
+                      six.mag[pos:k + 1])
+        pos = k + 1
+        ours.append(float(np.degrees(np.linalg.norm(np.array(pipe.gyro_bias) - mean))))
+        theirs.append(float(np.degrees(np.linalg.norm(vqf_bias[k] - mean))))
+    return {'defaults': ours, 'VQF 2.1': theirs}
+
+
 def trial_rows(trial) -> dict:
     import xio_methods
     log = trial.log
@@ -101,6 +124,7 @@ def trial_rows(trial) -> dict:
     for name, fn in (('VQF 2.1', vqf_quats), ('imufusion', imufusion_quats)):
         row[name] = {'6D': broad.errors(fn(log, False), trial)['inclination_rmse_deg'],
                      '9D': broad.errors(fn(log, True), trial)['total_rmse_deg']}
+    row['rest_bias_deg_s'] = bias_errors(log, trial)
     if trial.with_breaks:
         pos, _ = xio_methods.gait_position(log, vqf_quats(log, False))
         row['rest_position']['x-io offline on VQF'] = broad.rest_position_errors(pos, trial)
@@ -132,8 +156,9 @@ def tables(results: dict) -> str:
               'Where a rest\'s windows fall moves with the start of the log, and with it the gyro '
               'bias a rest ends with by a few 0.001 °/s; through VQF\'s 9 s magnetometer time '
               'constant that moves a trial\'s 9D figure by up to 0.03° (0.1° until a rest\'s '
-              'scatter had to be constant: rest_bias.scatter_changes). VQF\'s own detector works '
-              'per sample and does not move. test_broad.py holds the defaults here to VQF + 0.01°.',
+              'scatter had to be constant: rest_bias.scatter_changes). VQF\'s own detector '
+              'works per sample and does not move. test_broad.py holds the defaults here to '
+              'VQF + 0.01°.',
               '', '| group | defaults 9D, one start | defaults 9D, mean over the starts | VQF 2.1 9D |',
               '|---|---:|---:|---:|']
     for group in broad.GROUPS + ('all',):
@@ -142,6 +167,23 @@ def tables(results: dict) -> str:
             lines.append(f'| {group} | {np.mean([r["defaults"]["9D"] for r in rows]):.3f} | '
                          f'{np.mean([r["defaults"]["9D over starts"] for r in rows]):.3f} | '
                          f'{np.mean([r["VQF 2.1"]["9D"] for r in rows]):.3f} |')
+    lines += ['', '### Gyro bias at the rests (6D, live)', '',
+              'The bias each method holds 1 s after a rest of 3 s or more ends, against the '
+              'gyro\'s mean over the middle half of that rest (imu_position/broad.py): '
+              '|difference| in °/s, RMS over the trial\'s rests.', '',
+              '| trial | rests | defaults | VQF 2.1 |', '|---|---:|---:|---:|']
+    every = {'defaults': [], 'VQF 2.1': []}
+    for name, r in results.items():
+        b = r['rest_bias_deg_s']
+        for m in every:
+            every[m] += b[m]
+        cells = ' | '.join(f'{np.sqrt(np.mean(np.square(b[m]))):.4f}' if b[m] else '-'
+                           for m in every)
+        lines.append(f'| {name} | {len(b["defaults"])} | {cells} |')
+    if every['defaults']:
+        lines.append(f'| all | {len(every["defaults"])} | '
+                     + ' | '.join(f'{np.sqrt(np.mean(np.square(every[m]))):.4f}' for m in every)
+                     + ' |')
     breaks = {k: r for k, r in results.items() if 'rest_position' in r}
     if breaks:
         lines += ['', '### Trials with breaks: position at the rests after the first (6D, live)',
@@ -191,7 +233,9 @@ def write_doc(path: str, text: str, seconds: float) -> None:
         'imufusion with its default settings. Position at rests: the trials with breaks, '
         'every rest of 3 s or more after the first, after one fitted yaw; in these trials '
         'the IMU is back in its holder at every rest (the truth column), so a position that '
-        'never moved would score that: the figure is the drift of dead reckoning.',
+        'never moved would score that: the figure is the drift of dead reckoning. Gyro bias '
+        'at rests: the sensor is still over a rest, so the gyro\'s mean over its middle half '
+        'is the bias there; each method\'s estimate is read 1 s after the rest ends.',
         '.venv/bin/python benchmarks/broad_report.py --doc docs/accuracy.md', text, seconds)
 
 

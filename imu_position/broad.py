@@ -16,6 +16,11 @@ over the first rest, after one rotation about the vertical fitted over all those
 heading is arbitrary). In the shipped trials with breaks the truth is back where it started at
 every rest (within millimetres: the IMU goes back to its holder), so the figure measures how far
 the estimate drifted, not how well it tracked the motion between.
+
+Gyro bias at rests (also this package's): over a rest of at least 3 s the sensor is still by the
+optical mask, so the gyro's mean over the middle half of the rest (its ends left out: a touch or
+a move's first motion before the mask sees it) is the bias there. The estimate is read 1 s after
+the rest ends, what the motion that follows is integrated with.
 """
 from __future__ import annotations
 
@@ -148,6 +153,21 @@ def rests(trial: BroadTrial, min_s: float = MIN_REST_S) -> List[Tuple[int, int]]
     starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
     n_min = int(min_s * trial.log.sample_rate)
     return [(int(a), int(b)) for a, b in zip(starts, ends) if b - a >= n_min]
+
+
+BIAS_READ_AFTER_S = 1.0
+
+
+def bias_checkpoints(trial: BroadTrial) -> List[Tuple[int, np.ndarray]]:
+    """(sample BIAS_READ_AFTER_S after a rest ends, the gyro's mean over the middle half of
+    that rest, rad/s) for every rest of MIN_REST_S or more that the log outlasts by that time."""
+    after = int(round(BIAS_READ_AFTER_S * trial.log.sample_rate))
+    out = []
+    for a, b in rests(trial):
+        if b + after < len(trial.log):
+            q = (b - a) // 4
+            out.append((b + after, trial.log.gyro[a + q:b - q].mean(axis=0)))
+    return out
 
 
 def rest_position_errors(position: np.ndarray, trial: BroadTrial) -> dict:

@@ -293,3 +293,30 @@ def test_on_the_x_imus_accelerometer_noise_the_bias_is_still_learnt_where_vqfs_d
     full = np.mean([r['ours 9D'] for r in figures.values()])
     assert np.mean(ours) <= full + 0.05, (np.mean(ours), full)
     assert np.mean(ours) < np.mean(vqf) - 0.3, (np.mean(ours), np.mean(vqf))
+
+
+def test_the_bias_after_each_rest_is_what_the_still_gyro_read():
+    """Over a rest the sensor is still (the optical mask), so the gyro's mean over its middle
+    half is the bias there (broad.bias_checkpoints). The defaults hold it 1 s after each of the
+    21 rests within 0.025 deg/s, 0.0077 RMS; 0.0106 RMS until a rest's scatter had to be
+    constant (a touch or a move's onset at a rest's end was learnt). VQF 2.1, whose rests are
+    its own per-sample low-pass, is at 0.0045 (benchmarks/broad_report.py)."""
+    from imu_position.fusion.pipeline import PositionPipeline
+    logging.disable(logging.WARNING)
+    errors = []
+    try:
+        for path in broad.trial_paths():
+            trial = broad.load_trial(path)
+            six = _without_magnetometer(trial.log)
+            pipe = PositionPipeline({}, history_limit=0)
+            pos = 0
+            for k, mean in broad.bias_checkpoints(trial):
+                pipe.run_rows(six.t[pos:k + 1], six.gyro[pos:k + 1], six.accel[pos:k + 1],
+                              six.mag[pos:k + 1])
+                pos = k + 1
+                errors.append(math.degrees(float(np.linalg.norm(np.array(pipe.gyro_bias) - mean))))
+    finally:
+        logging.disable(logging.NOTSET)
+    assert len(errors) == 21
+    assert max(errors) < 0.025, max(errors)
+    assert math.sqrt(float(np.mean(np.square(errors)))) < 0.0095

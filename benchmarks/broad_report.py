@@ -85,23 +85,13 @@ def imufusion_quats(log: ImuLog, nine: bool) -> np.ndarray:
 
 def bias_errors(log: ImuLog, trial) -> dict:
     """The gyro bias the defaults (6D, live) and VQF 2.1 hold 1 s after each rest, against
-    the rest's own gyro mean (broad.bias_checkpoints): |difference| in deg/s, per rest."""
+    the rest's own gyro mean (broad.bias_errors_deg_s): |difference| in deg/s, per rest."""
     from vqf import VQF
-    from imu_position.fusion.pipeline import PositionPipeline
-    six = without_mag(log)
-    points = broad.bias_checkpoints(trial)
-    pipe = PositionPipeline({}, history_limit=0)
     v = VQF(1.0 / log.sample_rate)
     vqf_bias = v.updateBatch(np.ascontiguousarray(log.gyro),
                              np.ascontiguousarray(log.accel))['bias']
-    ours, theirs, pos = [], [], 0
-    for k, mean in points:
-        pipe.run_rows(six.t[pos:k + 1], six.gyro[pos:k + 1], six.accel[pos:k + 1],
-                      six.mag[pos:k + 1])
-        pos = k + 1
-        ours.append(float(np.degrees(np.linalg.norm(np.array(pipe.gyro_bias) - mean))))
-        theirs.append(float(np.degrees(np.linalg.norm(vqf_bias[k] - mean))))
-    return {'defaults': ours, 'VQF 2.1': theirs}
+    return {'defaults': broad.bias_errors_deg_s(trial, broad.defaults_bias_at(trial)),
+            'VQF 2.1': broad.bias_errors_deg_s(trial, lambda k: vqf_bias[k])}
 
 
 def trial_rows(trial) -> dict:

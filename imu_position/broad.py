@@ -170,6 +170,30 @@ def bias_checkpoints(trial: BroadTrial) -> List[Tuple[int, np.ndarray]]:
     return out
 
 
+def bias_errors_deg_s(trial: BroadTrial, bias_at) -> List[float]:
+    """|bias − the rest's gyro mean| in °/s at each of bias_checkpoints(trial); bias_at(k): the
+    bias (rad/s, sensor frame) a method holds at sample k, asked for at increasing k."""
+    return [math.degrees(float(np.linalg.norm(np.asarray(bias_at(k), float) - mean)))
+            for k, mean in bias_checkpoints(trial)]
+
+
+def defaults_bias_at(trial: BroadTrial, params: dict | None = None):
+    """bias_at for bias_errors_deg_s: the gyro bias PositionPipeline holds (6D, live, the log
+    without its magnetometer) after sample k."""
+    from imu_position.fusion.pipeline import PositionPipeline
+    log = trial.log
+    pipe = PositionPipeline(params or {}, history_limit=0)
+    no_mag = np.full((len(log), 3), np.nan)
+    done = [0]
+
+    def bias_at(k: int):
+        a, b = done[0], k + 1
+        pipe.run_rows(log.t[a:b], log.gyro[a:b], log.accel[a:b], no_mag[a:b])
+        done[0] = b
+        return pipe.gyro_bias
+    return bias_at
+
+
 def rest_position_errors(position: np.ndarray, trial: BroadTrial) -> dict:
     """Position at the rests after the first (see the module docstring): the RMS over their
     samples (m) and each rest's mean error (m)."""

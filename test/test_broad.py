@@ -301,20 +301,10 @@ def test_the_bias_after_each_rest_is_what_the_still_gyro_read():
     21 rests within 0.025 deg/s, 0.0077 RMS; 0.0106 RMS until a rest's scatter had to be
     constant (a touch or a move's onset at a rest's end was learnt). VQF 2.1, whose rests are
     its own per-sample low-pass, is at 0.0045 (benchmarks/broad_report.py)."""
-    from imu_position.fusion.pipeline import PositionPipeline
     logging.disable(logging.WARNING)
-    errors = []
     try:
-        for path in broad.trial_paths():
-            trial = broad.load_trial(path)
-            six = _without_magnetometer(trial.log)
-            pipe = PositionPipeline({}, history_limit=0)
-            pos = 0
-            for k, mean in broad.bias_checkpoints(trial):
-                pipe.run_rows(six.t[pos:k + 1], six.gyro[pos:k + 1], six.accel[pos:k + 1],
-                              six.mag[pos:k + 1])
-                pos = k + 1
-                errors.append(math.degrees(float(np.linalg.norm(np.array(pipe.gyro_bias) - mean))))
+        errors = [e for path in broad.trial_paths() for trial in [broad.load_trial(path)]
+                  for e in broad.bias_errors_deg_s(trial, broad.defaults_bias_at(trial))]
     finally:
         logging.disable(logging.NOTSET)
     assert len(errors) == 21

@@ -539,18 +539,20 @@ def _rest_measurements(engine, gyro, accel, rate=RATE):
 
 
 @pytest.mark.parametrize('engine', ENGINES)
-def test_a_touch_at_the_end_of_a_rest_is_not_taken_for_bias(engine):
+@pytest.mark.parametrize('rest_end', [4.4, 4.1])
+def test_a_touch_at_the_end_of_a_rest_is_not_taken_for_bias(engine, rest_end):
     """BROAD trial 10: a rest's last window held a touch (the gyro's scatter 5-15 times its
     noise, its mean 0.04 deg/s off), too noisy for the quarters' means to show it, and it moved
     the bias by 0.01 deg/s, the 9D heading by 0.05 deg for the next 120 s. A still sensor's
     noise is stationary: the quarters whose scatter differs (Bartlett's test) are cut off. Here
-    a 1.5 deg/s tremor with a 0.4 deg/s mean over the last 0.65 s of a rest, before a turn:
+    a 1.5 deg/s tremor with a 0.4 deg/s mean from 3.75 s to the rest's end, before a turn:
     what is handed over is the clean part, within five sigma of its noise (before, the
-    touched window's mean was 0.1-0.2 deg/s off)."""
+    touched window's mean was 0.1-0.2 deg/s off). Ended at 4.1 s, the piece left when the rest
+    ends has an empty last quarter, which must not switch the test off."""
     G3 = np.array([0.0, 0.0, G])
     for seed in range(10):
         rng = np.random.default_rng(seed)
-        n, a, b = int(5.4 * RATE), int(3.75 * RATE), int(4.4 * RATE)
+        n, a, b = int(5.4 * RATE), int(3.75 * RATE), int(rest_end * RATE)
         gyro = BIAS + rng.normal(0.0, 0.002, (n, 3))
         gyro[a:b, 0] += math.radians(0.4) + rng.normal(0.0, math.radians(1.5), b - a)
         gyro[b:, 2] += math.radians(20.0)

@@ -298,9 +298,10 @@ def test_on_the_x_imus_accelerometer_noise_the_bias_is_still_learnt_where_vqfs_d
 def test_the_bias_after_each_rest_is_what_the_still_gyro_read():
     """Over a rest the sensor is still (the optical mask), so the gyro's mean over its middle
     half is the bias there (broad.bias_checkpoints). The defaults hold it 1 s after each of the
-    21 rests within 0.025 deg/s, 0.0077 RMS; 0.0106 RMS until a rest's scatter had to be
-    constant (a touch or a move's onset at a rest's end was learnt). VQF 2.1, whose rests are
-    its own per-sample low-pass, is at 0.0045 (benchmarks/broad_report.py)."""
+    21 rests within 0.025 deg/s, 0.0062 RMS; 0.0106 RMS until a rest's scatter had to be
+    constant (a touch or a move's onset at a rest's end was learnt), 0.0077 while that test
+    skipped a rest's end piece. VQF 2.1, whose rests are its own per-sample low-pass, is at
+    0.0045 (benchmarks/broad_report.py)."""
     logging.disable(logging.WARNING)
     try:
         errors = [e for path in broad.trial_paths() for trial in [broad.load_trial(path)]
@@ -309,4 +310,4 @@ def test_the_bias_after_each_rest_is_what_the_still_gyro_read():
         logging.disable(logging.NOTSET)
     assert len(errors) == 21
     assert max(errors) < 0.025, max(errors)
-    assert math.sqrt(float(np.mean(np.square(errors)))) < 0.0095
+    assert math.sqrt(float(np.mean(np.square(errors)))) < 0.007

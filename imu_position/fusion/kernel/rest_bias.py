@@ -187,35 +187,38 @@ def rate_changes(r, axis, parts, n):
 
 @njit
 def scatter_changes(r, axis, parts):
-    """Does the scatter of quarters 0..parts-1 of one gyro axis differ by more than their
-    sampling allows (Bartlett's test), by more than REST_SIGMA_FLOOR (the excess's RMS)? A
-    still sensor's noise is stationary; a touch, or the onset of a move, raises it in a part
-    of the window while its mean may barely move."""
+    """Does the scatter of quarters 0..parts-1 of one gyro axis (those with samples: the piece
+    a rest's end leaves has its last ones empty) differ by more than their sampling allows
+    (Bartlett's test), by more than REST_SIGMA_FLOOR (the excess's RMS)? A still sensor's
+    noise is stationary; a touch, or the onset of a move, raises it in a part of the window
+    while its mean may barely move."""
     pooled = 0.0
     dof = 0.0
     logs = 0.0
     inv = 0.0
     lo = 1e300
     hi = 0.0
+    groups = 0
     for k in range(parts):
         nk = float(r.sub_n[k])
-        if nk < 3.0:
-            return False
+        if nk < 3.0:                   # an empty or nearly empty quarter (a rest's end piece)
+            continue
         mk = r.sub_g[k * 3 + axis] / nk
         vk = (r.sub_g2[k * 3 + axis] - nk * mk * mk) / (nk - 1.0)
         if not vk > 0.0:
             return False
+        groups += 1
         pooled += (nk - 1.0) * vk
         dof += nk - 1.0
         logs += (nk - 1.0) * math.log(vk)
         inv += 1.0 / (nk - 1.0)
         lo = py_min(lo, vk)
         hi = py_max(hi, vk)
-    if hi - lo <= REST_SIGMA_FLOOR * REST_SIGMA_FLOOR:
+    if groups < 2 or hi - lo <= REST_SIGMA_FLOOR * REST_SIGMA_FLOOR:
         return False
     pooled /= dof
-    c = 1.0 + (inv - 1.0 / dof) / (3.0 * (parts - 1.0))
-    return (dof * math.log(pooled) - logs) / c > SCATTER_CHI2[parts - 1]
+    c = 1.0 + (inv - 1.0 / dof) / (3.0 * (groups - 1.0))
+    return (dof * math.log(pooled) - logs) / c > SCATTER_CHI2[groups - 1]
 
 
 @njit

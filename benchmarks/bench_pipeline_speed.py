@@ -6,14 +6,14 @@ Both run in this process on the same simulated paper-bench samples (512 Hz), one
 call, the way a node feeds them: imu_position's PositionPipeline.update(ImuSample) (orientation,
 gravity removal, conditioning, stationary detection, ZUPT, drift correction, position) and
 imufusion's Bias.update + Ahrs.update_no_magnetometer + get_quaternion (orientation only,
-x-io's recommended loop). The ratio of the
-two throughputs, measured in the same run, is the figure to report (for run_batch, the median
-of runs timed back to back, --pairs: best-of-N figures taken apart can each catch a quiet
-spell of a shared machine or miss it); absolute samples/s depend on the machine. run_batch (the offline path of `imu-position process`) and streaming in
-blocks (PositionPipeline.run_rows, 64 samples a call, state carried over) are timed too. Both
-engines (parameter `engine`: compiled = the numba kernel, python = the same kernel functions
-interpreted) are timed when numba imports with JIT on; the compiled one is warmed up first
-(its compile or cache load is printed).
+x-io's recommended loop). The ratio of the two throughputs, measured in the same run, is the
+figure to report (for run_batch, the median of runs timed back to back, --pairs: best-of-N
+figures taken apart can each catch a quiet spell of a shared machine or miss it); absolute
+samples/s depend on the machine. run_batch (the offline path of `imu-position process`) and
+streaming in blocks (PositionPipeline.run_rows, 64 samples a call, state carried over) are
+timed too. Both engines (parameter `engine`: compiled = the numba kernel, python = the same
+kernel functions interpreted) are timed when numba imports with JIT on; the compiled one is
+warmed up first (its compile or cache load is printed).
 """
 from __future__ import annotations
 

@@ -587,3 +587,61 @@ def test_a_still_sensors_quarters_rarely_read_a_change_of_scatter(engine):
     r.sub_g[:] = g.sum(1).ravel()
     r.sub_g2[:] = (g * g).sum(1).ravel()
     assert all(changes(r, i, 4) for i in range(3))
+
+
+@pytest.mark.parametrize('engine', ENGINES)
+@pytest.mark.parametrize('span', [0.75, 1.5, 3.0])
+def test_a_long_rests_bias_uncertainty_settles_where_vqfs_does(engine, span):
+    """VQF's design for a rest (its biasRestW): however the rest is cut into measurements, the
+    bias variance settles at REST_SIGMA_FLOOR² against the drift BIAS_DRIFT between them. Each
+    later measurement of span s gets SETTLED_VAR_SECONDS / span on top of its own variance."""
+    from imu_position.fusion.kernel import rest_bias as rb
+    fuse = kernel_fn(rb.fuse, engine)
+    floor2 = rb.REST_SIGMA_FLOOR ** 2
+    var = rb.BIAS_SIGMA_INIT ** 2
+    bias = np.zeros(3)
+    for _ in range(int(200 / span)):
+        var = fuse(bias, var + rb.BIAS_DRIFT * span, np.zeros(3), np.full(3, floor2), span,
+                   True, 1.0, False)
+    assert var == pytest.approx(floor2, rel=1e-3)
+    # span 0 (the kernel's own filters), and the first measurement (no rest before it to
+    # weigh it against: the prior is a bound): the measurement's own variance alone
+    for s, learnt in ((0.0, True), (span, False)):
+        assert fuse(bias, 1.0, np.zeros(3), np.full(3, floor2), s, learnt, 1.0, False) \
+            == pytest.approx(floor2 / (1.0 + floor2))
+
+
+def test_a_long_rest_averages_its_gyro_over_vqfs_time_constant():
+    """A 30 s rest after a turn, 16 seeds: the bias it teaches is the gyro averaged over about
+    twice REST_SIGMA_FLOOR² / BIAS_DRIFT (9 s), as VQF's own rest does, so its noise is that
+    of a mean over more than 14 s (measured: 23 s). When each 1.5 s window was fused with
+    only its own variance, VQF's drift between windows made the bias the mean of the last few:
+    10 s (BROAD's 21 rests: 0.0062 deg/s RMS off the still gyro's mean, now 0.0042)."""
+    noise = 0.002
+    errors = []
+    for seed in range(16):
+        log, _ = rotating_log([(4.0, (0, 0, 0)), (10.0, (0.0, 0.0, math.radians(20))),
+                               (30.0, (0, 0, 0))], seed=seed, gyro_noise=noise)
+        pipe = PositionPipeline()
+        pipe.run_rows(log.t, log.gyro, log.accel, log.mag)
+        errors.append(np.array(pipe.gyro_bias) - BIAS)
+    rms = math.sqrt(float(np.mean(np.square(errors))))
+    assert rms < noise / math.sqrt(14.0 * RATE), math.degrees(rms)
+
+
+def test_a_bias_that_changed_between_rests_is_tracked_by_the_next_rest():
+    """The cost of averaging a rest longer: a bias that moved between two rests (a gyro warming
+    up) is followed more slowly. 0.1 deg/s off after a minute of turns, a 15 s rest takes it
+    within 0.015 deg/s (measured 0.006-0.010; 0.004 when a rest weighed its last few windows;
+    0.022 with the rest's mean fused once into the estimate of before the rest, tried and not
+    kept: docs/estimator.md)."""
+    step = math.radians(0.1) * np.array([1.0, -1.0, 0.5]) / 1.5
+    for seed in range(4):
+        log, _ = rotating_log([(6.0, (0, 0, 0)), (30.0, (0.0, 0.0, math.radians(10))),
+                               (30.0, (0.0, 0.0, math.radians(-10))), (15.0, (0, 0, 0))],
+                              seed=seed)
+        log.gyro[int(66.0 * RATE):] += step
+        pipe = PositionPipeline()
+        pipe.run_rows(log.t, log.gyro, log.accel, log.mag)
+        off = np.degrees(np.array(pipe.gyro_bias) - BIAS - step)
+        assert np.abs(off).max() < 0.015, (seed, off)

@@ -59,9 +59,10 @@ def test_the_shipped_trials_are_all_there():
 @pytest.mark.parametrize('group', ['rotation', 'translation', 'combined', 'disturbed'])
 def test_group_means_are_at_vqfs_level(figures, group):
     """6D inclination no worse than VQF's (within 0.005 deg); 9D total, averaged over
-    broad.STARTS, within 0.01 deg of VQF's: the start alone moves a group's mean by 0.003-0.008
-    deg (0.007-0.025 until a rest's scatter had to be constant; benchmarks/broad_report.py
-    prints both)."""
+    broad.STARTS, within 0.005 deg of VQF's: the start alone moves a group's mean by up to
+    0.003 deg (0.007-0.025 until a rest's scatter had to be constant; benchmarks/broad_report.py
+    prints both). Measured: rotation -0.002, translation -0.001, combined +0.0006, disturbed
+    -0.07; translation was +0.006 while a rest's bias weighed its last few windows."""
     rows = [r for r in figures.values() if r['group'] == group]
     assert rows
     ours = np.mean([r['ours 6D'] for r in rows])
@@ -69,7 +70,7 @@ def test_group_means_are_at_vqfs_level(figures, group):
     assert ours <= vqf + 0.005, (group, '6D', ours, vqf)
     ours = np.mean([r['ours 9D over starts'] for r in rows])
     vqf = np.mean([r['vqf 9D'] for r in rows])
-    assert ours <= vqf + 0.01, (group, '9D', ours, vqf)
+    assert ours <= vqf + 0.005, (group, '9D', ours, vqf)
 
 
 def test_no_trial_is_far_off_vqf(figures):
@@ -298,10 +299,10 @@ def test_on_the_x_imus_accelerometer_noise_the_bias_is_still_learnt_where_vqfs_d
 def test_the_bias_after_each_rest_is_what_the_still_gyro_read():
     """Over a rest the sensor is still (the optical mask), so the gyro's mean over its middle
     half is the bias there (broad.bias_checkpoints). The defaults hold it 1 s after each of the
-    21 rests within 0.025 deg/s, 0.0062 RMS; 0.0106 RMS until a rest's scatter had to be
-    constant (a touch or a move's onset at a rest's end was learnt), 0.0077 while that test
-    skipped a rest's end piece. VQF 2.1, whose rests are its own per-sample low-pass, is at
-    0.0045 (benchmarks/broad_report.py)."""
+    21 rests within 0.012 deg/s, 0.0042 RMS, where VQF 2.1, whose rests are its own per-sample
+    low-pass, is at 0.0096 and 0.0045 (benchmarks/broad_report.py). 0.0106 RMS until a rest's
+    scatter had to be constant (a touch or a move's onset at a rest's end was learnt), 0.0062
+    while a rest's bias weighed its last few windows (rest_bias.SETTLED_VAR_SECONDS)."""
     logging.disable(logging.WARNING)
     try:
         errors = [e for path in broad.trial_paths() for trial in [broad.load_trial(path)]
@@ -309,5 +310,5 @@ def test_the_bias_after_each_rest_is_what_the_still_gyro_read():
     finally:
         logging.disable(logging.NOTSET)
     assert len(errors) == 21
-    assert max(errors) < 0.025, max(errors)
-    assert math.sqrt(float(np.mean(np.square(errors)))) < 0.007
+    assert max(errors) < 0.012, max(errors)
+    assert math.sqrt(float(np.mean(np.square(errors)))) < 0.0045

@@ -149,18 +149,19 @@ class VqfAttitude:
     def _output(self, q) -> tuple:
         return tuple(q) if self.use_mag else Q.multiply(self._turn, q)
 
-    def _fuse(self, mean, var, still: bool) -> None:
-        """A rest's gyro mean (and the variance of that mean) into VQF's bias estimate: the
-        kernel's rest_bias.fuse (a Kalman update, refused beyond three sigma; the first,
-        beyond gyro_bias_limit unless the field showed the sensor still or VQF's estimate
-        agrees). still: rest_bias.field_still's word on its rest."""
+    def _fuse(self, mean, var, span: float, still: bool) -> None:
+        """A rest's gyro mean (and the variance of that mean, over span s) into VQF's bias
+        estimate: the kernel's rest_bias.fuse (a Kalman update with VQF's gain for a rest,
+        refused beyond three sigma; the first, beyond gyro_bias_limit unless the field showed
+        the sensor still or VQF's estimate agrees). still: rest_bias.field_still's word on its
+        rest."""
         b, sigma = self._vqf.getBiasEstimate()
         b = np.array(b, float)
         stats = self._state.record.stats
         mean = np.asarray(mean, float)
         first = stats.rests_fused == 0
         new_var = self._kernel.fuse_rest(b, float(sigma) ** 2, mean, np.asarray(var, float),
-                                         not first, self._bias_limit, still)
+                                         float(span), not first, self._bias_limit, still)
         if new_var == rb.BEYOND_LIMIT:
             stats.rests_beyond_limit += 1
             self._kernel.remember_beyond(self._rec, mean)
@@ -309,7 +310,7 @@ class VqfAttitude:
         self.q = self._output(v.getQuat9D() if self.use_mag else v.getQuat6D())
         if code & rb.READY:
             self._fuse(self._rec.rest_mean.copy(), self._rec.rest_var.copy(),
-                       bool(self._rec.rest_still))
+                       float(self._rec.rest_span), bool(self._rec.rest_still))
         return self.q
 
     def _level(self, accel) -> tuple:
@@ -327,6 +328,7 @@ class VqfAttitude:
         code = np.zeros(n, np.int64)
         mean = np.zeros((n, 3))
         var = np.zeros((n, 3))
+        span = np.zeros(n)
         ts = np.zeros(n)
         mag_ts = np.zeros(n)
         still = np.zeros(n, np.bool_)
@@ -342,7 +344,7 @@ class VqfAttitude:
         fresh, field = self._fresh_rows(mag, readings)
         self._kernel.prepare_rows(self._state.arg, t, gyro, accel, fresh, field,
                                   np.ascontiguousarray(mag, dtype=float), 0, n, code, mean, var,
-                                  still, ts, mag_ts)
+                                  span, still, ts, mag_ts)
         q_out = np.empty((n, 4))
         b_out = np.empty((n, 3))
         fed = (code & rb.FED) != 0
@@ -378,7 +380,7 @@ class VqfAttitude:
                 b_out[i0:b] = self.bias
             last = int(code[b - 1])
             if last & rb.READY:
-                self._fuse(mean[b - 1], var[b - 1], bool(still[b - 1]))
+                self._fuse(mean[b - 1], var[b - 1], float(span[b - 1]), bool(still[b - 1]))
         return q_out, b_out
 
     def _block(self, a: int, b: int, fed, t, gyro, acc, mag_in, q_out) -> None:

@@ -73,12 +73,14 @@ REST_BIAS_FIELDS = [
     ('since_handover', np.float64),
     ('rest_mean', np.float64, 3),  # the measurement handed over: mean (rad/s) ...
     ('rest_var', np.float64, 3),   # ... and its variance ((rad/s)²: of that mean, plus the floor)
+    ('rest_span', np.float64),     # ... and the time its samples span (s)
     ('rests', np.int64),           # rests that lasted bias_rest_time
     ('turns', np.int64),           # rest candidates ended by gravity turning
     ('changing', np.int64),        # windows dropped: the gyro's rate changed (motion)
     ('confirmed', np.bool_),       # two measurements have agreed: hand them over as they come
     ('pending_mean', np.float64, 3),   # before that, the last one (rad/s) ...
-    ('pending_var', np.float64, 3),    # ... and its variance (as rest_var)
+    ('pending_var', np.float64, 3),    # ... and its variance (as rest_var) and span
+    ('pending_span', np.float64),
     ('has_pending', np.bool_),
     ('unconfirmed', np.int64),     # measurements kept back because none agreed with them yet
     ('beyond_limit', np.float64),  # the least largest axis of those beyond gyro_bias_limit
@@ -106,6 +108,11 @@ INNOVATION_SIGMAS = 3.0            # a rest mean further than this from the bias
 REFUSED, BEYOND_LIMIT = -1.0, -2.0     # fuse()'s answers when it does not fuse
 BIAS_SIGMA_INIT = math.radians(0.5)     # rad/s before any rest (VQF's biasSigmaInit)
 BIAS_DRIFT = math.radians(0.1) ** 2 / 100.0   # (rad/s)² a second: 0.1 °/s in 100 s (VQF's)
+# (rad/s)²·s: VQF's design of a long rest (its biasRestW), where the bias uncertainty settles at
+# REST_SIGMA_FLOOR against BIAS_DRIFT, so the bias is the gyro low-passed with a time constant
+# of REST_SIGMA_FLOOR² / BIAS_DRIFT (9 s): a measurement spanning T s is weighted as if its
+# variance were this / T larger (fuse)
+SETTLED_VAR_SECONDS = REST_SIGMA_FLOOR ** 4 / BIAS_DRIFT
 DIRECTION_SIGMAS = 5.0             # gravity may move by this many of its noise's sigmas
 SAMPLE_SIGMAS = 4.0                # a gyro sample this far off the low-pass is not summed
 MIN_SAMPLES = 16
@@ -336,6 +343,7 @@ def _measure(r):
             r.rest_mean[i] = m
             # the variance of the mean, and what a rest cannot resolve (each window's own)
             r.rest_var[i] = (v if v > 0.0 else 0.0) / n + REST_SIGMA_FLOOR * REST_SIGMA_FLOOR
+        r.rest_span = n * r.ts
     _clear_sums(r)
     return ok and _confirmed(r)
 
@@ -359,10 +367,12 @@ def _confirmed(r):
             w2 = 1.0 / r.rest_var[i]
             r.rest_mean[i] = (w1 * r.pending_mean[i] + w2 * r.rest_mean[i]) / (w1 + w2)
             r.rest_var[i] = 1.0 / (w1 + w2)
+        r.rest_span += r.pending_span
         return True
     for i in range(3):
         r.pending_mean[i] = r.rest_mean[i]
         r.pending_var[i] = r.rest_var[i]
+    r.pending_span = r.rest_span
     r.pending_still = r.rest_still
     r.has_pending = True
     r.unconfirmed += 1
@@ -469,7 +479,7 @@ def step(r, rest_time, gyro_threshold, accel_threshold, dt, gx, gy, gz, ax, ay, 
 
 
 @njit
-def fuse(bias, var, mean, mean_var, learnt, limit, still):
+def fuse(bias, var, mean, mean_var, span, learnt, limit, still):
     """A rest's gyro mean (with its variance per axis, REST_SIGMA_FLOOR² included) into a bias
     estimate (bias (3,), variance var on each axis): the Kalman update, or not (returns the
     reason). Once a rest has been learnt (learnt) it is refused (REFUSED) when it is more than
@@ -478,7 +488,13 @@ def fuse(bias, var, mean, mean_var, learnt, limit, still):
     the field showed the sensor still (still: gravity and the field did not turn, so the whole
     reading is bias), or when it passes that test against the estimate VQF made in motion;
     otherwise BEYOND_LIMIT. The prior's sigma (0.5 °/s) alone would refuse any gyro more than
-    1.5 °/s off for good. Returns the new variance."""
+    1.5 °/s off for good. span > 0 (s, the time the measurement's samples span), once a rest
+    has been learnt: the gain is VQF's for a rest (SETTLED_VAR_SECONDS / span added to the
+    variance), so that a long rest averages its gyro over about 18 s and not over its last few
+    windows; the test keeps mean_var. The first has no rest before it to be weighed against
+    (the prior is a bound), so it counts with its own variance, and the test after it stays
+    tight (a standing foot's sway, 0.2 °/s off its first windows, is refused). Returns the new
+    variance."""
     within = True
     agrees = True
     for i in range(3):
@@ -491,9 +507,10 @@ def fuse(bias, var, mean, mean_var, learnt, limit, still):
         return REFUSED
     if not (learnt or within or still or agrees):
         return BEYOND_LIMIT
+    settle = SETTLED_VAR_SECONDS / span if span > 0.0 and learnt else 0.0
     new_var = 0.0
     for i in range(3):
-        r = mean_var[i]
+        r = mean_var[i] + settle
         k = var / (var + r)
         bias[i] = bias[i] + k * (mean[i] - bias[i])
         new_var = py_max(new_var, var * r / (var + r))
@@ -506,7 +523,7 @@ def fuse_into_kernel(s, t):
     variance grows by BIAS_DRIFT a second between rests."""
     b, r = s.bias, s.rest_bias
     var = b.var + BIAS_DRIFT * py_max(t - b.t_fused, 0.0)
-    new_var = fuse(b.gyro, var, r.rest_mean, r.rest_var, s.stats.rests_fused > 0,
+    new_var = fuse(b.gyro, var, r.rest_mean, r.rest_var, 0.0, s.stats.rests_fused > 0,
                    s.params.gyro_bias_limit, r.rest_still)
     if new_var < 0.0:
         count_refusal(s.stats, r, new_var)
@@ -536,9 +553,9 @@ def count_refusal(stats, r, code):
 
 
 @njit
-def fuse_entry(bias, var, mean, mean_var, learnt, limit, still):
+def fuse_entry(bias, var, mean, mean_var, span, learnt, limit, still):
     """fuse() for the VQF engine's bias (fusion/attitude.py): an entry point."""
-    return fuse(bias, var, mean, mean_var, learnt, limit, still)
+    return fuse(bias, var, mean, mean_var, span, learnt, limit, still)
 
 
 @njit
@@ -629,10 +646,10 @@ def magnetometer_period(r, p, t):
 
 @njit
 def prepare_rows(state, t, gyro, accel, mag_fresh, field, mag, start, stop, out_code,
-                 out_mean, out_var, out_still, out_ts, out_mag_ts):
+                 out_mean, out_var, out_span, out_still, out_ts, out_mag_ts):
     """prepare() over samples start..stop-1 into out_code, and each READY row's measurement
-    (out_mean, out_var, out_still: the field showed it still) and each row's engine periods (out_ts,
-    out_mag_ts). An entry point (the kernel's state record in [0])."""
+    (out_mean, out_var, out_span, out_still: the field showed it still) and each row's engine
+    periods (out_ts, out_mag_ts). An entry point (the kernel's state record in [0])."""
     r, p = state[0].rest_bias, state[0].params
     for i in range(start, stop):
         c = prepare(r, p, t[i], gyro[i, 0], gyro[i, 1], gyro[i, 2], accel[i, 0], accel[i, 1],
@@ -642,6 +659,7 @@ def prepare_rows(state, t, gyro, accel, mag_fresh, field, mag, start, stop, out_
         out_mag_ts[i] = r.mag_ts
         if c & READY:
             out_still[i] = r.rest_still
+            out_span[i] = r.rest_span
             for j in range(3):
                 out_mean[i, j] = r.rest_mean[j]
                 out_var[i, j] = r.rest_var[j]

@@ -145,10 +145,10 @@ def tables(results: dict) -> str:
     lines += ['', '### 9D per group over four starts (imu_position.broad.STARTS, 0-0.6 s)', '',
               'Where a rest\'s windows fall moves with the start of the log, and with it the gyro '
               'bias a rest ends with by a few 0.001 °/s; through VQF\'s 9 s magnetometer time '
-              'constant that moves a trial\'s 9D figure by up to 0.03° (0.1° until a rest\'s '
+              'constant that moves a trial\'s 9D figure by up to 0.02° (0.1° until a rest\'s '
               'scatter had to be constant: rest_bias.scatter_changes). VQF\'s own detector '
               'works per sample and does not move. test_broad.py holds the defaults here to '
-              'VQF + 0.01°.',
+              'VQF + 0.005°.',
               '', '| group | defaults 9D, one start | defaults 9D, mean over the starts | VQF 2.1 9D |',
               '|---|---:|---:|---:|']
     for group in broad.GROUPS + ('all',):

@@ -69,16 +69,23 @@ class BroadTrial:
 
     def perturbed(self, decimate: int = 1, accel_noise: float = 0.0, mag_every: int = 1,
                   gyro_offset=(0.0, 0.0, 0.0), accel_offset=(0.0, 0.0, 0.0),
-                  mag_offset=(0.0, 0.0, 0.0), seed: int = 0) -> 'BroadTrial':
+                  mag_offset=(0.0, 0.0, 0.0), gyro_warmup=None,
+                  seed: int = 0) -> 'BroadTrial':
         """The trial as another sensor would have recorded it (same truth): every decimate-th
         sample (a lower rate), white noise of accel_noise m/s² added to the accelerometer (the
         x-IMU's is about 0.15 a sample), a magnetometer reading only every mag_every-th sample
         (NaN between: a slower magnetometer), a constant gyro_offset (rad/s, an uncalibrated
         gyro), accel_offset (m/s², an uncalibrated accelerometer) or mag_offset (T, a hard
-        iron). For the witnesses of benchmarks/broad_witnesses.py."""
+        iron), or a gyro warming up: gyro_warmup = (change (3,) rad/s, time constant s), its
+        bias moving by change·(1 − exp(−t / time constant)) from the first sample. For the
+        witnesses of benchmarks/broad_witnesses.py."""
         log = self.log
         k = slice(None, None, int(decimate))
         gyro = log.gyro[k] + np.asarray(gyro_offset, float)
+        if gyro_warmup is not None:
+            change, tau = gyro_warmup
+            t = log.t[k] - log.t[0]
+            gyro = gyro + np.asarray(change, float) * (1.0 - np.exp(-t / float(tau)))[:, None]
         accel = log.accel[k] + np.asarray(accel_offset, float)
         mag = log.mag[k] + np.asarray(mag_offset, float)
         n = len(gyro)

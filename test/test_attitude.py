@@ -602,13 +602,16 @@ def test_a_long_rests_bias_uncertainty_settles_where_vqfs_does(engine, span):
     bias = np.zeros(3)
     for _ in range(int(200 / span)):
         var = fuse(bias, var + rb.BIAS_DRIFT * span, np.zeros(3), np.full(3, floor2), span,
-                   True, 1.0, False)
+                   var, True, 1.0, False)
     assert var == pytest.approx(floor2, rel=1e-3)
-    # span 0 (the kernel's own filters), and the first measurement (no rest before it to
-    # weigh it against: the prior is a bound): the measurement's own variance alone
-    for s, learnt in ((0.0, True), (span, False)):
-        assert fuse(bias, 1.0, np.zeros(3), np.full(3, floor2), s, learnt, 1.0, False) \
-            == pytest.approx(floor2 / (1.0 + floor2))
+    # the first measurement (only the prior, a bound, before it) replaces the prior
+    first = np.array([0.01, -0.02, 0.03])
+    assert fuse(bias, var, first, np.full(3, floor2), span, var, False, 1.0, False) \
+        == pytest.approx(floor2 + rb.SETTLED_VAR_SECONDS / span)
+    assert np.array_equal(bias, first)
+    # span 0 (the kernel's own filters): the plain update on the measurement's own variance
+    assert fuse(bias, 1.0, first, np.full(3, floor2), 0.0, 1.0, True, 1.0, False) \
+        == pytest.approx(floor2 / (1.0 + floor2))
 
 
 def test_a_long_rest_averages_its_gyro_over_vqfs_time_constant():
@@ -632,7 +635,7 @@ def test_a_long_rest_averages_its_gyro_over_vqfs_time_constant():
 def test_a_bias_that_changed_between_rests_is_tracked_by_the_next_rest():
     """The cost of averaging a rest longer: a bias that moved between two rests (a gyro warming
     up) is followed more slowly. 0.1 deg/s off after a minute of turns, a 15 s rest takes it
-    within 0.015 deg/s (measured 0.006-0.010; 0.004 when a rest weighed its last few windows;
+    within 0.015 deg/s (measured 0.005-0.009; 0.004 when a rest weighed its last few windows;
     0.022 with the rest's mean fused once into the estimate of before the rest, tried and not
     kept: docs/estimator.md)."""
     step = math.radians(0.1) * np.array([1.0, -1.0, 0.5]) / 1.5

@@ -61,7 +61,7 @@ def test_group_means_are_at_vqfs_level(figures, group):
     """6D inclination no worse than VQF's (within 0.005 deg); 9D total, averaged over
     broad.STARTS, within 0.005 deg of VQF's: the start alone moves a group's mean by up to
     0.003 deg (0.007-0.025 until a rest's scatter had to be constant; benchmarks/broad_report.py
-    prints both). Measured: rotation -0.002, translation -0.001, combined +0.0006, disturbed
+    prints both). Measured: rotation -0.002, translation -0.002, combined +0.0001, disturbed
     -0.07; translation was +0.006 while a rest's bias weighed its last few windows."""
     rows = [r for r in figures.values() if r['group'] == group]
     assert rows
@@ -312,3 +312,28 @@ def test_the_bias_after_each_rest_is_what_the_still_gyro_read():
     assert len(errors) == 21
     assert max(errors) < 0.012, max(errors)
     assert math.sqrt(float(np.mean(np.square(errors)))) < 0.0045
+
+
+def test_a_gyro_warming_up_is_followed_as_vqf_follows_it():
+    """The gyro's bias moving by (0.3, -0.3, 0.15) deg/s with a 30 s time constant from the
+    first sample (a sensor warming up; broad_witnesses.py): a rest's bias is averaged over
+    VQF's time constant, so a moving bias lags as it does in VQF. The defaults stay within
+    0.005 deg of VQF's 6D mean (measured 0.871 against 0.869; 0.852 while a rest weighed its
+    last few windows) and at or below its 9D (2.625 against 2.645; 2.655 then)."""
+    warmup = (tuple(math.radians(v) for v in (0.3, -0.3, 0.15)), 30.0)
+    logging.disable(logging.WARNING)
+    try:
+        six, nine, vqf6, vqf9 = [], [], [], []
+        for path in broad.trial_paths():
+            trial = broad.load_trial(path).perturbed(gyro_warmup=warmup)
+            log = trial.log
+            six.append(broad.errors(run_batch(_without_magnetometer(log)).orientation,
+                                    trial)['inclination_rmse_deg'])
+            nine.append(broad.errors(run_batch(log, {'use_magnetometer': True}).orientation,
+                                     trial)['total_rmse_deg'])
+            vqf6.append(broad.errors(_vqf(log, False), trial)['inclination_rmse_deg'])
+            vqf9.append(broad.errors(_vqf(log, True), trial)['total_rmse_deg'])
+    finally:
+        logging.disable(logging.NOTSET)
+    assert np.mean(six) <= np.mean(vqf6) + 0.005, (np.mean(six), np.mean(vqf6))
+    assert np.mean(nine) <= np.mean(vqf9), (np.mean(nine), np.mean(vqf9))

@@ -94,6 +94,9 @@ class VqfAttitude:
         self._mag = None                # the latest magnetometer reading (held)
         self.q = (1.0, 0.0, 0.0, 0.0)
         self.bias = (0.0, 0.0, 0.0)     # rad/s, as of the last rest fused
+        # (rad/s)², s: the bias's variance as the rests' own variances give it, for their
+        # innovation test (VQF's own is its design for a rest: rest_bias.fuse), and its stamp
+        self._test_var, self._test_t = rb.BIAS_SIGMA_INIT ** 2, None
         self.mag_fed = 0                # readings VQF took; since it took a field, and of
         self.mag_since_accepted = 0     # those the ones it saw disturbed
         self.mag_disturbed = 0
@@ -149,29 +152,34 @@ class VqfAttitude:
     def _output(self, q) -> tuple:
         return tuple(q) if self.use_mag else Q.multiply(self._turn, q)
 
-    def _fuse(self, mean, var, span: float, still: bool) -> None:
-        """A rest's gyro mean (and the variance of that mean, over span s) into VQF's bias
-        estimate: the kernel's rest_bias.fuse (a Kalman update with VQF's gain for a rest,
-        refused beyond three sigma; the first, beyond gyro_bias_limit unless the field showed
-        the sensor still or VQF's estimate agrees). still: rest_bias.field_still's word on its
-        rest."""
+    def _fuse(self, mean, var, span: float, still: bool, t: float) -> None:
+        """A rest's gyro mean (and the variance of that mean, over span s, handed over at t)
+        into VQF's bias estimate: the kernel's rest_bias.fuse (a Kalman update with VQF's gain
+        for a rest, refused beyond three sigma of the variance the rests themselves give; the
+        first, beyond gyro_bias_limit unless the field showed the sensor still or VQF's
+        estimate agrees). still: rest_bias.field_still's word on its rest."""
         b, sigma = self._vqf.getBiasEstimate()
         b = np.array(b, float)
         stats = self._state.record.stats
         mean = np.asarray(mean, float)
+        var = np.asarray(var, float)
         first = stats.rests_fused == 0
-        new_var = self._kernel.fuse_rest(b, float(sigma) ** 2, mean, np.asarray(var, float),
-                                         float(span), not first, self._bias_limit, still)
+        test_var = (float(sigma) ** 2 if first or self._test_t is None else
+                    self._test_var + rb.BIAS_DRIFT * max(t - self._test_t, 0.0))
+        new_var = self._kernel.fuse_rest(b, float(sigma) ** 2, mean, var, float(span), test_var,
+                                         not first, self._bias_limit, still)
         if new_var == rb.BEYOND_LIMIT:
             stats.rests_beyond_limit += 1
             self._kernel.remember_beyond(self._rec, mean)
-            self._fuse_across_gravity(b, float(sigma) ** 2, mean, np.asarray(var, float))
+            self._fuse_across_gravity(b, float(sigma) ** 2, mean, var)
             return
         if new_var < 0.0:
             stats.rests_refused += 1
             return
         if first and still and float(np.max(np.abs(mean))) > self._bias_limit:
             self._rec.learnt_still += 1
+        self._test_var = float(np.max(test_var * var / (test_var + var)))
+        self._test_t = t
         self._vqf.setBiasEstimate(b, float(math.sqrt(new_var)))
         self._widen_clip(b)
         self.bias = tuple(b.tolist())
@@ -310,7 +318,7 @@ class VqfAttitude:
         self.q = self._output(v.getQuat9D() if self.use_mag else v.getQuat6D())
         if code & rb.READY:
             self._fuse(self._rec.rest_mean.copy(), self._rec.rest_var.copy(),
-                       float(self._rec.rest_span), bool(self._rec.rest_still))
+                       float(self._rec.rest_span), bool(self._rec.rest_still), float(t))
         return self.q
 
     def _level(self, accel) -> tuple:
@@ -380,7 +388,8 @@ class VqfAttitude:
                 b_out[i0:b] = self.bias
             last = int(code[b - 1])
             if last & rb.READY:
-                self._fuse(mean[b - 1], var[b - 1], float(span[b - 1]), bool(still[b - 1]))
+                self._fuse(mean[b - 1], var[b - 1], float(span[b - 1]), bool(still[b - 1]),
+                           float(t[b - 1]))
         return q_out, b_out
 
     def _block(self, a: int, b: int, fed, t, gyro, acc, mag_in, q_out) -> None:

@@ -118,7 +118,7 @@ def warm_up(k: Kernel) -> float:
     k.initial_attitude(0.0, 0.0, 9.8, False, 0.0, 0.0, 0.0)
     k.rotate_rows(np.zeros((1, 4)), one, np.zeros((1, 3)))
     k.prepare_one(st.arg, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 9.8, False, False, 0.0, 0.0, 0.0)
-    k.fuse_rest(np.zeros(3), 1.0, np.zeros(3), np.ones(3), 1.0, True, 1.0, False)
+    k.fuse_rest(np.zeros(3), 1.0, np.zeros(3), np.ones(3), 1.0, 1.0, True, 1.0, False)
     k.remember_beyond(st.record.rest_bias, np.zeros(3))
     k.prepare_rows(st.arg, np.zeros(1), one, one, np.zeros(1, np.bool_), np.zeros(1, np.bool_),
                    one, 0, 1, np.zeros(1, np.int64), np.zeros((1, 3)), np.zeros((1, 3)),

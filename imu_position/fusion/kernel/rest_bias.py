@@ -479,41 +479,47 @@ def step(r, rest_time, gyro_threshold, accel_threshold, dt, gx, gy, gz, ax, ay, 
 
 
 @njit
-def fuse(bias, var, mean, mean_var, span, learnt, limit, still):
+def fuse(bias, var, mean, mean_var, span, test_var, learnt, limit, still):
     """A rest's gyro mean (with its variance per axis, REST_SIGMA_FLOOR² included) into a bias
     estimate (bias (3,), variance var on each axis): the Kalman update, or not (returns the
     reason). Once a rest has been learnt (learnt) it is refused (REFUSED) when it is more than
-    INNOVATION_SIGMAS off the bias on an axis: a slow turn, or a real change. The first (already
-    confirmed by two rests) is learnt when every axis is within limit (gyro_bias_limit), when
-    the field showed the sensor still (still: gravity and the field did not turn, so the whole
-    reading is bias), or when it passes that test against the estimate VQF made in motion;
-    otherwise BEYOND_LIMIT. The prior's sigma (0.5 °/s) alone would refuse any gyro more than
-    1.5 °/s off for good. span > 0 (s, the time the measurement's samples span), once a rest
-    has been learnt: the gain is VQF's for a rest (SETTLED_VAR_SECONDS / span added to the
-    variance), so that a long rest averages its gyro over about 18 s and not over its last few
-    windows; the test keeps mean_var. The first has no rest before it to be weighed against
-    (the prior is a bound), so it counts with its own variance, and the test after it stays
-    tight (a standing foot's sway, 0.2 °/s off its first windows, is refused). Returns the new
-    variance."""
+    INNOVATION_SIGMAS off the bias on an axis (against test_var + mean_var): a slow turn, or a
+    real change. The first (already confirmed by two rests) is learnt when every axis is within
+    limit (gyro_bias_limit), when the field showed the sensor still (still: gravity and the
+    field did not turn, so the whole reading is bias), or when it passes that test against the
+    estimate VQF made in motion; otherwise BEYOND_LIMIT. The prior's sigma (0.5 °/s) alone
+    would refuse any gyro more than 1.5 °/s off for good.
+
+    span > 0 (s, the time the measurement's samples span): VQF's gain for a rest. The
+    measurement counts as if its variance were SETTLED_VAR_SECONDS / span larger, so that a
+    long rest averages its gyro over about 18 s, not over its last few windows; the first
+    measurement, which has only the prior (a bound) before it, replaces it. That variance is
+    VQF's design, not how far the bias can be off, so the test takes test_var (the caller's:
+    the bias's variance as the measurements' own variances give it). span 0 (the kernel's own
+    filters): the plain update, test_var = var. Returns the new variance."""
     within = True
     agrees = True
     for i in range(3):
         if abs(mean[i]) > limit:
             within = False
         d = mean[i] - bias[i]
-        if d * d > INNOVATION_SIGMAS * INNOVATION_SIGMAS * (var + mean_var[i]):
+        if d * d > INNOVATION_SIGMAS * INNOVATION_SIGMAS * (test_var + mean_var[i]):
             agrees = False
     if learnt and not agrees:
         return REFUSED
     if not (learnt or within or still or agrees):
         return BEYOND_LIMIT
-    settle = SETTLED_VAR_SECONDS / span if span > 0.0 and learnt else 0.0
+    settle = SETTLED_VAR_SECONDS / span if span > 0.0 else 0.0
     new_var = 0.0
     for i in range(3):
         r = mean_var[i] + settle
-        k = var / (var + r)
-        bias[i] = bias[i] + k * (mean[i] - bias[i])
-        new_var = py_max(new_var, var * r / (var + r))
+        if span > 0.0 and not learnt:
+            bias[i] = mean[i]
+            new_var = py_max(new_var, r)
+        else:
+            k = var / (var + r)
+            bias[i] = bias[i] + k * (mean[i] - bias[i])
+            new_var = py_max(new_var, var * r / (var + r))
     return new_var
 
 
@@ -523,7 +529,7 @@ def fuse_into_kernel(s, t):
     variance grows by BIAS_DRIFT a second between rests."""
     b, r = s.bias, s.rest_bias
     var = b.var + BIAS_DRIFT * py_max(t - b.t_fused, 0.0)
-    new_var = fuse(b.gyro, var, r.rest_mean, r.rest_var, 0.0, s.stats.rests_fused > 0,
+    new_var = fuse(b.gyro, var, r.rest_mean, r.rest_var, 0.0, var, s.stats.rests_fused > 0,
                    s.params.gyro_bias_limit, r.rest_still)
     if new_var < 0.0:
         count_refusal(s.stats, r, new_var)
@@ -553,9 +559,9 @@ def count_refusal(stats, r, code):
 
 
 @njit
-def fuse_entry(bias, var, mean, mean_var, span, learnt, limit, still):
+def fuse_entry(bias, var, mean, mean_var, span, test_var, learnt, limit, still):
     """fuse() for the VQF engine's bias (fusion/attitude.py): an entry point."""
-    return fuse(bias, var, mean, mean_var, span, learnt, limit, still)
+    return fuse(bias, var, mean, mean_var, span, test_var, learnt, limit, still)
 
 
 @njit

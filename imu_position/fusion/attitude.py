@@ -7,7 +7,8 @@ corrections, and rejects magnetic disturbances. Its own rest detection is off: i
 single samples with fixed thresholds (0.5 m/s²), which the x-IMU's noisy accelerometer never
 meets, and it takes a turn slower than 2 °/s for bias. kernel/rest_bias.py finds the true
 rests instead (noise-averaged, gravity not turning); each rest's gyro mean is fused into VQF's
-bias estimate (a Kalman update with an innovation test, so a slow turn about the vertical is
+bias estimate (a Kalman update with VQF's own gain for a rest, so a long rest averages its gyro
+over about 18 s as VQF's does, and an innovation test, so a slow turn about the vertical is
 refused once the bias is known).
 
 Both ways of running give the same numbers: `step` a sample at a time (the node), `rows` a

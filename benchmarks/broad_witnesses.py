@@ -29,7 +29,6 @@ MARKER_END = '<!-- /BROAD witnesses -->'
 OFF_GYRO = tuple(math.radians(v) for v in (3.0, -2.0, 2.5))
 WIDE_LIMIT = {'gyro_bias_limit': math.radians(10.0)}
 MAG_OFFSET = (15e-6, -10e-6, 8e-6)
-WARMUP = (tuple(math.radians(v) for v in (0.3, -0.3, 0.15)), 30.0)
 
 # name, BroadTrial.perturbed's arguments, this package's parameters[, the 6D run keeps the
 # log's magnetometer for the rest detector (the defaults on a log with one; BROAD's 6D has none)]
@@ -45,7 +44,7 @@ WITNESSES = (
      {'accel_offset': (0.15, -0.10, 0.12)}, {}),
     ('magnetometer not calibrated: (15, −10, 8) µT hard iron', {'mag_offset': MAG_OFFSET}, {}),
     ('the gyro warming up: its bias moves by (0.3, −0.3, 0.15) °/s × (1 − e^(−t / 30 s))',
-     {'gyro_warmup': WARMUP}, {}),
+     {'gyro_warmup': broad.WARMING_GYRO}, {}),
     ('gyro off by (3, −2, 2.5) °/s, the defaults', {'gyro_offset': OFF_GYRO}, {}),
     ('gyro off by (3, −2, 2.5) °/s, the defaults, 6D with the magnetometer in the log (read '
      'only by the rest detector)', {'gyro_offset': OFF_GYRO}, {}, True),

@@ -45,6 +45,9 @@ MIN_REST_S = 3.0
 # ends with, by a few 0.001 deg/s; through VQF's 9 s magnetometer time constant that moves a
 # trial's 9D figure by up to 0.1 deg. VQF's own rest detection works per sample and does not move.
 STARTS = (0, 57, 114, 171)
+# A gyro warming up (BroadTrial.perturbed's gyro_warmup): its bias moves by this change (rad/s)
+# with this time constant (s) from the first sample; a witness of broad_witnesses.py and test_broad
+WARMING_GYRO = (tuple(math.radians(v) for v in (0.3, -0.3, 0.15)), 30.0)
 
 
 @dataclass

@@ -320,12 +320,11 @@ def test_a_gyro_warming_up_is_followed_as_vqf_follows_it():
     VQF's time constant, so a moving bias lags as it does in VQF. The defaults stay within
     0.005 deg of VQF's 6D mean (measured 0.871 against 0.869; 0.852 while a rest weighed its
     last few windows) and at or below its 9D (2.625 against 2.645; 2.655 then)."""
-    warmup = (tuple(math.radians(v) for v in (0.3, -0.3, 0.15)), 30.0)
     logging.disable(logging.WARNING)
     try:
         six, nine, vqf6, vqf9 = [], [], [], []
         for path in broad.trial_paths():
-            trial = broad.load_trial(path).perturbed(gyro_warmup=warmup)
+            trial = broad.load_trial(path).perturbed(gyro_warmup=broad.WARMING_GYRO)
             log = trial.log
             six.append(broad.errors(run_batch(_without_magnetometer(log)).orientation,
                                     trial)['inclination_rmse_deg'])

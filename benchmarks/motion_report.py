@@ -146,9 +146,22 @@ def oscillatory_log():
 def case_oscillatory(args):
     import peers
     from imu_position.data import ImuLog
-    from imu_position.motion_scores import orientation_score
+    from imu_position.motion_scores import orientation_score, still_spans, tilt_off_gravity
     log, ref = oscillatory_log()
     final = log.t > log.t[-1] - 3.0        # the last 3 s are still
+    # truth without the reference: gravity where the sensor is still, before and after the
+    # motion; the final rest's first second shows the tilt error the motion left
+    spans = still_spans(log.gyro, log.sample_rate)
+    (first_a, first_b), (last_a, last_b) = spans[0], spans[-1]
+    second = int(round(log.sample_rate))
+
+    def off_gravity(q, s):
+        s['off_gravity_first_rest_deg'] = tilt_off_gravity(q, log.accel, first_a, first_b)
+        s['off_gravity_after_motion_deg'] = tilt_off_gravity(q, log.accel, last_a,
+                                                             last_a + second, at=last_a)
+        s['off_gravity_final_rest_end_deg'] = tilt_off_gravity(q, log.accel, last_b - 3 * second,
+                                                               last_b)
+        return s
     # an uncalibrated gyro (as in case_walk): the on-board AHRS stays the reference
     off = ImuLog(log.t, log.gyro + GYRO_OFF, log.accel, log.mag, log.sample_rate)
     out = {}
@@ -158,18 +171,27 @@ def case_oscillatory(args):
             ('profile free', {'motion_profile': 'free'}, log),
             ('defaults, gyro (3, −2, 2.5) °/s off', {}, off)):
         r = run_live(data, params)
-        s = orientation_score(r.orientation, ref)
+        s = off_gravity(r.orientation, orientation_score(r.orientation, ref))
         s['final_rest_detected'] = bool(r.stationary[final].mean() > 0.5)
         out[name] = s
     for name in ('imufusion', 'ahrs Madgwick', 'ahrs Mahony'):
-        out[name] = orientation_score(peers.PEERS[name](log), ref)
+        q = peers.PEERS[name](log)
+        out[name] = off_gravity(q, orientation_score(q, ref))
+    out['on-board AHRS (the reference)'] = off_gravity(ref, orientation_score(ref, ref))
     rows = [[k, f'{s["tilt_rms_deg"]:.2f}', f'{s["tilt_max_deg"]:.2f}', f'{s["heading_rms_deg"]:.2f}',
-             f'{s["heading_max_deg"]:.2f}',
+             f'{s["heading_max_deg"]:.2f}', f'{s["off_gravity_first_rest_deg"]:.2f}',
+             f'{s["off_gravity_after_motion_deg"]:.2f}', f'{s["off_gravity_final_rest_end_deg"]:.2f}',
              ('yes' if s['final_rest_detected'] else 'NO') if 'final_rest_detected' in s else '-']
             for k, s in out.items()]
-    table('Oscillatory log (real, against the x-IMU on-board AHRS; magnetometer saturated)',
+    table('Oscillatory log (real, against the x-IMU on-board AHRS; magnetometer saturated). '
+          'Off gravity: the tilt against the accelerometer\'s mean direction where the gyro '
+          f'shows the sensor still (below 3 °/s): the first rest ({log.t[first_a] - log.t[0]:.1f}-'
+          f'{log.t[first_b - 1] - log.t[0]:.1f} s), the estimate as the final rest begins '
+          f'({log.t[last_a] - log.t[0]:.1f} s: the error the motion left) against the rest\'s '
+          'first second, and the final rest\'s last 3 s',
           ['method', 'tilt RMS °', 'tilt max °', 'heading RMS °', 'heading max °',
-           'final rest seen'], rows)
+           'off gravity, first rest °', 'off gravity, after the motion °',
+           'off gravity, final rest\'s end °', 'final rest seen'], rows)
     return out
 
 

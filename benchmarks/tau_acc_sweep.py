@@ -5,11 +5,13 @@
     .venv/bin/python benchmarks/tau_acc_sweep.py --taus --adaptive 80 120   # tried, not kept
 
 For each `vqf_tau_acc`: the mean 6D inclination RMSE per BROAD group (real IMU, optical truth,
-the 12 shipped trials) with the defaults otherwise, and the tilt RMS of x-io's oscillatory log
+the 12 shipped trials) with the defaults otherwise, and on x-io's oscillatory log the tilt RMS
 against the x-IMU's on-board AHRS (a Madgwick-type filter with a fixed gain: a reference, not
-truth). A shorter time constant follows the accelerometer faster: it agrees better with a
-fixed-gain filter and takes sustained linear acceleration for gravity (BROAD's translation
-trials). docs/estimator.md quotes the table.
+truth) and the tilt off gravity as its final rest begins (the estimate then against the
+accelerometer's mean over the rest's first second: truth, for one instant, of the error the
+motion left). A shorter time constant follows the accelerometer faster: it carries less of
+the gyro's error out of a fast motion and takes sustained linear acceleration for gravity
+(BROAD's translation trials). docs/estimator.md quotes the table.
 
 --adaptive C: plain VQF (its own rest detection, a sample at a time) whose time constant
 follows the motion, tau = C · |a_lin| / |ω| (m/s² against °/s, both RMS over the last second,
@@ -29,7 +31,8 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 from imu_position import broad  # noqa: E402
 from imu_position.fusion.batch import run_batch  # noqa: E402
-from imu_position.motion_scores import orientation_score  # noqa: E402
+from imu_position.motion_scores import (orientation_score, still_spans,  # noqa: E402
+                                        tilt_off_gravity)
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -78,29 +81,38 @@ def adaptive_vqf(log, c: float, t_min: float = 1.0, t_max: float = 3.0,
     return out
 
 
+def after_motion(log, q) -> float:
+    """The oscillatory log's tilt off gravity as its final rest begins (module docstring)."""
+    a, _ = still_spans(log.gyro, log.sample_rate)[-1]
+    return tilt_off_gravity(q, log.accel, a, a + int(round(log.sample_rate)), at=a)
+
+
 def print_table(first: str, groups, rows) -> None:
-    """A markdown table: rows of (name, BROAD means by group, oscillatory tilt)."""
+    """A markdown table: rows of (name, BROAD means by group, oscillatory tilt against the
+    on-board AHRS, off gravity after the motion)."""
     print(f'| {first} | ' + ' | '.join(f'BROAD {g} 6D °' for g in groups)
-          + ' | BROAD all 6D ° | oscillatory tilt vs on-board AHRS ° |')
-    print('|' + '---|' * (len(groups) + 3))
-    for name, means, tilt in rows:
+          + ' | BROAD all 6D ° | oscillatory tilt vs on-board AHRS ° '
+            '| oscillatory off gravity after the motion ° |')
+    print('|' + '---|' * (len(groups) + 4))
+    for name, means, tilt, off in rows:
         print(f'| {name} | ' + ' | '.join(f'{means[g]:.2f}' for g in groups)
-              + f' | {means["all"]:.2f} | {tilt:.2f} |', flush=True)
+              + f' | {means["all"]:.2f} | {tilt:.2f} | {off:.2f} |', flush=True)
 
 
 def adaptive_rows(trials, log, ahrs, constants):
     for c in [None] + list(constants):
         means = broad_means(trials, lambda lg, c=c: adaptive_vqf(lg, c))
-        tilt = orientation_score(adaptive_vqf(log, c), ahrs)['tilt_rms_deg']
-        yield ('fixed 3 s' if c is None else f'adaptive, C = {c:g}'), means, tilt
+        q = adaptive_vqf(log, c)
+        yield (('fixed 3 s' if c is None else f'adaptive, C = {c:g}'), means,
+               orientation_score(q, ahrs)['tilt_rms_deg'], after_motion(log, q))
 
 
 def fixed_rows(trials, log, ahrs, taus):
     for tau in taus:
         params = {'vqf_tau_acc': tau}
         means = broad_means(trials, lambda lg, p=params: run_batch(lg, p).orientation)
-        yield f'{tau:g}', means, orientation_score(run_batch(log, params).orientation,
-                                                    ahrs)['tilt_rms_deg']
+        q = run_batch(log, params).orientation
+        yield f'{tau:g}', means, orientation_score(q, ahrs)['tilt_rms_deg'], after_motion(log, q)
 
 
 def main(argv=None) -> int:

@@ -65,7 +65,7 @@ def _qmul(p, q):
                      pw * qy - px * qz + py * qw + pz * qx, pw * qz + px * qy - py * qx + pz * qw], -1)
 
 
-def _gravity_in_sensor(q):
+def gravity_in_sensor(q):
     """World +z expressed in the sensor frame: third row of R(q)."""
     w, x, y, z = np.moveaxis(q, -1, 0)
     return np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1)
@@ -75,7 +75,7 @@ def orientation_errors(q_est: np.ndarray, q_true: np.ndarray):
     """(tilt_deg, heading_deg) per sample; heading signed in (-180, 180]."""
     q_est = q_est / np.linalg.norm(q_est, axis=1, keepdims=True)
     q_true = q_true / np.linalg.norm(q_true, axis=1, keepdims=True)
-    g_est, g_true = _gravity_in_sensor(q_est), _gravity_in_sensor(q_true)
+    g_est, g_true = gravity_in_sensor(q_est), gravity_in_sensor(q_true)
     cosang = np.clip(np.sum(g_est * g_true, axis=1), -1.0, 1.0)
     tilt = np.degrees(np.arccos(cosang))
     err = _qmul(q_est, q_true * np.array([1.0, -1.0, -1.0, -1.0]))   # world-frame error

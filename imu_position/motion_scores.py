@@ -19,7 +19,7 @@ from typing import List, Optional, Tuple
 
 import numpy as np
 
-from imu_position.evaluation import orientation_errors
+from imu_position.evaluation import gravity_in_sensor, orientation_errors
 
 STANDARD_GRAVITY = 9.80665
 
@@ -88,6 +88,33 @@ def orientation_score(q_est: np.ndarray, q_ref: np.ndarray, skip: int = 0,
     return {'tilt_rms_deg': float(np.sqrt(np.mean(tilt ** 2))), 'tilt_max_deg': float(tilt.max()),
             'heading_rms_deg': float(np.sqrt(np.mean(heading ** 2))),
             'heading_max_deg': float(np.abs(heading).max())}
+
+
+def still_spans(gyro: np.ndarray, rate: float, max_rate: float = math.radians(3.0),
+                window: float = 0.1, min_duration: float = 1.0) -> List[Tuple[int, int]]:
+    """(start, end) of every stretch of at least `min_duration` s where |ω| stays below
+    `max_rate` (rad/s) over each `window` s: where a log holds the sensor still, found from its
+    gyro alone."""
+    k = max(1, int(round(window * rate)))
+    w = np.linalg.norm(gyro, axis=1)
+    quiet = np.convolve((w >= max_rate).astype(float), np.ones(k), mode='full')[:len(w)] == 0
+    quiet[:k - 1] = False                         # a full window is needed
+    return intervals(quiet, int(round(min_duration * rate)))
+
+
+def tilt_off_gravity(q_est: np.ndarray, accel: np.ndarray, start: int, stop: int,
+                     at: Optional[int] = None) -> float:
+    """Degrees between the estimate's up and the accelerometer's mean direction over samples
+    [start, stop) of a still stretch. At rest the accelerometer shows gravity, so this is the
+    estimate's tilt error there, truth without a reference, up to the accelerometer's own
+    bias (the same for every estimate of one log). The estimate is its mean over the same
+    samples, or its value at sample `at` (the first of a rest: the error the motion before it
+    left, before the rest itself corrects it)."""
+    q = np.asarray(q_est[start:stop] if at is None else q_est[at:at + 1], float)
+    up = gravity_in_sensor(q).mean(axis=0)
+    g = np.asarray(accel[start:stop], float).mean(axis=0)
+    c = float(up @ g) / (np.linalg.norm(up) * np.linalg.norm(g))
+    return math.degrees(math.acos(min(1.0, max(-1.0, c))))
 
 
 def position_score(position: np.ndarray, truth: np.ndarray) -> dict:

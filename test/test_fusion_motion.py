@@ -12,7 +12,8 @@ from imu_position.data import ImuLog
 from imu_position.fusion.batch import run_batch
 from imu_position.io.logs import load_log
 from imu_position.motion_scores import (intervals, orientation_score, position_score,
-                                        reference_stances, walk_score, xio_ahrs_reference)
+                                        reference_stances, still_spans, tilt_off_gravity,
+                                        walk_score, xio_ahrs_reference)
 from imu_position.simulation import motions
 from imu_position.simulation.simulate import simulate
 
@@ -120,6 +121,29 @@ def test_real_oscillatory_log_orientation_and_saturated_magnetometer(oscillatory
     s9 = orientation_score(nine.orientation, ahrs)
     assert s9['heading_rms_deg'] <= 0.5                 # the saturated field is not used
     assert abs(s9['heading_rms_deg'] - s6['heading_rms_deg']) < 0.1
+
+
+def test_the_oscillatory_logs_rests_show_gravity_and_the_error_its_motion_left(oscillatory):
+    """Where the sensor is still the accelerometer shows gravity: truth without the reference.
+    The on-board AHRS is off it by 0.23° over the first rest and 0.27° over the final rest's
+    last 3 s (a constant part of every tilt figure against it); the defaults settle within
+    0.1° of it. As the final rest begins the estimate
+    still holds the error the fast motion left (0.55° measured): VQF's 3 s accelerometer time
+    constant carries the gyro's error out of the motion, and 2 s halves it. That is the trade
+    docs/estimator.md measures against BROAD's translation trials, where 2 s is worse."""
+    log, ahrs = oscillatory
+    spans = still_spans(log.gyro, log.sample_rate)
+    assert len(spans) == 2 and spans[0][0] < 64 and spans[1][1] == len(log)
+    (first_a, first_b), (last_a, last_b) = spans
+    second = int(log.sample_rate)
+    ours = run_batch(log).orientation
+    assert tilt_off_gravity(ours, log.accel, last_b - 3 * second, last_b) < 0.1
+    for a, b in ((first_a, first_b), (last_b - 3 * second, last_b)):
+        assert 0.2 < tilt_off_gravity(ahrs, log.accel, a, b) < 0.35
+    left = tilt_off_gravity(ours, log.accel, last_a, last_a + second, at=last_a)
+    shorter = run_batch(log, {'vqf_tau_acc': 2.0}).orientation
+    assert 0.3 < left <= 0.6
+    assert tilt_off_gravity(shorter, log.accel, last_a, last_a + second, at=last_a) < 0.6 * left
 
 
 @pytest.mark.parametrize('variant', [0, 1])

@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 from imu_position.motion_scores import (intervals, orientation_score, position_score,
-                                        reference_stances, walk_score)
+                                        reference_stances, still_spans, tilt_off_gravity,
+                                        walk_score)
 from imu_position.simulation import motions
 from imu_position.simulation.simulate import simulate
 
@@ -51,3 +52,28 @@ def test_orientation_and_position_scores():
     assert s['tilt_rms_deg'] == pytest.approx(2.0) and s['heading_rms_deg'] == pytest.approx(0.0)
     p = position_score(np.ones((4, 3)), np.zeros((4, 3)))
     assert p['position_rms_m'] == pytest.approx(math.sqrt(3))
+
+
+def test_still_spans_are_where_the_gyro_is_quiet_long_enough():
+    rate = 100.0
+    w = np.zeros((1000, 3))
+    w[300:400, 0] = math.radians(10.0)          # a turn from 3 to 4 s
+    w[650, 1] = math.radians(5.0)               # one jolt at 6.5 s
+    w[900:, 2] = math.radians(1.0)              # below the 3 °/s threshold: still
+    # a span starts once a whole 0.1 s window is quiet, and lasts at least 1 s
+    assert still_spans(w, rate) == [(9, 300), (409, 650), (660, 1000)]
+    assert still_spans(w, rate, min_duration=3.0) == [(660, 1000)]
+
+
+def test_tilt_off_gravity_is_the_angle_to_the_accelerometers_mean():
+    rng = np.random.default_rng(0)
+    accel = np.array([0.0, 0.0, 9.81]) + rng.normal(0.0, 0.1, (2000, 3))
+    half = math.radians(1.5) / 2.0               # tilted 1.5° about x
+    q = np.tile([math.cos(half), math.sin(half), 0.0, 0.0], (2000, 1))
+    assert tilt_off_gravity(q, accel, 0, 2000) == pytest.approx(1.5, abs=0.05)
+    level = np.tile([1.0, 0.0, 0.0, 0.0], (2000, 1))
+    assert tilt_off_gravity(level, accel, 0, 2000) < 0.05
+    # at= reads the estimate at one sample against the whole stretch's accelerometer
+    q[1500:] = level[1500:]
+    assert tilt_off_gravity(q, accel, 0, 2000, at=1500) < 0.05
+    assert tilt_off_gravity(q, accel, 0, 2000, at=0) == pytest.approx(1.5, abs=0.05)

@@ -33,8 +33,9 @@ estimator:
     # quaternions), mahony or madgwick one of vqf, complementary, mahony, madgwick
     filter_type: "vqf"
     # vqf: time constant (s) of the accelerometer's low-pass in the almost inertial frame: linear
-    # accelerations shorter than this barely tilt the estimate; longer ones are taken for gravity
-    # [0.01, 10000]
+    # accelerations shorter than this barely tilt the estimate; longer ones are taken for gravity,
+    # and a shorter one carries less of the gyro's error out of a fast rotation (2 s fits a sensor
+    # turned about itself with little linear acceleration: docs/estimator.md) [0.01, 10000]
     vqf_tau_acc: 3.0
     # vqf: time constant (s) of the heading correction by the magnetometer (use_magnetometer)
     # [0.01, 10000]

@@ -141,8 +141,9 @@ def test_live_position_at_the_rests_beats_xio_offline_on_vqf(name):
 
 def test_a_shorter_accelerometer_time_constant_takes_sustained_acceleration_for_gravity():
     """Why vqf_tau_acc stays at 3 s (docs/estimator.md, benchmarks/tau_acc_sweep.py): 1 s agrees
-    better with a fixed-gain filter such as the x-IMU's on-board AHRS, and against BROAD's
-    truth it tilts the translation trials by several times more."""
+    better with a fixed-gain filter such as the x-IMU's on-board AHRS, and with gravity as the
+    oscillatory log's final rest begins (test_fusion_motion.py), but against BROAD's truth it
+    tilts the translation trials by several times more."""
     logging.disable(logging.WARNING)
     try:
         errors = {1.0: [], 3.0: []}

@@ -48,7 +48,10 @@ ESTIMATOR_PARAMETERS: tuple[ParameterSpec, ...] = (
                   choices=FILTER_TYPES),
     ParameterSpec('vqf_tau_acc', 3.0, 'vqf: time constant (s) of the accelerometer\'s low-pass '
                   'in the almost inertial frame: linear accelerations shorter than this barely '
-                  'tilt the estimate; longer ones are taken for gravity', min=0.01, max=1.0e4),
+                  'tilt the estimate; longer ones are taken for gravity, and a shorter one '
+                  'carries less of the gyro\'s error out of a fast rotation (2 s fits a sensor '
+                  'turned about itself with little linear acceleration: docs/estimator.md)',
+                  min=0.01, max=1.0e4),
     ParameterSpec('vqf_tau_mag', 9.0, 'vqf: time constant (s) of the heading correction by the '
                   'magnetometer (use_magnetometer)', min=0.01, max=1.0e4),
     ParameterSpec('vqf_motion_bias', True, 'vqf: also estimate the gyro bias while moving, from '

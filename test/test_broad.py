@@ -176,26 +176,35 @@ def _held(mag):
 def test_a_magnetometer_at_a_fourteenth_of_the_rate_costs_the_defaults_almost_nothing(figures):
     """The oscillatory x-IMU log's magnetometer comes every 14th sample. The trials recorded so
     (BroadTrial.perturbed, truth unchanged): each reading fed once, with VQF told its period,
-    keeps the 9D mean within 0.05 deg of the full-rate one (measured +0.01); the same VQF fed
-    the held reading every sample is 1.3 deg worse (stale while the sensor turns)."""
+    keeps the 9D mean within 0.05 deg of the full-rate one (measured +0.01) on the trials
+    without an attached magnet; the same VQF fed the held reading every sample is 1.3 deg worse
+    (stale while the sensor turns). Trial 32's magnet, attached for a minute, gives 1,200
+    readings at this rate, too few for the live hard-iron check (found at 60-69 s at the full
+    rate): there the sparse magnetometer costs what the check gains (7.81 deg, where VQF fed the
+    same readings held is worse still)."""
     from vqf import VQF
     logging.disable(logging.WARNING)
     try:
-        ours, held = [], []
+        ours, held = {}, {}
         for path in broad.trial_paths():
             trial = broad.load_trial(path).perturbed(mag_every=14)
             log = trial.log
             q = run_batch(log, {'use_magnetometer': True}).orientation
-            ours.append(broad.errors(q, trial)['total_rmse_deg'])
+            ours[trial.name] = broad.errors(q, trial)['total_rmse_deg']
             g, a = np.ascontiguousarray(log.gyro), np.ascontiguousarray(log.accel)
             m = np.ascontiguousarray(_held(log.mag) * 1e6)
             q = VQF(1.0 / log.sample_rate).updateBatch(g, a, m)['quat9D']
-            held.append(broad.errors(q, trial)['total_rmse_deg'])
+            held[trial.name] = broad.errors(q, trial)['total_rmse_deg']
     finally:
         logging.disable(logging.NOTSET)
-    full = np.mean([r['ours 9D'] for r in figures.values()])
-    assert np.mean(ours) <= full + 0.05, (np.mean(ours), full)
-    assert np.mean(held) > full + 0.5
+    magnet = [name for name in ours if name.startswith('32')]
+    others = [name for name in ours if name not in magnet]
+    full = np.mean([figures[name]['ours 9D'] for name in others])
+    sparse = np.mean([ours[name] for name in others])
+    assert sparse <= full + 0.05, (sparse, full)
+    assert np.mean(list(held.values())) > np.mean([r['ours 9D'] for r in figures.values()]) + 0.5
+    for name in magnet:
+        assert ours[name] < held[name], (ours[name], held[name])
 
 
 def test_an_uncalibrated_gyro_is_learnt_across_gravity_and_said_about_the_vertical(

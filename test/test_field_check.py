@@ -34,6 +34,28 @@ def test_an_offset_sphere_is_found_and_a_centred_one_is_not(offset, found):
     assert check.offset.radius == pytest.approx(np.linalg.norm(FIELD_ENU), rel=0.01)
 
 
+def test_an_offset_larger_than_the_field_is_found_about_its_own_centre():
+    """A magnet attached to the sensor can move the sphere beyond zero (BROAD trial 32: 58 µT
+    on a 44 µT field): the readings' directions from zero then stay within a cone, which never
+    fills the cells a fit needs. The cells move to a robust fit's centre and fill about it; the
+    readings of an earlier sphere (a calibrated minute before the magnet) are left out."""
+    field = np.linalg.norm(FIELD_ENU)
+    big = np.array([0.3, -0.5, 1.2]) * 1.5 * field / np.linalg.norm([0.3, -0.5, 1.2])
+    log, _ = tumbling_log(seconds=60.0, mag_offset=big)
+    d = log.mag[np.isfinite(log.mag).all(axis=1)]
+    d = d / np.linalg.norm(d, axis=1)[:, None]
+    assert (d @ (big / np.linalg.norm(big))).min() > 0.7     # a cone of 45° about the offset
+    check = FieldCheck()
+    check.add(log.mag)
+    assert check.offset is not None and check.offset.hard_iron
+    np.testing.assert_allclose(check.offset.centre, big, atol=0.5e-6)
+    assert check.offset.radius == pytest.approx(field, rel=0.01)
+    before, _ = tumbling_log(seconds=30.0, seed=1)              # calibrated, then the magnet
+    later = FieldCheck()
+    later.add(np.vstack([before.mag, log.mag]))
+    np.testing.assert_allclose(later.offset.centre, big, atol=0.5e-6)
+
+
 def test_each_sound_fit_is_returned_with_the_row_of_the_reading_that_completed_it():
     """Rows index what add() was given, NaN rows (no reading) included, however it is cut."""
     from imu_position.calibration.field_check import REFIT
@@ -194,13 +216,16 @@ def test_process_says_whether_the_calibration_could_be_checked(tmp_path, capsys,
         assert 'covered 0 % of the field\'s directions, 30 % needed' in err
 
 
-def test_on_broad_no_trial_as_recorded_is_said_and_a_hard_iron_is_on_every_turning_one():
-    """The 12 trials, 9D: none as recorded (the phone of 26 and the magnets of 28 and 32
-    included); with 20 µT of hard iron added, each trial that turns and is not disturbed (01,
-    04, 06, 08, 21, 24, 26) is said, the offset found within 2 µT (26: 4.5); the translations
-    (no turn) and the magnets (no sphere) cannot show it. Where it is found it is taken off
-    (28's too, found before its magnet): from 30 s after that the 9D error is within 1° of
-    the trial's as recorded (measured: -1.0 to +0.6°; 14-52° when it is not taken off)."""
+def test_on_broad_only_the_attached_magnet_is_said_and_a_hard_iron_is_on_every_turning_one():
+    """The 12 trials, 9D. As recorded only trial 32 is said: its magnet, attached for a minute
+    (35-97 s), is a hard iron of 58 µT on the 44 µT field, found at 60-69 s and taken off
+    while it is there, not after it is removed (9D 7.47° before, VQF 7.67°); the phone of 26
+    and the stationary magnet of 28 are not. With 20 µT of hard iron added, each trial that
+    turns and is not disturbed (01, 04, 06, 08, 21, 24, 26) is said, the offset found within
+    2 µT (26: 4.5); the translations (no turn) and 28's magnet (no sphere) cannot show it.
+    Where it is found it is taken off (28's too, found before its magnet; 32's with its magnet
+    at first, alone once the magnet is gone): from 30 s after that the 9D error is within 1°
+    of the trial's as recorded (measured: -1.0 to +0.6°; 14-52° when it is not taken off)."""
     logging.disable(logging.WARNING)
     try:
         said, accepted, removed, q = {}, {}, {}, {}
@@ -217,11 +242,16 @@ def test_on_broad_no_trial_as_recorded_is_said_and_a_hard_iron_is_on_every_turni
                     accepted[trial.name[:2]] = 'field_accepted_s' in pipe.stats
     finally:
         logging.disable(logging.NOTSET)
+    # the magnet of 32 is said while it is attached and withdrawn once it is removed
     assert not [k for k, v in said.items() if k[1] == 'recorded' and v is not None]
-    assert not [k for k, v in removed.items() if k[1] == 'recorded' and v is not None]
+    assert [k for k, v in removed.items() if k[1] == 'recorded' and v is not None] == \
+        [('32', 'recorded')]
+    assert 55.0 < removed[('32', 'recorded')] < 75.0
+    magnet = [t for t in trials if t.name.startswith('32')][0]
+    assert broad.errors(q[('32', 'recorded')], magnet)['total_rmse_deg'] < 5.0
     assert len(accepted) == 12 and all(accepted.values()), accepted
-    taken_off = {k[0] for k, v in removed.items() if v is not None}
-    assert taken_off == {'01', '04', '06', '08', '21', '24', '26', '28'}
+    taken_off = {k[0] for k, v in removed.items() if k[1] == 'iron' and v is not None}
+    assert taken_off == {'01', '04', '06', '08', '21', '24', '26', '28', '32'}
     for trial in trials:
         number = trial.name[:2]
         if number not in taken_off:

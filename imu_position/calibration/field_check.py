@@ -11,10 +11,18 @@ bounded and a long still spell fills one cell), and refits the sphere every REFI
 reports an offset when the fit is sound (the readings fill MIN_COVERAGE of the cells, the
 sphere's radius is an Earth field, the readings lie within MAX_RESIDUAL of it, and the centre
 explains the magnitude's spread) and the centre is more than OFFSET_RATIO of the field from
-zero. A disturbance that comes and goes (a magnet passing) fits no sphere: that is VQF's
-magnetic rejection's to handle, not this check's. On BROAD (benchmarks/broad_witnesses.py):
-no trial as recorded is reported (the magnets and the phone of 26, 28 and 32 included); with
-(15, -10, 8) µT added, every trial that turns and is not disturbed is, at 19-20 µT.
+zero. The cells are the readings' directions from a centre, zero until then: an offset larger
+than the field (a magnet attached at 1 cm: 58 µT on a 44 µT field, BROAD trial 32) keeps the
+directions from zero within a cone of a sixth of the cells at most. So when the cells cover
+PROVISIONAL but not MIN_COVERAGE, a robust fit (the sphere through four readings that most
+readings lie on, refitted on those: readings from before the magnet, or taken while it was
+being attached, lie on no sphere with them) that zero lies outside moves the cells' centre to
+its sphere's, and later ones keep it there; the fits of cells so moved are robust too. A
+disturbance that comes and goes (a magnet passing) fits no sphere: that is VQF's magnetic
+rejection's to handle, not this check's. On BROAD (benchmarks/broad_witnesses.py), as
+recorded, only trial 32 is reported, while its magnet is attached (the phone of 26 and the
+stationary magnet of 28 are not); with (15, -10, 8) µT added, every trial that turns and is
+not disturbed is, at 19-20 µT, and 32.
 
 add() returns each sound fit with the row of its last reading: the estimator takes an offset's
 centre off the readings its heading uses from the next row on (mag_hard_iron_correction, VQF
@@ -45,6 +53,8 @@ OFF_SPHERE = 0.1            # a reading this far off the latest sphere (share of
 DEPART = 64                 # twice what a fit allows), more than half of a window of DEPART
                             # binned ones: the readings have left it
 EARTH_FIELD = (15e-6, 100e-6)   # T
+PROVISIONAL = 0.1           # of the cells: a robust fit that only places the cells' centre
+DRAWS = 200                 # its random draws of four readings (a fixed seed: reproducible)
 _CELLS = fibonacci_directions(CELLS)
 
 
@@ -68,6 +78,7 @@ class FieldCheck:
     def __init__(self):
         self._cell = np.zeros((CELLS, 3))
         self._filled = np.zeros(CELLS, bool)
+        self._centre = np.zeros(3)       # T: the cells are directions from it
         self._seen = 0                   # readings offered (EVERY-th of them binned)
         self._since_fit = 0
         self._sphere: Optional[FieldOffset] = None   # the latest sound fit
@@ -119,11 +130,27 @@ class FieldCheck:
             v = v[self._after_departure(v):]
             if not len(v):
                 return
-        cells = np.argmax((v / np.linalg.norm(v, axis=1)[:, None]) @ _CELLS.T, axis=1)
+        self._put(v)
+
+    def _put(self, v: np.ndarray) -> None:
+        """Readings v (time order) into the cells of their directions from self._centre."""
+        d = v - self._centre
+        n = np.linalg.norm(d, axis=1)
+        v, d, n = v[n > 0.0], d[n > 0.0], n[n > 0.0]
+        if not len(v):
+            return
+        cells = np.argmax((d / n[:, None]) @ _CELLS.T, axis=1)
         # the latest reading of each cell: the last occurrence in time order
         last = len(cells) - 1 - np.unique(cells[::-1], return_index=True)[1]
         self._cell[cells[last]] = v[last]
         self._filled[cells[last]] = True
+
+    def _recentre(self, centre: np.ndarray) -> None:
+        """The cells as directions from centre, the readings in them kept."""
+        kept = self._cell[self._filled].copy()
+        self._filled[:] = False
+        self._centre = np.array(centre, float)
+        self._put(kept)
 
     def _after_departure(self, v: np.ndarray) -> int:
         """Where in the binned readings v the readings left the latest sphere (the end of the
@@ -140,6 +167,7 @@ class FieldCheck:
         left = np.flatnonzero(2 * sums > DEPART)
         if len(left):
             self._filled[:] = False
+            self._centre = np.zeros(3)
             self._sphere, self.offset = None, None
             self._off_n, self._off_count = 0, 0
             self.departures += 1
@@ -153,7 +181,11 @@ class FieldCheck:
         return 0
 
     def _fit(self) -> Optional[FieldOffset]:
-        if self._filled.mean() < MIN_COVERAGE:
+        coverage = self._filled.mean()
+        if PROVISIONAL <= coverage < MIN_COVERAGE:
+            self._place()
+            return None
+        if coverage < MIN_COVERAGE:
             return None
         p = self._cell[self._filled]
         norm = np.linalg.norm(p, axis=1)
@@ -162,7 +194,17 @@ class FieldCheck:
             # the magnitude alone is constant: centred on zero (calibrated)
             return FieldOffset(np.zeros(3), float(np.mean(norm)), float(np.std(norm)), len(p),
                                False)
-        centre, radius = fit_sphere(p)
+        if self._centre.any():
+            # cells moved to a robust fit's centre: fitted robustly too (they may keep readings
+            # of the sphere before, in cells the sensor has not turned through since)
+            sphere = robust_sphere(p)
+            if sphere is None:
+                return None
+            centre, radius = sphere
+            on = np.abs(np.linalg.norm(p - centre, axis=1) - radius) <= OFF_SPHERE * radius
+            p, norm = p[on], norm[on]
+        else:
+            centre, radius = fit_sphere(p)
         if not EARTH_FIELD[0] <= radius <= EARTH_FIELD[1]:
             return None
         residual = float(np.sqrt(np.mean((np.linalg.norm(p - centre, axis=1) - radius) ** 2)))
@@ -172,6 +214,52 @@ class FieldCheck:
         if found.ratio <= OFFSET_RATIO:      # sound, and too small to take off or report
             found.hard_iron = False
         return found
+
+    def _place(self) -> None:
+        """The cells' centre from a robust fit on too few cells to judge one (module
+        docstring): moved there when zero (or the present centre) lies outside its sphere, or,
+        once moved, when the sphere's centre moved by more than OFF_SPHERE of its radius."""
+        sphere = robust_sphere(self._cell[self._filled])
+        if sphere is None:
+            return
+        centre, radius = sphere
+        moved = float(np.linalg.norm(centre - self._centre))
+        if moved > radius or (self._centre.any() and moved > OFF_SPHERE * radius):
+            self._recentre(centre)
+
+
+def robust_sphere(p: np.ndarray):
+    """(centre, radius) of the Earth-field sphere most of the points p lie on (within
+    OFF_SPHERE of its radius; at least half of them), least-squares on those and within
+    MAX_RESIDUAL of it; None if there is none. The spheres tried pass through four points
+    drawn at random, DRAWS times, with a fixed seed."""
+    n = len(p)
+    if n < 8:
+        return None
+    rng = np.random.default_rng(0)
+    q = p[np.argsort(rng.random((DRAWS, n)), axis=1)[:, :4]]      # (DRAWS, 4, 3): 4 distinct
+    # |x - c|² = r² through four points: 2 (q_i - q_0)·c = |q_i|² - |q_0|²
+    a = 2.0 * (q[:, 1:] - q[:, :1])
+    b = (q[:, 1:] ** 2).sum(axis=2) - (q[:, :1] ** 2).sum(axis=2)
+    solvable = np.abs(np.linalg.det(a)) > 1e-30
+    if not solvable.any():
+        return None
+    c = np.linalg.solve(a[solvable], b[solvable][..., None])[..., 0]          # (K, 3)
+    r = np.linalg.norm(q[solvable][:, 0] - c, axis=1)
+    earth = (r >= EARTH_FIELD[0]) & (r <= EARTH_FIELD[1])
+    if not earth.any():
+        return None
+    c, r = c[earth], r[earth]
+    inliers = np.abs(np.linalg.norm(p[None] - c[:, None], axis=2) - r[:, None]) \
+        <= OFF_SPHERE * r[:, None]
+    best = inliers[int(np.argmax(inliers.sum(axis=1)))]
+    if 2 * best.sum() < n or best.sum() < 8:
+        return None
+    centre, radius = fit_sphere(p[best])
+    residual = np.sqrt(np.mean((np.linalg.norm(p[best] - centre, axis=1) - radius) ** 2))
+    if not (EARTH_FIELD[0] <= radius <= EARTH_FIELD[1] and residual <= MAX_RESIDUAL * radius):
+        return None
+    return centre, radius
 
 
 OFFSET_PREFIX = 'the magnetometer is not calibrated'

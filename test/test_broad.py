@@ -179,7 +179,7 @@ def test_a_magnetometer_at_a_fourteenth_of_the_rate_costs_the_defaults_almost_no
     keeps the 9D mean within 0.05 deg of the full-rate one (measured +0.01) on the trials
     without an attached magnet; the same VQF fed the held reading every sample is 1.3 deg worse
     (stale while the sensor turns). Trial 32's magnet, attached for a minute, gives 1,200
-    readings at this rate, too few for the live hard-iron check (found at 60-69 s at the full
+    readings at this rate, too few for the live hard-iron check (found at 61-65 s at the full
     rate): there the sparse magnetometer costs what the check gains (7.81 deg, where VQF fed the
     same readings held is worse still)."""
     from vqf import VQF

@@ -218,7 +218,7 @@ def test_process_says_whether_the_calibration_could_be_checked(tmp_path, capsys,
 
 def test_on_broad_only_the_attached_magnet_is_said_and_a_hard_iron_is_on_every_turning_one():
     """The 12 trials, 9D. As recorded only trial 32 is said: its magnet, attached for a minute
-    (35-97 s), is a hard iron of 58 µT on the 44 µT field, found at 60-69 s and taken off
+    (35-97 s), is a hard iron of 58 µT on the 44 µT field, found at 61-65 s and taken off
     while it is there, not after it is removed (9D 7.47° before, VQF 7.67°); the phone of 26
     and the stationary magnet of 28 are not. With 20 µT of hard iron added, each trial that
     turns and is not disturbed (01, 04, 06, 08, 21, 24, 26) is said, the offset found within

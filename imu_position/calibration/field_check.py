@@ -241,10 +241,15 @@ def robust_sphere(p: np.ndarray):
     # |x - c|² = r² through four points: 2 (q_i - q_0)·c = |q_i|² - |q_0|²
     a = 2.0 * (q[:, 1:] - q[:, :1])
     b = (q[:, 1:] ** 2).sum(axis=2) - (q[:, :1] ** 2).sum(axis=2)
-    solvable = np.abs(np.linalg.det(a)) > 1e-30
+    # four points nearly in a plane (a sensor turning about one axis: a circle) fix no sphere
+    scale = np.abs(a).max(axis=(1, 2)) ** 3
+    solvable = np.abs(np.linalg.det(a)) > 1e-6 * scale
     if not solvable.any():
         return None
-    c = np.linalg.solve(a[solvable], b[solvable][..., None])[..., 0]          # (K, 3)
+    try:
+        c = np.linalg.solve(a[solvable], b[solvable][..., None])[..., 0]      # (K, 3)
+    except np.linalg.LinAlgError:
+        return None
     r = np.linalg.norm(q[solvable][:, 0] - c, axis=1)
     earth = (r >= EARTH_FIELD[0]) & (r <= EARTH_FIELD[1])
     if not earth.any():

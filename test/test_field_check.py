@@ -38,22 +38,62 @@ def test_an_offset_larger_than_the_field_is_found_about_its_own_centre():
     """A magnet attached to the sensor can move the sphere beyond zero (BROAD trial 32: 58 µT
     on a 44 µT field): the readings' directions from zero then stay within a cone, which never
     fills the cells a fit needs. The cells move to a robust fit's centre and fill about it; the
-    readings of an earlier sphere (a calibrated minute before the magnet) are left out."""
+    readings of an earlier sphere (a calibrated minute before the magnet) are left out. The
+    robust fit that moves them is itself returned, provisional: with zero outside the sphere
+    the raw heading is the magnet's, so its centre is taken off at once (measured: 0.13 µT off,
+    15.6 s in, where the first sound fit comes at 31.2 s), sample by sample as in blocks."""
     field = np.linalg.norm(FIELD_ENU)
     big = np.array([0.3, -0.5, 1.2]) * 1.5 * field / np.linalg.norm([0.3, -0.5, 1.2])
-    log, _ = tumbling_log(seconds=60.0, mag_offset=big)
+    log, truth = tumbling_log(seconds=60.0, mag_offset=big)
     d = log.mag[np.isfinite(log.mag).all(axis=1)]
     d = d / np.linalg.norm(d, axis=1)[:, None]
     assert (d @ (big / np.linalg.norm(big))).min() > 0.7     # a cone of 45° about the offset
     check = FieldCheck()
-    check.add(log.mag)
+    fits = check.add(log.mag)
     assert check.offset is not None and check.offset.hard_iron
     np.testing.assert_allclose(check.offset.centre, big, atol=0.5e-6)
     assert check.offset.radius == pytest.approx(field, rel=0.01)
+    first, sound = fits[0], [row for row, fit in fits if not fit.provisional][0]
+    assert first[1].provisional and first[1].hard_iron and first[0] < sound
+    np.testing.assert_allclose(first[1].centre, big, atol=1e-6)
+    assert check.sound_fits == sum(not fit.provisional for _, fit in fits)
     before, _ = tumbling_log(seconds=30.0, seed=1)              # calibrated, then the magnet
     later = FieldCheck()
     later.add(np.vstack([before.mag, log.mag]))
     np.testing.assert_allclose(later.offset.centre, big, atol=0.5e-6)
+    blocks = PositionPipeline({'use_magnetometer': True})
+    q = np.vstack([blocks.run_rows(log.t[a:a + 700], log.gyro[a:a + 700], log.accel[a:a + 700],
+                                   log.mag[a:a + 700])[:, 3:7] for a in range(0, len(log), 700)])
+    one = PositionPipeline({'use_magnetometer': True})
+    np.testing.assert_allclose([one.update(s).orientation for s in log.samples()], q, atol=1e-12)
+    assert blocks.hard_iron_removed_t == log.t[first[0]]
+    last = log.t > log.t[-1] - 10.0
+    assert np.sqrt(np.mean(_heading_errors(q, truth)[last] ** 2)) < 2.0
+
+
+def test_a_magnet_removed_leaves_the_hard_iron_under_it_found_on_a_tenth_of_the_cells():
+    """A sensor with 20 µT of hard iron of its own carries a magnet (1.5 times the field) for
+    40 s. The readings leave the magnet's sphere once it is removed; that offset is wrong from
+    then on, so the sphere they lie on now is taken on a tenth of the cells, as its field is the
+    one left (measured: 54.7 s, where the first sound fit comes at 62.5 s), and VQF keeps its
+    field, which the readings match again. Over 25-90 s the heading is 6.5° RMS (the first
+    check: 78-150° per 5 s until 65 s); the last 10 s within 2°."""
+    field = np.linalg.norm(FIELD_ENU)
+    big = np.array([0.3, -0.5, 1.2]) * 1.5 * field / np.linalg.norm([0.3, -0.5, 1.2])
+    log, truth = tumbling_log(seconds=90.0, mag_offset=OFFSET)
+    log.mag[log.t < 40.0] += big
+    fits = [(log.t[row], fit) for row, fit in FieldCheck().add(log.mag)]
+    after = [(t, fit) for t, fit in fits if t > 40.0]
+    assert after[0][1].provisional and after[0][1].hard_iron and not after[1][1].provisional
+    assert after[0][0] < after[1][0] - 5.0
+    np.testing.assert_allclose(after[0][1].centre, OFFSET, atol=1e-6)
+    pipe = PositionPipeline({'use_magnetometer': True})
+    q = pipe.run_rows(log.t, log.gyro, log.accel, log.mag)[:, 3:7]
+    np.testing.assert_allclose(pipe._attitude.hard_iron, OFFSET, atol=0.5e-6)
+    assert pipe._attitude.field_accepted_t < 40.0        # VQF's field kept through both
+    errors = _heading_errors(q, truth)
+    assert np.sqrt(np.mean(errors[log.t > 25.0] ** 2)) < 9.0
+    assert np.sqrt(np.mean(errors[log.t > log.t[-1] - 10.0] ** 2)) < 2.0
 
 
 def test_each_sound_fit_is_returned_with_the_row_of_the_reading_that_completed_it():
@@ -119,8 +159,11 @@ def test_a_calibration_applied_while_running_withdraws_the_offset_taken_off():
     """The calibrator node's ~/fit_and_save applies a calibration at once: the readings the
     estimator gets lose the hard iron it was taking off. They leave the fitted sphere, the check
     starts over on the readings as they now are, finds them centred, and nothing is taken off
-    any more: the heading is right again (until that fit it is 7.3° RMS off at worst: the
-    offset taken off twice), and the warning goes."""
+    any more: the heading is right again, and the warning goes. Their magnitude alone is the
+    field's once more, so that is judged on a tenth of the cells (PROVISIONAL), and VQF keeps
+    the field it took (it was learnt on the readings with the offset off): the heading is
+    never more than 3° RMS off in any 5 s (measured 1.7°; 7.3° when the withdrawal waited for
+    a sound fit and VQF started its field over)."""
     log, truth = tumbling_log(seconds=75.0, mag_offset=OFFSET)
     switch = log.t >= 30.0                      # calibrated from 30 s on
     log.mag[switch] -= OFFSET
@@ -134,8 +177,13 @@ def test_a_calibration_applied_while_running_withdraws_the_offset_taken_off():
     assert pipe._field_check.departures == one._field_check.departures == 1
     assert pipe.field_fit is not None and not pipe.field_fit.hard_iron
     assert pipe._attitude.hard_iron == (0.0, 0.0, 0.0)
+    assert pipe._attitude.field_accepted_t < 30.0
     last = log.t > log.t[-1] - 10.0
     assert np.sqrt(np.mean(_heading_errors(q, truth)[last] ** 2)) < 2.0
+    errors = _heading_errors(q, truth)
+    for a in np.arange(30.0, log.t[-1] - 5.0, 5.0):
+        window = (log.t >= a) & (log.t < a + 5.0)
+        assert np.sqrt(np.mean(errors[window] ** 2)) < 3.0, a
     assert not _said(pipe)
 
 
@@ -218,8 +266,11 @@ def test_process_says_whether_the_calibration_could_be_checked(tmp_path, capsys,
 
 def test_on_broad_only_the_attached_magnet_is_said_and_a_hard_iron_is_on_every_turning_one():
     """The 12 trials, 9D. As recorded only trial 32 is said: its magnet, attached for a minute
-    (35-97 s), is a hard iron of 58 µT on the 44 µT field, found at 61-65 s and taken off
-    while it is there, not after it is removed (9D 7.47° before, VQF 7.67°); the phone of 26
+    (35-97 s), is a hard iron of 58 µT on the 44 µT field, taken off from 49 s (a provisional
+    fit: zero outside its sphere) while it is there, and no longer once it is removed (9D
+    4.04°; 7.47° before it was found, VQF 7.67°; the heading after the removal, rest included,
+    0.9° RMS, where keeping the magnet's offset gave 2.2° and 5° once VQF took the wrong
+    field); the phone of 26
     and the stationary magnet of 28 are not. With 20 µT of hard iron added, each trial that
     turns and is not disturbed (01, 04, 06, 08, 21, 24, 26) is said, the offset found within
     2 µT (26: 4.5); the translations (no turn) and 28's magnet (no sphere) cannot show it.
@@ -228,7 +279,7 @@ def test_on_broad_only_the_attached_magnet_is_said_and_a_hard_iron_is_on_every_t
     of the trial's as recorded (measured: -1.0 to +0.6°; 14-52° when it is not taken off)."""
     logging.disable(logging.WARNING)
     try:
-        said, accepted, removed, q = {}, {}, {}, {}
+        said, accepted, removed, q, taken_off_at_end = {}, {}, {}, {}, set()
         trials = [broad.load_trial(path) for path in broad.trial_paths()]
         for trial in trials:
             for name, t in (('recorded', trial), ('iron', trial.perturbed(mag_offset=OFFSET))):
@@ -238,6 +289,8 @@ def test_on_broad_only_the_attached_magnet_is_said_and_a_hard_iron_is_on_every_t
                 q[key] = pipe.run_rows(log.t, log.gyro, log.accel, log.mag)[:, 3:7]
                 said[key] = pipe.field_offset
                 removed[key] = pipe.hard_iron_removed_t
+                if any(pipe._attitude.hard_iron):
+                    taken_off_at_end.add(key)
                 if name == 'recorded':          # and VQF took a field on every one
                     accepted[trial.name[:2]] = 'field_accepted_s' in pipe.stats
     finally:
@@ -246,9 +299,13 @@ def test_on_broad_only_the_attached_magnet_is_said_and_a_hard_iron_is_on_every_t
     assert not [k for k, v in said.items() if k[1] == 'recorded' and v is not None]
     assert [k for k, v in removed.items() if k[1] == 'recorded' and v is not None] == \
         [('32', 'recorded')]
-    assert 55.0 < removed[('32', 'recorded')] < 75.0
+    assert 45.0 < removed[('32', 'recorded')] < 55.0
+    assert ('32', 'recorded') not in taken_off_at_end
     magnet = [t for t in trials if t.name.startswith('32')][0]
-    assert broad.errors(q[('32', 'recorded')], magnet)['total_rmse_deg'] < 5.0
+    assert broad.errors(q[('32', 'recorded')], magnet)['total_rmse_deg'] < 4.5
+    after = broad.BroadTrial(magnet.name, magnet.log, magnet.quat, magnet.position,
+                             magnet.log.t > 100.0)
+    assert broad.errors(q[('32', 'recorded')], after)['total_rmse_deg'] < 1.5
     assert len(accepted) == 12 and all(accepted.values()), accepted
     taken_off = {k[0] for k, v in removed.items() if k[1] == 'iron' and v is not None}
     assert taken_off == {'01', '04', '06', '08', '21', '24', '26', '28', '32'}

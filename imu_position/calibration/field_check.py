@@ -17,7 +17,10 @@ directions from zero within a cone of a sixth of the cells at most. So when the 
 PROVISIONAL but not MIN_COVERAGE, a robust fit (the sphere through four readings that most
 readings lie on, refitted on those: readings from before the magnet, or taken while it was
 being attached, lie on no sphere with them) that zero lies outside moves the cells' centre to
-its sphere's, and later ones keep it there; the fits of cells so moved are robust too. A
+its sphere's, and later ones keep it there; the fits of cells so moved are robust too. That
+robust fit is itself returned, provisional: with zero outside the sphere the raw readings'
+direction is the magnet's, so even a centre a few µT off is better taken off than none (trial
+32: taken off from 49 s, not 65 s). A
 disturbance that comes and goes (a magnet passing) fits no sphere: that is VQF's magnetic
 rejection's to handle, not this check's. On BROAD (benchmarks/broad_witnesses.py), as
 recorded, only trial 32 is reported, while its magnet is attached (the phone of 26 and the
@@ -31,7 +34,12 @@ MAX_RESIDUAL: calibrated, e.g. by the calibrator node's ~/fit_and_save while run
 that leave the latest sphere (more than half of a window of DEPART binned readings further
 than OFF_SPHERE of its radius from it, twice what a sound fit allows: a calibration applied
 upstream, or a lasting disturbance) clear the cells, so the next fit is of the readings as they
-are now, not a mix of both.
+are now, not a mix of both. When they left an offset's sphere, that offset is wrong, so the next
+fit is judged on PROVISIONAL of the cells, if its field is the one left (the Earth field's
+magnitude does not change when a magnet is removed or a calibration applied): their magnitude
+alone that field (centred: nothing to take off) or a robust fit's sphere of that radius. Trial
+32: the magnet's offset no longer taken off from 98 s, where it was until the end (VQF rejected
+the field for 60 s, then took a wrong one).
 """
 from __future__ import annotations
 
@@ -65,6 +73,7 @@ class FieldOffset:
     residual: float          # T: rms of the readings off the sphere
     readings: int            # readings the fit used
     hard_iron: bool = True   # False: the readings are centred (calibrated): nothing to take off
+    provisional: bool = False   # from cells too few to judge a sphere by (_place): zero outside
 
     @property
     def ratio(self) -> float:
@@ -85,6 +94,7 @@ class FieldCheck:
         self._off_n = 0                  # binned readings of the present window, and how
         self._off_count = 0              # many of them are off the sphere
         self.departures = 0              # times the readings left it (the cells cleared)
+        self._left_radius = 0.0          # T: the field of an offset's sphere the readings left
         self.sound_fits = 0
         self.offset: Optional[FieldOffset] = None
 
@@ -108,7 +118,7 @@ class FieldCheck:
                 self._since_fit = 0
                 fit = self._fit()
                 if fit is not None:
-                    self.sound_fits += 1
+                    self.sound_fits += not fit.provisional
                     self._sphere, self._off_n, self._off_count = fit, 0, 0
                     self.offset = fit if fit.hard_iron else None
                     found.append((int(rows[pos - 1]), fit))
@@ -166,6 +176,7 @@ class FieldCheck:
             sums[0] += self._off_count
         left = np.flatnonzero(2 * sums > DEPART)
         if len(left):
+            self._left_radius = s.radius if s.hard_iron else 0.0
             self._filled[:] = False
             self._centre = np.zeros(3)
             self._sphere, self.offset = None, None
@@ -183,8 +194,7 @@ class FieldCheck:
     def _fit(self) -> Optional[FieldOffset]:
         coverage = self._filled.mean()
         if PROVISIONAL <= coverage < MIN_COVERAGE:
-            self._place()
-            return None
+            return self._refound() or self._place()
         if coverage < MIN_COVERAGE:
             return None
         p = self._cell[self._filled]
@@ -215,17 +225,51 @@ class FieldCheck:
             found.hard_iron = False
         return found
 
-    def _place(self) -> None:
+    def _refound(self) -> Optional[FieldOffset]:
+        """After the readings left the sphere of an offset said (so the offset is wrong now):
+        the sphere they lie on now, judged on a tenth of the cells (PROVISIONAL) when its field
+        is the one left, within MAX_RESIDUAL (a magnet removed, a calibration applied upstream:
+        the Earth field's magnitude is what it was). Centred (their magnitude alone that field)
+        or a robust fit's; once."""
+        if not self._left_radius:
+            return None
+        p = self._cell[self._filled]
+        left, norm = self._left_radius, np.linalg.norm(p, axis=1)
+        mean, spread = float(np.mean(norm)), float(np.std(norm))
+        if spread <= MAX_RESIDUAL * mean and abs(mean - left) <= MAX_RESIDUAL * left:
+            self._left_radius = 0.0
+            return FieldOffset(np.zeros(3), mean, spread, len(p), False, provisional=True)
+        sphere = robust_sphere(p)
+        if sphere is None or abs(sphere[1] - left) > MAX_RESIDUAL * left:
+            return None
+        self._left_radius = 0.0
+        return _robust_offset(p, *sphere)
+
+    def _place(self) -> Optional[FieldOffset]:
         """The cells' centre from a robust fit on too few cells to judge one (module
         docstring): moved there when zero (or the present centre) lies outside its sphere, or,
         once moved, when the sphere's centre moved by more than OFF_SPHERE of its radius."""
-        sphere = robust_sphere(self._cell[self._filled])
+        p = self._cell[self._filled]
+        sphere = robust_sphere(p)
         if sphere is None:
-            return
+            return None
         centre, radius = sphere
         moved = float(np.linalg.norm(centre - self._centre))
         if moved > radius or (self._centre.any() and moved > OFF_SPHERE * radius):
             self._recentre(centre)
+        if np.linalg.norm(centre) <= radius:
+            return None
+        return _robust_offset(p, centre, radius)
+
+
+def _robust_offset(p: np.ndarray, centre: np.ndarray, radius: float) -> FieldOffset:
+    """A provisional fit of robust_sphere's (centre, radius) on the cells' readings p."""
+    off = np.abs(np.linalg.norm(p - centre, axis=1) - radius)
+    on = off <= OFF_SPHERE * radius
+    found = FieldOffset(centre, radius, float(np.sqrt(np.mean(off[on] ** 2))), int(on.sum()),
+                        provisional=True)
+    found.hard_iron = found.ratio > OFFSET_RATIO
+    return found
 
 
 def robust_sphere(p: np.ndarray):

@@ -212,21 +212,29 @@ class VqfAttitude:
             self._vqf_params['biasClip'] = need
             self._new_period(float(self._vqf.coeffs['gyrTs']), float(self._vqf.coeffs['magTs']))
 
-    def remove_hard_iron(self, centre) -> None:
+    def remove_hard_iron(self, centre, reading=None) -> None:
         """From the next reading on, take centre (T) off the readings VQF gets. A change VQF
         would take for a disturbance (more than its magNormTh of the field's norm: its
         reference's, or the present field's before it has one) starts its field over, as a
         fresh VQF's: else it would reject the corrected field for up to magMaxRejectionTime and
         keep the heading the offset gave. A refinement of a few percent passes through VQF's
-        own tracking of its reference."""
-        centre = tuple(float(c) for c in centre)
-        change = math.dist(centre, self.hard_iron)
+        own tracking of its reference, and so does the change from one offset to another (or to
+        none) when the raw reading (T, the latest: the one that showed the new one) less the new
+        offset has the reference's norm: the reference was learnt with an offset off, on the
+        Earth field, which the readings are again (a magnet removed, a calibration applied
+        upstream)."""
+        centre, before = tuple(float(c) for c in centre), self.hard_iron
+        change = math.dist(centre, before)
         self.hard_iron = centre
         if change == 0.0 or self._vqf is None or not self.use_mag:
             return
         state = self._vqf.state
-        norm = state['magRefNorm'] or state['magNormDip'][0]   # no field taken: the present one
-        if change > self._vqf.params['magNormTh'] * norm:
+        th, ref = self._vqf.params['magNormTh'], state['magRefNorm']
+        if any(before) and reading is not None and ref > 0.0 and \
+                abs(math.dist(reading, centre) - ref) <= th * ref:
+            return
+        norm = ref or state['magNormDip'][0]   # no field taken: the present one
+        if change > th * norm:
             c = self._vqf.coeffs
             fresh = self._VQF(float(c['gyrTs']), float(c['accTs']), float(c['magTs']),
                               **self._vqf_params).state
@@ -370,7 +378,7 @@ class VqfAttitude:
         bounds = [0] + sorted(c for c in cuts if 0 < c < n) + [n]
         for a, b in zip(bounds[:-1], bounds[1:]):
             if a in changes:
-                self.remove_hard_iron(hard_iron[a])
+                self.remove_hard_iron(hard_iron[a], mag[a - 1] if a else None)
             c0 = int(code[a])
             i0 = a
             if c0 & rb.FED and c0 & rb.HELD:

@@ -558,7 +558,7 @@ class PositionPipeline:
         if found:                       # from the next reading on, as in blocks
             removed = self._hard_iron_found(found[-1][1], t)
             if self._attitude is not None:
-                self._attitude.remove_hard_iron(removed)
+                self._attitude.remove_hard_iron(removed, m[1:4])
         code = update_one(arg, self._B, t, gx, gy, gz, ax, ay, az, *m)
         correction = None
         if code & _CODE_SLOW:
@@ -626,7 +626,7 @@ class PositionPipeline:
         else:
             self._kernel_rows(t, gyro, accel, mag, replay, rows, 0, n, progress)
         if after is not None:           # a fit at the block's last reading: from the next on
-            self._attitude.remove_hard_iron(after)
+            self._attitude.remove_hard_iron(after, mag[found[-1][0]])
         return rows
 
     def _rows_pipelined(self, t, gyro, accel, mag, hard_iron, rows, progress) -> None:

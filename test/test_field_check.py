@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from imu_position import broad
-from imu_position.calibration.field_check import OFFSET_PREFIX, FieldCheck
+from imu_position.calibration.field_check import OFFSET_PREFIX, FieldCheck, offset_reason
 from imu_position.estimator import health
 from imu_position.fusion.pipeline import PositionPipeline
 from imu_position.testing.tumbling import FIELD_ENU, tumbling_log
@@ -56,6 +56,8 @@ def test_an_offset_larger_than_the_field_is_found_about_its_own_centre():
     first, sound = fits[0], [row for row, fit in fits if not fit.provisional][0]
     assert first[1].provisional and first[1].hard_iron and first[0] < sound
     np.testing.assert_allclose(first[1].centre, big, atol=1e-6)
+    assert 'a first fit, from 10-30 %' in offset_reason(first[1])
+    assert 'a first fit' not in offset_reason(check.offset)
     assert check.sound_fits == sum(not fit.provisional for _, fit in fits)
     before, _ = tumbling_log(seconds=30.0, seed=1)              # calibrated, then the magnet
     later = FieldCheck()
@@ -94,6 +96,27 @@ def test_a_magnet_removed_leaves_the_hard_iron_under_it_found_on_a_tenth_of_the_
     errors = _heading_errors(q, truth)
     assert np.sqrt(np.mean(errors[log.t > 25.0] ** 2)) < 9.0
     assert np.sqrt(np.mean(errors[log.t > log.t[-1] - 10.0] ** 2)) < 2.0
+
+
+def test_a_magnet_attached_to_a_calibrated_sensor_is_taken_off_on_a_tenth_of_the_cells():
+    """A calibrated sensor gets 20 µT of hard iron 30 s in (a magnet attached): the readings
+    leave the centred sphere, and the sphere they lie on then has the field they left, so it is
+    taken on a tenth of the cells (measured: 46.9 s, 0.1 µT off, where the first sound fit comes
+    at 54.7 s). The heading is within 2.5° RMS in every 5 s after (measured 2.1°; 3.5° when it
+    waited for the sound fit)."""
+    log, truth = tumbling_log(seconds=90.0)
+    log.mag[log.t >= 30.0] += OFFSET
+    fits = [(log.t[row], fit) for row, fit in FieldCheck().add(log.mag) if fit.hard_iron]
+    (t_first, first), (t_sound, _) = fits[0], [f for f in fits if not f[1].provisional][0]
+    assert first.provisional and 30.0 < t_first < t_sound - 5.0
+    np.testing.assert_allclose(first.centre, OFFSET, atol=0.5e-6)
+    pipe = PositionPipeline({'use_magnetometer': True})
+    q = pipe.run_rows(log.t, log.gyro, log.accel, log.mag)[:, 3:7]
+    assert pipe.hard_iron_removed_t == t_first
+    errors = _heading_errors(q, truth)
+    for a in np.arange(30.0, log.t[-1] - 5.0, 5.0):
+        window = (log.t >= a) & (log.t < a + 5.0)
+        assert np.sqrt(np.mean(errors[window] ** 2)) < 2.5, a
 
 
 def test_each_sound_fit_is_returned_with_the_row_of_the_reading_that_completed_it():

@@ -34,12 +34,14 @@ MAX_RESIDUAL: calibrated, e.g. by the calibrator node's ~/fit_and_save while run
 that leave the latest sphere (more than half of a window of DEPART binned readings further
 than OFF_SPHERE of its radius from it, twice what a sound fit allows: a calibration applied
 upstream, or a lasting disturbance) clear the cells, so the next fit is of the readings as they
-are now, not a mix of both. When they left an offset's sphere, that offset is wrong, so the next
-fit is judged on PROVISIONAL of the cells, if its field is the one left (the Earth field's
-magnitude does not change when a magnet is removed or a calibration applied): their magnitude
+are now, not a mix of both. Once they have left a sound sphere, its fit is wrong for them (an
+offset taken off, or none where one is now), and the sphere's field is known: the Earth field's
+magnitude does not change when a magnet is attached or removed or a calibration applied. So the
+next fit is judged on PROVISIONAL of the cells if its field is the one left: their magnitude
 alone that field (centred: nothing to take off) or a robust fit's sphere of that radius. Trial
 32: the magnet's offset no longer taken off from 98 s, where it was until the end (VQF rejected
-the field for 60 s, then took a wrong one).
+the field for 60 s, then took a wrong one); a 20 µT magnet attached to a calibrated sensor is
+taken off 17 s after it comes, not 25 s.
 """
 from __future__ import annotations
 
@@ -94,7 +96,7 @@ class FieldCheck:
         self._off_n = 0                  # binned readings of the present window, and how
         self._off_count = 0              # many of them are off the sphere
         self.departures = 0              # times the readings left it (the cells cleared)
-        self._left_radius = 0.0          # T: the field of an offset's sphere the readings left
+        self._left_radius = 0.0          # T: the field of the sound sphere the readings left
         self.sound_fits = 0
         self.offset: Optional[FieldOffset] = None
 
@@ -176,7 +178,7 @@ class FieldCheck:
             sums[0] += self._off_count
         left = np.flatnonzero(2 * sums > DEPART)
         if len(left):
-            self._left_radius = s.radius if s.hard_iron else 0.0
+            self._left_radius = s.radius
             self._filled[:] = False
             self._centre = np.zeros(3)
             self._sphere, self.offset = None, None
@@ -226,11 +228,11 @@ class FieldCheck:
         return found
 
     def _refound(self) -> Optional[FieldOffset]:
-        """After the readings left the sphere of an offset said (so the offset is wrong now):
+        """After the readings left a sound fit's sphere (so that fit is wrong for them now):
         the sphere they lie on now, judged on a tenth of the cells (PROVISIONAL) when its field
-        is the one left, within MAX_RESIDUAL (a magnet removed, a calibration applied upstream:
-        the Earth field's magnitude is what it was). Centred (their magnitude alone that field)
-        or a robust fit's; once."""
+        is the one left, within MAX_RESIDUAL (a magnet attached or removed, a calibration
+        applied upstream: the Earth field's magnitude is what it was). Centred (their magnitude
+        alone that field) or a robust fit's; once."""
         if not self._left_radius:
             return None
         p = self._cell[self._filled]
@@ -321,8 +323,11 @@ def offset_reason(offset: FieldOffset, removed_t: Optional[float] = None) -> str
     removed = (f'; taken off the readings the heading uses since t={removed_t:.1f} s '
                f'(mag_hard_iron_correction: a soft iron is not), but '
                if removed_t is not None else '; ')
+    first = (f'; a first fit, from {100 * PROVISIONAL:.0f}-{100 * MIN_COVERAGE:.0f} % of the '
+             f'field\'s directions' if offset.provisional else '')
     return (f'{OFFSET_PREFIX}: its readings lie on a sphere centred '
             f'{np.linalg.norm(c):.1f} uT off zero ({c[0]:+.1f}, {c[1]:+.1f}, {c[2]:+.1f} uT; '
-            f'{100 * offset.ratio:.0f} % of the {offset.radius * 1e6:.1f} uT field), a hard-iron '
-            f'offset (or a magnet or steel that moves with it) that turns the 9D heading'
+            f'{100 * offset.ratio:.0f} % of the {offset.radius * 1e6:.1f} uT field{first}), '
+            f'a hard-iron offset (or a magnet or steel that moves with it) that turns the 9D '
+            f'heading'
             f'{removed}calibrate it with what it is mounted on (docs/calibration.md)')

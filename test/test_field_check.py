@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from imu_position import broad
-from imu_position.calibration.field_check import OFFSET_PREFIX, FieldCheck, offset_reason
+from imu_position.calibration.field_check import OFFSET_PREFIX, FieldCheck
 from imu_position.estimator import health
 from imu_position.fusion.pipeline import PositionPipeline
 from imu_position.testing.tumbling import FIELD_ENU, tumbling_log
@@ -38,85 +38,42 @@ def test_an_offset_larger_than_the_field_is_found_about_its_own_centre():
     """A magnet attached to the sensor can move the sphere beyond zero (BROAD trial 32: 58 µT
     on a 44 µT field): the readings' directions from zero then stay within a cone, which never
     fills the cells a fit needs. The cells move to a robust fit's centre and fill about it; the
-    readings of an earlier sphere (a calibrated minute before the magnet) are left out. The
-    robust fit that moves them is itself returned, provisional: with zero outside the sphere
-    the raw heading is the magnet's, so its centre is taken off at once (measured: 0.13 µT off,
-    15.6 s in, where the first sound fit comes at 31.2 s), sample by sample as in blocks."""
+    readings of an earlier sphere (a calibrated minute before the magnet) are left out."""
     field = np.linalg.norm(FIELD_ENU)
     big = np.array([0.3, -0.5, 1.2]) * 1.5 * field / np.linalg.norm([0.3, -0.5, 1.2])
-    log, truth = tumbling_log(seconds=60.0, mag_offset=big)
+    log, _ = tumbling_log(seconds=60.0, mag_offset=big)
     d = log.mag[np.isfinite(log.mag).all(axis=1)]
     d = d / np.linalg.norm(d, axis=1)[:, None]
     assert (d @ (big / np.linalg.norm(big))).min() > 0.7     # a cone of 45° about the offset
     check = FieldCheck()
-    fits = check.add(log.mag)
+    check.add(log.mag)
     assert check.offset is not None and check.offset.hard_iron
     np.testing.assert_allclose(check.offset.centre, big, atol=0.5e-6)
     assert check.offset.radius == pytest.approx(field, rel=0.01)
-    first, sound = fits[0], [row for row, fit in fits if not fit.provisional][0]
-    assert first[1].provisional and first[1].hard_iron and first[0] < sound
-    np.testing.assert_allclose(first[1].centre, big, atol=1e-6)
-    assert 'a first fit, from 10-30 %' in offset_reason(first[1])
-    assert 'a first fit' not in offset_reason(check.offset)
-    assert check.sound_fits == sum(not fit.provisional for _, fit in fits)
     before, _ = tumbling_log(seconds=30.0, seed=1)              # calibrated, then the magnet
     later = FieldCheck()
     later.add(np.vstack([before.mag, log.mag]))
     np.testing.assert_allclose(later.offset.centre, big, atol=0.5e-6)
-    blocks = PositionPipeline({'use_magnetometer': True})
-    q = np.vstack([blocks.run_rows(log.t[a:a + 700], log.gyro[a:a + 700], log.accel[a:a + 700],
-                                   log.mag[a:a + 700])[:, 3:7] for a in range(0, len(log), 700)])
-    one = PositionPipeline({'use_magnetometer': True})
-    np.testing.assert_allclose([one.update(s).orientation for s in log.samples()], q, atol=1e-12)
-    assert blocks.hard_iron_removed_t == log.t[first[0]]
-    last = log.t > log.t[-1] - 10.0
-    assert np.sqrt(np.mean(_heading_errors(q, truth)[last] ** 2)) < 2.0
 
 
-def test_a_magnet_removed_leaves_the_hard_iron_under_it_found_on_a_tenth_of_the_cells():
-    """A sensor with 20 µT of hard iron of its own carries a magnet (1.5 times the field) for
-    40 s. The readings leave the magnet's sphere once it is removed; that offset is wrong from
-    then on, so the sphere they lie on now is taken on a tenth of the cells, as its field is the
-    one left (measured: 54.7 s, where the first sound fit comes at 62.5 s), and VQF keeps its
-    field, which the readings match again. Over 25-90 s the heading is 6.5° RMS (the first
-    check: 78-150° per 5 s until 65 s); the last 10 s within 2°."""
-    field = np.linalg.norm(FIELD_ENU)
-    big = np.array([0.3, -0.5, 1.2]) * 1.5 * field / np.linalg.norm([0.3, -0.5, 1.2])
-    log, truth = tumbling_log(seconds=90.0, mag_offset=OFFSET)
-    log.mag[log.t < 40.0] += big
-    fits = [(log.t[row], fit) for row, fit in FieldCheck().add(log.mag)]
-    after = [(t, fit) for t, fit in fits if t > 40.0]
-    assert after[0][1].provisional and after[0][1].hard_iron and not after[1][1].provisional
-    assert after[0][0] < after[1][0] - 5.0
-    np.testing.assert_allclose(after[0][1].centre, OFFSET, atol=1e-6)
-    pipe = PositionPipeline({'use_magnetometer': True})
-    q = pipe.run_rows(log.t, log.gyro, log.accel, log.mag)[:, 3:7]
-    np.testing.assert_allclose(pipe._attitude.hard_iron, OFFSET, atol=0.5e-6)
-    assert pipe._attitude.field_accepted_t < 40.0        # VQF's field kept through both
-    errors = _heading_errors(q, truth)
-    assert np.sqrt(np.mean(errors[log.t > 25.0] ** 2)) < 9.0
-    assert np.sqrt(np.mean(errors[log.t > log.t[-1] - 10.0] ** 2)) < 2.0
-
-
-def test_a_magnet_attached_to_a_calibrated_sensor_is_taken_off_on_a_tenth_of_the_cells():
-    """A calibrated sensor gets 20 µT of hard iron 30 s in (a magnet attached): the readings
-    leave the centred sphere, and the sphere they lie on then has the field they left, so it is
-    taken on a tenth of the cells (measured: 46.9 s, 0.1 µT off, where the first sound fit comes
-    at 54.7 s). The heading is within 2.5° RMS in every 5 s after (measured 2.1°; 3.5° when it
-    waited for the sound fit)."""
-    log, truth = tumbling_log(seconds=90.0)
-    log.mag[log.t >= 30.0] += OFFSET
-    fits = [(log.t[row], fit) for row, fit in FieldCheck().add(log.mag) if fit.hard_iron]
-    (t_first, first), (t_sound, _) = fits[0], [f for f in fits if not f[1].provisional][0]
-    assert first.provisional and 30.0 < t_first < t_sound - 5.0
-    np.testing.assert_allclose(first.centre, OFFSET, atol=0.5e-6)
-    pipe = PositionPipeline({'use_magnetometer': True})
-    q = pipe.run_rows(log.t, log.gyro, log.accel, log.mag)[:, 3:7]
-    assert pipe.hard_iron_removed_t == t_first
-    errors = _heading_errors(q, truth)
-    for a in np.arange(30.0, log.t[-1] - 5.0, 5.0):
-        window = (log.t >= a) & (log.t < a + 5.0)
-        assert np.sqrt(np.mean(errors[window] ** 2)) < 2.5, a
+@pytest.mark.parametrize('amplitude, seed', [(15e-6, 0), (15e-6, 2), (60e-6, 3)])
+def test_a_disturbance_that_drifts_with_the_sensors_place_is_not_taken_for_a_hard_iron(
+        amplitude, seed):
+    """A calibrated sensor carried through a field that changes with its place (a disturbance
+    of the given amplitude, drifting over a minute, from 30 s on): over a tenth of the cells
+    the readings lie on a sphere for a while, so a robust fit there finds an offset (tried:
+    taken off, the heading went 6.9 -> 11.7° RMS, 6.1 -> 24.4°, 14.7 -> 33.1°). Only sound
+    fits are taken off, and nothing is here."""
+    log, _ = tumbling_log(seconds=120.0, seed=seed)
+    t = log.t
+    phase = np.random.default_rng(seed).uniform(0.0, 6.0, 3)
+    drift = amplitude * np.stack([np.sin(0.1 * t + phase[0]), np.cos(0.13 * t + phase[1]),
+                                  0.5 * np.sin(0.07 * t + phase[2])], axis=1)
+    log.mag[t >= 30.0] += drift[t >= 30.0]
+    assert not [fit for _, fit in FieldCheck().add(log.mag) if fit.hard_iron]
+    pipe = PositionPipeline({'use_magnetometer': True}, history_limit=0)
+    pipe.run_rows(log.t, log.gyro, log.accel, log.mag)
+    assert pipe.hard_iron_removed_t is None
 
 
 def test_each_sound_fit_is_returned_with_the_row_of_the_reading_that_completed_it():
@@ -178,21 +135,27 @@ def test_a_hard_iron_is_taken_off_the_heading_from_the_reading_after_its_fit_and
     assert 'taken off' not in said_kept and 'calibrate it' in said_kept
 
 
-def test_a_calibration_applied_while_running_withdraws_the_offset_taken_off():
+def test_a_calibration_applied_while_running_withdraws_the_offset_taken_off(caplog):
     """The calibrator node's ~/fit_and_save applies a calibration at once: the readings the
     estimator gets lose the hard iron it was taking off. They leave the fitted sphere, the check
     starts over on the readings as they now are, finds them centred, and nothing is taken off
     any more: the heading is right again, and the warning goes. Their magnitude alone is the
-    field's once more, so that is judged on a tenth of the cells (PROVISIONAL), and VQF keeps
-    the field it took (it was learnt on the readings with the offset off): the heading is
-    never more than 3° RMS off in any 5 s (measured 1.7°; 7.3° when the withdrawal waited for
-    a sound fit and VQF started its field over)."""
+    field's once more, so that is judged on a tenth of the cells (PROVISIONAL: withdrawn at
+    46.9 s, where the sound fit comes at 54.7 s), and logged, and VQF keeps the field it took
+    (it was learnt on the readings with the offset off): the heading is never more than 3° RMS
+    off in any 5 s (measured 1.7°; 7.3° when the withdrawal waited for a sound fit and VQF
+    started its field over)."""
     log, truth = tumbling_log(seconds=75.0, mag_offset=OFFSET)
     switch = log.t >= 30.0                      # calibrated from 30 s on
     log.mag[switch] -= OFFSET
-    pipe = PositionPipeline({'use_magnetometer': True})
-    q = np.vstack([pipe.run_rows(log.t[a:a + 700], log.gyro[a:a + 700], log.accel[a:a + 700],
-                                 log.mag[a:a + 700])[:, 3:7] for a in range(0, len(log), 700)])
+    with caplog.at_level(logging.INFO, logger='imu_position'):
+        pipe = PositionPipeline({'use_magnetometer': True})
+        q = np.vstack([pipe.run_rows(log.t[a:a + 700], log.gyro[a:a + 700],
+                                     log.accel[a:a + 700], log.mag[a:a + 700])[:, 3:7]
+                       for a in range(0, len(log), 700)])
+    [withdrawn] = [m for m in (r.getMessage() for r in caplog.records)
+                   if 'no longer taken off' in m]
+    assert 'the hard iron of 19.7 uT is no longer taken off, from t=' in withdrawn
     one = PositionPipeline({'use_magnetometer': True})         # a sample at a time: the same
     np.testing.assert_allclose([one.update(s).orientation for s in log.samples()], q,
                                atol=1e-12)
@@ -289,11 +252,11 @@ def test_process_says_whether_the_calibration_could_be_checked(tmp_path, capsys,
 
 def test_on_broad_only_the_attached_magnet_is_said_and_a_hard_iron_is_on_every_turning_one():
     """The 12 trials, 9D. As recorded only trial 32 is said: its magnet, attached for a minute
-    (35-97 s), is a hard iron of 58 µT on the 44 µT field, taken off from 49 s (a provisional
-    fit: zero outside its sphere) while it is there, and no longer once it is removed (9D
-    4.04°; 7.47° before it was found, VQF 7.67°; the heading after the removal, rest included,
-    0.9° RMS, where keeping the magnet's offset gave 2.2° and 5° once VQF took the wrong
-    field); the phone of 26
+    (35-97 s), is a hard iron of 58 µT on the 44 µT field, found at 61-65 s and taken off
+    while it is there, and no longer once it is removed (9D 4.33°; 7.47° before it was found,
+    VQF 7.67°; from 100 s to the end, the final rest included, 0.9° RMS, where keeping the
+    magnet's offset gave 4.8°: VQF rejected the field for 60 s, then took a wrong one; VQF
+    alone 4.0°); the phone of 26
     and the stationary magnet of 28 are not. With 20 µT of hard iron added, each trial that
     turns and is not disturbed (01, 04, 06, 08, 21, 24, 26) is said, the offset found within
     2 µT (26: 4.5); the translations (no turn) and 28's magnet (no sphere) cannot show it.
@@ -322,7 +285,7 @@ def test_on_broad_only_the_attached_magnet_is_said_and_a_hard_iron_is_on_every_t
     assert not [k for k, v in said.items() if k[1] == 'recorded' and v is not None]
     assert [k for k, v in removed.items() if k[1] == 'recorded' and v is not None] == \
         [('32', 'recorded')]
-    assert 45.0 < removed[('32', 'recorded')] < 55.0
+    assert 55.0 < removed[('32', 'recorded')] < 75.0
     assert ('32', 'recorded') not in taken_off_at_end
     magnet = [t for t in trials if t.name.startswith('32')][0]
     assert broad.errors(q[('32', 'recorded')], magnet)['total_rmse_deg'] < 4.5

@@ -17,10 +17,7 @@ directions from zero within a cone of a sixth of the cells at most. So when the 
 PROVISIONAL but not MIN_COVERAGE, a robust fit (the sphere through four readings that most
 readings lie on, refitted on those: readings from before the magnet, or taken while it was
 being attached, lie on no sphere with them) that zero lies outside moves the cells' centre to
-its sphere's, and later ones keep it there; the fits of cells so moved are robust too. That
-robust fit is itself returned, provisional: with zero outside the sphere the raw readings'
-direction is the magnet's, so even a centre a few µT off is better taken off than none (trial
-32: taken off from 49 s, not 65 s). A
+its sphere's, and later ones keep it there; the fits of cells so moved are robust too. A
 disturbance that comes and goes (a magnet passing) fits no sphere: that is VQF's magnetic
 rejection's to handle, not this check's. On BROAD (benchmarks/broad_witnesses.py), as
 recorded, only trial 32 is reported, while its magnet is attached (the phone of 26 and the
@@ -34,14 +31,13 @@ MAX_RESIDUAL: calibrated, e.g. by the calibrator node's ~/fit_and_save while run
 that leave the latest sphere (more than half of a window of DEPART binned readings further
 than OFF_SPHERE of its radius from it, twice what a sound fit allows: a calibration applied
 upstream, or a lasting disturbance) clear the cells, so the next fit is of the readings as they
-are now, not a mix of both. Once they have left a sound sphere, its fit is wrong for them (an
-offset taken off, or none where one is now), and the sphere's field is known: the Earth field's
-magnitude does not change when a magnet is attached or removed or a calibration applied. So the
-next fit is judged on PROVISIONAL of the cells if its field is the one left: their magnitude
-alone that field (centred: nothing to take off) or a robust fit's sphere of that radius. Trial
-32: the magnet's offset no longer taken off from 98 s, where it was until the end (VQF rejected
-the field for 60 s, then took a wrong one); a 20 µT magnet attached to a calibrated sensor is
-taken off 17 s after it comes, not 25 s.
+are now, not a mix of both. Once they have left a sound sphere, its field is known: the Earth
+field's magnitude does not change when a magnet is removed or a calibration applied. So
+readings whose magnitude alone is that field, on PROVISIONAL of the cells, are a centred fit,
+and nothing is taken off any more (trial 32: the magnet's offset no longer taken off from 98 s,
+where it was to the end: VQF rejected the field for 60 s, then took a wrong one). Offsets
+themselves are taken from sound fits only: a robust fit on a tenth of the cells is fooled by a
+disturbance that drifts with the sensor's place (docs/estimator.md).
 """
 from __future__ import annotations
 
@@ -75,7 +71,7 @@ class FieldOffset:
     residual: float          # T: rms of the readings off the sphere
     readings: int            # readings the fit used
     hard_iron: bool = True   # False: the readings are centred (calibrated): nothing to take off
-    provisional: bool = False   # from cells too few to judge a sphere by (_place): zero outside
+    provisional: bool = False   # judged on fewer cells than a sound fit (_provisional): centred
 
     @property
     def ratio(self) -> float:
@@ -196,7 +192,7 @@ class FieldCheck:
     def _fit(self) -> Optional[FieldOffset]:
         coverage = self._filled.mean()
         if PROVISIONAL <= coverage < MIN_COVERAGE:
-            return self._refound() or self._place()
+            return self._provisional()
         if coverage < MIN_COVERAGE:
             return None
         p = self._cell[self._filled]
@@ -227,31 +223,23 @@ class FieldCheck:
             found.hard_iron = False
         return found
 
-    def _refound(self) -> Optional[FieldOffset]:
-        """After the readings left a sound fit's sphere (so that fit is wrong for them now):
-        the sphere they lie on now, judged on a tenth of the cells (PROVISIONAL) when its field
-        is the one left, within MAX_RESIDUAL (a magnet attached or removed, a calibration
-        applied upstream: the Earth field's magnitude is what it was). Centred (their magnitude
-        alone that field) or a robust fit's; once."""
-        if not self._left_radius:
-            return None
+    def _provisional(self) -> Optional[FieldOffset]:
+        """On too few cells to judge a sphere by (PROVISIONAL to MIN_COVERAGE): after the
+        readings left a sound fit's sphere, their magnitude alone that sphere's field (the
+        Earth field's magnitude is what it was: a magnet removed, a calibration applied
+        upstream) is a centred fit, nothing to take off any more. Else a robust fit's sphere
+        places the cells' centre: moved there when zero (or the present centre) lies outside
+        it, or, once moved, when it moved by more than OFF_SPHERE of its radius. Such a fit is
+        not taken off: a disturbance that drifts with the sensor's place fits one for a while
+        too (docs/estimator.md, the fits tried on a tenth of the cells)."""
         p = self._cell[self._filled]
-        left, norm = self._left_radius, np.linalg.norm(p, axis=1)
-        mean, spread = float(np.mean(norm)), float(np.std(norm))
-        if spread <= MAX_RESIDUAL * mean and abs(mean - left) <= MAX_RESIDUAL * left:
-            self._left_radius = 0.0
-            return FieldOffset(np.zeros(3), mean, spread, len(p), False, provisional=True)
-        sphere = robust_sphere(p)
-        if sphere is None or abs(sphere[1] - left) > MAX_RESIDUAL * left:
-            return None
-        self._left_radius = 0.0
-        return _robust_offset(p, *sphere)
-
-    def _place(self) -> Optional[FieldOffset]:
-        """The cells' centre from a robust fit on too few cells to judge one (module
-        docstring): moved there when zero (or the present centre) lies outside its sphere, or,
-        once moved, when the sphere's centre moved by more than OFF_SPHERE of its radius."""
-        p = self._cell[self._filled]
+        left = self._left_radius
+        if left:
+            norm = np.linalg.norm(p, axis=1)
+            mean, spread = float(np.mean(norm)), float(np.std(norm))
+            if spread <= MAX_RESIDUAL * mean and abs(mean - left) <= MAX_RESIDUAL * left:
+                self._left_radius = 0.0
+                return FieldOffset(np.zeros(3), mean, spread, len(p), False, provisional=True)
         sphere = robust_sphere(p)
         if sphere is None:
             return None
@@ -259,19 +247,7 @@ class FieldCheck:
         moved = float(np.linalg.norm(centre - self._centre))
         if moved > radius or (self._centre.any() and moved > OFF_SPHERE * radius):
             self._recentre(centre)
-        if np.linalg.norm(centre) <= radius:
-            return None
-        return _robust_offset(p, centre, radius)
-
-
-def _robust_offset(p: np.ndarray, centre: np.ndarray, radius: float) -> FieldOffset:
-    """A provisional fit of robust_sphere's (centre, radius) on the cells' readings p."""
-    off = np.abs(np.linalg.norm(p - centre, axis=1) - radius)
-    on = off <= OFF_SPHERE * radius
-    found = FieldOffset(centre, radius, float(np.sqrt(np.mean(off[on] ** 2))), int(on.sum()),
-                        provisional=True)
-    found.hard_iron = found.ratio > OFFSET_RATIO
-    return found
+        return None
 
 
 def robust_sphere(p: np.ndarray):
@@ -323,11 +299,8 @@ def offset_reason(offset: FieldOffset, removed_t: Optional[float] = None) -> str
     removed = (f'; taken off the readings the heading uses since t={removed_t:.1f} s '
                f'(mag_hard_iron_correction: a soft iron is not), but '
                if removed_t is not None else '; ')
-    first = (f'; a first fit, from {100 * PROVISIONAL:.0f}-{100 * MIN_COVERAGE:.0f} % of the '
-             f'field\'s directions' if offset.provisional else '')
     return (f'{OFFSET_PREFIX}: its readings lie on a sphere centred '
             f'{np.linalg.norm(c):.1f} uT off zero ({c[0]:+.1f}, {c[1]:+.1f}, {c[2]:+.1f} uT; '
-            f'{100 * offset.ratio:.0f} % of the {offset.radius * 1e6:.1f} uT field{first}), '
-            f'a hard-iron offset (or a magnet or steel that moves with it) that turns the 9D '
-            f'heading'
+            f'{100 * offset.ratio:.0f} % of the {offset.radius * 1e6:.1f} uT field), a hard-iron '
+            f'offset (or a magnet or steel that moves with it) that turns the 9D heading'
             f'{removed}calibrate it with what it is mounted on (docs/calibration.md)')

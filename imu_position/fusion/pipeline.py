@@ -166,7 +166,11 @@ class PositionPipeline:
         """A sound fit of the field check at stamp t: what the attitude is to take off the
         readings after it (T)."""
         self.field_fit = offset
-        removed = self._hard_iron_in_use(self.params)
+        was, removed = self._taken_off, self._hard_iron_in_use(self.params)
+        if any(was) and not any(removed):
+            LOG.info('the magnetometer\'s readings lie on a sphere about zero again (%.1f uT): '
+                     'the hard iron of %.1f uT is no longer taken off, from t=%.1f s on',
+                     offset.radius * 1e6, math.hypot(*was) * 1e6, float(t))
         if self.hard_iron_removed_t is None and self._attitude is not None and any(removed):
             self.hard_iron_removed_t = float(t)
             c = offset.centre * 1e6

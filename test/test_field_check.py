@@ -10,7 +10,7 @@ from imu_position import broad
 from imu_position.calibration.field_check import OFFSET_PREFIX, FieldCheck
 from imu_position.estimator import health
 from imu_position.fusion.pipeline import PositionPipeline
-from imu_position.testing.tumbling import FIELD_ENU, tumbling_log
+from imu_position.testing.tumbling import FIELD_ENU, drifting_field, tumbling_log
 from process_helpers import process_stderr
 
 OFFSET = np.array([15e-6, -10e-6, 8e-6])        # T: a hard iron, 20 µT
@@ -65,11 +65,7 @@ def test_a_disturbance_that_drifts_with_the_sensors_place_is_not_taken_for_a_har
     taken off, the heading went 6.9 -> 11.7° RMS, 6.1 -> 24.4°, 14.7 -> 33.1°). Only sound
     fits are taken off, and nothing is here."""
     log, _ = tumbling_log(seconds=120.0, seed=seed)
-    t = log.t
-    phase = np.random.default_rng(seed).uniform(0.0, 6.0, 3)
-    drift = amplitude * np.stack([np.sin(0.1 * t + phase[0]), np.cos(0.13 * t + phase[1]),
-                                  0.5 * np.sin(0.07 * t + phase[2])], axis=1)
-    log.mag[t >= 30.0] += drift[t >= 30.0]
+    log.mag += drifting_field(log.t, amplitude, seed)
     assert not [fit for _, fit in FieldCheck().add(log.mag) if fit.hard_iron]
     pipe = PositionPipeline({'use_magnetometer': True}, history_limit=0)
     pipe.run_rows(log.t, log.gyro, log.accel, log.mag)

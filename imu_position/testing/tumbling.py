@@ -42,3 +42,15 @@ def tumbling_log(seconds: float = 24.0, rate: float = 256.0, mag_offset=(0.0, 0.
     mag[idx] += np.asarray(mag_offset, float) + rng.normal(0.0, 0.2e-6, (len(idx), 3))
     gyro = rates + rng.normal(0.0, 0.002, (n, 3))
     return ImuLog(np.arange(n) * dt, gyro, accel, mag, rate), qs
+
+
+def drifting_field(t: np.ndarray, amplitude: float, seed: int = 0,
+                   start: float = 30.0) -> np.ndarray:
+    """(N, 3) T, sensor frame: a disturbance that drifts with the sensor's place (steel in a
+    building, carried past): amplitude on x and y, half on z, each a sine of 48-90 s period
+    with a phase drawn from seed, zero before start (s)."""
+    phase = np.random.default_rng(seed).uniform(0.0, 6.0, 3)
+    drift = amplitude * np.stack([np.sin(0.1 * t + phase[0]), np.cos(0.13 * t + phase[1]),
+                                  0.5 * np.sin(0.07 * t + phase[2])], axis=1)
+    drift[t < start] = 0.0
+    return drift

@@ -72,6 +72,30 @@ def test_a_disturbance_that_drifts_with_the_sensors_place_is_not_taken_for_a_har
     assert pipe.hard_iron_removed_t is None
 
 
+def test_an_offset_still_taken_off_after_the_readings_left_its_sphere_is_said_so():
+    """A magnet (1.5 times the field) on a sensor with 20 µT of hard iron of its own, removed
+    at 40 s: the readings leave the magnet's sphere, whose offset stays taken off until a fit
+    shows where they lie now. Meanwhile /diagnostics says that, not that they lie on it; once
+    the next sound fit finds the 20 µT, it says that one."""
+    field = np.linalg.norm(FIELD_ENU)
+    big = np.array([0.3, -0.5, 1.2]) * 1.5 * field / np.linalg.norm([0.3, -0.5, 1.2])
+    log, _ = tumbling_log(seconds=90.0, mag_offset=OFFSET)
+    log.mag[log.t < 40.0] += big
+    pipe = PositionPipeline({'use_magnetometer': True}, history_limit=0)
+    early = log.t < 50.0
+    pipe.run_rows(log.t[early], log.gyro[early], log.accel[early], log.mag[early])
+    assert pipe._field_check.departures == 1 and pipe.field_offset is None
+    np.testing.assert_allclose(pipe._attitude.hard_iron, OFFSET + big, atol=1e-6)
+    [said] = _said(pipe)
+    assert 'its readings lay on a sphere centred' in said
+    assert 'the readings have left that sphere since, and it stays taken off' in said
+    late = ~early
+    pipe.run_rows(log.t[late], log.gyro[late], log.accel[late], log.mag[late])
+    np.testing.assert_allclose(pipe._attitude.hard_iron, OFFSET, atol=0.5e-6)
+    [said] = _said(pipe)
+    assert 'its readings lie on a sphere centred 19.7 uT' in said and 'left' not in said
+
+
 def test_each_sound_fit_is_returned_with_the_row_of_the_reading_that_completed_it():
     """Rows index what add() was given, NaN rows (no reading) included, however it is cut."""
     from imu_position.calibration.field_check import REFIT

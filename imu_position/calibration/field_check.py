@@ -292,15 +292,20 @@ def robust_sphere(p: np.ndarray):
 OFFSET_PREFIX = 'the magnetometer is not calibrated'
 
 
-def offset_reason(offset: FieldOffset, removed_t: Optional[float] = None) -> str:
+def offset_reason(offset: FieldOffset, removed_t: Optional[float] = None,
+                  left: bool = False) -> str:
     """What /diagnostics and `imu-position process` say about it (removed_t: s, when the
-    estimator began to take it off the readings, mag_hard_iron_correction; None: it does not)."""
+    estimator began to take it off the readings, mag_hard_iron_correction; None: it does not;
+    left: the readings have left its sphere since, and it is still taken off)."""
     c = offset.centre * 1e6
+    since = ('; the readings have left that sphere since, and it stays taken off until they '
+             'show where they lie now' if left else '')
     removed = (f'; taken off the readings the heading uses since t={removed_t:.1f} s '
                f'(mag_hard_iron_correction: a soft iron is not), but '
                if removed_t is not None else '; ')
-    return (f'{OFFSET_PREFIX}: its readings lie on a sphere centred '
+    return (f'{OFFSET_PREFIX}: its readings {"lay" if left else "lie"} on a sphere centred '
             f'{np.linalg.norm(c):.1f} uT off zero ({c[0]:+.1f}, {c[1]:+.1f}, {c[2]:+.1f} uT; '
-            f'{100 * offset.ratio:.0f} % of the {offset.radius * 1e6:.1f} uT field), a hard-iron '
-            f'offset (or a magnet or steel that moves with it) that turns the 9D heading'
+            f'{100 * offset.ratio:.0f} % of the {offset.radius * 1e6:.1f} uT field{since}), '
+            f'a hard-iron offset (or a magnet or steel that moves with it) that turns the 9D '
+            f'heading'
             f'{removed}calibrate it with what it is mounted on (docs/calibration.md)')

@@ -323,8 +323,12 @@ class PositionPipeline:
         """What /diagnostics and `imu-position process` say of the hard iron: the check's latest
         fit, or the offset the attitude still takes off the readings (a later fit unsound)."""
         removed = self.hard_iron_removed_t if any(self._taken_off) else None
-        offset = self.field_offset or (self.field_fit if removed is not None else None)
-        return None if offset is None else offset_reason(offset, removed)
+        if self.field_offset is not None:
+            return offset_reason(self.field_offset, removed)
+        if removed is None or self.field_fit is None:
+            return None
+        # still taken off, but the readings have left its sphere since (the check starts over)
+        return offset_reason(self.field_fit, removed, left=True)
 
     @property
     def velocity_known(self) -> bool:

@@ -1,6 +1,6 @@
 """The live hard-iron check against a disturbance that drifts with the sensor's place.
 
-    .venv/bin/python benchmarks/drifting_field.py            # 12 seeds of 10-60 uT, about 40 s
+    .venv/bin/python benchmarks/drifting_field.py            # 12 seeds of 10-60 uT, about 20 s
 
 A calibrated magnetometer on a sensor tumbling for 120 s (imu_position/testing/tumbling.py)
 through a field that drifts from 30 s on (tumbling.drifting_field: amplitude on x and y, half
@@ -19,6 +19,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
+from imu_position.evaluation import orientation_errors  # noqa: E402
 from imu_position.fusion.pipeline import PositionPipeline  # noqa: E402
 from imu_position.testing.tumbling import drifting_field, tumbling_log  # noqa: E402
 
@@ -27,12 +28,9 @@ SEEDS = 12
 
 
 def heading_rms(q, truth, keep) -> float:
-    """deg: RMS of the heading of q against the truth's (both sensor -> ENU) where keep."""
-    def yaw(qs):
-        w, x, y, z = qs.T
-        return np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    e = np.degrees(np.angle(np.exp(1j * (yaw(q) - yaw(truth)))))
-    return float(np.sqrt(np.mean(e[keep] ** 2)))
+    """deg: RMS of the heading error of q against the truth (both sensor -> ENU) where keep."""
+    heading = orientation_errors(q, truth)[1]
+    return float(np.sqrt(np.mean(heading[keep] ** 2)))
 
 
 def main() -> int:

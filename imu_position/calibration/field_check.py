@@ -98,8 +98,9 @@ class FieldCheck:
 
     def add(self, readings: np.ndarray) -> list:
         """Readings (K, 3) in time order; NaN rows (no reading) are skipped. A fit follows
-        every REFIT-th reading, however the readings are cut into calls. Returns the sound fits
-        this call made, [(row, FieldOffset)]: row indexes `readings` (the reading that
+        every REFIT-th reading, however the readings are cut into calls. Returns the fits this
+        call made, [(row, FieldOffset)]: the sound ones, and a provisional centred one once the
+        readings left a sphere (_provisional); row indexes `readings` (the reading that
         completed the fit), so a caller can apply an offset from the next row on."""
         m = np.asarray(readings, float).reshape(-1, 3)
         rows = np.flatnonzero(np.isfinite(m).all(axis=1))
